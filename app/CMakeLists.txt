@@ -1,0 +1,13 @@
+add_executable(chambercal
+  main.cc
+  simulate_command.cc
+  ingest_command.cc
+  fit_command.cc
+  thermal_command.cc
+  report_command.cc
+)
+target_include_directories(chambercal PRIVATE ${PROJECT_SOURCE_DIR})
+target_compile_definitions(chambercal PRIVATE CHAMBERCAL_VERSION="${PROJECT_VERSION}")
+target_link_libraries(chambercal PRIVATE
+  chambercal_core chambercal_ingest chambercal_fit chambercal_thermal
+  chambercal_report chambercal_datasets CLI11::CLI11)

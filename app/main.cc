@@ -1,0 +1,57 @@
+// chambercal: temperature-chamber IMU calibration. Thin command-line glue; the
+// stages live in the libraries.
+#include <unistd.h>
+
+#include <CLI/CLI.hpp>
+#include <cstdio>
+#include <cstdlib>
+#include <exception>
+#include <iostream>
+
+#include "app/commands.h"
+#include "core/error.h"
+
+#ifndef CHAMBERCAL_VERSION
+#define CHAMBERCAL_VERSION "unknown"
+#endif
+
+namespace chambercal::app {
+
+bool StderrIsTerminal() { return ::isatty(STDERR_FILENO) == 1; }
+
+void PrintSummary(const std::string& text) {
+  std::fputs(text.c_str(), stderr);
+  if (text.empty() || text.back() != '\n') std::fputc('\n', stderr);
+}
+
+}  // namespace chambercal::app
+
+int main(int argc, char** argv) {
+  using namespace chambercal;
+  CLI::App app{"chambercal: temperature-chamber IMU calibration\n"
+               "  simulate -> ingest -> fit -> thermal -> report", "chambercal"};
+  app.set_version_flag("--version", std::string("chambercal ") + CHAMBERCAL_VERSION);
+  app.require_subcommand(1);
+  app::AddSimulateCommand(app);
+  app::AddIngestCommand(app);
+  app::AddFitCommand(app);
+  app::AddThermalCommand(app);
+  app::AddReportCommand(app);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    if (e.get_exit_code() == 0) return app.exit(e);  // --help, --version
+    std::fprintf(stderr, "chambercal: usage error: %s (see chambercal --help)\n", e.what());
+    return ExitCode(ErrorKind::kUsage);
+  } catch (const Error& e) {
+    std::fprintf(stderr, "chambercal: %s\n", e.what());
+    return ExitCode(e.kind());
+  } catch (const std::bad_alloc&) {
+    std::fprintf(stderr, "chambercal: internal error: out of memory\n");
+    return ExitCode(ErrorKind::kInternal);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "chambercal: internal error: %s\n", e.what());
+    return ExitCode(ErrorKind::kInternal);
+  }
+  return EXIT_SUCCESS;
+}

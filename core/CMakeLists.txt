@@ -1,0 +1,15 @@
+add_library(chambercal_core
+  artifacts.cc
+  atomic_file.cc
+  error.cc
+  gravity.cc
+  pose_plan.cc
+  sensor_model.cc
+  text_util.cc
+)
+target_include_directories(chambercal_core PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(chambercal_core PUBLIC Eigen3::Eigen PRIVATE nlohmann_json::nlohmann_json)
+
+chambercal_add_test(core_test
+  SOURCES sensor_model_test.cc artifacts_test.cc gravity_test.cc
+  LIBS chambercal_core)

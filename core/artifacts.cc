@@ -1,0 +1,547 @@
+#include "core/artifacts.h"
+
+#include <cmath>
+#include <nlohmann/json.hpp>
+
+#include "core/atomic_file.h"
+#include "core/error.h"
+
+namespace chambercal {
+namespace {
+
+using Json = nlohmann::ordered_json;
+
+constexpr int kPlateausVersion = 1;
+constexpr int kFitVersion = 1;
+constexpr int kModelVersion = 1;
+constexpr int kTruthVersion = 1;
+
+std::string FormatTag(const char* kind, int version) {
+  return std::string("chambercal/") + kind + "/" + std::to_string(version);
+}
+
+// ---- finite-number validation (an artifact never carries NaN or Inf)
+void CheckFinite(const Json& j, const std::string& pointer, const std::string& path) {
+  if (j.is_number_float()) {
+    if (!std::isfinite(j.get<double>())) {
+      throw Error(ErrorKind::kNumerical, "refusing to write a non-finite number at " + pointer,
+                  "the estimate is unusable; check the input data", {path, 0, 0});
+    }
+  } else if (j.is_array()) {
+    for (size_t i = 0; i < j.size(); ++i) CheckFinite(j[i], pointer + "/" + std::to_string(i), path);
+  } else if (j.is_object()) {
+    for (auto it = j.begin(); it != j.end(); ++it) CheckFinite(it.value(), pointer + "/" + it.key(), path);
+  }
+}
+
+Json ParseJson(const std::string& text, const std::string& path, const char* kind, int version) {
+  Json j;
+  try {
+    j = Json::parse(text);
+  } catch (const Json::parse_error& e) {
+    ThrowInput({path, 0, 0}, std::string("not valid JSON: ") + e.what(),
+               std::string("pass a chambercal/") + kind + " artifact");
+  }
+  if (!j.is_object() || !j.contains("format") || !j["format"].is_string()) {
+    ThrowInput({path, 0, 0}, "no \"format\" field: not a chambercal artifact",
+               std::string("pass the output of the stage that writes chambercal/") + kind);
+  }
+  const std::string format = j["format"].get<std::string>();
+  const std::string prefix = std::string("chambercal/") + kind + "/";
+  if (format.rfind(prefix, 0) != 0) {
+    ThrowInput({path, 0, 0},
+               "artifact is '" + format + "', this stage reads chambercal/" + kind,
+               "an artifact of another stage was passed; check the command's inputs");
+  }
+  if (format != FormatTag(kind, version)) {
+    ThrowInput({path, 0, 0},
+               "unsupported version '" + format + "', this build reads " + FormatTag(kind, version),
+               "regenerate the artifact with this version of chambercal");
+  }
+  return j;
+}
+
+template <typename F>
+auto Guard(const std::string& path, F&& f) -> decltype(f()) {
+  try {
+    return f();
+  } catch (const Json::exception& e) {
+    ThrowInput({path, 0, 0}, std::string("malformed artifact: ") + e.what(),
+               "regenerate it with the stage that writes it");
+  }
+}
+
+// ---- Eigen <-> JSON
+Json Vec(const Eigen::VectorXd& v) {
+  Json a = Json::array();
+  for (Eigen::Index i = 0; i < v.size(); ++i) a.push_back(v[i]);
+  return a;
+}
+Json Mat(const Eigen::MatrixXd& m) {
+  Json a = Json::array();
+  for (Eigen::Index r = 0; r < m.rows(); ++r) a.push_back(Vec(m.row(r).transpose()));
+  return a;
+}
+Eigen::VectorXd ToVec(const Json& a) {
+  Eigen::VectorXd v(static_cast<Eigen::Index>(a.size()));
+  for (size_t i = 0; i < a.size(); ++i) v[static_cast<Eigen::Index>(i)] = a.at(i).get<double>();
+  return v;
+}
+template <int N>
+Eigen::Matrix<double, N, 1> ToFixedVec(const Json& a, const std::string& path) {
+  if (!a.is_array() || a.size() != N) {
+    ThrowInput({path, 0, 0}, "expected an array of " + std::to_string(N) + " numbers");
+  }
+  return ToVec(a);
+}
+Eigen::MatrixXd ToMat(const Json& a) {
+  const auto rows = static_cast<Eigen::Index>(a.size());
+  const auto cols = rows ? static_cast<Eigen::Index>(a.at(0).size()) : 0;
+  Eigen::MatrixXd m(rows, cols);
+  for (Eigen::Index r = 0; r < rows; ++r) {
+    const Json& row = a.at(static_cast<size_t>(r));
+    if (static_cast<Eigen::Index>(row.size()) != cols) throw Json::other_error::create(501, "ragged matrix", nullptr);
+    for (Eigen::Index c = 0; c < cols; ++c) m(r, c) = row.at(static_cast<size_t>(c)).get<double>();
+  }
+  return m;
+}
+template <int N>
+Eigen::Matrix<double, N, N> ToFixedMat(const Json& a, const std::string& path) {
+  Eigen::MatrixXd m = ToMat(a);
+  if (m.rows() != N || m.cols() != N) {
+    ThrowInput({path, 0, 0}, "expected a " + std::to_string(N) + "x" + std::to_string(N) + " matrix");
+  }
+  return m;
+}
+
+Json Params(const ParamVector& theta) {
+  Json o = Json::object();
+  for (int i = 0; i < kNumParams; ++i) o[ParamNames()[i]] = theta[i];
+  return o;
+}
+ParamVector ToParams(const Json& o) {
+  ParamVector theta;
+  for (int i = 0; i < kNumParams; ++i) theta[i] = o.at(ParamNames()[i]).get<double>();
+  return theta;
+}
+
+Json Units(const std::array<std::string, 2>& u) { return Json{{"accel", u[0]}, {"gyro", u[1]}}; }
+std::array<std::string, 2> ToUnits(const Json& j) {
+  return {j.at("accel").get<std::string>(), j.at("gyro").get<std::string>()};
+}
+
+Json PlanJson(const PosePlan& plan) {
+  Json a = Json::array();
+  for (const Pose& p : plan.poses) {
+    a.push_back(Json{{"pose", p.id}, {"up", Vec(p.up)}, {"rate_dps", Vec(p.rate_dps)}});
+  }
+  return a;
+}
+PosePlan ToPlan(const Json& a, const std::string& path) {
+  PosePlan plan;
+  for (const Json& j : a) {
+    Pose p;
+    p.id = j.at("pose").get<int>();
+    p.up = ToFixedVec<3>(j.at("up"), path);
+    p.rate_dps = ToFixedVec<3>(j.at("rate_dps"), path);
+    plan.poses.push_back(p);
+  }
+  return plan;
+}
+
+Json AllanJson(const AllanCurve& c) {
+  Json adev = Json::array();
+  for (const auto& axis : c.adev) adev.push_back(Vec(Eigen::Map<const Eigen::VectorXd>(axis.data(), static_cast<Eigen::Index>(axis.size()))));
+  return Json{{"tau_s", Vec(Eigen::Map<const Eigen::VectorXd>(c.tau_s.data(), static_cast<Eigen::Index>(c.tau_s.size())))},
+              {"adev", adev},
+              {"white_noise_density", Vec(c.white_noise_density)},
+              {"bias_instability", Vec(c.bias_instability)}};
+}
+std::vector<double> ToStd(const Json& a) { return a.get<std::vector<double>>(); }
+AllanCurve ToAllan(const Json& j, const std::string& path) {
+  AllanCurve c;
+  c.tau_s = ToStd(j.at("tau_s"));
+  for (int i = 0; i < 3; ++i) c.adev[i] = ToStd(j.at("adev").at(i));
+  c.white_noise_density = ToFixedVec<3>(j.at("white_noise_density"), path);
+  c.bias_instability = ToFixedVec<3>(j.at("bias_instability"), path);
+  return c;
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------- plateaus
+std::string FormatPlateaus(const PlateausArtifact& a) {
+  Json j;
+  j["format"] = FormatTag("plateaus", kPlateausVersion);
+  j["unit_id"] = a.unit_id;
+  j["sensor_profile"] = a.sensor_profile;
+  j["metadata"] = Json::object();
+  for (const auto& [k, v] : a.metadata) j["metadata"][k] = v;
+  j["units"] = Units(a.units);
+  j["gravity_mps2"] = a.gravity_mps2;
+  j["summary"] = Json{{"files", a.summary.files},
+                      {"rows_read", a.summary.rows_read},
+                      {"rows_used", a.summary.rows_used},
+                      {"rejected", Json::object()},
+                      {"duration_s", a.summary.duration_s},
+                      {"rate_hz", a.summary.rate_hz}};
+  for (const auto& [k, v] : a.summary.rejected) j["summary"]["rejected"][k] = v;
+  j["pose_plan"] = PlanJson(a.plan);
+  Json plateaus = Json::array();
+  for (const Plateau& p : a.plateaus) {
+    Json pj{{"index", p.index},       {"temp_c", p.temp_c},       {"temp_min_c", p.temp_min_c},
+            {"temp_max_c", p.temp_max_c}, {"t_start_s", p.t_start_s}, {"t_end_s", p.t_end_s},
+            {"direction", p.direction}};
+    Json poses = Json::array();
+    for (const PoseStats& s : p.poses) {
+      poses.push_back(Json{{"pose", s.pose},
+                           {"n_samples", s.n_samples},
+                           {"t_start_s", s.t_start_s},
+                           {"t_end_s", s.t_end_s},
+                           {"temp_c", s.temp_c},
+                           {"accel_mean", Vec(s.mean[0])},
+                           {"accel_cov", Mat(s.cov[0])},
+                           {"gyro_mean", Vec(s.mean[1])},
+                           {"gyro_cov", Mat(s.cov[1])}});
+    }
+    pj["poses"] = poses;
+    if (p.noise) {
+      pj["noise"] = Json{{"t_start_s", p.noise->t_start_s},
+                         {"t_end_s", p.noise->t_end_s},
+                         {"accel", AllanJson(p.noise->sensor[0])},
+                         {"gyro", AllanJson(p.noise->sensor[1])}};
+    }
+    plateaus.push_back(pj);
+  }
+  j["plateaus"] = plateaus;
+  j["trace"] = Json{{"t_s", a.trace_t_s}, {"temp_c", a.trace_temp_c}};
+  CheckFinite(j, "", "plateaus");
+  return j.dump(1, ' ') + "\n";
+}
+
+PlateausArtifact ParsePlateaus(const std::string& text, const std::string& path) {
+  const Json j = ParseJson(text, path, "plateaus", kPlateausVersion);
+  return Guard(path, [&] {
+    PlateausArtifact a;
+    a.unit_id = j.at("unit_id").get<std::string>();
+    a.sensor_profile = j.at("sensor_profile").get<std::string>();
+    for (auto it = j.at("metadata").begin(); it != j.at("metadata").end(); ++it) {
+      a.metadata[it.key()] = it.value().get<std::string>();
+    }
+    a.units = ToUnits(j.at("units"));
+    a.gravity_mps2 = j.at("gravity_mps2").get<double>();
+    const Json& s = j.at("summary");
+    a.summary.files = s.at("files").get<std::vector<std::string>>();
+    a.summary.rows_read = s.at("rows_read").get<long long>();
+    a.summary.rows_used = s.at("rows_used").get<long long>();
+    for (auto it = s.at("rejected").begin(); it != s.at("rejected").end(); ++it) {
+      a.summary.rejected[it.key()] = it.value().get<long long>();
+    }
+    a.summary.duration_s = s.at("duration_s").get<double>();
+    a.summary.rate_hz = s.at("rate_hz").get<double>();
+    a.plan = ToPlan(j.at("pose_plan"), path);
+    for (const Json& pj : j.at("plateaus")) {
+      Plateau p;
+      p.index = pj.at("index").get<int>();
+      p.temp_c = pj.at("temp_c").get<double>();
+      p.temp_min_c = pj.at("temp_min_c").get<double>();
+      p.temp_max_c = pj.at("temp_max_c").get<double>();
+      p.t_start_s = pj.at("t_start_s").get<double>();
+      p.t_end_s = pj.at("t_end_s").get<double>();
+      p.direction = pj.at("direction").get<std::string>();
+      for (const Json& sj : pj.at("poses")) {
+        PoseStats st;
+        st.pose = sj.at("pose").get<int>();
+        st.n_samples = sj.at("n_samples").get<long long>();
+        st.t_start_s = sj.at("t_start_s").get<double>();
+        st.t_end_s = sj.at("t_end_s").get<double>();
+        st.temp_c = sj.at("temp_c").get<double>();
+        st.mean[0] = ToFixedVec<3>(sj.at("accel_mean"), path);
+        st.cov[0] = ToFixedMat<3>(sj.at("accel_cov"), path);
+        st.mean[1] = ToFixedVec<3>(sj.at("gyro_mean"), path);
+        st.cov[1] = ToFixedMat<3>(sj.at("gyro_cov"), path);
+        p.poses.push_back(st);
+      }
+      if (pj.contains("noise")) {
+        const Json& nj = pj.at("noise");
+        NoiseStats n;
+        n.t_start_s = nj.at("t_start_s").get<double>();
+        n.t_end_s = nj.at("t_end_s").get<double>();
+        n.sensor[0] = ToAllan(nj.at("accel"), path);
+        n.sensor[1] = ToAllan(nj.at("gyro"), path);
+        p.noise = n;
+      }
+      a.plateaus.push_back(std::move(p));
+    }
+    a.trace_t_s = ToStd(j.at("trace").at("t_s"));
+    a.trace_temp_c = ToStd(j.at("trace").at("temp_c"));
+    return a;
+  });
+}
+
+// ---------------------------------------------------------------- fit
+namespace {
+Json SensorFitJson(const SensorFit& f) {
+  Json residuals = Json::array();
+  for (const PoseResidual& r : f.residuals) {
+    residuals.push_back(Json{{"pose", r.pose},
+                             {"split", r.train ? "train" : "test"},
+                             {"outlier", r.outlier},
+                             {"residual_si", Vec(r.residual_si)},
+                             {"raw_residual_si", Vec(r.raw_residual_si)}});
+  }
+  Eigen::VectorXd sd = f.covariance.diagonal().cwiseMax(0).cwiseSqrt();
+  Eigen::VectorXd crb_sd = f.crb.diagonal().cwiseMax(0).cwiseSqrt();
+  return Json{{"status", f.status},
+              {"converged", f.converged},
+              {"iterations", f.iterations},
+              {"cost", f.cost},
+              {"params", Params(f.params)},
+              {"std", Params(sd)},
+              {"crb_std", Params(crb_sd)},
+              {"covariance", Mat(f.covariance)},
+              {"crb", Mat(f.crb)},
+              {"rms_train_si", f.rms_train_si},
+              {"rms_test_si", f.rms_test_si},
+              {"rms_raw_train_si", f.rms_raw_train_si},
+              {"rms_raw_test_si", f.rms_raw_test_si},
+              {"residuals", residuals}};
+}
+SensorFit ToSensorFit(const Json& j, const std::string& path) {
+  SensorFit f;
+  f.status = j.at("status").get<std::string>();
+  f.converged = j.at("converged").get<bool>();
+  f.iterations = j.at("iterations").get<int>();
+  f.cost = j.at("cost").get<double>();
+  f.params = ToParams(j.at("params"));
+  f.covariance = ToFixedMat<kNumParams>(j.at("covariance"), path);
+  f.crb = ToFixedMat<kNumParams>(j.at("crb"), path);
+  f.rms_train_si = j.at("rms_train_si").get<double>();
+  f.rms_test_si = j.at("rms_test_si").get<double>();
+  f.rms_raw_train_si = j.at("rms_raw_train_si").get<double>();
+  f.rms_raw_test_si = j.at("rms_raw_test_si").get<double>();
+  for (const Json& rj : j.at("residuals")) {
+    PoseResidual r;
+    r.pose = rj.at("pose").get<int>();
+    r.train = rj.at("split").get<std::string>() == "train";
+    r.outlier = rj.at("outlier").get<bool>();
+    r.residual_si = ToFixedVec<3>(rj.at("residual_si"), path);
+    r.raw_residual_si = ToFixedVec<3>(rj.at("raw_residual_si"), path);
+    f.residuals.push_back(r);
+  }
+  return f;
+}
+}  // namespace
+
+std::string FormatFit(const FitArtifact& a) {
+  Json j;
+  j["format"] = FormatTag("fit", kFitVersion);
+  j["unit_id"] = a.unit_id;
+  j["mode"] = a.mode;
+  j["units"] = Units(a.units);
+  j["gravity_mps2"] = a.gravity_mps2;
+  j["param_order"] = ParamNames();
+  Json plateaus = Json::array();
+  for (const PlateauFit& p : a.plateaus) {
+    plateaus.push_back(Json{{"plateau", p.plateau},
+                            {"temp_c", p.temp_c},
+                            {"direction", p.direction},
+                            {"accel", SensorFitJson(p.sensor[0])},
+                            {"gyro", SensorFitJson(p.sensor[1])}});
+  }
+  j["plateaus"] = plateaus;
+  CheckFinite(j, "", "fit");
+  return j.dump(1, ' ') + "\n";
+}
+
+FitArtifact ParseFit(const std::string& text, const std::string& path) {
+  const Json j = ParseJson(text, path, "fit", kFitVersion);
+  return Guard(path, [&] {
+    FitArtifact a;
+    a.unit_id = j.at("unit_id").get<std::string>();
+    a.mode = j.at("mode").get<std::string>();
+    a.units = ToUnits(j.at("units"));
+    a.gravity_mps2 = j.at("gravity_mps2").get<double>();
+    for (const Json& pj : j.at("plateaus")) {
+      PlateauFit p;
+      p.plateau = pj.at("plateau").get<int>();
+      p.temp_c = pj.at("temp_c").get<double>();
+      p.direction = pj.at("direction").get<std::string>();
+      p.sensor[0] = ToSensorFit(pj.at("accel"), path);
+      p.sensor[1] = ToSensorFit(pj.at("gyro"), path);
+      a.plateaus.push_back(std::move(p));
+    }
+    return a;
+  });
+}
+
+// ---------------------------------------------------------------- model
+double ParamPolynomial::Evaluate(double dt) const {
+  double v = 0;
+  for (size_t i = coeffs.size(); i-- > 0;) v = v * dt + coeffs[i];
+  return v;
+}
+
+double ParamPolynomial::StdDev(double dt) const {
+  const auto n = static_cast<Eigen::Index>(coeffs.size());
+  if (covariance.rows() != n || n == 0) return 0;
+  Eigen::VectorXd basis(n);
+  double p = 1;
+  for (Eigen::Index i = 0; i < n; ++i, p *= dt) basis[i] = p;
+  return std::sqrt(std::max(0.0, basis.dot(covariance * basis)));
+}
+
+SensorParams ThermalModel::Evaluate(Sensor sensor, double temp_c) const {
+  ParamVector theta;
+  for (int i = 0; i < kNumParams; ++i) {
+    theta[i] = params[static_cast<int>(sensor)][i].Evaluate(temp_c - t_ref_c);
+  }
+  return SensorParams::FromVector(theta);
+}
+
+std::string FormatModel(const ThermalModel& a) {
+  Json j;
+  j["format"] = FormatTag("model", kModelVersion);
+  j["unit_id"] = a.unit_id;
+  j["units"] = Units(a.units);
+  j["t_ref_c"] = a.t_ref_c;
+  j["valid_temp_c"] = Json::array({a.t_min_c, a.t_max_c});
+  j["order_criterion"] = a.criterion;
+  for (Sensor s : kSensors) {
+    Json sj = Json::object();
+    for (int i = 0; i < kNumParams; ++i) {
+      const ParamPolynomial& p = a.params[static_cast<int>(s)][i];
+      sj[ParamNames()[i]] = Json{{"order", p.order},
+                                 {"coeffs", p.coeffs},
+                                 {"covariance", Mat(p.covariance)},
+                                 {"loo_rms", p.loo_rms},
+                                 {"chi2", p.chi2},
+                                 {"dof", p.dof}};
+    }
+    j[SensorName(s)] = sj;
+  }
+  CheckFinite(j, "", "model");
+  return j.dump(1, ' ') + "\n";
+}
+
+ThermalModel ParseModel(const std::string& text, const std::string& path) {
+  const Json j = ParseJson(text, path, "model", kModelVersion);
+  return Guard(path, [&] {
+    ThermalModel a;
+    a.unit_id = j.at("unit_id").get<std::string>();
+    a.units = ToUnits(j.at("units"));
+    a.t_ref_c = j.at("t_ref_c").get<double>();
+    a.t_min_c = j.at("valid_temp_c").at(0).get<double>();
+    a.t_max_c = j.at("valid_temp_c").at(1).get<double>();
+    a.criterion = j.at("order_criterion").get<std::string>();
+    for (Sensor s : kSensors) {
+      const Json& sj = j.at(SensorName(s));
+      for (int i = 0; i < kNumParams; ++i) {
+        const Json& pj = sj.at(ParamNames()[i]);
+        ParamPolynomial p;
+        p.order = pj.at("order").get<int>();
+        p.coeffs = pj.at("coeffs").get<std::vector<double>>();
+        p.covariance = ToMat(pj.at("covariance"));
+        p.loo_rms = pj.at("loo_rms").get<double>();
+        p.chi2 = pj.at("chi2").get<double>();
+        p.dof = pj.at("dof").get<int>();
+        if (p.order < 0 || static_cast<int>(p.coeffs.size()) != p.order + 1 ||
+            p.covariance.rows() != p.order + 1 || p.covariance.cols() != p.order + 1) {
+          ThrowInput({path, 0, 0},
+                     std::string("parameter ") + SensorName(s) + "." + ParamNames()[i] +
+                         ": order, coefficients and covariance disagree",
+                     "regenerate the model with `chambercal thermal`");
+        }
+        a.params[static_cast<int>(s)][i] = std::move(p);
+      }
+    }
+    return a;
+  });
+}
+
+// ---------------------------------------------------------------- truth
+SensorParams TruthArtifact::Evaluate(Sensor sensor, double temp_c) const {
+  const double dt = temp_c - t_ref_c;
+  ParamVector theta;
+  for (int i = 0; i < kNumParams; ++i) {
+    const auto& c = coeffs[static_cast<int>(sensor)][i];
+    theta[i] = c[0] + dt * (c[1] + dt * (c[2] + dt * c[3]));
+  }
+  return SensorParams::FromVector(theta);
+}
+
+std::string FormatTruth(const TruthArtifact& a) {
+  Json j;
+  j["format"] = FormatTag("truth", kTruthVersion);
+  j["t_ref_c"] = a.t_ref_c;
+  j["gravity_mps2"] = a.gravity_mps2;
+  j["rate_hz"] = a.rate_hz;
+  j["units"] = Units(a.units);
+  for (Sensor s : kSensors) {
+    Json sj = Json::object();
+    Json coeffs = Json::object();
+    for (int i = 0; i < kNumParams; ++i) {
+      coeffs[ParamNames()[i]] = a.coeffs[static_cast<int>(s)][i];
+    }
+    sj["coeffs"] = coeffs;
+    sj["noise_density_per_sqrt_hz"] = Vec(a.noise_density[static_cast<int>(s)]);
+    j[SensorName(s)] = sj;
+  }
+  Json plateaus = Json::array();
+  for (const auto& p : a.plateaus) {
+    plateaus.push_back(Json{{"setpoint_c", p.setpoint_c},
+                            {"temp_c", p.temp_c},
+                            {"accel", Params(p.params[0])},
+                            {"gyro", Params(p.params[1])}});
+  }
+  j["plateaus"] = plateaus;
+  CheckFinite(j, "", "truth");
+  return j.dump(1, ' ') + "\n";
+}
+
+TruthArtifact ParseTruth(const std::string& text, const std::string& path) {
+  const Json j = ParseJson(text, path, "truth", kTruthVersion);
+  return Guard(path, [&] {
+    TruthArtifact a;
+    a.t_ref_c = j.at("t_ref_c").get<double>();
+    a.gravity_mps2 = j.at("gravity_mps2").get<double>();
+    a.rate_hz = j.at("rate_hz").get<double>();
+    a.units = ToUnits(j.at("units"));
+    for (Sensor s : kSensors) {
+      const Json& sj = j.at(SensorName(s));
+      for (int i = 0; i < kNumParams; ++i) {
+        a.coeffs[static_cast<int>(s)][i] =
+            sj.at("coeffs").at(ParamNames()[i]).get<std::array<double, 4>>();
+      }
+      a.noise_density[static_cast<int>(s)] =
+          ToFixedVec<3>(sj.at("noise_density_per_sqrt_hz"), path);
+    }
+    for (const Json& pj : j.at("plateaus")) {
+      TruthArtifact::PlateauTruth p;
+      p.setpoint_c = pj.at("setpoint_c").get<double>();
+      p.temp_c = pj.at("temp_c").get<double>();
+      p.params[0] = ToParams(pj.at("accel"));
+      p.params[1] = ToParams(pj.at("gyro"));
+      a.plateaus.push_back(p);
+    }
+    return a;
+  });
+}
+
+// ---------------------------------------------------------------- files
+void WritePlateaus(const PlateausArtifact& a, const std::string& path) {
+  WriteFileAtomic(path, FormatPlateaus(a));
+}
+PlateausArtifact ReadPlateaus(const std::string& path) { return ParsePlateaus(ReadFile(path), path); }
+void WriteFit(const FitArtifact& a, const std::string& path) { WriteFileAtomic(path, FormatFit(a)); }
+FitArtifact ReadFit(const std::string& path) { return ParseFit(ReadFile(path), path); }
+void WriteModel(const ThermalModel& a, const std::string& path) {
+  WriteFileAtomic(path, FormatModel(a));
+}
+ThermalModel ReadModel(const std::string& path) { return ParseModel(ReadFile(path), path); }
+void WriteTruth(const TruthArtifact& a, const std::string& path) {
+  WriteFileAtomic(path, FormatTruth(a));
+}
+TruthArtifact ReadTruth(const std::string& path) { return ParseTruth(ReadFile(path), path); }
+
+}  // namespace chambercal

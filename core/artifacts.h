@@ -1,0 +1,189 @@
+// The JSON artifacts passed between stages, as C++ types.
+//
+// Every artifact carries "format": "chambercal/<kind>/<version>". Readers
+// refuse another kind (an artifact of another stage passed by mistake) and an
+// unknown version with an error naming the file. Writers refuse NaN/Inf (an
+// artifact never carries a non-finite number) and write atomically. Output is
+// deterministic: same values, same bytes.
+#pragma once
+
+#include <Eigen/Core>
+#include <map>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "core/pose_plan.h"
+#include "core/sensor_model.h"
+
+namespace chambercal {
+
+// ---------------------------------------------------------------- plateaus
+// Statistics of one settled pose (all samples of one contiguous run of a pose id).
+struct PoseStats {
+  int pose = -1;              // pose plan id
+  long long n_samples = 0;
+  double t_start_s = 0, t_end_s = 0;
+  double temp_c = 0;          // mean sensor temperature over the pose
+  // Per sensor (index by Sensor): sample mean and sample covariance of the
+  // raw output, in the log's units. The covariance of the mean is cov / n for
+  // white noise.
+  std::array<Eigen::Vector3d, 2> mean{Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero()};
+  std::array<Eigen::Matrix3d, 2> cov{Eigen::Matrix3d::Zero(), Eigen::Matrix3d::Zero()};
+};
+
+// Overlapping Allan deviation of one sensor's three axes from a static interval.
+struct AllanCurve {
+  std::vector<double> tau_s;
+  std::array<std::vector<double>, 3> adev;   // output units, per axis
+  Eigen::Vector3d white_noise_density = Eigen::Vector3d::Zero();  // output units/sqrt(Hz)
+  Eigen::Vector3d bias_instability = Eigen::Vector3d::Zero();     // output units
+};
+
+struct NoiseStats {
+  double t_start_s = 0, t_end_s = 0;   // the static interval used
+  std::array<AllanCurve, 2> sensor;
+};
+
+struct Plateau {
+  int index = 0;
+  double temp_c = 0;                  // mean sensor temperature over its poses
+  double temp_min_c = 0, temp_max_c = 0;
+  double t_start_s = 0, t_end_s = 0;
+  std::string direction;              // "first", "heating" or "cooling"
+  std::vector<PoseStats> poses;
+  std::optional<NoiseStats> noise;
+};
+
+struct IngestSummary {
+  std::vector<std::string> files;
+  long long rows_read = 0;            // data rows seen
+  long long rows_used = 0;            // rows that entered a pose statistic
+  std::map<std::string, long long> rejected;  // reason -> rows
+  double duration_s = 0;
+  double rate_hz = 0;
+};
+
+struct PlateausArtifact {
+  std::string unit_id;
+  std::string sensor_profile;
+  std::map<std::string, std::string> metadata;  // the log's "# key: value" lines
+  std::array<std::string, 2> units{"counts", "counts"};  // output unit per sensor
+  double gravity_mps2 = 0;
+  PosePlan plan;
+  std::vector<Plateau> plateaus;
+  // Decimated sensor temperature over the whole log, for the report.
+  std::vector<double> trace_t_s, trace_temp_c;
+  IngestSummary summary;
+};
+
+// ---------------------------------------------------------------- fit
+struct PoseResidual {
+  int pose = -1;
+  bool train = true;
+  bool outlier = false;
+  // Calibrated minus true value in the platform frame, SI units
+  // (m/s^2 or rad/s), and the same before calibration (nominal K, zero b and
+  // alpha from the sensor profile).
+  Eigen::Vector3d residual_si = Eigen::Vector3d::Zero();
+  Eigen::Vector3d raw_residual_si = Eigen::Vector3d::Zero();
+};
+
+struct SensorFit {
+  std::string status;          // "converged" or the reason it did not
+  bool converged = false;
+  int iterations = 0;
+  double cost = 0;             // final objective value (chi-square)
+  ParamVector params = ParamVector::Zero();
+  ParamMatrix covariance = ParamMatrix::Zero();
+  ParamMatrix crb = ParamMatrix::Zero();  // Cramer-Rao bound at the estimate
+  std::vector<PoseResidual> residuals;
+  double rms_train_si = 0, rms_test_si = 0;       // after calibration
+  double rms_raw_train_si = 0, rms_raw_test_si = 0;  // before calibration
+};
+
+struct PlateauFit {
+  int plateau = 0;
+  double temp_c = 0;
+  std::string direction;
+  std::array<SensorFit, 2> sensor;
+};
+
+struct FitArtifact {
+  std::string unit_id;
+  std::string mode = "known_orientation";
+  std::array<std::string, 2> units{"counts", "counts"};
+  double gravity_mps2 = 0;
+  std::vector<PlateauFit> plateaus;
+};
+
+// ---------------------------------------------------------------- model
+// One parameter as a polynomial in (temp_c - t_ref_c).
+struct ParamPolynomial {
+  int order = 0;
+  std::vector<double> coeffs;       // c0 + c1 dT + c2 dT^2 + ...
+  Eigen::MatrixXd covariance;       // of coeffs
+  double loo_rms = 0;               // leave-one-plateau-out prediction RMS
+  double chi2 = 0;                  // weighted residual sum of squares
+  int dof = 0;
+
+  double Evaluate(double dt) const;
+  // 1-sigma standard deviation of the fitted value at dt.
+  double StdDev(double dt) const;
+};
+
+struct ThermalModel {
+  std::string unit_id;
+  std::array<std::string, 2> units{"counts", "counts"};
+  double t_ref_c = 25;
+  double t_min_c = 0, t_max_c = 0;  // validity range (the fitted plateaus)
+  std::string criterion;            // order selection criterion used
+  std::array<std::array<ParamPolynomial, kNumParams>, 2> params;
+
+  SensorParams Evaluate(Sensor sensor, double temp_c) const;
+};
+
+// ---------------------------------------------------------------- truth
+// Written by `simulate`: the exact model the synthetic data came from.
+struct TruthArtifact {
+  double t_ref_c = 25;
+  double gravity_mps2 = 0;
+  double rate_hz = 0;
+  std::array<std::string, 2> units{"counts", "counts"};
+  // Cubic coefficients per sensor and parameter, in (temp_c - t_ref_c).
+  std::array<std::array<std::array<double, 4>, kNumParams>, 2> coeffs{};
+  // White noise density per sensor and axis, output units / sqrt(Hz).
+  std::array<Eigen::Vector3d, 2> noise_density{Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero()};
+  struct PlateauTruth {
+    double setpoint_c = 0;
+    double temp_c = 0;                 // mean sensor temperature during its poses
+    std::array<ParamVector, 2> params;
+  };
+  std::vector<PlateauTruth> plateaus;
+
+  SensorParams Evaluate(Sensor sensor, double temp_c) const;
+};
+
+// ---------------------------------------------------------------- I/O
+// Each Write* validates (finite numbers) and writes atomically; each Read*
+// checks the format tag. All throw chambercal::Error.
+void WritePlateaus(const PlateausArtifact& a, const std::string& path);
+PlateausArtifact ReadPlateaus(const std::string& path);
+void WriteFit(const FitArtifact& a, const std::string& path);
+FitArtifact ReadFit(const std::string& path);
+void WriteModel(const ThermalModel& a, const std::string& path);
+ThermalModel ReadModel(const std::string& path);
+void WriteTruth(const TruthArtifact& a, const std::string& path);
+TruthArtifact ReadTruth(const std::string& path);
+
+// Serialisation to and from text (used by the file functions and the fuzzers).
+std::string FormatPlateaus(const PlateausArtifact& a);
+PlateausArtifact ParsePlateaus(const std::string& text, const std::string& path);
+std::string FormatFit(const FitArtifact& a);
+FitArtifact ParseFit(const std::string& text, const std::string& path);
+std::string FormatModel(const ThermalModel& a);
+ThermalModel ParseModel(const std::string& text, const std::string& path);
+std::string FormatTruth(const TruthArtifact& a);
+TruthArtifact ParseTruth(const std::string& text, const std::string& path);
+
+}  // namespace chambercal

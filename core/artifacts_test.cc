@@ -1,0 +1,91 @@
+#include "core/artifacts.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+
+#include "core/error.h"
+
+namespace chambercal {
+namespace {
+
+PlateausArtifact SamplePlateaus() {
+  PlateausArtifact a;
+  a.unit_id = "unit-1";
+  a.sensor_profile = "adxl345_itg3200";
+  a.metadata["sensor"] = "x";
+  a.gravity_mps2 = 9.81;
+  a.plan = DefaultPosePlan(100);
+  Plateau p;
+  p.index = 0;
+  p.temp_c = 25.1;
+  p.direction = "first";
+  PoseStats s;
+  s.pose = 3;
+  s.n_samples = 400;
+  s.mean[0] = Eigen::Vector3d(1, 2, 3);
+  s.cov[0] = Eigen::Matrix3d::Identity() * 0.1;
+  p.poses.push_back(s);
+  a.plateaus.push_back(p);
+  a.trace_t_s = {0, 1};
+  a.trace_temp_c = {20, 21};
+  a.summary.rejected["saturated"] = 2;
+  return a;
+}
+
+TEST(Artifacts, PlateausRoundTripIsByteIdentical) {
+  const std::string text = FormatPlateaus(SamplePlateaus());
+  const PlateausArtifact back = ParsePlateaus(text, "p.json");
+  EXPECT_EQ(FormatPlateaus(back), text);
+  EXPECT_EQ(back.plateaus[0].poses[0].mean[0], Eigen::Vector3d(1, 2, 3));
+  EXPECT_EQ(back.summary.rejected.at("saturated"), 2);
+  EXPECT_EQ(back.plan.poses.size(), 27u);
+}
+
+TEST(Artifacts, RefusesArtifactOfAnotherStage) {
+  const std::string text = FormatPlateaus(SamplePlateaus());
+  try {
+    ParseFit(text, "p.json");
+    FAIL() << "expected an error";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.kind(), ErrorKind::kInput);
+    EXPECT_NE(std::string(e.what()).find("another stage"), std::string::npos) << e.what();
+  }
+}
+
+TEST(Artifacts, RefusesUnknownVersion) {
+  std::string text = FormatPlateaus(SamplePlateaus());
+  text.replace(text.find("chambercal/plateaus/1"), 21, "chambercal/plateaus/9");
+  EXPECT_THROW(ParsePlateaus(text, "p.json"), Error);
+}
+
+TEST(Artifacts, RefusesNonFiniteNumbers) {
+  PlateausArtifact a = SamplePlateaus();
+  a.plateaus[0].temp_c = std::numeric_limits<double>::quiet_NaN();
+  try {
+    FormatPlateaus(a);
+    FAIL() << "expected an error";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.kind(), ErrorKind::kNumerical);
+    EXPECT_NE(std::string(e.what()).find("/plateaus/0/temp_c"), std::string::npos) << e.what();
+  }
+}
+
+TEST(Artifacts, MalformedJsonIsAnInputError) {
+  EXPECT_THROW(ParseModel("{", "m.json"), Error);
+  EXPECT_THROW(ParseModel("[]", "m.json"), Error);
+  EXPECT_THROW(ParseModel("{\"format\":\"chambercal/model/1\"}", "m.json"), Error);
+}
+
+TEST(Artifacts, PolynomialEvaluatesHorner) {
+  ParamPolynomial p;
+  p.order = 2;
+  p.coeffs = {1, 2, 3};
+  p.covariance = Eigen::Matrix3d::Identity();
+  EXPECT_DOUBLE_EQ(p.Evaluate(2), 1 + 4 + 12);
+  EXPECT_DOUBLE_EQ(p.StdDev(2), std::sqrt(1 + 4 + 16));
+}
+
+}  // namespace
+}  // namespace chambercal
