@@ -1,0 +1,283 @@
+#include "fit/least_squares.h"
+
+#include <IpIpoptApplication.hpp>
+#include <IpSolveStatistics.hpp>
+#include <IpTNLP.hpp>
+#include <algorithm>
+#include <cmath>
+#include <map>
+#include <sstream>
+
+#include "core/error.h"
+
+namespace chambercal {
+namespace {
+
+using Ipopt::Index;
+using Ipopt::Number;
+
+// The one place where Ipopt's status codes become ours.
+SolverTermination MapStatus(Ipopt::SolverReturn status) {
+  switch (status) {
+    case Ipopt::SUCCESS: return SolverTermination::kConverged;
+    case Ipopt::STOP_AT_ACCEPTABLE_POINT: return SolverTermination::kAcceptable;
+    case Ipopt::MAXITER_EXCEEDED: return SolverTermination::kMaxIterations;
+    case Ipopt::CPUTIME_EXCEEDED: return SolverTermination::kMaxTime;
+    case Ipopt::STOP_AT_TINY_STEP: return SolverTermination::kTinyStep;
+    case Ipopt::LOCAL_INFEASIBILITY: return SolverTermination::kInfeasible;
+    case Ipopt::DIVERGING_ITERATES: return SolverTermination::kDiverging;
+    case Ipopt::RESTORATION_FAILURE:
+    case Ipopt::ERROR_IN_STEP_COMPUTATION:
+    case Ipopt::INVALID_NUMBER_DETECTED: return SolverTermination::kNumericalFailure;
+    case Ipopt::TOO_FEW_DEGREES_OF_FREEDOM:
+    case Ipopt::INVALID_OPTION: return SolverTermination::kInvalidProblem;
+    default: return SolverTermination::kInternalError;
+  }
+}
+
+class LeastSquaresTnlp : public Ipopt::TNLP {
+ public:
+  LeastSquaresTnlp(const LeastSquaresProblem& p, std::vector<double>* x) : p_(p), x_(x) {
+    // Hessian pattern of J^T J (lower triangle): for every residual row, all
+    // pairs of its Jacobian entries.
+    std::vector<std::vector<int>> row_entries(static_cast<size_t>(p.num_residuals));
+    for (size_t k = 0; k < p.jac_rows.size(); ++k) row_entries[p.jac_rows[k]].push_back(static_cast<int>(k));
+    std::map<std::pair<int, int>, int> hess_index;
+    for (const auto& entries : row_entries) {
+      for (int a : entries) {
+        for (int b : entries) {
+          const int ca = p.jac_cols[a], cb = p.jac_cols[b];
+          if (ca < cb) continue;
+          auto [it, inserted] = hess_index.emplace(std::make_pair(ca, cb), static_cast<int>(hess_index.size()));
+          pairs_.push_back({a, b, it->second});
+        }
+      }
+    }
+    hess_rows_.resize(hess_index.size());
+    hess_cols_.resize(hess_index.size());
+    for (const auto& [rc, idx] : hess_index) {
+      hess_rows_[idx] = rc.first;
+      hess_cols_[idx] = rc.second;
+    }
+    r_.resize(static_cast<size_t>(p.num_residuals));
+    jac_.resize(p.jac_rows.size());
+  }
+
+  Ipopt::SolverReturn status() const { return status_; }
+  double final_cost() const { return final_cost_; }
+  double initial_cost() const { return initial_cost_; }
+
+  bool get_nlp_info(Index& n, Index& m, Index& nnz_jac_g, Index& nnz_h_lag,
+                    IndexStyleEnum& index_style) override {
+    n = p_.num_params;
+    m = 0;
+    nnz_jac_g = 0;
+    nnz_h_lag = static_cast<Index>(hess_rows_.size());
+    index_style = C_STYLE;
+    return true;
+  }
+
+  bool get_bounds_info(Index n, Number* x_l, Number* x_u, Index, Number*, Number*) override {
+    for (Index i = 0; i < n; ++i) {
+      x_l[i] = p_.lower.empty() ? -kInfiniteBound : p_.lower[i];
+      x_u[i] = p_.upper.empty() ? kInfiniteBound : p_.upper[i];
+    }
+    return true;
+  }
+
+  bool get_starting_point(Index n, bool init_x, Number* x, bool, Number*, Number*, Index, bool,
+                          Number*) override {
+    if (init_x) std::copy(x_->begin(), x_->begin() + n, x);
+    return true;
+  }
+
+  bool eval_f(Index, const Number* x, bool new_x, Number& obj_value) override {
+    if (!Update(x, new_x)) return false;
+    double s = 0;
+    for (double v : r_) s += v * v;
+    obj_value = 0.5 * s;
+    if (!have_initial_) {
+      initial_cost_ = obj_value;
+      have_initial_ = true;
+    }
+    return true;
+  }
+
+  bool eval_grad_f(Index n, const Number* x, bool new_x, Number* grad_f) override {
+    if (!Update(x, new_x)) return false;
+    std::fill(grad_f, grad_f + n, 0.0);
+    for (size_t k = 0; k < jac_.size(); ++k) grad_f[p_.jac_cols[k]] += jac_[k] * r_[p_.jac_rows[k]];
+    return true;
+  }
+
+  bool eval_g(Index, const Number*, bool, Index, Number*) override { return true; }
+  bool eval_jac_g(Index, const Number*, bool, Index, Index, Index*, Index*, Number*) override {
+    return true;
+  }
+
+  bool eval_h(Index, const Number* x, bool new_x, Number obj_factor, Index, const Number*, bool,
+              Index, Index* iRow, Index* jCol, Number* values) override {
+    if (values == nullptr) {
+      for (size_t k = 0; k < hess_rows_.size(); ++k) {
+        iRow[k] = hess_rows_[k];
+        jCol[k] = hess_cols_[k];
+      }
+      return true;
+    }
+    if (!Update(x, new_x)) return false;
+    std::fill(values, values + hess_rows_.size(), 0.0);
+    for (const Pair& pr : pairs_) values[pr.hess] += obj_factor * jac_[pr.a] * jac_[pr.b];
+    return true;
+  }
+
+  void finalize_solution(Ipopt::SolverReturn status, Index n, const Number* x, const Number*,
+                         const Number*, Index, const Number*, const Number*, Number obj_value,
+                         const Ipopt::IpoptData*, Ipopt::IpoptCalculatedQuantities*) override {
+    status_ = status;
+    final_cost_ = obj_value;
+    std::copy(x, x + n, x_->begin());
+  }
+
+ private:
+  struct Pair {
+    int a, b, hess;
+  };
+
+  bool Update(const Number* x, bool new_x) {
+    if (!new_x && valid_) return true;
+    valid_ = p_.evaluate(x, r_.data(), jac_.data());
+    if (valid_) {
+      for (double v : r_) valid_ = valid_ && std::isfinite(v);
+    }
+    return valid_;
+  }
+
+  const LeastSquaresProblem& p_;
+  std::vector<double>* x_;
+  std::vector<Pair> pairs_;
+  std::vector<Index> hess_rows_, hess_cols_;
+  std::vector<double> r_, jac_;
+  bool valid_ = false;
+  bool have_initial_ = false;
+  double initial_cost_ = 0, final_cost_ = 0;
+  Ipopt::SolverReturn status_ = Ipopt::UNASSIGNED;
+};
+
+}  // namespace
+
+int CheckJacobian(const LeastSquaresProblem& problem, const std::vector<double>& x,
+                  double relative_tolerance) {
+  const auto m = static_cast<size_t>(problem.num_residuals);
+  std::vector<double> r0(m), rp(m), rm(m), jac(problem.jac_rows.size());
+  if (!problem.evaluate(x.data(), r0.data(), jac.data())) return -1;
+  // Dense analytic Jacobian, column by column against central differences.
+  std::vector<std::vector<double>> dense(static_cast<size_t>(problem.num_params),
+                                         std::vector<double>(m, 0.0));
+  for (size_t k = 0; k < jac.size(); ++k) dense[problem.jac_cols[k]][problem.jac_rows[k]] += jac[k];
+  int errors = 0;
+  std::vector<double> xp = x, xm = x;
+  for (int j = 0; j < problem.num_params; ++j) {
+    const double h = 1e-6 * std::max(1.0, std::abs(x[j]));
+    xp[j] = x[j] + h;
+    xm[j] = x[j] - h;
+    const bool ok = problem.evaluate(xp.data(), rp.data(), nullptr) &&
+                    problem.evaluate(xm.data(), rm.data(), nullptr);
+    xp[j] = xm[j] = x[j];
+    if (!ok) return -1;
+    for (size_t i = 0; i < m; ++i) {
+      const double fd = (rp[i] - rm[i]) / (2 * h);
+      const double an = dense[j][i];
+      if (std::abs(fd - an) > relative_tolerance * std::max(1.0, std::abs(fd))) ++errors;
+    }
+  }
+  return errors;
+}
+
+std::string SolverSummary::Status() const {
+  switch (termination) {
+    case SolverTermination::kConverged: return "converged";
+    case SolverTermination::kAcceptable: return "acceptable";
+    case SolverTermination::kMaxIterations: return "max_iterations";
+    case SolverTermination::kMaxTime: return "max_time";
+    case SolverTermination::kTinyStep: return "tiny_step";
+    case SolverTermination::kInfeasible: return "infeasible";
+    case SolverTermination::kDiverging: return "diverging";
+    case SolverTermination::kNumericalFailure: return "numerical_failure";
+    case SolverTermination::kInvalidProblem: return "invalid_problem";
+    case SolverTermination::kInternalError: return "internal_error";
+  }
+  return "internal_error";
+}
+
+std::string SolverSummary::BriefReport() const {
+  std::ostringstream s;
+  s << "Ipopt " << Status() << " after " << iterations << " iterations, cost " << initial_cost
+    << " -> " << final_cost;
+  if (!message.empty()) s << " (" << message << ")";
+  return s.str();
+}
+
+SolverSummary SolveLeastSquares(const SolverOptions& options, const LeastSquaresProblem& problem,
+                                std::vector<double>* x) {
+  if (problem.num_params <= 0 || static_cast<int>(x->size()) != problem.num_params ||
+      problem.jac_rows.size() != problem.jac_cols.size() || !problem.evaluate ||
+      (!problem.lower.empty() && static_cast<int>(problem.lower.size()) != problem.num_params) ||
+      (!problem.upper.empty() && static_cast<int>(problem.upper.size()) != problem.num_params)) {
+    throw Error(ErrorKind::kInternal, "inconsistent least-squares problem definition");
+  }
+  for (size_t k = 0; k < problem.jac_rows.size(); ++k) {
+    if (problem.jac_rows[k] < 0 || problem.jac_rows[k] >= problem.num_residuals ||
+        problem.jac_cols[k] < 0 || problem.jac_cols[k] >= problem.num_params) {
+      throw Error(ErrorKind::kInternal, "Jacobian pattern entry out of range");
+    }
+  }
+  SolverSummary summary;
+  Ipopt::SmartPtr<LeastSquaresTnlp> tnlp = new LeastSquaresTnlp(problem, x);
+  Ipopt::SmartPtr<Ipopt::IpoptApplication> app = new Ipopt::IpoptApplication(false);
+  auto opts = app->Options();
+  opts->SetIntegerValue("print_level", 0);
+  opts->SetStringValue("sb", "yes");
+  opts->SetIntegerValue("max_iter", options.max_iterations);
+  opts->SetNumericValue("tol", options.tolerance);
+  opts->SetNumericValue("acceptable_tol", options.acceptable_tolerance);
+  opts->SetNumericValue("max_cpu_time", options.max_cpu_time_s);
+  opts->SetStringValue("hessian_approximation", "exact");
+  opts->SetStringValue("linear_solver", "mumps");
+  if (options.start_is_near_optimum) {
+    // The interior-point barrier starts small and the start point is not
+    // pushed away from the bounds: Ipopt then verifies and polishes the
+    // start in a few iterations instead of re-solving from a central path.
+    opts->SetStringValue("mu_strategy", "monotone");
+    opts->SetNumericValue("mu_init", 1e-9);
+    opts->SetNumericValue("bound_push", 1e-9);
+    opts->SetNumericValue("bound_frac", 1e-9);
+  } else {
+    opts->SetStringValue("mu_strategy", "adaptive");
+  }
+  opts->SetNumericValue("nlp_lower_bound_inf", -kInfiniteBound * 0.99);
+  opts->SetNumericValue("nlp_upper_bound_inf", kInfiniteBound * 0.99);
+  if (options.check_derivatives) {
+    summary.derivative_check_errors = CheckJacobian(problem, *x, options.derivative_check_tolerance);
+  }
+  // "" skips reading an ipopt.opt that may lie in the working directory.
+  if (app->Initialize("") != Ipopt::Solve_Succeeded) {
+    summary.termination = SolverTermination::kInternalError;
+    summary.message = "Ipopt failed to initialise";
+    return summary;
+  }
+  const Ipopt::ApplicationReturnStatus rc = app->OptimizeTNLP(tnlp);
+  summary.termination = MapStatus(tnlp->status());
+  if (tnlp->status() == Ipopt::UNASSIGNED) {
+    summary.termination = SolverTermination::kInternalError;
+    summary.message = "Ipopt returned status " + std::to_string(static_cast<int>(rc));
+  } else {
+    summary.message.clear();
+  }
+  Ipopt::SmartPtr<Ipopt::SolveStatistics> stats = app->Statistics();
+  if (Ipopt::IsValid(stats)) summary.iterations = stats->IterationCount();
+  summary.initial_cost = tnlp->initial_cost();
+  summary.final_cost = tnlp->final_cost();
+  return summary;
+}
+
+}  // namespace chambercal

@@ -1,0 +1,86 @@
+// Per-plateau estimation of the 12 parameters of one sensor from poses with
+// known input (paper eq. 6, known-orientation mode).
+//
+// Each pose i contributes the sample mean y_i of the sensor output and the
+// known true input s_i (gravity * up for the accelerometer, rate-table rate for
+// the gyroscope). The estimate maximises the likelihood under Gaussian noise:
+//
+//   min_theta  sum_i || L_i^{-1} (y_i - K inv(T) s_i - b) ||^2 ,   L_i L_i^T = Cov(y_i)
+//
+// i.e. eq. 6 with the residual taken where the noise enters (the sensor's
+// output) and weighted by the covariance of each pose mean; for equal,
+// isotropic noise and K near identity it reduces to the paper's eq. 6. The
+// model is affine in (M = K inv(T), b), so a closed-form weighted linear
+// solve gives the start point (no hand-tuned seed); Ipopt then refines under
+// the bounds. Covariance: inverse Fisher information at the solution.
+#pragma once
+
+#include <Eigen/Core>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "core/artifacts.h"
+#include "core/sensor_model.h"
+#include "fit/least_squares.h"
+
+namespace chambercal {
+
+// One pose's data for one sensor.
+struct PoseObservation {
+  int pose = -1;
+  Eigen::Vector3d s_true_si = Eigen::Vector3d::Zero();  // platform frame, m/s^2 or rad/s
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();       // output units
+  Eigen::Matrix3d sample_cov = Eigen::Matrix3d::Zero(); // of single samples, output units^2
+  long long n_samples = 0;
+  bool train = true;
+};
+
+struct StaticFitOptions {
+  // How the covariance of each pose mean is formed: kPooled uses the
+  // sample covariance pooled over all poses of the plateau (the sensor's
+  // white noise does not depend on the pose; most stable), kPerPose the pose's
+  // own sample covariance (for rigs whose motion adds pose-dependent noise).
+  // Either is divided by the pose's sample count.
+  enum class Weighting { kPooled, kPerPose };
+  Weighting weighting = Weighting::kPooled;
+  // Lower limit on each noise variance [output units^2]: one count of
+  // quantisation (1/12) by default, so constant (fully quantised) axes do not
+  // get infinite weight. Set 0 for SI logs with exact values.
+  double variance_floor = 1.0 / 12.0;
+  // Bounds: each k_i within +-fraction of the nominal k_i (when a nominal is
+  // given), each alpha within +-max_alpha_rad.
+  double sensitivity_bound_fraction = 0.25;
+  double max_alpha_rad = 0.1;
+  // Relative eigenvalue threshold of the scaled Fisher information below which
+  // a parameter combination is declared unobservable.
+  double observability_threshold = 1e-9;
+  SolverOptions solver;
+};
+
+struct StaticFitResult {
+  SensorFit fit;           // artifact view (params, covariance, residuals, status)
+  SolverSummary solver;
+  double chi2 = 0;         // weighted residual sum over training poses
+  int dof = 0;             // 3 * training poses - 12
+};
+
+// Fits one sensor. `nominal` (from the sensor profile) bounds k and gives the
+// "before calibration" residuals; without it the bounds on k are off and the
+// uncalibrated model is the isotropic scale of the estimate with zero bias.
+// `crb_sample_cov` (per-sample noise covariance from the sensor profile), if
+// given, is used for the Cramer-Rao bound; otherwise the pooled estimate.
+// Throws Error(kNumerical) when the training poses cannot determine all 12
+// parameters, naming them and the poses to add.
+StaticFitResult FitStaticSensor(const StaticFitOptions& options, Sensor sensor,
+                                const std::vector<PoseObservation>& poses,
+                                const std::optional<SensorParams>& nominal,
+                                const std::optional<Eigen::Matrix3d>& crb_sample_cov);
+
+// Inverse Fisher information of the 12 parameters at `params` for the given
+// poses (training poses only) and per-sample noise covariance, i.e. the
+// Cramer-Rao bound of any unbiased estimator on that pose set.
+ParamMatrix CramerRaoBound(const SensorParams& params, const std::vector<PoseObservation>& poses,
+                           const Eigen::Matrix3d& sample_cov);
+
+}  // namespace chambercal
