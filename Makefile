@@ -1,0 +1,40 @@
+# chambercal: the two set-up commands of the README.
+#   make demo   build everything and calibrate the bundled sample sweep -> out/demo/report/index.html
+#   make test   build everything and run the whole test suite
+# Both install missing Debian packages first (scripts/install-deps.sh).
+
+BUILD ?= build
+JOBS ?= 2
+CMAKE_FLAGS ?= -DCMAKE_BUILD_TYPE=Release
+BIN := $(BUILD)/app/chambercal
+SAMPLE := datasets/sample
+DEMO := out/demo
+
+.PHONY: all deps build demo test test-asan bench bench-fit bench-ingest clean
+.DELETE_ON_ERROR:
+
+all: build
+
+deps:
+	scripts/install-deps.sh
+
+build: deps
+	cmake -S . -B $(BUILD) $(CMAKE_FLAGS) >/dev/null
+	cmake --build $(BUILD) -j$(JOBS)
+
+demo: build
+	@mkdir -p $(DEMO)
+	$(BIN) ingest $(SAMPLE)/log.csv.gz --plan $(SAMPLE)/plan.csv -o $(DEMO)/plateaus.json
+	$(BIN) fit $(DEMO)/plateaus.json -o $(DEMO)/fit.json
+	$(BIN) thermal $(DEMO)/fit.json -o $(DEMO)/model.json
+	$(BIN) report --plateaus $(DEMO)/plateaus.json --fit $(DEMO)/fit.json --model $(DEMO)/model.json -o $(DEMO)/report
+	@echo "demo: open $(DEMO)/report/index.html (PDF: $(DEMO)/report/datasheet.pdf)"
+
+test:
+	scripts/install-deps.sh --test
+	cmake -S . -B $(BUILD) $(CMAKE_FLAGS) >/dev/null
+	cmake --build $(BUILD) -j$(JOBS)
+	cd $(BUILD) && ctest --output-on-failure -j$(JOBS) --timeout 900
+
+clean:
+	rm -rf $(BUILD) out

@@ -1,0 +1,43 @@
+#!/usr/bin/env bash
+# Installs the Debian packages chambercal needs, only those that are missing.
+#   scripts/install-deps.sh           build + run (the demo)
+#   scripts/install-deps.sh --test    also what the test suite uses
+#   scripts/install-deps.sh --bench   also what the benchmarks compare against
+set -euo pipefail
+
+packages=(
+  build-essential cmake pkg-config
+  libeigen3-dev libsuitesparse-dev coinor-libipopt-dev
+  libopenimageio-dev openimageio-tools libcairo2-dev fonts-dejavu-core
+  nlohmann-json3-dev libcli11-dev libfmt-dev zlib1g-dev
+  libgtest-dev libgmock-dev libbenchmark-dev
+)
+for arg in "$@"; do
+  case "$arg" in
+    --test) packages+=(chromium python3) ;;
+    --bench) packages+=(python3-pandas python3-numpy python3-scipy time) ;;
+    --fuzz) packages+=(clang libclang-rt-14-dev) ;;
+    *) echo "install-deps.sh: unknown option $arg" >&2; exit 2 ;;
+  esac
+done
+
+missing=()
+for p in "${packages[@]}"; do
+  if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then
+    missing+=("$p")
+  fi
+done
+if [ ${#missing[@]} -eq 0 ]; then
+  exit 0
+fi
+
+echo "install-deps.sh: installing ${missing[*]}" >&2
+sudo=""
+if [ "$(id -u)" -ne 0 ]; then
+  if command -v sudo >/dev/null; then sudo="sudo"; else
+    echo "install-deps.sh: need root (or sudo) to install: ${missing[*]}" >&2; exit 1
+  fi
+fi
+export DEBIAN_FRONTEND=noninteractive
+$sudo apt-get update -qq
+$sudo apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
