@@ -288,7 +288,13 @@ Json SensorFitJson(const SensorFit& f) {
                              {"split", r.train ? "train" : "test"},
                              {"outlier", r.outlier},
                              {"residual_si", Vec(r.residual_si)},
-                             {"raw_residual_si", Vec(r.raw_residual_si)}});
+                             {"raw_residual_si", Vec(r.raw_residual_si)},
+                             {"kind", r.kind},
+                             {"unit", r.unit},
+                             {"residual", Vec(r.residual)},
+                             {"raw_residual", Vec(r.raw_residual)},
+                             {"rho", r.rho},
+                             {"weight", r.weight}});
   }
   Eigen::VectorXd sd = f.covariance.diagonal().cwiseMax(0).cwiseSqrt();
   Eigen::VectorXd crb_sd = f.crb.diagonal().cwiseMax(0).cwiseSqrt();
@@ -305,7 +311,22 @@ Json SensorFitJson(const SensorFit& f) {
               {"rms_test_si", f.rms_test_si},
               {"rms_raw_train_si", f.rms_raw_train_si},
               {"rms_raw_test_si", f.rms_raw_test_si},
-              {"residuals", residuals}};
+              {"residuals", residuals},
+              {"gauge", f.gauge},
+              {"fixed_params", f.fixed_params},
+              {"correlation", Mat(f.correlation)},
+              {"std_over_crb", Params(f.std_over_crb)},
+              {"crb_noise", f.crb_noise},
+              {"residual_unit", f.residual_unit},
+              {"rms_train", f.rms_train},
+              {"rms_test", f.rms_test},
+              {"rms_raw_train", f.rms_raw_train},
+              {"rms_raw_test", f.rms_raw_test},
+              {"dof", f.dof},
+              {"robust_loss", f.robust_loss},
+              {"robust_scale_sigma", f.robust_scale_sigma},
+              {"robust_iterations", f.robust_iterations},
+              {"outliers", f.outliers}};
 }
 SensorFit ToSensorFit(const Json& j, const std::string& path) {
   SensorFit f;
@@ -327,8 +348,34 @@ SensorFit ToSensorFit(const Json& j, const std::string& path) {
     r.outlier = rj.at("outlier").get<bool>();
     r.residual_si = ToFixedVec<3>(rj.at("residual_si"), path);
     r.raw_residual_si = ToFixedVec<3>(rj.at("raw_residual_si"), path);
+    // Appended keys are optional (artifacts written before they existed).
+    if (rj.contains("kind")) r.kind = rj.at("kind").get<std::string>();
+    if (rj.contains("unit")) r.unit = rj.at("unit").get<std::string>();
+    if (rj.contains("residual")) r.residual = ToFixedVec<3>(rj.at("residual"), path);
+    if (rj.contains("raw_residual")) r.raw_residual = ToFixedVec<3>(rj.at("raw_residual"), path);
+    if (rj.contains("rho")) r.rho = rj.at("rho").get<double>();
+    if (rj.contains("weight")) r.weight = rj.at("weight").get<double>();
     f.residuals.push_back(r);
   }
+  if (j.contains("gauge")) f.gauge = j.at("gauge").get<std::string>();
+  if (j.contains("fixed_params")) {
+    f.fixed_params = j.at("fixed_params").get<std::vector<std::string>>();
+  }
+  if (j.contains("correlation")) f.correlation = ToFixedMat<kNumParams>(j.at("correlation"), path);
+  if (j.contains("std_over_crb")) f.std_over_crb = ToParams(j.at("std_over_crb"));
+  if (j.contains("crb_noise")) f.crb_noise = j.at("crb_noise").get<std::string>();
+  if (j.contains("residual_unit")) f.residual_unit = j.at("residual_unit").get<std::string>();
+  if (j.contains("rms_train")) f.rms_train = j.at("rms_train").get<double>();
+  if (j.contains("rms_test")) f.rms_test = j.at("rms_test").get<double>();
+  if (j.contains("rms_raw_train")) f.rms_raw_train = j.at("rms_raw_train").get<double>();
+  if (j.contains("rms_raw_test")) f.rms_raw_test = j.at("rms_raw_test").get<double>();
+  if (j.contains("dof")) f.dof = j.at("dof").get<int>();
+  if (j.contains("robust_loss")) f.robust_loss = j.at("robust_loss").get<std::string>();
+  if (j.contains("robust_scale_sigma")) {
+    f.robust_scale_sigma = j.at("robust_scale_sigma").get<double>();
+  }
+  if (j.contains("robust_iterations")) f.robust_iterations = j.at("robust_iterations").get<int>();
+  if (j.contains("outliers")) f.outliers = j.at("outliers").get<std::vector<int>>();
   return f;
 }
 }  // namespace

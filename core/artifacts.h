@@ -87,6 +87,25 @@ struct PoseResidual {
   // alpha from the sensor profile).
   Eigen::Vector3d residual_si = Eigen::Vector3d::Zero();
   Eigen::Vector3d raw_residual_si = Eigen::Vector3d::Zero();
+  // Appended fields (fit stage, reference-free mode and robust loss):
+  // "pose": the residual of one pose (known orientation: calibrated minus
+  // true input; reference-free accelerometer: calibrated vector minus gravity
+  // along it, i.e. (|a| - g) a / |a|; reference-free gyroscope at a static
+  // pose: the calibrated rate at rest). "motion": reference-free gyroscope,
+  // the gravity direction seen after the motion that ends at `pose` minus the
+  // one predicted by integrating the calibrated rate from the previous static
+  // pose (unit vectors, rad for small angles).
+  std::string kind = "pose";
+  // residual_si and raw_residual_si in `unit`: "mg" (accelerometer), "deg/s"
+  // (gyroscope pose) or "deg" (motion).
+  std::string unit;
+  Eigen::Vector3d residual = Eigen::Vector3d::Zero();
+  Eigen::Vector3d raw_residual = Eigen::Vector3d::Zero();
+  // Whitened size of the residual in standard deviations (RMS over its
+  // components) and the robust-loss weight it had in the fit (1 without a
+  // robust loss, 0 for test poses).
+  double rho = 0;
+  double weight = 1;
 };
 
 struct SensorFit {
@@ -100,6 +119,36 @@ struct SensorFit {
   std::vector<PoseResidual> residuals;
   double rms_train_si = 0, rms_test_si = 0;       // after calibration
   double rms_raw_train_si = 0, rms_raw_test_si = 0;  // before calibration
+  // Appended fields (fit stage):
+  // Reference-free mode: the gauge that fixes what the data cannot
+  // determine (empty in known-orientation mode), and the parameters it holds
+  // at zero (their covariance and bound rows are zero).
+  std::string gauge;
+  std::vector<std::string> fixed_params;
+  // Correlation matrix of the estimate (covariance scaled to unit diagonal;
+  // zero rows for fixed parameters) and sqrt(covariance_ii / crb_ii).
+  ParamMatrix correlation = ParamMatrix::Zero();
+  ParamVector std_over_crb = ParamVector::Zero();
+  // Where the noise of the Cramer-Rao bound comes from: "profile" (noise
+  // density x sqrt(rate) of the sensor profile) or "pooled" (the pose
+  // samples' own covariance).
+  std::string crb_noise;
+  // The rms_* values above in residual_unit ("mg", "deg/s", or "deg" for
+  // reference-free gyroscope motions). Known orientation: per-axis RMS of the
+  // pose residuals; reference-free accelerometer: RMS of |a| - g;
+  // reference-free gyroscope: RMS of the motion mismatch angle.
+  std::string residual_unit;
+  double rms_train = 0, rms_test = 0, rms_raw_train = 0, rms_raw_test = 0;
+  // Degrees of freedom of the training fit (residual components minus free
+  // parameters); chi-square = cost.
+  int dof = 0;
+  // Robust loss used ("none", "huber", "cauchy"), its scale [sigma], the
+  // IRLS passes run, and the pose ids flagged as outliers (rho above the
+  // outlier threshold), train and test.
+  std::string robust_loss = "none";
+  double robust_scale_sigma = 0;
+  int robust_iterations = 0;
+  std::vector<int> outliers;
 };
 
 struct PlateauFit {
