@@ -1,3 +1,16 @@
-# Placeholder: the datasets library until its sources land.
-add_library(chambercal_datasets INTERFACE)
-target_link_libraries(chambercal_datasets INTERFACE chambercal_core)
+# The simulator: a virtual chamber, fixture and IMU writing chambercal logs
+# with ground truth (see simulator.h and README.md).
+add_library(chambercal_datasets
+  chamber.cc
+  fixture_motion.cc
+  log_writer.cc
+  random.cc
+  simulator.cc
+  unit_model.cc
+)
+target_include_directories(chambercal_datasets PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(chambercal_datasets PUBLIC chambercal_core Eigen3::Eigen PRIVATE ZLIB::ZLIB)
+
+chambercal_add_test(datasets_test
+  SOURCES simulator_test.cc
+  LIBS chambercal_datasets ZLIB::ZLIB)
