@@ -93,6 +93,9 @@ void AddSimulateCommand(CLI::App& app) {
   cmd->add_option("--noise-interval-s", o.noise_interval_s,
                   "static rest at +z before each tumble, labelled -1, for noise statistics [s]")
       ->capture_default_str();
+  cmd->add_option("--dwell-after-s", o.dwell_after_s,
+                  "rest at +z after each tumble before the chamber moves on, labelled -1 [s]")
+      ->capture_default_str();
   cmd->add_option("--tail-s", o.tail_s, "rest at the end of the log [s]")->capture_default_str();
   cmd->add_option("--hold-s", o.fixture.hold_s, "time each pose is held settled [s]")
       ->capture_default_str();

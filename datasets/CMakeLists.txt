@@ -14,3 +14,8 @@ target_link_libraries(chambercal_datasets PUBLIC chambercal_core Eigen3::Eigen P
 chambercal_add_test(datasets_test
   SOURCES simulator_test.cc
   LIBS chambercal_datasets ZLIB::ZLIB)
+
+if(CHAMBERCAL_BUILD_BENCHMARKS)
+  add_executable(simulator_benchmark simulator_benchmark.cc)
+  target_link_libraries(simulator_benchmark PRIVATE chambercal_datasets)
+endif()

@@ -45,6 +45,7 @@ void CheckOptions(const SimulateOptions& o) {
   Require(std::isfinite(o.noise_interval_s) && o.noise_interval_s >= 0, "noise_interval_s",
           "must be >= 0");
   Require(std::isfinite(o.tail_s) && o.tail_s >= 0, "tail_s", "must be >= 0");
+  Require(std::isfinite(o.dwell_after_s) && o.dwell_after_s >= 0, "dwell_after_s", "must be >= 0");
   Require(std::isfinite(o.rate_table_dps), "rate_table_dps", "must be finite");
   const FixtureOptions& f = o.fixture;
   Require(std::isfinite(f.hold_s) && f.hold_s > 0, "hold_s", "must be > 0");
@@ -59,9 +60,9 @@ void CheckOptions(const SimulateOptions& o) {
   CheckChamberOptions(o.chamber);
 }
 
-double RoundDecimals(double v, int decimals) {
+// v rounded to `decimals` decimals (scale = 10^decimals); decimals < 0: v.
+double RoundDecimals(double v, int decimals, double scale) {
   if (decimals < 0) return v;
-  const double scale = std::pow(10.0, decimals);
   return static_cast<double>(std::llround(v * scale)) / scale;
 }
 
@@ -71,14 +72,55 @@ struct Linear {
   std::array<Eigen::Vector3d, 2> b;
 };
 
+// K inv(T) and b of both sensors at one temperature, from the cubics (the
+// same values as truth.Evaluate(s, temp_c).M() and .b, written out because it
+// runs once per sample).
 Linear EvaluateAt(const TruthArtifact& truth, double temp_c) {
   Linear lin;
-  for (Sensor s : kSensors) {
-    const SensorParams p = truth.Evaluate(s, temp_c);
-    lin.M[static_cast<int>(s)] = p.M();
-    lin.b[static_cast<int>(s)] = p.b;
+  const double dt = temp_c - truth.t_ref_c;
+  for (int s = 0; s < 2; ++s) {
+    double p[kNumParams];
+    for (int i = 0; i < kNumParams; ++i) {
+      const auto& c = truth.coeffs[s][i];
+      p[i] = c[0] + dt * (c[1] + dt * (c[2] + dt * c[3]));
+    }
+    const double a_xy = p[kAlphaXY], a_xz = p[kAlphaXZ], a_yx = p[kAlphaYX];
+    const double a_yz = p[kAlphaYZ], a_zx = p[kAlphaZX], a_zy = p[kAlphaZY];
+    // T of eq. 1 and its inverse by cofactors.
+    const double t00 = 1, t01 = -a_yz, t02 = a_zy;
+    const double t10 = a_xz, t11 = 1, t12 = -a_zx;
+    const double t20 = -a_xy, t21 = a_yx, t22 = 1;
+    const double c00 = t11 * t22 - t12 * t21, c01 = t12 * t20 - t10 * t22;
+    const double c02 = t10 * t21 - t11 * t20;
+    const double inv_det = 1.0 / (t00 * c00 + t01 * c01 + t02 * c02);
+    Eigen::Matrix3d& M = lin.M[s];
+    M(0, 0) = c00;
+    M(0, 1) = t02 * t21 - t01 * t22;
+    M(0, 2) = t01 * t12 - t02 * t11;
+    M(1, 0) = c01;
+    M(1, 1) = t00 * t22 - t02 * t20;
+    M(1, 2) = t02 * t10 - t00 * t12;
+    M(2, 0) = c02;
+    M(2, 1) = t01 * t20 - t00 * t21;
+    M(2, 2) = t00 * t11 - t01 * t10;
+    for (int r = 0; r < 3; ++r) M.row(r) *= p[kKx + r] * inv_det;
+    lin.b[s] = Eigen::Vector3d(p[kBx], p[kBy], p[kBz]);
   }
   return lin;
+}
+
+// Round half away from zero, as std::round, without the library call: exact
+// for |x| < 2^52 (truncation and the difference are exact there).
+inline double RoundHalfAway(double x) {
+  if (!(std::abs(x) < 0x1p52)) return x;  // already integral (or NaN)
+  double r = static_cast<double>(static_cast<long long>(x));
+  const double d = x - r;
+  if (d >= 0.5) {
+    r += 1;
+  } else if (d <= -0.5) {
+    r -= 1;
+  }
+  return r;
 }
 
 // One output sample of one sensor: stage(M s_true + b + sigma .* z). The
@@ -90,7 +132,7 @@ inline Eigen::Vector3d MeasureSample(const Eigen::Matrix3d& M, const Eigen::Vect
   Eigen::Vector3d v = M * s_true + b;
   for (int a = 0; a < 3; ++a) {
     double x = v[a] + sigma[a] * rng->Normal();
-    if (round_to_integer) x = std::round(x);
+    if (round_to_integer) x = RoundHalfAway(x);
     if (x < lo) {
       x = lo;
       ++*saturated;
@@ -177,7 +219,7 @@ SimulateSummary SimulateRows(const SimulateOptions& options, TruthArtifact* trut
   ChamberThermal thermal(options.chamber, rate);
   SimRng rng(options.seed, kLogNoiseStream);
 
-  enum class Phase { kRamp, kSoak, kNoise, kTumble, kTail, kDone };
+  enum class Phase { kRamp, kSoak, kNoise, kTumble, kDwell, kTail, kDone };
   Phase phase = Phase::kRamp;
   size_t plateau = 0;
   thermal.SetTarget(setpoints[0]);
@@ -190,9 +232,11 @@ SimulateSummary SimulateRows(const SimulateOptions& options, TruthArtifact* trut
   double temp_sum = 0;
   const long long noise_samples = std::llround(options.noise_interval_s * rate);
   const long long tail_samples = std::llround(options.tail_s * rate);
+  const long long dwell_samples = std::llround(options.dwell_after_s * rate);
   const double min_soak_samples = options.chamber.min_soak_s * rate;
   const double max_soak_samples = options.chamber.max_soak_s * rate;
   const double settle_c_per_s = options.chamber.settle_c_per_min / 60.0;
+  const double temp_scale = std::pow(10.0, std::max(0, options.temp_decimals));
 
   SimRow row;
   const double g = truth.gravity_mps2;
@@ -245,6 +289,13 @@ SimulateSummary SimulateRows(const SimulateOptions& options, TruthArtifact* trut
           if (seg == tumble.size()) {
             rec.t_tumble_end_s = t;
             rec.temp_mean_c = temp_sum / static_cast<double>(rec.pose_samples);
+            phase = Phase::kDwell;
+            phase_end_i = i + dwell_samples;
+            changed = true;
+          }
+          break;
+        case Phase::kDwell:
+          if (i >= phase_end_i) {
             summary.plateaus.push_back(rec);
             TruthArtifact::PlateauTruth pt;
             pt.setpoint_c = rec.setpoint_c;
@@ -307,7 +358,7 @@ SimulateSummary SimulateRows(const SimulateOptions& options, TruthArtifact* trut
     }
     const double reading =
         options.temp_noise_c > 0 ? temp + options.temp_noise_c * rng.Normal() : temp;
-    row.temp_reading_c = RoundDecimals(reading, options.temp_decimals);
+    row.temp_reading_c = RoundDecimals(reading, options.temp_decimals, temp_scale);
     if (motion.label >= 0) {
       ++rec.pose_samples;
       temp_sum += temp;

@@ -12,7 +12,8 @@
 //           its times are in SimulateSummary::plateaus;
 //   tumble  the fixture runs the pose plan (datasets/fixture_motion.h): each
 //           pose held hold_s and labelled with its id once settled (for rate
-//           poses: once the constant rate is reached), -1 while moving.
+//           poses: once the constant rate is reached), -1 while moving;
+//   dwell   dwell_after_s at rest at +z (pose -1) before the chamber moves on.
 // A short rest (tail_s) ends the log.
 //
 // Sensor model (core/sensor_model.h, paper eq. 3-4), per sample and sensor:
@@ -72,7 +73,12 @@ struct SimulateOptions {
   // Rest at +z after the sensor has settled, before the tumble: the noise-
   // statistics interval (labelled -1) [s].
   double noise_interval_s = 40.0;
-  // Rest at the end of the log after the last plateau [s].
+  // Rest at +z after each tumble before the chamber leaves the setpoint
+  // (labelled -1) [s]: the chamber program's dwell. It also gives plateau
+  // detectors that fit the temperature slope over a window stable data past
+  // the last pose.
+  double dwell_after_s = 60.0;
+  // Rest at the end of the log after the last plateau's dwell [s].
   double tail_s = 5.0;
 
   // Rate-table rate of the default 27-pose plan [deg/s].

@@ -587,6 +587,32 @@ TEST(Simulate, ChamberRampsLagsAndSettles) {
   EXPECT_LT(p.temp_max_c - p.temp_min_c, 0.3);
 }
 
+// datasets/sample/ is exactly what the command in datasets/README.md writes
+// (these options); a change to the generator that alters it must regenerate
+// the sample deliberately.
+TEST(Simulate, RegeneratesTheBundledSample) {
+  const std::string sample = std::string(CHAMBERCAL_SOURCE_DIR) + "/datasets/sample";
+  TempDir tmp;
+  SimulateOptions o;
+  o.seed = 20240601;
+  o.unit_id = "sample-01";
+  o.rate_hz = 50;
+  o.chamber.setpoints_c = {-40, -10, 20, 50, 80};
+  o.chamber.ramp_c_per_min = 10;
+  o.fixture.hold_s = 4;
+  o.noise_interval_s = 40;
+  o.gzip = true;
+  o.gzip_level = 9;
+  const SimulateSummary s = Simulate(o, tmp.Sub("sample"));
+  for (const char* f : {"log.csv.gz", "plan.csv", "truth.json"}) {
+    EXPECT_TRUE(ReadFile(tmp.Sub("sample/") + f) == ReadFile(sample + "/" + f))
+        << f << " differs from " << sample << "; regenerate it with the README command";
+  }
+  // Small enough to ship, large enough to fit: 200 samples per pose.
+  EXPECT_LT(s.log_file_bytes, 3000000);
+  EXPECT_EQ(std::llround(o.fixture.hold_s * o.rate_hz), 200);
+}
+
 // ------------------------------------------------------------------ checks
 TEST(Simulate, RejectsBadOptionsAndPlans) {
   SimulateOptions o = SmallOptions();
