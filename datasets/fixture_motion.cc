@@ -43,6 +43,11 @@ void CheckPlanForSimulation(const PosePlan& plan) {
     ThrowInput({"pose plan", 0, 0}, "pose plan has no poses", "give at least one pose");
   }
   for (const Pose& p : plan.poses) {
+    if (!(std::abs(p.up.norm() - 1.0) < 1e-6)) {
+      ThrowInput({"pose plan", 0, 0},
+                 "up vector of pose " + std::to_string(p.id) + " is not a unit vector",
+                 "give |up| = 1");
+    }
     const Eigen::Vector3d off_axis = p.rate_dps - p.rate_dps.dot(p.up) * p.up;
     if (off_axis.norm() > 1e-6 * std::max(1.0, p.rate_dps.norm())) {
       ThrowInput({"pose plan", 0, 0},

@@ -41,6 +41,7 @@ void Require(bool ok, const std::string& field, const std::string& what) {
 void CheckOptions(const SimulateOptions& o) {
   Require(std::isfinite(o.rate_hz) && o.rate_hz > 0 && o.rate_hz <= 1e6, "rate_hz",
           "must be in (0, 1e6] Hz");
+  Require(o.unit_id.find_first_of("\r\n") == std::string::npos, "unit", "must be one line");
   Require(std::isfinite(o.gravity_mps2) && o.gravity_mps2 > 0, "gravity_mps2", "must be > 0");
   Require(std::isfinite(o.noise_interval_s) && o.noise_interval_s >= 0, "noise_interval_s",
           "must be >= 0");
