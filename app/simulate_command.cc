@@ -126,6 +126,9 @@ void AddSimulateCommand(CLI::App& app) {
       ->capture_default_str();
   cmd->add_flag("--si", o.si_units,
                 "write SI outputs (m/s^2, rad/s; K = 1 ± errors, no rounding) instead of counts");
+  cmd->add_flag("--no-pose-column{false}", o.pose_column,
+                "leave out the pose column (a log for reference-free calibration)");
+  cmd->add_flag("--no-chamber-column{false}", o.chamber_column, "leave out the chamber_c column");
   cmd->add_flag("--gzip", o.gzip, "write log.csv.gz instead of log.csv");
   cmd->add_option("--gzip-level", o.gzip_level, "zlib level 1 (fast) .. 9 (small)")
       ->check(CLI::Range(1, 9))

@@ -403,7 +403,10 @@ std::string FormatLogPreamble(const SimulateOptions& options, const TruthArtifac
                                      : std::string("0")) +
          "\n";
   out += "# generator: chambercal simulate (ground truth in truth.json)\n";
-  out += "t,temp_c,ax,ay,az,gx,gy,gz,pose,chamber_c\n";
+  out += "t,temp_c,ax,ay,az,gx,gy,gz";
+  if (options.pose_column) out += ",pose";
+  if (options.chamber_column) out += ",chamber_c";
+  out += "\n";
   return out;
 }
 
@@ -423,6 +426,8 @@ SimulateSummary Simulate(const SimulateOptions& options, const std::string& out_
   const bool si = TruthIsSi(truth);
   const int temp_decimals = options.temp_decimals;
   const int chamber_decimals = options.chamber_decimals;
+  const bool pose_column = options.pose_column;
+  const bool chamber_column = options.chamber_column;
   constexpr size_t kChunk = 1 << 20;
   constexpr size_t kMaxRow = 12 * kMaxNumberChars;
   std::vector<char> buf(kChunk + kMaxRow);
@@ -438,10 +443,14 @@ SimulateSummary Simulate(const SimulateOptions& options, const std::string& out_
         p = si ? AppendShortest(p, r.out[s][a]) : AppendInt(p, static_cast<long long>(r.out[s][a]));
       }
     }
-    *p++ = ',';
-    p = AppendInt(p, r.pose);
-    *p++ = ',';
-    p = AppendFixed(p, r.chamber_c, chamber_decimals);
+    if (pose_column) {
+      *p++ = ',';
+      p = AppendInt(p, r.pose);
+    }
+    if (chamber_column) {
+      *p++ = ',';
+      p = AppendFixed(p, r.chamber_c, chamber_decimals);
+    }
     *p++ = '\n';
     if (static_cast<size_t>(p - begin) >= kChunk) {
       writer.Write(std::string_view(begin, static_cast<size_t>(p - begin)));

@@ -25,7 +25,8 @@
 // and stage() rounding to integer counts and clamping to the register range
 // (count mode) or only clamping (SI mode).
 //
-// Log columns: t,temp_c,ax,ay,az,gx,gy,gz,pose,chamber_c. t = i / rate_hz
+// Log columns: t,temp_c,ax,ay,az,gx,gy,gz,pose,chamber_c (the last two can be
+// left out). t = i / rate_hz
 // (shortest round-trip decimal); temp_c the sensor's temperature reading: true
 // die temperature + N(0, temp_noise_c^2), rounded to temp_decimals decimals
 // (a real sensor's temperature output is quantised; 0.01 °C by default);
@@ -96,6 +97,11 @@ struct SimulateOptions {
   int temp_decimals = 2;
   // Decimals of chamber_c in the log; negative: full precision.
   int chamber_decimals = 2;
+
+  // Write the optional log columns: `pose` (without it the log is one for
+  // reference-free calibration) and `chamber_c`.
+  bool pose_column = true;
+  bool chamber_column = true;
 
   // Write log.csv.gz instead of log.csv (deterministic gzip: no name, mtime 0).
   bool gzip = false;

@@ -587,6 +587,40 @@ TEST(Simulate, ChamberRampsLagsAndSettles) {
   EXPECT_LT(p.temp_max_c - p.temp_min_c, 0.3);
 }
 
+// Leaving out the optional columns removes them and changes nothing else.
+TEST(Simulate, OptionalColumnsCanBeLeftOut) {
+  TempDir tmp;
+  SimulateOptions o = SmallOptions();
+  o.chamber.setpoints_c = {25};
+  Simulate(o, tmp.Sub("full"));
+  o.pose_column = false;
+  Simulate(o, tmp.Sub("no_pose"));
+  o.chamber_column = false;
+  Simulate(o, tmp.Sub("bare"));
+  const auto lines = [](const std::string& text) {
+    std::vector<std::string> out;
+    for (std::string_view l : SplitFields(text, '\n')) {
+      if (!l.empty() && l[0] != '#') out.emplace_back(l);
+    }
+    return out;
+  };
+  const auto full = lines(ReadFile(tmp.Sub("full/log.csv")));
+  const auto no_pose = lines(ReadFile(tmp.Sub("no_pose/log.csv")));
+  const auto bare = lines(ReadFile(tmp.Sub("bare/log.csv")));
+  ASSERT_EQ(full.size(), no_pose.size());
+  ASSERT_EQ(full.size(), bare.size());
+  EXPECT_EQ(no_pose[0], "t,temp_c,ax,ay,az,gx,gy,gz,chamber_c");
+  EXPECT_EQ(bare[0], "t,temp_c,ax,ay,az,gx,gy,gz");
+  for (size_t i = 0; i < full.size(); ++i) {
+    const auto f = SplitFields(full[i], ',');
+    ASSERT_EQ(f.size(), 10u);
+    std::string want_bare(f[0]);
+    for (int c = 1; c < 8; ++c) want_bare += "," + std::string(f[c]);
+    ASSERT_EQ(bare[i], want_bare);
+    ASSERT_EQ(no_pose[i], want_bare + "," + std::string(f[9]));
+  }
+}
+
 // datasets/sample/ is exactly what the command in datasets/README.md writes
 // (these options); a change to the generator that alters it must regenerate
 // the sample deliberately.
