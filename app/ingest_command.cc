@@ -1,12 +1,239 @@
+// chambercal ingest [options] LOG... [--plan plan.csv] -o plateaus.json
+#include <cstdio>
+#include <memory>
+#include <string>
+#include <vector>
+
 #include "app/commands.h"
+#include "core/artifacts.h"
+#include "core/error.h"
+#include "core/profile.h"
+#include "ingest/ingest.h"
 
 namespace chambercal::app {
+namespace {
 
-// Placeholder until the ingest stage lands; the subcommand exists so that the
-// command table is complete.
+struct IngestArgs {
+  std::vector<std::string> logs;
+  std::string plan;
+  std::string output;
+  std::string accel_file, gyro_file;
+  std::vector<std::string> columns;
+  std::string delimiter = ",";
+  bool no_header = false;
+  double latitude_deg = 0;
+  bool no_saturation_check = false;
+  bool no_motion = false;
+  bool full_summary = false;
+  double block_mib = 2;
+  ingest::IngestOptions options;
+};
+
+char ParseDelimiter(const std::string& d) {
+  if (d == "tab" || d == "\\t") return '\t';
+  if (d == "space" || d == "whitespace" || d == " ") return ' ';
+  if (d == "comma") return ',';
+  if (d == "semicolon") return ';';
+  if (d.size() == 1) return d[0];
+  throw Error(ErrorKind::kUsage, "delimiter '" + d + "' is not one character",
+              "use ',', ';', tab or space");
+}
+
+void ApplyColumns(IngestArgs& a) {
+  ingest::ColumnMapping& m = a.options.columns;
+  m.delimiter = ParseDelimiter(a.delimiter);
+  m.header = !a.no_header;
+  for (const std::string& spec : a.columns) {
+    const size_t eq = spec.find('=');
+    if (eq == std::string::npos) {
+      throw Error(ErrorKind::kUsage, "--column '" + spec + "' is not FIELD=SOURCE",
+                  "e.g. --column ax=acc_x, --column t=#1, --column pose=-");
+    }
+    const std::string field = spec.substr(0, eq), source = spec.substr(eq + 1);
+    int index = -1;
+    for (int f = 0; f < ingest::kNumFields; ++f) {
+      if (field == ingest::FieldName(ingest::FieldAt(f))) index = f;
+    }
+    if (index < 0) {
+      throw Error(ErrorKind::kUsage, "--column: unknown field '" + field + "'",
+                  "fields: t temp_c ax ay az gx gy gz pose chamber_c");
+    }
+    m.source[index] = source;
+  }
+}
+
+void Run(IngestArgs& a) {
+  ingest::IngestOptions& o = a.options;
+  std::vector<std::string> logs = a.logs;
+  if (!a.accel_file.empty() || !a.gyro_file.empty()) {
+    if (a.accel_file.empty() || a.gyro_file.empty() || !logs.empty()) {
+      throw Error(ErrorKind::kUsage, "--accel and --gyro go together and replace LOG...",
+                  "chambercal ingest --layout imu_tk --accel acc.txt --gyro gyro.txt -o out.json");
+    }
+    o.layout = "imu_tk";
+    logs = {a.accel_file, a.gyro_file};
+  } else if (o.layout == "imu_tk") {
+    throw Error(ErrorKind::kUsage, "layout imu_tk needs --accel FILE --gyro FILE");
+  }
+  if (logs.empty()) throw Error(ErrorKind::kUsage, "no log given", "pass LOG... or --accel/--gyro");
+  ApplyColumns(a);
+  if (a.no_saturation_check) o.check_saturation = false;
+  if (a.no_motion) o.keep_motion = false;
+  o.block_bytes = static_cast<size_t>(a.block_mib * (1 << 20));
+  if (o.profiles_dir.empty()) o.profiles_dir = DefaultProfilesDir();
+
+  const bool tty = StderrIsTerminal();
+  bool progress_shown = false;
+  if (tty) {
+    o.progress = [&progress_shown](const ingest::IngestProgress& p) {
+      const double pct =
+          p.bytes_total > 0 ? 100.0 * static_cast<double>(p.bytes_done) / static_cast<double>(p.bytes_total) : 0;
+      std::fprintf(stderr, "\ringest: pass %d/%d file %d/%d %5.1f%%  %.1fM rows  %.0f MB/s  ETA %.0f s   ",
+                   p.pass, p.passes, p.file_index + 1, p.file_count, pct,
+                   static_cast<double>(p.rows) / 1e6, p.mb_per_s, p.eta_s);
+      std::fflush(stderr);
+      progress_shown = true;
+    };
+  }
+  ingest::IngestStageSummary summary;
+  PlateausArtifact artifact;
+  try {
+    artifact = ingest::Ingest(o, logs, a.plan, &summary);
+  } catch (...) {
+    if (progress_shown) std::fputs("\r\033[K", stderr);
+    throw;
+  }
+  if (progress_shown) std::fputs("\r\033[K", stderr);
+  WritePlateaus(artifact, a.output);
+  PrintSummary(a.full_summary ? summary.FullReport() : summary.BriefReport());
+}
+
+}  // namespace
+
 void AddIngestCommand(CLI::App& app) {
-  CLI::App* cmd = app.add_subcommand("ingest", "ingest stage (not built yet)");
-  cmd->callback([] { throw CLI::RuntimeError("ingest: not built yet", 5); });
+  auto args = std::make_shared<IngestArgs>();
+  ingest::IngestOptions& o = args->options;
+  CLI::App* cmd = app.add_subcommand(
+      "ingest",
+      "Read chamber logs, find temperature plateaus and settled poses, write plateaus.json");
+  cmd->footer(
+      "Logs: chambercal log v1 CSV (plain or gzip), several files of one sweep in time order.\n"
+      "Without a pose column, static intervals are detected (reference-free).\n"
+      "Sensor profiles are looked up in --profiles-dir, default $CHAMBERCAL_PROFILES_DIR,\n"
+      "<exe>/../share/chambercal/profiles, or the source tree's datasets/profiles.");
+  cmd->add_option("logs", args->logs, "log files (CSV, optionally gzip-compressed), in time order");
+  cmd->add_option("-o,--output", args->output, "output plateaus artifact (JSON)")->required();
+  cmd->add_option("--plan", args->plan, "pose plan CSV (pose,up_x,up_y,up_z,rate_x_dps,...)");
+
+  // Layout.
+  cmd->add_option("--layout", o.layout, "input layout: chambercal (default) or imu_tk")
+      ->check(CLI::IsMember({"chambercal", "imu_tk"}));
+  cmd->add_option("--accel", args->accel_file, "imu_tk layout: accelerometer file (t x y z)");
+  cmd->add_option("--gyro", args->gyro_file, "imu_tk layout: gyroscope file (t x y z)");
+  cmd->add_option("--merge-tolerance-s", o.merge_tolerance_s,
+                  "imu_tk: max timestamp difference of merged rows [s]")
+      ->capture_default_str();
+  cmd->add_option("--column", args->columns,
+                  "column mapping FIELD=SOURCE (repeatable): SOURCE is a header name, #N "
+                  "(1-based index) or - (absent); fields t temp_c ax ay az gx gy gz pose chamber_c");
+  cmd->add_option("--delimiter", args->delimiter, "field delimiter: ',', ';', tab or space")
+      ->capture_default_str();
+  cmd->add_flag("--no-header", args->no_header, "the log has no header row (columns as #N)");
+  cmd->add_option("--time-scale", o.columns.time_scale,
+                  "factor from the time column's unit to seconds (0.001 for ms)")
+      ->capture_default_str();
+  cmd->add_option("--rate-hz", o.rate_hz,
+                  "sample rate [Hz]; with --column t=- the time is row/rate "
+                  "(default: metadata rate_hz, else estimated)");
+
+  // Units and identity.
+  cmd->add_option("--unit-id", o.unit_id, "unit id (default: metadata 'unit', else file stem)");
+  cmd->add_option("--profile", o.profile,
+                  "sensor profile name or JSON path (default: metadata 'sensor')");
+  cmd->add_option("--profiles-dir", o.profiles_dir, "folder of sensor profiles");
+  cmd->add_option("--accel-unit", o.accel_unit,
+                  "accelerometer output unit (counts, m/s^2, g, mg; default metadata or counts)");
+  cmd->add_option("--gyro-unit", o.gyro_unit,
+                  "gyroscope output unit (counts, rad/s, deg/s; default metadata or counts)");
+  cmd->add_option("--temp-unit", o.temp_unit,
+                  "temp_c column unit: c, or counts (raw register, profile conversion)");
+
+  // Site.
+  cmd->add_option("--gravity", o.gravity_mps2, "local gravity [m/s^2]");
+  cmd->add_option("--latitude-deg", args->latitude_deg,
+                  "site latitude [deg] for WGS84 normal gravity")
+      ->each([&o](const std::string&) { o.has_latitude = true; });
+  cmd->add_option("--height-m", o.height_m, "site ellipsoidal height [m]")->capture_default_str();
+
+  // Row checks.
+  cmd->add_option("--max-gap-periods", o.max_gap_periods,
+                  "a time step above this many sample periods is a gap")
+      ->capture_default_str();
+  cmd->add_option("--temp-step-c", o.max_temp_step_c,
+                  "temperature jump [deg C] beyond which a row is a glitch")
+      ->capture_default_str();
+  cmd->add_option("--temp-min-c", o.temp_min_c, "lowest plausible temperature [deg C]")
+      ->capture_default_str();
+  cmd->add_option("--temp-max-c", o.temp_max_c, "highest plausible temperature [deg C]")
+      ->capture_default_str();
+  cmd->add_flag("--no-saturation-check", args->no_saturation_check,
+                "keep rows at the profile's output limits");
+  cmd->add_option("--min-run-s", o.min_run_s, "shortest settled run kept [s]")
+      ->capture_default_str();
+  cmd->add_option("--settle-s", o.settle_s, "rows rejected at the start of every run [s]")
+      ->capture_default_str();
+
+  // Segmentation.
+  cmd->add_option("--plateau-max-rate", o.plateau.max_rate_c_per_min,
+                  "plateau: |dT/dt| below this [deg C/min]")
+      ->capture_default_str();
+  cmd->add_option("--plateau-min-s", o.plateau.min_duration_s,
+                  "plateau: stable for at least this long [s]")
+      ->capture_default_str();
+  cmd->add_option("--plateau-window-s", o.plateau.slope_window_s,
+                  "plateau: dT/dt line-fit window [s]")
+      ->capture_default_str();
+  cmd->add_option("--plateau-merge-c", o.plateau.merge_tolerance_c,
+                  "plateau: merge neighbours closer than this [deg C]")
+      ->capture_default_str();
+  cmd->add_option("--ramp-bin-c", o.plateau.ramp_bin_c,
+                  "continuous-ramp mode: temperature bin width [deg C] (0 = plateau mode)")
+      ->capture_default_str();
+  cmd->add_option("--ramp-origin-c", o.plateau.ramp_origin_c, "ramp bins start here [deg C]")
+      ->capture_default_str();
+  cmd->add_option("--detect-static", o.detect_static,
+                  "static-interval detector: auto (when no pose column), on, off")
+      ->check(CLI::IsMember({"auto", "on", "off"}))
+      ->capture_default_str();
+  cmd->add_option("--static-window-s", o.detector.window_s, "detector: variance window [s]")
+      ->capture_default_str();
+  cmd->add_option("--static-threshold-factor", o.detector.threshold_factor,
+                  "detector: threshold = factor x noise floor")
+      ->capture_default_str();
+  cmd->add_option("--static-floor-quantile", o.detector.floor_quantile,
+                  "detector: noise floor = this quantile of the moving variance")
+      ->capture_default_str();
+  cmd->add_option("--static-threshold", o.detector.threshold,
+                  "detector: fixed threshold [units^2] instead of the automatic one");
+  cmd->add_option("--static-min-s", o.detector.min_duration_s,
+                  "detector: shortest static interval [s]")
+      ->capture_default_str();
+  cmd->add_option("--match-angle-deg", o.max_match_angle_deg,
+                  "detector: match intervals to plan poses within this angle [deg]")
+      ->capture_default_str();
+  cmd->add_flag("--no-motion", args->no_motion,
+                "detector: do not keep the gyroscope samples between static intervals");
+
+  // Reading.
+  cmd->add_option("--threads", o.threads, "parser threads (0 = one per core, 1 = no threads)")
+      ->capture_default_str();
+  cmd->add_option("--block-mib", args->block_mib, "read block size [MiB]")->capture_default_str();
+  cmd->add_flag("--full-summary", args->full_summary, "print the full summary instead of one line");
+
+  cmd->callback([args] {
+    args->options.latitude_deg = args->latitude_deg;
+    Run(*args);
+  });
 }
 
 }  // namespace chambercal::app

@@ -4,6 +4,7 @@ add_library(chambercal_core
   error.cc
   gravity.cc
   pose_plan.cc
+  profile.cc
   sensor_model.cc
   text_util.cc
 )

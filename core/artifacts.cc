@@ -1,10 +1,13 @@
 #include "core/artifacts.h"
 
 #include <cmath>
+#include <cstdint>
+#include <limits>
 #include <nlohmann/json.hpp>
 
 #include "core/atomic_file.h"
 #include "core/error.h"
+#include "core/text_util.h"
 
 namespace chambercal {
 namespace {
@@ -38,7 +41,7 @@ Json ParseJson(const std::string& text, const std::string& path, const char* kin
   Json j;
   try {
     j = Json::parse(text);
-  } catch (const Json::parse_error& e) {
+  } catch (const Json::exception& e) {  // parse_error, or out_of_range for 1e999
     ThrowInput({path, 0, 0}, std::string("not valid JSON: ") + e.what(),
                std::string("pass a chambercal/") + kind + " artifact");
   }
@@ -69,6 +72,33 @@ auto Guard(const std::string& path, F&& f) -> decltype(f()) {
     ThrowInput({path, 0, 0}, std::string("malformed artifact: ") + e.what(),
                "regenerate it with the stage that writes it");
   }
+}
+
+// Integer fields. nlohmann's get<int>() truncates a fractional number and is
+// undefined behaviour for a number beyond the range of the type (1e300 as a
+// pose id); a field that is not a whole number within range is malformed.
+template <typename T>
+T GetInt(const Json& v, const char* key = "") {
+  constexpr T kLo = std::numeric_limits<T>::min(), kHi = std::numeric_limits<T>::max();
+  if (v.is_number_unsigned()) {
+    const auto u = v.get<std::uint64_t>();
+    if (u <= static_cast<std::uint64_t>(kHi)) return static_cast<T>(u);
+  } else if (v.is_number_integer()) {
+    const auto i = v.get<std::int64_t>();
+    if (i >= kLo && i <= kHi) return static_cast<T>(i);
+  } else if (v.is_number_float()) {
+    // -kLo is 2^31 or 2^63, exact as a double; the upper test is strict.
+    const double d = v.get<double>();
+    if (d == std::floor(d) && d >= static_cast<double>(kLo) && d < -static_cast<double>(kLo)) {
+      return static_cast<T>(d);
+    }
+  } else {
+    return v.get<T>();  // not a number: nlohmann's type error
+  }
+  throw Json::other_error::create(
+      501, std::string("\"") + key + "\" must be an integer in [" + std::to_string(kLo) + ", " +
+               std::to_string(kHi) + "], not " + v.dump(),
+      nullptr);
 }
 
 // ---- Eigen <-> JSON
@@ -138,12 +168,24 @@ Json PlanJson(const PosePlan& plan) {
   return a;
 }
 PosePlan ToPlan(const Json& a, const std::string& path) {
+  // The same rules as ParsePosePlan: the fit takes up and rate at face value.
   PosePlan plan;
   for (const Json& j : a) {
     Pose p;
-    p.id = j.at("pose").get<int>();
+    p.id = GetInt<int>(j.at("pose"), "pose");
     p.up = ToFixedVec<3>(j.at("up"), path);
     p.rate_dps = ToFixedVec<3>(j.at("rate_dps"), path);
+    if (p.id < 0 || plan.Find(p.id) >= 0) {
+      ThrowInput({path, 0, 0}, "pose_plan: pose id " + std::to_string(p.id) +
+                                   (p.id < 0 ? " is negative" : " appears twice"),
+                 "regenerate the artifact with `chambercal ingest`");
+    }
+    if (std::abs(p.up.norm() - 1.0) > 1e-3) {
+      ThrowInput({path, 0, 0},
+                 "pose_plan: up vector of pose " + std::to_string(p.id) + " has norm " +
+                     FormatDouble(p.up.norm()) + ", expected 1",
+                 "regenerate the artifact with `chambercal ingest`");
+    }
     plan.poses.push_back(p);
   }
   return plan;
@@ -186,6 +228,7 @@ std::string FormatPlateaus(const PlateausArtifact& a) {
                       {"duration_s", a.summary.duration_s},
                       {"rate_hz", a.summary.rate_hz}};
   for (const auto& [k, v] : a.summary.rejected) j["summary"]["rejected"][k] = v;
+  if (!a.summary.notes.empty()) j["summary"]["notes"] = a.summary.notes;
   j["pose_plan"] = PlanJson(a.plan);
   Json plateaus = Json::array();
   for (const Plateau& p : a.plateaus) {
@@ -211,10 +254,22 @@ std::string FormatPlateaus(const PlateausArtifact& a) {
                          {"accel", AllanJson(p.noise->sensor[0])},
                          {"gyro", AllanJson(p.noise->sensor[1])}};
     }
+    if (!p.temp_known) pj["temp_known"] = false;
+    if (!p.motion.empty()) {
+      Json motion = Json::array();
+      for (const MotionSegment& m : p.motion) {
+        motion.push_back(Json{{"from", m.from},
+                              {"to", m.to},
+                              {"t_s", m.t_s},
+                              {"gyro", Json::array({m.gyro[0], m.gyro[1], m.gyro[2]})}});
+      }
+      pj["motion"] = motion;
+    }
     plateaus.push_back(pj);
   }
   j["plateaus"] = plateaus;
   j["trace"] = Json{{"t_s", a.trace_t_s}, {"temp_c", a.trace_temp_c}};
+  if (!a.trace_chamber_c.empty()) j["trace"]["chamber_c"] = a.trace_chamber_c;
   CheckFinite(j, "", "plateaus");
   return j.dump(1, ' ') + "\n";
 }
@@ -232,17 +287,18 @@ PlateausArtifact ParsePlateaus(const std::string& text, const std::string& path)
     a.gravity_mps2 = j.at("gravity_mps2").get<double>();
     const Json& s = j.at("summary");
     a.summary.files = s.at("files").get<std::vector<std::string>>();
-    a.summary.rows_read = s.at("rows_read").get<long long>();
-    a.summary.rows_used = s.at("rows_used").get<long long>();
+    a.summary.rows_read = GetInt<long long>(s.at("rows_read"), "rows_read");
+    a.summary.rows_used = GetInt<long long>(s.at("rows_used"), "rows_used");
     for (auto it = s.at("rejected").begin(); it != s.at("rejected").end(); ++it) {
-      a.summary.rejected[it.key()] = it.value().get<long long>();
+      a.summary.rejected[it.key()] = GetInt<long long>(it.value(), "rejected");
     }
     a.summary.duration_s = s.at("duration_s").get<double>();
     a.summary.rate_hz = s.at("rate_hz").get<double>();
+    if (s.contains("notes")) a.summary.notes = s.at("notes").get<std::vector<std::string>>();
     a.plan = ToPlan(j.at("pose_plan"), path);
     for (const Json& pj : j.at("plateaus")) {
       Plateau p;
-      p.index = pj.at("index").get<int>();
+      p.index = GetInt<int>(pj.at("index"), "index");
       p.temp_c = pj.at("temp_c").get<double>();
       p.temp_min_c = pj.at("temp_min_c").get<double>();
       p.temp_max_c = pj.at("temp_max_c").get<double>();
@@ -251,8 +307,8 @@ PlateausArtifact ParsePlateaus(const std::string& text, const std::string& path)
       p.direction = pj.at("direction").get<std::string>();
       for (const Json& sj : pj.at("poses")) {
         PoseStats st;
-        st.pose = sj.at("pose").get<int>();
-        st.n_samples = sj.at("n_samples").get<long long>();
+        st.pose = GetInt<int>(sj.at("pose"), "pose");
+        st.n_samples = GetInt<long long>(sj.at("n_samples"), "n_samples");
         st.t_start_s = sj.at("t_start_s").get<double>();
         st.t_end_s = sj.at("t_end_s").get<double>();
         st.temp_c = sj.at("temp_c").get<double>();
@@ -271,10 +327,27 @@ PlateausArtifact ParsePlateaus(const std::string& text, const std::string& path)
         n.sensor[1] = ToAllan(nj.at("gyro"), path);
         p.noise = n;
       }
+      if (pj.contains("temp_known")) p.temp_known = pj.at("temp_known").get<bool>();
+      if (pj.contains("motion")) {
+        for (const Json& mj : pj.at("motion")) {
+          MotionSegment m;
+          m.from = GetInt<int>(mj.at("from"), "from");
+          m.to = GetInt<int>(mj.at("to"), "to");
+          m.t_s = ToStd(mj.at("t_s"));
+          if (mj.at("gyro").size() != 3) ThrowInput({path, 0, 0}, "motion gyro must have 3 axes");
+          for (int i = 0; i < 3; ++i) m.gyro[i] = ToStd(mj.at("gyro").at(i));
+          if (m.gyro[0].size() != m.t_s.size() || m.gyro[1].size() != m.t_s.size() ||
+              m.gyro[2].size() != m.t_s.size()) {
+            ThrowInput({path, 0, 0}, "motion segment axes and t_s differ in length");
+          }
+          p.motion.push_back(std::move(m));
+        }
+      }
       a.plateaus.push_back(std::move(p));
     }
     a.trace_t_s = ToStd(j.at("trace").at("t_s"));
     a.trace_temp_c = ToStd(j.at("trace").at("temp_c"));
+    if (j.at("trace").contains("chamber_c")) a.trace_chamber_c = ToStd(j.at("trace").at("chamber_c"));
     return a;
   });
 }
@@ -332,7 +405,7 @@ SensorFit ToSensorFit(const Json& j, const std::string& path) {
   SensorFit f;
   f.status = j.at("status").get<std::string>();
   f.converged = j.at("converged").get<bool>();
-  f.iterations = j.at("iterations").get<int>();
+  f.iterations = GetInt<int>(j.at("iterations"), "iterations");
   f.cost = j.at("cost").get<double>();
   f.params = ToParams(j.at("params"));
   f.covariance = ToFixedMat<kNumParams>(j.at("covariance"), path);
@@ -343,7 +416,7 @@ SensorFit ToSensorFit(const Json& j, const std::string& path) {
   f.rms_raw_test_si = j.at("rms_raw_test_si").get<double>();
   for (const Json& rj : j.at("residuals")) {
     PoseResidual r;
-    r.pose = rj.at("pose").get<int>();
+    r.pose = GetInt<int>(rj.at("pose"), "pose");
     r.train = rj.at("split").get<std::string>() == "train";
     r.outlier = rj.at("outlier").get<bool>();
     r.residual_si = ToFixedVec<3>(rj.at("residual_si"), path);
@@ -369,12 +442,14 @@ SensorFit ToSensorFit(const Json& j, const std::string& path) {
   if (j.contains("rms_test")) f.rms_test = j.at("rms_test").get<double>();
   if (j.contains("rms_raw_train")) f.rms_raw_train = j.at("rms_raw_train").get<double>();
   if (j.contains("rms_raw_test")) f.rms_raw_test = j.at("rms_raw_test").get<double>();
-  if (j.contains("dof")) f.dof = j.at("dof").get<int>();
+  if (j.contains("dof")) f.dof = GetInt<int>(j.at("dof"), "dof");
   if (j.contains("robust_loss")) f.robust_loss = j.at("robust_loss").get<std::string>();
   if (j.contains("robust_scale_sigma")) {
     f.robust_scale_sigma = j.at("robust_scale_sigma").get<double>();
   }
-  if (j.contains("robust_iterations")) f.robust_iterations = j.at("robust_iterations").get<int>();
+  if (j.contains("robust_iterations")) {
+    f.robust_iterations = GetInt<int>(j.at("robust_iterations"), "robust_iterations");
+  }
   if (j.contains("outliers")) f.outliers = j.at("outliers").get<std::vector<int>>();
   return f;
 }
@@ -411,7 +486,7 @@ FitArtifact ParseFit(const std::string& text, const std::string& path) {
     a.gravity_mps2 = j.at("gravity_mps2").get<double>();
     for (const Json& pj : j.at("plateaus")) {
       PlateauFit p;
-      p.plateau = pj.at("plateau").get<int>();
+      p.plateau = GetInt<int>(pj.at("plateau"), "plateau");
       p.temp_c = pj.at("temp_c").get<double>();
       p.direction = pj.at("direction").get<std::string>();
       p.sensor[0] = ToSensorFit(pj.at("accel"), path);
@@ -446,6 +521,113 @@ SensorParams ThermalModel::Evaluate(Sensor sensor, double temp_c) const {
   return SensorParams::FromVector(theta);
 }
 
+int ThermalModel::CoeffIndex(Sensor sensor, int param, int power) const {
+  int index = 0;
+  for (int i = 0; i < param; ++i) {
+    index += static_cast<int>(params[static_cast<int>(sensor)][i].coeffs.size());
+  }
+  return index + power;
+}
+
+int ThermalModel::NumCoeffs(Sensor sensor) const { return CoeffIndex(sensor, kNumParams, 0); }
+
+namespace {
+
+Json HysteresisJson(const HysteresisReport& h) {
+  Json j{{"heating_plateaus", h.heating_plateaus},
+         {"cooling_plateaus", h.cooling_plateaus},
+         {"overlap_temp_c", Json::array({h.overlap_min_c, h.overlap_max_c})},
+         {"z_threshold", h.z_threshold},
+         {"significant_params", h.significant_params}};
+  for (Sensor s : kSensors) {
+    Json sj = Json::object();
+    for (int i = 0; i < kNumParams; ++i) {
+      const ParamHysteresis& p = h.params[static_cast<int>(s)][i];
+      Json points = Json::array();
+      for (const HysteresisPoint& q : p.points) {
+        points.push_back(Json{{"temp_c", q.temp_c},
+                              {"difference", q.difference},
+                              {"std_dev", q.std_dev},
+                              {"z", q.z}});
+      }
+      sj[ParamNames()[i]] =
+          Json{{"max_abs_z", p.max_abs_z}, {"significant", p.significant}, {"points", points}};
+    }
+    j[SensorName(s)] = sj;
+  }
+  return j;
+}
+
+HysteresisReport ToHysteresis(const Json& j) {
+  HysteresisReport h;
+  h.heating_plateaus = j.at("heating_plateaus").get<std::vector<int>>();
+  h.cooling_plateaus = j.at("cooling_plateaus").get<std::vector<int>>();
+  h.overlap_min_c = j.at("overlap_temp_c").at(0).get<double>();
+  h.overlap_max_c = j.at("overlap_temp_c").at(1).get<double>();
+  h.z_threshold = j.at("z_threshold").get<double>();
+  h.significant_params = GetInt<int>(j.at("significant_params"), "significant_params");
+  for (Sensor s : kSensors) {
+    for (int i = 0; i < kNumParams; ++i) {
+      const Json& pj = j.at(SensorName(s)).at(ParamNames()[i]);
+      ParamHysteresis& p = h.params[static_cast<int>(s)][i];
+      p.max_abs_z = pj.at("max_abs_z").get<double>();
+      p.significant = pj.at("significant").get<bool>();
+      for (const Json& qj : pj.at("points")) {
+        p.points.push_back(HysteresisPoint{qj.at("temp_c").get<double>(),
+                                           qj.at("difference").get<double>(),
+                                           qj.at("std_dev").get<double>(), qj.at("z").get<double>()});
+      }
+    }
+  }
+  return h;
+}
+
+Json JointJson(const JointReport& r) {
+  Json j{{"mode", r.mode},
+         {"gauge_fixed", r.gauge_fixed},
+         {"plateaus", r.plateaus},
+         {"poses", r.poses}};
+  for (Sensor s : kSensors) {
+    const JointSensorReport& q = r.sensor[static_cast<int>(s)];
+    j[SensorName(s)] = Json{{"status", q.status},
+                            {"converged", q.converged},
+                            {"iterations", q.iterations},
+                            {"initial_chi2", q.initial_chi2},
+                            {"chi2", q.chi2},
+                            {"residuals", q.residuals},
+                            {"coefficients", q.coefficients},
+                            {"nuisance", q.nuisance},
+                            {"dof", q.dof},
+                            {"covariance_scale", q.covariance_scale}};
+  }
+  return j;
+}
+
+JointReport ToJoint(const Json& j) {
+  JointReport r;
+  r.mode = j.at("mode").get<std::string>();
+  r.gauge_fixed = j.at("gauge_fixed").get<std::vector<std::string>>();
+  r.plateaus = GetInt<int>(j.at("plateaus"), "plateaus");
+  r.poses = GetInt<int>(j.at("poses"), "poses");
+  for (Sensor s : kSensors) {
+    const Json& q = j.at(SensorName(s));
+    JointSensorReport& o = r.sensor[static_cast<int>(s)];
+    o.status = q.at("status").get<std::string>();
+    o.converged = q.at("converged").get<bool>();
+    o.iterations = GetInt<int>(q.at("iterations"), "iterations");
+    o.initial_chi2 = q.at("initial_chi2").get<double>();
+    o.chi2 = q.at("chi2").get<double>();
+    o.residuals = GetInt<int>(q.at("residuals"), "residuals");
+    o.coefficients = GetInt<int>(q.at("coefficients"), "coefficients");
+    o.nuisance = GetInt<int>(q.at("nuisance"), "nuisance");
+    o.dof = GetInt<int>(q.at("dof"), "dof");
+    o.covariance_scale = q.at("covariance_scale").get<double>();
+  }
+  return r;
+}
+
+}  // namespace
+
 std::string FormatModel(const ThermalModel& a) {
   Json j;
   j["format"] = FormatTag("model", kModelVersion);
@@ -467,6 +649,13 @@ std::string FormatModel(const ThermalModel& a) {
     }
     j[SensorName(s)] = sj;
   }
+  // Appended fields.
+  j["method"] = a.method;
+  j["branch"] = a.branch;
+  j["coeff_covariance"] = Json{{"accel", Mat(a.coeff_covariance[0])},
+                               {"gyro", Mat(a.coeff_covariance[1])}};
+  if (a.hysteresis) j["hysteresis"] = HysteresisJson(*a.hysteresis);
+  if (a.joint) j["joint"] = JointJson(*a.joint);
   CheckFinite(j, "", "model");
   return j.dump(1, ' ') + "\n";
 }
@@ -486,12 +675,12 @@ ThermalModel ParseModel(const std::string& text, const std::string& path) {
       for (int i = 0; i < kNumParams; ++i) {
         const Json& pj = sj.at(ParamNames()[i]);
         ParamPolynomial p;
-        p.order = pj.at("order").get<int>();
+        p.order = GetInt<int>(pj.at("order"), "order");
         p.coeffs = pj.at("coeffs").get<std::vector<double>>();
         p.covariance = ToMat(pj.at("covariance"));
         p.loo_rms = pj.at("loo_rms").get<double>();
         p.chi2 = pj.at("chi2").get<double>();
-        p.dof = pj.at("dof").get<int>();
+        p.dof = GetInt<int>(pj.at("dof"), "dof");
         if (p.order < 0 || static_cast<int>(p.coeffs.size()) != p.order + 1 ||
             p.covariance.rows() != p.order + 1 || p.covariance.cols() != p.order + 1) {
           ThrowInput({path, 0, 0},
@@ -502,6 +691,24 @@ ThermalModel ParseModel(const std::string& text, const std::string& path) {
         a.params[static_cast<int>(s)][i] = std::move(p);
       }
     }
+    // Appended fields (absent in older model artifacts).
+    if (j.contains("method")) a.method = j.at("method").get<std::string>();
+    if (j.contains("branch")) a.branch = j.at("branch").get<std::string>();
+    if (j.contains("coeff_covariance")) {
+      for (Sensor s : kSensors) {
+        const Json& cj = j.at("coeff_covariance").at(SensorName(s));
+        Eigen::MatrixXd c = cj.empty() ? Eigen::MatrixXd() : ToMat(cj);
+        if (c.size() != 0 && (c.rows() != a.NumCoeffs(s) || c.cols() != a.NumCoeffs(s))) {
+          ThrowInput({path, 0, 0},
+                     std::string("coeff_covariance.") + SensorName(s) +
+                         " does not match the polynomial orders",
+                     "regenerate the model with `chambercal thermal`");
+        }
+        a.coeff_covariance[static_cast<int>(s)] = std::move(c);
+      }
+    }
+    if (j.contains("hysteresis")) a.hysteresis = ToHysteresis(j.at("hysteresis"));
+    if (j.contains("joint")) a.joint = ToJoint(j.at("joint"));
     return a;
   });
 }

@@ -45,6 +45,16 @@ struct NoiseStats {
   std::array<AllanCurve, 2> sensor;
 };
 
+// Gyroscope output while the unit moves between two consecutive static
+// intervals of a plateau (reference-free mode, no pose column): every sample
+// from the last sample of poses[from] to the first sample of poses[to], so
+// that integrating it spans the whole rotation between the two poses.
+struct MotionSegment {
+  int from = -1, to = -1;  // indices into Plateau::poses
+  std::vector<double> t_s;
+  std::array<std::vector<double>, 3> gyro;  // raw gyroscope output, log units
+};
+
 struct Plateau {
   int index = 0;
   double temp_c = 0;                  // mean sensor temperature over its poses
@@ -53,6 +63,12 @@ struct Plateau {
   std::string direction;              // "first", "heating" or "cooling"
   std::vector<PoseStats> poses;
   std::optional<NoiseStats> noise;
+  // Appended fields (written only when not at their default, so artifacts
+  // without them keep their bytes):
+  // false when the log has no temperature (temp_c fields are then 0).
+  bool temp_known = true;
+  // Reference-free mode: motion between consecutive static intervals.
+  std::vector<MotionSegment> motion;
 };
 
 struct IngestSummary {
@@ -62,6 +78,9 @@ struct IngestSummary {
   std::map<std::string, long long> rejected;  // reason -> rows
   double duration_s = 0;
   double rate_hz = 0;
+  // Appended (written only when non-empty): what the reader assumed or
+  // noticed (standard gravity used, time gaps, unmatched intervals, ...).
+  std::vector<std::string> notes;
 };
 
 struct PlateausArtifact {
@@ -75,6 +94,9 @@ struct PlateausArtifact {
   // Decimated sensor temperature over the whole log, for the report.
   std::vector<double> trace_t_s, trace_temp_c;
   IngestSummary summary;
+  // Appended (written only when non-empty): chamber air temperature at the
+  // trace times, when the log has a chamber_c column.
+  std::vector<double> trace_chamber_c;
 };
 
 // ---------------------------------------------------------------- fit
@@ -181,6 +203,51 @@ struct ParamPolynomial {
   double StdDev(double dt) const;
 };
 
+// Heating-minus-cooling difference of one parameter at one temperature
+// where both branches of a sweep overlap (appended to the model artifact).
+struct HysteresisPoint {
+  double temp_c = 0;
+  double difference = 0;  // heating branch minus cooling branch, the parameter's units
+  double std_dev = 0;     // 1-sigma of the difference (the branches are independent)
+  double z = 0;           // difference / std_dev (0 when std_dev is 0)
+};
+
+struct ParamHysteresis {
+  std::vector<HysteresisPoint> points;  // at the overlap temperatures
+  double max_abs_z = 0;
+  bool significant = false;  // max_abs_z > HysteresisReport::z_threshold
+};
+
+// Both branches of a sweep fitted on their own (thermal/thermal_fit.h).
+struct HysteresisReport {
+  std::vector<int> heating_plateaus, cooling_plateaus;  // plateau indices per branch
+  double overlap_min_c = 0, overlap_max_c = 0;          // temperatures both branches cover
+  double z_threshold = 0;
+  int significant_params = 0;  // parameters (of 24) with a significant difference
+  std::array<std::array<ParamHysteresis, kNumParams>, 2> params;
+};
+
+// How one sensor's joint refinement went (thermal/joint_fit.h).
+struct JointSensorReport {
+  std::string status;       // solver status ("converged", ...)
+  bool converged = false;
+  int iterations = 0;
+  double initial_chi2 = 0;  // weighted residual sum of squares at the two-stage start
+  double chi2 = 0;          // ... at the solution
+  int residuals = 0;
+  int coefficients = 0;     // free polynomial coefficients
+  int nuisance = 0;         // per-pose attitude parameters (reference-free)
+  int dof = 0;              // residuals - coefficients - nuisance
+  double covariance_scale = 1;  // factor applied to the inverse Fisher information
+};
+
+struct JointReport {
+  std::string mode;                    // "known_orientation" or "reference_free"
+  std::vector<std::string> gauge_fixed;  // accelerometer parameters held at 0 (reference-free)
+  int plateaus = 0, poses = 0;
+  std::array<JointSensorReport, 2> sensor;
+};
+
 struct ThermalModel {
   std::string unit_id;
   std::array<std::string, 2> units{"counts", "counts"};
@@ -190,6 +257,24 @@ struct ThermalModel {
   std::array<std::array<ParamPolynomial, kNumParams>, 2> params;
 
   SensorParams Evaluate(Sensor sensor, double temp_c) const;
+
+  // Appended fields (model artifacts without them read with these defaults):
+  // "two_stage" (per-plateau fits regressed on temperature) or "joint"
+  // (refined over all poses at once).
+  std::string method = "two_stage";
+  // Plateaus the model is fitted to: "pooled" (all), "heating" or "cooling".
+  std::string branch = "pooled";
+  // Per sensor: covariance of all coefficients of the 12 polynomials at once,
+  // ordered by parameter (eq. 5 order), then power (CoeffIndex). Empty when
+  // unknown; then only the per-parameter blocks (ParamPolynomial::covariance)
+  // are known.
+  std::array<Eigen::MatrixXd, 2> coeff_covariance;
+  std::optional<HysteresisReport> hysteresis;
+  std::optional<JointReport> joint;
+
+  // Index of coefficient `power` of parameter `param` in coeff_covariance.
+  int CoeffIndex(Sensor sensor, int param, int power) const;
+  int NumCoeffs(Sensor sensor) const;
 };
 
 // ---------------------------------------------------------------- truth

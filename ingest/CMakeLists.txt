@@ -1,3 +1,9 @@
-# Placeholder: the ingest library until its sources land.
-add_library(chambercal_ingest INTERFACE)
-target_link_libraries(chambercal_ingest INTERFACE chambercal_core)
+add_library(chambercal_ingest
+  allan.cc
+  ingest.cc
+  log_reader.cc
+  segmentation.cc
+)
+target_link_libraries(chambercal_ingest
+  PUBLIC chambercal_core
+  PRIVATE ZLIB::ZLIB Threads::Threads)

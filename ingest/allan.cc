@@ -1,0 +1,129 @@
+#include "ingest/allan.h"
+
+#include <algorithm>
+#include <cmath>
+
+namespace chambercal::ingest {
+
+std::vector<long long> AllanClusterSizes(size_t n, const AllanOptions& options) {
+  std::vector<long long> m;
+  if (n < options.min_samples || n < 4) return m;
+  const double max_m = std::floor(options.max_cluster_fraction * static_cast<double>(n));
+  const long long limit = std::min<long long>(static_cast<long long>(max_m),
+                                              static_cast<long long>((n - 1) / 2));
+  const int ppd = std::max(1, options.points_per_decade);
+  for (int j = 0;; ++j) {
+    const long long v = std::llround(std::pow(10.0, static_cast<double>(j) / ppd));
+    if (v > limit) break;
+    if (m.empty() || v > m.back()) m.push_back(v);
+  }
+  return m;
+}
+
+std::vector<double> OverlappingAllanDeviation(const double* y, size_t n, double rate_hz,
+                                              const std::vector<long long>& m) {
+  (void)rate_hz;  // ADEV in output units does not depend on tau0 once m is fixed
+  std::vector<double> out;
+  out.reserve(m.size());
+  if (n == 0) return out;
+  double mean = 0;
+  for (size_t i = 0; i < n; ++i) mean += y[i];
+  mean /= static_cast<double>(n);
+  // S_k = sum_{i<k} (y_i - mean); the tau0 factors cancel:
+  // AVAR(m) = sum_k (S_{k+2m} - 2 S_{k+m} + S_k)^2 / (2 m^2 (N - 2m)).
+  std::vector<double> s(n + 1);
+  s[0] = 0;
+  for (size_t i = 0; i < n; ++i) s[i + 1] = s[i] + (y[i] - mean);
+  for (long long mm : m) {
+    const size_t mu = static_cast<size_t>(mm);
+    if (2 * mu >= n) break;
+    const size_t terms = n + 1 - 2 * mu;  // k = 0 .. N - 2m
+    double acc = 0;
+    const double* a = s.data();
+    const double* b = s.data() + mu;
+    const double* c = s.data() + 2 * mu;
+    for (size_t k = 0; k < terms; ++k) {
+      const double d = c[k] - 2 * b[k] + a[k];
+      acc += d * d;
+    }
+    const double md = static_cast<double>(mm);
+    out.push_back(std::sqrt(acc / (2 * md * md * static_cast<double>(terms))));
+  }
+  return out;
+}
+
+double WhiteNoiseDensity(const std::vector<double>& tau_s, const std::vector<double>& adev,
+                         const std::vector<long long>& m, size_t n,
+                         const AllanOptions& options) {
+  const size_t k = std::min(tau_s.size(), adev.size());
+  if (k == 0) return 0;
+  size_t i_min = 0;
+  for (size_t i = 1; i < k; ++i) {
+    if (adev[i] < adev[i_min]) i_min = i;
+  }
+  std::vector<double> slope(k > 1 ? k - 1 : 0);
+  for (size_t i = 0; i + 1 < k; ++i) {
+    slope[i] = (adev[i + 1] > 0 && adev[i] > 0)
+                   ? std::log(adev[i + 1] / adev[i]) / std::log(tau_s[i + 1] / tau_s[i])
+                   : 0;
+  }
+  double sum_w = 0, sum = 0;
+  for (size_t i = 0; i <= i_min && k > 1; ++i) {
+    double s;
+    if (i == 0) {
+      s = slope[0];
+    } else if (i == k - 1) {
+      s = slope[i - 1];
+    } else {
+      s = 0.5 * (slope[i - 1] + slope[i]);
+    }
+    if (std::abs(s + 0.5) > options.white_slope_tolerance || !(adev[i] > 0)) continue;
+    const double md = static_cast<double>(m[i]);
+    const double w = (static_cast<double>(n) - 2 * md) / md;
+    sum_w += w;
+    sum += w * (std::log(adev[i]) + 0.5 * std::log(tau_s[i]));
+  }
+  if (sum_w > 0) return std::exp(sum / sum_w);
+  // Fallbacks: the curve at tau = 1 s, or its first point on the -1/2 line.
+  if (tau_s.front() <= 1.0 && tau_s[k - 1] >= 1.0) {
+    for (size_t i = 0; i + 1 < k; ++i) {
+      if (tau_s[i] <= 1.0 && tau_s[i + 1] >= 1.0) {
+        if (tau_s[i + 1] == tau_s[i]) return adev[i];
+        const double f = std::log(1.0 / tau_s[i]) / std::log(tau_s[i + 1] / tau_s[i]);
+        return std::exp((1 - f) * std::log(adev[i]) + f * std::log(adev[i + 1]));
+      }
+    }
+    return adev[k - 1];
+  }
+  return adev[0] * std::sqrt(tau_s[0]);
+}
+
+double BiasInstability(const std::vector<double>& adev) {
+  if (adev.empty()) return 0;
+  // Flicker floor of ADEV: sqrt(2 ln 2 / pi) * B = 0.664 B.
+  return *std::min_element(adev.begin(), adev.end()) / 0.664;
+}
+
+template <typename T>
+AllanCurve ComputeAllanCurve(const std::array<const T*, 3>& axis, size_t n, double rate_hz,
+                             const AllanOptions& options) {
+  AllanCurve curve;
+  const std::vector<long long> m = AllanClusterSizes(n, options);
+  if (m.empty() || !(rate_hz > 0)) return curve;
+  for (long long mm : m) curve.tau_s.push_back(static_cast<double>(mm) / rate_hz);
+  std::vector<double> y(n);
+  for (int a = 0; a < 3; ++a) {
+    for (size_t i = 0; i < n; ++i) y[i] = static_cast<double>(axis[a][i]);
+    curve.adev[a] = OverlappingAllanDeviation(y.data(), n, rate_hz, m);
+    curve.white_noise_density[a] = WhiteNoiseDensity(curve.tau_s, curve.adev[a], m, n, options);
+    curve.bias_instability[a] = BiasInstability(curve.adev[a]);
+  }
+  return curve;
+}
+
+template AllanCurve ComputeAllanCurve<float>(const std::array<const float*, 3>&, size_t, double,
+                                             const AllanOptions&);
+template AllanCurve ComputeAllanCurve<double>(const std::array<const double*, 3>&, size_t,
+                                              double, const AllanOptions&);
+
+}  // namespace chambercal::ingest

@@ -1,0 +1,189 @@
+// The ingest stage: logs (+ pose plan + site) -> PlateausArtifact.
+//
+//   PlateausArtifact a = Ingest(options, {"sweep.csv.gz"}, "plan.csv", &summary);
+//   WritePlateaus(a, "plateaus.json");
+//
+// One streaming pass over the logs (two in reference-free mode, where the
+// static-interval threshold depends on the whole log): every row is checked
+// (time increasing, pose id in the plan), rejected rows are counted by reason
+// (never silently dropped), settled pose runs are reduced to mean and
+// covariance, the temperature is binned into a trace, and the longest static
+// run of each plateau is kept for the Allan deviation. Plateaus come from the
+// trace afterwards (segmentation.h). Memory does not grow with the log size.
+#pragma once
+
+#include <functional>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "core/artifacts.h"
+#include "ingest/allan.h"
+#include "ingest/log_reader.h"
+#include "ingest/segmentation.h"
+
+namespace chambercal::ingest {
+
+struct IngestProgress {
+  int pass = 1, passes = 1;   // reference-free logs are read twice
+  int file_index = 0, file_count = 0;
+  std::string file;
+  long long bytes_done = 0;   // over all files of this pass (compressed bytes for gzip)
+  long long bytes_total = 0;
+  long long rows = 0;         // rows read so far in this pass
+  double elapsed_s = 0;
+  double mb_per_s = 0;        // input MB (1e6 bytes) per second so far
+  double eta_s = 0;           // remaining time at the current rate, all passes
+};
+
+struct IngestOptions {
+  // ---- input layout
+  // "chambercal" (log v1, or any CSV described by `columns`) or "imu_tk"
+  // (two headerless whitespace files `t x y z`: logs[0] accelerometer,
+  // logs[1] gyroscope, merged on equal timestamps).
+  std::string layout = "chambercal";
+  // Column mapping for the "chambercal" layout (see ColumnMapping).
+  ColumnMapping columns;
+  // imu_tk: timestamps of the two files match when they differ by at most
+  // this [s]; rows without a partner are rejected as "unmatched_timestamp".
+  double merge_tolerance_s = 1e-6;
+
+  // ---- units and identity (empty = from the log's metadata)
+  // Output units per sensor ("counts", "m/s^2", "g", "mg", "rad/s", "deg/s"):
+  // metadata accel_unit / gyro_unit, else "counts".
+  std::string accel_unit, gyro_unit;
+  // "c" (degrees Celsius) or "counts" (raw register, converted with the
+  // profile's temperature conversion): metadata temp_unit, else "c".
+  std::string temp_unit;
+  // Unit id: metadata "unit", else the first log's file stem.
+  std::string unit_id;
+  // Sensor profile name or path: metadata "sensor", else none (no saturation
+  // check, no pose matching for raw counts).
+  std::string profile;
+  // Folder of the profile files (empty = DefaultProfilesDir()).
+  std::string profiles_dir;
+  // Nominal sample rate [Hz]; 0 = metadata rate_hz, else the median of the
+  // first 2000 time steps.
+  double rate_hz = 0;
+
+  // ---- site
+  // Local gravity [m/s^2] when > 0; else WGS84 normal gravity at
+  // latitude_deg/height_m when has_latitude; else the log's gravity_mps2
+  // metadata; else standard gravity (noted in the summary).
+  double gravity_mps2 = 0;
+  bool has_latitude = false;
+  double latitude_deg = 0;
+  double height_m = 0;
+
+  // ---- row checks
+  // A step between consecutive rows larger than max_gap_periods nominal
+  // periods is a time gap: runs, static intervals and motion segments end
+  // there (counted in the summary).
+  double max_gap_periods = 5;
+  // temp_c outside [temp_min_c, temp_max_c] [deg C] is a glitch.
+  double temp_min_c = -80, temp_max_c = 200;
+  // temp_c further than max_temp_step_c + max_temp_rate_c_per_s * dt from the
+  // last accepted value is a glitch [deg C, deg C/s], unless
+  // temp_glitch_reanchor_rows consecutive rows agree on the new level (then
+  // the level is accepted from there on).
+  double max_temp_step_c = 2.0;
+  double max_temp_rate_c_per_s = 0.5;
+  int temp_glitch_reanchor_rows = 20;
+  // Reject rows with an axis at or beyond the profile's output limits.
+  bool check_saturation = true;
+
+  // ---- pose runs
+  // Runs shorter than min_run_s [s] or min_run_samples are rejected
+  // ("short_run").
+  double min_run_s = 0.5;
+  long long min_run_samples = 10;
+  // Rows in the first settle_s [s] of every run are rejected ("settling").
+  double settle_s = 0;
+
+  // ---- segmentation
+  PlateauOptions plateau;
+  // Static intervals by the detector (reference-free): "auto" when the log
+  // has no pose column, "on", "off".
+  std::string detect_static = "auto";
+  StaticDetectorOptions detector;
+  // Detected intervals match the plan pose with the nearest up vector when
+  // within this angle [deg]; others keep pose -1.
+  double max_match_angle_deg = 15;
+  // Reference-free: keep the gyroscope samples between static intervals.
+  bool keep_motion = true;
+  // At most this many motion samples in the artifact (later segments are
+  // left out and noted).
+  size_t max_motion_samples = size_t{1} << 23;
+
+  // ---- noise
+  AllanOptions allan;
+  // Samples of a static run kept for its Allan deviation (the first ones):
+  // 2 x 12 MB at the default.
+  size_t allan_max_samples = size_t{1} << 19;
+  // Pose-column logs: rests labelled -1 (e.g. the soak before the first
+  // pose) are static intervals too. They are found with the detector's
+  // window, factor and quantile on a trailing window (floor from the rows so
+  // far), must last detector.min_duration_s, and qualify for the plateau's
+  // noise statistics when their accelerometer and gyroscope variances are at
+  // most rest_variance_factor x the median of the plateau's static pose runs
+  // and their gyroscope mean lies within rest_gyro_sigmas sample standard
+  // deviations of the runs' median (at rest, not turning).
+  bool noise_from_rests = true;
+  double rest_variance_factor = 3.0;
+  double rest_gyro_sigmas = 10.0;
+
+  // ---- trace
+  double trace_bin_s = 1.0;     // temperature trace bin [s] before decimation
+  size_t trace_points = 2000;   // at most this many points in the artifact
+
+  // ---- reading
+  int threads = 0;              // LogReaderOptions::threads
+  size_t block_bytes = 2u << 20;
+  size_t max_line_bytes = 1u << 20;
+
+  // ---- progress (called from the calling thread at most every
+  // progress_interval_s; nothing is printed by the library)
+  std::function<void(const IngestProgress&)> progress;
+  double progress_interval_s = 0.5;
+};
+
+struct IngestStageSummary {
+  std::vector<std::string> files;
+  long long bytes = 0;            // input bytes on disk
+  int passes = 0;
+  long long rows_read = 0, rows_used = 0;
+  std::map<std::string, long long> rejected;
+  std::string segmentation;       // "pose column", "static detector", "ramp bins"
+  int plateaus = 0;
+  int pose_runs = 0;              // runs that entered the artifact
+  int static_intervals = 0;       // detector mode: intervals found
+  int motion_segments = 0;
+  double detector_noise_floor = 0, detector_threshold = 0;
+  long long time_gaps = 0;
+  double longest_gap_s = 0;
+  double gravity_mps2 = 0;
+  std::string gravity_source;
+  std::string profile;
+  double rate_hz = 0;
+  double seconds = 0;             // wall time
+  double mb_per_s = 0;            // input MB per second (all passes)
+  std::vector<std::string> notes;
+
+  // One line: rows, plateaus, poses, rejections, throughput.
+  std::string BriefReport() const;
+  // Several lines with every count.
+  std::string FullReport() const;
+};
+
+// Runs the stage. `logs` in time order (several files of one sweep, or for
+// layout "imu_tk" exactly the accelerometer and the gyroscope file);
+// `plan_path` may be empty. Throws chambercal::Error: kInput for bad logs or
+// plans (file:line:column), kUsage for inconsistent options, kIo.
+PlateausArtifact Ingest(const IngestOptions& options, const std::vector<std::string>& logs,
+                        const std::string& plan_path, IngestStageSummary* summary);
+
+// Unit conversion factor from SI (m/s^2 or rad/s) to a unit name, or 0 for
+// "counts" and unknown names. Exposed for tests.
+double SiToUnit(const std::string& unit, bool accel, double gravity_mps2);
+
+}  // namespace chambercal::ingest

@@ -1,0 +1,1054 @@
+#include "ingest/log_reader.h"
+
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+#include <zlib.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cerrno>
+#include <cctype>
+#include <charconv>
+#include <cstdio>
+#include <cmath>
+#include <condition_variable>
+#include <cstring>
+#include <deque>
+#include <exception>
+#include <mutex>
+#include <thread>
+
+#include "core/text_util.h"
+
+namespace chambercal::ingest {
+
+const char* FieldName(Field f) {
+  static const char* kNames[kNumFields] = {"t",  "temp_c", "ax", "ay",   "az",
+                                           "gx", "gy",     "gz", "pose", "chamber_c"};
+  return kNames[static_cast<int>(f)];
+}
+
+ColumnMapping ColumnMapping::ImuTk(Field sensor_first_field) {
+  ColumnMapping m;
+  m.delimiter = ' ';
+  m.header = false;
+  for (auto& s : m.source) s = "-";
+  m.source[static_cast<int>(Field::kT)] = "#1";
+  const int first = static_cast<int>(sensor_first_field);
+  for (int i = 0; i < 3; ++i) m.source[first + i] = "#" + std::to_string(i + 2);
+  return m;
+}
+
+namespace {
+
+// ------------------------------------------------------------ number parsing
+inline bool IsDigit(char c) { return static_cast<unsigned char>(c - '0') < 10; }
+inline bool IsBlank(char c) { return c == ' ' || c == '\t'; }
+
+constexpr double kPow10[] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
+                             1e8,  1e9,  1e10, 1e11, 1e12, 1e13, 1e14, 1e15,
+                             1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
+
+// Parses a number starting at p (no leading blanks) and returns the end, or
+// nullptr when there is no finite number there. Stops at the first character
+// that cannot continue the number; the caller checks what follows.
+const char* ParseNumber(const char* p, const char* end, double* out) {
+  const char* const start = p;
+  bool neg = false;
+  if (p < end && (*p == '-' || *p == '+')) {
+    neg = *p == '-';
+    ++p;
+  }
+  uint64_t mantissa = 0;
+  int significant = 0;  // significant digits in mantissa
+  int exp10 = 0;
+  bool any_digit = false;
+  bool exact = true;  // mantissa holds every digit
+  while (p < end && IsDigit(*p)) {
+    any_digit = true;
+    const unsigned d = static_cast<unsigned>(*p - '0');
+    if (significant < 19) {
+      mantissa = mantissa * 10 + d;
+      if (mantissa != 0) ++significant;
+    } else {
+      exact = false;
+    }
+    ++p;
+  }
+  if (p < end && *p == '.') {
+    ++p;
+    while (p < end && IsDigit(*p)) {
+      any_digit = true;
+      const unsigned d = static_cast<unsigned>(*p - '0');
+      if (significant < 19) {
+        mantissa = mantissa * 10 + d;
+        if (mantissa != 0) ++significant;
+        --exp10;
+      } else {
+        exact = false;
+      }
+      ++p;
+    }
+  }
+  if (!any_digit) return nullptr;
+  if (p < end && (*p == 'e' || *p == 'E')) {
+    const char* q = p + 1;
+    bool eneg = false;
+    if (q < end && (*q == '-' || *q == '+')) {
+      eneg = *q == '-';
+      ++q;
+    }
+    if (q < end && IsDigit(*q)) {
+      int e = 0;
+      while (q < end && IsDigit(*q)) {
+        if (e < 100000) e = e * 10 + (*q - '0');
+        ++q;
+      }
+      exp10 += eneg ? -e : e;
+      p = q;
+    }
+    // "1e" or "1e+" : leave p at 'e'; the caller reports junk after the number.
+  }
+  if (exact && mantissa <= (uint64_t{1} << 53) && exp10 >= -22 && exp10 <= 22) {
+    double v = static_cast<double>(mantissa);
+    v = exp10 < 0 ? v / kPow10[-exp10] : v * kPow10[exp10];
+    *out = neg ? -v : v;
+    return p;
+  }
+  // General case: from_chars is correctly rounded like the fast path.
+  const char* s = (*start == '+') ? start + 1 : start;
+  double v = 0;
+  const auto [ptr, ec] = std::from_chars(s, p, v);
+  if (ec != std::errc() || ptr != p || !std::isfinite(v)) return nullptr;
+  *out = v;
+  return p;
+}
+
+const char* SkipBlanks(const char* p, const char* end) {
+  while (p < end && IsBlank(*p)) ++p;
+  return p;
+}
+
+std::string Printable(std::string_view s) {
+  if (s.size() > 40) s = s.substr(0, 40);
+  std::string out;
+  for (char c : s) {
+    const auto u = static_cast<unsigned char>(c);
+    if (u < 0x20 || u >= 0x7f) {
+      char buf[8];
+      std::snprintf(buf, sizeof(buf), "\\x%02x", u);
+      out += buf;
+    } else {
+      out += c;
+    }
+  }
+  return out;
+}
+
+bool HasBinaryByte(std::string_view s, unsigned char* which) {
+  for (char c : s) {
+    const auto u = static_cast<unsigned char>(c);
+    if ((u < 0x20 && u != '\t' && u != '\r') || u == 0x7f) {
+      *which = u;
+      return true;
+    }
+  }
+  return false;
+}
+
+// ------------------------------------------------------------ byte sources
+class ByteSource {
+ public:
+  virtual ~ByteSource() = default;
+  // Reads up to n bytes; 0 at the end. Throws on failure.
+  virtual size_t Read(char* dst, size_t n) = 0;
+  virtual long long Consumed() const = 0;
+};
+
+class FdSource : public ByteSource {
+ public:
+  FdSource(int fd, std::string path) : fd_(fd), path_(std::move(path)) {}
+  ~FdSource() override { ::close(fd_); }
+  size_t Read(char* dst, size_t n) override {
+    size_t got = 0;
+    while (got < n) {
+      const ssize_t r = ::read(fd_, dst + got, n - got);
+      if (r < 0) {
+        if (errno == EINTR) continue;
+        ThrowIo(path_, std::string("read failed: ") + std::strerror(errno));
+      }
+      if (r == 0) break;
+      got += static_cast<size_t>(r);
+    }
+    consumed_.fetch_add(static_cast<long long>(got), std::memory_order_relaxed);
+    return got;
+  }
+  long long Consumed() const override { return consumed_.load(std::memory_order_relaxed); }
+
+ private:
+  int fd_;
+  std::string path_;
+  std::atomic<long long> consumed_{0};
+};
+
+class GzSource : public ByteSource {
+ public:
+  GzSource(int fd, std::string path) : path_(std::move(path)) {
+    gz_ = gzdopen(fd, "rb");
+    if (gz_ == nullptr) {
+      ::close(fd);
+      ThrowIo(path_, "cannot open gzip stream");
+    }
+    gzbuffer(gz_, 1u << 20);
+  }
+  ~GzSource() override { gzclose(gz_); }
+  size_t Read(char* dst, size_t n) override {
+    size_t got = 0;
+    while (got < n) {
+      const unsigned want = static_cast<unsigned>(std::min<size_t>(n - got, 1u << 30));
+      const int r = gzread(gz_, dst + got, want);
+      if (r < 0) Corrupt();
+      if (r == 0) {
+        int err = Z_OK;
+        gzerror(gz_, &err);
+        if (err != Z_OK) Corrupt();
+        break;
+      }
+      got += static_cast<size_t>(r);
+    }
+    consumed_.store(gzoffset(gz_), std::memory_order_relaxed);
+    return got;
+  }
+  long long Consumed() const override { return consumed_.load(std::memory_order_relaxed); }
+
+ private:
+  [[noreturn]] void Corrupt() {
+    int err = Z_OK;
+    const char* msg = gzerror(gz_, &err);
+    ThrowInput({path_, 0, 0},
+               std::string("gzip data is damaged or truncated: ") + (msg ? msg : "unknown zlib error"),
+               "the file was cut short or corrupted in transfer; copy it again or decompress it "
+               "with gzip -t to check");
+  }
+  std::string path_;
+  gzFile gz_ = nullptr;
+  std::atomic<long long> consumed_{0};
+};
+
+// ------------------------------------------------------------ parse plan
+struct ParseError {
+  bool set = false;
+  uint32_t line = 0;  // 0-based within the block
+  int column = 0;     // 1-based, 0 = n/a
+  std::string message, hint;
+};
+
+struct ParsePlan {
+  int ncols = 0;
+  char delim = ',';  // 0: whitespace runs
+  std::vector<int8_t> col_field;
+  std::vector<std::string> col_name;
+  double time_scale = 1;
+  size_t max_line = 1u << 20;
+};
+
+// Byte column (1-based) of column `col` in a line.
+int ColumnOffset(const ParsePlan& plan, std::string_view line, int col) {
+  size_t i = 0;
+  if (plan.delim == 0) {
+    int c = -1;
+    while (i < line.size()) {
+      while (i < line.size() && IsBlank(line[i])) ++i;
+      if (i >= line.size()) break;
+      if (++c == col) return static_cast<int>(i) + 1;
+      while (i < line.size() && !IsBlank(line[i])) ++i;
+    }
+    return static_cast<int>(line.size()) + 1;
+  }
+  for (int c = 0; c < col; ++c) {
+    const size_t pos = line.find(plan.delim, i);
+    if (pos == std::string_view::npos) return static_cast<int>(line.size()) + 1;
+    i = pos + 1;
+  }
+  return static_cast<int>(i) + 1;
+}
+
+std::string ColumnLabel(const ParsePlan& plan, int col) {
+  return "column " + std::to_string(col + 1) + " ('" + plan.col_name[col] + "')";
+}
+
+void SetError(ParseError* err, uint32_t line, int column, std::string message, std::string hint) {
+  err->set = true;
+  err->line = line;
+  err->column = column;
+  err->message = std::move(message);
+  err->hint = std::move(hint);
+}
+
+void FieldError(const ParsePlan& plan, const char* line_start, const char* field_start,
+                const char* line_end, int col, uint32_t line, ParseError* err) {
+  const char* fe = field_start;
+  if (plan.delim == 0) {
+    while (fe < line_end && !IsBlank(*fe)) ++fe;
+  } else {
+    while (fe < line_end && *fe != plan.delim) ++fe;
+  }
+  const std::string_view text(field_start, static_cast<size_t>(fe - field_start));
+  const std::string_view trimmed = Trim(text);
+  unsigned char bad = 0;
+  const int column = static_cast<int>(field_start - line_start) + 1;
+  if (HasBinaryByte(text, &bad)) {
+    char buf[8];
+    std::snprintf(buf, sizeof(buf), "0x%02x", bad);
+    SetError(err, line, column,
+             "binary data (byte " + std::string(buf) + ") in " + ColumnLabel(plan, col) +
+                 " where a number was expected",
+             "this is not a text log here: the file is damaged, or compressed with something "
+             "other than gzip");
+  } else if (trimmed.empty()) {
+    SetError(err, line, column, ColumnLabel(plan, col) + " is empty",
+             "every row needs a number in every mapped column; fill or delete the row");
+  } else {
+    SetError(err, line, column,
+             ColumnLabel(plan, col) + ": '" + Printable(trimmed) + "' is not a finite number",
+             "write plain decimal numbers (e.g. -12.5 or 1.2e-3); NaN and Inf are not accepted");
+  }
+}
+
+void FieldCountError(const ParsePlan& plan, const char* line_start, const char* line_end,
+                     const char* at, int fields, uint32_t line, ParseError* err) {
+  SetError(err, line, static_cast<int>(at - line_start) + 1,
+           "row has " + std::to_string(fields) + " fields, the header has " +
+               std::to_string(plan.ncols),
+           fields < plan.ncols ? "the row is cut short; complete or delete it"
+                               : "the row has extra fields; check the delimiter or delete the row");
+  (void)line_end;
+}
+
+inline void Store(int field, double value, LogRow* row) {
+  switch (field) {
+    case 0: row->t = value; break;
+    case 1: row->temp_c = value; break;
+    case 2: case 3: case 4: case 5: case 6: case 7: row->v[field - 2] = value; break;
+    case 9: row->chamber_c = value; break;
+    default: break;
+  }
+}
+
+// Parses the value of column `col` (mapped to `field`) in [p, e). Returns
+// the end of the number or nullptr after setting *err.
+inline bool StoreField(const ParsePlan& plan, int field, double value, const char* line_start,
+                       const char* field_start, const char* e, int col, uint32_t line,
+                       LogRow* row, ParseError* err) {
+  if (field == static_cast<int>(Field::kPose)) {
+    if (value != std::floor(value) || value < -1 || value > 2e9) {
+      SetError(err, line, static_cast<int>(field_start - line_start) + 1,
+               ColumnLabel(plan, col) + ": pose id must be an integer >= -1 (-1 = moving), not '" +
+                   Printable(Trim(std::string_view(field_start,
+                                                   static_cast<size_t>(e - field_start))).substr(0, 20)) +
+                   "'",
+               "write the id of the pose plan row the fixture holds, or -1 while it moves");
+      return false;
+    }
+    row->pose = static_cast<int32_t>(value);
+    return true;
+  }
+  if (field == static_cast<int>(Field::kT) && plan.time_scale != 1) value *= plan.time_scale;
+  Store(field, value, row);
+  return true;
+}
+
+// Parses a whole block into rows. Stops at the first error.
+void ParseBlock(const ParsePlan& plan, std::string_view text, RowBatch* out, uint32_t* lines,
+                ParseError* err) {
+  out->rows.clear();
+  const char* p = text.data();
+  const char* const end = p + text.size();
+  uint32_t line = 0;
+  const char delim = plan.delim;
+  const int ncols = plan.ncols;
+  const int8_t* col_field = plan.col_field.data();
+  while (p < end) {
+    const char* nl = static_cast<const char*>(std::memchr(p, '\n', static_cast<size_t>(end - p)));
+    const char* le = nl ? nl : end;
+    const char* next = nl ? nl + 1 : end;
+    if (static_cast<size_t>(le - p) > plan.max_line) {
+      SetError(err, line, 1,
+               "line is longer than " + std::to_string(plan.max_line) + " bytes",
+               "this is not a line-oriented text log (binary data or missing line breaks)");
+      *lines = line;
+      return;
+    }
+    const char* e = le;
+    if (e > p && e[-1] == '\r') --e;
+    const char* q = SkipBlanks(p, e);
+    if (q == e || *q == '#') {  // blank line or comment
+      ++line;
+      p = next;
+      continue;
+    }
+    LogRow& row = out->rows.emplace_back();
+    row.line_in_block = line;
+    row.offset = static_cast<uint32_t>(p - text.data());
+    bool ok = true;
+    if (delim != 0) {
+      q = p;
+      for (int c = 0; c < ncols; ++c) {
+        const int f = col_field[c];
+        const char* field_start = q;
+        if (f >= 0) {
+          q = SkipBlanks(q, e);
+          double value;
+          const char* ne = ParseNumber(q, e, &value);
+          if (ne == nullptr) {
+            if (q == e && c + 1 < ncols) {
+              FieldCountError(plan, p, e, e, c + 1, line, err);
+            } else {
+              FieldError(plan, p, field_start, e, c, line, err);
+            }
+            ok = false;
+            break;
+          }
+          q = SkipBlanks(ne, e);
+          if (q < e && *q != delim) {
+            FieldError(plan, p, field_start, e, c, line, err);
+            ok = false;
+            break;
+          }
+          if (!StoreField(plan, f, value, p, field_start, q, c, line, &row, err)) {
+            ok = false;
+            break;
+          }
+        } else {
+          const void* d = std::memchr(q, delim, static_cast<size_t>(e - q));
+          q = d ? static_cast<const char*>(d) : e;
+        }
+        if (c + 1 < ncols) {
+          if (q < e) {
+            ++q;  // the delimiter
+          } else {
+            FieldCountError(plan, p, e, e, c + 1, line, err);
+            ok = false;
+            break;
+          }
+        } else if (q < e) {
+          int fields = ncols;
+          for (const char* r = q; r < e; ++r) fields += (*r == delim);
+          FieldCountError(plan, p, e, q, fields, line, err);
+          ok = false;
+        }
+      }
+    } else {
+      q = SkipBlanks(p, e);
+      for (int c = 0; c < ncols; ++c) {
+        if (q >= e) {
+          FieldCountError(plan, p, e, e, c, line, err);
+          ok = false;
+          break;
+        }
+        const char* te = q;
+        while (te < e && !IsBlank(*te)) ++te;
+        const int f = col_field[c];
+        if (f >= 0) {
+          double value;
+          const char* ne = ParseNumber(q, te, &value);
+          if (ne != te) {
+            FieldError(plan, p, q, e, c, line, err);
+            ok = false;
+            break;
+          }
+          if (!StoreField(plan, f, value, p, q, te, c, line, &row, err)) {
+            ok = false;
+            break;
+          }
+        }
+        q = SkipBlanks(te, e);
+      }
+      if (ok && q < e) {
+        int fields = ncols;
+        const char* r = q;
+        while (r < e) {
+          ++fields;
+          while (r < e && !IsBlank(*r)) ++r;
+          r = SkipBlanks(r, e);
+        }
+        FieldCountError(plan, p, e, q, fields, line, err);
+        ok = false;
+      }
+    }
+    if (!ok) {
+      out->rows.pop_back();
+      *lines = line;
+      return;
+    }
+    ++line;
+    p = next;
+  }
+  *lines = line;
+}
+
+// A block on its way through the pipeline.
+struct Work {
+  RowBatch batch;
+  uint32_t lines = 0;
+  ParseError error;
+  std::exception_ptr exception;  // failure while reading
+  bool end = false;              // no more blocks
+};
+
+}  // namespace
+
+// ------------------------------------------------------------ implementation
+struct LogReader::Impl {
+  LogReaderOptions options;
+  ParsePlan plan;
+  std::string path;
+  std::unique_ptr<ByteSource> source;
+  std::string carry;
+  bool source_eof = false;
+  long long next_seq_to_read = 0;
+
+  // Consumer state.
+  long long next_seq = 0;
+  long long next_line = 1;
+  std::unique_ptr<Work> current;
+  std::exception_ptr pending;
+  bool finished = false;
+
+  // Threads.
+  bool threaded = false;
+  size_t max_in_flight = 4;
+  std::thread reader;
+  std::vector<std::thread> workers;
+  std::mutex mu;
+  std::condition_variable cv_read, cv_work, cv_done;
+  std::deque<std::unique_ptr<Work>> to_parse;
+  std::map<long long, std::unique_ptr<Work>> parsed;
+  std::vector<std::unique_ptr<Work>> spare;
+  size_t in_flight = 0;
+  bool stop = false;
+
+  ~Impl() {
+    {
+      std::lock_guard<std::mutex> lock(mu);
+      stop = true;
+    }
+    cv_read.notify_all();
+    cv_work.notify_all();
+    cv_done.notify_all();
+    if (reader.joinable()) reader.join();
+    for (auto& w : workers) w.join();
+  }
+
+  // Reads the next block (cut at the last newline) into *w. Sets w->end at the
+  // end of input. Throws on read failure.
+  void ReadBlock(Work* w) {
+    std::string& text = w->batch.text;
+    text.swap(carry);
+    carry.clear();
+    const size_t want = options.block_bytes;
+    while (true) {
+      if (!source_eof && text.size() < want) {
+        const size_t old = text.size();
+        text.resize(want);
+        const size_t got = source->Read(text.data() + old, want - old);
+        text.resize(old + got);
+        if (got < want - old) source_eof = true;
+      }
+      if (text.empty()) {
+        w->end = true;
+        return;
+      }
+      const size_t last_nl = text.rfind('\n');
+      if (last_nl != std::string::npos) {
+        carry.assign(text, last_nl + 1, std::string::npos);
+        text.resize(last_nl + 1);
+        return;
+      }
+      if (source_eof) return;  // final line without a line break
+      if (text.size() > options.max_line_bytes) {
+        text.clear();
+        SetError(&w->error, 0, 1,
+                 "line is longer than " + std::to_string(options.max_line_bytes) + " bytes",
+                 "this is not a line-oriented text log (binary data or missing line breaks)");
+        source_eof = true;
+        return;
+      }
+      // A line longer than the block: read on.
+      text.reserve(text.size() + want);
+      const size_t old = text.size();
+      text.resize(old + want);
+      const size_t got = source->Read(text.data() + old, want);
+      text.resize(old + got);
+      if (got < want) source_eof = true;
+    }
+  }
+
+  void Parse(Work* w) {
+    if (w->end || w->error.set) return;
+    w->batch.rows.reserve(w->batch.text.size() / 40 + 16);
+    ParseBlock(plan, w->batch.text, &w->batch, &w->lines, &w->error);
+  }
+
+  std::unique_ptr<Work> TakeSpare() {
+    if (!spare.empty()) {
+      auto w = std::move(spare.back());
+      spare.pop_back();
+      w->batch.rows.clear();
+      w->batch.text.clear();
+      w->lines = 0;
+      w->error = ParseError{};
+      w->exception = nullptr;
+      w->end = false;
+      return w;
+    }
+    return std::make_unique<Work>();
+  }
+
+  void ReaderLoop() {
+    while (true) {
+      std::unique_ptr<Work> w;
+      {
+        std::unique_lock<std::mutex> lock(mu);
+        cv_read.wait(lock, [&] { return stop || in_flight < max_in_flight; });
+        if (stop) return;
+        ++in_flight;
+        w = TakeSpare();
+      }
+      w->batch.seq = next_seq_to_read++;
+      try {
+        ReadBlock(w.get());
+      } catch (...) {
+        w->exception = std::current_exception();
+        w->end = true;
+      }
+      const bool last = w->end || w->error.set;
+      {
+        std::lock_guard<std::mutex> lock(mu);
+        if (w->end || w->error.set) {
+          parsed[w->batch.seq] = std::move(w);
+          cv_done.notify_all();
+        } else {
+          to_parse.push_back(std::move(w));
+          cv_work.notify_one();
+        }
+      }
+      if (last) return;
+    }
+  }
+
+  void WorkerLoop() {
+    while (true) {
+      std::unique_ptr<Work> w;
+      {
+        std::unique_lock<std::mutex> lock(mu);
+        cv_work.wait(lock, [&] { return stop || !to_parse.empty(); });
+        if (stop) return;
+        w = std::move(to_parse.front());
+        to_parse.pop_front();
+      }
+      try {
+        Parse(w.get());
+      } catch (...) {
+        w->exception = std::current_exception();
+      }
+      {
+        std::lock_guard<std::mutex> lock(mu);
+        parsed[w->batch.seq] = std::move(w);
+      }
+      cv_done.notify_all();
+    }
+  }
+
+  void Start(int threads) {
+    threaded = threads > 1;
+    if (!threaded) return;
+    max_in_flight = static_cast<size_t>(2 * threads + 2);
+    reader = std::thread([this] { ReaderLoop(); });
+    for (int i = 0; i < threads; ++i) workers.emplace_back([this] { WorkerLoop(); });
+  }
+
+  std::unique_ptr<Work> NextWork() {
+    if (!threaded) {
+      auto w = TakeSpare();
+      w->batch.seq = next_seq_to_read++;
+      try {
+        ReadBlock(w.get());
+      } catch (...) {
+        w->exception = std::current_exception();
+        w->end = true;
+      }
+      Parse(w.get());
+      return w;
+    }
+    std::unique_lock<std::mutex> lock(mu);
+    cv_done.wait(lock, [&] { return parsed.count(next_seq) > 0; });
+    auto it = parsed.find(next_seq);
+    auto w = std::move(it->second);
+    parsed.erase(it);
+    return w;
+  }
+
+  void Recycle(std::unique_ptr<Work> w) {
+    if (!w) return;
+    if (!threaded) {
+      spare.push_back(std::move(w));
+      return;
+    }
+    {
+      std::lock_guard<std::mutex> lock(mu);
+      spare.push_back(std::move(w));
+      --in_flight;
+    }
+    cv_read.notify_one();
+  }
+};
+
+namespace {
+
+std::unique_ptr<ByteSource> OpenSource(const std::string& path, std::string* first,
+                                       size_t first_bytes, bool* gzip, long long* file_bytes) {
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) {
+    ThrowIo(path, std::string("cannot open log: ") + std::strerror(errno),
+            "check the path and permissions");
+  }
+  struct stat st {};
+  if (::fstat(fd, &st) == 0) {
+    if (S_ISDIR(st.st_mode)) {
+      ::close(fd);
+      ThrowIo(path, "is a folder, not a log file", "pass the log files inside it");
+    }
+    *file_bytes = static_cast<long long>(st.st_size);
+  }
+#ifdef POSIX_FADV_SEQUENTIAL
+  ::posix_fadvise(fd, 0, 0, POSIX_FADV_SEQUENTIAL);
+#endif
+  auto plain = std::make_unique<FdSource>(fd, path);
+  first->resize(first_bytes);
+  first->resize(plain->Read(first->data(), first_bytes));
+  const auto byte = [&](size_t i) {
+    return i < first->size() ? static_cast<unsigned char>((*first)[i]) : 0u;
+  };
+  *gzip = byte(0) == 0x1f && byte(1) == 0x8b;
+  if (*gzip) {
+    const int fd2 = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+    if (fd2 < 0) ThrowIo(path, std::string("cannot reopen log: ") + std::strerror(errno));
+    plain.reset();
+    auto gz = std::make_unique<GzSource>(fd2, path);
+    first->resize(first_bytes);
+    first->resize(gz->Read(first->data(), first_bytes));
+    return gz;
+  }
+  const char* other = nullptr;
+  if (byte(0) == 0x28 && byte(1) == 0xb5 && byte(2) == 0x2f && byte(3) == 0xfd) other = "zstd";
+  if (byte(0) == 0xfd && byte(1) == '7' && byte(2) == 'z' && byte(3) == 'X') other = "xz";
+  if (byte(0) == 'B' && byte(1) == 'Z' && byte(2) == 'h') other = "bzip2";
+  if (byte(0) == 'P' && byte(1) == 'K' && byte(2) == 3 && byte(3) == 4) other = "zip";
+  if (other != nullptr) {
+    ThrowInput({path, 0, 0}, std::string("log is compressed with ") + other + ", which is not read",
+               "decompress it first, or recompress it with gzip (read directly)");
+  }
+  return plain;
+}
+
+bool ParseMetadataLine(std::string_view line, std::string* key, std::string* value) {
+  // "# key: value"
+  line.remove_prefix(1);
+  const size_t colon = line.find(':');
+  if (colon == std::string_view::npos) return false;
+  const std::string_view k = Trim(line.substr(0, colon));
+  if (k.empty()) return false;
+  for (char c : k) {
+    if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '_' || c == '-' || c == '.')) {
+      return false;
+    }
+  }
+  *key = std::string(k);
+  *value = std::string(Trim(line.substr(colon + 1)));
+  return true;
+}
+
+std::vector<std::string> SplitHeader(std::string_view line, char delim) {
+  std::vector<std::string> out;
+  if (delim == 0) {
+    size_t i = 0;
+    while (i < line.size()) {
+      while (i < line.size() && IsBlank(line[i])) ++i;
+      if (i >= line.size()) break;
+      const size_t s = i;
+      while (i < line.size() && !IsBlank(line[i])) ++i;
+      out.emplace_back(line.substr(s, i - s));
+    }
+    return out;
+  }
+  for (std::string_view f : SplitFields(line, delim)) out.emplace_back(Trim(f));
+  return out;
+}
+
+}  // namespace
+
+LogReader::LogReader(const std::string& path, const LogReaderOptions& options)
+    : impl_(std::make_unique<Impl>()) {
+  Impl& im = *impl_;
+  im.options = options;
+  im.path = path;
+  header_.path = path;
+  if (options.block_bytes < 4096) {
+    throw Error(ErrorKind::kUsage, "block size below 4096 bytes", "use a larger block size");
+  }
+  std::string text;
+  im.source = OpenSource(path, &text, options.block_bytes, &header_.gzip, &header_.file_bytes);
+  if (text.size() < options.block_bytes) im.source_eof = true;
+  const ColumnMapping& map = options.mapping;
+  im.plan.delim = map.delimiter == ' ' ? 0 : map.delimiter;
+  im.plan.time_scale = map.time_scale;
+  im.plan.max_line = options.max_line_bytes;
+
+  if (text.empty()) {
+    ThrowInput({path, 0, 0}, "log file is empty",
+               "the logger wrote nothing; check the recording");
+  }
+  // Header phase: metadata and comment lines, blank lines, then the header
+  // row (or the first data row without a header).
+  size_t pos = 0;
+  long long line_no = 0;
+  bool bom = text.size() >= 3 && StripBom(text).size() == text.size() - 3;
+  if (bom) pos = 3;
+  bool found = false;
+  std::string_view header_line;
+  while (!found) {
+    size_t nl = text.find('\n', pos);
+    if (nl == std::string::npos && !im.source_eof) {
+      if (text.size() - pos > options.max_line_bytes) {
+        ThrowInput({path, line_no + 1, 1},
+                   "line is longer than " + std::to_string(options.max_line_bytes) + " bytes",
+                   "this is not a line-oriented text log (binary data or missing line breaks)");
+      }
+      const size_t old = text.size();
+      text.resize(old + options.block_bytes);
+      const size_t got = im.source->Read(text.data() + old, options.block_bytes);
+      text.resize(old + got);
+      if (got < options.block_bytes) im.source_eof = true;
+      continue;
+    }
+    if (nl == std::string::npos) nl = text.size();
+    if (pos >= text.size()) break;
+    ++line_no;
+    std::string_view raw(text.data() + pos, nl - pos);
+    if (raw.size() > options.max_line_bytes) {
+      ThrowInput({path, line_no, 1},
+                 "line is longer than " + std::to_string(options.max_line_bytes) + " bytes",
+                 "this is not a line-oriented text log (binary data or missing line breaks)");
+    }
+    unsigned char bad = 0;
+    if (HasBinaryByte(raw, &bad)) {
+      const size_t at = raw.find(static_cast<char>(bad));
+      char buf[8];
+      std::snprintf(buf, sizeof(buf), "0x%02x", bad);
+      ThrowInput({path, line_no, static_cast<int>(at) + 1},
+                 std::string("binary data (byte ") + buf + "): not a text log",
+                 "pass a CSV/text log (gzip-compressed is fine)");
+    }
+    const std::string_view line = Trim(raw);
+    if (line.empty()) {
+      pos = nl + 1;
+      continue;
+    }
+    if (line.front() == '#') {
+      std::string k, v;
+      if (ParseMetadataLine(line, &k, &v)) header_.metadata.emplace(k, v);
+      pos = nl + 1;
+      continue;
+    }
+    header_line = line;
+    found = true;
+    if (map.header) {
+      header_.header_line = line_no;
+      pos = nl + 1;
+    } else {
+      --line_no;  // the data starts here
+    }
+  }
+  if (!found) {
+    ThrowInput({path, line_no, 0},
+               map.header ? "log has no header row (only metadata, comments or blank lines)"
+                          : "log has no data rows",
+               map.header ? "the first line that is not a '# key: value' line must be the "
+                            "header t,temp_c,ax,ay,az,gx,gy,gz[,pose][,chamber_c]"
+                          : "check that this is the right file");
+  }
+  // Columns.
+  std::vector<std::string> names = SplitHeader(header_line, im.plan.delim);
+  if (!map.header) {
+    for (size_t i = 0; i < names.size(); ++i) names[i] = "#" + std::to_string(i + 1);
+  } else {
+    for (size_t i = 0; i < names.size(); ++i) {
+      if (names[i].empty()) {
+        ThrowInput({path, line_no, ColumnOffset(im.plan, header_line, static_cast<int>(i))},
+                   "header column " + std::to_string(i + 1) + " has no name",
+                   "name every column, e.g. t,temp_c,ax,ay,az,gx,gy,gz,pose");
+      }
+      for (size_t j = 0; j < i; ++j) {
+        if (names[j] == names[i]) {
+          ThrowInput({path, line_no, ColumnOffset(im.plan, header_line, static_cast<int>(i))},
+                     "header names column '" + names[i] + "' twice",
+                     "give every column its own name");
+        }
+      }
+    }
+  }
+  header_.columns = names;
+  im.plan.ncols = static_cast<int>(names.size());
+  im.plan.col_name = names;
+  im.plan.col_field.assign(names.size(), -1);
+  std::string all;
+  for (const auto& n : names) all += (all.empty() ? "" : ",") + n;
+  for (int f = 0; f < kNumFields; ++f) {
+    const Field field = FieldAt(f);
+    const std::string& src = map.source[f];
+    int col = -1;
+    const bool optional_field = field == Field::kPose || field == Field::kChamberC ||
+                                (field == Field::kT && map.rate_hz > 0);
+    if (src == "-") {
+      col = -1;
+    } else if (!src.empty() && src[0] == '#') {
+      long long n = 0;
+      if (!ParseInt(std::string_view(src).substr(1), &n) || n < 1) {
+        throw Error(ErrorKind::kUsage,
+                    "column index '" + src + "' for " + FieldName(field) + " is not #N (N >= 1)",
+                    "give columns as #1, #2, ...");
+      }
+      if (n > static_cast<long long>(names.size())) {
+        ThrowInput({path, line_no + (map.header ? 0 : 1), 0},
+                   std::string("column ") + src + " for '" + FieldName(field) +
+                       "' does not exist: the file has " + std::to_string(names.size()) +
+                       " columns",
+                   "check the column mapping");
+      }
+      col = static_cast<int>(n - 1);
+    } else if (!map.header) {
+      if (!src.empty()) {
+        throw Error(ErrorKind::kUsage,
+                    std::string("column '") + src + "' for " + FieldName(field) +
+                        " is a name, but the layout has no header",
+                    "give columns as #N for a headerless layout");
+      }
+      col = -1;  // headerless default: absent
+    } else {
+      const std::string want = src.empty() ? FieldName(field) : src;
+      const auto it = std::find(names.begin(), names.end(), want);
+      if (it != names.end()) {
+        col = static_cast<int>(it - names.begin());
+      } else if (!src.empty() || !optional_field) {
+        ThrowInput({path, line_no, 1},
+                   std::string("missing required column '") + want + "'" +
+                       (src.empty() ? "" : std::string(" (for ") + FieldName(field) + ")") +
+                       "; the header has: " + all,
+                   src.empty() && field == Field::kT
+                       ? "add the time column, or give --rate-hz for a log without time"
+                       : "rename the column in the header, or map it with --column " +
+                             std::string(FieldName(field)) + "=NAME (or =- when absent)");
+      }
+    }
+    if (col >= 0) {
+      if (im.plan.col_field[col] >= 0) {
+        throw Error(ErrorKind::kUsage,
+                    std::string("column '") + names[col] + "' is mapped to both " +
+                        FieldName(FieldAt(im.plan.col_field[col])) + " and " + FieldName(field),
+                    "map every field to its own column");
+      }
+      im.plan.col_field[col] = static_cast<int8_t>(f);
+    }
+    header_.column_of[f] = col;
+  }
+  if (!header_.Has(Field::kT) && !(map.rate_hz > 0)) {
+    throw Error(ErrorKind::kUsage, std::string("no time column mapped in ") + path,
+                "map the time column, or give a sample rate for a log without time");
+  }
+  im.next_line = line_no + 1;
+  im.carry.assign(text, std::min(pos, text.size()), std::string::npos);
+  int threads = options.threads;
+  if (threads <= 0) {
+    threads = static_cast<int>(std::min(4u, std::max(1u, std::thread::hardware_concurrency())));
+  }
+  // Small files: a single thread is fastest and avoids thread start-up.
+  if (im.source_eof && im.carry.size() < options.block_bytes) threads = 1;
+  im.Start(threads);
+}
+
+LogReader::~LogReader() = default;
+
+long long LogReader::BytesConsumed() const { return impl_->source->Consumed(); }
+
+SourceLocation LogReader::Where(const RowBatch& batch, const LogRow& row, Field field) const {
+  const Impl& im = *impl_;
+  std::string_view text(batch.text);
+  std::string_view line = text.substr(row.offset);
+  const size_t nl = line.find('\n');
+  if (nl != std::string_view::npos) line = line.substr(0, nl);
+  int column = 0;
+  const int col = header_.column_of[static_cast<int>(field)];
+  if (col >= 0) column = ColumnOffset(im.plan, line, col);
+  return {header_.path, batch.first_line + row.line_in_block, column};
+}
+
+void LogReader::ThrowAt(const RowBatch& batch, const LogRow& row, Field field,
+                        const std::string& message, const std::string& hint) const {
+  ThrowInput(Where(batch, row, field), message, hint);
+}
+
+const RowBatch* LogReader::Next() {
+  Impl& im = *impl_;
+  if (im.pending) std::rethrow_exception(im.pending);
+  if (im.current) im.Recycle(std::move(im.current));
+  if (im.finished) return nullptr;
+  std::unique_ptr<Work> w = im.NextWork();
+  ++im.next_seq;
+  if (w->exception) {
+    im.finished = true;
+    im.pending = w->exception;
+    std::rethrow_exception(w->exception);
+  }
+  w->batch.first_line = im.next_line;
+  im.next_line += w->lines;
+  if (w->error.set) {
+    im.finished = true;
+    const ParseError& e = w->error;
+    im.pending = std::make_exception_ptr(
+        Error(ErrorKind::kInput, e.message, e.hint,
+              SourceLocation{header_.path, w->batch.first_line + e.line, e.column}));
+    if (w->batch.rows.empty()) std::rethrow_exception(im.pending);
+  } else if (w->end) {
+    im.finished = true;
+    im.Recycle(std::move(w));
+    if (rows_returned_ == 0) {
+      ThrowInput({header_.path, im.next_line - 1, 0},
+                 header_.header_line > 0 ? "log has a header but no data rows"
+                                         : "log has no data rows",
+                 "the recording stopped before the first sample; check the logger");
+    }
+    return nullptr;
+  }
+  const double rate = im.options.mapping.rate_hz;
+  if (!header_.Has(Field::kT) && rate > 0) {
+    long long i = rows_returned_;
+    for (LogRow& r : w->batch.rows) r.t = static_cast<double>(i++) / rate;
+  }
+  rows_returned_ += static_cast<long long>(w->batch.rows.size());
+  im.current = std::move(w);
+  return &im.current->batch;
+}
+
+bool ParseNumberExact(std::string_view field, double* out) {
+  const char* p = field.data();
+  const char* e = p + field.size();
+  p = SkipBlanks(p, e);
+  while (e > p && (IsBlank(e[-1]) || e[-1] == '\r')) --e;
+  if (p == e) return false;
+  const char* ne = ParseNumber(p, e, out);
+  return ne == e;
+}
+
+}  // namespace chambercal::ingest

@@ -1,0 +1,158 @@
+// Streaming reader for IMU logs: chambercal log v1 (CSV with `# key: value`
+// metadata and a header row) and foreign column layouts (other delimiters,
+// no header, columns by index, no time column).
+//
+// The reader never holds the whole file: it reads blocks of
+// LogReaderOptions::block_bytes with read(2) (or zlib's gzread for gzip
+// input, detected by its magic bytes, not the file name), cuts them at the
+// last newline and parses them into batches of rows, on worker threads when
+// LogReaderOptions::threads > 1. Batches come out in file order and every
+// line is parsed on its own, so the rows are identical whatever the number
+// of threads. Memory is bounded by (in-flight blocks) x (block + its rows).
+//
+// Numbers are parsed exactly (correctly rounded, the same value as
+// std::from_chars): a fast path for plain decimals with at most 19
+// significant digits and a power of ten up to 22 (Clinger's exact case), and
+// std::from_chars for everything else.
+//
+// Bad input throws chambercal::Error (kInput) at the first bad line in file
+// order, naming the file, line and column, what is wrong and what to do.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "core/error.h"
+
+namespace chambercal::ingest {
+
+// The values a row can carry.
+enum class Field : int {
+  kT = 0,    // time [s]
+  kTempC,    // sensor temperature [deg C] (or raw counts, see IngestOptions)
+  kAx, kAy, kAz,  // accelerometer output
+  kGx, kGy, kGz,  // gyroscope output
+  kPose,     // pose plan id, -1 while moving
+  kChamberC, // chamber air temperature [deg C]
+};
+inline constexpr int kNumFields = 10;
+// Canonical column name of a field ("t", "temp_c", "ax", ..., "pose", "chamber_c").
+const char* FieldName(Field f);
+inline Field FieldAt(int i) { return static_cast<Field>(i); }
+
+// How the columns of a file map onto the fields.
+struct ColumnMapping {
+  // Source column of each field (index by Field):
+  //   ""       the field's canonical name in the header (the default);
+  //   "-"      the file has no such column;
+  //   "#N"     the N-th column, 1-based (required when `header` is false);
+  //   other    a header name.
+  // With the default "", the fields pose and chamber_c are optional and
+  // temp_c, ax..gz and t (unless rate_hz > 0) are required.
+  std::array<std::string, kNumFields> source;
+  // Field delimiter. ' ' means runs of spaces and tabs (leading blanks ignored).
+  char delimiter = ',';
+  // False: no header row; every present field must be given as "#N".
+  bool header = true;
+  // > 0 with no time column: t = (row index from 0) / rate_hz [s].
+  double rate_hz = 0;
+  // Factor from the file's time unit to seconds (1e-3 for milliseconds).
+  double time_scale = 1;
+
+  // chambercal log v1: the defaults.
+  static ColumnMapping ChambercalV1() { return {}; }
+  // One file of imu_tk's pair: headerless whitespace columns `t x y z`;
+  // `sensor_first_field` is Field::kAx or Field::kGx.
+  static ColumnMapping ImuTk(Field sensor_first_field);
+};
+
+struct LogReaderOptions {
+  ColumnMapping mapping;
+  // Threads used to parse (plus one that reads): 0 = one per hardware core
+  // (at most 4); 1 = everything on the calling thread. The rows do not
+  // depend on it.
+  int threads = 0;
+  // Bytes read per block [bytes]. Larger blocks mean fewer hand-offs and
+  // more memory: at most 2 x threads + 2 blocks and their rows are alive.
+  size_t block_bytes = 2u << 20;
+  // Longest accepted line [bytes]; a longer line is an input error (a file
+  // without line breaks, binary data).
+  size_t max_line_bytes = 1u << 20;
+};
+
+// A parsed row. Absent fields read 0 (pose: -1).
+struct LogRow {
+  double t = 0;
+  double temp_c = 0;
+  double chamber_c = 0;
+  std::array<double, 6> v{};  // ax ay az gx gy gz
+  int32_t pose = -1;
+  uint32_t line_in_block = 0;  // 0-based line of this row within its batch
+  uint32_t offset = 0;         // byte offset of the line in the batch text
+};
+
+// Rows of one block, in file order.
+struct RowBatch {
+  std::vector<LogRow> rows;
+  long long first_line = 0;  // 1-based line number of the block's first line
+  std::string text;          // the block text (for error columns)
+  long long seq = 0;
+};
+
+// What the file says about itself.
+struct LogHeader {
+  std::string path;
+  bool gzip = false;
+  long long file_bytes = 0;  // size on disk (compressed size for gzip)
+  std::map<std::string, std::string> metadata;  // leading "# key: value" lines
+  std::vector<std::string> columns;             // header names ("#1".. without header)
+  std::array<int, kNumFields> column_of{};      // 0-based column per field, -1 absent
+  long long header_line = 0;                    // line number of the header, 0 if none
+  bool Has(Field f) const { return column_of[static_cast<int>(f)] >= 0; }
+};
+
+class LogReader {
+ public:
+  // Opens the file and parses metadata and header. Throws kIo when the file
+  // cannot be read, kInput for an empty file, a missing header or required
+  // column, or a file that is not text.
+  LogReader(const std::string& path, const LogReaderOptions& options);
+  ~LogReader();
+  LogReader(const LogReader&) = delete;
+  LogReader& operator=(const LogReader&) = delete;
+
+  const LogHeader& header() const { return header_; }
+
+  // The next batch in file order (valid until the next call), or nullptr at
+  // the end. Throws at the first bad line, after returning the rows before
+  // it. After the last batch, throws kInput if the file had no data row.
+  const RowBatch* Next();
+
+  // Input bytes consumed so far (compressed bytes for gzip), for progress.
+  long long BytesConsumed() const;
+  long long RowsReturned() const { return rows_returned_; }
+
+  // Throws kInput at `row` of `batch`, column of `field`.
+  [[noreturn]] void ThrowAt(const RowBatch& batch, const LogRow& row, Field field,
+                            const std::string& message, const std::string& hint) const;
+  // Source location of a row's field.
+  SourceLocation Where(const RowBatch& batch, const LogRow& row, Field field) const;
+
+  struct Impl;
+
+ private:
+  LogHeader header_;
+  std::unique_ptr<Impl> impl_;
+  long long rows_returned_ = 0;
+};
+
+// Parses one number exactly as the reader does (leading/trailing blanks
+// allowed). False for junk, empty, NaN, Inf or out of range. Exposed for tests.
+bool ParseNumberExact(std::string_view field, double* out);
+
+}  // namespace chambercal::ingest

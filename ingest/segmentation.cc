@@ -1,0 +1,448 @@
+#include "ingest/segmentation.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+namespace chambercal::ingest {
+
+// ------------------------------------------------------------ temperature
+TemperatureTrace::TemperatureTrace(double bin_s, size_t max_bins)
+    : bin_s_(bin_s > 0 ? bin_s : 1.0), max_bins_(std::max<size_t>(max_bins, 16)) {}
+
+void TemperatureTrace::Add(double t, double temp_c) {
+  if (!have_t0_) {
+    have_t0_ = true;
+    t0_ = t;
+  }
+  const long long index = static_cast<long long>(std::floor((t - t0_) / bin_s_));
+  if (bins_.empty() || bins_.back().index != index) {
+    Bin b;
+    b.index = index;
+    b.temp_min = b.temp_max = temp_c;
+    bins_.push_back(b);
+  }
+  Bin& b = bins_.back();
+  ++b.n;
+  b.t_sum += t;
+  b.temp_sum += temp_c;
+  b.temp_min = std::min(b.temp_min, temp_c);
+  b.temp_max = std::max(b.temp_max, temp_c);
+  if (bins_.size() > max_bins_) Coarsen();
+}
+
+void TemperatureTrace::AddChamber(double chamber_c) {
+  if (bins_.empty()) return;
+  ++bins_.back().n_chamber;
+  bins_.back().chamber_sum += chamber_c;
+}
+
+void TemperatureTrace::Coarsen() {
+  bin_s_ *= 2;
+  std::vector<Bin> merged;
+  merged.reserve(bins_.size() / 2 + 1);
+  for (const Bin& b : bins_) {
+    const long long index = b.index >= 0 ? b.index / 2 : -((-b.index + 1) / 2);
+    if (!merged.empty() && merged.back().index == index) {
+      Bin& m = merged.back();
+      m.n += b.n;
+      m.t_sum += b.t_sum;
+      m.temp_sum += b.temp_sum;
+      m.n_chamber += b.n_chamber;
+      m.chamber_sum += b.chamber_sum;
+      m.temp_min = std::min(m.temp_min, b.temp_min);
+      m.temp_max = std::max(m.temp_max, b.temp_max);
+    } else {
+      Bin m = b;
+      m.index = index;
+      merged.push_back(m);
+    }
+  }
+  bins_.swap(merged);
+}
+
+void TemperatureTrace::Decimate(size_t max_points, std::vector<double>* t_s,
+                                std::vector<double>* temp_c,
+                                std::vector<double>* chamber_c) const {
+  t_s->clear();
+  temp_c->clear();
+  chamber_c->clear();
+  if (bins_.empty() || max_points == 0) return;
+  const size_t group = (bins_.size() + max_points - 1) / max_points;
+  bool all_chamber = true;
+  std::vector<double> chamber;
+  for (size_t i = 0; i < bins_.size(); i += group) {
+    const size_t end = std::min(bins_.size(), i + group);
+    long long n = 0, nc = 0;
+    double ts = 0, temp = 0, ch = 0;
+    for (size_t j = i; j < end; ++j) {
+      n += bins_[j].n;
+      ts += bins_[j].t_sum;
+      temp += bins_[j].temp_sum;
+      nc += bins_[j].n_chamber;
+      ch += bins_[j].chamber_sum;
+    }
+    t_s->push_back(ts / static_cast<double>(n));
+    temp_c->push_back(temp / static_cast<double>(n));
+    if (nc == 0) all_chamber = false;
+    chamber.push_back(nc > 0 ? ch / static_cast<double>(nc) : 0);
+  }
+  if (all_chamber) chamber_c->swap(chamber);
+}
+
+// ------------------------------------------------------------ plateaus
+std::vector<double> TraceSlopes(const TemperatureTrace& trace, double window_s) {
+  const auto& bins = trace.bins();
+  const size_t n = bins.size();
+  std::vector<double> slope(n, std::numeric_limits<double>::quiet_NaN());
+  const double w = std::max(window_s, 4 * trace.bin_s());
+  size_t lo = 0, hi = 0;  // window [lo, hi)
+  for (size_t i = 0; i < n; ++i) {
+    const double tc = bins[i].t();
+    while (lo < i && bins[lo].t() < tc - w / 2) ++lo;
+    if (hi < i) hi = i;
+    while (hi < n && bins[hi].t() <= tc + w / 2) ++hi;
+    if (hi - lo < 3) continue;
+    if (bins[hi - 1].t() - bins[lo].t() < w / 2) continue;  // too little data
+    double sw = 0, st = 0, sy = 0, stt = 0, sty = 0;
+    const double yc = bins[i].temp();
+    for (size_t j = lo; j < hi; ++j) {
+      const double wj = static_cast<double>(bins[j].n);
+      const double tj = bins[j].t() - tc;
+      const double yj = bins[j].temp() - yc;
+      sw += wj;
+      st += wj * tj;
+      sy += wj * yj;
+      stt += wj * tj * tj;
+      sty += wj * tj * yj;
+    }
+    const double den = sw * stt - st * st;
+    if (den > 0) slope[i] = (sw * sty - st * sy) / den;
+  }
+  return slope;
+}
+
+std::vector<PlateauSpan> FindPlateaus(const TemperatureTrace& trace,
+                                      const PlateauOptions& options) {
+  const auto& bins = trace.bins();
+  const std::vector<double> slope = TraceSlopes(trace, options.slope_window_s);
+  const double max_rate = options.max_rate_c_per_min / 60.0;
+  const double half = trace.bin_s() / 2;
+  const double max_gap = std::max(options.slope_window_s, 2 * trace.bin_s());
+  // Stable runs of bins [first, last].
+  struct Run {
+    size_t first, last;
+  };
+  std::vector<Run> runs;
+  for (size_t i = 0; i < bins.size(); ++i) {
+    const bool stable = !std::isnan(slope[i]) && std::abs(slope[i]) < max_rate;
+    if (!stable) continue;
+    if (!runs.empty() && runs.back().last + 1 == i && bins[i].t() - bins[i - 1].t() <= max_gap) {
+      runs.back().last = i;
+    } else {
+      runs.push_back({i, i});
+    }
+  }
+  auto mean_temp = [&](size_t a, size_t b) {
+    double s = 0;
+    long long n = 0;
+    for (size_t j = a; j <= b; ++j) {
+      s += bins[j].temp_sum;
+      n += bins[j].n;
+    }
+    return s / static_cast<double>(n);
+  };
+  // Merge neighbours at the same temperature separated by a disturbance.
+  std::vector<Run> merged;
+  for (const Run& r : runs) {
+    if (!merged.empty()) {
+      Run& m = merged.back();
+      const double ta = mean_temp(m.first, m.last), tb = mean_temp(r.first, r.last);
+      const double tol = options.merge_tolerance_c;
+      if (std::abs(ta - tb) < tol) {
+        const double lo = std::min(ta, tb) - tol, hi = std::max(ta, tb) + tol;
+        bool inside = true;
+        for (size_t j = m.last + 1; j < r.first && inside; ++j) {
+          inside = bins[j].temp_min >= lo && bins[j].temp_max <= hi;
+        }
+        if (inside) {
+          m.last = r.last;
+          continue;
+        }
+      }
+    }
+    merged.push_back(r);
+  }
+  // Extend each core while the temperature stays at the plateau.
+  for (size_t k = 0; k < merged.size(); ++k) {
+    Run& r = merged[k];
+    const double mean = mean_temp(r.first, r.last);
+    const double tol = options.edge_tolerance_c;
+    const size_t floor_bin = k > 0 ? merged[k - 1].last + 1 : 0;
+    const size_t ceil_bin = k + 1 < merged.size() ? merged[k + 1].first - 1 : bins.size() - 1;
+    while (r.first > floor_bin && std::abs(bins[r.first - 1].temp() - mean) <= tol &&
+           bins[r.first].t() - bins[r.first - 1].t() <= max_gap) {
+      --r.first;
+    }
+    while (r.last < ceil_bin && std::abs(bins[r.last + 1].temp() - mean) <= tol &&
+           bins[r.last + 1].t() - bins[r.last].t() <= max_gap) {
+      ++r.last;
+    }
+  }
+  std::vector<PlateauSpan> spans;
+  for (const Run& r : merged) {
+    PlateauSpan s;
+    s.t_start_s = bins[r.first].t() - half;
+    s.t_end_s = bins[r.last].t() + half;
+    if (s.t_end_s - s.t_start_s < options.min_duration_s) continue;
+    s.temp_c = mean_temp(r.first, r.last);
+    spans.push_back(s);
+  }
+  return spans;
+}
+
+int FindSpan(const std::vector<PlateauSpan>& spans, double t) {
+  auto it = std::upper_bound(spans.begin(), spans.end(), t,
+                             [](double v, const PlateauSpan& s) { return v < s.t_start_s; });
+  if (it == spans.begin()) return -1;
+  --it;
+  return t <= it->t_end_s ? static_cast<int>(it - spans.begin()) : -1;
+}
+
+std::vector<int> GroupRampRuns(const std::vector<RunSpan>& runs, const TemperatureTrace& trace,
+                               const PlateauOptions& options,
+                               std::vector<PlateauSpan>* plateaus) {
+  plateaus->clear();
+  std::vector<int> index(runs.size(), -1);
+  if (!(options.ramp_bin_c > 0)) return index;
+  const std::vector<double> slope = TraceSlopes(trace, options.slope_window_s);
+  const auto& bins = trace.bins();
+  const double max_rate = options.max_rate_c_per_min / 60.0;
+  long long prev_bin = std::numeric_limits<long long>::min();
+  int prev_dir = 0;
+  std::vector<double> weight;
+  for (size_t k = 0; k < runs.size(); ++k) {
+    const RunSpan& r = runs[k];
+    const long long b =
+        static_cast<long long>(std::floor((r.temp_c - options.ramp_origin_c) / options.ramp_bin_c));
+    const double mid = 0.5 * (r.t_start_s + r.t_end_s);
+    int dir = prev_dir;
+    if (!bins.empty()) {
+      auto it = std::lower_bound(bins.begin(), bins.end(), mid,
+                                 [](const TemperatureTrace::Bin& bin, double v) { return bin.t() < v; });
+      size_t j = static_cast<size_t>(std::min<std::ptrdiff_t>(it - bins.begin(),
+                                                              static_cast<std::ptrdiff_t>(bins.size()) - 1));
+      if (j > 0 && std::abs(bins[j - 1].t() - mid) < std::abs(bins[j].t() - mid)) --j;
+      if (!std::isnan(slope[j]) && std::abs(slope[j]) >= max_rate) dir = slope[j] > 0 ? 1 : -1;
+    }
+    if (plateaus->empty() || b != prev_bin || dir != prev_dir) {
+      PlateauSpan s;
+      s.t_start_s = r.t_start_s;
+      s.t_end_s = r.t_end_s;
+      s.temp_c = 0;
+      plateaus->push_back(s);
+      weight.push_back(0);
+    }
+    PlateauSpan& s = plateaus->back();
+    s.t_end_s = r.t_end_s;
+    const double w = std::max(r.t_end_s - r.t_start_s, 1e-9);
+    s.temp_c += w * r.temp_c;
+    weight.back() += w;
+    index[k] = static_cast<int>(plateaus->size()) - 1;
+    prev_bin = b;
+    prev_dir = dir;
+  }
+  for (size_t i = 0; i < plateaus->size(); ++i) (*plateaus)[i].temp_c /= weight[i];
+  return index;
+}
+
+std::vector<std::string> PlateauDirections(const std::vector<double>& temps_c) {
+  std::vector<std::string> d;
+  for (size_t i = 0; i < temps_c.size(); ++i) {
+    if (i == 0) {
+      d.push_back("first");
+    } else {
+      d.push_back(temps_c[i] >= temps_c[i - 1] ? "heating" : "cooling");
+    }
+  }
+  return d;
+}
+
+// ------------------------------------------------------------ static intervals
+MovingVariance::MovingVariance(size_t window) : window_(std::max<size_t>(window, 2)) {
+  ring_.resize(window_);
+}
+
+void MovingVariance::Reset() {
+  count_ = 0;
+  head_ = 0;
+}
+
+void MovingVariance::Recompute() {
+  sum_ = {0, 0, 0};
+  sum2_ = {0, 0, 0};
+  for (size_t i = 0; i < window_; ++i) {
+    for (int a = 0; a < 3; ++a) {
+      const double d = ring_[i][a] - ref_[a];
+      sum_[a] += d;
+      sum2_[a] += d * d;
+    }
+  }
+  since_recompute_ = 0;
+}
+
+double MovingVariance::Add(const double x[3]) {
+  if (count_ == 0) {
+    for (int a = 0; a < 3; ++a) ref_[a] = x[a];
+    sum_ = {0, 0, 0};
+    sum2_ = {0, 0, 0};
+    since_recompute_ = 0;
+  }
+  if (count_ >= window_) {
+    const auto& old = ring_[head_];
+    for (int a = 0; a < 3; ++a) {
+      const double d = old[a] - ref_[a];
+      sum_[a] -= d;
+      sum2_[a] -= d * d;
+    }
+  }
+  for (int a = 0; a < 3; ++a) {
+    ring_[head_][a] = x[a];
+    const double d = x[a] - ref_[a];
+    sum_[a] += d;
+    sum2_[a] += d * d;
+  }
+  head_ = head_ + 1 == window_ ? 0 : head_ + 1;
+  ++count_;
+  if (count_ < window_) return -1;
+  // Exact sums once per window stop the rounding drift of the running sums.
+  if (++since_recompute_ >= window_) Recompute();
+  const double w = static_cast<double>(window_);
+  double norm2 = 0;
+  for (int a = 0; a < 3; ++a) {
+    const double var = std::max(0.0, (sum2_[a] - sum_[a] * sum_[a] / w) / (w - 1));
+    norm2 += var * var;
+  }
+  return std::sqrt(norm2);
+}
+
+namespace {
+constexpr int kHistPerOctave = 32;
+constexpr int kHistOctaves = 256;  // 2^-128 .. 2^128
+}  // namespace
+
+LogHistogram::LogHistogram() : bins_(static_cast<size_t>(kHistPerOctave * kHistOctaves), 0) {}
+
+void LogHistogram::Add(double v) {
+  ++total_;
+  if (!(v > 0)) {
+    ++zero_;
+    return;
+  }
+  long long bin =
+      static_cast<long long>(std::floor((std::log2(v) + kHistOctaves / 2) * kHistPerOctave));
+  bin = std::clamp<long long>(bin, 0, static_cast<long long>(bins_.size()) - 1);
+  ++bins_[static_cast<size_t>(bin)];
+}
+
+double LogHistogram::Quantile(double q) const {
+  if (total_ == 0) return 0;
+  const long long target = static_cast<long long>(std::floor(q * static_cast<double>(total_)));
+  long long seen = zero_;
+  if (seen > target) return 0;
+  for (size_t b = 0; b < bins_.size(); ++b) {
+    seen += bins_[b];
+    if (seen > target) {
+      return std::exp2((static_cast<double>(b) + 0.5) / kHistPerOctave - kHistOctaves / 2);
+    }
+  }
+  return 0;
+}
+
+StaticDetector::StaticDetector(double rate_hz, const StaticDetectorOptions& options)
+    : options_(options),
+      mv_(static_cast<size_t>(std::max(3.0, std::round(options.window_s * rate_hz)))) {
+  ring_t_.resize(mv_.window());
+}
+
+void StaticDetector::Break() {
+  mv_.Reset();
+  head_ = 0;
+  pending_break_ = true;
+}
+
+void StaticDetector::Add(double t, const double accel[3]) {
+  const size_t w = mv_.window();
+  ring_t_[head_] = t;
+  head_ = head_ + 1 == w ? 0 : head_ + 1;
+  const double metric = mv_.Add(accel);
+  if (metric < 0) return;
+  // The window ending at this sample is centred on the sample w/2 back.
+  const size_t centre = (head_ + w - 1 - w / 2) % w;
+  Emit(ring_t_[centre], metric);
+}
+
+void StaticDetector::Emit(double t, double metric) {
+  histogram_.Add(metric);
+  const float m = static_cast<float>(metric);
+  if (!points_.empty() && !pending_break_ && in_current_ < merge_) {
+    Point& p = points_.back();
+    p.t_last = t;
+    p.metric = std::max(p.metric, m);
+    ++in_current_;
+  } else {
+    points_.push_back({t, t, m, pending_break_});
+    in_current_ = 1;
+    pending_break_ = false;
+  }
+  if (points_.size() > options_.max_points) Compress();
+}
+
+void StaticDetector::Compress() {
+  std::vector<Point> out;
+  out.reserve(points_.size() / 2 + 1);
+  for (size_t i = 0; i < points_.size(); ++i) {
+    if (i + 1 < points_.size() && !points_[i + 1].break_before) {
+      Point p = points_[i];
+      p.t_last = points_[i + 1].t_last;
+      p.metric = std::max(p.metric, points_[i + 1].metric);
+      out.push_back(p);
+      ++i;
+    } else {
+      out.push_back(points_[i]);
+    }
+  }
+  points_.swap(out);
+  merge_ *= 2;
+  in_current_ = merge_;  // start a new point next
+}
+
+std::vector<StaticInterval> StaticDetector::Finish(double* noise_floor, double* threshold) {
+  const double floor = histogram_.Quantile(options_.floor_quantile);
+  const double thr = options_.threshold > 0 ? options_.threshold : options_.threshold_factor * floor;
+  if (noise_floor) *noise_floor = floor;
+  if (threshold) *threshold = thr;
+  std::vector<StaticInterval> out;
+  bool open = false;
+  StaticInterval cur;
+  auto close = [&] {
+    if (open && cur.t_end_s - cur.t_start_s >= options_.min_duration_s) out.push_back(cur);
+    open = false;
+  };
+  for (const Point& p : points_) {
+    if (p.break_before) close();
+    if (static_cast<double>(p.metric) < thr) {
+      if (!open) {
+        open = true;
+        cur.t_start_s = p.t_first;
+      }
+      cur.t_end_s = p.t_last;
+    } else {
+      close();
+    }
+  }
+  close();
+  return out;
+}
+
+}  // namespace chambercal::ingest

@@ -1,0 +1,208 @@
+// Segmentation of a log into temperature plateaus and static intervals.
+//
+// Everything here works on compact summaries that grow with the duration of
+// the log at a bounded rate (and coarsen past a cap), never on the rows: the
+// temperature trace is binned in time, the static detector keeps one
+// (possibly merged) value per sample.
+#pragma once
+
+#include <array>
+#include <cstddef>
+#include <string>
+#include <vector>
+
+namespace chambercal::ingest {
+
+// ------------------------------------------------------------ temperature
+// Sensor (and chamber) temperature averaged in time bins of bin_s. When more
+// than max_bins bins exist, neighbouring bins merge pairwise and bin_s
+// doubles, so memory stays bounded for any log length.
+class TemperatureTrace {
+ public:
+  struct Bin {
+    long long index = 0;  // floor((t - t0) / bin_s)
+    long long n = 0;      // samples
+    double t_sum = 0, temp_sum = 0;
+    long long n_chamber = 0;
+    double chamber_sum = 0;
+    double temp_min = 0, temp_max = 0;
+    double t() const { return t_sum / static_cast<double>(n); }
+    double temp() const { return temp_sum / static_cast<double>(n); }
+  };
+
+  explicit TemperatureTrace(double bin_s = 1.0, size_t max_bins = size_t{1} << 19);
+  void Add(double t, double temp_c);
+  void AddChamber(double chamber_c);  // for the sample passed to Add() last
+  const std::vector<Bin>& bins() const { return bins_; }
+  double bin_s() const { return bin_s_; }
+  bool empty() const { return bins_.empty(); }
+
+  // At most max_points evenly spaced (by bin) means of time and temperature
+  // for plotting; chamber is filled when every output point has chamber
+  // samples.
+  void Decimate(size_t max_points, std::vector<double>* t_s, std::vector<double>* temp_c,
+                std::vector<double>* chamber_c) const;
+
+ private:
+  void Coarsen();
+  double bin_s_;
+  size_t max_bins_;
+  bool have_t0_ = false;
+  double t0_ = 0;
+  std::vector<Bin> bins_;
+};
+
+// ------------------------------------------------------------ plateaus
+struct PlateauOptions {
+  // The temperature is stable where |dT/dt| < max_rate_c_per_min [deg C/min],
+  // dT/dt being the slope of a least-squares line through the trace over
+  // slope_window_s centred on the point (robust to the quantisation and noise
+  // of temp_c).
+  double max_rate_c_per_min = 0.1;
+  // A plateau is a stable stretch lasting at least min_duration_s [s].
+  double min_duration_s = 120;
+  // Width of the slope fit [s]. A slope needs data over at least half the
+  // window.
+  double slope_window_s = 120;
+  // Neighbouring plateaus whose mean temperatures differ by less than
+  // merge_tolerance_c [deg C], with the temperature in between staying within
+  // that tolerance of them, are one plateau (a short disturbance).
+  double merge_tolerance_c = 1.0;
+  // The line fit needs half a window of settled data, so the stable core
+  // ends early; a plateau extends from its core over neighbouring trace bins
+  // whose temperature stays within edge_tolerance_c [deg C] of the core mean.
+  double edge_tolerance_c = 0.25;
+  // Continuous-ramp mode when > 0: no stability test; every pose run goes to
+  // the equal-width temperature bin of this width [deg C] its mean falls in,
+  // bins counted from ramp_origin_c, and consecutive runs in the same bin and
+  // ramp direction form one plateau.
+  double ramp_bin_c = 0;
+  double ramp_origin_c = 0;
+};
+
+struct PlateauSpan {
+  double t_start_s = 0, t_end_s = 0;
+  double temp_c = 0;  // trace mean over the span
+};
+
+// Slope dT/dt [deg C/s] of the trace at each bin (weighted line fit over the
+// window); NaN where the window holds too little data.
+std::vector<double> TraceSlopes(const TemperatureTrace& trace, double window_s);
+
+// Stable plateaus of the trace, in time order.
+std::vector<PlateauSpan> FindPlateaus(const TemperatureTrace& trace,
+                                      const PlateauOptions& options);
+
+// Index of the span containing t, or -1.
+int FindSpan(const std::vector<PlateauSpan>& spans, double t);
+
+// A settled run (pose run or static interval) as the ramp mode sees it.
+struct RunSpan {
+  double t_start_s = 0, t_end_s = 0;
+  double temp_c = 0;
+};
+
+// Ramp mode: groups runs (time order) into plateaus; returns the plateau
+// index of each run and fills *plateaus.
+std::vector<int> GroupRampRuns(const std::vector<RunSpan>& runs, const TemperatureTrace& trace,
+                               const PlateauOptions& options,
+                               std::vector<PlateauSpan>* plateaus);
+
+// "first" for the first plateau, then "heating"/"cooling" by comparison with
+// the previous plateau's temperature.
+std::vector<std::string> PlateauDirections(const std::vector<double>& temps_c);
+
+// ------------------------------------------------------------ static intervals
+struct StaticDetectorOptions {
+  // Length of the centred moving-variance window [s].
+  double window_s = 1.0;
+  // A sample is static when the norm of the per-axis accelerometer variance
+  // vector over its window is below threshold_factor x the noise floor; the
+  // floor is the floor_quantile quantile of that quantity over the log (the
+  // log must be static for a larger fraction of its time than the quantile).
+  double threshold_factor = 4.0;
+  double floor_quantile = 0.1;
+  // Shortest static interval kept [s].
+  double min_duration_s = 1.0;
+  // Fixed threshold [output units^2] instead of the automatic one when > 0.
+  double threshold = 0;
+  // Cap on stored detector values; past it, neighbours merge (max).
+  size_t max_points = size_t{1} << 21;
+};
+
+struct StaticInterval {
+  double t_start_s = 0, t_end_s = 0;
+};
+
+// Norm of the per-axis variance vector of the last `window` 3-vectors,
+// sqrt(var_x^2 + var_y^2 + var_z^2) [units^2] (the imu_tk static detector's
+// quantity), by running sums recomputed exactly once per window.
+class MovingVariance {
+ public:
+  explicit MovingVariance(size_t window);
+  // Forgets the window (a discontinuity).
+  void Reset();
+  // Adds a sample; returns the metric of the window ending at it, or -1 while
+  // the window is filling.
+  double Add(const double x[3]);
+  size_t window() const { return window_; }
+  // Samples since the last Reset().
+  size_t count() const { return count_; }
+
+ private:
+  void Recompute();
+  size_t window_;
+  std::vector<std::array<double, 3>> ring_;
+  size_t count_ = 0, head_ = 0, since_recompute_ = 0;
+  std::array<double, 3> ref_{}, sum_{}, sum2_{};
+};
+
+// Quantiles of positive values from a histogram with 32 bins per octave
+// (2^-128 .. 2^128): bounded memory, 1.1 % resolution, deterministic.
+class LogHistogram {
+ public:
+  LogHistogram();
+  void Add(double v);
+  long long count() const { return total_; }
+  // The q-quantile (bin centre); 0 when empty or when more than q of the
+  // values are 0.
+  double Quantile(double q) const;
+
+ private:
+  std::vector<long long> bins_;
+  long long zero_ = 0, total_ = 0;
+};
+
+// Streaming moving-variance detector (centred window).
+class StaticDetector {
+ public:
+  StaticDetector(double rate_hz, const StaticDetectorOptions& options);
+  // Next accelerometer sample, in time order.
+  void Add(double t, const double accel[3]);
+  // A discontinuity (time gap, next file): windows do not span it.
+  void Break();
+  // Intervals found, time order. Also reports the floor and threshold used.
+  std::vector<StaticInterval> Finish(double* noise_floor, double* threshold);
+
+ private:
+  struct Point {
+    double t_first, t_last;
+    float metric;
+    bool break_before;
+  };
+  void Emit(double t, double metric);
+  void Compress();
+
+  StaticDetectorOptions options_;
+  MovingVariance mv_;
+  std::vector<double> ring_t_;  // times of the window's samples
+  size_t head_ = 0;
+  bool pending_break_ = true;
+  // Stored values.
+  std::vector<Point> points_;
+  size_t merge_ = 1;       // samples per point
+  size_t in_current_ = 0;  // samples in points_.back()
+  LogHistogram histogram_;
+};
+
+}  // namespace chambercal::ingest
