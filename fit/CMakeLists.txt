@@ -1,11 +1,22 @@
 add_library(chambercal_fit
   fit_stage.cc
+  fit_util.cc
   least_squares.cc
+  reference_free.cc
+  robust_loss.cc
+  rotation.cc
   static_fit.cc
 )
 target_include_directories(chambercal_fit PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(chambercal_fit PUBLIC chambercal_core PRIVATE PkgConfig::IPOPT)
 
+# Synthetic reference-free plateaus (static poses and the motions between
+# them) for the tests, the Monte-Carlo study and the benchmarks.
+add_library(chambercal_fit_testing STATIC testing/synthetic.cc)
+target_include_directories(chambercal_fit_testing PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(chambercal_fit_testing PUBLIC chambercal_fit chambercal_core)
+
 chambercal_add_test(fit_test
-  SOURCES least_squares_test.cc static_fit_test.cc
-  LIBS chambercal_fit)
+  SOURCES least_squares_test.cc static_fit_test.cc rotation_test.cc reference_free_test.cc
+          fit_stage_test.cc
+  LIBS chambercal_fit chambercal_fit_testing)

@@ -8,6 +8,53 @@
 #include "core/error.h"
 
 namespace chambercal {
+namespace {
+
+bool IsTest(const FitStageOptions& options, int id) {
+  switch (options.split) {
+    case FitStageOptions::Split::kEvenOdd:
+      return id % 2 != 0;
+    case FitStageOptions::Split::kAll:
+      return false;
+    case FitStageOptions::Split::kExplicit:
+      return std::find(options.test_poses.begin(), options.test_poses.end(), id) !=
+             options.test_poses.end();
+  }
+  return false;
+}
+
+std::string PlateauText(const Plateau& p) {
+  std::ostringstream s;
+  s << "plateau " << p.index;
+  if (p.temp_known) s << " (" << p.temp_c << " degC)";
+  return s.str();
+}
+
+void Record(const SensorFit& fit, Sensor sensor, const Plateau& plateau, int derivative_errors,
+            FitStageSummary* sum) {
+  ++sum->fits;
+  sum->total_iterations += fit.iterations;
+  sum->derivative_check_errors += std::max(0, derivative_errors);
+  for (const PoseResidual& r : fit.residuals) sum->outlier_poses += r.outlier ? 1 : 0;
+  if (!fit.converged) {
+    ++sum->not_converged;
+    sum->warnings.push_back(PlateauText(plateau) + " " + SensorName(sensor) + ": solver " +
+                            fit.status);
+  }
+  if (!fit.outliers.empty()) {
+    std::string ids;
+    for (int id : fit.outliers) ids += (ids.empty() ? "" : ", ") + std::to_string(id);
+    sum->warnings.push_back(PlateauText(plateau) + " " + SensorName(sensor) + ": outlier poses " +
+                            ids);
+  }
+  if (derivative_errors != 0) {
+    sum->warnings.push_back(PlateauText(plateau) + " " + SensorName(sensor) +
+                            ": derivative check found " + std::to_string(derivative_errors) +
+                            " mismatching Jacobian entries");
+  }
+}
+
+}  // namespace
 
 Eigen::Vector3d TrueInput(Sensor sensor, const Pose& pose, double gravity_mps2) {
   constexpr double kRadPerDeg = 3.14159265358979323846 / 180.0;
@@ -15,12 +62,57 @@ Eigen::Vector3d TrueInput(Sensor sensor, const Pose& pose, double gravity_mps2) 
                                   : Eigen::Vector3d(kRadPerDeg * pose.rate_dps);
 }
 
+Eigen::Matrix3d NoiseSampleCovariance(const Eigen::Vector3d& density_si, const Eigen::Vector3d& k,
+                                      double rate_hz, double quantization_step) {
+  const Eigen::Vector3d sigma = density_si.cwiseProduct(k.cwiseAbs()) * std::sqrt(rate_hz);
+  const Eigen::Vector3d var =
+      sigma.cwiseAbs2() + Eigen::Vector3d::Constant(quantization_step * quantization_step / 12.0);
+  return var.asDiagonal();
+}
+
 std::string FitStageSummary::BriefReport() const {
   std::ostringstream s;
-  s << "fit: " << plateaus << " plateaus, " << fits << " sensor fits, " << not_converged
-    << " not converged, " << total_iterations << " Ipopt iterations, " << seconds << " s";
+  s << "fit (" << mode << "): " << plateaus << " plateaus, " << fits << " sensor fits, "
+    << not_converged << " not converged, " << outlier_poses << " outlier residuals, "
+    << total_iterations << " Ipopt iterations, " << seconds << " s";
   for (const auto& w : warnings) s << "\n  warning: " << w;
   return s.str();
+}
+
+ReferenceFreeData ReferenceFreeDataOf(const FitStageOptions& options, const Plateau& plateau,
+                                      double gravity_mps2) {
+  ReferenceFreeData data;
+  data.gravity_mps2 = gravity_mps2;
+  for (size_t k = 0; k < plateau.poses.size(); ++k) {
+    const PoseStats& ps = plateau.poses[k];
+    StaticObservation s;
+    s.id = ps.pose >= 0 ? ps.pose : static_cast<int>(k);
+    s.train = !IsTest(options, s.id);
+    s.n_samples = ps.n_samples;
+    s.mean = ps.mean;
+    s.sample_cov = ps.cov;
+    data.statics.push_back(s);
+  }
+  for (size_t m = 0; m < plateau.motion.size(); ++m) {
+    const MotionSegment& seg = plateau.motion[m];
+    if (seg.from < 0 || seg.to < 0 || seg.from >= static_cast<int>(plateau.poses.size()) ||
+        seg.to >= static_cast<int>(plateau.poses.size())) {
+      throw Error(ErrorKind::kInput,
+                  PlateauText(plateau) + ": motion segment " + std::to_string(m) +
+                      " refers to poses " + std::to_string(seg.from) + " -> " +
+                      std::to_string(seg.to) + ", which do not exist",
+                  "re-run ingest");
+    }
+    std::vector<Eigen::Vector3d> y(seg.t_s.size());
+    for (size_t j = 0; j < y.size(); ++j) y[j] = {seg.gyro[0][j], seg.gyro[1][j], seg.gyro[2][j]};
+    MotionObservation mo;
+    mo.from = seg.from;
+    mo.to = seg.to;
+    mo.train = data.statics[static_cast<size_t>(seg.to)].train;
+    mo.intervals = MakeRateIntervals(seg.t_s, y);
+    data.motions.push_back(std::move(mo));
+  }
+  return data;
 }
 
 FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& in,
@@ -29,6 +121,8 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
   FitStageSummary local;
   FitStageSummary& sum = summary ? *summary : local;
   sum = FitStageSummary{};
+  const bool reference_free = options.mode == FitStageOptions::Mode::kReferenceFree;
+  sum.mode = reference_free ? "reference_free" : "known_orientation";
 
   const double g = options.gravity_mps2 > 0 ? options.gravity_mps2 : in.gravity_mps2;
   if (!(g > 9 && g < 10.5)) {
@@ -36,22 +130,14 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
                 "pass --gravity or --latitude-deg/--height-m to ingest or fit");
   }
   if (in.plateaus.empty()) {
-    throw Error(ErrorKind::kInput, "no temperature plateaus with settled poses", "check the ingest summary",
+    throw Error(ErrorKind::kInput, "no temperature plateaus with settled poses",
+                "check the ingest summary",
                 {in.summary.files.empty() ? std::string() : in.summary.files.front(), 0, 0});
   }
-  auto is_test = [&](int id) {
-    switch (options.split) {
-      case FitStageOptions::Split::kEvenOdd: return id % 2 == 1;
-      case FitStageOptions::Split::kAll: return false;
-      case FitStageOptions::Split::kExplicit:
-        return std::find(options.test_poses.begin(), options.test_poses.end(), id) !=
-               options.test_poses.end();
-    }
-    return false;
-  };
 
   FitArtifact out;
   out.unit_id = in.unit_id;
+  out.mode = sum.mode;
   out.units = in.units;
   out.gravity_mps2 = g;
   for (const Plateau& plateau : in.plateaus) {
@@ -59,43 +145,62 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
     pf.plateau = plateau.index;
     pf.temp_c = plateau.temp_c;
     pf.direction = plateau.direction;
-    for (Sensor sensor : kSensors) {
-      const int si = static_cast<int>(sensor);
-      std::vector<PoseObservation> obs;
-      for (const PoseStats& ps : plateau.poses) {
-        const int idx = in.plan.Find(ps.pose);
-        if (idx < 0) {
-          throw Error(ErrorKind::kInput,
-                      "plateau " + std::to_string(plateau.index) + " has pose id " +
-                          std::to_string(ps.pose) + ", which is not in the pose plan",
-                      "re-run ingest with the plan the fixture used");
-        }
-        PoseObservation o;
-        o.pose = ps.pose;
-        o.s_true_si = TrueInput(sensor, in.plan.poses[idx], g);
-        o.mean = ps.mean[si];
-        o.sample_cov = ps.cov[si];
-        o.n_samples = ps.n_samples;
-        o.train = !is_test(ps.pose);
-        obs.push_back(o);
+    auto with_context = [&](const Error& e) {
+      return Error(e.kind(), PlateauText(plateau) + ": " + e.message(), e.hint(), e.where());
+    };
+    if (reference_free) {
+      if (plateau.motion.empty()) {
+        throw Error(ErrorKind::kInput,
+                    PlateauText(plateau) +
+                        " has no motion segments: the reference-free gyroscope fit integrates the "
+                        "gyroscope between static intervals",
+                    "run ingest with static-interval detection (--detect-static) so that it keeps "
+                    "the motion between static intervals, or use --mode known");
       }
-      StaticFitResult r;
+      ReferenceFreeResult r;
       try {
-        r = FitStaticSensor(options.estimator, sensor, obs, options.nominal[si],
-                            options.noise_sample_cov[si]);
+        r = FitReferenceFree(options.estimator, options.reference_free,
+                             ReferenceFreeDataOf(options, plateau, g), options.nominal,
+                             options.noise_sample_cov);
       } catch (const Error& e) {
-        throw Error(e.kind(),
-                    "plateau " + std::to_string(plateau.index) + " (" +
-                        std::to_string(plateau.temp_c) + " degC): " + e.message(),
-                    e.hint(), e.where());
+        throw with_context(e);
       }
-      pf.sensor[si] = std::move(r.fit);
-      ++sum.fits;
-      sum.total_iterations += r.solver.iterations;
-      if (!pf.sensor[si].converged) {
-        ++sum.not_converged;
-        sum.warnings.push_back("plateau " + std::to_string(plateau.index) + " " +
-                               SensorName(sensor) + ": solver " + r.solver.Status());
+      for (Sensor sensor : kSensors) {
+        const int si = static_cast<int>(sensor);
+        pf.sensor[si] = std::move(r.fit[si]);
+        Record(pf.sensor[si], sensor, plateau, r.solver[si].derivative_check_errors, &sum);
+      }
+    } else {
+      for (Sensor sensor : kSensors) {
+        const int si = static_cast<int>(sensor);
+        std::vector<PoseObservation> obs;
+        for (const PoseStats& ps : plateau.poses) {
+          const int idx = in.plan.Find(ps.pose);
+          if (idx < 0) {
+            throw Error(ErrorKind::kInput,
+                        PlateauText(plateau) + " has pose id " + std::to_string(ps.pose) +
+                            ", which is not in the pose plan",
+                        ps.pose < 0 ? "poses without a plan id need --mode reference-free"
+                                    : "re-run ingest with the plan the fixture used");
+          }
+          PoseObservation o;
+          o.pose = ps.pose;
+          o.s_true_si = TrueInput(sensor, in.plan.poses[idx], g);
+          o.mean = ps.mean[si];
+          o.sample_cov = ps.cov[si];
+          o.n_samples = ps.n_samples;
+          o.train = !IsTest(options, ps.pose);
+          obs.push_back(o);
+        }
+        StaticFitResult r;
+        try {
+          r = FitStaticSensor(options.estimator, sensor, obs, options.nominal[si],
+                              options.noise_sample_cov[si]);
+        } catch (const Error& e) {
+          throw with_context(e);
+        }
+        pf.sensor[si] = std::move(r.fit);
+        Record(pf.sensor[si], sensor, plateau, r.solver.derivative_check_errors, &sum);
       }
     }
     out.plateaus.push_back(std::move(pf));

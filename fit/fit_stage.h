@@ -1,4 +1,13 @@
 // The `fit` stage: per-plateau estimation of both sensors from plateaus.json.
+//
+// Known-orientation mode (the seed paper, eq. 6): every pose has a known up
+// vector and rate-table rate (pose plan); each sensor is fitted on its own
+// (fit/static_fit.h). Reference-free mode (Tedaldi et al. 2014): the poses of
+// a plateau are static intervals with unknown orientation and the gyroscope
+// samples between them (PlateausArtifact motion segments); the
+// accelerometer is fitted to the gravity norm in a stated gauge and the
+// gyroscope by integrating its rate between static poses
+// (fit/reference_free.h).
 #pragma once
 
 #include <array>
@@ -7,34 +16,49 @@
 #include <vector>
 
 #include "core/artifacts.h"
+#include "fit/reference_free.h"
 #include "fit/static_fit.h"
 
 namespace chambercal {
 
 struct FitStageOptions {
-  // Train/test split of the pose plan ids (the paper uses 14/13 of 27):
+  enum class Mode { kKnownOrientation, kReferenceFree };
+  // kKnownOrientation needs a pose plan; kReferenceFree needs motion
+  // segments between the static intervals (ingest with static detection).
+  Mode mode = Mode::kKnownOrientation;
+  // Train/test split of the pose ids (the paper uses 14/13 of 27):
   // kEvenOdd trains on even ids and tests on odd ids; kAll trains on every
   // pose (no test residuals); kExplicit tests on `test_poses` and trains on
-  // the rest.
+  // the rest. Reference-free mode: a static interval's id is its plan id
+  // when ingest matched one, else its index in the plateau; a motion belongs
+  // to the split of the static interval it ends at.
   enum class Split { kEvenOdd, kAll, kExplicit };
   Split split = Split::kEvenOdd;
   std::vector<int> test_poses;
   // Local gravity [m/s^2]; 0 takes plateaus.json's gravity_mps2.
   double gravity_mps2 = 0;
   // Nominal parameters per sensor (from the sensor profile): bound the
-  // sensitivities and define the "before calibration" residuals.
+  // sensitivities, start the reference-free gyroscope and define the "before
+  // calibration" residuals.
   std::array<std::optional<SensorParams>, 2> nominal;
   // Per-sample noise covariance per sensor for the Cramer-Rao bound (from the
-  // profile's noise density and the sample rate); default: pooled estimate.
+  // profile's noise density and the sample rate, see NoiseSampleCovariance);
+  // default: pooled estimate.
   std::array<std::optional<Eigen::Matrix3d>, 2> noise_sample_cov;
+  // Estimator options of both modes (weighting, bounds, robust loss, Ipopt).
   StaticFitOptions estimator;
+  // Options only the reference-free mode uses.
+  ReferenceFreeOptions reference_free;
 };
 
 struct FitStageSummary {
+  std::string mode;  // "known_orientation" or "reference_free"
   int plateaus = 0;
-  int fits = 0;            // plateaus x sensors
-  int not_converged = 0;   // fits whose solver status is not usable
+  int fits = 0;           // plateaus x sensors
+  int not_converged = 0;  // fits whose solver status is not usable
   int total_iterations = 0;
+  int outlier_poses = 0;            // pose residuals flagged as outliers, all fits
+  int derivative_check_errors = 0;  // with StaticFitOptions::solver.check_derivatives
   double seconds = 0;
   std::vector<std::string> warnings;
   std::string BriefReport() const;
@@ -48,5 +72,23 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
 
 // True input of a pose for a sensor, platform frame, SI units.
 Eigen::Vector3d TrueInput(Sensor sensor, const Pose& pose, double gravity_mps2);
+
+// Per-sample noise covariance [output units^2] from a white noise density
+// [SI unit / sqrt(Hz)] per axis, the sensitivity [output units per SI unit]
+// per axis and the sample rate [Hz]: sigma_i = density_i k_i sqrt(rate_hz)
+// (Allan convention), plus q^2 / 12 per axis for an output quantised with
+// step q [output units] (1 for integer counts, 0 for SI logs). The
+// quantisation term is the variance a rounding stage adds when the noise
+// spans more than about half a step, as it does for MEMS parts at full
+// resolution; without it the bound is optimistic by up to 7 % in standard
+// deviation for an ADXL345 at 100 Hz (0.74 count noise).
+Eigen::Matrix3d NoiseSampleCovariance(const Eigen::Vector3d& density_si, const Eigen::Vector3d& k,
+                                      double rate_hz, double quantization_step);
+
+// The reference-free data of one plateau (statics from its poses, motions
+// from its motion segments), split as `options` says. Throws kInput when a
+// segment refers to a missing pose.
+ReferenceFreeData ReferenceFreeDataOf(const FitStageOptions& options, const Plateau& plateau,
+                                      double gravity_mps2);
 
 }  // namespace chambercal

@@ -19,36 +19,49 @@ using Ipopt::Number;
 // The one place where Ipopt's status codes become ours.
 SolverTermination MapStatus(Ipopt::SolverReturn status) {
   switch (status) {
-    case Ipopt::SUCCESS: return SolverTermination::kConverged;
-    case Ipopt::STOP_AT_ACCEPTABLE_POINT: return SolverTermination::kAcceptable;
-    case Ipopt::MAXITER_EXCEEDED: return SolverTermination::kMaxIterations;
-    case Ipopt::CPUTIME_EXCEEDED: return SolverTermination::kMaxTime;
-    case Ipopt::STOP_AT_TINY_STEP: return SolverTermination::kTinyStep;
-    case Ipopt::LOCAL_INFEASIBILITY: return SolverTermination::kInfeasible;
-    case Ipopt::DIVERGING_ITERATES: return SolverTermination::kDiverging;
+    case Ipopt::SUCCESS:
+      return SolverTermination::kConverged;
+    case Ipopt::STOP_AT_ACCEPTABLE_POINT:
+      return SolverTermination::kAcceptable;
+    case Ipopt::MAXITER_EXCEEDED:
+      return SolverTermination::kMaxIterations;
+    case Ipopt::CPUTIME_EXCEEDED:
+      return SolverTermination::kMaxTime;
+    case Ipopt::STOP_AT_TINY_STEP:
+      return SolverTermination::kTinyStep;
+    case Ipopt::LOCAL_INFEASIBILITY:
+      return SolverTermination::kInfeasible;
+    case Ipopt::DIVERGING_ITERATES:
+      return SolverTermination::kDiverging;
     case Ipopt::RESTORATION_FAILURE:
     case Ipopt::ERROR_IN_STEP_COMPUTATION:
-    case Ipopt::INVALID_NUMBER_DETECTED: return SolverTermination::kNumericalFailure;
+    case Ipopt::INVALID_NUMBER_DETECTED:
+      return SolverTermination::kNumericalFailure;
     case Ipopt::TOO_FEW_DEGREES_OF_FREEDOM:
-    case Ipopt::INVALID_OPTION: return SolverTermination::kInvalidProblem;
-    default: return SolverTermination::kInternalError;
+    case Ipopt::INVALID_OPTION:
+      return SolverTermination::kInvalidProblem;
+    default:
+      return SolverTermination::kInternalError;
   }
 }
 
 class LeastSquaresTnlp : public Ipopt::TNLP {
  public:
-  LeastSquaresTnlp(const LeastSquaresProblem& p, std::vector<double>* x) : p_(p), x_(x) {
+  LeastSquaresTnlp(const LeastSquaresProblem& p, std::vector<double>* x, bool scale)
+      : p_(p), x_(x), scale_(scale) {
     // Hessian pattern of J^T J (lower triangle): for every residual row, all
     // pairs of its Jacobian entries.
     std::vector<std::vector<int>> row_entries(static_cast<size_t>(p.num_residuals));
-    for (size_t k = 0; k < p.jac_rows.size(); ++k) row_entries[p.jac_rows[k]].push_back(static_cast<int>(k));
+    for (size_t k = 0; k < p.jac_rows.size(); ++k)
+      row_entries[p.jac_rows[k]].push_back(static_cast<int>(k));
     std::map<std::pair<int, int>, int> hess_index;
     for (const auto& entries : row_entries) {
       for (int a : entries) {
         for (int b : entries) {
           const int ca = p.jac_cols[a], cb = p.jac_cols[b];
           if (ca < cb) continue;
-          auto [it, inserted] = hess_index.emplace(std::make_pair(ca, cb), static_cast<int>(hess_index.size()));
+          auto [it, inserted] =
+              hess_index.emplace(std::make_pair(ca, cb), static_cast<int>(hess_index.size()));
           pairs_.push_back({a, b, it->second});
         }
       }
@@ -91,8 +104,35 @@ class LeastSquaresTnlp : public Ipopt::TNLP {
     return true;
   }
 
+  bool get_scaling_parameters(Number& obj_scaling, bool& use_x_scaling, Index n, Number* x_scaling,
+                              bool& use_g_scaling, Index, Number*) override {
+    obj_scaling = 1;
+    use_g_scaling = false;
+    use_x_scaling = false;
+    if (!scale_) return true;
+    // Column norms of the Jacobian at the start point; Ipopt then solves for
+    // x_scaling * x.
+    std::vector<double> col(static_cast<size_t>(n), 0.0);
+    if (!p_.evaluate(x_->data(), r_.data(), jac_.data())) return true;
+    for (size_t k = 0; k < jac_.size(); ++k) col[p_.jac_cols[k]] += jac_[k] * jac_[k];
+    // The objective is scaled to about 1 at the start: the scaled gradient
+    // can then reach `tol` above the round-off floor of the line search,
+    // sqrt(eps * f) in unscaled units (a chi-square of 100 stalls at a
+    // gradient of 1e-7 otherwise, 1e-7 sigma from the optimum).
+    double f0 = 0;
+    for (double v : r_) f0 += 0.5 * v * v;
+    if (std::isfinite(f0) && f0 > 1) obj_scaling = 1.0 / f0;
+    for (Index i = 0; i < n; ++i) {
+      const double c = std::sqrt(col[static_cast<size_t>(i)]);
+      x_scaling[i] = std::isfinite(c) && c > 0 ? c : 1.0;
+    }
+    use_x_scaling = true;
+    valid_ = false;  // the cache holds the start point, not Ipopt's current x
+    return true;
+  }
+
   bool eval_f(Index, const Number* x, bool new_x, Number& obj_value) override {
-    if (!Update(x, new_x)) return false;
+    if (!Update(x, new_x, false)) return false;
     double s = 0;
     for (double v : r_) s += v * v;
     obj_value = 0.5 * s;
@@ -104,7 +144,7 @@ class LeastSquaresTnlp : public Ipopt::TNLP {
   }
 
   bool eval_grad_f(Index n, const Number* x, bool new_x, Number* grad_f) override {
-    if (!Update(x, new_x)) return false;
+    if (!Update(x, new_x, true)) return false;
     std::fill(grad_f, grad_f + n, 0.0);
     for (size_t k = 0; k < jac_.size(); ++k) grad_f[p_.jac_cols[k]] += jac_[k] * r_[p_.jac_rows[k]];
     return true;
@@ -124,7 +164,7 @@ class LeastSquaresTnlp : public Ipopt::TNLP {
       }
       return true;
     }
-    if (!Update(x, new_x)) return false;
+    if (!Update(x, new_x, true)) return false;
     std::fill(values, values + hess_rows_.size(), 0.0);
     for (const Pair& pr : pairs_) values[pr.hess] += obj_factor * jac_[pr.a] * jac_[pr.b];
     return true;
@@ -143,9 +183,16 @@ class LeastSquaresTnlp : public Ipopt::TNLP {
     int a, b, hess;
   };
 
-  bool Update(const Number* x, bool new_x) {
-    if (!new_x && valid_) return true;
-    valid_ = p_.evaluate(x, r_.data(), jac_.data());
+  // Residuals at x, and the Jacobian when `need_jac` (line-search trial
+  // points only need the residuals).
+  bool Update(const Number* x, bool new_x, bool need_jac) {
+    if (new_x || !valid_) {
+      valid_ = p_.evaluate(x, r_.data(), need_jac ? jac_.data() : nullptr);
+      have_jac_ = need_jac;
+    } else if (need_jac && !have_jac_) {
+      valid_ = p_.evaluate(x, r_.data(), jac_.data());
+      have_jac_ = true;
+    }
     if (valid_) {
       for (double v : r_) valid_ = valid_ && std::isfinite(v);
     }
@@ -158,6 +205,8 @@ class LeastSquaresTnlp : public Ipopt::TNLP {
   std::vector<Index> hess_rows_, hess_cols_;
   std::vector<double> r_, jac_;
   bool valid_ = false;
+  bool have_jac_ = false;
+  bool scale_ = true;
   bool have_initial_ = false;
   double initial_cost_ = 0, final_cost_ = 0;
   Ipopt::SolverReturn status_ = Ipopt::UNASSIGNED;
@@ -195,16 +244,26 @@ int CheckJacobian(const LeastSquaresProblem& problem, const std::vector<double>&
 
 std::string SolverSummary::Status() const {
   switch (termination) {
-    case SolverTermination::kConverged: return "converged";
-    case SolverTermination::kAcceptable: return "acceptable";
-    case SolverTermination::kMaxIterations: return "max_iterations";
-    case SolverTermination::kMaxTime: return "max_time";
-    case SolverTermination::kTinyStep: return "tiny_step";
-    case SolverTermination::kInfeasible: return "infeasible";
-    case SolverTermination::kDiverging: return "diverging";
-    case SolverTermination::kNumericalFailure: return "numerical_failure";
-    case SolverTermination::kInvalidProblem: return "invalid_problem";
-    case SolverTermination::kInternalError: return "internal_error";
+    case SolverTermination::kConverged:
+      return "converged";
+    case SolverTermination::kAcceptable:
+      return "acceptable";
+    case SolverTermination::kMaxIterations:
+      return "max_iterations";
+    case SolverTermination::kMaxTime:
+      return "max_time";
+    case SolverTermination::kTinyStep:
+      return "tiny_step";
+    case SolverTermination::kInfeasible:
+      return "infeasible";
+    case SolverTermination::kDiverging:
+      return "diverging";
+    case SolverTermination::kNumericalFailure:
+      return "numerical_failure";
+    case SolverTermination::kInvalidProblem:
+      return "invalid_problem";
+    case SolverTermination::kInternalError:
+      return "internal_error";
   }
   return "internal_error";
 }
@@ -232,10 +291,17 @@ SolverSummary SolveLeastSquares(const SolverOptions& options, const LeastSquares
     }
   }
   SolverSummary summary;
-  Ipopt::SmartPtr<LeastSquaresTnlp> tnlp = new LeastSquaresTnlp(problem, x);
+  Ipopt::SmartPtr<LeastSquaresTnlp> tnlp =
+      new LeastSquaresTnlp(problem, x, options.scale_parameters);
   Ipopt::SmartPtr<Ipopt::IpoptApplication> app = new Ipopt::IpoptApplication(false);
   auto opts = app->Options();
   opts->SetIntegerValue("print_level", 0);
+  if (!options.log_file.empty()) {
+    opts->SetStringValue("output_file", options.log_file);
+    opts->SetIntegerValue("file_print_level", 5);
+  }
+  opts->SetStringValue("nlp_scaling_method",
+                       options.scale_parameters ? "user-scaling" : "gradient-based");
   opts->SetStringValue("sb", "yes");
   opts->SetIntegerValue("max_iter", options.max_iterations);
   opts->SetNumericValue("tol", options.tolerance);
@@ -257,7 +323,8 @@ SolverSummary SolveLeastSquares(const SolverOptions& options, const LeastSquares
   opts->SetNumericValue("nlp_lower_bound_inf", -kInfiniteBound * 0.99);
   opts->SetNumericValue("nlp_upper_bound_inf", kInfiniteBound * 0.99);
   if (options.check_derivatives) {
-    summary.derivative_check_errors = CheckJacobian(problem, *x, options.derivative_check_tolerance);
+    summary.derivative_check_errors =
+        CheckJacobian(problem, *x, options.derivative_check_tolerance);
   }
   // "" skips reading an ipopt.opt that may lie in the working directory.
   if (app->Initialize("") != Ipopt::Solve_Succeeded) {

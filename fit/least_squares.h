@@ -36,9 +36,13 @@ struct SolverOptions {
   // Ipopt `max_iter`: iteration limit.
   int max_iterations = 200;
   // Ipopt `tol`: converged when the scaled optimality error (dual
-  // infeasibility, complementarity) is below it. Ipopt's default; tighter
-  // values are below the round-off of the gradient of typical problems.
-  double tolerance = 1e-8;
+  // infeasibility, complementarity) is below it. With scale_parameters the
+  // dual infeasibility is the gradient of the objective (divided by its
+  // start value) in parameters scaled to unit Jacobian columns, so 1e-7
+  // leaves the estimate within ~1e-7 standard deviations of the optimum;
+  // tighter values fall below the round-off of problems with integrated
+  // rotations (the line search then stalls: ~ sqrt(eps * f) at f ~ 100).
+  double tolerance = 1e-7;
   // Ipopt `acceptable_tol`: reported as "acceptable" (usable, flagged) when
   // the error stays below it for 15 iterations but `tolerance` is not reached.
   double acceptable_tolerance = 1e-6;
@@ -55,14 +59,24 @@ struct SolverOptions {
   bool check_derivatives = false;
   // Mismatch criterion: |fd - analytic| > tolerance * max(1, |fd|).
   double derivative_check_tolerance = 1e-5;
+  // Scale every parameter by the norm of its Jacobian column at the start
+  // point (Ipopt user scaling), so that `tolerance` means the same for
+  // parameters in counts and in radians: the scaled gradient is J_s^T r with
+  // unit-norm columns, i.e. a correlation of each column with the residuals.
+  // The objective is then also divided by its start value when that exceeds
+  // 1, so that `tolerance` sits above the round-off floor of the line search.
+  bool scale_parameters = true;
+  // When non-empty, Ipopt writes its iteration log to this file (print level
+  // 5), for diagnosing convergence; nothing is printed otherwise.
+  std::string log_file;
 };
 
 enum class SolverTermination {
-  kConverged,       // tolerance reached
-  kAcceptable,      // only acceptable_tolerance reached
+  kConverged,   // tolerance reached
+  kAcceptable,  // only acceptable_tolerance reached
   kMaxIterations,
   kMaxTime,
-  kTinyStep,        // search direction too small: usually converged to noise level
+  kTinyStep,  // search direction too small: usually converged to noise level
   kInfeasible,
   kDiverging,
   kNumericalFailure,

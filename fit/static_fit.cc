@@ -5,12 +5,14 @@
 #include <Eigen/SVD>
 #include <algorithm>
 #include <cmath>
-#include <sstream>
 
 #include "core/error.h"
-#include "core/text_util.h"
+#include "fit/fit_util.h"
 
 namespace chambercal {
+
+using namespace fit_internal;
+
 namespace {
 
 std::vector<const PoseObservation*> TrainingPoses(const std::vector<PoseObservation>& poses) {
@@ -21,36 +23,20 @@ std::vector<const PoseObservation*> TrainingPoses(const std::vector<PoseObservat
   return out;
 }
 
-Eigen::Matrix3d PooledCovariance(const std::vector<PoseObservation>& poses) {
-  Eigen::Matrix3d sum = Eigen::Matrix3d::Zero();
-  double dof = 0;
+Eigen::Matrix3d PooledOf(const std::vector<PoseObservation>& poses) {
+  std::vector<Eigen::Matrix3d> covs;
+  std::vector<long long> ns;
   for (const auto& p : poses) {
-    if (p.n_samples < 2) continue;
-    sum += static_cast<double>(p.n_samples - 1) * p.sample_cov;
-    dof += static_cast<double>(p.n_samples - 1);
+    covs.push_back(p.sample_cov);
+    ns.push_back(p.n_samples);
   }
-  return dof > 0 ? Eigen::Matrix3d(sum / dof) : Eigen::Matrix3d::Identity();
+  return PooledCovariance(covs, ns);
 }
 
-Eigen::Matrix3d Floored(Eigen::Matrix3d c, double floor) {
-  for (int i = 0; i < 3; ++i) c(i, i) = std::max(c(i, i), floor);
-  return c;
-}
-
-// Whitening matrix W with W^T W = inv(cov).
-Eigen::Matrix3d Whitener(const Eigen::Matrix3d& cov) {
-  Eigen::LLT<Eigen::Matrix3d> llt(cov);
-  if (llt.info() != Eigen::Success) {
-    return cov.diagonal().cwiseMax(1e-300).cwiseInverse().cwiseSqrt().asDiagonal();
-  }
-  return llt.matrixL().solve(Eigen::Matrix3d::Identity());
-}
-
-std::string DirectionText(const Eigen::Vector3d& v) {
-  std::ostringstream s;
-  s.precision(2);
-  s << std::fixed << "(" << v[0] << ", " << v[1] << ", " << v[2] << ")";
-  return s.str();
+std::vector<int> AllParams() {
+  std::vector<int> all(kNumParams);
+  for (int i = 0; i < kNumParams; ++i) all[i] = i;
+  return all;
 }
 
 // Names of the parameters in the (near) null space of the scaled Fisher
@@ -64,19 +50,7 @@ std::string UnobservableParams(const SensorParams& params,
     params.Predict(p->s_true_si, &j);
     fisher += j.transpose() * j;
   }
-  const ParamVector d = fisher.diagonal().cwiseMax(1e-300).cwiseSqrt().cwiseInverse();
-  Eigen::SelfAdjointEigenSolver<ParamMatrix> eig(d.asDiagonal() * fisher * d.asDiagonal());
-  const double top = eig.eigenvalues()[kNumParams - 1];
-  ParamVector weight = ParamVector::Zero();
-  for (int e = 0; e < kNumParams; ++e) {
-    if (eig.eigenvalues()[e] >= threshold * top) break;
-    weight += eig.eigenvectors().col(e).cwiseAbs2();
-  }
-  std::string names;
-  for (int i = 0; i < kNumParams; ++i) {
-    if (weight[i] > 0.05) names += (names.empty() ? "" : ", ") + std::string(ParamNames()[i]);
-  }
-  return names;
+  return UndeterminedParams(fisher, AllParams(), threshold);
 }
 
 // Refuses pose sets that cannot determine the 12 parameters. The affine model
@@ -117,11 +91,33 @@ void CheckObservability(Sensor sensor, const std::vector<const PoseObservation*>
                 std::string("add poses with different ") + what);
   }
   dir.normalize();
-  throw Error(ErrorKind::kNumerical,
-              sname + ": the training " + what + " lie in one plane (normal " + DirectionText(dir) +
-                  "), so " + names + " are not determined",
-              std::string("add poses whose ") + input + " has a component along " +
-                  DirectionText(dir));
+  throw Error(
+      ErrorKind::kNumerical,
+      sname + ": the training " + what + " lie in one plane (normal " + DirectionText(dir) +
+          "), so " + names + " are not determined",
+      std::string("add poses whose ") + input + " has a component along " + DirectionText(dir));
+}
+
+// Weighted closed-form solve for x = [vec(M); b], y_i = (s_i^T (x) I3) vec(M) + b.
+bool LinearStart(const std::vector<const PoseObservation*>& train,
+                 const std::vector<Eigen::Matrix3d>& whiten, const std::vector<double>& weight,
+                 SensorParams* out) {
+  Eigen::Matrix<double, 12, 12> ata = Eigen::Matrix<double, 12, 12>::Zero();
+  Eigen::Matrix<double, 12, 1> atb = Eigen::Matrix<double, 12, 1>::Zero();
+  for (size_t i = 0; i < train.size(); ++i) {
+    Eigen::Matrix<double, 3, 12> a = Eigen::Matrix<double, 3, 12>::Zero();
+    for (int c = 0; c < 3; ++c) {
+      a.block<3, 3>(0, 3 * c) = train[i]->s_true_si[c] * Eigen::Matrix3d::Identity();
+    }
+    a.block<3, 3>(0, 9).setIdentity();
+    const Eigen::Matrix<double, 3, 12> wa = whiten[i] * a;
+    ata += weight[i] * wa.transpose() * wa;
+    atb += weight[i] * wa.transpose() * (whiten[i] * train[i]->mean);
+  }
+  const Eigen::Matrix<double, 12, 1> lin = ata.ldlt().solve(atb);
+  Eigen::Matrix3d m;
+  for (int c = 0; c < 3; ++c) m.col(c) = lin.segment<3>(3 * c);
+  return SensorParams::FromAffine(m, lin.segment<3>(9), out);
 }
 
 }  // namespace
@@ -146,39 +142,18 @@ StaticFitResult FitStaticSensor(const StaticFitOptions& options, Sensor sensor,
   const auto train = TrainingPoses(poses);
   CheckObservability(sensor, train, nominal.value_or(SensorParams{}), options);
 
-  // Covariance of each training pose mean and its whitener.
-  const Eigen::Matrix3d pooled = Floored(PooledCovariance(poses), options.variance_floor);
-  std::vector<Eigen::Matrix3d> whiten(train.size());
-  for (size_t i = 0; i < train.size(); ++i) {
+  // Covariance of each pose mean and its whitener.
+  const Eigen::Matrix3d pooled = Floored(PooledOf(poses), options.variance_floor);
+  auto mean_cov = [&](const PoseObservation& p) {
     const Eigen::Matrix3d sample = options.weighting == StaticFitOptions::Weighting::kPooled
                                        ? pooled
-                                       : Floored(train[i]->sample_cov, options.variance_floor);
-    whiten[i] = Whitener(sample / static_cast<double>(std::max<long long>(1, train[i]->n_samples)));
-  }
+                                       : Floored(p.sample_cov, options.variance_floor);
+    return Eigen::Matrix3d(sample / static_cast<double>(std::max<long long>(1, p.n_samples)));
+  };
+  std::vector<Eigen::Matrix3d> whiten(train.size());
+  for (size_t i = 0; i < train.size(); ++i) whiten[i] = Whitener(mean_cov(*train[i]));
 
-  // Closed-form start: weighted linear least squares for x = [vec(M); b],
-  // y_i = (s_i^T (x) I3) vec(M) + b.
-  Eigen::Matrix<double, 12, 12> ata = Eigen::Matrix<double, 12, 12>::Zero();
-  Eigen::Matrix<double, 12, 1> atb = Eigen::Matrix<double, 12, 1>::Zero();
-  for (size_t i = 0; i < train.size(); ++i) {
-    Eigen::Matrix<double, 3, 12> a = Eigen::Matrix<double, 3, 12>::Zero();
-    for (int c = 0; c < 3; ++c) a.block<3, 3>(0, 3 * c) = train[i]->s_true_si[c] * Eigen::Matrix3d::Identity();
-    a.block<3, 3>(0, 9).setIdentity();
-    const Eigen::Matrix<double, 3, 12> wa = whiten[i] * a;
-    ata += wa.transpose() * wa;
-    atb += wa.transpose() * (whiten[i] * train[i]->mean);
-  }
-  const Eigen::Matrix<double, 12, 1> lin = ata.ldlt().solve(atb);
-  Eigen::Matrix3d m;
-  for (int c = 0; c < 3; ++c) m.col(c) = lin.segment<3>(3 * c);
-  SensorParams start;
-  if (!SensorParams::FromAffine(m, lin.segment<3>(9), &start)) {
-    throw Error(ErrorKind::kNumerical,
-                std::string(SensorName(sensor)) + ": the linear solve gives a singular scale matrix",
-                "check that the log's sensor columns are not constant");
-  }
-
-  // Ipopt refinement under bounds.
+  // Problem: whitened, weighted residuals sqrt(w_i) W_i (y_i - K inv(T) s_i - b).
   LeastSquaresProblem problem;
   problem.num_params = kNumParams;
   problem.num_residuals = static_cast<int>(3 * train.size());
@@ -190,7 +165,6 @@ StaticFitResult FitStaticSensor(const StaticFitOptions& options, Sensor sensor,
   }
   problem.lower.assign(kNumParams, -kInfiniteBound);
   problem.upper.assign(kNumParams, kInfiniteBound);
-  ParamVector theta0 = start.ToVector();
   for (int i = 0; i < 6; ++i) {
     problem.lower[kAlphaXY + i] = -options.max_alpha_rad;
     problem.upper[kAlphaXY + i] = options.max_alpha_rad;
@@ -202,17 +176,16 @@ StaticFitResult FitStaticSensor(const StaticFitOptions& options, Sensor sensor,
       problem.upper[kKx + i] = k + d;
     }
   }
-  for (int i = 0; i < kNumParams; ++i) {
-    theta0[i] = std::clamp(theta0[i], problem.lower[i], problem.upper[i]);
-  }
+  std::vector<double> weight(train.size(), 1.0);
   problem.evaluate = [&](const double* x, double* r, double* jac) {
     const SensorParams p = SensorParams::FromVector(Eigen::Map<const ParamVector>(x));
     for (size_t i = 0; i < train.size(); ++i) {
       ParamJacobian j;
       const Eigen::Vector3d pred = p.Predict(train[i]->s_true_si, jac ? &j : nullptr);
-      Eigen::Map<Eigen::Vector3d>(r + 3 * i) = whiten[i] * (train[i]->mean - pred);
+      const double s = std::sqrt(weight[i]);
+      Eigen::Map<Eigen::Vector3d>(r + 3 * i) = s * whiten[i] * (train[i]->mean - pred);
       if (jac) {
-        const Eigen::Matrix<double, 3, kNumParams> wj = -whiten[i] * j;
+        const Eigen::Matrix<double, 3, kNumParams> wj = -s * whiten[i] * j;
         for (int row = 0; row < 3; ++row) {
           for (int c = 0; c < kNumParams; ++c) jac[(3 * i + row) * kNumParams + c] = wj(row, c);
         }
@@ -220,21 +193,57 @@ StaticFitResult FitStaticSensor(const StaticFitOptions& options, Sensor sensor,
     }
     return true;
   };
-  std::vector<double> x(theta0.data(), theta0.data() + kNumParams);
 
   StaticFitResult result;
-  SolverOptions solver_options = options.solver;
-  solver_options.start_is_near_optimum = true;  // the closed-form solve is the unbounded optimum
-  result.solver = SolveLeastSquares(solver_options, problem, &x);
+  const bool robust = options.robust.type != RobustLossOptions::Type::kNone;
+  const int max_passes = robust ? std::max(1, options.robust.max_iterations) : 1;
+  int passes = 0, total_iterations = 0, checked = 0;
+  std::vector<double> x(kNumParams);
+  for (int pass = 0; pass < max_passes; ++pass) {
+    // Closed-form start: the weighted linear solve is the unbounded optimum.
+    SensorParams start;
+    if (!LinearStart(train, whiten, weight, &start)) {
+      throw Error(
+          ErrorKind::kNumerical,
+          std::string(SensorName(sensor)) + ": the linear solve gives a singular scale matrix",
+          "check that the log's sensor columns are not constant");
+    }
+    const ParamVector theta0 = start.ToVector();
+    for (int i = 0; i < kNumParams; ++i) {
+      x[i] = std::clamp(theta0[i], problem.lower[i], problem.upper[i]);
+    }
+    SolverOptions solver_options = options.solver;
+    solver_options.start_is_near_optimum = true;
+    solver_options.check_derivatives = options.solver.check_derivatives && pass == 0;
+    result.solver = SolveLeastSquares(solver_options, problem, &x);
+    if (pass == 0) checked = result.solver.derivative_check_errors;
+    total_iterations += result.solver.iterations;
+    ++passes;
+    if (!robust) break;
+    const SensorParams est = SensorParams::FromVector(Eigen::Map<const ParamVector>(x.data()));
+    double change = 0;
+    for (size_t i = 0; i < train.size(); ++i) {
+      const double rho =
+          (whiten[i] * (train[i]->mean - est.Predict(train[i]->s_true_si))).norm() / std::sqrt(3.0);
+      const double w = RobustWeight(options.robust, rho);
+      change = std::max(change, std::abs(w - weight[i]));
+      weight[i] = w;
+    }
+    if (change <= options.robust.weight_tolerance) break;
+  }
+  result.solver.iterations = total_iterations;
+  result.solver.derivative_check_errors = checked;
   const SensorParams est = SensorParams::FromVector(Eigen::Map<const ParamVector>(x.data()));
 
-  // Covariance: inverse of J^T J of the whitened residuals at the solution.
+  // Covariance: inverse of J^T J of the weighted, whitened residuals.
   ParamMatrix fisher = ParamMatrix::Zero();
+  double cost = 0;
   for (size_t i = 0; i < train.size(); ++i) {
     ParamJacobian j;
-    est.Predict(train[i]->s_true_si, &j);
+    const Eigen::Vector3d pred = est.Predict(train[i]->s_true_si, &j);
     const Eigen::Matrix<double, 3, kNumParams> wj = whiten[i] * j;
-    fisher += wj.transpose() * wj;
+    fisher += weight[i] * wj.transpose() * wj;
+    cost += weight[i] * (whiten[i] * (train[i]->mean - pred)).squaredNorm();
   }
   // Observability at the solution (catches degeneracies the affine test
   // cannot see, e.g. bounds pushing the estimate to a singular point).
@@ -251,12 +260,21 @@ StaticFitResult FitStaticSensor(const StaticFitOptions& options, Sensor sensor,
   fit.status = result.solver.Status();
   fit.converged = result.solver.IsSolutionUsable();
   fit.iterations = result.solver.iterations;
-  fit.cost = 2 * result.solver.final_cost;
+  fit.cost = cost;
   fit.params = est.ToVector();
   fit.covariance = cov;
   fit.crb = CramerRaoBound(est, poses, crb_sample_cov ? *crb_sample_cov : pooled);
+  fit.crb_noise = crb_sample_cov ? "profile" : "pooled";
+  FinishUncertainty(&fit);
   result.chi2 = fit.cost;
   result.dof = static_cast<int>(3 * train.size()) - kNumParams;
+  fit.dof = result.dof;
+  const bool accel = sensor == Sensor::kAccel;
+  const double to_phys = accel ? kMilliGPerMps2 : kDegPerRad;
+  fit.residual_unit = accel ? "mg" : "deg/s";
+  fit.robust_loss = RobustLossName(options.robust.type);
+  fit.robust_scale_sigma = robust ? options.robust.scale_sigma : 0;
+  fit.robust_iterations = passes;
 
   // Uncalibrated reference model.
   SensorParams raw;
@@ -267,12 +285,25 @@ StaticFitResult FitStaticSensor(const StaticFitOptions& options, Sensor sensor,
   }
   double sum_train = 0, sum_test = 0, raw_train = 0, raw_test = 0;
   int n_train = 0, n_test = 0;
+  size_t train_index = 0;
   for (const auto& p : poses) {
     PoseResidual r;
     r.pose = p.pose;
     r.train = p.train;
+    r.kind = "pose";
+    r.unit = fit.residual_unit;
     r.residual_si = est.Correct(p.mean) - p.s_true_si;
     r.raw_residual_si = raw.Correct(p.mean) - p.s_true_si;
+    r.residual = to_phys * r.residual_si;
+    r.raw_residual = to_phys * r.raw_residual_si;
+    ParamJacobian j;
+    const Eigen::Vector3d pred = est.Predict(p.s_true_si, &j);
+    Eigen::Matrix3d c = mean_cov(p);
+    if (!p.train) c += j * cov * j.transpose();
+    r.rho = (Whitener(c) * (p.mean - pred)).norm() / std::sqrt(3.0);
+    r.weight = p.train ? weight[train_index++] : 0.0;
+    r.outlier = r.rho > options.robust.outlier_threshold_sigma;
+    if (r.outlier) fit.outliers.push_back(p.pose);
     if (p.train) {
       sum_train += r.residual_si.squaredNorm();
       raw_train += r.raw_residual_si.squaredNorm();
@@ -289,6 +320,10 @@ StaticFitResult FitStaticSensor(const StaticFitOptions& options, Sensor sensor,
   fit.rms_test_si = n_test ? std::sqrt(sum_test / (3 * n_test)) : 0;
   fit.rms_raw_train_si = n_train ? std::sqrt(raw_train / (3 * n_train)) : 0;
   fit.rms_raw_test_si = n_test ? std::sqrt(raw_test / (3 * n_test)) : 0;
+  fit.rms_train = to_phys * fit.rms_train_si;
+  fit.rms_test = to_phys * fit.rms_test_si;
+  fit.rms_raw_train = to_phys * fit.rms_raw_train_si;
+  fit.rms_raw_test = to_phys * fit.rms_raw_test_si;
   return result;
 }
 

@@ -23,15 +23,16 @@
 #include "core/artifacts.h"
 #include "core/sensor_model.h"
 #include "fit/least_squares.h"
+#include "fit/robust_loss.h"
 
 namespace chambercal {
 
 // One pose's data for one sensor.
 struct PoseObservation {
   int pose = -1;
-  Eigen::Vector3d s_true_si = Eigen::Vector3d::Zero();  // platform frame, m/s^2 or rad/s
-  Eigen::Vector3d mean = Eigen::Vector3d::Zero();       // output units
-  Eigen::Matrix3d sample_cov = Eigen::Matrix3d::Zero(); // of single samples, output units^2
+  Eigen::Vector3d s_true_si = Eigen::Vector3d::Zero();   // platform frame, m/s^2 or rad/s
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();        // output units
+  Eigen::Matrix3d sample_cov = Eigen::Matrix3d::Zero();  // of single samples, output units^2
   long long n_samples = 0;
   bool train = true;
 };
@@ -55,19 +56,30 @@ struct StaticFitOptions {
   // Relative eigenvalue threshold of the scaled Fisher information below which
   // a parameter combination is declared unobservable.
   double observability_threshold = 1e-9;
+  // Optional robust loss over pose residuals (IRLS); also sets the outlier
+  // threshold used to flag poses in fit.json.
+  RobustLossOptions robust;
   SolverOptions solver;
 };
 
 struct StaticFitResult {
-  SensorFit fit;           // artifact view (params, covariance, residuals, status)
+  SensorFit fit;  // artifact view (params, covariance, residuals, status)
   SolverSummary solver;
-  double chi2 = 0;         // weighted residual sum over training poses
-  int dof = 0;             // 3 * training poses - 12
+  double chi2 = 0;  // weighted residual sum over training poses
+  int dof = 0;      // 3 * training poses - 12
 };
 
 // Fits one sensor. `nominal` (from the sensor profile) bounds k and gives the
 // "before calibration" residuals; without it the bounds on k are off and the
 // uncalibrated model is the isotropic scale of the estimate with zero bias.
+// With a robust loss every IRLS pass repeats the weighted closed-form solve
+// and the Ipopt refinement; the covariance is then the inverse of the
+// weighted Fisher information (a down-weighted pose counts as one with its
+// variance divided by its weight).
+//
+// Pose residuals are reported in SI units and in mg / deg/s; each pose's rho
+// is its whitened residual (RMS over the 3 axes, in sigmas) with, for test
+// poses, the prediction's uncertainty J Cov(theta) J^T added to the noise.
 // `crb_sample_cov` (per-sample noise covariance from the sensor profile), if
 // given, is used for the Cramer-Rao bound; otherwise the pooled estimate.
 // Throws Error(kNumerical) when the training poses cannot determine all 12
