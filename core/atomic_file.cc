@@ -7,8 +7,6 @@
 #include <cerrno>
 #include <cstring>
 #include <filesystem>
-#include <fstream>
-#include <sstream>
 
 #include "core/error.h"
 
@@ -84,12 +82,25 @@ std::string ReadFile(const std::string& path) {
   if (std::filesystem::is_directory(path, ec)) {
     ThrowIo(path, "is a folder, not a file", "pass the file inside it");
   }
-  std::ifstream in(path, std::ios::binary);
-  if (!in) ThrowIo(path, "cannot open for reading: " + ErrnoText(), "check the path and permissions");
-  std::ostringstream ss;
-  ss << in.rdbuf();
-  if (in.bad()) ThrowIo(path, "read failed: " + ErrnoText());
-  return ss.str();
+  // read(2) rather than a stream: `ss << in.rdbuf()` ends silently on a read
+  // error, so an unreadable file looked empty ("pose plan is empty").
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) ThrowIo(path, "cannot open for reading: " + ErrnoText(), "check the path and permissions");
+  std::string out;
+  char buf[1 << 16];
+  while (true) {
+    const ssize_t n = ::read(fd, buf, sizeof(buf));
+    if (n < 0) {
+      if (errno == EINTR) continue;
+      const std::string why = ErrnoText();
+      ::close(fd);
+      ThrowIo(path, "read failed: " + why, "check the file and the disk");
+    }
+    if (n == 0) break;
+    out.append(buf, static_cast<size_t>(n));
+  }
+  ::close(fd);
+  return out;
 }
 
 void MakeDirectories(const std::string& path) {
