@@ -16,8 +16,12 @@ J_i = d(model output)/d(theta) at the pose's true input. Each estimate's error i
 z = (estimate - truth) / sqrt(CRB_jj); an efficient unbiased estimator has RMS(z) = 1 (over m
 independent values the RMS scatters by about 1/sqrt(2 m)).
 
-Usage (standalone): accuracy.py truth.json --counts plateaus.json|reference.json \
-    [--chambercal fit.json] [--reference reference.json] [--model model.json]
+The thermal models are judged the same way: each model evaluated at a plateau's true
+temperature minus that plateau's truth, over the same CRB std (below 1 when the regression
+across plateaus averages noise out; above when it cannot follow the truth's curve).
+
+Usage (standalone): accuracy.py truth.json --plan plan.csv --counts plateaus.json|reference.json \
+    [--chambercal fit.json] [--model model.json] [--reference reference.json]
 """
 import argparse
 import json
@@ -171,7 +175,32 @@ def reference_std(p, sensor):
     return p[sensor].get("std")
 
 
-def evaluate(truth_path, plan_path, counts_artifact, fit=None, reference=None):
+def model_errors(bound, coeffs_of, t_ref_c):
+    """RMS over plateaus and parameters of (thermal model at the plateau's true temperature -
+    truth) / CRB std, per sensor and overall."""
+    out, flat = {}, []
+    for sensor in SENSORS:
+        zs = []
+        for (ti, s), sd in sorted(bound.std.items()):
+            if s != sensor:
+                continue
+            dt = bound.truth["plateaus"][ti]["temp_c"] - t_ref_c
+            est = np.array([np.polynomial.polynomial.polyval(dt, coeffs_of(sensor, k))
+                            for k in PARAM_NAMES])
+            tru = np.array([bound.truth["plateaus"][ti][sensor][k] for k in PARAM_NAMES])
+            zs.append((est - tru) / sd)
+        if zs:
+            z = np.concatenate(zs)
+            out[sensor + "_rms_z"] = float(np.sqrt(np.mean(z ** 2)))
+            flat.append(z)
+    if flat:
+        z = np.concatenate(flat)
+        out["rms_z"] = float(np.sqrt(np.mean(z ** 2)))
+        out["max_abs_z"] = float(np.max(np.abs(z)))
+    return out
+
+
+def evaluate(truth_path, plan_path, counts_artifact, fit=None, reference=None, model=None):
     """Accuracy summary of chambercal's fit.json and/or the reference's JSON (parsed dicts)."""
     truth = load(truth_path)
     bound = Bound(truth, read_plan_csv(plan_path), counts_artifact)
@@ -188,6 +217,13 @@ def evaluate(truth_path, plan_path, counts_artifact, fit=None, reference=None):
         z, r = bound.normalised_errors(reference["plateaus"], reference_params, reference_std)
         result["reference"] = summarise(z, r)
         zs["reference"] = z
+    if model is not None and result.get("chambercal"):
+        result["chambercal"]["thermal_model"] = model_errors(
+            bound, lambda s, k: model[s][k]["coeffs"], float(model.get("t_ref_c", 25.0)))
+    if reference is not None and result.get("reference") and reference.get("model"):
+        rm = reference["model"]
+        result["reference"]["thermal_model"] = model_errors(
+            bound, lambda s, k: rm["params"][s][k]["coeffs"], float(rm.get("t_ref_c", 25.0)))
     if len(zs) == 2:
         common = sorted(set(zs["chambercal"]) & set(zs["reference"]))
         if common:
@@ -203,9 +239,10 @@ def main():
     ap.add_argument("--counts", required=True, help="plateaus.json or reference JSON (n_samples)")
     ap.add_argument("--chambercal", help="fit.json")
     ap.add_argument("--reference", help="reference_pipeline.py output")
+    ap.add_argument("--model", help="chambercal model.json (thermal model accuracy)")
     a = ap.parse_args()
     res = evaluate(a.truth, a.plan, load(a.counts), load(a.chambercal) if a.chambercal else None,
-                   load(a.reference) if a.reference else None)
+                   load(a.reference) if a.reference else None, load(a.model) if a.model else None)
     json.dump(res, sys.stdout, indent=1)
     print()
 

@@ -492,6 +492,13 @@ def bench_size(spec, args, binary, avail, scratch, python):
     if wall("reference pipeline") and wall("chambercal end to end"):
         ratios["reference_over_chambercal_end_to_end"] = \
             wall("reference pipeline") / wall("chambercal end to end")
+    noise_s = (entry.get("reference_phases_s") or {}).get("noise")
+    if wall("reference pipeline") and wall("chambercal end to end") and noise_s is not None:
+        # Conservative: the reference's noise step analyses the whole static rest before each
+        # tumble, which may be more data than ingest's noise statistics use.
+        ratios["reference_without_noise_over_chambercal_end_to_end"] = \
+            (wall("reference pipeline") - noise_s) / wall("chambercal end to end")
+
     def cpu(t):
         return m[t]["cpu_s"] if t in m and m[t].get("ok") else None
     if cpu("reference pipeline") and cpu("chambercal end to end"):
@@ -512,7 +519,8 @@ def bench_size(spec, args, binary, avail, scratch, python):
     acc = __import__("accuracy")
     have_fit = os.path.exists(fit_json) and m.get("chambercal fit", {}).get("ok")
     have_ref = run_ref and os.path.exists(ref_json) and m.get("reference pipeline", {}).get("ok")
-    counts_src = plateaus_json if os.path.exists(plateaus_json) else (ref_json if have_ref else None)
+    counts_src = plateaus_json if os.path.exists(plateaus_json) else \
+        (ref_json if have_ref else None)
     if counts_src and (have_fit or have_ref):
         with open(counts_src) as f:
             counts = json.load(f)
@@ -520,12 +528,24 @@ def bench_size(spec, args, binary, avail, scratch, python):
             entry["accuracy"] = acc.evaluate(
                 truth_path, plan_path, counts,
                 acc.load(fit_json) if have_fit else None,
-                acc.load(ref_json) if have_ref else None)
+                acc.load(ref_json) if have_ref else None,
+                acc.load(model_json) if have_fit and os.path.exists(model_json) and
+                m.get("chambercal thermal", {}).get("ok") else None)
             entry["accuracy"]["counts_from"] = (
                 "chambercal plateaus.json" if counts_src == plateaus_json and avail["ingest"][0]
                 else "reference pipeline pose runs")
         except Exception as e:  # noqa: BLE001  (report, do not lose the timings)
             entry["notes"].append(f"accuracy evaluation failed: {e!r}")
+    # Length of the static interval each pipeline's noise statistics analysed.
+    ni = {}
+    for label, path in (("chambercal ingest", plateaus_json), ("reference pipeline", ref_json)):
+        if os.path.exists(path) and (label != "chambercal ingest" or avail["ingest"][0]):
+            with open(path) as f:
+                spans = [p["noise"]["t_end_s"] - p["noise"]["t_start_s"]
+                         for p in json.load(f)["plateaus"] if p.get("noise")]
+            if spans:
+                ni[label] = {"plateaus": len(spans), "median_s": statistics.median(spans)}
+    entry["noise_interval_analysed"] = ni
     if args.delete_data:
         shutil.rmtree(data_dir, ignore_errors=True)
     return entry
@@ -559,6 +579,18 @@ def growth(sizes):
             "s_per_gb_large": mb["wall_s"] / b["file_bytes"] * 1e9,
             "memory_ratio": mb["peak_rss_mb"] / ma["peak_rss_mb"],
             "memory_small_mb": ma["peak_rss_mb"], "memory_large_mb": mb["peak_rss_mb"]}
+    sa, sb = a["measurements"].get("chambercal start-up"), b["measurements"].get(
+        "chambercal start-up")
+    ia, ib = a["measurements"].get("chambercal ingest"), b["measurements"].get("chambercal ingest")
+    if all(x and x.get("ok") for x in (sa, sb, ia, ib)):
+        wa, wb = ia["wall_s"] - sa["wall_s"], ib["wall_s"] - sb["wall_s"]
+        if wa > 0 and wb > 0:
+            out["tools"]["chambercal ingest − start-up"] = {
+                "time_exponent": math.log(wb / wa) / math.log(out["size_ratio"]),
+                "time_ratio": wb / wa, "s_per_gb_small": wa / a["file_bytes"] * 1e9,
+                "s_per_gb_large": wb / b["file_bytes"] * 1e9,
+                "memory_ratio": ib["peak_rss_mb"] / ia["peak_rss_mb"],
+                "memory_small_mb": ia["peak_rss_mb"], "memory_large_mb": ib["peak_rss_mb"]}
     return out
 
 
@@ -613,16 +645,18 @@ def write_markdown(res, path):
     L = []
     mi = res["machine"]
     L.append("# chambercal benchmark results\n")
-    L.append(f"Run {res['date']} with `{res['command']}`" + (" (quick mode)" if res["quick"] else "")
-             + ".\n")
+    L.append(f"Run {res['date']} with `{res['command']}`"
+             + (" (quick mode)" if res["quick"] else "") + ".\n")
     L.append(f"Machine: {mi.get('cpu_model', '?')}, {mi.get('cores')} cores, "
-             f"{mi.get('memory_total_gb')} GB RAM; {mi.get('platform')}; Python {mi.get('python')}, "
+             f"{mi.get('memory_total_gb')} GB RAM; {mi.get('platform')}; "
+             f"Python {mi.get('python')}, "
              f"numpy {mi.get('numpy')}, pandas {mi.get('pandas')}, scipy {mi.get('scipy')}; "
              f"{mi.get('chambercal_version')} at {mi.get('git_commit')}.\n")
     la, lb = mi.get("load_average_at_start"), res.get("load_average_at_end")
     L.append(f"Load average (1/5/15 min) at start {', '.join(f'{x:.2f}' for x in la)}, at end "
-             f"{', '.join(f'{x:.2f}' for x in lb)}; the median 1-min load seen by the timed runs is "
-             f"in the JSON (`load1`). Timings on a loaded machine are noisy.\n")
+             f"{', '.join(f'{x:.2f}' for x in lb)}; the 1-min load when each timed run started "
+             f"is in the JSON (`load1`). Timings on a loaded machine are noisy; CPU time is the "
+             f"steadier figure there.\n")
     L.append(f"Each figure is the median of {res['config']['runs']} run(s) per size"
              + (f" ({res['config']['runs_largest']} at the largest size)"
                 if res["config"]["runs_largest"] not in (None, res["config"]["runs"]) else "")
@@ -665,7 +699,8 @@ def write_markdown(res, path):
         cells = []
         for s in sizes:
             v = s["measurements"].get(t)
-            cells.append(f"{fmt(v['wall_s'], 3)} ({fmt(v['wall_min_s'], 2)}–{fmt(v['wall_max_s'], 2)})"
+            cells.append(f"{fmt(v['wall_s'], 3)} "
+                         f"({fmt(v['wall_min_s'], 2)}–{fmt(v['wall_max_s'], 2)})"
                          if v and v.get("ok") else "–")
         L.append(f"| {t} | " + " | ".join(cells) + " |")
     L.append("\n## Peak memory [MB] and CPU time [s] (median)\n")
@@ -697,6 +732,8 @@ def write_markdown(res, path):
                         "reference pipeline / chambercal end to end (target ≥ 20)"),
                        ("reference_over_chambercal_end_to_end_cpu",
                         "the same in CPU time"),
+                       ("reference_without_noise_over_chambercal_end_to_end",
+                        "reference without its noise step / chambercal end to end"),
                        ("ingest_over_wc", "chambercal ingest / `wc -l` (target ≤ 3)"),
                        ("ingest_minus_startup_over_wc",
                         "(chambercal ingest − start-up) / `wc -l`"),
@@ -716,6 +753,18 @@ def write_markdown(res, path):
         L.append("| read_csv call throughput | " + " | ".join(
             f"{s['file_mb'] / s['measurements']['pandas.read_csv']['read_csv_call_s']:.1f} MB/s"
             for s in pc) + " |")
+
+    ni = [s for s in sizes if s.get("noise_interval_analysed")]
+    if ni:
+        L.append("\n## Static interval analysed for noise statistics (median over plateaus)\n")
+        L.append("| pipeline | " + " | ".join(s["name"] for s in ni) + " |")
+        L.append("|---|" + "---|" * len(ni))
+        for label in ("chambercal ingest", "reference pipeline"):
+            L.append(f"| {label} | " + " | ".join(
+                f"{s['noise_interval_analysed'][label]['median_s']:.1f} s"
+                if label in s["noise_interval_analysed"] else "–" for s in ni) + " |")
+        L.append("| simulate --noise-interval-s | " + " | ".join(
+            f"{s['recipe']['noise_interval_s']:g} s" for s in ni) + " |")
 
     phases = [s for s in sizes if s.get("reference_phases_s")]
     if phases:
@@ -748,9 +797,12 @@ def write_markdown(res, path):
                  + accs[0]["accuracy"].get("counts_from", "?") + "). 1 = efficient; over m values "
                  "the RMS scatters by about 1/√(2m). `std/CRB` is the median ratio of the "
                  "pipeline's reported standard deviation to the bound.\n")
+        L.append("The last column judges the thermal model the same way: the model at each "
+                 "plateau's true temperature minus the truth, over the same bound (below 1: the "
+                 "regression averages noise out; above: it does not follow the truth's curve).\n")
         L.append("| size | pipeline | accel RMS(z) | gyro RMS(z) | all RMS(z) ± spread | "
-                 "max abs(z) | values | wall [s] |")
-        L.append("|---|---|---|---|---|---|---|---|")
+                 "max abs(z) | values | wall [s] | thermal model RMS(z) (max) |")
+        L.append("|---|---|---|---|---|---|---|---|---|")
         for s in accs:
             a = s["accuracy"]
             for key, label, tool in (("chambercal", "chambercal", "chambercal end to end"),
@@ -761,11 +813,16 @@ def write_markdown(res, path):
                 w = s["measurements"].get(tool, {})
                 L.append(f"| {s['name']} | {label} | {v.get('accel_rms_z', 0):.3f} | "
                          f"{v.get('gyro_rms_z', 0):.3f} | {v['rms_z']:.3f} ± "
-                         f"{v['rms_z_expected_spread']:.3f} | {v['max_abs_z']:.2f} | {v['values']} | "
-                         f"{fmt(w.get('wall_s'), 3) if w.get('ok') else '–'} |")
+                         f"{v['rms_z_expected_spread']:.3f} | {v['max_abs_z']:.2f} | "
+                         f"{v['values']} | "
+                         f"{fmt(w.get('wall_s'), 3) if w.get('ok') else '–'} | "
+                         + (f"{v['thermal_model']['rms_z']:.2f} "
+                            f"({v['thermal_model']['max_abs_z']:.1f})"
+                            if v.get("thermal_model", {}).get("rms_z") is not None else "–")
+                         + " |")
             if "max_abs_difference_in_crb_std" in a:
                 L.append(f"| {s['name']} | max abs(chambercal − reference) | | | "
-                         f"{a['max_abs_difference_in_crb_std']:.2e} CRB std | | | |")
+                         f"{a['max_abs_difference_in_crb_std']:.2e} CRB std | | | | |")
         s = accs[-1]
         L.append(f"\nPer parameter, {s['name']} (RMS(z) over plateaus; std/CRB):\n")
         pipes = [k for k in ("chambercal", "reference") if s["accuracy"].get(k)]
@@ -790,7 +847,11 @@ def write_markdown(res, path):
 
 
 def write_plot(res, path):
-    import matplotlib
+    try:
+        import matplotlib
+    except ImportError:
+        log("no plot: matplotlib is missing (apt-get install python3-matplotlib)")
+        return False
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     sizes = [s for s in res["sizes"] if "measurements" in s]
@@ -896,7 +957,18 @@ def main():
                     help="also time pd.read_csv(path, comment='#') with pandas' defaults")
     ap.add_argument("--no-allan", action="store_true",
                     help="reference pipeline without the noise (Allan deviation) step")
+    ap.add_argument("--render", metavar="RESULTS_JSON",
+                    help="only rewrite the markdown and the plot of an earlier run's JSON "
+                         "(next to it)")
     args = ap.parse_args()
+    if args.render:
+        with open(args.render) as f:
+            res = json.load(f)
+        base = os.path.splitext(args.render)[0]
+        write_markdown(res, base + ".md")
+        write_plot(res, base + ".png")
+        log(f"rewrote {base}.md and {base}.png")
+        return
     if args.quick:
         args.sizes = args.sizes or QUICK_SIZES
         args.runs = args.runs or 1
@@ -959,7 +1031,7 @@ def main():
     if write_plot(res, base + ".png"):
         log(f"wrote {base}.md, {base}.json, {base}.png")
     else:
-        log(f"wrote {base}.md, {base}.json (no plot: nothing measured)")
+        log(f"wrote {base}.md, {base}.json (no plot)")
 
 
 if __name__ == "__main__":
