@@ -7,3 +7,7 @@ add_library(chambercal_ingest
 target_link_libraries(chambercal_ingest
   PUBLIC chambercal_core
   PRIVATE ZLIB::ZLIB Threads::Threads)
+
+chambercal_add_test(ingest_test
+  SOURCES log_reader_test.cc allan_test.cc segmentation_test.cc ingest_test.cc profile_test.cc
+  LIBS chambercal_ingest ZLIB::ZLIB)

@@ -256,10 +256,8 @@ class Processor {
       intervals_ = detector_->Finish(&noise_floor_, &threshold_);
     }
   }
-  void BeginFile() {
-    new_file_ = true;
-    Break();
-  }
+  // A new file continues the sweep: only a time gap breaks runs there.
+  void BeginFile() { new_file_ = true; }
   void EndPass() {
     Break();
   }

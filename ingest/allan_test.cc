@@ -1,0 +1,105 @@
+#include "ingest/allan.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+
+namespace chambercal::ingest {
+namespace {
+
+TEST(Allan, ClusterSizesAreLogSpacedAndBounded) {
+  AllanOptions o;
+  const auto m = AllanClusterSizes(100000, o);
+  ASSERT_FALSE(m.empty());
+  EXPECT_EQ(m.front(), 1);
+  for (size_t i = 1; i < m.size(); ++i) EXPECT_GT(m[i], m[i - 1]);
+  EXPECT_LE(m.back(), 25000);
+  EXPECT_GT(m.back(), 25000 / 1.4);  // within one log step of the limit (10^(1/8) = 1.33)
+  EXPECT_TRUE(AllanClusterSizes(10, o).empty());
+}
+
+// A linear rate ramp y = a t: consecutive cluster means differ by a tau, so
+// AVAR = (a tau)^2 / 2 exactly for every cluster size.
+TEST(Allan, RampGivesExactAllanDeviation) {
+  const double rate = 10, a = 0.3;
+  std::vector<double> y(5000);
+  for (size_t i = 0; i < y.size(); ++i) y[i] = 7 + a * static_cast<double>(i) / rate;
+  const auto m = AllanClusterSizes(y.size(), AllanOptions{});
+  const auto adev = OverlappingAllanDeviation(y.data(), y.size(), rate, m);
+  ASSERT_EQ(adev.size(), m.size());
+  for (size_t j = 0; j < m.size(); ++j) {
+    const double tau = static_cast<double>(m[j]) / rate;
+    // Rounding of the cumulative sums (|S| ~ n^2 a / rate ~ 1e6) limits the
+    // agreement to ~1e-9 relative.
+    EXPECT_NEAR(adev[j], a * tau / std::sqrt(2.0), 1e-8 * a * tau) << tau;
+  }
+}
+
+// White noise of standard deviation sigma at rate f: density N = sigma /
+// sqrt(f) and ADEV(tau) = N / sqrt(tau). An ADEV estimate from K = n / m
+// independent clusters has a relative standard deviation of about
+// 1 / sqrt(2 (K - 1)) (overlapping estimates are better, so this is
+// conservative); the tests allow 4 of those.
+TEST(Allan, RecoversWhiteNoiseDensity) {
+  const double rate = 100, sigma = 2.0;
+  const size_t n = 200000;
+  std::mt19937_64 rng(5);
+  std::normal_distribution<double> normal(0, sigma);
+  std::array<std::vector<double>, 3> y;
+  for (auto& axis : y) {
+    axis.resize(n);
+    for (double& v : axis) v = 1000 + normal(rng);
+  }
+  const AllanCurve c = ComputeAllanCurve<double>({y[0].data(), y[1].data(), y[2].data()}, n, rate);
+  const double density = sigma / std::sqrt(rate);
+  ASSERT_FALSE(c.tau_s.empty());
+  for (int axis = 0; axis < 3; ++axis) {
+    for (size_t j = 0; j < c.tau_s.size(); ++j) {
+      const double k = static_cast<double>(n) / (c.tau_s[j] * rate);
+      const double tol = 4 / std::sqrt(2 * (k - 1));
+      EXPECT_NEAR(c.adev[axis][j] / (density / std::sqrt(c.tau_s[j])), 1.0, tol)
+          << "axis " << axis << " tau " << c.tau_s[j];
+    }
+    // The estimate weights short taus most; the tolerance of the tau = 1 s
+    // point bounds it.
+    const double k1 = static_cast<double>(n) / rate;
+    const double tol1 = 4 / std::sqrt(2 * (k1 - 1));
+    EXPECT_NEAR(c.white_noise_density[axis] / density, 1.0, tol1) << axis;
+    EXPECT_DOUBLE_EQ(c.bias_instability[axis],
+                     *std::min_element(c.adev[axis].begin(), c.adev[axis].end()) / 0.664);
+  }
+}
+
+// Float input (as the ingest buffers keep it) gives the same curve to float
+// precision.
+TEST(Allan, FloatAndDoubleAgree) {
+  const size_t n = 20000;
+  std::mt19937_64 rng(9);
+  std::normal_distribution<double> normal(0, 3);
+  std::array<std::vector<double>, 3> d;
+  std::array<std::vector<float>, 3> f;
+  for (int a = 0; a < 3; ++a) {
+    for (size_t i = 0; i < n; ++i) {
+      d[a].push_back(std::round(normal(rng)));  // integer counts: exact in float
+      f[a].push_back(static_cast<float>(d[a].back()));
+    }
+  }
+  const AllanCurve cd = ComputeAllanCurve<double>({d[0].data(), d[1].data(), d[2].data()}, n, 50);
+  const AllanCurve cf = ComputeAllanCurve<float>({f[0].data(), f[1].data(), f[2].data()}, n, 50);
+  ASSERT_EQ(cd.tau_s, cf.tau_s);
+  for (int a = 0; a < 3; ++a) EXPECT_EQ(cd.adev[a], cf.adev[a]);
+}
+
+TEST(Allan, FallsBackToTauOneSecondWithoutWhiteRegion) {
+  // A ramp has slope +1 everywhere: no white region; the density is then
+  // read at tau = 1 s (interpolated in log-log).
+  const double rate = 10;
+  std::vector<double> y(4000);
+  for (size_t i = 0; i < y.size(); ++i) y[i] = static_cast<double>(i) / rate;
+  const AllanCurve c = ComputeAllanCurve<double>({y.data(), y.data(), y.data()}, y.size(), rate);
+  EXPECT_NEAR(c.white_noise_density[0], 1.0 / std::sqrt(2.0), 1e-6);
+}
+
+}  // namespace
+}  // namespace chambercal::ingest

@@ -1,0 +1,525 @@
+#include "ingest/ingest.h"
+
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+
+#include "core/atomic_file.h"
+#include "core/gravity.h"
+#include "core/profile.h"
+#include "core/text_util.h"
+#include "ingest/test_util.h"
+
+namespace chambercal::ingest {
+namespace {
+
+using testing::ExpectError;
+using testing::MakeSweep;
+using testing::SweepOptions;
+using testing::SweepTruth;
+using testing::TempDir;
+using testing::WriteGzip;
+using testing::WriteText;
+
+std::string ProfilesDir() { return std::string(CHAMBERCAL_SOURCE_DIR) + "/datasets/profiles"; }
+
+IngestOptions Defaults() {
+  IngestOptions o;
+  o.profiles_dir = ProfilesDir();
+  return o;
+}
+
+std::string PlanFile(const TempDir& dir) {
+  const std::string path = dir.File("plan.csv");
+  WriteText(path, FormatPosePlan(DefaultPosePlan(30)));
+  return path;
+}
+
+// The artifact without the file list (which names the inputs).
+std::string Canonical(PlateausArtifact a) {
+  a.summary.files.clear();
+  return FormatPlateaus(a);
+}
+
+TEST(Ingest, KnownPosesOnASyntheticSweep) {
+  TempDir dir;
+  SweepOptions so;
+  so.plateaus_c = {20, 40, 0};
+  so.poses = {0, 1, 2, 3, 4, 5, 6, 9, 12, 26};
+  SweepTruth truth;
+  WriteText(dir.File("sweep.csv"), MakeSweep(so, &truth));
+  IngestStageSummary summary;
+  const PlateausArtifact a = Ingest(Defaults(), {dir.File("sweep.csv")}, PlanFile(dir), &summary);
+  EXPECT_EQ(a.unit_id, "synth-1");
+  EXPECT_EQ(a.sensor_profile, "mpu6050");
+  EXPECT_EQ(a.metadata.at("rate_hz"), "50");
+  EXPECT_EQ(a.units[0], "counts");
+  EXPECT_EQ(a.gravity_mps2, kStandardGravity);
+  ASSERT_EQ(a.plateaus.size(), 3u);
+  const std::vector<std::string> dirs = {"first", "heating", "cooling"};
+  const PosePlan plan = DefaultPosePlan(30);
+  const double n = so.hold_s * so.rate_hz;
+  size_t k = 0;
+  for (size_t p = 0; p < 3; ++p) {
+    const Plateau& pl = a.plateaus[p];
+    EXPECT_EQ(pl.direction, dirs[p]);
+    // temp_c noise 0.02 deg C, quantised to 0.01: the mean of 200 samples is
+    // within 0.01 deg C (5 sigma).
+    EXPECT_NEAR(pl.temp_c, so.plateaus_c[p], 0.01);
+    ASSERT_EQ(pl.poses.size(), so.poses.size());
+    for (const PoseStats& s : pl.poses) {
+      const auto& run = truth.runs[k++];
+      EXPECT_EQ(s.pose, run.pose);
+      EXPECT_EQ(s.n_samples, run.n);
+      EXPECT_NEAR(s.t_start_s, run.t_start, 1e-9);
+      const Pose& pose = plan.poses[static_cast<size_t>(s.pose)];
+      for (int i = 0; i < 3; ++i) {
+        // Mean of n samples of sigma counts: 5 sigma / sqrt(n) (+ 0.5 for
+        // the rounding of the true value to counts).
+        const double a_true = pose.up[i] * so.gravity * so.accel_counts_per_mps2;
+        const double g_true = pose.rate_dps[i] * M_PI / 180 * so.gyro_counts_per_rads;
+        EXPECT_NEAR(s.mean[0][i], a_true, 5 * so.accel_noise / std::sqrt(n) + 0.5);
+        EXPECT_NEAR(s.mean[1][i], g_true, 5 * so.gyro_noise / std::sqrt(n) + 0.5);
+        // Sample variance of n normal samples: relative sd sqrt(2/(n-1));
+        // rounding adds 1/12.
+        const double va = so.accel_noise * so.accel_noise + 1.0 / 12;
+        EXPECT_NEAR(s.cov[0](i, i), va, 5 * std::sqrt(2 / (n - 1)) * va);
+      }
+    }
+    // Noise from the 150 s soak (labelled -1), the longest static interval.
+    ASSERT_TRUE(pl.noise.has_value());
+    EXPECT_GT(pl.noise->t_end_s - pl.noise->t_start_s, 100);
+    EXPECT_LT(pl.noise->t_end_s, pl.poses.front().t_start_s);
+    // Density sigma_total / sqrt(rate); tolerance of the tau = 1 s point,
+    // 4 / sqrt(2 (K - 1)) with K clusters of 1 s in the interval.
+    const double k1 = pl.noise->t_end_s - pl.noise->t_start_s;
+    const double tol = 4 / std::sqrt(2 * (k1 - 1));
+    const double density = std::sqrt(so.accel_noise * so.accel_noise + 1.0 / 12) / std::sqrt(so.rate_hz);
+    for (int i = 0; i < 3; ++i) {
+      EXPECT_NEAR(pl.noise->sensor[0].white_noise_density[i] / density, 1.0, tol) << p << " " << i;
+    }
+  }
+  // Every row is used or rejected for a reason.
+  EXPECT_EQ(a.summary.rows_read, truth.rows);
+  EXPECT_EQ(a.summary.rows_used, static_cast<long long>(3 * so.poses.size() * n));
+  EXPECT_EQ(a.summary.rejected.at("moving"), truth.rows - a.summary.rows_used);
+  EXPECT_NEAR(a.summary.rate_hz, 50, 1e-9);
+  EXPECT_LE(a.trace_t_s.size(), 2000u);
+  EXPECT_EQ(a.trace_chamber_c.size(), a.trace_t_s.size());
+  ASSERT_FALSE(a.summary.notes.empty());
+  EXPECT_NE(a.summary.notes[0].find("standard gravity"), std::string::npos);
+  EXPECT_EQ(summary.plateaus, 3);
+  EXPECT_NE(summary.BriefReport().find("3 plateaus"), std::string::npos) << summary.BriefReport();
+  // Round trip of the artifact with the appended fields.
+  const std::string text = FormatPlateaus(a);
+  EXPECT_EQ(FormatPlateaus(ParsePlateaus(text, "p.json")), text);
+}
+
+// Threads, block size, gzip and splitting the sweep into one file per
+// plateau do not change a byte of the artifact.
+TEST(Ingest, ArtifactIndependentOfThreadsBlocksGzipAndSplitting) {
+  TempDir dir;
+  SweepOptions so;
+  so.plateaus_c = {25, 45};
+  const std::string text = MakeSweep(so);
+  WriteText(dir.File("all.csv"), text);
+  WriteGzip(dir.File("all.csv.gz"), text);
+  // Split during the ramp (rows labelled -1, far from any rest or pose).
+  const size_t header_end = text.find("t,temp_c");
+  const size_t data_start = text.find('\n', header_end) + 1;
+  const std::string meta_header = text.substr(0, data_start);
+  size_t cut = text.size() / 2;
+  cut = text.find('\n', cut) + 1;
+  WriteText(dir.File("part1.csv"), text.substr(0, cut));
+  WriteText(dir.File("part2.csv"), meta_header + text.substr(cut));
+  const std::string plan = PlanFile(dir);
+  IngestOptions o = Defaults();
+  o.threads = 1;
+  const std::string ref = Canonical(Ingest(o, {dir.File("all.csv")}, plan, nullptr));
+  for (int threads : {2, 3}) {
+    for (size_t block : {size_t{8192}, size_t{1} << 20}) {
+      IngestOptions t = Defaults();
+      t.threads = threads;
+      t.block_bytes = block;
+      EXPECT_EQ(Canonical(Ingest(t, {dir.File("all.csv")}, plan, nullptr)), ref) << threads;
+      EXPECT_EQ(Canonical(Ingest(t, {dir.File("all.csv.gz")}, plan, nullptr)), ref) << threads;
+    }
+  }
+  EXPECT_EQ(Canonical(Ingest(o, {dir.File("part1.csv"), dir.File("part2.csv")}, plan, nullptr)),
+            ref);
+}
+
+// Replaces field `col` (0-based) of the data rows [first, first + count).
+std::string EditRows(const std::string& text, long long first, long long count, int col,
+                     const std::string& value) {
+  std::string out;
+  size_t pos = text.find('\n', text.find("t,temp_c")) + 1;
+  out = text.substr(0, pos);
+  long long row = 0;
+  while (pos < text.size()) {
+    const size_t nl = text.find('\n', pos);
+    std::string line = text.substr(pos, nl - pos);
+    if (row >= first && row < first + count) {
+      auto fields = SplitFields(line, ',');
+      std::string edited;
+      for (size_t i = 0; i < fields.size(); ++i) {
+        edited += (i ? "," : "") + (static_cast<int>(i) == col ? value : std::string(fields[i]));
+      }
+      line = edited;
+    }
+    out += line + "\n";
+    pos = nl + 1;
+    ++row;
+  }
+  return out;
+}
+
+long long RowAt(const SweepTruth& truth, size_t run, double rate, double offset_s) {
+  return static_cast<long long>(std::llround((truth.runs[run].t_start + offset_s) * rate));
+}
+
+TEST(Ingest, RejectedRowsAreCountedByReason) {
+  TempDir dir;
+  SweepOptions so;
+  so.plateaus_c = {25};
+  SweepTruth truth;
+  std::string text = MakeSweep(so, &truth);
+  // 7 saturated rows (MPU-6050 limit 32767) and 4 temperature glitches
+  // inside pose runs, and one -300 deg C reading while moving.
+  text = EditRows(text, RowAt(truth, 1, so.rate_hz, 1.0), 7, 2, "32767");
+  text = EditRows(text, RowAt(truth, 2, so.rate_hz, 1.0), 4, 1, "60.00");
+  text = EditRows(text, 100, 1, 1, "-300.0");
+  WriteText(dir.File("a.csv"), text);
+  const PlateausArtifact a = Ingest(Defaults(), {dir.File("a.csv")}, PlanFile(dir), nullptr);
+  EXPECT_EQ(a.summary.rejected.at("saturated"), 7);
+  // The glitch in a moving row is counted as moving (it is not used anyway).
+  EXPECT_EQ(a.summary.rejected.at("temp_glitch"), 4);
+  const long long expected_used =
+      static_cast<long long>(so.poses.size() * so.hold_s * so.rate_hz) - 7 - 4;
+  EXPECT_EQ(a.summary.rows_used, expected_used);
+  long long total = a.summary.rows_used;
+  for (const auto& [k, v] : a.summary.rejected) total += v;
+  EXPECT_EQ(total, a.summary.rows_read);
+  // The glitches did not reach the trace or the pose temperature.
+  for (double temp : a.trace_temp_c) EXPECT_NEAR(temp, 25, 0.2);
+  EXPECT_NEAR(a.plateaus[0].poses[2].temp_c, 25, 0.02);
+}
+
+TEST(Ingest, TimeGapSplitsARunAndIsNoted) {
+  TempDir dir;
+  SweepOptions so;
+  so.plateaus_c = {25};
+  SweepTruth truth;
+  const std::string text = MakeSweep(so, &truth);
+  // Drop 1 s (50 rows) in the middle of pose run 3.
+  const long long first = RowAt(truth, 3, so.rate_hz, 2.0);
+  std::string out;
+  size_t pos = text.find('\n', text.find("t,temp_c")) + 1;
+  out = text.substr(0, pos);
+  long long row = 0;
+  while (pos < text.size()) {
+    const size_t nl = text.find('\n', pos);
+    if (row < first || row >= first + 50) out += text.substr(pos, nl + 1 - pos);
+    pos = nl + 1;
+    ++row;
+  }
+  WriteText(dir.File("a.csv"), out);
+  IngestStageSummary summary;
+  const PlateausArtifact a = Ingest(Defaults(), {dir.File("a.csv")}, PlanFile(dir), &summary);
+  EXPECT_EQ(summary.time_gaps, 1);
+  EXPECT_NEAR(summary.longest_gap_s, 1.02, 1e-9);
+  ASSERT_EQ(a.plateaus[0].poses.size(), so.poses.size() + 1);
+  EXPECT_EQ(a.plateaus[0].poses[3].pose, a.plateaus[0].poses[4].pose);
+  EXPECT_EQ(a.plateaus[0].poses[3].n_samples + a.plateaus[0].poses[4].n_samples, 150);
+  bool noted = false;
+  for (const auto& n : a.summary.notes) noted |= n.find("1 time gaps") != std::string::npos;
+  EXPECT_TRUE(noted);
+}
+
+// ------------------------------------------------------------ input errors
+TEST(IngestErrors, PoseNotInPlanNamesFileLineAndColumn) {
+  TempDir dir;
+  WriteText(dir.File("a.csv"),
+            "t,temp_c,ax,ay,az,gx,gy,gz,pose\n0,25,1,2,3,4,5,6,-1\n0.01,25,1,2,3,4,5,6,27\n");
+  const std::string e =
+      ExpectError([&] { Ingest(Defaults(), {dir.File("a.csv")}, PlanFile(dir), nullptr); },
+                  ErrorKind::kInput,
+                  {dir.File("a.csv") + ":3:21: input error: pose id 27 is not in the pose plan",
+                   "--plan"});
+  EXPECT_EQ(e.find("MISSING"), std::string::npos) << e;
+  EXPECT_EQ(e.find("WRONG"), std::string::npos) << e;
+}
+
+TEST(IngestErrors, TimeMustIncrease) {
+  TempDir dir;
+  WriteText(dir.File("a.csv"),
+            "t,temp_c,ax,ay,az,gx,gy,gz\n0,25,1,2,3,4,5,6\n0.02,25,1,2,3,4,5,6\n"
+            "0.01,25,1,2,3,4,5,6\n");
+  IngestOptions o = Defaults();
+  o.rate_hz = 100;
+  std::string e = ExpectError([&] { Ingest(o, {dir.File("a.csv")}, "", nullptr); },
+                              ErrorKind::kInput,
+                              {dir.File("a.csv") + ":4:1: input error: time does not increase"});
+  EXPECT_EQ(e.find("MISSING"), std::string::npos) << e;
+  // Files out of order.
+  WriteText(dir.File("b.csv"), "t,temp_c,ax,ay,az,gx,gy,gz\n5,25,1,2,3,4,5,6\n");
+  WriteText(dir.File("c.csv"), "t,temp_c,ax,ay,az,gx,gy,gz\n1,25,1,2,3,4,5,6\n");
+  e = ExpectError([&] { Ingest(o, {dir.File("b.csv"), dir.File("c.csv")}, "", nullptr); },
+                  ErrorKind::kInput,
+                  {dir.File("c.csv") + ":2:1:", "file starts at t = 1 s", "time order"});
+  EXPECT_EQ(e.find("MISSING"), std::string::npos) << e;
+}
+
+TEST(IngestErrors, InconsistentFilesAndOptions) {
+  TempDir dir;
+  WriteText(dir.File("a.csv"), "# sensor: mpu6050\n# rate_hz: 100\nt,temp_c,ax,ay,az,gx,gy,gz,pose\n0,25,1,2,3,4,5,6,0\n");
+  WriteText(dir.File("b.csv"), "# sensor: bmi088\n# rate_hz: 100\nt,temp_c,ax,ay,az,gx,gy,gz,pose\n1,25,1,2,3,4,5,6,0\n");
+  std::string e = ExpectError(
+      [&] { Ingest(Defaults(), {dir.File("a.csv"), dir.File("b.csv")}, "", nullptr); },
+      ErrorKind::kInput, {dir.File("b.csv"), "metadata 'sensor' is 'bmi088' here but 'mpu6050'"});
+  EXPECT_EQ(e.find("MISSING"), std::string::npos) << e;
+  IngestOptions o = Defaults();
+  o.layout = "imu_tk";
+  e = ExpectError([&] { Ingest(o, {dir.File("a.csv")}, "", nullptr); }, ErrorKind::kUsage,
+                  {"exactly two files"});
+  EXPECT_EQ(e.find("MISSING"), std::string::npos) << e;
+  o = Defaults();
+  o.profile = "no_such_part";
+  e = ExpectError([&] { Ingest(o, {dir.File("a.csv")}, "", nullptr); }, ErrorKind::kInput,
+                  {"unknown sensor profile 'no_such_part'", "mpu6050"});
+  EXPECT_EQ(e.find("MISSING"), std::string::npos) << e;
+  // Every row moving: nothing to calibrate from.
+  WriteText(dir.File("m.csv"), "t,temp_c,ax,ay,az,gx,gy,gz,pose\n0,25,1,2,3,4,5,6,-1\n"
+                               "0.01,25,1,2,3,4,5,6,-1\n");
+  e = ExpectError([&] { Ingest(Defaults(), {dir.File("m.csv")}, "", nullptr); },
+                  ErrorKind::kInput, {"no settled pose run"});
+  EXPECT_EQ(e.find("MISSING"), std::string::npos) << e;
+}
+
+TEST(Ingest, GravityComesFromOptionSiteMetadataOrStandard) {
+  TempDir dir;
+  SweepOptions so;
+  so.plateaus_c = {25};
+  so.soak_s = 20;
+  so.dwell_s = 100;
+  WriteText(dir.File("a.csv"), MakeSweep(so));
+  so.header_extra = "# gravity_mps2: 9.8123\n";
+  WriteText(dir.File("b.csv"), MakeSweep(so));
+  const std::string plan = PlanFile(dir);
+  IngestOptions o = Defaults();
+  IngestStageSummary s;
+  EXPECT_EQ(Ingest(o, {dir.File("b.csv")}, plan, &s).gravity_mps2, 9.8123);
+  EXPECT_EQ(s.gravity_source, "log metadata");
+  o.has_latitude = true;
+  o.latitude_deg = 45;
+  o.height_m = 300;
+  EXPECT_EQ(Ingest(o, {dir.File("b.csv")}, plan, &s).gravity_mps2, NormalGravity(45, 300));
+  o.gravity_mps2 = 9.79;
+  EXPECT_EQ(Ingest(o, {dir.File("b.csv")}, plan, &s).gravity_mps2, 9.79);
+  const PlateausArtifact a = Ingest(Defaults(), {dir.File("a.csv")}, plan, &s);
+  EXPECT_EQ(a.gravity_mps2, kStandardGravity);
+  EXPECT_EQ(s.gravity_source, "standard gravity");
+}
+
+// ITG-3200: temp_c = 35 + (raw + 13200) / 280 on the raw register.
+TEST(Ingest, RawTemperatureUsesTheProfileConversion) {
+  TempDir dir;
+  std::string text = "# sensor: adxl345_itg3200\n# temp_unit: counts\nt,temp_c,ax,ay,az,gx,gy,gz,pose\n";
+  const int raw = -13200 + 280 * 10;  // 45 deg C
+  for (int i = 0; i < 200; ++i) {
+    text += std::to_string(i * 0.02) + "," + std::to_string(raw + (i % 3) - 1) +
+            ",0,0,256," + std::to_string(i % 5) + ",0,0," + (i < 100 ? "-1" : "4") + "\n";
+  }
+  WriteText(dir.File("a.csv"), text);
+  const PlateausArtifact a = Ingest(Defaults(), {dir.File("a.csv")}, PlanFile(dir), nullptr);
+  ASSERT_EQ(a.plateaus.size(), 1u);
+  EXPECT_NEAR(a.plateaus[0].temp_c, 45.0, 1e-9);
+  EXPECT_NEAR(a.plateaus[0].temp_max_c, 45.0 + 1.0 / 280, 1e-9);
+  const SensorProfile p = LoadProfile("adxl345_itg3200", ProfilesDir());
+  EXPECT_DOUBLE_EQ(p.temperature.ToCelsius(-13200), 35);
+}
+
+TEST(Ingest, LogWithoutTemperatureIsOnePlateauOfUnknownTemperature) {
+  TempDir dir;
+  SweepOptions so;
+  so.plateaus_c = {25};
+  WriteText(dir.File("a.csv"), MakeSweep(so));
+  IngestOptions o = Defaults();
+  o.columns.source[static_cast<int>(Field::kTempC)] = "-";
+  const PlateausArtifact a = Ingest(o, {dir.File("a.csv")}, PlanFile(dir), nullptr);
+  ASSERT_EQ(a.plateaus.size(), 1u);
+  EXPECT_FALSE(a.plateaus[0].temp_known);
+  EXPECT_EQ(a.plateaus[0].temp_c, 0);
+  EXPECT_TRUE(a.trace_t_s.empty());
+  const std::string text = FormatPlateaus(a);
+  EXPECT_NE(text.find("\"temp_known\": false"), std::string::npos);
+  EXPECT_EQ(FormatPlateaus(ParsePlateaus(text, "p.json")), text);
+}
+
+// Reference-free: no pose column; the detector finds the rests and poses,
+// matches them to the plan by their up vector (profile zero offset and
+// sensitivity) and keeps the gyroscope samples between them.
+TEST(Ingest, DetectsStaticIntervalsWithoutPoseColumn) {
+  TempDir dir;
+  SweepOptions so;
+  so.plateaus_c = {25};
+  so.poses = {0, 1, 2, 3, 5, 12, 13, 19};  // none at +z, the rest orientation
+  so.soak_s = 30;
+  so.dwell_s = 10;
+  so.move_s = 2;
+  so.pose_column = false;
+  std::string text = MakeSweep(so);
+  WriteText(dir.File("a.csv"), text);
+  IngestOptions o = Defaults();
+  // The synthetic "move" holds still at +z, so +z rests are intervals too:
+  // soak, then (move, pose) x 8, then dwell: 1 + 2 x 8 intervals when every
+  // rest lasts more than window + min duration (2 s > 1 + 1 s: borderline,
+  // so shorten the window).
+  o.detector.window_s = 0.4;
+  o.detector.min_duration_s = 0.5;
+  IngestStageSummary summary;
+  const PlateausArtifact a = Ingest(o, {dir.File("a.csv")}, PlanFile(dir), &summary);
+  EXPECT_EQ(summary.segmentation, "static detector");
+  EXPECT_EQ(summary.passes, 2);
+  ASSERT_EQ(a.plateaus.size(), 1u);
+  const Plateau& p = a.plateaus[0];
+  std::string list;
+  for (const PoseStats& s : p.poses) {
+    list += std::to_string(s.pose) + " " + std::to_string(s.t_start_s) + ".." +
+            std::to_string(s.t_end_s) + "\n";
+  }
+  ASSERT_EQ(p.poses.size(), 1 + 2 * so.poses.size()) << list;
+  // Soak and first move are one +z interval; then pose, +z move, pose, ...,
+  // and the dwell at +z.
+  for (size_t i = 0; i < so.poses.size(); ++i) {
+    EXPECT_EQ(p.poses[2 * i].pose, 4) << i;  // +z
+    EXPECT_EQ(p.poses[2 * i + 1].pose, so.poses[i]) << i;
+  }
+  EXPECT_EQ(p.poses.back().pose, 4);
+  // Motion: a segment between each pair of consecutive intervals.
+  ASSERT_EQ(p.motion.size(), p.poses.size() - 1);
+  for (size_t i = 0; i < p.motion.size(); ++i) {
+    EXPECT_EQ(p.motion[i].from, static_cast<int>(i));
+    EXPECT_EQ(p.motion[i].to, static_cast<int>(i + 1));
+    EXPECT_DOUBLE_EQ(p.motion[i].t_s.front(), p.poses[i].t_end_s);
+    EXPECT_DOUBLE_EQ(p.motion[i].t_s.back(), p.poses[i + 1].t_start_s);
+  }
+  const std::string json = FormatPlateaus(a);
+  EXPECT_EQ(FormatPlateaus(ParsePlateaus(json, "p.json")), json);
+}
+
+// The real Xsens log of imu_tk: an initial static interval of about 50 s and
+// about 40 hand-held poses of a few seconds.
+TEST(Ingest, XsensImuTkStaticIntervals) {
+  const std::string dir = std::string(CHAMBERCAL_SHARED_DIR) + "/datasets/imu_tk_xsens";
+  if (!std::filesystem::exists(dir)) GTEST_SKIP() << dir << " not present";
+  IngestOptions o = Defaults();
+  o.layout = "imu_tk";
+  o.profile = "xsens_mti";
+  o.gravity_mps2 = 9.81744;
+  IngestStageSummary summary;
+  const PlateausArtifact a =
+      Ingest(o, {dir + "/xsens_acc.mat", dir + "/xsens_gyro.mat"}, "", &summary);
+  EXPECT_EQ(a.summary.rows_read, 51175);
+  EXPECT_EQ(a.summary.rejected.count("unmatched_timestamp"), 0u);
+  ASSERT_EQ(a.plateaus.size(), 1u);
+  const Plateau& p = a.plateaus[0];
+  EXPECT_FALSE(p.temp_known);
+  std::string list;
+  for (size_t i = 0; i < p.poses.size(); ++i) {
+    char buf[96];
+    std::snprintf(buf, sizeof(buf), "  %2zu  %7.2f .. %7.2f s  %6.2f s\n", i, p.poses[i].t_start_s,
+                  p.poses[i].t_end_s, p.poses[i].t_end_s - p.poses[i].t_start_s);
+    list += buf;
+  }
+  std::printf("Xsens static intervals (%zu):\n%s", p.poses.size(), list.c_str());
+  // The initial interval, then 38..42 poses.
+  const double first = p.poses[0].t_end_s - p.poses[0].t_start_s;
+  EXPECT_GT(first, 45);
+  EXPECT_LT(first, 52);
+  EXPECT_GE(p.poses.size() - 1, 38u) << list;
+  EXPECT_LE(p.poses.size() - 1, 42u) << list;
+  for (size_t i = 1; i < p.poses.size(); ++i) {
+    const double d = p.poses[i].t_end_s - p.poses[i].t_start_s;
+    EXPECT_GE(d, o.detector.min_duration_s);
+    EXPECT_LT(d, 15);
+    // |mean accel| is 1 g with the unit's factory calibration (README:
+    // offsets known to tens of counts, so <= 50 counts per axis, i.e.
+    // sqrt(3) * 50 / 415 = 0.21 m/s^2).
+    const Eigen::Vector3d k(415, 413, 415), b(33123, 33276, 32360);
+    const Eigen::Vector3d g = (p.poses[i].mean[0] - b).cwiseQuotient(k);
+    EXPECT_NEAR(g.norm(), 9.81744, std::sqrt(3.0) * 50 / 415) << i;
+  }
+  EXPECT_EQ(p.motion.size(), p.poses.size() - 1);
+  // Noise from the initial interval.
+  ASSERT_TRUE(p.noise.has_value());
+  EXPECT_LT(p.noise->t_start_s, 1);
+}
+
+// ------------------------------------------------------------ the command line
+int RunCommand(const std::string& cmd, std::string* output) {
+  FILE* pipe = ::popen((cmd + " 2>&1").c_str(), "r");
+  if (pipe == nullptr) return -1;
+  char buf[4096];
+  output->clear();
+  while (size_t n = std::fread(buf, 1, sizeof(buf), pipe)) output->append(buf, n);
+  const int status = ::pclose(pipe);
+  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+}
+
+TEST(IngestCommand, WritesArtifactOrFailsWithoutOutput) {
+  const std::string bin = CHAMBERCAL_BINARY;
+  if (!std::filesystem::exists(bin)) GTEST_SKIP() << bin << " not built";
+  TempDir dir;
+  SweepOptions so;
+  so.plateaus_c = {25};
+  WriteText(dir.File("a.csv"), MakeSweep(so));
+  std::string out;
+  int rc = RunCommand(bin + " ingest " + dir.File("a.csv") + " --plan " + PlanFile(dir) +
+                          " --gravity 9.81 -o " + dir.File("p.json"),
+                      &out);
+  EXPECT_EQ(rc, 0) << out;
+  EXPECT_NE(out.find("ingest: 1 file"), std::string::npos) << out;
+  EXPECT_EQ(std::count(out.begin(), out.end(), '\n'), 1) << out;  // one line, no progress
+  EXPECT_EQ(ReadPlateaus(dir.File("p.json")).gravity_mps2, 9.81);
+  // Bad input: exit 3, one message with file:line:column, no output file.
+  WriteText(dir.File("bad.csv"), "t,temp_c,ax,ay,az,gx,gy,gz\n0,25,1,2,3,4,5,6\n0.01,25,1,2,3,4,5\n");
+  rc = RunCommand(bin + " ingest " + dir.File("bad.csv") + " -o " + dir.File("q.json"), &out);
+  EXPECT_EQ(rc, 3) << out;
+  EXPECT_NE(out.find(dir.File("bad.csv") + ":3:18: input error: row has 7 fields"),
+            std::string::npos)
+      << out;
+  EXPECT_FALSE(std::filesystem::exists(dir.File("q.json")));
+}
+
+// The simulator's sweep (when the simulate stage is built): every plateau and
+// pose found, at the true plateau temperatures.
+TEST(IngestCommand, IngestsASimulatedSweep) {
+  const std::string bin = CHAMBERCAL_BINARY;
+  if (!std::filesystem::exists(bin)) GTEST_SKIP() << bin << " not built";
+  TempDir dir;
+  std::string out;
+  const int rc = RunCommand(bin + " simulate --rate-hz 50 --plateaus=-20,30 --hold-s 2 --gzip -o " +
+                                dir.File("sim"),
+                            &out);
+  if (rc != 0) GTEST_SKIP() << "simulate not available: " << out;
+  const std::string log = dir.File("sim/log.csv.gz");
+  const PlateausArtifact a = Ingest(Defaults(), {log}, dir.File("sim/plan.csv"), nullptr);
+  const TruthArtifact truth = ReadTruth(dir.File("sim/truth.json"));
+  ASSERT_EQ(a.plateaus.size(), truth.plateaus.size());
+  for (size_t i = 0; i < a.plateaus.size(); ++i) {
+    EXPECT_EQ(a.plateaus[i].poses.size(), 27u);
+    // The simulator's plateau temperature is the mean over its poses, as here.
+    EXPECT_NEAR(a.plateaus[i].temp_c, truth.plateaus[i].temp_c, 0.01) << i;
+    for (const PoseStats& s : a.plateaus[i].poses) EXPECT_EQ(s.n_samples, 100);
+    ASSERT_TRUE(a.plateaus[i].noise.has_value());
+    EXPECT_GT(a.plateaus[i].noise->t_end_s - a.plateaus[i].noise->t_start_s, 30);
+  }
+  EXPECT_EQ(a.summary.rows_used, static_cast<long long>(27 * 100 * truth.plateaus.size()));
+}
+
+}  // namespace
+}  // namespace chambercal::ingest

@@ -1,0 +1,368 @@
+#include "ingest/log_reader.h"
+
+#include <gtest/gtest.h>
+
+#include <charconv>
+#include <cstring>
+#include <random>
+
+#include "ingest/test_util.h"
+
+namespace chambercal::ingest {
+namespace {
+
+using testing::ExpectError;
+using testing::TempDir;
+using testing::WriteGzip;
+using testing::WriteText;
+
+const char* kSmallLog =
+    "# format: chambercal-log/1\n"
+    "# unit: u7\n"
+    "# rate_hz: 100\n"
+    "t,temp_c,ax,ay,az,gx,gy,gz,pose\n"
+    "0.00,25.01,-1,2,16384,3,-4,5,-1\n"
+    "0.01,25.02,-2,3,16385,4,-5,6,0\n"
+    "0.02,25.03,1.5e2,-0.25,16386,5,-6,7,0\n";
+
+std::vector<LogRow> ReadAll(const std::string& path, LogReaderOptions options = {},
+                            std::vector<long long>* lines = nullptr) {
+  LogReader reader(path, options);
+  std::vector<LogRow> rows;
+  while (const RowBatch* b = reader.Next()) {
+    for (const LogRow& r : b->rows) {
+      rows.push_back(r);
+      if (lines) lines->push_back(b->first_line + r.line_in_block);
+    }
+  }
+  return rows;
+}
+
+void ExpectSameRows(const std::vector<LogRow>& a, const std::vector<LogRow>& b) {
+  ASSERT_EQ(a.size(), b.size());
+  for (size_t i = 0; i < a.size(); ++i) {
+    ASSERT_EQ(a[i].t, b[i].t) << i;
+    ASSERT_EQ(a[i].temp_c, b[i].temp_c) << i;
+    ASSERT_EQ(a[i].chamber_c, b[i].chamber_c) << i;
+    ASSERT_EQ(a[i].pose, b[i].pose) << i;
+    for (int k = 0; k < 6; ++k) ASSERT_EQ(a[i].v[k], b[i].v[k]) << i << " " << k;
+  }
+}
+
+LogReaderOptions SingleThread() {
+  LogReaderOptions o;
+  o.threads = 1;
+  return o;
+}
+
+TEST(LogReader, ReadsChambercalV1) {
+  TempDir dir;
+  WriteText(dir.File("a.csv"), kSmallLog);
+  LogReader reader(dir.File("a.csv"), SingleThread());
+  const LogHeader& h = reader.header();
+  EXPECT_EQ(h.metadata.at("unit"), "u7");
+  EXPECT_EQ(h.metadata.at("rate_hz"), "100");
+  EXPECT_EQ(h.header_line, 4);
+  EXPECT_TRUE(h.Has(Field::kPose));
+  EXPECT_FALSE(h.Has(Field::kChamberC));
+  const RowBatch* b = reader.Next();
+  ASSERT_NE(b, nullptr);
+  ASSERT_EQ(b->rows.size(), 3u);
+  EXPECT_EQ(b->first_line, 5);
+  EXPECT_EQ(b->rows[2].t, 0.02);
+  EXPECT_EQ(b->rows[2].temp_c, 25.03);
+  EXPECT_EQ(b->rows[2].v[0], 150.0);
+  EXPECT_EQ(b->rows[2].v[1], -0.25);
+  EXPECT_EQ(b->rows[1].pose, 0);
+  EXPECT_EQ(b->rows[0].pose, -1);
+  EXPECT_EQ(reader.Next(), nullptr);
+}
+
+// The fast path must give exactly std::from_chars' correctly rounded value.
+TEST(LogReader, NumbersParseExactlyLikeFromChars) {
+  std::mt19937_64 rng(11);
+  std::uniform_int_distribution<int> digits(1, 24), exp(-30, 30), coin(0, 3);
+  for (int trial = 0; trial < 200000; ++trial) {
+    std::string s;
+    if (coin(rng) == 0) s += '-';
+    const int n = digits(rng);
+    const int dot = std::uniform_int_distribution<int>(0, n)(rng);
+    for (int i = 0; i < n; ++i) {
+      if (i == dot && i > 0) s += '.';
+      s += static_cast<char>('0' + rng() % 10);
+    }
+    if (coin(rng) == 1) s += "e" + std::to_string(exp(rng));
+    double want = 0, got = 0;
+    const auto [p, ec] = std::from_chars(s.data(), s.data() + s.size(), want);
+    ASSERT_EQ(ec, std::errc()) << s;
+    ASSERT_TRUE(ParseNumberExact(s, &got)) << s;
+    ASSERT_EQ(std::memcmp(&want, &got, sizeof(double)), 0) << s << " " << want << " " << got;
+  }
+  double v = 0;
+  EXPECT_TRUE(ParseNumberExact("+5", &v));
+  EXPECT_EQ(v, 5);
+  EXPECT_TRUE(ParseNumberExact(" 1e22 ", &v));
+  EXPECT_EQ(v, 1e22);
+  EXPECT_TRUE(ParseNumberExact("9007199254740993", &v));  // 2^53 + 1: rounds to even
+  EXPECT_EQ(v, 9007199254740992.0);
+  EXPECT_TRUE(ParseNumberExact(".5", &v));
+  EXPECT_EQ(v, 0.5);
+  EXPECT_TRUE(ParseNumberExact("5e-324", &v));
+  EXPECT_GT(v, 0);
+  for (const char* bad : {"", "-", ".", "1e400", "nan", "inf", "-inf", "1e", "1e+", "--1", "0x10",
+                          "1,5", "1 2", "12x"}) {
+    EXPECT_FALSE(ParseNumberExact(bad, &v)) << bad;
+  }
+}
+
+TEST(LogReader, CrlfAndBomReadLikeLf) {
+  TempDir dir;
+  std::string crlf = "\xEF\xBB\xBF";
+  for (const char* c = kSmallLog; *c; ++c) {
+    if (*c == '\n') crlf += '\r';
+    crlf += *c;
+  }
+  WriteText(dir.File("lf.csv"), kSmallLog);
+  WriteText(dir.File("crlf.csv"), crlf);
+  LogReader r(dir.File("crlf.csv"), SingleThread());
+  EXPECT_EQ(r.header().metadata.at("format"), "chambercal-log/1");
+  EXPECT_EQ(r.header().columns.back(), "pose");
+  ExpectSameRows(ReadAll(dir.File("lf.csv")), ReadAll(dir.File("crlf.csv")));
+}
+
+TEST(LogReader, GzipIsDetectedByMagicNotName) {
+  TempDir dir;
+  WriteText(dir.File("plain.csv"), kSmallLog);
+  WriteGzip(dir.File("compressed.csv"), kSmallLog);  // no .gz suffix
+  WriteText(dir.File("not_really.csv.gz"), kSmallLog);
+  LogReader r(dir.File("compressed.csv"), SingleThread());
+  EXPECT_TRUE(r.header().gzip);
+  const auto plain = ReadAll(dir.File("plain.csv"));
+  ExpectSameRows(plain, ReadAll(dir.File("compressed.csv")));
+  ExpectSameRows(plain, ReadAll(dir.File("not_really.csv.gz")));
+}
+
+TEST(LogReader, MapsColumnsByNameInAnyOrder) {
+  TempDir dir;
+  WriteText(dir.File("a.csv"),
+            "pose,gz,extra,gy,gx,az,ay,ax,temp_c,t\n"
+            "3,6,99,5,4,3,2,1,21.5,0.5\n");
+  const auto rows = ReadAll(dir.File("a.csv"), SingleThread());
+  ASSERT_EQ(rows.size(), 1u);
+  EXPECT_EQ(rows[0].t, 0.5);
+  EXPECT_EQ(rows[0].temp_c, 21.5);
+  EXPECT_EQ(rows[0].pose, 3);
+  for (int k = 0; k < 6; ++k) EXPECT_EQ(rows[0].v[k], k + 1);
+}
+
+TEST(LogReader, ForeignLayoutByIndexNameDelimiterAndRate) {
+  TempDir dir;
+  // Semicolons, renamed columns, time in milliseconds.
+  WriteText(dir.File("a.csv"),
+            "ms;T;x;y;z;wx;wy;wz\n"
+            "1000;30;1;2;3;4;5;6\n"
+            "1010;30;1;2;3;4;5;6\n");
+  LogReaderOptions o = SingleThread();
+  o.mapping.delimiter = ';';
+  o.mapping.time_scale = 1e-3;
+  const char* names[] = {"ms", "T", "x", "y", "z", "wx", "wy", "wz"};
+  for (int f = 0; f < 8; ++f) o.mapping.source[f] = names[f];
+  auto rows = ReadAll(dir.File("a.csv"), o);
+  ASSERT_EQ(rows.size(), 2u);
+  EXPECT_DOUBLE_EQ(rows[1].t, 1.01);
+  EXPECT_EQ(rows[1].v[5], 6);
+  // Headerless whitespace columns by index, no time column: t from the rate.
+  WriteText(dir.File("b.txt"), "  1 2 3 4 5 6 7\n\t1 2 3 4 5 6 7  \n1 2 3 4 5 6 7\n");
+  LogReaderOptions w = SingleThread();
+  w.mapping.delimiter = ' ';
+  w.mapping.header = false;
+  w.mapping.rate_hz = 4;
+  w.mapping.source = {"-", "#7", "#1", "#2", "#3", "#4", "#5", "#6", "-", "-"};
+  rows = ReadAll(dir.File("b.txt"), w);
+  ASSERT_EQ(rows.size(), 3u);
+  EXPECT_EQ(rows[2].t, 0.5);
+  EXPECT_EQ(rows[2].temp_c, 7);
+  EXPECT_EQ(rows[2].v[0], 1);
+}
+
+TEST(LogReader, ImuTkLayout) {
+  TempDir dir;
+  WriteText(dir.File("acc.mat"),
+            "   2.9840000e-02   3.3108000e+04   3.3329000e+04   3.6429000e+04\n"
+            "   3.9857000e-02   3.3096000e+04   3.3336000e+04   3.6437000e+04\n");
+  LogReaderOptions o = SingleThread();
+  o.mapping = ColumnMapping::ImuTk(Field::kAx);
+  const auto rows = ReadAll(dir.File("acc.mat"), o);
+  ASSERT_EQ(rows.size(), 2u);
+  EXPECT_EQ(rows[1].t, 3.9857e-2);
+  EXPECT_EQ(rows[1].v[2], 36437);
+  EXPECT_EQ(rows[1].v[3], 0);
+}
+
+// Blocks are parsed on worker threads; the rows and their line numbers must
+// not depend on the thread count or the block size.
+TEST(LogReader, RowsDoNotDependOnThreadsOrBlocks) {
+  TempDir dir;
+  testing::SweepOptions so;
+  so.plateaus_c = {20};
+  so.soak_s = 600;  // ~40k rows, ~1.3 MB
+  std::string text = testing::MakeSweep(so);
+  // Comments and blank lines in the data are skipped but counted as lines.
+  text.insert(text.find('\n', text.size() / 3) + 1, "# a comment\n\n");
+  WriteText(dir.File("a.csv"), text);
+  std::vector<long long> lines1, lines;
+  LogReaderOptions o1 = SingleThread();
+  const auto ref = ReadAll(dir.File("a.csv"), o1, &lines1);
+  EXPECT_EQ(lines1.back(), static_cast<long long>(std::count(text.begin(), text.end(), '\n')));
+  for (int threads : {2, 4}) {
+    for (size_t block : {size_t{4096}, size_t{65536}, size_t{1} << 20}) {
+      LogReaderOptions o;
+      o.threads = threads;
+      o.block_bytes = block;
+      lines.clear();
+      ExpectSameRows(ref, ReadAll(dir.File("a.csv"), o, &lines));
+      EXPECT_EQ(lines, lines1) << threads << " " << block;
+    }
+  }
+}
+
+// ------------------------------------------------------------ errors
+std::string ErrorOf(const std::string& path, LogReaderOptions o = SingleThread()) {
+  try {
+    ReadAll(path, o);
+  } catch (const Error& e) {
+    return std::string(e.kind() == ErrorKind::kInput ? "input|" : "other|") + e.what();
+  }
+  return "no error";
+}
+
+void ExpectInputError(const std::string& path, const std::string& where,
+                      const std::string& what) {
+  for (int threads : {1, 2}) {
+    LogReaderOptions o;
+    o.threads = threads;
+    o.block_bytes = 4096;
+    const std::string e = ErrorOf(path, o);
+    EXPECT_EQ(e.rfind("input|", 0), 0u) << e;
+    EXPECT_NE(e.find(path + ":" + where + ": input error: "), std::string::npos)
+        << "want " << where << " in " << e;
+    EXPECT_NE(e.find(what), std::string::npos) << "want '" << what << "' in " << e;
+  }
+}
+
+const char* kHeader = "t,temp_c,ax,ay,az,gx,gy,gz,pose\n";
+
+TEST(LogReaderErrors, MalformedNumber) {
+  TempDir dir;
+  WriteText(dir.File("a.csv"), std::string(kHeader) + "0,25,1,2,3,4,5,6,0\n0.01,25,1,2x,3,4,5,6,0\n");
+  ExpectInputError(dir.File("a.csv"), "3:11", "column 4 ('ay'): '2x' is not a finite number");
+  WriteText(dir.File("b.csv"), std::string(kHeader) + "0,25,1,2,3,NaN,5,6,0\n");
+  ExpectInputError(dir.File("b.csv"), "2:12", "column 6 ('gx'): 'NaN' is not a finite number");
+  WriteText(dir.File("c.csv"), std::string(kHeader) + "0,25,1,,3,4,5,6,0\n");
+  ExpectInputError(dir.File("c.csv"), "2:8", "column 4 ('ay') is empty");
+}
+
+TEST(LogReaderErrors, WrongFieldCount) {
+  TempDir dir;
+  WriteText(dir.File("few.csv"), std::string(kHeader) + "0,25,1,2,3,4,5,6,0\n0.01,25,1,2,3\n");
+  ExpectInputError(dir.File("few.csv"), "3:14", "row has 5 fields, the header has 9");
+  WriteText(dir.File("many.csv"), std::string(kHeader) + "0,25,1,2,3,4,5,6,0,7,8\n");
+  ExpectInputError(dir.File("many.csv"), "2:19", "row has 11 fields, the header has 9");
+}
+
+TEST(LogReaderErrors, MissingRequiredColumn) {
+  TempDir dir;
+  WriteText(dir.File("a.csv"), "# unit: x\nt,temp_c,ax,ay,gx,gy,gz\n0,1,2,3,4,5,6\n");
+  ExpectInputError(dir.File("a.csv"), "2:1", "missing required column 'az'");
+  WriteText(dir.File("b.csv"), "t,t,ax,ay,az,gx,gy,gz\n");
+  ExpectInputError(dir.File("b.csv"), "1:3", "header names column 't' twice");
+}
+
+TEST(LogReaderErrors, EmptyHeaderOnlyAndMetadataOnly) {
+  TempDir dir;
+  WriteText(dir.File("empty.csv"), "");
+  EXPECT_NE(ErrorOf(dir.File("empty.csv")).find("input|" + dir.File("empty.csv") +
+                                                ": input error: log file is empty"),
+            std::string::npos)
+      << ErrorOf(dir.File("empty.csv"));
+  WriteText(dir.File("header.csv"), "# unit: x\n" + std::string(kHeader) + "\n# end\n");
+  ExpectInputError(dir.File("header.csv"), "4", "log has a header but no data rows");
+  WriteText(dir.File("meta.csv"), "# unit: x\n# sensor: y\n");
+  ExpectInputError(dir.File("meta.csv"), "2", "log has no header row");
+}
+
+TEST(LogReaderErrors, BinaryGarbage) {
+  TempDir dir;
+  std::string junk = std::string(kHeader) + "0,25,1,2,3,4,5,6,0\n0.01,25,1,2,";
+  junk += std::string("\x00\x01\x02\xff", 4) + ",4,5,6,0\n";
+  WriteText(dir.File("a.csv"), junk);
+  ExpectInputError(dir.File("a.csv"), "3:13", "binary data (byte 0x00) in column 5 ('az')");
+  // A binary file from the first byte.
+  std::string bin(5000, '\0');
+  std::mt19937 rng(3);
+  for (char& c : bin) c = static_cast<char>(rng() % 256);
+  bin[0] = 0x7f;  // not a compression magic
+  WriteText(dir.File("b.bin"), bin);
+  EXPECT_NE(ErrorOf(dir.File("b.bin")).find("input|"), std::string::npos);
+  EXPECT_NE(ErrorOf(dir.File("b.bin")).find("binary data"), std::string::npos)
+      << ErrorOf(dir.File("b.bin"));
+}
+
+TEST(LogReaderErrors, TenMegabyteLine) {
+  TempDir dir;
+  const std::string long_line(10u << 20, '1');
+  WriteText(dir.File("a.csv"), std::string(kHeader) + "0,25,1,2,3,4,5,6,0\n" + long_line);
+  ExpectInputError(dir.File("a.csv"), "3:1", "line is longer than 1048576 bytes");
+  WriteText(dir.File("b.csv"), long_line + "\n");
+  ExpectInputError(dir.File("b.csv"), "1:1", "line is longer than 1048576 bytes");
+  WriteText(dir.File("c.csv"), std::string(kHeader) + long_line + "\n0,25,1,2,3,4,5,6,0\n");
+  ExpectInputError(dir.File("c.csv"), "2:1", "line is longer than 1048576 bytes");
+}
+
+TEST(LogReaderErrors, DamagedCompression) {
+  TempDir dir;
+  testing::SweepOptions so;
+  so.plateaus_c = {20};
+  WriteGzip(dir.File("full.csv.gz"), testing::MakeSweep(so));
+  std::string gz = testing::ReadText(dir.File("full.csv.gz"));
+  WriteText(dir.File("cut.csv.gz"), gz.substr(0, gz.size() / 2));
+  const std::string e = ErrorOf(dir.File("cut.csv.gz"));
+  EXPECT_NE(e.find("input|" + dir.File("cut.csv.gz") + ": input error: gzip data is damaged or "
+                                                       "truncated"),
+            std::string::npos)
+      << e;
+  WriteText(dir.File("z.csv.zst"), std::string("\x28\xb5\x2f\xfd", 4) + "rest");
+  EXPECT_NE(ErrorOf(dir.File("z.csv.zst")).find("compressed with zstd"), std::string::npos);
+}
+
+TEST(LogReaderErrors, PoseMustBeAnInteger) {
+  TempDir dir;
+  WriteText(dir.File("a.csv"), std::string(kHeader) + "0,25,1,2,3,4,5,6,2.5\n");
+  ExpectInputError(dir.File("a.csv"), "2:18", "pose id must be an integer >= -1");
+  WriteText(dir.File("b.csv"), std::string(kHeader) + "0,25,1,2,3,4,5,6,-2\n");
+  ExpectInputError(dir.File("b.csv"), "2:18", "pose id must be an integer >= -1");
+}
+
+TEST(LogReaderErrors, RowsBeforeTheErrorComeFirst) {
+  TempDir dir;
+  WriteText(dir.File("a.csv"), std::string(kHeader) + "0,25,1,2,3,4,5,6,0\n1,25,1,2,3,4,5,6,zz\n");
+  LogReader reader(dir.File("a.csv"), SingleThread());
+  const RowBatch* b = reader.Next();
+  ASSERT_NE(b, nullptr);
+  EXPECT_EQ(b->rows.size(), 1u);
+  EXPECT_THROW(reader.Next(), Error);
+}
+
+TEST(LogReaderErrors, MissingFileAndFolderAreIoErrors) {
+  TempDir dir;
+  const std::string e = ExpectError([&] { LogReader r(dir.File("nope.csv"), {}); }, ErrorKind::kIo,
+                                    {dir.File("nope.csv"), "cannot open log"});
+  EXPECT_EQ(e.find("WRONG"), std::string::npos) << e;
+  const std::string f = ExpectError([&] { LogReader r(dir.path(), {}); }, ErrorKind::kIo,
+                                    {"is a folder"});
+  EXPECT_EQ(f.find("WRONG"), std::string::npos) << f;
+  EXPECT_EQ(f.find("MISSING"), std::string::npos) << f;
+}
+
+}  // namespace
+}  // namespace chambercal::ingest

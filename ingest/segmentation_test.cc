@@ -1,0 +1,256 @@
+#include "ingest/segmentation.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+
+namespace chambercal::ingest {
+namespace {
+
+// Sensor temperature of a chamber program: setpoints held `hold_s` each,
+// linear air ramps at `ramp_c_per_min`, the sensor following the air with a
+// first-order lag of `lag_s`, reading noise and 0.01 deg C quantisation.
+struct Profile {
+  std::vector<double> t, temp;
+  std::vector<std::pair<double, double>> holds;  // air at setpoint [start, end]
+};
+
+Profile ChamberProfile(const std::vector<double>& setpoints, double hold_s, double ramp_c_per_min,
+                       double lag_s, double rate_hz, unsigned seed) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> noise(0, 0.02);
+  Profile p;
+  double air = setpoints.front(), sensor = air, t = 0;
+  const double dt = 1 / rate_hz;
+  auto run = [&](double duration, double target) {
+    const double step = (target - air) / (duration * rate_hz);
+    for (double e = 0; e < duration; e += dt, t += dt) {
+      air += step;
+      sensor += (air - sensor) * dt / lag_s;
+      p.t.push_back(t);
+      p.temp.push_back(std::round((sensor + noise(rng)) * 100) / 100);
+    }
+    air = target;
+  };
+  for (size_t i = 0; i < setpoints.size(); ++i) {
+    if (i > 0) {
+      run(std::abs(setpoints[i] - air) / ramp_c_per_min * 60, setpoints[i]);
+    }
+    const double start = t;
+    run(hold_s, setpoints[i]);
+    p.holds.push_back({start, t});
+  }
+  return p;
+}
+
+TemperatureTrace TraceOf(const Profile& p, double bin_s = 1.0) {
+  TemperatureTrace trace(bin_s);
+  for (size_t i = 0; i < p.t.size(); ++i) trace.Add(p.t[i], p.temp[i]);
+  return trace;
+}
+
+TEST(TemperatureTrace, CoarsensToStayBounded) {
+  TemperatureTrace trace(0.5, 64);
+  long long n = 0;
+  double sum = 0;
+  for (int i = 0; i < 20000; ++i) {
+    const double t = i * 0.1, v = std::sin(i * 1e-3);
+    trace.Add(t, v);
+    ++n;
+    sum += v;
+  }
+  EXPECT_LE(trace.bins().size(), 64u);
+  EXPECT_GE(trace.bin_s(), 2000.0 / 64);
+  long long total = 0;
+  double s = 0;
+  for (const auto& b : trace.bins()) {
+    total += b.n;
+    s += b.temp_sum;
+  }
+  EXPECT_EQ(total, n);
+  EXPECT_NEAR(s, sum, 1e-9 * n);
+  std::vector<double> t, temp, chamber;
+  trace.Decimate(10, &t, &temp, &chamber);
+  EXPECT_LE(t.size(), 10u);
+  EXPECT_TRUE(chamber.empty());  // no chamber samples
+  for (size_t i = 1; i < t.size(); ++i) EXPECT_GT(t[i], t[i - 1]);
+}
+
+TEST(Plateaus, SlopeOfALineIsExact) {
+  TemperatureTrace trace(1.0);
+  for (int i = 0; i < 10000; ++i) trace.Add(i * 0.05, 3 + 0.01 * i * 0.05);
+  const auto slope = TraceSlopes(trace, 60);
+  for (size_t i = 0; i < slope.size(); ++i) {
+    if (!std::isnan(slope[i])) {
+      EXPECT_NEAR(slope[i], 0.01, 1e-9) << i;
+    }
+  }
+  // The edges have half windows but still enough data; none is NaN.
+  EXPECT_FALSE(std::isnan(slope.front()));
+}
+
+// A sweep with heating and cooling: every hold is found, at its temperature,
+// with the directions of the program.
+TEST(Plateaus, FindsHoldsOfAChamberProgram) {
+  const std::vector<double> sp = {-40, 25, 85, 25};
+  const double lag = 60, hold = 900;
+  const Profile p = ChamberProfile(sp, hold, 3, lag, 10, 1);
+  const auto spans = FindPlateaus(TraceOf(p), PlateauOptions{});
+  ASSERT_EQ(spans.size(), sp.size());
+  std::vector<double> temps;
+  for (size_t i = 0; i < sp.size(); ++i) {
+    // Mean over the span: the lag tail (|dT/dt| < 0.1 deg C/min means the
+    // sensor is within 6 s x 0.1/60... = 0.1 deg C of the air, tau x rate)
+    // pulls it at most ~0.1 deg C from the setpoint.
+    EXPECT_NEAR(spans[i].temp_c, sp[i], 0.1) << i;
+    // The span lies inside the hold (plus the lag's tail of < 0.25 deg C at
+    // the start) and covers its settled part: the sensor is within 0.1 deg C
+    // after lag * ln(|step| / 0.1) <= 60 * ln(650) = 389 s.
+    EXPECT_GE(spans[i].t_start_s, p.holds[i].first - 1) << i;
+    EXPECT_LE(spans[i].t_start_s, p.holds[i].first + 400) << i;
+    EXPECT_GE(spans[i].t_end_s, p.holds[i].second - 5) << i;
+    EXPECT_LE(spans[i].t_end_s, p.holds[i].second + 60) << i;
+    temps.push_back(spans[i].temp_c);
+  }
+  EXPECT_EQ(PlateauDirections(temps),
+            (std::vector<std::string>{"first", "heating", "heating", "cooling"}));
+  EXPECT_EQ(FindSpan(spans, 0.5 * (spans[1].t_start_s + spans[1].t_end_s)), 1);
+  EXPECT_EQ(FindSpan(spans, spans[1].t_end_s + 1), -1);
+}
+
+TEST(Plateaus, ShortDisturbanceDoesNotSplitAPlateau) {
+  TemperatureTrace trace(1.0);
+  std::mt19937_64 rng(2);
+  std::normal_distribution<double> noise(0, 0.02);
+  for (int i = 0; i < 12000; ++i) {
+    const double t = i * 0.1;
+    // A 0.6 deg C bump for 40 s (a door opened) in the middle.
+    const double bump = (t > 580 && t < 620) ? 0.6 * std::sin((t - 580) / 40 * 3.14159) : 0;
+    trace.Add(t, 30 + bump + noise(rng));
+  }
+  PlateauOptions o;
+  o.edge_tolerance_c = 0.1;
+  const auto spans = FindPlateaus(trace, o);
+  ASSERT_EQ(spans.size(), 1u);
+  EXPECT_LT(spans[0].t_start_s, 61);
+  EXPECT_GT(spans[0].t_end_s, 1140);
+  o.merge_tolerance_c = 0.3;  // the bump now leaves the tolerance
+  EXPECT_EQ(FindPlateaus(trace, o).size(), 2u);
+}
+
+TEST(Plateaus, ContinuousRampGroupsRunsIntoBins) {
+  // 0 -> 40 -> 0 deg C at 1 deg C/min; a run of 20 s every 60 s.
+  TemperatureTrace trace(1.0);
+  std::vector<RunSpan> runs;
+  for (int s = 0; s < 4800; ++s) {
+    const double temp = s < 2400 ? s / 60.0 : (4800 - s) / 60.0;
+    trace.Add(s, temp);
+    if (s % 60 == 20) runs.push_back({static_cast<double>(s), s + 20.0, temp + 1 / 6.0});
+  }
+  PlateauOptions o;
+  o.ramp_bin_c = 10;
+  std::vector<PlateauSpan> spans;
+  const auto index = GroupRampRuns(runs, trace, o, &spans);
+  // Heating through bins 0..3, then cooling through bins 3..0.
+  ASSERT_EQ(spans.size(), 8u);
+  std::vector<double> temps;
+  for (const auto& s : spans) temps.push_back(s.temp_c);
+  const auto dirs = PlateauDirections(temps);
+  EXPECT_EQ(dirs[1], "heating");
+  EXPECT_EQ(dirs[5], "cooling");
+  for (size_t k = 0; k < runs.size(); ++k) {
+    const int bin = static_cast<int>(std::floor(runs[k].temp_c / 10));
+    const bool heating = runs[k].t_start_s < 2400;
+    EXPECT_EQ(index[k], heating ? bin : 7 - bin) << k;
+  }
+  EXPECT_NEAR(spans[0].temp_c, 5, 0.6);
+}
+
+TEST(MovingVariance, MatchesDirectComputation) {
+  std::mt19937_64 rng(4);
+  std::normal_distribution<double> noise(0, 5);
+  const size_t w = 37;
+  MovingVariance mv(w);
+  std::vector<std::array<double, 3>> xs;
+  for (int i = 0; i < 20000; ++i) {
+    std::array<double, 3> x = {32768 + noise(rng), -1e4 + noise(rng), noise(rng) * (1 + i % 7)};
+    xs.push_back(x);
+    const double m = mv.Add(x.data());
+    if (xs.size() < w) {
+      EXPECT_LT(m, 0);
+      continue;
+    }
+    double norm2 = 0;
+    for (int a = 0; a < 3; ++a) {
+      double mean = 0, ss = 0;
+      for (size_t k = xs.size() - w; k < xs.size(); ++k) mean += xs[k][a];
+      mean /= w;
+      for (size_t k = xs.size() - w; k < xs.size(); ++k) ss += (xs[k][a] - mean) * (xs[k][a] - mean);
+      norm2 += (ss / (w - 1)) * (ss / (w - 1));
+    }
+    ASSERT_NEAR(m, std::sqrt(norm2), 1e-8 * std::sqrt(norm2)) << i;
+  }
+}
+
+TEST(LogHistogram, QuantilesWithinBinResolution) {
+  LogHistogram h;
+  for (int i = 1; i <= 10000; ++i) h.Add(i * 0.5);
+  h.Add(0);
+  // One bin is 2^(1/32) = 1.0219 wide.
+  EXPECT_NEAR(h.Quantile(0.1) / 500.0, 1.0, 0.022);
+  EXPECT_NEAR(h.Quantile(0.5) / 2500.0, 1.0, 0.022);
+  EXPECT_EQ(LogHistogram().Quantile(0.5), 0);
+}
+
+// Static intervals separated by motion: found with the right boundaries,
+// short ones dropped, no interval across a Break().
+TEST(StaticDetector, FindsStaticIntervalsOfSyntheticMotion) {
+  const double rate = 100;
+  StaticDetectorOptions o;
+  StaticDetector det(rate, o);
+  std::mt19937_64 rng(8);
+  std::normal_distribution<double> noise(0, 2);
+  struct Seg {
+    double duration;
+    bool moving;
+  };
+  const std::vector<Seg> segs = {{50, false}, {2, true}, {6, false}, {3, true}, {0.8, false},
+                                 {2, true},   {8, false}, {2, true}, {4, false}};
+  double t = 0;
+  std::vector<std::pair<double, double>> want;
+  for (size_t s = 0; s < segs.size(); ++s) {
+    double start = t;
+    const int n = static_cast<int>(std::round(segs[s].duration * rate));
+    for (int i = 0; i < n; ++i, t += 1 / rate) {
+      if (s == 0 && i == n / 2) {
+        // A discontinuity (time gap) halfway through the first interval
+        // splits it in two.
+        det.Break();
+        want.push_back({start, t});
+        start = t;
+      }
+      const double e = i / rate;
+      double a[3];
+      for (int k = 0; k < 3; ++k) {
+        a[k] = 400 * (k == 2) + noise(rng) + (segs[s].moving ? 300 * std::sin(6.0 * e + k) : 0);
+      }
+      det.Add(t, a);
+    }
+    if (!segs[s].moving && segs[s].duration >= 1.0 + o.window_s) want.push_back({start, t});
+  }
+  double floor = 0, thr = 0;
+  const auto found = det.Finish(&floor, &thr);
+  ASSERT_EQ(found.size(), want.size());
+  for (size_t i = 0; i < want.size(); ++i) {
+    // The centred window shrinks an interval by half a window at each end;
+    // allow one more half window for the noise at the threshold.
+    EXPECT_NEAR(found[i].t_start_s, want[i].first + o.window_s / 2, o.window_s / 2) << i;
+    EXPECT_NEAR(found[i].t_end_s, want[i].second - o.window_s / 2, o.window_s / 2) << i;
+  }
+  // Floor: the norm of the variance vector of white noise, sqrt(3) sigma^2.
+  EXPECT_NEAR(floor / (std::sqrt(3.0) * 4), 1.0, 0.3);
+}
+
+}  // namespace
+}  // namespace chambercal::ingest
