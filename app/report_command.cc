@@ -1,12 +1,59 @@
+// `chambercal report`: per-unit HTML report, PNG plots and PDF datasheet.
+#include <memory>
+
 #include "app/commands.h"
+#include "core/artifacts.h"
+#include "report/report.h"
 
 namespace chambercal::app {
 
-// Placeholder until the report stage lands; the subcommand exists so that the
-// command table is complete.
 void AddReportCommand(CLI::App& app) {
-  CLI::App* cmd = app.add_subcommand("report", "report stage (not built yet)");
-  cmd->callback([] { throw CLI::RuntimeError("report: not built yet", 5); });
+  struct Args {
+    std::string plateaus, fit, model, out;
+    report::ReportOptions options;
+    bool no_pdf = false;
+  };
+  auto args = std::make_shared<Args>();
+  CLI::App* cmd = app.add_subcommand(
+      "report", "write a unit's HTML report, PNG plots and PDF datasheet (with PASS/FAIL)");
+  cmd->add_option("--plateaus", args->plateaus, "plateaus.json (from `chambercal ingest`)")
+      ->required();
+  cmd->add_option("--fit", args->fit, "fit.json (from `chambercal fit`)")->required();
+  cmd->add_option("--model", args->model, "model.json (from `chambercal thermal`)")->required();
+  cmd->add_option("-o,--output", args->out,
+                  "output folder (replaced atomically; created if missing)")
+      ->required();
+  cmd->add_option("--limits", args->options.limits_path,
+                  "limits JSON (format chambercal/limits/1, see report/limits.h); default: "
+                  "limits of the unit's sensor class and profile");
+  cmd->add_option("--profiles-dir", args->options.profiles_dir,
+                  "folder of sensor profiles (default: the built-in profiles folder)");
+  cmd->add_option("--dpi", args->options.dpi, "PNG resolution [pixels per inch]")
+      ->capture_default_str()
+      ->check(CLI::Range(30.0, 600.0));
+  cmd->add_option("--plot-width", args->options.plot_width_in, "plot width [in]")
+      ->capture_default_str()
+      ->check(CLI::Range(3.0, 30.0));
+  cmd->add_option("--reference-rate", args->options.reference_rate_dps,
+                  "gyroscope rate [deg/s] for compensation errors (0: largest rate of the plan)")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
+  cmd->add_flag("--embed-images", args->options.embed_images,
+                "embed the PNGs in index.html (one self-contained file)");
+  cmd->add_flag("--no-pdf", args->no_pdf, "do not write datasheet.pdf");
+  cmd->callback([args] {
+    report::ReportOptions options = args->options;
+    options.write_pdf = !args->no_pdf;
+    options.plateaus_path = args->plateaus;
+    options.fit_path = args->fit;
+    options.model_path = args->model;
+    const PlateausArtifact plateaus = ReadPlateaus(args->plateaus);
+    const FitArtifact fit = ReadFit(args->fit);
+    const ThermalModel model = ReadModel(args->model);
+    const report::ReportSummary summary =
+        report::WriteReport(options, plateaus, fit, model, args->out);
+    PrintSummary(summary.BriefReport());
+  });
 }
 
 }  // namespace chambercal::app

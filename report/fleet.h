@@ -1,0 +1,97 @@
+// Fleet summary: the distribution of every calibrated parameter and thermal
+// coefficient across a batch of units, yield against limits, outliers, and a
+// table linking each unit to its own report.
+//
+//   out_dir/index.html   strip plots, statistics, per-unit table with links
+//   out_dir/*.png        one strip-plot figure per sensor and parameter group
+//   out_dir/fleet.pdf    the same content as a PDF (optional)
+//   out_dir/fleet.csv    one row per unit: verdict and every metric
+//
+// Outliers: robust z-score z = 0.6745 (x - median) / MAD (Iglewicz and
+// Hoaglin); |z| > outlier_z flags the unit for that metric. When MAD is zero
+// (more than half the units identical) the mean absolute deviation from the
+// median scaled by 1.2533 replaces 0.6745 / MAD's denominator; when that is
+// zero too, no unit is flagged.
+#pragma once
+
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "core/artifacts.h"
+
+namespace chambercal::report {
+
+struct FleetUnit {
+  std::string model_path;  // shown, and the base of {model_dir} in report links
+  ThermalModel model;
+  std::string fit_path;  // empty when there is no fit for the unit
+  std::optional<FitArtifact> fit;
+};
+
+struct FleetOptions {
+  // Width of every plot [in] and PNG resolution [pixels per inch].
+  double plot_width_in = 8.0;
+  double dpi = 120;
+  // Limits file (schema in report/limits.h). Empty: the defaults of
+  // `sensor_class`, refined by `sensor_profile` when given.
+  std::string limits_path;
+  // Sensor class for default limits ("consumer", "industrial", "tactical");
+  // used when sensor_profile is empty or not recognised.
+  std::string sensor_class = "consumer";
+  // Sensor profile of the units (name or path, see core/profile.h). Gives the
+  // nominal zero output subtracted from biases and the default limits. Empty:
+  // none (biases shown raw, class defaults).
+  std::string sensor_profile;
+  // Folder of sensor profiles; empty: DefaultProfilesDir().
+  std::string profiles_dir;
+  // |robust z| above which a unit is an outlier for a metric (3.5: the
+  // Iglewicz-Hoaglin recommendation).
+  double outlier_z = 3.5;
+  // Folder of each unit's report, from which the links to its index.html and
+  // datasheet.pdf are made. "{unit}" is replaced by the unit id and
+  // "{model_dir}" by the folder of its model.json (as given, "." when none).
+  // Links are written relative to out_dir.
+  std::string report_pattern = "{model_dir}/report";
+  // Gyroscope rate [°/s] for compensation errors (0: 100 °/s, the models carry
+  // no pose plan).
+  double reference_rate_dps = 0;
+  bool write_pdf = true;
+  bool write_csv = true;
+};
+
+// Distribution of one metric over the units that have it.
+struct FleetMetric {
+  std::string sensor;          // "accel" / "gyro"
+  std::string group;           // "sensitivity", "bias", "misalignment", "residuals"
+  std::string name;            // e.g. "b_x", "d(b_x)/dT"
+  std::string unit;            // display unit
+  std::vector<double> values;  // per unit (input order); NaN where missing
+  int n = 0;
+  double mean = 0, std = 0, min = 0, max = 0, median = 0, mad = 0;
+  std::vector<double> z;      // robust z per unit (NaN where missing)
+  std::vector<int> outliers;  // unit indices with |z| > outlier_z
+};
+
+// Statistics and robust z-scores of `m.values` (fills every other field).
+void ComputeFleetStatistics(double outlier_z, FleetMetric* m);
+
+struct FleetSummary {
+  int units = 0;
+  int passed = 0, failed = 0;
+  int units_with_fit = 0;
+  std::vector<std::string> outliers;  // "IMU-7: accel b_x (z = 5.1)"
+  std::vector<std::string> files;     // written into out_dir, sorted
+  std::vector<std::string> warnings;
+  double seconds = 0;
+
+  std::string BriefReport() const;
+};
+
+// Throws chambercal::Error: kInput for duplicate units, a fit without a
+// model, mismatched output units or a bad limits file; kIo for output
+// problems (a previous fleet report is then untouched); kUsage for no units.
+FleetSummary WriteFleetReport(const FleetOptions& options, const std::vector<FleetUnit>& units,
+                              const std::string& out_dir);
+
+}  // namespace chambercal::report

@@ -1,0 +1,206 @@
+#include "report/fleet.h"
+
+#include <gtest/gtest.h>
+#include <stdlib.h>
+
+#include <cmath>
+#include <filesystem>
+#include <set>
+
+#include "core/atomic_file.h"
+#include "core/error.h"
+#include "report/report.h"
+#include "report/testing/synthetic.h"
+
+namespace chambercal::report {
+namespace {
+namespace fs = std::filesystem;
+
+class TempDir {
+ public:
+  TempDir() {
+    std::string templ = (fs::temp_directory_path() / "chambercal_fleet_test_XXXXXX").string();
+    path_ = ::mkdtemp(templ.data());
+  }
+  ~TempDir() {
+    std::error_code ec;
+    fs::remove_all(path_, ec);
+  }
+  const std::string& path() const { return path_; }
+
+ private:
+  std::string path_;
+};
+
+TEST(FleetStatistics, RobustZScoreFlagsOnlyTheOutlier) {
+  FleetMetric m;
+  m.values = {10.1, 9.9, 10.0, 10.2, 9.8, 10.05, NAN, 14.0};
+  ComputeFleetStatistics(3.5, &m);
+  EXPECT_EQ(m.n, 7);
+  EXPECT_DOUBLE_EQ(m.median, 10.05);
+  // Deviations from 10.05: .05 .15 .05 .15 .25 0 3.95 -> MAD = 0.15.
+  EXPECT_NEAR(m.mad, 0.15, 1e-12);
+  EXPECT_NEAR(m.z[7], 0.6745 * (14.0 - 10.05) / 0.15, 1e-9);
+  EXPECT_TRUE(std::isnan(m.z[6]));
+  EXPECT_EQ(m.outliers, (std::vector<int>{7}));
+  EXPECT_DOUBLE_EQ(m.min, 9.8);
+  EXPECT_DOUBLE_EQ(m.max, 14.0);
+}
+
+TEST(FleetStatistics, ZeroMadFallsBackToTheMeanAbsoluteDeviation) {
+  FleetMetric m;
+  m.values = {1, 1, 1, 1, 1, 1, 2};
+  ComputeFleetStatistics(3.5, &m);
+  EXPECT_EQ(m.mad, 0);
+  // Mean absolute deviation 1/7, scale 1.2533/7: z = 7 / 1.2533 = 5.59.
+  EXPECT_NEAR(m.z[6], 7 / 1.2533, 1e-9);
+  EXPECT_EQ(m.outliers, (std::vector<int>{6}));
+  FleetMetric same;
+  same.values = {3, 3, 3};
+  ComputeFleetStatistics(3.5, &same);
+  EXPECT_TRUE(same.outliers.empty());
+  // Round-off of identical values is not a spread.
+  FleetMetric roundoff;
+  roundoff.values = {120, 120, 120 * (1 + 2e-16), 120, 120 * (1 - 4e-16), 120};
+  ComputeFleetStatistics(3.5, &roundoff);
+  EXPECT_TRUE(roundoff.outliers.empty());
+}
+
+// Six units in <root>/<unit>/ (model.json beside report/), one of them with a
+// bias far off and one that fails its limits.
+struct Batch {
+  std::vector<FleetUnit> units;
+};
+
+Batch MakeBatch(const std::string& root, bool write_reports) {
+  Batch b;
+  for (int i = 0; i < 6; ++i) {
+    testing::SyntheticOptions o;
+    o.unit_id = "IMU-" + std::to_string(100 + i);
+    o.seed = 11 + i;
+    o.accel_bias_scale = i == 4 ? 3.0 : 1.0 + 0.02 * i;  // unit 4: 105 mg, fails and stands out
+    o.with_noise = false;
+    const auto u = testing::MakeSyntheticUnit(o);
+    const std::string dir = root + "/" + o.unit_id;
+    MakeDirectories(dir);
+    if (write_reports && i != 5) {  // unit 5 has no report: its link is marked
+      ReportOptions ro;
+      ro.use_profile = false;
+      ro.dpi = 40;
+      ro.write_pdf = i % 2 == 0;
+      WriteReport(ro, u.plateaus, u.fit, u.model, dir + "/report");
+    }
+    FleetUnit fu;
+    fu.model_path = dir + "/model.json";
+    fu.model = u.model;
+    fu.fit_path = dir + "/fit.json";
+    fu.fit = u.fit;
+    b.units.push_back(fu);
+  }
+  return b;
+}
+
+TEST(WriteFleetReport, DistributionsYieldOutliersAndLinks) {
+  TempDir tmp;
+  const Batch b = MakeBatch(tmp.path() + "/units", true);
+  FleetOptions o;
+  o.dpi = 50;
+  const std::string out = tmp.path() + "/fleet";
+  const FleetSummary s = WriteFleetReport(o, b.units, out);
+  EXPECT_EQ(s.units, 6);
+  EXPECT_EQ(s.failed, 1);
+  EXPECT_EQ(s.passed, 5);
+  EXPECT_NE(s.BriefReport().find("yield 83.3 %"), std::string::npos) << s.BriefReport();
+  // Unit 4's accelerometer x bias is the outlier.
+  bool found = false;
+  for (const auto& f : s.outliers) found = found || f.rfind("IMU-104: accel b_x", 0) == 0;
+  EXPECT_TRUE(found);
+
+  EXPECT_EQ(fs::exists(out + "/index.html") && fs::exists(out + "/fleet.pdf") &&
+                fs::exists(out + "/fleet.csv"),
+            true);
+  EXPECT_TRUE(fs::exists(out + "/fleet_accel_bias.png"));
+  EXPECT_TRUE(fs::exists(out + "/fleet_gyro_residuals.png"));
+  EXPECT_EQ(std::set<std::string>({"fleet", "units"}), [&] {
+    std::set<std::string> n;
+    for (const auto& e : fs::directory_iterator(tmp.path())) n.insert(e.path().filename());
+    return n;
+  }());
+
+  // Links are relative to the fleet folder and resolve (except unit 5's and
+  // the datasheets that were not written, which are marked).
+  const std::string html = ReadFile(out + "/index.html");
+  EXPECT_NE(html.find("href=\"../units/IMU-100/report/index.html\""), std::string::npos);
+  EXPECT_NE(html.find("href=\"../units/IMU-100/report/datasheet.pdf\""), std::string::npos);
+  EXPECT_EQ(html.find("href=\"../units/IMU-105/"), std::string::npos);  // no report: no link
+  EXPECT_NE(html.find(">not found<"), std::string::npos);
+  size_t pos = 0;
+  int resolved = 0;
+  while ((pos = html.find("href=\"../units/", pos)) != std::string::npos) {
+    pos += 6;
+    const std::string href = html.substr(pos, html.find('"', pos) - pos);
+    if (fs::exists(out + "/" + href)) ++resolved;
+  }
+  EXPECT_EQ(resolved, 5 + 3);  // 5 reports, datasheets of units 0, 2, 4
+
+  // CSV: header plus one row per unit, values round-trip.
+  const std::string csv = ReadFile(out + "/fleet.csv");
+  EXPECT_EQ(std::count(csv.begin(), csv.end(), '\n'), 7);
+  EXPECT_NE(csv.find("\"IMU-104\",FAIL,"), std::string::npos);
+}
+
+TEST(WriteFleetReport, EscapesUnitIds) {
+  TempDir tmp;
+  Batch b = MakeBatch(tmp.path() + "/units", false);
+  b.units[0].model.unit_id = "<script>alert('x')</script>";
+  b.units[0].fit->unit_id = b.units[0].model.unit_id;
+  FleetOptions o;
+  o.dpi = 40;
+  o.write_pdf = false;
+  o.report_pattern = tmp.path() + "/reports/{unit}";
+  const std::string report_dir = tmp.path() + "/reports/" + b.units[0].model.unit_id;
+  MakeDirectories(report_dir);
+  WriteFileAtomic(report_dir + "/index.html", "report");
+  WriteFleetReport(o, b.units, tmp.path() + "/fleet");
+  const std::string html = ReadFile(tmp.path() + "/fleet/index.html");
+  EXPECT_EQ(html.find("<script"), std::string::npos);
+  EXPECT_NE(html.find("&lt;script&gt;alert(&#39;x&#39;)&lt;/script&gt;"), std::string::npos);
+  // The unit id in the link is percent-encoded.
+  EXPECT_NE(html.find("href=\"../reports/%3Cscript%3Ealert%28%27x%27%29%3C/script%3E/index.html\""),
+            std::string::npos);
+}
+
+TEST(WriteFleetReport, RejectsDuplicateUnitsAndMismatchedFits) {
+  TempDir tmp;
+  Batch b = MakeBatch(tmp.path() + "/units", false);
+  FleetOptions o;
+  std::vector<FleetUnit> dup = {b.units[0], b.units[0]};
+  try {
+    WriteFleetReport(o, dup, tmp.path() + "/fleet");
+    ADD_FAILURE();
+  } catch (const Error& e) {
+    EXPECT_EQ(e.kind(), ErrorKind::kInput);
+  }
+  std::vector<FleetUnit> mismatched = {b.units[0], b.units[1]};
+  mismatched[1].fit = b.units[2].fit;
+  EXPECT_THROW(WriteFleetReport(o, mismatched, tmp.path() + "/fleet"), Error);
+  EXPECT_THROW(WriteFleetReport(o, {}, tmp.path() + "/fleet"), Error);
+  EXPECT_FALSE(fs::exists(tmp.path() + "/fleet"));
+}
+
+TEST(WriteFleetReport, ModelsWithoutFitsStillSummarise) {
+  TempDir tmp;
+  Batch b = MakeBatch(tmp.path() + "/units", false);
+  for (auto& u : b.units) u.fit.reset();
+  FleetOptions o;
+  o.dpi = 40;
+  o.write_pdf = false;
+  const FleetSummary s = WriteFleetReport(o, b.units, tmp.path() + "/fleet");
+  EXPECT_EQ(s.units_with_fit, 0);
+  EXPECT_EQ(s.warnings.size(), 6u);
+  EXPECT_FALSE(fs::exists(tmp.path() + "/fleet/fleet_accel_residuals.png"));
+  EXPECT_EQ(s.failed, 1);  // unit 4's bias still fails from the model alone
+}
+
+}  // namespace
+}  // namespace chambercal::report

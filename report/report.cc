@@ -1,0 +1,535 @@
+#include "report/report.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <optional>
+
+#include "core/atomic_file.h"
+#include "core/error.h"
+#include "core/profile.h"
+#include "report/datasheet_pdf.h"
+#include "report/document.h"
+#include "report/figures.h"
+#include "report/html_page.h"
+#include "report/limits.h"
+#include "report/quantities.h"
+#include "report/staging_dir.h"
+#include "report/text.h"
+
+namespace chambercal::report {
+namespace {
+
+const char* const kAxes[] = {"x", "y", "z"};
+
+std::string Temp(double t) { return FormatFixed(t, 1) + " °C"; }
+
+std::string Duration(double s) {
+  if (!std::isfinite(s) || s < 0) return "n/a";
+  const long long total = std::llround(s);
+  const long long h = total / 3600, m = (total % 3600) / 60, sec = total % 60;
+  char buf[64];
+  std::snprintf(buf, sizeof(buf), "%lld h %02lld min %02lld s", h, m, sec);
+  return buf;
+}
+
+std::string Count(long long n) {
+  // Thin-space thousands separators are hard to copy; plain digits.
+  return std::to_string(n);
+}
+
+Cell C(std::string text, CellClass cls = CellClass::kNormal) {
+  return Cell{std::move(text), cls, {}};
+}
+
+Cell StatusCell(CheckStatus s) {
+  switch (s) {
+    case CheckStatus::kPass:
+      return C("PASS", CellClass::kPass);
+    case CheckStatus::kFail:
+      return C("FAIL", CellClass::kFail);
+    case CheckStatus::kNotEvaluated:
+      return C("n/a", CellClass::kMuted);
+  }
+  return C("?");
+}
+
+Cell ValueCell(const ValueSigma& v, double scale = 1) {
+  if (!std::isfinite(v.value)) return C("n/a", CellClass::kMuted);
+  return C(FormatWithSigma(v.value * scale, std::isfinite(v.sigma) ? v.sigma * scale : 0, 6));
+}
+
+Cell Num(double v, int significant = 3) {
+  if (!std::isfinite(v)) return C("n/a", CellClass::kMuted);
+  return C(FormatCompact(v, significant));
+}
+
+const char* SensorTitle(Sensor s) { return s == Sensor::kAccel ? "Accelerometer" : "Gyroscope"; }
+
+Block Heading(std::string text) {
+  Block b;
+  b.kind = Block::Kind::kHeading;
+  b.text = std::move(text);
+  return b;
+}
+Block Paragraph(std::string text) {
+  Block b;
+  b.kind = Block::Kind::kParagraph;
+  b.text = std::move(text);
+  return b;
+}
+Block TableBlock(Table t) {
+  Block b;
+  b.kind = Block::Kind::kTable;
+  b.table = std::move(t);
+  return b;
+}
+Block PageBreak() {
+  Block b;
+  b.kind = Block::Kind::kPageBreak;
+  return b;
+}
+Block FigureBlock(int index) {
+  Block b;
+  b.kind = Block::Kind::kFigure;
+  b.figure = index;
+  return b;
+}
+
+void CheckConsistent(const ReportOptions& o, const PlateausArtifact& p, const FitArtifact& f,
+                     const ThermalModel& m) {
+  if (f.unit_id != p.unit_id) {
+    ThrowInput(
+        {o.fit_path, 0, 0},
+        "fit is for unit '" + f.unit_id + "' but the plateaus are for unit '" + p.unit_id + "'",
+        "pass the plateaus, fit and model of the same unit");
+  }
+  if (m.unit_id != p.unit_id) {
+    ThrowInput(
+        {o.model_path, 0, 0},
+        "model is for unit '" + m.unit_id + "' but the plateaus are for unit '" + p.unit_id + "'",
+        "pass the plateaus, fit and model of the same unit");
+  }
+  for (Sensor s : kSensors) {
+    const int si = static_cast<int>(s);
+    if (m.units[si] != p.units[si] || f.units[si] != p.units[si]) {
+      ThrowInput({o.model_path, 0, 0},
+                 std::string(SensorName(s)) + " output units disagree between the artifacts ('" +
+                     p.units[si] + "', '" + f.units[si] + "', '" + m.units[si] + "')",
+                 "regenerate fit and model from these plateaus");
+    }
+  }
+}
+
+// ---------------------------------------------------------------- tables
+Table ChecksTable(const std::vector<Check>& checks, const Limits& limits) {
+  Table t;
+  t.title = "Pass/fail checks";
+  t.header = {"Sensor", "Check", "Measured", "Limit", "Result", "Detail"};
+  // Failures first: a bad unit's reasons are the first thing on the page.
+  std::vector<const Check*> order;
+  for (const Check& c : checks) order.push_back(&c);
+  auto rank = [](CheckStatus s) {
+    return s == CheckStatus::kFail ? 0 : (s == CheckStatus::kPass ? 1 : 2);
+  };
+  std::stable_sort(order.begin(), order.end(), [&](const Check* a, const Check* b) {
+    return rank(a->status) < rank(b->status);
+  });
+  for (const Check* c : order) {
+    t.rows.push_back({C(c->sensor), C(c->name), C(c->measured), C(c->limit), StatusCell(c->status),
+                      C(c->detail, CellClass::kMuted)});
+  }
+  t.note = "Limits: " + limits.name + " — " + limits.source +
+           ". n/a: the quantity is not available and does not fail the unit.";
+  t.pdf_weights = {0.7, 3.1, 1.5, 1.2, 0.7, 2.0};
+  return t;
+}
+
+Table ConditionsTable(const ReportOptions& o, const PlateausArtifact& p, const FitArtifact& f,
+                      const ThermalModel& m, const SensorProfile* profile) {
+  Table t;
+  t.title = "Test conditions";
+  t.header = {"Item", "Value"};
+  auto row = [&](const std::string& k, const std::string& v, CellClass cls = CellClass::kNormal) {
+    t.rows.push_back({C(k, CellClass::kStrong), C(v, cls)});
+  };
+  row("Unit", p.unit_id);
+  row("Sensor profile",
+      p.sensor_profile + (profile ? " — " + profile->description : " (profile not loaded)"));
+  row("Output units", "accelerometer: " + p.units[0] + ", gyroscope: " + p.units[1]);
+  std::string mode = f.mode;
+  for (const PlateauFit& pf : f.plateaus) {
+    for (const SensorFit& sf : pf.sensor) {
+      if (!sf.gauge.empty() && mode.find(sf.gauge) == std::string::npos)
+        mode += " (gauge: " + sf.gauge + ")";
+    }
+  }
+  row("Fit mode", mode);
+  double tmin = INFINITY, tmax = -INFINITY;
+  int heating = 0, cooling = 0, first = 0, pose_runs = 0;
+  for (const Plateau& pl : p.plateaus) {
+    tmin = std::min(tmin, pl.temp_c);
+    tmax = std::max(tmax, pl.temp_c);
+    heating += pl.direction == "heating";
+    cooling += pl.direction == "cooling";
+    first += pl.direction == "first";
+    pose_runs += static_cast<int>(pl.poses.size());
+  }
+  double trmin = INFINITY, trmax = -INFINITY;
+  for (double v : p.trace_temp_c) {
+    trmin = std::min(trmin, v);
+    trmax = std::max(trmax, v);
+  }
+  row("Plateau temperatures", p.plateaus.empty() ? "none" : Temp(tmin) + " to " + Temp(tmax));
+  if (trmin <= trmax) row("Sensor temperature (log)", Temp(trmin) + " to " + Temp(trmax));
+  int not_conv = 0;
+  for (const PlateauFit& pf : f.plateaus)
+    not_conv += !(pf.sensor[0].converged && pf.sensor[1].converged);
+  row("Plateaus",
+      std::to_string(p.plateaus.size()) + " (" + std::to_string(first) + " first, " +
+          std::to_string(heating) + " heating, " + std::to_string(cooling) + " cooling); " +
+          std::to_string(f.plateaus.size()) + " fitted, " + std::to_string(not_conv) +
+          " not converged",
+      not_conv ? CellClass::kFail : CellClass::kNormal);
+  int stat = 0, rot = 0;
+  for (const Pose& pose : p.plan.poses) (pose.IsStatic() ? stat : rot) += 1;
+  row("Pose plan", std::to_string(p.plan.poses.size()) + " poses (" + std::to_string(stat) +
+                       " static, " + std::to_string(rot) + " rotating); " +
+                       std::to_string(pose_runs) + " settled pose runs in the log");
+  row("Reference temperature", "T_ref = " + Temp(m.t_ref_c));
+  row("Model validity range", Temp(m.t_min_c) + " to " + Temp(m.t_max_c) +
+                                  (m.criterion.empty() ? "" : "; order chosen by " + m.criterion));
+  row("Sample rate", FormatCompact(p.summary.rate_hz, 4) + " Hz");
+  row("Duration", Duration(p.summary.duration_s));
+  row("Rows read / used", Count(p.summary.rows_read) + " / " + Count(p.summary.rows_used));
+  for (const auto& [reason, n] : p.summary.rejected) {
+    const double pct = p.summary.rows_read > 0 ? 100.0 * static_cast<double>(n) /
+                                                     static_cast<double>(p.summary.rows_read)
+                                               : NAN;
+    row("Rejected: " + reason,
+        Count(n) + " rows" + (std::isfinite(pct) ? " (" + FormatCompact(pct, 3) + " %)" : ""));
+  }
+  if (p.summary.rejected.empty()) row("Rejected", "none");
+  row("Local gravity", FormatCompact(p.gravity_mps2, 7) + " m/s²");
+  for (const auto& file : p.summary.files) row("Log file", file);
+  if (!o.plateaus_path.empty()) row("Plateaus artifact", o.plateaus_path);
+  if (!o.fit_path.empty()) row("Fit artifact", o.fit_path);
+  if (!o.model_path.empty()) row("Model artifact", o.model_path);
+  t.pdf_weights = {1.3, 3.7};
+  return t;
+}
+
+Table ParameterTable(const SensorQuantities& q, const std::string& tref) {
+  Table t;
+  t.title = std::string(SensorTitle(q.sensor)) + ": parameters at T_ref = " + tref;
+  t.header = {"Parameter", "Value ± 1σ", "Unit", "Slope ± 1σ", "Unit", "Box", "Order", "LOO RMS"};
+  for (int a = 0; a < 3; ++a) {
+    t.rows.push_back({C(std::string("k_") + kAxes[a] + " sensitivity", CellClass::kStrong),
+                      ValueCell(q.sensitivity[a]), C(q.sensitivity_unit),
+                      ValueCell(q.sensitivity_slope_ppm[a]), C("ppm/°C"),
+                      Num(q.sensitivity_box_ppm[a]), C(std::to_string(q.order[kKx + a])),
+                      C(FormatCompact(q.loo_rms[kKx + a], 3) + " ppm")});
+  }
+  for (int a = 0; a < 3; ++a) {
+    t.rows.push_back({C(std::string("b_") + kAxes[a] + " bias", CellClass::kStrong),
+                      ValueCell(q.bias[a]), C(q.bias_unit), ValueCell(q.bias_slope[a]),
+                      C(q.bias_tempco_unit), Num(q.bias_box[a]),
+                      C(std::to_string(q.order[kBx + a])),
+                      C(FormatCompact(q.loo_rms[kBx + a], 3) + " " + q.bias_unit)});
+  }
+  for (int j = 0; j < 6; ++j) {
+    t.rows.push_back({C(ParamNames()[kAlphaXY + j], CellClass::kStrong), ValueCell(q.alpha_mrad[j]),
+                      C("mrad"), ValueCell(q.alpha_slope_urad[j]), C("µrad/°C"),
+                      C("–", CellClass::kMuted), C(std::to_string(q.order[kAlphaXY + j])),
+                      C(FormatCompact(q.loo_rms[kAlphaXY + j], 3) + " mrad")});
+  }
+  t.note =
+      "Value and slope (d/dT at T_ref) from the thermal model, a polynomial in T − T_ref, "
+      "with 1σ from its coefficient covariance; alpha: misalignment angles of the paper's "
+      "eq. 1. Box: thermal coefficient (max − min) / (T_max − T_min) of the model over its "
+      "validity range, in ppm/°C (sensitivity) or " +
+      q.bias_tempco_unit + " (bias). LOO RMS: leave-one-plateau-out prediction error.";
+  return t;
+}
+
+Table ResidualTable(const UnitQuantities& q) {
+  Table t;
+  t.title = "Residual RMS over the converged plateaus";
+  t.header = {"Sensor",      "Unit",       "Train after", "Test after",     "Train before",
+              "Test before", "Worst test", "Compensated", "Frozen at T_ref"};
+  for (const SensorQuantities& s : q.sensor) {
+    t.rows.push_back({C(SensorTitle(s.sensor), CellClass::kStrong),
+                      C(s.rms_unit.empty() ? s.error_unit : s.rms_unit), Num(s.rms_train_all),
+                      Num(s.rms_test_all), Num(s.rms_raw_train_all), Num(s.rms_raw_test_all),
+                      Num(s.rms_test_worst),
+                      C(FormatCompact(s.error_compensated_worst, 3) + " " + s.error_unit),
+                      C(FormatCompact(s.error_fixed_worst, 3) + " " + s.error_unit)});
+  }
+  t.note =
+      "RMS residual of the train and test poses after calibration (each plateau's own fit) "
+      "and before (nominal parameters of the sensor profile); worst test: the worst plateau "
+      "after calibration. Compensated / frozen at T_ref: worst-case error over 26 input "
+      "directions at 1 g (accelerometer) or the reference rate (gyroscope) with the thermal "
+      "model, or with the model frozen at T_ref, against each plateau's fit (see the "
+      "compensation plot).";
+  return t;
+}
+
+Table NoiseTable(const UnitQuantities& q) {
+  Table t;
+  t.title = "Noise at the plateau nearest T_ref";
+  t.header = {"Sensor", "Plateau", "Axis", "Noise density", "Random walk", "Bias instability"};
+  for (const SensorQuantities& s : q.sensor) {
+    if (s.noise.empty()) continue;
+    const NoiseQuantities* best = &s.noise[0];
+    for (const NoiseQuantities& n : s.noise) {
+      if (std::fabs(n.temp_c - q.t_ref_c) < std::fabs(best->temp_c - q.t_ref_c)) best = &n;
+    }
+    for (int a = 0; a < 3; ++a) {
+      t.rows.push_back({C(SensorTitle(s.sensor), CellClass::kStrong),
+                        C(std::to_string(best->plateau) + " (" + Temp(best->temp_c) + ")"),
+                        C(kAxes[a]), C(FormatCompact(best->density[a], 3) + " " + s.density_unit),
+                        C(FormatCompact(best->random_walk[a], 3) + " " + s.random_walk_unit +
+                          (s.sensor == Sensor::kAccel ? " (VRW)" : " (ARW)")),
+                        C(FormatCompact(best->bias_instability[a], 3) + " " + s.instability_unit)});
+    }
+  }
+  t.note =
+      "From the overlapping Allan deviation of a static interval: white-noise density, the "
+      "random walk it implies (density × 60 per √h), and the flicker floor (bias "
+      "instability).";
+  return t;
+}
+
+Table PlateauTable(const UnitQuantities& q) {
+  Table t;
+  t.title = "Solver status per plateau";
+  t.header = {"Plateau",        "Temp.",       "Direction", "Accel status", "Iter.",
+              "Accel test RMS", "Gyro status", "Iter.",     "Gyro test RMS"};
+  const auto& a = q.sensor[0].plateaus;
+  const auto& g = q.sensor[1].plateaus;
+  for (size_t i = 0; i < a.size() && i < g.size(); ++i) {
+    auto status = [](const PlateauQuantities& p) {
+      return C(p.converged ? p.status : "NOT CONVERGED: " + p.status,
+               p.converged ? CellClass::kPass : CellClass::kFail);
+    };
+    auto rms = [](const PlateauQuantities& p) {
+      return p.converged ? C(FormatCompact(p.rms_test, 3) + " " + p.rms_unit)
+                         : C("–", CellClass::kMuted);
+    };
+    t.rows.push_back({C(std::to_string(a[i].plateau)), C(Temp(a[i].temp_c)), C(a[i].direction),
+                      status(a[i]), C(std::to_string(a[i].iterations)), rms(a[i]), status(g[i]),
+                      C(std::to_string(g[i].iterations)), rms(g[i])});
+  }
+  return t;
+}
+
+Table NoisePlateauTable(const UnitQuantities& q) {
+  Table t;
+  t.title = "Noise per plateau (worst axis)";
+  t.header = {"Plateau",      "Temperature",          "Accel density", "Accel bias instability",
+              "Gyro density", "Gyro bias instability"};
+  const auto& a = q.sensor[0].noise;
+  const auto& g = q.sensor[1].noise;
+  auto worst = [](const std::array<double, 3>& v) {
+    double w = NAN;
+    for (double x : v) {
+      if (std::isfinite(x)) w = std::isfinite(w) ? std::max(w, x) : x;
+    }
+    return w;
+  };
+  for (size_t i = 0; i < a.size() && i < g.size(); ++i) {
+    t.rows.push_back(
+        {C(std::to_string(a[i].plateau)), C(Temp(a[i].temp_c)),
+         C(FormatCompact(worst(a[i].density), 3) + " " + q.sensor[0].density_unit),
+         C(FormatCompact(worst(a[i].bias_instability), 3) + " " + q.sensor[0].instability_unit),
+         C(FormatCompact(worst(g[i].density), 3) + " " + q.sensor[1].density_unit),
+         C(FormatCompact(worst(g[i].bias_instability), 3) + " " + q.sensor[1].instability_unit)});
+  }
+  return t;
+}
+
+Table MetadataTable(const PlateausArtifact& p) {
+  Table t;
+  t.title = "Log metadata";
+  t.header = {"Key", "Value"};
+  for (const auto& [k, v] : p.metadata) t.rows.push_back({C(k, CellClass::kStrong), C(v)});
+  if (p.metadata.empty()) t.rows.push_back({C("(none)", CellClass::kMuted), C("")});
+  t.pdf_weights = {1.3, 3.7};
+  return t;
+}
+
+}  // namespace
+
+std::string ReportSummary::BriefReport() const {
+  std::string s = "report " + unit_id + ": " + (pass ? "PASS" : "FAIL");
+  const int total = checks_passed + checks_failed + checks_not_evaluated;
+  s += " (" + std::to_string(checks_failed) + " of " + std::to_string(total) + " checks failed";
+  if (!failed_checks.empty())
+    s += ": " + failed_checks.front() + (failed_checks.size() > 1 ? ", ..." : "");
+  s += "), " + std::to_string(plateaus) + " plateaus";
+  if (plateaus_not_converged)
+    s += " (" + std::to_string(plateaus_not_converged) + " not converged)";
+  s += ", " + std::to_string(files.size()) + " files";
+  if (pdf_pages) s += ", " + std::to_string(pdf_pages) + "-page datasheet";
+  if (!warnings.empty()) s += ", " + std::to_string(warnings.size()) + " warnings";
+  char buf[32];
+  std::snprintf(buf, sizeof(buf), "%.2f", seconds);
+  s += " -> " + out_dir + " in " + buf + " s";
+  return s;
+}
+
+ReportSummary WriteReport(const ReportOptions& options, const PlateausArtifact& plateaus,
+                          const FitArtifact& fit, const ThermalModel& model,
+                          const std::string& out_dir) {
+  const auto t_start = std::chrono::steady_clock::now();
+  if (!(options.plot_width_in > 0) || !(options.dpi > 0)) {
+    throw Error(ErrorKind::kUsage, "plot_width_in and dpi must be positive");
+  }
+  CheckConsistent(options, plateaus, fit, model);
+  ReportSummary summary;
+  summary.unit_id = plateaus.unit_id;
+  summary.out_dir = out_dir;
+
+  // ---- profile and limits
+  std::optional<SensorProfile> profile;
+  std::vector<std::string> warnings;
+  if (options.use_profile && !plateaus.sensor_profile.empty()) {
+    const std::string dir =
+        options.profiles_dir.empty() ? DefaultProfilesDir() : options.profiles_dir;
+    try {
+      profile = LoadProfile(plateaus.sensor_profile, dir);
+    } catch (const Error& e) {
+      warnings.push_back("sensor profile '" + plateaus.sensor_profile + "' not loaded (" +
+                         e.message() +
+                         "): biases are shown without a nominal zero offset and default limits "
+                         "come from the sensor class only");
+    }
+  }
+  const Limits limits = options.limits_path.empty()
+                            ? DefaultLimits(plateaus.sensor_profile, profile ? &*profile : nullptr)
+                            : ReadLimits(options.limits_path);
+  summary.limits_source = limits.source;
+
+  // ---- quantities and checks
+  QuantityOptions qopt;
+  qopt.reference_rate_dps = options.reference_rate_dps;
+  if (profile) {
+    for (Sensor s : kSensors)
+      qopt.zero_counts[static_cast<int>(s)] = profile->Channel(s).zero_counts;
+  }
+  const UnitQuantities q = ComputeQuantities(model, &fit, &plateaus, qopt);
+  for (const auto& w : q.warnings) warnings.push_back(w);
+  const std::vector<Check> checks = EvaluateLimits(limits, q);
+  summary.pass = Passed(checks);
+  for (const Check& c : checks) {
+    if (c.status == CheckStatus::kPass) ++summary.checks_passed;
+    if (c.status == CheckStatus::kNotEvaluated) ++summary.checks_not_evaluated;
+    if (c.status == CheckStatus::kFail) {
+      ++summary.checks_failed;
+      summary.failed_checks.push_back(c.sensor + ": " + c.name + " = " + c.measured + " (" +
+                                      c.limit + ")");
+    }
+  }
+  summary.plateaus = static_cast<int>(fit.plateaus.size());
+  for (const PlateauFit& pf : fit.plateaus) {
+    for (Sensor s : kSensors) {
+      const SensorFit& f = pf.sensor[static_cast<int>(s)];
+      if (!f.converged) {
+        warnings.push_back("plateau " + std::to_string(pf.plateau) + " (" + Temp(pf.temp_c) +
+                           "): " + SensorName(s) + " fit did not converge: " + f.status);
+      }
+    }
+    summary.plateaus_not_converged += !(pf.sensor[0].converged && pf.sensor[1].converged);
+  }
+  if (fit.plateaus.size() != plateaus.plateaus.size()) {
+    warnings.push_back("the fit has " + std::to_string(fit.plateaus.size()) +
+                       " plateaus, the plateaus artifact " +
+                       std::to_string(plateaus.plateaus.size()));
+  }
+
+  // ---- document
+  Document doc;
+  doc.title = "IMU datasheet: unit " + plateaus.unit_id;
+  {
+    double tmin = INFINITY, tmax = -INFINITY;
+    for (const Plateau& p : plateaus.plateaus) {
+      tmin = std::min(tmin, p.temp_c);
+      tmax = std::max(tmax, p.temp_c);
+    }
+    doc.subtitle =
+        "Sensor profile " + plateaus.sensor_profile +
+        (profile && !profile->description.empty() ? " (" + profile->description + ")" : "") +
+        " · " + std::to_string(plateaus.plateaus.size()) + " plateaus" +
+        (tmin <= tmax ? ", " + Temp(tmin) + " to " + Temp(tmax) : "") + " · T_ref " +
+        Temp(model.t_ref_c);
+  }
+  doc.has_verdict = true;
+  doc.pass = summary.pass;
+  const int total_checks = static_cast<int>(checks.size());
+  doc.verdict_detail =
+      summary.pass ? "all " + std::to_string(summary.checks_passed) + " evaluated checks passed"
+                   : std::to_string(summary.checks_failed) + " of " + std::to_string(total_checks) +
+                         " checks failed";
+  doc.warnings = warnings;
+  doc.footer = "chambercal datasheet · unit " + plateaus.unit_id + " · limits: " + limits.name;
+  if (options.write_pdf) doc.links.push_back({"Datasheet (PDF)", "datasheet.pdf"});
+
+  const double width_pt = options.plot_width_in * 72;
+  doc.figures = UnitFigures(plateaus, fit, model, q, qopt, limits, width_pt);
+  const std::string tref = Temp(model.t_ref_c);
+
+  doc.blocks.push_back(Heading("Summary"));
+  doc.blocks.push_back(TableBlock(ChecksTable(checks, limits)));
+  doc.blocks.push_back(
+      TableBlock(ConditionsTable(options, plateaus, fit, model, profile ? &*profile : nullptr)));
+  doc.blocks.push_back(PageBreak());
+  doc.blocks.push_back(Heading("Calibration"));
+  for (const SensorQuantities& s : q.sensor)
+    doc.blocks.push_back(TableBlock(ParameterTable(s, tref)));
+  doc.blocks.push_back(TableBlock(ResidualTable(q)));
+  bool any_noise = false;
+  for (const SensorQuantities& s : q.sensor) any_noise = any_noise || !s.noise.empty();
+  if (any_noise) {
+    doc.blocks.push_back(TableBlock(NoiseTable(q)));
+  } else {
+    doc.blocks.push_back(
+        Paragraph("No noise statistics in the plateaus artifact (no static "
+                  "interval long enough for an Allan deviation)."));
+  }
+  doc.blocks.push_back(PageBreak());
+  doc.blocks.push_back(Heading("Plots"));
+  for (size_t i = 0; i < doc.figures.size(); ++i)
+    doc.blocks.push_back(FigureBlock(static_cast<int>(i)));
+  doc.blocks.push_back(PageBreak());
+  doc.blocks.push_back(Heading("Details"));
+  doc.blocks.push_back(TableBlock(PlateauTable(q)));
+  if (any_noise) doc.blocks.push_back(TableBlock(NoisePlateauTable(q)));
+  doc.blocks.push_back(TableBlock(MetadataTable(plateaus)));
+
+  // ---- write
+  StagingDirectory staging(out_dir);
+  std::vector<std::string> sources;
+  for (const NamedFigure& f : doc.figures) {
+    const std::string png =
+        EncodePng(Rasterize(f.figure, f.width_pt, f.height_pt, options.dpi), options.dpi);
+    WriteFileAtomic(staging.File(f.file), png);
+    summary.files.push_back(f.file);
+    sources.push_back(options.embed_images ? "data:image/png;base64," + Base64(png) : f.file);
+  }
+  WriteFileAtomic(staging.File("index.html"), RenderHtml(doc, sources));
+  summary.files.push_back("index.html");
+  if (options.write_pdf) {
+    WriteFileAtomic(staging.File("datasheet.pdf"),
+                    RenderPdf(doc, PdfOptions{}, &summary.pdf_pages));
+    summary.files.push_back("datasheet.pdf");
+  }
+  staging.Commit();
+  std::sort(summary.files.begin(), summary.files.end());
+  summary.warnings = warnings;
+  summary.seconds =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+  return summary;
+}
+
+}  // namespace chambercal::report

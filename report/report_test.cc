@@ -1,0 +1,315 @@
+#include "report/report.h"
+
+#include <gtest/gtest.h>
+#include <stdlib.h>
+
+#include <algorithm>
+#include <filesystem>
+#include <regex>
+#include <set>
+
+#include "core/atomic_file.h"
+#include "core/error.h"
+#include "report/staging_dir.h"
+#include "report/testing/synthetic.h"
+
+namespace chambercal::report {
+namespace {
+namespace fs = std::filesystem;
+
+class TempDir {
+ public:
+  TempDir() {
+    std::string templ = (fs::temp_directory_path() / "chambercal_report_test_XXXXXX").string();
+    path_ = ::mkdtemp(templ.data());
+  }
+  ~TempDir() {
+    std::error_code ec;
+    fs::remove_all(path_, ec);
+  }
+  const std::string& path() const { return path_; }
+
+ private:
+  std::string path_;
+};
+
+ReportOptions TestOptions() {
+  ReportOptions o;
+  o.use_profile = false;  // independent of the shipped profiles
+  o.dpi = 60;             // small PNGs keep the tests fast
+  return o;
+}
+
+std::set<std::string> Listing(const std::string& dir) {
+  std::set<std::string> names;
+  for (const auto& e : fs::directory_iterator(dir)) names.insert(e.path().filename().string());
+  return names;
+}
+
+// src="..." and href="..." values of a page (a plain scan: std::regex
+// recurses per character and overflows the stack on long data URIs).
+std::vector<std::string> References(const std::string& html) {
+  std::vector<std::string> refs;
+  for (const std::string attr : {" src=\"", " href=\""}) {
+    size_t pos = 0;
+    while ((pos = html.find(attr, pos)) != std::string::npos) {
+      pos += attr.size();
+      const size_t end = html.find('"', pos);
+      if (end == std::string::npos) break;
+      refs.push_back(html.substr(pos, end - pos));
+      pos = end;
+    }
+  }
+  return refs;
+}
+
+int PdfPageCount(const std::string& pdf) {
+  const std::regex re(R"(/Type\s*/Page[^s])");
+  return static_cast<int>(
+      std::distance(std::sregex_iterator(pdf.begin(), pdf.end(), re), std::sregex_iterator()));
+}
+
+TEST(WriteReport, WritesEveryFileAndLeavesNoTemporaryFolder) {
+  TempDir tmp;
+  testing::SyntheticOptions so;
+  so.not_converged_plateau = 5;
+  const auto u = testing::MakeSyntheticUnit(so);
+  const std::string out = tmp.path() + "/unit/report";
+  const ReportSummary s = WriteReport(TestOptions(), u.plateaus, u.fit, u.model, out);
+
+  // Only the report folder beside it: the staging folder was renamed.
+  EXPECT_EQ(Listing(tmp.path() + "/unit"), (std::set<std::string>{"report"}));
+  const std::set<std::string> expected = {".chambercal-report",
+                                          "index.html",
+                                          "datasheet.pdf",
+                                          "temperature_profile.png",
+                                          "compensation.png",
+                                          "accel_sensitivity.png",
+                                          "accel_bias.png",
+                                          "accel_misalignment.png",
+                                          "gyro_sensitivity.png",
+                                          "gyro_bias.png",
+                                          "gyro_misalignment.png",
+                                          "residuals.png",
+                                          "allan.png"};
+  EXPECT_EQ(Listing(out), expected);
+  std::set<std::string> summary_files(s.files.begin(), s.files.end());
+  summary_files.insert(".chambercal-report");
+  EXPECT_EQ(summary_files, expected);
+  for (const auto& f : s.files) EXPECT_GT(fs::file_size(out + "/" + f), 1000u) << f;
+
+  // Every link and image of the page resolves inside the folder.
+  const std::string html = ReadFile(out + "/index.html");
+  const auto refs = References(html);
+  EXPECT_GE(refs.size(), 11u);  // 10 figures + the PDF
+  for (const std::string& r : refs) {
+    EXPECT_EQ(r.find("://"), std::string::npos) << r;  // nothing from the network
+    EXPECT_TRUE(fs::exists(out + "/" + r)) << r;
+  }
+  EXPECT_NE(html.find("datasheet.pdf"), std::string::npos);
+
+  // The PDF: multi-page, page count as reported.
+  const std::string pdf = ReadFile(out + "/datasheet.pdf");
+  EXPECT_EQ(pdf.rfind("%PDF-", 0), 0u);
+  EXPECT_GE(s.pdf_pages, 5);
+  EXPECT_EQ(PdfPageCount(pdf), s.pdf_pages);
+
+  // The non-converged plateau is a failure, visible in the verdict and page.
+  EXPECT_FALSE(s.pass);
+  EXPECT_EQ(s.plateaus, 9);
+  EXPECT_EQ(s.plateaus_not_converged, 1);
+  EXPECT_NE(html.find("class=\"badge fail\""), std::string::npos);
+  EXPECT_NE(html.find("NOT CONVERGED: maximum iterations reached (100)"), std::string::npos);
+  EXPECT_NE(s.BriefReport().find("report IMU-0042: FAIL"), std::string::npos);
+}
+
+TEST(WriteReport, GoodUnitPasses) {
+  TempDir tmp;
+  const auto u = testing::MakeSyntheticUnit();
+  ReportOptions o = TestOptions();
+  o.write_pdf = false;
+  const ReportSummary s = WriteReport(o, u.plateaus, u.fit, u.model, tmp.path() + "/r");
+  EXPECT_TRUE(s.pass) << s.BriefReport();
+  EXPECT_EQ(s.checks_failed, 0);
+  EXPECT_FALSE(fs::exists(tmp.path() + "/r/datasheet.pdf"));
+  const std::string html = ReadFile(tmp.path() + "/r/index.html");
+  EXPECT_NE(html.find("class=\"badge pass\""), std::string::npos);
+  EXPECT_EQ(html.find("datasheet.pdf"), std::string::npos);
+}
+
+TEST(WriteReport, EscapesEveryStringFromTheInput) {
+  TempDir tmp;
+  testing::SyntheticOptions so;
+  so.unit_id = "<script>alert(1)</script>";
+  so.sensor_profile = "\"><img src=x onerror=alert(2)>";
+  so.metadata = {
+      {"<b>key</b>", "value with \"double\" and 'single' quotes & <script>alert(3)</script>"},
+      {"note", "bad UTF-8 \xFF\xFE here"}};
+  auto u = testing::MakeSyntheticUnit(so);
+  u.plateaus.summary.files = {"<iframe src=javascript:alert(4)>.csv"};
+  u.plateaus.summary.rejected["<reason>"] = 3;
+  u.fit.plateaus[1].sensor[0].status = "<i>status</i>";
+  u.fit.plateaus[1].sensor[0].converged = false;
+  ReportOptions o = TestOptions();
+  o.plateaus_path = "in/'quote'.json";
+  const std::string out = tmp.path() + "/r";
+  WriteReport(o, u.plateaus, u.fit, u.model, out);
+  const std::string html = ReadFile(out + "/index.html");
+
+  // No markup from the input survives: no script element at all, no
+  // injected element, no attribute break-out.
+  std::string lower = html;
+  std::transform(lower.begin(), lower.end(), lower.begin(),
+                 [](unsigned char c) { return std::tolower(c); });
+  EXPECT_EQ(lower.find("<script"), std::string::npos);
+  EXPECT_EQ(lower.find("<img src=x"), std::string::npos);
+  EXPECT_EQ(lower.find("<iframe"), std::string::npos);
+  EXPECT_EQ(lower.find("<b>key"), std::string::npos);
+  EXPECT_EQ(lower.find("<i>status"), std::string::npos);
+  EXPECT_EQ(lower.find("<reason>"), std::string::npos);
+  // ... and the text is there, escaped.
+  EXPECT_NE(html.find("&lt;script&gt;alert(1)&lt;/script&gt;"), std::string::npos);
+  EXPECT_NE(html.find("&quot;&gt;&lt;img src=x onerror=alert(2)&gt;"), std::string::npos);
+  EXPECT_NE(html.find("&quot;double&quot; and &#39;single&#39; quotes &amp; &lt;script&gt;"),
+            std::string::npos);
+  EXPECT_NE(html.find("in/&#39;quote&#39;.json"), std::string::npos);
+  EXPECT_NE(html.find("bad UTF-8 \xEF\xBF\xBD\xEF\xBF\xBD here"), std::string::npos);
+  // Every attribute value is one of ours.
+  for (const std::string& r : References(html)) EXPECT_TRUE(fs::exists(out + "/" + r)) << r;
+  // The PDF was rendered despite the invalid UTF-8 (cairo refuses it raw).
+  EXPECT_EQ(ReadFile(out + "/datasheet.pdf").rfind("%PDF-", 0), 0u);
+}
+
+TEST(WriteReport, OutputIsDeterministic) {
+  TempDir tmp;
+  const auto u = testing::MakeSyntheticUnit();
+  const ReportOptions o = TestOptions();
+  WriteReport(o, u.plateaus, u.fit, u.model, tmp.path() + "/a");
+  WriteReport(o, u.plateaus, u.fit, u.model, tmp.path() + "/b");
+  for (const std::string& f : Listing(tmp.path() + "/a")) {
+    EXPECT_EQ(ReadFile(tmp.path() + "/a/" + f), ReadFile(tmp.path() + "/b/" + f)) << f;
+  }
+}
+
+TEST(WriteReport, EmbeddedImagesMakeOneSelfContainedPage) {
+  TempDir tmp;
+  const auto u = testing::MakeSyntheticUnit();
+  ReportOptions o = TestOptions();
+  o.embed_images = true;
+  o.write_pdf = false;
+  WriteReport(o, u.plateaus, u.fit, u.model, tmp.path() + "/r");
+  const std::string html = ReadFile(tmp.path() + "/r/index.html");
+  int data_uris = 0;
+  for (const std::string& r : References(html)) {
+    EXPECT_EQ(r.rfind("data:image/png;base64,", 0), 0u) << r.substr(0, 40);
+    ++data_uris;
+  }
+  EXPECT_EQ(data_uris, 10);
+}
+
+TEST(WriteReport, ReplacesAPreviousReportCompletely) {
+  TempDir tmp;
+  const auto u = testing::MakeSyntheticUnit();
+  const std::string out = tmp.path() + "/r";
+  WriteReport(TestOptions(), u.plateaus, u.fit, u.model, out);
+  WriteFileAtomic(out + "/stale.txt", "from an older version");
+  WriteReport(TestOptions(), u.plateaus, u.fit, u.model, out + "/");  // trailing slash too
+  EXPECT_FALSE(fs::exists(out + "/stale.txt"));
+  EXPECT_TRUE(fs::exists(out + "/index.html"));
+  EXPECT_EQ(Listing(tmp.path()), (std::set<std::string>{"r"}));
+}
+
+TEST(WriteReport, RefusesToReplaceAFolderThatIsNotAReport) {
+  TempDir tmp;
+  const auto u = testing::MakeSyntheticUnit();
+  const std::string out = tmp.path() + "/precious";
+  MakeDirectories(out);
+  WriteFileAtomic(out + "/thesis.tex", "years of work");
+  try {
+    WriteReport(TestOptions(), u.plateaus, u.fit, u.model, out);
+    ADD_FAILURE() << "replaced a folder that is not a report";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.kind(), ErrorKind::kIo);
+  }
+  EXPECT_EQ(ReadFile(out + "/thesis.tex"), "years of work");
+  EXPECT_EQ(Listing(tmp.path()), (std::set<std::string>{"precious"}));
+}
+
+TEST(WriteReport, RejectsArtifactsOfDifferentUnits) {
+  TempDir tmp;
+  auto u = testing::MakeSyntheticUnit();
+  u.fit.unit_id = "IMU-0043";
+  ReportOptions o = TestOptions();
+  o.fit_path = "fit.json";
+  try {
+    WriteReport(o, u.plateaus, u.fit, u.model, tmp.path() + "/r");
+    ADD_FAILURE();
+  } catch (const Error& e) {
+    EXPECT_EQ(e.kind(), ErrorKind::kInput);
+    EXPECT_EQ(e.where().file, "fit.json");
+  }
+  EXPECT_FALSE(fs::exists(tmp.path() + "/r"));
+}
+
+TEST(WriteReport, BadLimitsFileLeavesThePreviousReport) {
+  TempDir tmp;
+  const auto u = testing::MakeSyntheticUnit();
+  const std::string out = tmp.path() + "/r";
+  WriteReport(TestOptions(), u.plateaus, u.fit, u.model, out);
+  const std::string before = ReadFile(out + "/index.html");
+  WriteFileAtomic(tmp.path() + "/limits.json",
+                  R"({"format": "chambercal/limits/1", "accel": {"typo_mg": 1}})");
+  ReportOptions o = TestOptions();
+  o.limits_path = tmp.path() + "/limits.json";
+  EXPECT_THROW(WriteReport(o, u.plateaus, u.fit, u.model, out), Error);
+  EXPECT_EQ(ReadFile(out + "/index.html"), before);
+  EXPECT_EQ(Listing(tmp.path()), (std::set<std::string>{"r", "limits.json"}));
+}
+
+TEST(WriteReport, LimitsFileDecidesTheVerdict) {
+  TempDir tmp;
+  const auto u = testing::MakeSyntheticUnit();
+  WriteFileAtomic(
+      tmp.path() + "/limits.json",
+      R"({"format": "chambercal/limits/1", "name": "strict", "gyro": {"bias_max_dps": 1}})");
+  ReportOptions o = TestOptions();
+  o.limits_path = tmp.path() + "/limits.json";
+  const ReportSummary s = WriteReport(o, u.plateaus, u.fit, u.model, tmp.path() + "/r");
+  EXPECT_FALSE(s.pass);  // synthetic gyro y bias is -2.4 °/s
+  ASSERT_EQ(s.failed_checks.size(), 1u);
+  EXPECT_NE(s.failed_checks[0].find("gyro: bias at 25.0 °C = -2.4 °/s"), std::string::npos)
+      << s.failed_checks[0];
+  EXPECT_EQ(s.limits_source, tmp.path() + "/limits.json");
+}
+
+TEST(WriteReport, UsesTheShippedProfileWhenAvailable) {
+  const std::string dir = std::string(CHAMBERCAL_SOURCE_DIR) + "/datasets/profiles";
+  if (!fs::exists(dir + "/mpu6050.json")) GTEST_SKIP() << "no shipped profiles";
+  TempDir tmp;
+  const auto u = testing::MakeSyntheticUnit();
+  ReportOptions o = TestOptions();
+  o.use_profile = true;
+  o.profiles_dir = dir;
+  o.write_pdf = false;
+  const ReportSummary s = WriteReport(o, u.plateaus, u.fit, u.model, tmp.path() + "/r");
+  EXPECT_NE(s.limits_source.find("mpu6050"), std::string::npos) << s.limits_source;
+  EXPECT_TRUE(s.warnings.empty()) << s.warnings.front();
+}
+
+TEST(StagingDirectory, AnUncommittedStagingFolderVanishesAndTheTargetStays) {
+  TempDir tmp;
+  const std::string target = tmp.path() + "/r";
+  MakeDirectories(target);
+  WriteFileAtomic(target + "/" + kReportMarkerFile, "x");
+  WriteFileAtomic(target + "/index.html", "old");
+  {
+    StagingDirectory staging(target);
+    WriteFileAtomic(staging.File("index.html"), "half");
+    EXPECT_EQ(Listing(tmp.path()).size(), 2u);  // target + staging
+  }  // destroyed without Commit(): as if the run had failed
+  EXPECT_EQ(ReadFile(target + "/index.html"), "old");
+  EXPECT_EQ(Listing(tmp.path()), (std::set<std::string>{"r"}));
+}
+
+}  // namespace
+}  // namespace chambercal::report
