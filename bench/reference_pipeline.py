@@ -17,7 +17,8 @@ estimator, so that speed and accuracy can be compared on the same files:
            solve as the start, then scipy.optimize.least_squares with the analytic Jacobian
            (alphas bounded to +-0.1 rad); covariance inv(J^T J) at the solution
   thermal  each of the 24 parameters: weighted polynomial in (temp_c - 25) of order <= 3
-           (<= plateaus - 2) chosen by AICc, coefficient covariance inflated by chi2/dof when > 1,
+           (<= plateaus - 2) chosen by AIC (chi2 + 2k; --criterion aicc for the corrected form),
+           coefficient covariance inflated by chi2/dof when > 1,
            leave-one-plateau-out RMS
 
 Writes a JSON with the per-plateau estimates, the pose counts, the thermal model and the time
@@ -286,7 +287,7 @@ def poly_fit(dt, y, sd, order):
     return c * unscale, cov * np.outer(unscale, unscale), chi2
 
 
-def thermal_fit(temps_c, values, sds, t_ref_c=25.0, max_order=3):
+def thermal_fit(temps_c, values, sds, t_ref_c=25.0, max_order=3, criterion="aic"):
     dt = np.asarray(temps_c) - t_ref_c
     y, sd = np.asarray(values), np.maximum(np.asarray(sds), 1e-300)
     n = len(dt)
@@ -294,7 +295,9 @@ def thermal_fit(temps_c, values, sds, t_ref_c=25.0, max_order=3):
     for order in range(0, max(0, min(max_order, n - 2)) + 1):
         _, _, chi2 = poly_fit(dt, y, sd, order)
         k = order + 1
-        score = chi2 + 2 * k + (2 * k * (k + 1) / (n - k - 1) if n - k - 1 > 0 else 1e300)
+        score = chi2 + 2 * k  # AIC with known variances
+        if criterion == "aicc":
+            score += 2 * k * (k + 1) / (n - k - 1) if n - k - 1 > 0 else 1e300
         if score < best_score:
             best, best_score = order, score
     coeffs, cov, chi2 = poly_fit(dt, y, sd, best)
@@ -324,6 +327,8 @@ def main(argv=None):
     ap.add_argument("--max-temp-step-c", type=float, default=1.0,
                     help="a larger temperature step between pose runs starts a new plateau [degC]")
     ap.add_argument("--no-allan", action="store_true", help="skip the noise statistics")
+    ap.add_argument("--criterion", choices=("aic", "aicc"), default="aic",
+                    help="polynomial order selection: AIC chi2 + 2k (thermal's default) or AICc")
     args = ap.parse_args(argv)
 
     phases = {"startup_imports": time.perf_counter() - T_PROCESS_START}
@@ -394,7 +399,8 @@ def main(argv=None):
     for sensor in SENSORS:
         model["params"][sensor] = {
             name: thermal_fit(temps, [p[sensor]["params"][name] for p in out_plateaus],
-                              [p[sensor]["std"][name] for p in out_plateaus])
+                              [p[sensor]["std"][name] for p in out_plateaus],
+                              criterion=args.criterion)
             for name in PARAM_NAMES}
     phases["thermal"] = time.perf_counter() - t0
 
