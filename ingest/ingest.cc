@@ -930,8 +930,13 @@ PlateausArtifact Ingest(const IngestOptions& o, const std::vector<std::string>& 
                     "--latitude-deg/--height-m)");
   }
   if (!(r.gravity > 9.7 && r.gravity < 9.9)) {
-    throw Error(ErrorKind::kUsage, "gravity " + FormatDouble(r.gravity) + " m/s^2 is not on Earth",
-                "give local gravity in m/s^2 (about 9.78 .. 9.83)");
+    const std::string message = "gravity " + FormatDouble(r.gravity) + " m/s^2 is not on Earth";
+    if (r.gravity_source == "log metadata") {
+      // Bad data in the log, not a bad option.
+      ThrowInput({first.path, 0, 0}, "metadata 'gravity_mps2': " + message,
+                 "fix the '# gravity_mps2: ...' line, or give --gravity");
+    }
+    throw Error(ErrorKind::kUsage, message, "give local gravity in m/s^2 (about 9.78 .. 9.83)");
   }
   // Saturation limits.
   if (o.check_saturation && r.profile) {
@@ -1149,10 +1154,19 @@ PlateausArtifact Ingest(const IngestOptions& o, const std::vector<std::string>& 
   std::vector<RunRecord>& runs = proc.runs();
   auto& rejected = proc.rejected();
   if (runs.empty()) {
+    // Say where the rows went: "every row has pose -1" is wrong when they were
+    // rejected (saturated, temperature glitches, short runs after time gaps).
+    std::string why;
+    for (int k = 0; k < kNumReasons; ++k) {
+      if (rejected[k] > 0) {
+        why += (why.empty() ? "; rows rejected: " : ", ") + std::string(ReasonName(k)) + " " +
+               std::to_string(rejected[k]);
+      }
+    }
     ThrowInput({logs[0], 0, 0},
-               r.detector ? "no static interval found in the log"
+               r.detector ? "no static interval found in the log" + why
                           : "no settled pose run in the log (every row has pose -1, or the runs "
-                            "are too short)",
+                            "are too short)" + why,
                r.detector ? "check the log (it must hold still between moves), or set the "
                             "detector threshold (--static-threshold-factor, --static-min-s)"
                           : "check the pose column: the id of the plan pose while settled, -1 "
