@@ -101,6 +101,14 @@ T GetInt(const Json& v, const char* key = "") {
       nullptr);
 }
 
+// The text of an artifact. Strings that come from a log (metadata values,
+// unit ids, file names) need not be UTF-8 (a Latin-1 "# operator: M\xfcller"),
+// and dump() throws on invalid UTF-8, which surfaced as an internal error;
+// invalid bytes are written as U+FFFD instead.
+std::string Dump(const Json& j) {
+  return j.dump(1, ' ', false, Json::error_handler_t::replace) + "\n";
+}
+
 // ---- Eigen <-> JSON
 Json Vec(const Eigen::VectorXd& v) {
   Json a = Json::array();
@@ -271,7 +279,7 @@ std::string FormatPlateaus(const PlateausArtifact& a) {
   j["trace"] = Json{{"t_s", a.trace_t_s}, {"temp_c", a.trace_temp_c}};
   if (!a.trace_chamber_c.empty()) j["trace"]["chamber_c"] = a.trace_chamber_c;
   CheckFinite(j, "", "plateaus");
-  return j.dump(1, ' ') + "\n";
+  return Dump(j);
 }
 
 PlateausArtifact ParsePlateaus(const std::string& text, const std::string& path) {
@@ -473,7 +481,7 @@ std::string FormatFit(const FitArtifact& a) {
   }
   j["plateaus"] = plateaus;
   CheckFinite(j, "", "fit");
-  return j.dump(1, ' ') + "\n";
+  return Dump(j);
 }
 
 FitArtifact ParseFit(const std::string& text, const std::string& path) {
@@ -657,7 +665,7 @@ std::string FormatModel(const ThermalModel& a) {
   if (a.hysteresis) j["hysteresis"] = HysteresisJson(*a.hysteresis);
   if (a.joint) j["joint"] = JointJson(*a.joint);
   CheckFinite(j, "", "model");
-  return j.dump(1, ' ') + "\n";
+  return Dump(j);
 }
 
 ThermalModel ParseModel(const std::string& text, const std::string& path) {
@@ -750,7 +758,7 @@ std::string FormatTruth(const TruthArtifact& a) {
   }
   j["plateaus"] = plateaus;
   CheckFinite(j, "", "truth");
-  return j.dump(1, ' ') + "\n";
+  return Dump(j);
 }
 
 TruthArtifact ParseTruth(const std::string& text, const std::string& path) {
