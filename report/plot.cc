@@ -620,6 +620,21 @@ class AxesPainter {
           break;
         --max_count;
       }
+      // Too few ticks for a readable grid: twice as many, with every other
+      // one labelled (the label stride below).
+      if (xt.values.size() <= 3) {
+        for (int dense = std::min(12, static_cast<int>(plot_w / 9));
+             dense > static_cast<int>(xt.values.size()); --dense) {
+          TickSet d = LinearTicks(xr.lo, xr.hi, dense);
+          double widest = 0;
+          for (const auto& l : d.labels) widest = std::max(widest, TextWidth(cr_, l));
+          if (d.values.size() > xt.values.size() &&
+              static_cast<double>(d.values.size()) * (widest + 6.5) <= 2 * plot_w) {
+            xt = d;
+            break;
+          }
+        }
+      }
     }
 
     // ---- background, grid, frame
