@@ -10,7 +10,7 @@ BIN := $(BUILD)/app/chambercal
 SAMPLE := datasets/sample
 DEMO := out/demo
 
-.PHONY: all deps build demo test test-asan bench bench-fit bench-ingest clean
+.PHONY: all deps build demo test bench bench-quick clean
 .DELETE_ON_ERROR:
 
 all: build
@@ -35,6 +35,14 @@ test:
 	cmake -S . -B $(BUILD) $(CMAKE_FLAGS) >/dev/null
 	cmake --build $(BUILD) -j$(JOBS)
 	cd $(BUILD) && ctest --output-on-failure -j$(JOBS) --timeout 900
+
+bench: build
+	scripts/install-deps.sh --bench
+	bench/run.sh --bin $(BIN)
+
+bench-quick: build
+	scripts/install-deps.sh --bench
+	bench/run.sh --quick --bin $(BIN)
 
 clean:
 	rm -rf $(BUILD) out

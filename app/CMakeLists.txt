@@ -5,6 +5,7 @@ add_executable(chambercal
   fit_command.cc
   thermal_command.cc
   report_command.cc
+  fleet_command.cc
 )
 target_include_directories(chambercal PRIVATE ${PROJECT_SOURCE_DIR})
 target_compile_definitions(chambercal PRIVATE CHAMBERCAL_VERSION="${PROJECT_VERSION}")

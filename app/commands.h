@@ -13,6 +13,7 @@ void AddIngestCommand(CLI::App& app);
 void AddFitCommand(CLI::App& app);
 void AddThermalCommand(CLI::App& app);
 void AddReportCommand(CLI::App& app);
+void AddFleetCommand(CLI::App& app);
 
 // True when stderr is a terminal: progress and chatter are printed only then.
 bool StderrIsTerminal();

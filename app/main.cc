@@ -37,6 +37,7 @@ int main(int argc, char** argv) {
   app::AddFitCommand(app);
   app::AddThermalCommand(app);
   app::AddReportCommand(app);
+  app::AddFleetCommand(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

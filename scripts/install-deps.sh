@@ -15,7 +15,7 @@ packages=(
 for arg in "$@"; do
   case "$arg" in
     --test) packages+=(chromium python3) ;;
-    --bench) packages+=(python3-pandas python3-numpy python3-scipy time) ;;
+    --bench) packages+=(python3-pandas python3-numpy python3-scipy python3-matplotlib time) ;;
     --fuzz) packages+=(clang libclang-rt-14-dev) ;;
     *) echo "install-deps.sh: unknown option $arg" >&2; exit 2 ;;
   esac
