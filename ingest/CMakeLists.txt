@@ -11,3 +11,12 @@ target_link_libraries(chambercal_ingest
 chambercal_add_test(ingest_test
   SOURCES log_reader_test.cc allan_test.cc segmentation_test.cc ingest_test.cc profile_test.cc
   LIBS chambercal_ingest ZLIB::ZLIB)
+
+if(CHAMBERCAL_BUILD_BENCHMARKS)
+  find_package(benchmark QUIET)
+  if(benchmark_FOUND)
+    add_executable(ingest_benchmark ingest_benchmark.cc)
+    target_link_libraries(ingest_benchmark PRIVATE chambercal_ingest ZLIB::ZLIB
+                                                   benchmark::benchmark)
+  endif()
+endif()

@@ -20,36 +20,65 @@ std::vector<long long> AllanClusterSizes(size_t n, const AllanOptions& options) 
   return m;
 }
 
-std::vector<double> OverlappingAllanDeviation(const double* y, size_t n, double rate_hz,
-                                              const std::vector<long long>& m) {
-  (void)rate_hz;  // ADEV in output units does not depend on tau0 once m is fixed
+namespace {
+
+// ADEV for each cluster size from the prefix sums S_k = sum_{i<k} (y_i - mean),
+// k = 0..n; the tau0 factors cancel:
+//   AVAR(m) = sum_k (S_{k+2m} - 2 S_{k+m} + S_k)^2 / (2 m^2 (N + 1 - 2m)).
+// Four partial sums in a fixed order: vectorisable and deterministic.
+std::vector<double> AdevFromSums(const std::vector<double>& s, size_t n,
+                                 const std::vector<long long>& m) {
   std::vector<double> out;
   out.reserve(m.size());
-  if (n == 0) return out;
-  double mean = 0;
-  for (size_t i = 0; i < n; ++i) mean += y[i];
-  mean /= static_cast<double>(n);
-  // S_k = sum_{i<k} (y_i - mean); the tau0 factors cancel:
-  // AVAR(m) = sum_k (S_{k+2m} - 2 S_{k+m} + S_k)^2 / (2 m^2 (N - 2m)).
-  std::vector<double> s(n + 1);
-  s[0] = 0;
-  for (size_t i = 0; i < n; ++i) s[i + 1] = s[i] + (y[i] - mean);
   for (long long mm : m) {
     const size_t mu = static_cast<size_t>(mm);
     if (2 * mu >= n) break;
     const size_t terms = n + 1 - 2 * mu;  // k = 0 .. N - 2m
-    double acc = 0;
     const double* a = s.data();
     const double* b = s.data() + mu;
     const double* c = s.data() + 2 * mu;
-    for (size_t k = 0; k < terms; ++k) {
-      const double d = c[k] - 2 * b[k] + a[k];
-      acc += d * d;
+    double acc[4] = {0, 0, 0, 0};
+    size_t k = 0;
+    for (; k + 4 <= terms; k += 4) {
+      for (int j = 0; j < 4; ++j) {
+        const double d = c[k + j] - 2 * b[k + j] + a[k + j];
+        acc[j] += d * d;
+      }
     }
+    for (; k < terms; ++k) {
+      const double d = c[k] - 2 * b[k] + a[k];
+      acc[0] += d * d;
+    }
+    const double total = (acc[0] + acc[1]) + (acc[2] + acc[3]);
     const double md = static_cast<double>(mm);
-    out.push_back(std::sqrt(acc / (2 * md * md * static_cast<double>(terms))));
+    out.push_back(std::sqrt(total / (2 * md * md * static_cast<double>(terms))));
   }
   return out;
+}
+
+template <typename T>
+void PrefixSums(const T* y, size_t n, std::vector<double>* s) {
+  double mean = 0;
+  for (size_t i = 0; i < n; ++i) mean += static_cast<double>(y[i]);
+  mean /= static_cast<double>(n);
+  s->resize(n + 1);
+  double acc = 0;
+  (*s)[0] = 0;
+  for (size_t i = 0; i < n; ++i) {
+    acc += static_cast<double>(y[i]) - mean;
+    (*s)[i + 1] = acc;
+  }
+}
+
+}  // namespace
+
+std::vector<double> OverlappingAllanDeviation(const double* y, size_t n, double rate_hz,
+                                              const std::vector<long long>& m) {
+  (void)rate_hz;  // ADEV in output units does not depend on tau0 once m is fixed
+  if (n == 0) return {};
+  std::vector<double> s;
+  PrefixSums(y, n, &s);
+  return AdevFromSums(s, n, m);
 }
 
 double WhiteNoiseDensity(const std::vector<double>& tau_s, const std::vector<double>& adev,
@@ -111,10 +140,10 @@ AllanCurve ComputeAllanCurve(const std::array<const T*, 3>& axis, size_t n, doub
   const std::vector<long long> m = AllanClusterSizes(n, options);
   if (m.empty() || !(rate_hz > 0)) return curve;
   for (long long mm : m) curve.tau_s.push_back(static_cast<double>(mm) / rate_hz);
-  std::vector<double> y(n);
+  std::vector<double> s;
   for (int a = 0; a < 3; ++a) {
-    for (size_t i = 0; i < n; ++i) y[i] = static_cast<double>(axis[a][i]);
-    curve.adev[a] = OverlappingAllanDeviation(y.data(), n, rate_hz, m);
+    PrefixSums(axis[a], n, &s);
+    curve.adev[a] = AdevFromSums(s, n, m);
     curve.white_noise_density[a] = WhiteNoiseDensity(curve.tau_s, curve.adev[a], m, n, options);
     curve.bias_instability[a] = BiasInstability(curve.adev[a]);
   }

@@ -116,19 +116,20 @@ struct RunAcc {
   double last_t = 0;
 
   // Adds a row; `d` receives the offsets from the run's first row.
-  void Add(const LogRow& row, double temp, double d[6]) {
+  void Add(const LogRow& row, double temp, double d[6]) { Add(row.t, row.v, temp, d); }
+  void Add(double t, const std::array<double, 6>& v, double temp, double d[6]) {
     if (n == 0) {
-      ref = row.v;
-      t_start = row.t;
+      ref = v;
+      t_start = t;
       temp_min = temp_max = temp;
     }
     ++n;
-    t_end = row.t;
+    t_end = t;
     temp_sum += temp;
     temp_min = std::min(temp_min, temp);
     temp_max = std::max(temp_max, temp);
     for (int i = 0; i < 6; ++i) {
-      d[i] = row.v[i] - ref[i];
+      d[i] = v[i] - ref[i];
       s1[i] += d[i];
     }
     for (int s = 0; s < 2; ++s) {
@@ -141,8 +142,8 @@ struct RunAcc {
       q[4] += x[1] * x[2];
       q[5] += x[2] * x[2];
     }
-    last_t = row.t;
-    last_gyro = {row.v[3], row.v[4], row.v[5]};
+    last_t = t;
+    last_gyro = {v[3], v[4], v[5]};
   }
 
   PoseStats Stats(bool has_temp) const {
@@ -239,7 +240,7 @@ class Processor {
       detector_.emplace(r.rate_hz, o.detector);
     } else if (o.noise_from_rests) {
       for (RestChannel& ch : rest_ch_) ch.mv.emplace(window);
-      rest_delay_.resize(window);
+      rest_window_ = window;
     }
   }
 
@@ -260,6 +261,7 @@ class Processor {
   void BeginFile() { new_file_ = true; }
   void EndPass() {
     Break();
+    if (rest_ch_[0].mv) FinishRestVisit();
   }
   bool TwoPasses() const { return detector_.has_value(); }
 
@@ -322,7 +324,13 @@ class Processor {
                 ? static_cast<int>(interval_)
                 : -1;
     }
-    if (rest_ch_[0].mv) TrackRest(row, temp, key < 0 && !glitch && !saturated);
+    if (rest_ch_[0].mv) {
+      if (key < 0) {
+        TrackRest(row, temp, !glitch && !saturated);
+      } else {
+        InterruptRest();
+      }
+    }
     if (!cur_.active || key != cur_.key) {
       const bool leaving = cur_.active && cur_.key >= 0;
       CloseRun();
@@ -435,10 +443,7 @@ class Processor {
 
   void Break() {
     if (pass_ == 1 && detector_) detector_->Break();
-    if (rest_ch_[0].mv) {
-      for (RestChannel& ch : rest_ch_) ch.mv->Reset();
-      CloseRest(false);
-    }
+    if (rest_ch_[0].mv) InterruptRest();
     CloseRun();
     motion_active_ = false;
     cur_.active = false;
@@ -494,32 +499,42 @@ class Processor {
 
   // ---- rests labelled -1 (pose-column logs): candidates for the noise
   // statistics, validated against the plateau's static runs at the end.
+  // A labelled row (or a gap) interrupts the rest tracking.
+  void InterruptRest() {
+    if (rest_ch_[0].mv->count() == 0) return;
+    for (RestChannel& ch : rest_ch_) ch.mv->Reset();
+    CloseRest(true);
+  }
+
+  // Rows labelled -1 only.
   void TrackRest(const LogRow& row, double temp, bool eligible) {
     // Quiet: both sensors' trailing-window variance below factor x their
     // floor (the gyroscope catches the slow start of a move that leaves the
     // accelerometer almost unchanged, e.g. a turn about the vertical).
+    // Compared squared: norm2 < factor^2 floor2, floor2 the quantile of norm2.
+    const double f2 = o_.detector.threshold_factor * o_.detector.threshold_factor;
     bool quiet = eligible;
     for (int k = 0; k < 2; ++k) {
       RestChannel& ch = rest_ch_[k];
-      const double m = ch.mv->Add(row.v.data() + 3 * k);
-      if (m >= 0) {
-        ch.hist.Add(m);
+      const double m2 = ch.mv->AddSquared(row.v.data() + 3 * k);
+      if (m2 >= 0) {
+        ch.hist.Add(m2);
         const long long need = static_cast<long long>(4 * ch.mv->window());
-        if (ch.hist.count() >= need && (ch.floor == 0 || ++ch.since_floor >= 1024)) {
-          ch.floor = ch.hist.Quantile(o_.detector.floor_quantile);
+        if (ch.hist.count() >= need && (ch.floor2 == 0 || ++ch.since_floor >= 1024)) {
+          ch.floor2 = ch.hist.Quantile(o_.detector.floor_quantile);
           ch.since_floor = 0;
         }
       }
-      quiet = quiet && m >= 0 && ch.floor > 0 && m < o_.detector.threshold_factor * ch.floor;
+      quiet = quiet && m2 >= 0 && ch.floor2 > 0 && m2 < f2 * ch.floor2;
     }
     if (!quiet) {
-      CloseRest(false);
+      CloseRest(true);
       return;
     }
     // A rest is isothermal: it restarts when the temperature has moved.
     if (rest_.active && r_.has_temp &&
         std::abs(temp - rest_temp0_) > o_.plateau.edge_tolerance_c) {
-      CloseRest(true);
+      CloseRest(false);
     }
     if (!rest_.active) {
       rest_ = RunAcc{};
@@ -528,22 +543,15 @@ class Processor {
       rest_buf_.Clear();
       rest_temp0_ = temp;
       rest_fit_ = {0, 0, 0, 0, 0};
-      rest_delay_n_ = 0;
+      rest_ckpt_[0].valid = rest_ckpt_[1].valid = false;
     }
-    // Rows enter the rest one window late, so that the rows just before a
-    // detected motion (its slow start) are dropped with the delay line.
-    const size_t cap = rest_delay_.size();
-    if (rest_delay_n_ == cap) {
-      const auto& [old, old_temp] = rest_delay_[rest_delay_head_];
-      CommitRest(old, old_temp);
-      --rest_delay_n_;
+    // Checkpoints every window: when motion ends the rest, it rolls back to
+    // the checkpoint at least one window old, dropping the rows just before
+    // the detected motion (its slow start).
+    if (rest_.n % static_cast<long long>(rest_window_) == 0) {
+      rest_ckpt_[0] = rest_ckpt_[1];
+      rest_ckpt_[1] = {true, rest_, rest_fit_, rest_buf_.n, rest_buf_.t1};
     }
-    rest_delay_[(rest_delay_head_ + rest_delay_n_) % cap] = {row, temp};
-    ++rest_delay_n_;
-  }
-
-  void CommitRest(const LogRow& row, double temp) {
-    rest_delay_head_ = (rest_delay_head_ + 1) % rest_delay_.size();
     double d[6];
     rest_.Add(row, temp, d);
     rest_buf_.Add(row.t, d, o_.allan_max_samples);
@@ -555,38 +563,55 @@ class Processor {
     rest_fit_[4] += dt * dy;
   }
 
-  // Ends the current rest; `commit_pending` keeps the rows still in the
-  // delay line (the rest ended for a reason other than motion).
-  void CloseRest(bool commit_pending) {
+  // Ends the current rest; `rollback` drops its last window or two (the rest
+  // ended because of motion).
+  void CloseRest(bool rollback) {
     if (!rest_.active) return;
-    while (commit_pending && rest_delay_n_ > 0) {
-      const auto& [row, temp] = rest_delay_[rest_delay_head_];
-      CommitRest(row, temp);
-      --rest_delay_n_;
+    if (rollback) {
+      const RestCheckpoint& c = rest_ckpt_[0];
+      if (!c.valid) {
+        rest_.active = false;
+        return;
+      }
+      rest_ = c.acc;
+      rest_fit_ = c.fit;
+      rest_buf_.n = std::min(rest_buf_.n, c.buf_n);
+      rest_buf_.t1 = c.buf_t1;
     }
-    rest_delay_n_ = 0;
-    rest_delay_head_ = 0;
     rest_.active = false;
     if (rest_.n < static_cast<long long>(o_.allan.min_samples) ||
         rest_.t_end - rest_.t_start < o_.detector.min_duration_s || !(rest_buf_.t1 > rest_buf_.t0)) {
       return;
     }
-    // Only rests at a stable temperature can serve a plateau (this also
-    // spares the Allan deviation of every rest during a ramp).
+    // Only rests at a stable temperature can serve a plateau.
     const auto& f = rest_fit_;
     const double den = f[0] * f[3] - f[1] * f[1];
     const double slope = den > 0 ? (f[0] * f[4] - f[1] * f[2]) / den : 0;
     if (std::abs(slope) * 60 > o_.plateau.max_rate_c_per_min) return;
     const PoseStats stats = rest_.Stats(r_.has_temp);
-    if (!rest_visits_.Wants(stats.temp_c, static_cast<long long>(rest_buf_.n),
-                            o_.plateau.edge_tolerance_c)) {
-      return;
+    // Keep the longest rest of each visit (rests within merge_tolerance_c of
+    // the visit's first); its Allan deviation is computed when the visit ends.
+    if (!rest_visit_.have || std::abs(stats.temp_c - rest_visit_.temp) > o_.plateau.merge_tolerance_c) {
+      FinishRestVisit();
+      rest_visit_.have = true;
+      rest_visit_.temp = stats.temp_c;
     }
-    RunRecord rec;
-    rec.stats = stats;
-    rec.is_static = true;
-    rec.noise = rest_buf_.Compute(o_.allan);
-    rests_.push_back(std::move(rec));
+    if (stats.n_samples > rest_visit_.best.n_samples) {
+      rest_visit_.best = stats;
+      std::swap(rest_visit_.buf, rest_buf_);
+    }
+  }
+
+  void FinishRestVisit() {
+    if (rest_visit_.have && rest_visit_.best.n_samples > 0) {
+      RunRecord rec;
+      rec.stats = rest_visit_.best;
+      rec.is_static = true;
+      rec.noise = rest_visit_.buf.Compute(o_.allan);
+      rests_.push_back(std::move(rec));
+    }
+    rest_visit_.have = false;
+    rest_visit_.best = PoseStats{};
   }
 
   // ---- motion segments (detector mode, pass 2)
@@ -647,17 +672,30 @@ class Processor {
   struct RestChannel {
     std::optional<MovingVariance> mv;
     LogHistogram hist;
-    double floor = 0;
+    double floor2 = 0;
     long long since_floor = 0;
   };
+  struct RestCheckpoint {
+    bool valid = false;
+    RunAcc acc;
+    std::array<double, 5> fit{};
+    size_t buf_n = 0;
+    double buf_t1 = 0;
+  };
+  struct RestVisit {
+    bool have = false;
+    double temp = 0;
+    PoseStats best;
+    AllanBuffer buf;
+  };
   std::array<RestChannel, 2> rest_ch_;
-  std::vector<std::pair<LogRow, double>> rest_delay_;  // ring: rows not yet committed
-  size_t rest_delay_head_ = 0, rest_delay_n_ = 0;
+  RestVisit rest_visit_;
+  size_t rest_window_ = 1;
+  std::array<RestCheckpoint, 2> rest_ckpt_;  // [0] older, [1] newer
   RunAcc rest_;
   double rest_temp0_ = 0;
   std::array<double, 5> rest_fit_{};  // n, sum dt, sum dT, sum dt^2, sum dt dT
   AllanBuffer rest_buf_;
-  VisitTracker rest_visits_;
   std::vector<RunRecord> rests_;
   // Detector.
   std::optional<StaticDetector> detector_;
@@ -886,7 +924,13 @@ PlateausArtifact Ingest(const IngestOptions& o, const std::vector<std::string>& 
   }
   if (!profile_name.empty()) {
     const std::string dir = o.profiles_dir.empty() ? DefaultProfilesDir() : o.profiles_dir;
-    r.profile = LoadProfile(profile_name, dir);
+    try {
+      r.profile = LoadProfile(profile_name, dir);
+    } catch (const Error& e) {
+      // A profile named by the log's '# sensor:' line: the error is in the log.
+      if (!o.profile.empty() || e.kind() != ErrorKind::kInput || !e.where().file.empty()) throw;
+      ThrowInput({first.path, 0, 0}, "metadata 'sensor': " + e.message(), e.hint());
+    }
   }
   // Units.
   const std::string* mu_a = Meta(meta, "accel_unit");

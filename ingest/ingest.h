@@ -138,7 +138,7 @@ struct IngestOptions {
 
   // ---- reading
   int threads = 0;              // LogReaderOptions::threads
-  size_t block_bytes = 2u << 20;
+  size_t block_bytes = 1u << 20;
   size_t max_line_bytes = 1u << 20;
 
   // ---- progress (called from the calling thread at most every

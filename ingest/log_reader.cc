@@ -53,7 +53,65 @@ constexpr double kPow10[] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
 // Parses a number starting at p (no leading blanks) and returns the end, or
 // nullptr when there is no finite number there. Stops at the first character
 // that cannot continue the number; the caller checks what follows.
-const char* ParseNumber(const char* p, const char* end, double* out) {
+// Every buffer handed to ParseNumber has this many readable bytes past the
+// end of the text (the digit scanner loads 8 bytes at a time).
+constexpr size_t kParsePadding = 8;
+
+constexpr uint64_t kPow10Int[] = {1,        10,        100,        1000,      10000,
+                                  100000,   1000000,   10000000,   100000000};
+
+// Number of leading ASCII digits in the 8 bytes of v (first byte lowest),
+// without carries between bytes.
+inline int LeadingDigits(uint64_t v) {
+  const uint64_t hi = v & 0x8080808080808080ull;
+  const uint64_t lo = v & 0x7F7F7F7F7F7F7F7Full;
+  const uint64_t ge30 = lo + 0x5050505050505050ull;  // bit 7 set iff byte >= '0'
+  const uint64_t ge3a = lo + 0x4646464646464646ull;  // bit 7 set iff byte > '9'
+  const uint64_t nondigit = (~ge30 | ge3a | hi) & 0x8080808080808080ull;
+  return nondigit ? __builtin_ctzll(nondigit) >> 3 : 8;
+}
+
+// Value of the first k (1..8) digit bytes of v. Bytes past k may borrow in
+// the subtraction, but only upwards, and the shift drops them.
+inline uint64_t DigitsValue(uint64_t v, int k) {
+  v = (v - 0x3030303030303030ull) << (8 * (8 - k));
+  v = ((v & 0x0F0F0F0F0F0F0F0Full) * 2561) >> 8;
+  v = ((v & 0x00FF00FF00FF00FFull) * 6553601) >> 16;
+  return ((v & 0x0000FFFF0000FFFFull) * 42949672960001ull) >> 32;
+}
+
+// Appends the run of digits at p (< end) to *m, 8 at a time. Returns the
+// number of digits; *digits counts all appended so far and *exact turns false
+// past 19 (the caller then uses from_chars).
+[[gnu::always_inline]] inline const char* ScanDigits(const char* p, const char* end,
+                                                    uint64_t* m, int* digits, bool* exact,
+                                                    int* count) {
+  *count = 0;
+  while (p < end) {
+    uint64_t w;
+    std::memcpy(&w, p, 8);
+    int k = LeadingDigits(w);
+    if (k > end - p) k = static_cast<int>(end - p);
+    if (k == 0) break;
+    if (*digits + k <= 19) {
+      *m = *m * kPow10Int[k] + DigitsValue(w, k);
+      *digits += k;
+    } else {
+      *exact = false;
+    }
+    p += k;
+    *count += k;
+    if (k < 8) break;
+  }
+  return p;
+}
+
+// Parses a number starting at p (no leading blanks) and returns the end, or
+// nullptr when there is no finite number there. Stops at the first character
+// that cannot continue the number; the caller checks what follows. Reads up
+// to kParsePadding bytes past `end`.
+[[gnu::always_inline]] inline const char* ParseNumber(const char* p, const char* end,
+                                                     double* out) {
   const char* const start = p;
   bool neg = false;
   if (p < end && (*p == '-' || *p == '+')) {
@@ -61,37 +119,17 @@ const char* ParseNumber(const char* p, const char* end, double* out) {
     ++p;
   }
   uint64_t mantissa = 0;
-  int significant = 0;  // significant digits in mantissa
+  int digits = 0;  // digits in mantissa, leading zeros included
   int exp10 = 0;
-  bool any_digit = false;
-  bool exact = true;  // mantissa holds every digit
-  while (p < end && IsDigit(*p)) {
-    any_digit = true;
-    const unsigned d = static_cast<unsigned>(*p - '0');
-    if (significant < 19) {
-      mantissa = mantissa * 10 + d;
-      if (mantissa != 0) ++significant;
-    } else {
-      exact = false;
-    }
-    ++p;
-  }
+  bool exact = true;
+  int n_int = 0, n_frac = 0;
+  p = ScanDigits(p, end, &mantissa, &digits, &exact, &n_int);
   if (p < end && *p == '.') {
     ++p;
-    while (p < end && IsDigit(*p)) {
-      any_digit = true;
-      const unsigned d = static_cast<unsigned>(*p - '0');
-      if (significant < 19) {
-        mantissa = mantissa * 10 + d;
-        if (mantissa != 0) ++significant;
-        --exp10;
-      } else {
-        exact = false;
-      }
-      ++p;
-    }
+    p = ScanDigits(p, end, &mantissa, &digits, &exact, &n_frac);
+    exp10 = -n_frac;
   }
-  if (!any_digit) return nullptr;
+  if (n_int + n_frac == 0) return nullptr;
   if (p < end && (*p == 'e' || *p == 'E')) {
     const char* q = p + 1;
     bool eneg = false;
@@ -326,15 +364,17 @@ void FieldCountError(const ParsePlan& plan, const char* line_start, const char* 
   (void)line_end;
 }
 
-inline void Store(int field, double value, LogRow* row) {
+// Where a field's value goes in LogRow (index into a double view of the row).
+inline double* Slot(int field, LogRow* row) {
   switch (field) {
-    case 0: row->t = value; break;
-    case 1: row->temp_c = value; break;
-    case 2: case 3: case 4: case 5: case 6: case 7: row->v[field - 2] = value; break;
-    case 9: row->chamber_c = value; break;
-    default: break;
+    case 0: return &row->t;
+    case 1: return &row->temp_c;
+    case 9: return &row->chamber_c;
+    default: return &row->v[static_cast<size_t>(field - 2)];
   }
 }
+
+inline void Store(int field, double value, LogRow* row) { *Slot(field, row) = value; }
 
 // Parses the value of column `col` (mapped to `field`) in [p, e). Returns
 // the end of the number or nullptr after setting *err.
@@ -488,8 +528,37 @@ void ParseBlock(const ParsePlan& plan, std::string_view text, RowBatch* out, uin
   *lines = line;
 }
 
+// Growable byte buffer that, unlike std::string::resize, does not clear
+// what it exposes (the bytes are read into it right away).
+class TextBuffer {
+ public:
+  char* data() { return data_.get(); }
+  size_t size() const { return size_; }
+  void Clear() { size_ = 0; }
+  void Reserve(size_t n) {
+    if (n <= cap_) return;
+    const size_t cap = std::max(n, cap_ + cap_ / 2);
+    std::unique_ptr<char[]> d(new char[cap + kParsePadding]());
+    if (size_ > 0) std::memcpy(d.get(), data_.get(), size_);
+    data_ = std::move(d);
+    cap_ = cap;
+  }
+  void SetSize(size_t n) { size_ = n; }  // n <= capacity
+  void Append(const char* p, size_t n) {
+    Reserve(size_ + n);
+    if (n > 0) std::memcpy(data_.get() + size_, p, n);
+    size_ += n;
+  }
+  std::string_view view() const { return {data_.get(), size_}; }
+
+ private:
+  std::unique_ptr<char[]> data_;
+  size_t size_ = 0, cap_ = 0;
+};
+
 // A block on its way through the pipeline.
 struct Work {
+  TextBuffer buf;
   RowBatch batch;
   uint32_t lines = 0;
   ParseError error;
@@ -544,45 +613,43 @@ struct LogReader::Impl {
   // Reads the next block (cut at the last newline) into *w. Sets w->end at the
   // end of input. Throws on read failure.
   void ReadBlock(Work* w) {
-    std::string& text = w->batch.text;
-    text.swap(carry);
+    TextBuffer& buf = w->buf;
+    buf.Clear();
+    buf.Append(carry.data(), carry.size());
     carry.clear();
     const size_t want = options.block_bytes;
+    auto read_more = [&](size_t n) {
+      buf.Reserve(buf.size() + n);
+      const size_t got = source->Read(buf.data() + buf.size(), n);
+      buf.SetSize(buf.size() + got);
+      if (got < n) source_eof = true;
+    };
+    if (!source_eof && buf.size() < want) read_more(want - buf.size());
     while (true) {
-      if (!source_eof && text.size() < want) {
-        const size_t old = text.size();
-        text.resize(want);
-        const size_t got = source->Read(text.data() + old, want - old);
-        text.resize(old + got);
-        if (got < want - old) source_eof = true;
-      }
-      if (text.empty()) {
+      if (buf.size() == 0) {
         w->end = true;
         return;
       }
-      const size_t last_nl = text.rfind('\n');
-      if (last_nl != std::string::npos) {
-        carry.assign(text, last_nl + 1, std::string::npos);
-        text.resize(last_nl + 1);
-        return;
+      const char* d = buf.data();
+      const void* nl = ::memrchr(d, '\n', buf.size());
+      if (nl != nullptr) {
+        const size_t last = static_cast<size_t>(static_cast<const char*>(nl) - d);
+        carry.assign(d + last + 1, buf.size() - last - 1);
+        buf.SetSize(last + 1);
+        break;
       }
-      if (source_eof) return;  // final line without a line break
-      if (text.size() > options.max_line_bytes) {
-        text.clear();
+      if (source_eof) break;  // final line without a line break
+      if (buf.size() > options.max_line_bytes) {
+        buf.Clear();
         SetError(&w->error, 0, 1,
                  "line is longer than " + std::to_string(options.max_line_bytes) + " bytes",
                  "this is not a line-oriented text log (binary data or missing line breaks)");
         source_eof = true;
-        return;
+        break;
       }
-      // A line longer than the block: read on.
-      text.reserve(text.size() + want);
-      const size_t old = text.size();
-      text.resize(old + want);
-      const size_t got = source->Read(text.data() + old, want);
-      text.resize(old + got);
-      if (got < want) source_eof = true;
+      read_more(want);  // a line longer than the block: read on
     }
+    w->batch.text = buf.view();
   }
 
   void Parse(Work* w) {
@@ -596,7 +663,8 @@ struct LogReader::Impl {
       auto w = std::move(spare.back());
       spare.pop_back();
       w->batch.rows.clear();
-      w->batch.text.clear();
+      w->batch.text = {};
+      w->buf.Clear();
       w->lines = 0;
       w->error = ParseError{};
       w->exception = nullptr;
@@ -664,7 +732,7 @@ struct LogReader::Impl {
   void Start(int threads) {
     threaded = threads > 1;
     if (!threaded) return;
-    max_in_flight = static_cast<size_t>(2 * threads + 2);
+    max_in_flight = static_cast<size_t>(threads + 2);
     reader = std::thread([this] { ReaderLoop(); });
     for (int i = 0; i < threads; ++i) workers.emplace_back([this] { WorkerLoop(); });
   }
@@ -984,8 +1052,7 @@ long long LogReader::BytesConsumed() const { return impl_->source->Consumed(); }
 
 SourceLocation LogReader::Where(const RowBatch& batch, const LogRow& row, Field field) const {
   const Impl& im = *impl_;
-  std::string_view text(batch.text);
-  std::string_view line = text.substr(row.offset);
+  std::string_view line = batch.text.substr(row.offset);
   const size_t nl = line.find('\n');
   if (nl != std::string_view::npos) line = line.substr(0, nl);
   int column = 0;
@@ -1042,7 +1109,9 @@ const RowBatch* LogReader::Next() {
 }
 
 bool ParseNumberExact(std::string_view field, double* out) {
-  const char* p = field.data();
+  std::string padded(field);
+  padded.append(kParsePadding, '\0');
+  const char* p = padded.data();
   const char* e = p + field.size();
   p = SkipBlanks(p, e);
   while (e > p && (IsBlank(e[-1]) || e[-1] == '\r')) --e;

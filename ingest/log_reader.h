@@ -78,8 +78,9 @@ struct LogReaderOptions {
   // depend on it.
   int threads = 0;
   // Bytes read per block [bytes]. Larger blocks mean fewer hand-offs and
-  // more memory: at most 2 x threads + 2 blocks and their rows are alive.
-  size_t block_bytes = 2u << 20;
+  // more memory: at most threads + 2 blocks and their rows (about 3 x the
+  // block) are alive.
+  size_t block_bytes = 1u << 20;
   // Longest accepted line [bytes]; a longer line is an input error (a file
   // without line breaks, binary data).
   size_t max_line_bytes = 1u << 20;
@@ -100,7 +101,7 @@ struct LogRow {
 struct RowBatch {
   std::vector<LogRow> rows;
   long long first_line = 0;  // 1-based line number of the block's first line
-  std::string text;          // the block text (for error columns)
+  std::string_view text;     // the block text (for error columns)
   long long seq = 0;
 };
 

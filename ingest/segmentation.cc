@@ -1,7 +1,9 @@
 #include "ingest/segmentation.h"
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 
 namespace chambercal::ingest {
@@ -15,12 +17,23 @@ void TemperatureTrace::Add(double t, double temp_c) {
     have_t0_ = true;
     t0_ = t;
   }
-  const long long index = static_cast<long long>(std::floor((t - t0_) / bin_s_));
-  if (bins_.empty() || bins_.back().index != index) {
-    Bin b;
-    b.index = index;
-    b.temp_min = b.temp_max = temp_c;
-    bins_.push_back(b);
+  // Most samples fall in the current bin: test its time range before
+  // dividing.
+  if (bins_.empty() || !(t >= cur_lo_ && t < cur_hi_)) {
+    const long long index = static_cast<long long>(std::floor((t - t0_) / bin_s_));
+    if (bins_.empty() || bins_.back().index != index) {
+      Bin b;
+      b.index = index;
+      b.temp_min = b.temp_max = temp_c;
+      bins_.push_back(b);
+    }
+    cur_lo_ = t0_ + static_cast<double>(index) * bin_s_;
+    cur_hi_ = t0_ + static_cast<double>(index + 1) * bin_s_;
+    // Rounding of the bounds must not put a sample in another bin than the
+    // division does: shrink the cached range by a relative ulp margin.
+    const double eps = 4 * std::numeric_limits<double>::epsilon() * (std::abs(t) + bin_s_);
+    cur_lo_ += eps;
+    cur_hi_ -= eps;
   }
   Bin& b = bins_.back();
   ++b.n;
@@ -39,6 +52,7 @@ void TemperatureTrace::AddChamber(double chamber_c) {
 
 void TemperatureTrace::Coarsen() {
   bin_s_ *= 2;
+  cur_lo_ = cur_hi_ = 0;  // recompute the current bin's range
   std::vector<Bin> merged;
   merged.reserve(bins_.size() / 2 + 1);
   for (const Bin& b : bins_) {
@@ -271,6 +285,8 @@ std::vector<std::string> PlateauDirections(const std::vector<double>& temps_c) {
 // ------------------------------------------------------------ static intervals
 MovingVariance::MovingVariance(size_t window) : window_(std::max<size_t>(window, 2)) {
   ring_.resize(window_);
+  inv_w_ = 1.0 / static_cast<double>(window_);
+  inv_w1_ = 1.0 / static_cast<double>(window_ - 1);
 }
 
 void MovingVariance::Reset() {
@@ -291,69 +307,18 @@ void MovingVariance::Recompute() {
   since_recompute_ = 0;
 }
 
-double MovingVariance::Add(const double x[3]) {
-  if (count_ == 0) {
-    for (int a = 0; a < 3; ++a) ref_[a] = x[a];
-    sum_ = {0, 0, 0};
-    sum2_ = {0, 0, 0};
-    since_recompute_ = 0;
-  }
-  if (count_ >= window_) {
-    const auto& old = ring_[head_];
-    for (int a = 0; a < 3; ++a) {
-      const double d = old[a] - ref_[a];
-      sum_[a] -= d;
-      sum2_[a] -= d * d;
-    }
-  }
-  for (int a = 0; a < 3; ++a) {
-    ring_[head_][a] = x[a];
-    const double d = x[a] - ref_[a];
-    sum_[a] += d;
-    sum2_[a] += d * d;
-  }
-  head_ = head_ + 1 == window_ ? 0 : head_ + 1;
-  ++count_;
-  if (count_ < window_) return -1;
-  // Exact sums once per window stop the rounding drift of the running sums.
-  if (++since_recompute_ >= window_) Recompute();
-  const double w = static_cast<double>(window_);
-  double norm2 = 0;
-  for (int a = 0; a < 3; ++a) {
-    const double var = std::max(0.0, (sum2_[a] - sum_[a] * sum_[a] / w) / (w - 1));
-    norm2 += var * var;
-  }
-  return std::sqrt(norm2);
-}
-
-namespace {
-constexpr int kHistPerOctave = 32;
-constexpr int kHistOctaves = 256;  // 2^-128 .. 2^128
-}  // namespace
-
-LogHistogram::LogHistogram() : bins_(static_cast<size_t>(kHistPerOctave * kHistOctaves), 0) {}
-
-void LogHistogram::Add(double v) {
-  ++total_;
-  if (!(v > 0)) {
-    ++zero_;
-    return;
-  }
-  long long bin =
-      static_cast<long long>(std::floor((std::log2(v) + kHistOctaves / 2) * kHistPerOctave));
-  bin = std::clamp<long long>(bin, 0, static_cast<long long>(bins_.size()) - 1);
-  ++bins_[static_cast<size_t>(bin)];
-}
+LogHistogram::LogHistogram() : bins_(size_t{1} << 16, 0) {}
 
 double LogHistogram::Quantile(double q) const {
   if (total_ == 0) return 0;
   const long long target = static_cast<long long>(std::floor(q * static_cast<double>(total_)));
   long long seen = zero_;
   if (seen > target) return 0;
-  for (size_t b = 0; b < bins_.size(); ++b) {
+  for (size_t b = lo_; b <= hi_ && b < bins_.size(); ++b) {
     seen += bins_[b];
     if (seen > target) {
-      return std::exp2((static_cast<double>(b) + 0.5) / kHistPerOctave - kHistOctaves / 2);
+      // Centre of the bin: the next mantissa bit set.
+      return std::bit_cast<double>((static_cast<uint64_t>(b) << 47) | (uint64_t{1} << 46));
     }
   }
   return 0;

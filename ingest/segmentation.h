@@ -6,8 +6,12 @@
 // (possibly merged) value per sample.
 #pragma once
 
+#include <algorithm>
 #include <array>
+#include <bit>
+#include <cmath>
 #include <cstddef>
+#include <cstdint>
 #include <string>
 #include <vector>
 
@@ -49,6 +53,7 @@ class TemperatureTrace {
   size_t max_bins_;
   bool have_t0_ = false;
   double t0_ = 0;
+  double cur_lo_ = 0, cur_hi_ = 0;  // time range that surely maps to bins_.back()
   std::vector<Bin> bins_;
 };
 
@@ -144,7 +149,12 @@ class MovingVariance {
   void Reset();
   // Adds a sample; returns the metric of the window ending at it, or -1 while
   // the window is filling.
-  double Add(const double x[3]);
+  double Add(const double x[3]) {
+    const double m2 = AddSquared(x);
+    return m2 < 0 ? m2 : std::sqrt(m2);
+  }
+  // The same, squared (var_x^2 + var_y^2 + var_z^2), without the root.
+  double AddSquared(const double x[3]);
   size_t window() const { return window_; }
   // Samples since the last Reset().
   size_t count() const { return count_; }
@@ -155,10 +165,46 @@ class MovingVariance {
   std::vector<std::array<double, 3>> ring_;
   size_t count_ = 0, head_ = 0, since_recompute_ = 0;
   std::array<double, 3> ref_{}, sum_{}, sum2_{};
+  double inv_w_ = 0, inv_w1_ = 0;
 };
 
-// Quantiles of positive values from a histogram with 32 bins per octave
-// (2^-128 .. 2^128): bounded memory, 1.1 % resolution, deterministic.
+// Inline: it runs for most rows of a log.
+inline double MovingVariance::AddSquared(const double x[3]) {
+  if (count_ == 0) {
+    for (int a = 0; a < 3; ++a) ref_[a] = x[a];
+    sum_ = {0, 0, 0};
+    sum2_ = {0, 0, 0};
+    since_recompute_ = 0;
+  }
+  std::array<double, 3>& slot = ring_[head_];
+  const bool full = count_ >= window_;
+  for (int a = 0; a < 3; ++a) {
+    if (full) {
+      const double d = slot[a] - ref_[a];
+      sum_[a] -= d;
+      sum2_[a] -= d * d;
+    }
+    slot[a] = x[a];
+    const double d = x[a] - ref_[a];
+    sum_[a] += d;
+    sum2_[a] += d * d;
+  }
+  head_ = head_ + 1 == window_ ? 0 : head_ + 1;
+  ++count_;
+  if (count_ < window_) return -1;
+  // Exact sums once per window stop the rounding drift of the running sums.
+  if (++since_recompute_ >= window_) Recompute();
+  double norm2 = 0;
+  for (int a = 0; a < 3; ++a) {
+    const double var = std::max(0.0, (sum2_[a] - sum_[a] * sum_[a] * inv_w_) * inv_w1_);
+    norm2 += var * var;
+  }
+  return norm2;
+}
+
+// Quantiles of positive values from a histogram binned on the double's
+// exponent and 5 leading mantissa bits: 32 bins per octave over the whole
+// double range, at most 3.2 % wide; bounded memory, deterministic.
 class LogHistogram {
  public:
   LogHistogram();
@@ -170,8 +216,23 @@ class LogHistogram {
 
  private:
   std::vector<long long> bins_;
+  size_t lo_ = SIZE_MAX, hi_ = 0;  // occupied bin range
   long long zero_ = 0, total_ = 0;
 };
+
+inline void LogHistogram::Add(double v) {
+  ++total_;
+  if (!(v > 0) || !std::isfinite(v)) {
+    ++zero_;
+    return;
+  }
+  // Positive finite doubles: the top bits (after the sign) order like the
+  // values; 11 exponent + 5 mantissa bits = 32 bins per octave.
+  const size_t b = static_cast<size_t>(std::bit_cast<uint64_t>(v) >> 47) & 0xffff;
+  ++bins_[b];
+  lo_ = std::min(lo_, b);
+  hi_ = std::max(hi_, b);
+}
 
 // Streaming moving-variance detector (centred window).
 class StaticDetector {

@@ -197,9 +197,9 @@ TEST(LogHistogram, QuantilesWithinBinResolution) {
   LogHistogram h;
   for (int i = 1; i <= 10000; ++i) h.Add(i * 0.5);
   h.Add(0);
-  // One bin is 2^(1/32) = 1.0219 wide.
-  EXPECT_NEAR(h.Quantile(0.1) / 500.0, 1.0, 0.022);
-  EXPECT_NEAR(h.Quantile(0.5) / 2500.0, 1.0, 0.022);
+  // A bin is at most 2^-5 = 3.1 % wide; the centre is within half of that.
+  EXPECT_NEAR(h.Quantile(0.1) / 500.0, 1.0, 0.016);
+  EXPECT_NEAR(h.Quantile(0.5) / 2500.0, 1.0, 0.016);
   EXPECT_EQ(LogHistogram().Quantile(0.5), 0);
 }
 

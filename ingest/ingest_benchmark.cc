@@ -1,0 +1,200 @@
+// Throughput of the ingest stage on a large generated log.
+//
+//   ingest_benchmark [--benchmark_filter=...]
+//
+// The log (chambercal log v1 at 1 kHz, ~44 bytes per row, like `chambercal
+// simulate` writes: mostly rests labelled -1 with tumbles of settled poses)
+// is generated once into $CHAMBERCAL_BENCH_LOG (default
+// /tmp/chambercal_ingest_bench.csv) with $CHAMBERCAL_BENCH_MB megabytes
+// (default 300), and a gzip copy next to it. Reported per benchmark: MB/s of
+// input (bytes_per_second) over wall time, CPU time of the whole process
+// (all threads) and the process's peak resident memory so far.
+//
+// BM_CountLines is the `wc -l` baseline (read(2) + memchr over the file).
+#include <benchmark/benchmark.h>
+#include <fcntl.h>
+#include <sys/resource.h>
+#include <unistd.h>
+#include <zlib.h>
+
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <filesystem>
+#include <random>
+#include <string>
+
+#include "core/pose_plan.h"
+#include "ingest/ingest.h"
+#include "ingest/log_reader.h"
+
+namespace chambercal::ingest {
+namespace {
+
+std::string BenchPath() {
+  const char* p = std::getenv("CHAMBERCAL_BENCH_LOG");
+  return p ? p : "/tmp/chambercal_ingest_bench.csv";
+}
+
+long long BenchBytes() {
+  const char* mb = std::getenv("CHAMBERCAL_BENCH_MB");
+  return static_cast<long long>((mb ? std::atof(mb) : 300.0) * 1e6);
+}
+
+std::string PlanPath() { return BenchPath() + ".plan.csv"; }
+
+// Writes the log: plateaus of 20 min at 1 kHz (a 15 min rest, a 27-pose
+// tumble of 4 s poses and 1 s moves, a dwell) and 10 min ramps at 5 deg C/min,
+// until the size is reached.
+void Generate(const std::string& path, long long bytes) {
+  std::FILE* f = std::fopen(path.c_str(), "wb");
+  if (f == nullptr) std::abort();
+  std::setvbuf(f, nullptr, _IOFBF, 1 << 22);
+  std::fputs("# format: chambercal-log/1\n# unit: bench-1\n# sensor: adxl345_itg3200\n"
+             "# rate_hz: 1000\n# gravity_mps2: 9.80665\n"
+             "t,temp_c,ax,ay,az,gx,gy,gz,pose,chamber_c\n",
+             f);
+  const PosePlan plan = DefaultPosePlan(100);
+  std::mt19937_64 rng(1);
+  std::normal_distribution<double> n(0, 1);
+  long long written = 0, i = 0;
+  double temp = -40, sp = -40;
+  char buf[160];
+  auto row = [&](const Eigen::Vector3d& up, const Eigen::Vector3d& rate_dps, int pose) {
+    const double t = static_cast<double>(i++) * 1e-3;
+    const int len = std::snprintf(
+        buf, sizeof(buf), "%.3f,%.2f,%d,%d,%d,%d,%d,%d,%d,%.2f\n", t,
+        std::round((temp + 0.01 * n(rng)) * 100) / 100,
+        static_cast<int>(std::lround(up[0] * 256 + 1.2 * n(rng))),
+        static_cast<int>(std::lround(up[1] * 256 + 1.2 * n(rng))),
+        static_cast<int>(std::lround(up[2] * 256 + 1.6 * n(rng))),
+        static_cast<int>(std::lround(rate_dps[0] * 14.375 + 13 * n(rng))),
+        static_cast<int>(std::lround(rate_dps[1] * 14.375 + 13 * n(rng))),
+        static_cast<int>(std::lround(rate_dps[2] * 14.375 + 13 * n(rng))), pose, sp);
+    std::fwrite(buf, 1, static_cast<size_t>(len), f);
+    written += len;
+  };
+  const Eigen::Vector3d z = Eigen::Vector3d::UnitZ(), zero = Eigen::Vector3d::Zero();
+  while (written < bytes) {
+    for (int k = 0; k < 900000 && written < bytes; ++k) row(z, zero, -1);
+    for (const Pose& p : plan.poses) {
+      for (int k = 0; k < 1000 && written < bytes; ++k) row(z, Eigen::Vector3d(0, 90, 0), -1);
+      for (int k = 0; k < 4000 && written < bytes; ++k) row(p.up, p.rate_dps, p.id);
+    }
+    for (int k = 0; k < 165000 && written < bytes; ++k) row(z, zero, -1);
+    const double next = sp + 50 > 85 ? -40 : sp + 50;
+    for (int k = 0; k < 600000 && written < bytes; ++k) {
+      temp += (next - sp) / 600000;
+      row(z, zero, -1);
+    }
+    sp = temp = next;
+  }
+  std::fclose(f);
+  std::FILE* pf = std::fopen(PlanPath().c_str(), "wb");
+  const std::string text = FormatPosePlan(plan);
+  std::fwrite(text.data(), 1, text.size(), pf);
+  std::fclose(pf);
+}
+
+void GzipCopy(const std::string& from, const std::string& to) {
+  std::FILE* in = std::fopen(from.c_str(), "rb");
+  gzFile out = gzopen(to.c_str(), "wb6");
+  std::vector<char> buf(1 << 20);
+  while (size_t got = std::fread(buf.data(), 1, buf.size(), in)) {
+    gzwrite(out, buf.data(), static_cast<unsigned>(got));
+  }
+  gzclose(out);
+  std::fclose(in);
+}
+
+const std::string& Log() {
+  static const std::string path = [] {
+    const std::string p = BenchPath();
+    std::error_code ec;
+    const auto size = std::filesystem::file_size(p, ec);
+    if (ec || static_cast<long long>(size) < BenchBytes() ||
+        static_cast<long long>(size) > BenchBytes() + 1000) {
+      Generate(p, BenchBytes());
+      std::filesystem::remove(p + ".gz", ec);
+    }
+    return p;
+  }();
+  return path;
+}
+
+const std::string& GzLog() {
+  static const std::string path = [] {
+    const std::string gz = Log() + ".gz";
+    if (!std::filesystem::exists(gz)) GzipCopy(Log(), gz);
+    return gz;
+  }();
+  return path;
+}
+
+void Finish(benchmark::State& state, const std::string& path) {
+  state.SetBytesProcessed(state.iterations() *
+                          static_cast<int64_t>(std::filesystem::file_size(path)));
+  rusage ru{};
+  getrusage(RUSAGE_SELF, &ru);
+  state.counters["peak_rss_MB"] = static_cast<double>(ru.ru_maxrss) / 1024.0;
+}
+
+void BM_CountLines(benchmark::State& state) {
+  const std::string& path = Log();
+  std::vector<char> buf(1 << 20);
+  for (auto _ : state) {
+    const int fd = ::open(path.c_str(), O_RDONLY);
+    long long lines = 0;
+    ssize_t got;
+    while ((got = ::read(fd, buf.data(), buf.size())) > 0) {
+      const char* p = buf.data();
+      const char* end = p + got;
+      while ((p = static_cast<const char*>(std::memchr(p, '\n', static_cast<size_t>(end - p))))) {
+        ++lines;
+        ++p;
+      }
+    }
+    ::close(fd);
+    benchmark::DoNotOptimize(lines);
+  }
+  Finish(state, path);
+}
+
+void BM_Reader(benchmark::State& state) {
+  const std::string& path = Log();
+  LogReaderOptions o;
+  o.threads = static_cast<int>(state.range(0));
+  for (auto _ : state) {
+    LogReader reader(path, o);
+    long long rows = 0;
+    while (const RowBatch* b = reader.Next()) rows += static_cast<long long>(b->rows.size());
+    benchmark::DoNotOptimize(rows);
+  }
+  Finish(state, path);
+}
+
+void RunIngest(benchmark::State& state, const std::string& path) {
+  IngestOptions o;
+  o.threads = static_cast<int>(state.range(0));
+  for (auto _ : state) {
+    IngestStageSummary summary;
+    PlateausArtifact a = Ingest(o, {path}, PlanPath(), &summary);
+    benchmark::DoNotOptimize(a.plateaus.size());
+    state.counters["rows_M"] = static_cast<double>(summary.rows_read) / 1e6;
+  }
+  Finish(state, path);
+}
+
+void BM_Ingest(benchmark::State& state) { RunIngest(state, Log()); }
+void BM_IngestGzip(benchmark::State& state) { RunIngest(state, GzLog()); }
+
+BENCHMARK(BM_CountLines)->Unit(benchmark::kMillisecond)->UseRealTime()->MeasureProcessCPUTime()->Iterations(3);
+BENCHMARK(BM_Reader)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime()->MeasureProcessCPUTime()->Iterations(2);
+BENCHMARK(BM_Ingest)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime()->MeasureProcessCPUTime()->Iterations(2);
+BENCHMARK(BM_IngestGzip)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime()->MeasureProcessCPUTime()->Iterations(1);
+
+}  // namespace
+}  // namespace chambercal::ingest
+
+BENCHMARK_MAIN();
