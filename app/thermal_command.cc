@@ -1,8 +1,11 @@
+// `chambercal thermal fit.json -o model.json [--plateaus plateaus.json --joint]`:
+// the temperature model (thermal/thermal_fit.h, thermal/joint_fit.h).
 #include <memory>
 
 #include "app/commands.h"
 #include "core/artifacts.h"
 #include "core/error.h"
+#include "thermal/joint_fit.h"
 #include "thermal/thermal_fit.h"
 
 namespace chambercal::app {
@@ -11,19 +14,55 @@ namespace {
 struct ThermalArgs {
   std::string fit;
   std::string output;
-  std::string criterion = "aicc";
+  std::string criterion = "aic";
+  std::string branch = "pooled";
+  std::string first_plateau = "next";
+  bool no_hysteresis = false;
+  bool verbose = false;
   ThermalOptions options;
+  // Joint refinement.
+  std::string plateaus;
+  bool joint = false;
+  std::string joint_mode = "auto";
+  std::string joint_poses = "training";
+  double gravity_mps2 = 0;
 };
 
 void Run(const ThermalArgs& a) {
   ThermalOptions options = a.options;
-  options.criterion = a.criterion == "loo" ? ThermalOptions::Criterion::kLeaveOneOut
-                                           : ThermalOptions::Criterion::kAicc;
+  options.criterion = a.criterion == "loo"    ? ThermalOptions::Criterion::kLeaveOneOut
+                      : a.criterion == "aicc" ? ThermalOptions::Criterion::kAicc
+                                              : ThermalOptions::Criterion::kAic;
+  options.branch = a.branch == "heating"   ? ThermalOptions::Branch::kHeating
+                   : a.branch == "cooling" ? ThermalOptions::Branch::kCooling
+                                           : ThermalOptions::Branch::kPooled;
+  options.first_joins_next_branch = a.first_plateau == "next";
+  options.hysteresis = !a.no_hysteresis;
+  if (a.joint && a.plateaus.empty()) {
+    throw Error(ErrorKind::kUsage, "--joint needs the pose data",
+                "pass --plateaus plateaus.json (the input of `chambercal fit`)");
+  }
   const FitArtifact fit = ReadFit(a.fit);
   ThermalSummary summary;
-  const ThermalModel model = FitThermalModel(options, fit, &summary);
+  ThermalModel model = FitThermalModel(options, fit, &summary);
+  std::string report = a.verbose ? summary.FullReport() : summary.BriefReport();
+  if (a.joint) {
+    const PlateausArtifact plateaus = ReadPlateaus(a.plateaus);
+    JointOptions jo;
+    const bool reference_free = a.joint_mode == "reference_free" ||
+                                (a.joint_mode == "auto" && fit.mode == "reference_free");
+    jo.mode =
+        reference_free ? JointOptions::Mode::kReferenceFree : JointOptions::Mode::kKnownOrientation;
+    jo.poses = a.joint_poses == "all" ? JointOptions::PoseSelection::kAll
+                                      : JointOptions::PoseSelection::kTraining;
+    jo.plateaus = summary.model_plateaus;
+    jo.gravity_mps2 = a.gravity_mps2 > 0 ? a.gravity_mps2 : fit.gravity_mps2;
+    JointSummary js;
+    model = RefineThermalModel(jo, plateaus, &fit, model, &js);
+    report += "\n" + js.BriefReport();
+  }
   WriteModel(model, a.output);
-  PrintSummary(summary.BriefReport() + " -> " + a.output);
+  PrintSummary(report + "\n  -> " + a.output);
 }
 
 }  // namespace
@@ -31,18 +70,63 @@ void Run(const ThermalArgs& a) {
 void AddThermalCommand(CLI::App& app) {
   auto args = std::make_shared<ThermalArgs>();
   CLI::App* cmd = app.add_subcommand(
-      "thermal", "Regress every parameter on temperature into one model (model.json)");
+      "thermal",
+      "Temperature model (model.json): every parameter a polynomial in (T - t_ref)\n"
+      "  two-stage (default): the per-plateau fits of fit.json regressed on temperature by\n"
+      "    weighted least squares, order per parameter by --criterion, coefficient covariance,\n"
+      "    hysteresis report when the sweep heats and cools;\n"
+      "  --joint: then refined by one least-squares problem over the poses of all plateaus\n"
+      "    (parameters evaluated at each pose's temperature), e.g.\n"
+      "    chambercal thermal fit.json --plateaus plateaus.json --joint -o model.json");
   cmd->add_option("fit", args->fit, "fit.json written by `chambercal fit`")->required();
   cmd->add_option("-o,--output", args->output, "model.json to write")->required();
-  cmd->add_option("--t-ref-c", args->options.t_ref_c, "reference temperature of the polynomials [degC]")
+  cmd->add_option("--t-ref-c", args->options.t_ref_c,
+                  "reference temperature of the polynomials [degC]")
       ->capture_default_str();
   cmd->add_option("--max-order", args->options.max_order, "highest polynomial order tried")
       ->check(CLI::Range(0, 6))
       ->capture_default_str();
-  cmd->add_option("--criterion", args->criterion,
-                  "order selection: aicc (corrected Akaike) or loo (leave-one-plateau-out error)")
-      ->check(CLI::IsMember({"aicc", "loo"}))
+  cmd->add_option("--order", args->options.fixed_order,
+                  "use this order for every parameter instead of selecting (-1: select)")
+      ->check(CLI::Range(-1, 6))
       ->capture_default_str();
+  cmd->add_option("--criterion", args->criterion,
+                  "order selection: aic (Akaike, known variances: chi2 + 2k), aicc (small-sample "
+                  "corrected) or loo (leave-one-plateau-out error)")
+      ->check(CLI::IsMember({"aic", "aicc", "loo"}))
+      ->capture_default_str();
+  cmd->add_option("--branch", args->branch,
+                  "plateaus the written model uses: pooled (both branches), heating or cooling")
+      ->check(CLI::IsMember({"pooled", "heating", "cooling"}))
+      ->capture_default_str();
+  cmd->add_option("--first-plateau", args->first_plateau,
+                  "branch of the plateau labelled 'first': next (the branch of the plateau after "
+                  "it) or none")
+      ->check(CLI::IsMember({"next", "none"}))
+      ->capture_default_str();
+  cmd->add_flag("--no-hysteresis", args->no_hysteresis,
+                "do not fit the heating and cooling branches separately");
+  cmd->add_option("--hysteresis-z", args->options.hysteresis_z_threshold,
+                  "|z| above which a heating-cooling difference is reported significant")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  cmd->add_option("--plateaus", args->plateaus,
+                  "plateaus.json (pose data) for the joint refinement");
+  cmd->add_flag("--joint", args->joint,
+                "refine the two-stage model jointly over all poses (needs --plateaus)");
+  cmd->add_option("--joint-mode", args->joint_mode,
+                  "auto (fit.json's mode), known_orientation, or reference_free (per-pose "
+                  "gravity directions as unknowns, gauge alpha_xy = alpha_xz = alpha_yx = 0)")
+      ->check(CLI::IsMember({"auto", "known_orientation", "reference_free"}))
+      ->capture_default_str();
+  cmd->add_option("--joint-poses", args->joint_poses,
+                  "poses the joint refinement uses: training (those the fit trained on) or all")
+      ->check(CLI::IsMember({"training", "all"}))
+      ->capture_default_str();
+  cmd->add_option("--gravity", args->gravity_mps2,
+                  "local gravity [m/s^2] for the joint refinement (default: fit.json's)");
+  cmd->add_flag("-v,--verbose", args->verbose,
+                "print the order and leave-one-plateau-out error of every parameter");
   cmd->callback([args] { Run(*args); });
 }
 

@@ -1,11 +1,32 @@
+# The thermal stage: temperature models (two-stage regression, joint
+# refinement with Ipopt + CHOLMOD), hysteresis, per-sample and whole-log
+# compensation, firmware exports. Ipopt and SuiteSparse stay private.
 add_library(chambercal_thermal
+  apply.cc
   compensator.cc
+  evaluation.cc
+  export.cc
+  joint_fit.cc
   thermal_fit.cc
 )
 target_include_directories(chambercal_thermal PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(chambercal_thermal PUBLIC chambercal_core chambercal_fit
   PRIVATE PkgConfig::IPOPT SuiteSparse::CHOLMOD)
 
+# Tests simulate sweeps with cubic truth (datasets/), fit them (fit/) and
+# check the models against the truth; the CLI tests run the built binary.
 chambercal_add_test(thermal_test
-  SOURCES thermal_fit_test.cc
-  LIBS chambercal_thermal)
+  SOURCES thermal_fit_test.cc joint_fit_test.cc export_test.cc apply_test.cc
+  LIBS chambercal_thermal chambercal_datasets nlohmann_json::nlohmann_json)
+
+if(CHAMBERCAL_BUILD_BENCHMARKS)
+  # The Monte-Carlo accuracy study behind the stage's accuracy figures.
+  add_executable(thermal_accuracy_study thermal_accuracy_study.cc)
+  target_link_libraries(thermal_accuracy_study PRIVATE chambercal_thermal chambercal_datasets)
+  find_package(benchmark QUIET)
+  if(benchmark_FOUND)
+    add_executable(thermal_benchmark joint_fit_benchmark.cc)
+    target_link_libraries(thermal_benchmark PRIVATE chambercal_thermal chambercal_datasets
+                                                    benchmark::benchmark)
+  endif()
+endif()

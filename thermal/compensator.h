@@ -19,10 +19,28 @@ class Compensator {
   Eigen::Vector3d Apply(Sensor sensor, const Eigen::Vector3d& raw, double temp_c,
                         bool* clamped = nullptr) const;
 
+  // Covariance [SI units^2] of Apply()'s result that the model's coefficient
+  // uncertainty causes (the propagated confidence band; the raw sample's own
+  // noise is not included): J C J^T with C the coefficient covariance
+  // (ThermalModel::coeff_covariance, or its per-parameter blocks when the
+  // model has none) and J = d(calibrated)/d(coefficients) =
+  // -inv(K inv(T)) d(prediction)/d(theta) d(theta)/d(coefficients) (eq. 3).
+  Eigen::Matrix3d ApplyCovariance(Sensor sensor, const Eigen::Vector3d& raw, double temp_c) const;
+
   const ThermalModel& model() const { return model_; }
 
  private:
   ThermalModel model_;
 };
+
+// d(calibrated output)/d(coefficients), 3 x NumCoeffs(sensor), at raw output
+// `raw` and temperature temp_c (not clamped), in the order of
+// ThermalModel::CoeffIndex.
+Eigen::MatrixXd CalibratedJacobian(const ThermalModel& model, Sensor sensor,
+                                   const Eigen::Vector3d& raw, double temp_c);
+
+// The coefficient covariance of a sensor: coeff_covariance when present,
+// otherwise block diagonal from the per-parameter covariances.
+Eigen::MatrixXd CoefficientCovariance(const ThermalModel& model, Sensor sensor);
 
 }  // namespace chambercal

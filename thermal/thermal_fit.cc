@@ -4,16 +4,260 @@
 #include <Eigen/QR>
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <sstream>
 
 #include "core/error.h"
 
 namespace chambercal {
+namespace {
+
+const char* BranchName(ThermalOptions::Branch b) {
+  switch (b) {
+    case ThermalOptions::Branch::kPooled:
+      return "pooled";
+    case ThermalOptions::Branch::kHeating:
+      return "heating";
+    case ThermalOptions::Branch::kCooling:
+      return "cooling";
+  }
+  return "pooled";
+}
+
+const char* CriterionName(ThermalOptions::Criterion c) {
+  switch (c) {
+    case ThermalOptions::Criterion::kAic:
+      return "aic";
+    case ThermalOptions::Criterion::kAicc:
+      return "aicc";
+    case ThermalOptions::Criterion::kLeaveOneOut:
+      return "leave_one_out";
+  }
+  return "aic";
+}
+
+// Largest |dt|, at least 1: the column scale that keeps the Vandermonde
+// matrix well conditioned.
+double Span(const std::vector<double>& dt) {
+  double span = 1;
+  for (double d : dt) span = std::max(span, std::abs(d));
+  return span;
+}
+
+// Linear map G from the plateau values y to the coefficients of the weighted
+// fit of the given order: c = G y, Cov(c) = G diag(sd^2) G^T.
+Eigen::MatrixXd FitGain(const std::vector<double>& dt, const std::vector<double>& sd, int order) {
+  const auto n = static_cast<Eigen::Index>(dt.size());
+  const Eigen::Index k = order + 1;
+  const double span = Span(dt);
+  Eigen::MatrixXd a(n, k);
+  Eigen::VectorXd w(n);
+  for (Eigen::Index i = 0; i < n; ++i) {
+    w[i] = 1.0 / sd[static_cast<size_t>(i)];
+    double p = 1;
+    for (Eigen::Index j = 0; j < k; ++j, p *= dt[static_cast<size_t>(i)] / span) a(i, j) = w[i] * p;
+  }
+  const Eigen::MatrixXd cov_scaled =
+      (a.transpose() * a).ldlt().solve(Eigen::MatrixXd::Identity(k, k));
+  Eigen::MatrixXd g = cov_scaled * a.transpose() * w.asDiagonal();
+  for (Eigen::Index j = 0; j < k; ++j) g.row(j) *= std::pow(span, -static_cast<double>(j));
+  return g;
+}
+
+// One parameter over a set of plateaus.
+struct Series {
+  std::vector<double> dt, y, sd;
+  bool held = false;  // zero variance everywhere: the fit held it fixed (a gauge)
+};
+
+Series MakeSeries(const std::vector<const PlateauFit*>& plateaus, int si, int param, double t_ref,
+                  const std::string& sensor_param) {
+  Series s;
+  int zero = 0;
+  for (const PlateauFit* p : plateaus) {
+    const double var = p->sensor[si].covariance(param, param);
+    s.dt.push_back(p->temp_c - t_ref);
+    s.y.push_back(p->sensor[si].params[param]);
+    s.sd.push_back(var > 0 ? std::sqrt(var) : 0.0);
+    if (!(var > 0)) ++zero;
+  }
+  if (zero == static_cast<int>(plateaus.size())) {
+    s.held = true;
+  } else if (zero > 0) {
+    throw Error(ErrorKind::kInput,
+                sensor_param + " has zero variance at " + std::to_string(zero) + " of " +
+                    std::to_string(plateaus.size()) + " plateaus",
+                "regenerate fit.json; a parameter is either estimated or held at every plateau");
+  }
+  return s;
+}
+
+int SelectOrder(const ThermalOptions& options, const Series& s, int max_order) {
+  const int n = static_cast<int>(s.dt.size());
+  int best = 0;
+  double best_score = std::numeric_limits<double>::infinity();
+  for (int order = 0; order <= max_order; ++order) {
+    double score;
+    if (options.criterion == ThermalOptions::Criterion::kAic) {
+      const ParamPolynomial p = FitPolynomial(s.dt, s.y, s.sd, order, false);
+      score = p.chi2 + 2.0 * (order + 1);
+    } else if (options.criterion == ThermalOptions::Criterion::kAicc) {
+      const ParamPolynomial p = FitPolynomial(s.dt, s.y, s.sd, order, false);
+      const double k = order + 1;
+      score = p.chi2 + 2 * k + (n - k - 1 > 0 ? 2 * k * (k + 1) / (n - k - 1) : 1e300);
+    } else {
+      LeaveOneOutRms(s.dt, s.y, s.sd, order, &score);
+    }
+    if (score < best_score) {
+      best_score = score;
+      best = order;
+    }
+  }
+  return best;
+}
+
+// Regression of all 24 parameters over `plateaus`. With `orders` null the
+// order of each parameter is selected (up to max_order and the plateau
+// count), otherwise min(orders[s][i], plateaus - 1) is used. Fills
+// model->params and model->coeff_covariance.
+void Regress(const ThermalOptions& options, const std::vector<const PlateauFit*>& plateaus,
+             const std::array<std::array<int, kNumParams>, 2>* orders, bool with_loo,
+             ThermalModel* model) {
+  const int n = static_cast<int>(plateaus.size());
+  const int max_order = std::max(0, std::min(options.max_order, n - 2));
+  for (Sensor sensor : kSensors) {
+    const int si = static_cast<int>(sensor);
+    std::array<Eigen::MatrixXd, kNumParams> gain;
+    std::array<double, kNumParams> inflation;
+    for (int i = 0; i < kNumParams; ++i) {
+      const std::string name = std::string(SensorName(sensor)) + "." + ParamNames()[i];
+      const Series s = MakeSeries(plateaus, si, i, options.t_ref_c, name);
+      ParamPolynomial poly;
+      if (s.held) {
+        // Held by the fit (reference-free gauge): a constant with no error.
+        poly.order = 0;
+        double mean = 0;
+        for (double v : s.y) mean += v / n;
+        poly.coeffs = {mean};
+        poly.covariance = Eigen::MatrixXd::Zero(1, 1);
+        poly.dof = n - 1;
+        gain[i] = Eigen::MatrixXd::Constant(1, n, 1.0 / n);
+        inflation[i] = 1;
+      } else {
+        const int order = orders ? std::max(0, std::min((*orders)[si][i], n - 1))
+                          : options.fixed_order >= 0 ? std::min(options.fixed_order, n - 1)
+                                                     : SelectOrder(options, s, max_order);
+        poly = FitPolynomial(s.dt, s.y, s.sd, order, false);
+        inflation[i] = options.inflate_by_chi2 && poly.dof > 0 && poly.chi2 > poly.dof
+                           ? poly.chi2 / poly.dof
+                           : 1.0;
+        poly.covariance *= inflation[i];
+        poly.loo_rms =
+            with_loo && n >= order + 2 ? LeaveOneOutRms(s.dt, s.y, s.sd, order, nullptr) : 0;
+        gain[i] = FitGain(s.dt, s.sd, order);
+      }
+      model->params[si][i] = std::move(poly);
+    }
+    // Joint covariance of all coefficients: Cov(c_i, c_j) =
+    // G_i diag_p(Cov_p(i, j)) G_j^T, scaled by sqrt(f_i f_j) so that each
+    // diagonal block equals the (inflated) per-parameter covariance.
+    const int total = model->NumCoeffs(sensor);
+    Eigen::MatrixXd cov = Eigen::MatrixXd::Zero(total, total);
+    for (int i = 0; i < kNumParams; ++i) {
+      for (int j = 0; j <= i; ++j) {
+        Eigen::VectorXd cij(n);
+        for (int p = 0; p < n; ++p)
+          cij[p] = plateaus[static_cast<size_t>(p)]->sensor[si].covariance(i, j);
+        Eigen::MatrixXd block = gain[i] * cij.asDiagonal() * gain[j].transpose();
+        block *= std::sqrt(inflation[i] * inflation[j]);
+        const int ri = model->CoeffIndex(sensor, i, 0), rj = model->CoeffIndex(sensor, j, 0);
+        cov.block(ri, rj, block.rows(), block.cols()) = block;
+        cov.block(rj, ri, block.cols(), block.rows()) = block.transpose();
+      }
+    }
+    model->coeff_covariance[si] = cov;
+  }
+}
+
+// Sorted temperatures with neighbours closer than `merge_c` merged.
+std::vector<double> MergeTemperatures(std::vector<double> t, double merge_c) {
+  std::sort(t.begin(), t.end());
+  std::vector<double> out;
+  for (double v : t) {
+    if (out.empty() || v - out.back() > merge_c) out.push_back(v);
+  }
+  return out;
+}
+
+HysteresisReport Hysteresis(const ThermalOptions& options, const FitArtifact& fit,
+                            const std::vector<const PlateauFit*>& heating,
+                            const std::vector<const PlateauFit*>& cooling,
+                            const ThermalModel& pooled) {
+  std::array<std::array<int, kNumParams>, 2> orders;
+  for (int s = 0; s < 2; ++s) {
+    for (int i = 0; i < kNumParams; ++i) orders[s][i] = pooled.params[s][i].order;
+  }
+  ThermalModel h = pooled, c = pooled;
+  Regress(options, heating, &orders, false, &h);
+  Regress(options, cooling, &orders, false, &c);
+  (void)fit;
+
+  HysteresisReport report;
+  auto range = [](const std::vector<const PlateauFit*>& v, double* lo, double* hi) {
+    *lo = std::numeric_limits<double>::infinity();
+    *hi = -*lo;
+    for (const PlateauFit* p : v) {
+      *lo = std::min(*lo, p->temp_c);
+      *hi = std::max(*hi, p->temp_c);
+    }
+  };
+  double h_lo, h_hi, c_lo, c_hi;
+  range(heating, &h_lo, &h_hi);
+  range(cooling, &c_lo, &c_hi);
+  report.overlap_min_c = std::max(h_lo, c_lo);
+  report.overlap_max_c = std::min(h_hi, c_hi);
+  report.z_threshold = options.hysteresis_z_threshold;
+  for (const PlateauFit* p : heating) report.heating_plateaus.push_back(p->plateau);
+  for (const PlateauFit* p : cooling) report.cooling_plateaus.push_back(p->plateau);
+
+  // The plateau temperatures of either branch inside the overlap (0.5 degC
+  // apart at least: closer plateaus test the same thing).
+  std::vector<double> temps;
+  for (const auto* v : {&heating, &cooling}) {
+    for (const PlateauFit* p : *v) {
+      if (p->temp_c >= report.overlap_min_c - 1e-9 && p->temp_c <= report.overlap_max_c + 1e-9) {
+        temps.push_back(p->temp_c);
+      }
+    }
+  }
+  temps = MergeTemperatures(temps, 0.5);
+  for (Sensor sensor : kSensors) {
+    const int si = static_cast<int>(sensor);
+    for (int i = 0; i < kNumParams; ++i) {
+      ParamHysteresis& ph = report.params[si][i];
+      for (double t : temps) {
+        const double dt = t - options.t_ref_c;
+        HysteresisPoint q;
+        q.temp_c = t;
+        q.difference = h.params[si][i].Evaluate(dt) - c.params[si][i].Evaluate(dt);
+        q.std_dev = std::hypot(h.params[si][i].StdDev(dt), c.params[si][i].StdDev(dt));
+        q.z = q.std_dev > 0 ? q.difference / q.std_dev : 0.0;
+        ph.max_abs_z = std::max(ph.max_abs_z, std::abs(q.z));
+        ph.points.push_back(q);
+      }
+      ph.significant = ph.max_abs_z > options.hysteresis_z_threshold;
+      if (ph.significant) ++report.significant_params;
+    }
+  }
+  return report;
+}
+
+}  // namespace
 
 std::string ThermalSummary::BriefReport() const {
   std::ostringstream s;
-  s << "thermal: " << plateaus_used << " plateaus used";
+  s << "thermal: " << plateaus_used << " plateaus used (" << branch << ")";
   if (!plateaus_skipped.empty()) {
     s << ", skipped (fit not converged):";
     for (int p : plateaus_skipped) s << " " << p;
@@ -21,6 +265,26 @@ std::string ThermalSummary::BriefReport() const {
   for (Sensor sensor : kSensors) {
     s << "; " << SensorName(sensor) << " orders";
     for (int i = 0; i < kNumParams; ++i) s << " " << order[static_cast<int>(sensor)][i];
+  }
+  if (hysteresis_params >= 0) {
+    s << "; hysteresis (" << heating_plateaus << " heating / " << cooling_plateaus
+      << " cooling plateaus): " << hysteresis_params << " of 24 parameters significant";
+  }
+  for (const auto& w : warnings) s << "\n  warning: " << w;
+  return s.str();
+}
+
+std::string ThermalSummary::FullReport() const {
+  std::ostringstream s;
+  s << BriefReport() << "\n  parameter        order  leave-one-plateau-out RMS (parameter units)";
+  for (Sensor sensor : kSensors) {
+    const int si = static_cast<int>(sensor);
+    for (int i = 0; i < kNumParams; ++i) {
+      char line[128];
+      std::snprintf(line, sizeof(line), "\n  %-5s %-10s %5d  %.6g", SensorName(sensor),
+                    ParamNames()[i], order[si][i], loo_rms[si][i]);
+      s << line;
+    }
   }
   return s.str();
 }
@@ -31,8 +295,7 @@ ParamPolynomial FitPolynomial(const std::vector<double>& dt, const std::vector<d
   const Eigen::Index k = order + 1;
   // Column scaling by a temperature span keeps the Vandermonde matrix well
   // conditioned; coefficients are scaled back afterwards.
-  double span = 1;
-  for (double d : dt) span = std::max(span, std::abs(d));
+  const double span = Span(dt);
   Eigen::MatrixXd a(n, k);
   Eigen::VectorXd b(n);
   for (Eigen::Index i = 0; i < n; ++i) {
@@ -81,6 +344,23 @@ double LeaveOneOutRms(const std::vector<double>& dt, const std::vector<double>& 
   return n ? std::sqrt(sum / static_cast<double>(n)) : 0;
 }
 
+std::vector<std::string> PlateauBranches(const FitArtifact& fit, bool first_joins_next_branch) {
+  std::vector<std::string> out;
+  for (size_t i = 0; i < fit.plateaus.size(); ++i) {
+    const std::string& d = fit.plateaus[i].direction;
+    if (d == "heating" || d == "cooling") {
+      out.push_back(d);
+    } else if (d == "first" && first_joins_next_branch && i + 1 < fit.plateaus.size() &&
+               (fit.plateaus[i + 1].direction == "heating" ||
+                fit.plateaus[i + 1].direction == "cooling")) {
+      out.push_back(fit.plateaus[i + 1].direction);
+    } else {
+      out.push_back("");
+    }
+  }
+  return out;
+}
+
 ThermalModel FitThermalModel(const ThermalOptions& options, const FitArtifact& fit,
                              ThermalSummary* summary) {
   ThermalSummary local;
@@ -89,8 +369,18 @@ ThermalModel FitThermalModel(const ThermalOptions& options, const FitArtifact& f
   if (options.max_order < 0 || options.max_order > 6) {
     throw Error(ErrorKind::kUsage, "max_order must be within 0..6", "pass --max-order 0..6");
   }
-  std::vector<const PlateauFit*> used;
-  for (const PlateauFit& p : fit.plateaus) {
+  if (options.fixed_order < -1 || options.fixed_order > 6) {
+    throw Error(ErrorKind::kUsage, "fixed_order must be -1 (select) or within 0..6",
+                "pass --order 0..6");
+  }
+  if (!(options.hysteresis_z_threshold > 0)) {
+    throw Error(ErrorKind::kUsage, "hysteresis_z_threshold must be > 0",
+                "pass a positive --hysteresis-z");
+  }
+  const std::vector<std::string> branches = PlateauBranches(fit, options.first_joins_next_branch);
+  std::vector<const PlateauFit*> used, heating, cooling;
+  for (size_t k = 0; k < fit.plateaus.size(); ++k) {
+    const PlateauFit& p = fit.plateaus[k];
     const bool ok = p.sensor[0].converged && p.sensor[1].converged;
     if (!ok) {
       if (!options.skip_unconverged) {
@@ -102,12 +392,26 @@ ThermalModel FitThermalModel(const ThermalOptions& options, const FitArtifact& f
       continue;
     }
     used.push_back(&p);
+    if (branches[k] == "heating") heating.push_back(&p);
+    if (branches[k] == "cooling") cooling.push_back(&p);
   }
-  if (used.empty()) {
-    throw Error(ErrorKind::kInput, "no converged plateau fits to regress on temperature",
-                "check the fit stage's summary");
+  sum.heating_plateaus = static_cast<int>(heating.size());
+  sum.cooling_plateaus = static_cast<int>(cooling.size());
+  const std::vector<const PlateauFit*>* model_plateaus = &used;
+  if (options.branch == ThermalOptions::Branch::kHeating) model_plateaus = &heating;
+  if (options.branch == ThermalOptions::Branch::kCooling) model_plateaus = &cooling;
+  sum.branch = BranchName(options.branch);
+  if (model_plateaus->empty()) {
+    if (used.empty()) {
+      throw Error(ErrorKind::kInput, "no converged plateau fits to regress on temperature",
+                  "check the fit stage's summary");
+    }
+    throw Error(ErrorKind::kInput,
+                std::string("the sweep has no converged ") + sum.branch + " plateaus",
+                "write the pooled model or the other branch");
   }
-  sum.plateaus_used = static_cast<int>(used.size());
+  sum.plateaus_used = static_cast<int>(model_plateaus->size());
+  for (const PlateauFit* p : *model_plateaus) sum.model_plateaus.push_back(p->plateau);
 
   ThermalModel model;
   model.unit_id = fit.unit_id;
@@ -115,44 +419,44 @@ ThermalModel FitThermalModel(const ThermalOptions& options, const FitArtifact& f
   model.t_ref_c = options.t_ref_c;
   model.t_min_c = std::numeric_limits<double>::infinity();
   model.t_max_c = -std::numeric_limits<double>::infinity();
-  std::vector<double> dt;
-  for (const PlateauFit* p : used) {
-    dt.push_back(p->temp_c - options.t_ref_c);
+  for (const PlateauFit* p : *model_plateaus) {
     model.t_min_c = std::min(model.t_min_c, p->temp_c);
     model.t_max_c = std::max(model.t_max_c, p->temp_c);
   }
-  model.criterion = options.criterion == ThermalOptions::Criterion::kAicc ? "aicc" : "leave_one_out";
-  const int n = static_cast<int>(used.size());
-  const int max_order = std::max(0, std::min(options.max_order, n - 2));
-
+  model.criterion = CriterionName(options.criterion);
+  model.method = "two_stage";
+  model.branch = sum.branch;
+  Regress(options, *model_plateaus, options.orders ? &*options.orders : nullptr, true, &model);
   for (Sensor sensor : kSensors) {
     const int si = static_cast<int>(sensor);
     for (int i = 0; i < kNumParams; ++i) {
-      std::vector<double> y, sd;
-      for (const PlateauFit* p : used) {
-        y.push_back(p->sensor[si].params[i]);
-        sd.push_back(std::sqrt(std::max(p->sensor[si].covariance(i, i), 1e-300)));
-      }
-      int best = 0;
-      double best_score = std::numeric_limits<double>::infinity();
-      for (int order = 0; order <= max_order; ++order) {
-        double score;
-        if (options.criterion == ThermalOptions::Criterion::kAicc) {
-          const ParamPolynomial p = FitPolynomial(dt, y, sd, order, false);
-          const double k = order + 1;
-          score = p.chi2 + 2 * k + (n - k - 1 > 0 ? 2 * k * (k + 1) / (n - k - 1) : 1e300);
-        } else {
-          LeaveOneOutRms(dt, y, sd, order, &score);
-        }
-        if (score < best_score) {
-          best_score = score;
-          best = order;
-        }
-      }
-      ParamPolynomial poly = FitPolynomial(dt, y, sd, best, options.inflate_by_chi2);
-      poly.loo_rms = n >= best + 2 ? LeaveOneOutRms(dt, y, sd, best, nullptr) : 0;
-      model.params[si][i] = std::move(poly);
-      sum.order[si][i] = best;
+      sum.order[si][i] = model.params[si][i].order;
+      sum.loo_rms[si][i] = model.params[si][i].loo_rms;
+    }
+  }
+
+  if (options.hysteresis && heating.size() >= 2 && cooling.size() >= 2) {
+    const double overlap_lo =
+        std::max((*std::min_element(heating.begin(), heating.end(),
+                                    [](auto* a, auto* b) { return a->temp_c < b->temp_c; }))
+                     ->temp_c,
+                 (*std::min_element(cooling.begin(), cooling.end(), [](auto* a, auto* b) {
+                   return a->temp_c < b->temp_c;
+                 }))->temp_c);
+    const double overlap_hi =
+        std::min((*std::max_element(heating.begin(), heating.end(),
+                                    [](auto* a, auto* b) { return a->temp_c < b->temp_c; }))
+                     ->temp_c,
+                 (*std::max_element(cooling.begin(), cooling.end(), [](auto* a, auto* b) {
+                   return a->temp_c < b->temp_c;
+                 }))->temp_c);
+    if (overlap_hi >= overlap_lo) {
+      model.hysteresis = Hysteresis(options, fit, heating, cooling, model);
+      sum.hysteresis_params = model.hysteresis->significant_params;
+    } else {
+      sum.warnings.push_back(
+          "heating and cooling branches do not overlap in temperature; no "
+          "hysteresis report");
     }
   }
   return model;

@@ -1,12 +1,30 @@
 // Two-stage temperature model: each of the 24 per-plateau parameters
 // regressed on temperature as a polynomial in (temp_c - t_ref_c).
 //
-// Generalised least squares with the per-plateau variances (diagonal of the
-// fit's covariance) as weights; the order of each parameter is chosen by a
-// stated criterion; the coefficient covariance gives a confidence band at
-// every temperature (ParamPolynomial::StdDev).
+// Per parameter, generalised least squares over the plateaus: the plateaus
+// are independent, so with the per-plateau variances (diagonal of each fit's
+// covariance) as weights the GLS estimate is the weighted fit
+//
+//   c = argmin sum_p (y_p - sum_k c_k dT_p^k)^2 / var_p ,   dT_p = temp_c_p - t_ref_c,
+//
+// with coefficient covariance (A^T W A)^-1. The order of each parameter is
+// chosen by a stated criterion (ThermalOptions::Criterion). The coefficients
+// of different parameters are correlated through the per-plateau covariances
+// (k_x and b_x from the same poses); their joint covariance
+// G_i diag_p(Cov_p(i, j)) G_j^T (G_i the linear map from plateau values to
+// coefficients of parameter i) is stored in ThermalModel::coeff_covariance,
+// so that the band of any derived quantity (a compensated output) can be
+// propagated.
+//
+// Hysteresis: when the sweep has heating and cooling plateaus, each branch is
+// fitted on its own and the heating-minus-cooling difference of every
+// parameter is reported with its z-score at the temperatures both branches
+// cover (ThermalModel::hysteresis). Which plateaus the written model uses is
+// an option (both branches pooled by default).
 #pragma once
 
+#include <array>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -21,11 +39,30 @@ struct ThermalOptions {
   // Highest polynomial order tried; also limited by the number of plateaus
   // (order <= plateaus - 2 so that every candidate keeps a degree of freedom).
   int max_order = 3;
-  // kAicc: minimise the corrected Akaike criterion chi2 + 2k + 2k(k+1)/(n-k-1)
-  // (k = order + 1, n = plateaus; chi2 with the known variances).
-  // kLeaveOneOut: minimise the weighted leave-one-plateau-out prediction error.
-  enum class Criterion { kAicc, kLeaveOneOut };
-  Criterion criterion = Criterion::kAicc;
+  // kAic: minimise Akaike's criterion for known variances,
+  // chi2 + 2k (k = order + 1, chi2 with the per-plateau variances; equal to
+  // Mallows' Cp): with known variances chi2 + 2k is an unbiased estimate of
+  // the expected prediction chi2 at new plateaus, so no small-sample
+  // correction applies (the per-plateau variances come from thousands of
+  // samples and are known for this purpose).
+  // kAicc: chi2 + 2k + 2k(k+1)/(n-k-1), the small-sample correction derived
+  // for an unknown, estimated variance; with n ~ 10 plateaus it asks a cubic
+  // term to improve chi2 by > 6 (|z| > 2.4) and drops real curvature, which
+  // biases the model beyond its band at the ends of the range.
+  // kLeaveOneOut: minimise the weighted leave-one-plateau-out prediction
+  // error sum_p e_p^2 / (var_p + var_pred_p).
+  // Every criterion only considers orders that leave a degree of freedom
+  // (kAicc: n - k - 1 > 0).
+  enum class Criterion { kAic, kAicc, kLeaveOneOut };
+  Criterion criterion = Criterion::kAic;
+  // >= 0: no selection, every parameter gets this order (limited to
+  // plateaus - 1); -1: select by `criterion`.
+  int fixed_order = -1;
+  // When set: the order of every parameter (per sensor, eq. 5 order; each
+  // limited to plateaus - 1), e.g. the orders chosen for a reference unit of
+  // the same part, so that a batch shares one model structure. Takes
+  // precedence over fixed_order and the criterion.
+  std::optional<std::array<std::array<int, kNumParams>, 2>> orders;
   // Scale a parameter's coefficient covariance by chi2/dof when that exceeds
   // 1 (the scatter between plateaus is larger than the per-plateau error bars
   // explain, e.g. hysteresis), so the band never understates the error.
@@ -33,14 +70,45 @@ struct ThermalOptions {
   // Plateaus whose fit did not converge are left out (and listed in the
   // summary); with false the stage refuses them.
   bool skip_unconverged = true;
+
+  // Which plateaus the written model is fitted to: both branches (kPooled),
+  // or only the heating or only the cooling branch (PlateauFit::direction).
+  enum class Branch { kPooled, kHeating, kCooling };
+  Branch branch = Branch::kPooled;
+  // The plateau labelled "first" has an unknown thermal history. With true it
+  // joins the branch of the plateau after it (a sweep that starts cold and
+  // heats makes it the cold end of the heating branch); with false it is in
+  // no branch (it stays in the pooled model).
+  bool first_joins_next_branch = true;
+  // Fit both branches and write the hysteresis report when each has at least
+  // 2 plateaus and their temperature ranges overlap.
+  bool hysteresis = true;
+  // A parameter's hysteresis is reported significant when |z| exceeds this at
+  // any overlap temperature. 4: with 24 parameters at up to ~5 overlap
+  // temperatures (~120 tests) the chance of a false alarm on a unit without
+  // hysteresis is <= 120 x 6.3e-5 = 0.8 %.
+  double hysteresis_z_threshold = 4.0;
 };
 
 struct ThermalSummary {
   int plateaus_used = 0;
   std::vector<int> plateaus_skipped;
-  // Chosen order per sensor and parameter, and leave-one-out RMS.
+  // Indices (PlateauFit::plateau) of the plateaus the model is fitted to.
+  std::vector<int> model_plateaus;
+  // Chosen order and leave-one-plateau-out prediction RMS (parameter units)
+  // per sensor and parameter.
   std::array<std::array<int, kNumParams>, 2> order{};
+  std::array<std::array<double, kNumParams>, 2> loo_rms{};
+  std::string branch = "pooled";
+  // Plateaus per branch (after assigning the "first" plateau) and the
+  // hysteresis outcome; hysteresis_params = -1 when it was not computed.
+  int heating_plateaus = 0, cooling_plateaus = 0;
+  int hysteresis_params = -1;
+  std::vector<std::string> warnings;
   std::string BriefReport() const;
+  // BriefReport plus a table of orders and leave-one-out errors per
+  // parameter, and the significant hysteresis differences.
+  std::string FullReport() const;
 };
 
 // Weighted polynomial fit of one parameter: values y at temperatures
@@ -56,5 +124,10 @@ double LeaveOneOutRms(const std::vector<double>& dt, const std::vector<double>& 
 
 ThermalModel FitThermalModel(const ThermalOptions& options, const FitArtifact& fit,
                              ThermalSummary* summary);
+
+// The branch of every plateau of `fit` ("heating", "cooling" or "" for none),
+// in the order of fit.plateaus, after assigning the "first" plateau as
+// `first_joins_next_branch` says.
+std::vector<std::string> PlateauBranches(const FitArtifact& fit, bool first_joins_next_branch);
 
 }  // namespace chambercal

@@ -2,9 +2,12 @@
 
 #include <gtest/gtest.h>
 
+#include <Eigen/Cholesky>
 #include <cmath>
+#include <functional>
 #include <random>
 
+#include "core/error.h"
 #include "thermal/compensator.h"
 
 namespace chambercal {
@@ -52,14 +55,20 @@ TEST(ThermalFit, OrderSelectionFollowsTheData) {
       p.sensor[s].converged = true;
       p.sensor[s].covariance = ParamMatrix::Identity() * 1e-4;
       // k_x: strong cubic; b_x: constant; others: linear.
-      for (int j = 0; j < kNumParams; ++j) p.sensor[s].params[j] = 1 + 0.001 * d + 0.01 * normal(rng);
-      p.sensor[s].params[kKx] = 26 + 0.05 * d + 1e-3 * d * d + 1e-5 * d * d * d + 0.01 * normal(rng);
+      for (int j = 0; j < kNumParams; ++j)
+        p.sensor[s].params[j] = 1 + 0.001 * d + 0.01 * normal(rng);
+      p.sensor[s].params[kKx] =
+          26 + 0.05 * d + 1e-3 * d * d + 1e-5 * d * d * d + 0.01 * normal(rng);
       p.sensor[s].params[kBx] = 5 + 0.01 * normal(rng);
     }
     fit.plateaus.push_back(p);
   }
+  // One draw, so the criterion that rarely overfits: AICc.
+  ThermalOptions options;
+  options.criterion = ThermalOptions::Criterion::kAicc;
   ThermalSummary summary;
-  const ThermalModel m = FitThermalModel(ThermalOptions{}, fit, &summary);
+  const ThermalModel m = FitThermalModel(options, fit, &summary);
+  EXPECT_EQ(m.criterion, "aicc");
   EXPECT_EQ(summary.order[0][kKx], 3);
   EXPECT_EQ(summary.order[0][kBx], 0);
   EXPECT_EQ(summary.order[0][kKy], 1);
@@ -108,6 +117,266 @@ TEST(Compensator, ClampsOutsideTheRange) {
   const Eigen::Vector3d outside = c.Apply(Sensor::kAccel, in, 80, &clamped);
   EXPECT_TRUE(clamped);
   EXPECT_NEAR(outside[0], (10 - 0.1 * 25) / 10, 1e-12);  // evaluated at 50 degC
+}
+
+}  // namespace
+}  // namespace chambercal
+
+namespace chambercal {
+namespace {
+
+// n plateaus from -40 to 85 degC with every parameter given by `value(param,
+// dT)` plus noise of standard deviation `sd` (diagonal covariance sd^2,
+// optionally k_x / b_x correlated with coefficient rho).
+FitArtifact SyntheticFit(int n, double sd, double rho, uint64_t seed,
+                         const std::function<double(int, double)>& value,
+                         const std::vector<std::string>& directions = {}) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> normal;
+  ParamMatrix cov = ParamMatrix::Identity() * sd * sd;
+  cov(kKx, kBx) = cov(kBx, kKx) = rho * sd * sd;
+  const ParamMatrix chol = cov.llt().matrixL();
+  FitArtifact fit;
+  for (int i = 0; i < n; ++i) {
+    PlateauFit p;
+    p.plateau = i;
+    p.temp_c = directions.empty() ? -40 + 125.0 * i / (n - 1) : 0;
+    p.direction = directions.empty() ? (i == 0 ? "first" : "heating") : directions[i];
+    for (int s = 0; s < 2; ++s) {
+      ParamVector z;
+      for (int j = 0; j < kNumParams; ++j) z[j] = normal(rng);
+      const ParamVector e = chol * z;
+      p.sensor[s].converged = true;
+      p.sensor[s].covariance = cov;
+      for (int j = 0; j < kNumParams; ++j) p.sensor[s].params[j] = value(j, p.temp_c - 25) + e[j];
+    }
+    fit.plateaus.push_back(p);
+  }
+  return fit;
+}
+
+// AIC with known variances picks the true (linear) order most of the time:
+// a higher order wins when its chi2 drop exceeds 2 per term, i.e. with
+// probability P(chi2_1 > 2) = 0.16 for one term and P(chi2_2 > 4) = 0.14 for
+// two, so the true order is chosen with probability ~0.75 (0 never: the slope
+// is 6 sigma). 300 draws: standard error 2.5 %; bound 0.65 is 4 SE below.
+TEST(ThermalFit, AicChoosesTheTrueOrderMostOfTheTime) {
+  int right = 0, cubic_right = 0;
+  const int draws = 300;
+  for (int t = 0; t < draws; ++t) {
+    const FitArtifact fit = SyntheticFit(8, 0.01, 0, 1000 + t, [](int j, double d) {
+      return j == kKx ? 26 + 0.05 * d + 1e-3 * d * d + 1e-5 * d * d * d : 1 + 0.001 * d;
+    });
+    ThermalSummary summary;
+    FitThermalModel(ThermalOptions{}, fit, &summary);
+    right += summary.order[0][kKy] == 1;
+    cubic_right += summary.order[0][kKx] == 3;
+  }
+  EXPECT_GT(right, 0.65 * draws);
+  EXPECT_EQ(cubic_right, draws);
+}
+
+TEST(ThermalFit, FixedOrderIsUsedForEveryParameter) {
+  const FitArtifact fit = SyntheticFit(6, 0.01, 0, 3, [](int, double d) { return 1 + 1e-3 * d; });
+  ThermalOptions options;
+  options.fixed_order = 2;
+  ThermalSummary summary;
+  const ThermalModel m = FitThermalModel(options, fit, &summary);
+  for (int s = 0; s < 2; ++s) {
+    for (int j = 0; j < kNumParams; ++j) EXPECT_EQ(m.params[s][j].order, 2);
+  }
+}
+
+// A parameter the fit held (zero variance at every plateau, a reference-free
+// gauge) becomes a constant with zero covariance, not an infinite weight.
+TEST(ThermalFit, HeldParameterBecomesAnExactConstant) {
+  FitArtifact fit = SyntheticFit(5, 0.01, 0, 4, [](int, double d) { return 1 + 1e-3 * d; });
+  for (PlateauFit& p : fit.plateaus) {
+    p.sensor[0].params[kAlphaXY] = 0;
+    p.sensor[0].covariance.row(kAlphaXY).setZero();
+    p.sensor[0].covariance.col(kAlphaXY).setZero();
+  }
+  const ThermalModel m = FitThermalModel(ThermalOptions{}, fit, nullptr);
+  EXPECT_EQ(m.params[0][kAlphaXY].order, 0);
+  EXPECT_EQ(m.params[0][kAlphaXY].coeffs[0], 0.0);
+  EXPECT_EQ(m.params[0][kAlphaXY].covariance(0, 0), 0.0);
+  EXPECT_TRUE(m.coeff_covariance[0].allFinite());
+  // Held at some plateaus only: inconsistent input.
+  fit.plateaus[0].sensor[0].covariance(kAlphaXY, kAlphaXY) = 1e-4;
+  EXPECT_THROW(FitThermalModel(ThermalOptions{}, fit, nullptr), Error);
+}
+
+// The joint coefficient covariance: its diagonal blocks are the per-parameter
+// covariances, and the cross block of k_x and b_x (correlated -0.8 at every
+// plateau) matches the Monte-Carlo covariance of the fitted coefficients.
+// 2000 draws: the sample correlation of c0(k_x), c0(b_x) has standard error
+// (1 - rho^2) / sqrt(n) = 0.008; tolerance 0.04 (5 SE).
+TEST(ThermalFit, CoefficientCovarianceCarriesCrossParameterCorrelation) {
+  const auto value = [](int j, double d) { return j == kKx ? 26 + 0.02 * d : 1 + 1e-3 * d; };
+  ThermalOptions options;
+  options.fixed_order = 1;
+  options.inflate_by_chi2 = false;
+  const ThermalModel ref = FitThermalModel(options, SyntheticFit(7, 0.02, -0.8, 1, value), nullptr);
+  const int ik = ref.CoeffIndex(Sensor::kAccel, kKx, 0),
+            ib = ref.CoeffIndex(Sensor::kAccel, kBx, 0);
+  const Eigen::MatrixXd& c = ref.coeff_covariance[0];
+  ASSERT_EQ(c.rows(), ref.NumCoeffs(Sensor::kAccel));
+  EXPECT_TRUE(c.block(ik, ik, 2, 2).isApprox(ref.params[0][kKx].covariance, 1e-12));
+  const double predicted = c(ik, ib) / std::sqrt(c(ik, ik) * c(ib, ib));
+  double skk = 0, sbb = 0, skb = 0;
+  const int draws = 2000;
+  for (int t = 0; t < draws; ++t) {
+    const ThermalModel m =
+        FitThermalModel(options, SyntheticFit(7, 0.02, -0.8, 10 + t, value), nullptr);
+    const double dk = m.params[0][kKx].coeffs[0] - 26, db = m.params[0][kBx].coeffs[0] - 1;
+    skk += dk * dk;
+    sbb += db * db;
+    skb += dk * db;
+  }
+  EXPECT_NEAR(predicted, -0.8, 1e-9);  // same design at every plateau: the correlation carries over
+  EXPECT_NEAR(skb / std::sqrt(skk * sbb), predicted, 0.04);
+  EXPECT_NEAR(std::sqrt(skk / draws / c(ik, ik)), 1.0, 0.08);  // std error 1.6 %, 5 SE
+}
+
+// Heating to 85 then cooling to -27: the cooling branch has b_x 6 sigma-of-
+// the-difference higher. Expected: b_x significant, the hysteresis z-scores of
+// the other parameters standard normal.
+std::vector<std::string> HeatCool(std::vector<double>* temps) {
+  *temps = {-40, -15, 10, 35, 60, 85, 72, 47, 22, -3, -27};
+  std::vector<std::string> d = {"first"};
+  for (size_t i = 1; i < temps->size(); ++i)
+    d.push_back((*temps)[i] > (*temps)[i - 1] ? "heating" : "cooling");
+  return d;
+}
+
+FitArtifact HysteresisFit(double offset, uint64_t seed) {
+  std::vector<double> temps;
+  const auto dirs = HeatCool(&temps);
+  FitArtifact fit = SyntheticFit(
+      static_cast<int>(temps.size()), 0.01, 0, seed, [](int, double d) { return 1 + 1e-3 * d; },
+      dirs);
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> normal;
+  for (size_t i = 0; i < temps.size(); ++i) {
+    PlateauFit& p = fit.plateaus[i];
+    p.temp_c = temps[i];
+    for (int s = 0; s < 2; ++s) {
+      for (int j = 0; j < kNumParams; ++j) {
+        p.sensor[s].params[j] = 1 + 1e-3 * (temps[i] - 25) + 0.01 * normal(rng);
+      }
+      if (s == 0 && dirs[i] == "cooling") p.sensor[s].params[kBx] += offset;
+    }
+  }
+  return fit;
+}
+
+TEST(ThermalFit, HysteresisIsDetectedAndReported) {
+  ThermalOptions options;
+  options.fixed_order = 1;
+  ThermalSummary summary;
+  // Difference of two linear fits on 6 and 5 plateaus at the overlap: sd
+  // about 0.01 * sqrt(1/6 + 1/5) * (1..1.5) = 0.006..0.009; 0.06 is >= 6 sd.
+  const ThermalModel m = FitThermalModel(options, HysteresisFit(0.06, 7), &summary);
+  ASSERT_TRUE(m.hysteresis.has_value());
+  const HysteresisReport& h = *m.hysteresis;
+  EXPECT_EQ(h.heating_plateaus, (std::vector<int>{0, 1, 2, 3, 4, 5}));  // "first" joins heating
+  EXPECT_EQ(h.cooling_plateaus, (std::vector<int>{6, 7, 8, 9, 10}));
+  EXPECT_DOUBLE_EQ(h.overlap_min_c, -27);
+  EXPECT_DOUBLE_EQ(h.overlap_max_c, 72);
+  const ParamHysteresis& bx = h.params[0][kBx];
+  EXPECT_TRUE(bx.significant);
+  for (const HysteresisPoint& q : bx.points) EXPECT_NEAR(q.difference, -0.06, 5 * q.std_dev);
+  EXPECT_EQ(summary.hysteresis_params, h.significant_params);
+  EXPECT_GE(h.significant_params, 1);
+  // The pooled model absorbs the offset into its band (chi2 inflation).
+  EXPECT_GT(m.params[0][kBx].covariance(0, 0), 3 * m.params[0][kBy].covariance(0, 0));
+  // Writing one branch: only its plateaus.
+  options.branch = ThermalOptions::Branch::kCooling;
+  const ThermalModel cool = FitThermalModel(options, HysteresisFit(0.06, 7), &summary);
+  EXPECT_EQ(cool.branch, "cooling");
+  EXPECT_EQ(summary.model_plateaus, (std::vector<int>{6, 7, 8, 9, 10}));
+  EXPECT_DOUBLE_EQ(cool.t_min_c, -27);
+  EXPECT_NEAR(cool.params[0][kBx].coeffs[0], 1 + 0.06, 0.03);
+}
+
+// Without hysteresis the z-scores are standard normal (the branch fits'
+// bands are right): over 200 sweeps x 23 parameters x the overlap points the
+// RMS z is 1 (tolerance 0.06: the z of one sweep are correlated across
+// temperatures, ~2 independent per parameter -> ~9000 -> 1 % SE, plus the
+// Student-t excess of 9-dof chi2 inflation), and a 4-sigma false alarm is
+// rare (expected <= 0.8 % of sweeps; bound 3 %).
+TEST(ThermalFit, HysteresisZScoresAreStandardNormalWithoutHysteresis) {
+  ThermalOptions options;
+  options.fixed_order = 1;
+  options.inflate_by_chi2 = false;
+  double sum_z2 = 0;
+  long long n = 0;
+  int alarms = 0;
+  const int sweeps = 200;
+  for (int t = 0; t < sweeps; ++t) {
+    const ThermalModel m = FitThermalModel(options, HysteresisFit(0, 100 + t), nullptr);
+    ASSERT_TRUE(m.hysteresis.has_value());
+    alarms += m.hysteresis->significant_params > 0;
+    for (const auto& sensor : m.hysteresis->params) {
+      for (const ParamHysteresis& p : sensor) {
+        for (const HysteresisPoint& q : p.points) {
+          sum_z2 += q.z * q.z;
+          ++n;
+        }
+      }
+    }
+  }
+  EXPECT_NEAR(std::sqrt(sum_z2 / n), 1.0, 0.06);
+  EXPECT_LT(alarms, 0.03 * sweeps);
+}
+
+TEST(ThermalFit, ModelWithReportsRoundTripsByteIdentically) {
+  ThermalOptions options;
+  options.fixed_order = 1;
+  ThermalModel m = FitThermalModel(options, HysteresisFit(0.06, 7), nullptr);
+  JointReport j;
+  j.mode = "reference_free";
+  j.gauge_fixed = {"alpha_xy", "alpha_xz", "alpha_yx"};
+  j.plateaus = 11;
+  j.poses = 27;
+  j.sensor[0].status = "converged";
+  j.sensor[0].chi2 = 123.25;
+  j.sensor[1].covariance_scale = 1.5;
+  m.joint = j;
+  m.method = "joint";
+  const std::string text = FormatModel(m);
+  const ThermalModel back = ParseModel(text, "m.json");
+  EXPECT_EQ(FormatModel(back), text);
+  ASSERT_TRUE(back.hysteresis && back.joint);
+  EXPECT_EQ(back.joint->gauge_fixed.size(), 3u);
+  EXPECT_EQ(back.coeff_covariance[1], m.coeff_covariance[1]);
+  // An older model artifact without the appended fields still reads.
+  std::string old = text.substr(0, text.find(",\n \"method\"")) + "\n}\n";
+  const ThermalModel legacy = ParseModel(old, "old.json");
+  EXPECT_EQ(legacy.method, "two_stage");
+  EXPECT_FALSE(legacy.hysteresis.has_value());
+  EXPECT_EQ(legacy.coeff_covariance[0].size(), 0);
+}
+
+TEST(Compensator, PropagatedBandMatchesTheCoefficientCovariance) {
+  // Band of the calibrated b_x term: d(out_x)/d(b_x) = -1/k_x at T, so with
+  // only b_x uncertain the x variance is var(b_x(dT)) / k_x^2.
+  ThermalModel m;
+  m.t_min_c = -40;
+  m.t_max_c = 85;
+  for (int s = 0; s < 2; ++s) {
+    for (int i = 0; i < kNumParams; ++i) {
+      m.params[s][i].order = 1;
+      m.params[s][i].coeffs = {i < 3 ? 10.0 : 0.0, 0.0};
+      m.params[s][i].covariance = Eigen::Matrix2d::Zero();
+    }
+  }
+  m.params[0][kBx].covariance << 4e-4, 1e-6, 1e-6, 1e-7;
+  const Compensator c(m);
+  const Eigen::Matrix3d cov = c.ApplyCovariance(Sensor::kAccel, Eigen::Vector3d(10, 0, 0), 45);
+  const double var = m.params[0][kBx].StdDev(20) * m.params[0][kBx].StdDev(20) / 100;
+  EXPECT_NEAR(cov(0, 0), var, 1e-15);
+  EXPECT_NEAR(cov(1, 1), 0, 1e-18);
 }
 
 }  // namespace

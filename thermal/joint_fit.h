@@ -1,0 +1,150 @@
+// Joint refinement of the temperature model over the pose data of all
+// plateaus at once.
+//
+// The two-stage model (thermal_fit.h) fits every plateau alone and then
+// regresses the parameters on the plateau's mean temperature. The joint model
+// estimates the polynomial coefficients directly from the pose means: with
+// theta_j(dT) = sum_k c_jk dT^k evaluated at each POSE's own temperature
+// (dT = temp_c_pose - t_ref_c, so drift within a plateau is modelled and a
+// plateau with few poses borrows strength from its neighbours), it solves,
+// per sensor,
+//
+//   min_c  sum_poses || W_i (y_i - K(dT_i) inv(T(dT_i)) s_i - b(dT_i)) ||^2     (eq. 3, 6)
+//
+// with W_i^T W_i = inv(Cov(y_i)) (the pose mean's covariance: sample
+// covariance / n, as the fit stage weights it), started from the two-stage
+// coefficients, with the two-stage orders, by Ipopt (fit/least_squares.h:
+// exact sparse Jacobian, Gauss-Newton sparse Hessian).
+//
+// Reference-free mode (no known orientation): the accelerometer's true input
+// of pose i is g * u_i with u_i an unknown unit vector, carried as 2 nuisance
+// parameters per pose in a local tangent-plane parametrisation
+//
+//   u_i(d) = (u0_i + E_i d) / |u0_i + E_i d|,   E_i = orthonormal basis of u0_i's tangent plane,
+//
+// u0_i the start model's calibrated, normalised pose mean. A common rotation
+// of all u_i (at each temperature) is then unobservable; it is fixed by
+// holding three misalignment angles at 0 for all temperatures (the gauge,
+// JointOptions::gauge; by default T upper triangular: the platform frame's x
+// axis is the accelerometer's x axis and its xy plane contains the y axis,
+// imu_tk's convention). The gyroscope keeps known inputs: the pose plan's
+// rate for poses in the plan, zero for static intervals outside it; when no
+// pose turns, only its bias polynomials are refined.
+//
+// The problem is block-sparse (each pose's attitude couples only to its own
+// three residuals and the coefficients). The covariance of the coefficients is
+// the coefficient block of the inverse Gauss-Newton information J^T J,
+// computed with CHOLMOD on the sparse normal equations (a supernodal
+// Cholesky factor, solved for the coefficient columns only: the Schur
+// complement of the nuisance block without forming any dense inverse).
+#pragma once
+
+#include <Eigen/SparseCore>
+#include <string>
+#include <vector>
+
+#include "core/artifacts.h"
+#include "fit/least_squares.h"
+#include "fit/static_fit.h"
+
+namespace chambercal {
+
+struct JointOptions {
+  enum class Mode { kKnownOrientation, kReferenceFree };
+  Mode mode = Mode::kKnownOrientation;
+  // Poses that enter: kTraining takes, per plateau, the poses the fit
+  // trained on (fit.json's residuals; the test poses stay out of sample and
+  // the two-stage and joint models see the same data); kAll takes every pose.
+  // Without a fit artifact every pose is used.
+  enum class PoseSelection { kTraining, kAll };
+  PoseSelection poses = PoseSelection::kTraining;
+  // Plateau indices (Plateau::index) to use; empty: every plateau.
+  std::vector<int> plateaus;
+  // Local gravity [m/s^2]; 0 takes plateaus.json's gravity_mps2.
+  double gravity_mps2 = 0;
+  // Covariance of a pose mean: the sample covariance pooled over the
+  // plateau's poses (kPooled, the fit stage's default) or the pose's own
+  // (kPerPose), divided by the pose's sample count.
+  StaticFitOptions::Weighting weighting = StaticFitOptions::Weighting::kPooled;
+  // Lower limit on each per-sample variance [output units^2]. Negative: one
+  // count of quantisation (1/12) when the sensor's unit is "counts", 0 for SI
+  // logs (whose variances may be far below 1/12).
+  double variance_floor = -1;
+  // Reference-free gauge: accelerometer parameters held at 0 (all their
+  // coefficients). Three angles, one from each pair {alpha_yz, alpha_xz},
+  // {alpha_zy, alpha_xy}, {alpha_zx, alpha_yx} that a small rotation moves
+  // together. The default makes T upper triangular.
+  std::vector<std::string> gauge = {"alpha_xy", "alpha_xz", "alpha_yx"};
+  // Never let the band understate the error: scale the coefficient
+  // covariance by the joint chi2/dof when that exceeds 1 (the poses scatter
+  // more than their covariances say), and add the start's between-plateau
+  // excess per parameter (the part of the two-stage covariance its chi2/dof
+  // inflation added: a polynomial of too low an order or hysteresis, an
+  // absolute curve error the pose-level chi2 dilutes).
+  bool inflate_by_chi2 = true;
+  // Orders: the start's (the two-stage selection), raised where the joint
+  // data ask for it. A polynomial of too low an order biases the joint
+  // estimate of the parameters correlated with it (a linear k_x pulls b_x),
+  // which the per-parameter two-stage selection cannot see; so after each
+  // solve every free parameter below max_order is score-tested for one more
+  // power (the first-order chi2 drop with all other unknowns re-fitted) and
+  // raised when the drop exceeds 2 (Akaike's price of a coefficient, the
+  // two-stage default criterion), then re-solved, until no power qualifies.
+  bool grow_orders = true;
+  // The chi2 drop [-] above which grow_orders adds a power.
+  double grow_threshold = 2.0;
+  // Highest polynomial order the joint refinement raises to (also limited to
+  // plateaus - 2).
+  int max_order = 3;
+  // Ipopt settings. The start (two-stage) is close to the optimum.
+  SolverOptions solver;
+};
+
+struct JointSensorSummary {
+  int poses = 0;
+  int residuals = 0;
+  int coefficients = 0;  // free polynomial coefficients
+  int nuisance = 0;      // attitude parameters
+  int jacobian_nonzeros = 0;
+  double initial_chi2 = 0, chi2 = 0;
+  int iterations = 0;
+  std::string status;
+  int derivative_check_errors = 0;  // with solver.check_derivatives
+  int order_increases = 0;          // rounds in which grow_orders raised orders
+  double solve_seconds = 0;         // Ipopt
+  double covariance_seconds = 0;    // sparse normal equations + CHOLMOD
+};
+
+struct JointSummary {
+  std::string mode;
+  int plateaus = 0;
+  std::array<JointSensorSummary, 2> sensor;
+  double seconds = 0;
+  std::vector<std::string> warnings;
+  std::string BriefReport() const;
+};
+
+// Refines `start` (the two-stage model of the same sweep) over the pose data
+// of `plateaus`. `fit` (may be null) gives the training split. Throws
+// chambercal::Error: kInput for inconsistent artifacts, kNumerical when the
+// poses do not determine the coefficients or the solver fails.
+ThermalModel RefineThermalModel(const JointOptions& options, const PlateausArtifact& plateaus,
+                                const FitArtifact* fit, const ThermalModel& start,
+                                JointSummary* summary);
+
+// Block [0, num_coeffs) x [0, num_coeffs) of inv(J^T J) for a sparse
+// Jacobian whose first num_coeffs columns are the coefficients and the rest
+// nuisance parameters: the inverse of the Schur complement of the nuisance
+// block, computed with CHOLMOD (supernodal Cholesky of the Jacobi-scaled
+// sparse normal equations, solved for the coefficient columns only). Throws
+// Error(kNumerical) when J^T J is singular.
+Eigen::MatrixXd CoefficientCovarianceFromJacobian(const Eigen::SparseMatrix<double>& jacobian,
+                                                  int num_coeffs);
+
+// The parameters of the same sensor expressed in the rotated platform frame
+// in which T is upper triangular (alpha_xy = alpha_xz = alpha_yx = 0; the
+// default reference-free gauge): y = K inv(T) s is unchanged when s is
+// rotated with the frame. `rotation` receives R with s' = R s.
+SensorParams UpperTriangularGauge(const SensorParams& params, Eigen::Matrix3d* rotation = nullptr);
+
+}  // namespace chambercal

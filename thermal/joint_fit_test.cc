@@ -1,0 +1,276 @@
+#include "thermal/joint_fit.h"
+
+#include <gtest/gtest.h>
+
+#include <Eigen/Dense>
+#include <cmath>
+#include <random>
+
+#include "core/error.h"
+#include "thermal/evaluation.h"
+#include "thermal/thermal_fit.h"
+#include "thermal/thermal_test_util.h"
+
+namespace chambercal {
+namespace {
+
+using testing::CurveAccumulator;
+
+TEST(UpperTriangularGauge, SameOutputInTheRotatedFrame) {
+  SensorParams p;
+  p.k << 26.1, 25.8, 26.4;
+  p.b << 3, -5, 8;
+  p.alpha << 0.004, -0.007, 0.002, 0.006, -0.003, 0.005;
+  Eigen::Matrix3d r;
+  const SensorParams q = UpperTriangularGauge(p, &r);
+  EXPECT_EQ(q.alpha[0], 0.0);
+  EXPECT_EQ(q.alpha[1], 0.0);
+  EXPECT_EQ(q.alpha[2], 0.0);
+  EXPECT_NEAR((r * r.transpose() - Eigen::Matrix3d::Identity()).norm(), 0, 1e-14);
+  EXPECT_NEAR(r.determinant(), 1, 1e-14);
+  for (const Eigen::Vector3d& s : {Eigen::Vector3d(9.8, 0, 0), Eigen::Vector3d(1, -2, 9)}) {
+    // y = K inv(T) s = K' inv(T') (R s), to round-off of counts ~ 1e-12.
+    EXPECT_NEAR((p.Predict(s) - q.Predict(r * s)).norm(), 0, 1e-11);
+  }
+}
+
+// The CHOLMOD coefficient block of inv(J^T J) equals the dense inverse of
+// the Schur complement of the nuisance block (block-sparse J: 4 dense
+// coefficient columns, 2 nuisance columns per 3 rows).
+TEST(CoefficientCovarianceFromJacobian, MatchesTheDenseSchurComplement) {
+  std::mt19937_64 rng(2);
+  std::normal_distribution<double> normal;
+  const int blocks = 30, nc = 4, n = nc + 2 * blocks;
+  Eigen::MatrixXd dense = Eigen::MatrixXd::Zero(3 * blocks, n);
+  for (int b = 0; b < blocks; ++b) {
+    for (int r = 0; r < 3; ++r) {
+      for (int c = 0; c < nc; ++c) dense(3 * b + r, c) = normal(rng) * std::pow(10.0, c);
+      dense(3 * b + r, nc + 2 * b) = 1e-3 * normal(rng);
+      dense(3 * b + r, nc + 2 * b + 1) = 1e-3 * normal(rng);
+    }
+  }
+  const Eigen::SparseMatrix<double> sparse = dense.sparseView();
+  const Eigen::MatrixXd cov = CoefficientCovarianceFromJacobian(sparse, nc);
+  const Eigen::MatrixXd h = dense.transpose() * dense;
+  const Eigen::MatrixXd hcc = h.topLeftCorner(nc, nc), hca = h.topRightCorner(nc, n - nc);
+  const Eigen::MatrixXd haa = h.bottomRightCorner(n - nc, n - nc);
+  const Eigen::MatrixXd schur = hcc - hca * haa.ldlt().solve(hca.transpose());
+  const Eigen::MatrixXd expected = schur.inverse();
+  EXPECT_LT((cov - expected).norm(), 1e-9 * expected.norm());
+  // A nuisance column that never enters: refused, not a silent inverse.
+  Eigen::MatrixXd bad = dense;
+  bad.col(n - 1).setZero();
+  EXPECT_THROW(CoefficientCovarianceFromJacobian(bad.sparseView(), nc), Error);
+}
+
+struct Case {
+  testing::Sweep sweep;
+  FitArtifact fit;
+  ThermalModel two_stage;
+};
+
+Case MakeCase(uint64_t noise_seed, int plateaus = 10, int samples = 200, double drift_c = 0) {
+  Case c;
+  std::vector<double> temps = testing::TenPlateaus();
+  if (plateaus != 10) {
+    temps.clear();
+    for (int i = 0; i < plateaus; ++i) temps.push_back(-40 + 125.0 * i / (plateaus - 1));
+  }
+  c.sweep = drift_c > 0 ? testing::SimulateDriftSweep(3, noise_seed, temps, samples, drift_c)
+                        : testing::SimulateSweep(3, noise_seed, temps, samples);
+  c.fit = testing::FitSweep(c.sweep.plateaus);
+  c.two_stage = FitThermalModel(ThermalOptions{}, c.fit, nullptr);
+  return c;
+}
+
+TEST(JointFit, AnalyticJacobianMatchesFiniteDifferences) {
+  const Case c = MakeCase(5, 4, 50);
+  for (JointOptions::Mode mode :
+       {JointOptions::Mode::kKnownOrientation, JointOptions::Mode::kReferenceFree}) {
+    JointOptions o;
+    o.mode = mode;
+    o.solver.check_derivatives = true;
+    o.grow_orders = false;
+    JointSummary s;
+    RefineThermalModel(o, c.sweep.plateaus, &c.fit, c.two_stage, &s);
+    for (Sensor sensor : kSensors) {
+      EXPECT_EQ(s.sensor[static_cast<int>(sensor)].derivative_check_errors, 0)
+          << s.mode << " " << SensorName(sensor);
+    }
+    if (mode == JointOptions::Mode::kReferenceFree) {
+      EXPECT_EQ(s.sensor[0].nuisance, 2 * s.sensor[0].poses);
+      EXPECT_EQ(s.sensor[1].nuisance, 0);
+    }
+  }
+}
+
+TEST(JointFit, UsesTheSelectedPosesAndChecksTheArtifacts) {
+  const Case c = MakeCase(6, 3, 50);
+  JointSummary s;
+  RefineThermalModel(JointOptions{}, c.sweep.plateaus, &c.fit, c.two_stage, &s);
+  EXPECT_EQ(s.sensor[0].poses, 3 * 14);  // even ids train
+  JointOptions all;
+  all.poses = JointOptions::PoseSelection::kAll;
+  const ThermalModel m = RefineThermalModel(all, c.sweep.plateaus, &c.fit, c.two_stage, &s);
+  EXPECT_EQ(s.sensor[0].poses, 3 * 27);
+  EXPECT_EQ(m.method, "joint");
+  ASSERT_TRUE(m.joint.has_value());
+  EXPECT_EQ(m.joint->sensor[0].residuals, 3 * 3 * 27);
+  EXPECT_EQ(m.joint->mode, "known_orientation");
+  // The fit of another sweep does not match.
+  FitArtifact other = c.fit;
+  other.plateaus[1].sensor[0].residuals.pop_back();
+  EXPECT_THROW(RefineThermalModel(JointOptions{}, c.sweep.plateaus, &other, c.two_stage, nullptr),
+               Error);
+  ThermalModel si_model = c.two_stage;
+  si_model.units[0] = "m/s^2";
+  EXPECT_THROW(RefineThermalModel(JointOptions{}, c.sweep.plateaus, &c.fit, si_model, nullptr),
+               Error);
+  JointOptions one;
+  one.plateaus = {0};
+  EXPECT_THROW(RefineThermalModel(one, c.sweep.plateaus, &c.fit, c.two_stage, nullptr), Error);
+}
+
+// A start whose gyro b_x polynomial is a constant although the truth drifts
+// by ~5 deg/s over the range: the score test raises it (to the cubic the
+// truth has); without order growth it stays constant.
+TEST(JointFit, RaisesAnOrderTheDataDemand) {
+  Case c = MakeCase(7, 6, 100);
+  ThermalOptions to;
+  std::array<std::array<int, kNumParams>, 2> orders;
+  for (int s = 0; s < 2; ++s) {
+    for (int i = 0; i < kNumParams; ++i) orders[s][i] = c.two_stage.params[s][i].order;
+  }
+  orders[1][kBx] = 0;
+  to.orders = orders;
+  const ThermalModel start = FitThermalModel(to, c.fit, nullptr);
+  ASSERT_EQ(start.params[1][kBx].order, 0);
+  JointSummary s;
+  const ThermalModel grown =
+      RefineThermalModel(JointOptions{}, c.sweep.plateaus, &c.fit, start, &s);
+  EXPECT_EQ(grown.params[1][kBx].order, 3);
+  EXPECT_GE(s.sensor[1].order_increases, 1);
+  JointOptions fixed;
+  fixed.grow_orders = false;
+  const ThermalModel kept = RefineThermalModel(fixed, c.sweep.plateaus, &c.fit, start, nullptr);
+  EXPECT_EQ(kept.params[1][kBx].order, 0);
+}
+
+// Monte-Carlo over noise seeds on one simulated unit with cubic truth
+// (10 plateaus x 27 poses, 2 s per pose): at 0.5 degC steps across the range
+// the compensated error (+-1 g, +-100 deg/s on each axis) of the two-stage
+// and the joint model is within 1.2x the model's own propagated 1-sigma band,
+// and the joint model is at least as accurate as the two-stage one.
+//
+// Tolerances: 30 seeds x 6 inputs (~3 independent per axis) give the RMS
+// error at one temperature a relative standard error of 1/sqrt(2 x 90) =
+// 7.5 %; over the whole curve (~4 independent temperature regions) 3.7 %.
+// So the curve RMS must be within 1.2 x (1 + 3 x 0.037) = 1.33 x the band
+// RMS and above 0.8 / 1.11 = 0.72 (a band inflated to pass would fail), and
+// the curve maximum within 1.2 x (1 + 3 x 0.075) = 1.47 x the band maximum.
+// The 100-seed study (thermal_accuracy_study) measures the ratios
+// themselves: <= 1.12 (two-stage) and <= 1.20 (joint).
+TEST(JointFit, CompensatedErrorIsWithinTheNoiseBand) {
+  const int seeds = 30;
+  std::array<CurveAccumulator, 2> two, joint;
+  std::array<double, 2> d_sum{0, 0}, d_sq{0, 0};
+  for (int seed = 0; seed < seeds; ++seed) {
+    const Case c = MakeCase(100 + seed);
+    const ThermalModel j =
+        RefineThermalModel(JointOptions{}, c.sweep.plateaus, &c.fit, c.two_stage, nullptr);
+    for (Sensor s : kSensors) {
+      const int si = static_cast<int>(s);
+      const AccuracyCurve c2 = CompareWithTruth(c.two_stage, c.sweep.truth, s, AccuracyOptions{});
+      const AccuracyCurve cj = CompareWithTruth(j, c.sweep.truth, s, AccuracyOptions{});
+      two[si].Add(c2);
+      joint[si].Add(cj);
+      const double d = cj.RmsError().squaredNorm() - c2.RmsError().squaredNorm();
+      d_sum[si] += d;
+      d_sq[si] += d * d;
+    }
+  }
+  for (Sensor s : kSensors) {
+    const int si = static_cast<int>(s);
+    for (const auto* acc : {&two[si], &joint[si]}) {
+      const char* name = acc == &two[si] ? "two-stage" : "joint";
+      for (int a = 0; a < 3; ++a) {
+        const double rms_ratio = acc->RmsError()[a] / acc->RmsBand()[a];
+        const double max_ratio = acc->MaxError()[a] / acc->MaxBand()[a];
+        EXPECT_LT(rms_ratio, 1.33) << name << " " << SensorName(s) << " axis " << a;
+        EXPECT_GT(rms_ratio, 0.72) << name << " " << SensorName(s) << " axis " << a;
+        EXPECT_LT(max_ratio, 1.47) << name << " " << SensorName(s) << " axis " << a;
+      }
+    }
+    // Paired over seeds: the joint model's mean squared error is not
+    // significantly larger (2 standard errors of the paired mean).
+    const double mean = d_sum[si] / seeds;
+    const double se = std::sqrt(std::max(0.0, d_sq[si] / seeds - mean * mean) / (seeds - 1));
+    EXPECT_LT(mean, 2 * se) << SensorName(s);
+  }
+}
+
+// 3 degC drift through every tumble: the two-stage model (every pose at the
+// plateau's mean temperature) is biased several times beyond its band; the
+// joint model (each pose at its own temperature) is not. Observed with 50
+// seeds: two-stage error 2-4x the joint's. 8 seeds: bound 0.5x.
+TEST(JointFit, ModelsDriftWithinAPlateau) {
+  const int seeds = 8;
+  std::array<CurveAccumulator, 2> two, joint;
+  for (int seed = 0; seed < seeds; ++seed) {
+    const Case c = MakeCase(300 + seed, 10, 200, 3.0);
+    const ThermalModel j =
+        RefineThermalModel(JointOptions{}, c.sweep.plateaus, &c.fit, c.two_stage, nullptr);
+    for (Sensor s : kSensors) {
+      two[static_cast<int>(s)].Add(
+          CompareWithTruth(c.two_stage, c.sweep.truth, s, AccuracyOptions{}));
+      joint[static_cast<int>(s)].Add(CompareWithTruth(j, c.sweep.truth, s, AccuracyOptions{}));
+    }
+  }
+  for (Sensor s : kSensors) {
+    const int si = static_cast<int>(s);
+    EXPECT_LT(joint[si].RmsError().norm(), 0.5 * two[si].RmsError().norm()) << SensorName(s);
+    // 8 seeds: curve-RMS standard error 1/sqrt(2 x 24 x 4) = 7 %, bound
+    // 1.2 x (1 + 3 x 0.07) = 1.45.
+    EXPECT_LT(joint[si].RmsError().norm(), 1.45 * joint[si].RmsBand().norm()) << SensorName(s);
+  }
+}
+
+// Reference-free: per-pose gravity directions as unknowns (2 per pose), the
+// accelerometer in the upper-triangular gauge. Compared with the truth in
+// the same gauge, the error is within the propagated band (10 seeds:
+// curve-RMS standard error 1/sqrt(2 x 30 x 4) = 6.5 %, bounds
+// 1.2 x 1.2 = 1.44 and 0.8 / 1.2 = 0.67), and the gyroscope is the
+// known-orientation one.
+TEST(JointFit, ReferenceFreeRecoversTheModelInItsGauge) {
+  const int seeds = 10;
+  CurveAccumulator accel, gyro, gyro_known;
+  for (int seed = 0; seed < seeds; ++seed) {
+    const Case c = MakeCase(500 + seed);
+    JointOptions o;
+    o.mode = JointOptions::Mode::kReferenceFree;
+    JointSummary s;
+    const ThermalModel m = RefineThermalModel(o, c.sweep.plateaus, &c.fit, c.two_stage, &s);
+    ASSERT_TRUE(m.joint.has_value());
+    EXPECT_EQ(m.joint->gauge_fixed, (std::vector<std::string>{"alpha_xy", "alpha_xz", "alpha_yx"}));
+    for (int j : {kAlphaXY, kAlphaXZ, kAlphaYX}) {
+      EXPECT_EQ(m.params[0][j].coeffs, std::vector<double>{0.0});
+    }
+    AccuracyOptions gauge;
+    gauge.upper_triangular_gauge = true;
+    accel.Add(CompareWithTruth(m, c.sweep.truth, Sensor::kAccel, gauge));
+    gyro.Add(CompareWithTruth(m, c.sweep.truth, Sensor::kGyro, AccuracyOptions{}));
+    const ThermalModel k =
+        RefineThermalModel(JointOptions{}, c.sweep.plateaus, &c.fit, c.two_stage, nullptr);
+    gyro_known.Add(CompareWithTruth(k, c.sweep.truth, Sensor::kGyro, AccuracyOptions{}));
+  }
+  for (int a = 0; a < 3; ++a) {
+    const double ratio = accel.RmsError()[a] / accel.RmsBand()[a];
+    EXPECT_LT(ratio, 1.44) << a;
+    EXPECT_GT(ratio, 0.67) << a;
+  }
+  EXPECT_NEAR(gyro.RmsError().norm(), gyro_known.RmsError().norm(),
+              1e-9 * gyro_known.RmsError().norm());
+}
+
+}  // namespace
+}  // namespace chambercal
