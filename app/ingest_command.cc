@@ -86,9 +86,11 @@ void Run(IngestArgs& a) {
   bool progress_shown = false;
   if (tty) {
     o.progress = [&progress_shown](const ingest::IngestProgress& p) {
-      const double pct =
-          p.bytes_total > 0 ? 100.0 * static_cast<double>(p.bytes_done) / static_cast<double>(p.bytes_total) : 0;
-      std::fprintf(stderr, "\ringest: pass %d/%d file %d/%d %5.1f%%  %.1fM rows  %.0f MB/s  ETA %.0f s   ",
+      const double pct = p.bytes_total > 0 ? 100.0 * static_cast<double>(p.bytes_done) /
+                                                 static_cast<double>(p.bytes_total)
+                                           : 0;
+      std::fprintf(stderr,
+                   "\ringest: pass %d/%d file %d/%d %5.1f%%  %.1fM rows  %.0f MB/s  ETA %.0f s   ",
                    p.pass, p.passes, p.file_index + 1, p.file_count, pct,
                    static_cast<double>(p.rows) / 1e6, p.mb_per_s, p.eta_s);
       std::fflush(stderr);
@@ -133,9 +135,10 @@ void AddIngestCommand(CLI::App& app) {
   cmd->add_option("--merge-tolerance-s", o.merge_tolerance_s,
                   "imu_tk: max timestamp difference of merged rows [s]")
       ->capture_default_str();
-  cmd->add_option("--column", args->columns,
-                  "column mapping FIELD=SOURCE (repeatable): SOURCE is a header name, #N "
-                  "(1-based index) or - (absent); fields t temp_c ax ay az gx gy gz pose chamber_c");
+  cmd->add_option(
+      "--column", args->columns,
+      "column mapping FIELD=SOURCE (repeatable): SOURCE is a header name, #N "
+      "(1-based index) or - (absent); fields t temp_c ax ay az gx gy gz pose chamber_c");
   cmd->add_option("--delimiter", args->delimiter, "field delimiter: ',', ';', tab or space")
       ->capture_default_str();
   cmd->add_flag("--no-header", args->no_header, "the log has no header row (columns as #N)");

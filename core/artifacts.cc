@@ -355,7 +355,9 @@ PlateausArtifact ParsePlateaus(const std::string& text, const std::string& path)
     }
     a.trace_t_s = ToStd(j.at("trace").at("t_s"));
     a.trace_temp_c = ToStd(j.at("trace").at("temp_c"));
-    if (j.at("trace").contains("chamber_c")) a.trace_chamber_c = ToStd(j.at("trace").at("chamber_c"));
+    if (j.at("trace").contains("chamber_c")) {
+      a.trace_chamber_c = ToStd(j.at("trace").at("chamber_c"));
+    }
     return a;
   });
 }

@@ -79,7 +79,8 @@ SensorChannelProfile ParseChannel(const Json& o, const std::string& where,
     c.encoding = o["encoding"].get<std::string>();
   }
   if (c.encoding != "signed" && c.encoding != "offset_binary") {
-    Bad(path, where + ".encoding", "must be \"signed\" or \"offset_binary\", not '" + c.encoding + "'");
+    Bad(path, where + ".encoding",
+        "must be \"signed\" or \"offset_binary\", not '" + c.encoding + "'");
   }
   const double bits = Number(o, "bits", where, path, false, 16);
   if (bits != std::floor(bits) || bits < 2 || bits > 32) {
@@ -124,9 +125,10 @@ SensorProfile ParseProfile(const std::string& text, const std::string& path) {
                "fix the file; see datasets/profiles/README.md");
   }
   if (!j.is_object() || !j.contains("format") || j["format"] != kProfileFormat) {
-    ThrowInput({path, 0, 0}, std::string("not a sensor profile (expected \"format\": \"") +
-                                 kProfileFormat + "\")",
-               "pass a file from datasets/profiles or one written to its schema");
+    ThrowInput(
+        {path, 0, 0},
+        std::string("not a sensor profile (expected \"format\": \"") + kProfileFormat + "\")",
+        "pass a file from datasets/profiles or one written to its schema");
   }
   SensorProfile p;
   p.path = path;
@@ -172,19 +174,21 @@ SensorProfile LoadProfile(const std::string& name_or_path, const std::string& pr
   if (name_or_path.empty()) {
     throw Error(ErrorKind::kUsage, "empty sensor profile name", "pass a name such as mpu6050");
   }
-  const bool is_path = name_or_path.find('/') != std::string::npos ||
-                       (name_or_path.size() > 5 &&
-                        name_or_path.compare(name_or_path.size() - 5, 5, ".json") == 0);
+  const bool is_path =
+      name_or_path.find('/') != std::string::npos ||
+      (name_or_path.size() > 5 && name_or_path.compare(name_or_path.size() - 5, 5, ".json") == 0);
   std::string path = name_or_path;
   if (!is_path) {
     path = (std::filesystem::path(profiles_dir) / (name_or_path + ".json")).string();
     std::error_code ec;
     if (profiles_dir.empty() || !std::filesystem::is_regular_file(path, ec)) {
       std::string known;
-      for (const std::string& n : ListProfiles(profiles_dir)) known += (known.empty() ? "" : ", ") + n;
-      ThrowInput({}, "unknown sensor profile '" + name_or_path + "'" +
-                         (profiles_dir.empty() ? std::string(" (no profiles folder found)")
-                                               : " in " + profiles_dir),
+      for (const std::string& n : ListProfiles(profiles_dir))
+        known += (known.empty() ? "" : ", ") + n;
+      ThrowInput({},
+                 "unknown sensor profile '" + name_or_path + "'" +
+                     (profiles_dir.empty() ? std::string(" (no profiles folder found)")
+                                           : " in " + profiles_dir),
                  known.empty() ? std::string("pass --profiles-dir or a profile file path")
                                : "known profiles: " + known);
     }

@@ -61,9 +61,9 @@ struct TemperatureConversion {
 };
 
 struct SensorProfile {
-  std::string name;         // file stem, e.g. "adxl345_itg3200"
-  std::string description;  // one line
-  std::string path;         // the file it was read from
+  std::string name;                            // file stem, e.g. "adxl345_itg3200"
+  std::string description;                     // one line
+  std::string path;                            // the file it was read from
   std::array<SensorChannelProfile, 2> sensor;  // index by Sensor
   TemperatureConversion temperature;
 

@@ -9,8 +9,8 @@ std::vector<long long> AllanClusterSizes(size_t n, const AllanOptions& options) 
   std::vector<long long> m;
   if (n < options.min_samples || n < 4) return m;
   const double max_m = std::floor(options.max_cluster_fraction * static_cast<double>(n));
-  const long long limit = std::min<long long>(static_cast<long long>(max_m),
-                                              static_cast<long long>((n - 1) / 2));
+  const long long limit =
+      std::min<long long>(static_cast<long long>(max_m), static_cast<long long>((n - 1) / 2));
   const int ppd = std::max(1, options.points_per_decade);
   for (int j = 0;; ++j) {
     const long long v = std::llround(std::pow(10.0, static_cast<double>(j) / ppd));
@@ -82,8 +82,7 @@ std::vector<double> OverlappingAllanDeviation(const double* y, size_t n, double 
 }
 
 double WhiteNoiseDensity(const std::vector<double>& tau_s, const std::vector<double>& adev,
-                         const std::vector<long long>& m, size_t n,
-                         const AllanOptions& options) {
+                         const std::vector<long long>& m, size_t n, const AllanOptions& options) {
   const size_t k = std::min(tau_s.size(), adev.size());
   if (k == 0) return 0;
   size_t i_min = 0;
@@ -152,7 +151,7 @@ AllanCurve ComputeAllanCurve(const std::array<const T*, 3>& axis, size_t n, doub
 
 template AllanCurve ComputeAllanCurve<float>(const std::array<const float*, 3>&, size_t, double,
                                              const AllanOptions&);
-template AllanCurve ComputeAllanCurve<double>(const std::array<const double*, 3>&, size_t,
-                                              double, const AllanOptions&);
+template AllanCurve ComputeAllanCurve<double>(const std::array<const double*, 3>&, size_t, double,
+                                              const AllanOptions&);
 
 }  // namespace chambercal::ingest

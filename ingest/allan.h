@@ -46,8 +46,7 @@ std::vector<double> OverlappingAllanDeviation(const double* y, size_t n, double 
 // curve's value at tau = 1 s (log-log interpolation) or, outside the tau
 // range, adev(tau0) * sqrt(tau0).
 double WhiteNoiseDensity(const std::vector<double>& tau_s, const std::vector<double>& adev,
-                         const std::vector<long long>& m, size_t n,
-                         const AllanOptions& options);
+                         const std::vector<long long>& m, size_t n, const AllanOptions& options);
 
 // Bias instability [units]: min ADEV / 0.664 (the flicker floor
 // sqrt(2 ln2 / pi) B). For a record too short to reach the floor this is an
@@ -63,7 +62,7 @@ AllanCurve ComputeAllanCurve(const std::array<const T*, 3>& axis, size_t n, doub
 
 extern template AllanCurve ComputeAllanCurve<float>(const std::array<const float*, 3>&, size_t,
                                                     double, const AllanOptions&);
-extern template AllanCurve ComputeAllanCurve<double>(const std::array<const double*, 3>&,
-                                                     size_t, double, const AllanOptions&);
+extern template AllanCurve ComputeAllanCurve<double>(const std::array<const double*, 3>&, size_t,
+                                                     double, const AllanOptions&);
 
 }  // namespace chambercal::ingest

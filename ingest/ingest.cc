@@ -33,9 +33,9 @@ enum Reason : int {
   kNumReasons
 };
 const char* ReasonName(int r) {
-  static const char* kNames[kNumReasons] = {"moving",    "saturated",       "temp_glitch",
-                                            "settling",  "short_run",       "outside_plateau",
-                                            "unmatched_timestamp"};
+  static const char* kNames[kNumReasons] = {
+      "moving",    "saturated",       "temp_glitch",        "settling",
+      "short_run", "outside_plateau", "unmatched_timestamp"};
   return kNames[r];
 }
 
@@ -388,7 +388,8 @@ class Processor {
     if (new_file_) {
       origin.reader->ThrowAt(*origin.batch, row, Field::kT,
                              "file starts at t = " + now +
-                                 " s, not after the end of the previous file (t = " + before + " s)",
+                                 " s, not after the end of the previous file (t = " + before +
+                                 " s)",
                              "pass the logs of a sweep in time order");
     }
     origin.reader->ThrowAt(*origin.batch, row, Field::kT,
@@ -418,14 +419,15 @@ class Processor {
       ref_t_ = t;
       return false;
     }
-    if (std::abs(temp - ref_temp_) <= o_.max_temp_step_c + o_.max_temp_rate_c_per_s * (t - ref_t_)) {
+    if (std::abs(temp - ref_temp_) <=
+        o_.max_temp_step_c + o_.max_temp_rate_c_per_s * (t - ref_t_)) {
       ref_temp_ = temp;
       ref_t_ = t;
       cand_n_ = 0;
       return false;
     }
-    if (cand_n_ > 0 &&
-        std::abs(temp - cand_temp_) <= o_.max_temp_step_c + o_.max_temp_rate_c_per_s * (t - cand_t_)) {
+    if (cand_n_ > 0 && std::abs(temp - cand_temp_) <=
+                           o_.max_temp_step_c + o_.max_temp_rate_c_per_s * (t - cand_t_)) {
       ++cand_n_;
     } else {
       cand_n_ = 1;
@@ -532,8 +534,7 @@ class Processor {
       return;
     }
     // A rest is isothermal: it restarts when the temperature has moved.
-    if (rest_.active && r_.has_temp &&
-        std::abs(temp - rest_temp0_) > o_.plateau.edge_tolerance_c) {
+    if (rest_.active && r_.has_temp && std::abs(temp - rest_temp0_) > o_.plateau.edge_tolerance_c) {
       CloseRest(false);
     }
     if (!rest_.active) {
@@ -580,7 +581,8 @@ class Processor {
     }
     rest_.active = false;
     if (rest_.n < static_cast<long long>(o_.allan.min_samples) ||
-        rest_.t_end - rest_.t_start < o_.detector.min_duration_s || !(rest_buf_.t1 > rest_buf_.t0)) {
+        rest_.t_end - rest_.t_start < o_.detector.min_duration_s ||
+        !(rest_buf_.t1 > rest_buf_.t0)) {
       return;
     }
     // Only rests at a stable temperature can serve a plateau.
@@ -591,7 +593,8 @@ class Processor {
     const PoseStats stats = rest_.Stats(r_.has_temp);
     // Keep the longest rest of each visit (rests within merge_tolerance_c of
     // the visit's first); its Allan deviation is computed when the visit ends.
-    if (!rest_visit_.have || std::abs(stats.temp_c - rest_visit_.temp) > o_.plateau.merge_tolerance_c) {
+    if (!rest_visit_.have ||
+        std::abs(stats.temp_c - rest_visit_.temp) > o_.plateau.merge_tolerance_c) {
       FinishRestVisit();
       rest_visit_.have = true;
       rest_visit_.temp = stats.temp_c;
@@ -809,11 +812,11 @@ double SiToUnit(const std::string& unit_in, bool accel, double gravity_mps2) {
 }
 
 std::string IngestStageSummary::BriefReport() const {
-  std::string s = "ingest: " + std::to_string(files.size()) + (files.size() == 1 ? " file, " : " files, ") +
-                  Human(static_cast<double>(rows_read)) + " rows (" +
-                  Human(static_cast<double>(rows_used)) + " used), " + std::to_string(plateaus) +
-                  (plateaus == 1 ? " plateau, " : " plateaus, ") + std::to_string(pose_runs) +
-                  " poses";
+  std::string s =
+      "ingest: " + std::to_string(files.size()) + (files.size() == 1 ? " file, " : " files, ") +
+      Human(static_cast<double>(rows_read)) + " rows (" + Human(static_cast<double>(rows_used)) +
+      " used), " + std::to_string(plateaus) + (plateaus == 1 ? " plateau, " : " plateaus, ") +
+      std::to_string(pose_runs) + " poses";
   if (segmentation == "static detector") {
     s += " (" + std::to_string(static_intervals) + " static intervals detected)";
   }
@@ -832,7 +835,8 @@ std::string IngestStageSummary::FullReport() const {
   std::ostringstream s;
   s << "Ingest summary\n";
   for (const auto& f : files) s << "  file            " << f << "\n";
-  s << "  bytes           " << bytes << " (" << passes << (passes == 1 ? " pass" : " passes") << ")\n";
+  s << "  bytes           " << bytes << " (" << passes << (passes == 1 ? " pass" : " passes")
+    << ")\n";
   s << "  rows read       " << rows_read << "\n";
   s << "  rows used       " << rows_used << "\n";
   for (const auto& [k, v] : rejected) s << "  rejected        " << k << ": " << v << "\n";
@@ -970,8 +974,9 @@ PlateausArtifact Ingest(const IngestOptions& o, const std::vector<std::string>& 
   } else {
     r.gravity = kStandardGravity;
     r.gravity_source = "standard gravity";
-    notes.push_back("no site given: standard gravity 9.80665 m/s^2 used (give --gravity or "
-                    "--latitude-deg/--height-m)");
+    notes.push_back(
+        "no site given: standard gravity 9.80665 m/s^2 used (give --gravity or "
+        "--latitude-deg/--height-m)");
   }
   if (!(r.gravity > 9.7 && r.gravity < 9.9)) {
     const std::string message = "gravity " + FormatDouble(r.gravity) + " m/s^2 is not on Earth";
@@ -1039,7 +1044,8 @@ PlateausArtifact Ingest(const IngestOptions& o, const std::vector<std::string>& 
                     bool force) {
     if (!o.progress) return;
     const auto now = std::chrono::steady_clock::now();
-    if (!force && std::chrono::duration<double>(now - last_progress).count() < o.progress_interval_s) {
+    if (!force &&
+        std::chrono::duration<double>(now - last_progress).count() < o.progress_interval_s) {
       return;
     }
     last_progress = now;
@@ -1140,8 +1146,8 @@ PlateausArtifact Ingest(const IngestOptions& o, const std::vector<std::string>& 
                            double* prev) {
         if (!(row.t > *prev)) {
           rd.ThrowAt(b, row, Field::kT,
-                     "time does not increase: t = " + FormatDouble(row.t) + " s after t = " +
-                         FormatDouble(*prev) + " s",
+                     "time does not increase: t = " + FormatDouble(row.t) +
+                         " s after t = " + FormatDouble(*prev) + " s",
                      "t must be monotonic (seconds)");
         }
         *prev = row.t;
@@ -1210,7 +1216,8 @@ PlateausArtifact Ingest(const IngestOptions& o, const std::vector<std::string>& 
     ThrowInput({logs[0], 0, 0},
                r.detector ? "no static interval found in the log" + why
                           : "no settled pose run in the log (every row has pose -1, or the runs "
-                            "are too short)" + why,
+                            "are too short)" +
+                                why,
                r.detector ? "check the log (it must hold still between moves), or set the "
                             "detector threshold (--static-threshold-factor, --static-min-s)"
                           : "check the pose column: the id of the plan pose while settled, -1 "
@@ -1230,7 +1237,8 @@ PlateausArtifact Ingest(const IngestOptions& o, const std::vector<std::string>& 
     summary.segmentation = r.detector ? "static detector" : "pose column";
   } else if (o.plateau.ramp_bin_c > 0) {
     std::vector<RunSpan> rs;
-    for (const RunRecord& rec : runs) rs.push_back({rec.stats.t_start_s, rec.stats.t_end_s, rec.stats.temp_c});
+    for (const RunRecord& rec : runs)
+      rs.push_back({rec.stats.t_start_s, rec.stats.t_end_s, rec.stats.temp_c});
     run_plateau = GroupRampRuns(rs, trace, o.plateau, &spans);
     summary.segmentation = "ramp bins";
   } else {
@@ -1252,14 +1260,13 @@ PlateausArtifact Ingest(const IngestOptions& o, const std::vector<std::string>& 
       ThrowInput({logs[0], 0, 0},
                  "no temperature plateau found: |dT/dt| never stays below " +
                      FormatDouble(o.plateau.max_rate_c_per_min) + " deg C/min for " +
-                     FormatDouble(o.plateau.min_duration_s) + " s (temperature " +
-                     Fixed(tmin, 2) + " .. " + Fixed(tmax, 2) + " deg C)",
+                     FormatDouble(o.plateau.min_duration_s) + " s (temperature " + Fixed(tmin, 2) +
+                     " .. " + Fixed(tmax, 2) + " deg C)",
                  "raise --plateau-max-rate, lower --plateau-min-s, or use --ramp-bin-c for a "
                  "continuous ramp");
     }
     for (size_t i = 0; i < runs.size(); ++i) {
-      run_plateau[i] =
-          FindSpan(spans, 0.5 * (runs[i].stats.t_start_s + runs[i].stats.t_end_s));
+      run_plateau[i] = FindSpan(spans, 0.5 * (runs[i].stats.t_start_s + runs[i].stats.t_end_s));
     }
     summary.segmentation = r.detector ? "static detector" : "pose column";
   }
@@ -1292,8 +1299,9 @@ PlateausArtifact Ingest(const IngestOptions& o, const std::vector<std::string>& 
       }
     }
     if (!ok_all) {
-      notes.push_back("static intervals not matched to the plan: raw counts need a sensor "
-                      "profile for the accelerometer zero offset");
+      notes.push_back(
+          "static intervals not matched to the plan: raw counts need a sensor "
+          "profile for the accelerometer zero offset");
     } else if (unmatched > 0) {
       notes.push_back(std::to_string(unmatched) + " static intervals matched no plan pose within " +
                       FormatDouble(o.max_match_angle_deg) + " deg (pose -1)");
@@ -1411,7 +1419,7 @@ PlateausArtifact Ingest(const IngestOptions& o, const std::vector<std::string>& 
   }
 
   // ---- artifact
-  a.unit_id = !o.unit_id.empty() ? o.unit_id
+  a.unit_id = !o.unit_id.empty()       ? o.unit_id
               : Meta(metadata, "unit") ? *Meta(metadata, "unit")
                                        : Stem(logs[0]);
   a.sensor_profile = r.profile ? r.profile->name : "";
@@ -1461,9 +1469,8 @@ PlateausArtifact Ingest(const IngestOptions& o, const std::vector<std::string>& 
   summary.notes = notes;
   summary.seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t_begin).count();
-  summary.mb_per_s = summary.seconds > 0
-                         ? static_cast<double>(summary.bytes) * passes / 1e6 / summary.seconds
-                         : 0;
+  summary.mb_per_s =
+      summary.seconds > 0 ? static_cast<double>(summary.bytes) * passes / 1e6 / summary.seconds : 0;
   if (summary_out) *summary_out = summary;
   return a;
 }

@@ -25,15 +25,15 @@
 namespace chambercal::ingest {
 
 struct IngestProgress {
-  int pass = 1, passes = 1;   // reference-free logs are read twice
+  int pass = 1, passes = 1;  // reference-free logs are read twice
   int file_index = 0, file_count = 0;
   std::string file;
-  long long bytes_done = 0;   // over all files of this pass (compressed bytes for gzip)
+  long long bytes_done = 0;  // over all files of this pass (compressed bytes for gzip)
   long long bytes_total = 0;
-  long long rows = 0;         // rows read so far in this pass
+  long long rows = 0;  // rows read so far in this pass
   double elapsed_s = 0;
-  double mb_per_s = 0;        // input MB (1e6 bytes) per second so far
-  double eta_s = 0;           // remaining time at the current rate, all passes
+  double mb_per_s = 0;  // input MB (1e6 bytes) per second so far
+  double eta_s = 0;     // remaining time at the current rate, all passes
 };
 
 struct IngestOptions {
@@ -133,11 +133,11 @@ struct IngestOptions {
   double rest_gyro_sigmas = 10.0;
 
   // ---- trace
-  double trace_bin_s = 1.0;     // temperature trace bin [s] before decimation
-  size_t trace_points = 2000;   // at most this many points in the artifact
+  double trace_bin_s = 1.0;    // temperature trace bin [s] before decimation
+  size_t trace_points = 2000;  // at most this many points in the artifact
 
   // ---- reading
-  int threads = 0;              // LogReaderOptions::threads
+  int threads = 0;  // LogReaderOptions::threads
   size_t block_bytes = 1u << 20;
   size_t max_line_bytes = 1u << 20;
 
@@ -149,14 +149,14 @@ struct IngestOptions {
 
 struct IngestStageSummary {
   std::vector<std::string> files;
-  long long bytes = 0;            // input bytes on disk
+  long long bytes = 0;  // input bytes on disk
   int passes = 0;
   long long rows_read = 0, rows_used = 0;
   std::map<std::string, long long> rejected;
-  std::string segmentation;       // "pose column", "static detector", "ramp bins"
+  std::string segmentation;  // "pose column", "static detector", "ramp bins"
   int plateaus = 0;
-  int pose_runs = 0;              // runs that entered the artifact
-  int static_intervals = 0;       // detector mode: intervals found
+  int pose_runs = 0;         // runs that entered the artifact
+  int static_intervals = 0;  // detector mode: intervals found
   int motion_segments = 0;
   double detector_noise_floor = 0, detector_threshold = 0;
   long long time_gaps = 0;
@@ -165,8 +165,8 @@ struct IngestStageSummary {
   std::string gravity_source;
   std::string profile;
   double rate_hz = 0;
-  double seconds = 0;             // wall time
-  double mb_per_s = 0;            // input MB per second (all passes)
+  double seconds = 0;   // wall time
+  double mb_per_s = 0;  // input MB per second (all passes)
   std::vector<std::string> notes;
 
   // One line: rows, plateaus, poses, rejections, throughput.

@@ -51,10 +51,11 @@ void Generate(const std::string& path, long long bytes) {
   std::FILE* f = std::fopen(path.c_str(), "wb");
   if (f == nullptr) std::abort();
   std::setvbuf(f, nullptr, _IOFBF, 1 << 22);
-  std::fputs("# format: chambercal-log/1\n# unit: bench-1\n# sensor: adxl345_itg3200\n"
-             "# rate_hz: 1000\n# gravity_mps2: 9.80665\n"
-             "t,temp_c,ax,ay,az,gx,gy,gz,pose,chamber_c\n",
-             f);
+  std::fputs(
+      "# format: chambercal-log/1\n# unit: bench-1\n# sensor: adxl345_itg3200\n"
+      "# rate_hz: 1000\n# gravity_mps2: 9.80665\n"
+      "t,temp_c,ax,ay,az,gx,gy,gz,pose,chamber_c\n",
+      f);
   const PosePlan plan = DefaultPosePlan(100);
   std::mt19937_64 rng(1);
   std::normal_distribution<double> n(0, 1);
@@ -63,15 +64,15 @@ void Generate(const std::string& path, long long bytes) {
   char buf[160];
   auto row = [&](const Eigen::Vector3d& up, const Eigen::Vector3d& rate_dps, int pose) {
     const double t = static_cast<double>(i++) * 1e-3;
-    const int len = std::snprintf(
-        buf, sizeof(buf), "%.3f,%.2f,%d,%d,%d,%d,%d,%d,%d,%.2f\n", t,
-        std::round((temp + 0.01 * n(rng)) * 100) / 100,
-        static_cast<int>(std::lround(up[0] * 256 + 1.2 * n(rng))),
-        static_cast<int>(std::lround(up[1] * 256 + 1.2 * n(rng))),
-        static_cast<int>(std::lround(up[2] * 256 + 1.6 * n(rng))),
-        static_cast<int>(std::lround(rate_dps[0] * 14.375 + 13 * n(rng))),
-        static_cast<int>(std::lround(rate_dps[1] * 14.375 + 13 * n(rng))),
-        static_cast<int>(std::lround(rate_dps[2] * 14.375 + 13 * n(rng))), pose, sp);
+    const int len =
+        std::snprintf(buf, sizeof(buf), "%.3f,%.2f,%d,%d,%d,%d,%d,%d,%d,%.2f\n", t,
+                      std::round((temp + 0.01 * n(rng)) * 100) / 100,
+                      static_cast<int>(std::lround(up[0] * 256 + 1.2 * n(rng))),
+                      static_cast<int>(std::lround(up[1] * 256 + 1.2 * n(rng))),
+                      static_cast<int>(std::lround(up[2] * 256 + 1.6 * n(rng))),
+                      static_cast<int>(std::lround(rate_dps[0] * 14.375 + 13 * n(rng))),
+                      static_cast<int>(std::lround(rate_dps[1] * 14.375 + 13 * n(rng))),
+                      static_cast<int>(std::lround(rate_dps[2] * 14.375 + 13 * n(rng))), pose, sp);
     std::fwrite(buf, 1, static_cast<size_t>(len), f);
     written += len;
   };
@@ -189,10 +190,32 @@ void RunIngest(benchmark::State& state, const std::string& path) {
 void BM_Ingest(benchmark::State& state) { RunIngest(state, Log()); }
 void BM_IngestGzip(benchmark::State& state) { RunIngest(state, GzLog()); }
 
-BENCHMARK(BM_CountLines)->Unit(benchmark::kMillisecond)->UseRealTime()->MeasureProcessCPUTime()->Iterations(3);
-BENCHMARK(BM_Reader)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime()->MeasureProcessCPUTime()->Iterations(2);
-BENCHMARK(BM_Ingest)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime()->MeasureProcessCPUTime()->Iterations(2);
-BENCHMARK(BM_IngestGzip)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime()->MeasureProcessCPUTime()->Iterations(1);
+BENCHMARK(BM_CountLines)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime()
+    ->MeasureProcessCPUTime()
+    ->Iterations(3);
+BENCHMARK(BM_Reader)
+    ->Arg(1)
+    ->Arg(2)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime()
+    ->MeasureProcessCPUTime()
+    ->Iterations(2);
+BENCHMARK(BM_Ingest)
+    ->Arg(1)
+    ->Arg(2)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime()
+    ->MeasureProcessCPUTime()
+    ->Iterations(2);
+BENCHMARK(BM_IngestGzip)
+    ->Arg(1)
+    ->Arg(2)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime()
+    ->MeasureProcessCPUTime()
+    ->Iterations(1);
 
 }  // namespace
 }  // namespace chambercal::ingest

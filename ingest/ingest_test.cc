@@ -97,7 +97,8 @@ TEST(Ingest, KnownPosesOnASyntheticSweep) {
     // 4 / sqrt(2 (K - 1)) with K clusters of 1 s in the interval.
     const double k1 = pl.noise->t_end_s - pl.noise->t_start_s;
     const double tol = 4 / std::sqrt(2 * (k1 - 1));
-    const double density = std::sqrt(so.accel_noise * so.accel_noise + 1.0 / 12) / std::sqrt(so.rate_hz);
+    const double density =
+        std::sqrt(so.accel_noise * so.accel_noise + 1.0 / 12) / std::sqrt(so.rate_hz);
     for (int i = 0; i < 3; ++i) {
       EXPECT_NEAR(pl.noise->sensor[0].white_noise_density[i] / density, 1.0, tol) << p << " " << i;
     }
@@ -239,16 +240,65 @@ TEST(Ingest, TimeGapSplitsARunAndIsNoted) {
   EXPECT_TRUE(noted);
 }
 
+// Continuous ramp (no plateaus): poses taken while the temperature rises go
+// to equal-width temperature bins.
+TEST(Ingest, ContinuousRampModeBinsPoses) {
+  TempDir dir;
+  // 20 -> 40 deg C at 1 deg C/min, a pose every 30 s (pose 4, +z).
+  std::string text = "# sensor: mpu6050\n# rate_hz: 10\nt,temp_c,ax,ay,az,gx,gy,gz,pose\n";
+  for (int i = 0; i < 12000; ++i) {
+    const double t = i * 0.1, temp = 20 + t / 60;
+    const bool settled = (i % 300) >= 100 && (i % 300) < 200;
+    char line[128];
+    std::snprintf(line, sizeof(line), "%.1f,%.3f,%d,%d,16384,%d,0,0,%d\n", t, temp, i % 3 - 1,
+                  i % 5 - 2, i % 7 - 3, settled ? 4 : -1);
+    text += line;
+  }
+  WriteText(dir.File("a.csv"), text);
+  IngestOptions o = Defaults();
+  o.plateau.ramp_bin_c = 5;
+  IngestStageSummary summary;
+  const PlateausArtifact a = Ingest(o, {dir.File("a.csv")}, PlanFile(dir), &summary);
+  EXPECT_EQ(summary.segmentation, "ramp bins");
+  ASSERT_EQ(a.plateaus.size(), 4u);  // [20,25) [25,30) [30,35) [35,40)
+  for (size_t i = 0; i < a.plateaus.size(); ++i) {
+    EXPECT_EQ(a.plateaus[i].direction, i == 0 ? "first" : "heating");
+    EXPECT_GE(a.plateaus[i].temp_min_c, 20 + 5.0 * static_cast<double>(i) - 1e-9);
+    EXPECT_LT(a.plateaus[i].temp_max_c, 25 + 5.0 * static_cast<double>(i) + 0.2);
+    EXPECT_EQ(a.plateaus[i].poses.size(), 10u);
+  }
+  EXPECT_EQ(a.summary.rows_used, 40 * 100);
+}
+
+TEST(Ingest, ReportsProgress) {
+  TempDir dir;
+  SweepOptions so;
+  so.plateaus_c = {25, 35};
+  WriteText(dir.File("a.csv"), MakeSweep(so));
+  IngestOptions o = Defaults();
+  o.block_bytes = 65536;
+  o.progress_interval_s = 0;
+  std::vector<IngestProgress> calls;
+  o.progress = [&](const IngestProgress& p) { calls.push_back(p); };
+  Ingest(o, {dir.File("a.csv")}, PlanFile(dir), nullptr);
+  ASSERT_GT(calls.size(), 3u);
+  for (size_t i = 1; i < calls.size(); ++i) {
+    EXPECT_GE(calls[i].bytes_done, calls[i - 1].bytes_done);
+    EXPECT_GE(calls[i].rows, calls[i - 1].rows);
+    EXPECT_LE(calls[i].bytes_done, calls[i].bytes_total);
+    EXPECT_GE(calls[i].eta_s, 0);
+  }
+  EXPECT_EQ(calls.back().passes, 1);
+}
+
 // ------------------------------------------------------------ input errors
 TEST(IngestErrors, PoseNotInPlanNamesFileLineAndColumn) {
   TempDir dir;
   WriteText(dir.File("a.csv"),
             "t,temp_c,ax,ay,az,gx,gy,gz,pose\n0,25,1,2,3,4,5,6,-1\n0.01,25,1,2,3,4,5,6,27\n");
-  const std::string e =
-      ExpectError([&] { Ingest(Defaults(), {dir.File("a.csv")}, PlanFile(dir), nullptr); },
-                  ErrorKind::kInput,
-                  {dir.File("a.csv") + ":3:21: input error: pose id 27 is not in the pose plan",
-                   "--plan"});
+  const std::string e = ExpectError(
+      [&] { Ingest(Defaults(), {dir.File("a.csv")}, PlanFile(dir), nullptr); }, ErrorKind::kInput,
+      {dir.File("a.csv") + ":3:21: input error: pose id 27 is not in the pose plan", "--plan"});
   EXPECT_EQ(e.find("MISSING"), std::string::npos) << e;
   EXPECT_EQ(e.find("WRONG"), std::string::npos) << e;
 }
@@ -260,25 +310,33 @@ TEST(IngestErrors, TimeMustIncrease) {
             "0.01,25,1,2,3,4,5,6\n");
   IngestOptions o = Defaults();
   o.rate_hz = 100;
-  std::string e = ExpectError([&] { Ingest(o, {dir.File("a.csv")}, "", nullptr); },
-                              ErrorKind::kInput,
-                              {dir.File("a.csv") + ":4:1: input error: time does not increase"});
+  std::string e =
+      ExpectError([&] { Ingest(o, {dir.File("a.csv")}, "", nullptr); }, ErrorKind::kInput,
+                  {dir.File("a.csv") + ":4:1: input error: time does not increase"});
   EXPECT_EQ(e.find("MISSING"), std::string::npos) << e;
   // Files out of order.
   WriteText(dir.File("b.csv"), "t,temp_c,ax,ay,az,gx,gy,gz\n5,25,1,2,3,4,5,6\n");
   WriteText(dir.File("c.csv"), "t,temp_c,ax,ay,az,gx,gy,gz\n1,25,1,2,3,4,5,6\n");
-  e = ExpectError([&] { Ingest(o, {dir.File("b.csv"), dir.File("c.csv")}, "", nullptr); },
-                  ErrorKind::kInput,
-                  {dir.File("c.csv") + ":2:1:", "file starts at t = 1 s", "time order"});
+  e = ExpectError(
+      [&] {
+        Ingest(o, {dir.File("b.csv"), dir.File("c.csv")}, "", nullptr);
+      },
+      ErrorKind::kInput, {dir.File("c.csv") + ":2:1:", "file starts at t = 1 s", "time order"});
   EXPECT_EQ(e.find("MISSING"), std::string::npos) << e;
 }
 
 TEST(IngestErrors, InconsistentFilesAndOptions) {
   TempDir dir;
-  WriteText(dir.File("a.csv"), "# sensor: mpu6050\n# rate_hz: 100\nt,temp_c,ax,ay,az,gx,gy,gz,pose\n0,25,1,2,3,4,5,6,0\n");
-  WriteText(dir.File("b.csv"), "# sensor: bmi088\n# rate_hz: 100\nt,temp_c,ax,ay,az,gx,gy,gz,pose\n1,25,1,2,3,4,5,6,0\n");
+  WriteText(
+      dir.File("a.csv"),
+      "# sensor: mpu6050\n# rate_hz: 100\nt,temp_c,ax,ay,az,gx,gy,gz,pose\n0,25,1,2,3,4,5,6,0\n");
+  WriteText(
+      dir.File("b.csv"),
+      "# sensor: bmi088\n# rate_hz: 100\nt,temp_c,ax,ay,az,gx,gy,gz,pose\n1,25,1,2,3,4,5,6,0\n");
   std::string e = ExpectError(
-      [&] { Ingest(Defaults(), {dir.File("a.csv"), dir.File("b.csv")}, "", nullptr); },
+      [&] {
+        Ingest(Defaults(), {dir.File("a.csv"), dir.File("b.csv")}, "", nullptr);
+      },
       ErrorKind::kInput, {dir.File("b.csv"), "metadata 'sensor' is 'bmi088' here but 'mpu6050'"});
   EXPECT_EQ(e.find("MISSING"), std::string::npos) << e;
   IngestOptions o = Defaults();
@@ -292,10 +350,11 @@ TEST(IngestErrors, InconsistentFilesAndOptions) {
                   {"unknown sensor profile 'no_such_part'", "mpu6050"});
   EXPECT_EQ(e.find("MISSING"), std::string::npos) << e;
   // Every row moving: nothing to calibrate from.
-  WriteText(dir.File("m.csv"), "t,temp_c,ax,ay,az,gx,gy,gz,pose\n0,25,1,2,3,4,5,6,-1\n"
-                               "0.01,25,1,2,3,4,5,6,-1\n");
-  e = ExpectError([&] { Ingest(Defaults(), {dir.File("m.csv")}, "", nullptr); },
-                  ErrorKind::kInput, {"no settled pose run"});
+  WriteText(dir.File("m.csv"),
+            "t,temp_c,ax,ay,az,gx,gy,gz,pose\n0,25,1,2,3,4,5,6,-1\n"
+            "0.01,25,1,2,3,4,5,6,-1\n");
+  e = ExpectError([&] { Ingest(Defaults(), {dir.File("m.csv")}, "", nullptr); }, ErrorKind::kInput,
+                  {"no settled pose run"});
   EXPECT_EQ(e.find("MISSING"), std::string::npos) << e;
 }
 
@@ -327,11 +386,12 @@ TEST(Ingest, GravityComesFromOptionSiteMetadataOrStandard) {
 // ITG-3200: temp_c = 35 + (raw + 13200) / 280 on the raw register.
 TEST(Ingest, RawTemperatureUsesTheProfileConversion) {
   TempDir dir;
-  std::string text = "# sensor: adxl345_itg3200\n# temp_unit: counts\nt,temp_c,ax,ay,az,gx,gy,gz,pose\n";
+  std::string text =
+      "# sensor: adxl345_itg3200\n# temp_unit: counts\nt,temp_c,ax,ay,az,gx,gy,gz,pose\n";
   const int raw = -13200 + 280 * 10;  // 45 deg C
   for (int i = 0; i < 200; ++i) {
-    text += std::to_string(i * 0.02) + "," + std::to_string(raw + (i % 3) - 1) +
-            ",0,0,256," + std::to_string(i % 5) + ",0,0," + (i < 100 ? "-1" : "4") + "\n";
+    text += std::to_string(i * 0.02) + "," + std::to_string(raw + (i % 3) - 1) + ",0,0,256," +
+            std::to_string(i % 5) + ",0,0," + (i < 100 ? "-1" : "4") + "\n";
   }
   WriteText(dir.File("a.csv"), text);
   const PlateausArtifact a = Ingest(Defaults(), {dir.File("a.csv")}, PlanFile(dir), nullptr);
@@ -486,7 +546,8 @@ TEST(IngestCommand, WritesArtifactOrFailsWithoutOutput) {
   EXPECT_EQ(std::count(out.begin(), out.end(), '\n'), 1) << out;  // one line, no progress
   EXPECT_EQ(ReadPlateaus(dir.File("p.json")).gravity_mps2, 9.81);
   // Bad input: exit 3, one message with file:line:column, no output file.
-  WriteText(dir.File("bad.csv"), "t,temp_c,ax,ay,az,gx,gy,gz\n0,25,1,2,3,4,5,6\n0.01,25,1,2,3,4,5\n");
+  WriteText(dir.File("bad.csv"),
+            "t,temp_c,ax,ay,az,gx,gy,gz\n0,25,1,2,3,4,5,6\n0.01,25,1,2,3,4,5\n");
   rc = RunCommand(bin + " ingest " + dir.File("bad.csv") + " -o " + dir.File("q.json"), &out);
   EXPECT_EQ(rc, 3) << out;
   EXPECT_NE(out.find(dir.File("bad.csv") + ":3:18: input error: row has 7 fields"),
@@ -502,9 +563,9 @@ TEST(IngestCommand, IngestsASimulatedSweep) {
   if (!std::filesystem::exists(bin)) GTEST_SKIP() << bin << " not built";
   TempDir dir;
   std::string out;
-  const int rc = RunCommand(bin + " simulate --rate-hz 50 --plateaus=-20,30 --hold-s 2 --gzip -o " +
-                                dir.File("sim"),
-                            &out);
+  const int rc = RunCommand(
+      bin + " simulate --rate-hz 50 --plateaus=-20,30 --hold-s 2 --gzip -o " + dir.File("sim"),
+      &out);
   if (rc != 0) GTEST_SKIP() << "simulate not available: " << out;
   const std::string log = dir.File("sim/log.csv.gz");
   const PlateausArtifact a = Ingest(Defaults(), {log}, dir.File("sim/plan.csv"), nullptr);

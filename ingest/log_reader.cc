@@ -7,12 +7,12 @@
 
 #include <algorithm>
 #include <atomic>
-#include <cerrno>
 #include <cctype>
+#include <cerrno>
 #include <charconv>
-#include <cstdio>
 #include <cmath>
 #include <condition_variable>
+#include <cstdio>
 #include <cstring>
 #include <deque>
 #include <exception>
@@ -46,9 +46,8 @@ namespace {
 inline bool IsDigit(char c) { return static_cast<unsigned char>(c - '0') < 10; }
 inline bool IsBlank(char c) { return c == ' ' || c == '\t'; }
 
-constexpr double kPow10[] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
-                             1e8,  1e9,  1e10, 1e11, 1e12, 1e13, 1e14, 1e15,
-                             1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
+constexpr double kPow10[] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,  1e8,  1e9,  1e10, 1e11,
+                             1e12, 1e13, 1e14, 1e15, 1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
 
 // Parses a number starting at p (no leading blanks) and returns the end, or
 // nullptr when there is no finite number there. Stops at the first character
@@ -57,8 +56,7 @@ constexpr double kPow10[] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
 // end of the text (the digit scanner loads 8 bytes at a time).
 constexpr size_t kParsePadding = 8;
 
-constexpr uint64_t kPow10Int[] = {1,        10,        100,        1000,      10000,
-                                  100000,   1000000,   10000000,   100000000};
+constexpr uint64_t kPow10Int[] = {1, 10, 100, 1000, 10000, 100000, 1000000, 10000000, 100000000};
 
 // Number of leading ASCII digits in the 8 bytes of v (first byte lowest),
 // without carries between bytes.
@@ -83,9 +81,8 @@ inline uint64_t DigitsValue(uint64_t v, int k) {
 // Appends the run of digits at p (< end) to *m, 8 at a time. Returns the
 // number of digits; *digits counts all appended so far and *exact turns false
 // past 19 (the caller then uses from_chars).
-[[gnu::always_inline]] inline const char* ScanDigits(const char* p, const char* end,
-                                                    uint64_t* m, int* digits, bool* exact,
-                                                    int* count) {
+[[gnu::always_inline]] inline const char* ScanDigits(const char* p, const char* end, uint64_t* m,
+                                                     int* digits, bool* exact, int* count) {
   *count = 0;
   while (p < end) {
     uint64_t w;
@@ -110,8 +107,7 @@ inline uint64_t DigitsValue(uint64_t v, int k) {
 // nullptr when there is no finite number there. Stops at the first character
 // that cannot continue the number; the caller checks what follows. Reads up
 // to kParsePadding bytes past `end`.
-[[gnu::always_inline]] inline const char* ParseNumber(const char* p, const char* end,
-                                                     double* out) {
+[[gnu::always_inline]] inline const char* ParseNumber(const char* p, const char* end, double* out) {
   const char* const start = p;
   bool neg = false;
   if (p < end && (*p == '-' || *p == '+')) {
@@ -264,10 +260,11 @@ class GzSource : public ByteSource {
   [[noreturn]] void Corrupt() {
     int err = Z_OK;
     const char* msg = gzerror(gz_, &err);
-    ThrowInput({path_, 0, 0},
-               std::string("gzip data is damaged or truncated: ") + (msg ? msg : "unknown zlib error"),
-               "the file was cut short or corrupted in transfer; copy it again or decompress it "
-               "with gzip -t to check");
+    ThrowInput(
+        {path_, 0, 0},
+        std::string("gzip data is damaged or truncated: ") + (msg ? msg : "unknown zlib error"),
+        "the file was cut short or corrupted in transfer; copy it again or decompress it "
+        "with gzip -t to check");
   }
   std::string path_;
   gzFile gz_ = nullptr;
@@ -356,21 +353,25 @@ void FieldError(const ParsePlan& plan, const char* line_start, const char* field
 
 void FieldCountError(const ParsePlan& plan, const char* line_start, const char* line_end,
                      const char* at, int fields, uint32_t line, ParseError* err) {
-  SetError(err, line, static_cast<int>(at - line_start) + 1,
-           "row has " + std::to_string(fields) + " fields, the header has " +
-               std::to_string(plan.ncols),
-           fields < plan.ncols ? "the row is cut short; complete or delete it"
-                               : "the row has extra fields; check the delimiter or delete the row");
+  SetError(
+      err, line, static_cast<int>(at - line_start) + 1,
+      "row has " + std::to_string(fields) + " fields, the header has " + std::to_string(plan.ncols),
+      fields < plan.ncols ? "the row is cut short; complete or delete it"
+                          : "the row has extra fields; check the delimiter or delete the row");
   (void)line_end;
 }
 
 // Where a field's value goes in LogRow (index into a double view of the row).
 inline double* Slot(int field, LogRow* row) {
   switch (field) {
-    case 0: return &row->t;
-    case 1: return &row->temp_c;
-    case 9: return &row->chamber_c;
-    default: return &row->v[static_cast<size_t>(field - 2)];
+    case 0:
+      return &row->t;
+    case 1:
+      return &row->temp_c;
+    case 9:
+      return &row->chamber_c;
+    default:
+      return &row->v[static_cast<size_t>(field - 2)];
   }
 }
 
@@ -379,16 +380,17 @@ inline void Store(int field, double value, LogRow* row) { *Slot(field, row) = va
 // Parses the value of column `col` (mapped to `field`) in [p, e). Returns
 // the end of the number or nullptr after setting *err.
 inline bool StoreField(const ParsePlan& plan, int field, double value, const char* line_start,
-                       const char* field_start, const char* e, int col, uint32_t line,
-                       LogRow* row, ParseError* err) {
+                       const char* field_start, const char* e, int col, uint32_t line, LogRow* row,
+                       ParseError* err) {
   if (field == static_cast<int>(Field::kPose)) {
     if (value != std::floor(value) || value < -1 || value > 2e9) {
-      SetError(err, line, static_cast<int>(field_start - line_start) + 1,
-               ColumnLabel(plan, col) + ": pose id must be an integer >= -1 (-1 = moving), not '" +
-                   Printable(Trim(std::string_view(field_start,
-                                                   static_cast<size_t>(e - field_start))).substr(0, 20)) +
-                   "'",
-               "write the id of the pose plan row the fixture holds, or -1 while it moves");
+      SetError(
+          err, line, static_cast<int>(field_start - line_start) + 1,
+          ColumnLabel(plan, col) + ": pose id must be an integer >= -1 (-1 = moving), not '" +
+              Printable(Trim(std::string_view(field_start, static_cast<size_t>(e - field_start)))
+                            .substr(0, 20)) +
+              "'",
+          "write the id of the pose plan row the fixture holds, or -1 while it moves");
       return false;
     }
     row->pose = static_cast<int32_t>(value);
@@ -414,8 +416,7 @@ void ParseBlock(const ParsePlan& plan, std::string_view text, RowBatch* out, uin
     const char* le = nl ? nl : end;
     const char* next = nl ? nl + 1 : end;
     if (static_cast<size_t>(le - p) > plan.max_line) {
-      SetError(err, line, 1,
-               "line is longer than " + std::to_string(plan.max_line) + " bytes",
+      SetError(err, line, 1, "line is longer than " + std::to_string(plan.max_line) + " bytes",
                "this is not a line-oriented text log (binary data or missing line breaks)");
       *lines = line;
       return;
@@ -875,8 +876,7 @@ LogReader::LogReader(const std::string& path, const LogReaderOptions& options)
   im.plan.max_line = options.max_line_bytes;
 
   if (text.empty()) {
-    ThrowInput({path, 0, 0}, "log file is empty",
-               "the logger wrote nothing; check the recording");
+    ThrowInput({path, 0, 0}, "log file is empty", "the logger wrote nothing; check the recording");
   }
   // Header phase: metadata and comment lines, blank lines, then the header
   // row (or the first data row without a header).
@@ -1091,10 +1091,10 @@ const RowBatch* LogReader::Next() {
     im.finished = true;
     im.Recycle(std::move(w));
     if (rows_returned_ == 0) {
-      ThrowInput({header_.path, im.next_line - 1, 0},
-                 header_.header_line > 0 ? "log has a header but no data rows"
-                                         : "log has no data rows",
-                 "the recording stopped before the first sample; check the logger");
+      ThrowInput(
+          {header_.path, im.next_line - 1, 0},
+          header_.header_line > 0 ? "log has a header but no data rows" : "log has no data rows",
+          "the recording stopped before the first sample; check the logger");
     }
     return nullptr;
   }

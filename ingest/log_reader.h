@@ -33,12 +33,16 @@ namespace chambercal::ingest {
 
 // The values a row can carry.
 enum class Field : int {
-  kT = 0,    // time [s]
-  kTempC,    // sensor temperature [deg C] (or raw counts, see IngestOptions)
-  kAx, kAy, kAz,  // accelerometer output
-  kGx, kGy, kGz,  // gyroscope output
-  kPose,     // pose plan id, -1 while moving
-  kChamberC, // chamber air temperature [deg C]
+  kT = 0,  // time [s]
+  kTempC,  // sensor temperature [deg C] (or raw counts, see IngestOptions)
+  kAx,
+  kAy,
+  kAz,  // accelerometer output
+  kGx,
+  kGy,
+  kGz,        // gyroscope output
+  kPose,      // pose plan id, -1 while moving
+  kChamberC,  // chamber air temperature [deg C]
 };
 inline constexpr int kNumFields = 10;
 // Canonical column name of a field ("t", "temp_c", "ax", ..., "pose", "chamber_c").
@@ -109,7 +113,7 @@ struct RowBatch {
 struct LogHeader {
   std::string path;
   bool gzip = false;
-  long long file_bytes = 0;  // size on disk (compressed size for gzip)
+  long long file_bytes = 0;                     // size on disk (compressed size for gzip)
   std::map<std::string, std::string> metadata;  // leading "# key: value" lines
   std::vector<std::string> columns;             // header names ("#1".. without header)
   std::array<int, kNumFields> column_of{};      // 0-based column per field, -1 absent

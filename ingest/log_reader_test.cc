@@ -236,8 +236,7 @@ std::string ErrorOf(const std::string& path, LogReaderOptions o = SingleThread()
   return "no error";
 }
 
-void ExpectInputError(const std::string& path, const std::string& where,
-                      const std::string& what) {
+void ExpectInputError(const std::string& path, const std::string& where, const std::string& what) {
   for (int threads : {1, 2}) {
     LogReaderOptions o;
     o.threads = threads;
@@ -254,7 +253,8 @@ const char* kHeader = "t,temp_c,ax,ay,az,gx,gy,gz,pose\n";
 
 TEST(LogReaderErrors, MalformedNumber) {
   TempDir dir;
-  WriteText(dir.File("a.csv"), std::string(kHeader) + "0,25,1,2,3,4,5,6,0\n0.01,25,1,2x,3,4,5,6,0\n");
+  WriteText(dir.File("a.csv"),
+            std::string(kHeader) + "0,25,1,2,3,4,5,6,0\n0.01,25,1,2x,3,4,5,6,0\n");
   ExpectInputError(dir.File("a.csv"), "3:11", "column 4 ('ay'): '2x' is not a finite number");
   WriteText(dir.File("b.csv"), std::string(kHeader) + "0,25,1,2,3,NaN,5,6,0\n");
   ExpectInputError(dir.File("b.csv"), "2:12", "column 6 ('gx'): 'NaN' is not a finite number");
@@ -281,8 +281,8 @@ TEST(LogReaderErrors, MissingRequiredColumn) {
 TEST(LogReaderErrors, EmptyHeaderOnlyAndMetadataOnly) {
   TempDir dir;
   WriteText(dir.File("empty.csv"), "");
-  EXPECT_NE(ErrorOf(dir.File("empty.csv")).find("input|" + dir.File("empty.csv") +
-                                                ": input error: log file is empty"),
+  EXPECT_NE(ErrorOf(dir.File("empty.csv"))
+                .find("input|" + dir.File("empty.csv") + ": input error: log file is empty"),
             std::string::npos)
       << ErrorOf(dir.File("empty.csv"));
   WriteText(dir.File("header.csv"), "# unit: x\n" + std::string(kHeader) + "\n# end\n");
@@ -327,8 +327,9 @@ TEST(LogReaderErrors, DamagedCompression) {
   std::string gz = testing::ReadText(dir.File("full.csv.gz"));
   WriteText(dir.File("cut.csv.gz"), gz.substr(0, gz.size() / 2));
   const std::string e = ErrorOf(dir.File("cut.csv.gz"));
-  EXPECT_NE(e.find("input|" + dir.File("cut.csv.gz") + ": input error: gzip data is damaged or "
-                                                       "truncated"),
+  EXPECT_NE(e.find("input|" + dir.File("cut.csv.gz") +
+                   ": input error: gzip data is damaged or "
+                   "truncated"),
             std::string::npos)
       << e;
   WriteText(dir.File("z.csv.zst"), std::string("\x28\xb5\x2f\xfd", 4) + "rest");
@@ -358,8 +359,8 @@ TEST(LogReaderErrors, MissingFileAndFolderAreIoErrors) {
   const std::string e = ExpectError([&] { LogReader r(dir.File("nope.csv"), {}); }, ErrorKind::kIo,
                                     {dir.File("nope.csv"), "cannot open log"});
   EXPECT_EQ(e.find("WRONG"), std::string::npos) << e;
-  const std::string f = ExpectError([&] { LogReader r(dir.path(), {}); }, ErrorKind::kIo,
-                                    {"is a folder"});
+  const std::string f =
+      ExpectError([&] { LogReader r(dir.path(), {}); }, ErrorKind::kIo, {"is a folder"});
   EXPECT_EQ(f.find("WRONG"), std::string::npos) << f;
   EXPECT_EQ(f.find("MISSING"), std::string::npos) << f;
 }

@@ -82,9 +82,9 @@ TEST(Profile, LoadsByPathAndRejectsBadFiles) {
   std::string enc = good;
   enc.replace(enc.find("offset_binary"), 13, "gray");
   expect_bad(enc, "must be \"signed\" or \"offset_binary\"");
-  const std::string e = ingest::testing::ExpectError([&] { LoadProfile("nope", ProfilesDir()); },
-                                                     ErrorKind::kInput,
-                                                     {"unknown sensor profile 'nope'", "xsens_mti"});
+  const std::string e =
+      ingest::testing::ExpectError([&] { LoadProfile("nope", ProfilesDir()); }, ErrorKind::kInput,
+                                   {"unknown sensor profile 'nope'", "xsens_mti"});
   EXPECT_EQ(e.find("MISSING"), std::string::npos) << e;
 }
 

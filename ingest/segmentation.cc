@@ -76,8 +76,7 @@ void TemperatureTrace::Coarsen() {
 }
 
 void TemperatureTrace::Decimate(size_t max_points, std::vector<double>* t_s,
-                                std::vector<double>* temp_c,
-                                std::vector<double>* chamber_c) const {
+                                std::vector<double>* temp_c, std::vector<double>* chamber_c) const {
   t_s->clear();
   temp_c->clear();
   chamber_c->clear();
@@ -224,8 +223,7 @@ int FindSpan(const std::vector<PlateauSpan>& spans, double t) {
 }
 
 std::vector<int> GroupRampRuns(const std::vector<RunSpan>& runs, const TemperatureTrace& trace,
-                               const PlateauOptions& options,
-                               std::vector<PlateauSpan>* plateaus) {
+                               const PlateauOptions& options, std::vector<PlateauSpan>* plateaus) {
   plateaus->clear();
   std::vector<int> index(runs.size(), -1);
   if (!(options.ramp_bin_c > 0)) return index;
@@ -242,10 +240,11 @@ std::vector<int> GroupRampRuns(const std::vector<RunSpan>& runs, const Temperatu
     const double mid = 0.5 * (r.t_start_s + r.t_end_s);
     int dir = prev_dir;
     if (!bins.empty()) {
-      auto it = std::lower_bound(bins.begin(), bins.end(), mid,
-                                 [](const TemperatureTrace::Bin& bin, double v) { return bin.t() < v; });
-      size_t j = static_cast<size_t>(std::min<std::ptrdiff_t>(it - bins.begin(),
-                                                              static_cast<std::ptrdiff_t>(bins.size()) - 1));
+      auto it =
+          std::lower_bound(bins.begin(), bins.end(), mid,
+                           [](const TemperatureTrace::Bin& bin, double v) { return bin.t() < v; });
+      size_t j = static_cast<size_t>(std::min<std::ptrdiff_t>(
+          it - bins.begin(), static_cast<std::ptrdiff_t>(bins.size()) - 1));
       if (j > 0 && std::abs(bins[j - 1].t() - mid) < std::abs(bins[j].t() - mid)) --j;
       if (!std::isnan(slope[j]) && std::abs(slope[j]) >= max_rate) dir = slope[j] > 0 ? 1 : -1;
     }
@@ -384,7 +383,8 @@ void StaticDetector::Compress() {
 
 std::vector<StaticInterval> StaticDetector::Finish(double* noise_floor, double* threshold) {
   const double floor = histogram_.Quantile(options_.floor_quantile);
-  const double thr = options_.threshold > 0 ? options_.threshold : options_.threshold_factor * floor;
+  const double thr =
+      options_.threshold > 0 ? options_.threshold : options_.threshold_factor * floor;
   if (noise_floor) *noise_floor = floor;
   if (threshold) *threshold = thr;
   std::vector<StaticInterval> out;

@@ -95,8 +95,7 @@ struct PlateauSpan {
 std::vector<double> TraceSlopes(const TemperatureTrace& trace, double window_s);
 
 // Stable plateaus of the trace, in time order.
-std::vector<PlateauSpan> FindPlateaus(const TemperatureTrace& trace,
-                                      const PlateauOptions& options);
+std::vector<PlateauSpan> FindPlateaus(const TemperatureTrace& trace, const PlateauOptions& options);
 
 // Index of the span containing t, or -1.
 int FindSpan(const std::vector<PlateauSpan>& spans, double t);
@@ -110,8 +109,7 @@ struct RunSpan {
 // Ramp mode: groups runs (time order) into plateaus; returns the plateau
 // index of each run and fills *plateaus.
 std::vector<int> GroupRampRuns(const std::vector<RunSpan>& runs, const TemperatureTrace& trace,
-                               const PlateauOptions& options,
-                               std::vector<PlateauSpan>* plateaus);
+                               const PlateauOptions& options, std::vector<PlateauSpan>* plateaus);
 
 // "first" for the first plateau, then "heating"/"cooling" by comparison with
 // the previous plateau's temperature.

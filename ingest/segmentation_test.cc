@@ -186,7 +186,8 @@ TEST(MovingVariance, MatchesDirectComputation) {
       double mean = 0, ss = 0;
       for (size_t k = xs.size() - w; k < xs.size(); ++k) mean += xs[k][a];
       mean /= w;
-      for (size_t k = xs.size() - w; k < xs.size(); ++k) ss += (xs[k][a] - mean) * (xs[k][a] - mean);
+      for (size_t k = xs.size() - w; k < xs.size(); ++k)
+        ss += (xs[k][a] - mean) * (xs[k][a] - mean);
       norm2 += (ss / (w - 1)) * (ss / (w - 1));
     }
     ASSERT_NEAR(m, std::sqrt(norm2), 1e-8 * std::sqrt(norm2)) << i;
@@ -215,8 +216,8 @@ TEST(StaticDetector, FindsStaticIntervalsOfSyntheticMotion) {
     double duration;
     bool moving;
   };
-  const std::vector<Seg> segs = {{50, false}, {2, true}, {6, false}, {3, true}, {0.8, false},
-                                 {2, true},   {8, false}, {2, true}, {4, false}};
+  const std::vector<Seg> segs = {{50, false}, {2, true},  {6, false}, {3, true}, {0.8, false},
+                                 {2, true},   {8, false}, {2, true},  {4, false}};
   double t = 0;
   std::vector<std::pair<double, double>> want;
   for (size_t s = 0; s < segs.size(); ++s) {

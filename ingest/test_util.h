@@ -23,7 +23,8 @@ namespace chambercal::ingest::testing {
 class TempDir {
  public:
   TempDir() {
-    std::string tmpl = (std::filesystem::temp_directory_path() / "chambercal_ingest_XXXXXX").string();
+    std::string tmpl =
+        (std::filesystem::temp_directory_path() / "chambercal_ingest_XXXXXX").string();
     path_ = ::mkdtemp(tmpl.data());
   }
   ~TempDir() {
@@ -74,11 +75,11 @@ std::string ExpectError(F&& f, ErrorKind kind, const std::vector<std::string>& p
 struct SweepOptions {
   double rate_hz = 50;
   std::vector<double> plateaus_c = {20, 40};
-  double ramp_c_per_min = 5;      // between plateaus
-  double soak_s = 150;            // rest at +z before the poses, labelled -1
-  double hold_s = 4;              // per pose
-  double move_s = 1;              // between poses, labelled -1
-  double dwell_s = 60;            // rest after the last pose
+  double ramp_c_per_min = 5;                    // between plateaus
+  double soak_s = 150;                          // rest at +z before the poses, labelled -1
+  double hold_s = 4;                            // per pose
+  double move_s = 1;                            // between poses, labelled -1
+  double dwell_s = 60;                          // rest after the last pose
   std::vector<int> poses = {0, 1, 2, 3, 4, 5};  // ids of DefaultPosePlan
   double rate_table_dps = 30;
   double accel_counts_per_mps2 = 1670.7;  // MPU-6050, +-2 g
@@ -129,12 +130,14 @@ inline std::string MakeSweep(const SweepOptions& o, SweepTruth* truth = nullptr)
       const double tq = std::round((temp + o.temp_noise_c * normal(rng)) * scale) / scale;
       long long a[3], g[3];
       for (int j = 0; j < 3; ++j) {
-        a[j] = std::llround(up[j] * o.gravity * o.accel_counts_per_mps2 + o.accel_noise * normal(rng));
-        g[j] = std::llround(rate_dps[j] * deg * o.gyro_counts_per_rads + o.gyro_noise * normal(rng));
+        a[j] =
+            std::llround(up[j] * o.gravity * o.accel_counts_per_mps2 + o.accel_noise * normal(rng));
+        g[j] =
+            std::llround(rate_dps[j] * deg * o.gyro_counts_per_rads + o.gyro_noise * normal(rng));
       }
-      int len = std::snprintf(buf, sizeof(buf), "%.10g,%.*f,%lld,%lld,%lld,%lld,%lld,%lld", t,
-                              static_cast<int>(o.temp_decimals), tq, a[0], a[1], a[2], g[0], g[1],
-                              g[2]);
+      int len =
+          std::snprintf(buf, sizeof(buf), "%.10g,%.*f,%lld,%lld,%lld,%lld,%lld,%lld", t,
+                        static_cast<int>(o.temp_decimals), tq, a[0], a[1], a[2], g[0], g[1], g[2]);
       out.append(buf, static_cast<size_t>(len));
       if (o.pose_column) out += "," + std::to_string(pose_label);
       if (o.chamber_column) {
