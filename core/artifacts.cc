@@ -409,7 +409,8 @@ Json SensorFitJson(const SensorFit& f) {
               {"robust_loss", f.robust_loss},
               {"robust_scale_sigma", f.robust_scale_sigma},
               {"robust_iterations", f.robust_iterations},
-              {"outliers", f.outliers}};
+              {"outliers", f.outliers},
+              {"residual_scale", f.residual_scale}};
 }
 SensorFit ToSensorFit(const Json& j, const std::string& path) {
   SensorFit f;
@@ -461,6 +462,7 @@ SensorFit ToSensorFit(const Json& j, const std::string& path) {
     f.robust_iterations = GetInt<int>(j.at("robust_iterations"), "robust_iterations");
   }
   if (j.contains("outliers")) f.outliers = j.at("outliers").get<std::vector<int>>();
+  if (j.contains("residual_scale")) f.residual_scale = j.at("residual_scale").get<double>();
   return f;
 }
 }  // namespace

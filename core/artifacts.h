@@ -171,6 +171,11 @@ struct SensorFit {
   double robust_scale_sigma = 0;
   int robust_iterations = 0;
   std::vector<int> outliers;
+  // Robust estimate of the training residuals' size relative to the noise
+  // model (median rho over its Gaussian value, at least 1); outliers are
+  // poses with rho above the outlier threshold times this. Reference-free
+  // gyroscope: of the motion residuals.
+  double residual_scale = 1;
 };
 
 struct PlateauFit {

@@ -20,3 +20,23 @@ chambercal_add_test(fit_test
   SOURCES least_squares_test.cc static_fit_test.cc rotation_test.cc reference_free_test.cc
           fit_stage_test.cc
   LIBS chambercal_fit chambercal_fit_testing)
+
+if(CHAMBERCAL_BUILD_BENCHMARKS)
+  # Monte-Carlo study against the Cramer-Rao bound (a command, not a test):
+  #   fit_montecarlo --trials 1000 --check
+  add_executable(fit_montecarlo fit_montecarlo.cc)
+  target_link_libraries(fit_montecarlo PRIVATE chambercal_fit chambercal_fit_testing
+                                               chambercal_datasets)
+  # Fit time per plateau (Google Benchmark).
+  find_package(benchmark QUIET)
+  if(benchmark_FOUND)
+    add_executable(fit_benchmark fit_benchmark.cc)
+    target_link_libraries(fit_benchmark PRIVATE chambercal_fit chambercal_fit_testing
+                                                chambercal_datasets benchmark::benchmark)
+  endif()
+endif()
+
+# Real-data validation (skips without ../shared/datasets/imu_tk_xsens).
+chambercal_add_test(fit_xsens_test
+  SOURCES xsens_test.cc
+  LIBS chambercal_fit chambercal_ingest)

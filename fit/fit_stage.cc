@@ -70,6 +70,27 @@ Eigen::Matrix3d NoiseSampleCovariance(const Eigen::Vector3d& density_si, const E
   return var.asDiagonal();
 }
 
+void SetFromProfile(const SensorProfile& profile, const std::array<double, 2>& unit_per_si,
+                    double rate_hz, double bias_bound_factor, FitStageOptions* options) {
+  for (Sensor s : kSensors) {
+    const int si = static_cast<int>(s);
+    const SensorChannelProfile& ch = profile.Channel(s);
+    SensorParams nominal;
+    if (unit_per_si[si] > 0) {
+      nominal.k = Eigen::Vector3d::Constant(unit_per_si[si]);
+    } else {
+      nominal = ch.Nominal();
+    }
+    options->nominal[si] = nominal;
+    if (ch.noise_density_si > 0 && rate_hz > 0) {
+      options->noise_sample_cov[si] =
+          NoiseSampleCovariance(Eigen::Vector3d::Constant(ch.noise_density_si), nominal.k, rate_hz,
+                                unit_per_si[si] > 0 ? 0.0 : 1.0);
+    }
+    options->bias_bound_si[si] = bias_bound_factor * ch.zero_offset_si;
+  }
+}
+
 std::string FitStageSummary::BriefReport() const {
   std::ostringstream s;
   s << "fit (" << mode << "): " << plateaus << " plateaus, " << fits << " sensor fits, "
@@ -159,9 +180,12 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
       }
       ReferenceFreeResult r;
       try {
-        r = FitReferenceFree(options.estimator, options.reference_free,
-                             ReferenceFreeDataOf(options, plateau, g), options.nominal,
-                             options.noise_sample_cov);
+        ReferenceFreeOptions rf = options.reference_free;
+        for (int si = 0; si < 2; ++si) {
+          if (options.bias_bound_si[si] > 0) rf.bias_bound_si[si] = options.bias_bound_si[si];
+        }
+        r = FitReferenceFree(options.estimator, rf, ReferenceFreeDataOf(options, plateau, g),
+                             options.nominal, options.noise_sample_cov);
       } catch (const Error& e) {
         throw with_context(e);
       }
@@ -194,8 +218,9 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
         }
         StaticFitResult r;
         try {
-          r = FitStaticSensor(options.estimator, sensor, obs, options.nominal[si],
-                              options.noise_sample_cov[si]);
+          StaticFitOptions est = options.estimator;
+          if (options.bias_bound_si[si] > 0) est.bias_bound_si = options.bias_bound_si[si];
+          r = FitStaticSensor(est, sensor, obs, options.nominal[si], options.noise_sample_cov[si]);
         } catch (const Error& e) {
           throw with_context(e);
         }

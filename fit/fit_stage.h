@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "core/artifacts.h"
+#include "core/profile.h"
 #include "fit/reference_free.h"
 #include "fit/static_fit.h"
 
@@ -47,6 +48,10 @@ struct FitStageOptions {
   std::array<std::optional<Eigen::Matrix3d>, 2> noise_sample_cov;
   // Estimator options of both modes (weighting, bounds, robust loss, Ipopt).
   StaticFitOptions estimator;
+  // Per sensor: bound on the zero-input offset around the nominal bias
+  // [m/s^2, rad/s] (overrides estimator.bias_bound_si and
+  // reference_free.bias_bound_si); 0 = unbounded. SetFromProfile sets it.
+  std::array<double, 2> bias_bound_si{0, 0};
   // Options only the reference-free mode uses.
   ReferenceFreeOptions reference_free;
 };
@@ -84,6 +89,17 @@ Eigen::Vector3d TrueInput(Sensor sensor, const Pose& pose, double gravity_mps2);
 // deviation for an ADXL345 at 100 Hz (0.74 count noise).
 Eigen::Matrix3d NoiseSampleCovariance(const Eigen::Vector3d& density_si, const Eigen::Vector3d& k,
                                       double rate_hz, double quantization_step);
+
+// Sets the nominal models, the Cramer-Rao noise and the bias bounds from a
+// sensor profile (core/profile.h). `unit_per_si` per sensor: 0 when the log
+// holds raw counts (nominal k = the profile's sensitivity, b = its zero
+// code), else the output units per SI unit of an already-scaled log (k =
+// that factor on every axis, b = 0). The per-sample noise is the profile's
+// noise density at `rate_hz` in output units (NoiseSampleCovariance, with
+// one-count quantisation for counts), and b is bounded by
+// bias_bound_factor x the profile's typical zero offset (0: unbounded).
+void SetFromProfile(const SensorProfile& profile, const std::array<double, 2>& unit_per_si,
+                    double rate_hz, double bias_bound_factor, FitStageOptions* options);
 
 // The reference-free data of one plateau (statics from its poses, motions
 // from its motion segments), split as `options` says. Throws kInput when a

@@ -2,14 +2,127 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
+
+#include "core/error.h"
+#include "core/pose_plan.h"
+#include "fit/testing/synthetic.h"
+
 namespace chambercal {
 namespace {
+
+SensorParams Accel() {
+  SensorParams p;
+  p.k = Eigen::Vector3d(26.3, 25.9, 26.1);
+  p.b = Eigen::Vector3d(4.0, -3.0, 9.0);
+  p.alpha << 0.004, -0.006, 0.003, 0.008, -0.002, 0.005;
+  return p;
+}
+SensorParams Gyro() {
+  SensorParams p;
+  p.k = Eigen::Vector3d(830.1, 815.7, 826.4);
+  p.b = Eigen::Vector3d(-40.0, 25.0, 61.0);
+  p.alpha << -0.003, 0.007, 0.002, -0.004, 0.006, 0.001;
+  return p;
+}
+
+testing::SyntheticOptions Noisy() {
+  testing::SyntheticOptions o;
+  o.accel_sigma = Eigen::Vector3d::Constant(0.74);
+  o.gyro_sigma = Eigen::Vector3d::Constant(4.3);
+  return o;
+}
 
 TEST(FitStage, NoiseSampleCovarianceAddsQuantisation) {
   const Eigen::Matrix3d c = NoiseSampleCovariance(Eigen::Vector3d::Constant(0.01),
                                                   Eigen::Vector3d::Constant(20), 100, 1.0);
   EXPECT_NEAR(c(0, 0), 4.0 + 1.0 / 12, 1e-12);
   EXPECT_EQ(c(0, 1), 0);
+}
+
+// The stage in reference-free mode on a plateaus artifact: statics from the
+// poses (ids = indices, no plan), motions from the motion segments, the even/
+// odd split, fit.json round trip byte-identical with the appended fields.
+TEST(FitStage, ReferenceFreeModeOnPlateausArtifact) {
+  const PlateausArtifact in = testing::SimulateReferenceFreePlateaus(
+      Accel(), Gyro(), testing::OrientationsFromPlan(DefaultPosePlan(100), 2), Noisy(), 4);
+  FitStageOptions o;
+  o.mode = FitStageOptions::Mode::kReferenceFree;
+  FitStageSummary sum;
+  const FitArtifact fit = FitPlateaus(o, in, &sum);
+  EXPECT_EQ(fit.mode, "reference_free");
+  EXPECT_EQ(sum.fits, 2);
+  EXPECT_EQ(sum.not_converged, 0);
+  const SensorFit& a = fit.plateaus[0].sensor[0];
+  const SensorFit& g = fit.plateaus[0].sensor[1];
+  EXPECT_EQ(a.fixed_params, (std::vector<std::string>{"alpha_xy", "alpha_xz", "alpha_yx"}));
+  EXPECT_EQ(a.residual_unit, "mg");
+  EXPECT_EQ(g.residual_unit, "deg");
+  // 14 training / 13 test statics; 13 / 13 motions (a motion follows the
+  // static it ends at).
+  int train = 0, test = 0;
+  for (const PoseResidual& r : a.residuals) (r.train ? train : test)++;
+  EXPECT_EQ(train, 14);
+  EXPECT_EQ(test, 13);
+  EXPECT_EQ(a.dof, 14 - 9);
+  EXPECT_GT(a.rms_test, 0);
+  EXPECT_GT(g.rms_test, 0);
+  // Test residuals stay at the noise level: rho of an unbiased prediction is
+  // ~1; 6 would be a 6-sigma miss.
+  for (const SensorFit* f : {&a, &g}) {
+    for (const PoseResidual& r : f->residuals) EXPECT_LT(r.rho, 6.0) << r.pose << " " << r.kind;
+  }
+  const std::string text = FormatFit(fit);
+  EXPECT_EQ(FormatFit(ParseFit(text, "fit.json")), text);
+  EXPECT_NE(text.find("\"gauge\""), std::string::npos);
+}
+
+TEST(FitStage, ReferenceFreeModeNeedsMotionSegments) {
+  PlateausArtifact in = testing::SimulateReferenceFreePlateaus(
+      Accel(), Gyro(), testing::OrientationsFromPlan(DefaultPosePlan(100), 2), Noisy(), 4);
+  in.plateaus[0].motion.clear();
+  FitStageOptions o;
+  o.mode = FitStageOptions::Mode::kReferenceFree;
+  try {
+    FitPlateaus(o, in, nullptr);
+    FAIL() << "expected an error";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.kind(), ErrorKind::kInput);
+    EXPECT_NE(std::string(e.what()).find("no motion segments"), std::string::npos) << e.what();
+  }
+}
+
+TEST(FitStage, KnownModeRefusesPosesWithoutPlanIds) {
+  const PlateausArtifact in = testing::SimulateReferenceFreePlateaus(
+      Accel(), Gyro(), testing::OrientationsFromPlan(DefaultPosePlan(100), 2), Noisy(), 4);
+  try {
+    FitPlateaus(FitStageOptions{}, in, nullptr);
+    FAIL() << "expected an error";
+  } catch (const Error& e) {
+    EXPECT_NE(e.hint().find("reference-free"), std::string::npos) << e.hint();
+  }
+}
+
+TEST(FitStage, SetFromProfileUsesNominalsNoiseAndOffsets) {
+  SensorProfile p;
+  p.sensor[0].sensitivity = Eigen::Vector3d::Constant(415);
+  p.sensor[0].zero_counts = Eigen::Vector3d::Constant(32768);
+  p.sensor[0].noise_density_si = 0.002;
+  p.sensor[0].zero_offset_si = 2.0;
+  p.sensor[1].sensitivity = Eigen::Vector3d::Constant(4778);
+  p.sensor[1].noise_density_si = 0.001;
+  p.sensor[1].zero_offset_si = 0.1;
+  FitStageOptions o;
+  SetFromProfile(p, {0, 1.0}, 100, 5, &o);
+  EXPECT_EQ(o.nominal[0]->k[0], 415);
+  EXPECT_EQ(o.nominal[0]->b[2], 32768);
+  EXPECT_EQ(o.nominal[1]->k[1], 1.0);  // SI gyroscope log: k = 1, b = 0
+  EXPECT_EQ(o.nominal[1]->b[1], 0.0);
+  // sigma = 0.002 * 415 * 10 counts, plus rounding.
+  EXPECT_NEAR((*o.noise_sample_cov[0])(0, 0), std::pow(8.3, 2) + 1.0 / 12, 1e-9);
+  EXPECT_NEAR((*o.noise_sample_cov[1])(0, 0), std::pow(0.01, 2), 1e-15);
+  EXPECT_EQ(o.bias_bound_si[0], 10.0);
+  EXPECT_EQ(o.bias_bound_si[1], 0.5);
 }
 
 }  // namespace

@@ -43,7 +43,14 @@ Eigen::Matrix<double, 3, 2> TangentBasis(const Eigen::Vector3d& u) {
   return b;
 }
 
-std::string DirectionText(const Eigen::Vector3d& v) {
+std::string DirectionText(const Eigen::Vector3d& v_in) {
+  // These are axes and plane normals: the sign is arbitrary, so the largest
+  // component is made positive, and an axis-aligned direction is named.
+  Eigen::Index k = 0;
+  const double norm = v_in.norm();
+  v_in.cwiseAbs().maxCoeff(&k);
+  const Eigen::Vector3d v = v_in[k] < 0 ? Eigen::Vector3d(-v_in) : v_in;
+  if (norm > 0 && v[k] / norm > 0.9995) return std::string("+") + "xyz"[k];
   std::ostringstream s;
   s.precision(2);
   s << std::fixed << "(" << v[0] << ", " << v[1] << ", " << v[2] << ")";

@@ -29,7 +29,9 @@ Eigen::Matrix3d Whitener(const Eigen::Matrix3d& cov);
 // Unit vectors b1, b2 spanning the plane orthogonal to unit u (3x2).
 Eigen::Matrix<double, 3, 2> TangentBasis(const Eigen::Vector3d& u);
 
-// "(x, y, z)" with two decimals.
+// An axis or plane normal as text: "+x", "+y", "+z" when within 1.8 deg of
+// an axis, otherwise "(x, y, z)" with two decimals; sign chosen so that the
+// largest component is positive.
 std::string DirectionText(const Eigen::Vector3d& v);
 
 // Names of the parameters carrying the (near) null space of a Fisher

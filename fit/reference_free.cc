@@ -345,7 +345,7 @@ AccelStage FitAccel(const StaticFitOptions& o, const ReferenceFreeOptions& optio
     }
     std::vector<double> x(kNumAccelFree);
     for (int i = 0; i < kNumAccelFree; ++i) x[i] = theta[free[static_cast<size_t>(i)]];
-    SetBounds(free, nominal, o, 0, &problem, &x);
+    SetBounds(free, nominal, o, options.bias_bound_si[0], &problem, &x);
     const ParamVector base = theta;
     problem.evaluate = [&](const double* px, double* r, double* jac) {
       const SensorParams p = WithFree(base, free, px);
@@ -374,12 +374,16 @@ AccelStage FitAccel(const StaticFitOptions& o, const ReferenceFreeOptions& optio
     // New noise weights and robust weights at the estimate.
     const SensorParams est = SensorParams::FromVector(theta);
     double change = 0;
+    std::vector<double> rho;
     for (size_t k : train) {
       const NormTerm t = EvalNorm(est, data.statics[k].mean[0]);
-      const double rho = std::abs(t.norm - g) / NormSigma(t, st.mean_cov[k]);
-      const double w = RobustWeight(o.robust, rho);
-      change = std::max(change, std::abs(w - weight[k]));
-      weight[k] = w;
+      rho.push_back(std::abs(t.norm - g) / NormSigma(t, st.mean_cov[k]));
+    }
+    const double scale = ResidualScale(o.robust, rho, 1);
+    for (size_t i = 0; i < train.size(); ++i) {
+      const double w = RobustWeight(o.robust, rho[i] / scale);
+      change = std::max(change, std::abs(w - weight[train[i]]));
+      weight[train[i]] = w;
     }
     if (pass + 1 >= options.reweight_passes && change <= o.robust.weight_tolerance) break;
   }
@@ -447,6 +451,13 @@ AccelStage FitAccel(const StaticFitOptions& o, const ReferenceFreeOptions& optio
   } else {
     raw.k = Eigen::Vector3d::Constant(st.params.k.mean());
   }
+  {
+    std::vector<double> rho;
+    for (size_t k : train) {
+      rho.push_back(std::abs(st.terms[k].norm - g) / NormSigma(st.terms[k], st.mean_cov[k]));
+    }
+    fit.residual_scale = ResidualScale(o.robust, rho, 1);
+  }
   double sum[2] = {0, 0}, raw_sum[2] = {0, 0};
   int count[2] = {0, 0};
   for (size_t k = 0; k < n_static; ++k) {
@@ -462,9 +473,12 @@ AccelStage FitAccel(const StaticFitOptions& o, const ReferenceFreeOptions& optio
     r.raw_residual_si = raw_c - g * raw_c.normalized();
     r.residual = kMilliGPerMps2 * r.residual_si;
     r.raw_residual = kMilliGPerMps2 * r.raw_residual_si;
-    r.rho = std::abs(t.norm - g) / NormSigma(t, st.mean_cov[k]);
+    // Test poses: the prediction's uncertainty adds to the noise.
+    double var = std::pow(NormSigma(t, st.mean_cov[k]), 2);
+    if (!s.train) var += (t.dnorm_dtheta * fit.covariance * t.dnorm_dtheta.transpose())(0, 0);
+    r.rho = std::abs(t.norm - g) / std::sqrt(var);
     r.weight = s.train ? weight[k] : 0.0;
-    r.outlier = r.rho > o.robust.outlier_threshold_sigma;
+    r.outlier = r.rho > o.robust.outlier_threshold_sigma * fit.residual_scale;
     if (r.outlier) fit.outliers.push_back(s.id);
     const int split = s.train ? 0 : 1;
     sum[split] += (t.norm - g) * (t.norm - g);
@@ -716,7 +730,7 @@ SensorFit FitGyro(const StaticFitOptions& o, const ReferenceFreeOptions& options
   for (int pass = 0; pass < max_passes; ++pass) {
     update_motion_weights(SensorParams::FromVector(theta));
     std::vector<double> x(theta.data(), theta.data() + kNumParams);
-    SetBounds(all, nominal, o, options.gyro_bias_bound_si, &problem, &x);
+    SetBounds(all, nominal, o, options.bias_bound_si[1], &problem, &x);
     problem.evaluate = [&](const double* px, double* r, double* jac) {
       const SensorParams p = SensorParams::FromVector(Eigen::Map<const ParamVector>(px));
       for (size_t i = 0; i < train_static.size(); ++i) {
@@ -760,19 +774,27 @@ SensorFit FitGyro(const StaticFitOptions& o, const ReferenceFreeOptions& options
     const SensorParams est = SensorParams::FromVector(theta);
     update_motion_weights(est);
     double change = 0;
+    std::vector<double> rho_s, rho_m;
     for (size_t k : train_static) {
-      const double rho =
-          (whiten_static[k] * (data.statics[k].mean[1] - est.b)).norm() / std::sqrt(3.0);
-      const double w = RobustWeight(o.robust, rho);
-      change = std::max(change, std::abs(w - w_static[k]));
-      w_static[k] = w;
+      rho_s.push_back((whiten_static[k] * (data.statics[k].mean[1] - est.b)).norm() /
+                      std::sqrt(3.0));
     }
     for (size_t m : train_motion) {
       Eigen::Vector2d e;
       motion_residual(est, m, &e, nullptr, nullptr, nullptr);
-      const double w = RobustWeight(o.robust, e.norm() / std::sqrt(2.0));
-      change = std::max(change, std::abs(w - w_motion[m]));
-      w_motion[m] = w;
+      rho_m.push_back(e.norm() / std::sqrt(2.0));
+    }
+    const double scale_s = ResidualScale(o.robust, rho_s, 3);
+    const double scale_m = ResidualScale(o.robust, rho_m, 2);
+    for (size_t i = 0; i < train_static.size(); ++i) {
+      const double w = RobustWeight(o.robust, rho_s[i] / scale_s);
+      change = std::max(change, std::abs(w - w_static[train_static[i]]));
+      w_static[train_static[i]] = w;
+    }
+    for (size_t i = 0; i < train_motion.size(); ++i) {
+      const double w = RobustWeight(o.robust, rho_m[i] / scale_m);
+      change = std::max(change, std::abs(w - w_motion[train_motion[i]]));
+      w_motion[train_motion[i]] = w;
     }
     if (pass + 1 >= options.reweight_passes && change <= o.robust.weight_tolerance) break;
   }
@@ -872,6 +894,18 @@ SensorFit FitGyro(const StaticFitOptions& o, const ReferenceFreeOptions& options
   } else {
     raw.k = Eigen::Vector3d::Constant(est.k.mean());
   }
+  double scale_static = 1, scale_motion = 1;
+  {
+    std::vector<double> rho_s, rho_m;
+    for (size_t k : train_static) {
+      rho_s.push_back((whiten_static[k] * (data.statics[k].mean[1] - est.b)).norm() /
+                      std::sqrt(3.0));
+    }
+    for (size_t m : train_motion) rho_m.push_back(e_motion[m].norm() / std::sqrt(2.0));
+    scale_static = ResidualScale(o.robust, rho_s, 3);
+    scale_motion = ResidualScale(o.robust, rho_m, 2);
+    fit.residual_scale = scale_motion;
+  }
   double sum[2] = {0, 0}, raw_sum[2] = {0, 0};
   int count[2] = {0, 0};
   for (size_t m = 0; m < data.motions.size(); ++m) {
@@ -887,9 +921,16 @@ SensorFit FitGyro(const StaticFitOptions& o, const ReferenceFreeOptions& options
     r.raw_residual_si = up(mo.to) - raw_ir.R.transpose() * up(mo.from);
     r.residual = kDegPerRad * r.residual_si;
     r.raw_residual = kDegPerRad * r.raw_residual_si;
-    r.rho = e_motion[m].norm() / std::sqrt(2.0);
+    if (mo.train) {
+      r.rho = e_motion[m].norm() / std::sqrt(2.0);
+    } else {
+      // Whitened mismatch; the estimate's uncertainty adds J Cov J^T.
+      const Eigen::Matrix2d c =
+          Eigen::Matrix2d::Identity() + j_motion[m] * fit.covariance * j_motion[m].transpose();
+      r.rho = std::sqrt(e_motion[m].dot(c.ldlt().solve(e_motion[m])) / 2.0);
+    }
     r.weight = mo.train ? w_motion[m] : 0.0;
-    r.outlier = r.rho > o.robust.outlier_threshold_sigma;
+    r.outlier = r.rho > o.robust.outlier_threshold_sigma * scale_motion;
     const int split = mo.train ? 0 : 1;
     sum[split] += r.residual_si.squaredNorm();
     raw_sum[split] += r.raw_residual_si.squaredNorm();
@@ -907,9 +948,15 @@ SensorFit FitGyro(const StaticFitOptions& o, const ReferenceFreeOptions& options
     r.raw_residual_si = raw.Correct(s.mean[1]);
     r.residual = kDegPerRad * r.residual_si;
     r.raw_residual = kDegPerRad * r.raw_residual_si;
-    r.rho = (whiten_static[k] * (s.mean[1] - est.b)).norm() / std::sqrt(3.0);
+    if (s.train) {
+      r.rho = (whiten_static[k] * (s.mean[1] - est.b)).norm() / std::sqrt(3.0);
+    } else {
+      const Eigen::Matrix3d w_inv = whiten_static[k].inverse();
+      const Eigen::Matrix3d c = w_inv * w_inv.transpose() + fit.covariance.block<3, 3>(kBx, kBx);
+      r.rho = (Whitener(c) * (s.mean[1] - est.b)).norm() / std::sqrt(3.0);
+    }
     r.weight = s.train ? w_static[k] : 0.0;
-    r.outlier = r.rho > o.robust.outlier_threshold_sigma;
+    r.outlier = r.rho > o.robust.outlier_threshold_sigma * scale_static;
     fit.residuals.push_back(r);
   }
   for (const PoseResidual& r : fit.residuals) {

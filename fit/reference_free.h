@@ -98,9 +98,10 @@ struct ReferenceFreeOptions {
   // covariances) at the current estimate; they depend on the parameters.
   // With a robust loss the IRLS passes do this too.
   int reweight_passes = 2;
-  // Bound on |b_i - nominal b_i| of the gyroscope [output units] as a
-  // fraction of the nominal sensitivity (i.e. [rad/s]); 0 = unbounded.
-  double gyro_bias_bound_si = 0;
+  // Per sensor (accelerometer, gyroscope), when > 0 and a nominal is given:
+  // |b_i - nominal b_i| <= bias_bound_si * |nominal k_i| (a bound on the
+  // zero-input offset in m/s^2 or rad/s). 0 leaves b unbounded.
+  std::array<double, 2> bias_bound_si{0, 0};
   // Without a nominal gyroscope: start from the isotropic scale s (M = s I)
   // minimising the motion residuals over a log-spaced grid of
   // scale_search_points values in [scale_search_min, scale_search_max]

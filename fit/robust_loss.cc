@@ -1,5 +1,6 @@
 #include "fit/robust_loss.h"
 
+#include <algorithm>
 #include <cmath>
 
 namespace chambercal {
@@ -16,6 +17,21 @@ double RobustWeight(const RobustLossOptions& options, double rho) {
       return 1.0 / (1.0 + (rho / c) * (rho / c));
   }
   return 1.0;
+}
+
+double ResidualScale(const RobustLossOptions& options, std::vector<double> rho, int components) {
+  if (!options.estimate_scale || rho.size() < 5) return 1.0;
+  // sqrt(median of chi-square(d) / d).
+  static constexpr double kMedianRho[] = {0.0, 0.674490, 0.832555, 0.888113};
+  const double ref = components >= 1 && components <= 3 ? kMedianRho[components] : 1.0;
+  const size_t mid = rho.size() / 2;
+  std::nth_element(rho.begin(), rho.begin() + static_cast<std::ptrdiff_t>(mid), rho.end());
+  double median = rho[mid];
+  if (rho.size() % 2 == 0) {
+    median = 0.5 * (median +
+                    *std::max_element(rho.begin(), rho.begin() + static_cast<std::ptrdiff_t>(mid)));
+  }
+  return std::max(1.0, median / ref);
 }
 
 const char* RobustLossName(RobustLossOptions::Type type) {

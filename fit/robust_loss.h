@@ -16,6 +16,7 @@
 #pragma once
 
 #include <string>
+#include <vector>
 
 namespace chambercal {
 
@@ -35,7 +36,19 @@ struct RobustLossOptions {
   // or without a robust loss. 5 sigma: for an inlier the chance is
   // P(chi2_3 > 75) = 5e-16 per pose.
   double outlier_threshold_sigma = 5.0;
+  // Divide rho by a robust estimate of the residuals' scale before the
+  // weights and the outlier test, when that scale exceeds 1: the median rho
+  // of the training residuals over its value for Gaussian noise (see
+  // ResidualScale). Real data whose residuals all exceed the noise model
+  // (unmodelled effects) then do not count as outliers one by one; on data
+  // the model describes the scale is ~1 and nothing changes.
+  bool estimate_scale = true;
 };
+
+// max(1, median(rho) / m_d) for residuals with `components` components each,
+// m_d = sqrt(median(chi2_d) / d): 0.6745 (d = 1), 0.8326 (2), 0.8881 (3);
+// 1 when fewer than 5 values or estimate_scale is off.
+double ResidualScale(const RobustLossOptions& options, std::vector<double> rho, int components);
 
 // IRLS weight w(rho) in [0, 1].
 double RobustWeight(const RobustLossOptions& options, double rho);

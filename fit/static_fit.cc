@@ -174,6 +174,11 @@ StaticFitResult FitStaticSensor(const StaticFitOptions& options, Sensor sensor,
       const double k = nominal->k[i], d = options.sensitivity_bound_fraction * std::abs(k);
       problem.lower[kKx + i] = k - d;
       problem.upper[kKx + i] = k + d;
+      if (options.bias_bound_si > 0) {
+        const double db = options.bias_bound_si * std::abs(k);
+        problem.lower[kBx + i] = nominal->b[i] - db;
+        problem.upper[kBx + i] = nominal->b[i] + db;
+      }
     }
   }
   std::vector<double> weight(train.size(), 1.0);
@@ -222,10 +227,14 @@ StaticFitResult FitStaticSensor(const StaticFitOptions& options, Sensor sensor,
     if (!robust) break;
     const SensorParams est = SensorParams::FromVector(Eigen::Map<const ParamVector>(x.data()));
     double change = 0;
+    std::vector<double> rho(train.size());
     for (size_t i = 0; i < train.size(); ++i) {
-      const double rho =
+      rho[i] =
           (whiten[i] * (train[i]->mean - est.Predict(train[i]->s_true_si))).norm() / std::sqrt(3.0);
-      const double w = RobustWeight(options.robust, rho);
+    }
+    const double scale = ResidualScale(options.robust, rho, 3);
+    for (size_t i = 0; i < train.size(); ++i) {
+      const double w = RobustWeight(options.robust, rho[i] / scale);
       change = std::max(change, std::abs(w - weight[i]));
       weight[i] = w;
     }
@@ -283,6 +292,12 @@ StaticFitResult FitStaticSensor(const StaticFitOptions& options, Sensor sensor,
   } else {
     raw.k = Eigen::Vector3d::Constant(est.k.mean());
   }
+  std::vector<double> train_rho;
+  for (size_t i = 0; i < train.size(); ++i) {
+    train_rho.push_back((whiten[i] * (train[i]->mean - est.Predict(train[i]->s_true_si))).norm() /
+                        std::sqrt(3.0));
+  }
+  fit.residual_scale = ResidualScale(options.robust, train_rho, 3);
   double sum_train = 0, sum_test = 0, raw_train = 0, raw_test = 0;
   int n_train = 0, n_test = 0;
   size_t train_index = 0;
@@ -302,7 +317,7 @@ StaticFitResult FitStaticSensor(const StaticFitOptions& options, Sensor sensor,
     if (!p.train) c += j * cov * j.transpose();
     r.rho = (Whitener(c) * (p.mean - pred)).norm() / std::sqrt(3.0);
     r.weight = p.train ? weight[train_index++] : 0.0;
-    r.outlier = r.rho > options.robust.outlier_threshold_sigma;
+    r.outlier = r.rho > options.robust.outlier_threshold_sigma * fit.residual_scale;
     if (r.outlier) fit.outliers.push_back(p.pose);
     if (p.train) {
       sum_train += r.residual_si.squaredNorm();

@@ -53,6 +53,10 @@ struct StaticFitOptions {
   // given), each alpha within +-max_alpha_rad.
   double sensitivity_bound_fraction = 0.25;
   double max_alpha_rad = 0.1;
+  // When > 0 and a nominal is given: each |b_i - nominal b_i| <= bias_bound_si
+  // * |nominal k_i|, i.e. a bound on the zero-input offset in SI units
+  // (m/s^2 or rad/s). 0 leaves b unbounded.
+  double bias_bound_si = 0;
   // Relative eigenvalue threshold of the scaled Fisher information below which
   // a parameter combination is declared unobservable.
   double observability_threshold = 1e-9;

@@ -99,7 +99,7 @@ TEST(StaticFit, RefusesCoplanarPosesNamingParameters) {
     const std::string what = e.what();
     EXPECT_NE(what.find("one plane"), std::string::npos) << what;
     EXPECT_NE(what.find("k_z"), std::string::npos) << what;
-    EXPECT_NE(what.find("(0.00, 0.00, 1.00)"), std::string::npos) << what;
+    EXPECT_NE(what.find("normal +z"), std::string::npos) << what;
   }
 }
 
@@ -110,6 +110,38 @@ TEST(StaticFit, RefusesTooFewPoses) {
   const auto obs = Observe(TruthAccel(), plan, 0.5, 100, rng);
   EXPECT_THROW(FitStaticSensor(StaticFitOptions{}, Sensor::kAccel, obs, std::nullopt, std::nullopt),
                Error);
+}
+
+// A pose whose mean is off by 40 sigma (a knock during the hold): flagged as
+// an outlier; with a Huber loss its weight drops and the estimate stays within
+// 4 reported sigma of the truth, plain least squares does not.
+TEST(StaticFit, RobustLossDownweightsAnOutlierPose) {
+  std::mt19937_64 rng(12);
+  const SensorParams truth = TruthAccel();
+  auto obs = Observe(truth, DefaultPosePlan(100), 0.8, 200, rng);
+  obs[4].mean += Eigen::Vector3d(40 * 0.8 / std::sqrt(200.0), 0, 0);  // pose 4 trains
+  StaticFitOptions o;
+  o.variance_floor = 0;
+  const StaticFitResult plain = FitStaticSensor(o, Sensor::kAccel, obs, truth, std::nullopt);
+  o.robust.type = RobustLossOptions::Type::kHuber;
+  const StaticFitResult robust = FitStaticSensor(o, Sensor::kAccel, obs, truth, std::nullopt);
+  EXPECT_EQ(plain.fit.outliers, std::vector<int>{4});
+  EXPECT_EQ(robust.fit.outliers, std::vector<int>{4});
+  EXPECT_LT(robust.fit.residuals[4].weight, 0.2);
+  EXPECT_GT(robust.fit.robust_iterations, 1);
+  double worst_plain = 0, worst_robust = 0;
+  for (int i = 0; i < kNumParams; ++i) {
+    const double sd = std::sqrt(robust.fit.covariance(i, i));
+    worst_plain = std::max(worst_plain, std::abs(plain.fit.params[i] - truth.ToVector()[i]) / sd);
+    worst_robust =
+        std::max(worst_robust, std::abs(robust.fit.params[i] - truth.ToVector()[i]) / sd);
+  }
+  EXPECT_LT(worst_robust, 4.0);
+  EXPECT_GT(worst_plain, 4.0);
+  // Residuals in physical units: mg for the accelerometer.
+  EXPECT_EQ(robust.fit.residual_unit, "mg");
+  EXPECT_NEAR(robust.fit.residuals[0].residual[0],
+              robust.fit.residuals[0].residual_si[0] * 1000 / 9.80665, 1e-9);
 }
 
 TEST(StaticFit, DerivativeCheckPassesOnTheModel) {
