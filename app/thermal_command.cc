@@ -110,6 +110,13 @@ void AddThermalCommand(CLI::App& app) {
                   "|z| above which a heating-cooling difference is reported significant")
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
+  cmd->add_option("--min-span-c", args->options.min_span_c,
+                  "smallest temperature span [degC] of the plateaus that makes a temperature model")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  cmd->add_flag("--constant", args->options.allow_constant,
+                "with a single plateau or a span below --min-span-c, write a constant model "
+                "(method \"constant\") instead of failing");
   cmd->add_option("--plateaus", args->plateaus,
                   "plateaus.json (pose data) for the joint refinement");
   cmd->add_flag("--joint", args->joint,

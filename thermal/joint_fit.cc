@@ -536,10 +536,14 @@ ThermalModel RefineThermalModel(const JointOptions& options, const PlateausArtif
           }
           o.s = c.normalized();
           o.tangent = TangentBasis(o.s);
+        } else if (reference_free) {
+          // Gyroscope, reference-free: the platform frame is the
+          // accelerometer's gauge frame, in which a plan's rates are not
+          // known; static poses (zero rate in any frame) only.
+          if (idx >= 0 && !in.plan.poses[static_cast<size_t>(idx)].IsStatic()) continue;
+          o.s.setZero();
         } else if (idx >= 0) {
           o.s = TrueInput(sensor, in.plan.poses[static_cast<size_t>(idx)], g);
-        } else if (reference_free && sensor == Sensor::kGyro) {
-          o.s.setZero();  // a static interval outside the plan
         } else {
           throw Error(ErrorKind::kInput,
                       PlateauName(*p) + " has pose id " + std::to_string(ps.pose) +
@@ -560,7 +564,9 @@ ThermalModel RefineThermalModel(const JointOptions& options, const PlateausArtif
       for (int j = 0; j < kNumParams; ++j) {
         if (j < kBx || j > kBz) held[j] = true;
       }
-      sum.warnings.push_back("gyro: no pose turns, only the bias polynomials are refined");
+      sum.warnings.push_back(
+          "gyro: no pose with a known rate, only the bias polynomials are refined (the others "
+          "are the start's)");
     }
 
     for (const Observation& o : prob.obs) prob.span = std::max(prob.span, std::abs(o.dt));

@@ -27,9 +27,11 @@
 // holding three misalignment angles at 0 for all temperatures (the gauge,
 // JointOptions::gauge; by default T upper triangular: the platform frame's x
 // axis is the accelerometer's x axis and its xy plane contains the y axis,
-// imu_tk's convention). The gyroscope keeps known inputs: the pose plan's
-// rate for poses in the plan, zero for static intervals outside it; when no
-// pose turns, only its bias polynomials are refined.
+// imu_tk's convention, and the fit stage's reference-free gauge). The
+// gyroscope's platform frame is then that gauge frame, in which no rate is
+// known: its static poses (zero rate in any frame) refine the bias
+// polynomials, and its scale and misalignment polynomials stay the start's
+// (the reference-free fit integrates the motions between poses for them).
 //
 // The problem is block-sparse (each pose's attitude couples only to its own
 // three residuals and the coefficients). The covariance of the coefficients is

@@ -239,11 +239,11 @@ TEST(JointFit, ModelsDriftWithinAPlateau) {
 // accelerometer in the upper-triangular gauge. Compared with the truth in
 // the same gauge, the error is within the propagated band (10 seeds:
 // curve-RMS standard error 1/sqrt(2 x 30 x 4) = 6.5 %, bounds
-// 1.2 x 1.2 = 1.44 and 0.8 / 1.2 = 0.67), and the gyroscope is the
-// known-orientation one.
+// 1.2 x 1.2 = 1.44 and 0.8 / 1.2 = 0.67). The gyroscope refines only its
+// bias, from the static poses, and keeps the start's other polynomials.
 TEST(JointFit, ReferenceFreeRecoversTheModelInItsGauge) {
   const int seeds = 10;
-  CurveAccumulator accel, gyro, gyro_known;
+  CurveAccumulator accel, gyro;
   for (int seed = 0; seed < seeds; ++seed) {
     const Case c = MakeCase(500 + seed);
     JointOptions o;
@@ -259,17 +259,20 @@ TEST(JointFit, ReferenceFreeRecoversTheModelInItsGauge) {
     gauge.upper_triangular_gauge = true;
     accel.Add(CompareWithTruth(m, c.sweep.truth, Sensor::kAccel, gauge));
     gyro.Add(CompareWithTruth(m, c.sweep.truth, Sensor::kGyro, AccuracyOptions{}));
-    const ThermalModel k =
-        RefineThermalModel(JointOptions{}, c.sweep.plateaus, &c.fit, c.two_stage, nullptr);
-    gyro_known.Add(CompareWithTruth(k, c.sweep.truth, Sensor::kGyro, AccuracyOptions{}));
+    // Training poses that do not turn: ids 0 2 4 12 14 16 18 26 of each plateau.
+    EXPECT_EQ(s.sensor[1].poses, 10 * 8);
+    EXPECT_EQ(s.sensor[1].coefficients,
+              static_cast<int>(m.params[1][kBx].coeffs.size() + m.params[1][kBy].coeffs.size() +
+                               m.params[1][kBz].coeffs.size()));
+    for (int j : {kKx, kAlphaYZ}) EXPECT_EQ(m.params[1][j].coeffs, c.two_stage.params[1][j].coeffs);
   }
-  for (int a = 0; a < 3; ++a) {
-    const double ratio = accel.RmsError()[a] / accel.RmsBand()[a];
-    EXPECT_LT(ratio, 1.44) << a;
-    EXPECT_GT(ratio, 0.67) << a;
+  for (const CurveAccumulator* acc : {&accel, &gyro}) {
+    for (int a = 0; a < 3; ++a) {
+      const double ratio = acc->RmsError()[a] / acc->RmsBand()[a];
+      EXPECT_LT(ratio, 1.44) << (acc == &accel ? "accel " : "gyro ") << a;
+      EXPECT_GT(ratio, 0.67) << (acc == &accel ? "accel " : "gyro ") << a;
+    }
   }
-  EXPECT_NEAR(gyro.RmsError().norm(), gyro_known.RmsError().norm(),
-              1e-9 * gyro_known.RmsError().norm());
 }
 
 }  // namespace

@@ -1,5 +1,7 @@
 #include "thermal/thermal_fit.h"
 
+#include "core/text_util.h"
+
 #include <Eigen/Cholesky>
 #include <Eigen/QR>
 #include <algorithm>
@@ -426,7 +428,26 @@ ThermalModel FitThermalModel(const ThermalOptions& options, const FitArtifact& f
   model.criterion = CriterionName(options.criterion);
   model.method = "two_stage";
   model.branch = sum.branch;
-  Regress(options, *model_plateaus, options.orders ? &*options.orders : nullptr, true, &model);
+  const double span = model.t_max_c - model.t_min_c;
+  ThermalOptions regress_options = options;
+  if (model_plateaus->size() < 2 || span < options.min_span_c) {
+    const std::string what =
+        std::to_string(model_plateaus->size()) + " usable plateau" +
+        (model_plateaus->size() == 1 ? "" : "s") + " spanning " + FormatDouble(span) +
+        " degC (a temperature model needs at least 2 plateaus " +
+        FormatDouble(options.min_span_c) + " degC apart)";
+    if (!options.allow_constant) {
+      throw Error(ErrorKind::kInput, "the sweep has " + what,
+                  "add plateaus at other temperatures, or pass --constant to write a "
+                  "constant (temperature-independent) model labelled as such");
+    }
+    sum.warnings.push_back("constant model: the sweep has " + what);
+    regress_options.fixed_order = 0;
+    regress_options.orders.reset();
+    model.method = "constant";
+  }
+  Regress(regress_options, *model_plateaus,
+          regress_options.orders ? &*regress_options.orders : nullptr, true, &model);
   for (Sensor sensor : kSensors) {
     const int si = static_cast<int>(sensor);
     for (int i = 0; i < kNumParams; ++i) {

@@ -88,6 +88,16 @@ struct ThermalOptions {
   // temperatures (~120 tests) the chance of a false alarm on a unit without
   // hysteresis is <= 120 x 6.3e-5 = 0.8 %.
   double hysteresis_z_threshold = 4.0;
+  // A temperature model needs at least 2 plateaus whose temperatures span at
+  // least this much [degC]; a narrower sweep would turn noise into slopes.
+  // 5 degC: a 0.4 mg/degC offset drift moves 2 mg over it, several times
+  // the per-plateau offset error of a 27-pose tumble.
+  double min_span_c = 5.0;
+  // With a single plateau or a span below min_span_c: false (default) is an
+  // input error; true writes an order-0 model with method "constant" (the
+  // plateau mean), which compensates at that temperature only and is
+  // labelled so in model.json, the report and the exports.
+  bool allow_constant = false;
 };
 
 struct ThermalSummary {
