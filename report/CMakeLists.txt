@@ -2,6 +2,18 @@
 # per-unit HTML report and PDF datasheet, and the fleet summary. cairo and
 # OpenImageIO are private: the headers other folders include (report.h,
 # fleet.h, limits.h, quantities.h) include neither.
+#
+# OpenImageIO lives in a module, libchambercal_png.so, that the library
+# dlopen()s on the first PNG it writes (report/png_module.h): Debian's
+# libOpenImageIO loads some 260 shared libraries, about a second of start-up
+# that every chambercal subcommand would otherwise pay.
+add_library(chambercal_png MODULE oiio_png_module.cc)
+set_target_properties(chambercal_png PROPERTIES
+  OUTPUT_NAME chambercal_png
+  CXX_VISIBILITY_PRESET hidden
+  LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/app)
+target_link_libraries(chambercal_png PRIVATE OpenImageIO::OpenImageIO)
+
 add_library(chambercal_report
   datasheet_pdf.cc
   figures.cc
@@ -9,6 +21,7 @@ add_library(chambercal_report
   html_page.cc
   limits.cc
   plot.cc
+  png_module.cc
   quantities.cc
   report.cc
   staging_dir.cc
@@ -17,28 +30,36 @@ add_library(chambercal_report
 target_include_directories(chambercal_report PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(chambercal_report
   PUBLIC chambercal_core
-  PRIVATE PkgConfig::CAIRO OpenImageIO::OpenImageIO nlohmann_json::nlohmann_json)
+  PRIVATE PkgConfig::CAIRO nlohmann_json::nlohmann_json ${CMAKE_DL_LIBS})
+target_compile_definitions(chambercal_report PRIVATE
+  CHAMBERCAL_PNG_MODULE_BUILD_PATH="$<TARGET_FILE:chambercal_png>")
+# Whatever links the report library needs the module built.
+add_dependencies(chambercal_report chambercal_png)
 
 # Synthetic artifacts for the tests and the benchmark.
 add_library(chambercal_report_testing STATIC testing/synthetic.cc)
 target_link_libraries(chambercal_report_testing PUBLIC chambercal_core)
 
-# Golden images: report/testdata/*.png. Regenerate them after an intended
-# change of the plots with
-#   CHAMBERCAL_UPDATE_GOLDENS=1 ctest -R report_test   (then review and commit)
 chambercal_add_test(report_test
   SOURCES
     text_test.cc
-    plot_test.cc
     limits_test.cc
     report_test.cc
     fleet_test.cc
-    chromium_test.cc
-  LIBS chambercal_report chambercal_report_testing OpenImageIO::OpenImageIO
-       nlohmann_json::nlohmann_json)
+  LIBS chambercal_report chambercal_report_testing nlohmann_json::nlohmann_json)
+
+# Tests that read images with OpenImageIO: golden images (report/testdata/;
+# regenerate after an intended change of the plots with
+#   CHAMBERCAL_UPDATE_GOLDENS=1 ./report/report_image_test --gtest_filter='Golden*'
+# then look at them and commit) and the headless Chromium screenshot.
+chambercal_add_test(report_image_test
+  SOURCES plot_test.cc chromium_test.cc
+  LIBS chambercal_report chambercal_report_testing OpenImageIO::OpenImageIO)
 if(CHAMBERCAL_BUILD_TESTS)
-  target_compile_definitions(report_test PRIVATE
-    CHAMBERCAL_REPORT_TEST_OUT="${CMAKE_CURRENT_BINARY_DIR}/test_out")
+  foreach(t report_test report_image_test)
+    target_compile_definitions(${t} PRIVATE
+      CHAMBERCAL_REPORT_TEST_OUT="${CMAKE_CURRENT_BINARY_DIR}/test_out")
+  endforeach()
 endif()
 
 if(CHAMBERCAL_BUILD_BENCHMARKS)

@@ -2,8 +2,6 @@
 
 #include <cairo.h>
 
-#include <OpenImageIO/filesystem.h>
-#include <OpenImageIO/imageio.h>
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -11,6 +9,7 @@
 
 #include "core/atomic_file.h"
 #include "core/error.h"
+#include "report/png_module.h"
 #include "report/text.h"
 
 namespace chambercal::report {
@@ -1136,19 +1135,7 @@ RgbaImage Rasterize(const Figure& figure, double width_pt, double height_pt, dou
 }
 
 std::string EncodePng(const RgbaImage& image, double dpi) {
-  auto out = OIIO::ImageOutput::create("png");
-  if (!out) throw Error(ErrorKind::kIo, "OpenImageIO has no PNG writer: " + OIIO::geterror());
-  OIIO::ImageSpec spec(image.width, image.height, 4, OIIO::TypeDesc::UINT8);
-  spec.attribute("XResolution", static_cast<float>(dpi));
-  spec.attribute("YResolution", static_cast<float>(dpi));
-  spec.attribute("ResolutionUnit", "inch");
-  std::vector<unsigned char> bytes;
-  OIIO::Filesystem::IOVecOutput proxy(bytes);
-  if (!out->set_ioproxy(&proxy) || !out->open("memory.png", spec) ||
-      !out->write_image(OIIO::TypeDesc::UINT8, image.pixels.data()) || !out->close()) {
-    throw Error(ErrorKind::kIo, "PNG encoding failed: " + out->geterror());
-  }
-  return std::string(bytes.begin(), bytes.end());
+  return EncodePngWithModule(image.pixels.data(), image.width, image.height, dpi);
 }
 
 void WritePng(const RgbaImage& image, double dpi, const std::string& path) {

@@ -2,7 +2,7 @@
 //
 // Golden images live in report/testdata/. After an intended change of the
 // plots, regenerate them with
-//   CHAMBERCAL_UPDATE_GOLDENS=1 ./report_test --gtest_filter='Golden*'
+//   CHAMBERCAL_UPDATE_GOLDENS=1 ./report_image_test --gtest_filter='Golden*'
 // (or `CHAMBERCAL_UPDATE_GOLDENS=1 ctest -R Golden`), look at every image and
 // commit them. A failing comparison writes the rendered image and a diff
 // next to the test binary (test_out/).

@@ -296,6 +296,33 @@ TEST(WriteReport, UsesTheShippedProfileWhenAvailable) {
   EXPECT_TRUE(s.warnings.empty()) << s.warnings.front();
 }
 
+TEST(WriteReport, DegenerateInputsStillGiveACompleteReport) {
+  TempDir tmp;
+  auto u = testing::MakeSyntheticUnit();
+  u.plateaus.plateaus.clear();
+  u.plateaus.trace_t_s.clear();
+  u.plateaus.trace_temp_c.clear();
+  u.plateaus.summary = {};
+  u.plateaus.metadata.clear();
+  u.fit.plateaus.clear();
+  u.model.t_min_c = u.model.t_max_c = 25;  // a single-temperature model
+  for (auto& sensor : u.model.params) {
+    for (ParamPolynomial& p : sensor) {
+      p.order = 0;
+      p.coeffs.resize(1);
+      p.covariance = Eigen::MatrixXd::Zero(1, 1);
+    }
+  }
+  const ReportSummary s = WriteReport(TestOptions(), u.plateaus, u.fit, u.model, tmp.path() + "/r");
+  EXPECT_EQ(s.plateaus, 0);
+  EXPECT_TRUE(fs::exists(tmp.path() + "/r/index.html"));
+  EXPECT_TRUE(fs::exists(tmp.path() + "/r/datasheet.pdf"));
+  EXPECT_FALSE(fs::exists(tmp.path() + "/r/allan.png"));  // no noise statistics
+  // Fit-based checks cannot be evaluated; the model-based ones still are.
+  EXPECT_GT(s.checks_not_evaluated, 0);
+  EXPECT_GT(s.checks_passed, 0);
+}
+
 TEST(StagingDirectory, AnUncommittedStagingFolderVanishesAndTheTargetStays) {
   TempDir tmp;
   const std::string target = tmp.path() + "/r";
