@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
 #include <filesystem>
 
 #include "core/artifacts.h"
@@ -37,6 +38,9 @@ void RunPipeline(const TempDir& tmp, int seed) {
         "ingest");
   check(RunChambercal("fit " + d + "/plateaus.json -o " + d + "/fit.json"), "fit");
   check(RunChambercal("thermal " + d + "/fit.json -o " + d + "/model.json"), "thermal");
+  check(RunChambercal("report --plateaus " + d + "/plateaus.json --fit " + d + "/fit.json --model " +
+                      d + "/model.json -o " + d + "/report"),
+        "report");
 }
 
 // The tolerance of each recovered parameter comes from the Cramer-Rao bound of
@@ -58,6 +62,9 @@ TEST(EndToEnd, RecoversEveryParameterAtEveryPlateau) {
   const FitArtifact fit = ReadFit(tmp / "fit.json");
   ASSERT_EQ(fit.plateaus.size(), truth.plateaus.size());
   ASSERT_EQ(plateaus.plateaus.size(), truth.plateaus.size());
+  // The report stage ran on the same artifacts and wrote both deliverables.
+  EXPECT_TRUE(std::filesystem::exists(tmp / "report/index.html"));
+  EXPECT_TRUE(std::filesystem::exists(tmp / "report/datasheet.pdf"));
   for (size_t p = 0; p < fit.plateaus.size(); ++p) {
     const auto& tp = truth.plateaus[p];
     EXPECT_NEAR(fit.plateaus[p].temp_c, tp.temp_c, 0.05) << "plateau " << p;
@@ -72,7 +79,11 @@ TEST(EndToEnd, RecoversEveryParameterAtEveryPlateau) {
         o.s_true_si = TrueInput(sensor, plateaus.plan.poses[plateaus.plan.Find(ps.pose)],
                                 truth.gravity_mps2);
         o.n_samples = ps.n_samples;
-        o.train = ps.pose % 2 == 0;
+        // The training flag as the fit used it (its per-pose residuals).
+        o.train = false;
+        for (const PoseResidual& r : sf.residuals) {
+          if (r.pose == ps.pose && r.kind == "pose") o.train = r.train;
+        }
         obs.push_back(o);
       }
       const Eigen::Vector3d sigma = truth.noise_density[s] * std::sqrt(truth.rate_hz);
@@ -119,6 +130,8 @@ TEST(EndToEnd, ReportedStdMatchesSpreadOverSeeds) {
   for (int s = 0; s < 2; ++s) {
     for (int i = 0; i < kNumParams; ++i) {
       const double rms = std::sqrt(sum_z2[s][i] / draws);
+      std::printf("%s.%s rms(error/std) = %.3f over %d draws\n",
+                  SensorName(static_cast<Sensor>(s)), ParamNames()[i], rms, draws);
       EXPECT_GT(rms, 1 / 1.5) << SensorName(static_cast<Sensor>(s)) << "." << ParamNames()[i];
       EXPECT_LT(rms, 1.5) << SensorName(static_cast<Sensor>(s)) << "." << ParamNames()[i];
     }
