@@ -108,8 +108,34 @@ TEST(StaticFit, RefusesTooFewPoses) {
   PosePlan plan = DefaultPosePlan(100);
   plan.poses.resize(5);  // ids 0..4: three training poses
   const auto obs = Observe(TruthAccel(), plan, 0.5, 100, rng);
-  EXPECT_THROW(FitStaticSensor(StaticFitOptions{}, Sensor::kAccel, obs, std::nullopt, std::nullopt),
-               Error);
+  try {
+    FitStaticSensor(StaticFitOptions{}, Sensor::kAccel, obs, std::nullopt, std::nullopt);
+    FAIL() << "expected an observability error";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.kind(), ErrorKind::kNumerical);
+    const std::string what = e.what();
+    EXPECT_NE(what.find("3 training poses cannot determine 12 parameters"), std::string::npos)
+        << what;
+    EXPECT_NE(what.find("add poses"), std::string::npos) << what;
+  }
+}
+
+// Six face poses of which the even/odd split trains on three (+x, +y, +z up):
+// refused the same way, before any solve.
+TEST(StaticFit, RefusesSixPosesWithTheDefaultSplit) {
+  std::mt19937_64 rng(2);
+  PosePlan plan = DefaultPosePlan(100);
+  plan.poses.resize(6);
+  auto obs = Observe(TruthAccel(), plan, 0.5, 100, rng);
+  for (auto& o : obs) o.train = o.pose % 2 == 0;
+  try {
+    FitStaticSensor(StaticFitOptions{}, Sensor::kAccel, obs, std::nullopt, std::nullopt);
+    FAIL() << "expected an observability error";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.kind(), ErrorKind::kNumerical);
+    EXPECT_NE(std::string(e.what()).find("training poses cannot determine"), std::string::npos)
+        << e.what();
+  }
 }
 
 // A pose whose mean is off by 40 sigma (a knock during the hold): flagged as
