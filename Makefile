@@ -1,6 +1,11 @@
 # chambercal: the two set-up commands of the README.
 #   make demo   build everything and calibrate the bundled sample sweep -> out/demo/report/index.html
 #   make test   build everything and run the whole test suite
+#   make test-asan  the test suite under AddressSanitizer + UndefinedBehaviorSanitizer (CMake
+#               preset `asan`: build-asan/, RelWithDebInfo; ASAN_OPTIONS/UBSAN_OPTIONS, among
+#               them detect_leaks=1 and halt_on_error=1, come from the `asan` test preset)
+#   make fuzz   build the libFuzzer targets (clang, preset `fuzz`, build-fuzz/) and run each
+#               for FUZZ_SECONDS (fuzz/run.sh; findings in build-fuzz/fuzz-artifacts/)
 # Both install missing Debian packages first (scripts/install-deps.sh).
 
 BUILD ?= build
@@ -10,7 +15,7 @@ BIN := $(BUILD)/app/chambercal
 SAMPLE := datasets/sample
 DEMO := out/demo
 
-.PHONY: all deps build demo test bench bench-quick clean
+.PHONY: all deps build demo test test-asan fuzz bench bench-quick clean
 .DELETE_ON_ERROR:
 
 all: build
@@ -35,6 +40,17 @@ test:
 	cmake -S . -B $(BUILD) $(CMAKE_FLAGS) >/dev/null
 	cmake --build $(BUILD) -j$(JOBS)
 	cd $(BUILD) && ctest --output-on-failure -j$(JOBS) --timeout 900
+
+test-asan:
+	scripts/install-deps.sh --test
+	cmake --preset asan >/dev/null
+	cmake --build --preset asan
+	ctest --preset asan $(ASAN_CTEST_ARGS)
+
+FUZZ_SECONDS ?= 600
+fuzz:
+	scripts/install-deps.sh --fuzz
+	fuzz/run.sh $(FUZZ_SECONDS)
 
 bench: build
 	scripts/install-deps.sh --bench
