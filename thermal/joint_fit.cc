@@ -8,11 +8,13 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <limits>
 #include <map>
 #include <set>
 #include <sstream>
 
 #include "core/error.h"
+#include "core/text_util.h"
 #include "fit/fit_stage.h"
 #include "thermal/compensator.h"
 
@@ -439,16 +441,31 @@ ThermalModel RefineThermalModel(const JointOptions& options, const PlateausArtif
     }
     plateaus.push_back(&p);
   }
-  if (plateaus.size() < 2) {
-    throw Error(
-        ErrorKind::kInput,
-        "joint refinement needs at least 2 plateaus, got " + std::to_string(plateaus.size()),
-        "pass the plateaus.json of the whole sweep");
+  // The span guard of the two-stage model (thermal_fit.h), on the plateaus
+  // used here; a constant start stays constant.
+  const bool constant = start.method == "constant";
+  if (plateaus.empty()) {
+    throw Error(ErrorKind::kInput, "joint refinement: no plateau to refine on",
+                "pass the plateaus.json of the whole sweep");
+  }
+  double t_lo = std::numeric_limits<double>::infinity(), t_hi = -t_lo;
+  for (const Plateau* p : plateaus) {
+    t_lo = std::min(t_lo, p->temp_c);
+    t_hi = std::max(t_hi, p->temp_c);
+  }
+  if (!constant && (plateaus.size() < 2 || t_hi - t_lo < options.min_span_c)) {
+    throw Error(ErrorKind::kInput,
+                "joint refinement: " + std::to_string(plateaus.size()) + " plateau" +
+                    (plateaus.size() == 1 ? "" : "s") + " spanning " + FormatDouble(t_hi - t_lo) +
+                    " degC (a temperature model needs at least 2 plateaus " +
+                    FormatDouble(options.min_span_c) + " degC apart)",
+                "pass the plateaus.json of the whole sweep, or write a constant model "
+                "(thermal --constant)");
   }
   sum.plateaus = static_cast<int>(plateaus.size());
 
   ThermalModel out = start;
-  out.method = "joint";
+  out.method = constant ? "constant" : "joint";
   JointReport report;
   report.mode = sum.mode;
   report.gauge_fixed = gauge_names;
@@ -616,7 +633,7 @@ ThermalModel RefineThermalModel(const JointOptions& options, const PlateausArtif
             "use the two-stage model (without --joint), or check the plateaus");
       }
       prob.Unpack(x, &coef, &att);
-      if (!options.grow_orders || round >= kNumParams) break;
+      if (!options.grow_orders || constant || round >= kNumParams) break;
 
       // Score test of one more power for every free parameter below the
       // highest order: with the current solution (residual r orthogonal to

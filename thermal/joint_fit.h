@@ -98,6 +98,14 @@ struct JointOptions {
   // Highest polynomial order the joint refinement raises to (also limited to
   // plateaus - 2).
   int max_order = 3;
+  // The guard of the two-stage model (ThermalOptions::min_span_c), applied
+  // to the plateaus the refinement uses: fewer than 2 of them, or a span of
+  // their temperatures below this [degC], is an input error, so that a
+  // narrow sweep never turns noise into slopes here either. A start labelled
+  // "constant" (ThermalOptions::allow_constant) is refined as constants: its
+  // orders stay 0 (no grow_orders), one plateau suffices, and the result
+  // keeps method "constant". 5 degC: the two-stage default.
+  double min_span_c = 5.0;
   // Ipopt settings. The start (two-stage) is close to the optimum.
   SolverOptions solver;
 };

@@ -275,5 +275,55 @@ TEST(JointFit, ReferenceFreeRecoversTheModelInItsGauge) {
   }
 }
 
+// The two-stage span guard holds for the joint refinement too: plateaus at
+// 24..27 degC (span 3 < 5 degC) refuse a polynomial start (here one the
+// two-stage stage was told to make with min_span_c = 0), and a start labelled
+// "constant" stays constant (order 0 for all 24 parameters, although order
+// growth is on and 4 plateaus would allow a quadratic), also from one plateau.
+TEST(JointFit, RespectsTheSpanGuard) {
+  const testing::Sweep sweep = testing::SimulateSweep(3, 41, {24, 25, 26, 27}, 50);
+  const FitArtifact fit = testing::FitSweep(sweep.plateaus);
+  ThermalOptions loose;
+  loose.min_span_c = 0;
+  const ThermalModel polynomial = FitThermalModel(loose, fit, nullptr);
+  try {
+    RefineThermalModel(JointOptions{}, sweep.plateaus, &fit, polynomial, nullptr);
+    ADD_FAILURE() << "no error";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.kind(), ErrorKind::kInput);
+    EXPECT_NE(e.message().find("spanning 3 degC"), std::string::npos) << e.message();
+  }
+  // A narrower limit lets it through.
+  JointOptions narrow;
+  narrow.min_span_c = 2;
+  EXPECT_EQ(RefineThermalModel(narrow, sweep.plateaus, &fit, polynomial, nullptr).method, "joint");
+
+  ThermalOptions constant;
+  constant.allow_constant = true;
+  const ThermalModel start = FitThermalModel(constant, fit, nullptr);
+  ASSERT_EQ(start.method, "constant");
+  for (const std::vector<int>& used : {std::vector<int>{}, std::vector<int>{2}}) {
+    JointOptions o;
+    o.plateaus = used;
+    JointSummary s;
+    const ThermalModel m = RefineThermalModel(o, sweep.plateaus, &fit, start, &s);
+    EXPECT_EQ(m.method, "constant");
+    EXPECT_EQ(s.plateaus, used.empty() ? 4 : 1);
+    for (int si = 0; si < 2; ++si) {
+      EXPECT_EQ(s.sensor[si].order_increases, 0);
+      for (int j = 0; j < kNumParams; ++j) EXPECT_EQ(m.params[si][j].order, 0) << si << " " << j;
+    }
+    // The refined constants agree with the plateau means within their band.
+    for (int j = 0; j < kNumParams; ++j) {
+      const ParamPolynomial& a = m.params[0][j];
+      const ParamPolynomial& b = start.params[0][j];
+      if (b.covariance(0, 0) == 0) continue;
+      EXPECT_LT(std::abs(a.coeffs[0] - b.coeffs[0]),
+                5 * std::sqrt(b.covariance(0, 0) * (used.empty() ? 1.0 : 4.0)))
+          << ParamNames()[j];
+    }
+  }
+}
+
 }  // namespace
 }  // namespace chambercal

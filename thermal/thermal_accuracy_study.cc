@@ -5,6 +5,9 @@
 //   thermal_accuracy_study [--seeds N] [--scenario ideal|drift] [--criterion aic|aicc|loo|cubic]
 //                          [--samples N] [--unit SEED] [--reference-free]
 //
+// e.g. `nice thermal_accuracy_study --seeds 100 --reference-free` (about 1 s
+// per seed on one core).
+//
 // For every noise seed: simulate 10 plateaus x 27 poses of one ADXL345 +
 // ITG-3200 unit (datasets/simulator.h fast path), fit every plateau (fit
 // stage, even/odd split), build the two-stage model and the joint refinement
@@ -13,7 +16,22 @@
 // sensor and axis: the error curve (RMS over seeds and inputs at each
 // temperature) and the model's propagated 1-sigma band, their maximum and
 // RMS over temperature, and the ratio error / band.
-#include <chrono>
+//
+// "The error the noise alone causes" is measured with an oracle: the same
+// data, the same pipeline, but every polynomial given its true order (the
+// highest non-zero power of the truth; no selection), refined jointly
+// (maximum likelihood over the training poses, orders not grown). Its
+// estimate is unbiased, so its Monte-Carlo error curve is pure noise
+// propagation; each model's curve is reported as a ratio to it (maximum over
+// temperature of the curve / maximum of the oracle's, RMS / RMS, and the
+// largest pointwise ratio). The oracle's own propagated band is printed as a
+// check of that curve (ratio ~ 1 when the band is right).
+//
+// Also printed: the RMS error over seeds of each of the 24 parameters at
+// -40, 0, 25, 60 and 85 degC for the two-stage, joint and oracle models, the
+// median time of the joint refinements, and the mean leave-one-plateau-out
+// prediction RMS and order of every parameter.
+#include <algorithm>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -60,6 +78,78 @@ void PrintTable(const char* name, const std::array<testing::CurveAccumulator, 2>
   }
 }
 
+// Error curve of `acc` against the noise-only curve `noise` (the oracle's):
+// per axis, the maximum and RMS over temperature of both, their ratios, and
+// the largest pointwise ratio.
+void PrintNoiseRatio(const char* name, const std::array<testing::CurveAccumulator, 2>& acc,
+                     const std::array<testing::CurveAccumulator, 2>& noise) {
+  for (Sensor s : kSensors) {
+    const int si = static_cast<int>(s);
+    const testing::CurveAccumulator& a = acc[si];
+    const testing::CurveAccumulator& n = noise[si];
+    const double f = Display(s);
+    Eigen::Vector3d pointwise = Eigen::Vector3d::Zero();
+    for (size_t t = 0; t < a.temp_c.size(); ++t) {
+      pointwise = pointwise.cwiseMax(a.Error(t).cwiseQuotient(n.Error(t)));
+    }
+    const Eigen::Vector3d me = a.MaxError() * f, re = a.RmsError() * f;
+    const Eigen::Vector3d mn = n.MaxError() * f, rn = n.RmsError() * f;
+    std::printf(
+        "%-16s %-5s %s  max %.4f %.4f %.4f (noise %.4f %.4f %.4f, ratio %.3f %.3f %.3f)  "
+        "rms %.4f %.4f %.4f (noise %.4f %.4f %.4f, ratio %.3f %.3f %.3f)  pointwise max ratio "
+        "%.3f %.3f %.3f\n",
+        name, SensorName(s), s == Sensor::kAccel ? "[mg]   " : "[deg/s]", me[0], me[1], me[2],
+        mn[0], mn[1], mn[2], me[0] / mn[0], me[1] / mn[1], me[2] / mn[2], re[0], re[1], re[2],
+        rn[0], rn[1], rn[2], re[0] / rn[0], re[1] / rn[1], re[2] / rn[2], pointwise[0],
+        pointwise[1], pointwise[2]);
+  }
+}
+
+// The true polynomial order of every parameter: its highest non-zero power.
+std::array<std::array<int, kNumParams>, 2> TrueOrders(const TruthArtifact& truth) {
+  std::array<std::array<int, kNumParams>, 2> o{};
+  for (int s = 0; s < 2; ++s) {
+    for (int i = 0; i < kNumParams; ++i) {
+      for (int k = 0; k < 4; ++k) {
+        if (truth.coeffs[s][i][k] != 0) o[s][i] = k;
+      }
+    }
+  }
+  return o;
+}
+
+constexpr std::array<double, 5> kParamTemps = {-40, 0, 25, 60, 85};
+
+// Squared parameter errors at kParamTemps, summed over seeds, in display
+// units: k in ppm of the nominal, b in mg or deg/s, alpha in microradians.
+struct ParamErrors {
+  std::array<std::array<std::array<double, kParamTemps.size()>, kNumParams>, 2> sq{};
+  void Add(const ThermalModel& m, const TruthArtifact& truth) {
+    for (Sensor s : kSensors) {
+      const int si = static_cast<int>(s);
+      const SensorParams nominal = truth.Evaluate(s, truth.t_ref_c);
+      for (size_t t = 0; t < kParamTemps.size(); ++t) {
+        const ParamVector e =
+            m.Evaluate(s, kParamTemps[t]).ToVector() - truth.Evaluate(s, kParamTemps[t]).ToVector();
+        for (int i = 0; i < kNumParams; ++i) {
+          double v = e[i];
+          if (i <= kKz) v *= 1e6 / nominal.k[i];
+          if (i >= kBx && i <= kBz) v *= Display(s) / nominal.k[i - kBx];
+          if (i >= kAlphaXY) v *= 1e6;
+          sq[si][i][t] += v * v;
+        }
+      }
+    }
+  }
+};
+
+double Median(std::vector<double> v) {
+  if (v.empty()) return 0;
+  std::sort(v.begin(), v.end());
+  const size_t n = v.size();
+  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
 int Main(int argc, char** argv) {
   Args a;
   for (int i = 1; i < argc; ++i) {
@@ -96,8 +186,9 @@ int Main(int argc, char** argv) {
               a.scenario.c_str(), a.criterion.c_str(), a.seeds,
               static_cast<unsigned long long>(a.unit), a.samples);
 
-  std::array<testing::CurveAccumulator, 2> two, joint, free;
-  double t_joint = 0, t_free = 0;
+  std::array<testing::CurveAccumulator, 2> two, joint, free, oracle, oracle_two;
+  ParamErrors p_two, p_joint, p_oracle;
+  std::vector<double> t_joint, t_free, t_oracle;
   std::array<std::array<double, kNumParams>, 2> loo{};
   std::array<std::array<double, kNumParams>, 2> order_sum{};
   // Paired per-seed mean squared error (joint - two-stage), summed over axes.
@@ -116,17 +207,28 @@ int Main(int argc, char** argv) {
         for (int i = 0; i < kNumParams; ++i) o[s][i] = m2.params[s][i].order;
       to.orders = o;
     }
-    auto t0 = std::chrono::steady_clock::now();
-    JointOptions jo;
-    if (getenv("GROW")) jo.grow_threshold = atof(getenv("GROW"));
-    const ThermalModel mj = RefineThermalModel(jo, sweep.plateaus, &fit, m2, nullptr);
-    t_joint += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    JointSummary js;
+    const ThermalModel mj = RefineThermalModel(JointOptions{}, sweep.plateaus, &fit, m2, &js);
+    t_joint.push_back(js.seconds);
+    // The oracle: true orders, joint maximum likelihood, no order growth.
+    ThermalOptions oracle_options;
+    oracle_options.orders = TrueOrders(sweep.truth);
+    const ThermalModel mo2 = FitThermalModel(oracle_options, fit, nullptr);
+    JointOptions oracle_joint;
+    oracle_joint.grow_orders = false;
+    const ThermalModel mo = RefineThermalModel(oracle_joint, sweep.plateaus, &fit, mo2, &js);
+    t_oracle.push_back(js.seconds);
+    p_two.Add(m2, sweep.truth);
+    p_joint.Add(mj, sweep.truth);
+    p_oracle.Add(mo, sweep.truth);
     for (Sensor s : kSensors) {
       const int si = static_cast<int>(s);
       const AccuracyCurve c2 = CompareWithTruth(m2, sweep.truth, s, AccuracyOptions{});
       const AccuracyCurve cj = CompareWithTruth(mj, sweep.truth, s, AccuracyOptions{});
       two[si].Add(c2);
       joint[si].Add(cj);
+      oracle[si].Add(CompareWithTruth(mo, sweep.truth, s, AccuracyOptions{}));
+      oracle_two[si].Add(CompareWithTruth(mo2, sweep.truth, s, AccuracyOptions{}));
       const double d = cj.RmsError().squaredNorm() - c2.RmsError().squaredNorm();
       d_sum[si] += d;
       d_sq[si] += d * d;
@@ -138,9 +240,8 @@ int Main(int argc, char** argv) {
     if (a.reference_free) {
       JointOptions rf;
       rf.mode = JointOptions::Mode::kReferenceFree;
-      t0 = std::chrono::steady_clock::now();
-      const ThermalModel mf = RefineThermalModel(rf, sweep.plateaus, &fit, m2, nullptr);
-      t_free += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      const ThermalModel mf = RefineThermalModel(rf, sweep.plateaus, &fit, m2, &js);
+      t_free.push_back(js.seconds);
       AccuracyOptions ao;
       ao.upper_triangular_gauge = true;
       free[0].Add(CompareWithTruth(mf, sweep.truth, Sensor::kAccel, ao));
@@ -162,7 +263,14 @@ int Main(int argc, char** argv) {
       "model's propagated 1-sigma, same RMS\n");
   PrintTable("two-stage", two);
   PrintTable("joint", joint);
+  PrintTable("oracle", oracle);
   if (a.reference_free) PrintTable("ref-free joint", free);
+  std::printf(
+      "\nerror curve against the noise-only curve (the oracle's: true orders, joint, same "
+      "data); target ratio <= 1.2\n");
+  PrintNoiseRatio("two-stage", two, oracle);
+  PrintNoiseRatio("joint", joint, oracle);
+  PrintNoiseRatio("oracle two-stage", oracle_two, oracle);
   for (Sensor s : kSensors) {
     const int si = static_cast<int>(s);
     const double mean = d_sum[si] / a.seeds;
@@ -173,8 +281,44 @@ int Main(int argc, char** argv) {
         "(negative: joint better)\n",
         SensorName(s), mean * f, se * f, s == Sensor::kAccel ? "mg" : "(deg/s)");
   }
-  std::printf("joint refinement %.3f s per sweep", t_joint / a.seeds);
-  if (a.reference_free) std::printf(", reference-free %.3f s per sweep", t_free / a.seeds);
+  std::printf(
+      "\nRMS parameter error over seeds, two-stage / joint / oracle (k: ppm, b: mg or deg/s, "
+      "alpha: urad)\n  %-5s %-9s",
+      "", "");
+  for (double t : kParamTemps) std::printf(" | %27.0f degC", t);
+  std::printf("\n");
+  const double n = a.seeds;
+  for (Sensor s : kSensors) {
+    const int si = static_cast<int>(s);
+    for (int i = 0; i < kNumParams; ++i) {
+      std::printf("  %-5s %-9s", SensorName(s), ParamNames()[i]);
+      for (size_t t = 0; t < kParamTemps.size(); ++t) {
+        std::printf(" | %9.4g %9.4g %9.4g", std::sqrt(p_two.sq[si][i][t] / n),
+                    std::sqrt(p_joint.sq[si][i][t] / n), std::sqrt(p_oracle.sq[si][i][t] / n));
+      }
+      std::printf("\n");
+    }
+  }
+  // Summary: parameters whose joint RMS error exceeds the two-stage's.
+  for (Sensor s : kSensors) {
+    const int si = static_cast<int>(s);
+    int worse = 0, cells = 0;
+    double worst = 0;
+    for (int i = 0; i < kNumParams; ++i) {
+      for (size_t t = 0; t < kParamTemps.size(); ++t) {
+        if (p_two.sq[si][i][t] == 0) continue;
+        const double r = std::sqrt(p_joint.sq[si][i][t] / p_two.sq[si][i][t]);
+        ++cells;
+        if (r > 1) ++worse;
+        worst = std::max(worst, r);
+      }
+    }
+    std::printf("%s: joint/two-stage RMS parameter error > 1 in %d of %d cells, largest %.3f\n",
+                SensorName(s), worse, cells, worst);
+  }
+  std::printf("\njoint refinement median %.3f s per sweep (oracle %.3f s)", Median(t_joint),
+              Median(t_oracle));
+  if (a.reference_free) std::printf(", reference-free median %.3f s per sweep", Median(t_free));
   std::printf(
       "\n\nleave-one-plateau-out prediction RMS per parameter (two-stage, mean over seeds; "
       "mean order)\n");

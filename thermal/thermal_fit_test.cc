@@ -97,6 +97,85 @@ TEST(ThermalFit, SkipsUnconvergedPlateaus) {
   EXPECT_EQ(summary.plateaus_skipped[0], 2);
 }
 
+// Plateau fits at `temps_c` whose parameters all scatter about 1 (no
+// temperature dependence) with standard deviation 0.01 (covariance 1e-4).
+FitArtifact FlatFit(const std::vector<double>& temps_c, uint64_t seed) {
+  FitArtifact fit;
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> normal;
+  for (size_t i = 0; i < temps_c.size(); ++i) {
+    PlateauFit p;
+    p.plateau = static_cast<int>(i);
+    p.temp_c = temps_c[i];
+    for (int s = 0; s < 2; ++s) {
+      p.sensor[s].converged = true;
+      p.sensor[s].covariance = ParamMatrix::Identity() * 1e-4;
+      for (int j = 0; j < kNumParams; ++j) p.sensor[s].params[j] = 1 + 0.01 * normal(rng);
+    }
+    fit.plateaus.push_back(p);
+  }
+  return fit;
+}
+
+// A single plateau, or plateaus whose temperatures span less than
+// min_span_c, cannot determine a slope: an input error naming the span,
+// never a polynomial through the noise.
+TEST(ThermalFit, RefusesASinglePlateauOrANarrowSpan) {
+  for (const std::vector<double>& temps :
+       {std::vector<double>{25}, std::vector<double>{24, 25, 26, 27, 28.9}}) {
+    try {
+      FitThermalModel(ThermalOptions{}, FlatFit(temps, 3), nullptr);
+      ADD_FAILURE() << temps.size() << " plateaus: no error";
+    } catch (const Error& e) {
+      EXPECT_EQ(e.kind(), ErrorKind::kInput);
+      EXPECT_NE(e.message().find("usable plateau"), std::string::npos) << e.message();
+      EXPECT_NE(e.hint().find("--constant"), std::string::npos) << e.hint();
+    }
+  }
+  // The limit is an option: 4.9 degC passes with min_span_c = 4.
+  ThermalOptions narrow;
+  narrow.min_span_c = 4;
+  const ThermalModel m = FitThermalModel(narrow, FlatFit({24, 25, 26, 27, 28.9}, 3), nullptr);
+  EXPECT_EQ(m.method, "two_stage");
+  // Two plateaus 5 degC apart meet the default.
+  EXPECT_EQ(FitThermalModel(ThermalOptions{}, FlatFit({20, 25}, 3), nullptr).method, "two_stage");
+}
+
+// With allow_constant the same sweeps give an order-0 model labelled
+// "constant": the weighted mean of the plateaus (equal weights here), its
+// variance 1e-4 / n, and a warning saying why.
+TEST(ThermalFit, ConstantModelIsLabelledAndIsThePlateauMean) {
+  for (const std::vector<double>& temps :
+       {std::vector<double>{25}, std::vector<double>{24, 25, 26, 27, 28.9}}) {
+    const FitArtifact fit = FlatFit(temps, 4);
+    ThermalOptions options;
+    options.allow_constant = true;
+    ThermalSummary summary;
+    const ThermalModel m = FitThermalModel(options, fit, &summary);
+    EXPECT_EQ(m.method, "constant");
+    ASSERT_FALSE(summary.warnings.empty());
+    EXPECT_NE(summary.warnings[0].find("constant model"), std::string::npos);
+    EXPECT_DOUBLE_EQ(m.t_min_c, temps.front());
+    EXPECT_DOUBLE_EQ(m.t_max_c, temps.back());
+    const double n = static_cast<double>(temps.size());
+    for (int s = 0; s < 2; ++s) {
+      for (int j = 0; j < kNumParams; ++j) {
+        const ParamPolynomial& p = m.params[s][j];
+        EXPECT_EQ(p.order, 0) << s << " " << j;
+        ASSERT_EQ(p.coeffs.size(), 1u);
+        double mean = 0;
+        for (const PlateauFit& pf : fit.plateaus) mean += pf.sensor[s].params[j] / n;
+        EXPECT_NEAR(p.coeffs[0], mean, 1e-12);
+        // chi2/dof inflation may only widen the variance of the mean.
+        EXPECT_GE(p.covariance(0, 0), 1e-4 / n * (1 - 1e-12));
+      }
+    }
+    // The model evaluates to the same value anywhere (no slope to
+    // extrapolate).
+    EXPECT_EQ(m.Evaluate(Sensor::kAccel, -40).k, m.Evaluate(Sensor::kAccel, 85).k);
+  }
+}
+
 TEST(Compensator, ClampsOutsideTheRange) {
   ThermalModel m;
   m.t_min_c = 0;
