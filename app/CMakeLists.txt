@@ -4,6 +4,8 @@ add_executable(chambercal
   ingest_command.cc
   fit_command.cc
   thermal_command.cc
+  export_command.cc
+  apply_command.cc
   report_command.cc
   fleet_command.cc
 )

@@ -9,6 +9,7 @@
 #include <iostream>
 
 #include "app/commands.h"
+#include "app/thermal_commands.h"
 #include "core/error.h"
 
 #ifndef CHAMBERCAL_VERSION
@@ -29,13 +30,15 @@ void PrintSummary(const std::string& text) {
 int main(int argc, char** argv) {
   using namespace chambercal;
   CLI::App app{"chambercal: temperature-chamber IMU calibration\n"
-               "  simulate -> ingest -> fit -> thermal -> report", "chambercal"};
+               "  simulate -> ingest -> fit -> thermal -> report; export, apply; fleet", "chambercal"};
   app.set_version_flag("--version", std::string("chambercal ") + CHAMBERCAL_VERSION);
   app.require_subcommand(1);
   app::AddSimulateCommand(app);
   app::AddIngestCommand(app);
   app::AddFitCommand(app);
   app::AddThermalCommand(app);
+  app::AddExportCommand(app);
+  app::AddApplyCommand(app);
   app::AddReportCommand(app);
   app::AddFleetCommand(app);
   try {
