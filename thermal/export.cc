@@ -509,13 +509,33 @@ std::string FormatExport(const ThermalModel& model, const ExportOptions& options
   sum.format = options.format;
   if (!(options.step_c > 0)) throw Error(ErrorKind::kUsage, "step_c must be > 0");
   CheckFinite(model);
+  // The firmware formats hold a cubic offset: say which offsets are beyond
+  // it (their error is the "offset polynomial" figure of the summary).
+  auto beyond_cubic = [&] {
+    for (Sensor s : kSensors) {
+      for (int a = 0; a < 3; ++a) {
+        const ParamPolynomial& b = model.params[static_cast<int>(s)][kBx + a];
+        if (b.coeffs.size() <= 4) continue;
+        sum.warnings.push_back(std::string(SensorName(s)) + " " + ParamNames()[kBx + a] +
+                               " is of order " + std::to_string(b.coeffs.size() - 1) +
+                               ": the format carries its least-squares cubic (offset polynomial "
+                               "error above); a model with --max-order 3 exports exactly");
+      }
+    }
+  };
   switch (options.format) {
-    case ExportFormat::kPx4:
+    case ExportFormat::kPx4: {
       sum.has_residual = true;
-      return FormatPx4(model, options, &sum);
-    case ExportFormat::kArduPilot:
+      std::string text = FormatPx4(model, options, &sum);
+      beyond_cubic();
+      return text;
+    }
+    case ExportFormat::kArduPilot: {
       sum.has_residual = true;
-      return FormatArduPilot(model, options, &sum);
+      std::string text = FormatArduPilot(model, options, &sum);
+      beyond_cubic();
+      return text;
+    }
     case ExportFormat::kHeader:
       return FormatHeader(model, options);
     case ExportFormat::kJson:

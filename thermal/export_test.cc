@@ -215,6 +215,63 @@ TEST(Export, ReportsTheErrorOfWhatTheFormatCannotExpress) {
   }
 }
 
+// A quintic offset (a model made with --max-order 5) is beyond the
+// firmware's cubic: the export carries its least-squares cubic, and the
+// printed offset residual is exactly the largest difference between what
+// PX4 then removes (its own float arithmetic, parsed back from the file) and
+// the model's offset on the 0.5 degC grid. With K = s_drv and no
+// misalignment that difference is the input error itself.
+TEST(Export, PrintsTheOffsetErrorOfAPolynomialBeyondCubic) {
+  ThermalModel m;
+  m.unit_id = "quintic";
+  m.t_ref_c = 25;
+  m.t_min_c = -40;
+  m.t_max_c = 85;
+  for (int s = 0; s < 2; ++s) {
+    for (int i = 0; i < kNumParams; ++i) {
+      ParamPolynomial& p = m.params[s][i];
+      p.order = 0;
+      p.coeffs = {i < 3 ? kDriver[s] : 0.0};
+      if (i >= kBx && i <= kBz) {
+        p.order = 3;
+        p.coeffs = {2.0, 0.05, -1e-3, 2e-5};
+      }
+      p.covariance = Eigen::MatrixXd::Zero(p.order + 1, p.order + 1);
+    }
+  }
+  // 1e-6 dT^4 + 1e-8 dT^5 counts: 18 and 12 counts at dT = -65 degC.
+  m.params[0][kBx].order = 5;
+  m.params[0][kBx].coeffs = {2.0, 0.05, -1e-3, 2e-5, 1e-6, 1e-8};
+  m.params[0][kBx].covariance = Eigen::MatrixXd::Zero(6, 6);
+  ExportOptions o;
+  o.format = ExportFormat::kPx4;
+  o.counts_per_si = kDriver;
+  ExportSummary summary;
+  const auto p = ParsePx4(FormatExport(m, o, &summary));
+  double worst = 0;
+  for (double t : Grid(m)) {
+    worst = std::max(worst, std::abs(Px4Offset(p, "TC_A0_", 0, static_cast<float>(t)) -
+                                     ModelOffset(m, Sensor::kAccel, 0, t)));
+  }
+  // The cubic cannot follow the quintic: far above float rounding (the
+  // quartic and quintic terms reach ~1 m/s^2 at the ends; the cubic leaves
+  // 0.16 m/s^2, 13 % of the offset's range, so the 1 % of the firmware
+  // formats holds for models up to cubic only, and the summary warns).
+  EXPECT_GT(worst, 1e-3);
+  // Reported: the same number up to float rounding of the printed
+  // coefficients (1e-7 relative of offsets below ~2 m/s^2, computed in double
+  // by the export and in float here).
+  EXPECT_NEAR(summary.residual[0].offset_si[0], worst, 1e-5);
+  // The cubic axes are carried exactly.
+  EXPECT_LT(summary.residual[0].offset_si[1], 1e-6);
+  char want[32];
+  std::snprintf(want, sizeof(want), "%.3g",
+                1000.0 / kStandardGravity * summary.residual[0].offset_si[0]);
+  EXPECT_NE(summary.BriefReport().find(want), std::string::npos) << summary.BriefReport();
+  EXPECT_NE(summary.BriefReport().find("accel b_x is of order 5"), std::string::npos)
+      << summary.BriefReport();
+}
+
 TEST(Export, ShiftCubicIsExact) {
   const std::array<double, 4> c = {1.5, -0.2, 3e-3, -4e-5};
   const std::array<double, 4> d = ShiftCubic(c, 25, 35);
