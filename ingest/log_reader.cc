@@ -198,6 +198,9 @@ class ByteSource {
   // Reads up to n bytes; 0 at the end. Throws on failure.
   virtual size_t Read(char* dst, size_t n) = 0;
   virtual long long Consumed() const = 0;
+  // A short Read is the end of the input, unless the source failed after
+  // delivering data: then the next Read throws the error.
+  virtual bool ErrorPending() const { return false; }
 };
 
 class FdSource : public ByteSource {
@@ -234,27 +237,43 @@ class GzSource : public ByteSource {
       ::close(fd);
       ThrowIo(path_, "cannot open gzip stream");
     }
-    gzbuffer(gz_, 1u << 20);
+    gzbuffer(gz_, kBuffer);
   }
   ~GzSource() override { gzclose(gz_); }
+  // A damaged or truncated stream yields every byte zlib decompressed before
+  // the damage, and the error on the next call: where the data ends (and so
+  // which error the reader reports first) must not depend on the block size.
+  // Requests of at most kBuffer bytes make zlib decompress through its own
+  // buffer, whose fills depend on the stream only (larger requests are
+  // decompressed in place, and a failure loses the whole request).
   size_t Read(char* dst, size_t n) override {
+    if (failed_) Corrupt();
     size_t got = 0;
     while (got < n) {
-      const unsigned want = static_cast<unsigned>(std::min<size_t>(n - got, 1u << 30));
+      const unsigned want = static_cast<unsigned>(std::min<size_t>(n - got, kBuffer));
+      const z_off_t before = gztell(gz_);
       const int r = gzread(gz_, dst + got, want);
-      if (r < 0) Corrupt();
-      if (r == 0) {
-        int err = Z_OK;
-        gzerror(gz_, &err);
-        if (err != Z_OK) Corrupt();
-        break;
+      if (r > 0) {
+        got += static_cast<size_t>(r);
+        continue;
       }
-      got += static_cast<size_t>(r);
+      int err = Z_OK;
+      gzerror(gz_, &err);
+      if (r < 0 || err != Z_OK) {
+        // gzread returns -1 without counting the bytes it copied before the
+        // failing inflate; its position does count them.
+        const z_off_t after = gztell(gz_);
+        if (r < 0 && before >= 0 && after > before) got += static_cast<size_t>(after - before);
+        failed_ = true;
+      }
+      break;
     }
     consumed_.store(gzoffset(gz_), std::memory_order_relaxed);
+    if (failed_ && got == 0) Corrupt();
     return got;
   }
   long long Consumed() const override { return consumed_.load(std::memory_order_relaxed); }
+  bool ErrorPending() const override { return failed_; }
 
  private:
   [[noreturn]] void Corrupt() {
@@ -266,8 +285,10 @@ class GzSource : public ByteSource {
         "the file was cut short or corrupted in transfer; copy it again or decompress it "
         "with gzip -t to check");
   }
+  static constexpr unsigned kBuffer = 1u << 20;  // zlib's buffer size (gzbuffer)
   std::string path_;
   gzFile gz_ = nullptr;
+  bool failed_ = false;  // the stream failed after delivering data; next Read throws
   std::atomic<long long> consumed_{0};
 };
 
@@ -623,9 +644,12 @@ struct LogReader::Impl {
       buf.Reserve(buf.size() + n);
       const size_t got = source->Read(buf.data() + buf.size(), n);
       buf.SetSize(buf.size() + got);
-      if (got < n) source_eof = true;
+      if (got < n && !source->ErrorPending()) source_eof = true;
     };
-    if (!source_eof && buf.size() < want) read_more(want - buf.size());
+    // After a failure of the source, the lines carried over are parsed before
+    // the next read throws the error (block size independent).
+    const bool hold = source->ErrorPending() && buf.size() > 0;
+    if (!source_eof && !hold && buf.size() < want) read_more(want - buf.size());
     while (true) {
       if (buf.size() == 0) {
         w->end = true;
@@ -869,7 +893,7 @@ LogReader::LogReader(const std::string& path, const LogReaderOptions& options)
   }
   std::string text;
   im.source = OpenSource(path, &text, options.block_bytes, &header_.gzip, &header_.file_bytes);
-  if (text.size() < options.block_bytes) im.source_eof = true;
+  if (text.size() < options.block_bytes && !im.source->ErrorPending()) im.source_eof = true;
   const ColumnMapping& map = options.mapping;
   im.plan.delim = map.delimiter == ' ' ? 0 : map.delimiter;
   im.plan.time_scale = map.time_scale;
@@ -898,7 +922,7 @@ LogReader::LogReader(const std::string& path, const LogReaderOptions& options)
       text.resize(old + options.block_bytes);
       const size_t got = im.source->Read(text.data() + old, options.block_bytes);
       text.resize(old + got);
-      if (got < options.block_bytes) im.source_eof = true;
+      if (got < options.block_bytes && !im.source->ErrorPending()) im.source_eof = true;
       continue;
     }
     if (nl == std::string::npos) nl = text.size();

@@ -7,6 +7,21 @@
 #include <limits>
 
 namespace chambercal::ingest {
+namespace {
+
+// floor(x) as a bin index, clamped to +-2^62: a finite but absurd time or
+// temperature in a log (t = 1e300 s) must not convert out of the range of
+// long long (undefined behaviour); 2^62 leaves room for index + 1 and the
+// halving in Coarsen().
+long long FloorIndex(double x) {
+  constexpr double kMax = 4611686018427387904.0;  // 2^62
+  const double f = std::floor(x);
+  if (!(f > -kMax)) return -(1LL << 62);  // NaN cannot occur (finite inputs); maps low
+  if (!(f < kMax)) return 1LL << 62;
+  return static_cast<long long>(f);
+}
+
+}  // namespace
 
 // ------------------------------------------------------------ temperature
 TemperatureTrace::TemperatureTrace(double bin_s, size_t max_bins)
@@ -20,7 +35,7 @@ void TemperatureTrace::Add(double t, double temp_c) {
   // Most samples fall in the current bin: test its time range before
   // dividing.
   if (bins_.empty() || !(t >= cur_lo_ && t < cur_hi_)) {
-    const long long index = static_cast<long long>(std::floor((t - t0_) / bin_s_));
+    const long long index = FloorIndex((t - t0_) / bin_s_);
     if (bins_.empty() || bins_.back().index != index) {
       Bin b;
       b.index = index;
@@ -235,8 +250,7 @@ std::vector<int> GroupRampRuns(const std::vector<RunSpan>& runs, const Temperatu
   std::vector<double> weight;
   for (size_t k = 0; k < runs.size(); ++k) {
     const RunSpan& r = runs[k];
-    const long long b =
-        static_cast<long long>(std::floor((r.temp_c - options.ramp_origin_c) / options.ramp_bin_c));
+    const long long b = FloorIndex((r.temp_c - options.ramp_origin_c) / options.ramp_bin_c);
     const double mid = 0.5 * (r.t_start_s + r.t_end_s);
     int dir = prev_dir;
     if (!bins.empty()) {
