@@ -5,6 +5,10 @@
 #include <unistd.h>
 #include <zlib.h>
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
 #include <algorithm>
 #include <atomic>
 #include <cctype>
@@ -54,7 +58,7 @@ constexpr double kPow10[] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,  1e8
 // that cannot continue the number; the caller checks what follows.
 // Every buffer handed to ParseNumber has this many readable bytes past the
 // end of the text (the digit scanner loads 8 bytes at a time).
-constexpr size_t kParsePadding = 8;
+constexpr size_t kParsePadding = 64;
 
 constexpr uint64_t kPow10Int[] = {1, 10, 100, 1000, 10000, 100000, 1000000, 10000000, 100000000};
 
@@ -300,10 +304,18 @@ struct ParseError {
   std::string message, hint;
 };
 
+// How the fast path stores a column.
+struct FastColumn {
+  enum Kind : uint8_t { kSkip, kDouble, kTime, kPose };
+  Kind kind = kSkip;
+  uint8_t offset = 0;  // kDouble: byte offset of the double in LogRow
+};
+
 struct ParsePlan {
   int ncols = 0;
   char delim = ',';  // 0: whitespace runs
   std::vector<int8_t> col_field;
+  std::vector<FastColumn> fast;  // per column; empty: no fast path
   std::vector<std::string> col_name;
   double time_scale = 1;
   size_t max_line = 1u << 20;
@@ -422,6 +434,171 @@ inline bool StoreField(const ParsePlan& plan, int field, double value, const cha
   return true;
 }
 
+// ------------------------------------------------------------ fast path
+// Most lines of a log are plain: every mapped field a decimal number
+// [-]digits[.digits] (at most 7 integer and 7 fraction digits, no blanks, no
+// exponent) and a '\n' (or "\r\n") at the end. FastNumber and FastLine
+// parse those in one pass over the bytes, with the same results as
+// ParseNumber (the mantissa has at most 14 digits, so the single rounding of
+// mantissa / 10^k is the correctly rounded value). Anything else (blanks,
+// comments, exponents, long numbers, errors) returns nullptr and the line
+// goes through the general path, which also words the errors.
+
+// Parses the number at q followed by `term`; returns the position of `term`
+// or nullptr. Reads at most kParsePadding bytes past any byte it consumes;
+// the text must be followed by kParsePadding bytes that are not digits.
+[[gnu::always_inline]] inline const char* FastNumber(const char* q, char term, double* out) {
+  const bool neg = *q == '-';
+  q += neg;
+  uint64_t w;
+  std::memcpy(&w, q, 8);
+  const int k = LeadingDigits(w);
+  if (k == 0 || k == 8) return nullptr;
+  uint64_t m = DigitsValue(w, k);
+  q += k;
+  double v;
+  if (*q == '.') {
+    ++q;
+    std::memcpy(&w, q, 8);
+    const int f = LeadingDigits(w);
+    if (f == 0 || f == 8) return nullptr;
+    m = m * kPow10Int[f] + DigitsValue(w, f);
+    q += f;
+    v = static_cast<double>(m) / kPow10[f];
+  } else {
+    v = static_cast<double>(m);
+  }
+  if (*q != term) return nullptr;
+  *out = neg ? -v : v;
+  return q;
+}
+
+// Parses the plain line at p (see above) into *row; returns the start of the
+// next line, or nullptr when the line needs the general path. `end` is the
+// end of the text.
+[[gnu::always_inline]] inline const char* FastLine(const ParsePlan& plan, const char* p,
+                                                   const char* end, LogRow* row) {
+  const char* q = p;
+  const int ncols = plan.ncols;
+  const char delim = plan.delim;
+  const FastColumn* cols = plan.fast.data();
+  for (int c = 0; c < ncols; ++c) {
+    const bool last = c + 1 == ncols;
+    const char term = last ? '\n' : delim;
+    const FastColumn fc = cols[c];
+    if (fc.kind == FastColumn::kSkip) {
+      while (q < end && *q != term && *q != '\n') ++q;
+      if (q >= end || *q != term) return nullptr;
+    } else {
+      double v;
+      const char* ne = FastNumber(q, term, &v);
+      if (ne == nullptr) {
+        if (!last) return nullptr;
+        ne = FastNumber(q, '\r', &v);  // "\r\n" line ends
+        if (ne == nullptr || ne[1] != '\n') return nullptr;
+        ++ne;
+      }
+      q = ne;
+      if (fc.kind == FastColumn::kDouble) {
+        std::memcpy(reinterpret_cast<char*>(row) + fc.offset, &v, sizeof(double));
+      } else if (fc.kind == FastColumn::kTime) {
+        row->t = v * plan.time_scale;
+      } else {  // kPose
+        if (v != std::floor(v) || v < -1 || v > 2e9) return nullptr;
+        row->pose = static_cast<int32_t>(v);
+      }
+    }
+    ++q;  // the delimiter or the line break
+  }
+  if (static_cast<size_t>(q - p) > plan.max_line) return nullptr;
+  return q;
+}
+
+// Bit i set where p[i] == c, for the 64 bytes at p.
+inline uint64_t ByteMask(const char* p, char c) {
+#if defined(__SSE2__)
+  const __m128i k = _mm_set1_epi8(c);
+  uint64_t m = 0;
+  for (int i = 0; i < 4; ++i) {
+    const __m128i v = _mm_loadu_si128(reinterpret_cast<const __m128i*>(p + 16 * i));
+    m |= static_cast<uint64_t>(static_cast<uint32_t>(_mm_movemask_epi8(_mm_cmpeq_epi8(v, k))))
+         << (16 * i);
+  }
+  return m;
+#else
+  uint64_t m = 0;
+  for (int i = 0; i < 64; ++i) m |= static_cast<uint64_t>(p[i] == c) << i;
+  return m;
+#endif
+}
+
+// Value of the plain decimal field [s, s + len) ([-]digits[.digits], at
+// most 15 digits); false for anything else. The same value as ParseNumber.
+[[gnu::always_inline]] inline bool FieldValue(const char* s, int len, double* out) {
+  const bool neg = *s == '-';
+  s += neg;
+  len -= neg;
+  if (len <= 0 || len > 16) return false;
+  uint64_t w;
+  std::memcpy(&w, s, 8);
+  const int k = LeadingDigits(w);
+  double v;
+  if (k >= len) {
+    v = static_cast<double>(DigitsValue(w, len));
+  } else {
+    if (k == 0 || s[k] != '.') return false;
+    const int f = len - k - 1;
+    if (f <= 0 || f > 7) return false;
+    uint64_t w2;
+    std::memcpy(&w2, s + k + 1, 8);
+    if (LeadingDigits(w2) < f) return false;
+    const uint64_t m = DigitsValue(w, k) * kPow10Int[f] + DigitsValue(w2, f);
+    v = static_cast<double>(m) / kPow10[f];
+  }
+  *out = neg ? -v : v;
+  return true;
+}
+
+// FastLine for a line of at most 63 bytes: the field boundaries come from
+// byte masks of the 64 bytes at p, so the fields parse independently of
+// each other. `limit` = bytes of text from p. nullptr: use FastLine.
+[[gnu::always_inline]] inline const char* MaskLine(const ParsePlan& plan, const char* p,
+                                                   size_t limit, LogRow* row) {
+  uint64_t nl = ByteMask(p, '\n');
+  if (limit < 64) nl &= (uint64_t{1} << limit) - 1;
+  if (nl == 0) return nullptr;
+  const int line_end = __builtin_ctzll(nl);
+  if (static_cast<size_t>(line_end) > plan.max_line) return nullptr;
+  const uint64_t upto = (uint64_t{2} << line_end) - 1;  // bits 0 .. line_end
+  uint64_t seps = (ByteMask(p, plan.delim) & upto) | (uint64_t{1} << line_end);
+  const int ncols = plan.ncols;
+  const int cr = line_end > 0 && p[line_end - 1] == '\r';
+  const FastColumn* cols = plan.fast.data();
+  int start = 0;
+  for (int c = 0; c < ncols; ++c) {
+    if (seps == 0) return nullptr;  // too few fields
+    int end = __builtin_ctzll(seps);
+    seps &= seps - 1;
+    const FastColumn fc = cols[c];
+    if (fc.kind != FastColumn::kSkip) {
+      if (c + 1 == ncols) end -= cr;
+      double v;
+      if (!FieldValue(p + start, end - start, &v)) return nullptr;
+      if (fc.kind == FastColumn::kDouble) {
+        std::memcpy(reinterpret_cast<char*>(row) + fc.offset, &v, sizeof(double));
+      } else if (fc.kind == FastColumn::kTime) {
+        row->t = v * plan.time_scale;
+      } else {  // kPose
+        if (v != std::floor(v) || v < -1 || v > 2e9) return nullptr;
+        row->pose = static_cast<int32_t>(v);
+      }
+    }
+    start = end + 1;
+  }
+  if (seps != 0) return nullptr;  // too many fields
+  return p + line_end + 1;
+}
+
 // Parses a whole block into rows. Stops at the first error.
 void ParseBlock(const ParsePlan& plan, std::string_view text, RowBatch* out, uint32_t* lines,
                 ParseError* err) {
@@ -432,7 +609,24 @@ void ParseBlock(const ParsePlan& plan, std::string_view text, RowBatch* out, uin
   const char delim = plan.delim;
   const int ncols = plan.ncols;
   const int8_t* col_field = plan.col_field.data();
+  const bool fast = !plan.fast.empty();
   while (p < end) {
+    if (fast) {
+      LogRow& row = out->rows.emplace_back();
+      const char* next = MaskLine(plan, p, static_cast<size_t>(end - p), &row);
+      if (next == nullptr) {
+        row = LogRow{};
+        next = FastLine(plan, p, end, &row);
+      }
+      if (next != nullptr) {
+        row.line_in_block = line;
+        row.offset = static_cast<uint32_t>(p - text.data());
+        ++line;
+        p = next;
+        continue;
+      }
+      out->rows.pop_back();
+    }
     const char* nl = static_cast<const char*>(std::memchr(p, '\n', static_cast<size_t>(end - p)));
     const char* le = nl ? nl : end;
     const char* next = nl ? nl + 1 : end;
@@ -674,12 +868,14 @@ struct LogReader::Impl {
       }
       read_more(want);  // a line longer than the block: read on
     }
+    // The fast path needs non-digit bytes after the text.
+    if (buf.data() != nullptr) std::memset(buf.data() + buf.size(), 0, kParsePadding);
     w->batch.text = buf.view();
   }
 
   void Parse(Work* w) {
     if (w->end || w->error.set) return;
-    w->batch.rows.reserve(w->batch.text.size() / 40 + 16);
+    w->batch.rows.reserve(w->batch.text.size() / 24 + 16);
     ParseBlock(plan, w->batch.text, &w->batch, &w->lines, &w->error);
   }
 
@@ -1054,6 +1250,26 @@ LogReader::LogReader(const std::string& path, const LogReaderOptions& options)
       im.plan.col_field[col] = static_cast<int8_t>(f);
     }
     header_.column_of[f] = col;
+  }
+  if (im.plan.delim != 0 && im.plan.delim != '\n' && im.plan.delim != '-' && im.plan.delim != '.' &&
+      !IsDigit(im.plan.delim)) {
+    im.plan.fast.resize(names.size());
+    for (size_t c = 0; c < names.size(); ++c) {
+      FastColumn& fc = im.plan.fast[c];
+      const int f = im.plan.col_field[c];
+      if (f < 0) {
+        fc.kind = FastColumn::kSkip;
+      } else if (f == static_cast<int>(Field::kPose)) {
+        fc.kind = FastColumn::kPose;
+      } else if (f == static_cast<int>(Field::kT) && im.plan.time_scale != 1) {
+        fc.kind = FastColumn::kTime;
+      } else {
+        LogRow probe;
+        fc.kind = FastColumn::kDouble;
+        fc.offset = static_cast<uint8_t>(reinterpret_cast<const char*>(Slot(f, &probe)) -
+                                         reinterpret_cast<const char*>(&probe));
+      }
+    }
   }
   if (!header_.Has(Field::kT) && !(map.rate_hz > 0)) {
     throw Error(ErrorKind::kUsage, std::string("no time column mapped in ") + path,

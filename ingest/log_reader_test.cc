@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <array>
 #include <charconv>
 #include <cstring>
 #include <random>
@@ -112,6 +113,68 @@ TEST(LogReader, NumbersParseExactlyLikeFromChars) {
   for (const char* bad : {"", "-", ".", "1e400", "nan", "inf", "-inf", "1e", "1e+", "--1", "0x10",
                           "1,5", "1 2", "12x"}) {
     EXPECT_FALSE(ParseNumberExact(bad, &v)) << bad;
+  }
+}
+
+// Whole lines through the reader (its per-line fast paths and the general
+// path): every value equals from_chars of its field text, whatever the mix
+// of short decimals, long or exponent numbers, blanks, CRLF, comment lines,
+// lines longer than 64 bytes and a last line without a line break.
+TEST(LogReader, LinesParseExactlyLikeFromChars) {
+  std::mt19937_64 rng(5);
+  std::uniform_int_distribution<int> len(1, 20), kind(0, 9);
+  auto number = [&]() {
+    std::string s;
+    if (rng() % 2) s += '-';
+    const int k = kind(rng);
+    const int n = k < 6 ? 1 + static_cast<int>(rng() % 8) : len(rng);
+    const int dot = k < 3 ? -1 : static_cast<int>(rng() % (n + 1));
+    for (int i = 0; i < n; ++i) {
+      if (i == dot) s += '.';
+      s += static_cast<char>('0' + rng() % 10);
+    }
+    if (dot == n) s += '0';
+    if (k == 9) s += "e" + std::to_string(static_cast<int>(rng() % 21) - 10);
+    return s;
+  };
+  std::string text = "t,temp_c,ax,ay,az,gx,gy,gz,pose,chamber_c\n";
+  std::vector<std::array<std::string, 10>> fields;
+  for (int row = 0; row < 20000; ++row) {
+    std::array<std::string, 10> f;
+    for (int c = 0; c < 10; ++c) f[c] = number();
+    f[8] = std::to_string(static_cast<int>(rng() % 30) - 1);  // pose
+    const int style = static_cast<int>(rng() % 20);
+    std::string line;
+    for (int c = 0; c < 10; ++c) {
+      if (c > 0) line += ',';
+      line += (style == 0 && c == 3) ? " " + f[c] + " " : f[c];
+    }
+    if (style == 1) line += '\r';
+    if (style == 2) text += "# a comment line\n";
+    text += line + (row + 1 < 20000 ? "\n" : "");  // the last line has no line break
+    fields.push_back(f);
+  }
+  TempDir dir;
+  WriteText(dir.File("mix.csv"), text);
+  for (int threads : {1, 2}) {
+    LogReaderOptions o;
+    o.threads = threads;
+    o.block_bytes = 4096 + 17;
+    const std::vector<LogRow> rows = ReadAll(dir.File("mix.csv"), o);
+    ASSERT_EQ(rows.size(), fields.size());
+    for (size_t i = 0; i < rows.size(); ++i) {
+      const double got[10] = {rows[i].t,        rows[i].temp_c, rows[i].v[0],
+                              rows[i].v[1],     rows[i].v[2],   rows[i].v[3],
+                              rows[i].v[4],     rows[i].v[5],   static_cast<double>(rows[i].pose),
+                              rows[i].chamber_c};
+      for (int c = 0; c < 10; ++c) {
+        const std::string& s = fields[i][c];
+        double want = 0;
+        std::from_chars(s.data(), s.data() + s.size(), want);
+        ASSERT_EQ(std::memcmp(&want, &got[c], sizeof(double)), 0)
+            << "row " << i << " column " << c << " '" << s << "'";
+      }
+    }
   }
 }
 
