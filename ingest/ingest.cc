@@ -6,6 +6,7 @@
 #include <chrono>
 #include <cmath>
 #include <filesystem>
+#include <future>
 #include <limits>
 #include <optional>
 #include <sstream>
@@ -117,7 +118,9 @@ struct RunAcc {
 
   // Adds a row; `d` receives the offsets from the run's first row.
   void Add(const LogRow& row, double temp, double d[6]) { Add(row.t, row.v, temp, d); }
-  void Add(double t, const std::array<double, 6>& v, double temp, double d[6]) {
+  void Add(double t, const std::array<double, 6>& v_in, double temp, double d_out[6]) {
+    // Locals: the member stores below cannot alias the inputs.
+    const std::array<double, 6> v = v_in;
     if (n == 0) {
       ref = v;
       t_start = t;
@@ -128,6 +131,7 @@ struct RunAcc {
     temp_sum += temp;
     temp_min = std::min(temp_min, temp);
     temp_max = std::max(temp_max, temp);
+    double d[6];
     for (int i = 0; i < 6; ++i) {
       d[i] = v[i] - ref[i];
       s1[i] += d[i];
@@ -142,6 +146,7 @@ struct RunAcc {
       q[4] += x[1] * x[2];
       q[5] += x[2] * x[2];
     }
+    for (int i = 0; i < 6; ++i) d_out[i] = d[i];
     last_t = t;
     last_gyro = {v[3], v[4], v[5]};
   }
@@ -363,7 +368,10 @@ class Processor {
   // ---- results
   const TemperatureTrace& trace() const { return trace_; }
   std::vector<RunRecord>& runs() { return runs_; }
-  std::vector<RunRecord>& rests() { return rests_; }
+  std::vector<RunRecord>& rests() {
+    WaitRestNoise();
+    return rests_;
+  }
   std::vector<MotionRecord>& motion() { return motion_; }
   std::array<long long, kNumReasons>& rejected() { return rejected_; }
   long long rows_read() const { return rows_read_; }
@@ -610,11 +618,22 @@ class Processor {
       RunRecord rec;
       rec.stats = rest_visit_.best;
       rec.is_static = true;
-      rec.noise = rest_visit_.buf.Compute(o_.allan);
       rests_.push_back(std::move(rec));
+      // The Allan deviation of a long rest takes a while: it runs beside
+      // the reading (one at a time, which bounds the memory); the result
+      // does not depend on when it is collected.
+      WaitRestNoise();
+      rest_noise_index_ = rests_.size() - 1;
+      rest_noise_ = std::async(
+          std::launch::async,
+          [buf = std::move(rest_visit_.buf), options = o_.allan] { return buf.Compute(options); });
+      rest_visit_.buf = AllanBuffer{};
     }
     rest_visit_.have = false;
     rest_visit_.best = PoseStats{};
+  }
+  void WaitRestNoise() {
+    if (rest_noise_.valid()) rests_[rest_noise_index_].noise = rest_noise_.get();
   }
 
   // ---- motion segments (detector mode, pass 2)
@@ -700,6 +719,8 @@ class Processor {
   std::array<double, 5> rest_fit_{};  // n, sum dt, sum dT, sum dt^2, sum dt dT
   AllanBuffer rest_buf_;
   std::vector<RunRecord> rests_;
+  std::future<NoiseStats> rest_noise_;  // of rests_[rest_noise_index_]
+  size_t rest_noise_index_ = 0;
   // Detector.
   std::optional<StaticDetector> detector_;
   std::vector<StaticInterval> intervals_;

@@ -167,34 +167,50 @@ class MovingVariance {
 };
 
 // Inline: it runs for most rows of a log.
-inline double MovingVariance::AddSquared(const double x[3]) {
+inline double MovingVariance::AddSquared(const double x_in[3]) {
+  // Locals: the stores below cannot alias the input or each other.
+  const double x[3] = {x_in[0], x_in[1], x_in[2]};
   if (count_ == 0) {
     for (int a = 0; a < 3; ++a) ref_[a] = x[a];
     sum_ = {0, 0, 0};
     sum2_ = {0, 0, 0};
     since_recompute_ = 0;
   }
-  std::array<double, 3>& slot = ring_[head_];
-  const bool full = count_ >= window_;
-  for (int a = 0; a < 3; ++a) {
-    if (full) {
-      const double d = slot[a] - ref_[a];
-      sum_[a] -= d;
-      sum2_[a] -= d * d;
+  const double ref[3] = {ref_[0], ref_[1], ref_[2]};
+  double s[3] = {sum_[0], sum_[1], sum_[2]};
+  double q[3] = {sum2_[0], sum2_[1], sum2_[2]};
+  double* slot = ring_[head_].data();
+  if (count_ >= window_) {
+    for (int a = 0; a < 3; ++a) {
+      const double d = slot[a] - ref[a];
+      s[a] -= d;
+      q[a] -= d * d;
     }
+  }
+  for (int a = 0; a < 3; ++a) {
     slot[a] = x[a];
-    const double d = x[a] - ref_[a];
-    sum_[a] += d;
-    sum2_[a] += d * d;
+    const double d = x[a] - ref[a];
+    s[a] += d;
+    q[a] += d * d;
+  }
+  for (int a = 0; a < 3; ++a) {
+    sum_[a] = s[a];
+    sum2_[a] = q[a];
   }
   head_ = head_ + 1 == window_ ? 0 : head_ + 1;
   ++count_;
   if (count_ < window_) return -1;
   // Exact sums once per window stop the rounding drift of the running sums.
-  if (++since_recompute_ >= window_) Recompute();
+  if (++since_recompute_ >= window_) {
+    Recompute();
+    for (int a = 0; a < 3; ++a) {
+      s[a] = sum_[a];
+      q[a] = sum2_[a];
+    }
+  }
   double norm2 = 0;
   for (int a = 0; a < 3; ++a) {
-    const double var = std::max(0.0, (sum2_[a] - sum_[a] * sum_[a] * inv_w_) * inv_w1_);
+    const double var = std::max(0.0, (q[a] - s[a] * s[a] * inv_w_) * inv_w1_);
     norm2 += var * var;
   }
   return norm2;
