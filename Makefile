@@ -60,5 +60,11 @@ bench-quick: build
 	scripts/install-deps.sh --bench
 	bench/run.sh --quick --bin $(BIN)
 
+# Ingest throughput and peak memory on a simulated ~1 GB 1 kHz log (generated
+# under /tmp, deleted afterwards) against wc -l and pandas.read_csv.
+bench-ingest: build
+	scripts/install-deps.sh --bench
+	ingest/bench/bench_ingest.sh --bin $(BIN) $(BENCH_INGEST_FLAGS)
+
 clean:
 	rm -rf $(BUILD) out

@@ -1,0 +1,159 @@
+#!/usr/bin/env bash
+# Throughput and peak memory of `chambercal ingest` on a simulated 1 kHz log
+# of about 1 GB (page cache warm), against `wc -l` and pandas.read_csv
+# (Debian's python3-pandas, bench/pandas_read.py) merely reading the same
+# file, plus the same log gzip-compressed. Prints a markdown table.
+#
+#   ingest/bench/bench_ingest.sh [--bin BUILD/app/chambercal] [--dir /tmp/chambercal_bench_ingest]
+#                                [--noise-interval-s 3000] [--x4] [--keep]
+#
+#   --noise-interval-s S  length of the simulator's static rest before each
+#                         tumble; 3000 s gives ~1.0 GB (23 M rows at 1 kHz)
+#   --x4                  also measure a log four times larger (~4 GB; needs
+#                         ~5 GB in --dir), ingest 2 threads only
+#   --keep                keep the generated logs (deleted by default)
+#
+# Every figure of the table comes from this one run. Wall times are the
+# median of REPEAT (3) runs; peak memory is /usr/bin/time's maximum resident
+# set size of the whole process. The logs are generated, never committed.
+set -euo pipefail
+
+root=$(cd "$(dirname "$0")/../.." && pwd)
+bin=$root/build-ingest/app/chambercal
+dir=/tmp/chambercal_bench_ingest
+noise_s=3000
+x4=0
+keep=0
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --bin) bin=$2; shift 2 ;;
+    --dir) dir=$2; shift 2 ;;
+    --noise-interval-s) noise_s=$2; shift 2 ;;
+    --x4) x4=1; shift ;;
+    --keep) keep=1; shift ;;
+    *) echo "bench_ingest.sh: unknown option $1" >&2; exit 2 ;;
+  esac
+done
+repeat=${REPEAT:-3}
+python=/usr/bin/python3  # Debian's python3 with python3-pandas
+[ -x "$bin" ] || { echo "bench_ingest.sh: no binary $bin (build first)" >&2; exit 1; }
+"$python" -c 'import pandas' 2>/dev/null ||
+  { echo "bench_ingest.sh: $python has no pandas (scripts/install-deps.sh --bench)" >&2; exit 1; }
+mkdir -p "$dir"
+out=$dir/plateaus.json
+cleanup() {
+  rm -f "$out"
+  if [ "$keep" = 0 ]; then rm -rf "$dir/x1" "$dir/x4"; fi
+}
+trap cleanup EXIT
+
+gen() {  # gen FOLDER NOISE_S [--gzip]: simulated 1 kHz sweep (6 plateaus), once
+  local d=$1 s=$2
+  shift 2
+  local f=$d/log.csv
+  [ $# -gt 0 ] && f=$d/log.csv.gz
+  if [ ! -s "$f" ]; then
+    echo "generating $f (noise interval $s s) ..." >&2
+    nice -n 10 "$bin" simulate -o "$d" --rate-hz 1000 --noise-interval-s "$s" "$@" >/dev/null 2>&1
+  fi
+}
+median() { sort -n | awk '{a[NR]=$1} END {print a[int((NR+1)/2)]}'; }
+# run CMD...: prints "wall_s peak_kB" of one run (stdout/stderr of CMD dropped)
+run() {
+  local tf
+  tf=$(mktemp)
+  /usr/bin/time -o "$tf" -f '%e %M' "$@" >/dev/null 2>&1 || { cat "$tf" >&2; rm -f "$tf"; return 1; }
+  tail -1 "$tf"
+  rm -f "$tf"
+}
+# measure CMD...: median wall over $repeat runs and the largest peak -> "wall_s peak_kB"
+measure() {
+  local walls=() peak=0 w k
+  for _ in $(seq "$repeat"); do
+    read -r w k < <(run "$@")
+    walls+=("$w")
+    [ "$k" -gt "$peak" ] && peak=$k
+  done
+  echo "$(printf '%s\n' "${walls[@]}" | median) $peak"
+}
+# pandas: the time read_csv itself takes (bench/pandas_read.py reports it).
+pandas_read() {
+  local walls=() peak=0 w k tf
+  tf=$(mktemp)
+  for _ in $(seq "$repeat"); do
+    /usr/bin/time -o "$tf.time" -f '%M' "$python" "$root/bench/pandas_read.py" "$1" >"$tf"
+    w=$("$python" -c 'import json,sys; print(json.load(open(sys.argv[1]))["read_csv_s"])' "$tf")
+    k=$(tail -1 "$tf.time")
+    walls+=("$w")
+    [ "$k" -gt "$peak" ] && peak=$k
+  done
+  rm -f "$tf" "$tf.time"
+  echo "$(printf '%s\n' "${walls[@]}" | median) $peak"
+}
+
+gen "$dir/x1" "$noise_s"
+log=$dir/x1/log.csv
+plan=$dir/x1/plan.csv
+if [ ! -s "$log.gz" ]; then
+  echo "compressing $log.gz ..." >&2
+  nice -n 10 gzip -6 -c "$log" >"$log.gz"
+fi
+size=$(stat -c %s "$log")
+rows=$(($(grep -c -v '^#' "$log") - 1))
+cat "$log" >/dev/null  # page cache warm
+
+declare -A W P
+read -r W[wc] P[wc] < <(measure wc -l "$log")
+read -r W[pandas] P[pandas] < <(pandas_read "$log")
+for t in 1 2; do
+  read -r W[ing$t] P[ing$t] < <(measure "$bin" ingest "$log" --plan "$plan" -o "$out" --threads $t)
+done
+read -r W[gz] P[gz] < <(measure "$bin" ingest "$log.gz" --plan "$plan" -o "$out" --threads 2)
+read -r W[gzcat] P[gzcat] < <(measure gzip -dc "$log.gz")
+read -r W[ver] P[ver] < <(measure "$bin" --version)
+
+mb() { awk -v b="$1" 'BEGIN {printf "%.0f", b / 1e6}'; }
+row() {  # row LABEL KEY BYTES
+  local label=$1 k=$2 bytes=$3
+  awk -v l="$label" -v w="${W[$k]}" -v kb="${P[$k]}" -v b="$bytes" -v wc="${W[wc]}" \
+    -v pd="${W[pandas]}" -v ing="$([[ $k == ing* || $k == gz || $k == x4 ]] && echo 1 || echo 0)" \
+    'BEGIN {
+       ratio_pd = ing ? sprintf("%.1f", pd / w) : "";
+       printf "| %s | %.3f | %.0f | %.2f | %s | %.1f |\n", l, w, b / 1e6 / w, w / wc, ratio_pd, kb / 1024
+     }'
+}
+echo
+echo "log: $log, $(mb "$size") MB, $rows rows at 1 kHz (simulate --noise-interval-s $noise_s);"
+echo "gzip copy $(mb "$(stat -c %s "$log.gz")") MB; $(nproc) cores, load average" \
+  "$(cut -d' ' -f1-3 /proc/loadavg); median of $repeat runs"
+echo
+echo "| command | wall s | MB/s (text) | x wc -l | pandas / this | peak MB |"
+echo "|---|---:|---:|---:|---:|---:|"
+row 'wc -l' wc "$size"
+row 'pandas.read_csv (read only)' pandas "$size"
+row 'chambercal ingest --threads 1' ing1 "$size"
+row 'chambercal ingest --threads 2' ing2 "$size"
+row 'chambercal ingest log.csv.gz --threads 2' gz "$size"
+row 'gzip -dc log.csv.gz (reference)' gzcat "$size"
+row 'chambercal --version (start-up)' ver 0 | sed 's/| [0-9]* | [0-9.]* |/| - | - |/'
+
+if [ "$x4" = 1 ]; then
+  big_s=$(awk -v s="$noise_s" 'BEGIN {print 4 * s + 2500}')  # 4 x the rows: rests dominate
+  gen "$dir/x4" "$big_s"
+  log4=$dir/x4/log.csv
+  size4=$(stat -c %s "$log4")
+  cat "$log4" >/dev/null
+  read -r W[x4] P[x4] < <(repeat=1 measure "$bin" ingest "$log4" --plan "$dir/x4/plan.csv" \
+    -o "$out" --threads 2)
+  read -r W[wc4] P[wc4] < <(repeat=1 measure wc -l "$log4")
+  echo
+  echo "4x log: $(mb "$size4") MB ($(awk -v a="$size4" -v b="$size" 'BEGIN {printf "%.2f", a / b}')" \
+    "x), one run each"
+  echo
+  echo "| command | wall s | MB/s (text) | x wc -l | peak MB |"
+  echo "|---|---:|---:|---:|---:|"
+  awk -v w="${W[x4]}" -v kb="${P[x4]}" -v b="$size4" -v wc="${W[wc4]}" 'BEGIN {
+    printf "| chambercal ingest --threads 2 | %.3f | %.0f | %.2f | %.1f |\n", w, b / 1e6 / w, w / wc, kb / 1024 }'
+  awk -v w="${W[wc4]}" -v kb="${P[wc4]}" -v b="$size4" 'BEGIN {
+    printf "| wc -l | %.3f | %.0f | 1.00 | %.1f |\n", w, b / 1e6 / w, kb / 1024 }'
+fi
