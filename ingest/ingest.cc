@@ -551,19 +551,21 @@ class Processor {
       rest_.is_static = true;
       rest_buf_.Clear();
       rest_temp0_ = temp;
+      rest_phase_ = 0;
       rest_fit_ = {0, 0, 0, 0, 0};
       rest_ckpt_[0].valid = rest_ckpt_[1].valid = false;
     }
     // Checkpoints every window: when motion ends the rest, it rolls back to
     // the checkpoint at least one window old, dropping the rows just before
     // the detected motion (its slow start).
-    if (rest_.n % static_cast<long long>(rest_window_) == 0) {
+    if (rest_phase_ == 0) {  // rest_.n % rest_window_ == 0
       rest_ckpt_[0] = rest_ckpt_[1];
       rest_ckpt_[1] = {true, rest_, rest_fit_, rest_buf_.n, rest_buf_.t1};
     }
     double d[6];
     rest_.Add(row, temp, d);
     rest_buf_.Add(row.t, d, o_.allan_max_samples);
+    if (++rest_phase_ == rest_window_) rest_phase_ = 0;
     const double dt = row.t - rest_.t_start, dy = temp - rest_temp0_;
     rest_fit_[0] += 1;
     rest_fit_[1] += dt;
@@ -713,6 +715,7 @@ class Processor {
   std::array<RestChannel, 2> rest_ch_;
   RestVisit rest_visit_;
   size_t rest_window_ = 1;
+  size_t rest_phase_ = 0;                    // rest_.n % rest_window_
   std::array<RestCheckpoint, 2> rest_ckpt_;  // [0] older, [1] newer
   RunAcc rest_;
   double rest_temp0_ = 0;

@@ -514,21 +514,29 @@ inline bool StoreField(const ParsePlan& plan, int field, double value, const cha
   return q;
 }
 
-// Bit i set where p[i] == c, for the 64 bytes at p.
-inline uint64_t ByteMask(const char* p, char c) {
+// Bits i set where p[i] == a (*ma) and where p[i] == b (*mb), for the 64
+// bytes at p.
+inline void ByteMasks(const char* p, char a, char b, uint64_t* ma, uint64_t* mb) {
 #if defined(__SSE2__)
-  const __m128i k = _mm_set1_epi8(c);
-  uint64_t m = 0;
+  const __m128i ka = _mm_set1_epi8(a), kb = _mm_set1_epi8(b);
+  uint64_t x = 0, y = 0;
   for (int i = 0; i < 4; ++i) {
     const __m128i v = _mm_loadu_si128(reinterpret_cast<const __m128i*>(p + 16 * i));
-    m |= static_cast<uint64_t>(static_cast<uint32_t>(_mm_movemask_epi8(_mm_cmpeq_epi8(v, k))))
+    x |= static_cast<uint64_t>(static_cast<uint32_t>(_mm_movemask_epi8(_mm_cmpeq_epi8(v, ka))))
+         << (16 * i);
+    y |= static_cast<uint64_t>(static_cast<uint32_t>(_mm_movemask_epi8(_mm_cmpeq_epi8(v, kb))))
          << (16 * i);
   }
-  return m;
+  *ma = x;
+  *mb = y;
 #else
-  uint64_t m = 0;
-  for (int i = 0; i < 64; ++i) m |= static_cast<uint64_t>(p[i] == c) << i;
-  return m;
+  uint64_t x = 0, y = 0;
+  for (int i = 0; i < 64; ++i) {
+    x |= static_cast<uint64_t>(p[i] == a) << i;
+    y |= static_cast<uint64_t>(p[i] == b) << i;
+  }
+  *ma = x;
+  *mb = y;
 #endif
 }
 
@@ -564,13 +572,14 @@ inline uint64_t ByteMask(const char* p, char c) {
 // each other. `limit` = bytes of text from p. nullptr: use FastLine.
 [[gnu::always_inline]] inline const char* MaskLine(const ParsePlan& plan, const char* p,
                                                    size_t limit, LogRow* row) {
-  uint64_t nl = ByteMask(p, '\n');
+  uint64_t nl, delims;
+  ByteMasks(p, '\n', plan.delim, &nl, &delims);
   if (limit < 64) nl &= (uint64_t{1} << limit) - 1;
   if (nl == 0) return nullptr;
   const int line_end = __builtin_ctzll(nl);
   if (static_cast<size_t>(line_end) > plan.max_line) return nullptr;
   const uint64_t upto = (uint64_t{2} << line_end) - 1;  // bits 0 .. line_end
-  uint64_t seps = (ByteMask(p, plan.delim) & upto) | (uint64_t{1} << line_end);
+  uint64_t seps = (delims & upto) | (uint64_t{1} << line_end);
   const int ncols = plan.ncols;
   const int cr = line_end > 0 && p[line_end - 1] == '\r';
   const FastColumn* cols = plan.fast.data();
