@@ -38,6 +38,11 @@ void AddReportCommand(CLI::App& app) {
                   "gyroscope rate [deg/s] for compensation errors (0: largest rate of the plan)")
       ->capture_default_str()
       ->check(CLI::NonNegativeNumber);
+  cmd->add_option("--threads", args->options.threads,
+                  "threads drawing the plots and the PDF (0: one per core, at most 4); the "
+                  "output does not depend on it")
+      ->capture_default_str()
+      ->check(CLI::Range(0, 64));
   cmd->add_flag("--embed-images", args->options.embed_images,
                 "embed the PNGs in index.html (one self-contained file)");
   cmd->add_flag("--no-pdf", args->no_pdf, "do not write datasheet.pdf");

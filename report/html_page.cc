@@ -36,6 +36,7 @@ td.fail { color: var(--fail); font-weight: bold; background: #fdecec; }
 td.muted { color: var(--muted); }
 td.strong { font-weight: bold; white-space: nowrap; }
 td { overflow-wrap: break-word; }
+td.nw { white-space: nowrap; }
 .note { color: #555; font-size: 12px; margin: 2px 0 10px; }
 figure { margin: 14px 0 22px; }
 figure img { width: 100%; height: auto; border: 1px solid #e2e2e2; }
@@ -60,6 +61,15 @@ const char* CellClassName(CellClass c) {
   return "";
 }
 
+// Cells of at most this many characters are kept on one line.
+constexpr size_t kNoWrapCodePoints = 24;
+
+size_t CodePoints(const std::string& utf8) {
+  size_t n = 0;
+  for (unsigned char ch : utf8) n += (ch & 0xC0) != 0x80;  // count non-continuation bytes
+  return n;
+}
+
 }  // namespace
 
 std::string RenderHtmlTable(const Table& t) {
@@ -75,7 +85,10 @@ std::string RenderHtmlTable(const Table& t) {
   for (const auto& row : t.rows) {
     h += "<tr>";
     for (const Cell& c : row) {
-      const std::string cls = CellClassName(c.cls);
+      std::string cls = CellClassName(c.cls);
+      // A short cell (a value with its unit, "-39.9 °C", "0.0303 (°/s)/√Hz")
+      // never wraps, so that a long neighbour cannot break it over two lines.
+      if (CodePoints(c.text) <= kNoWrapCodePoints) cls += cls.empty() ? "nw" : " nw";
       h += cls.empty() ? "<td>" : "<td class=\"" + cls + "\">";
       if (!c.href.empty()) {
         h += "<a href=\"" + EncodeUrlPath(c.href) + "\">" + EscapeHtml(c.text) + "</a>";

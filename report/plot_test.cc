@@ -86,10 +86,35 @@ TEST(Rasterize, PngRoundTripsThroughOpenImageIO) {
   ASSERT_TRUE(buf.read(0, 0, true, OIIO::TypeDesc::UINT8)) << buf.geterror();
   EXPECT_EQ(buf.spec().width, img.width);
   EXPECT_EQ(buf.spec().height, img.height);
-  EXPECT_EQ(buf.spec().nchannels, 4);
+  // Plots are opaque (painted on white): written as RGB.
+  ASSERT_EQ(buf.spec().nchannels, 3);
+  std::vector<unsigned char> px(static_cast<size_t>(img.width) * img.height * 3);
+  buf.get_pixels(OIIO::ROI::All(), OIIO::TypeDesc::UINT8, px.data());
+  std::vector<unsigned char> rgb;
+  for (size_t i = 0; i < img.pixels.size(); i += 4) {
+    EXPECT_EQ(img.pixels[i + 3], 255) << "pixel " << i / 4 << " is not opaque";
+    rgb.insert(rgb.end(), img.pixels.begin() + i, img.pixels.begin() + i + 3);
+  }
+  EXPECT_EQ(px, rgb);  // lossless
+}
+
+TEST(EncodePng, TranslucentPixelsKeepTheAlphaChannel) {
+  RgbaImage img;
+  img.width = 3;
+  img.height = 2;
+  img.pixels = {255, 0,  0,  255, 0,  255, 0,  128, 0,  0,  255, 0,
+                10,  20, 30, 255, 40, 50,  60, 255, 70, 80, 90,  255};
+  const std::string dir = CHAMBERCAL_REPORT_TEST_OUT;
+  MakeDirectories(dir);
+  WritePng(img, 72, dir + "/translucent.png");
+  OIIO::ImageSpec config;  // read the straight alpha PNG stores, as written
+  config.attribute("oiio:UnassociatedAlpha", 1);
+  OIIO::ImageBuf buf(dir + "/translucent.png", 0, 0, nullptr, &config);
+  ASSERT_TRUE(buf.read(0, 0, true, OIIO::TypeDesc::UINT8)) << buf.geterror();
+  ASSERT_EQ(buf.spec().nchannels, 4);
   std::vector<unsigned char> px(img.pixels.size());
   buf.get_pixels(OIIO::ROI::All(), OIIO::TypeDesc::UINT8, px.data());
-  EXPECT_EQ(px, img.pixels);  // lossless
+  EXPECT_EQ(px, img.pixels);
 }
 
 // ---------------------------------------------------------------- golden
@@ -119,7 +144,12 @@ void ExpectMatchesGolden(const NamedFigure& nf, const std::string& name) {
   OIIO::ImageBuf actual(spec, const_cast<std::uint8_t*>(img.pixels.data()));
   ASSERT_EQ(expected.spec().width, img.width) << name;
   ASSERT_EQ(expected.spec().height, img.height) << name;
-  const auto result = OIIO::ImageBufAlgo::compare(actual, expected, kFailThreshold, 0.02f);
+  // Colour channels only: goldens written before PNGs became RGB carry an
+  // alpha channel, newer ones none; the plots are opaque either way.
+  OIIO::ROI rgb_roi = actual.roi();
+  rgb_roi.chbegin = 0;
+  rgb_roi.chend = 3;
+  const auto result = OIIO::ImageBufAlgo::compare(actual, expected, kFailThreshold, 0.02f, rgb_roi);
   ASSERT_FALSE(result.error);
   const double pixels = static_cast<double>(img.width) * img.height;
   const double fail_fraction = static_cast<double>(result.nfail) / pixels;
@@ -127,9 +157,8 @@ void ExpectMatchesGolden(const NamedFigure& nf, const std::string& name) {
     const std::string dir = CHAMBERCAL_REPORT_TEST_OUT;
     MakeDirectories(dir);
     WritePng(img, kGoldenDpi, dir + "/actual_" + name);
-    OIIO::ImageBuf diff = OIIO::ImageBufAlgo::absdiff(actual, expected);
-    diff = OIIO::ImageBufAlgo::mul(diff, {8.0f, 8.0f, 8.0f, 0.0f});
-    diff = OIIO::ImageBufAlgo::add(diff, {0.0f, 0.0f, 0.0f, 1.0f});
+    OIIO::ImageBuf diff = OIIO::ImageBufAlgo::absdiff(actual, expected, rgb_roi);
+    diff = OIIO::ImageBufAlgo::mul(diff, {8.0f, 8.0f, 8.0f});
     diff.write(dir + "/diff_" + name);
   }
   EXPECT_LE(fail_fraction, kMaxFailFraction)
@@ -265,7 +294,12 @@ TEST(Golden, ComparisonDetectsAChange) {
   ASSERT_TRUE(expected.read(0, 0, true, OIIO::TypeDesc::UINT8));
   OIIO::ImageSpec spec(img.width, img.height, 4, OIIO::TypeDesc::UINT8);
   OIIO::ImageBuf actual(spec, const_cast<std::uint8_t*>(img.pixels.data()));
-  const auto result = OIIO::ImageBufAlgo::compare(actual, expected, kFailThreshold, 0.02f);
+  // Colour channels only: goldens written before PNGs became RGB carry an
+  // alpha channel, newer ones none; the plots are opaque either way.
+  OIIO::ROI rgb_roi = actual.roi();
+  rgb_roi.chbegin = 0;
+  rgb_roi.chend = 3;
+  const auto result = OIIO::ImageBufAlgo::compare(actual, expected, kFailThreshold, 0.02f, rgb_roi);
   EXPECT_GT(static_cast<double>(result.nfail) / (img.width * img.height), kMaxFailFraction);
 }
 

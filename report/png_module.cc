@@ -47,7 +47,8 @@ Module Load() {
     candidates.push_back(exe_dir + "/" + kModuleName);
     candidates.push_back(exe_dir + "/../lib/chambercal/" + kModuleName);
   }
-  if (*CHAMBERCAL_PNG_MODULE_BUILD_PATH != '\0') candidates.push_back(CHAMBERCAL_PNG_MODULE_BUILD_PATH);
+  if (*CHAMBERCAL_PNG_MODULE_BUILD_PATH != '\0')
+    candidates.push_back(CHAMBERCAL_PNG_MODULE_BUILD_PATH);
   for (const std::string& path : candidates) {
     std::error_code ec;
     if (!std::filesystem::exists(path, ec)) {
@@ -87,9 +88,10 @@ const Module& TheModule() {
 std::string EncodePngWithModule(const unsigned char* rgba, int width, int height, double dpi) {
   const Module& m = TheModule();
   if (m.encode == nullptr) {
-    throw Error(ErrorKind::kIo, "cannot load the PNG writer module " + std::string(kModuleName) +
-                                    " (" + m.error + ")",
-                "install it beside the chambercal executable or set CHAMBERCAL_PNG_MODULE");
+    throw Error(
+        ErrorKind::kIo,
+        "cannot load the PNG writer module " + std::string(kModuleName) + " (" + m.error + ")",
+        "install it beside the chambercal executable or set CHAMBERCAL_PNG_MODULE");
   }
   unsigned char* bytes = nullptr;
   size_t size = 0;
@@ -103,5 +105,7 @@ std::string EncodePngWithModule(const unsigned char* rgba, int width, int height
 }
 
 std::string PngModulePath() { return TheModule().path; }
+
+void PreloadPngModule() { TheModule(); }
 
 }  // namespace chambercal::report

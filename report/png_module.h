@@ -20,4 +20,9 @@ std::string EncodePngWithModule(const unsigned char* rgba, int width, int height
 // Path of the loaded module ("" before the first successful load).
 std::string PngModulePath();
 
+// Loads the module now (once per process; thread-safe) so that a later
+// EncodePngWithModule() does not pay for it. Never throws: a module that
+// cannot be loaded is reported by EncodePngWithModule().
+void PreloadPngModule();
+
 }  // namespace chambercal::report

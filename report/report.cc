@@ -1,9 +1,12 @@
 #include "report/report.h"
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
+#include <exception>
 #include <optional>
+#include <thread>
 
 #include "core/atomic_file.h"
 #include "core/error.h"
@@ -13,6 +16,7 @@
 #include "report/figures.h"
 #include "report/html_page.h"
 #include "report/limits.h"
+#include "report/png_module.h"
 #include "report/quantities.h"
 #include "report/staging_dir.h"
 #include "report/text.h"
@@ -387,6 +391,22 @@ ReportSummary WriteReport(const ReportOptions& options, const PlateausArtifact& 
     throw Error(ErrorKind::kUsage, "plot_width_in and dpi must be positive");
   }
   CheckConsistent(options, plateaus, fit, model);
+  if (options.threads < 0) throw Error(ErrorKind::kUsage, "threads must be >= 0");
+  const int threads =
+      options.threads > 0
+          ? options.threads
+          : static_cast<int>(std::clamp(std::thread::hardware_concurrency(), 1u, 4u));
+  // Loading the PNG writer (OpenImageIO and its ~260 shared libraries) costs
+  // about half a second of CPU; with more than one thread it happens while the
+  // document is assembled and the plots are drawn.
+  std::thread preload;
+  if (threads > 1) preload = std::thread(PreloadPngModule);
+  struct JoinOnExit {
+    std::thread& t;
+    ~JoinOnExit() {
+      if (t.joinable()) t.join();
+    }
+  } join_preload{preload};
   ReportSummary summary;
   summary.unit_id = plateaus.unit_id;
   summary.out_dir = out_dir;
@@ -508,20 +528,62 @@ ReportSummary WriteReport(const ReportOptions& options, const PlateausArtifact& 
   doc.blocks.push_back(TableBlock(MetadataTable(plateaus)));
 
   // ---- write
+  // Figures are rasterised and encoded by `threads - 1` workers (each takes
+  // the next figure) while this thread draws the PDF and then joins them;
+  // every file is a function of its figure only, so the output does not
+  // depend on the thread count.
+  const size_t n_fig = doc.figures.size();
+  std::vector<std::string> pngs(n_fig);
+  std::vector<std::exception_ptr> fig_errors(n_fig);
+  std::atomic<size_t> next_fig{0};
+  auto encode_figures = [&] {
+    for (size_t i; (i = next_fig.fetch_add(1)) < n_fig;) {
+      try {
+        const NamedFigure& f = doc.figures[i];
+        pngs[i] = EncodePng(Rasterize(f.figure, f.width_pt, f.height_pt, options.dpi), options.dpi);
+      } catch (...) {
+        fig_errors[i] = std::current_exception();
+      }
+    }
+  };
+  std::vector<std::thread> workers;
+  std::string pdf;
+  std::exception_ptr pdf_error;
+  {
+    struct JoinAll {
+      std::vector<std::thread>& w;
+      ~JoinAll() {
+        for (std::thread& t : w)
+          if (t.joinable()) t.join();
+      }
+    } join_workers{workers};
+    for (int k = 1; k < std::min(threads, static_cast<int>(n_fig) + 1); ++k)
+      workers.emplace_back(encode_figures);
+    if (options.write_pdf) {
+      try {
+        pdf = RenderPdf(doc, PdfOptions{}, &summary.pdf_pages);
+      } catch (...) {
+        pdf_error = std::current_exception();
+      }
+    }
+    encode_figures();  // this thread helps with what is left
+  }
+  for (const std::exception_ptr& e : fig_errors)
+    if (e) std::rethrow_exception(e);
+  if (pdf_error) std::rethrow_exception(pdf_error);
+
   StagingDirectory staging(out_dir);
   std::vector<std::string> sources;
-  for (const NamedFigure& f : doc.figures) {
-    const std::string png =
-        EncodePng(Rasterize(f.figure, f.width_pt, f.height_pt, options.dpi), options.dpi);
-    WriteFileAtomic(staging.File(f.file), png);
+  for (size_t i = 0; i < n_fig; ++i) {
+    const NamedFigure& f = doc.figures[i];
+    WriteFileAtomic(staging.File(f.file), pngs[i]);
     summary.files.push_back(f.file);
-    sources.push_back(options.embed_images ? "data:image/png;base64," + Base64(png) : f.file);
+    sources.push_back(options.embed_images ? "data:image/png;base64," + Base64(pngs[i]) : f.file);
   }
   WriteFileAtomic(staging.File("index.html"), RenderHtml(doc, sources));
   summary.files.push_back("index.html");
   if (options.write_pdf) {
-    WriteFileAtomic(staging.File("datasheet.pdf"),
-                    RenderPdf(doc, PdfOptions{}, &summary.pdf_pages));
+    WriteFileAtomic(staging.File("datasheet.pdf"), pdf);
     summary.files.push_back("datasheet.pdf");
   }
   staging.Commit();

@@ -1,8 +1,14 @@
 // Time to render one unit's report (10 PNGs at the default 120 dpi,
 // index.html and the PDF datasheet), from in-memory artifacts of the
-// synthetic 9-plateau, 27-pose unit. Target: < 1 s.
+// synthetic 9-plateau, 27-pose unit. Target: < 1 s. The PNG writer module
+// (OpenImageIO, about 0.5 s of CPU to load) is loaded in the first iteration
+// only; a whole `chambercal report` process, which pays for it every time,
+// is timed on the command line:
 //
-//   ./report_benchmark [--benchmark_repetitions=5]
+//   ./report_benchmark --benchmark_repetitions=5
+//   make demo; D=out/demo; for i in 1 2 3 4 5; do /usr/bin/time -f %e
+//     build/app/chambercal report --plateaus $D/plateaus.json --fit $D/fit.json
+//     --model $D/model.json -o /tmp/r; done   (one line)
 #include <benchmark/benchmark.h>
 #include <stdlib.h>
 
@@ -27,6 +33,7 @@ void BM_WriteUnitReport(benchmark::State& state) {
   ReportOptions o;
   o.use_profile = false;
   o.write_pdf = state.range(0) != 0;
+  o.threads = static_cast<int>(state.range(1));
   const std::string dir = BenchDir();
   for (auto _ : state) {
     ReportSummary s = WriteReport(o, u.plateaus, u.fit, u.model, dir + "/report");
@@ -34,7 +41,14 @@ void BM_WriteUnitReport(benchmark::State& state) {
   }
   std::filesystem::remove_all(dir);
 }
-BENCHMARK(BM_WriteUnitReport)->Arg(1)->Arg(0)->ArgName("pdf")->Unit(benchmark::kMillisecond);
+// threads:0 is the default (one thread per core, at most 4), threads:1 serial.
+BENCHMARK(BM_WriteUnitReport)
+    ->Args({1, 0})
+    ->Args({1, 1})
+    ->Args({0, 0})
+    ->ArgNames({"pdf", "threads"})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 
 // One figure rasterised and PNG-encoded (the per-figure cost).
 void BM_RasterizeParameterFigure(benchmark::State& state) {

@@ -10,6 +10,8 @@
 
 #include "core/atomic_file.h"
 #include "core/error.h"
+#include "report/document.h"
+#include "report/html_page.h"
 #include "report/staging_dir.h"
 #include "report/testing/synthetic.h"
 
@@ -336,6 +338,30 @@ TEST(StagingDirectory, AnUncommittedStagingFolderVanishesAndTheTargetStays) {
   }  // destroyed without Commit(): as if the run had failed
   EXPECT_EQ(ReadFile(target + "/index.html"), "old");
   EXPECT_EQ(Listing(tmp.path()), (std::set<std::string>{"r"}));
+}
+
+Cell TextCell(std::string text, CellClass cls = CellClass::kNormal) {
+  Cell c;
+  c.text = std::move(text);
+  c.cls = cls;
+  return c;
+}
+
+TEST(RenderHtmlTable, ShortCellsDoNotWrap) {
+  Table t;
+  t.header = {"Plateau", "Temp.", "Status"};
+  t.rows.push_back({TextCell("0"), TextCell("-39.9 °C"), TextCell("converged", CellClass::kPass)});
+  t.rows.push_back({TextCell("5"), TextCell("65.0 °C"),
+                    TextCell("NOT CONVERGED: maximum iterations reached (100)", CellClass::kFail)});
+  const std::string h = RenderHtmlTable(t);
+  EXPECT_NE(h.find("<td class=\"nw\">-39.9 °C</td>"), std::string::npos) << h;
+  EXPECT_NE(h.find("<td class=\"pass nw\">converged</td>"), std::string::npos) << h;
+  // A long cell may wrap (24 characters counted as code points, not bytes).
+  EXPECT_NE(h.find("<td class=\"fail\">NOT CONVERGED"), std::string::npos) << h;
+  t.rows = {{TextCell("0.0303 (°/s)/√Hz ± 0.0001")}};  // 25 code points, 30 bytes
+  EXPECT_NE(RenderHtmlTable(t).find("<td>0.0303"), std::string::npos);
+  t.rows = {{TextCell("0.0303 (°/s)/√Hz ± 0.001")}};  // 24 code points
+  EXPECT_NE(RenderHtmlTable(t).find("<td class=\"nw\">0.0303"), std::string::npos);
 }
 
 }  // namespace
