@@ -316,6 +316,7 @@ struct ParsePlan {
   char delim = ',';  // 0: whitespace runs
   std::vector<int8_t> col_field;
   std::vector<FastColumn> fast;  // per column; empty: no fast path
+  bool fast_all_mapped = false;  // no kSkip column
   std::vector<std::string> col_name;
   double time_scale = 1;
   size_t max_line = 1u << 20;
@@ -608,6 +609,108 @@ inline void ByteMasks(const char* p, char a, char b, uint64_t* ma, uint64_t* mb)
   return p + line_end + 1;
 }
 
+// Where the 64 bytes at p hold a line break, the delimiter, an ASCII
+// digit, '.' and '-' (bit i for p[i]).
+struct LineMasks {
+  uint64_t nl = 0, delim = 0, digit = 0, dot = 0, minus = 0;
+};
+inline void MasksAt(const char* p, char delim, LineMasks* m) {
+#if defined(__SSE2__)
+  const __m128i knl = _mm_set1_epi8('\n'), kdelim = _mm_set1_epi8(delim), kdot = _mm_set1_epi8('.'),
+                kminus = _mm_set1_epi8('-'), k0 = _mm_set1_epi8('0'), k9 = _mm_set1_epi8(9);
+  const auto bits = [](__m128i x, int i) {
+    return static_cast<uint64_t>(static_cast<uint32_t>(_mm_movemask_epi8(x))) << (16 * i);
+  };
+  for (int i = 0; i < 4; ++i) {
+    const __m128i v = _mm_loadu_si128(reinterpret_cast<const __m128i*>(p + 16 * i));
+    const __m128i d = _mm_sub_epi8(v, k0);
+    m->nl |= bits(_mm_cmpeq_epi8(v, knl), i);
+    m->delim |= bits(_mm_cmpeq_epi8(v, kdelim), i);
+    m->dot |= bits(_mm_cmpeq_epi8(v, kdot), i);
+    m->minus |= bits(_mm_cmpeq_epi8(v, kminus), i);
+    m->digit |= bits(_mm_cmpeq_epi8(_mm_min_epu8(d, k9), d), i);  // d <= 9 unsigned
+  }
+#else
+  for (int i = 0; i < 64; ++i) {
+    const uint64_t b = uint64_t{1} << i;
+    m->nl |= p[i] == '\n' ? b : 0;
+    m->delim |= p[i] == delim ? b : 0;
+    m->dot |= p[i] == '.' ? b : 0;
+    m->minus |= p[i] == '-' ? b : 0;
+    m->digit |= IsDigit(p[i]) ? b : 0;
+  }
+#endif
+}
+
+// MaskLine for layouts whose every column is mapped: the syntax of all
+// fields ([-]digits[.digits]) is checked on the masks of the whole line at
+// once, so each field only converts its digits. The same values as
+// FieldValue. nullptr: use the other paths.
+[[gnu::always_inline]] inline const char* MaskLineAllMapped(const ParsePlan& plan, const char* p,
+                                                            size_t limit, LogRow* row) {
+  LineMasks m;
+  MasksAt(p, plan.delim, &m);
+  uint64_t nl = m.nl;
+  if (limit < 64) nl &= (uint64_t{1} << limit) - 1;
+  if (nl == 0) return nullptr;
+  const int line_end = __builtin_ctzll(nl);
+  if (static_cast<size_t>(line_end) > plan.max_line) return nullptr;
+  const int content_end = line_end - (line_end > 0 && p[line_end - 1] == '\r');
+  const uint64_t content = (uint64_t{1} << content_end) - 1;
+  const uint64_t digit = m.digit & content, minus = m.minus & content, dot = m.dot & content;
+  const uint64_t delims = m.delim & content;
+  const uint64_t starts = (delims << 1) | 1;                       // first byte of each field
+  if (((digit | dot | minus | delims) & content) != content ||     // other bytes
+      (minus & ~starts) != 0 ||                                    // '-' inside a field
+      ((minus << 1) & ~digit) != 0 ||                              // '-' without digits
+      (starts & ~minus & ~digit) != 0 ||                           // empty field, '.5'
+      (dot & ~(digit << 1)) != 0 || (dot & ~(digit >> 1)) != 0) {  // '1.', '.' alone
+    return nullptr;
+  }
+  uint64_t seps = delims | (uint64_t{1} << content_end);
+  const FastColumn* cols = plan.fast.data();
+  const int ncols = plan.ncols;
+  int start = 0;
+  for (int c = 0; c < ncols; ++c) {
+    if (seps == 0) return nullptr;  // too few fields
+    const int end = __builtin_ctzll(seps);
+    seps &= seps - 1;
+    const int neg = static_cast<int>((minus >> start) & 1);
+    const int ds = start + neg;
+    const uint64_t fdot = dot & ((uint64_t{1} << end) - 1) & ~((uint64_t{1} << start) - 1);
+    uint64_t w;
+    std::memcpy(&w, p + ds, 8);
+    double v;
+    if (fdot == 0) {
+      const int len = end - ds;
+      if (len > 8) return nullptr;
+      v = static_cast<double>(DigitsValue(w, len));
+    } else {
+      if ((fdot & (fdot - 1)) != 0) return nullptr;  // two dots
+      const int dp = __builtin_ctzll(fdot);
+      const int k = dp - ds, f = end - dp - 1;
+      if (k > 8 || f > 7) return nullptr;
+      uint64_t w2;
+      std::memcpy(&w2, p + dp + 1, 8);
+      const uint64_t mant = DigitsValue(w, k) * kPow10Int[f] + DigitsValue(w2, f);
+      v = static_cast<double>(mant) / kPow10[f];
+    }
+    if (neg) v = -v;
+    const FastColumn fc = cols[c];
+    if (fc.kind == FastColumn::kDouble) {
+      std::memcpy(reinterpret_cast<char*>(row) + fc.offset, &v, sizeof(double));
+    } else if (fc.kind == FastColumn::kTime) {
+      row->t = v * plan.time_scale;
+    } else {  // kPose
+      if (v != std::floor(v) || v < -1 || v > 2e9) return nullptr;
+      row->pose = static_cast<int32_t>(v);
+    }
+    start = end + 1;
+  }
+  if (seps != 0) return nullptr;  // too many fields
+  return p + line_end + 1;
+}
+
 // Parses a whole block into rows. Stops at the first error.
 void ParseBlock(const ParsePlan& plan, std::string_view text, RowBatch* out, uint32_t* lines,
                 ParseError* err) {
@@ -622,7 +725,9 @@ void ParseBlock(const ParsePlan& plan, std::string_view text, RowBatch* out, uin
   while (p < end) {
     if (fast) {
       LogRow& row = out->rows.emplace_back();
-      const char* next = MaskLine(plan, p, static_cast<size_t>(end - p), &row);
+      const size_t limit = static_cast<size_t>(end - p);
+      const char* next = plan.fast_all_mapped ? MaskLineAllMapped(plan, p, limit, &row)
+                                              : MaskLine(plan, p, limit, &row);
       if (next == nullptr) {
         row = LogRow{};
         next = FastLine(plan, p, end, &row);
@@ -1263,11 +1368,13 @@ LogReader::LogReader(const std::string& path, const LogReaderOptions& options)
   if (im.plan.delim != 0 && im.plan.delim != '\n' && im.plan.delim != '-' && im.plan.delim != '.' &&
       !IsDigit(im.plan.delim)) {
     im.plan.fast.resize(names.size());
+    im.plan.fast_all_mapped = true;
     for (size_t c = 0; c < names.size(); ++c) {
       FastColumn& fc = im.plan.fast[c];
       const int f = im.plan.col_field[c];
       if (f < 0) {
         fc.kind = FastColumn::kSkip;
+        im.plan.fast_all_mapped = false;
       } else if (f == static_cast<int>(Field::kPose)) {
         fc.kind = FastColumn::kPose;
       } else if (f == static_cast<int>(Field::kT) && im.plan.time_scale != 1) {

@@ -123,7 +123,11 @@ TEST(LogReader, NumbersParseExactlyLikeFromChars) {
 TEST(LogReader, LinesParseExactlyLikeFromChars) {
   std::mt19937_64 rng(5);
   std::uniform_int_distribution<int> len(1, 20), kind(0, 9);
+  const char* kSpecial[] = {".5",    "1.",        "-.5",       "-0",        "007",
+                            "0.000", "-12345678", "123456789", "1.2345678", "12345678.1234567",
+                            "1e5",   "2E-3"};
   auto number = [&]() {
+    if (rng() % 16 == 0) return std::string(kSpecial[rng() % std::size(kSpecial)]);
     std::string s;
     if (rng() % 2) s += '-';
     const int k = kind(rng);
