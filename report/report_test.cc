@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 #include <stdlib.h>
+#include <sys/stat.h>
 
 #include <algorithm>
 #include <filesystem>
@@ -338,6 +339,21 @@ TEST(StagingDirectory, AnUncommittedStagingFolderVanishesAndTheTargetStays) {
   }  // destroyed without Commit(): as if the run had failed
   EXPECT_EQ(ReadFile(target + "/index.html"), "old");
   EXPECT_EQ(Listing(tmp.path()), (std::set<std::string>{"r"}));
+}
+
+TEST(StagingDirectory, TheReportFolderHasTheUsualPermissions) {
+  TempDir tmp;
+  const mode_t old_mask = ::umask(022);
+  const std::string target = tmp.path() + "/r";
+  {
+    StagingDirectory staging(target);
+    WriteFileAtomic(staging.File("index.html"), "page");
+    staging.Commit();
+  }
+  ::umask(old_mask);
+  const fs::perms p = fs::status(target).permissions();
+  // 0777 less the umask 022, not mkdtemp()'s 0700.
+  EXPECT_EQ(p & fs::perms::all, fs::perms(0755));
 }
 
 Cell TextCell(std::string text, CellClass cls = CellClass::kNormal) {

@@ -3,6 +3,7 @@
 #include <fcntl.h>
 #include <stdio.h>  // renameat2, RENAME_EXCHANGE (glibc >= 2.28)
 #include <stdlib.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <cerrno>
@@ -75,6 +76,15 @@ StagingDirectory::StagingDirectory(std::string target) {
   }
   if (!t.parent_path().empty()) MakeDirectories(t.parent_path().string());
   staging_ = MakeSibling(t, "tmp");
+  // mkdtemp() makes the folder 0700; the report is a folder like any other
+  // (0777 less the umask), so that a web server or a colleague can read it.
+  const mode_t mask = ::umask(0);
+  ::umask(mask);
+  if (::chmod(staging_.c_str(), 0777 & ~mask) != 0) {
+    const std::string why = ErrnoText();
+    fs::remove_all(staging_, ec);
+    ThrowIo(staging_, "cannot set the permissions of the new report folder: " + why);
+  }
 }
 
 StagingDirectory::~StagingDirectory() {
