@@ -9,7 +9,8 @@
 # Each target starts from its seed corpus fuzz/corpus/<target>/ (kept small in
 # git) plus the inputs earlier runs found (build-fuzz/fuzz-corpus/<target>/);
 # crashes go to build-fuzz/fuzz-artifacts/<target>/ and the script exits 1 if
-# any target found one. Reproduce a finding with
+# any target found one; build-fuzz/fuzz-logs/summary.txt collects the final
+# statistics line of each run. Reproduce a finding with
 #   build-fuzz/fuzz/<target> build-fuzz/fuzz-artifacts/<target>/crash-...
 # Runs under `nice`, one fuzzing process per target (-jobs=1): the machine is
 # shared.
@@ -50,14 +51,21 @@ run_one() {
   [[ -f "$root/fuzz/dict/$t.dict" ]] && opts+=(-dict="$root/fuzz/dict/$t.dict")
   local rc=0
   nice -n 10 "$build/fuzz/$t" "${opts[@]}" "$corpus" "$root/fuzz/corpus/$t" >"$log" 2>&1 || rc=$?
-  local execs cov
-  execs=$(grep -o 'stat::number_of_executed_units: [0-9]*' "$log" | tail -1 | awk '{print $2}')
-  cov=$(grep -o 'cov: [0-9]*' "$log" | tail -1 | awk '{print $2}')
+  # libFuzzer's final statistics: executions, executions per second, and the
+  # corpus size and edge coverage of its last status line.
+  local execs rate cov corp secs
+  execs=$(grep -ao 'stat::number_of_executed_units: [0-9]*' "$log" | tail -1 | awk '{print $2}')
+  rate=$(grep -ao 'stat::average_exec_per_sec: *[0-9]*' "$log" | tail -1 | awk '{print $2}')
+  cov=$(grep -ao 'cov: [0-9]*' "$log" | tail -1 | awk '{print $2}')
+  corp=$(grep -ao 'corp: [0-9]*/[0-9]*[a-zA-Z]*' "$log" | tail -1 | awk '{print $2}')
+  secs=$(grep -ao 'Done [0-9]* runs in [0-9]* second' "$log" | tail -1 | awk '{print $5}')
+  local stats="${execs:-?} executions in ${secs:-?} s (${rate:-?}/s), corpus ${corp:-?}, coverage ${cov:-?} edges"
   if [[ $rc -eq 0 ]]; then
-    echo "$t: ${execs:-?} executions, coverage ${cov:-?} edges, no finding"
+    echo "$t: $stats, no finding" | tee -a "$build/fuzz-logs/summary.txt"
   else
-    echo "$t: FINDING after ${execs:-?} executions (exit $rc), see $log and $artifacts/"
-    grep -m3 -E 'ERROR|INVARIANT|runtime error|uncaught' "$log" | sed 's/^/    /' || true
+    echo "$t: FINDING after ${execs:-?} executions (exit $rc), see $log and $artifacts/" |
+      tee -a "$build/fuzz-logs/summary.txt"
+    grep -a -m3 -E 'ERROR|INVARIANT|runtime error|uncaught' "$log" | sed 's/^/    /' || true
   fi
   return $rc
 }
