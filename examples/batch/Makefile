@@ -40,6 +40,9 @@ REPORT_FLAGS ?=
 FLEET_FLAGS ?=
 
 .DELETE_ON_ERROR:
+# No built-in implicit rules: every target here has an explicit rule, and
+# without them Make does not search RCS/SCCS rules for every log.
+MAKEFLAGS += --no-builtin-rules
 .SUFFIXES:
 .PHONY: all units clean list
 
