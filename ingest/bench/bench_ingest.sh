@@ -58,37 +58,43 @@ gen() {  # gen FOLDER NOISE_S [--gzip]: simulated 1 kHz sweep (6 plateaus), once
   fi
 }
 median() { sort -n | awk '{a[NR]=$1} END {print a[int((NR+1)/2)]}'; }
-# run CMD...: prints "wall_s peak_kB" of one run (stdout/stderr of CMD dropped)
+# run CMD...: prints "wall_s peak_kB cpu_s" of one run (stdout/stderr of CMD
+# dropped); cpu = user + system time of the process and its threads.
 run() {
   local tf
   tf=$(mktemp)
-  /usr/bin/time -o "$tf" -f '%e %M' "$@" >/dev/null 2>&1 || { cat "$tf" >&2; rm -f "$tf"; return 1; }
-  tail -1 "$tf"
+  /usr/bin/time -o "$tf" -f '%e %M %U %S' "$@" >/dev/null 2>&1 ||
+    { cat "$tf" >&2; rm -f "$tf"; return 1; }
+  tail -1 "$tf" | awk '{printf "%s %s %.2f\n", $1, $2, $3 + $4}'
   rm -f "$tf"
 }
-# measure CMD...: median wall over $repeat runs and the largest peak -> "wall_s peak_kB"
+# measure CMD...: median wall and CPU over $repeat runs and the largest peak
+# -> "wall_s peak_kB cpu_s"
 measure() {
-  local walls=() peak=0 w k
+  local walls=() cpus=() peak=0 w k c
   for _ in $(seq "$repeat"); do
-    read -r w k < <(run "$@")
+    read -r w k c < <(run "$@")
     walls+=("$w")
+    cpus+=("$c")
     [ "$k" -gt "$peak" ] && peak=$k
   done
-  echo "$(printf '%s\n' "${walls[@]}" | median) $peak"
+  echo "$(printf '%s\n' "${walls[@]}" | median) $peak $(printf '%s\n' "${cpus[@]}" | median)"
 }
-# pandas: the time read_csv itself takes (bench/pandas_read.py reports it).
+# pandas: the time read_csv itself takes (bench/pandas_read.py reports it);
+# CPU and peak memory are of the whole python process (imports included).
 pandas_read() {
-  local walls=() peak=0 w k tf
+  local walls=() cpus=() peak=0 w k c tf
   tf=$(mktemp)
   for _ in $(seq "$repeat"); do
-    /usr/bin/time -o "$tf.time" -f '%M' "$python" "$root/bench/pandas_read.py" "$1" >"$tf"
+    /usr/bin/time -o "$tf.time" -f '%M %U %S' "$python" "$root/bench/pandas_read.py" "$1" >"$tf"
     w=$("$python" -c 'import json,sys; print(json.load(open(sys.argv[1]))["read_csv_s"])' "$tf")
-    k=$(tail -1 "$tf.time")
+    read -r k c < <(tail -1 "$tf.time" | awk '{printf "%s %.2f\n", $1, $2 + $3}')
     walls+=("$w")
+    cpus+=("$c")
     [ "$k" -gt "$peak" ] && peak=$k
   done
   rm -f "$tf" "$tf.time"
-  echo "$(printf '%s\n' "${walls[@]}" | median) $peak"
+  echo "$(printf '%s\n' "${walls[@]}" | median) $peak $(printf '%s\n' "${cpus[@]}" | median)"
 }
 
 gen "$dir/x1" "$noise_s"
@@ -102,40 +108,44 @@ size=$(stat -c %s "$log")
 rows=$(($(grep -c -v '^#' "$log") - 1))
 cat "$log" >/dev/null  # page cache warm
 
-declare -A W P
-read -r W[wc] P[wc] < <(measure wc -l "$log")
-read -r W[pandas] P[pandas] < <(pandas_read "$log")
+declare -A W P C
+read -r W[wc] P[wc] C[wc] < <(measure wc -l "$log")
+read -r W[pandas] P[pandas] C[pandas] < <(pandas_read "$log")
 for t in 1 2; do
-  read -r W[ing$t] P[ing$t] < <(measure "$bin" ingest "$log" --plan "$plan" -o "$out" --threads $t)
+  read -r W[ing$t] P[ing$t] C[ing$t] < <(measure "$bin" ingest "$log" --plan "$plan" -o "$out" --threads $t)
 done
-read -r W[gz] P[gz] < <(measure "$bin" ingest "$log.gz" --plan "$plan" -o "$out" --threads 2)
-read -r W[gzcat] P[gzcat] < <(measure gzip -dc "$log.gz")
-read -r W[ver] P[ver] < <(measure "$bin" --version)
+read -r W[gz] P[gz] C[gz] < <(measure "$bin" ingest "$log.gz" --plan "$plan" -o "$out" --threads 2)
+read -r W[gzcat] P[gzcat] C[gzcat] < <(measure gzip -dc "$log.gz")
+read -r W[ver] P[ver] C[ver] < <(measure "$bin" --version)
 
 mb() { awk -v b="$1" 'BEGIN {printf "%.0f", b / 1e6}'; }
 row() {  # row LABEL KEY BYTES
   local label=$1 k=$2 bytes=$3
-  awk -v l="$label" -v w="${W[$k]}" -v kb="${P[$k]}" -v b="$bytes" -v wc="${W[wc]}" \
-    -v pd="${W[pandas]}" -v ing="$([[ $k == ing* || $k == gz || $k == x4 ]] && echo 1 || echo 0)" \
+  awk -v l="$label" -v w="${W[$k]}" -v kb="${P[$k]}" -v c="${C[$k]}" -v b="$bytes" \
+    -v wc="${W[wc]}" -v cwc="${C[wc]}" -v pd="${W[pandas]}" \
+    -v ing="$([[ $k == ing* || $k == gz ]] && echo 1 || echo 0)" \
     'BEGIN {
        ratio_pd = ing ? sprintf("%.1f", pd / w) : "";
-       printf "| %s | %.3f | %.0f | %.2f | %s | %.1f |\n", l, w, b / 1e6 / w, w / wc, ratio_pd, kb / 1024
+       mbs = b > 0 ? sprintf("%.0f", b / 1e6 / w) : "-";
+       xwc = b > 0 ? sprintf("%.2f", w / wc) : "-";
+       xcwc = b > 0 && cwc > 0 ? sprintf("%.1f", c / cwc) : "-";
+       printf "| %s | %.3f | %s | %s | %s | %.2f | %s | %.1f |\n", l, w, mbs, xwc, ratio_pd, c, xcwc, kb / 1024
      }'
 }
 echo
 echo "log: $log, $(mb "$size") MB, $rows rows at 1 kHz (simulate --noise-interval-s $noise_s);"
 echo "gzip copy $(mb "$(stat -c %s "$log.gz")") MB; $(nproc) cores, load average" \
-  "$(cut -d' ' -f1-3 /proc/loadavg); median of $repeat runs"
+  "$(cut -d' ' -f1-3 /proc/loadavg) at the end; median of $repeat runs"
 echo
-echo "| command | wall s | MB/s (text) | x wc -l | pandas / this | peak MB |"
-echo "|---|---:|---:|---:|---:|---:|"
+echo "| command | wall s | MB/s (text) | x wc -l (wall) | pandas / this (wall) | CPU s | x wc -l (CPU) | peak MB |"
+echo "|---|---:|---:|---:|---:|---:|---:|---:|"
 row 'wc -l' wc "$size"
-row 'pandas.read_csv (read only)' pandas "$size"
+row 'pandas.read_csv (read only; CPU/peak: whole python)' pandas "$size"
 row 'chambercal ingest --threads 1' ing1 "$size"
 row 'chambercal ingest --threads 2' ing2 "$size"
 row 'chambercal ingest log.csv.gz --threads 2' gz "$size"
 row 'gzip -dc log.csv.gz (reference)' gzcat "$size"
-row 'chambercal --version (start-up)' ver 0 | sed 's/| [0-9]* | [0-9.]* |/| - | - |/'
+row 'chambercal --version (start-up)' ver 0
 
 if [ "$x4" = 1 ]; then
   big_s=$(awk -v s="$noise_s" 'BEGIN {print 4 * s + 2500}')  # 4 x the rows: rests dominate
@@ -143,17 +153,18 @@ if [ "$x4" = 1 ]; then
   log4=$dir/x4/log.csv
   size4=$(stat -c %s "$log4")
   cat "$log4" >/dev/null
-  read -r W[x4] P[x4] < <(repeat=1 measure "$bin" ingest "$log4" --plan "$dir/x4/plan.csv" \
+  read -r W[x4] P[x4] C[x4] < <(repeat=1 measure "$bin" ingest "$log4" --plan "$dir/x4/plan.csv" \
     -o "$out" --threads 2)
-  read -r W[wc4] P[wc4] < <(repeat=1 measure wc -l "$log4")
+  read -r W[wc4] P[wc4] C[wc4] < <(repeat=1 measure wc -l "$log4")
   echo
   echo "4x log: $(mb "$size4") MB ($(awk -v a="$size4" -v b="$size" 'BEGIN {printf "%.2f", a / b}')" \
-    "x), one run each"
+    "x the size), one run each"
   echo
-  echo "| command | wall s | MB/s (text) | x wc -l | peak MB |"
-  echo "|---|---:|---:|---:|---:|"
-  awk -v w="${W[x4]}" -v kb="${P[x4]}" -v b="$size4" -v wc="${W[wc4]}" 'BEGIN {
-    printf "| chambercal ingest --threads 2 | %.3f | %.0f | %.2f | %.1f |\n", w, b / 1e6 / w, w / wc, kb / 1024 }'
-  awk -v w="${W[wc4]}" -v kb="${P[wc4]}" -v b="$size4" 'BEGIN {
-    printf "| wc -l | %.3f | %.0f | 1.00 | %.1f |\n", w, b / 1e6 / w, kb / 1024 }'
+  echo "| command | wall s | MB/s (text) | x wc -l (wall) | CPU s | peak MB |"
+  echo "|---|---:|---:|---:|---:|---:|"
+  for k in wc4 x4; do
+    awk -v l="$([ $k = x4 ] && echo 'chambercal ingest --threads 2' || echo 'wc -l')" \
+      -v w="${W[$k]}" -v kb="${P[$k]}" -v c="${C[$k]}" -v b="$size4" -v wc="${W[wc4]}" 'BEGIN {
+      printf "| %s | %.3f | %.0f | %.2f | %.2f | %.1f |\n", l, w, b / 1e6 / w, w / wc, c, kb / 1024 }'
+  done
 fi
