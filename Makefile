@@ -3,7 +3,10 @@
 #   make test   build everything and run the whole test suite
 #   make test-asan  the test suite under AddressSanitizer + UndefinedBehaviorSanitizer (CMake
 #               preset `asan`: build-asan/, RelWithDebInfo; ASAN_OPTIONS/UBSAN_OPTIONS, among
-#               them detect_leaks=1 and halt_on_error=1, come from the `asan` test preset)
+#               them detect_leaks=1 and halt_on_error=1, come from the `asan` test preset).
+#               ASAN_TARGETS="t1 t2 ..." builds only those targets and runs the tests they
+#               hold (ctest -E _NOT_BUILT$ skips the test binaries left unbuilt); .ci/run uses
+#               it to fit its time budget, see the reason there. Empty: everything.
 #   make fuzz   build the libFuzzer targets (clang, preset `fuzz`, build-fuzz/) and run each
 #               for FUZZ_SECONDS (fuzz/run.sh; findings in build-fuzz/fuzz-artifacts/)
 # Both install missing Debian packages first (scripts/install-deps.sh).
@@ -44,8 +47,8 @@ test:
 test-asan:
 	scripts/install-deps.sh --test
 	cmake --preset asan >/dev/null
-	cmake --build --preset asan
-	ctest --preset asan $(ASAN_CTEST_ARGS)
+	cmake --build --preset asan $(if $(ASAN_TARGETS),--target $(ASAN_TARGETS))
+	ctest --preset asan $(if $(ASAN_TARGETS),-E '_NOT_BUILT$$') $(ASAN_CTEST_ARGS)
 
 FUZZ_SECONDS ?= 600
 fuzz:
