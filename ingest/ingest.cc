@@ -6,7 +6,6 @@
 #include <chrono>
 #include <cmath>
 #include <filesystem>
-#include <future>
 #include <limits>
 #include <optional>
 #include <sstream>
@@ -368,10 +367,7 @@ class Processor {
   // ---- results
   const TemperatureTrace& trace() const { return trace_; }
   std::vector<RunRecord>& runs() { return runs_; }
-  std::vector<RunRecord>& rests() {
-    WaitRestNoise();
-    return rests_;
-  }
+  std::vector<RunRecord>& rests() { return rests_; }
   std::vector<MotionRecord>& motion() { return motion_; }
   std::array<long long, kNumReasons>& rejected() { return rejected_; }
   long long rows_read() const { return rows_read_; }
@@ -620,22 +616,13 @@ class Processor {
       RunRecord rec;
       rec.stats = rest_visit_.best;
       rec.is_static = true;
+      // Computed here, on the buffer that is then reused: the number of
+      // sample buffers alive (so the peak memory) does not depend on timing.
+      rec.noise = rest_visit_.buf.Compute(o_.allan);
       rests_.push_back(std::move(rec));
-      // The Allan deviation of a long rest takes a while: it runs beside
-      // the reading (one at a time, which bounds the memory); the result
-      // does not depend on when it is collected.
-      WaitRestNoise();
-      rest_noise_index_ = rests_.size() - 1;
-      rest_noise_ = std::async(
-          std::launch::async,
-          [buf = std::move(rest_visit_.buf), options = o_.allan] { return buf.Compute(options); });
-      rest_visit_.buf = AllanBuffer{};
     }
     rest_visit_.have = false;
     rest_visit_.best = PoseStats{};
-  }
-  void WaitRestNoise() {
-    if (rest_noise_.valid()) rests_[rest_noise_index_].noise = rest_noise_.get();
   }
 
   // ---- motion segments (detector mode, pass 2)
@@ -722,8 +709,6 @@ class Processor {
   std::array<double, 5> rest_fit_{};  // n, sum dt, sum dT, sum dt^2, sum dt dT
   AllanBuffer rest_buf_;
   std::vector<RunRecord> rests_;
-  std::future<NoiseStats> rest_noise_;  // of rests_[rest_noise_index_]
-  size_t rest_noise_index_ = 0;
   // Detector.
   std::optional<StaticDetector> detector_;
   std::vector<StaticInterval> intervals_;
