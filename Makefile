@@ -18,7 +18,7 @@ BIN := $(BUILD)/app/chambercal
 SAMPLE := datasets/sample
 DEMO := out/demo
 
-.PHONY: all deps build demo test test-asan fuzz bench bench-quick clean
+.PHONY: all deps build demo test test-asan fuzz bench bench-quick bench-ingest clean
 .DELETE_ON_ERROR:
 
 all: build
