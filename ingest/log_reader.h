@@ -13,7 +13,12 @@
 // Numbers are parsed exactly (correctly rounded, the same value as
 // std::from_chars): a fast path for plain decimals with at most 19
 // significant digits and a power of ten up to 22 (Clinger's exact case), and
-// std::from_chars for everything else.
+// std::from_chars for everything else. Lines of delimited layouts take a
+// per-line fast path first: field boundaries and (when every column is
+// mapped) the syntax of all fields come from SSE2 byte masks of the line, and
+// each plain field ([-]digits[.digits], at most 15 digits) converts with
+// SWAR digit arithmetic to the same value; any other line (blanks, comments,
+// exponents, long numbers, errors) goes through the general path.
 //
 // Bad input throws chambercal::Error (kInput) at the first bad line in file
 // order, naming the file, line and column, what is wrong and what to do.
