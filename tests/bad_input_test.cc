@@ -376,6 +376,18 @@ TEST_F(BadInput, AbsurdTimeOnLastRow) {
   }
 }
 
+// A temperature column in the wrong unit or corrupted everywhere (1e300 degC):
+// every settled row is a temperature glitch, nothing is left to average, and
+// the message says why the rows went.
+TEST_F(BadInput, AbsurdTemperatureInEveryRow) {
+  CsvLog log = clean_;
+  for (size_t i = 0; i < log.rows.size(); ++i) log.SetField(i, "temp_c", "1e300");
+  const CommandResult r = Ingest(log.Format());
+  ExpectError(r, kInputExit, "input", "no settled pose run in the log", Path("log.csv") + ": ");
+  ExpectError(r, kInputExit, "input", "temp_glitch", Path("log.csv") + ": ");
+  ExpectNoOutput(Path("plateaus.json"));
+}
+
 // ------------------------------------------------------------ encodings: must work
 
 TEST_F(BadInput, CrlfLineEndsGiveTheSamePlateaus) {
@@ -398,6 +410,18 @@ TEST_F(BadInput, BomAndCrlfInLogAndPlanGiveTheSamePlateaus) {
       Ingest("\xEF\xBB\xBF" + clean_.Format("\r\n"), "\xEF\xBB\xBF" + crlf_plan);
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_EQ(Comparable(Path("plateaus.json")), Comparable(Base("plateaus.json")));
+}
+
+// An artifact re-saved by a Windows editor (byte order mark, CRLF) is the
+// same artifact.
+TEST_F(BadInput, ArtifactWithBomAndCrlfGivesTheSameFit) {
+  std::string text = "\xEF\xBB\xBF";
+  for (char c : Slurp(Base("plateaus.json")))
+    text += c == '\n' ? std::string("\r\n") : std::string(1, c);
+  WriteText(Path("plateaus.json"), text);
+  const CommandResult r = RunChambercal("fit " + Path("plateaus.json") + " -o " + Path("fit.json"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_TRUE(Slurp(Path("fit.json")) == Slurp(Base("fit.json"))) << "fit.json differs";
 }
 
 TEST_F(BadInput, GzipGivesTheSamePlateaus) {
@@ -427,6 +451,19 @@ TEST_F(BadInput, RateMetadataThatIsNotANumber) {
     if (l.rfind("# rate_hz:", 0) == 0) l = "# rate_hz: fast";
   }
   ExpectLogError(log.Format(), "metadata 'rate_hz' is 'fast', expected a positive number", ": ");
+}
+
+// A '# sensor:' line naming no shipped profile (found by fuzz/ingest_fuzzer,
+// with bytes inserted into the name): an input error located at the log,
+// listing the known profiles.
+TEST_F(BadInput, UnknownSensorProfileInMetadata) {
+  CsvLog log = clean_;
+  bool found = false;
+  for (auto& l : log.preamble) {
+    if (l.rfind("# sensor:", 0) == 0) l = "# sensor: adxl34\xff\xfe5_itg3200", found = true;
+  }
+  ASSERT_TRUE(found);
+  ExpectLogError(log.Format(), "metadata 'sensor': unknown sensor profile 'adxl34", ": ");
 }
 
 // A Latin-1 metadata line (not UTF-8) is no reason to fail: the artifact is
@@ -486,6 +523,27 @@ TEST_F(BadInput, TruncatedGzip) {
                                         Base("sim/plan.csv") + " -o " + Path("plateaus.json"));
   ExpectError(r, kInputExit, "input", "gzip data is damaged or truncated", Path("log.csv.gz"));
   ExpectNoOutput(Path("plateaus.json"));
+}
+
+// A bad row early in a gzip log that is also cut short: the row comes first
+// in the file, so it is the error, whatever the read block size (found by
+// fuzz/log_reader_fuzzer: large blocks lost the rows decompressed before the
+// damage and reported the gzip error instead).
+TEST_F(BadInput, TruncatedGzipReportsTheEarlierBadRowForEveryBlockSize) {
+  CsvLog log = clean_;
+  const size_t i = 5;
+  log.SetField(i, "ax", "12a");
+  const std::string gz = Gzip(log.Format());
+  WriteText(Path("log.csv.gz"), gz.substr(0, gz.size() / 2));
+  for (const char* block : {"", " --block-mib 0.004", " --block-mib 0.05 --threads 2"}) {
+    SCOPED_TRACE(block);
+    const CommandResult r =
+        RunChambercal("ingest " + Path("log.csv.gz") + " --plan " + Base("sim/plan.csv") + " -o " +
+                      Path("plateaus.json") + block);
+    ExpectError(r, kInputExit, "input", "column 3 ('ax'): '12a' is not a finite number",
+                Path("log.csv.gz") + Loc(log.LineOf(i), ColumnOf(log.rows[i], 2)));
+    ExpectNoOutput(Path("plateaus.json"));
+  }
 }
 
 TEST_F(BadInput, OtherCompression) {
@@ -675,16 +733,11 @@ TEST_F(BadInput, ModelWithInconsistentPolynomial) {
   Json j = Json::parse(Slurp(Base("model.json")));
   j["accel"]["k_x"]["order"] = 5;
   const std::string in = WriteJson("m.json", j);
-  // ReadModel is the reader the later stages use; exercised directly.
-  try {
-    ReadModel(in);
-    ADD_FAILURE() << "inconsistent polynomial accepted";
-  } catch (const Error& e) {
-    EXPECT_EQ(e.kind(), ErrorKind::kInput);
-    EXPECT_NE(std::string(e.what()).find("accel.k_x: order, coefficients and covariance disagree"),
-              std::string::npos)
-        << e.what();
-  }
+  const CommandResult r =
+      RunChambercal("export " + in + " --format json -o " + Path("export.json"));
+  ExpectError(r, kInputExit, "input", "accel.k_x: order, coefficients and covariance disagree",
+              in + ": ");
+  ExpectNoOutput(Path("export.json"));
 }
 
 // ------------------------------------------------------------ files
@@ -759,6 +812,7 @@ TEST_F(BadInput, UnwritableOutputFolderIngest) {
                                         Base("sim/plan.csv") + " -o " + out);
   ExpectError(r, kIoExit, "io", "cannot create output file", out + ": ");
   EXPECT_EQ(Slurp(Path("file")), "x");
+  EXPECT_TRUE(testing::AtomicTemporaries(dir_.path(), "plateaus.json").empty());
 }
 
 TEST_F(BadInput, UnwritableOutputFolderFit) {
@@ -766,6 +820,7 @@ TEST_F(BadInput, UnwritableOutputFolderFit) {
   const CommandResult r = RunChambercal("fit " + Base("plateaus.json") + " -o " + out);
   ExpectError(r, kIoExit, "io", "cannot create output file", out + ": ");
   EXPECT_FALSE(std::filesystem::exists(Path("missing")));
+  EXPECT_TRUE(testing::AtomicTemporaries(dir_.path(), "fit.json").empty());
 }
 
 TEST_F(BadInput, OutputIsAFolderThermal) {
@@ -780,6 +835,7 @@ TEST_F(BadInput, OutputIsAFolderThermal) {
 TEST_F(BadInput, MissingOutputOption) {
   const CommandResult r = RunChambercal("fit " + Base("plateaus.json"));
   ExpectError(r, kUsageExit, "usage", "--output is required");
+  EXPECT_TRUE(std::filesystem::is_empty(dir_.path()));
 }
 
 // ------------------------------------------------------------ writers refuse NaN and Inf
