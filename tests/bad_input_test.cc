@@ -460,7 +460,7 @@ TEST_F(BadInput, UnknownSensorProfileInMetadata) {
   CsvLog log = clean_;
   bool found = false;
   for (auto& l : log.preamble) {
-    if (l.rfind("# sensor:", 0) == 0) l = "# sensor: adxl34\xff\xfe5_itg3200", found = true;
+    if (l.rfind("# sensor:", 0) == 0) l = "# sensor: adxl34\xff\xfe" "5_itg3200", found = true;
   }
   ASSERT_TRUE(found);
   ExpectLogError(log.Format(), "metadata 'sensor': unknown sensor profile 'adxl34", ": ");
