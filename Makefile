@@ -2,7 +2,7 @@
 #   make demo   build everything and calibrate the bundled sample sweep -> out/demo/report/index.html
 #   make test   build everything and run the whole test suite
 #   make test-asan  the test suite under AddressSanitizer + UndefinedBehaviorSanitizer (CMake
-#               preset `asan`: build-asan/, RelWithDebInfo; ASAN_OPTIONS/UBSAN_OPTIONS, among
+#               preset `asan`: build-asan/, -O1 -g1; ASAN_OPTIONS/UBSAN_OPTIONS, among
 #               them detect_leaks=1 and halt_on_error=1, come from the `asan` test preset).
 #               ASAN_TARGETS="t1 t2 ..." builds only those targets and runs the tests they
 #               hold (ctest -E _NOT_BUILT$ skips the test binaries left unbuilt); .ci/run uses
