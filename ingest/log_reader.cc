@@ -322,6 +322,20 @@ struct ParsePlan {
   size_t max_line = 1u << 20;
 };
 
+// Stores a fast-path field value into its place in the row; false for a pose
+// id that is not an integer in -1..2e9 (the general path then reports it).
+inline bool StoreFastField(const FastColumn& fc, const ParsePlan& plan, double v, LogRow* row) {
+  if (fc.kind == FastColumn::kDouble) {
+    std::memcpy(reinterpret_cast<char*>(row) + fc.offset, &v, sizeof(double));
+  } else if (fc.kind == FastColumn::kTime) {
+    row->t = v * plan.time_scale;
+  } else {  // kPose
+    if (v != std::floor(v) || v < -1 || v > 2e9) return false;
+    row->pose = static_cast<int32_t>(v);
+  }
+  return true;
+}
+
 // Byte column (1-based) of column `col` in a line.
 int ColumnOffset(const ParsePlan& plan, std::string_view line, int col) {
   size_t i = 0;
@@ -500,14 +514,7 @@ inline bool StoreField(const ParsePlan& plan, int field, double value, const cha
         ++ne;
       }
       q = ne;
-      if (fc.kind == FastColumn::kDouble) {
-        std::memcpy(reinterpret_cast<char*>(row) + fc.offset, &v, sizeof(double));
-      } else if (fc.kind == FastColumn::kTime) {
-        row->t = v * plan.time_scale;
-      } else {  // kPose
-        if (v != std::floor(v) || v < -1 || v > 2e9) return nullptr;
-        row->pose = static_cast<int32_t>(v);
-      }
+      if (!StoreFastField(fc, plan, v, row)) return nullptr;
     }
     ++q;  // the delimiter or the line break
   }
@@ -594,14 +601,7 @@ inline void ByteMasks(const char* p, char a, char b, uint64_t* ma, uint64_t* mb)
       if (c + 1 == ncols) end -= cr;
       double v;
       if (!FieldValue(p + start, end - start, &v)) return nullptr;
-      if (fc.kind == FastColumn::kDouble) {
-        std::memcpy(reinterpret_cast<char*>(row) + fc.offset, &v, sizeof(double));
-      } else if (fc.kind == FastColumn::kTime) {
-        row->t = v * plan.time_scale;
-      } else {  // kPose
-        if (v != std::floor(v) || v < -1 || v > 2e9) return nullptr;
-        row->pose = static_cast<int32_t>(v);
-      }
+      if (!StoreFastField(fc, plan, v, row)) return nullptr;
     }
     start = end + 1;
   }
@@ -697,14 +697,7 @@ inline void MasksAt(const char* p, char delim, LineMasks* m) {
     }
     if (neg) v = -v;
     const FastColumn fc = cols[c];
-    if (fc.kind == FastColumn::kDouble) {
-      std::memcpy(reinterpret_cast<char*>(row) + fc.offset, &v, sizeof(double));
-    } else if (fc.kind == FastColumn::kTime) {
-      row->t = v * plan.time_scale;
-    } else {  // kPose
-      if (v != std::floor(v) || v < -1 || v > 2e9) return nullptr;
-      row->pose = static_cast<int32_t>(v);
-    }
+    if (!StoreFastField(fc, plan, v, row)) return nullptr;
     start = end + 1;
   }
   if (seps != 0) return nullptr;  // too many fields
