@@ -173,36 +173,93 @@ struct RunAcc {
   }
 };
 
-// The first samples of a static run, for its Allan deviation: float offsets
+// A static run for its Allan deviation, in bounded memory: float offsets
 // from the run's first row (exact for counts up to 2^24, 1e-7 relative
-// otherwise, far below the noise).
+// otherwise, far below the noise), at most `cap` points per axis. While the
+// run fits, a point is a sample; when the buffer is full, neighbouring
+// points are averaged in pairs and every later point is the mean of twice as
+// many samples. So the whole run enters, however long, and the curve starts
+// at tau = block / rate: the overlapping estimator for cluster sizes that
+// are multiples of the block, on the cluster starts that are (the terms it
+// leaves out are almost copies of their neighbours for clusters of several
+// blocks). The memory, 6 x cap floats, does not depend on the run length.
 struct AllanBuffer {
   std::array<std::vector<float>, 6> v;
-  size_t n = 0;
+  size_t points = 0;  // complete points stored
+  size_t block = 1;   // samples per point
+  size_t n = 0;       // samples added (points * block + partial_n)
+  std::array<double, 6> partial{};
+  size_t partial_n = 0;
   double t0 = 0, t1 = 0;
 
-  void Clear() { n = 0; }
+  void Clear() {
+    points = 0;
+    block = 1;
+    n = 0;
+    partial_n = 0;
+  }
+  // `cap` >= 2, even (IngestOptions::allan_max_points is a power of two).
   void Add(double t, const double d[6], size_t cap) {
-    if (n >= cap) return;
-    if (v[0].size() < n + 1) {
-      const size_t grow = std::min(cap, std::max<size_t>(4096, 2 * n));
-      for (auto& b : v) b.resize(grow);
-    }
-    for (int i = 0; i < 6; ++i) v[i][n] = static_cast<float>(d[i]);
     if (n == 0) t0 = t;
     t1 = t;
     ++n;
+    if (block == 1) {
+      Push(d, cap);
+      return;
+    }
+    for (int i = 0; i < 6; ++i) partial[i] += d[i];
+    if (++partial_n == block) {
+      double m[6];
+      const double inv = 1.0 / static_cast<double>(block);
+      for (int i = 0; i < 6; ++i) m[i] = partial[i] * inv;
+      partial = {};
+      partial_n = 0;
+      Push(m, cap);
+    }
+  }
+  // Back to the first `samples` samples (a rest rolled back to a
+  // checkpoint that ended at time t_at): whole points only.
+  void Truncate(size_t samples, double t_at) {
+    if (samples >= n) return;
+    const size_t keep = std::min(points, samples / block);
+    const size_t kept = keep * block;
+    // Time of the last kept sample, on the mean step up to the checkpoint.
+    t1 = samples > 1 && kept > 0
+             ? t0 + (t_at - t0) * static_cast<double>(kept - 1) / static_cast<double>(samples - 1)
+             : t0;
+    points = keep;
+    n = kept;
+    partial = {};
+    partial_n = 0;
   }
   NoiseStats Compute(const AllanOptions& options) const {
-    const double rate = static_cast<double>(n - 1) / (t1 - t0);
+    const double rate = static_cast<double>(n - 1) / (t1 - t0);  // samples per second
     NoiseStats ns;
     ns.t_start_s = t0;
     ns.t_end_s = t1;
     for (int k = 0; k < 2; ++k) {
-      ns.sensor[k] = ComputeAllanCurve<float>(
-          {v[3 * k].data(), v[3 * k + 1].data(), v[3 * k + 2].data()}, n, rate, options);
+      ns.sensor[k] =
+          ComputeAllanCurve<float>({v[3 * k].data(), v[3 * k + 1].data(), v[3 * k + 2].data()},
+                                   points, rate / static_cast<double>(block), options);
     }
     return ns;
+  }
+
+ private:
+  void Push(const double d[6], size_t cap) {
+    if (v[0].size() < points + 1) {
+      const size_t grow = std::min(cap, std::max<size_t>(4096, 2 * points));
+      for (auto& b : v) b.resize(grow);
+    }
+    for (int i = 0; i < 6; ++i) v[i][points] = static_cast<float>(d[i]);
+    if (++points < cap) return;
+    for (auto& b : v) {
+      for (size_t j = 0; j < cap / 2; ++j) {
+        b[j] = static_cast<float>(0.5 * (static_cast<double>(b[2 * j]) + b[2 * j + 1]));
+      }
+    }
+    points = cap / 2;
+    block *= 2;
   }
 };
 
@@ -229,8 +286,10 @@ struct VisitTracker {
 class Processor {
  public:
   Processor(const IngestOptions& o, const std::optional<PosePlan>& plan, const Resolved& r)
-      : o_(o), plan_(plan), r_(r), trace_(o.trace_bin_s) {
+      : o_(o), plan_(plan), r_(r), trace_(o.trace_bin_s, o.trace_max_bins) {
     gap_limit_ = o.max_gap_periods / r.rate_hz;
+    allan_cap_ = std::max<size_t>(2 * o.allan.min_samples, 4);
+    while (allan_cap_ * 2 <= o.allan_max_points) allan_cap_ *= 2;
     if (plan_) {
       for (const Pose& p : plan_->poses) {
         if (p.id < 0 || p.id > 1000000) continue;
@@ -361,7 +420,7 @@ class Processor {
     }
     double d[6];
     cur_.Add(row, temp, d);
-    if (cur_.is_static) buf_.Add(row.t, d, o_.allan_max_samples);
+    if (cur_.is_static) buf_.Add(row.t, d, allan_cap_);
   }
 
   // ---- results
@@ -484,7 +543,7 @@ class Processor {
     rec.temp_min = c.temp_min;
     rec.temp_max = c.temp_max;
     rec.is_static = c.is_static;
-    if (c.is_static && buf_.n >= o_.allan.min_samples && buf_.t1 > buf_.t0 &&
+    if (c.is_static && buf_.points >= o_.allan.min_samples && buf_.t1 > buf_.t0 &&
         run_visits_.Wants(rec.stats.temp_c, static_cast<long long>(buf_.n),
                           o_.plateau.merge_tolerance_c)) {
       rec.noise = buf_.Compute(o_.allan);
@@ -560,7 +619,7 @@ class Processor {
     }
     double d[6];
     rest_.Add(row, temp, d);
-    rest_buf_.Add(row.t, d, o_.allan_max_samples);
+    rest_buf_.Add(row.t, d, allan_cap_);
     if (++rest_phase_ == rest_window_) rest_phase_ = 0;
     const double dt = row.t - rest_.t_start, dy = temp - rest_temp0_;
     rest_fit_[0] += 1;
@@ -582,8 +641,7 @@ class Processor {
       }
       rest_ = c.acc;
       rest_fit_ = c.fit;
-      rest_buf_.n = std::min(rest_buf_.n, c.buf_n);
-      rest_buf_.t1 = c.buf_t1;
+      rest_buf_.Truncate(c.buf_n, c.buf_t1);
     }
     rest_.active = false;
     if (rest_.n < static_cast<long long>(o_.allan.min_samples) ||
@@ -660,6 +718,7 @@ class Processor {
   std::vector<uint8_t> plan_kind_;  // per pose id: 0 absent, 1 moving pose, 2 static
   int pass_ = 1;
   double gap_limit_ = 0;
+  size_t allan_cap_ = 0;  // power of two: AllanBuffer::Add's cap
   bool have_prev_ = false, new_file_ = true;
   double prev_t_ = 0;
   bool have_first_t_ = false;

@@ -117,9 +117,13 @@ struct IngestOptions {
 
   // ---- noise
   AllanOptions allan;
-  // Samples of a static run kept for its Allan deviation (the first ones):
-  // 2 x 12 MB at the default.
-  size_t allan_max_samples = size_t{1} << 19;
+  // Points per axis kept of a static run for its Allan deviation, rounded
+  // down to a power of two (at least 2 x allan.min_samples). A longer run is
+  // averaged in blocks of 2, 4, ... samples so that all of it enters in this
+  // many points; the curve then starts at tau = block / rate. At most three
+  // such buffers (6 axes of floats: 1.5 MB each at the default) are alive,
+  // whatever the log size.
+  size_t allan_max_points = size_t{1} << 16;
   // Pose-column logs: rests labelled -1 (e.g. the soak before the first
   // pose) are static intervals too. They are found with the detector's
   // window, factor and quantile on a trailing window (floor from the rows so
@@ -133,7 +137,11 @@ struct IngestOptions {
   double rest_gyro_sigmas = 10.0;
 
   // ---- trace
-  double trace_bin_s = 1.0;    // temperature trace bin [s] before decimation
+  double trace_bin_s = 1.0;  // temperature trace bin [s] before decimation
+  // At most this many bins (56 bytes each) are kept: a longer log merges
+  // neighbouring bins pairwise (trace_bin_s doubles), so the trace's memory,
+  // 3.7 MB at the default (18 h at 1 s bins), does not grow with the log.
+  size_t trace_max_bins = size_t{1} << 16;
   size_t trace_points = 2000;  // at most this many points in the artifact
 
   // ---- reading

@@ -119,6 +119,49 @@ TEST(Ingest, KnownPosesOnASyntheticSweep) {
   EXPECT_EQ(FormatPlateaus(ParsePlateaus(text, "p.json")), text);
 }
 
+// A static interval longer than allan_max_points enters whole, averaged in
+// blocks: the same interval and white-noise density as with room for every
+// sample, the curve starting at tau = block / rate.
+TEST(Ingest, LongRestIsAveragedIntoBoundedAllanBuffer) {
+  TempDir dir;
+  SweepOptions so;
+  so.plateaus_c = {20};
+  so.poses = {0, 1, 2, 3, 4, 5};
+  WriteText(dir.File("sweep.csv"), MakeSweep(so, nullptr));
+  IngestStageSummary summary;
+  const PlateausArtifact full =
+      Ingest(Defaults(), {dir.File("sweep.csv")}, PlanFile(dir), &summary);
+  IngestOptions o = Defaults();
+  o.allan_max_points = 300;  // rounded down to 256 points
+  const PlateausArtifact small = Ingest(o, {dir.File("sweep.csv")}, PlanFile(dir), &summary);
+  ASSERT_EQ(full.plateaus.size(), 1u);
+  ASSERT_EQ(small.plateaus.size(), 1u);
+  ASSERT_TRUE(full.plateaus[0].noise.has_value());
+  ASSERT_TRUE(small.plateaus[0].noise.has_value());
+  const NoiseStats& a = *full.plateaus[0].noise;
+  const NoiseStats& b = *small.plateaus[0].noise;
+  // The soak: 150 s at 50 Hz = 7500 samples (MakeSweep), more than 256.
+  const double span = a.t_end_s - a.t_start_s;
+  ASSERT_GT(span * so.rate_hz, 256);
+  size_t block = 1;
+  while ((span * so.rate_hz + 1) / static_cast<double>(block) > 256) block *= 2;
+  EXPECT_EQ(b.t_start_s, a.t_start_s);
+  // Whole blocks only: at most one block short of the full interval.
+  EXPECT_LE(a.t_end_s - b.t_end_s, static_cast<double>(block) / so.rate_hz + 1e-9);
+  ASSERT_FALSE(b.sensor[0].tau_s.empty());
+  EXPECT_NEAR(b.sensor[0].tau_s.front(), static_cast<double>(block) / so.rate_hz, 1e-6);
+  EXPECT_LT(b.sensor[0].tau_s.size(), a.sensor[0].tau_s.size());
+  // Density: the tolerance of KnownPosesOnASyntheticSweep (tau = 1 s
+  // clusters), applied to both.
+  const double tol = 4 / std::sqrt(2 * (span - 1));
+  const double density =
+      std::sqrt(so.accel_noise * so.accel_noise + 1.0 / 12) / std::sqrt(so.rate_hz);
+  for (int i = 0; i < 3; ++i) {
+    EXPECT_NEAR(a.sensor[0].white_noise_density[i] / density, 1.0, tol) << i;
+    EXPECT_NEAR(b.sensor[0].white_noise_density[i] / density, 1.0, tol) << i;
+  }
+}
+
 // Threads, block size, gzip and splitting the sweep into one file per
 // plateau do not change a byte of the artifact.
 TEST(Ingest, ArtifactIndependentOfThreadsBlocksGzipAndSplitting) {

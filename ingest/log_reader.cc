@@ -614,27 +614,45 @@ inline void ByteMasks(const char* p, char a, char b, uint64_t* ma, uint64_t* mb)
 struct LineMasks {
   uint64_t nl = 0, delim = 0, digit = 0, dot = 0, minus = 0;
 };
-inline void MasksAt(const char* p, char delim, LineMasks* m) {
+// The byte constants of MasksAt, built once per block: built per line from
+// plan.delim (which the row stores may alias, so it is reloaded), the
+// broadcast went through a byte store and a wider load that cannot be
+// forwarded, a stall on every line.
+struct MaskConsts {
 #if defined(__SSE2__)
-  const __m128i knl = _mm_set1_epi8('\n'), kdelim = _mm_set1_epi8(delim), kdot = _mm_set1_epi8('.'),
-                kminus = _mm_set1_epi8('-'), k0 = _mm_set1_epi8('0'), k9 = _mm_set1_epi8(9);
+  __m128i nl, delim, dot, minus, zero, nine;
+#endif
+  char delim_char = ',';
+  explicit MaskConsts(char d) : delim_char(d) {
+#if defined(__SSE2__)
+    nl = _mm_set1_epi8('\n');
+    delim = _mm_set1_epi8(d);
+    dot = _mm_set1_epi8('.');
+    minus = _mm_set1_epi8('-');
+    zero = _mm_set1_epi8('0');
+    nine = _mm_set1_epi8(9);
+#endif
+  }
+};
+[[gnu::always_inline]] inline void MasksAt(const char* p, const MaskConsts& k, LineMasks* m) {
+#if defined(__SSE2__)
   const auto bits = [](__m128i x, int i) {
     return static_cast<uint64_t>(static_cast<uint32_t>(_mm_movemask_epi8(x))) << (16 * i);
   };
   for (int i = 0; i < 4; ++i) {
     const __m128i v = _mm_loadu_si128(reinterpret_cast<const __m128i*>(p + 16 * i));
-    const __m128i d = _mm_sub_epi8(v, k0);
-    m->nl |= bits(_mm_cmpeq_epi8(v, knl), i);
-    m->delim |= bits(_mm_cmpeq_epi8(v, kdelim), i);
-    m->dot |= bits(_mm_cmpeq_epi8(v, kdot), i);
-    m->minus |= bits(_mm_cmpeq_epi8(v, kminus), i);
-    m->digit |= bits(_mm_cmpeq_epi8(_mm_min_epu8(d, k9), d), i);  // d <= 9 unsigned
+    const __m128i d = _mm_sub_epi8(v, k.zero);
+    m->nl |= bits(_mm_cmpeq_epi8(v, k.nl), i);
+    m->delim |= bits(_mm_cmpeq_epi8(v, k.delim), i);
+    m->dot |= bits(_mm_cmpeq_epi8(v, k.dot), i);
+    m->minus |= bits(_mm_cmpeq_epi8(v, k.minus), i);
+    m->digit |= bits(_mm_cmpeq_epi8(_mm_min_epu8(d, k.nine), d), i);  // d <= 9 unsigned
   }
 #else
   for (int i = 0; i < 64; ++i) {
     const uint64_t b = uint64_t{1} << i;
     m->nl |= p[i] == '\n' ? b : 0;
-    m->delim |= p[i] == delim ? b : 0;
+    m->delim |= p[i] == k.delim_char ? b : 0;
     m->dot |= p[i] == '.' ? b : 0;
     m->minus |= p[i] == '-' ? b : 0;
     m->digit |= IsDigit(p[i]) ? b : 0;
@@ -646,10 +664,11 @@ inline void MasksAt(const char* p, char delim, LineMasks* m) {
 // fields ([-]digits[.digits]) is checked on the masks of the whole line at
 // once, so each field only converts its digits. The same values as
 // FieldValue. nullptr: use the other paths.
-[[gnu::always_inline]] inline const char* MaskLineAllMapped(const ParsePlan& plan, const char* p,
+[[gnu::always_inline]] inline const char* MaskLineAllMapped(const ParsePlan& plan,
+                                                            const MaskConsts& consts, const char* p,
                                                             size_t limit, LogRow* row) {
   LineMasks m;
-  MasksAt(p, plan.delim, &m);
+  MasksAt(p, consts, &m);
   uint64_t nl = m.nl;
   if (limit < 64) nl &= (uint64_t{1} << limit) - 1;
   if (nl == 0) return nullptr;
@@ -715,11 +734,12 @@ void ParseBlock(const ParsePlan& plan, std::string_view text, RowBatch* out, uin
   const int ncols = plan.ncols;
   const int8_t* col_field = plan.col_field.data();
   const bool fast = !plan.fast.empty();
+  const MaskConsts consts(plan.delim);
   while (p < end) {
     if (fast) {
       LogRow& row = out->rows.emplace_back();
       const size_t limit = static_cast<size_t>(end - p);
-      const char* next = plan.fast_all_mapped ? MaskLineAllMapped(plan, p, limit, &row)
+      const char* next = plan.fast_all_mapped ? MaskLineAllMapped(plan, consts, p, limit, &row)
                                               : MaskLine(plan, p, limit, &row);
       if (next == nullptr) {
         row = LogRow{};

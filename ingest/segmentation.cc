@@ -31,6 +31,9 @@ void TemperatureTrace::Add(double t, double temp_c) {
   if (!have_t0_) {
     have_t0_ = true;
     t0_ = t;
+    // Address space only: pages are touched as bins are added, and the
+    // vector never reallocates (no copy, no doubled peak).
+    bins_.reserve(max_bins_ + 1);
   }
   // Most samples fall in the current bin: test its time range before
   // dividing.
@@ -68,12 +71,13 @@ void TemperatureTrace::AddChamber(double chamber_c) {
 void TemperatureTrace::Coarsen() {
   bin_s_ *= 2;
   cur_lo_ = cur_hi_ = 0;  // recompute the current bin's range
-  std::vector<Bin> merged;
-  merged.reserve(bins_.size() / 2 + 1);
-  for (const Bin& b : bins_) {
+  // In place: merged bin w is built from bins >= w.
+  size_t w = 0;
+  for (size_t r = 0; r < bins_.size(); ++r) {
+    Bin b = bins_[r];
     const long long index = b.index >= 0 ? b.index / 2 : -((-b.index + 1) / 2);
-    if (!merged.empty() && merged.back().index == index) {
-      Bin& m = merged.back();
+    if (w > 0 && bins_[w - 1].index == index) {
+      Bin& m = bins_[w - 1];
       m.n += b.n;
       m.t_sum += b.t_sum;
       m.temp_sum += b.temp_sum;
@@ -82,12 +86,11 @@ void TemperatureTrace::Coarsen() {
       m.temp_min = std::min(m.temp_min, b.temp_min);
       m.temp_max = std::max(m.temp_max, b.temp_max);
     } else {
-      Bin m = b;
-      m.index = index;
-      merged.push_back(m);
+      b.index = index;
+      bins_[w++] = b;
     }
   }
-  bins_.swap(merged);
+  bins_.resize(w);
 }
 
 void TemperatureTrace::Decimate(size_t max_points, std::vector<double>* t_s,
