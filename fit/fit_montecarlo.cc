@@ -25,7 +25,10 @@
 // is off the empirical one by more than 10 %.
 //
 //   fit_montecarlo [--trials N] [--mode known|reference-free|both] [--seed S]
-//                  [--samples-per-pose N] [--split even-odd|all] [--check]
+//                  [--samples-per-pose N] [--split even-odd|all] [--joint on|off]
+//                  [--check]
+//
+// --joint selects ReferenceFreeOptions::joint (default: the library default).
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -54,6 +57,7 @@ struct Args {
   int samples_per_pose = 400;  // 4 s holds at 100 Hz, as the simulator's default fixture
   bool even_odd = true;
   bool check = false;
+  bool joint = ReferenceFreeOptions{}.joint;
 };
 
 // Per-parameter accumulators over trials.
@@ -227,8 +231,10 @@ Verdict RunReferenceFree(const Args& a, const TruthArtifact& truth, const ChipMo
     const testing::SyntheticPlateau sim =
         SimulateReferenceFree(accel, gyro, orient, so, SimMixSeed(a.seed, t));
     const auto f0 = std::chrono::steady_clock::now();
+    ReferenceFreeOptions rfo;
+    rfo.joint = a.joint;
     const ReferenceFreeResult r =
-        FitReferenceFree(StaticFitOptions{}, ReferenceFreeOptions{}, sim.data, nominal, noise);
+        FitReferenceFree(StaticFitOptions{}, rfo, sim.data, nominal, noise);
     fit_s += Seconds(f0);
     for (Sensor s : kSensors) {
       const int si = static_cast<int>(s);
@@ -237,10 +243,10 @@ Verdict RunReferenceFree(const Args& a, const TruthArtifact& truth, const ChipMo
     }
   }
   std::printf(
-      "\n### Reference-free: %d plateaus, %d static poses x %d samples, %zu motion "
+      "\n### Reference-free (%s): %d plateaus, %d static poses x %d samples, %zu motion "
       "samples, %s split\n",
-      a.trials, static_cast<int>(orient.size()), a.samples_per_pose, motion_samples,
-      a.even_odd ? "even/odd (14/13)" : "all");
+      a.joint ? "joint refinement" : "sequential", a.trials, static_cast<int>(orient.size()),
+      a.samples_per_pose, motion_samples, a.even_odd ? "even/odd (14/13)" : "all");
   std::printf(
       "\nfit time %.2f ms per plateau (both sensors), %.1f s total with simulation; "
       "%d fits not converged\n",
@@ -256,6 +262,26 @@ Verdict RunReferenceFree(const Args& a, const TruthArtifact& truth, const ChipMo
   for (int i : AccelGaugeFree()) {
     std::printf("| %s | %.3f |\n", ParamNames()[i],
                 std::sqrt(stats[0].sum_sq[i] / stats[0].n) / std::sqrt(bound.accel_joint(i, i)));
+  }
+  // Against the joint bound with the test statics' norms held out (the
+  // statics held out for testing enter through their direction only).
+  for (Sensor s : kSensors) {
+    const int si = static_cast<int>(s);
+    const ParamMatrix& full = s == Sensor::kAccel ? bound.accel_joint : bound.gyro;
+    const ParamMatrix& split =
+        s == Sensor::kAccel ? bound.accel_joint_split : bound.gyro_joint_split;
+    std::printf("\n%s against the joint bounds (all data; test statics' norms held out):\n",
+                SensorName(s));
+    std::printf(
+        "| parameter | RMS error | joint CRB std | RMS / joint CRB | split joint CRB std | RMS / "
+        "split joint CRB |\n|---|---|---|---|---|---|\n");
+    for (int i = 0; i < kNumParams; ++i) {
+      if (full(i, i) <= 0) continue;
+      const double rms = std::sqrt(stats[si].sum_sq[i] / stats[si].n);
+      std::printf("| %s | %.4g | %.4g | %.3f | %.4g | %.3f |\n", ParamNames()[i], rms,
+                  std::sqrt(full(i, i)), rms / std::sqrt(full(i, i)), std::sqrt(split(i, i)),
+                  rms / std::sqrt(split(i, i)));
+    }
   }
   v.worst_rms_over_crb = std::max(v.worst_rms_over_crb, w.worst_rms_over_crb);
   v.worst_reported_off = std::max(v.worst_reported_off, w.worst_reported_off);
@@ -289,10 +315,13 @@ int main(int argc, char** argv) {
       a.even_odd = next() != "all";
     } else if (arg == "--check") {
       a.check = true;
+    } else if (arg == "--joint") {
+      a.joint = next() == "on";
     } else {
-      std::fprintf(stderr,
-                   "usage: fit_montecarlo [--trials N] [--mode known|reference-free|both] "
-                   "[--seed S] [--samples-per-pose N] [--split even-odd|all] [--check]\n");
+      std::fprintf(
+          stderr,
+          "usage: fit_montecarlo [--trials N] [--mode known|reference-free|both] "
+          "[--seed S] [--samples-per-pose N] [--split even-odd|all] [--joint on|off] [--check]\n");
       return 2;
     }
   }

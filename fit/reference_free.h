@@ -123,6 +123,22 @@ struct ReferenceFreeOptions {
   // up vectors are then in one plane and the scale along its normal is not
   // determined).
   double min_out_of_plane_sigma = 3.0;
+  // After the sequential fit (accelerometer from the gravity norms, then the
+  // gyroscope against the accelerometer's directions), refine both sensors
+  // in one least-squares problem: the 9 free accelerometer and 12 gyroscope
+  // parameters and the gravity direction of every static that trains or ends
+  // a training motion (2 tangent parameters each). Residuals: each such
+  // static's calibrated accelerometer mean against g u_k (norm and
+  // direction; a test static contributes its direction only), the
+  // gyroscope's training static means (bias), and each training motion's
+  // mismatch between the start direction rotated by the integrated rates and
+  // the end direction (gyroscope noise only), all whitened; the sequential
+  // stages' robust weights are kept, reweight_passes passes re-centre the
+  // directions and the whitening. The motions then also inform the
+  // accelerometer's shape. Covariance: inverse Gauss-Newton information with
+  // the directions eliminated (Schur complement); bound
+  // ReferenceFreeBound::*_joint_split. Both sensors report the joint solver.
+  bool joint = false;
 };
 
 // Cramer-Rao bounds of the reference-free problem at given parameters, for
@@ -139,6 +155,13 @@ struct ReferenceFreeBound {
   // The accelerometer block of the joint bound (<= accel: the motions also
   // carry information on the accelerometer's shape).
   ParamMatrix accel_joint = ParamMatrix::Zero();
+  // The joint bounds (accelerometer block, gyroscope) when the statics held
+  // out for testing enter only through their gravity direction, their
+  // accelerometer norm staying held out: the bound of the joint refinement
+  // (ReferenceFreeOptions::joint). Equal to accel_joint and gyro when every
+  // static trains (or no test static ends a training motion).
+  ParamMatrix accel_joint_split = ParamMatrix::Zero();
+  ParamMatrix gyro_joint_split = ParamMatrix::Zero();
 };
 
 // `up` holds the gravity direction (unit, opposite to gravity, platform frame

@@ -120,14 +120,85 @@ TEST(ReferenceFree, NormBoundEqualsSchurComplementBound) {
   const std::array<std::optional<Eigen::Matrix3d>, 2> noise = {
       Eigen::Matrix3d(so.accel_sigma.cwiseAbs2().asDiagonal()),
       Eigen::Matrix3d(so.gyro_sigma.cwiseAbs2().asDiagonal())};
+  // The sequential estimator reports the norm bound.
+  ReferenceFreeOptions sequential;
+  sequential.joint = false;
   const ReferenceFreeResult r =
-      FitReferenceFree(StaticFitOptions{}, ReferenceFreeOptions{}, sim.data, Nominals(), noise);
+      FitReferenceFree(StaticFitOptions{}, sequential, sim.data, Nominals(), noise);
   for (int i : AccelGaugeFree()) {
     EXPECT_NEAR(r.bound.accel(i, i) / r.fit[0].crb(i, i), 1.0, 1e-9) << ParamNames()[i];
     // The joint bound can only be tighter.
     EXPECT_LE(r.bound.accel_joint(i, i), r.bound.accel(i, i) * (1 + 1e-9)) << ParamNames()[i];
   }
   for (int i = 0; i < kNumParams; ++i) EXPECT_GT(r.fit[1].crb(i, i), 0) << ParamNames()[i];
+}
+
+// The joint refinement on simulated plateaus with the even/odd split (the
+// test statics enter through their direction only): its error is at the
+// bound of that data (ReferenceFreeBound::*_joint_split), and its reported
+// standard deviation is that bound. Tolerances: 60 trials give the RMS error
+// over the bound to 1/sqrt(120) = 9 % (one sigma); 1.3 is over 3 sigma for
+// one parameter. The reported standard deviation is the inverse Gauss-Newton
+// information with the pooled sample covariance; the bound is at the truth
+// with the simulated noise (sigma^2 + 1/12 count^2 of rounding): the pooled
+// variance over 27 x 399 degrees of freedom is within 1.4 % (one sigma), its
+// square root 0.7 %, and evaluating at the estimate moves it by the
+// relative parameter error (< 1e-3): 3 %. On this plan the training statics
+// alone determine the accelerometer's shape poorly, and the joint bound is
+// below half the norm bound's variance for its scales and biases: there the
+// joint estimate's mean squared error must be below the sequential one's.
+TEST(ReferenceFree, JointRefinementReachesItsBound) {
+  const auto orient = OrientationsFromPlan(DefaultPosePlan(100), 11);
+  const auto truth = GaugeTruth();
+  SyntheticOptions so = NoisyOptions();
+  so.even_odd_split = true;
+  const std::array<std::optional<Eigen::Matrix3d>, 2> noise = {
+      Eigen::Matrix3d((so.accel_sigma.cwiseAbs2().array() + 1.0 / 12).matrix().asDiagonal()),
+      Eigen::Matrix3d((so.gyro_sigma.cwiseAbs2().array() + 1.0 / 12).matrix().asDiagonal())};
+  ReferenceFreeOptions joint, sequential;
+  joint.joint = true;
+  sequential.joint = false;
+  const int trials = 60;
+  std::array<ParamVector, 2> sq_joint{ParamVector::Zero(), ParamVector::Zero()};
+  std::array<ParamVector, 2> sq_seq{ParamVector::Zero(), ParamVector::Zero()};
+  std::array<ParamMatrix, 2> bound;
+  ParamMatrix norm_bound;
+  for (int t = 0; t < trials; ++t) {
+    const auto sim = SimulateReferenceFree(TruthAccel(), TruthGyro(), orient, so, 500 + t);
+    const ReferenceFreeResult rj =
+        FitReferenceFree(StaticFitOptions{}, joint, sim.data, Nominals(), noise);
+    const ReferenceFreeResult rs =
+        FitReferenceFree(StaticFitOptions{}, sequential, sim.data, Nominals(), noise);
+    if (t == 0) {
+      bound = {rj.bound.accel_joint_split, rj.bound.gyro_joint_split};
+      norm_bound = rj.bound.accel;
+      for (int i : AccelGaugeFree()) {
+        // More data: never a looser bound.
+        EXPECT_LE(bound[0](i, i), norm_bound(i, i) * (1 + 1e-9)) << ParamNames()[i];
+      }
+    }
+    for (int s = 0; s < 2; ++s) {
+      ASSERT_TRUE(rj.fit[s].converged) << rj.solver[s].BriefReport();
+      for (int i = 0; i < kNumParams; ++i) {
+        if (bound[s](i, i) <= 0) continue;
+        EXPECT_NEAR(std::sqrt(rj.fit[s].covariance(i, i) / bound[s](i, i)), 1.0, 0.03)
+            << SensorName(static_cast<Sensor>(s)) << " " << ParamNames()[i] << " trial " << t;
+      }
+      sq_joint[s] += (rj.fit[s].params - truth[s].ToVector()).cwiseAbs2();
+      sq_seq[s] += (rs.fit[s].params - truth[s].ToVector()).cwiseAbs2();
+    }
+  }
+  for (int s = 0; s < 2; ++s) {
+    for (int i = 0; i < kNumParams; ++i) {
+      if (bound[s](i, i) <= 0) continue;
+      const double rms = std::sqrt(sq_joint[s][i] / trials);
+      EXPECT_LT(rms / std::sqrt(bound[s](i, i)), 1.3)
+          << SensorName(static_cast<Sensor>(s)) << " " << ParamNames()[i];
+      if (s == 0 && bound[0](i, i) < 0.5 * norm_bound(i, i)) {
+        EXPECT_LT(sq_joint[s][i], sq_seq[s][i]) << ParamNames()[i];
+      }
+    }
+  }
 }
 
 TEST(ReferenceFree, RefusesTooFewStaticPoses) {
