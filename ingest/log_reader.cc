@@ -82,6 +82,27 @@ inline uint64_t DigitsValue(uint64_t v, int k) {
   return ((v & 0x0000FFFF0000FFFFull) * 42949672960001ull) >> 32;
 }
 
+// Set bits of x (SWAR: __builtin_popcountll is a library call without
+// -mpopcnt).
+inline int BitCount(uint64_t x) {
+  x -= (x >> 1) & 0x5555555555555555ull;
+  x = (x & 0x3333333333333333ull) + ((x >> 2) & 0x3333333333333333ull);
+  x = (x + (x >> 4)) & 0x0F0F0F0F0F0F0F0Full;
+  return static_cast<int>((x * 0x0101010101010101ull) >> 56);
+}
+
+// DigitsValue for k = 1..4 in 32-bit lanes: one multiply step fewer (the
+// counts, temperatures and times of typical logs have at most 4 digits on
+// each side of the point).
+inline uint32_t DigitsValue4(uint64_t v, int k) {
+  uint32_t x = (static_cast<uint32_t>(v) - 0x30303030u) << (8 * (4 - k));
+  x = ((x & 0x0F0F0F0Fu) * 2561u) >> 8;
+  return ((x & 0x00FF00FFu) * 6553601u) >> 16;
+}
+inline uint64_t DigitsValueAny(uint64_t v, int k) {
+  return k <= 4 ? DigitsValue4(v, k) : DigitsValue(v, k);
+}
+
 // Appends the run of digits at p (< end) to *m, 8 at a time. Returns the
 // number of digits; *digits counts all appended so far and *exact turns false
 // past 19 (the caller then uses from_chars).
@@ -324,13 +345,16 @@ struct ParsePlan {
 
 // Stores a fast-path field value into its place in the row; false for a pose
 // id that is not an integer in -1..2e9 (the general path then reports it).
-inline bool StoreFastField(const FastColumn& fc, const ParsePlan& plan, double v, LogRow* row) {
+// `integral`: the field had no decimal point, so v is an integer (std::floor
+// is a library call without SSE4.1).
+inline bool StoreFastField(const FastColumn& fc, const ParsePlan& plan, double v, LogRow* row,
+                           bool integral = false) {
   if (fc.kind == FastColumn::kDouble) {
     std::memcpy(reinterpret_cast<char*>(row) + fc.offset, &v, sizeof(double));
   } else if (fc.kind == FastColumn::kTime) {
     row->t = v * plan.time_scale;
   } else {  // kPose
-    if (v != std::floor(v) || v < -1 || v > 2e9) return false;
+    if ((!integral && v != std::floor(v)) || v < -1 || v > 2e9) return false;
     row->pose = static_cast<int32_t>(v);
   }
   return true;
@@ -689,9 +713,9 @@ struct MaskConsts {
   uint64_t seps = delims | (uint64_t{1} << content_end);
   const FastColumn* cols = plan.fast.data();
   const int ncols = plan.ncols;
+  if (BitCount(seps) != ncols) return nullptr;  // too few or too many fields
   int start = 0;
   for (int c = 0; c < ncols; ++c) {
-    if (seps == 0) return nullptr;  // too few fields
     const int end = __builtin_ctzll(seps);
     seps &= seps - 1;
     const int neg = static_cast<int>((minus >> start) & 1);
@@ -703,7 +727,7 @@ struct MaskConsts {
     if (fdot == 0) {
       const int len = end - ds;
       if (len > 8) return nullptr;
-      v = static_cast<double>(DigitsValue(w, len));
+      v = static_cast<double>(DigitsValueAny(w, len));
     } else {
       if ((fdot & (fdot - 1)) != 0) return nullptr;  // two dots
       const int dp = __builtin_ctzll(fdot);
@@ -711,15 +735,14 @@ struct MaskConsts {
       if (k > 8 || f > 7) return nullptr;
       uint64_t w2;
       std::memcpy(&w2, p + dp + 1, 8);
-      const uint64_t mant = DigitsValue(w, k) * kPow10Int[f] + DigitsValue(w2, f);
+      const uint64_t mant = DigitsValueAny(w, k) * kPow10Int[f] + DigitsValueAny(w2, f);
       v = static_cast<double>(mant) / kPow10[f];
     }
     if (neg) v = -v;
     const FastColumn fc = cols[c];
-    if (!StoreFastField(fc, plan, v, row)) return nullptr;
+    if (!StoreFastField(fc, plan, v, row, fdot == 0)) return nullptr;
     start = end + 1;
   }
-  if (seps != 0) return nullptr;  // too many fields
   return p + line_end + 1;
 }
 
@@ -735,9 +758,12 @@ void ParseBlock(const ParsePlan& plan, std::string_view text, RowBatch* out, uin
   const int8_t* col_field = plan.col_field.data();
   const bool fast = !plan.fast.empty();
   const MaskConsts consts(plan.delim);
+  // Copied into each new row: cheaper than value-initialising it (which
+  // compiles to a rep stos with its start-up cost on every row).
+  const LogRow blank{};
   while (p < end) {
     if (fast) {
-      LogRow& row = out->rows.emplace_back();
+      LogRow& row = out->rows.emplace_back(blank);
       const size_t limit = static_cast<size_t>(end - p);
       const char* next = plan.fast_all_mapped ? MaskLineAllMapped(plan, consts, p, limit, &row)
                                               : MaskLine(plan, p, limit, &row);
