@@ -168,6 +168,10 @@ void AddFitCommand(CLI::App& app) {
   cmd->add_option("--reweight-passes", args->options.reference_free.reweight_passes,
                   "reference-free: passes re-evaluating the noise weights at the estimate")
       ->capture_default_str();
+  cmd->add_option("--joint", args->options.reference_free.joint,
+                  "reference-free: refine both sensors and the gravity directions in one problem "
+                  "after the sequential fit (true/false)")
+      ->capture_default_str();
   cmd->add_option("--max-iterations", args->options.estimator.solver.max_iterations,
                   "Ipopt iteration limit per solve")
       ->capture_default_str();

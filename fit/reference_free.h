@@ -43,6 +43,13 @@
 // residuals; gyroscope, the first-order (delta-method) covariance of the
 // two-stage estimate, which also carries the accelerometer's direction noise
 // and parameter uncertainty. Cramer-Rao bounds: see ReferenceFreeCramerRao.
+//
+// Joint refinement (ReferenceFreeOptions::joint, on by default): the
+// sequential estimate starts one least-squares problem over both sensors'
+// 21 parameters and the gravity direction of each static, so that the
+// motions also inform the accelerometer and the accelerometer's direction
+// noise is weighed where it arises; covariance, the inverse Gauss-Newton
+// information with the directions eliminated (Schur complement).
 #pragma once
 
 #include <Eigen/Core>
@@ -138,7 +145,11 @@ struct ReferenceFreeOptions {
   // accelerometer's shape. Covariance: inverse Gauss-Newton information with
   // the directions eliminated (Schur complement); bound
   // ReferenceFreeBound::*_joint_split. Both sensors report the joint solver.
-  bool joint = false;
+  // Monte-Carlo (fit_montecarlo, 27-pose plan, even/odd split, 400 trials):
+  // at that bound within 6 % for all 21 parameters (the sequential estimate:
+  // accelerometer 1.3-4.9x, gyroscope 1.0-2.5x above it), reported standard
+  // deviation within 6 % of the spread; about 25 % more fit time.
+  bool joint = true;
 };
 
 // Cramer-Rao bounds of the reference-free problem at given parameters, for
