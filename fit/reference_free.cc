@@ -1643,7 +1643,8 @@ ReferenceFreeResult FitReferenceFree(
     fit.covariance = 0.5 * (cov[s] + cov[s].transpose());
     fit.crb = crb[s];
     fit.crb_noise = crb_sample_cov[s] ? "profile" : "pooled";
-    fit.status = j.solver.Status();
+    // A sequential stage that did not converge keeps its status.
+    if (fit.converged) fit.status = j.solver.Status();
     fit.converged = fit.converged && j.solver.IsSolutionUsable();
     fit.iterations += j.solver.iterations;
     fit.cost = cost[s];

@@ -144,7 +144,9 @@ struct ReferenceFreeOptions {
   // directions and the whitening. The motions then also inform the
   // accelerometer's shape. Covariance: inverse Gauss-Newton information with
   // the directions eliminated (Schur complement); bound
-  // ReferenceFreeBound::*_joint_split. Both sensors report the joint solver.
+  // ReferenceFreeBound::*_joint_split. Both sensors report the joint solver;
+  // SensorFit::cost is the sum of the sensor's whitened squared residuals in
+  // the joint problem (accelerometer rows, gyroscope and motion rows).
   // Monte-Carlo (fit_montecarlo, 27-pose plan, even/odd split, 400 trials):
   // at that bound within 6 % for all 21 parameters (the sequential estimate:
   // accelerometer 1.3-4.9x, gyroscope 1.0-2.5x above it), reported standard
