@@ -10,6 +10,7 @@
 #include <cmath>
 #include <limits>
 #include <map>
+#include <optional>
 #include <set>
 #include <sstream>
 
@@ -245,6 +246,33 @@ struct SensorProblem {
   }
 };
 
+// Gauss-Newton on the attitude parameters alone (coefficients held): each
+// attitude pose's 2 unknowns against its 3 residuals, 3 iterations (the
+// start is the largest model's solution, a small step away).
+void RefitAttitudes(const SensorProblem& prob, std::vector<double>* x) {
+  if (prob.num_nuisance == 0) return;
+  for (int it = 0; it < 3; ++it) {
+    Eigen::VectorXd r;
+    Eigen::SparseMatrix<double> jac;
+    if (!prob.Linearize(*x, &r, &jac)) return;
+    for (size_t i = 0; i < prob.obs.size(); ++i) {
+      const Observation& o = prob.obs[i];
+      if (!o.attitude) continue;
+      Eigen::Matrix<double, 3, 2> a;
+      for (int row = 0; row < 3; ++row) {
+        for (int c = 0; c < 2; ++c)
+          a(row, c) = jac.coeff(static_cast<Eigen::Index>(3 * i) + row, o.attitude_col + c);
+      }
+      const Eigen::Vector2d step =
+          -(a.transpose() * a)
+               .ldlt()
+               .solve(a.transpose() * r.segment<3>(static_cast<Eigen::Index>(3 * i)));
+      (*x)[static_cast<size_t>(o.attitude_col)] += step[0];
+      (*x)[static_cast<size_t>(o.attitude_col) + 1] += step[1];
+    }
+  }
+}
+
 std::string PlateauName(const Plateau& p) { return "plateau " + std::to_string(p.index); }
 
 // Columns `cols` of a sparse matrix, in that order.
@@ -291,6 +319,166 @@ std::vector<double> ScoreTests(const Eigen::SparseMatrix<double>& jac, const std
   return out;
 }
 
+// The joint-AIC order selection (JointOptions::Selection::kJointAic) on the
+// linearisation at the largest model: coefficients c (its solution, columns
+// col[j] .. col[j] + full_n[j] - 1 of parameter j, -1 for held parameters)
+// with information h (coefficient block, nuisance profiled out). A model
+// keeping the coefficient set S has chi2(S) - chi2(full) = c^T h c -
+// g_S^T inv(h_SS) g_S with g = h c, and linear solution inv(h_SS) g_S.
+struct JointSelection {
+  std::array<int, kNumParams> n{};  // selected coefficient counts
+  int steps = 0;                    // accepted moves of the stepwise search
+  double aic_drop = 0;              // AIC(start orders) - AIC(selected)
+  // The estimate in the full layout (0 for dropped powers) and its
+  // covariance: the selected model's, or with averaging the Akaike-weighted
+  // average over the selected model and its neighbours and the unconditional
+  // covariance sum_m w_m (C_m + (c_m - c_avg)(c_m - c_avg)^T).
+  Eigen::VectorXd c;
+  Eigen::MatrixXd cov;
+  int models = 1;              // models averaged
+  double selected_weight = 1;  // Akaike weight of the selected model
+  double effective = 0;        // coefficients: |S|, or sum_m w_m |S_m| with averaging
+};
+
+// Starting from `n` (coefficients per parameter), each step moves the one
+// parameter, to any count 1..full_n[j], that lowers chi2(S) + price |S| the
+// most, until no move lowers it. With `average`, the estimate is averaged
+// over the selected model and every model that differs from it in one
+// parameter's count, with Akaike weights exp(-AIC/2).
+JointSelection SelectJointOrders(const Eigen::MatrixXd& h, const Eigen::VectorXd& c,
+                                 const std::array<int, kNumParams>& col,
+                                 const std::array<int, kNumParams>& full_n,
+                                 std::array<int, kNumParams> n, double price, bool average) {
+  // Jacobi scaling (the criterion does not depend on the units).
+  const Eigen::Index m = h.rows();
+  Eigen::VectorXd d(m);
+  for (Eigen::Index i = 0; i < m; ++i) d[i] = 1.0 / std::sqrt(std::max(h(i, i), 1e-300));
+  const Eigen::MatrixXd hs = d.asDiagonal() * h * d.asDiagonal();
+  const Eigen::VectorXd g = hs * c.cwiseQuotient(d);
+  // AIC(S) - chi2(full) - c^T h c; +inf when h_SS is not positive definite.
+  // Optionally the linear solution and its covariance in the full layout.
+  auto evaluate = [&](const std::array<int, kNumParams>& counts, Eigen::VectorXd* solution,
+                      Eigen::MatrixXd* covariance) {
+    std::vector<Eigen::Index> idx;
+    for (int j = 0; j < kNumParams; ++j) {
+      for (int k = 0; k < counts[j] && col[j] >= 0; ++k) idx.push_back(col[j] + k);
+    }
+    const Eigen::Index ns = static_cast<Eigen::Index>(idx.size());
+    Eigen::MatrixXd hss(ns, ns);
+    Eigen::VectorXd gs(ns);
+    for (Eigen::Index a = 0; a < ns; ++a) {
+      gs[a] = g[idx[static_cast<size_t>(a)]];
+      for (Eigen::Index b = 0; b < ns; ++b) {
+        hss(a, b) = hs(idx[static_cast<size_t>(a)], idx[static_cast<size_t>(b)]);
+      }
+    }
+    Eigen::LLT<Eigen::MatrixXd> llt(hss);
+    if (llt.info() != Eigen::Success) return std::numeric_limits<double>::infinity();
+    const Eigen::VectorXd sol = llt.solve(gs);
+    if (solution) {
+      solution->setZero(m);
+      for (Eigen::Index a = 0; a < ns; ++a) {
+        (*solution)[idx[static_cast<size_t>(a)]] = sol[a] * d[idx[static_cast<size_t>(a)]];
+      }
+    }
+    if (covariance) {
+      const Eigen::MatrixXd inv = llt.solve(Eigen::MatrixXd::Identity(ns, ns));
+      covariance->setZero(m, m);
+      for (Eigen::Index a = 0; a < ns; ++a) {
+        for (Eigen::Index b = 0; b < ns; ++b) {
+          const Eigen::Index ia = idx[static_cast<size_t>(a)], ib = idx[static_cast<size_t>(b)];
+          (*covariance)(ia, ib) = inv(a, b) * d[ia] * d[ib];
+        }
+      }
+    }
+    return -gs.dot(sol) + price * static_cast<double>(ns);
+  };
+  auto size = [&](const std::array<int, kNumParams>& counts) {
+    double total = 0;
+    for (int j = 0; j < kNumParams; ++j) total += col[j] >= 0 ? counts[j] : 0;
+    return total;
+  };
+  for (int j = 0; j < kNumParams; ++j) {
+    if (col[j] >= 0) n[j] = std::clamp(n[j], 1, full_n[j]);
+  }
+  JointSelection out;
+  const double start = evaluate(n, nullptr, nullptr);
+  double best = start;
+  for (;;) {
+    // Round-off margin: a move must lower the criterion by more than this.
+    const double margin = 1e-9 * (1 + std::abs(best));
+    double step_best = best;
+    int step_j = -1, step_n = 0;
+    for (int j = 0; j < kNumParams; ++j) {
+      if (col[j] < 0) continue;
+      for (int k = 1; k <= full_n[j]; ++k) {
+        if (k == n[j]) continue;
+        std::array<int, kNumParams> trial = n;
+        trial[j] = k;
+        const double v = evaluate(trial, nullptr, nullptr);
+        if (v < step_best - margin) {
+          step_best = v;
+          step_j = j;
+          step_n = k;
+        }
+      }
+    }
+    if (step_j < 0) break;
+    n[step_j] = step_n;
+    best = step_best;
+    ++out.steps;
+  }
+  out.n = n;
+  out.aic_drop = start - best;
+  evaluate(n, &out.c, &out.cov);
+  out.effective = size(n);
+  if (!average) return out;
+
+  // Akaike weights over the selected model and its one-parameter neighbours.
+  std::vector<Eigen::VectorXd> sols;
+  std::vector<Eigen::MatrixXd> covs;
+  std::vector<double> weights, sizes;
+  sols.push_back(out.c);
+  covs.push_back(out.cov);
+  weights.push_back(1.0);
+  sizes.push_back(size(n));
+  for (int j = 0; j < kNumParams; ++j) {
+    if (col[j] < 0) continue;
+    for (int k = 1; k <= full_n[j]; ++k) {
+      if (k == n[j]) continue;
+      std::array<int, kNumParams> trial = n;
+      trial[j] = k;
+      Eigen::VectorXd sol;
+      Eigen::MatrixXd cov;
+      const double v = evaluate(trial, &sol, &cov);
+      if (!std::isfinite(v)) continue;
+      // v >= best (the search stopped), so every weight is <= 1.
+      weights.push_back(std::exp(-0.5 * (v - best)));
+      sizes.push_back(size(trial));
+      sols.push_back(sol);
+      covs.push_back(cov);
+    }
+  }
+  double total = 0;
+  for (double w : weights) total += w;
+  Eigen::VectorXd avg = Eigen::VectorXd::Zero(m);
+  out.effective = 0;
+  for (size_t i = 0; i < sols.size(); ++i) {
+    avg += weights[i] / total * sols[i];
+    out.effective += weights[i] / total * sizes[i];
+  }
+  Eigen::MatrixXd cov = Eigen::MatrixXd::Zero(m, m);
+  for (size_t i = 0; i < sols.size(); ++i) {
+    const Eigen::VectorXd dev = sols[i] - avg;
+    cov += weights[i] / total * (covs[i] + dev * dev.transpose());
+  }
+  out.c = avg;
+  out.cov = 0.5 * (cov + cov.transpose());
+  out.models = static_cast<int>(sols.size());
+  out.selected_weight = weights[0] / total;
+  return out;
+}
+
 }  // namespace
 
 std::string JointSummary::BriefReport() const {
@@ -301,6 +489,13 @@ std::string JointSummary::BriefReport() const {
     s << "; " << SensorName(which) << " " << q.poses << " poses, " << q.coefficients
       << " coefficients";
     if (q.nuisance) s << " + " << q.nuisance << " attitude parameters";
+    if (q.averaged_models > 0) {
+      s << " (average of " << q.averaged_models << " models by joint AIC, selected weight "
+        << FormatDouble(std::round(q.selected_weight * 1000) / 1000) << ", effective "
+        << FormatDouble(std::round(q.effective_coefficients * 10) / 10) << ")";
+    } else if (q.order_increases || q.order_decreases) {
+      s << " (orders: " << q.order_increases << " raised, " << q.order_decreases << " lowered)";
+    }
     s << ", chi2 " << q.initial_chi2 << " -> " << q.chi2 << " (" << q.status << ", " << q.iterations
       << " iterations, " << q.solve_seconds << " s + covariance " << q.covariance_seconds << " s)";
   }
@@ -607,12 +802,16 @@ ThermalModel RefineThermalModel(const JointOptions& options, const PlateausArtif
     SolverOptions solver = options.solver;
     solver.start_is_near_optimum = true;
     std::vector<double> x;
-    for (int round = 0;; ++round) {
-      prob.SetLayout(n);
+    // One Ipopt solve at the coefficient counts `counts`, from coef / att;
+    // false when the residuals cannot determine the unknowns.
+    bool first_solve = true;
+    auto solve = [&](const std::array<int, kNumParams>& counts, bool throw_if_undetermined) {
+      prob.SetLayout(counts);
       if (att.empty()) att.assign(static_cast<size_t>(prob.num_nuisance), 0.0);
       x = prob.Pack(coef, att);
       const LeastSquaresProblem ls = prob.Problem();
       if (ls.num_residuals <= ls.num_params) {
+        if (!throw_if_undetermined) return false;
         throw Error(ErrorKind::kNumerical,
                     std::string(SensorName(sensor)) + ": " + std::to_string(ls.num_residuals) +
                         " residuals cannot determine " + std::to_string(ls.num_params) +
@@ -620,9 +819,10 @@ ThermalModel RefineThermalModel(const JointOptions& options, const PlateausArtif
                     "add plateaus or poses, or lower the polynomial orders");
       }
       const SolverSummary sol = SolveLeastSquares(solver, ls, &x);
-      if (round == 0) {
+      if (first_solve) {
         ss.initial_chi2 = 2 * sol.initial_cost;
         ss.derivative_check_errors = sol.derivative_check_errors;
+        first_solve = false;
       }
       ss.iterations += sol.iterations;
       ss.status = sol.Status();
@@ -633,14 +833,103 @@ ThermalModel RefineThermalModel(const JointOptions& options, const PlateausArtif
             "use the two-stage model (without --joint), or check the plateaus");
       }
       prob.Unpack(x, &coef, &att);
-      if (!options.grow_orders || constant || round >= kNumParams) break;
+      return true;
+    };
+
+    const bool select = options.grow_orders && !constant;
+    // With model averaging: the averaged estimate's covariance (unknowns of
+    // the full layout); the estimate is not re-solved.
+    std::optional<Eigen::MatrixXd> averaged_cov;
+    bool score_growth = select && options.selection == JointOptions::Selection::kScoreGrowth;
+    if (select && options.selection == JointOptions::Selection::kJointAic) {
+      // The largest model, its linearisation, the stepwise AIC search, and
+      // the start of the selected model (its linear solution).
+      std::array<int, kNumParams> full_n{};
+      for (int j = 0; j < kNumParams; ++j) {
+        if (n[j] > 0) full_n[j] = std::max(n[j], max_coeffs);
+      }
+      bool selected = false;
+      std::string why = "the poses cannot determine it";
+      bool solved = false;
+      try {
+        solved = solve(full_n, false);
+      } catch (const Error& err) {
+        why = err.message();
+      }
+      if (solved) {
+        Eigen::VectorXd r;
+        Eigen::SparseMatrix<double> jac;
+        if (prob.Linearize(x, &r, &jac)) {
+          try {
+            const Eigen::MatrixXd cov = CoefficientCovarianceFromJacobian(jac, prob.num_coeffs);
+            Eigen::VectorXd e = cov.diagonal().cwiseMax(1e-300).cwiseSqrt().cwiseInverse();
+            const Eigen::MatrixXd cs = e.asDiagonal() * cov * e.asDiagonal();
+            Eigen::LDLT<Eigen::MatrixXd> ldlt(cs);
+            if (ldlt.info() == Eigen::Success && ldlt.isPositive()) {
+              const Eigen::MatrixXd h =
+                  e.asDiagonal() *
+                  Eigen::MatrixXd(ldlt.solve(Eigen::MatrixXd::Identity(cs.rows(), cs.cols()))) *
+                  e.asDiagonal();
+              const Eigen::VectorXd c =
+                  Eigen::Map<const Eigen::VectorXd>(x.data(), prob.num_coeffs);
+              const JointSelection sel =
+                  SelectJointOrders(0.5 * (h + h.transpose()), c, prob.col, full_n, n,
+                                    options.grow_threshold, options.average_models);
+              ss.selection_steps = sel.steps;
+              ss.averaged_models = sel.models;
+              ss.selected_weight = sel.selected_weight;
+              ss.effective_coefficients = sel.effective;
+              const std::array<int, kNumParams> chosen = options.average_models ? full_n : sel.n;
+              for (int j = 0; j < kNumParams; ++j) {
+                if (prob.col[j] < 0) continue;
+                coef[j].assign(static_cast<size_t>(chosen[j]), 0.0);
+                for (int k = 0; k < chosen[j]; ++k) {
+                  coef[j][static_cast<size_t>(k)] = sel.c[prob.col[j] + k];
+                }
+              }
+              if (options.average_models) averaged_cov = sel.cov;
+              n = chosen;
+              selected = true;
+            } else {
+              why = "its information matrix is singular";
+            }
+          } catch (const Error& err) {
+            why = err.message();
+          }
+        }
+      }
+      if (!selected) {
+        sum.warnings.push_back(std::string(SensorName(sensor)) +
+                               ": joint AIC order selection needs the model of order " +
+                               std::to_string(max_coeffs - 1) + ", but " + why +
+                               "; orders grown by score tests from the start's instead");
+        score_growth = true;
+        for (int j = 0; j < kNumParams; ++j) {
+          if (coef[j].size() > static_cast<size_t>(start_n[j])) {
+            coef[j].resize(static_cast<size_t>(start_n[j]));
+          }
+        }
+      }
+    }
+    for (int round = 0;; ++round) {
+      if (averaged_cov) {
+        // The averaged coefficients are kept; attitudes (reference-free)
+        // re-fitted to them by Gauss-Newton, pose by pose.
+        prob.SetLayout(n);
+        x = prob.Pack(coef, att);
+        RefitAttitudes(prob, &x);
+        prob.Unpack(x, &coef, &att);
+        break;
+      }
+      solve(n, true);
+      if (!score_growth || round >= kNumParams) break;
 
       // Score test of one more power for every free parameter below the
       // highest order: with the current solution (residual r orthogonal to
       // the current Jacobian J), adding column a lowers chi2 by
       // (a^T r)^2 / (a^T a - a^T J inv(J^T J) J^T a) to first order. A
-      // power is added when that exceeds 2, Akaike's price of one
-      // coefficient; all such powers at once, then re-solve.
+      // power is added when that exceeds grow_threshold; all such powers at
+      // once, then re-solve.
       std::array<int, kNumParams> grown = n;
       std::vector<int> candidates;
       for (int j = 0; j < kNumParams; ++j) {
@@ -670,7 +959,10 @@ ThermalModel RefineThermalModel(const JointOptions& options, const PlateausArtif
         }
       }
       if (!added) break;
-      ++ss.order_increases;
+    }
+    for (int j = 0; j < kNumParams; ++j) {
+      if (n[j] > start_n[j]) ++ss.order_increases;
+      if (n[j] < start_n[j]) ++ss.order_decreases;
     }
     ss.residuals = 3 * static_cast<int>(prob.obs.size());
     ss.coefficients = prob.num_coeffs;
@@ -694,13 +986,19 @@ ThermalModel RefineThermalModel(const JointOptions& options, const PlateausArtif
     ss.chi2 = chi2;
     Eigen::MatrixXd cov_x;
     try {
-      cov_x = CoefficientCovarianceFromJacobian(jac, prob.num_coeffs);
+      cov_x =
+          averaged_cov ? *averaged_cov : CoefficientCovarianceFromJacobian(jac, prob.num_coeffs);
     } catch (const Error& e) {
       throw Error(e.kind(), std::string(SensorName(sensor)) + ": " + e.message(), e.hint());
     }
     const int dof = ss.residuals - prob.NumParams();
+    // The chi2/dof inflation counts an averaged model's coefficients as the
+    // weighted mean size of the models averaged (its effective number of
+    // parameters; the stored coefficients of tiny weight fit little).
+    if (!averaged_cov) ss.effective_coefficients = prob.num_coeffs;
+    const double dof_eff = ss.residuals - prob.num_nuisance - ss.effective_coefficients;
     double scale = 1;
-    if (options.inflate_by_chi2 && dof > 0 && chi2 > dof) scale = chi2 / dof;
+    if (options.inflate_by_chi2 && dof_eff > 0 && chi2 > dof_eff) scale = chi2 / dof_eff;
     Eigen::VectorXd unscale(prob.num_coeffs);
     for (int j = 0; j < kNumParams; ++j) {
       for (int k = 0; k < prob.ncoef[j]; ++k) unscale[prob.col[j] + k] = std::pow(prob.span, -k);

@@ -13,8 +13,11 @@
 //
 // with W_i^T W_i = inv(Cov(y_i)) (the pose mean's covariance: sample
 // covariance / n, as the fit stage weights it), started from the two-stage
-// coefficients, with the two-stage orders, by Ipopt (fit/least_squares.h:
-// exact sparse Jacobian, Gauss-Newton sparse Hessian).
+// coefficients, by Ipopt (fit/least_squares.h: exact sparse Jacobian,
+// Gauss-Newton sparse Hessian). The polynomial orders are chosen on this
+// joint problem (JointOptions::selection; by default joint AIC from the
+// two-stage orders, with Akaike-weighted averaging over the selected model
+// and its one-parameter neighbours).
 //
 // Reference-free mode (no known orientation): the accelerometer's true input
 // of pose i is g * u_i with u_i an unknown unit vector, carried as 2 nuisance
@@ -78,24 +81,70 @@ struct JointOptions {
   // together. The default makes T upper triangular.
   std::vector<std::string> gauge = {"alpha_xy", "alpha_xz", "alpha_yx"};
   // Never let the band understate the error: scale the coefficient
-  // covariance by the joint chi2/dof when that exceeds 1 (the poses scatter
+  // covariance by the joint chi2/dof (dof: residuals - attitudes -
+  // JointSensorSummary::effective_coefficients) when that exceeds 1 (the poses scatter
   // more than their covariances say), and add the start's between-plateau
   // excess per parameter (the part of the two-stage covariance its chi2/dof
   // inflation added: a polynomial of too low an order or hysteresis, an
   // absolute curve error the pose-level chi2 dilutes).
   bool inflate_by_chi2 = true;
-  // Orders: the start's (the two-stage selection), raised where the joint
-  // data ask for it. A polynomial of too low an order biases the joint
-  // estimate of the parameters correlated with it (a linear k_x pulls b_x),
-  // which the per-parameter two-stage selection cannot see; so after each
-  // solve every free parameter below max_order is score-tested for one more
-  // power (the first-order chi2 drop with all other unknowns re-fitted) and
-  // raised when the drop exceeds 2 (Akaike's price of a coefficient, the
-  // two-stage default criterion), then re-solved, until no power qualifies.
+  // Order selection on the joint problem (with grow_orders; a "constant"
+  // start is never selected, its orders stay 0).
+  enum class Selection {
+    // Joint AIC (default): the polynomial orders minimise
+    //   AIC(orders) = chi2(orders) + grow_threshold * (free coefficients)
+    // over the pose residuals of the sensor, chi2(orders) being the joint
+    // chi2 with every unknown re-fitted at those orders. It is evaluated on
+    // the Gauss-Newton linearisation at the solution of the largest model
+    // (every free parameter of order max_order): with that solution c, its
+    // information H (coefficient block, attitudes profiled out) and
+    // h = H c, a model keeping the coefficient set S has
+    //   chi2(S) = chi2(full) + c^T H c - h_S^T inv(H_SS) h_S
+    // (exact for a problem linear in the coefficients; the sensor model is
+    // nearly linear in them). The search is stepwise from the start's
+    // (two-stage) orders: each step moves the one parameter, to any order
+    // 0..max_order (several powers at once, up or down), that lowers AIC the
+    // most, until no move lowers it; the model is then re-solved (Ipopt) at
+    // the selected orders (or averaged: average_models). Unlike the
+    // per-parameter two-stage criteria this weighs every coefficient by what
+    // it does to the pose residuals, with the correlations between
+    // parameters, and its residual count (3 per pose) is far above the
+    // coefficient count, so no small-sample penalty caps the orders on a
+    // short sweep. Falls back to kScoreGrowth (with a
+    // warning) when the largest model is not determined by the poses.
+    kJointAic,
+    // Growth only: after each solve every free parameter below max_order is
+    // score-tested for one more power (the first-order chi2 drop with all
+    // other unknowns re-fitted) and raised when the drop exceeds
+    // grow_threshold, then re-solved, until no power qualifies. Never lowers
+    // an order of the start.
+    kScoreGrowth,
+  };
+  Selection selection = Selection::kJointAic;
+  // kJointAic: instead of the selected model alone, the Akaike-weighted
+  // average (weights exp(-AIC/2), Burnham & Anderson 2002, ch. 4) of the
+  // selected model and every model that differs from it in the order of one
+  // parameter (each parameter at each other order 0..max_order), all on the
+  // linearisation above; the coefficient covariance is the unconditional
+  // one, sum_m w_m (C_m + (c_m - c_avg)(c_m - c_avg)^T), so that the band
+  // includes the order uncertainty. Averaging removes the jump of a
+  // selected estimate at the selection threshold (a coefficient near the
+  // edge of detectability is shrunk instead of kept or dropped whole). Every
+  // free polynomial then has order max_order (higher powers with small,
+  // weight-shrunk coefficients); the coefficients are not re-solved, the
+  // reference-free attitudes are re-fitted to them.
+  bool average_models = true;
+  // Orders: the start's (the two-stage selection) when false; selected on
+  // the joint problem by `selection` when true. A polynomial of too low an
+  // order biases the joint estimate of the parameters correlated with it (a
+  // linear k_x pulls b_x), which the per-parameter two-stage selection
+  // cannot see; one of too high an order adds its noise to them.
   bool grow_orders = true;
-  // The chi2 drop [-] above which grow_orders adds a power.
+  // The chi2 price [-] of one coefficient: kJointAic's penalty per free
+  // coefficient, kScoreGrowth's threshold on the score statistic. 2 is
+  // Akaike's (the two-stage default criterion).
   double grow_threshold = 2.0;
-  // Highest polynomial order the joint refinement raises to (also limited to
+  // Highest polynomial order the joint selection considers (also limited to
   // plateaus - 2).
   int max_order = 3;
   // The guard of the two-stage model (ThermalOptions::min_span_c), applied
@@ -120,9 +169,16 @@ struct JointSensorSummary {
   int iterations = 0;
   std::string status;
   int derivative_check_errors = 0;  // with solver.check_derivatives
-  int order_increases = 0;          // rounds in which grow_orders raised orders
-  double solve_seconds = 0;         // Ipopt
-  double covariance_seconds = 0;    // sparse normal equations + CHOLMOD
+  int order_increases = 0;          // parameters whose order ended above the start's
+  int order_decreases = 0;          // parameters whose order ended below the start's
+  int selection_steps = 0;          // kJointAic: accepted moves of the stepwise search
+  int averaged_models = 0;          // kJointAic with average_models: models averaged
+  double selected_weight = 0;       // ... and the Akaike weight of the selected one
+  // Coefficients the chi2/dof inflation counts: `coefficients`, or with
+  // model averaging the Akaike-weighted mean size of the models averaged.
+  double effective_coefficients = 0;
+  double solve_seconds = 0;       // Ipopt
+  double covariance_seconds = 0;  // sparse normal equations + CHOLMOD
 };
 
 struct JointSummary {

@@ -132,8 +132,9 @@ TEST(JointFit, UsesTheSelectedPosesAndChecksTheArtifacts) {
 }
 
 // A start whose gyro b_x polynomial is a constant although the truth drifts
-// by ~5 deg/s over the range: the score test raises it (to the cubic the
-// truth has); without order growth it stays constant.
+// by ~5 deg/s over the range: the joint selection raises it (to the cubic
+// the truth has), with and without model averaging, and so does the score
+// growth; without order selection it stays constant.
 TEST(JointFit, RaisesAnOrderTheDataDemand) {
   Case c = MakeCase(7, 6, 100);
   ThermalOptions to;
@@ -145,15 +146,52 @@ TEST(JointFit, RaisesAnOrderTheDataDemand) {
   to.orders = orders;
   const ThermalModel start = FitThermalModel(to, c.fit, nullptr);
   ASSERT_EQ(start.params[1][kBx].order, 0);
-  JointSummary s;
-  const ThermalModel grown =
-      RefineThermalModel(JointOptions{}, c.sweep.plateaus, &c.fit, start, &s);
-  EXPECT_EQ(grown.params[1][kBx].order, 3);
-  EXPECT_GE(s.sensor[1].order_increases, 1);
+  JointOptions selected;
+  selected.average_models = false;
+  JointOptions growth;
+  growth.selection = JointOptions::Selection::kScoreGrowth;
+  for (const JointOptions& o : {JointOptions{}, selected, growth}) {
+    JointSummary s;
+    const ThermalModel grown = RefineThermalModel(o, c.sweep.plateaus, &c.fit, start, &s);
+    EXPECT_EQ(grown.params[1][kBx].order, 3);
+    EXPECT_GE(s.sensor[1].order_increases, 1);
+  }
   JointOptions fixed;
   fixed.grow_orders = false;
   const ThermalModel kept = RefineThermalModel(fixed, c.sweep.plateaus, &c.fit, start, nullptr);
   EXPECT_EQ(kept.params[1][kBx].order, 0);
+}
+
+// The joint AIC selection evaluates chi2 on the linearisation at the
+// largest model and searches stepwise from the start's orders, so the
+// selected model, re-solved, has an AIC (chi2 + 2 x coefficients) no larger
+// than the start's orders re-solved (the search only accepts moves that
+// lower it). Tolerance 0.05: the chi2 error of the linearisation (the model
+// is bilinear in the small misalignments; observed < 1e-3 on these sweeps).
+// Also: from a start with every parameter cubic (over-fitted: the truth
+// has linear misalignments) the search lowers orders.
+TEST(JointFit, JointAicSelectionLowersTheAic) {
+  for (int seed = 0; seed < 3; ++seed) {
+    const Case c = MakeCase(40 + seed);
+    JointOptions fixed;
+    fixed.grow_orders = false;
+    JointOptions selected;
+    selected.average_models = false;
+    JointSummary sf, ss;
+    RefineThermalModel(fixed, c.sweep.plateaus, &c.fit, c.two_stage, &sf);
+    RefineThermalModel(selected, c.sweep.plateaus, &c.fit, c.two_stage, &ss);
+    for (int si = 0; si < 2; ++si) {
+      const double aic_fixed = sf.sensor[si].chi2 + 2.0 * sf.sensor[si].coefficients;
+      const double aic_selected = ss.sensor[si].chi2 + 2.0 * ss.sensor[si].coefficients;
+      EXPECT_LE(aic_selected, aic_fixed + 0.05) << seed << " " << si;
+    }
+    ThermalOptions cubic;
+    cubic.fixed_order = 3;
+    const ThermalModel start = FitThermalModel(cubic, c.fit, nullptr);
+    RefineThermalModel(selected, c.sweep.plateaus, &c.fit, start, &ss);
+    EXPECT_GE(ss.sensor[0].order_decreases + ss.sensor[1].order_decreases, 1) << seed;
+    EXPECT_EQ(ss.sensor[0].order_increases + ss.sensor[1].order_increases, 0) << seed;
+  }
 }
 
 // Monte-Carlo over noise seeds on one simulated unit with cubic truth

@@ -3,7 +3,8 @@
 // accuracy claims are based on).
 //
 //   thermal_accuracy_study [--seeds N] [--scenario ideal|drift] [--criterion aic|aicc|loo|cubic]
-//                          [--samples N] [--unit SEED] [--reference-free]
+//                          [--samples N] [--unit SEED] [--reference-free] [--seed-offset N]
+//                          [--selection average|aic|grow]
 //
 // e.g. `nice thermal_accuracy_study --seeds 100 --reference-free` (about 1 s
 // per seed on one core).
@@ -50,11 +51,19 @@ constexpr double kDegPerRad = 180.0 / 3.14159265358979323846;
 
 struct Args {
   int seeds = 100;
+  // Noise seeds are seed_offset + 0 .. seed_offset + seeds - 1 (the
+  // simulator's noise seed is 1000 + that). The README's tables use offset
+  // 0; a fresh offset checks that a result does not depend on the seed set.
+  int seed_offset = 0;
   std::string scenario = "ideal";
   std::string criterion = "aic";
   int samples = 200;
   uint64_t unit = 3;
   bool reference_free = false;
+  // Joint orders: "average" (JointOptions::Selection::kJointAic with
+  // average_models, the default), "aic" (kJointAic, the selected model
+  // alone) or "grow" (kScoreGrowth).
+  std::string selection = "average";
 };
 
 double Display(Sensor s) { return s == Sensor::kAccel ? 1000.0 / kStandardGravity : kDegPerRad; }
@@ -163,6 +172,8 @@ int Main(int argc, char** argv) {
     };
     if (k == "--seeds")
       a.seeds = std::atoi(next().c_str());
+    else if (k == "--seed-offset")
+      a.seed_offset = std::atoi(next().c_str());
     else if (k == "--scenario")
       a.scenario = next();
     else if (k == "--criterion")
@@ -171,6 +182,8 @@ int Main(int argc, char** argv) {
       a.samples = std::atoi(next().c_str());
     else if (k == "--unit")
       a.unit = std::strtoull(next().c_str(), nullptr, 10);
+    else if (k == "--selection")
+      a.selection = next();
     else if (k == "--reference-free")
       a.reference_free = true;
     else {
@@ -182,23 +195,33 @@ int Main(int argc, char** argv) {
   if (a.criterion == "aicc") to.criterion = ThermalOptions::Criterion::kAicc;
   if (a.criterion == "loo") to.criterion = ThermalOptions::Criterion::kLeaveOneOut;
   if (a.criterion == "cubic") to.fixed_order = 3;
-  std::printf("scenario %s, criterion %s, %d seeds, unit %llu, %d samples per pose\n",
-              a.scenario.c_str(), a.criterion.c_str(), a.seeds,
-              static_cast<unsigned long long>(a.unit), a.samples);
+  std::printf(
+      "scenario %s, criterion %s, joint %s, %d seeds from offset %d, unit %llu, %d samples per "
+      "pose\n",
+      a.scenario.c_str(), a.criterion.c_str(), a.selection.c_str(), a.seeds, a.seed_offset,
+      static_cast<unsigned long long>(a.unit), a.samples);
 
   std::array<testing::CurveAccumulator, 2> two, joint, free, oracle, oracle_two;
   ParamErrors p_two, p_joint, p_oracle;
   std::vector<double> t_joint, t_free, t_oracle;
   std::array<std::array<double, kNumParams>, 2> loo{};
-  std::array<std::array<double, kNumParams>, 2> order_sum{};
+  std::array<std::array<double, kNumParams>, 2> order_sum{}, joint_order_sum{};
+  JointOptions jo;
+  if (a.selection == "grow") jo.selection = JointOptions::Selection::kScoreGrowth;
+  if (a.selection == "aic") jo.average_models = false;
+  if (a.selection != "grow" && a.selection != "aic" && a.selection != "average") {
+    std::fprintf(stderr, "unknown --selection %s\n", a.selection.c_str());
+    return 2;
+  }
   // Paired per-seed mean squared error (joint - two-stage), summed over axes.
   std::array<double, 2> d_sum{0, 0}, d_sq{0, 0};
   for (int seed = 0; seed < a.seeds; ++seed) {
+    const uint64_t noise_seed = 1000 + static_cast<uint64_t>(a.seed_offset + seed);
     const testing::Sweep sweep =
         a.scenario == "drift"
-            ? testing::SimulateDriftSweep(a.unit, 1000 + seed, testing::TenPlateaus(), a.samples,
+            ? testing::SimulateDriftSweep(a.unit, noise_seed, testing::TenPlateaus(), a.samples,
                                           3.0)
-            : testing::SimulateSweep(a.unit, 1000 + seed, testing::TenPlateaus(), a.samples);
+            : testing::SimulateSweep(a.unit, noise_seed, testing::TenPlateaus(), a.samples);
     const FitArtifact fit = testing::FitSweep(sweep.plateaus);
     const ThermalModel m2 = FitThermalModel(to, fit, nullptr);
     if (seed == 0 && a.criterion == "first") {
@@ -208,7 +231,7 @@ int Main(int argc, char** argv) {
       to.orders = o;
     }
     JointSummary js;
-    const ThermalModel mj = RefineThermalModel(JointOptions{}, sweep.plateaus, &fit, m2, &js);
+    const ThermalModel mj = RefineThermalModel(jo, sweep.plateaus, &fit, m2, &js);
     t_joint.push_back(js.seconds);
     // The oracle: true orders, joint maximum likelihood, no order growth.
     ThermalOptions oracle_options;
@@ -235,11 +258,14 @@ int Main(int argc, char** argv) {
       for (int i = 0; i < kNumParams; ++i) {
         loo[si][i] += m2.params[si][i].loo_rms / a.seeds;
         order_sum[si][i] += static_cast<double>(m2.params[si][i].order) / a.seeds;
+        joint_order_sum[si][i] += static_cast<double>(mj.params[si][i].order) / a.seeds;
       }
     }
     if (a.reference_free) {
       JointOptions rf;
       rf.mode = JointOptions::Mode::kReferenceFree;
+      rf.selection = jo.selection;
+      rf.average_models = jo.average_models;
       const ThermalModel mf = RefineThermalModel(rf, sweep.plateaus, &fit, m2, &js);
       t_free.push_back(js.seconds);
       AccuracyOptions ao;
@@ -321,11 +347,14 @@ int Main(int argc, char** argv) {
   if (a.reference_free) std::printf(", reference-free median %.3f s per sweep", Median(t_free));
   std::printf(
       "\n\nleave-one-plateau-out prediction RMS per parameter (two-stage, mean over seeds; "
-      "mean order)\n");
+      "mean order; joint mean order; true order)\n");
+  const auto true_orders =
+      TrueOrders(testing::SimulateSweep(a.unit, 1000, testing::TenPlateaus(), 2).truth);
   for (Sensor s : kSensors) {
     for (int i = 0; i < kNumParams; ++i) {
-      std::printf("  %-5s %-9s %.4g  (order %.2f)\n", SensorName(s), ParamNames()[i],
-                  loo[static_cast<int>(s)][i], order_sum[static_cast<int>(s)][i]);
+      std::printf("  %-5s %-9s %.4g  (order %.2f; joint %.2f; true %d)\n", SensorName(s),
+                  ParamNames()[i], loo[static_cast<int>(s)][i], order_sum[static_cast<int>(s)][i],
+                  joint_order_sum[static_cast<int>(s)][i], true_orders[static_cast<int>(s)][i]);
     }
   }
   return 0;
