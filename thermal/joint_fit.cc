@@ -343,12 +343,14 @@ struct JointSelection {
 // Starting from `n` (coefficients per parameter), each step moves the one
 // parameter, to any count 1..full_n[j], that lowers chi2(S) + price |S| the
 // most, until no move lowers it. With `average`, the estimate is averaged
-// over the selected model and every model that differs from it in one
-// parameter's count, with Akaike weights exp(-AIC/2).
+// over the selected model and every model that differs from it in the
+// counts of up to `radius` (1 or 2) parameters, with Akaike weights
+// exp(-AIC/2).
 JointSelection SelectJointOrders(const Eigen::MatrixXd& h, const Eigen::VectorXd& c,
                                  const std::array<int, kNumParams>& col,
                                  const std::array<int, kNumParams>& full_n,
-                                 std::array<int, kNumParams> n, double price, bool average) {
+                                 std::array<int, kNumParams> n, double price, bool average,
+                                 int radius) {
   // Jacobi scaling (the criterion does not depend on the units).
   const Eigen::Index m = h.rows();
   Eigen::VectorXd d(m);
@@ -434,7 +436,8 @@ JointSelection SelectJointOrders(const Eigen::MatrixXd& h, const Eigen::VectorXd
   out.effective = size(n);
   if (!average) return out;
 
-  // Akaike weights over the selected model and its one-parameter neighbours.
+  // Akaike weights over the selected model and its neighbours: one
+  // parameter's count changed, then (radius 2) two parameters' counts.
   std::vector<Eigen::VectorXd> sols;
   std::vector<Eigen::MatrixXd> covs;
   std::vector<double> weights, sizes;
@@ -457,6 +460,31 @@ JointSelection SelectJointOrders(const Eigen::MatrixXd& h, const Eigen::VectorXd
       sizes.push_back(size(trial));
       sols.push_back(sol);
       covs.push_back(cov);
+    }
+  }
+  if (radius >= 2) {
+    for (int j = 0; j < kNumParams; ++j) {
+      if (col[j] < 0) continue;
+      for (int j2 = j + 1; j2 < kNumParams; ++j2) {
+        if (col[j2] < 0) continue;
+        for (int k = 1; k <= full_n[j]; ++k) {
+          if (k == n[j]) continue;
+          for (int k2 = 1; k2 <= full_n[j2]; ++k2) {
+            if (k2 == n[j2]) continue;
+            std::array<int, kNumParams> trial = n;
+            trial[j] = k;
+            trial[j2] = k2;
+            Eigen::VectorXd sol;
+            Eigen::MatrixXd cov;
+            const double v = evaluate(trial, &sol, &cov);
+            if (!std::isfinite(v)) continue;
+            weights.push_back(std::exp(-0.5 * (v - best)));
+            sizes.push_back(size(trial));
+            sols.push_back(sol);
+            covs.push_back(cov);
+          }
+        }
+      }
     }
   }
   double total = 0;
@@ -872,9 +900,9 @@ ThermalModel RefineThermalModel(const JointOptions& options, const PlateausArtif
                   e.asDiagonal();
               const Eigen::VectorXd c =
                   Eigen::Map<const Eigen::VectorXd>(x.data(), prob.num_coeffs);
-              const JointSelection sel =
-                  SelectJointOrders(0.5 * (h + h.transpose()), c, prob.col, full_n, n,
-                                    options.grow_threshold, options.average_models);
+              const JointSelection sel = SelectJointOrders(
+                  0.5 * (h + h.transpose()), c, prob.col, full_n, n, options.grow_threshold,
+                  options.average_models, options.average_radius);
               ss.selection_steps = sel.steps;
               ss.averaged_models = sel.models;
               ss.selected_weight = sel.selected_weight;

@@ -123,9 +123,9 @@ struct JointOptions {
   Selection selection = Selection::kJointAic;
   // kJointAic: instead of the selected model alone, the Akaike-weighted
   // average (weights exp(-AIC/2), Burnham & Anderson 2002, ch. 4) of the
-  // selected model and every model that differs from it in the order of one
-  // parameter (each parameter at each other order 0..max_order), all on the
-  // linearisation above; the coefficient covariance is the unconditional
+  // selected model and every model that differs from it in the orders of
+  // up to average_radius parameters (each at any other order
+  // 0..max_order), all on the linearisation above; the coefficient covariance is the unconditional
   // one, sum_m w_m (C_m + (c_m - c_avg)(c_m - c_avg)^T), so that the band
   // includes the order uncertainty. Averaging removes the jump of a
   // selected estimate at the selection threshold (a coefficient near the
@@ -134,6 +134,10 @@ struct JointOptions {
   // weight-shrunk coefficients); the coefficients are not re-solved, the
   // reference-free attitudes are re-fitted to them.
   bool average_models = true;
+  // The models averaged: the selected one and every model that differs
+  // from it in the orders of up to this many parameters (1 or 2; with 12
+  // free parameters of orders 0..3: 1 + 36 models, or 1 + 36 + 594).
+  int average_radius = 2;
   // Orders: the start's (the two-stage selection) when false; selected on
   // the joint problem by `selection` when true. A polynomial of too low an
   // order biases the joint estimate of the parameters correlated with it (a
