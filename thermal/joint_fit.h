@@ -17,7 +17,7 @@
 // Gauss-Newton sparse Hessian). The polynomial orders are chosen on this
 // joint problem (JointOptions::selection; by default joint AIC from the
 // two-stage orders, with Akaike-weighted averaging over the selected model
-// and its one-parameter neighbours).
+// and its one- and two-parameter neighbours).
 //
 // Reference-free mode (no known orientation): the accelerometer's true input
 // of pose i is g * u_i with u_i an unknown unit vector, carried as 2 nuisance
