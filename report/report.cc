@@ -223,6 +223,13 @@ Table ConditionsTable(const ReportOptions& o, const PlateausArtifact& p, const F
   return t;
 }
 
+// A leave-one-plateau-out RMS cell; 0 means not computed (a joint model whose
+// order differs from the two-stage regression's, or too few plateaus).
+Cell LooCell(double v, const std::string& unit) {
+  if (v == 0) return C("–", CellClass::kMuted);
+  return C(FormatCompact(v, 3) + " " + unit);
+}
+
 Table ParameterTable(const SensorQuantities& q, const std::string& tref) {
   Table t;
   t.title = std::string(SensorTitle(q.sensor)) + ": parameters at T_ref = " + tref;
@@ -232,27 +239,29 @@ Table ParameterTable(const SensorQuantities& q, const std::string& tref) {
                       ValueCell(q.sensitivity[a]), C(q.sensitivity_unit),
                       ValueCell(q.sensitivity_slope_ppm[a]), C("ppm/°C"),
                       Num(q.sensitivity_box_ppm[a]), C(std::to_string(q.order[kKx + a])),
-                      C(FormatCompact(q.loo_rms[kKx + a], 3) + " ppm")});
+                      LooCell(q.loo_rms[kKx + a], "ppm")});
   }
   for (int a = 0; a < 3; ++a) {
-    t.rows.push_back({C(std::string("b_") + kAxes[a] + " bias", CellClass::kStrong),
-                      ValueCell(q.bias[a]), C(q.bias_unit), ValueCell(q.bias_slope[a]),
-                      C(q.bias_tempco_unit), Num(q.bias_box[a]),
-                      C(std::to_string(q.order[kBx + a])),
-                      C(FormatCompact(q.loo_rms[kBx + a], 3) + " " + q.bias_unit)});
+    t.rows.push_back(
+        {C(std::string("b_") + kAxes[a] + " bias", CellClass::kStrong), ValueCell(q.bias[a]),
+         C(q.bias_unit), ValueCell(q.bias_slope[a]), C(q.bias_tempco_unit), Num(q.bias_box[a]),
+         C(std::to_string(q.order[kBx + a])), LooCell(q.loo_rms[kBx + a], q.bias_unit)});
   }
   for (int j = 0; j < 6; ++j) {
     t.rows.push_back({C(ParamNames()[kAlphaXY + j], CellClass::kStrong), ValueCell(q.alpha_mrad[j]),
                       C("mrad"), ValueCell(q.alpha_slope_urad[j]), C("µrad/°C"),
                       C("–", CellClass::kMuted), C(std::to_string(q.order[kAlphaXY + j])),
-                      C(FormatCompact(q.loo_rms[kAlphaXY + j], 3) + " mrad")});
+                      LooCell(q.loo_rms[kAlphaXY + j], "mrad")});
   }
   t.note =
       "Value and slope (d/dT at T_ref) from the thermal model, a polynomial in T − T_ref, "
       "with 1σ from its coefficient covariance; alpha: misalignment angles of the paper's "
       "eq. 1. Box: thermal coefficient (max − min) / (T_max − T_min) of the model over its "
       "validity range, in ppm/°C (sensitivity) or " +
-      q.bias_tempco_unit + " (bias). LOO RMS: leave-one-plateau-out prediction error.";
+      q.bias_tempco_unit +
+      " (bias). LOO RMS: leave-one-plateau-out prediction error "
+      "of the per-parameter regression (–: not computed, e.g. for a joint model whose order "
+      "was chosen on the pose data).";
   return t;
 }
 

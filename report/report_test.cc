@@ -140,6 +140,26 @@ TEST(WriteReport, GoodUnitPasses) {
   EXPECT_EQ(html.find("datasheet.pdf"), std::string::npos);
 }
 
+// A leave-one-plateau-out RMS that was not computed (0, e.g. a joint model
+// whose orders were chosen on the pose data) shows as a dash, never "0".
+TEST(WriteReport, UncomputedLeaveOneOutRmsIsADash) {
+  TempDir tmp;
+  auto u = testing::MakeSyntheticUnit();
+  ReportOptions o = TestOptions();
+  o.write_pdf = false;
+  WriteReport(o, u.plateaus, u.fit, u.model, tmp.path() + "/a");
+  const std::string before = ReadFile(tmp.path() + "/a/index.html");
+  EXPECT_EQ(before.find("<td class=\"muted nw\">–</td></tr>"), std::string::npos);
+  for (auto& sensor : u.model.params) {
+    for (auto& p : sensor) p.loo_rms = 0;
+  }
+  WriteReport(o, u.plateaus, u.fit, u.model, tmp.path() + "/b");
+  const std::string after = ReadFile(tmp.path() + "/b/index.html");
+  EXPECT_EQ(after.find(">0 ppm<"), std::string::npos);
+  EXPECT_NE(after.find("<td class=\"muted nw\">–</td></tr>"), std::string::npos);
+  EXPECT_NE(after.find("not computed"), std::string::npos);
+}
+
 TEST(WriteReport, EscapesEveryStringFromTheInput) {
   TempDir tmp;
   testing::SyntheticOptions so;
