@@ -164,6 +164,33 @@ void SetBounds(const std::vector<int>& free, const std::optional<SensorParams>& 
   }
 }
 
+// One sensor's noise at the statics (0 accelerometer, 1 gyroscope): the
+// per-sample covariance pooled over them (floored), and each static mean's
+// covariance, the pooled or the static's own floored sample covariance (by
+// o.weighting) over its sample count.
+struct StaticNoise {
+  Eigen::Matrix3d pooled;
+  std::vector<Eigen::Matrix3d> mean_cov;
+};
+StaticNoise NoiseAtStatics(const StaticFitOptions& o, const ReferenceFreeData& data, int sensor) {
+  std::vector<Eigen::Matrix3d> covs;
+  std::vector<long long> ns;
+  for (const auto& s : data.statics) {
+    covs.push_back(s.sample_cov[sensor]);
+    ns.push_back(s.n_samples);
+  }
+  StaticNoise noise;
+  noise.pooled = Floored(PooledCovariance(covs, ns), o.variance_floor);
+  noise.mean_cov.resize(covs.size());
+  for (size_t k = 0; k < covs.size(); ++k) {
+    const Eigen::Matrix3d sample = o.weighting == StaticFitOptions::Weighting::kPooled
+                                       ? noise.pooled
+                                       : Floored(covs[k], o.variance_floor);
+    noise.mean_cov[k] = sample / static_cast<double>(std::max<long long>(1, ns[k]));
+  }
+  return noise;
+}
+
 // ------------------------------------------------------------ accelerometer
 struct AccelStage {
   SensorParams params;
@@ -223,16 +250,12 @@ void CheckAccelPoses(const ReferenceFreeData& data, const StaticFitOptions& esti
   Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(scatter);
   const Eigen::Vector3d normal = eig.eigenvectors().col(0);
   // Noise of the means along the normal (pooled sample covariance / samples).
-  std::vector<Eigen::Matrix3d> covs;
-  std::vector<long long> ns;
   double n_mean = 0;
   for (const auto& s : data.statics) {
-    covs.push_back(s.sample_cov[0]);
-    ns.push_back(s.n_samples);
     n_mean += static_cast<double>(std::max<long long>(1, s.n_samples));
   }
   n_mean /= std::max<size_t>(1, data.statics.size());
-  const Eigen::Matrix3d pooled = Floored(PooledCovariance(covs, ns), estimator.variance_floor);
+  const Eigen::Matrix3d pooled = NoiseAtStatics(estimator, data, 0).pooled;
   const double noise_var = normal.dot(pooled * normal) / n_mean;
   const double out_of_plane_var = eig.eigenvalues()[0] / n;
   if (eig.eigenvalues()[0] > estimator.observability_threshold * eig.eigenvalues()[2] &&
@@ -269,21 +292,10 @@ AccelStage FitAccel(const StaticFitOptions& o, const ReferenceFreeOptions& optio
   const size_t n_static = data.statics.size();
   CheckAccelPoses(data, o, options, nominal);
 
-  std::vector<Eigen::Matrix3d> covs;
-  std::vector<long long> ns;
-  for (const auto& s : data.statics) {
-    covs.push_back(s.sample_cov[0]);
-    ns.push_back(s.n_samples);
-  }
-  const Eigen::Matrix3d pooled = Floored(PooledCovariance(covs, ns), o.variance_floor);
+  StaticNoise noise = NoiseAtStatics(o, data, 0);
+  const Eigen::Matrix3d pooled = noise.pooled;
   AccelStage st;
-  st.mean_cov.resize(n_static);
-  for (size_t k = 0; k < n_static; ++k) {
-    const Eigen::Matrix3d sample = o.weighting == StaticFitOptions::Weighting::kPooled
-                                       ? pooled
-                                       : Floored(covs[k], o.variance_floor);
-    st.mean_cov[k] = sample / static_cast<double>(std::max<long long>(1, ns[k]));
-  }
+  st.mean_cov = std::move(noise.mean_cov);
 
   // Start point.
   std::vector<Eigen::Vector3d> train_means;
@@ -407,7 +419,8 @@ AccelStage FitAccel(const StaticFitOptions& o, const ReferenceFreeOptions& optio
   std::vector<Eigen::Matrix3d> crb_cov(n_static);
   const Eigen::Matrix3d crb_sample = crb_sample_cov ? *crb_sample_cov : pooled;
   for (size_t k = 0; k < n_static; ++k) {
-    crb_cov[k] = crb_sample / static_cast<double>(std::max<long long>(1, ns[k]));
+    crb_cov[k] =
+        crb_sample / static_cast<double>(std::max<long long>(1, data.statics[k].n_samples));
   }
   std::vector<double> unit(n_static, 1.0);
   fit.crb = Embed(SymmetricInverse(NormFisher(st.params, data, crb_cov, unit)), free);
@@ -579,20 +592,10 @@ SensorFit FitGyro(const StaticFitOptions& o, const ReferenceFreeOptions& options
   };
 
   // Noise of single gyroscope samples and of the static means.
-  std::vector<Eigen::Matrix3d> covs;
-  std::vector<long long> ns;
-  for (const auto& s : data.statics) {
-    covs.push_back(s.sample_cov[1]);
-    ns.push_back(s.n_samples);
-  }
-  const Eigen::Matrix3d pooled = Floored(PooledCovariance(covs, ns), o.variance_floor);
+  const StaticNoise noise = NoiseAtStatics(o, data, 1);
+  const Eigen::Matrix3d& pooled = noise.pooled;
   std::vector<Eigen::Matrix3d> whiten_static(n_static);
-  for (size_t k = 0; k < n_static; ++k) {
-    const Eigen::Matrix3d sample = o.weighting == StaticFitOptions::Weighting::kPooled
-                                       ? pooled
-                                       : Floored(covs[k], o.variance_floor);
-    whiten_static[k] = Whitener(sample / static_cast<double>(std::max<long long>(1, ns[k])));
-  }
+  for (size_t k = 0; k < n_static; ++k) whiten_static[k] = Whitener(noise.mean_cov[k]);
   // Accelerometer direction covariance per static.
   std::vector<Eigen::Matrix3d> up_cov(n_static);
   for (size_t k = 0; k < n_static; ++k) {
@@ -605,8 +608,8 @@ SensorFit FitGyro(const StaticFitOptions& o, const ReferenceFreeOptions& options
   Eigen::Vector3d b0 = Eigen::Vector3d::Zero();
   double n_sum = 0;
   for (size_t k : train_static) {
-    b0 += static_cast<double>(ns[k]) * data.statics[k].mean[1];
-    n_sum += static_cast<double>(ns[k]);
+    b0 += static_cast<double>(data.statics[k].n_samples) * data.statics[k].mean[1];
+    n_sum += static_cast<double>(data.statics[k].n_samples);
   }
   b0 /= std::max(1.0, n_sum);
   SensorParams start;
@@ -1051,20 +1054,10 @@ JointOutcome JointRefine(const StaticFitOptions& o, const ReferenceFreeOptions& 
   }
 
   // Gyroscope noise: pooled per-sample covariance, whitened static means.
-  std::vector<Eigen::Matrix3d> covs;
-  std::vector<long long> ns;
-  for (const auto& s : data.statics) {
-    covs.push_back(s.sample_cov[1]);
-    ns.push_back(s.n_samples);
-  }
-  const Eigen::Matrix3d pooled = Floored(PooledCovariance(covs, ns), o.variance_floor);
+  const StaticNoise noise = NoiseAtStatics(o, data, 1);
+  const Eigen::Matrix3d& pooled = noise.pooled;
   std::vector<Eigen::Matrix3d> whiten_static(n_static);
-  for (size_t k = 0; k < n_static; ++k) {
-    const Eigen::Matrix3d sample = o.weighting == StaticFitOptions::Weighting::kPooled
-                                       ? pooled
-                                       : Floored(covs[k], o.variance_floor);
-    whiten_static[k] = Whitener(sample / static_cast<double>(std::max<long long>(1, ns[k])));
-  }
+  for (size_t k = 0; k < n_static; ++k) whiten_static[k] = Whitener(noise.mean_cov[k]);
 
   // Residual layout and sparsity: accelerometer rows per attitude static,
   // gyroscope static rows, motion rows.
@@ -1364,13 +1357,8 @@ void UpdateJointResiduals(const StaticFitOptions& o, const ReferenceFreeData& da
   }
   {
     SensorFit& fit = (*fits)[1];
-    std::vector<Eigen::Matrix3d> covs;
-    std::vector<long long> ns;
-    for (const auto& s : data.statics) {
-      covs.push_back(s.sample_cov[1]);
-      ns.push_back(s.n_samples);
-    }
-    const Eigen::Matrix3d pooled = Floored(PooledCovariance(covs, ns), o.variance_floor);
+    const StaticNoise noise = NoiseAtStatics(o, data, 1);
+    const Eigen::Matrix3d& pooled = noise.pooled;
     std::vector<Eigen::Matrix3d> up_cov(n_static);
     for (size_t k = 0; k < n_static; ++k) {
       const NormTerm t = EvalNorm(j.accel, data.statics[k].mean[0]);
@@ -1408,13 +1396,9 @@ void UpdateJointResiduals(const StaticFitOptions& o, const ReferenceFreeData& da
       sum[split] += r.residual_si.squaredNorm();
       ++count[split];
     }
-    std::vector<Eigen::Matrix3d> whiten_static(n_static);
     for (size_t k = 0; k < n_static && n_motion + k < fit.residuals.size(); ++k) {
       const StaticObservation& s = data.statics[k];
-      const Eigen::Matrix3d sample = o.weighting == StaticFitOptions::Weighting::kPooled
-                                         ? pooled
-                                         : Floored(covs[k], o.variance_floor);
-      const Eigen::Matrix3d mean_cov = sample / static_cast<double>(std::max<long long>(1, ns[k]));
+      const Eigen::Matrix3d& mean_cov = noise.mean_cov[k];
       PoseResidual& r = fit.residuals[n_motion + k];
       r.residual_si = j.gyro.Correct(s.mean[1]);
       r.residual = kDegPerRad * r.residual_si;
@@ -1599,13 +1583,7 @@ ReferenceFreeResult FitReferenceFree(
     if (crb_sample_cov[s]) {
       noise[s] = *crb_sample_cov[s];
     } else {
-      std::vector<Eigen::Matrix3d> covs;
-      std::vector<long long> ns;
-      for (const auto& st : data.statics) {
-        covs.push_back(st.sample_cov[s]);
-        ns.push_back(st.n_samples);
-      }
-      noise[s] = Floored(PooledCovariance(covs, ns), estimator.variance_floor);
+      noise[s] = NoiseAtStatics(estimator, data, s).pooled;
     }
   }
   if (!options.joint) {

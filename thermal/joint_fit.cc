@@ -445,21 +445,25 @@ JointSelection SelectJointOrders(const Eigen::MatrixXd& h, const Eigen::VectorXd
   covs.push_back(out.cov);
   weights.push_back(1.0);
   sizes.push_back(size(n));
+  // Evaluates a neighbouring model and adds it with its Akaike weight; v >=
+  // best (the search stopped), so every weight is <= 1.
+  const auto add = [&](const std::array<int, kNumParams>& trial) {
+    Eigen::VectorXd sol;
+    Eigen::MatrixXd cov;
+    const double v = evaluate(trial, &sol, &cov);
+    if (!std::isfinite(v)) return;
+    weights.push_back(std::exp(-0.5 * (v - best)));
+    sizes.push_back(size(trial));
+    sols.push_back(sol);
+    covs.push_back(cov);
+  };
   for (int j = 0; j < kNumParams; ++j) {
     if (col[j] < 0) continue;
     for (int k = 1; k <= full_n[j]; ++k) {
       if (k == n[j]) continue;
       std::array<int, kNumParams> trial = n;
       trial[j] = k;
-      Eigen::VectorXd sol;
-      Eigen::MatrixXd cov;
-      const double v = evaluate(trial, &sol, &cov);
-      if (!std::isfinite(v)) continue;
-      // v >= best (the search stopped), so every weight is <= 1.
-      weights.push_back(std::exp(-0.5 * (v - best)));
-      sizes.push_back(size(trial));
-      sols.push_back(sol);
-      covs.push_back(cov);
+      add(trial);
     }
   }
   if (radius >= 2) {
@@ -474,14 +478,7 @@ JointSelection SelectJointOrders(const Eigen::MatrixXd& h, const Eigen::VectorXd
             std::array<int, kNumParams> trial = n;
             trial[j] = k;
             trial[j2] = k2;
-            Eigen::VectorXd sol;
-            Eigen::MatrixXd cov;
-            const double v = evaluate(trial, &sol, &cov);
-            if (!std::isfinite(v)) continue;
-            weights.push_back(std::exp(-0.5 * (v - best)));
-            sizes.push_back(size(trial));
-            sols.push_back(sol);
-            covs.push_back(cov);
+            add(trial);
           }
         }
       }
