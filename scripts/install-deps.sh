@@ -21,11 +21,16 @@ for arg in "$@"; do
   esac
 done
 
+# One dpkg-query for the whole list (one per package cost ~2-3 s on a loaded
+# machine, paid by every make demo/test run); packages dpkg does not know are
+# simply absent from its answer.
+declare -A installed=()
+while IFS=$'\t' read -r name status; do
+  if [ "$status" = "install ok installed" ]; then installed["${name%%:*}"]=1; fi
+done < <(dpkg-query -W -f='${Package}\t${Status}\n' "${packages[@]}" 2>/dev/null || true)
 missing=()
 for p in "${packages[@]}"; do
-  if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then
-    missing+=("$p")
-  fi
+  if [ -z "${installed[$p]:-}" ]; then missing+=("$p"); fi
 done
 if [ ${#missing[@]} -eq 0 ]; then
   exit 0
