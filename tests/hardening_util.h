@@ -3,8 +3,10 @@
 // line and that a failed stage left no output behind.
 #pragma once
 
+#include <fcntl.h>
 #include <gtest/gtest.h>
 #include <signal.h>
+#include <sys/file.h>
 #include <sys/types.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -15,6 +17,7 @@
 #include <fstream>
 #include <regex>
 #include <sstream>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -40,18 +43,42 @@ inline std::vector<std::string> SplitLines(const std::string& text) {
   return lines;
 }
 
+// The comma-separated fields of `line`: none for an empty line, otherwise one
+// more than the number of commas (a trailing comma ends with an empty field).
 inline std::vector<std::string> SplitCsv(const std::string& line) {
   std::vector<std::string> out;
-  std::string field;
-  std::istringstream in(line);
-  while (std::getline(in, field, ',')) out.push_back(field);
-  if (!line.empty() && line.back() == ',') out.emplace_back();
+  if (line.empty()) return out;
+  size_t begin = 0;
+  for (size_t comma; (comma = line.find(',', begin)) != std::string::npos; begin = comma + 1) {
+    out.emplace_back(line, begin, comma - begin);
+  }
+  out.emplace_back(line, begin);
   return out;
+}
+
+// Byte range [*begin, *end) of field `col` (0-based) of `line`, as SplitCsv
+// counts fields; throws std::out_of_range when the line has fewer fields. The
+// hardening tests edit single fields of every row of a log, so this avoids
+// splitting each row into a vector.
+inline void CsvFieldRange(const std::string& line, size_t col, size_t* begin, size_t* end) {
+  size_t b = 0;
+  for (size_t c = 0; c < col; ++c) {
+    const size_t comma = line.find(',', b);
+    if (comma == std::string::npos) throw std::out_of_range("CSV line has too few fields");
+    b = comma + 1;
+  }
+  if (line.empty()) throw std::out_of_range("CSV line has no fields");
+  const size_t comma = line.find(',', b);
+  *begin = b;
+  *end = comma == std::string::npos ? line.size() : comma;
 }
 
 inline std::string JoinCsv(const std::vector<std::string>& fields) {
   std::string s;
-  for (size_t i = 0; i < fields.size(); ++i) s += (i ? "," : "") + fields[i];
+  for (size_t i = 0; i < fields.size(); ++i) {
+    if (i) s += ',';
+    s += fields[i];
+  }
   return s;
 }
 
@@ -89,12 +116,15 @@ struct CsvLog {
   // 1-based line number of data row i in the text Format() writes.
   long long LineOf(size_t row) const { return static_cast<long long>(preamble.size() + 2 + row); }
   std::string Field(size_t row, const std::string& column) const {
-    return SplitCsv(rows[row]).at(static_cast<size_t>(Column(column)));
+    size_t b, e;
+    CsvFieldRange(rows[row], static_cast<size_t>(Column(column)), &b, &e);
+    return rows[row].substr(b, e - b);
   }
+  // Replaces one field of data row `row` (the other bytes of the row stay).
   void SetField(size_t row, const std::string& column, const std::string& value) {
-    auto f = SplitCsv(rows[row]);
-    f.at(static_cast<size_t>(Column(column))) = value;
-    rows[row] = JoinCsv(f);
+    size_t b, e;
+    CsvFieldRange(rows[row], static_cast<size_t>(Column(column)), &b, &e);
+    rows[row].replace(b, e - b, value);
   }
   // First row index (from `from`) whose `column` equals `value`, or npos.
   size_t Find(const std::string& column, const std::string& value, size_t from = 0) const {
@@ -104,10 +134,14 @@ struct CsvLog {
     return std::string::npos;
   }
   std::string Format(const std::string& eol = "\n") const {
+    size_t bytes = header.size() + eol.size();
+    for (const auto& l : preamble) bytes += l.size() + eol.size();
+    for (const auto& r : rows) bytes += r.size() + eol.size();
     std::string s;
-    for (const auto& l : preamble) s += l + eol;
-    s += header + eol;
-    for (const auto& r : rows) s += r + eol;
+    s.reserve(bytes);
+    for (const auto& l : preamble) s.append(l).append(eol);
+    s.append(header).append(eol);
+    for (const auto& r : rows) s.append(r).append(eol);
     return s;
   }
 };
@@ -173,7 +207,10 @@ inline void ExpectError(const CommandResult& r, int exit_code, const std::string
 // and the fixture would otherwise be rebuilt for every case. The folder is
 // build/tests/fixtures/<name>-<binary mtime>-<size>; it is made under a
 // temporary name and renamed into place, so concurrent test processes never
-// see a half-made fixture. On failure returns "" and sets *error.
+// see a half-made fixture, and under an exclusive lock on
+// <folder>.lock, so that the test processes CTest starts together wait for
+// the first one's fixture instead of each making their own. On failure
+// returns "" and sets *error.
 inline std::string SharedFixture(const std::string& name, const std::vector<std::string>& commands,
                                  std::string* error) {
   namespace fs = std::filesystem;
@@ -190,10 +227,23 @@ inline std::string SharedFixture(const std::string& name, const std::vector<std:
   if (fs::exists(final_dir / ".complete")) return final_dir.string();
   std::error_code ec;
   fs::create_directories(root, ec);
-  // Fixtures of older binaries are stale.
+  // Held until return (closing the descriptor releases the lock). Without a
+  // lock (an unusual file system) concurrent processes just duplicate work.
+  struct Lock {
+    int fd = -1;
+    ~Lock() {
+      if (fd >= 0) ::close(fd);
+    }
+  } lock;
+  const std::string lock_name = key + ".lock";
+  lock.fd = ::open((root / lock_name).c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+  if (lock.fd >= 0) ::flock(lock.fd, LOCK_EX);
+  if (fs::exists(final_dir / ".complete")) return final_dir.string();
+  // Fixtures (and their locks) of older binaries are stale.
   for (const auto& e : fs::directory_iterator(root, ec)) {
     const std::string n = e.path().filename().string();
-    if (n.rfind(name + "-", 0) == 0 && n.find(".tmp.") == std::string::npos && n != key) {
+    if (n.rfind(name + "-", 0) == 0 && n.find(".tmp.") == std::string::npos && n != key &&
+        n != lock_name) {
       fs::remove_all(e.path(), ec);
     }
   }
