@@ -12,12 +12,22 @@ endif()
 option(CHAMBERCAL_BUILD_TESTS "Build the test suite" ON)
 option(CHAMBERCAL_BUILD_BENCHMARKS "Build the benchmarks" ON)
 option(CHAMBERCAL_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(CHAMBERCAL_PRECOMPILE_HEADERS
+  "Share precompiled standard, Eigen, JSON and GoogleTest headers between targets (GCC; build time only)"
+  ON)
 
 add_compile_options(-Wall -Wextra)
 # GCC 12 reports false -Wrestrict positives inside libstdc++ string concatenation
 # (GCC PR 105329); they are not in project code.
 if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 13)
   add_compile_options(-Wno-restrict)
+  # With a precompiled header GCC 12 no longer treats libstdc++'s inlined code
+  # as a system header and reports the -Wstringop-overflow false positive of
+  # the same string concatenation (std::operator+, char_traits.h); a build
+  # with -DCHAMBERCAL_PRECOMPILE_HEADERS=OFF keeps the warning.
+  if(CHAMBERCAL_PRECOMPILE_HEADERS)
+    add_compile_options(-Wno-stringop-overflow)
+  endif()
 endif()
 if(CHAMBERCAL_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
@@ -82,6 +92,7 @@ function(chambercal_add_test name)
     CHAMBERCAL_SHARED_DIR="${CHAMBERCAL_SHARED_DIR}"
     CHAMBERCAL_BINARY="$<TARGET_FILE:chambercal>")
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+  set_property(GLOBAL APPEND PROPERTY CHAMBERCAL_TEST_TARGETS ${name})
 endfunction()
 
 add_subdirectory(core)
@@ -94,4 +105,51 @@ add_subdirectory(app)
 add_subdirectory(examples)
 if(CHAMBERCAL_BUILD_TESTS)
   add_subdirectory(tests)
+endif()
+
+# Build time: nearly every source includes Eigen and the same standard headers
+# (the tests also GoogleTest), about 2 s of parsing per file at every
+# optimisation level. They are parsed once per build into two precompiled
+# headers, one for the libraries and executables and one for the test
+# binaries, which every such target reuses (REUSE_FROM). The compiled code is
+# the same; only GCC is set up (a precompiled header GCC finds unusable is
+# ignored with a warning and the headers are parsed as usual). Configure with
+# -DCHAMBERCAL_PRECOMPILE_HEADERS=OFF to check that every source includes what
+# it uses.
+if(CHAMBERCAL_PRECOMPILE_HEADERS AND CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  set(_pch_headers
+    <algorithm> <array> <chrono> <cmath> <cstdint> <cstdio> <cstdlib> <cstring> <filesystem>
+    <fstream> <functional> <limits> <map> <memory> <optional> <random> <set> <sstream> <string>
+    <string_view> <vector>
+    <Eigen/Core> <Eigen/Cholesky> <Eigen/LU> <Eigen/QR> <Eigen/Geometry>
+    <nlohmann/json.hpp>)
+  file(CONFIGURE OUTPUT "${CMAKE_BINARY_DIR}/pch/chambercal_pch.cc"
+       CONTENT "// Compiles the shared precompiled header (see the top-level CMakeLists.txt).\n")
+  add_library(chambercal_pch OBJECT "${CMAKE_BINARY_DIR}/pch/chambercal_pch.cc")
+  target_link_libraries(chambercal_pch PRIVATE Eigen3::Eigen nlohmann_json::nlohmann_json)
+  target_precompile_headers(chambercal_pch PRIVATE ${_pch_headers})
+  get_property(_test_targets GLOBAL PROPERTY CHAMBERCAL_TEST_TARGETS)
+  if(_test_targets)
+    add_library(chambercal_test_pch OBJECT "${CMAKE_BINARY_DIR}/pch/chambercal_pch.cc")
+    target_link_libraries(chambercal_test_pch PRIVATE Eigen3::Eigen nlohmann_json::nlohmann_json
+                                                      GTest::gtest)
+    target_precompile_headers(chambercal_test_pch PRIVATE ${_pch_headers} <gtest/gtest.h>)
+  endif()
+  # Every library and executable of the project except the OpenImageIO module
+  # (position-independent code, a different compilation).
+  foreach(_dir core ingest fit thermal report datasets app examples tests)
+    get_property(_targets DIRECTORY ${_dir} PROPERTY BUILDSYSTEM_TARGETS)
+    foreach(_t ${_targets})
+      get_target_property(_type ${_t} TYPE)
+      if(_type STREQUAL "MODULE_LIBRARY" OR _type STREQUAL "SHARED_LIBRARY"
+         OR _type STREQUAL "INTERFACE_LIBRARY" OR _type STREQUAL "UTILITY")
+        continue()
+      endif()
+      if(_t IN_LIST _test_targets)
+        target_precompile_headers(${_t} REUSE_FROM chambercal_test_pch)
+      else()
+        target_precompile_headers(${_t} REUSE_FROM chambercal_pch)
+      endif()
+    endforeach()
+  endforeach()
 endif()
