@@ -514,7 +514,20 @@ std::string JointSummary::BriefReport() const {
     s << "; " << SensorName(which) << " " << q.poses << " poses, " << q.coefficients
       << " coefficients";
     if (q.nuisance) s << " + " << q.nuisance << " attitude parameters";
-    if (q.averaged_models > 0) {
+    if (q.prior_to_error[0] > -1 || q.prior_to_error[3] > -1 || q.prior_to_error[6] > -1) {
+      s << " (empirical-Bayes shrinkage, effective "
+        << FormatDouble(std::round(q.effective_coefficients * 10) / 10)
+        << "; prior / error by power 1..3:";
+      constexpr const char* kFamily[3] = {"k", "b", "alpha"};
+      for (int f = 0; f < 3; ++f) {
+        if (q.prior_to_error[3 * f] < 0) continue;
+        s << " " << kFamily[f];
+        for (int k = 0; k < 3 && q.prior_to_error[3 * f + k] >= 0; ++k) {
+          s << (k ? "/" : " ") << FormatDouble(std::round(q.prior_to_error[3 * f + k] * 10) / 10);
+        }
+      }
+      s << ")";
+    } else if (q.averaged_models > 0) {
       s << " (average of " << q.averaged_models << " models by joint AIC, selected weight "
         << FormatDouble(std::round(q.selected_weight * 1000) / 1000) << ", effective "
         << FormatDouble(std::round(q.effective_coefficients * 10) / 10) << ")";
@@ -564,6 +577,170 @@ Eigen::MatrixXd CoefficientCovarianceFromJacobian(const Eigen::SparseMatrix<doub
   const Eigen::VectorXd dc = d.head(num_coeffs);
   Eigen::MatrixXd cov = dc.asDiagonal() * cols.topRows(num_coeffs) * dc.asDiagonal();
   return 0.5 * (cov + cov.transpose());
+}
+
+ShrinkageResult EmpiricalBayesShrinkage(const Eigen::MatrixXd& information,
+                                        const Eigen::VectorXd& estimate,
+                                        const std::vector<int>& group) {
+  const Eigen::Index m = information.rows();
+  if (information.cols() != m || estimate.size() != m ||
+      static_cast<Eigen::Index>(group.size()) != m) {
+    throw Error(ErrorKind::kInternal, "EmpiricalBayesShrinkage: inconsistent sizes");
+  }
+  const Eigen::MatrixXd h = 0.5 * (information + information.transpose());
+  int num_groups = 0;
+  for (int g : group) num_groups = std::max(num_groups, g + 1);
+  ShrinkageResult out;
+  out.prior_variance.assign(static_cast<size_t>(num_groups), 0.0);
+  out.error_variance.assign(static_cast<size_t>(num_groups), 0.0);
+  // Covariance of the estimate (Jacobi-scaled inverse).
+  Eigen::VectorXd d(m);
+  for (Eigen::Index i = 0; i < m; ++i) d[i] = 1.0 / std::sqrt(std::max(h(i, i), 1e-300));
+  Eigen::LLT<Eigen::MatrixXd> hllt(d.asDiagonal() * h * d.asDiagonal());
+  if (hllt.info() != Eigen::Success) {
+    throw Error(ErrorKind::kNumerical, "empirical-Bayes shrinkage: the information is singular",
+                "add plateaus or poses, or lower max_order");
+  }
+  const Eigen::MatrixXd v = d.asDiagonal() *
+                            Eigen::MatrixXd(hllt.solve(Eigen::MatrixXd::Identity(m, m))) *
+                            d.asDiagonal();
+  std::vector<Eigen::Index> pen;
+  for (Eigen::Index i = 0; i < m; ++i) {
+    if (group[static_cast<size_t>(i)] >= 0) pen.push_back(i);
+  }
+  const Eigen::Index np = static_cast<Eigen::Index>(pen.size());
+  Eigen::MatrixXd vgg(np, np);
+  Eigen::VectorXd cg(np);
+  std::vector<int> g_of(static_cast<size_t>(np)), count(static_cast<size_t>(num_groups), 0);
+  for (Eigen::Index a = 0; a < np; ++a) {
+    const Eigen::Index ia = pen[static_cast<size_t>(a)];
+    cg[a] = estimate[ia];
+    for (Eigen::Index b = 0; b < np; ++b) vgg(a, b) = v(ia, pen[static_cast<size_t>(b)]);
+    const int g = group[static_cast<size_t>(ia)];
+    g_of[static_cast<size_t>(a)] = g;
+    out.error_variance[static_cast<size_t>(g)] += vgg(a, a);
+    ++count[static_cast<size_t>(g)];
+  }
+  for (int g = 0; g < num_groups; ++g) {
+    if (count[static_cast<size_t>(g)]) {
+      out.error_variance[static_cast<size_t>(g)] /= count[static_cast<size_t>(g)];
+    }
+  }
+  // -2 log marginal likelihood of the penalised estimates (+ constant):
+  // log det(S) + c_G^T inv(S) c_G, S = v_GG + diag(tau^2).
+  std::vector<double>& tau2 = out.prior_variance;
+  auto nll = [&]() {
+    Eigen::MatrixXd sm = vgg;
+    for (Eigen::Index a = 0; a < np; ++a)
+      sm(a, a) += tau2[static_cast<size_t>(g_of[static_cast<size_t>(a)])];
+    const Eigen::VectorXd e = sm.diagonal().cwiseSqrt().cwiseInverse();
+    Eigen::LLT<Eigen::MatrixXd> llt(e.asDiagonal() * sm * e.asDiagonal());
+    if (llt.info() != Eigen::Success) return std::numeric_limits<double>::infinity();
+    const Eigen::VectorXd z = e.cwiseProduct(cg);
+    double logdet = -2 * e.array().log().sum();
+    for (Eigen::Index a = 0; a < np; ++a) logdet += 2 * std::log(llt.matrixL()(a, a));
+    return logdet + z.dot(llt.solve(z));
+  };
+  // Coordinate search in x = log10(tau_g^2 / error_variance_g): a grid
+  // (0 and 10^-3 .. 10^10 in steps of 0.25) for the bracket, then golden
+  // section to 0.002 decades; sweeps over the groups until none moves by
+  // more than 0.01 decades (at most 8).
+  for (int g = 0; g < num_groups; ++g)
+    tau2[static_cast<size_t>(g)] = out.error_variance[static_cast<size_t>(g)];
+  for (int sweep = 0; sweep < 8; ++sweep) {
+    bool moved = false;
+    for (int g = 0; g < num_groups; ++g) {
+      if (!count[static_cast<size_t>(g)]) continue;
+      double& t = tau2[static_cast<size_t>(g)];
+      const double scale = out.error_variance[static_cast<size_t>(g)];
+      const double before = t;
+      auto at = [&](double x) {
+        t = scale * std::pow(10.0, x);
+        return nll();
+      };
+      t = 0;
+      double best = nll(), best_x = -std::numeric_limits<double>::infinity();
+      constexpr double kLo = -3, kHi = 10, kStep = 0.25;
+      for (double x = kLo; x <= kHi + 1e-9; x += kStep) {
+        const double f = at(x);
+        if (f < best) {
+          best = f;
+          best_x = x;
+        }
+      }
+      if (std::isfinite(best_x)) {
+        double a = std::max(kLo, best_x - kStep), b = std::min(kHi, best_x + kStep);
+        const double r = 0.5 * (std::sqrt(5.0) - 1);
+        double x1 = b - r * (b - a), x2 = a + r * (b - a);
+        double f1 = at(x1), f2 = at(x2);
+        while (b - a > 0.002) {
+          if (f1 < f2) {
+            b = x2;
+            x2 = x1;
+            f2 = f1;
+            x1 = b - r * (b - a);
+            f1 = at(x1);
+          } else {
+            a = x1;
+            x1 = x2;
+            f1 = f2;
+            x2 = a + r * (b - a);
+            f2 = at(x2);
+          }
+        }
+        const double xm = f1 < f2 ? x1 : x2;
+        if (std::min(f1, f2) < best) best_x = xm;
+        t = scale * std::pow(10.0, best_x);
+      } else {
+        t = 0;
+      }
+      const bool same = (before == 0 && t == 0) ||
+                        (before > 0 && t > 0 && std::abs(std::log10(t / before)) < 0.01);
+      moved = moved || !same;
+    }
+    if (!moved) break;
+  }
+  // Posterior over the coefficients whose prior is not a point mass at 0.
+  std::vector<Eigen::Index> idx;
+  for (Eigen::Index i = 0; i < m; ++i) {
+    const int g = group[static_cast<size_t>(i)];
+    if (g < 0 || tau2[static_cast<size_t>(g)] > 0) idx.push_back(i);
+  }
+  const Eigen::Index ns = static_cast<Eigen::Index>(idx.size());
+  const Eigen::VectorXd hc = h * estimate;
+  Eigen::MatrixXd hss(ns, ns);
+  Eigen::VectorXd gs(ns);
+  for (Eigen::Index a = 0; a < ns; ++a) {
+    const Eigen::Index ia = idx[static_cast<size_t>(a)];
+    gs[a] = hc[ia];
+    for (Eigen::Index b = 0; b < ns; ++b) hss(a, b) = h(ia, idx[static_cast<size_t>(b)]);
+  }
+  Eigen::MatrixXd pss = hss;
+  for (Eigen::Index a = 0; a < ns; ++a) {
+    const int g = group[static_cast<size_t>(idx[static_cast<size_t>(a)])];
+    if (g >= 0) pss(a, a) += 1.0 / tau2[static_cast<size_t>(g)];
+  }
+  const Eigen::VectorXd e = pss.diagonal().cwiseSqrt().cwiseInverse();
+  Eigen::LLT<Eigen::MatrixXd> llt(e.asDiagonal() * pss * e.asDiagonal());
+  if (llt.info() != Eigen::Success) {
+    throw Error(ErrorKind::kNumerical, "empirical-Bayes shrinkage: singular posterior information",
+                "add plateaus or poses, or lower max_order");
+  }
+  const Eigen::MatrixXd inv = e.asDiagonal() *
+                              Eigen::MatrixXd(llt.solve(Eigen::MatrixXd::Identity(ns, ns))) *
+                              e.asDiagonal();
+  const Eigen::VectorXd sol = inv * gs;
+  out.mean.setZero(m);
+  out.covariance.setZero(m, m);
+  for (Eigen::Index a = 0; a < ns; ++a) {
+    out.mean[idx[static_cast<size_t>(a)]] = sol[a];
+    for (Eigen::Index b = 0; b < ns; ++b) {
+      out.covariance(idx[static_cast<size_t>(a)], idx[static_cast<size_t>(b)]) = inv(a, b);
+    }
+  }
+  out.covariance = 0.5 * (out.covariance + out.covariance.transpose());
+  out.effective_coefficients = (inv * hss).trace();
+  return out;
 }
 
 SensorParams UpperTriangularGauge(const SensorParams& params, Eigen::Matrix3d* rotation) {
@@ -866,7 +1043,8 @@ ThermalModel RefineThermalModel(const JointOptions& options, const PlateausArtif
     // the full layout); the estimate is not re-solved.
     std::optional<Eigen::MatrixXd> averaged_cov;
     bool score_growth = select && options.selection == JointOptions::Selection::kScoreGrowth;
-    if (select && options.selection == JointOptions::Selection::kJointAic) {
+    if (select && (options.selection == JointOptions::Selection::kJointAic ||
+                   options.selection == JointOptions::Selection::kEmpiricalBayes)) {
       // The largest model, its linearisation, the stepwise AIC search, and
       // the start of the selected model (its linear solution).
       std::array<int, kNumParams> full_n{};
@@ -897,14 +1075,47 @@ ThermalModel RefineThermalModel(const JointOptions& options, const PlateausArtif
                   e.asDiagonal();
               const Eigen::VectorXd c =
                   Eigen::Map<const Eigen::VectorXd>(x.data(), prob.num_coeffs);
-              const JointSelection sel = SelectJointOrders(
-                  0.5 * (h + h.transpose()), c, prob.col, full_n, n, options.grow_threshold,
-                  options.average_models, options.average_radius);
+              JointSelection sel;
+              const bool eb = options.selection == JointOptions::Selection::kEmpiricalBayes;
+              if (eb) {
+                // Groups: family (k, b, alpha) x power (1..max_order); the
+                // constants are free.
+                std::vector<int> group(static_cast<size_t>(prob.num_coeffs), -1);
+                for (int j = 0; j < kNumParams; ++j) {
+                  if (prob.col[j] < 0) continue;
+                  const int family = j <= kKz ? 0 : (j <= kBz ? 1 : 2);
+                  if (family < 2 &&
+                      options.shrink_groups == JointOptions::ShrinkGroups::kMisalignment) {
+                    continue;
+                  }
+                  for (int k = 1; k < full_n[j]; ++k) {
+                    group[static_cast<size_t>(prob.col[j] + k)] = 3 * family + k - 1;
+                  }
+                }
+                const ShrinkageResult shrunk = EmpiricalBayesShrinkage(h, c, group);
+                sel.c = shrunk.mean;
+                sel.cov = shrunk.covariance;
+                sel.effective = shrunk.effective_coefficients;
+                sel.models = 0;
+                sel.selected_weight = 0;
+                for (size_t g = 0; g < shrunk.prior_variance.size() && g < 9; ++g) {
+                  if (shrunk.error_variance[g] > 0) {
+                    ss.prior_to_error[g] =
+                        std::sqrt(shrunk.prior_variance[g] / shrunk.error_variance[g]);
+                  }
+                }
+                sel.n = full_n;
+              } else {
+                sel = SelectJointOrders(0.5 * (h + h.transpose()), c, prob.col, full_n, n,
+                                        options.grow_threshold, options.average_models,
+                                        options.average_radius);
+              }
               ss.selection_steps = sel.steps;
               ss.averaged_models = sel.models;
               ss.selected_weight = sel.selected_weight;
               ss.effective_coefficients = sel.effective;
-              const std::array<int, kNumParams> chosen = options.average_models ? full_n : sel.n;
+              const std::array<int, kNumParams> chosen =
+                  options.average_models || eb ? full_n : sel.n;
               for (int j = 0; j < kNumParams; ++j) {
                 if (prob.col[j] < 0) continue;
                 coef[j].assign(static_cast<size_t>(chosen[j]), 0.0);
@@ -912,7 +1123,7 @@ ThermalModel RefineThermalModel(const JointOptions& options, const PlateausArtif
                   coef[j][static_cast<size_t>(k)] = sel.c[prob.col[j] + k];
                 }
               }
-              if (options.average_models) averaged_cov = sel.cov;
+              if (options.average_models || eb) averaged_cov = sel.cov;
               n = chosen;
               selected = true;
             } else {
@@ -925,7 +1136,7 @@ ThermalModel RefineThermalModel(const JointOptions& options, const PlateausArtif
       }
       if (!selected) {
         sum.warnings.push_back(std::string(SensorName(sensor)) +
-                               ": joint AIC order selection needs the model of order " +
+                               ": joint order selection needs the model of order " +
                                std::to_string(max_coeffs - 1) + ", but " + why +
                                "; orders grown by score tests from the start's instead");
         score_growth = true;

@@ -15,9 +15,10 @@
 // covariance / n, as the fit stage weights it), started from the two-stage
 // coefficients, by Ipopt (fit/least_squares.h: exact sparse Jacobian,
 // Gauss-Newton sparse Hessian). The polynomial orders are chosen on this
-// joint problem (JointOptions::selection; by default joint AIC from the
-// two-stage orders, with Akaike-weighted averaging over the selected model
-// and its one- and two-parameter neighbours).
+// joint problem (JointOptions::selection; by default empirical-Bayes
+// shrinkage of the largest model's non-constant coefficients, one prior
+// scale per family and power chosen by marginal likelihood; or joint AIC
+// with Akaike-weighted averaging, or score-test growth).
 //
 // Reference-free mode (no known orientation): the accelerometer's true input
 // of pose i is g * u_i with u_i an unknown unit vector, carried as 2 nuisance
@@ -119,8 +120,42 @@ struct JointOptions {
     // grow_threshold, then re-solved, until no power qualifies. Never lowers
     // an order of the start.
     kScoreGrowth,
+    // Empirical-Bayes shrinkage (default): no discrete order choice. The
+    // largest model (every free parameter of order max_order) is solved, and
+    // on its Gauss-Newton linearisation (solution c, information H with the
+    // attitudes profiled out) every non-constant coefficient gets a Gaussian
+    // prior towards 0, c_jk ~ N(0, tau_g^2), one scale tau_g per group of
+    // comparable coefficients: the same power k (1..max_order) of the same
+    // family (scale k_*, bias b_*, misalignment alpha_*), in span-scaled
+    // units (the power's contribution at the largest |dT| of the sweep);
+    // the constants are free. The scales are the empirical-Bayes (type-II
+    // maximum likelihood) ones: they maximise the marginal likelihood of the
+    // estimates of the penalised coefficients,
+    //   c_G ~ N(0, V_GG + diag(tau^2)),   V = inv(H)
+    // (the free coefficients integrated out under their flat prior), so a
+    // group whose estimates scatter no more than their errors (the
+    // quadratic and cubic misalignment drift of a unit with linear drift)
+    // gets tau -> 0 and is removed, and one with a clear effect (a gyro
+    // bias curvature) is hardly shrunk. The estimate is the posterior mean,
+    // inv(H + L) H c with L = diag(1 / tau^2) (a ridge towards the constant
+    // model with a data-chosen penalty per group), its covariance the
+    // posterior inv(H + L), and the chi2/dof inflation counts the effective
+    // coefficients tr(inv(H + L) H). Unlike a per-coefficient keep/drop
+    // decision, the shrinkage pools a group's coefficients (James-Stein: the
+    // total squared error of 3 or more coefficients is below that of the
+    // unbiased estimate) and never jumps at a threshold; a misalignment slope
+    // at 2-3 standard errors is shrunk a little instead of dropped or kept
+    // whole. The coefficients are not re-solved; reference-free attitudes
+    // are re-fitted to them. Falls back to kScoreGrowth (with a warning) when
+    // the largest model is not determined by the poses.
+    kEmpiricalBayes,
   };
-  Selection selection = Selection::kJointAic;
+  Selection selection = Selection::kEmpiricalBayes;
+  // kEmpiricalBayes: which coefficients get a prior. kAll: the powers >= 1 of
+  // every family (k, b, alpha); kMisalignment: only those of the alpha_*,
+  // the scale and bias polynomials are then the largest model's unshrunk.
+  enum class ShrinkGroups { kAll, kMisalignment };
+  ShrinkGroups shrink_groups = ShrinkGroups::kAll;
   // kJointAic: instead of the selected model alone, the Akaike-weighted
   // average (weights exp(-AIC/2), Burnham & Anderson 2002, ch. 4) of the
   // selected model and every model that differs from it in the orders of
@@ -138,8 +173,9 @@ struct JointOptions {
   // from it in the orders of up to this many parameters (1 or 2; with 12
   // free parameters of orders 0..3: 1 + 36 models, or 1 + 36 + 594).
   int average_radius = 2;
-  // Orders: the start's (the two-stage selection) when false; selected on
-  // the joint problem by `selection` when true. A polynomial of too low an
+  // Orders: the start's (the two-stage selection) when false; selected (or,
+  // kEmpiricalBayes, shrunk from the largest model) on the joint problem by
+  // `selection` when true. A polynomial of too low an
   // order biases the joint estimate of the parameters correlated with it (a
   // linear k_x pulls b_x), which the per-parameter two-stage selection
   // cannot see; one of too high an order adds its noise to them.
@@ -178,6 +214,11 @@ struct JointSensorSummary {
   int selection_steps = 0;          // kJointAic: accepted moves of the stepwise search
   int averaged_models = 0;          // kJointAic with average_models: models averaged
   double selected_weight = 0;       // ... and the Akaike weight of the selected one
+  // kEmpiricalBayes: prior scale / RMS standard error of the group's
+  // estimates, tau_g / sqrt(mean V_ii), per group 3 family + (power - 1)
+  // (family 0 k, 1 b, 2 alpha); 0: the group's powers are removed; -1: no
+  // such group (held, or not shrunk).
+  std::array<double, 9> prior_to_error{-1, -1, -1, -1, -1, -1, -1, -1, -1};
   // Coefficients the chi2/dof inflation counts: `coefficients`, or with
   // model averaging the Akaike-weighted mean size of the models averaged.
   double effective_coefficients = 0;
@@ -210,6 +251,26 @@ ThermalModel RefineThermalModel(const JointOptions& options, const PlateausArtif
 // Error(kNumerical) when J^T J is singular.
 Eigen::MatrixXd CoefficientCovarianceFromJacobian(const Eigen::SparseMatrix<double>& jacobian,
                                                   int num_coeffs);
+
+// Empirical-Bayes shrinkage of a linear(ised) Gaussian estimate (the
+// kEmpiricalBayes selection): `estimate` c with information `information` H
+// (covariance V = inv(H)); coefficient i with group[i] >= 0 has the prior
+// N(0, tau_g^2) with g = group[i], the others a flat prior. The tau_g^2
+// maximise the marginal likelihood of the penalised estimates, c_G ~ N(0,
+// V_GG + diag(tau^2)), by coordinate search over the groups in
+// log10(tau_g^2 / error_variance_g) (a 0.25-decade grid over -3..10 and 0,
+// then golden section to 0.002 decades). Throws Error(kNumerical) when H is
+// not positive definite.
+struct ShrinkageResult {
+  Eigen::VectorXd mean;                // posterior mean, inv(H + L) H c (0 where tau = 0)
+  Eigen::MatrixXd covariance;          // posterior covariance inv(H + L) (0 rows where tau = 0)
+  std::vector<double> prior_variance;  // tau_g^2 per group
+  std::vector<double> error_variance;  // mean V_ii over the group
+  double effective_coefficients = 0;   // tr(inv(H + L) H)
+};
+ShrinkageResult EmpiricalBayesShrinkage(const Eigen::MatrixXd& information,
+                                        const Eigen::VectorXd& estimate,
+                                        const std::vector<int>& group);
 
 // The parameters of the same sensor expressed in the rotated platform frame
 // in which T is upper triangular (alpha_xy = alpha_xz = alpha_yx = 0; the

@@ -63,6 +63,71 @@ TEST(CoefficientCovarianceFromJacobian, MatchesTheDenseSchurComplement) {
   EXPECT_THROW(CoefficientCovarianceFromJacobian(bad.sparseView(), nc), Error);
 }
 
+// Independent coefficients with equal errors (H = I / sigma^2): the
+// marginal likelihood of a group of n estimates, iid N(0, sigma^2 + tau^2),
+// is maximised at tau^2 = mean(c^2) - sigma^2 (0 when that is negative),
+// and the posterior mean is c tau^2 / (tau^2 + sigma^2). Tolerance: the
+// golden-section search stops at 0.002 decades of tau^2 (0.5 %). A free
+// coefficient (group -1) keeps its estimate, and the posterior mean for a
+// correlated H is the ridge solution inv(H + L) H c at the returned scales.
+TEST(EmpiricalBayesShrinkage, MatchesTheClosedFormForIndependentCoefficients) {
+  const double sigma2 = 2.5;
+  // Group 0: 8 coefficients with mean square 4 sigma^2 (tau^2 = 3 sigma^2);
+  // group 1: 6 with mean square 0.5 sigma^2 (tau = 0); one free.
+  std::vector<double> c0 = {3, -3, 3, -3, 3, -3, 3, -3}, c1 = {0.5, -0.5, 1.5, -1, 0, 0.5};
+  double ms1 = 0;
+  for (double& v : c0) v *= std::sqrt(4 * sigma2) / 3;
+  for (double v : c1) ms1 += v * v / c1.size();
+  for (double& v : c1) v *= std::sqrt(0.5 * sigma2 / ms1);
+  const int n = 15;
+  Eigen::VectorXd c(n);
+  std::vector<int> group(n);
+  for (int i = 0; i < 8; ++i) c[i] = c0[i], group[i] = 0;
+  for (int i = 0; i < 6; ++i) c[8 + i] = c1[i], group[8 + i] = 1;
+  c[14] = 7;
+  group[14] = -1;
+  const Eigen::MatrixXd h = Eigen::MatrixXd::Identity(n, n) / sigma2;
+  const ShrinkageResult r = EmpiricalBayesShrinkage(h, c, group);
+  ASSERT_EQ(r.prior_variance.size(), 2u);
+  EXPECT_NEAR(r.prior_variance[0], 3 * sigma2, 0.005 * 3 * sigma2);
+  EXPECT_EQ(r.prior_variance[1], 0.0);
+  EXPECT_NEAR(r.error_variance[0], sigma2, 1e-12);
+  const double f = r.prior_variance[0] / (r.prior_variance[0] + sigma2);
+  for (int i = 0; i < 8; ++i) {
+    EXPECT_NEAR(r.mean[i], f * c[i], 1e-12);
+    EXPECT_NEAR(r.covariance(i, i), f * sigma2, 1e-12);
+  }
+  for (int i = 8; i < 14; ++i) EXPECT_EQ(r.mean[i], 0.0);
+  EXPECT_NEAR(r.mean[14], 7, 1e-12);
+  EXPECT_NEAR(r.effective_coefficients, 8 * f + 1, 1e-12);
+
+  // Correlated information: the mean is the ridge solution at the scales.
+  std::mt19937_64 rng(3);
+  std::normal_distribution<double> normal;
+  Eigen::MatrixXd a(40, n);
+  for (int i = 0; i < a.rows(); ++i) {
+    for (int j = 0; j < n; ++j) a(i, j) = normal(rng);
+  }
+  const Eigen::MatrixXd hc = a.transpose() * a;
+  const ShrinkageResult q = EmpiricalBayesShrinkage(hc, 3 * c, group);
+  std::vector<int> keep;
+  for (int i = 0; i < n; ++i) {
+    if (group[i] < 0 || q.prior_variance[group[i]] > 0) keep.push_back(i);
+  }
+  Eigen::MatrixXd p(keep.size(), keep.size());
+  Eigen::VectorXd g(keep.size());
+  const Eigen::VectorXd full = hc * (3 * c);
+  for (size_t x = 0; x < keep.size(); ++x) {
+    g[x] = full[keep[x]];
+    for (size_t y = 0; y < keep.size(); ++y) p(x, y) = hc(keep[x], keep[y]);
+    if (group[keep[x]] >= 0) p(x, x) += 1 / q.prior_variance[group[keep[x]]];
+  }
+  const Eigen::VectorXd expected = p.ldlt().solve(g);
+  for (size_t x = 0; x < keep.size(); ++x) {
+    EXPECT_NEAR(q.mean[keep[x]], expected[x], 1e-9 * expected.norm());
+  }
+}
+
 struct Case {
   testing::Sweep sweep;
   FitArtifact fit;
@@ -132,9 +197,10 @@ TEST(JointFit, UsesTheSelectedPosesAndChecksTheArtifacts) {
 }
 
 // A start whose gyro b_x polynomial is a constant although the truth drifts
-// by ~5 deg/s over the range: the joint selection raises it (to the cubic
-// the truth has), with and without model averaging, and so does the score
-// growth; without order selection it stays constant.
+// by ~5 deg/s over the range: the empirical-Bayes shrinkage (from the cubic)
+// and the joint AIC selection (with and without model averaging) raise it
+// to the cubic the truth has, and so does the score growth; without order
+// selection it stays constant.
 TEST(JointFit, RaisesAnOrderTheDataDemand) {
   Case c = MakeCase(7, 6, 100);
   ThermalOptions to;
@@ -146,11 +212,13 @@ TEST(JointFit, RaisesAnOrderTheDataDemand) {
   to.orders = orders;
   const ThermalModel start = FitThermalModel(to, c.fit, nullptr);
   ASSERT_EQ(start.params[1][kBx].order, 0);
-  JointOptions selected;
+  JointOptions averaged;
+  averaged.selection = JointOptions::Selection::kJointAic;
+  JointOptions selected = averaged;
   selected.average_models = false;
   JointOptions growth;
   growth.selection = JointOptions::Selection::kScoreGrowth;
-  for (const JointOptions& o : {JointOptions{}, selected, growth}) {
+  for (const JointOptions& o : {JointOptions{}, averaged, selected, growth}) {
     JointSummary s;
     const ThermalModel grown = RefineThermalModel(o, c.sweep.plateaus, &c.fit, start, &s);
     EXPECT_EQ(grown.params[1][kBx].order, 3);
@@ -176,6 +244,7 @@ TEST(JointFit, JointAicSelectionLowersTheAic) {
     JointOptions fixed;
     fixed.grow_orders = false;
     JointOptions selected;
+    selected.selection = JointOptions::Selection::kJointAic;
     selected.average_models = false;
     JointSummary sf, ss;
     RefineThermalModel(fixed, c.sweep.plateaus, &c.fit, c.two_stage, &sf);
@@ -208,20 +277,38 @@ TEST(JointFit, JointAicSelectionLowersTheAic) {
 // the curve maximum within 1.2 x (1 + 3 x 0.075) = 1.47 x the band maximum.
 // The 100-seed study (thermal_accuracy_study) measures the ratios
 // themselves: <= 1.12 (two-stage) and <= 1.20 (joint).
+//
+// Also against the error the noise alone causes (issue #5's reference): the
+// oracle, the same data and pipeline with every polynomial at its true order
+// and no selection (joint maximum likelihood). The requirement is a joint
+// error curve within 1.2 x the oracle's. The paired ratio (same data) is far
+// less noisy than either curve: over 5 disjoint 30-seed blocks the default
+// (empirical-Bayes) ratio was 0.94-1.04 (RMS over temperature) and
+// 0.86-1.08 (maximum), standard deviations ~0.03 and ~0.05. Bounds: the
+// requirement 1.2 for the RMS ratio (7 standard deviations above what the
+// default measures), 1.2 + 3 x 0.05 = 1.35 for the maximum.
 TEST(JointFit, CompensatedErrorIsWithinTheNoiseBand) {
   const int seeds = 30;
-  std::array<CurveAccumulator, 2> two, joint;
+  std::array<CurveAccumulator, 2> two, joint, oracle;
   std::array<double, 2> d_sum{0, 0}, d_sq{0, 0};
   for (int seed = 0; seed < seeds; ++seed) {
     const Case c = MakeCase(100 + seed);
     const ThermalModel j =
         RefineThermalModel(JointOptions{}, c.sweep.plateaus, &c.fit, c.two_stage, nullptr);
+    ThermalOptions true_orders;
+    true_orders.orders = testing::TrueOrders(c.sweep.truth);
+    JointOptions no_selection;
+    no_selection.grow_orders = false;
+    const ThermalModel o =
+        RefineThermalModel(no_selection, c.sweep.plateaus, &c.fit,
+                           FitThermalModel(true_orders, c.fit, nullptr), nullptr);
     for (Sensor s : kSensors) {
       const int si = static_cast<int>(s);
       const AccuracyCurve c2 = CompareWithTruth(c.two_stage, c.sweep.truth, s, AccuracyOptions{});
       const AccuracyCurve cj = CompareWithTruth(j, c.sweep.truth, s, AccuracyOptions{});
       two[si].Add(c2);
       joint[si].Add(cj);
+      oracle[si].Add(CompareWithTruth(o, c.sweep.truth, s, AccuracyOptions{}));
       const double d = cj.RmsError().squaredNorm() - c2.RmsError().squaredNorm();
       d_sum[si] += d;
       d_sq[si] += d * d;
@@ -238,6 +325,12 @@ TEST(JointFit, CompensatedErrorIsWithinTheNoiseBand) {
         EXPECT_GT(rms_ratio, 0.72) << name << " " << SensorName(s) << " axis " << a;
         EXPECT_LT(max_ratio, 1.47) << name << " " << SensorName(s) << " axis " << a;
       }
+    }
+    for (int a = 0; a < 3; ++a) {
+      EXPECT_LT(joint[si].RmsError()[a], 1.2 * oracle[si].RmsError()[a])
+          << SensorName(s) << " axis " << a;
+      EXPECT_LT(joint[si].MaxError()[a], 1.35 * oracle[si].MaxError()[a])
+          << SensorName(s) << " axis " << a;
     }
     // Paired over seeds: the joint model's mean squared error is not
     // significantly larger (2 standard errors of the paired mean).

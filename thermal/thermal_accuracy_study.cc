@@ -4,7 +4,7 @@
 //
 //   thermal_accuracy_study [--seeds N] [--scenario ideal|drift] [--criterion aic|aicc|loo|cubic]
 //                          [--samples N] [--unit SEED] [--reference-free] [--seed-offset N]
-//                          [--selection average|aic|grow]
+//                          [--selection eb|eb-alpha|average|aic|grow]
 //
 // e.g. `nice thermal_accuracy_study --seeds 100 --reference-free` (about 1 s
 // per seed on one core).
@@ -60,10 +60,11 @@ struct Args {
   int samples = 200;
   uint64_t unit = 3;
   bool reference_free = false;
-  // Joint orders: "average" (JointOptions::Selection::kJointAic with
-  // average_models, the default), "aic" (kJointAic, the selected model
+  // Joint orders: "eb" (JointOptions::Selection::kEmpiricalBayes, the
+  // default), "eb-alpha" (the same, ShrinkGroups::kMisalignment), "average"
+  // (kJointAic with average_models), "aic" (kJointAic, the selected model
   // alone) or "grow" (kScoreGrowth).
-  std::string selection = "average";
+  std::string selection = "eb";
 };
 
 double Display(Sensor s) { return s == Sensor::kAccel ? 1000.0 / kStandardGravity : kDegPerRad; }
@@ -114,18 +115,7 @@ void PrintNoiseRatio(const char* name, const std::array<testing::CurveAccumulato
   }
 }
 
-// The true polynomial order of every parameter: its highest non-zero power.
-std::array<std::array<int, kNumParams>, 2> TrueOrders(const TruthArtifact& truth) {
-  std::array<std::array<int, kNumParams>, 2> o{};
-  for (int s = 0; s < 2; ++s) {
-    for (int i = 0; i < kNumParams; ++i) {
-      for (int k = 0; k < 4; ++k) {
-        if (truth.coeffs[s][i][k] != 0) o[s][i] = k;
-      }
-    }
-  }
-  return o;
-}
+using testing::TrueOrders;
 
 constexpr std::array<double, 5> kParamTemps = {-40, 0, 25, 60, 85};
 
@@ -208,8 +198,13 @@ int Main(int argc, char** argv) {
   std::array<std::array<double, kNumParams>, 2> order_sum{}, joint_order_sum{};
   JointOptions jo;
   if (a.selection == "grow") jo.selection = JointOptions::Selection::kScoreGrowth;
-  if (a.selection == "aic") jo.average_models = false;
-  if (a.selection != "grow" && a.selection != "aic" && a.selection != "average") {
+  if (a.selection == "average" || a.selection == "aic") {
+    jo.selection = JointOptions::Selection::kJointAic;
+    jo.average_models = a.selection == "average";
+  }
+  if (a.selection == "eb-alpha") jo.shrink_groups = JointOptions::ShrinkGroups::kMisalignment;
+  if (a.selection != "eb" && a.selection != "eb-alpha" && a.selection != "grow" &&
+      a.selection != "aic" && a.selection != "average") {
     std::fprintf(stderr, "unknown --selection %s\n", a.selection.c_str());
     return 2;
   }
@@ -266,6 +261,7 @@ int Main(int argc, char** argv) {
       rf.mode = JointOptions::Mode::kReferenceFree;
       rf.selection = jo.selection;
       rf.average_models = jo.average_models;
+      rf.shrink_groups = jo.shrink_groups;
       const ThermalModel mf = RefineThermalModel(rf, sweep.plateaus, &fit, m2, &js);
       t_free.push_back(js.seconds);
       AccuracyOptions ao;

@@ -2,6 +2,7 @@
 // cubic truth (datasets/simulator.h fast path) and their per-plateau fits.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <vector>
 
@@ -35,6 +36,20 @@ inline Sweep SimulateSweep(uint64_t unit_seed, uint64_t noise_seed,
   s.plateaus = SimulatePlateaus(&s.truth, DefaultPosePlan(100.0), temps_c, samples_per_pose,
                                 noise_seed, "sim-" + std::to_string(unit_seed));
   return s;
+}
+
+// The true polynomial order of every parameter of a truth: its highest
+// non-zero power.
+inline std::array<std::array<int, kNumParams>, 2> TrueOrders(const TruthArtifact& truth) {
+  std::array<std::array<int, kNumParams>, 2> o{};
+  for (int s = 0; s < 2; ++s) {
+    for (int i = 0; i < kNumParams; ++i) {
+      for (int k = 0; k < 4; ++k) {
+        if (truth.coeffs[s][i][k] != 0) o[s][i] = k;
+      }
+    }
+  }
+  return o;
 }
 
 // Per-plateau fits as the fit stage makes them (even/odd split by default).
