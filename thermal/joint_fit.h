@@ -181,11 +181,11 @@ struct JointOptions {
   // cannot see; one of too high an order adds its noise to them.
   bool grow_orders = true;
   // The chi2 price [-] of one coefficient: kJointAic's penalty per free
-  // coefficient, kScoreGrowth's threshold on the score statistic. 2 is
-  // Akaike's (the two-stage default criterion).
+  // coefficient, kScoreGrowth's threshold on the score statistic (not used
+  // by kEmpiricalBayes). 2 is Akaike's (the two-stage default criterion).
   double grow_threshold = 2.0;
-  // Highest polynomial order the joint selection considers (also limited to
-  // plateaus - 2).
+  // Highest polynomial order the joint selection considers, and the order of
+  // kEmpiricalBayes's largest model (also limited to plateaus - 2).
   int max_order = 3;
   // The guard of the two-stage model (ThermalOptions::min_span_c), applied
   // to the plateaus the refinement uses: fewer than 2 of them, or a span of
