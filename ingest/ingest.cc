@@ -1,6 +1,9 @@
 #include "ingest/ingest.h"
 
 #include <Eigen/Geometry>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 #include <algorithm>
 #include <cctype>
 #include <chrono>
@@ -101,6 +104,25 @@ struct Resolved {
 
 // Running mean and covariance of one run: sums of offsets from its first
 // row (exact enough, and deterministic).
+// True when any of the six values is <= its lo or >= its hi (the saturation
+// test of every row; two compares per value, in 128-bit lanes with SSE2).
+inline bool AtOrBeyond(const std::array<double, 6>& v, const std::array<double, 6>& lo,
+                       const std::array<double, 6>& hi) {
+#if defined(__SSE2__)
+  __m128d bad = _mm_setzero_pd();
+  for (int i = 0; i < 6; i += 2) {
+    const __m128d x = _mm_loadu_pd(v.data() + i);
+    bad = _mm_or_pd(bad, _mm_or_pd(_mm_cmple_pd(x, _mm_loadu_pd(lo.data() + i)),
+                                   _mm_cmpge_pd(x, _mm_loadu_pd(hi.data() + i))));
+  }
+  return _mm_movemask_pd(bad) != 0;
+#else
+  bool out = false;
+  for (int i = 0; i < 6; ++i) out |= (v[i] <= lo[i]) | (v[i] >= hi[i]);
+  return out;
+#endif
+}
+
 struct RunAcc {
   bool active = false;
   int key = -1;
@@ -377,9 +399,7 @@ class Processor {
       return;
     }
     bool saturated = false;
-    if (r_.saturation) {
-      for (int i = 0; i < 6; ++i) saturated |= (row.v[i] <= r_.lo[i]) | (row.v[i] >= r_.hi[i]);
-    }
+    if (r_.saturation) saturated = AtOrBeyond(row.v, r_.lo, r_.hi);
     int key = pose;
     if (detector_) {
       while (interval_ < intervals_.size() && intervals_[interval_].t_end_s < row.t) ++interval_;

@@ -46,175 +46,9 @@ ColumnMapping ColumnMapping::ImuTk(Field sensor_first_field) {
 
 namespace {
 
-// ------------------------------------------------------------ number parsing
-inline bool IsDigit(char c) { return static_cast<unsigned char>(c - '0') < 10; }
-inline bool IsBlank(char c) { return c == ' ' || c == '\t'; }
-
-constexpr double kPow10[] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,  1e8,  1e9,  1e10, 1e11,
-                             1e12, 1e13, 1e14, 1e15, 1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
-
-// Parses a number starting at p (no leading blanks) and returns the end, or
-// nullptr when there is no finite number there. Stops at the first character
-// that cannot continue the number; the caller checks what follows.
 // Every buffer handed to ParseNumber has this many readable bytes past the
 // end of the text (the digit scanner loads 8 bytes at a time).
 constexpr size_t kParsePadding = 64;
-
-constexpr uint64_t kPow10Int[] = {1, 10, 100, 1000, 10000, 100000, 1000000, 10000000, 100000000};
-
-// Number of leading ASCII digits in the 8 bytes of v (first byte lowest),
-// without carries between bytes.
-inline int LeadingDigits(uint64_t v) {
-  const uint64_t hi = v & 0x8080808080808080ull;
-  const uint64_t lo = v & 0x7F7F7F7F7F7F7F7Full;
-  const uint64_t ge30 = lo + 0x5050505050505050ull;  // bit 7 set iff byte >= '0'
-  const uint64_t ge3a = lo + 0x4646464646464646ull;  // bit 7 set iff byte > '9'
-  const uint64_t nondigit = (~ge30 | ge3a | hi) & 0x8080808080808080ull;
-  return nondigit ? __builtin_ctzll(nondigit) >> 3 : 8;
-}
-
-// Value of the first k (1..8) digit bytes of v. Bytes past k may borrow in
-// the subtraction, but only upwards, and the shift drops them.
-inline uint64_t DigitsValue(uint64_t v, int k) {
-  v = (v - 0x3030303030303030ull) << (8 * (8 - k));
-  v = ((v & 0x0F0F0F0F0F0F0F0Full) * 2561) >> 8;
-  v = ((v & 0x00FF00FF00FF00FFull) * 6553601) >> 16;
-  return ((v & 0x0000FFFF0000FFFFull) * 42949672960001ull) >> 32;
-}
-
-// Set bits of x (SWAR: __builtin_popcountll is a library call without
-// -mpopcnt).
-inline int BitCount(uint64_t x) {
-  x -= (x >> 1) & 0x5555555555555555ull;
-  x = (x & 0x3333333333333333ull) + ((x >> 2) & 0x3333333333333333ull);
-  x = (x + (x >> 4)) & 0x0F0F0F0F0F0F0F0Full;
-  return static_cast<int>((x * 0x0101010101010101ull) >> 56);
-}
-
-// DigitsValue for k = 1..4 in 32-bit lanes: one multiply step fewer (the
-// counts, temperatures and times of typical logs have at most 4 digits on
-// each side of the point).
-inline uint32_t DigitsValue4(uint64_t v, int k) {
-  uint32_t x = (static_cast<uint32_t>(v) - 0x30303030u) << (8 * (4 - k));
-  x = ((x & 0x0F0F0F0Fu) * 2561u) >> 8;
-  return ((x & 0x00FF00FFu) * 6553601u) >> 16;
-}
-inline uint64_t DigitsValueAny(uint64_t v, int k) {
-  return k <= 4 ? DigitsValue4(v, k) : DigitsValue(v, k);
-}
-
-// Appends the run of digits at p (< end) to *m, 8 at a time. Returns the
-// number of digits; *digits counts all appended so far and *exact turns false
-// past 19 (the caller then uses from_chars).
-[[gnu::always_inline]] inline const char* ScanDigits(const char* p, const char* end, uint64_t* m,
-                                                     int* digits, bool* exact, int* count) {
-  *count = 0;
-  while (p < end) {
-    uint64_t w;
-    std::memcpy(&w, p, 8);
-    int k = LeadingDigits(w);
-    if (k > end - p) k = static_cast<int>(end - p);
-    if (k == 0) break;
-    if (*digits + k <= 19) {
-      *m = *m * kPow10Int[k] + DigitsValue(w, k);
-      *digits += k;
-    } else {
-      *exact = false;
-    }
-    p += k;
-    *count += k;
-    if (k < 8) break;
-  }
-  return p;
-}
-
-// Parses a number starting at p (no leading blanks) and returns the end, or
-// nullptr when there is no finite number there. Stops at the first character
-// that cannot continue the number; the caller checks what follows. Reads up
-// to kParsePadding bytes past `end`.
-[[gnu::always_inline]] inline const char* ParseNumber(const char* p, const char* end, double* out) {
-  const char* const start = p;
-  bool neg = false;
-  if (p < end && (*p == '-' || *p == '+')) {
-    neg = *p == '-';
-    ++p;
-  }
-  uint64_t mantissa = 0;
-  int digits = 0;  // digits in mantissa, leading zeros included
-  int exp10 = 0;
-  bool exact = true;
-  int n_int = 0, n_frac = 0;
-  p = ScanDigits(p, end, &mantissa, &digits, &exact, &n_int);
-  if (p < end && *p == '.') {
-    ++p;
-    p = ScanDigits(p, end, &mantissa, &digits, &exact, &n_frac);
-    exp10 = -n_frac;
-  }
-  if (n_int + n_frac == 0) return nullptr;
-  if (p < end && (*p == 'e' || *p == 'E')) {
-    const char* q = p + 1;
-    bool eneg = false;
-    if (q < end && (*q == '-' || *q == '+')) {
-      eneg = *q == '-';
-      ++q;
-    }
-    if (q < end && IsDigit(*q)) {
-      int e = 0;
-      while (q < end && IsDigit(*q)) {
-        if (e < 100000) e = e * 10 + (*q - '0');
-        ++q;
-      }
-      exp10 += eneg ? -e : e;
-      p = q;
-    }
-    // "1e" or "1e+" : leave p at 'e'; the caller reports junk after the number.
-  }
-  if (exact && mantissa <= (uint64_t{1} << 53) && exp10 >= -22 && exp10 <= 22) {
-    double v = static_cast<double>(mantissa);
-    v = exp10 < 0 ? v / kPow10[-exp10] : v * kPow10[exp10];
-    *out = neg ? -v : v;
-    return p;
-  }
-  // General case: from_chars is correctly rounded like the fast path.
-  const char* s = (*start == '+') ? start + 1 : start;
-  double v = 0;
-  const auto [ptr, ec] = std::from_chars(s, p, v);
-  if (ec != std::errc() || ptr != p || !std::isfinite(v)) return nullptr;
-  *out = v;
-  return p;
-}
-
-const char* SkipBlanks(const char* p, const char* end) {
-  while (p < end && IsBlank(*p)) ++p;
-  return p;
-}
-
-std::string Printable(std::string_view s) {
-  if (s.size() > 40) s = s.substr(0, 40);
-  std::string out;
-  for (char c : s) {
-    const auto u = static_cast<unsigned char>(c);
-    if (u < 0x20 || u >= 0x7f) {
-      char buf[8];
-      std::snprintf(buf, sizeof(buf), "\\x%02x", u);
-      out += buf;
-    } else {
-      out += c;
-    }
-  }
-  return out;
-}
-
-bool HasBinaryByte(std::string_view s, unsigned char* which) {
-  for (char c : s) {
-    const auto u = static_cast<unsigned char>(c);
-    if ((u < 0x20 && u != '\t' && u != '\r') || u == 0x7f) {
-      *which = u;
-      return true;
-    }
-  }
-  return false;
-}
 
 // ------------------------------------------------------------ byte sources
 class ByteSource {
@@ -317,7 +151,6 @@ class GzSource : public ByteSource {
   std::atomic<long long> consumed_{0};
 };
 
-// ------------------------------------------------------------ parse plan
 struct ParseError {
   bool set = false;
   uint32_t line = 0;  // 0-based within the block
@@ -343,559 +176,17 @@ struct ParsePlan {
   size_t max_line = 1u << 20;
 };
 
-// Stores a fast-path field value into its place in the row; false for a pose
-// id that is not an integer in -1..2e9 (the general path then reports it).
-// `integral`: the field had no decimal point, so v is an integer (std::floor
-// is a library call without SSE4.1).
-inline bool StoreFastField(const FastColumn& fc, const ParsePlan& plan, double v, LogRow* row,
-                           bool integral = false) {
-  if (fc.kind == FastColumn::kDouble) {
-    std::memcpy(reinterpret_cast<char*>(row) + fc.offset, &v, sizeof(double));
-  } else if (fc.kind == FastColumn::kTime) {
-    row->t = v * plan.time_scale;
-  } else {  // kPose
-    if ((!integral && v != std::floor(v)) || v < -1 || v > 2e9) return false;
-    row->pose = static_cast<int32_t>(v);
-  }
-  return true;
-}
-
-// Byte column (1-based) of column `col` in a line.
-int ColumnOffset(const ParsePlan& plan, std::string_view line, int col) {
-  size_t i = 0;
-  if (plan.delim == 0) {
-    int c = -1;
-    while (i < line.size()) {
-      while (i < line.size() && IsBlank(line[i])) ++i;
-      if (i >= line.size()) break;
-      if (++c == col) return static_cast<int>(i) + 1;
-      while (i < line.size() && !IsBlank(line[i])) ++i;
-    }
-    return static_cast<int>(line.size()) + 1;
-  }
-  for (int c = 0; c < col; ++c) {
-    const size_t pos = line.find(plan.delim, i);
-    if (pos == std::string_view::npos) return static_cast<int>(line.size()) + 1;
-    i = pos + 1;
-  }
-  return static_cast<int>(i) + 1;
-}
-
-std::string ColumnLabel(const ParsePlan& plan, int col) {
-  return "column " + std::to_string(col + 1) + " ('" + plan.col_name[col] + "')";
-}
-
-void SetError(ParseError* err, uint32_t line, int column, std::string message, std::string hint) {
-  err->set = true;
-  err->line = line;
-  err->column = column;
-  err->message = std::move(message);
-  err->hint = std::move(hint);
-}
-
-void FieldError(const ParsePlan& plan, const char* line_start, const char* field_start,
-                const char* line_end, int col, uint32_t line, ParseError* err) {
-  const char* fe = field_start;
-  if (plan.delim == 0) {
-    while (fe < line_end && !IsBlank(*fe)) ++fe;
-  } else {
-    while (fe < line_end && *fe != plan.delim) ++fe;
-  }
-  const std::string_view text(field_start, static_cast<size_t>(fe - field_start));
-  const std::string_view trimmed = Trim(text);
-  unsigned char bad = 0;
-  const int column = static_cast<int>(field_start - line_start) + 1;
-  if (HasBinaryByte(text, &bad)) {
-    char buf[8];
-    std::snprintf(buf, sizeof(buf), "0x%02x", bad);
-    SetError(err, line, column,
-             "binary data (byte " + std::string(buf) + ") in " + ColumnLabel(plan, col) +
-                 " where a number was expected",
-             "this is not a text log here: the file is damaged, or compressed with something "
-             "other than gzip");
-  } else if (trimmed.empty()) {
-    SetError(err, line, column, ColumnLabel(plan, col) + " is empty",
-             "every row needs a number in every mapped column; fill or delete the row");
-  } else {
-    SetError(err, line, column,
-             ColumnLabel(plan, col) + ": '" + Printable(trimmed) + "' is not a finite number",
-             "write plain decimal numbers (e.g. -12.5 or 1.2e-3); NaN and Inf are not accepted");
-  }
-}
-
-void FieldCountError(const ParsePlan& plan, const char* line_start, const char* line_end,
-                     const char* at, int fields, uint32_t line, ParseError* err) {
-  SetError(
-      err, line, static_cast<int>(at - line_start) + 1,
-      "row has " + std::to_string(fields) + " fields, the header has " + std::to_string(plan.ncols),
-      fields < plan.ncols ? "the row is cut short; complete or delete it"
-                          : "the row has extra fields; check the delimiter or delete the row");
-  (void)line_end;
-}
-
-// Where a field's value goes in LogRow (index into a double view of the row).
-inline double* Slot(int field, LogRow* row) {
-  switch (field) {
-    case 0:
-      return &row->t;
-    case 1:
-      return &row->temp_c;
-    case 9:
-      return &row->chamber_c;
-    default:
-      return &row->v[static_cast<size_t>(field - 2)];
-  }
-}
-
-inline void Store(int field, double value, LogRow* row) { *Slot(field, row) = value; }
-
-// Parses the value of column `col` (mapped to `field`) in [p, e). Returns
-// the end of the number or nullptr after setting *err.
-inline bool StoreField(const ParsePlan& plan, int field, double value, const char* line_start,
-                       const char* field_start, const char* e, int col, uint32_t line, LogRow* row,
-                       ParseError* err) {
-  if (field == static_cast<int>(Field::kPose)) {
-    if (value != std::floor(value) || value < -1 || value > 2e9) {
-      SetError(
-          err, line, static_cast<int>(field_start - line_start) + 1,
-          ColumnLabel(plan, col) + ": pose id must be an integer >= -1 (-1 = moving), not '" +
-              Printable(Trim(std::string_view(field_start, static_cast<size_t>(e - field_start)))
-                            .substr(0, 20)) +
-              "'",
-          "write the id of the pose plan row the fixture holds, or -1 while it moves");
-      return false;
-    }
-    row->pose = static_cast<int32_t>(value);
-    return true;
-  }
-  if (field == static_cast<int>(Field::kT) && plan.time_scale != 1) value *= plan.time_scale;
-  Store(field, value, row);
-  return true;
-}
-
-// ------------------------------------------------------------ fast path
-// Most lines of a log are plain: every mapped field a decimal number
-// [-]digits[.digits] (at most 7 integer and 7 fraction digits, no blanks, no
-// exponent) and a '\n' (or "\r\n") at the end. FastNumber and FastLine
-// parse those in one pass over the bytes, with the same results as
-// ParseNumber (the mantissa has at most 14 digits, so the single rounding of
-// mantissa / 10^k is the correctly rounded value). Anything else (blanks,
-// comments, exponents, long numbers, errors) returns nullptr and the line
-// goes through the general path, which also words the errors.
-
-// Parses the number at q followed by `term`; returns the position of `term`
-// or nullptr. Reads at most kParsePadding bytes past any byte it consumes;
-// the text must be followed by kParsePadding bytes that are not digits.
-[[gnu::always_inline]] inline const char* FastNumber(const char* q, char term, double* out) {
-  const bool neg = *q == '-';
-  q += neg;
-  uint64_t w;
-  std::memcpy(&w, q, 8);
-  const int k = LeadingDigits(w);
-  if (k == 0 || k == 8) return nullptr;
-  uint64_t m = DigitsValue(w, k);
-  q += k;
-  double v;
-  if (*q == '.') {
-    ++q;
-    std::memcpy(&w, q, 8);
-    const int f = LeadingDigits(w);
-    if (f == 0 || f == 8) return nullptr;
-    m = m * kPow10Int[f] + DigitsValue(w, f);
-    q += f;
-    v = static_cast<double>(m) / kPow10[f];
-  } else {
-    v = static_cast<double>(m);
-  }
-  if (*q != term) return nullptr;
-  *out = neg ? -v : v;
-  return q;
-}
-
-// Parses the plain line at p (see above) into *row; returns the start of the
-// next line, or nullptr when the line needs the general path. `end` is the
-// end of the text.
-[[gnu::always_inline]] inline const char* FastLine(const ParsePlan& plan, const char* p,
-                                                   const char* end, LogRow* row) {
-  const char* q = p;
-  const int ncols = plan.ncols;
-  const char delim = plan.delim;
-  const FastColumn* cols = plan.fast.data();
-  for (int c = 0; c < ncols; ++c) {
-    const bool last = c + 1 == ncols;
-    const char term = last ? '\n' : delim;
-    const FastColumn fc = cols[c];
-    if (fc.kind == FastColumn::kSkip) {
-      while (q < end && *q != term && *q != '\n') ++q;
-      if (q >= end || *q != term) return nullptr;
-    } else {
-      double v;
-      const char* ne = FastNumber(q, term, &v);
-      if (ne == nullptr) {
-        if (!last) return nullptr;
-        ne = FastNumber(q, '\r', &v);  // "\r\n" line ends
-        if (ne == nullptr || ne[1] != '\n') return nullptr;
-        ++ne;
-      }
-      q = ne;
-      if (!StoreFastField(fc, plan, v, row)) return nullptr;
-    }
-    ++q;  // the delimiter or the line break
-  }
-  if (static_cast<size_t>(q - p) > plan.max_line) return nullptr;
-  return q;
-}
-
-// Bits i set where p[i] == a (*ma) and where p[i] == b (*mb), for the 64
-// bytes at p.
-inline void ByteMasks(const char* p, char a, char b, uint64_t* ma, uint64_t* mb) {
-#if defined(__SSE2__)
-  const __m128i ka = _mm_set1_epi8(a), kb = _mm_set1_epi8(b);
-  uint64_t x = 0, y = 0;
-  for (int i = 0; i < 4; ++i) {
-    const __m128i v = _mm_loadu_si128(reinterpret_cast<const __m128i*>(p + 16 * i));
-    x |= static_cast<uint64_t>(static_cast<uint32_t>(_mm_movemask_epi8(_mm_cmpeq_epi8(v, ka))))
-         << (16 * i);
-    y |= static_cast<uint64_t>(static_cast<uint32_t>(_mm_movemask_epi8(_mm_cmpeq_epi8(v, kb))))
-         << (16 * i);
-  }
-  *ma = x;
-  *mb = y;
-#else
-  uint64_t x = 0, y = 0;
-  for (int i = 0; i < 64; ++i) {
-    x |= static_cast<uint64_t>(p[i] == a) << i;
-    y |= static_cast<uint64_t>(p[i] == b) << i;
-  }
-  *ma = x;
-  *mb = y;
-#endif
-}
-
-// Value of the plain decimal field [s, s + len) ([-]digits[.digits], at
-// most 15 digits); false for anything else. The same value as ParseNumber.
-[[gnu::always_inline]] inline bool FieldValue(const char* s, int len, double* out) {
-  const bool neg = *s == '-';
-  s += neg;
-  len -= neg;
-  if (len <= 0 || len > 16) return false;
-  uint64_t w;
-  std::memcpy(&w, s, 8);
-  const int k = LeadingDigits(w);
-  double v;
-  if (k >= len) {
-    v = static_cast<double>(DigitsValue(w, len));
-  } else {
-    if (k == 0 || s[k] != '.') return false;
-    const int f = len - k - 1;
-    if (f <= 0 || f > 7) return false;
-    uint64_t w2;
-    std::memcpy(&w2, s + k + 1, 8);
-    if (LeadingDigits(w2) < f) return false;
-    const uint64_t m = DigitsValue(w, k) * kPow10Int[f] + DigitsValue(w2, f);
-    v = static_cast<double>(m) / kPow10[f];
-  }
-  *out = neg ? -v : v;
-  return true;
-}
-
-// FastLine for a line of at most 63 bytes: the field boundaries come from
-// byte masks of the 64 bytes at p, so the fields parse independently of
-// each other. `limit` = bytes of text from p. nullptr: use FastLine.
-[[gnu::always_inline]] inline const char* MaskLine(const ParsePlan& plan, const char* p,
-                                                   size_t limit, LogRow* row) {
-  uint64_t nl, delims;
-  ByteMasks(p, '\n', plan.delim, &nl, &delims);
-  if (limit < 64) nl &= (uint64_t{1} << limit) - 1;
-  if (nl == 0) return nullptr;
-  const int line_end = __builtin_ctzll(nl);
-  if (static_cast<size_t>(line_end) > plan.max_line) return nullptr;
-  const uint64_t upto = (uint64_t{2} << line_end) - 1;  // bits 0 .. line_end
-  uint64_t seps = (delims & upto) | (uint64_t{1} << line_end);
-  const int ncols = plan.ncols;
-  const int cr = line_end > 0 && p[line_end - 1] == '\r';
-  const FastColumn* cols = plan.fast.data();
-  int start = 0;
-  for (int c = 0; c < ncols; ++c) {
-    if (seps == 0) return nullptr;  // too few fields
-    int end = __builtin_ctzll(seps);
-    seps &= seps - 1;
-    const FastColumn fc = cols[c];
-    if (fc.kind != FastColumn::kSkip) {
-      if (c + 1 == ncols) end -= cr;
-      double v;
-      if (!FieldValue(p + start, end - start, &v)) return nullptr;
-      if (!StoreFastField(fc, plan, v, row)) return nullptr;
-    }
-    start = end + 1;
-  }
-  if (seps != 0) return nullptr;  // too many fields
-  return p + line_end + 1;
-}
-
-// Where the 64 bytes at p hold a line break, the delimiter, an ASCII
-// digit, '.' and '-' (bit i for p[i]).
-struct LineMasks {
-  uint64_t nl = 0, delim = 0, digit = 0, dot = 0, minus = 0;
-};
-// The byte constants of MasksAt, built once per block: built per line from
-// plan.delim (which the row stores may alias, so it is reloaded), the
-// broadcast went through a byte store and a wider load that cannot be
-// forwarded, a stall on every line.
-struct MaskConsts {
-#if defined(__SSE2__)
-  __m128i nl, delim, dot, minus, zero, nine;
-#endif
-  char delim_char = ',';
-  explicit MaskConsts(char d) : delim_char(d) {
-#if defined(__SSE2__)
-    nl = _mm_set1_epi8('\n');
-    delim = _mm_set1_epi8(d);
-    dot = _mm_set1_epi8('.');
-    minus = _mm_set1_epi8('-');
-    zero = _mm_set1_epi8('0');
-    nine = _mm_set1_epi8(9);
-#endif
-  }
-};
-[[gnu::always_inline]] inline void MasksAt(const char* p, const MaskConsts& k, LineMasks* m) {
-#if defined(__SSE2__)
-  const auto bits = [](__m128i x, int i) {
-    return static_cast<uint64_t>(static_cast<uint32_t>(_mm_movemask_epi8(x))) << (16 * i);
-  };
-  for (int i = 0; i < 4; ++i) {
-    const __m128i v = _mm_loadu_si128(reinterpret_cast<const __m128i*>(p + 16 * i));
-    const __m128i d = _mm_sub_epi8(v, k.zero);
-    m->nl |= bits(_mm_cmpeq_epi8(v, k.nl), i);
-    m->delim |= bits(_mm_cmpeq_epi8(v, k.delim), i);
-    m->dot |= bits(_mm_cmpeq_epi8(v, k.dot), i);
-    m->minus |= bits(_mm_cmpeq_epi8(v, k.minus), i);
-    m->digit |= bits(_mm_cmpeq_epi8(_mm_min_epu8(d, k.nine), d), i);  // d <= 9 unsigned
-  }
-#else
-  for (int i = 0; i < 64; ++i) {
-    const uint64_t b = uint64_t{1} << i;
-    m->nl |= p[i] == '\n' ? b : 0;
-    m->delim |= p[i] == k.delim_char ? b : 0;
-    m->dot |= p[i] == '.' ? b : 0;
-    m->minus |= p[i] == '-' ? b : 0;
-    m->digit |= IsDigit(p[i]) ? b : 0;
-  }
-#endif
-}
-
-// MaskLine for layouts whose every column is mapped: the syntax of all
-// fields ([-]digits[.digits]) is checked on the masks of the whole line at
-// once, so each field only converts its digits. The same values as
-// FieldValue. nullptr: use the other paths.
-[[gnu::always_inline]] inline const char* MaskLineAllMapped(const ParsePlan& plan,
-                                                            const MaskConsts& consts, const char* p,
-                                                            size_t limit, LogRow* row) {
-  LineMasks m;
-  MasksAt(p, consts, &m);
-  uint64_t nl = m.nl;
-  if (limit < 64) nl &= (uint64_t{1} << limit) - 1;
-  if (nl == 0) return nullptr;
-  const int line_end = __builtin_ctzll(nl);
-  if (static_cast<size_t>(line_end) > plan.max_line) return nullptr;
-  const int content_end = line_end - (line_end > 0 && p[line_end - 1] == '\r');
-  const uint64_t content = (uint64_t{1} << content_end) - 1;
-  const uint64_t digit = m.digit & content, minus = m.minus & content, dot = m.dot & content;
-  const uint64_t delims = m.delim & content;
-  const uint64_t starts = (delims << 1) | 1;                       // first byte of each field
-  if (((digit | dot | minus | delims) & content) != content ||     // other bytes
-      (minus & ~starts) != 0 ||                                    // '-' inside a field
-      ((minus << 1) & ~digit) != 0 ||                              // '-' without digits
-      (starts & ~minus & ~digit) != 0 ||                           // empty field, '.5'
-      (dot & ~(digit << 1)) != 0 || (dot & ~(digit >> 1)) != 0) {  // '1.', '.' alone
-    return nullptr;
-  }
-  uint64_t seps = delims | (uint64_t{1} << content_end);
-  const FastColumn* cols = plan.fast.data();
-  const int ncols = plan.ncols;
-  if (BitCount(seps) != ncols) return nullptr;  // too few or too many fields
-  int start = 0;
-  for (int c = 0; c < ncols; ++c) {
-    const int end = __builtin_ctzll(seps);
-    seps &= seps - 1;
-    const int neg = static_cast<int>((minus >> start) & 1);
-    const int ds = start + neg;
-    const uint64_t fdot = dot & ((uint64_t{1} << end) - 1) & ~((uint64_t{1} << start) - 1);
-    uint64_t w;
-    std::memcpy(&w, p + ds, 8);
-    double v;
-    if (fdot == 0) {
-      const int len = end - ds;
-      if (len > 8) return nullptr;
-      v = static_cast<double>(DigitsValueAny(w, len));
-    } else {
-      if ((fdot & (fdot - 1)) != 0) return nullptr;  // two dots
-      const int dp = __builtin_ctzll(fdot);
-      const int k = dp - ds, f = end - dp - 1;
-      if (k > 8 || f > 7) return nullptr;
-      uint64_t w2;
-      std::memcpy(&w2, p + dp + 1, 8);
-      const uint64_t mant = DigitsValueAny(w, k) * kPow10Int[f] + DigitsValueAny(w2, f);
-      v = static_cast<double>(mant) / kPow10[f];
-    }
-    if (neg) v = -v;
-    const FastColumn fc = cols[c];
-    if (!StoreFastField(fc, plan, v, row, fdot == 0)) return nullptr;
-    start = end + 1;
-  }
-  return p + line_end + 1;
-}
-
-// Parses a whole block into rows. Stops at the first error.
-void ParseBlock(const ParsePlan& plan, std::string_view text, RowBatch* out, uint32_t* lines,
-                ParseError* err) {
-  out->rows.clear();
-  const char* p = text.data();
-  const char* const end = p + text.size();
-  uint32_t line = 0;
-  const char delim = plan.delim;
-  const int ncols = plan.ncols;
-  const int8_t* col_field = plan.col_field.data();
-  const bool fast = !plan.fast.empty();
-  const MaskConsts consts(plan.delim);
-  // Copied into each new row: cheaper than value-initialising it (which
-  // compiles to a rep stos with its start-up cost on every row).
-  const LogRow blank{};
-  while (p < end) {
-    if (fast) {
-      LogRow& row = out->rows.emplace_back(blank);
-      const size_t limit = static_cast<size_t>(end - p);
-      const char* next = plan.fast_all_mapped ? MaskLineAllMapped(plan, consts, p, limit, &row)
-                                              : MaskLine(plan, p, limit, &row);
-      if (next == nullptr) {
-        row = LogRow{};
-        next = FastLine(plan, p, end, &row);
-      }
-      if (next != nullptr) {
-        row.line_in_block = line;
-        row.offset = static_cast<uint32_t>(p - text.data());
-        ++line;
-        p = next;
-        continue;
-      }
-      out->rows.pop_back();
-    }
-    const char* nl = static_cast<const char*>(std::memchr(p, '\n', static_cast<size_t>(end - p)));
-    const char* le = nl ? nl : end;
-    const char* next = nl ? nl + 1 : end;
-    if (static_cast<size_t>(le - p) > plan.max_line) {
-      SetError(err, line, 1, "line is longer than " + std::to_string(plan.max_line) + " bytes",
-               "this is not a line-oriented text log (binary data or missing line breaks)");
-      *lines = line;
-      return;
-    }
-    const char* e = le;
-    if (e > p && e[-1] == '\r') --e;
-    const char* q = SkipBlanks(p, e);
-    if (q == e || *q == '#') {  // blank line or comment
-      ++line;
-      p = next;
-      continue;
-    }
-    LogRow& row = out->rows.emplace_back();
-    row.line_in_block = line;
-    row.offset = static_cast<uint32_t>(p - text.data());
-    bool ok = true;
-    if (delim != 0) {
-      q = p;
-      for (int c = 0; c < ncols; ++c) {
-        const int f = col_field[c];
-        const char* field_start = q;
-        if (f >= 0) {
-          q = SkipBlanks(q, e);
-          double value;
-          const char* ne = ParseNumber(q, e, &value);
-          if (ne == nullptr) {
-            if (q == e && c + 1 < ncols) {
-              FieldCountError(plan, p, e, e, c + 1, line, err);
-            } else {
-              FieldError(plan, p, field_start, e, c, line, err);
-            }
-            ok = false;
-            break;
-          }
-          q = SkipBlanks(ne, e);
-          if (q < e && *q != delim) {
-            FieldError(plan, p, field_start, e, c, line, err);
-            ok = false;
-            break;
-          }
-          if (!StoreField(plan, f, value, p, field_start, q, c, line, &row, err)) {
-            ok = false;
-            break;
-          }
-        } else {
-          const void* d = std::memchr(q, delim, static_cast<size_t>(e - q));
-          q = d ? static_cast<const char*>(d) : e;
-        }
-        if (c + 1 < ncols) {
-          if (q < e) {
-            ++q;  // the delimiter
-          } else {
-            FieldCountError(plan, p, e, e, c + 1, line, err);
-            ok = false;
-            break;
-          }
-        } else if (q < e) {
-          int fields = ncols;
-          for (const char* r = q; r < e; ++r) fields += (*r == delim);
-          FieldCountError(plan, p, e, q, fields, line, err);
-          ok = false;
-        }
-      }
-    } else {
-      q = SkipBlanks(p, e);
-      for (int c = 0; c < ncols; ++c) {
-        if (q >= e) {
-          FieldCountError(plan, p, e, e, c, line, err);
-          ok = false;
-          break;
-        }
-        const char* te = q;
-        while (te < e && !IsBlank(*te)) ++te;
-        const int f = col_field[c];
-        if (f >= 0) {
-          double value;
-          const char* ne = ParseNumber(q, te, &value);
-          if (ne != te) {
-            FieldError(plan, p, q, e, c, line, err);
-            ok = false;
-            break;
-          }
-          if (!StoreField(plan, f, value, p, q, te, c, line, &row, err)) {
-            ok = false;
-            break;
-          }
-        }
-        q = SkipBlanks(te, e);
-      }
-      if (ok && q < e) {
-        int fields = ncols;
-        const char* r = q;
-        while (r < e) {
-          ++fields;
-          while (r < e && !IsBlank(*r)) ++r;
-          r = SkipBlanks(r, e);
-        }
-        FieldCountError(plan, p, e, q, fields, line, err);
-        ok = false;
-      }
-    }
-    if (!ok) {
-      out->rows.pop_back();
-      *lines = line;
-      return;
-    }
-    ++line;
-    p = next;
-  }
-  *lines = line;
-}
+// The parser (number parsing, the parse plan's stores and error messages,
+// the fast path and ParseBlock), compiled twice: here for the baseline of
+// the build and, on GCC for x86-64, once more below for CPUs with AVX2 and
+// BMI2 (chosen at run time). Both copies are the same source, so they give
+// the same rows. Each copy has its own namespace (the functions take the
+// types above, so argument-dependent lookup must find no parser functions
+// next to them).
+namespace base {
+#include "ingest/parse_block.inc"
+}  // namespace base
+using namespace base;  // NOLINT: the baseline copy is the default
 
 // Growable byte buffer that, unlike std::string::resize, does not clear
 // what it exposes (the bytes are read into it right away).
@@ -937,10 +228,44 @@ struct Work {
 
 }  // namespace
 
+// The parser once more, for x86-64 CPUs with AVX2, BMI1/2, POPCNT and LZCNT
+// (x86-64-v3 without FMA, so no operation can be contracted): bit counts,
+// trailing-zero counts and variable shifts become single instructions.
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+#define CHAMBERCAL_PARSE_V3 1
+#pragma GCC push_options
+#pragma GCC target("avx2,bmi,bmi2,popcnt,lzcnt")
+namespace {
+namespace v3 {
+#include "ingest/parse_block.inc"
+}  // namespace v3
+}  // namespace
+#pragma GCC pop_options
+#else
+#define CHAMBERCAL_PARSE_V3 0
+#endif
+
+namespace {
+// True when this CPU runs the v3 copy of the parser.
+bool CpuRunsParseV3() {
+#if CHAMBERCAL_PARSE_V3
+  static const bool ok = [] {
+    __builtin_cpu_init();
+    return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("bmi") &&
+           __builtin_cpu_supports("bmi2") && __builtin_cpu_supports("popcnt");
+  }();
+  return ok;
+#else
+  return false;
+#endif
+}
+}  // namespace
+
 // ------------------------------------------------------------ implementation
 struct LogReader::Impl {
   LogReaderOptions options;
   ParsePlan plan;
+  bool use_v3 = false;  // ParseBlock of the v3 copy
   std::string path;
   std::unique_ptr<ByteSource> source;
   std::string carry;
@@ -1029,6 +354,12 @@ struct LogReader::Impl {
   void Parse(Work* w) {
     if (w->end || w->error.set) return;
     w->batch.rows.reserve(w->batch.text.size() / 24 + 16);
+#if CHAMBERCAL_PARSE_V3
+    if (use_v3) {
+      v3::ParseBlock(plan, w->batch.text, &w->batch, &w->lines, &w->error);
+      return;
+    }
+#endif
     ParseBlock(plan, w->batch.text, &w->batch, &w->lines, &w->error);
   }
 
@@ -1247,6 +578,7 @@ LogReader::LogReader(const std::string& path, const LogReaderOptions& options)
   im.plan.delim = map.delimiter == ' ' ? 0 : map.delimiter;
   im.plan.time_scale = map.time_scale;
   im.plan.max_line = options.max_line_bytes;
+  im.use_v3 = options.use_v3 && CpuRunsParseV3();
 
   if (text.empty()) {
     ThrowInput({path, 0, 0}, "log file is empty", "the logger wrote nothing; check the recording");

@@ -18,7 +18,10 @@
 // mapped) the syntax of all fields come from SSE2 byte masks of the line, and
 // each plain field ([-]digits[.digits], at most 15 digits) converts with
 // SWAR digit arithmetic to the same value; any other line (blanks, comments,
-// exponents, long numbers, errors) goes through the general path.
+// exponents, long numbers, errors) goes through the general path. On GCC
+// builds for x86-64 the parser is compiled a second time for CPUs with AVX2
+// and BMI2 and picked at run time (LogReaderOptions::use_v3); both copies
+// are the same source and give the same rows.
 //
 // Bad input throws chambercal::Error (kInput) at the first bad line in file
 // order, naming the file, line and column, what is wrong and what to do.
@@ -93,6 +96,10 @@ struct LogReaderOptions {
   // Longest accepted line [bytes]; a longer line is an input error (a file
   // without line breaks, binary data).
   size_t max_line_bytes = 1u << 20;
+  // Parse with the copy of the parser built for x86-64 CPUs with AVX2 and
+  // BMI2 when this CPU has them (GCC builds); false: always the baseline
+  // copy. The same source compiled twice: the rows do not depend on it.
+  bool use_v3 = true;
 };
 
 // A parsed row. Absent fields read 0 (pose: -1).

@@ -160,10 +160,13 @@ TEST(LogReader, LinesParseExactlyLikeFromChars) {
   }
   TempDir dir;
   WriteText(dir.File("mix.csv"), text);
-  for (int threads : {1, 2}) {
+  // Both copies of the parser (the baseline and, where the CPU has AVX2 and
+  // BMI2, the x86-64-v3 one), each on one and two threads.
+  for (int config = 0; config < 4; ++config) {
     LogReaderOptions o;
-    o.threads = threads;
+    o.threads = 1 + config % 2;
     o.block_bytes = 4096 + 17;
+    o.use_v3 = config >= 2;
     const std::vector<LogRow> rows = ReadAll(dir.File("mix.csv"), o);
     ASSERT_EQ(rows.size(), fields.size());
     for (size_t i = 0; i < rows.size(); ++i) {
