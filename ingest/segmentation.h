@@ -15,6 +15,10 @@
 #include <string>
 #include <vector>
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
 namespace chambercal::ingest {
 
 // ------------------------------------------------------------ temperature
@@ -166,8 +170,68 @@ class MovingVariance {
   double inv_w_ = 0, inv_w1_ = 0;
 };
 
-// Inline: it runs for most rows of a log.
+// Inline: it runs for most rows of a log. With SSE2, axes x and y share
+// 128-bit lanes and z takes the scalar lane: the same operations in the same
+// order on each axis as the plain loops, so the same results.
 inline double MovingVariance::AddSquared(const double x_in[3]) {
+#if defined(__SSE2__)
+  const __m128d x01 = _mm_loadu_pd(x_in), x2 = _mm_load_sd(x_in + 2);
+  if (count_ == 0) {
+    _mm_storeu_pd(ref_.data(), x01);
+    _mm_store_sd(ref_.data() + 2, x2);
+    sum_ = {0, 0, 0};
+    sum2_ = {0, 0, 0};
+    since_recompute_ = 0;
+  }
+  const __m128d r01 = _mm_loadu_pd(ref_.data()), r2 = _mm_load_sd(ref_.data() + 2);
+  __m128d s01 = _mm_loadu_pd(sum_.data()), s2 = _mm_load_sd(sum_.data() + 2);
+  __m128d q01 = _mm_loadu_pd(sum2_.data()), q2 = _mm_load_sd(sum2_.data() + 2);
+  double* slot = ring_[head_].data();
+  if (count_ >= window_) {
+    const __m128d d01 = _mm_sub_pd(_mm_loadu_pd(slot), r01);
+    const __m128d d2 = _mm_sub_sd(_mm_load_sd(slot + 2), r2);
+    s01 = _mm_sub_pd(s01, d01);
+    s2 = _mm_sub_sd(s2, d2);
+    q01 = _mm_sub_pd(q01, _mm_mul_pd(d01, d01));
+    q2 = _mm_sub_sd(q2, _mm_mul_sd(d2, d2));
+  }
+  _mm_storeu_pd(slot, x01);
+  _mm_store_sd(slot + 2, x2);
+  {
+    const __m128d d01 = _mm_sub_pd(x01, r01), d2 = _mm_sub_sd(x2, r2);
+    s01 = _mm_add_pd(s01, d01);
+    s2 = _mm_add_sd(s2, d2);
+    q01 = _mm_add_pd(q01, _mm_mul_pd(d01, d01));
+    q2 = _mm_add_sd(q2, _mm_mul_sd(d2, d2));
+  }
+  _mm_storeu_pd(sum_.data(), s01);
+  _mm_store_sd(sum_.data() + 2, s2);
+  _mm_storeu_pd(sum2_.data(), q01);
+  _mm_store_sd(sum2_.data() + 2, q2);
+  head_ = head_ + 1 == window_ ? 0 : head_ + 1;
+  ++count_;
+  if (count_ < window_) return -1;
+  // Exact sums once per window stop the rounding drift of the running sums.
+  if (++since_recompute_ >= window_) {
+    Recompute();
+    s01 = _mm_loadu_pd(sum_.data());
+    s2 = _mm_load_sd(sum_.data() + 2);
+    q01 = _mm_loadu_pd(sum2_.data());
+    q2 = _mm_load_sd(sum2_.data() + 2);
+  }
+  // var = max(0, (q - s * s / w) / (w - 1)); MAXPD(v, 0) is 0 for NaN, -0
+  // and negative v, as std::max(0.0, v).
+  const __m128d w = _mm_set1_pd(inv_w_), w1 = _mm_set1_pd(inv_w1_), zero = _mm_setzero_pd();
+  const __m128d v01 =
+      _mm_max_pd(_mm_mul_pd(_mm_sub_pd(q01, _mm_mul_pd(_mm_mul_pd(s01, s01), w)), w1), zero);
+  const __m128d v2 =
+      _mm_max_sd(_mm_mul_sd(_mm_sub_sd(q2, _mm_mul_sd(_mm_mul_sd(s2, s2), w)), w1), zero);
+  const __m128d n01 = _mm_mul_pd(v01, v01);
+  // (0 + v0^2) + v1^2 + v2^2 in this order; 0 + v0^2 is v0^2 (v0^2 >= +0).
+  double norm2 = _mm_cvtsd_f64(_mm_add_sd(n01, _mm_unpackhi_pd(n01, n01)));
+  norm2 += _mm_cvtsd_f64(_mm_mul_sd(v2, v2));
+  return norm2;
+#else
   // Locals: the stores below cannot alias the input or each other.
   const double x[3] = {x_in[0], x_in[1], x_in[2]};
   if (count_ == 0) {
@@ -214,6 +278,7 @@ inline double MovingVariance::AddSquared(const double x_in[3]) {
     norm2 += var * var;
   }
   return norm2;
+#endif
 }
 
 // Quantiles of positive values from a histogram binned on the double's
