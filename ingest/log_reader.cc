@@ -235,11 +235,15 @@ struct Work {
 #define CHAMBERCAL_PARSE_V3 1
 #pragma GCC push_options
 #pragma GCC target("avx2,bmi,bmi2,popcnt,lzcnt")
+#pragma GCC diagnostic push
+// The header and metadata code outside the parser uses the baseline copy only.
+#pragma GCC diagnostic ignored "-Wunused-function"
 namespace {
 namespace v3 {
 #include "ingest/parse_block.inc"
 }  // namespace v3
 }  // namespace
+#pragma GCC diagnostic pop
 #pragma GCC pop_options
 #else
 #define CHAMBERCAL_PARSE_V3 0
