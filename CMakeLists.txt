@@ -21,12 +21,15 @@ add_compile_options(-Wall -Wextra)
 # (GCC PR 105329); they are not in project code.
 if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 13)
   add_compile_options(-Wno-restrict)
-  # With a precompiled header GCC 12 no longer treats libstdc++'s inlined code
-  # as a system header and reports the -Wstringop-overflow false positive of
-  # the same string concatenation (std::operator+, char_traits.h); a build
-  # with -DCHAMBERCAL_PRECOMPILE_HEADERS=OFF keeps the warning.
+  # libstdc++'s char_traits.h turns off -Wstringop-overflow, -Wstringop-overread
+  # and -Warray-bounds for its own memcpy with #pragma GCC diagnostic, but
+  # GCC 12 does not keep diagnostic pragmas in a precompiled header (GCC PR
+  # 64117, fixed in GCC 13), so with precompiled headers the same std::string
+  # concatenation false positives appear in a dozen project files. Those three
+  # are turned off only in that configuration; a build with
+  # -DCHAMBERCAL_PRECOMPILE_HEADERS=OFF keeps them.
   if(CHAMBERCAL_PRECOMPILE_HEADERS)
-    add_compile_options(-Wno-stringop-overflow)
+    add_compile_options(-Wno-stringop-overflow -Wno-stringop-overread -Wno-array-bounds)
   endif()
 endif()
 if(CHAMBERCAL_SANITIZE)
