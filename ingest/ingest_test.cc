@@ -221,6 +221,39 @@ std::string EditRows(const std::string& text, long long first, long long count, 
   return out;
 }
 
+// An error late in a log (a bad field the parser rejects, a time step back
+// the row checks reject) is the same error, at the same line and column,
+// whether the rows are consumed on the calling thread or, with worker
+// threads and small blocks, on the workers that parsed them.
+TEST(Ingest, LateErrorsAreTheSameOnWorkerThreads) {
+  TempDir dir;
+  SweepOptions so;
+  const std::string text = MakeSweep(so);
+  const long long rows = static_cast<long long>(std::count(text.begin(), text.end(), '\n')) - 20;
+  ASSERT_GT(rows, 20000);
+  const long long late = rows - 5000;
+  WriteText(dir.File("field.csv"), EditRows(text, late, 1, 3, "1.2.3"));
+  WriteText(dir.File("time.csv"), EditRows(text, late, 1, 0, "0.5"));
+  const std::string plan = PlanFile(dir);
+  for (const char* file : {"field.csv", "time.csv"}) {
+    IngestOptions o = Defaults();
+    o.threads = 1;
+    const std::string ref =
+        ExpectError([&] { Ingest(o, {dir.File(file)}, plan, nullptr); }, ErrorKind::kInput, {file});
+    EXPECT_EQ(ref.find("NO ERROR"), std::string::npos) << ref;
+    EXPECT_EQ(ref.find("MISSING"), std::string::npos) << ref;
+    for (size_t block : {size_t{4096}, size_t{65536}}) {
+      IngestOptions t = Defaults();
+      t.threads = 2;
+      t.block_bytes = block;
+      EXPECT_EQ(ExpectError([&] { Ingest(t, {dir.File(file)}, plan, nullptr); }, ErrorKind::kInput,
+                            {file}),
+                ref)
+          << file << " " << block;
+    }
+  }
+}
+
 long long RowAt(const SweepTruth& truth, size_t run, double rate, double offset_s) {
   return static_cast<long long>(std::llround((truth.runs[run].t_start + offset_s) * rate));
 }
