@@ -34,7 +34,7 @@ demo: build
 	@mkdir -p $(DEMO)
 	$(BIN) ingest $(SAMPLE)/log.csv.gz --plan $(SAMPLE)/plan.csv -o $(DEMO)/plateaus.json
 	$(BIN) fit $(DEMO)/plateaus.json -o $(DEMO)/fit.json
-	$(BIN) thermal $(DEMO)/fit.json -o $(DEMO)/model.json
+	$(BIN) thermal $(DEMO)/fit.json --plateaus $(DEMO)/plateaus.json --joint -o $(DEMO)/model.json
 	$(BIN) report --plateaus $(DEMO)/plateaus.json --fit $(DEMO)/fit.json --model $(DEMO)/model.json -o $(DEMO)/report
 	@echo "demo: open $(DEMO)/report/index.html (PDF: $(DEMO)/report/datasheet.pdf)"
 
