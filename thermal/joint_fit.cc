@@ -579,6 +579,22 @@ Eigen::MatrixXd CoefficientCovarianceFromJacobian(const Eigen::SparseMatrix<doub
   return 0.5 * (cov + cov.transpose());
 }
 
+namespace {
+// inv(a) as scale * inv(scale * a * scale) * scale (the Cholesky factorisation
+// on the diagonally scaled matrix); throws kNumerical with `message` when that
+// matrix is not positive definite.
+Eigen::MatrixXd ScaledSpdInverse(const Eigen::MatrixXd& a, const Eigen::VectorXd& scale,
+                                 const char* message) {
+  Eigen::LLT<Eigen::MatrixXd> llt(scale.asDiagonal() * a * scale.asDiagonal());
+  if (llt.info() != Eigen::Success) {
+    throw Error(ErrorKind::kNumerical, message, "add plateaus or poses, or lower max_order");
+  }
+  return scale.asDiagonal() *
+         Eigen::MatrixXd(llt.solve(Eigen::MatrixXd::Identity(a.rows(), a.cols()))) *
+         scale.asDiagonal();
+}
+}  // namespace
+
 ShrinkageResult EmpiricalBayesShrinkage(const Eigen::MatrixXd& information,
                                         const Eigen::VectorXd& estimate,
                                         const std::vector<int>& group) {
@@ -596,14 +612,8 @@ ShrinkageResult EmpiricalBayesShrinkage(const Eigen::MatrixXd& information,
   // Covariance of the estimate (Jacobi-scaled inverse).
   Eigen::VectorXd d(m);
   for (Eigen::Index i = 0; i < m; ++i) d[i] = 1.0 / std::sqrt(std::max(h(i, i), 1e-300));
-  Eigen::LLT<Eigen::MatrixXd> hllt(d.asDiagonal() * h * d.asDiagonal());
-  if (hllt.info() != Eigen::Success) {
-    throw Error(ErrorKind::kNumerical, "empirical-Bayes shrinkage: the information is singular",
-                "add plateaus or poses, or lower max_order");
-  }
-  const Eigen::MatrixXd v = d.asDiagonal() *
-                            Eigen::MatrixXd(hllt.solve(Eigen::MatrixXd::Identity(m, m))) *
-                            d.asDiagonal();
+  const Eigen::MatrixXd v =
+      ScaledSpdInverse(h, d, "empirical-Bayes shrinkage: the information is singular");
   std::vector<Eigen::Index> pen;
   for (Eigen::Index i = 0; i < m; ++i) {
     if (group[static_cast<size_t>(i)] >= 0) pen.push_back(i);
@@ -721,14 +731,8 @@ ShrinkageResult EmpiricalBayesShrinkage(const Eigen::MatrixXd& information,
     if (g >= 0) pss(a, a) += 1.0 / tau2[static_cast<size_t>(g)];
   }
   const Eigen::VectorXd e = pss.diagonal().cwiseSqrt().cwiseInverse();
-  Eigen::LLT<Eigen::MatrixXd> llt(e.asDiagonal() * pss * e.asDiagonal());
-  if (llt.info() != Eigen::Success) {
-    throw Error(ErrorKind::kNumerical, "empirical-Bayes shrinkage: singular posterior information",
-                "add plateaus or poses, or lower max_order");
-  }
-  const Eigen::MatrixXd inv = e.asDiagonal() *
-                              Eigen::MatrixXd(llt.solve(Eigen::MatrixXd::Identity(ns, ns))) *
-                              e.asDiagonal();
+  const Eigen::MatrixXd inv =
+      ScaledSpdInverse(pss, e, "empirical-Bayes shrinkage: singular posterior information");
   const Eigen::VectorXd sol = inv * gs;
   out.mean.setZero(m);
   out.covariance.setZero(m, m);
