@@ -8,6 +8,11 @@
 #if defined(__SSE2__)
 #include <emmintrin.h>
 #endif
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+// The AVX2/BMI intrinsics of the v3 copy of the parser (GCC declares them
+// whatever the build's target; they inline into functions compiled for it).
+#include <immintrin.h>
+#endif
 
 #include <algorithm>
 #include <atomic>
@@ -163,7 +168,11 @@ struct FastColumn {
   enum Kind : uint8_t { kSkip, kDouble, kTime, kPose };
   Kind kind = kSkip;
   uint8_t offset = 0;  // kDouble: byte offset of the double in LogRow
+  // ParsePlan::fast_code of a column other than kDouble (a kDouble column's
+  // code is its offset, below this).
+  static constexpr uint8_t kSpecialCode = 0x80;
 };
+static_assert(sizeof(LogRow) < FastColumn::kSpecialCode, "kDouble codes are offsets in LogRow");
 
 struct ParsePlan {
   int ncols = 0;
@@ -171,6 +180,9 @@ struct ParsePlan {
   std::vector<int8_t> col_field;
   std::vector<FastColumn> fast;  // per column; empty: no fast path
   bool fast_all_mapped = false;  // no kSkip column
+  // Per column, one byte for the all-mapped fast path: the offset of a
+  // kDouble column, FastColumn::kSpecialCode for the others.
+  std::vector<uint8_t> fast_code;
   std::vector<std::string> col_name;
   double time_scale = 1;
   size_t max_line = 1u << 20;
@@ -238,11 +250,15 @@ struct Work {
 #pragma GCC diagnostic push
 // The header and metadata code outside the parser uses the baseline copy only.
 #pragma GCC diagnostic ignored "-Wunused-function"
+// GCC does not define __AVX2__ and friends for the target pragma in C++, so
+// the copy is told by a macro of its own.
+#define CHAMBERCAL_PARSE_V3_COPY 1
 namespace {
 namespace v3 {
 #include "ingest/parse_block.inc"
 }  // namespace v3
 }  // namespace
+#undef CHAMBERCAL_PARSE_V3_COPY
 #pragma GCC diagnostic pop
 #pragma GCC pop_options
 #else
@@ -760,6 +776,8 @@ LogReader::LogReader(const std::string& path, const LogReaderOptions& options)
         fc.offset = static_cast<uint8_t>(reinterpret_cast<const char*>(Slot(f, &probe)) -
                                          reinterpret_cast<const char*>(&probe));
       }
+      im.plan.fast_code.push_back(fc.kind == FastColumn::kDouble ? fc.offset
+                                                                 : FastColumn::kSpecialCode);
     }
   }
   if (!header_.Has(Field::kT) && !(map.rate_hz > 0)) {

@@ -37,8 +37,11 @@ inline uint64_t DigitsValue(uint64_t v, int k) {
 }
 
 // Set bits of x (SWAR: __builtin_popcountll is a library call without
-// -mpopcnt).
+// -mpopcnt; the v3 copy has the instruction).
 inline int BitCount(uint64_t x) {
+#if defined(CHAMBERCAL_PARSE_V3_COPY)
+  return __builtin_popcountll(x);
+#endif
   x -= (x >> 1) & 0x5555555555555555ull;
   x = (x & 0x3333333333333333ull) + ((x >> 2) & 0x3333333333333333ull);
   x = (x + (x >> 4)) & 0x0F0F0F0F0F0F0F0Full;
@@ -471,12 +474,21 @@ struct LineMasks {
 // broadcast went through a byte store and a wider load that cannot be
 // forwarded, a stall on every line.
 struct MaskConsts {
-#if defined(__SSE2__)
+#if defined(CHAMBERCAL_PARSE_V3_COPY)
+  __m256i nl, delim, dot, minus, zero, nine;
+#elif defined(__SSE2__)
   __m128i nl, delim, dot, minus, zero, nine;
 #endif
   char delim_char = ',';
   explicit MaskConsts(char d) : delim_char(d) {
-#if defined(__SSE2__)
+#if defined(CHAMBERCAL_PARSE_V3_COPY)
+    nl = _mm256_set1_epi8('\n');
+    delim = _mm256_set1_epi8(d);
+    dot = _mm256_set1_epi8('.');
+    minus = _mm256_set1_epi8('-');
+    zero = _mm256_set1_epi8('0');
+    nine = _mm256_set1_epi8(9);
+#elif defined(__SSE2__)
     nl = _mm_set1_epi8('\n');
     delim = _mm_set1_epi8(d);
     dot = _mm_set1_epi8('.');
@@ -487,7 +499,21 @@ struct MaskConsts {
   }
 };
 [[gnu::always_inline]] inline void MasksAt(const char* p, const MaskConsts& k, LineMasks* m) {
-#if defined(__SSE2__)
+#if defined(CHAMBERCAL_PARSE_V3_COPY)
+  const __m256i a = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(p));
+  const __m256i b = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(p + 32));
+  const auto bits = [](__m256i x, __m256i y) {
+    return static_cast<uint64_t>(static_cast<uint32_t>(_mm256_movemask_epi8(x))) |
+           static_cast<uint64_t>(static_cast<uint32_t>(_mm256_movemask_epi8(y))) << 32;
+  };
+  m->nl = bits(_mm256_cmpeq_epi8(a, k.nl), _mm256_cmpeq_epi8(b, k.nl));
+  m->delim = bits(_mm256_cmpeq_epi8(a, k.delim), _mm256_cmpeq_epi8(b, k.delim));
+  m->dot = bits(_mm256_cmpeq_epi8(a, k.dot), _mm256_cmpeq_epi8(b, k.dot));
+  m->minus = bits(_mm256_cmpeq_epi8(a, k.minus), _mm256_cmpeq_epi8(b, k.minus));
+  const __m256i da = _mm256_sub_epi8(a, k.zero), db = _mm256_sub_epi8(b, k.zero);
+  m->digit = bits(_mm256_cmpeq_epi8(_mm256_min_epu8(da, k.nine), da),  // d <= 9 unsigned
+                  _mm256_cmpeq_epi8(_mm256_min_epu8(db, k.nine), db));
+#elif defined(__SSE2__)
   const auto bits = [](__m128i x, int i) {
     return static_cast<uint64_t>(static_cast<uint32_t>(_mm_movemask_epi8(x))) << (16 * i);
   };
@@ -539,42 +565,64 @@ struct MaskConsts {
     return nullptr;
   }
   uint64_t seps = delims | (uint64_t{1} << content_end);
-  const FastColumn* cols = plan.fast.data();
-  const int ncols = plan.ncols;
-  if (BitCount(seps) != ncols) return nullptr;  // too few or too many fields
+  if (BitCount(seps) != plan.ncols) return nullptr;  // too few or too many fields
+  const uint8_t* const codes = plan.fast_code.data();
+  const uint8_t* code = codes;
+  char* const row_bytes = reinterpret_cast<char*>(row);
   int start = 0;
   // The points not yet consumed: those of the fields before this one are
   // cleared as the loop passes them, so the lowest is this field's (if any).
   uint64_t dots = dot;
-  for (int c = 0; c < ncols; ++c) {
+  do {  // once per field (seps has ncols >= 1 bits)
     const int end = __builtin_ctzll(seps);
     seps &= seps - 1;
     const int neg = static_cast<int>((minus >> start) & 1);
     const int ds = start + neg;
     const uint64_t fdot = dots & ((uint64_t{1} << end) - 1);
-    uint64_t w;
-    std::memcpy(&w, p + ds, 8);
+    const int len = end - ds;  // digits and the point
     double v;
     if (fdot == 0) {
-      const int len = end - ds;
       if (len > 8) return nullptr;
+      uint64_t w;
+      std::memcpy(&w, p + ds, 8);
       v = static_cast<double>(DigitsValueAny(w, len));
     } else {
       dots &= dots - 1;
       if ((fdot & (fdot - 1)) != 0) return nullptr;  // two dots
       const int dp = __builtin_ctzll(fdot);
-      const int k = dp - ds, f = end - dp - 1;
-      if (k > 8 || f > 7) return nullptr;
-      uint64_t w2;
-      std::memcpy(&w2, p + dp + 1, 8);
-      const uint64_t mant = DigitsValueAny(w, k) * kPow10Int[f] + DigitsValueAny(w2, f);
-      v = static_cast<double>(mant) / kPow10[f];
+      const int k = dp - ds, f = end - dp - 1;  // k, f >= 1 (checked on the masks)
+      uint64_t mant;
+      if (len <= 9) {
+        // At most 8 digits: both sides of the point in one word, the bytes
+        // below the point from p + ds and those above it from p + ds + 1.
+        uint64_t lo, hi;
+        std::memcpy(&lo, p + ds, 8);
+        std::memcpy(&hi, p + ds + 1, 8);
+        const uint64_t below = ~uint64_t{0} >> (64 - 8 * k);  // k <= 7 here
+        mant = DigitsValue((lo & below) | (hi & ~below), len - 1);
+      } else {
+        if (k > 8 || f > 7) return nullptr;
+        uint64_t w, w2;
+        std::memcpy(&w, p + ds, 8);
+        std::memcpy(&w2, p + dp + 1, 8);
+        mant = DigitsValueAny(w, k) * kPow10Int[f] + DigitsValueAny(w2, f);
+      }
+      v = static_cast<double>(static_cast<int64_t>(mant)) / kPow10[f];  // mant < 10^15
     }
-    if (neg) v = -v;
-    const FastColumn fc = cols[c];
-    if (!StoreFastField(fc, plan, v, row, fdot == 0)) return nullptr;
+    // -v without a branch (the sign of every column varies).
+    uint64_t vb;
+    std::memcpy(&vb, &v, 8);
+    vb ^= static_cast<uint64_t>(neg) << 63;
+    std::memcpy(&v, &vb, 8);
+    if (*code < FastColumn::kSpecialCode) {
+      std::memcpy(row_bytes + *code, &v, sizeof(double));
+    } else if (!StoreFastField(plan.fast[static_cast<size_t>(code - codes)], plan, v, row,
+                               fdot == 0)) {
+      return nullptr;
+    }
+    ++code;
     start = end + 1;
-  }
+  } while (seps != 0);
   return p + line_end + 1;
 }
 
