@@ -102,8 +102,6 @@ struct Resolved {
   std::string gravity_source;
 };
 
-// Running mean and covariance of one run: sums of offsets from its first
-// row (exact enough, and deterministic).
 // True when any of the six values is <= its lo or >= its hi (the saturation
 // test of every row; two compares per value, in 128-bit lanes with SSE2).
 inline bool AtOrBeyond(const std::array<double, 6>& v, const std::array<double, 6>& lo,
@@ -123,6 +121,8 @@ inline bool AtOrBeyond(const std::array<double, 6>& v, const std::array<double, 
 #endif
 }
 
+// Running mean and covariance of one run: sums of offsets from its first
+// row (exact enough, and deterministic).
 struct RunAcc {
   bool active = false;
   int key = -1;
@@ -152,6 +152,29 @@ struct RunAcc {
     temp_sum += temp;
     temp_min = std::min(temp_min, temp);
     temp_max = std::max(temp_max, temp);
+#if defined(__SSE2__)
+    // The same products and sums as the loops below, two per instruction.
+    const __m128d d01 = _mm_sub_pd(_mm_loadu_pd(v.data()), _mm_loadu_pd(ref.data()));
+    const __m128d d23 = _mm_sub_pd(_mm_loadu_pd(v.data() + 2), _mm_loadu_pd(ref.data() + 2));
+    const __m128d d45 = _mm_sub_pd(_mm_loadu_pd(v.data() + 4), _mm_loadu_pd(ref.data() + 4));
+    _mm_storeu_pd(s1.data(), _mm_add_pd(_mm_loadu_pd(s1.data()), d01));
+    _mm_storeu_pd(s1.data() + 2, _mm_add_pd(_mm_loadu_pd(s1.data() + 2), d23));
+    _mm_storeu_pd(s1.data() + 4, _mm_add_pd(_mm_loadu_pd(s1.data() + 4), d45));
+    _mm_storeu_pd(d_out, d01);
+    _mm_storeu_pd(d_out + 2, d23);
+    _mm_storeu_pd(d_out + 4, d45);
+    // Sensor (x0 x1 x2): q0 q1 = x0 x0, x0 x1; q2 q3 = x0 x2, x1 x1;
+    // q4 q5 = x1 x2, x2 x2.
+    const auto products = [](__m128d x01, __m128d x2, double* q) {
+      const __m128d x00 = _mm_unpacklo_pd(x01, x01), x22 = _mm_unpacklo_pd(x2, x2);
+      const __m128d x21 = _mm_shuffle_pd(x2, x01, 2), x12 = _mm_shuffle_pd(x01, x2, 1);
+      _mm_storeu_pd(q, _mm_add_pd(_mm_loadu_pd(q), _mm_mul_pd(x00, x01)));
+      _mm_storeu_pd(q + 2, _mm_add_pd(_mm_loadu_pd(q + 2), _mm_mul_pd(x01, x21)));
+      _mm_storeu_pd(q + 4, _mm_add_pd(_mm_loadu_pd(q + 4), _mm_mul_pd(x12, x22)));
+    };
+    products(d01, d23, s2.data());
+    products(_mm_shuffle_pd(d23, d45, 1), _mm_unpackhi_pd(d45, d45), s2.data() + 6);
+#else
     double d[6];
     for (int i = 0; i < 6; ++i) {
       d[i] = v[i] - ref[i];
@@ -168,6 +191,7 @@ struct RunAcc {
       q[5] += x[2] * x[2];
     }
     for (int i = 0; i < 6; ++i) d_out[i] = d[i];
+#endif
     last_t = t;
     last_gyro = {v[3], v[4], v[5]};
   }
@@ -305,6 +329,203 @@ struct VisitTracker {
   }
 };
 
+// The rests of a pose-column log: runs of rows labelled -1 (moving) whose
+// trailing-window variance stays at the noise floor, candidates for the
+// noise statistics, validated against the plateau's static runs at the end.
+// A labelled row (or a gap) interrupts the rest tracking.
+class RestTracker {
+ public:
+  RestTracker(const IngestOptions& o, bool has_temp, size_t window, size_t allan_cap)
+      : o_(o), has_temp_(has_temp), allan_cap_(allan_cap), rest_window_(window) {
+    for (RestChannel& ch : rest_ch_) ch.mv.emplace(window);
+  }
+
+  void Interrupt() {
+    if (rest_ch_[0].mv->count() == 0) return;
+    for (RestChannel& ch : rest_ch_) ch.mv->Reset();
+    CloseRest(true);
+  }
+
+  // Rows labelled -1 only.
+  void Track(double t, const std::array<double, 6>& v, double temp, bool eligible) {
+    // Quiet: both sensors' trailing-window variance below factor x their
+    // floor (the gyroscope catches the slow start of a move that leaves the
+    // accelerometer almost unchanged, e.g. a turn about the vertical).
+    // Compared squared: norm2 < factor^2 floor2, floor2 the quantile of norm2.
+    const double f2 = o_.detector.threshold_factor * o_.detector.threshold_factor;
+    bool quiet = eligible;
+    for (int k = 0; k < 2; ++k) {
+      RestChannel& ch = rest_ch_[k];
+      const double m2 = ch.mv->AddSquared(v.data() + 3 * k);
+      if (m2 >= 0) {
+        ch.hist.Add(m2);
+        const long long need = static_cast<long long>(4 * ch.mv->window());
+        if (ch.hist.count() >= need && (ch.floor2 == 0 || ++ch.since_floor >= 1024)) {
+          ch.floor2 = ch.hist.Quantile(o_.detector.floor_quantile);
+          ch.since_floor = 0;
+        }
+      }
+      quiet = quiet && m2 >= 0 && ch.floor2 > 0 && m2 < f2 * ch.floor2;
+    }
+    if (!quiet) {
+      CloseRest(true);
+      return;
+    }
+    // A rest is isothermal: it restarts when the temperature has moved.
+    if (rest_.active && has_temp_ && std::abs(temp - rest_temp0_) > o_.plateau.edge_tolerance_c) {
+      CloseRest(false);
+    }
+    if (!rest_.active) {
+      rest_ = RunAcc{};
+      rest_.active = true;
+      rest_.is_static = true;
+      rest_buf_.Clear();
+      rest_temp0_ = temp;
+      rest_phase_ = 0;
+      rest_fit_ = {0, 0, 0, 0, 0};
+      rest_ckpt_[0].valid = rest_ckpt_[1].valid = false;
+    }
+    // Checkpoints every window: when motion ends the rest, it rolls back to
+    // the checkpoint at least one window old, dropping the rows just before
+    // the detected motion (its slow start).
+    if (rest_phase_ == 0) {  // rest_.n % rest_window_ == 0
+      rest_ckpt_[0] = rest_ckpt_[1];
+      rest_ckpt_[1] = {true, rest_, rest_fit_, rest_buf_.n, rest_buf_.t1};
+    }
+    double d[6];
+    rest_.Add(t, v, temp, d);
+    rest_buf_.Add(t, d, allan_cap_);
+    if (++rest_phase_ == rest_window_) rest_phase_ = 0;
+    const double dt = t - rest_.t_start, dy = temp - rest_temp0_;
+    rest_fit_[0] += 1;
+    rest_fit_[1] += dt;
+    rest_fit_[2] += dy;
+    rest_fit_[3] += dt * dt;
+    rest_fit_[4] += dt * dy;
+  }
+
+  // Ends the current rest; `rollback` drops its last window or two (the rest
+  // ended because of motion).
+  void CloseRest(bool rollback) {
+    if (!rest_.active) return;
+    if (rollback) {
+      const RestCheckpoint& c = rest_ckpt_[0];
+      if (!c.valid) {
+        rest_.active = false;
+        return;
+      }
+      rest_ = c.acc;
+      rest_fit_ = c.fit;
+      rest_buf_.Truncate(c.buf_n, c.buf_t1);
+    }
+    rest_.active = false;
+    if (rest_.n < static_cast<long long>(o_.allan.min_samples) ||
+        rest_.t_end - rest_.t_start < o_.detector.min_duration_s ||
+        !(rest_buf_.t1 > rest_buf_.t0)) {
+      return;
+    }
+    // Only rests at a stable temperature can serve a plateau.
+    const auto& f = rest_fit_;
+    const double den = f[0] * f[3] - f[1] * f[1];
+    const double slope = den > 0 ? (f[0] * f[4] - f[1] * f[2]) / den : 0;
+    if (std::abs(slope) * 60 > o_.plateau.max_rate_c_per_min) return;
+    const PoseStats stats = rest_.Stats(has_temp_);
+    // Keep the longest rest of each visit (rests within merge_tolerance_c of
+    // the visit's first); its Allan deviation is computed when the visit ends.
+    if (!rest_visit_.have ||
+        std::abs(stats.temp_c - rest_visit_.temp) > o_.plateau.merge_tolerance_c) {
+      FinishVisit();
+      rest_visit_.have = true;
+      rest_visit_.temp = stats.temp_c;
+    }
+    if (stats.n_samples > rest_visit_.best.n_samples) {
+      rest_visit_.best = stats;
+      std::swap(rest_visit_.buf, rest_buf_);
+    }
+  }
+
+  void FinishVisit() {
+    if (rest_visit_.have && rest_visit_.best.n_samples > 0) {
+      RunRecord rec;
+      rec.stats = rest_visit_.best;
+      rec.is_static = true;
+      // Computed here, on the buffer that is then reused: the number of
+      // sample buffers alive (so the peak memory) does not depend on timing.
+      rec.noise = rest_visit_.buf.Compute(o_.allan);
+      rests_.push_back(std::move(rec));
+    }
+    rest_visit_.have = false;
+    rest_visit_.best = PoseStats{};
+  }
+
+  std::vector<RunRecord>& rests() { return rests_; }
+
+ private:
+  const IngestOptions& o_;
+  bool has_temp_ = false;
+  size_t allan_cap_ = 0;
+  struct RestChannel {
+    std::optional<MovingVariance> mv;
+    LogHistogram hist;
+    double floor2 = 0;
+    long long since_floor = 0;
+  };
+  struct RestCheckpoint {
+    bool valid = false;
+    RunAcc acc;
+    std::array<double, 5> fit{};
+    size_t buf_n = 0;
+    double buf_t1 = 0;
+  };
+  struct RestVisit {
+    bool have = false;
+    double temp = 0;
+    PoseStats best;
+    AllanBuffer buf;
+  };
+  std::array<RestChannel, 2> rest_ch_;
+  RestVisit rest_visit_;
+  size_t rest_phase_ = 0;                    // rest_.n % rest_window_
+  std::array<RestCheckpoint, 2> rest_ckpt_;  // [0] older, [1] newer
+  RunAcc rest_;
+  double rest_temp0_ = 0;
+  std::array<double, 5> rest_fit_{};  // n, sum dt, sum dT, sum dt^2, sum dt dT
+  AllanBuffer rest_buf_;
+  std::vector<RunRecord> rests_;
+  size_t rest_window_ = 1;
+};
+
+// The RestTracker of a Processor, when enabled. An Interrupt() with no
+// Track() since the previous one does nothing in the tracker (a labelled row
+// after a labelled row) and is not forwarded.
+class RestFeed {
+ public:
+  void Enable(const IngestOptions& o, bool has_temp, size_t window, size_t allan_cap) {
+    tracker_.emplace(o, has_temp, window, allan_cap);
+  }
+  bool enabled() const { return tracker_.has_value(); }
+  void Track(const LogRow& row, double temp, bool eligible) {
+    tracked_ = true;
+    tracker_->Track(row.t, row.v, temp, eligible);
+  }
+  void Interrupt() {
+    if (!tracked_) return;
+    tracked_ = false;
+    tracker_->Interrupt();
+  }
+  // Ends the last visit.
+  void Finish() {
+    if (tracker_) tracker_->FinishVisit();
+  }
+  // Empty when not enabled.
+  std::vector<RunRecord>& rests() { return tracker_ ? tracker_->rests() : none_; }
+
+ private:
+  std::optional<RestTracker> tracker_;
+  std::vector<RunRecord> none_;
+  bool tracked_ = false;  // a Track() since the last forwarded Interrupt()
+};
+
 class Processor {
  public:
   Processor(const IngestOptions& o, const std::optional<PosePlan>& plan, const Resolved& r)
@@ -324,8 +545,7 @@ class Processor {
     if (r.detector) {
       detector_.emplace(r.rate_hz, o.detector);
     } else if (o.noise_from_rests) {
-      for (RestChannel& ch : rest_ch_) ch.mv.emplace(window);
-      rest_window_ = window;
+      rests_feed_.Enable(o, r.has_temp, window, allan_cap_);
     }
   }
 
@@ -346,7 +566,7 @@ class Processor {
   void BeginFile() { new_file_ = true; }
   void EndPass() {
     Break();
-    if (rest_ch_[0].mv) FinishRestVisit();
+    if (rests_feed_.enabled()) rests_feed_.Finish();
   }
   bool TwoPasses() const { return detector_.has_value(); }
 
@@ -407,11 +627,11 @@ class Processor {
                 ? static_cast<int>(interval_)
                 : -1;
     }
-    if (rest_ch_[0].mv) {
+    if (rests_feed_.enabled()) {
       if (key < 0) {
-        TrackRest(row, temp, !glitch && !saturated);
+        rests_feed_.Track(row, temp, !glitch && !saturated);
       } else {
-        InterruptRest();
+        rests_feed_.Interrupt();
       }
     }
     if (!cur_.active || key != cur_.key) {
@@ -446,7 +666,7 @@ class Processor {
   // ---- results
   const TemperatureTrace& trace() const { return trace_; }
   std::vector<RunRecord>& runs() { return runs_; }
-  std::vector<RunRecord>& rests() { return rests_; }
+  std::vector<RunRecord>& rests() { return rests_feed_.rests(); }
   std::vector<MotionRecord>& motion() { return motion_; }
   std::array<long long, kNumReasons>& rejected() { return rejected_; }
   long long rows_read() const { return rows_read_; }
@@ -528,7 +748,7 @@ class Processor {
 
   void Break() {
     if (pass_ == 1 && detector_) detector_->Break();
-    if (rest_ch_[0].mv) InterruptRest();
+    if (rests_feed_.enabled()) rests_feed_.Interrupt();
     CloseRun();
     motion_active_ = false;
     cur_.active = false;
@@ -580,127 +800,6 @@ class Processor {
       }
       pending_motion_.reset();
     }
-  }
-
-  // ---- rests labelled -1 (pose-column logs): candidates for the noise
-  // statistics, validated against the plateau's static runs at the end.
-  // A labelled row (or a gap) interrupts the rest tracking.
-  void InterruptRest() {
-    if (rest_ch_[0].mv->count() == 0) return;
-    for (RestChannel& ch : rest_ch_) ch.mv->Reset();
-    CloseRest(true);
-  }
-
-  // Rows labelled -1 only.
-  void TrackRest(const LogRow& row, double temp, bool eligible) {
-    // Quiet: both sensors' trailing-window variance below factor x their
-    // floor (the gyroscope catches the slow start of a move that leaves the
-    // accelerometer almost unchanged, e.g. a turn about the vertical).
-    // Compared squared: norm2 < factor^2 floor2, floor2 the quantile of norm2.
-    const double f2 = o_.detector.threshold_factor * o_.detector.threshold_factor;
-    bool quiet = eligible;
-    for (int k = 0; k < 2; ++k) {
-      RestChannel& ch = rest_ch_[k];
-      const double m2 = ch.mv->AddSquared(row.v.data() + 3 * k);
-      if (m2 >= 0) {
-        ch.hist.Add(m2);
-        const long long need = static_cast<long long>(4 * ch.mv->window());
-        if (ch.hist.count() >= need && (ch.floor2 == 0 || ++ch.since_floor >= 1024)) {
-          ch.floor2 = ch.hist.Quantile(o_.detector.floor_quantile);
-          ch.since_floor = 0;
-        }
-      }
-      quiet = quiet && m2 >= 0 && ch.floor2 > 0 && m2 < f2 * ch.floor2;
-    }
-    if (!quiet) {
-      CloseRest(true);
-      return;
-    }
-    // A rest is isothermal: it restarts when the temperature has moved.
-    if (rest_.active && r_.has_temp && std::abs(temp - rest_temp0_) > o_.plateau.edge_tolerance_c) {
-      CloseRest(false);
-    }
-    if (!rest_.active) {
-      rest_ = RunAcc{};
-      rest_.active = true;
-      rest_.is_static = true;
-      rest_buf_.Clear();
-      rest_temp0_ = temp;
-      rest_phase_ = 0;
-      rest_fit_ = {0, 0, 0, 0, 0};
-      rest_ckpt_[0].valid = rest_ckpt_[1].valid = false;
-    }
-    // Checkpoints every window: when motion ends the rest, it rolls back to
-    // the checkpoint at least one window old, dropping the rows just before
-    // the detected motion (its slow start).
-    if (rest_phase_ == 0) {  // rest_.n % rest_window_ == 0
-      rest_ckpt_[0] = rest_ckpt_[1];
-      rest_ckpt_[1] = {true, rest_, rest_fit_, rest_buf_.n, rest_buf_.t1};
-    }
-    double d[6];
-    rest_.Add(row, temp, d);
-    rest_buf_.Add(row.t, d, allan_cap_);
-    if (++rest_phase_ == rest_window_) rest_phase_ = 0;
-    const double dt = row.t - rest_.t_start, dy = temp - rest_temp0_;
-    rest_fit_[0] += 1;
-    rest_fit_[1] += dt;
-    rest_fit_[2] += dy;
-    rest_fit_[3] += dt * dt;
-    rest_fit_[4] += dt * dy;
-  }
-
-  // Ends the current rest; `rollback` drops its last window or two (the rest
-  // ended because of motion).
-  void CloseRest(bool rollback) {
-    if (!rest_.active) return;
-    if (rollback) {
-      const RestCheckpoint& c = rest_ckpt_[0];
-      if (!c.valid) {
-        rest_.active = false;
-        return;
-      }
-      rest_ = c.acc;
-      rest_fit_ = c.fit;
-      rest_buf_.Truncate(c.buf_n, c.buf_t1);
-    }
-    rest_.active = false;
-    if (rest_.n < static_cast<long long>(o_.allan.min_samples) ||
-        rest_.t_end - rest_.t_start < o_.detector.min_duration_s ||
-        !(rest_buf_.t1 > rest_buf_.t0)) {
-      return;
-    }
-    // Only rests at a stable temperature can serve a plateau.
-    const auto& f = rest_fit_;
-    const double den = f[0] * f[3] - f[1] * f[1];
-    const double slope = den > 0 ? (f[0] * f[4] - f[1] * f[2]) / den : 0;
-    if (std::abs(slope) * 60 > o_.plateau.max_rate_c_per_min) return;
-    const PoseStats stats = rest_.Stats(r_.has_temp);
-    // Keep the longest rest of each visit (rests within merge_tolerance_c of
-    // the visit's first); its Allan deviation is computed when the visit ends.
-    if (!rest_visit_.have ||
-        std::abs(stats.temp_c - rest_visit_.temp) > o_.plateau.merge_tolerance_c) {
-      FinishRestVisit();
-      rest_visit_.have = true;
-      rest_visit_.temp = stats.temp_c;
-    }
-    if (stats.n_samples > rest_visit_.best.n_samples) {
-      rest_visit_.best = stats;
-      std::swap(rest_visit_.buf, rest_buf_);
-    }
-  }
-
-  void FinishRestVisit() {
-    if (rest_visit_.have && rest_visit_.best.n_samples > 0) {
-      RunRecord rec;
-      rec.stats = rest_visit_.best;
-      rec.is_static = true;
-      // Computed here, on the buffer that is then reused: the number of
-      // sample buffers alive (so the peak memory) does not depend on timing.
-      rec.noise = rest_visit_.buf.Compute(o_.allan);
-      rests_.push_back(std::move(rec));
-    }
-    rest_visit_.have = false;
-    rest_visit_.best = PoseStats{};
   }
 
   // ---- motion segments (detector mode, pass 2)
@@ -758,36 +857,7 @@ class Processor {
   VisitTracker run_visits_;
   std::vector<RunRecord> runs_;
   bool last_closed_stored_ = false;
-  // Rests.
-  struct RestChannel {
-    std::optional<MovingVariance> mv;
-    LogHistogram hist;
-    double floor2 = 0;
-    long long since_floor = 0;
-  };
-  struct RestCheckpoint {
-    bool valid = false;
-    RunAcc acc;
-    std::array<double, 5> fit{};
-    size_t buf_n = 0;
-    double buf_t1 = 0;
-  };
-  struct RestVisit {
-    bool have = false;
-    double temp = 0;
-    PoseStats best;
-    AllanBuffer buf;
-  };
-  std::array<RestChannel, 2> rest_ch_;
-  RestVisit rest_visit_;
-  size_t rest_window_ = 1;
-  size_t rest_phase_ = 0;                    // rest_.n % rest_window_
-  std::array<RestCheckpoint, 2> rest_ckpt_;  // [0] older, [1] newer
-  RunAcc rest_;
-  double rest_temp0_ = 0;
-  std::array<double, 5> rest_fit_{};  // n, sum dt, sum dT, sum dt^2, sum dt dT
-  AllanBuffer rest_buf_;
-  std::vector<RunRecord> rests_;
+  RestFeed rests_feed_;
   // Detector.
   std::optional<StaticDetector> detector_;
   std::vector<StaticInterval> intervals_;

@@ -311,6 +311,26 @@ void MovingVariance::Reset() {
 }
 
 void MovingVariance::Recompute() {
+#if defined(__SSE2__)
+  // Axes x and y in the lanes of one register, z in the scalar lane: each
+  // axis sums the ring in the same order as the plain loop below.
+  const __m128d r01 = _mm_loadu_pd(ref_.data()), r2 = _mm_load_sd(ref_.data() + 2);
+  __m128d s01 = _mm_setzero_pd(), s2 = _mm_setzero_pd();
+  __m128d q01 = _mm_setzero_pd(), q2 = _mm_setzero_pd();
+  const double* x = ring_.front().data();
+  for (size_t i = 0; i < window_; ++i, x += 3) {
+    const __m128d d01 = _mm_sub_pd(_mm_loadu_pd(x), r01);
+    const __m128d d2 = _mm_sub_sd(_mm_load_sd(x + 2), r2);
+    s01 = _mm_add_pd(s01, d01);
+    s2 = _mm_add_sd(s2, d2);
+    q01 = _mm_add_pd(q01, _mm_mul_pd(d01, d01));
+    q2 = _mm_add_sd(q2, _mm_mul_sd(d2, d2));
+  }
+  _mm_storeu_pd(sum_.data(), s01);
+  _mm_store_sd(sum_.data() + 2, s2);
+  _mm_storeu_pd(sum2_.data(), q01);
+  _mm_store_sd(sum2_.data() + 2, q2);
+#else
   sum_ = {0, 0, 0};
   sum2_ = {0, 0, 0};
   for (size_t i = 0; i < window_; ++i) {
@@ -320,6 +340,7 @@ void MovingVariance::Recompute() {
       sum2_[a] += d * d;
     }
   }
+#endif
   since_recompute_ = 0;
 }
 
