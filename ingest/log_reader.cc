@@ -21,6 +21,7 @@
 #include <charconv>
 #include <cmath>
 #include <condition_variable>
+#include <cstddef>
 #include <cstdio>
 #include <cstring>
 #include <deque>
@@ -168,11 +169,12 @@ struct FastColumn {
   enum Kind : uint8_t { kSkip, kDouble, kTime, kPose };
   Kind kind = kSkip;
   uint8_t offset = 0;  // kDouble: byte offset of the double in LogRow
-  // ParsePlan::fast_code of a column other than kDouble (a kDouble column's
-  // code is its offset, below this).
-  static constexpr uint8_t kSpecialCode = 0x80;
 };
-static_assert(sizeof(LogRow) < FastColumn::kSpecialCode, "kDouble codes are offsets in LogRow");
+// The all-mapped fast path stores a pose id first as a double over the
+// bytes of LogRow::pose and LogRow::line_in_block (set after the line).
+static_assert(offsetof(LogRow, line_in_block) == offsetof(LogRow, pose) + 4 &&
+                  offsetof(LogRow, pose) + sizeof(double) <= sizeof(LogRow),
+              "LogRow layout");
 
 struct ParsePlan {
   int ncols = 0;
@@ -180,9 +182,12 @@ struct ParsePlan {
   std::vector<int8_t> col_field;
   std::vector<FastColumn> fast;  // per column; empty: no fast path
   bool fast_all_mapped = false;  // no kSkip column
-  // Per column, one byte for the all-mapped fast path: the offset of a
-  // kDouble column, FastColumn::kSpecialCode for the others.
+  // Per column, where the all-mapped fast path stores its double: a byte
+  // offset in LogRow (kDouble: its slot; kTime: t, scaled after the line;
+  // kPose: over LogRow::pose, checked and converted after the line).
   std::vector<uint8_t> fast_code;
+  bool fast_pose = false;  // a kPose column
+  bool fast_time = false;  // a kTime column
   std::vector<std::string> col_name;
   double time_scale = 1;
   size_t max_line = 1u << 20;
@@ -776,8 +781,12 @@ LogReader::LogReader(const std::string& path, const LogReaderOptions& options)
         fc.offset = static_cast<uint8_t>(reinterpret_cast<const char*>(Slot(f, &probe)) -
                                          reinterpret_cast<const char*>(&probe));
       }
-      im.plan.fast_code.push_back(fc.kind == FastColumn::kDouble ? fc.offset
-                                                                 : FastColumn::kSpecialCode);
+      im.plan.fast_code.push_back(static_cast<uint8_t>(fc.kind == FastColumn::kDouble ? fc.offset
+                                                       : fc.kind == FastColumn::kTime
+                                                           ? offsetof(LogRow, t)
+                                                           : offsetof(LogRow, pose)));
+      im.plan.fast_pose |= fc.kind == FastColumn::kPose;
+      im.plan.fast_time |= fc.kind == FastColumn::kTime;
     }
   }
   if (!header_.Has(Field::kT) && !(map.rate_hz > 0)) {

@@ -185,6 +185,74 @@ TEST(LogReader, LinesParseExactlyLikeFromChars) {
   }
 }
 
+// The per-line fast paths at their edges: lines of every length around the
+// 32- and 64-byte mask widths (so lines start anywhere in a mask and blocks
+// end anywhere in one), fields of 8 and 9 digits with and without a point,
+// '-0', CRLF and a last line without a line break. Every value must equal
+// from_chars of its text (pose ids: the integer), in both parser copies, on
+// one and two threads, whatever the block size.
+TEST(LogReader, FastPathEdgesParseLikeFromChars) {
+  std::mt19937_64 rng(17);
+  const char* kTokens[] = {
+      "0",         "-0",         "0.0",       "-0.0",      "7",          "-7",
+      "12345678",  "-12345678",  "123456789", "1234.5678", "-1234.5678", "1234567.8",
+      "1.2345678", "0.00000001", "99999999",  "9999999.9", "12.5",       "-40.00",
+      "0.005",     "262",        "-143",      "1",         "22.5",       "1234567.12345678"};
+  const char* kPoses[] = {"-1", "0", "-0", "3", "27", "2.0", "12345678", "2000000000"};
+  const int kPoseValue[] = {-1, 0, 0, 3, 27, 2, 12345678, 2000000000};
+  std::string text = "t,temp_c,ax,ay,az,gx,gy,gz,pose,chamber_c\n";
+  std::vector<std::array<std::string, 10>> fields;
+  std::vector<int> poses;
+  const int kRows = 6000;
+  for (int row = 0; row < kRows; ++row) {
+    // Short lines pad a column with leading zeros up to a target length of
+    // 10..80 bytes, so every line length (and start offset) occurs.
+    const size_t target = 10 + static_cast<size_t>(rng() % 71);
+    std::array<std::string, 10> f;
+    for (int c = 0; c < 10; ++c) f[c] = kTokens[rng() % std::size(kTokens)];
+    if (rng() % 3 == 0) {
+      for (int c = 0; c < 10; ++c) f[c] = std::to_string(rng() % 10);
+    }
+    const size_t pi = rng() % std::size(kPoses);
+    f[8] = kPoses[pi];
+    size_t len = 9;
+    for (const auto& s : f) len += s.size();
+    const int pad = static_cast<int>(rng() % 8);  // not the pose column
+    if (len < target && f[pad][0] != '-') f[pad].insert(0, target - len, '0');
+    const bool crlf = rng() % 7 == 0;
+    std::string line;
+    for (int c = 0; c < 10; ++c) line += (c > 0 ? "," : "") + f[c];
+    text += line + (crlf ? "\r" : "") + (row + 1 < kRows ? "\n" : "");
+    fields.push_back(f);
+    poses.push_back(kPoseValue[pi]);
+  }
+  TempDir dir;
+  WriteText(dir.File("edges.csv"), text);
+  for (int config = 0; config < 12; ++config) {
+    LogReaderOptions o;
+    o.threads = 1 + config % 2;
+    o.use_v3 = (config / 2) % 2 == 1;
+    o.block_bytes = 4096 + static_cast<size_t>(config / 4) * 29;
+    const std::vector<LogRow> rows = ReadAll(dir.File("edges.csv"), o);
+    ASSERT_EQ(rows.size(), fields.size()) << config;
+    for (size_t i = 0; i < rows.size(); ++i) {
+      const double got[10] = {rows[i].t,        rows[i].temp_c, rows[i].v[0],
+                              rows[i].v[1],     rows[i].v[2],   rows[i].v[3],
+                              rows[i].v[4],     rows[i].v[5],   0,
+                              rows[i].chamber_c};
+      for (int c = 0; c < 10; ++c) {
+        if (c == 8) continue;
+        const std::string& s = fields[i][c];
+        double want = 0;
+        std::from_chars(s.data(), s.data() + s.size(), want);
+        ASSERT_EQ(std::memcmp(&want, &got[c], sizeof(double)), 0)
+            << "config " << config << " row " << i << " column " << c << " '" << s << "'";
+      }
+      ASSERT_EQ(rows[i].pose, poses[i]) << "config " << config << " row " << i;
+    }
+  }
+}
+
 TEST(LogReader, CrlfAndBomReadLikeLf) {
   TempDir dir;
   std::string crlf = "\xEF\xBB\xBF";
@@ -433,6 +501,38 @@ TEST(LogReaderErrors, MissingFileAndFolderAreIoErrors) {
       ExpectError([&] { LogReader r(dir.path(), {}); }, ErrorKind::kIo, {"is a folder"});
   EXPECT_EQ(f.find("WRONG"), std::string::npos) << f;
   EXPECT_EQ(f.find("MISSING"), std::string::npos) << f;
+}
+
+// A bad line gives the same error (line, column, message) in both parser
+// copies, wherever it sits in the masks of the fast paths.
+TEST(LogReaderErrors, SameErrorInBothParserCopies) {
+  const char* kBad[] = {"1.2.3", "--1",  "1-2", "",  "1e",         "2x",  "- 1",
+                        "+-1",   "1..2", ".",   "-", "123456789x", "\x01"};
+  const char* kBadPose[] = {"2.5", "-2", "2000000001", "-1.5", "1e400"};
+  TempDir dir;
+  int n = 0;
+  for (int lead = 0; lead < 70; lead += 3) {
+    for (int which = 0; which < 3; ++which) {
+      // `lead` digits in the first field move the bad field through the masks.
+      std::string line = "1" + std::string(static_cast<size_t>(lead), '0') + ",25.5,1,2,3,4,5,6,";
+      if (which == 0) {
+        line += "0," + std::string(kBad[n % std::size(kBad)]);
+      } else if (which == 1) {
+        line += std::string(kBadPose[n % std::size(kBadPose)]) + ",20";
+      } else {
+        line += n % 2 ? "0,20,7" : "0";  // too many or too few fields
+      }
+      const std::string path = dir.File("bad" + std::to_string(n++) + ".csv");
+      WriteText(path, "t,temp_c,ax,ay,az,gx,gy,gz,pose,chamber_c\n0,25,1,2,3,4,5,6,0,20\n" + line +
+                          "\n0,25,1,2,3,4,5,6,0,20\n");
+      LogReaderOptions base = SingleThread(), v3 = SingleThread();
+      base.use_v3 = false;
+      const std::string e = ErrorOf(path, base);
+      EXPECT_EQ(e.rfind("input|", 0), 0u) << line << ": " << e;
+      EXPECT_NE(e.find(path + ":3:"), std::string::npos) << line << ": " << e;
+      EXPECT_EQ(e, ErrorOf(path, v3)) << line;
+    }
+  }
 }
 
 }  // namespace

@@ -10,9 +10,12 @@ inline bool IsBlank(char c) { return c == ' ' || c == '\t'; }
 constexpr double kPow10[] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,  1e8,  1e9,  1e10, 1e11,
                              1e12, 1e13, 1e14, 1e15, 1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
 
-// Parses a number starting at p (no leading blanks) and returns the end, or
-// nullptr when there is no finite number there. Stops at the first character
-// that cannot continue the number; the caller checks what follows.
+// The factors and divisors that give a field its sign without a branch
+// (the signs of a column vary from line to line): x * -1 and x / -10^f are
+// exactly -(x * 1) and -(x / 10^f), -0 included.
+constexpr double kSign[] = {1, -1};
+constexpr double kSignedPow10[2][8] = {{1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7},
+                                       {-1e0, -1e1, -1e2, -1e3, -1e4, -1e5, -1e6, -1e7}};
 
 constexpr uint64_t kPow10Int[] = {1, 10, 100, 1000, 10000, 100000, 1000000, 10000000, 100000000};
 
@@ -566,8 +569,7 @@ struct MaskConsts {
   }
   uint64_t seps = delims | (uint64_t{1} << content_end);
   if (BitCount(seps) != plan.ncols) return nullptr;  // too few or too many fields
-  const uint8_t* const codes = plan.fast_code.data();
-  const uint8_t* code = codes;
+  const uint8_t* code = plan.fast_code.data();
   char* const row_bytes = reinterpret_cast<char*>(row);
   int start = 0;
   // The points not yet consumed: those of the fields before this one are
@@ -585,7 +587,7 @@ struct MaskConsts {
       if (len > 8) return nullptr;
       uint64_t w;
       std::memcpy(&w, p + ds, 8);
-      v = static_cast<double>(DigitsValueAny(w, len));
+      v = static_cast<double>(DigitsValueAny(w, len)) * kSign[neg];
     } else {
       dots &= dots - 1;
       if ((fdot & (fdot - 1)) != 0) return nullptr;  // two dots
@@ -607,22 +609,22 @@ struct MaskConsts {
         std::memcpy(&w2, p + dp + 1, 8);
         mant = DigitsValueAny(w, k) * kPow10Int[f] + DigitsValueAny(w2, f);
       }
-      v = static_cast<double>(static_cast<int64_t>(mant)) / kPow10[f];  // mant < 10^15
+      // mant < 10^15; -x / 10^f is -(x / 10^f) exactly, -0 included.
+      v = static_cast<double>(static_cast<int64_t>(mant)) / kSignedPow10[neg][f];
     }
-    // -v without a branch (the sign of every column varies).
-    uint64_t vb;
-    std::memcpy(&vb, &v, 8);
-    vb ^= static_cast<uint64_t>(neg) << 63;
-    std::memcpy(&v, &vb, 8);
-    if (*code < FastColumn::kSpecialCode) {
-      std::memcpy(row_bytes + *code, &v, sizeof(double));
-    } else if (!StoreFastField(plan.fast[static_cast<size_t>(code - codes)], plan, v, row,
-                               fdot == 0)) {
-      return nullptr;
-    }
+    std::memcpy(row_bytes + *code, &v, sizeof(double));
     ++code;
     start = end + 1;
   } while (seps != 0);
+  if (plan.fast_pose) {  // the checks of StoreFastField
+    double v;
+    std::memcpy(&v, row_bytes + offsetof(LogRow, pose), sizeof(double));
+    if (!(v >= -1 && v <= 2e9)) return nullptr;
+    const auto id = static_cast<int32_t>(v);
+    if (static_cast<double>(id) != v) return nullptr;  // not an integer
+    row->pose = id;
+  }
+  if (plan.fast_time) row->t *= plan.time_scale;
   return p + line_end + 1;
 }
 
