@@ -337,12 +337,13 @@ class RestTracker {
  public:
   RestTracker(const IngestOptions& o, bool has_temp, size_t window, size_t allan_cap)
       : o_(o), has_temp_(has_temp), allan_cap_(allan_cap), rest_window_(window) {
-    for (RestChannel& ch : rest_ch_) ch.mv.emplace(window);
+    mv_.emplace(window);
+    for (RestChannel& ch : rest_ch_) ch.until_floor = static_cast<long long>(4 * mv_->window());
   }
 
   void Interrupt() {
-    if (rest_ch_[0].mv->count() == 0) return;
-    for (RestChannel& ch : rest_ch_) ch.mv->Reset();
+    if (mv_->count() == 0) return;
+    mv_->Reset();
     CloseRest(true);
   }
 
@@ -354,15 +355,18 @@ class RestTracker {
     // Compared squared: norm2 < factor^2 floor2, floor2 the quantile of norm2.
     const double f2 = o_.detector.threshold_factor * o_.detector.threshold_factor;
     bool quiet = eligible;
+    double m2s[2];
+    mv_->AddSquared(v.data(), m2s);
     for (int k = 0; k < 2; ++k) {
       RestChannel& ch = rest_ch_[k];
-      const double m2 = ch.mv->AddSquared(v.data() + 3 * k);
+      const double m2 = m2s[k];
       if (m2 >= 0) {
         ch.hist.Add(m2);
-        const long long need = static_cast<long long>(4 * ch.mv->window());
-        if (ch.hist.count() >= need && (ch.floor2 == 0 || ++ch.since_floor >= 1024)) {
+        // The floor: first after 4 windows of values, then every 1024 values
+        // (every value while it is 0).
+        if (--ch.until_floor == 0) {
           ch.floor2 = ch.hist.Quantile(o_.detector.floor_quantile);
-          ch.since_floor = 0;
+          ch.until_floor = ch.floor2 == 0 ? 1 : 1024;
         }
       }
       quiet = quiet && m2 >= 0 && ch.floor2 > 0 && m2 < f2 * ch.floor2;
@@ -464,11 +468,12 @@ class RestTracker {
   const IngestOptions& o_;
   bool has_temp_ = false;
   size_t allan_cap_ = 0;
+  // Trailing-window variance of the accelerometer and the gyroscope.
+  std::optional<MovingVariance6> mv_;
   struct RestChannel {
-    std::optional<MovingVariance> mv;
     LogHistogram hist;
     double floor2 = 0;
-    long long since_floor = 0;
+    long long until_floor = 0;  // values until the floor is next computed
   };
   struct RestCheckpoint {
     bool valid = false;

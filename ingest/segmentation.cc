@@ -27,7 +27,7 @@ long long FloorIndex(double x) {
 TemperatureTrace::TemperatureTrace(double bin_s, size_t max_bins)
     : bin_s_(bin_s > 0 ? bin_s : 1.0), max_bins_(std::max<size_t>(max_bins, 16)) {}
 
-void TemperatureTrace::Add(double t, double temp_c) {
+void TemperatureTrace::NewBin(double t, double temp_c) {
   if (!have_t0_) {
     have_t0_ = true;
     t0_ = t;
@@ -35,37 +35,20 @@ void TemperatureTrace::Add(double t, double temp_c) {
     // vector never reallocates (no copy, no doubled peak).
     bins_.reserve(max_bins_ + 1);
   }
-  // Most samples fall in the current bin: test its time range before
-  // dividing.
-  if (bins_.empty() || !(t >= cur_lo_ && t < cur_hi_)) {
-    const long long index = FloorIndex((t - t0_) / bin_s_);
-    if (bins_.empty() || bins_.back().index != index) {
-      Bin b;
-      b.index = index;
-      b.temp_min = b.temp_max = temp_c;
-      bins_.push_back(b);
-    }
-    cur_lo_ = t0_ + static_cast<double>(index) * bin_s_;
-    cur_hi_ = t0_ + static_cast<double>(index + 1) * bin_s_;
-    // Rounding of the bounds must not put a sample in another bin than the
-    // division does: shrink the cached range by a relative ulp margin.
-    const double eps = 4 * std::numeric_limits<double>::epsilon() * (std::abs(t) + bin_s_);
-    cur_lo_ += eps;
-    cur_hi_ -= eps;
+  const long long index = FloorIndex((t - t0_) / bin_s_);
+  if (bins_.empty() || bins_.back().index != index) {
+    Bin b;
+    b.index = index;
+    b.temp_min = b.temp_max = temp_c;
+    bins_.push_back(b);
   }
-  Bin& b = bins_.back();
-  ++b.n;
-  b.t_sum += t;
-  b.temp_sum += temp_c;
-  b.temp_min = std::min(b.temp_min, temp_c);
-  b.temp_max = std::max(b.temp_max, temp_c);
-  if (bins_.size() > max_bins_) Coarsen();
-}
-
-void TemperatureTrace::AddChamber(double chamber_c) {
-  if (bins_.empty()) return;
-  ++bins_.back().n_chamber;
-  bins_.back().chamber_sum += chamber_c;
+  cur_lo_ = t0_ + static_cast<double>(index) * bin_s_;
+  cur_hi_ = t0_ + static_cast<double>(index + 1) * bin_s_;
+  // Rounding of the bounds must not put a sample in another bin than the
+  // division does: shrink the cached range by a relative ulp margin.
+  const double eps = 4 * std::numeric_limits<double>::epsilon() * (std::abs(t) + bin_s_);
+  cur_lo_ += eps;
+  cur_hi_ -= eps;
 }
 
 void TemperatureTrace::Coarsen() {
@@ -335,6 +318,45 @@ void MovingVariance::Recompute() {
   sum2_ = {0, 0, 0};
   for (size_t i = 0; i < window_; ++i) {
     for (int a = 0; a < 3; ++a) {
+      const double d = ring_[i][a] - ref_[a];
+      sum_[a] += d;
+      sum2_[a] += d * d;
+    }
+  }
+#endif
+  since_recompute_ = 0;
+}
+
+MovingVariance6::MovingVariance6(size_t window) : window_(std::max<size_t>(window, 2)) {
+  ring_.resize(window_);
+  inv_w_ = 1.0 / static_cast<double>(window_);
+  inv_w1_ = 1.0 / static_cast<double>(window_ - 1);
+}
+
+void MovingVariance6::Recompute() {
+#if defined(__SSE2__)
+  __m128d r[3], s[3], q[3];
+  for (int k = 0; k < 3; ++k) {
+    r[k] = _mm_loadu_pd(ref_.data() + 2 * k);
+    s[k] = q[k] = _mm_setzero_pd();
+  }
+  const double* x = ring_.front().data();
+  for (size_t i = 0; i < window_; ++i, x += 6) {
+    for (int k = 0; k < 3; ++k) {
+      const __m128d d = _mm_sub_pd(_mm_loadu_pd(x + 2 * k), r[k]);
+      s[k] = _mm_add_pd(s[k], d);
+      q[k] = _mm_add_pd(q[k], _mm_mul_pd(d, d));
+    }
+  }
+  for (int k = 0; k < 3; ++k) {
+    _mm_storeu_pd(sum_.data() + 2 * k, s[k]);
+    _mm_storeu_pd(sum2_.data() + 2 * k, q[k]);
+  }
+#else
+  sum_ = {};
+  sum2_ = {};
+  for (size_t i = 0; i < window_; ++i) {
+    for (int a = 0; a < 6; ++a) {
       const double d = ring_[i][a] - ref_[a];
       sum_[a] += d;
       sum2_[a] += d * d;

@@ -39,8 +39,25 @@ class TemperatureTrace {
   };
 
   explicit TemperatureTrace(double bin_s = 1.0, size_t max_bins = size_t{1} << 19);
-  void Add(double t, double temp_c);
-  void AddChamber(double chamber_c);  // for the sample passed to Add() last
+  // Inline: it runs for every row of a log.
+  void Add(double t, double temp_c) {
+    // Most samples fall in the current bin: test its time range before
+    // dividing.
+    if (bins_.empty() || !(t >= cur_lo_ && t < cur_hi_)) NewBin(t, temp_c);
+    Bin& b = bins_.back();
+    ++b.n;
+    b.t_sum += t;
+    b.temp_sum += temp_c;
+    b.temp_min = std::min(b.temp_min, temp_c);
+    b.temp_max = std::max(b.temp_max, temp_c);
+    if (bins_.size() > max_bins_) Coarsen();
+  }
+  // For the sample passed to Add() last.
+  void AddChamber(double chamber_c) {
+    if (bins_.empty()) return;
+    ++bins_.back().n_chamber;
+    bins_.back().chamber_sum += chamber_c;
+  }
   const std::vector<Bin>& bins() const { return bins_; }
   double bin_s() const { return bin_s_; }
   bool empty() const { return bins_.empty(); }
@@ -52,6 +69,8 @@ class TemperatureTrace {
                 std::vector<double>* chamber_c) const;
 
  private:
+  // Opens the bin of time t (unless it is the last one) and caches its range.
+  void NewBin(double t, double temp_c);
   void Coarsen();
   double bin_s_;
   size_t max_bins_;
@@ -170,6 +189,33 @@ class MovingVariance {
   double inv_w_ = 0, inv_w1_ = 0;
 };
 
+// Two MovingVariance in lockstep, for the accelerometer (values 0..2) and the
+// gyroscope (3..5) of one row: one window, one ring, the same resets and
+// recomputations, so each triple gets the same metric, bit for bit, as a
+// MovingVariance of its own; with SSE2 the six values fill three 128-bit
+// registers instead of four half-used ones.
+class MovingVariance6 {
+ public:
+  explicit MovingVariance6(size_t window);
+  void Reset() {
+    count_ = 0;
+    head_ = 0;
+  }
+  // Adds a sample; m2[k] receives MovingVariance::AddSquared of triple k
+  // (-1 while the window is filling).
+  void AddSquared(const double x[6], double m2[2]);
+  size_t window() const { return window_; }
+  size_t count() const { return count_; }
+
+ private:
+  void Recompute();
+  size_t window_;
+  std::vector<std::array<double, 6>> ring_;
+  size_t count_ = 0, head_ = 0, since_recompute_ = 0;
+  std::array<double, 6> ref_{}, sum_{}, sum2_{};
+  double inv_w_ = 0, inv_w1_ = 0;
+};
+
 // Inline: it runs for most rows of a log. With SSE2, axes x and y share
 // 128-bit lanes and z takes the scalar lane: the same operations in the same
 // order on each axis as the plain loops, so the same results.
@@ -278,6 +324,106 @@ inline double MovingVariance::AddSquared(const double x_in[3]) {
     norm2 += var * var;
   }
   return norm2;
+#endif
+}
+
+inline void MovingVariance6::AddSquared(const double x_in[6], double m2[2]) {
+#if defined(__SSE2__)
+  // Registers hold the value pairs (0 1) (2 3) (4 5): the operations of
+  // MovingVariance::AddSquared on every value, in the same order.
+  __m128d x[3], r[3], s[3], q[3];
+  for (int i = 0; i < 3; ++i) x[i] = _mm_loadu_pd(x_in + 2 * i);
+  if (count_ == 0) {
+    for (int i = 0; i < 3; ++i) _mm_storeu_pd(ref_.data() + 2 * i, x[i]);
+    sum_ = {};
+    sum2_ = {};
+    since_recompute_ = 0;
+  }
+  for (int i = 0; i < 3; ++i) {
+    r[i] = _mm_loadu_pd(ref_.data() + 2 * i);
+    s[i] = _mm_loadu_pd(sum_.data() + 2 * i);
+    q[i] = _mm_loadu_pd(sum2_.data() + 2 * i);
+  }
+  double* slot = ring_[head_].data();
+  if (count_ >= window_) {
+    for (int i = 0; i < 3; ++i) {
+      const __m128d d = _mm_sub_pd(_mm_loadu_pd(slot + 2 * i), r[i]);
+      s[i] = _mm_sub_pd(s[i], d);
+      q[i] = _mm_sub_pd(q[i], _mm_mul_pd(d, d));
+    }
+  }
+  for (int i = 0; i < 3; ++i) {
+    _mm_storeu_pd(slot + 2 * i, x[i]);
+    const __m128d d = _mm_sub_pd(x[i], r[i]);
+    s[i] = _mm_add_pd(s[i], d);
+    q[i] = _mm_add_pd(q[i], _mm_mul_pd(d, d));
+    _mm_storeu_pd(sum_.data() + 2 * i, s[i]);
+    _mm_storeu_pd(sum2_.data() + 2 * i, q[i]);
+  }
+  head_ = head_ + 1 == window_ ? 0 : head_ + 1;
+  ++count_;
+  if (count_ < window_) {
+    m2[0] = m2[1] = -1;
+    return;
+  }
+  if (++since_recompute_ >= window_) {
+    Recompute();
+    for (int i = 0; i < 3; ++i) {
+      s[i] = _mm_loadu_pd(sum_.data() + 2 * i);
+      q[i] = _mm_loadu_pd(sum2_.data() + 2 * i);
+    }
+  }
+  const __m128d w = _mm_set1_pd(inv_w_), w1 = _mm_set1_pd(inv_w1_), zero = _mm_setzero_pd();
+  __m128d n[3];
+  for (int i = 0; i < 3; ++i) {
+    const __m128d v =
+        _mm_max_pd(_mm_mul_pd(_mm_sub_pd(q[i], _mm_mul_pd(_mm_mul_pd(s[i], s[i]), w)), w1), zero);
+    n[i] = _mm_mul_pd(v, v);
+  }
+  // (v0^2 + v1^2) + v2^2 for each triple, as MovingVariance::AddSquared.
+  double n_lo[3], n_hi[3];
+  for (int i = 0; i < 3; ++i) {
+    n_lo[i] = _mm_cvtsd_f64(n[i]);
+    n_hi[i] = _mm_cvtsd_f64(_mm_unpackhi_pd(n[i], n[i]));
+  }
+  m2[0] = (n_lo[0] + n_hi[0]) + n_lo[1];
+  m2[1] = (n_hi[1] + n_lo[2]) + n_hi[2];
+#else
+  // Locals: the stores below cannot alias the input or each other.
+  double x[6];
+  for (int a = 0; a < 6; ++a) x[a] = x_in[a];
+  if (count_ == 0) {
+    for (int a = 0; a < 6; ++a) ref_[a] = x[a];
+    sum_ = {};
+    sum2_ = {};
+    since_recompute_ = 0;
+  }
+  double* slot = ring_[head_].data();
+  for (int a = 0; a < 6; ++a) {
+    if (count_ >= window_) {
+      const double d = slot[a] - ref_[a];
+      sum_[a] -= d;
+      sum2_[a] -= d * d;
+    }
+    slot[a] = x[a];
+    const double d = x[a] - ref_[a];
+    sum_[a] += d;
+    sum2_[a] += d * d;
+  }
+  head_ = head_ + 1 == window_ ? 0 : head_ + 1;
+  ++count_;
+  if (count_ < window_) {
+    m2[0] = m2[1] = -1;
+    return;
+  }
+  if (++since_recompute_ >= window_) Recompute();
+  double n[6];
+  for (int a = 0; a < 6; ++a) {
+    const double v = std::max(0.0, (sum2_[a] - sum_[a] * sum_[a] * inv_w_) * inv_w1_);
+    n[a] = v * v;
+  }
+  m2[0] = (n[0] + n[1]) + n[2];
+  m2[1] = (n[3] + n[4]) + n[5];
 #endif
 }
 

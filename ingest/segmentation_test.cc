@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <bit>
 #include <cmath>
 #include <random>
 
@@ -191,6 +192,33 @@ TEST(MovingVariance, MatchesDirectComputation) {
       norm2 += (ss / (w - 1)) * (ss / (w - 1));
     }
     ASSERT_NEAR(m, std::sqrt(norm2), 1e-8 * std::sqrt(norm2)) << i;
+  }
+}
+
+// The six-value version gives each triple the same bits as a MovingVariance
+// of its own, through fills, recomputations and resets.
+TEST(MovingVariance, SixValuesInLockstepAreBitIdenticalToTwoTriples) {
+  std::mt19937_64 rng(11);
+  std::normal_distribution<double> noise(0, 3);
+  for (size_t w : {size_t{2}, size_t{5}, size_t{64}}) {
+    MovingVariance a(w), g(w);
+    MovingVariance6 both(w);
+    for (int i = 0; i < 5000; ++i) {
+      if (i % 997 == 0) {  // a discontinuity
+        a.Reset();
+        g.Reset();
+        both.Reset();
+      }
+      double x[6];
+      for (int k = 0; k < 6; ++k) x[k] = (k == 2 ? 512 : -7.25 * k) + noise(rng) * (1 + i % 5);
+      if (i % 13 == 0) x[4] = std::round(x[4]);  // counts and decimals mixed
+      const double ma = a.AddSquared(x), mg = g.AddSquared(x + 3);
+      double m2[2];
+      both.AddSquared(x, m2);
+      ASSERT_EQ(std::bit_cast<uint64_t>(m2[0]), std::bit_cast<uint64_t>(ma)) << w << " " << i;
+      ASSERT_EQ(std::bit_cast<uint64_t>(m2[1]), std::bit_cast<uint64_t>(mg)) << w << " " << i;
+      ASSERT_EQ(both.count(), a.count());
+    }
   }
 }
 
