@@ -464,7 +464,11 @@ struct LogReader::Impl {
     if (!threaded) return;
     max_in_flight = static_cast<size_t>(threads + 2);
     reader = std::thread([this] { ReaderLoop(); });
-    for (int i = 0; i < threads; ++i) workers.emplace_back([this] { WorkerLoop(); });
+    // The calling thread is one of the parse threads: it parses blocks while
+    // the one it needs next is not ready, so threads - 1 workers suffice.
+    // (On two cores, a second worker only preempted the caller, whose row
+    // processing is the critical path: 1 GB sweep 1.57 s -> 1.32 s wall.)
+    for (int i = 1; i < threads; ++i) workers.emplace_back([this] { WorkerLoop(); });
   }
 
   std::unique_ptr<Work> NextWork() {
@@ -481,7 +485,23 @@ struct LogReader::Impl {
       return w;
     }
     std::unique_lock<std::mutex> lock(mu);
-    cv_done.wait(lock, [&] { return parsed.count(next_seq) > 0; });
+    while (parsed.count(next_seq) == 0) {
+      if (!to_parse.empty()) {  // parse one while waiting
+        auto w = std::move(to_parse.front());
+        to_parse.pop_front();
+        lock.unlock();
+        try {
+          Parse(w.get());
+        } catch (...) {
+          w->exception = std::current_exception();
+        }
+        lock.lock();
+        const long long seq = w->batch.seq;
+        parsed[seq] = std::move(w);
+        continue;
+      }
+      cv_done.wait(lock);
+    }
     auto it = parsed.find(next_seq);
     auto w = std::move(it->second);
     parsed.erase(it);

@@ -86,7 +86,9 @@ struct ColumnMapping {
 struct LogReaderOptions {
   ColumnMapping mapping;
   // Threads used to parse (plus one that reads): 0 = one per hardware core
-  // (at most 4); 1 = everything on the calling thread. The rows do not
+  // (at most 4); 1 = everything on the calling thread. With n > 1 the
+  // calling thread is one of the n: it parses blocks whenever the one it
+  // needs next is not ready yet, beside n - 1 workers. The rows do not
   // depend on it.
   int threads = 0;
   // Bytes read per block [bytes]. Larger blocks mean fewer hand-offs and
