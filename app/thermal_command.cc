@@ -25,6 +25,7 @@ struct ThermalArgs {
   bool joint = false;
   std::string joint_mode = "auto";
   std::string joint_poses = "training";
+  std::string joint_selection = "eb";
   double gravity_mps2 = 0;
 };
 
@@ -55,6 +56,10 @@ void Run(const ThermalArgs& a) {
         reference_free ? JointOptions::Mode::kReferenceFree : JointOptions::Mode::kKnownOrientation;
     jo.poses = a.joint_poses == "all" ? JointOptions::PoseSelection::kAll
                                       : JointOptions::PoseSelection::kTraining;
+    jo.selection = a.joint_selection == "grow" ? JointOptions::Selection::kScoreGrowth
+                   : a.joint_selection == "eb"   ? JointOptions::Selection::kEmpiricalBayes
+                                                 : JointOptions::Selection::kJointAic;
+    jo.average_models = a.joint_selection == "average";
     jo.plateaus = summary.model_plateaus;
     jo.gravity_mps2 = a.gravity_mps2 > 0 ? a.gravity_mps2 : fit.gravity_mps2;
     JointSummary js;
@@ -129,6 +134,14 @@ void AddThermalCommand(CLI::App& app) {
   cmd->add_option("--joint-poses", args->joint_poses,
                   "poses the joint refinement uses: training (those the fit trained on) or all")
       ->check(CLI::IsMember({"training", "all"}))
+      ->capture_default_str();
+  cmd->add_option("--joint-selection", args->joint_selection,
+                  "polynomial orders of the joint refinement: eb (empirical-Bayes shrinkage of "
+                  "the largest model's coefficients), aic (stepwise joint AIC on the pose "
+                  "residuals), average (Akaike-weighted average of the models near the AIC "
+                  "choice) or grow (raise an order while its score test passes); model.json "
+                  "records the rule that ran (joint.<sensor>.selection)")
+      ->check(CLI::IsMember({"eb", "aic", "average", "grow"}))
       ->capture_default_str();
   cmd->add_option("--gravity", args->gravity_mps2,
                   "local gravity [m/s^2] for the joint refinement (default: fit.json's)");

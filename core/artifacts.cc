@@ -611,6 +611,7 @@ Json JointJson(const JointReport& r) {
                             {"nuisance", q.nuisance},
                             {"dof", q.dof},
                             {"covariance_scale", q.covariance_scale}};
+    if (!q.selection.empty()) j[SensorName(s)]["selection"] = q.selection;
   }
   return j;
 }
@@ -634,6 +635,7 @@ JointReport ToJoint(const Json& j) {
     o.nuisance = GetInt<int>(q.at("nuisance"), "nuisance");
     o.dof = GetInt<int>(q.at("dof"), "dof");
     o.covariance_scale = q.at("covariance_scale").get<double>();
+    o.selection = q.value("selection", std::string());  // absent in older models
   }
   return r;
 }

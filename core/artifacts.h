@@ -244,6 +244,11 @@ struct JointSensorReport {
   int nuisance = 0;         // per-pose attitude parameters (reference-free)
   int dof = 0;              // residuals - coefficients - nuisance
   double covariance_scale = 1;  // factor applied to the inverse Fisher information
+  // How the polynomial orders were chosen (JointOptions::selection):
+  // "empirical_bayes", "joint_aic", "joint_aic_average", "score_growth" (also
+  // the fallback when the largest model is not determined), or "start" (the
+  // two-stage orders kept: a constant model or selection switched off).
+  std::string selection;
 };
 
 struct JointReport {

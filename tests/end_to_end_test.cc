@@ -62,6 +62,21 @@ TEST(EndToEnd, RecoversEveryParameterAtEveryPlateau) {
   const FitArtifact fit = ReadFit(tmp / "fit.json");
   ASSERT_EQ(fit.plateaus.size(), truth.plateaus.size());
   ASSERT_EQ(plateaus.plateaus.size(), truth.plateaus.size());
+  // The joint refinement on the command line, with the order rule chosen
+  // there: model.json says which rule ran for each sensor.
+  const std::string d = tmp.path().string();
+  for (const auto& [flag, rule] : {std::pair<std::string, std::string>{"grow", "score_growth"},
+                                   {"aic", "joint_aic"}}) {
+    const testing::CommandResult r =
+        RunChambercal("thermal " + d + "/fit.json --plateaus " + d + "/plateaus.json --joint " +
+                      "--joint-selection " + flag + " -o " + d + "/joint_" + flag + ".json");
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+    const ThermalModel m = ReadModel(tmp / ("joint_" + flag + ".json"));
+    ASSERT_TRUE(m.joint);
+    for (Sensor sensor : kSensors) {
+      EXPECT_EQ(m.joint->sensor[static_cast<int>(sensor)].selection, rule) << flag;
+    }
+  }
   // The report stage ran on the same artifacts and wrote both deliverables.
   EXPECT_TRUE(std::filesystem::exists(tmp / "report/index.html"));
   EXPECT_TRUE(std::filesystem::exists(tmp / "report/datasheet.pdf"));

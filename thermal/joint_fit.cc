@@ -527,10 +527,13 @@ std::string JointSummary::BriefReport() const {
         }
       }
       s << ")";
-    } else if (q.averaged_models > 0) {
+    } else if (q.averaged_models > 1) {
       s << " (average of " << q.averaged_models << " models by joint AIC, selected weight "
         << FormatDouble(std::round(q.selected_weight * 1000) / 1000) << ", effective "
         << FormatDouble(std::round(q.effective_coefficients * 10) / 10) << ")";
+    } else if (q.averaged_models == 1) {
+      s << " (joint AIC, " << q.selection_steps << " steps; orders: " << q.order_increases
+        << " raised, " << q.order_decreases << " lowered)";
     } else if (q.order_increases || q.order_decreases) {
       s << " (orders: " << q.order_increases << " raised, " << q.order_decreases << " lowered)";
     }
@@ -1151,6 +1154,14 @@ ThermalModel RefineThermalModel(const JointOptions& options, const PlateausArtif
         }
       }
     }
+    std::string selection_name = "start";
+    if (score_growth) {
+      selection_name = "score_growth";
+    } else if (select && options.selection == JointOptions::Selection::kEmpiricalBayes) {
+      selection_name = "empirical_bayes";
+    } else if (select) {
+      selection_name = options.average_models ? "joint_aic_average" : "joint_aic";
+    }
     for (int round = 0;; ++round) {
       if (averaged_cov) {
         // The averaged coefficients are kept; attitudes (reference-free)
@@ -1333,6 +1344,7 @@ ThermalModel RefineThermalModel(const JointOptions& options, const PlateausArtif
     rep.nuisance = ss.nuisance;
     rep.dof = dof;
     rep.covariance_scale = scale;
+    rep.selection = selection_name;
     report.poses = std::max(report.poses, ss.poses);
   }
   out.joint = report;

@@ -218,16 +218,24 @@ TEST(JointFit, RaisesAnOrderTheDataDemand) {
   selected.average_models = false;
   JointOptions growth;
   growth.selection = JointOptions::Selection::kScoreGrowth;
-  for (const JointOptions& o : {JointOptions{}, averaged, selected, growth}) {
+  const std::vector<std::pair<JointOptions, std::string>> rules = {
+      {JointOptions{}, "empirical_bayes"},
+      {averaged, "joint_aic_average"},
+      {selected, "joint_aic"},
+      {growth, "score_growth"}};
+  for (const auto& [o, name] : rules) {
     JointSummary s;
     const ThermalModel grown = RefineThermalModel(o, c.sweep.plateaus, &c.fit, start, &s);
     EXPECT_EQ(grown.params[1][kBx].order, 3);
     EXPECT_GE(s.sensor[1].order_increases, 1);
+    ASSERT_TRUE(grown.joint);
+    EXPECT_EQ(grown.joint->sensor[1].selection, name);  // model.json says which rule ran
   }
   JointOptions fixed;
   fixed.grow_orders = false;
   const ThermalModel kept = RefineThermalModel(fixed, c.sweep.plateaus, &c.fit, start, nullptr);
   EXPECT_EQ(kept.params[1][kBx].order, 0);
+  EXPECT_EQ(kept.joint->sensor[1].selection, "start");
 }
 
 // The joint AIC selection evaluates chi2 on the linearisation at the

@@ -421,6 +421,7 @@ TEST(ThermalFit, ModelWithReportsRoundTripsByteIdentically) {
   j.sensor[0].status = "converged";
   j.sensor[0].chi2 = 123.25;
   j.sensor[1].covariance_scale = 1.5;
+  j.sensor[1].selection = "joint_aic";
   m.joint = j;
   m.method = "joint";
   const std::string text = FormatModel(m);
@@ -428,6 +429,8 @@ TEST(ThermalFit, ModelWithReportsRoundTripsByteIdentically) {
   EXPECT_EQ(FormatModel(back), text);
   ASSERT_TRUE(back.hysteresis && back.joint);
   EXPECT_EQ(back.joint->gauge_fixed.size(), 3u);
+  EXPECT_EQ(back.joint->sensor[0].selection, "");
+  EXPECT_EQ(back.joint->sensor[1].selection, "joint_aic");
   EXPECT_EQ(back.coeff_covariance[1], m.coeff_covariance[1]);
   // An older model artifact without the appended fields still reads.
   std::string old = text.substr(0, text.find(",\n \"method\"")) + "\n}\n";
