@@ -988,6 +988,10 @@ std::string IngestStageSummary::BriefReport() const {
     if (v > 0) rej += (rej.empty() ? "" : ", ") + k + " " + Human(static_cast<double>(v));
   }
   if (!rej.empty()) s += "; rejected: " + rej;
+  if (noise_rows_labelled_moving > 0) {
+    s += " (of which " + Human(static_cast<double>(noise_rows_labelled_moving)) +
+         " static, used for the noise statistics)";
+  }
   if (time_gaps > 0) s += "; " + std::to_string(time_gaps) + " time gaps";
   s += "; " + Human(static_cast<double>(bytes)) + "B in " + Fixed(seconds, 2) + " s (" +
        Fixed(mb_per_s, 0) + " MB/s)";
@@ -1011,6 +1015,8 @@ std::string IngestStageSummary::FullReport() const {
   }
   s << "  plateaus        " << plateaus << "\n";
   s << "  pose runs       " << pose_runs << "\n";
+  s << "  noise intervals " << noise_plateaus << " plateaus, " << noise_rows << " rows ("
+    << noise_rows_labelled_moving << " of them labelled moving, pose -1)\n";
   s << "  time gaps       " << time_gaps << " (longest " << longest_gap_s << " s)\n";
   s << "  rate            " << rate_hz << " Hz\n";
   s << "  gravity         " << FormatDouble(gravity_mps2) << " m/s^2 (" << gravity_source << ")\n";
@@ -1540,7 +1546,14 @@ PlateausArtifact Ingest(const IngestOptions& o, const std::vector<std::string>& 
         }
       }
     }
-    if (noise_run) p.noise = noise_run->noise;
+    if (noise_run) {
+      p.noise = noise_run->noise;
+      ++summary.noise_plateaus;
+      summary.noise_rows += noise_run->stats.n_samples;
+      if (r.has_pose && noise_run->stats.pose < 0) {
+        summary.noise_rows_labelled_moving += noise_run->stats.n_samples;
+      }
+    }
     plateau_of_span[s] = p.index;
     a.plateaus.push_back(std::move(p));
   }

@@ -166,6 +166,11 @@ struct IngestStageSummary {
   int pose_runs = 0;         // runs that entered the artifact
   int static_intervals = 0;  // detector mode: intervals found
   int motion_segments = 0;
+  // Plateaus with noise statistics, the rows of their static intervals, and
+  // how many of those are rows labelled moving (pose -1) in a pose-column
+  // log: counted under rejected["moving"] (no pose), used for the noise.
+  int noise_plateaus = 0;
+  long long noise_rows = 0, noise_rows_labelled_moving = 0;
   double detector_noise_floor = 0, detector_threshold = 0;
   long long time_gaps = 0;
   double longest_gap_s = 0;

@@ -114,6 +114,18 @@ TEST(Ingest, KnownPosesOnASyntheticSweep) {
   EXPECT_NE(a.summary.notes[0].find("standard gravity"), std::string::npos);
   EXPECT_EQ(summary.plateaus, 3);
   EXPECT_NE(summary.BriefReport().find("3 plateaus"), std::string::npos) << summary.BriefReport();
+  // The soaks are rows labelled moving that the noise statistics use: the
+  // summary counts them (one row per sample of each plateau's interval).
+  EXPECT_EQ(summary.noise_plateaus, 3);
+  long long noise_rows = 0;
+  for (const Plateau& pl : a.plateaus) {
+    noise_rows += std::llround((pl.noise->t_end_s - pl.noise->t_start_s) * so.rate_hz) + 1;
+  }
+  EXPECT_EQ(summary.noise_rows, noise_rows);
+  EXPECT_EQ(summary.noise_rows_labelled_moving, noise_rows);
+  EXPECT_LT(noise_rows, a.summary.rejected.at("moving"));
+  EXPECT_NE(summary.BriefReport().find("static, used for the noise statistics"), std::string::npos)
+      << summary.BriefReport();
   // Round trip of the artifact with the appended fields.
   const std::string text = FormatPlateaus(a);
   EXPECT_EQ(FormatPlateaus(ParsePlateaus(text, "p.json")), text);
