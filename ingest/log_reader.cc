@@ -270,6 +270,30 @@ namespace v3 {
 #define CHAMBERCAL_PARSE_V3 0
 #endif
 
+// And once more for x86-64 CPUs that also have AVX-512 F/BW/DQ/VL/VBMI/VBMI2
+// (still no FMA): MaskLineAllMapped converts all fields of a line with a
+// few vector instructions (FieldsV4 in parse_block.inc).
+#if CHAMBERCAL_PARSE_V3
+#define CHAMBERCAL_PARSE_V4 1
+#pragma GCC push_options
+#pragma GCC target("avx2,bmi,bmi2,popcnt,lzcnt,avx512f,avx512bw,avx512dq,avx512vl,avx512vbmi,avx512vbmi2")
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wunused-function"
+#define CHAMBERCAL_PARSE_V3_COPY 1
+#define CHAMBERCAL_PARSE_V4_COPY 1
+namespace {
+namespace v4 {
+#include "ingest/parse_block.inc"
+}  // namespace v4
+}  // namespace
+#undef CHAMBERCAL_PARSE_V4_COPY
+#undef CHAMBERCAL_PARSE_V3_COPY
+#pragma GCC diagnostic pop
+#pragma GCC pop_options
+#else
+#define CHAMBERCAL_PARSE_V4 0
+#endif
+
 namespace {
 // True when this CPU runs the v3 copy of the parser.
 bool CpuRunsParseV3() {
@@ -284,6 +308,21 @@ bool CpuRunsParseV3() {
   return false;
 #endif
 }
+// True when this CPU runs the v4 copy.
+bool CpuRunsParseV4() {
+#if CHAMBERCAL_PARSE_V4
+  static const bool ok = [] {
+    __builtin_cpu_init();
+    return CpuRunsParseV3() && __builtin_cpu_supports("avx512f") &&
+           __builtin_cpu_supports("avx512bw") && __builtin_cpu_supports("avx512dq") &&
+           __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("avx512vbmi") &&
+           __builtin_cpu_supports("avx512vbmi2");
+  }();
+  return ok;
+#else
+  return false;
+#endif
+}
 }  // namespace
 
 // ------------------------------------------------------------ implementation
@@ -291,6 +330,7 @@ struct LogReader::Impl {
   LogReaderOptions options;
   ParsePlan plan;
   bool use_v3 = false;  // ParseBlock of the v3 copy
+  bool use_v4 = false;  // ... of the v4 copy
   std::string path;
   std::unique_ptr<ByteSource> source;
   std::string carry;
@@ -379,6 +419,12 @@ struct LogReader::Impl {
   void Parse(Work* w) {
     if (w->end || w->error.set) return;
     w->batch.rows.reserve(w->batch.text.size() / 24 + 16);
+#if CHAMBERCAL_PARSE_V4
+    if (use_v4) {
+      v4::ParseBlock(plan, w->batch.text, &w->batch, &w->lines, &w->error);
+      return;
+    }
+#endif
 #if CHAMBERCAL_PARSE_V3
     if (use_v3) {
       v3::ParseBlock(plan, w->batch.text, &w->batch, &w->lines, &w->error);
@@ -624,6 +670,7 @@ LogReader::LogReader(const std::string& path, const LogReaderOptions& options)
   im.plan.time_scale = map.time_scale;
   im.plan.max_line = options.max_line_bytes;
   im.use_v3 = options.use_v3 && CpuRunsParseV3();
+  im.use_v4 = im.use_v3 && options.use_v4 && CpuRunsParseV4();
 
   if (text.empty()) {
     ThrowInput({path, 0, 0}, "log file is empty", "the logger wrote nothing; check the recording");

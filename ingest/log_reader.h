@@ -20,8 +20,12 @@
 // SWAR digit arithmetic to the same value; any other line (blanks, comments,
 // exponents, long numbers, errors) goes through the general path. On GCC
 // builds for x86-64 the parser is compiled a second time for CPUs with AVX2
-// and BMI2 and picked at run time (LogReaderOptions::use_v3); both copies
-// are the same source and give the same rows.
+// and BMI2 (LogReaderOptions::use_v3) and a third time for CPUs that also
+// have AVX-512 VBMI/VBMI2 (use_v4), where the fields of an all-mapped line
+// (up to 16 of at most 8 digits) convert together in vector registers; the
+// copy is picked at run time. All copies are the same source (the AVX-512
+// one adds that vector step and falls back to the scalar one outside its
+// limits) and give the same rows.
 //
 // Bad input throws chambercal::Error (kInput) at the first bad line in file
 // order, naming the file, line and column, what is wrong and what to do.
@@ -102,6 +106,11 @@ struct LogReaderOptions {
   // BMI2 when this CPU has them (GCC builds); false: always the baseline
   // copy. The same source compiled twice: the rows do not depend on it.
   bool use_v3 = true;
+  // With use_v3: the copy built for CPUs that also have AVX-512 F, BW, DQ,
+  // VL, VBMI and VBMI2, when this CPU has them (the fields of a line
+  // converted together by vector instructions); false: the v3 copy. The
+  // rows do not depend on it.
+  bool use_v4 = true;
 };
 
 // A parsed row. Absent fields read 0 (pose: -1).

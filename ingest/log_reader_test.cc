@@ -160,13 +160,14 @@ TEST(LogReader, LinesParseExactlyLikeFromChars) {
   }
   TempDir dir;
   WriteText(dir.File("mix.csv"), text);
-  // Both copies of the parser (the baseline and, where the CPU has AVX2 and
-  // BMI2, the x86-64-v3 one), each on one and two threads.
-  for (int config = 0; config < 4; ++config) {
+  // The three copies of the parser (the baseline and, where the CPU has
+  // them, the x86-64-v3 and the AVX-512 ones), each on one and two threads.
+  for (int config = 0; config < 6; ++config) {
     LogReaderOptions o;
     o.threads = 1 + config % 2;
     o.block_bytes = 4096 + 17;
     o.use_v3 = config >= 2;
+    o.use_v4 = config >= 4;
     const std::vector<LogRow> rows = ReadAll(dir.File("mix.csv"), o);
     ASSERT_EQ(rows.size(), fields.size());
     for (size_t i = 0; i < rows.size(); ++i) {
@@ -189,8 +190,8 @@ TEST(LogReader, LinesParseExactlyLikeFromChars) {
 // 32- and 64-byte mask widths (so lines start anywhere in a mask and blocks
 // end anywhere in one), fields of 8 and 9 digits with and without a point,
 // '-0', CRLF and a last line without a line break. Every value must equal
-// from_chars of its text (pose ids: the integer), in both parser copies, on
-// one and two threads, whatever the block size.
+// from_chars of its text (pose ids: the integer), in the three parser
+// copies, on one and two threads, whatever the block size.
 TEST(LogReader, FastPathEdgesParseLikeFromChars) {
   std::mt19937_64 rng(17);
   const char* kTokens[] = {
@@ -228,11 +229,12 @@ TEST(LogReader, FastPathEdgesParseLikeFromChars) {
   }
   TempDir dir;
   WriteText(dir.File("edges.csv"), text);
-  for (int config = 0; config < 12; ++config) {
+  for (int config = 0; config < 18; ++config) {
     LogReaderOptions o;
     o.threads = 1 + config % 2;
-    o.use_v3 = (config / 2) % 2 == 1;
-    o.block_bytes = 4096 + static_cast<size_t>(config / 4) * 29;
+    o.use_v3 = (config / 2) % 3 >= 1;  // copies: baseline, v3, AVX-512
+    o.use_v4 = (config / 2) % 3 == 2;
+    o.block_bytes = 4096 + static_cast<size_t>(config / 6) * 29;
     const std::vector<LogRow> rows = ReadAll(dir.File("edges.csv"), o);
     ASSERT_EQ(rows.size(), fields.size()) << config;
     for (size_t i = 0; i < rows.size(); ++i) {
@@ -503,9 +505,9 @@ TEST(LogReaderErrors, MissingFileAndFolderAreIoErrors) {
   EXPECT_EQ(f.find("MISSING"), std::string::npos) << f;
 }
 
-// A bad line gives the same error (line, column, message) in both parser
-// copies, wherever it sits in the masks of the fast paths.
-TEST(LogReaderErrors, SameErrorInBothParserCopies) {
+// A bad line gives the same error (line, column, message) in the three
+// parser copies, wherever it sits in the masks of the fast paths.
+TEST(LogReaderErrors, SameErrorInEveryParserCopy) {
   const char* kBad[] = {"1.2.3", "--1",  "1-2", "",  "1e",         "2x",  "- 1",
                         "+-1",   "1..2", ".",   "-", "123456789x", "\x01"};
   const char* kBadPose[] = {"2.5", "-2", "2000000001", "-1.5", "1e400"};
@@ -525,12 +527,14 @@ TEST(LogReaderErrors, SameErrorInBothParserCopies) {
       const std::string path = dir.File("bad" + std::to_string(n++) + ".csv");
       WriteText(path, "t,temp_c,ax,ay,az,gx,gy,gz,pose,chamber_c\n0,25,1,2,3,4,5,6,0,20\n" + line +
                           "\n0,25,1,2,3,4,5,6,0,20\n");
-      LogReaderOptions base = SingleThread(), v3 = SingleThread();
+      LogReaderOptions base = SingleThread(), v3 = SingleThread(), v4 = SingleThread();
       base.use_v3 = false;
+      v3.use_v4 = false;
       const std::string e = ErrorOf(path, base);
       EXPECT_EQ(e.rfind("input|", 0), 0u) << line << ": " << e;
       EXPECT_NE(e.find(path + ":3:"), std::string::npos) << line << ": " << e;
       EXPECT_EQ(e, ErrorOf(path, v3)) << line;
+      EXPECT_EQ(e, ErrorOf(path, v4)) << line;
     }
   }
 }

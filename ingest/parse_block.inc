@@ -541,6 +541,110 @@ struct MaskConsts {
 #endif
 }
 
+#if defined(CHAMBERCAL_PARSE_V4_COPY)
+// Byte tables of FieldsV4: 0..63; the field (0..15) whose 8-byte lane a byte
+// is in, for the lanes of fields 0..7 and 8..15; 56 + the byte's place in
+// its lane.
+struct alignas(64) ByteTable {
+  uint8_t b[64];
+};
+constexpr ByteTable MakeIota() {
+  ByteTable t{};
+  for (int i = 0; i < 64; ++i) t.b[i] = static_cast<uint8_t>(i);
+  return t;
+}
+constexpr ByteTable MakeLaneField(int half) {
+  ByteTable t{};
+  for (int i = 0; i < 64; ++i) t.b[i] = static_cast<uint8_t>(8 * half + i / 8);
+  return t;
+}
+constexpr ByteTable MakeLanePlace() {
+  ByteTable t{};
+  for (int i = 0; i < 64; ++i) t.b[i] = static_cast<uint8_t>(56 + i % 8);
+  return t;
+}
+constexpr ByteTable kIota = MakeIota();
+constexpr ByteTable kLaneField[2] = {MakeLaneField(0), MakeLaneField(1)};
+constexpr ByteTable kLanePlace = MakeLanePlace();
+inline __m512i LoadTable(const ByteTable& t) { return _mm512_load_si512(t.b); }
+
+// The conversions of MaskLineAllMapped's field loop, all fields of the line
+// at once (up to 16 fields of at most 8 digits, point excluded, and at most
+// 7 decimals), eight per AVX-512 register, without a loop over the fields:
+//  - VPCOMPRESSB drops the signs and points from the line (the digits of a
+//    field become contiguous, the delimiters stay), PEXT maps the masks to
+//    the compressed line, and VPCOMPRESSB of 0..63 gives every field's end,
+//    start and first decimal there;
+//  - VPERMB gathers each field's digits right-aligned into its 8-byte lane
+//    (the bytes before its start zeroed), VPMADDUBSW / VPMADDWD / VPMULUDQ
+//    combine them to the integer (exact), VCVTQQ2PD converts it (exact,
+//    < 10^8), VDIVPD divides by 10^f (1 for an integer field), correctly
+//    rounded, and the sign is flipped: the same values as the scalar loop
+//    (x * -1 and x / -10^f are -(x) and -(x / 10^f) exactly).
+// The syntax is checked by the caller (fields [-]digits[.digits]). false,
+// nothing stored: a field is outside these limits or has two points; the
+// scalar loop decides.
+[[gnu::always_inline]] inline bool FieldsV4(const ParsePlan& plan, const char* p, uint64_t content,
+                                            uint64_t minus, uint64_t dot, uint64_t delims,
+                                            uint64_t seps, char* row_bytes) {
+  const int ncols = plan.ncols;  // == the fields of the line (checked)
+  if (ncols > 16) return false;
+  // Full masks on the permutes, shifts and conversions: their unmasked forms
+  // pass an undefined vector that GCC 12 warns about (-Wmaybe-uninitialized).
+  constexpr __mmask64 kAll = ~__mmask64{0};
+  // Decimals: from each point up to its field's end (the subtraction
+  // borrows from the end); a second point of a field would be inside.
+  const uint64_t frac = (seps - (dot << 1)) & ~seps;
+  if ((frac & dot) != 0) return false;
+  const uint64_t keep = (content & ~(minus | dot)) | seps;  // digits and separators
+  const uint64_t sep_c = _pext_u64(seps, keep);
+  // One mark per field: its first decimal, or its end when it has none.
+  const uint64_t mark_c = _pext_u64((dot << 1) | (seps & ~(frac << 1)), keep);
+  const uint64_t negs = _pext_u64(minus, ((delims << 1) | 1) & content);  // bit j: field j
+  const __m512i iota = LoadTable(kIota);
+  const __m512i digits =
+      _mm512_maskz_compress_epi8(keep, _mm512_sub_epi8(_mm512_loadu_si512(p), _mm512_set1_epi8('0')));
+  const __m512i end = _mm512_maskz_compress_epi8(sep_c, iota);    // byte j: end of field j
+  const __m512i dec = _mm512_maskz_compress_epi8(mark_c, iota);   // ... its first decimal or end
+  const __m512i start = _mm512_maskz_add_epi8(                    // ... end of field j - 1, + 1
+      ~uint64_t{1}, _mm512_maskz_permutexvar_epi8(kAll, _mm512_sub_epi8(iota, _mm512_set1_epi8(1)), end),
+      _mm512_set1_epi8(1));
+  const __m512i nd = _mm512_sub_epi8(end, start);  // digits
+  const __m512i nf = _mm512_sub_epi8(end, dec);    // decimals
+  const uint64_t fields = (uint64_t{1} << ncols) - 1;
+  if ((_mm512_cmpgt_epu8_mask(nd, _mm512_set1_epi8(8)) & fields) != 0 ||
+      (_mm512_cmpgt_epu8_mask(nf, _mm512_set1_epi8(7)) & fields) != 0) {
+    return false;
+  }
+  const __m512d pow10 = _mm512_setr_pd(1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7);
+  const __m512i place = LoadTable(kLanePlace);
+  alignas(64) double vals[16];
+  for (int h = 0; h * 8 < ncols; ++h) {
+    const __m512i lane_field = LoadTable(kLaneField[h]);
+    // Byte b of field j's lane reads compressed byte end_j - 8 + b (+ 64:
+    // VPERMB reads the index modulo 64; every byte stays below 128), when
+    // that is at or after start_j.
+    const __m512i ix = _mm512_add_epi8(_mm512_maskz_permutexvar_epi8(kAll, lane_field, end), place);
+    const __m512i first = _mm512_add_epi8(_mm512_maskz_permutexvar_epi8(kAll, lane_field, start),
+                                          _mm512_set1_epi8(64));
+    __m512i d = _mm512_maskz_permutexvar_epi8(_mm512_cmpge_epu8_mask(ix, first), ix, digits);
+    d = _mm512_maddubs_epi16(d, _mm512_set1_epi16(0x010A));   // 10 d0 + d1, ...
+    d = _mm512_madd_epi16(d, _mm512_set1_epi32(0x00010064));  // 100 d01 + d23, ...
+    d = _mm512_add_epi64(_mm512_maskz_mul_epu32(0xFF, d, _mm512_set1_epi64(10000)),  // hi 4 x 10^4 + lo 4
+                         _mm512_maskz_srli_epi64(0xFF, d, 32));
+    __m512d v = _mm512_cvtepi64_pd(d);
+    __m128i f = _mm512_maskz_extracti32x4_epi32(0xF, nf, 0);  // bytes 0..15
+    if (h == 1) f = _mm_srli_si128(f, 8);
+    v = _mm512_div_pd(v, _mm512_maskz_permutexvar_pd(0xFF, _mm512_maskz_cvtepu8_epi64(0xFF, f), pow10));
+    v = _mm512_mask_xor_pd(v, static_cast<__mmask8>(negs >> (8 * h)), v, _mm512_set1_pd(-0.0));
+    _mm512_store_pd(vals + 8 * h, v);
+  }
+  const uint8_t* code = plan.fast_code.data();
+  for (int j = 0; j < ncols; ++j) std::memcpy(row_bytes + code[j], vals + j, sizeof(double));
+  return true;
+}
+#endif
+
 // MaskLine for layouts whose every column is mapped: the syntax of all
 // fields ([-]digits[.digits]) is checked on the masks of the whole line at
 // once, so each field only converts its digits. The same values as
@@ -569,8 +673,11 @@ struct MaskConsts {
   }
   uint64_t seps = delims | (uint64_t{1} << content_end);
   if (BitCount(seps) != plan.ncols) return nullptr;  // too few or too many fields
-  const uint8_t* code = plan.fast_code.data();
   char* const row_bytes = reinterpret_cast<char*>(row);
+#if defined(CHAMBERCAL_PARSE_V4_COPY)
+  if (!FieldsV4(plan, p, content, minus, dot, delims, seps, row_bytes)) {
+#endif
+  const uint8_t* code = plan.fast_code.data();
   int start = 0;
   // The points not yet consumed: those of the fields before this one are
   // cleared as the loop passes them, so the lowest is this field's (if any).
@@ -616,6 +723,9 @@ struct MaskConsts {
     ++code;
     start = end + 1;
   } while (seps != 0);
+#if defined(CHAMBERCAL_PARSE_V4_COPY)
+  }
+#endif
   if (plan.fast_pose) {  // the checks of StoreFastField
     double v;
     std::memcpy(&v, row_bytes + offsetof(LogRow, pose), sizeof(double));
