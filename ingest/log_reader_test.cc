@@ -198,7 +198,11 @@ TEST(LogReader, FastPathEdgesParseLikeFromChars) {
       "0",         "-0",         "0.0",       "-0.0",      "7",          "-7",
       "12345678",  "-12345678",  "123456789", "1234.5678", "-1234.5678", "1234567.8",
       "1.2345678", "0.00000001", "99999999",  "9999999.9", "12.5",       "-40.00",
-      "0.005",     "262",        "-143",      "1",         "22.5",       "1234567.12345678"};
+      "0.005",     "262",        "-143",      "1",         "22.5",       "1234567.12345678",
+      // 15 and 16 digits: the last has a mantissa above 2^53, where converting
+      // it and then dividing by 10^4 rounds twice and misses the correctly
+      // rounded value (the parsers must not take that route).
+      "91424536013.7893", "-914245360137.7893", "914245360137.7893"};
   const char* kPoses[] = {"-1", "0", "-0", "3", "27", "2.0", "12345678", "2000000000"};
   const int kPoseValue[] = {-1, 0, 0, 3, 27, 2, 12345678, 2000000000};
   std::string text = "t,temp_c,ax,ay,az,gx,gy,gz,pose,chamber_c\n";

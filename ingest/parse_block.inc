@@ -568,19 +568,29 @@ constexpr ByteTable kLaneField[2] = {MakeLaneField(0), MakeLaneField(1)};
 constexpr ByteTable kLanePlace = MakeLanePlace();
 inline __m512i LoadTable(const ByteTable& t) { return _mm512_load_si512(t.b); }
 
+// The integers of 8-byte lanes of digit values (most significant byte first).
+[[gnu::always_inline]] inline __m512i LanesValue(__m512i d) {
+  d = _mm512_maddubs_epi16(d, _mm512_set1_epi16(0x010A));   // 10 d0 + d1, ...
+  d = _mm512_madd_epi16(d, _mm512_set1_epi32(0x00010064));  // 100 d01 + d23, ...
+  return _mm512_add_epi64(_mm512_maskz_mul_epu32(0xFF, d, _mm512_set1_epi64(10000)),
+                          _mm512_maskz_srli_epi64(0xFF, d, 32));  // hi 4 x 10^4 + lo 4
+}
+
 // The conversions of MaskLineAllMapped's field loop, all fields of the line
-// at once (up to 16 fields of at most 8 digits, point excluded, and at most
-// 7 decimals), eight per AVX-512 register, without a loop over the fields:
+// at once (up to 16 fields of at most 15 digits, point excluded), eight per
+// AVX-512 register, without a loop over the fields:
 //  - VPCOMPRESSB drops the signs and points from the line (the digits of a
 //    field become contiguous, the delimiters stay), PEXT maps the masks to
 //    the compressed line, and VPCOMPRESSB of 0..63 gives every field's end,
 //    start and first decimal there;
-//  - VPERMB gathers each field's digits right-aligned into its 8-byte lane
-//    (the bytes before its start zeroed), VPMADDUBSW / VPMADDWD / VPMULUDQ
-//    combine them to the integer (exact), VCVTQQ2PD converts it (exact,
-//    < 10^8), VDIVPD divides by 10^f (1 for an integer field), correctly
-//    rounded, and the sign is flipped: the same values as the scalar loop
-//    (x * -1 and x / -10^f are -(x) and -(x / 10^f) exactly).
+//  - VPERMB gathers each field's last 8 digits right-aligned into its 8-byte
+//    lane (the bytes before its start zeroed), and when a field has more,
+//    its 7 digits before those into another; VPMADDUBSW / VPMADDWD /
+//    VPMULUDQ combine them to the integer (exact, < 10^15), VCVTQQ2PD
+//    converts it (exact, < 2^53), VDIVPD divides by 10^f (1 for an integer
+//    field; exact for f <= 15), correctly rounded, and the sign is flipped
+//    (x * -1 and x / -10^f are -(x) and -(x / 10^f) exactly): the correctly
+//    rounded value, the same as the scalar loop's and from_chars'.
 // The syntax is checked by the caller (fields [-]digits[.digits]). false,
 // nothing stored: a field is outside these limits or has two points; the
 // scalar loop decides.
@@ -612,11 +622,10 @@ inline __m512i LoadTable(const ByteTable& t) { return _mm512_load_si512(t.b); }
   const __m512i nd = _mm512_sub_epi8(end, start);  // digits
   const __m512i nf = _mm512_sub_epi8(end, dec);    // decimals
   const uint64_t fields = (uint64_t{1} << ncols) - 1;
-  if ((_mm512_cmpgt_epu8_mask(nd, _mm512_set1_epi8(8)) & fields) != 0 ||
-      (_mm512_cmpgt_epu8_mask(nf, _mm512_set1_epi8(7)) & fields) != 0) {
-    return false;
-  }
+  if ((_mm512_cmpgt_epu8_mask(nd, _mm512_set1_epi8(15)) & fields) != 0) return false;
+  const bool long_fields = (_mm512_cmpgt_epu8_mask(nd, _mm512_set1_epi8(8)) & fields) != 0;
   const __m512d pow10 = _mm512_setr_pd(1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7);
+  const __m512d pow10_hi = _mm512_setr_pd(1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15);
   const __m512i place = LoadTable(kLanePlace);
   alignas(64) double vals[16];
   for (int h = 0; h * 8 < ncols; ++h) {
@@ -627,15 +636,19 @@ inline __m512i LoadTable(const ByteTable& t) { return _mm512_load_si512(t.b); }
     const __m512i ix = _mm512_add_epi8(_mm512_maskz_permutexvar_epi8(kAll, lane_field, end), place);
     const __m512i first = _mm512_add_epi8(_mm512_maskz_permutexvar_epi8(kAll, lane_field, start),
                                           _mm512_set1_epi8(64));
-    __m512i d = _mm512_maskz_permutexvar_epi8(_mm512_cmpge_epu8_mask(ix, first), ix, digits);
-    d = _mm512_maddubs_epi16(d, _mm512_set1_epi16(0x010A));   // 10 d0 + d1, ...
-    d = _mm512_madd_epi16(d, _mm512_set1_epi32(0x00010064));  // 100 d01 + d23, ...
-    d = _mm512_add_epi64(_mm512_maskz_mul_epu32(0xFF, d, _mm512_set1_epi64(10000)),  // hi 4 x 10^4 + lo 4
-                         _mm512_maskz_srli_epi64(0xFF, d, 32));
+    __m512i d = LanesValue(
+        _mm512_maskz_permutexvar_epi8(_mm512_cmpge_epu8_mask(ix, first), ix, digits));
+    if (long_fields) {  // the digits 9..15 from the end: byte end_j - 16 + b
+      const __m512i ix_hi = _mm512_sub_epi8(ix, _mm512_set1_epi8(8));
+      const __m512i hi = LanesValue(
+          _mm512_maskz_permutexvar_epi8(_mm512_cmpge_epu8_mask(ix_hi, first), ix_hi, digits));
+      d = _mm512_add_epi64(_mm512_maskz_mul_epu32(0xFF, hi, _mm512_set1_epi64(100000000)), d);
+    }
     __m512d v = _mm512_cvtepi64_pd(d);
     __m128i f = _mm512_maskz_extracti32x4_epi32(0xF, nf, 0);  // bytes 0..15
     if (h == 1) f = _mm_srli_si128(f, 8);
-    v = _mm512_div_pd(v, _mm512_maskz_permutexvar_pd(0xFF, _mm512_maskz_cvtepu8_epi64(0xFF, f), pow10));
+    v = _mm512_div_pd(v, _mm512_maskz_permutex2var_pd(0xFF, pow10, _mm512_maskz_cvtepu8_epi64(0xFF, f),
+                                                      pow10_hi));  // 10^f, f = 0..15
     v = _mm512_mask_xor_pd(v, static_cast<__mmask8>(negs >> (8 * h)), v, _mm512_set1_pd(-0.0));
     _mm512_store_pd(vals + 8 * h, v);
   }
