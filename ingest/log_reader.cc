@@ -329,8 +329,9 @@ bool CpuRunsParseV4() {
 struct LogReader::Impl {
   LogReaderOptions options;
   ParsePlan plan;
-  bool use_v3 = false;  // ParseBlock of the v3 copy
-  bool use_v4 = false;  // ... of the v4 copy
+  // ParseBlock of the copy this CPU runs (baseline, v3 or v4).
+  void (*parse_block)(const ParsePlan&, std::string_view, RowBatch*, uint32_t*,
+                      ParseError*) = &base::ParseBlock;
   std::string path;
   std::unique_ptr<ByteSource> source;
   std::string carry;
@@ -419,19 +420,17 @@ struct LogReader::Impl {
   void Parse(Work* w) {
     if (w->end || w->error.set) return;
     w->batch.rows.reserve(w->batch.text.size() / 24 + 16);
-#if CHAMBERCAL_PARSE_V4
-    if (use_v4) {
-      v4::ParseBlock(plan, w->batch.text, &w->batch, &w->lines, &w->error);
-      return;
+    parse_block(plan, w->batch.text, &w->batch, &w->lines, &w->error);
+  }
+
+  // Parse on a pipeline thread: a failure travels with the block to the
+  // consumer, which throws it in file order.
+  void ParseKeepingException(Work* w) {
+    try {
+      Parse(w);
+    } catch (...) {
+      w->exception = std::current_exception();
     }
-#endif
-#if CHAMBERCAL_PARSE_V3
-    if (use_v3) {
-      v3::ParseBlock(plan, w->batch.text, &w->batch, &w->lines, &w->error);
-      return;
-    }
-#endif
-    ParseBlock(plan, w->batch.text, &w->batch, &w->lines, &w->error);
   }
 
   std::unique_ptr<Work> TakeSpare() {
@@ -492,11 +491,7 @@ struct LogReader::Impl {
         w = std::move(to_parse.front());
         to_parse.pop_front();
       }
-      try {
-        Parse(w.get());
-      } catch (...) {
-        w->exception = std::current_exception();
-      }
+      ParseKeepingException(w.get());
       {
         std::lock_guard<std::mutex> lock(mu);
         parsed[w->batch.seq] = std::move(w);
@@ -536,11 +531,7 @@ struct LogReader::Impl {
         auto w = std::move(to_parse.front());
         to_parse.pop_front();
         lock.unlock();
-        try {
-          Parse(w.get());
-        } catch (...) {
-          w->exception = std::current_exception();
-        }
+        ParseKeepingException(w.get());
         lock.lock();
         const long long seq = w->batch.seq;
         parsed[seq] = std::move(w);
@@ -669,8 +660,12 @@ LogReader::LogReader(const std::string& path, const LogReaderOptions& options)
   im.plan.delim = map.delimiter == ' ' ? 0 : map.delimiter;
   im.plan.time_scale = map.time_scale;
   im.plan.max_line = options.max_line_bytes;
-  im.use_v3 = options.use_v3 && CpuRunsParseV3();
-  im.use_v4 = im.use_v3 && options.use_v4 && CpuRunsParseV4();
+#if CHAMBERCAL_PARSE_V3
+  if (options.use_v3 && CpuRunsParseV3()) im.parse_block = &v3::ParseBlock;
+#endif
+#if CHAMBERCAL_PARSE_V4
+  if (options.use_v3 && options.use_v4 && CpuRunsParseV4()) im.parse_block = &v4::ParseBlock;
+#endif
 
   if (text.empty()) {
     ThrowInput({path, 0, 0}, "log file is empty", "the logger wrote nothing; check the recording");

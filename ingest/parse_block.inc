@@ -541,6 +541,61 @@ struct MaskConsts {
 #endif
 }
 
+// The field loop of MaskLineAllMapped, one field at a time: plain fields of
+// at most 8 digits, or 15 with a point and at most 7 decimals. false:
+// another path must convert the line (fields stored so far are discarded).
+[[gnu::always_inline]] inline bool FieldsScalar(const ParsePlan& plan, const char* p,
+                                                uint64_t minus, uint64_t dot, uint64_t seps,
+                                                char* row_bytes) {
+  const uint8_t* code = plan.fast_code.data();
+  int start = 0;
+  // The points not yet consumed: those of the fields before this one are
+  // cleared as the loop passes them, so the lowest is this field's (if any).
+  uint64_t dots = dot;
+  do {  // once per field (seps has ncols >= 1 bits)
+    const int end = __builtin_ctzll(seps);
+    seps &= seps - 1;
+    const int neg = static_cast<int>((minus >> start) & 1);
+    const int ds = start + neg;
+    const uint64_t fdot = dots & ((uint64_t{1} << end) - 1);
+    const int len = end - ds;  // digits and the point
+    double v;
+    if (fdot == 0) {
+      if (len > 8) return false;
+      uint64_t w;
+      std::memcpy(&w, p + ds, 8);
+      v = static_cast<double>(DigitsValueAny(w, len)) * kSign[neg];
+    } else {
+      dots &= dots - 1;
+      if ((fdot & (fdot - 1)) != 0) return false;  // two dots
+      const int dp = __builtin_ctzll(fdot);
+      const int k = dp - ds, f = end - dp - 1;  // k, f >= 1 (checked on the masks)
+      uint64_t mant;
+      if (len <= 9) {
+        // At most 8 digits: both sides of the point in one word, the bytes
+        // below the point from p + ds and those above it from p + ds + 1.
+        uint64_t lo, hi;
+        std::memcpy(&lo, p + ds, 8);
+        std::memcpy(&hi, p + ds + 1, 8);
+        const uint64_t below = ~uint64_t{0} >> (64 - 8 * k);  // k <= 7 here
+        mant = DigitsValue((lo & below) | (hi & ~below), len - 1);
+      } else {
+        if (k > 8 || f > 7) return false;
+        uint64_t w, w2;
+        std::memcpy(&w, p + ds, 8);
+        std::memcpy(&w2, p + dp + 1, 8);
+        mant = DigitsValueAny(w, k) * kPow10Int[f] + DigitsValueAny(w2, f);
+      }
+      // mant < 10^15; -x / 10^f is -(x / 10^f) exactly, -0 included.
+      v = static_cast<double>(static_cast<int64_t>(mant)) / kSignedPow10[neg][f];
+    }
+    std::memcpy(row_bytes + *code, &v, sizeof(double));
+    ++code;
+    start = end + 1;
+  } while (seps != 0);
+  return true;
+}
+
 #if defined(CHAMBERCAL_PARSE_V4_COPY)
 // Byte tables of FieldsV4: 0..63; the field (0..15) whose 8-byte lane a byte
 // is in, for the lanes of fields 0..7 and 8..15; 56 + the byte's place in
@@ -576,9 +631,9 @@ inline __m512i LoadTable(const ByteTable& t) { return _mm512_load_si512(t.b); }
                           _mm512_maskz_srli_epi64(0xFF, d, 32));  // hi 4 x 10^4 + lo 4
 }
 
-// The conversions of MaskLineAllMapped's field loop, all fields of the line
-// at once (up to 16 fields of at most 15 digits, point excluded), eight per
-// AVX-512 register, without a loop over the fields:
+// The conversions of FieldsScalar for all fields of the line at once (up to
+// 16 fields of at most 15 digits, point excluded), eight per AVX-512
+// register, without a loop over the fields:
 //  - VPCOMPRESSB drops the signs and points from the line (the digits of a
 //    field become contiguous, the delimiters stay), PEXT maps the masks to
 //    the compressed line, and VPCOMPRESSB of 0..63 gives every field's end,
@@ -590,10 +645,10 @@ inline __m512i LoadTable(const ByteTable& t) { return _mm512_load_si512(t.b); }
 //    converts it (exact, < 2^53), VDIVPD divides by 10^f (1 for an integer
 //    field; exact for f <= 15), correctly rounded, and the sign is flipped
 //    (x * -1 and x / -10^f are -(x) and -(x / 10^f) exactly): the correctly
-//    rounded value, the same as the scalar loop's and from_chars'.
+//    rounded value, the same as FieldsScalar's and from_chars'.
 // The syntax is checked by the caller (fields [-]digits[.digits]). false,
-// nothing stored: a field is outside these limits or has two points; the
-// scalar loop decides.
+// nothing stored: a field is outside these limits or has two points;
+// FieldsScalar decides.
 [[gnu::always_inline]] inline bool FieldsV4(const ParsePlan& plan, const char* p, uint64_t content,
                                             uint64_t minus, uint64_t dot, uint64_t delims,
                                             uint64_t seps, char* row_bytes) {
@@ -656,6 +711,12 @@ inline __m512i LoadTable(const ByteTable& t) { return _mm512_load_si512(t.b); }
   for (int j = 0; j < ncols; ++j) std::memcpy(row_bytes + code[j], vals + j, sizeof(double));
   return true;
 }
+#else
+// The baseline and v3 copies convert field by field (FieldsScalar).
+inline bool FieldsV4(const ParsePlan&, const char*, uint64_t, uint64_t, uint64_t, uint64_t,
+                     uint64_t, char*) {
+  return false;
+}
 #endif
 
 // MaskLine for layouts whose every column is mapped: the syntax of all
@@ -684,61 +745,13 @@ inline __m512i LoadTable(const ByteTable& t) { return _mm512_load_si512(t.b); }
       (dot & ~(digit << 1)) != 0 || (dot & ~(digit >> 1)) != 0) {  // '1.', '.' alone
     return nullptr;
   }
-  uint64_t seps = delims | (uint64_t{1} << content_end);
+  const uint64_t seps = delims | (uint64_t{1} << content_end);
   if (BitCount(seps) != plan.ncols) return nullptr;  // too few or too many fields
   char* const row_bytes = reinterpret_cast<char*>(row);
-#if defined(CHAMBERCAL_PARSE_V4_COPY)
-  if (!FieldsV4(plan, p, content, minus, dot, delims, seps, row_bytes)) {
-#endif
-  const uint8_t* code = plan.fast_code.data();
-  int start = 0;
-  // The points not yet consumed: those of the fields before this one are
-  // cleared as the loop passes them, so the lowest is this field's (if any).
-  uint64_t dots = dot;
-  do {  // once per field (seps has ncols >= 1 bits)
-    const int end = __builtin_ctzll(seps);
-    seps &= seps - 1;
-    const int neg = static_cast<int>((minus >> start) & 1);
-    const int ds = start + neg;
-    const uint64_t fdot = dots & ((uint64_t{1} << end) - 1);
-    const int len = end - ds;  // digits and the point
-    double v;
-    if (fdot == 0) {
-      if (len > 8) return nullptr;
-      uint64_t w;
-      std::memcpy(&w, p + ds, 8);
-      v = static_cast<double>(DigitsValueAny(w, len)) * kSign[neg];
-    } else {
-      dots &= dots - 1;
-      if ((fdot & (fdot - 1)) != 0) return nullptr;  // two dots
-      const int dp = __builtin_ctzll(fdot);
-      const int k = dp - ds, f = end - dp - 1;  // k, f >= 1 (checked on the masks)
-      uint64_t mant;
-      if (len <= 9) {
-        // At most 8 digits: both sides of the point in one word, the bytes
-        // below the point from p + ds and those above it from p + ds + 1.
-        uint64_t lo, hi;
-        std::memcpy(&lo, p + ds, 8);
-        std::memcpy(&hi, p + ds + 1, 8);
-        const uint64_t below = ~uint64_t{0} >> (64 - 8 * k);  // k <= 7 here
-        mant = DigitsValue((lo & below) | (hi & ~below), len - 1);
-      } else {
-        if (k > 8 || f > 7) return nullptr;
-        uint64_t w, w2;
-        std::memcpy(&w, p + ds, 8);
-        std::memcpy(&w2, p + dp + 1, 8);
-        mant = DigitsValueAny(w, k) * kPow10Int[f] + DigitsValueAny(w2, f);
-      }
-      // mant < 10^15; -x / 10^f is -(x / 10^f) exactly, -0 included.
-      v = static_cast<double>(static_cast<int64_t>(mant)) / kSignedPow10[neg][f];
-    }
-    std::memcpy(row_bytes + *code, &v, sizeof(double));
-    ++code;
-    start = end + 1;
-  } while (seps != 0);
-#if defined(CHAMBERCAL_PARSE_V4_COPY)
+  if (!FieldsV4(plan, p, content, minus, dot, delims, seps, row_bytes) &&
+      !FieldsScalar(plan, p, minus, dot, seps, row_bytes)) {
+    return nullptr;
   }
-#endif
   if (plan.fast_pose) {  // the checks of StoreFastField
     double v;
     std::memcpy(&v, row_bytes + offsetof(LogRow, pose), sizeof(double));
