@@ -140,7 +140,11 @@ if(CHAMBERCAL_PRECOMPILE_HEADERS AND CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
   endif()
   # Every library and executable of the project except the OpenImageIO module
   # (position-independent code, a different compilation).
-  foreach(_dir core ingest fit thermal report datasets app examples tests)
+  set(_pch_dirs core ingest fit thermal report datasets app examples)
+  if(CHAMBERCAL_BUILD_TESTS)
+    list(APPEND _pch_dirs tests)
+  endif()
+  foreach(_dir ${_pch_dirs})
     get_property(_targets DIRECTORY ${_dir} PROPERTY BUILDSYSTEM_TARGETS)
     foreach(_t ${_targets})
       get_target_property(_type ${_t} TYPE)
