@@ -175,6 +175,10 @@ struct FastColumn {
 static_assert(offsetof(LogRow, line_in_block) == offsetof(LogRow, pose) + 4 &&
                   offsetof(LogRow, pose) + sizeof(double) <= sizeof(LogRow),
               "LogRow layout");
+// ... and the AVX-512 copy writes LogRow's doubles as eight and one.
+static_assert(offsetof(LogRow, t) == 0 && offsetof(LogRow, v) + 5 * sizeof(double) == 64 &&
+                  offsetof(LogRow, pose) == 72,
+              "LogRow layout");
 
 struct ParsePlan {
   int ncols = 0;
@@ -188,6 +192,17 @@ struct ParsePlan {
   std::vector<uint8_t> fast_code;
   bool fast_pose = false;  // a kPose column
   bool fast_time = false;  // a kTime column
+  // The same stores for the AVX-512 copy, from the line's values in two
+  // registers (columns 0..7 and 8..15): LogRow's first eight doubles (t ..
+  // v[4]) are the columns row_col[0..7] (a VPERMT2PD index; row_mask bit i
+  // clear: that double is not mapped and stays 0), v[5] the column row_col8
+  // (-1: not mapped), the pose the column pose_col (-1: none); row_scale is
+  // time_scale for t and 1 for the others (x * 1 is x).
+  alignas(64) std::array<int64_t, 8> row_col{};
+  alignas(64) std::array<double, 8> row_scale{1, 1, 1, 1, 1, 1, 1, 1};
+  uint8_t row_mask = 0;
+  int row_col8 = -1;
+  int pose_col = -1;
   std::vector<std::string> col_name;
   double time_scale = 1;
   size_t max_line = 1u << 20;
@@ -849,6 +864,18 @@ LogReader::LogReader(const std::string& path, const LogReaderOptions& options)
                                                            : offsetof(LogRow, pose)));
       im.plan.fast_pose |= fc.kind == FastColumn::kPose;
       im.plan.fast_time |= fc.kind == FastColumn::kTime;
+      if (fc.kind == FastColumn::kPose) {
+        im.plan.pose_col = static_cast<int>(c);
+      } else if (f >= 0) {
+        const size_t slot = im.plan.fast_code.back() / sizeof(double);
+        if (slot < 8) {
+          im.plan.row_col[slot] = static_cast<int64_t>(c);
+          im.plan.row_mask |= static_cast<uint8_t>(1u << slot);
+          if (fc.kind == FastColumn::kTime) im.plan.row_scale[slot] = im.plan.time_scale;
+        } else {
+          im.plan.row_col8 = static_cast<int>(c);
+        }
+      }
     }
   }
   if (!header_.Has(Field::kT) && !(map.rate_hz > 0)) {

@@ -329,6 +329,50 @@ TEST(LogReader, ForeignLayoutByIndexNameDelimiterAndRate) {
   EXPECT_EQ(rows[2].v[0], 1);
 }
 
+// Layouts whose every column is mapped take the all-mapped fast path, which
+// writes whole rows: the fields a layout lacks keep their defaults (temp_c
+// and chamber_c 0, pose -1), columns in any order land in their fields, and
+// a time in milliseconds is scaled, in every parser copy.
+TEST(LogReader, AllMappedLayoutsKeepDefaultsOfAbsentFields) {
+  TempDir dir;
+  WriteText(dir.File("a.csv"),
+            "gz,ms,ay,ax,az,gx,gy\n"
+            "-6,1000,2,-1,3,4,5.5\n"
+            "16,1012,12,11,13,14,-15\n");
+  WriteText(dir.File("b.csv"),
+            "chamber_c,pose,t,ax,ay,az,gx,gy,gz\n"
+            "-40.25,7,0.5,1,2,3,4,5,6\n");
+  for (int config = 0; config < 3; ++config) {
+    LogReaderOptions o = SingleThread();
+    o.use_v3 = config >= 1;
+    o.use_v4 = config >= 2;
+    LogReaderOptions a = o;
+    a.mapping.time_scale = 1e-3;
+    a.mapping.source[static_cast<int>(Field::kT)] = "ms";
+    a.mapping.source[static_cast<int>(Field::kTempC)] = "-";
+    auto rows = ReadAll(dir.File("a.csv"), a);
+    ASSERT_EQ(rows.size(), 2u) << config;
+    EXPECT_EQ(rows[1].t, 1012 * 1e-3) << config;
+    const std::array<double, 6> want = {11, 12, 13, 14, -15, 16};
+    EXPECT_EQ(rows[1].v, want) << config;
+    EXPECT_EQ(rows[0].v[4], 5.5) << config;
+    for (const LogRow& r : rows) {
+      EXPECT_EQ(r.temp_c, 0) << config;
+      EXPECT_EQ(r.chamber_c, 0) << config;
+      EXPECT_EQ(r.pose, -1) << config;
+    }
+    LogReaderOptions b = o;
+    b.mapping.source[static_cast<int>(Field::kTempC)] = "-";
+    rows = ReadAll(dir.File("b.csv"), b);
+    ASSERT_EQ(rows.size(), 1u) << config;
+    EXPECT_EQ(rows[0].t, 0.5) << config;
+    EXPECT_EQ(rows[0].temp_c, 0) << config;
+    EXPECT_EQ(rows[0].chamber_c, -40.25) << config;
+    EXPECT_EQ(rows[0].pose, 7) << config;
+    EXPECT_EQ(rows[0].v[5], 6) << config;
+  }
+}
+
 TEST(LogReader, ImuTkLayout) {
   TempDir dir;
   WriteText(dir.File("acc.mat"),

@@ -651,7 +651,7 @@ inline __m512i LoadTable(const ByteTable& t) { return _mm512_load_si512(t.b); }
 // FieldsScalar decides.
 [[gnu::always_inline]] inline bool FieldsV4(const ParsePlan& plan, const char* p, uint64_t content,
                                             uint64_t minus, uint64_t dot, uint64_t delims,
-                                            uint64_t seps, char* row_bytes) {
+                                            uint64_t seps, LogRow* row) {
   const int ncols = plan.ncols;  // == the fields of the line (checked)
   if (ncols > 16) return false;
   // Full masks on the permutes, shifts and conversions: their unmasked forms
@@ -682,7 +682,7 @@ inline __m512i LoadTable(const ByteTable& t) { return _mm512_load_si512(t.b); }
   const __m512d pow10 = _mm512_setr_pd(1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7);
   const __m512d pow10_hi = _mm512_setr_pd(1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15);
   const __m512i place = LoadTable(kLanePlace);
-  alignas(64) double vals[16];
+  __m512d vals[2] = {_mm512_setzero_pd(), _mm512_setzero_pd()};
   for (int h = 0; h * 8 < ncols; ++h) {
     const __m512i lane_field = LoadTable(kLaneField[h]);
     // Byte b of field j's lane reads compressed byte end_j - 8 + b (+ 64:
@@ -704,17 +704,33 @@ inline __m512i LoadTable(const ByteTable& t) { return _mm512_load_si512(t.b); }
     if (h == 1) f = _mm_srli_si128(f, 8);
     v = _mm512_div_pd(v, _mm512_maskz_permutex2var_pd(0xFF, pow10, _mm512_maskz_cvtepu8_epi64(0xFF, f),
                                                       pow10_hi));  // 10^f, f = 0..15
-    v = _mm512_mask_xor_pd(v, static_cast<__mmask8>(negs >> (8 * h)), v, _mm512_set1_pd(-0.0));
-    _mm512_store_pd(vals + 8 * h, v);
+    vals[h] = _mm512_mask_xor_pd(v, static_cast<__mmask8>(negs >> (8 * h)), v, _mm512_set1_pd(-0.0));
   }
-  const uint8_t* code = plan.fast_code.data();
-  for (int j = 0; j < ncols; ++j) std::memcpy(row_bytes + code[j], vals + j, sizeof(double));
+  // The row from the registers (through memory, each value would wait for
+  // the forwarding of the 64-byte store to an 8-byte load): the pose first,
+  // which may still send the line to FieldsScalar (and on to the checks
+  // that report it).
+  if (plan.pose_col >= 0) {
+    const double v = _mm512_cvtsd_f64(
+        _mm512_permutex2var_pd(vals[0], _mm512_set1_epi64(plan.pose_col), vals[1]));
+    if (!(v >= -1 && v <= 2e9)) return false;
+    const auto id = static_cast<int32_t>(v);
+    if (static_cast<double>(id) != v) return false;  // not an integer
+    row->pose = id;
+  }
+  const __m512d first8 = _mm512_maskz_permutex2var_pd(
+      plan.row_mask, vals[0], _mm512_load_si512(plan.row_col.data()), vals[1]);
+  _mm512_storeu_pd(&row->t, _mm512_mul_pd(first8, _mm512_load_pd(plan.row_scale.data())));
+  if (plan.row_col8 >= 0) {
+    row->v[5] = _mm512_cvtsd_f64(
+        _mm512_permutex2var_pd(vals[0], _mm512_set1_epi64(plan.row_col8), vals[1]));
+  }
   return true;
 }
 #else
 // The baseline and v3 copies convert field by field (FieldsScalar).
 inline bool FieldsV4(const ParsePlan&, const char*, uint64_t, uint64_t, uint64_t, uint64_t,
-                     uint64_t, char*) {
+                     uint64_t, LogRow*) {
   return false;
 }
 #endif
@@ -747,11 +763,10 @@ inline bool FieldsV4(const ParsePlan&, const char*, uint64_t, uint64_t, uint64_t
   }
   const uint64_t seps = delims | (uint64_t{1} << content_end);
   if (BitCount(seps) != plan.ncols) return nullptr;  // too few or too many fields
+  // FieldsV4 stores the whole row (the pose checked, the time scaled).
+  if (FieldsV4(plan, p, content, minus, dot, delims, seps, row)) return p + line_end + 1;
   char* const row_bytes = reinterpret_cast<char*>(row);
-  if (!FieldsV4(plan, p, content, minus, dot, delims, seps, row_bytes) &&
-      !FieldsScalar(plan, p, minus, dot, seps, row_bytes)) {
-    return nullptr;
-  }
+  if (!FieldsScalar(plan, p, minus, dot, seps, row_bytes)) return nullptr;
   if (plan.fast_pose) {  // the checks of StoreFastField
     double v;
     std::memcpy(&v, row_bytes + offsetof(LogRow, pose), sizeof(double));
