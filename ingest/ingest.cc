@@ -136,12 +136,45 @@ struct RunAcc {
   std::array<double, 12> s2{};
   std::array<double, 3> last_gyro{};
   double last_t = 0;
+  // AddDiagonal (the rests, whose covariance only enters through its trace):
+  // the squares alone, the same sums as s2's diagonal.
+  bool diagonal_only = false;
+  std::array<double, 6> sq{};
+
+  // Add without the products of different axes (Stats then gives a diagonal
+  // covariance); the diagonal, the means and the rest as Add.
+  void AddDiagonal(double t, const std::array<double, 6>& v, double temp, double d_out[6]) {
+    if (n == 0) {
+      ref = v;
+      t_start = t;
+      temp_min = temp_max = temp;
+    }
+    ++n;
+    t_end = t;
+    temp_sum += temp;
+    temp_min = std::min(temp_min, temp);
+    temp_max = std::max(temp_max, temp);
+#if defined(__SSE2__)
+    for (int i = 0; i < 6; i += 2) {
+      const __m128d d = _mm_sub_pd(_mm_loadu_pd(v.data() + i), _mm_loadu_pd(ref.data() + i));
+      _mm_storeu_pd(s1.data() + i, _mm_add_pd(_mm_loadu_pd(s1.data() + i), d));
+      _mm_storeu_pd(sq.data() + i, _mm_add_pd(_mm_loadu_pd(sq.data() + i), _mm_mul_pd(d, d)));
+      _mm_storeu_pd(d_out + i, d);
+    }
+#else
+    for (int i = 0; i < 6; ++i) {
+      const double d = v[i] - ref[i];
+      s1[i] += d;
+      sq[i] += d * d;
+      d_out[i] = d;
+    }
+#endif
+    last_t = t;
+  }
 
   // Adds a row; `d` receives the offsets from the run's first row.
   void Add(const LogRow& row, double temp, double d[6]) { Add(row.t, row.v, temp, d); }
-  void Add(double t, const std::array<double, 6>& v_in, double temp, double d_out[6]) {
-    // Locals: the member stores below cannot alias the inputs.
-    const std::array<double, 6> v = v_in;
+  void Add(double t, const std::array<double, 6>& v, double temp, double d_out[6]) {
     if (n == 0) {
       ref = v;
       t_start = t;
@@ -154,9 +187,13 @@ struct RunAcc {
     temp_max = std::max(temp_max, temp);
 #if defined(__SSE2__)
     // The same products and sums as the loops below, two per instruction.
-    const __m128d d01 = _mm_sub_pd(_mm_loadu_pd(v.data()), _mm_loadu_pd(ref.data()));
-    const __m128d d23 = _mm_sub_pd(_mm_loadu_pd(v.data() + 2), _mm_loadu_pd(ref.data() + 2));
-    const __m128d d45 = _mm_sub_pd(_mm_loadu_pd(v.data() + 4), _mm_loadu_pd(ref.data() + 4));
+    // The row is read once into registers (a local copy of it, read back
+    // at other offsets, waited for store forwarding).
+    const __m128d v01 = _mm_loadu_pd(v.data()), v23 = _mm_loadu_pd(v.data() + 2),
+                  v45 = _mm_loadu_pd(v.data() + 4);
+    const __m128d d01 = _mm_sub_pd(v01, _mm_loadu_pd(ref.data()));
+    const __m128d d23 = _mm_sub_pd(v23, _mm_loadu_pd(ref.data() + 2));
+    const __m128d d45 = _mm_sub_pd(v45, _mm_loadu_pd(ref.data() + 4));
     _mm_storeu_pd(s1.data(), _mm_add_pd(_mm_loadu_pd(s1.data()), d01));
     _mm_storeu_pd(s1.data() + 2, _mm_add_pd(_mm_loadu_pd(s1.data() + 2), d23));
     _mm_storeu_pd(s1.data() + 4, _mm_add_pd(_mm_loadu_pd(s1.data() + 4), d45));
@@ -174,6 +211,8 @@ struct RunAcc {
     };
     products(d01, d23, s2.data());
     products(_mm_shuffle_pd(d23, d45, 1), _mm_unpackhi_pd(d45, d45), s2.data() + 6);
+    _mm_storeh_pd(last_gyro.data(), v23);
+    _mm_storeu_pd(last_gyro.data() + 1, v45);
 #else
     double d[6];
     for (int i = 0; i < 6; ++i) {
@@ -191,9 +230,9 @@ struct RunAcc {
       q[5] += x[2] * x[2];
     }
     for (int i = 0; i < 6; ++i) d_out[i] = d[i];
+    last_gyro = {v[3], v[4], v[5]};
 #endif
     last_t = t;
-    last_gyro = {v[3], v[4], v[5]};
   }
 
   PoseStats Stats(bool has_temp) const {
@@ -207,11 +246,16 @@ struct RunAcc {
     for (int k = 0; k < 2; ++k) {
       const double* m1 = s1.data() + 3 * k;
       const double* q = s2.data() + 6 * k;
-      const double full[3][3] = {{q[0], q[1], q[2]}, {q[1], q[3], q[4]}, {q[2], q[4], q[5]}};
+      double full[3][3] = {{q[0], q[1], q[2]}, {q[1], q[3], q[4]}, {q[2], q[4], q[5]}};
+      if (diagonal_only) {
+        for (int i = 0; i < 3; ++i) full[i][i] = sq[3 * k + i];
+      }
       for (int i = 0; i < 3; ++i) {
         s.mean[k][i] = ref[3 * k + i] + m1[i] / nd;
         for (int j = 0; j < 3; ++j) {
-          s.cov[k](i, j) = n > 1 ? (full[i][j] - m1[i] * m1[j] / nd) / (nd - 1) : 0;
+          s.cov[k](i, j) = n > 1 && (i == j || !diagonal_only)
+                               ? (full[i][j] - m1[i] * m1[j] / nd) / (nd - 1)
+                               : 0;
         }
       }
     }
@@ -348,7 +392,7 @@ class RestTracker {
   }
 
   // Rows labelled -1 only.
-  void Track(double t, const std::array<double, 6>& v, double temp, bool eligible) {
+  [[gnu::always_inline]] void Track(double t, const std::array<double, 6>& v, double temp, bool eligible) {
     // Quiet: both sensors' trailing-window variance below factor x their
     // floor (the gyroscope catches the slow start of a move that leaves the
     // accelerometer almost unchanged, e.g. a turn about the vertical).
@@ -369,7 +413,9 @@ class RestTracker {
           ch.until_floor = ch.floor2 == 0 ? 1 : 1024;
         }
       }
-      quiet = quiet && m2 >= 0 && ch.floor2 > 0 && m2 < f2 * ch.floor2;
+      // & rather than &&: no branch on each comparison (they flip near the
+      // threshold).
+      quiet = quiet & (m2 >= 0) & (ch.floor2 > 0) & (m2 < f2 * ch.floor2);
     }
     if (!quiet) {
       CloseRest(true);
@@ -381,6 +427,7 @@ class RestTracker {
     }
     if (!rest_.active) {
       rest_ = RunAcc{};
+      rest_.diagonal_only = true;  // the rests' covariance enters through its trace only
       rest_.active = true;
       rest_.is_static = true;
       rest_buf_.Clear();
@@ -397,7 +444,7 @@ class RestTracker {
       rest_ckpt_[1] = {true, rest_, rest_fit_, rest_buf_.n, rest_buf_.t1};
     }
     double d[6];
-    rest_.Add(t, v, temp, d);
+    rest_.AddDiagonal(t, v, temp, d);
     rest_buf_.Add(t, d, allan_cap_);
     if (++rest_phase_ == rest_window_) rest_phase_ = 0;
     const double dt = t - rest_.t_start, dy = temp - rest_temp0_;
@@ -509,7 +556,7 @@ class RestFeed {
     tracker_.emplace(o, has_temp, window, allan_cap);
   }
   bool enabled() const { return tracker_.has_value(); }
-  void Track(const LogRow& row, double temp, bool eligible) {
+  [[gnu::always_inline]] void Track(const LogRow& row, double temp, bool eligible) {
     tracked_ = true;
     tracker_->Track(row.t, row.v, temp, eligible);
   }
@@ -576,7 +623,7 @@ class Processor {
   bool TwoPasses() const { return detector_.has_value(); }
 
   // ---- one row
-  void Row(const LogRow& row, const Origin& origin) {
+  [[gnu::always_inline]] void Row(const LogRow& row, const Origin& origin) {
     const bool counting = pass_ == CountingPass();
     if (counting) ++rows_read_;
     if (have_prev_) {

@@ -441,12 +441,8 @@ class LogHistogram {
 
  private:
   std::vector<long long> bins_;
-  size_t lo_ = SIZE_MAX, hi_ = 0;  // occupied bin range (run_bin_ aside)
+  size_t lo_ = SIZE_MAX, hi_ = 0;  // occupied bin range
   long long zero_ = 0, total_ = 0;
-  // Consecutive values in one bin are counted here and added to bins_ when
-  // another bin comes (no memory round trip per value).
-  size_t run_bin_ = 0;
-  long long run_n_ = 0;
 };
 
 inline void LogHistogram::Add(double v) {
@@ -458,17 +454,9 @@ inline void LogHistogram::Add(double v) {
   // Positive finite doubles: the top bits (after the sign) order like the
   // values; 11 exponent + 5 mantissa bits = 32 bins per octave.
   const size_t b = static_cast<size_t>(std::bit_cast<uint64_t>(v) >> 47) & 0xffff;
-  if (b == run_bin_) {
-    ++run_n_;
-    return;
-  }
-  if (run_n_ > 0) {
-    bins_[run_bin_] += run_n_;
-    lo_ = std::min(lo_, run_bin_);
-    hi_ = std::max(hi_, run_bin_);
-  }
-  run_bin_ = b;
-  run_n_ = 1;
+  ++bins_[b];
+  lo_ = std::min(lo_, b);
+  hi_ = std::max(hi_, b);
 }
 
 // Streaming moving-variance detector (centred window).
