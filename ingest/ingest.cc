@@ -397,7 +397,6 @@ class RestTracker {
     // floor (the gyroscope catches the slow start of a move that leaves the
     // accelerometer almost unchanged, e.g. a turn about the vertical).
     // Compared squared: norm2 < factor^2 floor2, floor2 the quantile of norm2.
-    const double f2 = o_.detector.threshold_factor * o_.detector.threshold_factor;
     bool quiet = eligible;
     double m2s[2];
     mv_->AddSquared(v.data(), m2s);
@@ -411,11 +410,14 @@ class RestTracker {
         if (--ch.until_floor == 0) {
           ch.floor2 = ch.hist.Quantile(o_.detector.floor_quantile);
           ch.until_floor = ch.floor2 == 0 ? 1 : 1024;
+          const double f2 = o_.detector.threshold_factor * o_.detector.threshold_factor;
+          ch.limit2 = ch.floor2 > 0 ? f2 * ch.floor2 : 0;
         }
       }
       // & rather than &&: no branch on each comparison (they flip near the
       // threshold).
-      quiet = quiet & (m2 >= 0) & (ch.floor2 > 0) & (m2 < f2 * ch.floor2);
+      // (m2 < limit2 is false while the floor is 0.)
+      quiet = quiet & (m2 >= 0) & (m2 < ch.limit2);
     }
     if (!quiet) {
       CloseRest(true);
@@ -433,7 +435,7 @@ class RestTracker {
       rest_buf_.Clear();
       rest_temp0_ = temp;
       rest_phase_ = 0;
-      rest_fit_ = {0, 0, 0, 0, 0};
+      rest_fit_ = {0, 0, 0, 0};
       rest_ckpt_[0].valid = rest_ckpt_[1].valid = false;
     }
     // Checkpoints every window: when motion ends the rest, it rolls back to
@@ -448,11 +450,10 @@ class RestTracker {
     rest_buf_.Add(t, d, allan_cap_);
     if (++rest_phase_ == rest_window_) rest_phase_ = 0;
     const double dt = t - rest_.t_start, dy = temp - rest_temp0_;
-    rest_fit_[0] += 1;
-    rest_fit_[1] += dt;
-    rest_fit_[2] += dy;
-    rest_fit_[3] += dt * dt;
-    rest_fit_[4] += dt * dy;
+    rest_fit_[0] += dt;
+    rest_fit_[1] += dy;
+    rest_fit_[2] += dt * dt;
+    rest_fit_[3] += dt * dy;
   }
 
   // Ends the current rest; `rollback` drops its last window or two (the rest
@@ -476,9 +477,10 @@ class RestTracker {
       return;
     }
     // Only rests at a stable temperature can serve a plateau.
+    const double n = static_cast<double>(rest_.n);  // rows in the fit, as rest_
     const auto& f = rest_fit_;
-    const double den = f[0] * f[3] - f[1] * f[1];
-    const double slope = den > 0 ? (f[0] * f[4] - f[1] * f[2]) / den : 0;
+    const double den = n * f[2] - f[0] * f[0];
+    const double slope = den > 0 ? (n * f[3] - f[0] * f[1]) / den : 0;
     if (std::abs(slope) * 60 > o_.plateau.max_rate_c_per_min) return;
     const PoseStats stats = rest_.Stats(has_temp_);
     // Keep the longest rest of each visit (rests within merge_tolerance_c of
@@ -520,12 +522,13 @@ class RestTracker {
   struct RestChannel {
     LogHistogram hist;
     double floor2 = 0;
+    double limit2 = 0;  // factor^2 floor2 when floor2 > 0, else 0
     long long until_floor = 0;  // values until the floor is next computed
   };
   struct RestCheckpoint {
     bool valid = false;
     RunAcc acc;
-    std::array<double, 5> fit{};
+    std::array<double, 4> fit{};
     size_t buf_n = 0;
     double buf_t1 = 0;
   };
@@ -541,7 +544,7 @@ class RestTracker {
   std::array<RestCheckpoint, 2> rest_ckpt_;  // [0] older, [1] newer
   RunAcc rest_;
   double rest_temp0_ = 0;
-  std::array<double, 5> rest_fit_{};  // n, sum dt, sum dT, sum dt^2, sum dt dT
+  std::array<double, 4> rest_fit_{};  // sum dt, sum dT, sum dt^2, sum dt dT (n: rest_.n)
   AllanBuffer rest_buf_;
   std::vector<RunRecord> rests_;
   size_t rest_window_ = 1;

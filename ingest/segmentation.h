@@ -447,16 +447,20 @@ class LogHistogram {
 
 inline void LogHistogram::Add(double v) {
   ++total_;
-  if (!(v > 0) || !std::isfinite(v)) {
+  // Positive finite doubles are the bit patterns 1 .. 2^63 - 2^52 - 1 (sign
+  // clear, exponent below all ones): one unsigned compare for !(v > 0),
+  // infinities and NaNs.
+  const uint64_t bits = std::bit_cast<uint64_t>(v);
+  if (bits - 1 >= 0x7FEFFFFFFFFFFFFFull) {
     ++zero_;
     return;
   }
-  // Positive finite doubles: the top bits (after the sign) order like the
-  // values; 11 exponent + 5 mantissa bits = 32 bins per octave.
-  const size_t b = static_cast<size_t>(std::bit_cast<uint64_t>(v) >> 47) & 0xffff;
+  // Their top bits (after the sign) order like the values; 11 exponent + 5
+  // mantissa bits = 32 bins per octave.
+  const size_t b = static_cast<size_t>(bits >> 47);
   ++bins_[b];
-  lo_ = std::min(lo_, b);
-  hi_ = std::max(hi_, b);
+  if (b < lo_) lo_ = b;  // rarely taken: branches, not a load-compare-store each
+  if (b > hi_) hi_ = b;
 }
 
 // Streaming moving-variance detector (centred window).

@@ -4,6 +4,7 @@
 
 #include <bit>
 #include <cmath>
+#include <limits>
 #include <random>
 
 namespace chambercal::ingest {
@@ -230,6 +231,25 @@ TEST(LogHistogram, QuantilesWithinBinResolution) {
   EXPECT_NEAR(h.Quantile(0.1) / 500.0, 1.0, 0.016);
   EXPECT_NEAR(h.Quantile(0.5) / 2500.0, 1.0, 0.016);
   EXPECT_EQ(LogHistogram().Quantile(0.5), 0);
+}
+
+// Zero, negative, infinite and NaN values count as 0; the smallest and the
+// largest positive finite values get bins of their own.
+TEST(LogHistogram, NonPositiveAndNonFiniteValuesCountAsZero) {
+  LogHistogram h;
+  const double inf = std::numeric_limits<double>::infinity();
+  for (double v : {0.0, -0.0, -1.0, -inf, inf, std::numeric_limits<double>::quiet_NaN()}) h.Add(v);
+  EXPECT_EQ(h.count(), 6);
+  EXPECT_EQ(h.Quantile(0.99), 0);  // all zeros
+  for (int i = 0; i < 6; ++i) h.Add(std::numeric_limits<double>::denorm_min());
+  for (int i = 0; i < 6; ++i) h.Add(std::numeric_limits<double>::max());
+  EXPECT_EQ(h.count(), 18);
+  EXPECT_EQ(h.Quantile(0.2), 0);
+  const double lo = h.Quantile(0.5), hi = h.Quantile(0.9);
+  EXPECT_GT(lo, 0);
+  EXPECT_LT(lo, 1e-300);
+  EXPECT_GT(hi, 1e300);
+  EXPECT_TRUE(std::isfinite(hi));
 }
 
 // Static intervals separated by motion: found with the right boundaries,
