@@ -27,6 +27,7 @@
 #include <deque>
 #include <exception>
 #include <mutex>
+#include <new>
 #include <thread>
 
 #include "core/text_util.h"
@@ -192,6 +193,9 @@ struct ParsePlan {
   std::vector<uint8_t> fast_code;
   bool fast_pose = false;  // a kPose column
   bool fast_time = false;  // a kTime column
+  // Rows go to the batch with non-temporal stores (parse threads: the rows
+  // are read on another core; see RowStage).
+  bool stream_rows = false;
   // The same stores for the AVX-512 copy, from the line's values in two
   // registers (columns 0..7 and 8..15): LogRow's first eight doubles (t ..
   // v[4]) are the columns row_col[0..7] (a VPERMT2PD index; row_mask bit i
@@ -339,6 +343,23 @@ bool CpuRunsParseV4() {
 #endif
 }
 }  // namespace
+
+// ------------------------------------------------------------ RowBuffer
+void RowBuffer::reserve(size_t n) {
+  if (n <= capacity_) return;
+  n = (n + kGroup - 1) / kGroup * kGroup;
+  auto* fresh = static_cast<LogRow*>(::operator new(n * sizeof(LogRow), std::align_val_t{64}));
+  if (size_ > 0) std::memcpy(static_cast<void*>(fresh), data_, size_ * sizeof(LogRow));
+  Free();
+  data_ = fresh;
+  capacity_ = n;
+}
+
+void RowBuffer::Free() {
+  if (data_ != nullptr) ::operator delete(data_, std::align_val_t{64});
+  data_ = nullptr;
+  capacity_ = 0;
+}
 
 // ------------------------------------------------------------ implementation
 struct LogReader::Impl {
@@ -518,6 +539,7 @@ struct LogReader::Impl {
   void Start(int threads) {
     threaded = threads > 1;
     if (!threaded) return;
+    plan.stream_rows = true;
     max_in_flight = static_cast<size_t>(threads + 2);
     reader = std::thread([this] { ReaderLoop(); });
     // The calling thread is one of the parse threads: it parses blocks while

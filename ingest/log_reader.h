@@ -124,9 +124,71 @@ struct LogRow {
   uint32_t offset = 0;         // byte offset of the line in the batch text
 };
 
+static_assert(sizeof(LogRow) == 88 && alignof(LogRow) == 8, "LogRow layout");
+
+// The rows of a batch: a vector of LogRow on 64-byte aligned storage, so
+// that groups of 8 rows (704 bytes, 11 cache lines) start on a cache line;
+// the parser may write whole groups there with non-temporal stores
+// (AppendGroup).
+class RowBuffer {
+ public:
+  static constexpr size_t kGroup = 8;
+
+  RowBuffer() = default;
+  ~RowBuffer() { Free(); }
+  RowBuffer(RowBuffer&& o) noexcept : data_(o.data_), size_(o.size_), capacity_(o.capacity_) {
+    o.data_ = nullptr;
+    o.size_ = o.capacity_ = 0;
+  }
+  RowBuffer& operator=(RowBuffer&& o) noexcept {
+    if (this != &o) {
+      Free();
+      data_ = o.data_;
+      size_ = o.size_;
+      capacity_ = o.capacity_;
+      o.data_ = nullptr;
+      o.size_ = o.capacity_ = 0;
+    }
+    return *this;
+  }
+  RowBuffer(const RowBuffer&) = delete;
+  RowBuffer& operator=(const RowBuffer&) = delete;
+
+  size_t size() const { return size_; }
+  bool empty() const { return size_ == 0; }
+  LogRow* begin() { return data_; }
+  LogRow* end() { return data_ + size_; }
+  const LogRow* begin() const { return data_; }
+  const LogRow* end() const { return data_ + size_; }
+  LogRow& operator[](size_t i) { return data_[i]; }
+  const LogRow& operator[](size_t i) const { return data_[i]; }
+  LogRow& back() { return data_[size_ - 1]; }
+  void clear() { size_ = 0; }
+  void pop_back() { --size_; }
+  void reserve(size_t n);
+  LogRow& emplace_back(const LogRow& row = LogRow{}) {
+    if (size_ == capacity_) reserve(capacity_ < 64 ? 64 : 2 * capacity_);
+    data_[size_] = row;
+    return data_[size_++];
+  }
+  // Room for kGroup more rows at the end, which the caller fills (every
+  // byte) before reading them; it starts on a cache line when size() is a
+  // multiple of kGroup. Then Commit(kGroup).
+  unsigned char* GroupSlot() {
+    if (size_ + kGroup > capacity_) reserve(2 * capacity_ + kGroup);
+    return reinterpret_cast<unsigned char*>(data_ + size_);
+  }
+  void Commit(size_t n) { size_ += n; }
+
+ private:
+  void Free();
+  LogRow* data_ = nullptr;
+  size_t size_ = 0, capacity_ = 0;
+};
+
 // Rows of one block, in file order.
 struct RowBatch {
-  std::vector<LogRow> rows;
+  RowBuffer rows;
   long long first_line = 0;  // 1-based line number of the block's first line
   std::string_view text;     // the block text (for error columns)
   long long seq = 0;

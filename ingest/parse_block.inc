@@ -779,6 +779,65 @@ inline bool FieldsV4(const ParsePlan&, const char*, uint64_t, uint64_t, uint64_t
   return p + line_end + 1;
 }
 
+// The rows of ParseBlock pass through a stage of RowBuffer::kGroup rows on
+// the stack and go to the batch a group (11 cache lines) at a time. With
+// `stream` (a reader with parse threads: another core reads the rows) the
+// group is written with non-temporal stores: normal stores would first have
+// to take each line back from the cache of the core that read the rows of
+// the block before (on 2 cores that cost the parser about 40 % more CPU).
+class RowStage {
+ public:
+  RowStage(RowBuffer* out, bool stream) : out_(out), stream_(stream) {}
+  ~RowStage() {
+    for (size_t i = 0; i < n_; ++i) out_->emplace_back(rows_[i]);
+#if defined(__SSE2__)
+    if (stream_) _mm_sfence();  // the stores reach memory before the batch is handed over
+#endif
+  }
+  RowStage(const RowStage&) = delete;
+  RowStage& operator=(const RowStage&) = delete;
+  // The row being parsed.
+  LogRow& Next() { return rows_[n_]; }
+  // Keeps it.
+  void Keep() {
+    if (++n_ < RowBuffer::kGroup) return;
+    unsigned char* dst = out_->GroupSlot();
+    const auto* src = reinterpret_cast<const unsigned char*>(rows_);
+    constexpr size_t kBytes = sizeof(rows_);
+    static_assert(kBytes % 64 == 0, "a group is whole cache lines");
+    if (stream_) {
+#if defined(CHAMBERCAL_PARSE_V4_COPY)
+      for (size_t i = 0; i < kBytes; i += 64) {
+        _mm512_stream_si512(reinterpret_cast<__m512i*>(dst + i),
+                            _mm512_load_si512(reinterpret_cast<const __m512i*>(src + i)));
+      }
+#elif defined(CHAMBERCAL_PARSE_V3_COPY)
+      for (size_t i = 0; i < kBytes; i += 32) {
+        _mm256_stream_si256(reinterpret_cast<__m256i*>(dst + i),
+                            _mm256_load_si256(reinterpret_cast<const __m256i*>(src + i)));
+      }
+#elif defined(__SSE2__)
+      for (size_t i = 0; i < kBytes; i += 16) {
+        _mm_stream_si128(reinterpret_cast<__m128i*>(dst + i),
+                         _mm_load_si128(reinterpret_cast<const __m128i*>(src + i)));
+      }
+#else
+      std::memcpy(dst, src, kBytes);
+#endif
+    } else {
+      std::memcpy(dst, src, kBytes);
+    }
+    out_->Commit(RowBuffer::kGroup);
+    n_ = 0;
+  }
+
+ private:
+  alignas(64) LogRow rows_[RowBuffer::kGroup];
+  size_t n_ = 0;
+  RowBuffer* out_;
+  bool stream_;
+};
+
 // Parses a whole block into rows. Stops at the first error.
 void ParseBlock(const ParsePlan& plan, std::string_view text, RowBatch* out, uint32_t* lines,
                 ParseError* err) {
@@ -794,9 +853,11 @@ void ParseBlock(const ParsePlan& plan, std::string_view text, RowBatch* out, uin
   // Copied into each new row: cheaper than value-initialising it (which
   // compiles to a rep stos with its start-up cost on every row).
   const LogRow blank{};
+  RowStage stage(&out->rows, plan.stream_rows);
   while (p < end) {
     if (fast) {
-      LogRow& row = out->rows.emplace_back(blank);
+      LogRow& row = stage.Next();
+      row = blank;
       const size_t limit = static_cast<size_t>(end - p);
       const char* next = plan.fast_all_mapped ? MaskLineAllMapped(plan, consts, p, limit, &row)
                                               : MaskLine(plan, p, limit, &row);
@@ -807,11 +868,11 @@ void ParseBlock(const ParsePlan& plan, std::string_view text, RowBatch* out, uin
       if (next != nullptr) {
         row.line_in_block = line;
         row.offset = static_cast<uint32_t>(p - text.data());
+        stage.Keep();
         ++line;
         p = next;
         continue;
       }
-      out->rows.pop_back();
     }
     const char* nl = static_cast<const char*>(std::memchr(p, '\n', static_cast<size_t>(end - p)));
     const char* le = nl ? nl : end;
@@ -830,7 +891,8 @@ void ParseBlock(const ParsePlan& plan, std::string_view text, RowBatch* out, uin
       p = next;
       continue;
     }
-    LogRow& row = out->rows.emplace_back();
+    LogRow& row = stage.Next();
+    row = LogRow{};
     row.line_in_block = line;
     row.offset = static_cast<uint32_t>(p - text.data());
     bool ok = true;
@@ -920,10 +982,10 @@ void ParseBlock(const ParsePlan& plan, std::string_view text, RowBatch* out, uin
       }
     }
     if (!ok) {
-      out->rows.pop_back();
       *lines = line;
       return;
     }
+    stage.Keep();
     ++line;
     p = next;
   }
