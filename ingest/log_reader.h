@@ -167,8 +167,13 @@ class RowBuffer {
   void pop_back() { --size_; }
   void reserve(size_t n);
   LogRow& emplace_back(const LogRow& row = LogRow{}) {
+    LogRow& r = AppendUninitialized();
+    r = row;
+    return r;
+  }
+  // A row at the end that the caller assigns before reading it.
+  LogRow& AppendUninitialized() {
     if (size_ == capacity_) reserve(capacity_ < 64 ? 64 : 2 * capacity_);
-    data_[size_] = row;
     return data_[size_++];
   }
   // Room for kGroup more rows at the end, which the caller fills (every

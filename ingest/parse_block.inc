@@ -779,68 +779,87 @@ inline bool FieldsV4(const ParsePlan&, const char*, uint64_t, uint64_t, uint64_t
   return p + line_end + 1;
 }
 
-// The rows of ParseBlock pass through a stage of RowBuffer::kGroup rows on
-// the stack and go to the batch a group (11 cache lines) at a time. With
-// `stream` (a reader with parse threads: another core reads the rows) the
-// group is written with non-temporal stores: normal stores would first have
+// Where ParseBlock puts its rows. With `stream` (a reader with parse
+// threads: another core reads the rows) they pass through a stage of
+// RowBuffer::kGroup rows on the stack and go to the batch a group (11 cache
+// lines) at a time with non-temporal stores: normal stores would first have
 // to take each line back from the cache of the core that read the rows of
-// the block before (on 2 cores that cost the parser about 40 % more CPU).
+// the batch before (on 2 cores that cost the parser about 40 % more CPU).
+// Without, they are written in place (the same core reads them next).
+template <bool kStream>
 class RowStage {
  public:
-  RowStage(RowBuffer* out, bool stream) : out_(out), stream_(stream) {}
+  explicit RowStage(RowBuffer* out) : out_(out) {}
   ~RowStage() {
+    if constexpr (!kStream) {
+      if (pending_) out_->pop_back();
+      return;
+    }
     for (size_t i = 0; i < n_; ++i) out_->emplace_back(rows_[i]);
 #if defined(__SSE2__)
-    if (stream_) _mm_sfence();  // the stores reach memory before the batch is handed over
+    _mm_sfence();  // the stores reach memory before the batch is handed over
 #endif
   }
   RowStage(const RowStage&) = delete;
   RowStage& operator=(const RowStage&) = delete;
-  // The row being parsed.
-  LogRow& Next() { return rows_[n_]; }
+  // The row being parsed (the same one again until Keep()), to be assigned
+  // before it is read.
+  LogRow& Next() {
+    if constexpr (kStream) return rows_[n_];
+    if (!pending_) {
+      pending_ = true;
+      return out_->AppendUninitialized();
+    }
+    return out_->back();
+  }
   // Keeps it.
   void Keep() {
-    if (++n_ < RowBuffer::kGroup) return;
+    if constexpr (!kStream) {
+      pending_ = false;
+    } else {
+      if (++n_ < RowBuffer::kGroup) return;
+      StreamGroup();
+    }
+  }
+
+ private:
+  void StreamGroup() {
     unsigned char* dst = out_->GroupSlot();
     const auto* src = reinterpret_cast<const unsigned char*>(rows_);
     constexpr size_t kBytes = sizeof(rows_);
     static_assert(kBytes % 64 == 0, "a group is whole cache lines");
-    if (stream_) {
 #if defined(CHAMBERCAL_PARSE_V4_COPY)
-      for (size_t i = 0; i < kBytes; i += 64) {
-        _mm512_stream_si512(reinterpret_cast<__m512i*>(dst + i),
-                            _mm512_load_si512(reinterpret_cast<const __m512i*>(src + i)));
-      }
-#elif defined(CHAMBERCAL_PARSE_V3_COPY)
-      for (size_t i = 0; i < kBytes; i += 32) {
-        _mm256_stream_si256(reinterpret_cast<__m256i*>(dst + i),
-                            _mm256_load_si256(reinterpret_cast<const __m256i*>(src + i)));
-      }
-#elif defined(__SSE2__)
-      for (size_t i = 0; i < kBytes; i += 16) {
-        _mm_stream_si128(reinterpret_cast<__m128i*>(dst + i),
-                         _mm_load_si128(reinterpret_cast<const __m128i*>(src + i)));
-      }
-#else
-      std::memcpy(dst, src, kBytes);
-#endif
-    } else {
-      std::memcpy(dst, src, kBytes);
+    for (size_t i = 0; i < kBytes; i += 64) {
+      _mm512_stream_si512(reinterpret_cast<__m512i*>(dst + i),
+                          _mm512_load_si512(reinterpret_cast<const __m512i*>(src + i)));
     }
+#elif defined(CHAMBERCAL_PARSE_V3_COPY)
+    for (size_t i = 0; i < kBytes; i += 32) {
+      _mm256_stream_si256(reinterpret_cast<__m256i*>(dst + i),
+                          _mm256_load_si256(reinterpret_cast<const __m256i*>(src + i)));
+    }
+#elif defined(__SSE2__)
+    for (size_t i = 0; i < kBytes; i += 16) {
+      _mm_stream_si128(reinterpret_cast<__m128i*>(dst + i),
+                       _mm_load_si128(reinterpret_cast<const __m128i*>(src + i)));
+    }
+#else
+    std::memcpy(dst, src, kBytes);
+#endif
     out_->Commit(RowBuffer::kGroup);
     n_ = 0;
   }
 
- private:
-  alignas(64) LogRow rows_[RowBuffer::kGroup];
+  alignas(64) LogRow rows_[kStream ? RowBuffer::kGroup : 1];
   size_t n_ = 0;
+  bool pending_ = false;  // without kStream: out_->back() is Next()'s row, not kept yet
   RowBuffer* out_;
-  bool stream_;
 };
 
 // Parses a whole block into rows. Stops at the first error.
-void ParseBlock(const ParsePlan& plan, std::string_view text, RowBatch* out, uint32_t* lines,
-                ParseError* err) {
+template <bool kStream>
+void ParseBlockTo(const ParsePlan& plan, std::string_view text, RowBatch* out, uint32_t* lines,
+                  ParseError* err) {
   out->rows.clear();
   const char* p = text.data();
   const char* const end = p + text.size();
@@ -851,9 +870,11 @@ void ParseBlock(const ParsePlan& plan, std::string_view text, RowBatch* out, uin
   const bool fast = !plan.fast.empty();
   const MaskConsts consts(plan.delim);
   // Copied into each new row: cheaper than value-initialising it (which
-  // compiles to a rep stos with its start-up cost on every row).
-  const LogRow blank{};
-  RowStage stage(&out->rows, plan.stream_rows);
+  // compiles to a rep stos with its start-up cost on every row). Static: a
+  // copy on the stack was rebuilt by GCC on every row, and the row copy then
+  // read it back across that store (a store-forwarding stall per row).
+  static constexpr LogRow blank{};
+  RowStage<kStream> stage(&out->rows);
   while (p < end) {
     if (fast) {
       LogRow& row = stage.Next();
@@ -990,4 +1011,13 @@ void ParseBlock(const ParsePlan& plan, std::string_view text, RowBatch* out, uin
     p = next;
   }
   *lines = line;
+}
+
+void ParseBlock(const ParsePlan& plan, std::string_view text, RowBatch* out, uint32_t* lines,
+                ParseError* err) {
+  if (plan.stream_rows) {
+    ParseBlockTo<true>(plan, text, out, lines, err);
+  } else {
+    ParseBlockTo<false>(plan, text, out, lines, err);
+  }
 }
