@@ -683,6 +683,7 @@ inline __m512i LoadTable(const ByteTable& t) { return _mm512_load_si512(t.b); }
   const __m512d pow10_hi = _mm512_setr_pd(1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15);
   const __m512i place = LoadTable(kLanePlace);
   __m512d vals[2] = {_mm512_setzero_pd(), _mm512_setzero_pd()};
+  long long pose_digits = 0;  // the pose field's integer, before the conversion
   for (int h = 0; h * 8 < ncols; ++h) {
     const __m512i lane_field = LoadTable(kLaneField[h]);
     // Byte b of field j's lane reads compressed byte end_j - 8 + b (+ 64:
@@ -699,6 +700,10 @@ inline __m512i LoadTable(const ByteTable& t) { return _mm512_load_si512(t.b); }
           _mm512_maskz_permutexvar_epi8(_mm512_cmpge_epu8_mask(ix_hi, first), ix_hi, digits));
       d = _mm512_add_epi64(_mm512_maskz_mul_epu32(0xFF, hi, _mm512_set1_epi64(100000000)), d);
     }
+    if (plan.pose_col >> 3 == h) {
+      pose_digits = _mm_cvtsi128_si64(_mm512_maskz_extracti64x2_epi64(
+          0x3, _mm512_maskz_permutexvar_epi64(0xFF, _mm512_set1_epi64(plan.pose_col & 7), d), 0));
+    }
     __m512d v = _mm512_cvtepi64_pd(d);
     __m128i f = _mm512_maskz_extracti32x4_epi32(0xF, nf, 0);  // bytes 0..15
     if (h == 1) f = _mm_srli_si128(f, 8);
@@ -711,12 +716,20 @@ inline __m512i LoadTable(const ByteTable& t) { return _mm512_load_si512(t.b); }
   // which may still send the line to FieldsScalar (and on to the checks
   // that report it).
   if (plan.pose_col >= 0) {
-    const double v = _mm512_cvtsd_f64(
-        _mm512_permutex2var_pd(vals[0], _mm512_set1_epi64(plan.pose_col), vals[1]));
-    if (!(v >= -1 && v <= 2e9)) return false;
-    const auto id = static_cast<int32_t>(v);
-    if (static_cast<double>(id) != v) return false;  // not an integer
-    row->pose = id;
+    if ((_mm512_test_epi8_mask(nf, nf) >> plan.pose_col & 1) == 0) {
+      // No decimals: the integer itself, off the division's path (the same
+      // checks: -1 .. 2e9; "-0" is 0).
+      const long long id = (negs >> plan.pose_col & 1) ? -pose_digits : pose_digits;
+      if (id < -1 || id > 2000000000) return false;
+      row->pose = static_cast<int32_t>(id);
+    } else {
+      const double v = _mm512_cvtsd_f64(
+          _mm512_permutex2var_pd(vals[0], _mm512_set1_epi64(plan.pose_col), vals[1]));
+      if (!(v >= -1 && v <= 2e9)) return false;
+      const auto id = static_cast<int32_t>(v);
+      if (static_cast<double>(id) != v) return false;  // not an integer
+      row->pose = id;
+    }
   }
   const __m512d first8 = _mm512_maskz_permutex2var_pd(
       plan.row_mask, vals[0], _mm512_load_si512(plan.row_col.data()), vals[1]);
