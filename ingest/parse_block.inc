@@ -792,13 +792,15 @@ inline bool FieldsV4(const ParsePlan&, const char*, uint64_t, uint64_t, uint64_t
   return p + line_end + 1;
 }
 
-// Where ParseBlock puts its rows. With `stream` (a reader with parse
+// Where ParseBlock puts its rows. With kStream (a reader with parse
 // threads: another core reads the rows) they pass through a stage of
 // RowBuffer::kGroup rows on the stack and go to the batch a group (11 cache
 // lines) at a time with non-temporal stores: normal stores would first have
 // to take each line back from the cache of the core that read the rows of
-// the batch before (on 2 cores that cost the parser about 40 % more CPU).
-// Without, they are written in place (the same core reads them next).
+// the batch before (on a 2-core machine, 2 GB passed from one thread to
+// another through 2 MB buffers in 0.25 s with normal stores, 0.055 s with
+// streaming ones). Without, they are written in place (the same core reads
+// them next).
 template <bool kStream>
 class RowStage {
  public:
