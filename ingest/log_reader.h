@@ -129,7 +129,7 @@ static_assert(sizeof(LogRow) == 88 && alignof(LogRow) == 8, "LogRow layout");
 // The rows of a batch: a vector of LogRow on 64-byte aligned storage, so
 // that groups of 8 rows (704 bytes, 11 cache lines) start on a cache line;
 // the parser may write whole groups there with non-temporal stores
-// (AppendGroup).
+// (GroupSlot).
 class RowBuffer {
  public:
   static constexpr size_t kGroup = 8;
