@@ -392,7 +392,8 @@ class RestTracker {
   }
 
   // Rows labelled -1 only.
-  [[gnu::always_inline]] void Track(double t, const std::array<double, 6>& v, double temp, bool eligible) {
+  [[gnu::always_inline]] void Track(double t, const std::array<double, 6>& v, double temp,
+                                    bool eligible) {
     // Quiet: both sensors' trailing-window variance below factor x their
     // floor (the gyroscope catches the slow start of a move that leaves the
     // accelerometer almost unchanged, e.g. a turn about the vertical).
@@ -522,7 +523,7 @@ class RestTracker {
   struct RestChannel {
     LogHistogram hist;
     double floor2 = 0;
-    double limit2 = 0;  // factor^2 floor2 when floor2 > 0, else 0
+    double limit2 = 0;          // factor^2 floor2 when floor2 > 0, else 0
     long long until_floor = 0;  // values until the floor is next computed
   };
   struct RestCheckpoint {

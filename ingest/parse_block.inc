@@ -667,12 +667,13 @@ inline __m512i LoadTable(const ByteTable& t) { return _mm512_load_si512(t.b); }
   const uint64_t mark_c = _pext_u64((dot << 1) | (seps & ~(frac << 1)), keep);
   const uint64_t negs = _pext_u64(minus, ((delims << 1) | 1) & content);  // bit j: field j
   const __m512i iota = LoadTable(kIota);
-  const __m512i digits =
-      _mm512_maskz_compress_epi8(keep, _mm512_sub_epi8(_mm512_loadu_si512(p), _mm512_set1_epi8('0')));
-  const __m512i end = _mm512_maskz_compress_epi8(sep_c, iota);    // byte j: end of field j
-  const __m512i dec = _mm512_maskz_compress_epi8(mark_c, iota);   // ... its first decimal or end
-  const __m512i start = _mm512_maskz_add_epi8(                    // ... end of field j - 1, + 1
-      ~uint64_t{1}, _mm512_maskz_permutexvar_epi8(kAll, _mm512_sub_epi8(iota, _mm512_set1_epi8(1)), end),
+  const __m512i digits = _mm512_maskz_compress_epi8(
+      keep, _mm512_sub_epi8(_mm512_loadu_si512(p), _mm512_set1_epi8('0')));
+  const __m512i end = _mm512_maskz_compress_epi8(sep_c, iota);   // byte j: end of field j
+  const __m512i dec = _mm512_maskz_compress_epi8(mark_c, iota);  // ... its first decimal or end
+  const __m512i start = _mm512_maskz_add_epi8(                   // ... end of field j - 1, + 1
+      ~uint64_t{1},
+      _mm512_maskz_permutexvar_epi8(kAll, _mm512_sub_epi8(iota, _mm512_set1_epi8(1)), end),
       _mm512_set1_epi8(1));
   const __m512i nd = _mm512_sub_epi8(end, start);  // digits
   const __m512i nf = _mm512_sub_epi8(end, dec);    // decimals
@@ -692,8 +693,8 @@ inline __m512i LoadTable(const ByteTable& t) { return _mm512_load_si512(t.b); }
     const __m512i ix = _mm512_add_epi8(_mm512_maskz_permutexvar_epi8(kAll, lane_field, end), place);
     const __m512i first = _mm512_add_epi8(_mm512_maskz_permutexvar_epi8(kAll, lane_field, start),
                                           _mm512_set1_epi8(64));
-    __m512i d = LanesValue(
-        _mm512_maskz_permutexvar_epi8(_mm512_cmpge_epu8_mask(ix, first), ix, digits));
+    __m512i d =
+        LanesValue(_mm512_maskz_permutexvar_epi8(_mm512_cmpge_epu8_mask(ix, first), ix, digits));
     if (long_fields) {  // the digits 9..15 from the end: byte end_j - 16 + b
       const __m512i ix_hi = _mm512_sub_epi8(ix, _mm512_set1_epi8(8));
       const __m512i hi = LanesValue(
@@ -707,9 +708,11 @@ inline __m512i LoadTable(const ByteTable& t) { return _mm512_load_si512(t.b); }
     __m512d v = _mm512_cvtepi64_pd(d);
     __m128i f = _mm512_maskz_extracti32x4_epi32(0xF, nf, 0);  // bytes 0..15
     if (h == 1) f = _mm_srli_si128(f, 8);
-    v = _mm512_div_pd(v, _mm512_maskz_permutex2var_pd(0xFF, pow10, _mm512_maskz_cvtepu8_epi64(0xFF, f),
-                                                      pow10_hi));  // 10^f, f = 0..15
-    vals[h] = _mm512_mask_xor_pd(v, static_cast<__mmask8>(negs >> (8 * h)), v, _mm512_set1_pd(-0.0));
+    v = _mm512_div_pd(v,
+                      _mm512_maskz_permutex2var_pd(0xFF, pow10, _mm512_maskz_cvtepu8_epi64(0xFF, f),
+                                                   pow10_hi));  // 10^f, f = 0..15
+    vals[h] =
+        _mm512_mask_xor_pd(v, static_cast<__mmask8>(negs >> (8 * h)), v, _mm512_set1_pd(-0.0));
   }
   // The row from the registers (through memory, each value would wait for
   // the forwarding of the 64-byte store to an 8-byte load): the pose first,
