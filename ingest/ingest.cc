@@ -141,9 +141,9 @@ struct RunAcc {
   bool diagonal_only = false;
   std::array<double, 6> sq{};
 
-  // Add without the products of different axes (Stats then gives a diagonal
-  // covariance); the diagonal, the means and the rest as Add.
-  void AddDiagonal(double t, const std::array<double, 6>& v, double temp, double d_out[6]) {
+  // What Add and AddDiagonal share: the row count, first row, times and
+  // temperature sums.
+  void Count(double t, const std::array<double, 6>& v, double temp) {
     if (n == 0) {
       ref = v;
       t_start = t;
@@ -154,6 +154,12 @@ struct RunAcc {
     temp_sum += temp;
     temp_min = std::min(temp_min, temp);
     temp_max = std::max(temp_max, temp);
+  }
+
+  // Add without the products of different axes (Stats then gives a diagonal
+  // covariance); the diagonal, the means and the rest as Add.
+  void AddDiagonal(double t, const std::array<double, 6>& v, double temp, double d_out[6]) {
+    Count(t, v, temp);
 #if defined(__SSE2__)
     for (int i = 0; i < 6; i += 2) {
       const __m128d d = _mm_sub_pd(_mm_loadu_pd(v.data() + i), _mm_loadu_pd(ref.data() + i));
@@ -175,16 +181,7 @@ struct RunAcc {
   // Adds a row; `d` receives the offsets from the run's first row.
   void Add(const LogRow& row, double temp, double d[6]) { Add(row.t, row.v, temp, d); }
   void Add(double t, const std::array<double, 6>& v, double temp, double d_out[6]) {
-    if (n == 0) {
-      ref = v;
-      t_start = t;
-      temp_min = temp_max = temp;
-    }
-    ++n;
-    t_end = t;
-    temp_sum += temp;
-    temp_min = std::min(temp_min, temp);
-    temp_max = std::max(temp_max, temp);
+    Count(t, v, temp);
 #if defined(__SSE2__)
     // The same products and sums as the loops below, two per instruction.
     // The row is read once into registers (a local copy of it, read back

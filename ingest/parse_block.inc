@@ -541,6 +541,16 @@ struct MaskConsts {
 #endif
 }
 
+// The pose checks of StoreFastField on the all-mapped path's double: an
+// integer in -1 .. 2e9. false: another path decides (and reports it).
+inline bool FastPoseId(double v, int32_t* id) {
+  if (!(v >= -1 && v <= 2e9)) return false;
+  const auto i = static_cast<int32_t>(v);
+  if (static_cast<double>(i) != v) return false;  // not an integer
+  *id = i;
+  return true;
+}
+
 // The field loop of MaskLineAllMapped, one field at a time: plain fields of
 // at most 8 digits, or 15 with a point and at most 7 decimals. false:
 // another path must convert the line (fields stored so far are discarded).
@@ -728,10 +738,7 @@ inline __m512i LoadTable(const ByteTable& t) { return _mm512_load_si512(t.b); }
     } else {
       const double v = _mm512_cvtsd_f64(
           _mm512_permutex2var_pd(vals[0], _mm512_set1_epi64(plan.pose_col), vals[1]));
-      if (!(v >= -1 && v <= 2e9)) return false;
-      const auto id = static_cast<int32_t>(v);
-      if (static_cast<double>(id) != v) return false;  // not an integer
-      row->pose = id;
+      if (!FastPoseId(v, &row->pose)) return false;
     }
   }
   const __m512d first8 = _mm512_maskz_permutex2var_pd(
@@ -786,10 +793,7 @@ inline bool FieldsV4(const ParsePlan&, const char*, uint64_t, uint64_t, uint64_t
   if (plan.fast_pose) {  // the checks of StoreFastField
     double v;
     std::memcpy(&v, row_bytes + offsetof(LogRow, pose), sizeof(double));
-    if (!(v >= -1 && v <= 2e9)) return nullptr;
-    const auto id = static_cast<int32_t>(v);
-    if (static_cast<double>(id) != v) return nullptr;  // not an integer
-    row->pose = id;
+    if (!FastPoseId(v, &row->pose)) return nullptr;
   }
   if (plan.fast_time) row->t *= plan.time_scale;
   return p + line_end + 1;
