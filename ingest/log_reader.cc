@@ -191,7 +191,6 @@ struct ParsePlan {
   // offset in LogRow (kDouble: its slot; kTime: t, scaled after the line;
   // kPose: over LogRow::pose, checked and converted after the line).
   std::vector<uint8_t> fast_code;
-  bool fast_pose = false;  // a kPose column
   bool fast_time = false;  // a kTime column
   // Rows go to the batch with non-temporal stores (parse threads: the rows
   // are read on another core; see RowStage).
@@ -200,8 +199,9 @@ struct ParsePlan {
   // registers (columns 0..7 and 8..15): LogRow's first eight doubles (t ..
   // v[4]) are the columns row_col[0..7] (a VPERMT2PD index; row_mask bit i
   // clear: that double is not mapped and stays 0), v[5] the column row_col8
-  // (-1: not mapped), the pose the column pose_col (-1: none); row_scale is
-  // time_scale for t and 1 for the others (x * 1 is x).
+  // (-1: not mapped); row_scale is time_scale for t and 1 for the others
+  // (x * 1 is x). pose_col: the kPose column, -1 when there is none (every
+  // copy).
   alignas(64) std::array<int64_t, 8> row_col{};
   alignas(64) std::array<double, 8> row_scale{1, 1, 1, 1, 1, 1, 1, 1};
   uint8_t row_mask = 0;
@@ -884,7 +884,6 @@ LogReader::LogReader(const std::string& path, const LogReaderOptions& options)
                                                        : fc.kind == FastColumn::kTime
                                                            ? offsetof(LogRow, t)
                                                            : offsetof(LogRow, pose)));
-      im.plan.fast_pose |= fc.kind == FastColumn::kPose;
       im.plan.fast_time |= fc.kind == FastColumn::kTime;
       if (fc.kind == FastColumn::kPose) {
         im.plan.pose_col = static_cast<int>(c);

@@ -790,7 +790,7 @@ inline bool FieldsV4(const ParsePlan&, const char*, uint64_t, uint64_t, uint64_t
   if (FieldsV4(plan, p, content, minus, dot, delims, seps, row)) return p + line_end + 1;
   char* const row_bytes = reinterpret_cast<char*>(row);
   if (!FieldsScalar(plan, p, minus, dot, seps, row_bytes)) return nullptr;
-  if (plan.fast_pose) {  // the checks of StoreFastField
+  if (plan.pose_col >= 0) {  // the checks of StoreFastField
     double v;
     std::memcpy(&v, row_bytes + offsetof(LogRow, pose), sizeof(double));
     if (!FastPoseId(v, &row->pose)) return nullptr;
