@@ -286,7 +286,7 @@ struct AllanBuffer {
     partial_n = 0;
   }
   // `cap` >= 2, even (IngestOptions::allan_max_points is a power of two).
-  void Add(double t, const double d[6], size_t cap) {
+  [[gnu::always_inline]] void Add(double t, const double d[6], size_t cap) {
     if (n == 0) t0 = t;
     t1 = t;
     ++n;
@@ -623,9 +623,26 @@ class Processor {
   }
   bool TwoPasses() const { return detector_.has_value(); }
 
-  // ---- one row
+  // ---- rows
+  // The rows of a batch, in order. The common layout (one pass, pose and
+  // temperature columns, rest tracking on) runs a copy of Row with those
+  // settings as constants.
+  void Rows(const RowBatch& batch, const Origin& origin) {
+    if (pass_ == 1 && !detector_ && rests_feed_.enabled() && r_.has_pose && r_.has_temp) {
+      for (const LogRow& row : batch.rows) Row<true>(row, origin);
+    } else {
+      for (const LogRow& row : batch.rows) Row<false>(row, origin);
+    }
+  }
+
+  // One row. kCommon: the common layout of Rows, whatever the settings say.
+  template <bool kCommon = false>
   [[gnu::always_inline]] void Row(const LogRow& row, const Origin& origin) {
-    const bool counting = pass_ == CountingPass();
+    const bool counting = kCommon || pass_ == CountingPass();
+    const bool has_pose = kCommon || r_.has_pose, has_temp = kCommon || r_.has_temp;
+    const bool detector = !kCommon && detector_.has_value();
+    const bool rests = kCommon || rests_feed_.enabled();
+    const bool pass1 = kCommon || pass_ == 1;
     if (counting) ++rows_read_;
     if (have_prev_) {
       if (!(row.t > prev_t_)) TimeError(row, origin);
@@ -650,7 +667,7 @@ class Processor {
     if (counting) last_t_ = row.t;
 
     int pose = -1;
-    if (r_.has_pose) {
+    if (has_pose) {
       pose = row.pose;
       if (pose >= 0 && plan_ &&
           (static_cast<size_t>(pose) >= plan_kind_.size() || plan_kind_[pose] == 0)) {
@@ -659,46 +676,50 @@ class Processor {
     }
     double temp = 0;
     bool glitch = false;
-    if (r_.has_temp) {
+    if (has_temp) {
       temp = r_.temp_raw ? r_.profile->temperature.ToCelsius(row.temp_c) : row.temp_c;
       glitch = Glitch(temp, row.t);
-      if (!glitch && pass_ == 1) {
-        trace_.Add(row.t, temp);
-        if (r_.has_chamber) trace_.AddChamber(row.chamber_c);
+      if (!glitch && pass1) {
+        if (r_.has_chamber) {
+          trace_.Add(row.t, temp, row.chamber_c);
+        } else {
+          trace_.Add(row.t, temp);
+        }
       }
     }
-    if (detector_ && pass_ == 1) {
+    if (detector && pass1) {
       detector_->Add(row.t, row.v.data());
       return;
     }
     bool saturated = false;
     if (r_.saturation) saturated = AtOrBeyond(row.v, r_.lo, r_.hi);
     int key = pose;
-    if (detector_) {
+    if (detector) {
       while (interval_ < intervals_.size() && intervals_[interval_].t_end_s < row.t) ++interval_;
       key = (interval_ < intervals_.size() && intervals_[interval_].t_start_s <= row.t)
                 ? static_cast<int>(interval_)
                 : -1;
     }
-    if (rests_feed_.enabled()) {
+    if (rests) {
       if (key < 0) {
         rests_feed_.Track(row, temp, !glitch && !saturated);
       } else {
         rests_feed_.Interrupt();
       }
     }
-    if (!cur_.active || key != cur_.key) {
+    // (Nothing changes for a row outside runs after one outside runs.)
+    if (cur_.active ? key != cur_.key : key >= 0) {
       const bool leaving = cur_.active && cur_.key >= 0;
       CloseRun();
-      if (detector_ && leaving && key < 0) StartMotion();
+      if (detector && leaving && key < 0) StartMotion();
       if (key >= 0) OpenRun(key, pose, row.t);
     }
     if (key < 0) {
       ++rejected_[kMoving];
-      if (motion_active_) AddMotion(row, saturated);
+      if (detector && motion_active_) AddMotion(row, saturated);
       return;
     }
-    if (motion_active_) FinishMotion(row, saturated);
+    if (detector && motion_active_) FinishMotion(row, saturated);
     if (glitch) {
       ++rejected_[kTempGlitch];
       return;
@@ -1328,7 +1349,7 @@ PlateausArtifact Ingest(const IngestOptions& o, const std::vector<std::string>& 
         proc.BeginFile();
         while (const RowBatch* b = reader.Next()) {
           const Origin origin{&reader, b};
-          for (const LogRow& row : b->rows) proc.Row(row, origin);
+          proc.Rows(*b, origin);
           rows += static_cast<long long>(b->rows.size());
           report(pass, f, reader, rows, false);
         }

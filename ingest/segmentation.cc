@@ -27,6 +27,17 @@ long long FloorIndex(double x) {
 TemperatureTrace::TemperatureTrace(double bin_s, size_t max_bins)
     : bin_s_(bin_s > 0 ? bin_s : 1.0), max_bins_(std::max<size_t>(max_bins, 16)) {}
 
+void TemperatureTrace::AddToNewBin(double t, double temp_c, const double* chamber_c) {
+  NewBin(t, temp_c);
+  Bin& b = bins_.back();
+  AddTo(b, t, temp_c);
+  if (chamber_c != nullptr) {
+    ++b.n_chamber;
+    b.chamber_sum += *chamber_c;
+  }
+  if (bins_.size() > max_bins_) Coarsen();
+}
+
 void TemperatureTrace::NewBin(double t, double temp_c) {
   if (!have_t0_) {
     have_t0_ = true;

@@ -39,24 +39,26 @@ class TemperatureTrace {
   };
 
   explicit TemperatureTrace(double bin_s = 1.0, size_t max_bins = size_t{1} << 19);
-  // Inline: it runs for every row of a log.
+  // Inline: it runs for every row of a log. Most samples fall in the
+  // current bin, whose time range is cached (empty before the first sample
+  // and after a coarsening): one test before any division.
   void Add(double t, double temp_c) {
-    // Most samples fall in the current bin: test its time range before
-    // dividing.
-    if (bins_.empty() || !(t >= cur_lo_ && t < cur_hi_)) NewBin(t, temp_c);
-    Bin& b = bins_.back();
-    ++b.n;
-    b.t_sum += t;
-    b.temp_sum += temp_c;
-    b.temp_min = std::min(b.temp_min, temp_c);
-    b.temp_max = std::max(b.temp_max, temp_c);
-    if (bins_.size() > max_bins_) Coarsen();
+    if (!(t >= cur_lo_ && t < cur_hi_)) {
+      AddToNewBin(t, temp_c, nullptr);
+      return;
+    }
+    AddTo(bins_.back(), t, temp_c);
   }
-  // For the sample passed to Add() last.
-  void AddChamber(double chamber_c) {
-    if (bins_.empty()) return;
-    ++bins_.back().n_chamber;
-    bins_.back().chamber_sum += chamber_c;
+  // With the chamber's temperature of the same sample.
+  void Add(double t, double temp_c, double chamber_c) {
+    if (!(t >= cur_lo_ && t < cur_hi_)) {
+      AddToNewBin(t, temp_c, &chamber_c);
+      return;
+    }
+    Bin& b = bins_.back();
+    AddTo(b, t, temp_c);
+    ++b.n_chamber;
+    b.chamber_sum += chamber_c;
   }
   const std::vector<Bin>& bins() const { return bins_; }
   double bin_s() const { return bin_s_; }
@@ -69,7 +71,17 @@ class TemperatureTrace {
                 std::vector<double>* chamber_c) const;
 
  private:
-  // Opens the bin of time t (unless it is the last one) and caches its range.
+  static void AddTo(Bin& b, double t, double temp_c) {
+    ++b.n;
+    b.t_sum += t;
+    b.temp_sum += temp_c;
+    b.temp_min = std::min(b.temp_min, temp_c);
+    b.temp_max = std::max(b.temp_max, temp_c);
+  }
+  // Add outside the cached range: opens the bin of time t (unless it is the
+  // last one), caches its range, adds the sample, and coarsens when there
+  // are then more than max_bins_ bins.
+  void AddToNewBin(double t, double temp_c, const double* chamber_c);
   void NewBin(double t, double temp_c);
   void Coarsen();
   double bin_s_;
@@ -203,7 +215,7 @@ class MovingVariance6 {
   }
   // Adds a sample; m2[k] receives MovingVariance::AddSquared of triple k
   // (-1 while the window is filling).
-  void AddSquared(const double x[6], double m2[2]);
+  [[gnu::always_inline]] inline void AddSquared(const double x[6], double m2[2]);
   size_t window() const { return window_; }
   size_t count() const { return count_; }
 
