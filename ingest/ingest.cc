@@ -431,6 +431,7 @@ class RestTracker {
       rest_.active = true;
       rest_.is_static = true;
       rest_buf_.Clear();
+      rest_t0_ = t;
       rest_temp0_ = temp;
       rest_phase_ = 0;
       rest_fit_ = {0, 0, 0, 0};
@@ -447,7 +448,7 @@ class RestTracker {
     rest_.AddDiagonal(t, v, temp, d);
     rest_buf_.Add(t, d, allan_cap_);
     if (++rest_phase_ == rest_window_) rest_phase_ = 0;
-    const double dt = t - rest_.t_start, dy = temp - rest_temp0_;
+    const double dt = t - rest_t0_, dy = temp - rest_temp0_;
     rest_fit_[0] += dt;
     rest_fit_[1] += dy;
     rest_fit_[2] += dt * dt;
@@ -541,7 +542,10 @@ class RestTracker {
   size_t rest_phase_ = 0;                    // rest_.n % rest_window_
   std::array<RestCheckpoint, 2> rest_ckpt_;  // [0] older, [1] newer
   RunAcc rest_;
-  double rest_temp0_ = 0;
+  // The rest's first time (rest_.t_start) and temperature, side by side:
+  // rest_.t_start sits beside t_end, stored on every row, and a 16-byte load
+  // of the two would wait for that store.
+  double rest_t0_ = 0, rest_temp0_ = 0;
   std::array<double, 4> rest_fit_{};  // sum dt, sum dT, sum dt^2, sum dt dT (n: rest_.n)
   AllanBuffer rest_buf_;
   std::vector<RunRecord> rests_;

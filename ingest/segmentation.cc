@@ -374,7 +374,6 @@ void MovingVariance6::Recompute() {
     }
   }
 #endif
-  since_recompute_ = 0;
 }
 
 LogHistogram::LogHistogram() : bins_(size_t{1} << 16, 0) {}

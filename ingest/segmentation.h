@@ -212,6 +212,7 @@ class MovingVariance6 {
   void Reset() {
     count_ = 0;
     head_ = 0;
+    steady_end_ = 0;
   }
   // Adds a sample; m2[k] receives MovingVariance::AddSquared of triple k
   // (-1 while the window is filling).
@@ -220,10 +221,20 @@ class MovingVariance6 {
   size_t count() const { return count_; }
 
  private:
+#if defined(__SSE2__)
+  template <bool kSteady>
+  [[gnu::always_inline]] inline void Step(const double x[6], double m2[2]);
+#endif
   void Recompute();
   size_t window_;
   std::vector<std::array<double, 6>> ring_;
-  size_t count_ = 0, head_ = 0, since_recompute_ = 0;
+  // The recomputations of MovingVariance come every window_ samples from
+  // the first full window on: in step with the ring, when head_ becomes
+  // window_ - 1 (so no separate counter). A sample written at head_ <
+  // steady_end_ (window_ - 2 once a window is full, else 0) takes the
+  // steady path: it replaces the oldest, and neither wraps the ring nor
+  // recomputes.
+  size_t count_ = 0, head_ = 0, steady_end_ = 0;
   std::array<double, 6> ref_{}, sum_{}, sum2_{};
   double inv_w_ = 0, inv_w1_ = 0;
 };
@@ -341,15 +352,23 @@ inline double MovingVariance::AddSquared(const double x_in[3]) {
 
 inline void MovingVariance6::AddSquared(const double x_in[6], double m2[2]) {
 #if defined(__SSE2__)
+  if (head_ < steady_end_) {
+    Step<true>(x_in, m2);
+  } else {
+    Step<false>(x_in, m2);
+  }
+}
+
+template <bool kSteady>
+inline void MovingVariance6::Step(const double x_in[6], double m2[2]) {
   // Registers hold the value pairs (0 1) (2 3) (4 5): the operations of
   // MovingVariance::AddSquared on every value, in the same order.
   __m128d x[3], r[3], s[3], q[3];
   for (int i = 0; i < 3; ++i) x[i] = _mm_loadu_pd(x_in + 2 * i);
-  if (count_ == 0) {
+  if (!kSteady && count_ == 0) {
     for (int i = 0; i < 3; ++i) _mm_storeu_pd(ref_.data() + 2 * i, x[i]);
     sum_ = {};
     sum2_ = {};
-    since_recompute_ = 0;
   }
   for (int i = 0; i < 3; ++i) {
     r[i] = _mm_loadu_pd(ref_.data() + 2 * i);
@@ -357,7 +376,7 @@ inline void MovingVariance6::AddSquared(const double x_in[6], double m2[2]) {
     q[i] = _mm_loadu_pd(sum2_.data() + 2 * i);
   }
   double* slot = ring_[head_].data();
-  if (count_ >= window_) {
+  if (kSteady || count_ >= window_) {
     for (int i = 0; i < 3; ++i) {
       const __m128d d = _mm_sub_pd(_mm_loadu_pd(slot + 2 * i), r[i]);
       s[i] = _mm_sub_pd(s[i], d);
@@ -372,17 +391,22 @@ inline void MovingVariance6::AddSquared(const double x_in[6], double m2[2]) {
     _mm_storeu_pd(sum_.data() + 2 * i, s[i]);
     _mm_storeu_pd(sum2_.data() + 2 * i, q[i]);
   }
-  head_ = head_ + 1 == window_ ? 0 : head_ + 1;
   ++count_;
-  if (count_ < window_) {
-    m2[0] = m2[1] = -1;
-    return;
-  }
-  if (++since_recompute_ >= window_) {
-    Recompute();
-    for (int i = 0; i < 3; ++i) {
-      s[i] = _mm_loadu_pd(sum_.data() + 2 * i);
-      q[i] = _mm_loadu_pd(sum2_.data() + 2 * i);
+  if (kSteady) {
+    ++head_;
+  } else {
+    head_ = head_ + 1 == window_ ? 0 : head_ + 1;
+    if (count_ < window_) {
+      m2[0] = m2[1] = -1;
+      return;
+    }
+    steady_end_ = window_ - 2;
+    if (head_ == window_ - 1) {
+      Recompute();
+      for (int i = 0; i < 3; ++i) {
+        s[i] = _mm_loadu_pd(sum_.data() + 2 * i);
+        q[i] = _mm_loadu_pd(sum2_.data() + 2 * i);
+      }
     }
   }
   const __m128d w = _mm_set1_pd(inv_w_), w1 = _mm_set1_pd(inv_w1_), zero = _mm_setzero_pd();
@@ -408,7 +432,6 @@ inline void MovingVariance6::AddSquared(const double x_in[6], double m2[2]) {
     for (int a = 0; a < 6; ++a) ref_[a] = x[a];
     sum_ = {};
     sum2_ = {};
-    since_recompute_ = 0;
   }
   double* slot = ring_[head_].data();
   for (int a = 0; a < 6; ++a) {
@@ -428,7 +451,7 @@ inline void MovingVariance6::AddSquared(const double x_in[6], double m2[2]) {
     m2[0] = m2[1] = -1;
     return;
   }
-  if (++since_recompute_ >= window_) Recompute();
+  if (head_ == window_ - 1) Recompute();
   double n[6];
   for (int a = 0; a < 6; ++a) {
     const double v = std::max(0.0, (sum2_[a] - sum_[a] * sum_[a] * inv_w_) * inv_w1_);
