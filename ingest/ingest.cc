@@ -283,6 +283,7 @@ struct AllanBuffer {
     points = 0;
     block = 1;
     n = 0;
+    partial = {};  // a run that ended inside a point left its sums here
     partial_n = 0;
   }
   // `cap` >= 2, even (IngestOptions::allan_max_points is a power of two).

@@ -174,6 +174,56 @@ TEST(Ingest, LongRestIsAveragedIntoBoundedAllanBuffer) {
   }
 }
 
+// A run's Allan buffer is reused by the next run: nothing of the run before
+// may enter it. Runs of 30 s at 50 Hz with at most 128 points per axis are
+// averaged into points of 16 samples, and each ends inside a point. The
+// noise of the second plateau (its first static run, all runs being equally
+// long) is then the same whether the log starts with the first plateau or
+// in the ramp between the two.
+TEST(Ingest, AllanBufferStartsEmptyForEachRun) {
+  TempDir dir;
+  SweepOptions so;
+  so.plateaus_c = {20, 40};
+  so.hold_s = 30;
+  SweepTruth truth;
+  const std::string text = MakeSweep(so, &truth);
+  ASSERT_EQ(truth.plateau_spans.size(), 2u);
+  const double t_cut = 0.5 * (truth.plateau_spans[0].second + truth.plateau_spans[1].first);
+  // The header, then the rows from t_cut on.
+  std::string cut;
+  size_t pos = 0;
+  bool rows = false;
+  while (pos < text.size()) {
+    const size_t end = text.find('\n', pos);
+    const std::string line = text.substr(pos, end - pos + 1);
+    pos = end + 1;
+    if (!rows && line[0] != '#' && std::isdigit(static_cast<unsigned char>(line[0]))) rows = true;
+    if (!rows || std::stod(line) >= t_cut) cut += line;
+  }
+  WriteText(dir.File("whole.csv"), text);
+  WriteText(dir.File("cut.csv"), cut);
+  IngestOptions o = Defaults();
+  o.noise_from_rests = false;
+  o.allan_max_points = 128;
+  IngestStageSummary summary;
+  const PlateausArtifact whole = Ingest(o, {dir.File("whole.csv")}, PlanFile(dir), &summary);
+  const PlateausArtifact part = Ingest(o, {dir.File("cut.csv")}, PlanFile(dir), &summary);
+  ASSERT_EQ(whole.plateaus.size(), 2u);
+  ASSERT_EQ(part.plateaus.size(), 1u);
+  ASSERT_TRUE(whole.plateaus[1].noise.has_value());
+  ASSERT_TRUE(part.plateaus[0].noise.has_value());
+  const NoiseStats& a = *whole.plateaus[1].noise;
+  const NoiseStats& b = *part.plateaus[0].noise;
+  EXPECT_EQ(a.t_start_s, b.t_start_s);
+  EXPECT_EQ(a.t_end_s, b.t_end_s);
+  for (int k = 0; k < 2; ++k) {
+    ASSERT_GT(a.sensor[k].tau_s.size(), 1u);
+    EXPECT_NEAR(a.sensor[k].tau_s.front(), 16 / so.rate_hz, 1e-9);  // points of 16 samples
+    EXPECT_EQ(a.sensor[k].tau_s, b.sensor[k].tau_s);
+    for (int i = 0; i < 3; ++i) EXPECT_EQ(a.sensor[k].adev[i], b.sensor[k].adev[i]) << k << i;
+  }
+}
+
 // Threads, block size, gzip and splitting the sweep into one file per
 // plateau do not change a byte of the artifact.
 TEST(Ingest, ArtifactIndependentOfThreadsBlocksGzipAndSplitting) {
