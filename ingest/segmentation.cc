@@ -120,21 +120,29 @@ std::vector<double> TraceSlopes(const TemperatureTrace& trace, double window_s) 
   const auto& bins = trace.bins();
   const size_t n = bins.size();
   std::vector<double> slope(n, std::numeric_limits<double>::quiet_NaN());
+  // Each bin's mean time, temperature and weight, once (not once per window
+  // holding the bin).
+  std::vector<double> t(n), y(n), wt(n);
+  for (size_t i = 0; i < n; ++i) {
+    t[i] = bins[i].t();
+    y[i] = bins[i].temp();
+    wt[i] = static_cast<double>(bins[i].n);
+  }
   const double w = std::max(window_s, 4 * trace.bin_s());
   size_t lo = 0, hi = 0;  // window [lo, hi)
   for (size_t i = 0; i < n; ++i) {
-    const double tc = bins[i].t();
-    while (lo < i && bins[lo].t() < tc - w / 2) ++lo;
+    const double tc = t[i];
+    while (lo < i && t[lo] < tc - w / 2) ++lo;
     if (hi < i) hi = i;
-    while (hi < n && bins[hi].t() <= tc + w / 2) ++hi;
+    while (hi < n && t[hi] <= tc + w / 2) ++hi;
     if (hi - lo < 3) continue;
-    if (bins[hi - 1].t() - bins[lo].t() < w / 2) continue;  // too little data
+    if (t[hi - 1] - t[lo] < w / 2) continue;  // too little data
     double sw = 0, st = 0, sy = 0, stt = 0, sty = 0;
-    const double yc = bins[i].temp();
+    const double yc = y[i];
     for (size_t j = lo; j < hi; ++j) {
-      const double wj = static_cast<double>(bins[j].n);
-      const double tj = bins[j].t() - tc;
-      const double yj = bins[j].temp() - yc;
+      const double wj = wt[j];
+      const double tj = t[j] - tc;
+      const double yj = y[j] - yc;
       sw += wj;
       st += wj * tj;
       sy += wj * yj;
