@@ -14,8 +14,11 @@
 #   --keep                keep the generated logs (deleted by default)
 #
 # Every figure of the table comes from this one run. Wall times are the
-# median of REPEAT (3) runs; peak memory is /usr/bin/time's maximum resident
-# set size of the whole process. The logs are generated, never committed.
+# median of REPEAT (5) runs, taken from the clock in nanoseconds; peak memory
+# is /usr/bin/time's maximum resident set size of the whole process. The
+# ratios to `wc -l` pair each ingest run with a `wc -l` run just before it
+# (the medians of those), so that a slower or faster spell of a shared
+# machine moves both sides. The logs are generated, never committed.
 set -euo pipefail
 
 root=$(cd "$(dirname "$0")/../.." && pwd)
@@ -34,7 +37,7 @@ while [ $# -gt 0 ]; do
     *) echo "bench_ingest.sh: unknown option $1" >&2; exit 2 ;;
   esac
 done
-repeat=${REPEAT:-3}
+repeat=${REPEAT:-5}
 python=/usr/bin/python3  # Debian's python3 with python3-pandas
 [ -x "$bin" ] || { echo "bench_ingest.sh: no binary $bin (build first)" >&2; exit 1; }
 "$python" -c 'import pandas' 2>/dev/null ||
@@ -59,13 +62,20 @@ gen() {  # gen FOLDER NOISE_S [--gzip]: simulated 1 kHz sweep (6 plateaus), once
 }
 median() { sort -n | awk '{a[NR]=$1} END {print a[int((NR+1)/2)]}'; }
 # run CMD...: prints "wall_s peak_kB cpu_s" of one run (stdout/stderr of CMD
-# dropped); cpu = user + system time of the process and its threads.
+# dropped); cpu = user + system time of the process and its threads. The
+# wall time is read from the clock in microseconds (time's %e has 10 ms
+# steps), less $overhead: the median time of `run true`, which starts
+# /usr/bin/time and a program that does nothing.
+overhead=0
 run() {
-  local tf
+  local tf t0 t1
   tf=$(mktemp)
-  /usr/bin/time -o "$tf" -f '%e %M %U %S' "$@" >/dev/null 2>&1 ||
+  t0=$EPOCHREALTIME
+  /usr/bin/time -o "$tf" -f '%M %U %S' "$@" >/dev/null 2>&1 ||
     { cat "$tf" >&2; rm -f "$tf"; return 1; }
-  tail -1 "$tf" | awk '{printf "%s %s %.2f\n", $1, $2, $3 + $4}'
+  t1=$EPOCHREALTIME
+  tail -1 "$tf" | awk -v a="$t0" -v b="$t1" -v o="$overhead" \
+    '{w = b - a - o; printf "%.4f %s %.2f\n", (w > 0 ? w : 0), $1, $2 + $3}'
   rm -f "$tf"
 }
 # measure CMD...: median wall and CPU over $repeat runs and the largest peak
@@ -79,6 +89,23 @@ measure() {
     [ "$k" -gt "$peak" ] && peak=$k
   done
   echo "$(printf '%s\n' "${walls[@]}" | median) $peak $(printf '%s\n' "${cpus[@]}" | median)"
+}
+# measure_vs_wc FILE CMD...: `wc -l FILE` and CMD in turns, $repeat times
+# each -> "wall_s peak_kB cpu_s wc_wall_s" (CMD's as measure, and the median
+# wall time of the wc -l runs between)
+measure_vs_wc() {
+  local file=$1 walls=() cpus=() wcs=() peak=0 w k c
+  shift
+  for _ in $(seq "$repeat"); do
+    read -r w k c < <(run wc -l "$file")
+    wcs+=("$w")
+    read -r w k c < <(run "$@")
+    walls+=("$w")
+    cpus+=("$c")
+    [ "$k" -gt "$peak" ] && peak=$k
+  done
+  echo "$(printf '%s\n' "${walls[@]}" | median) $peak $(printf '%s\n' "${cpus[@]}" | median)" \
+    "$(printf '%s\n' "${wcs[@]}" | median)"
 }
 # pandas: the time read_csv itself takes (bench/pandas_read.py reports it);
 # CPU and peak memory are of the whole python process (imports included).
@@ -108,13 +135,16 @@ size=$(stat -c %s "$log")
 rows=$(($(grep -c -v '^#' "$log") - 1))
 cat "$log" >/dev/null  # page cache warm
 
-declare -A W P C
+read -r overhead _ _ < <(measure true)
+declare -A W P C WC
 read -r W[wc] P[wc] C[wc] < <(measure wc -l "$log")
 read -r W[pandas] P[pandas] C[pandas] < <(pandas_read "$log")
 for t in 1 2; do
-  read -r W[ing$t] P[ing$t] C[ing$t] < <(measure "$bin" ingest "$log" --plan "$plan" -o "$out" --threads $t)
+  read -r W[ing$t] P[ing$t] C[ing$t] WC[ing$t] < <(measure_vs_wc "$log" \
+    "$bin" ingest "$log" --plan "$plan" -o "$out" --threads $t)
 done
-read -r W[gz] P[gz] C[gz] < <(measure "$bin" ingest "$log.gz" --plan "$plan" -o "$out" --threads 2)
+read -r W[gz] P[gz] C[gz] WC[gz] < <(measure_vs_wc "$log" \
+  "$bin" ingest "$log.gz" --plan "$plan" -o "$out" --threads 2)
 read -r W[gzcat] P[gzcat] C[gzcat] < <(measure gzip -dc "$log.gz")
 read -r W[ver] P[ver] C[ver] < <(measure "$bin" --version)
 
@@ -122,7 +152,7 @@ mb() { awk -v b="$1" 'BEGIN {printf "%.0f", b / 1e6}'; }
 row() {  # row LABEL KEY BYTES
   local label=$1 k=$2 bytes=$3
   awk -v l="$label" -v w="${W[$k]}" -v kb="${P[$k]}" -v c="${C[$k]}" -v b="$bytes" \
-    -v wc="${W[wc]}" -v cwc="${C[wc]}" -v pd="${W[pandas]}" \
+    -v wc="${WC[$k]:-${W[wc]}}" -v cwc="${C[wc]}" -v pd="${W[pandas]}" \
     -v ing="$([[ $k == ing* || $k == gz ]] && echo 1 || echo 0)" \
     'BEGIN {
        ratio_pd = ing ? sprintf("%.1f", pd / w) : "";
@@ -135,7 +165,11 @@ row() {  # row LABEL KEY BYTES
 echo
 echo "log: $log, $(mb "$size") MB, $rows rows at 1 kHz (simulate --noise-interval-s $noise_s);"
 echo "gzip copy $(mb "$(stat -c %s "$log.gz")") MB; $(nproc) cores, load average" \
-  "$(cut -d' ' -f1-3 /proc/loadavg) at the end; median of $repeat runs"
+  "$(cut -d' ' -f1-3 /proc/loadavg) at the end; median of $repeat runs; wall times less" \
+  "$(awk -v o="$overhead" 'BEGIN {printf "%.1f", o * 1000}') ms of /usr/bin/time start-up"
+echo
+echo "x wc -l (wall): of the ingest rows, against the wc -l runs paired with them (median" \
+  "$(awk -v a="${WC[ing2]}" 'BEGIN {printf "%.3f", a}') s beside --threads 2)"
 echo
 echo "| command | wall s | MB/s (text) | x wc -l (wall) | pandas / this (wall) | CPU s | x wc -l (CPU) | peak MB |"
 echo "|---|---:|---:|---:|---:|---:|---:|---:|"
@@ -153,9 +187,9 @@ if [ "$x4" = 1 ]; then
   log4=$dir/x4/log.csv
   size4=$(stat -c %s "$log4")
   cat "$log4" >/dev/null
-  read -r W[x4] P[x4] C[x4] < <(repeat=1 measure "$bin" ingest "$log4" --plan "$dir/x4/plan.csv" \
-    -o "$out" --threads 2)
-  read -r W[wc4] P[wc4] C[wc4] < <(repeat=1 measure wc -l "$log4")
+  read -r W[x4] P[x4] C[x4] W[wc4] < <(repeat=1 measure_vs_wc "$log4" \
+    "$bin" ingest "$log4" --plan "$dir/x4/plan.csv" -o "$out" --threads 2)
+  read -r _ P[wc4] C[wc4] < <(repeat=1 measure wc -l "$log4")  # its peak and CPU
   echo
   echo "4x log: $(mb "$size4") MB ($(awk -v a="$size4" -v b="$size" 'BEGIN {printf "%.2f", a / b}')" \
     "x the size), one run each"
