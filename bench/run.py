@@ -117,10 +117,16 @@ def stage_available(binary, stage):
 
 
 # ----------------------------------------------------------------------------- timing
+# Wall time of timed(["true"]) (median of 5): starting /usr/bin/time and a program that does
+# nothing. timed() subtracts it, so that the harness' own cost does not shrink ratios to the
+# fast peers (wc -l takes about 0.25 s per GB).
+TIMING_OVERHEAD_S = 0.0
+
+
 def timed(cmd, stdout_path=None, cwd=None):
     """Runs cmd under /usr/bin/time -f '%e %M %U %S'. Wall time from the monotonic clock around
-    the process (finer than %e); CPU time from the kernel's rusage of the process tree (wait4,
-    microseconds; %U + %S has 10 ms steps), peak memory from %M."""
+    the process (finer than %e), less TIMING_OVERHEAD_S; CPU time from the kernel's rusage of
+    the process tree (wait4, microseconds; %U + %S has 10 ms steps), peak memory from %M."""
     with tempfile.NamedTemporaryFile("r", suffix=".time", delete=False) as tf:
         time_path = tf.name
     out = open(stdout_path, "w") if stdout_path else subprocess.DEVNULL
@@ -131,7 +137,7 @@ def timed(cmd, stdout_path=None, cwd=None):
         p = subprocess.Popen(["/usr/bin/time", "-f", "%e %M %U %S", "-o", time_path] + cmd,
                              stdout=out, stderr=err, cwd=cwd)
         _, status, ru = os.wait4(p.pid, 0)
-        wall = time.perf_counter() - t0
+        wall = max(0.0, time.perf_counter() - t0 - TIMING_OVERHEAD_S)
         p.returncode = os.waitstatus_to_exitcode(status)
     finally:
         if stdout_path:
@@ -414,7 +420,6 @@ def bench_size(spec, args, binary, avail, scratch, python):
     ref_phases = []
     for r in range(runs):
         log(f"{name}: run {r + 1}/{runs}")
-        records["wc -l"].append(timed(["wc", "-l", log_path]))
         records["chambercal start-up"].append(timed([binary, "--version"]))
         if not args.no_pandas:
             for tool, extra in (("pandas.read_csv", []), ("pandas.read_csv (defaults)",
@@ -437,6 +442,9 @@ def bench_size(spec, args, binary, avail, scratch, python):
             if rec["rc"] == 0:
                 with open(ref_json) as f:
                     ref_phases.append(json.load(f)["phases_s"])
+        # wc -l right before chambercal ingest: the pair the ingest / wc -l ratio
+        # compares sees the same spell of a shared machine.
+        records["wc -l"].append(timed(["wc", "-l", log_path]))
         if avail["ingest"][0]:
             records["chambercal ingest"].append(
                 timed([binary, "ingest", log_path, "--plan", plan_path, "-o", plateaus_json]))
@@ -660,7 +668,9 @@ def write_markdown(res, path):
     L.append(f"Each figure is the median of {res['config']['runs']} run(s) per size"
              + (f" ({res['config']['runs_largest']} at the largest size)"
                 if res["config"]["runs_largest"] not in (None, res["config"]["runs"]) else "")
-             + ". Wall time from the harness' monotonic clock around each process, peak memory "
+             + ". Wall time from the harness' monotonic clock around each process, less "
+               f"{res['config'].get('timing_overhead_s', 0) * 1000:.1f} ms (the time of "
+               "`/usr/bin/time true`: the harness' own start-up), peak memory "
                "(max RSS) from `/usr/bin/time -f '%e %M %U %S'`, CPU time (user + system, all "
                "threads) from the kernel's rusage of the process. Each log is read "
                "once before timing, so every tool reads it from the page cache.\n")
@@ -989,6 +999,8 @@ def main():
     os.makedirs(args.scratch, exist_ok=True)
     os.makedirs(args.results, exist_ok=True)
 
+    global TIMING_OVERHEAD_S
+    TIMING_OVERHEAD_S = statistics.median(timed(["true"])["wall_s"] for _ in range(5))
     res = {"format": "chambercal-bench/results/1",
            "date": datetime.datetime.now().isoformat(timespec="seconds"),
            "command": " ".join(["bench/run.py"] + sys.argv[1:]), "quick": args.quick,
@@ -996,7 +1008,8 @@ def main():
            "config": {"sizes": args.sizes, "runs": args.runs, "runs_largest": args.runs_largest,
                       "rate_hz": args.rate_hz, "hold_s": args.hold_s, "scale_by": args.scale_by,
                       "seed": args.seed, "scratch": args.scratch, "binary": binary,
-                      "python": args.python, "reference_allan": not args.no_allan},
+                      "python": args.python, "reference_allan": not args.no_allan,
+                      "timing_overhead_s": TIMING_OVERHEAD_S},
            "thresholds": {"flat_memory_ratio": FLAT_MEMORY_RATIO,
                           "linear_exponent": LINEAR_EXPONENT, "accuracy_margin": ACCURACY_MARGIN}}
     avail = {s: stage_available(binary, s) for s in ("ingest", "fit", "thermal")}
