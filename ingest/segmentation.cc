@@ -354,15 +354,12 @@ MovingVariance6::MovingVariance6(size_t window) : window_(std::max<size_t>(windo
 
 void MovingVariance6::Recompute() {
 #if defined(__SSE2__)
-  __m128d r[3], s[3], q[3];
-  for (int k = 0; k < 3; ++k) {
-    r[k] = _mm_loadu_pd(ref_.data() + 2 * k);
-    s[k] = q[k] = _mm_setzero_pd();
-  }
+  __m128d s[3], q[3];
+  for (int k = 0; k < 3; ++k) s[k] = q[k] = _mm_setzero_pd();
   const double* x = ring_.front().data();
   for (size_t i = 0; i < window_; ++i, x += 6) {
     for (int k = 0; k < 3; ++k) {
-      const __m128d d = _mm_sub_pd(_mm_loadu_pd(x + 2 * k), r[k]);
+      const __m128d d = _mm_loadu_pd(x + 2 * k);
       s[k] = _mm_add_pd(s[k], d);
       q[k] = _mm_add_pd(q[k], _mm_mul_pd(d, d));
     }
@@ -376,7 +373,7 @@ void MovingVariance6::Recompute() {
   sum2_ = {};
   for (size_t i = 0; i < window_; ++i) {
     for (int a = 0; a < 6; ++a) {
-      const double d = ring_[i][a] - ref_[a];
+      const double d = ring_[i][a];
       sum_[a] += d;
       sum2_[a] += d * d;
     }

@@ -227,6 +227,8 @@ class MovingVariance6 {
 #endif
   void Recompute();
   size_t window_;
+  // The window's samples as offsets from ref_ (MovingVariance keeps the
+  // samples; the offsets are the same differences, taken once).
   std::vector<std::array<double, 6>> ring_;
   // The recomputations of MovingVariance come every window_ samples from
   // the first full window on: in step with the ring, when head_ becomes
@@ -378,14 +380,14 @@ inline void MovingVariance6::Step(const double x_in[6], double m2[2]) {
   double* slot = ring_[head_].data();
   if (kSteady || count_ >= window_) {
     for (int i = 0; i < 3; ++i) {
-      const __m128d d = _mm_sub_pd(_mm_loadu_pd(slot + 2 * i), r[i]);
+      const __m128d d = _mm_loadu_pd(slot + 2 * i);
       s[i] = _mm_sub_pd(s[i], d);
       q[i] = _mm_sub_pd(q[i], _mm_mul_pd(d, d));
     }
   }
   for (int i = 0; i < 3; ++i) {
-    _mm_storeu_pd(slot + 2 * i, x[i]);
     const __m128d d = _mm_sub_pd(x[i], r[i]);
+    _mm_storeu_pd(slot + 2 * i, d);
     s[i] = _mm_add_pd(s[i], d);
     q[i] = _mm_add_pd(q[i], _mm_mul_pd(d, d));
     _mm_storeu_pd(sum_.data() + 2 * i, s[i]);
@@ -436,12 +438,12 @@ inline void MovingVariance6::Step(const double x_in[6], double m2[2]) {
   double* slot = ring_[head_].data();
   for (int a = 0; a < 6; ++a) {
     if (count_ >= window_) {
-      const double d = slot[a] - ref_[a];
+      const double d = slot[a];
       sum_[a] -= d;
       sum2_[a] -= d * d;
     }
-    slot[a] = x[a];
     const double d = x[a] - ref_[a];
+    slot[a] = d;
     sum_[a] += d;
     sum2_[a] += d * d;
   }
