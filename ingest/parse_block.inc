@@ -689,7 +689,9 @@ inline __m512i LoadTable(const ByteTable& t) { return _mm512_load_si512(t.b); }
   const __m512i nf = _mm512_sub_epi8(end, dec);    // decimals
   const uint64_t fields = (uint64_t{1} << ncols) - 1;
   if ((_mm512_cmpgt_epu8_mask(nd, _mm512_set1_epi8(15)) & fields) != 0) return false;
-  const bool long_fields = (_mm512_cmpgt_epu8_mask(nd, _mm512_set1_epi8(8)) & fields) != 0;
+  // Fields of more than 8 digits (bit j: field j), which take a second
+  // gather in their half of the line.
+  const uint64_t long_fields = _mm512_cmpgt_epu8_mask(nd, _mm512_set1_epi8(8)) & fields;
   const __m512d pow10 = _mm512_setr_pd(1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7);
   const __m512d pow10_hi = _mm512_setr_pd(1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15);
   const __m512i place = LoadTable(kLanePlace);
@@ -705,7 +707,9 @@ inline __m512i LoadTable(const ByteTable& t) { return _mm512_load_si512(t.b); }
                                           _mm512_set1_epi8(64));
     __m512i d =
         LanesValue(_mm512_maskz_permutexvar_epi8(_mm512_cmpge_epu8_mask(ix, first), ix, digits));
-    if (long_fields) {  // the digits 9..15 from the end: byte end_j - 16 + b
+    // The digits 9..15 from the end (byte end_j - 16 + b), when a field of
+    // this half has them.
+    if ((long_fields >> (8 * h) & 0xFF) != 0) {
       const __m512i ix_hi = _mm512_sub_epi8(ix, _mm512_set1_epi8(8));
       const __m512i hi = LanesValue(
           _mm512_maskz_permutexvar_epi8(_mm512_cmpge_epu8_mask(ix_hi, first), ix_hi, digits));
