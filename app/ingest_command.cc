@@ -229,8 +229,9 @@ void AddIngestCommand(CLI::App& app) {
 
   // Reading.
   cmd->add_option("--threads", o.threads,
-                  "parse threads, the main one included, plus one that reads (0 = one per core, "
-                  "at most 4; 1 = everything on the main thread); the output does not depend on it")
+                  "parse threads, the main one included (plain files: they also read; gzip: plus "
+                  "one that reads; 0 = one per core, at most 4; 1 = everything on the main "
+                  "thread); the output does not depend on it")
       ->capture_default_str();
   cmd->add_option("--block-mib", args->block_mib, "read block size [MiB]")->capture_default_str();
   cmd->add_flag("--full-summary", args->full_summary, "print the full summary instead of one line");

@@ -295,7 +295,8 @@ namespace v3 {
 #if CHAMBERCAL_PARSE_V3
 #define CHAMBERCAL_PARSE_V4 1
 #pragma GCC push_options
-#pragma GCC target("avx2,bmi,bmi2,popcnt,lzcnt,avx512f,avx512bw,avx512dq,avx512vl,avx512vbmi,avx512vbmi2")
+#pragma GCC target( \
+    "avx2,bmi,bmi2,popcnt,lzcnt,avx512f,avx512bw,avx512dq,avx512vl,avx512vbmi,avx512vbmi2")
 #pragma GCC diagnostic push
 #pragma GCC diagnostic ignored "-Wunused-function"
 #define CHAMBERCAL_PARSE_V3_COPY 1
@@ -348,7 +349,7 @@ bool CpuRunsParseV4() {
 void RowBuffer::reserve(size_t n) {
   if (n <= capacity_) return;
   n = (n + kGroup - 1) / kGroup * kGroup;
-  auto* fresh = static_cast<LogRow*>(::operator new(n * sizeof(LogRow), std::align_val_t{64}));
+  auto* fresh = static_cast<LogRow*>(::operator new (n * sizeof(LogRow), std::align_val_t{64}));
   if (size_ > 0) std::memcpy(static_cast<void*>(fresh), data_, size_ * sizeof(LogRow));
   Free();
   data_ = fresh;
@@ -356,7 +357,7 @@ void RowBuffer::reserve(size_t n) {
 }
 
 void RowBuffer::Free() {
-  if (data_ != nullptr) ::operator delete(data_, std::align_val_t{64});
+  if (data_ != nullptr) ::operator delete (data_, std::align_val_t{64});
   data_ = nullptr;
   capacity_ = 0;
 }
@@ -393,6 +394,16 @@ struct LogReader::Impl {
   std::vector<std::unique_ptr<Work>> spare;
   size_t in_flight = 0;
   bool stop = false;
+  // Plain files: no reader thread; the parse threads (the caller among
+  // them) read the next block themselves, one at a time (`reading`), then
+  // parse it. On two cores this saves the reader's wake-ups, each of which
+  // preempted a parse thread (1 GB sweep, 2 threads: wall 0.76-0.79 ->
+  // 0.73 s). gzip keeps the reader thread: decompressing takes several
+  // times as long as parsing (1 GB sweep: gzip -dc 4.3 s), and the parse
+  // threads would wait that long for their turn (tried: 2.4 -> 2.8 s).
+  bool self_read = false;
+  bool reading = false;    // a thread is in ReadBlock
+  bool read_done = false;  // the block with `end` (or an error) was read
 
   ~Impl() {
     {
@@ -536,11 +547,73 @@ struct LogReader::Impl {
     }
   }
 
+  // Self-read: takes the reading turn and a free block when both are
+  // available (false: reading is over, or stop). Call with `lock` held.
+  bool TakeReadTurn(std::unique_lock<std::mutex>& lock, bool wait, std::unique_ptr<Work>* w) {
+    const auto ready = [&] { return stop || read_done || (!reading && in_flight < max_in_flight); };
+    if (wait) {
+      cv_read.wait(lock, ready);
+    } else if (!ready()) {
+      return false;
+    }
+    if (stop || read_done) return false;
+    reading = true;
+    ++in_flight;
+    *w = TakeSpare();
+    (*w)->batch.seq = next_seq_to_read++;
+    return true;
+  }
+  // Self-read: reads the block of the turn taken, hands the turn on, and
+  // parses the block (or queues the end). Call without the lock.
+  void ReadThenParse(std::unique_ptr<Work> w) {
+    try {
+      ReadBlock(w.get());
+    } catch (...) {
+      w->exception = std::current_exception();
+      w->end = true;
+    }
+    const bool last = w->end || w->error.set;
+    {
+      std::lock_guard<std::mutex> lock(mu);
+      reading = false;
+      if (last) {
+        read_done = true;
+        parsed[w->batch.seq] = std::move(w);
+      }
+    }
+    cv_read.notify_all();
+    if (last) {
+      cv_done.notify_all();
+      return;
+    }
+    ParseKeepingException(w.get());
+    {
+      std::lock_guard<std::mutex> lock(mu);
+      parsed[w->batch.seq] = std::move(w);
+    }
+    cv_done.notify_all();
+  }
+
+  void SelfReadWorkerLoop() {
+    while (true) {
+      std::unique_ptr<Work> w;
+      {
+        std::unique_lock<std::mutex> lock(mu);
+        if (!TakeReadTurn(lock, true, &w)) return;
+      }
+      ReadThenParse(std::move(w));
+    }
+  }
+
   void Start(int threads) {
     threaded = threads > 1;
     if (!threaded) return;
     plan.stream_rows = true;
     max_in_flight = static_cast<size_t>(threads + 2);
+    if (self_read) {
+      for (int i = 1; i < threads; ++i) workers.emplace_back([this] { SelfReadWorkerLoop(); });
+      return;
+    }
     reader = std::thread([this] { ReaderLoop(); });
     // The calling thread is one of the parse threads: it parses blocks while
     // the one it needs next is not ready, so threads - 1 workers suffice.
@@ -564,6 +637,13 @@ struct LogReader::Impl {
     }
     std::unique_lock<std::mutex> lock(mu);
     while (parsed.count(next_seq) == 0) {
+      std::unique_ptr<Work> w;
+      if (self_read && TakeReadTurn(lock, false, &w)) {  // read and parse one while waiting
+        lock.unlock();
+        ReadThenParse(std::move(w));
+        lock.lock();
+        continue;
+      }
       if (!to_parse.empty()) {  // parse one while waiting
         auto w = std::move(to_parse.front());
         to_parse.pop_front();
@@ -911,6 +991,7 @@ LogReader::LogReader(const std::string& path, const LogReaderOptions& options)
   }
   // Small files: a single thread is fastest and avoids thread start-up.
   if (im.source_eof && im.carry.size() < options.block_bytes) threads = 1;
+  im.self_read = !header_.gzip;
   im.Start(threads);
 }
 

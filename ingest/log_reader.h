@@ -89,11 +89,13 @@ struct ColumnMapping {
 
 struct LogReaderOptions {
   ColumnMapping mapping;
-  // Threads used to parse (plus one that reads): 0 = one per hardware core
-  // (at most 4); 1 = everything on the calling thread. With n > 1 the
-  // calling thread is one of the n: it parses blocks whenever the one it
-  // needs next is not ready yet, beside n - 1 workers. The rows do not
-  // depend on it.
+  // Threads used to parse: 0 = one per hardware core (at most 4); 1 =
+  // everything on the calling thread. With n > 1 the calling thread is one
+  // of the n: it parses blocks whenever the one it needs next is not ready
+  // yet, beside n - 1 workers. Plain files are read by the parse threads
+  // themselves (one block at a time, in order, each then parsing the block
+  // it read); gzip adds a thread that reads and decompresses. The rows do
+  // not depend on it.
   int threads = 0;
   // Bytes read per block [bytes]. Larger blocks mean fewer hand-offs and
   // more memory: at most threads + 2 blocks and their rows (about 3 x the
