@@ -295,8 +295,7 @@ namespace v3 {
 #if CHAMBERCAL_PARSE_V3
 #define CHAMBERCAL_PARSE_V4 1
 #pragma GCC push_options
-#pragma GCC target( \
-    "avx2,bmi,bmi2,popcnt,lzcnt,avx512f,avx512bw,avx512dq,avx512vl,avx512vbmi,avx512vbmi2")
+#pragma GCC target("avx2,bmi,bmi2,popcnt,lzcnt,avx512f,avx512bw,avx512dq,avx512vl,avx512vbmi,avx512vbmi2")
 #pragma GCC diagnostic push
 #pragma GCC diagnostic ignored "-Wunused-function"
 #define CHAMBERCAL_PARSE_V3_COPY 1
@@ -349,7 +348,7 @@ bool CpuRunsParseV4() {
 void RowBuffer::reserve(size_t n) {
   if (n <= capacity_) return;
   n = (n + kGroup - 1) / kGroup * kGroup;
-  auto* fresh = static_cast<LogRow*>(::operator new (n * sizeof(LogRow), std::align_val_t{64}));
+  auto* fresh = static_cast<LogRow*>(::operator new(n * sizeof(LogRow), std::align_val_t{64}));
   if (size_ > 0) std::memcpy(static_cast<void*>(fresh), data_, size_ * sizeof(LogRow));
   Free();
   data_ = fresh;
@@ -357,7 +356,7 @@ void RowBuffer::reserve(size_t n) {
 }
 
 void RowBuffer::Free() {
-  if (data_ != nullptr) ::operator delete (data_, std::align_val_t{64});
+  if (data_ != nullptr) ::operator delete(data_, std::align_val_t{64});
   data_ = nullptr;
   capacity_ = 0;
 }
@@ -637,10 +636,10 @@ struct LogReader::Impl {
     }
     std::unique_lock<std::mutex> lock(mu);
     while (parsed.count(next_seq) == 0) {
-      std::unique_ptr<Work> w;
-      if (self_read && TakeReadTurn(lock, false, &w)) {  // read and parse one while waiting
+      std::unique_ptr<Work> turn;
+      if (self_read && TakeReadTurn(lock, false, &turn)) {  // read and parse one while waiting
         lock.unlock();
-        ReadThenParse(std::move(w));
+        ReadThenParse(std::move(turn));
         lock.lock();
         continue;
       }
