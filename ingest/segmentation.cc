@@ -29,12 +29,7 @@ TemperatureTrace::TemperatureTrace(double bin_s, size_t max_bins)
 
 void TemperatureTrace::AddToNewBin(double t, double temp_c, const double* chamber_c) {
   NewBin(t, temp_c);
-  Bin& b = bins_.back();
-  AddTo(b, t, temp_c);
-  if (chamber_c != nullptr) {
-    ++b.n_chamber;
-    b.chamber_sum += *chamber_c;
-  }
+  AddTo(bins_.back(), t, temp_c, chamber_c);
   if (bins_.size() > max_bins_) Coarsen();
 }
 

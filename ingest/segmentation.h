@@ -42,24 +42,9 @@ class TemperatureTrace {
   // Inline: it runs for every row of a log. Most samples fall in the
   // current bin, whose time range is cached (empty before the first sample
   // and after a coarsening): one test before any division.
-  void Add(double t, double temp_c) {
-    if (!(t >= cur_lo_ && t < cur_hi_)) {
-      AddToNewBin(t, temp_c, nullptr);
-      return;
-    }
-    AddTo(bins_.back(), t, temp_c);
-  }
+  void Add(double t, double temp_c) { AddSample(t, temp_c, nullptr); }
   // With the chamber's temperature of the same sample.
-  void Add(double t, double temp_c, double chamber_c) {
-    if (!(t >= cur_lo_ && t < cur_hi_)) {
-      AddToNewBin(t, temp_c, &chamber_c);
-      return;
-    }
-    Bin& b = bins_.back();
-    AddTo(b, t, temp_c);
-    ++b.n_chamber;
-    b.chamber_sum += chamber_c;
-  }
+  void Add(double t, double temp_c, double chamber_c) { AddSample(t, temp_c, &chamber_c); }
   const std::vector<Bin>& bins() const { return bins_; }
   double bin_s() const { return bin_s_; }
   bool empty() const { return bins_.empty(); }
@@ -71,16 +56,28 @@ class TemperatureTrace {
                 std::vector<double>* chamber_c) const;
 
  private:
-  static void AddTo(Bin& b, double t, double temp_c) {
+  // chamber_c: nullptr without one.
+  [[gnu::always_inline]] void AddSample(double t, double temp_c, const double* chamber_c) {
+    if (!(t >= cur_lo_ && t < cur_hi_)) {
+      AddToNewBin(t, temp_c, chamber_c);
+      return;
+    }
+    AddTo(bins_.back(), t, temp_c, chamber_c);
+  }
+  static void AddTo(Bin& b, double t, double temp_c, const double* chamber_c) {
     ++b.n;
     b.t_sum += t;
     b.temp_sum += temp_c;
     b.temp_min = std::min(b.temp_min, temp_c);
     b.temp_max = std::max(b.temp_max, temp_c);
+    if (chamber_c != nullptr) {
+      ++b.n_chamber;
+      b.chamber_sum += *chamber_c;
+    }
   }
-  // Add outside the cached range: opens the bin of time t (unless it is the
-  // last one), caches its range, adds the sample, and coarsens when there
-  // are then more than max_bins_ bins.
+  // AddSample outside the cached range: opens the bin of time t (unless it
+  // is the last one), caches its range, adds the sample, and coarsens when
+  // there are then more than max_bins_ bins.
   void AddToNewBin(double t, double temp_c, const double* chamber_c);
   void NewBin(double t, double temp_c);
   void Coarsen();
