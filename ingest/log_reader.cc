@@ -469,6 +469,18 @@ struct LogReader::Impl {
     parse_block(plan, w->batch.text, &w->batch, &w->lines, &w->error);
   }
 
+  // Read on a pipeline thread (or the caller's single thread): a read
+  // failure ends the input there and travels with the block to the
+  // consumer, which throws it in file order.
+  void ReadBlockKeepingException(Work* w) {
+    try {
+      ReadBlock(w);
+    } catch (...) {
+      w->exception = std::current_exception();
+      w->end = true;
+    }
+  }
+
   // Parse on a pipeline thread: a failure travels with the block to the
   // consumer, which throws it in file order.
   void ParseKeepingException(Work* w) {
@@ -506,16 +518,11 @@ struct LogReader::Impl {
         w = TakeSpare();
       }
       w->batch.seq = next_seq_to_read++;
-      try {
-        ReadBlock(w.get());
-      } catch (...) {
-        w->exception = std::current_exception();
-        w->end = true;
-      }
+      ReadBlockKeepingException(w.get());
       const bool last = w->end || w->error.set;
       {
         std::lock_guard<std::mutex> lock(mu);
-        if (w->end || w->error.set) {
+        if (last) {
           parsed[w->batch.seq] = std::move(w);
           cv_done.notify_all();
         } else {
@@ -565,12 +572,7 @@ struct LogReader::Impl {
   // Self-read: reads the block of the turn taken, hands the turn on, and
   // parses the block (or queues the end). Call without the lock.
   void ReadThenParse(std::unique_ptr<Work> w) {
-    try {
-      ReadBlock(w.get());
-    } catch (...) {
-      w->exception = std::current_exception();
-      w->end = true;
-    }
+    ReadBlockKeepingException(w.get());
     const bool last = w->end || w->error.set;
     {
       std::lock_guard<std::mutex> lock(mu);
@@ -625,12 +627,7 @@ struct LogReader::Impl {
     if (!threaded) {
       auto w = TakeSpare();
       w->batch.seq = next_seq_to_read++;
-      try {
-        ReadBlock(w.get());
-      } catch (...) {
-        w->exception = std::current_exception();
-        w->end = true;
-      }
+      ReadBlockKeepingException(w.get());
       Parse(w.get());
       return w;
     }
