@@ -1,5 +1,6 @@
 add_library(chambercal_ingest
   allan.cc
+  large_buffer.cc
   ingest.cc
   log_reader.cc
   segmentation.cc
@@ -9,7 +10,7 @@ target_link_libraries(chambercal_ingest
   PRIVATE ZLIB::ZLIB Threads::Threads)
 
 chambercal_add_test(ingest_test
-  SOURCES log_reader_test.cc allan_test.cc segmentation_test.cc ingest_test.cc profile_test.cc
+  SOURCES log_reader_test.cc large_buffer_test.cc allan_test.cc segmentation_test.cc ingest_test.cc profile_test.cc
   LIBS chambercal_ingest ZLIB::ZLIB)
 
 if(CHAMBERCAL_BUILD_BENCHMARKS)

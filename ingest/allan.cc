@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 
+#include "ingest/large_buffer.h"
+
 namespace chambercal::ingest {
 
 std::vector<long long> AllanClusterSizes(size_t n, const AllanOptions& options) {
@@ -26,17 +28,16 @@ namespace {
 // k = 0..n; the tau0 factors cancel:
 //   AVAR(m) = sum_k (S_{k+2m} - 2 S_{k+m} + S_k)^2 / (2 m^2 (N + 1 - 2m)).
 // Four partial sums in a fixed order: vectorisable and deterministic.
-std::vector<double> AdevFromSums(const std::vector<double>& s, size_t n,
-                                 const std::vector<long long>& m) {
+std::vector<double> AdevFromSums(const double* s, size_t n, const std::vector<long long>& m) {
   std::vector<double> out;
   out.reserve(m.size());
   for (long long mm : m) {
     const size_t mu = static_cast<size_t>(mm);
     if (2 * mu >= n) break;
     const size_t terms = n + 1 - 2 * mu;  // k = 0 .. N - 2m
-    const double* a = s.data();
-    const double* b = s.data() + mu;
-    const double* c = s.data() + 2 * mu;
+    const double* a = s;
+    const double* b = s + mu;
+    const double* c = s + 2 * mu;
     double acc[4] = {0, 0, 0, 0};
     size_t k = 0;
     for (; k + 4 <= terms; k += 4) {
@@ -57,18 +58,20 @@ std::vector<double> AdevFromSums(const std::vector<double>& s, size_t n,
 }
 
 template <typename T>
-void PrefixSums(const T* y, size_t n, std::vector<double>* s) {
+void PrefixSums(const T* y, size_t n, double* s) {
   double mean = 0;
   for (size_t i = 0; i < n; ++i) mean += static_cast<double>(y[i]);
   mean /= static_cast<double>(n);
-  s->resize(n + 1);
   double acc = 0;
-  (*s)[0] = 0;
+  s[0] = 0;
   for (size_t i = 0; i < n; ++i) {
     acc += static_cast<double>(y[i]) - mean;
-    (*s)[i + 1] = acc;
+    s[i + 1] = acc;
   }
 }
+
+// Room for the n + 1 prefix sums of n samples.
+LargeBuffer PrefixSumStore(size_t n) { return LargeBuffer((n + 1) * sizeof(double)); }
 
 }  // namespace
 
@@ -76,8 +79,9 @@ std::vector<double> OverlappingAllanDeviation(const double* y, size_t n, double 
                                               const std::vector<long long>& m) {
   (void)rate_hz;  // ADEV in output units does not depend on tau0 once m is fixed
   if (n == 0) return {};
-  std::vector<double> s;
-  PrefixSums(y, n, &s);
+  LargeBuffer store = PrefixSumStore(n);
+  double* s = static_cast<double*>(store.data());
+  PrefixSums(y, n, s);
   return AdevFromSums(s, n, m);
 }
 
@@ -139,9 +143,10 @@ AllanCurve ComputeAllanCurve(const std::array<const T*, 3>& axis, size_t n, doub
   const std::vector<long long> m = AllanClusterSizes(n, options);
   if (m.empty() || !(rate_hz > 0)) return curve;
   for (long long mm : m) curve.tau_s.push_back(static_cast<double>(mm) / rate_hz);
-  std::vector<double> s;
+  LargeBuffer store = PrefixSumStore(n);
+  double* s = static_cast<double*>(store.data());
   for (int a = 0; a < 3; ++a) {
-    PrefixSums(axis[a], n, &s);
+    PrefixSums(axis[a], n, s);
     curve.adev[a] = AdevFromSums(s, n, m);
     curve.white_noise_density[a] = WhiteNoiseDensity(curve.tau_s, curve.adev[a], m, n, options);
     curve.bias_instability[a] = BiasInstability(curve.adev[a]);

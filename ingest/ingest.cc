@@ -18,6 +18,7 @@
 #include "core/pose_plan.h"
 #include "core/profile.h"
 #include "core/text_util.h"
+#include "ingest/large_buffer.h"
 
 namespace chambercal::ingest {
 namespace {
@@ -271,7 +272,10 @@ struct RunAcc {
 // leaves out are almost copies of their neighbours for clusters of several
 // blocks). The memory, 6 x cap floats, does not depend on the run length.
 struct AllanBuffer {
-  std::array<std::vector<float>, 6> v;
+  // At most `cap` points (>= 2, even: IngestOptions::allan_max_points is a
+  // power of two; see AllanCap).
+  explicit AllanBuffer(size_t cap) : cap_(cap) {}
+
   size_t points = 0;  // complete points stored
   size_t block = 1;   // samples per point
   size_t n = 0;       // samples added (points * block + partial_n)
@@ -286,13 +290,12 @@ struct AllanBuffer {
     partial = {};  // a run that ended inside a point left its sums here
     partial_n = 0;
   }
-  // `cap` >= 2, even (IngestOptions::allan_max_points is a power of two).
-  [[gnu::always_inline]] void Add(double t, const double d[6], size_t cap) {
+  [[gnu::always_inline]] void Add(double t, const double d[6]) {
     if (n == 0) t0 = t;
     t1 = t;
     ++n;
     if (block == 1) {
-      Push(d, cap);
+      Push(d);
       return;
     }
     for (int i = 0; i < 6; ++i) partial[i] += d[i];
@@ -302,7 +305,7 @@ struct AllanBuffer {
       for (int i = 0; i < 6; ++i) m[i] = partial[i] * inv;
       partial = {};
       partial_n = 0;
-      Push(m, cap);
+      Push(m);
     }
   }
   // Back to the first `samples` samples (a rest rolled back to a
@@ -327,29 +330,41 @@ struct AllanBuffer {
     ns.t_end_s = t1;
     for (int k = 0; k < 2; ++k) {
       ns.sensor[k] =
-          ComputeAllanCurve<float>({v[3 * k].data(), v[3 * k + 1].data(), v[3 * k + 2].data()},
-                                   points, rate / static_cast<double>(block), options);
+          ComputeAllanCurve<float>({Channel(3 * k), Channel(3 * k + 1), Channel(3 * k + 2)}, points,
+                                   rate / static_cast<double>(block), options);
     }
     return ns;
   }
 
  private:
-  void Push(const double d[6], size_t cap) {
-    if (v[0].size() < points + 1) {
-      const size_t grow = std::min(cap, std::max<size_t>(4096, 2 * points));
-      for (auto& b : v) b.resize(grow);
-    }
-    for (int i = 0; i < 6; ++i) v[i][points] = static_cast<float>(d[i]);
-    if (++points < cap) return;
-    for (auto& b : v) {
-      for (size_t j = 0; j < cap / 2; ++j) {
+  const float* Channel(int i) const { return static_cast<const float*>(store_.data()) + i * cap_; }
+  void Push(const double d[6]) {
+    // One allocation for the 6 channels at the first point, whatever the
+    // run's length: as a LargeBuffer its huge page faults in once.
+    if (store_.data() == nullptr) store_ = LargeBuffer(6 * cap_ * sizeof(float));
+    float* ch = static_cast<float*>(store_.data());
+    for (int i = 0; i < 6; ++i) ch[i * cap_ + points] = static_cast<float>(d[i]);
+    if (++points < cap_) return;
+    for (int i = 0; i < 6; ++i) {
+      float* b = ch + i * cap_;
+      for (size_t j = 0; j < cap_ / 2; ++j) {
         b[j] = static_cast<float>(0.5 * (static_cast<double>(b[2 * j]) + b[2 * j + 1]));
       }
     }
-    points = cap / 2;
+    points = cap_ / 2;
     block *= 2;
   }
+  size_t cap_;
+  LargeBuffer store_;  // channel i's points at [i cap_, i cap_ + points)
 };
+
+// Points an AllanBuffer holds before it averages pairs: the largest power of
+// two within IngestOptions::allan_max_points, at least 2 min_samples.
+size_t AllanCap(const IngestOptions& o) {
+  size_t cap = std::max<size_t>(2 * o.allan.min_samples, 4);
+  while (cap * 2 <= o.allan_max_points) cap *= 2;
+  return cap;
+}
 
 // Computes an Allan curve only for a run longer than every earlier run of
 // the same "visit" (consecutive runs within tolerance of the visit's first
@@ -378,7 +393,11 @@ struct VisitTracker {
 class RestTracker {
  public:
   RestTracker(const IngestOptions& o, bool has_temp, size_t window, size_t allan_cap)
-      : o_(o), has_temp_(has_temp), allan_cap_(allan_cap), rest_window_(window) {
+      : o_(o),
+        has_temp_(has_temp),
+        rest_visit_(allan_cap),
+        rest_buf_(allan_cap),
+        rest_window_(window) {
     mv_.emplace(window);
     for (RestChannel& ch : rest_ch_) ch.until_floor = static_cast<long long>(4 * mv_->window());
   }
@@ -447,7 +466,7 @@ class RestTracker {
     }
     double d[6];
     rest_.AddDiagonal(t, v, temp, d);
-    rest_buf_.Add(t, d, allan_cap_);
+    rest_buf_.Add(t, d);
     if (++rest_phase_ == rest_window_) rest_phase_ = 0;
     const double dt = t - rest_t0_, dy = temp - rest_temp0_;
     rest_fit_[0] += dt;
@@ -516,7 +535,6 @@ class RestTracker {
  private:
   const IngestOptions& o_;
   bool has_temp_ = false;
-  size_t allan_cap_ = 0;
   // Trailing-window variance of the accelerometer and the gyroscope.
   std::optional<MovingVariance6> mv_;
   struct RestChannel {
@@ -533,6 +551,7 @@ class RestTracker {
     double buf_t1 = 0;
   };
   struct RestVisit {
+    explicit RestVisit(size_t allan_cap) : buf(allan_cap) {}
     bool have = false;
     double temp = 0;
     PoseStats best;
@@ -587,10 +606,8 @@ class RestFeed {
 class Processor {
  public:
   Processor(const IngestOptions& o, const std::optional<PosePlan>& plan, const Resolved& r)
-      : o_(o), plan_(plan), r_(r), trace_(o.trace_bin_s, o.trace_max_bins) {
+      : o_(o), plan_(plan), r_(r), trace_(o.trace_bin_s, o.trace_max_bins), buf_(AllanCap(o)) {
     gap_limit_ = o.max_gap_periods / r.rate_hz;
-    allan_cap_ = std::max<size_t>(2 * o.allan.min_samples, 4);
-    while (allan_cap_ * 2 <= o.allan_max_points) allan_cap_ *= 2;
     if (plan_) {
       for (const Pose& p : plan_->poses) {
         if (p.id < 0 || p.id > 1000000) continue;
@@ -603,7 +620,7 @@ class Processor {
     if (r.detector) {
       detector_.emplace(r.rate_hz, o.detector);
     } else if (o.noise_from_rests) {
-      rests_feed_.Enable(o, r.has_temp, window, allan_cap_);
+      rests_feed_.Enable(o, r.has_temp, window, AllanCap(o));
     }
   }
 
@@ -739,7 +756,7 @@ class Processor {
     }
     double d[6];
     cur_.Add(row, temp, d);
-    if (cur_.is_static) buf_.Add(row.t, d, allan_cap_);
+    if (cur_.is_static) buf_.Add(row.t, d);
   }
 
   // ---- results
@@ -916,7 +933,6 @@ class Processor {
   std::vector<uint8_t> plan_kind_;  // per pose id: 0 absent, 1 moving pose, 2 static
   int pass_ = 1;
   double gap_limit_ = 0;
-  size_t allan_cap_ = 0;  // power of two: AllanBuffer::Add's cap
   bool have_prev_ = false, new_file_ = true;
   double prev_t_ = 0;
   bool have_first_t_ = false;

@@ -1,5 +1,7 @@
 #include "ingest/log_reader.h"
 
+#include "ingest/large_buffer.h"
+
 #include <fcntl.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -29,6 +31,7 @@
 #include <mutex>
 #include <new>
 #include <thread>
+#include <utility>
 
 #include "core/text_util.h"
 
@@ -228,28 +231,46 @@ using namespace base;  // NOLINT: the baseline copy is the default
 // what it exposes (the bytes are read into it right away).
 class TextBuffer {
  public:
-  char* data() { return data_.get(); }
+  TextBuffer() = default;
+  TextBuffer(TextBuffer&& o) noexcept
+      : mem_(std::move(o.mem_)), size_(std::exchange(o.size_, 0)), cap_(std::exchange(o.cap_, 0)) {}
+  TextBuffer& operator=(TextBuffer&& o) noexcept {
+    mem_ = std::move(o.mem_);
+    size_ = std::exchange(o.size_, 0);
+    cap_ = std::exchange(o.cap_, 0);
+    return *this;
+  }
+
+  char* data() { return static_cast<char*>(mem_.data()); }
   size_t size() const { return size_; }
   void Clear() { size_ = 0; }
   void Reserve(size_t n) {
     if (n <= cap_) return;
-    const size_t cap = std::max(n, cap_ + cap_ / 2);
-    std::unique_ptr<char[]> d(new char[cap + kParsePadding]());
-    if (size_ > 0) std::memcpy(d.get(), data_.get(), size_);
-    data_ = std::move(d);
-    cap_ = cap;
+    LargeBuffer mem(std::max(n, cap_ + cap_ / 2) + kParsePadding);
+    if (size_ > 0) std::memcpy(mem.data(), mem_.data(), size_);
+    mem_ = std::move(mem);
+    cap_ = mem_.bytes() - kParsePadding;
   }
   void SetSize(size_t n) { size_ = n; }  // n <= capacity
   void Append(const char* p, size_t n) {
     Reserve(size_ + n);
-    if (n > 0) std::memcpy(data_.get() + size_, p, n);
+    if (n > 0) std::memcpy(data() + size_, p, n);
     size_ += n;
   }
-  std::string_view view() const { return {data_.get(), size_}; }
+  void Assign(const char* p, size_t n) {
+    Clear();
+    Append(p, n);
+  }
+  // Drops the first n bytes (n <= size()).
+  void EraseFront(size_t n) {
+    if (n > 0) std::memmove(data(), data() + n, size_ - n);
+    size_ -= n;
+  }
+  std::string_view view() const { return {static_cast<const char*>(mem_.data()), size_}; }
 
  private:
-  std::unique_ptr<char[]> data_;
-  size_t size_ = 0, cap_ = 0;
+  LargeBuffer mem_;
+  size_t size_ = 0, cap_ = 0;  // cap_: mem_ less the padding
 };
 
 // A block on its way through the pipeline.
@@ -347,18 +368,11 @@ bool CpuRunsParseV4() {
 // ------------------------------------------------------------ RowBuffer
 void RowBuffer::reserve(size_t n) {
   if (n <= capacity_) return;
-  n = (n + kGroup - 1) / kGroup * kGroup;
-  auto* fresh = static_cast<LogRow*>(::operator new(n * sizeof(LogRow), std::align_val_t{64}));
-  if (size_ > 0) std::memcpy(static_cast<void*>(fresh), data_, size_ * sizeof(LogRow));
-  Free();
-  data_ = fresh;
-  capacity_ = n;
-}
-
-void RowBuffer::Free() {
-  if (data_ != nullptr) ::operator delete(data_, std::align_val_t{64});
-  data_ = nullptr;
-  capacity_ = 0;
+  LargeBuffer mem((n + kGroup - 1) / kGroup * kGroup * sizeof(LogRow));
+  if (size_ > 0) std::memcpy(mem.data(), data_, size_ * sizeof(LogRow));
+  mem_ = std::move(mem);
+  data_ = static_cast<LogRow*>(mem_.data());
+  capacity_ = mem_.bytes() / (kGroup * sizeof(LogRow)) * kGroup;
 }
 
 // ------------------------------------------------------------ implementation
@@ -370,7 +384,7 @@ struct LogReader::Impl {
                       ParseError*) = &base::ParseBlock;
   std::string path;
   std::unique_ptr<ByteSource> source;
-  std::string carry;
+  TextBuffer carry;
   bool source_eof = false;
   long long next_seq_to_read = 0;
 
@@ -420,10 +434,11 @@ struct LogReader::Impl {
   // end of input. Throws on read failure.
   void ReadBlock(Work* w) {
     TextBuffer& buf = w->buf;
-    buf.Clear();
-    buf.Append(carry.data(), carry.size());
-    carry.clear();
     const size_t want = options.block_bytes;
+    buf.Clear();
+    buf.Reserve(std::max(want, carry.size()));  // once, at the size of a block
+    buf.Append(carry.data(), carry.size());
+    carry.Clear();
     auto read_more = [&](size_t n) {
       buf.Reserve(buf.size() + n);
       const size_t got = source->Read(buf.data() + buf.size(), n);
@@ -443,7 +458,7 @@ struct LogReader::Impl {
       const void* nl = ::memrchr(d, '\n', buf.size());
       if (nl != nullptr) {
         const size_t last = static_cast<size_t>(static_cast<const char*>(nl) - d);
-        carry.assign(d + last + 1, buf.size() - last - 1);
+        carry.Assign(d + last + 1, buf.size() - last - 1);
         buf.SetSize(last + 1);
         break;
       }
@@ -675,7 +690,7 @@ struct LogReader::Impl {
 
 namespace {
 
-std::unique_ptr<ByteSource> OpenSource(const std::string& path, std::string* first,
+std::unique_ptr<ByteSource> OpenSource(const std::string& path, TextBuffer* first,
                                        size_t first_bytes, bool* gzip, long long* file_bytes) {
   const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
   if (fd < 0) {
@@ -694,10 +709,10 @@ std::unique_ptr<ByteSource> OpenSource(const std::string& path, std::string* fir
   ::posix_fadvise(fd, 0, 0, POSIX_FADV_SEQUENTIAL);
 #endif
   auto plain = std::make_unique<FdSource>(fd, path);
-  first->resize(first_bytes);
-  first->resize(plain->Read(first->data(), first_bytes));
+  first->Reserve(first_bytes);
+  first->SetSize(plain->Read(first->data(), first_bytes));
   const auto byte = [&](size_t i) {
-    return i < first->size() ? static_cast<unsigned char>((*first)[i]) : 0u;
+    return i < first->size() ? static_cast<unsigned char>(first->data()[i]) : 0u;
   };
   *gzip = byte(0) == 0x1f && byte(1) == 0x8b;
   if (*gzip) {
@@ -705,8 +720,7 @@ std::unique_ptr<ByteSource> OpenSource(const std::string& path, std::string* fir
     if (fd2 < 0) ThrowIo(path, std::string("cannot reopen log: ") + std::strerror(errno));
     plain.reset();
     auto gz = std::make_unique<GzSource>(fd2, path);
-    first->resize(first_bytes);
-    first->resize(gz->Read(first->data(), first_bytes));
+    first->SetSize(gz->Read(first->data(), first_bytes));
     return gz;
   }
   const char* other = nullptr;
@@ -766,7 +780,7 @@ LogReader::LogReader(const std::string& path, const LogReaderOptions& options)
   if (options.block_bytes < 4096) {
     throw Error(ErrorKind::kUsage, "block size below 4096 bytes", "use a larger block size");
   }
-  std::string text;
+  TextBuffer text;
   im.source = OpenSource(path, &text, options.block_bytes, &header_.gzip, &header_.file_bytes);
   if (text.size() < options.block_bytes && !im.source->ErrorPending()) im.source_eof = true;
   const ColumnMapping& map = options.mapping;
@@ -780,19 +794,19 @@ LogReader::LogReader(const std::string& path, const LogReaderOptions& options)
   if (options.use_v3 && options.use_v4 && CpuRunsParseV4()) im.parse_block = &v4::ParseBlock;
 #endif
 
-  if (text.empty()) {
+  if (text.size() == 0) {
     ThrowInput({path, 0, 0}, "log file is empty", "the logger wrote nothing; check the recording");
   }
   // Header phase: metadata and comment lines, blank lines, then the header
   // row (or the first data row without a header).
   size_t pos = 0;
   long long line_no = 0;
-  bool bom = text.size() >= 3 && StripBom(text).size() == text.size() - 3;
+  bool bom = text.size() >= 3 && StripBom(text.view()).size() == text.size() - 3;
   if (bom) pos = 3;
   bool found = false;
   std::string_view header_line;
   while (!found) {
-    size_t nl = text.find('\n', pos);
+    size_t nl = text.view().find('\n', pos);
     if (nl == std::string::npos && !im.source_eof) {
       if (text.size() - pos > options.max_line_bytes) {
         ThrowInput({path, line_no + 1, 1},
@@ -800,9 +814,9 @@ LogReader::LogReader(const std::string& path, const LogReaderOptions& options)
                    "this is not a line-oriented text log (binary data or missing line breaks)");
       }
       const size_t old = text.size();
-      text.resize(old + options.block_bytes);
+      text.Reserve(old + options.block_bytes);
       const size_t got = im.source->Read(text.data() + old, options.block_bytes);
-      text.resize(old + got);
+      text.SetSize(old + got);
       if (got < options.block_bytes && !im.source->ErrorPending()) im.source_eof = true;
       continue;
     }
@@ -980,7 +994,9 @@ LogReader::LogReader(const std::string& path, const LogReaderOptions& options)
                 "map the time column, or give a sample rate for a log without time");
   }
   im.next_line = line_no + 1;
-  im.carry.assign(text, std::min(pos, text.size()), std::string::npos);
+  // The rest of what was read is the start of the first block.
+  text.EraseFront(std::min(pos, text.size()));
+  im.carry = std::move(text);
   int threads = options.threads;
   if (threads <= 0) {
     threads = static_cast<int>(std::min(4u, std::max(1u, std::thread::hardware_concurrency())));

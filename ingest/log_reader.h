@@ -37,9 +37,11 @@
 #include <memory>
 #include <string>
 #include <string_view>
+#include <utility>
 #include <vector>
 
 #include "core/error.h"
+#include "ingest/large_buffer.h"
 
 namespace chambercal::ingest {
 
@@ -128,33 +130,27 @@ struct LogRow {
 
 static_assert(sizeof(LogRow) == 88 && alignof(LogRow) == 8, "LogRow layout");
 
-// The rows of a batch: a vector of LogRow on 64-byte aligned storage, so
-// that groups of 8 rows (704 bytes, 11 cache lines) start on a cache line;
-// the parser may write whole groups there with non-temporal stores
-// (GroupSlot).
+// The rows of a batch: a vector of LogRow on 64-byte aligned storage (a
+// LargeBuffer), so that groups of 8 rows (704 bytes, 11 cache lines) start
+// on a cache line; the parser may write whole groups there with
+// non-temporal stores (GroupSlot).
 class RowBuffer {
  public:
   static constexpr size_t kGroup = 8;
 
   RowBuffer() = default;
-  ~RowBuffer() { Free(); }
-  RowBuffer(RowBuffer&& o) noexcept : data_(o.data_), size_(o.size_), capacity_(o.capacity_) {
-    o.data_ = nullptr;
-    o.size_ = o.capacity_ = 0;
-  }
+  RowBuffer(RowBuffer&& o) noexcept
+      : mem_(std::move(o.mem_)),
+        data_(std::exchange(o.data_, nullptr)),
+        size_(std::exchange(o.size_, 0)),
+        capacity_(std::exchange(o.capacity_, 0)) {}
   RowBuffer& operator=(RowBuffer&& o) noexcept {
-    if (this != &o) {
-      Free();
-      data_ = o.data_;
-      size_ = o.size_;
-      capacity_ = o.capacity_;
-      o.data_ = nullptr;
-      o.size_ = o.capacity_ = 0;
-    }
+    mem_ = std::move(o.mem_);
+    data_ = std::exchange(o.data_, nullptr);
+    size_ = std::exchange(o.size_, 0);
+    capacity_ = std::exchange(o.capacity_, 0);
     return *this;
   }
-  RowBuffer(const RowBuffer&) = delete;
-  RowBuffer& operator=(const RowBuffer&) = delete;
 
   size_t size() const { return size_; }
   bool empty() const { return size_ == 0; }
@@ -188,8 +184,8 @@ class RowBuffer {
   void Commit(size_t n) { size_ += n; }
 
  private:
-  void Free();
-  LogRow* data_ = nullptr;
+  LargeBuffer mem_;
+  LogRow* data_ = nullptr;  // mem_.data()
   size_t size_ = 0, capacity_ = 0;
 };
 

@@ -376,15 +376,15 @@ void MovingVariance6::Recompute() {
 #endif
 }
 
-LogHistogram::LogHistogram() : bins_(size_t{1} << 16, 0) {}
+LogHistogram::LogHistogram() : store_(kBins * sizeof(long long), LargeBuffer::kZeroed) {}
 
 double LogHistogram::Quantile(double q) const {
   if (total_ == 0) return 0;
   const long long target = static_cast<long long>(std::floor(q * static_cast<double>(total_)));
   long long seen = zero_;
   if (seen > target) return 0;
-  for (size_t b = lo_; b <= hi_ && b < bins_.size(); ++b) {
-    seen += bins_[b];
+  for (size_t b = lo_; b <= hi_ && b < kBins; ++b) {
+    seen += bins()[b];
     if (seen > target) {
       // Centre of the bin: the next mantissa bit set.
       return std::bit_cast<double>((static_cast<uint64_t>(b) << 47) | (uint64_t{1} << 46));

@@ -19,6 +19,8 @@
 #include <emmintrin.h>
 #endif
 
+#include "ingest/large_buffer.h"
+
 namespace chambercal::ingest {
 
 // ------------------------------------------------------------ temperature
@@ -474,7 +476,11 @@ class LogHistogram {
   double Quantile(double q) const;
 
  private:
-  std::vector<long long> bins_;
+  static constexpr size_t kBins = size_t{1} << 16;
+  // 512 KiB of counts, mostly never touched: a zeroed LargeBuffer faults in
+  // as one huge page, where a std::vector would clear 128 small ones.
+  long long* bins() const { return static_cast<long long*>(store_.data()); }
+  LargeBuffer store_;
   size_t lo_ = SIZE_MAX, hi_ = 0;  // occupied bin range
   long long zero_ = 0, total_ = 0;
 };
@@ -492,7 +498,7 @@ inline void LogHistogram::Add(double v) {
   // Their top bits (after the sign) order like the values; 11 exponent + 5
   // mantissa bits = 32 bins per octave.
   const size_t b = static_cast<size_t>(bits >> 47);
-  ++bins_[b];
+  ++bins()[b];
   if (b < lo_) lo_ = b;  // rarely taken: branches, not a load-compare-store each
   if (b > hi_) hi_ = b;
 }

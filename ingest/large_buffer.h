@@ -1,0 +1,67 @@
+// Storage for ingest's large buffers: block text, parsed rows, the points of
+// an Allan curve and its prefix sums, histograms.
+//
+// Nearly every page of these buffers is touched, and on virtual machines a
+// page fault can cost as much as parsing a few hundred rows (8-9 us for each
+// 4 KiB page measured on the benchmark machine, 0.1 ms for a 2 MiB page). On
+// Linux an allocation of
+// kLargeBufferMinBytes or more is mapped on its own, 2 MiB aligned and
+// rounded up to whole 2 MiB pages, and marked for transparent huge pages
+// (madvise MADV_HUGEPAGE, which the kernel honours in its default "madvise"
+// mode). The first touch of each 2 MiB then takes one page fault instead of
+// 512. Smaller allocations, other systems and AddressSanitizer builds (which
+// must see the exact size to catch overruns) use aligned operator new.
+#pragma once
+
+#include <cstddef>
+
+namespace chambercal::ingest {
+
+#if defined(__linux__) && !defined(__SANITIZE_ADDRESS__)
+inline constexpr bool kLargeBufferMaps = true;
+#else
+inline constexpr bool kLargeBufferMaps = false;
+#endif
+
+// From this size on an allocation gets its own huge-page mapping: 64 small
+// pages fault in slower than one huge one, and the unused rest of the huge
+// page costs memory only.
+inline constexpr size_t kLargeBufferMinBytes = size_t{256} << 10;
+
+// One such allocation, 64-byte aligned, move-only.
+class LargeBuffer {
+ public:
+  LargeBuffer() = default;
+  enum Init { kUninitialized, kZeroed };
+  // At least min_bytes; bytes() tells how many (rounded up to whole 2 MiB
+  // for a mapping). kZeroed: all bytes() read as 0 (a fresh mapping does,
+  // without touching its pages). Throws std::bad_alloc.
+  explicit LargeBuffer(size_t min_bytes, Init init = kUninitialized);
+  ~LargeBuffer() { Free(); }
+  LargeBuffer(LargeBuffer&& o) noexcept : data_(o.data_), bytes_(o.bytes_) {
+    o.data_ = nullptr;
+    o.bytes_ = 0;
+  }
+  LargeBuffer& operator=(LargeBuffer&& o) noexcept {
+    if (this != &o) {
+      Free();
+      data_ = o.data_;
+      bytes_ = o.bytes_;
+      o.data_ = nullptr;
+      o.bytes_ = 0;
+    }
+    return *this;
+  }
+  LargeBuffer(const LargeBuffer&) = delete;
+  LargeBuffer& operator=(const LargeBuffer&) = delete;
+
+  void* data() const { return data_; }
+  size_t bytes() const { return bytes_; }
+
+ private:
+  void Free();
+  void* data_ = nullptr;
+  size_t bytes_ = 0;
+};
+
+}  // namespace chambercal::ingest
