@@ -15,6 +15,7 @@ set_target_properties(chambercal_png PROPERTIES
 target_link_libraries(chambercal_png PRIVATE OpenImageIO::OpenImageIO)
 
 add_library(chambercal_report
+  cairo_api.cc
   datasheet_pdf.cc
   figures.cc
   fleet.cc
@@ -28,11 +29,18 @@ add_library(chambercal_report
   text.cc
 )
 target_include_directories(chambercal_report PUBLIC ${PROJECT_SOURCE_DIR})
+# cairo is loaded at run time (report/cairo_api.h): its headers only, no link.
+target_include_directories(chambercal_report PRIVATE
+  $<TARGET_PROPERTY:PkgConfig::CAIRO,INTERFACE_INCLUDE_DIRECTORIES>)
 target_link_libraries(chambercal_report
   PUBLIC chambercal_core
-  PRIVATE PkgConfig::CAIRO nlohmann_json::nlohmann_json ${CMAKE_DL_LIBS})
+  PRIVATE nlohmann_json::nlohmann_json ${CMAKE_DL_LIBS})
+# The library file the build found, beside the soname, for Cairo() to load.
+find_library(CHAMBERCAL_CAIRO_LIBRARY NAMES cairo HINTS ${CAIRO_LIBRARY_DIRS} REQUIRED)
+file(REAL_PATH "${CHAMBERCAL_CAIRO_LIBRARY}" CHAMBERCAL_CAIRO_REAL_PATH)
 target_compile_definitions(chambercal_report PRIVATE
-  CHAMBERCAL_PNG_MODULE_BUILD_PATH="$<TARGET_FILE:chambercal_png>")
+  CHAMBERCAL_PNG_MODULE_BUILD_PATH="$<TARGET_FILE:chambercal_png>"
+  CHAMBERCAL_CAIRO_BUILD_PATH="${CHAMBERCAL_CAIRO_REAL_PATH}")
 # Whatever links the report library needs the module built.
 add_dependencies(chambercal_report chambercal_png)
 
