@@ -28,7 +28,14 @@ namespace {
 // k = 0..n; the tau0 factors cancel:
 //   AVAR(m) = sum_k (S_{k+2m} - 2 S_{k+m} + S_k)^2 / (2 m^2 (N + 1 - 2m)).
 // Four partial sums in a fixed order: vectorisable and deterministic.
-std::vector<double> AdevFromSums(const double* s, size_t n, const std::vector<long long>& m) {
+// A copy for AVX2 CPUs (the four sums in the lanes of one register, in the same
+// order: without FMA no operation is contracted, so both copies give the
+// same bits).
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+__attribute__((target_clones("avx2", "default")))
+#endif
+std::vector<double>
+AdevFromSums(const double* s, size_t n, const std::vector<long long>& m) {
   std::vector<double> out;
   out.reserve(m.size());
   for (long long mm : m) {
