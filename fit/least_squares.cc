@@ -1,14 +1,34 @@
 #include "fit/least_squares.h"
 
+#include <time.h>
 #include <IpIpoptApplication.hpp>
 #include <IpSolveStatistics.hpp>
 #include <IpTNLP.hpp>
+#include <IpUtils.hpp>
+
 #include <algorithm>
 #include <cmath>
 #include <map>
 #include <sstream>
 
 #include "core/error.h"
+
+// Ipopt 3.11 times every step of every iteration with getrusage(2), for its
+// CPU and system times: some 3,300 calls in a fit stage of 10 solves, 4 ms
+// of its 53 on the benchmark machine (a system call costs 1.2 us there), for
+// timing statistics chambercal never prints. Ipopt calls these two through
+// the dynamic linker, so the program's definitions replace the library's:
+// the CPU time is the monotonic clock (read without a system call) and the
+// system time 0. Ipopt's `max_cpu_time` therefore limits the wall time of a
+// solve (SolverOptions::max_cpu_time_s).
+namespace Ipopt {
+Number CpuTime() {
+  timespec ts{};
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return static_cast<Number>(ts.tv_sec) + 1e-9 * static_cast<Number>(ts.tv_nsec);
+}
+Number SysTime() { return 0; }
+}  // namespace Ipopt
 
 namespace chambercal {
 namespace {

@@ -46,7 +46,8 @@ struct SolverOptions {
   // Ipopt `acceptable_tol`: reported as "acceptable" (usable, flagged) when
   // the error stays below it for 15 iterations but `tolerance` is not reached.
   double acceptable_tolerance = 1e-6;
-  // Ipopt `max_cpu_time` [s].
+  // Ipopt `max_cpu_time` [s]: in chambercal the wall time of one solve (see
+  // Ipopt::CpuTime in least_squares.cc).
   double max_cpu_time_s = 60;
   // The start point is (close to) the optimum, e.g. from a closed-form
   // solve: start the barrier parameter at 1e-9 and keep the start point
