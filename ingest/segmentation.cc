@@ -383,8 +383,11 @@ double LogHistogram::Quantile(double q) const {
   const long long target = static_cast<long long>(std::floor(q * static_cast<double>(total_)));
   long long seen = zero_;
   if (seen > target) return 0;
-  for (size_t b = lo_; b <= hi_ && b < kBins; ++b) {
-    seen += bins()[b];
+  // The pending run counts in its bin.
+  const size_t lo = run_n_ > 0 ? std::min(lo_, run_bin_) : lo_;
+  const size_t hi = run_n_ > 0 ? std::max(hi_, run_bin_) : hi_;
+  for (size_t b = lo; b <= hi && b < kBins; ++b) {
+    seen += bins()[b] + (b == run_bin_ ? run_n_ : 0);
     if (seen > target) {
       // Centre of the bin: the next mantissa bit set.
       return std::bit_cast<double>((static_cast<uint64_t>(b) << 47) | (uint64_t{1} << 46));

@@ -480,9 +480,15 @@ class LogHistogram {
   // 512 KiB of counts, mostly never touched: a zeroed LargeBuffer faults in
   // as one huge page, where a std::vector would clear 128 small ones.
   long long* bins() const { return static_cast<long long*>(store_.data()); }
+  void Flush();
   LargeBuffer store_;
-  size_t lo_ = SIZE_MAX, hi_ = 0;  // occupied bin range
+  size_t lo_ = SIZE_MAX, hi_ = 0;  // occupied bin range (of bins(), not the run)
   long long zero_ = 0, total_ = 0;
+  // The latest values that fell into one bin, not yet in bins(): a moving
+  // variance stays in a bin for many samples, and an increment in memory
+  // whose address the previous increment's store may share stalls each row.
+  size_t run_bin_ = 0;
+  long long run_n_ = 0;
 };
 
 inline void LogHistogram::Add(double v) {
@@ -498,9 +504,20 @@ inline void LogHistogram::Add(double v) {
   // Their top bits (after the sign) order like the values; 11 exponent + 5
   // mantissa bits = 32 bins per octave.
   const size_t b = static_cast<size_t>(bits >> 47);
-  ++bins()[b];
-  if (b < lo_) lo_ = b;  // rarely taken: branches, not a load-compare-store each
-  if (b > hi_) hi_ = b;
+  if (b == run_bin_) {
+    ++run_n_;
+    return;
+  }
+  Flush();
+  run_bin_ = b;
+  run_n_ = 1;
+}
+
+inline void LogHistogram::Flush() {
+  if (run_n_ == 0) return;
+  bins()[run_bin_] += run_n_;
+  if (run_bin_ < lo_) lo_ = run_bin_;
+  if (run_bin_ > hi_) hi_ = run_bin_;
 }
 
 // Streaming moving-variance detector (centred window).

@@ -2,10 +2,12 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <bit>
 #include <cmath>
 #include <limits>
 #include <random>
+#include <vector>
 
 namespace chambercal::ingest {
 namespace {
@@ -231,6 +233,51 @@ TEST(LogHistogram, QuantilesWithinBinResolution) {
   EXPECT_NEAR(h.Quantile(0.1) / 500.0, 1.0, 0.016);
   EXPECT_NEAR(h.Quantile(0.5) / 2500.0, 1.0, 0.016);
   EXPECT_EQ(LogHistogram().Quantile(0.5), 0);
+}
+
+// Quantile is exact at the bin level whenever it is asked: values that
+// repeat a bin (as a moving variance does) and values that leave it, zeros
+// among them, the first value in bin 0, and a quantile asked in the middle
+// of a run, against a reference that keeps every value.
+TEST(LogHistogram, QuantilesMatchAllValuesAtEveryPoint) {
+  const auto centre = [](double v) {
+    const uint64_t b = std::bit_cast<uint64_t>(v) >> 47;
+    return std::bit_cast<double>((b << 47) | (uint64_t{1} << 46));
+  };
+  LogHistogram h;
+  std::vector<double> all;  // positive values, sorted for each check
+  long long zeros = 0;
+  uint64_t state = 12345;
+  const auto next = [&] {
+    state = state * 6364136223846793005ull + 1442695040888963407ull;
+    return state >> 11;
+  };
+  const auto add = [&](double v) {
+    h.Add(v);
+    if (v > 0) {
+      all.push_back(v);
+    } else {
+      ++zeros;
+    }
+  };
+  for (int step = 0; step < 3000; ++step) {
+    const uint64_t r = next();
+    const int repeat = 1 + static_cast<int>(r % 40);
+    double v = r % 17 == 0 ? 0.0 : std::ldexp(1.0 + (r % 1000) / 1000.0, static_cast<int>(r % 9));
+    // Once a run in bin 0 (the bin an empty run names) below all others.
+    if (step == 1500) v = std::numeric_limits<double>::denorm_min();
+    for (int k = 0; k < repeat; ++k) add(v);
+    if (step % 7 != 0) continue;
+    std::vector<double> sorted = all;
+    std::sort(sorted.begin(), sorted.end());
+    for (double q : {0.05, 0.3, 0.5, 0.77, 0.99}) {
+      const long long target =
+          static_cast<long long>(std::floor(q * static_cast<double>(h.count())));
+      const double want =
+          target < zeros ? 0.0 : centre(sorted[static_cast<size_t>(target - zeros)]);
+      ASSERT_EQ(h.Quantile(q), want) << "step " << step << " q " << q;
+    }
+  }
 }
 
 // Zero, negative, infinite and NaN values count as 0; the smallest and the
