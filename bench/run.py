@@ -296,12 +296,19 @@ def ensure_data(binary, data_dir, recipe):
     """Generates the sweep unless data_dir holds one made with the same options."""
     cmd = simulate_cmd(binary, data_dir, recipe["seed"], recipe["rate_hz"],
                        recipe["setpoints_c"], recipe["hold_s"], recipe["noise_interval_s"])
-    stamp = {"simulate_args": cmd[2:-2]}
     stamp_path = os.path.join(data_dir, "stamp.json")
     log_path = os.path.join(data_dir, "log.csv")
+
+    def stamp_of_log():
+        # The options, and the log's size and modification time: a log that
+        # something else rewrote (a test, an editor) is generated again.
+        st = os.stat(log_path)
+        return {"simulate_args": cmd[2:-2], "log_bytes": st.st_size,
+                "log_mtime_ns": st.st_mtime_ns}
+
     if os.path.exists(stamp_path) and os.path.exists(log_path):
         with open(stamp_path) as f:
-            if json.load(f) == stamp:
+            if json.load(f) == stamp_of_log():
                 return log_path, None
     shutil.rmtree(data_dir, ignore_errors=True)
     t0 = time.perf_counter()
@@ -309,7 +316,7 @@ def ensure_data(binary, data_dir, recipe):
     if p.returncode != 0:
         raise RuntimeError(f"simulate failed: {p.stderr.strip()}")
     with open(stamp_path, "w") as f:
-        json.dump(stamp, f)
+        json.dump(stamp_of_log(), f)
     return log_path, time.perf_counter() - t0
 
 

@@ -337,7 +337,10 @@ struct AllanBuffer {
   }
 
  private:
-  const float* Channel(int i) const { return static_cast<const float*>(store_.data()) + i * cap_; }
+  const float* Channel(int i) const {
+    const auto* ch = static_cast<const float*>(store_.data());
+    return ch == nullptr ? nullptr : ch + i * cap_;  // no point yet: nothing to offset
+  }
   void Push(const double d[6]) {
     // One allocation for the 6 channels at the first point, whatever the
     // run's length: as a LargeBuffer its huge page faults in once.

@@ -1,7 +1,5 @@
 #include "ingest/log_reader.h"
 
-#include "ingest/large_buffer.h"
-
 #include <fcntl.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -34,6 +32,7 @@
 #include <utility>
 
 #include "core/text_util.h"
+#include "ingest/large_buffer.h"
 
 namespace chambercal::ingest {
 
