@@ -6,7 +6,10 @@
 // simulate` writes: mostly rests labelled -1 with tumbles of settled poses)
 // is generated once into $CHAMBERCAL_BENCH_LOG (default
 // /tmp/chambercal_ingest_bench.csv) with $CHAMBERCAL_BENCH_MB megabytes
-// (default 300), and a gzip copy next to it. Reported per benchmark: MB/s of
+// (default 300), and a gzip copy next to it. A file there that this
+// benchmark did not write (no "# generated_by: ingest_benchmark" line) is
+// never overwritten: it is the log benchmarked, with the plan beside it
+// (<log>.plan.csv) when there is one. Reported per benchmark: MB/s of
 // input (bytes_per_second) over wall time, CPU time of the whole process
 // (all threads) and the process's peak resident memory so far.
 //
@@ -44,6 +47,16 @@ long long BenchBytes() {
 
 std::string PlanPath() { return BenchPath() + ".plan.csv"; }
 
+// Whether the file at path is a log this benchmark generated.
+bool Generated(const std::string& path) {
+  std::FILE* f = std::fopen(path.c_str(), "rb");
+  if (f == nullptr) return false;
+  char head[256] = {0};
+  const size_t got = std::fread(head, 1, sizeof(head) - 1, f);
+  std::fclose(f);
+  return std::string(head, got).find("\n# generated_by: ingest_benchmark\n") != std::string::npos;
+}
+
 // Writes the log: plateaus of 20 min at 1 kHz (a 15 min rest, a 27-pose
 // tumble of 4 s poses and 1 s moves, a dwell) and 10 min ramps at 5 deg C/min,
 // until the size is reached.
@@ -52,7 +65,8 @@ void Generate(const std::string& path, long long bytes) {
   if (f == nullptr) std::abort();
   std::setvbuf(f, nullptr, _IOFBF, 1 << 22);
   std::fputs(
-      "# format: chambercal-log/1\n# unit: bench-1\n# sensor: adxl345_itg3200\n"
+      "# format: chambercal-log/1\n# generated_by: ingest_benchmark\n# unit: bench-1\n"
+      "# sensor: adxl345_itg3200\n"
       "# rate_hz: 1000\n# gravity_mps2: 9.80665\n"
       "t,temp_c,ax,ay,az,gx,gy,gz,pose,chamber_c\n",
       f);
@@ -114,8 +128,9 @@ const std::string& Log() {
     const std::string p = BenchPath();
     std::error_code ec;
     const auto size = std::filesystem::file_size(p, ec);
-    if (ec || static_cast<long long>(size) < BenchBytes() ||
-        static_cast<long long>(size) > BenchBytes() + 1000) {
+    const bool missing = ec && !std::filesystem::exists(p);
+    if (missing || (Generated(p) && (static_cast<long long>(size) < BenchBytes() ||
+                                     static_cast<long long>(size) > BenchBytes() + 1000))) {
       Generate(p, BenchBytes());
       std::filesystem::remove(p + ".gz", ec);
     }
@@ -180,7 +195,8 @@ void RunIngest(benchmark::State& state, const std::string& path) {
   o.threads = static_cast<int>(state.range(0));
   for (auto _ : state) {
     IngestStageSummary summary;
-    PlateausArtifact a = Ingest(o, {path}, PlanPath(), &summary);
+    const std::string plan = std::filesystem::exists(PlanPath()) ? PlanPath() : std::string();
+    PlateausArtifact a = Ingest(o, {path}, plan, &summary);
     benchmark::DoNotOptimize(a.plateaus.size());
     state.counters["rows_M"] = static_cast<double>(summary.rows_read) / 1e6;
   }
