@@ -1,16 +1,15 @@
 // Storage for ingest's large buffers: block text, parsed rows, the points of
 // an Allan curve and its prefix sums, histograms.
 //
-// Nearly every page of these buffers is touched, and on virtual machines a
-// page fault can cost as much as parsing a few hundred rows (8-9 us for each
-// 4 KiB page measured on the benchmark machine, 0.1 ms for a 2 MiB page). On
-// Linux an allocation of
-// kLargeBufferMinBytes or more is mapped on its own, 2 MiB aligned and
-// rounded up to whole 2 MiB pages, and marked for transparent huge pages
-// (madvise MADV_HUGEPAGE, which the kernel honours in its default "madvise"
-// mode). The first touch of each 2 MiB then takes one page fault instead of
-// 512. Smaller allocations, other systems and AddressSanitizer builds (which
-// must see the exact size to catch overruns) use aligned operator new.
+// On virtual machines a page fault can cost as much as parsing a few hundred
+// rows: 8-9 us for each 4 KiB page on the benchmark machine, 0.1 ms for a
+// 2 MiB one. On Linux an allocation of kLargeBufferMinBytes or more is
+// mapped on its own, 2 MiB aligned and rounded up to whole 2 MiB pages, and
+// marked for transparent huge pages (madvise MADV_HUGEPAGE, which the
+// kernel honours in its default "madvise" mode): the first touch of each
+// 2 MiB takes one page fault instead of 512. Smaller allocations, other
+// systems and AddressSanitizer builds (which must see the exact size to
+// catch overruns) use aligned operator new.
 #pragma once
 
 #include <cstddef>
