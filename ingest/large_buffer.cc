@@ -30,12 +30,12 @@ LargeBuffer::LargeBuffer(size_t min_bytes, Init init) : bytes_(min_bytes) {
     data_ = reinterpret_cast<void*>(aligned);
     bytes_ = n;
     // Advice only: without huge pages the mapping works with small ones.
-    madvise(data_, n, MADV_HUGEPAGE);
+    if (init != kZeroedSparse) madvise(data_, n, MADV_HUGEPAGE);
     return;
   }
 #endif
   data_ = ::operator new(min_bytes, kAlign);
-  if (init == kZeroed) std::memset(data_, 0, min_bytes);
+  if (init != kUninitialized) std::memset(data_, 0, min_bytes);
 }
 
 void LargeBuffer::Free() {

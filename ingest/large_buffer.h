@@ -31,10 +31,15 @@ inline constexpr size_t kLargeBufferMinBytes = size_t{256} << 10;
 class LargeBuffer {
  public:
   LargeBuffer() = default;
-  enum Init { kUninitialized, kZeroed };
+  enum Init {
+    kUninitialized,
+    kZeroed,  // all bytes() read as 0 (a fresh mapping does, untouched)
+    // Zeros for memory used here and there (a histogram): a mapping without
+    // the huge-page advice, whose untouched 4 KiB pages cost nothing.
+    kZeroedSparse,
+  };
   // At least min_bytes; bytes() tells how many (rounded up to whole 2 MiB
-  // for a mapping). kZeroed: all bytes() read as 0 (a fresh mapping does,
-  // without touching its pages). Throws std::bad_alloc.
+  // for a mapping). Throws std::bad_alloc.
   explicit LargeBuffer(size_t min_bytes, Init init = kUninitialized);
   ~LargeBuffer() { Free(); }
   LargeBuffer(LargeBuffer&& o) noexcept : data_(o.data_), bytes_(o.bytes_) {

@@ -48,8 +48,10 @@ TEST(LargeBuffer, ZeroedReadsAsZerosAtEverySize) {
       LargeBuffer dirty(want);
       std::memset(dirty.data(), 0x5A, dirty.bytes());
     }
-    LargeBuffer b(want, LargeBuffer::kZeroed);
-    EXPECT_TRUE(AllZero(b)) << want;
+    for (LargeBuffer::Init init : {LargeBuffer::kZeroed, LargeBuffer::kZeroedSparse}) {
+      LargeBuffer b(want, init);
+      EXPECT_TRUE(AllZero(b)) << want << " " << init;
+    }
   }
 }
 

@@ -376,7 +376,7 @@ void MovingVariance6::Recompute() {
 #endif
 }
 
-LogHistogram::LogHistogram() : store_(kBins * sizeof(long long), LargeBuffer::kZeroed) {}
+LogHistogram::LogHistogram() : store_(kBins * sizeof(long long), LargeBuffer::kZeroedSparse) {}
 
 double LogHistogram::Quantile(double q) const {
   if (total_ == 0) return 0;

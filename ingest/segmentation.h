@@ -477,8 +477,9 @@ class LogHistogram {
 
  private:
   static constexpr size_t kBins = size_t{1} << 16;
-  // 512 KiB of counts, mostly never touched: a zeroed LargeBuffer faults in
-  // as one huge page, where a std::vector would clear 128 small ones.
+  // 512 KiB of counts, of which the values use a few octaves: a sparse
+  // zeroed LargeBuffer faults in those pages only, where a std::vector
+  // would clear all 128.
   long long* bins() const { return static_cast<long long*>(store_.data()); }
   void Flush();
   LargeBuffer store_;
