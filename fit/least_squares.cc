@@ -30,6 +30,21 @@ Number CpuTime() {
 Number SysTime() { return 0; }
 }  // namespace Ipopt
 
+// MUMPS 5.5 computes, after every call and at the start of every solve, the
+// size a save of its instance to disk would take (JOB = 7, which chambercal
+// never uses): a walk over its whole structure that was 11 % of the fit
+// stage, more than the factorizations. The results only fill informational
+// entries (KEEP8(55..58), RINFO(7..8), RINFOG(17..18)) that Ipopt does not
+// read. MUMPS calls it through the dynamic linker, so this definition
+// replaces it and reports sizes of 0 (its signature in 5.4 and 5.5:
+// the instance, then the two INTEGER(8) sizes it returns).
+extern "C" void __dmumps_save_restore_MOD_dmumps_compute_memory_save(void* /*id*/,
+                                                                    long long* file_size,
+                                                                    long long* struc_size) {
+  *file_size = 0;
+  *struc_size = 0;
+}
+
 namespace chambercal {
 namespace {
 
@@ -296,6 +311,23 @@ std::string SolverSummary::BriefReport() const {
   return s.str();
 }
 
+// A fresh IpoptApplication (its own options list and journalist), without
+// the default constructor's registration of all of Ipopt's options: some
+// 350, 0.4 ms on the benchmark machine, repeated for every solve although
+// the registry never changes. Each thread registers them once.
+static Ipopt::SmartPtr<Ipopt::IpoptApplication> NewIpoptApplication() {
+  thread_local const Ipopt::SmartPtr<Ipopt::RegisteredOptions> registry = [] {
+    Ipopt::SmartPtr<Ipopt::RegisteredOptions> r = new Ipopt::RegisteredOptions();
+    Ipopt::IpoptApplication::RegisterAllIpoptOptions(r);
+    return r;
+  }();
+  Ipopt::SmartPtr<Ipopt::Journalist> journalist = new Ipopt::Journalist();
+  Ipopt::SmartPtr<Ipopt::OptionsList> options = new Ipopt::OptionsList();
+  options->SetJournalist(journalist);
+  options->SetRegisteredOptions(registry);
+  return new Ipopt::IpoptApplication(registry, options, journalist);
+}
+
 SolverSummary SolveLeastSquares(const SolverOptions& options, const LeastSquaresProblem& problem,
                                 std::vector<double>* x) {
   if (problem.num_params <= 0 || static_cast<int>(x->size()) != problem.num_params ||
@@ -313,7 +345,7 @@ SolverSummary SolveLeastSquares(const SolverOptions& options, const LeastSquares
   SolverSummary summary;
   Ipopt::SmartPtr<LeastSquaresTnlp> tnlp =
       new LeastSquaresTnlp(problem, x, options.scale_parameters);
-  Ipopt::SmartPtr<Ipopt::IpoptApplication> app = new Ipopt::IpoptApplication(false);
+  Ipopt::SmartPtr<Ipopt::IpoptApplication> app = NewIpoptApplication();
   auto opts = app->Options();
   opts->SetIntegerValue("print_level", 0);
   if (!options.log_file.empty()) {
