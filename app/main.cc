@@ -2,6 +2,10 @@
 // stages live in the libraries.
 #include <unistd.h>
 
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
+
 #include <CLI/CLI.hpp>
 #include <cstdio>
 #include <cstdlib>
@@ -29,6 +33,17 @@ void PrintSummary(const std::string& text) {
 
 int main(int argc, char** argv) {
   using namespace chambercal;
+#if defined(__GLIBC__)
+  // A stage is a short batch process. By default glibc gives every block of
+  // 128 KiB and more its own mapping and returns freed memory at the top of
+  // the heap to the system, so each of the fit stage's solves mapped, faulted
+  // in and unmapped the same workspaces again (one page fault costs 8-9 us on
+  // the benchmark machine). Blocks up to 64 MiB now come from the heap, and
+  // the heap keeps up to 256 MiB of freed memory for the next allocation.
+  // Peak memory is unchanged; the large buffers of ingest map their own.
+  mallopt(M_MMAP_THRESHOLD, 64 << 20);
+  mallopt(M_TRIM_THRESHOLD, 256 << 20);
+#endif
   CLI::App app{"chambercal: temperature-chamber IMU calibration\n"
                "  simulate -> ingest -> fit -> thermal -> report; export, apply; fleet", "chambercal"};
   app.set_version_flag("--version", std::string("chambercal ") + CHAMBERCAL_VERSION);
