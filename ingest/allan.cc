@@ -77,8 +77,16 @@ void PrefixSums(const T* y, size_t n, double* s) {
   }
 }
 
-// Room for the n + 1 prefix sums of n samples.
-LargeBuffer PrefixSumStore(size_t n) { return LargeBuffer((n + 1) * sizeof(double)); }
+// Room for the n + 1 prefix sums of n samples: this thread's buffer, which
+// grows as needed and is kept. Ingest computes a curve for every visit of a
+// plateau, and a fresh mapping for each (2 MiB, to fault in, clear and unmap
+// again) stalled its row loop for about 0.3 ms a curve.
+double* PrefixSumStore(size_t n) {
+  thread_local LargeBuffer store;
+  const size_t bytes = (n + 1) * sizeof(double);
+  if (store.bytes() < bytes) store = LargeBuffer(bytes);
+  return static_cast<double*>(store.data());
+}
 
 }  // namespace
 
@@ -86,8 +94,7 @@ std::vector<double> OverlappingAllanDeviation(const double* y, size_t n, double 
                                               const std::vector<long long>& m) {
   (void)rate_hz;  // ADEV in output units does not depend on tau0 once m is fixed
   if (n == 0) return {};
-  LargeBuffer store = PrefixSumStore(n);
-  double* s = static_cast<double*>(store.data());
+  double* s = PrefixSumStore(n);
   PrefixSums(y, n, s);
   return AdevFromSums(s, n, m);
 }
@@ -150,8 +157,7 @@ AllanCurve ComputeAllanCurve(const std::array<const T*, 3>& axis, size_t n, doub
   const std::vector<long long> m = AllanClusterSizes(n, options);
   if (m.empty() || !(rate_hz > 0)) return curve;
   for (long long mm : m) curve.tau_s.push_back(static_cast<double>(mm) / rate_hz);
-  LargeBuffer store = PrefixSumStore(n);
-  double* s = static_cast<double*>(store.data());
+  double* s = PrefixSumStore(n);
   for (int a = 0; a < 3; ++a) {
     PrefixSums(axis[a], n, s);
     curve.adev[a] = AdevFromSums(s, n, m);
