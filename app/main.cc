@@ -32,7 +32,7 @@ void PrintSummary(const std::string& text) {
 
 }  // namespace chambercal::app
 
-#if defined(__GLIBC__)
+#if defined(__GLIBC__) && !defined(__SANITIZE_ADDRESS__)
 namespace {
 // The heap below the first 2 MiB boundary of its reserve, set aside and
 // never touched: reachable, so no leak checker reports it.
@@ -52,11 +52,10 @@ void* heap_head = nullptr;
 //   first 2 MiB boundary on, and the part below that boundary is set aside,
 //   so that allocations start on huge pages. Growth beyond uses small pages.
 // Ingest's large buffers map their own memory (LargeBuffer); its peak memory
-// is unchanged. AddressSanitizer builds keep their own allocator.
+// is unchanged. AddressSanitizer builds have their own allocator.
 void TuneHeap() {
   mallopt(M_MMAP_THRESHOLD, 64 << 20);
   mallopt(M_TRIM_THRESHOLD, 256 << 20);
-#if !defined(__SANITIZE_ADDRESS__)
   constexpr uintptr_t kHuge = uintptr_t{2} << 20, kReserve = uintptr_t{64} << 20;
   // Below M_MMAP_THRESHOLD, so from the heap, which grows by as much. malloc
   // writes a header at its end, where the one 2 MiB range with small pages
@@ -72,14 +71,13 @@ void TuneHeap() {
   // A block from the top chunk's start up to the boundary (malloc puts its
   // 16-byte header before the address it returns).
   if (lo - start > 64) heap_head = malloc(lo - start - 16);
-#endif
 }
 }  // namespace
 #endif
 
 int main(int argc, char** argv) {
   using namespace chambercal;
-#if defined(__GLIBC__)
+#if defined(__GLIBC__) && !defined(__SANITIZE_ADDRESS__)
   TuneHeap();
 #endif
   CLI::App app{"chambercal: temperature-chamber IMU calibration\n"
