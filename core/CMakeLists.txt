@@ -3,14 +3,16 @@ add_library(chambercal_core
   atomic_file.cc
   error.cc
   gravity.cc
+  module_loader.cc
   pose_plan.cc
   profile.cc
   sensor_model.cc
   text_util.cc
 )
 target_include_directories(chambercal_core PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(chambercal_core PUBLIC Eigen3::Eigen PRIVATE nlohmann_json::nlohmann_json)
+target_link_libraries(chambercal_core PUBLIC Eigen3::Eigen
+  PRIVATE nlohmann_json::nlohmann_json ${CMAKE_DL_LIBS})
 
 chambercal_add_test(core_test
-  SOURCES sensor_model_test.cc artifacts_test.cc gravity_test.cc
+  SOURCES sensor_model_test.cc artifacts_test.cc gravity_test.cc module_loader_test.cc
   LIBS chambercal_core)

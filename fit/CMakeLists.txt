@@ -8,7 +8,19 @@ add_library(chambercal_fit
   static_fit.cc
 )
 target_include_directories(chambercal_fit PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(chambercal_fit PUBLIC chambercal_core PRIVATE PkgConfig::IPOPT)
+target_link_libraries(chambercal_fit PUBLIC chambercal_core)
+
+# Ipopt (with MUMPS, BLAS/LAPACK and the Fortran runtime) in a module of its
+# own beside the binary, which SolveLeastSquares loads on first use
+# (fit/ipopt_module.h, core/module_loader.h): the other stages start without
+# those libraries.
+add_library(chambercal_ipopt MODULE ipopt_module.cc)
+target_include_directories(chambercal_ipopt PRIVATE ${PROJECT_SOURCE_DIR})
+target_link_libraries(chambercal_ipopt PRIVATE PkgConfig::IPOPT)
+set_target_properties(chambercal_ipopt PROPERTIES LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/app)
+target_compile_definitions(chambercal_fit PRIVATE
+  CHAMBERCAL_IPOPT_MODULE_BUILD_PATH="$<TARGET_FILE:chambercal_ipopt>")
+add_dependencies(chambercal_fit chambercal_ipopt)
 
 # Synthetic reference-free plateaus (static poses and the motions between
 # them) for the tests, the Monte-Carlo study and the benchmarks.

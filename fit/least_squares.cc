@@ -1,251 +1,28 @@
 #include "fit/least_squares.h"
 
-#include <time.h>
-#include <IpIpoptApplication.hpp>
-#include <IpSolveStatistics.hpp>
-#include <IpTNLP.hpp>
-#include <IpUtils.hpp>
-
 #include <algorithm>
 #include <cmath>
-#include <map>
 #include <sstream>
+#include <string>
 
 #include "core/error.h"
+#include "core/module_loader.h"
+#include "fit/ipopt_module.h"
 
-// Ipopt 3.11 times every step of every iteration with getrusage(2), for its
-// CPU and system times: some 3,300 calls in a fit stage of 10 solves, 4 ms
-// of its 53 on the benchmark machine (a system call costs 1.2 us there), for
-// timing statistics chambercal never prints. Ipopt calls these two through
-// the dynamic linker, so the program's definitions replace the library's:
-// the CPU time is the monotonic clock (read without a system call) and the
-// system time 0. Ipopt's `max_cpu_time` therefore limits the wall time of a
-// solve (SolverOptions::max_cpu_time_s).
-namespace Ipopt {
-Number CpuTime() {
-  timespec ts{};
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return static_cast<Number>(ts.tv_sec) + 1e-9 * static_cast<Number>(ts.tv_nsec);
-}
-Number SysTime() { return 0; }
-}  // namespace Ipopt
-
-// MUMPS 5.5 computes, after every call and at the start of every solve, the
-// size a save of its instance to disk would take (JOB = 7, which chambercal
-// never uses): a walk over its whole structure that was 11 % of the fit
-// stage, more than the factorizations. The results only fill informational
-// entries (KEEP8(55..58), RINFO(7..8), RINFOG(17..18)) that Ipopt does not
-// read. MUMPS calls it through the dynamic linker, so this definition
-// replaces it and reports sizes of 0 (its signature in 5.4 and 5.5:
-// the instance, then the two INTEGER(8) sizes it returns).
-extern "C" void __dmumps_save_restore_MOD_dmumps_compute_memory_save(void* /*id*/,
-                                                                    long long* file_size,
-                                                                    long long* struc_size) {
-  *file_size = 0;
-  *struc_size = 0;
-}
+#ifndef CHAMBERCAL_IPOPT_MODULE_BUILD_PATH
+#define CHAMBERCAL_IPOPT_MODULE_BUILD_PATH ""
+#endif
 
 namespace chambercal {
 namespace {
 
-using Ipopt::Index;
-using Ipopt::Number;
-
-// The one place where Ipopt's status codes become ours.
-SolverTermination MapStatus(Ipopt::SolverReturn status) {
-  switch (status) {
-    case Ipopt::SUCCESS:
-      return SolverTermination::kConverged;
-    case Ipopt::STOP_AT_ACCEPTABLE_POINT:
-      return SolverTermination::kAcceptable;
-    case Ipopt::MAXITER_EXCEEDED:
-      return SolverTermination::kMaxIterations;
-    case Ipopt::CPUTIME_EXCEEDED:
-      return SolverTermination::kMaxTime;
-    case Ipopt::STOP_AT_TINY_STEP:
-      return SolverTermination::kTinyStep;
-    case Ipopt::LOCAL_INFEASIBILITY:
-      return SolverTermination::kInfeasible;
-    case Ipopt::DIVERGING_ITERATES:
-      return SolverTermination::kDiverging;
-    case Ipopt::RESTORATION_FAILURE:
-    case Ipopt::ERROR_IN_STEP_COMPUTATION:
-    case Ipopt::INVALID_NUMBER_DETECTED:
-      return SolverTermination::kNumericalFailure;
-    case Ipopt::TOO_FEW_DEGREES_OF_FREEDOM:
-    case Ipopt::INVALID_OPTION:
-      return SolverTermination::kInvalidProblem;
-    default:
-      return SolverTermination::kInternalError;
-  }
+// The Ipopt module, loaded the first time a problem is solved.
+const IpoptModule& Module() {
+  static const auto* const module = static_cast<const IpoptModule*>(
+      LoadModuleTable(kIpoptModuleFile, "CHAMBERCAL_IPOPT_MODULE",
+                      CHAMBERCAL_IPOPT_MODULE_BUILD_PATH, kIpoptModuleEntry, kIpoptModuleSignature));
+  return *module;
 }
-
-class LeastSquaresTnlp : public Ipopt::TNLP {
- public:
-  LeastSquaresTnlp(const LeastSquaresProblem& p, std::vector<double>* x, bool scale)
-      : p_(p), x_(x), scale_(scale) {
-    // Hessian pattern of J^T J (lower triangle): for every residual row, all
-    // pairs of its Jacobian entries.
-    std::vector<std::vector<int>> row_entries(static_cast<size_t>(p.num_residuals));
-    for (size_t k = 0; k < p.jac_rows.size(); ++k)
-      row_entries[p.jac_rows[k]].push_back(static_cast<int>(k));
-    std::map<std::pair<int, int>, int> hess_index;
-    for (const auto& entries : row_entries) {
-      for (int a : entries) {
-        for (int b : entries) {
-          const int ca = p.jac_cols[a], cb = p.jac_cols[b];
-          if (ca < cb) continue;
-          auto [it, inserted] =
-              hess_index.emplace(std::make_pair(ca, cb), static_cast<int>(hess_index.size()));
-          pairs_.push_back({a, b, it->second});
-        }
-      }
-    }
-    hess_rows_.resize(hess_index.size());
-    hess_cols_.resize(hess_index.size());
-    for (const auto& [rc, idx] : hess_index) {
-      hess_rows_[idx] = rc.first;
-      hess_cols_[idx] = rc.second;
-    }
-    r_.resize(static_cast<size_t>(p.num_residuals));
-    jac_.resize(p.jac_rows.size());
-  }
-
-  Ipopt::SolverReturn status() const { return status_; }
-  double final_cost() const { return final_cost_; }
-  double initial_cost() const { return initial_cost_; }
-
-  bool get_nlp_info(Index& n, Index& m, Index& nnz_jac_g, Index& nnz_h_lag,
-                    IndexStyleEnum& index_style) override {
-    n = p_.num_params;
-    m = 0;
-    nnz_jac_g = 0;
-    nnz_h_lag = static_cast<Index>(hess_rows_.size());
-    index_style = C_STYLE;
-    return true;
-  }
-
-  bool get_bounds_info(Index n, Number* x_l, Number* x_u, Index, Number*, Number*) override {
-    for (Index i = 0; i < n; ++i) {
-      x_l[i] = p_.lower.empty() ? -kInfiniteBound : p_.lower[i];
-      x_u[i] = p_.upper.empty() ? kInfiniteBound : p_.upper[i];
-    }
-    return true;
-  }
-
-  bool get_starting_point(Index n, bool init_x, Number* x, bool, Number*, Number*, Index, bool,
-                          Number*) override {
-    if (init_x) std::copy(x_->begin(), x_->begin() + n, x);
-    return true;
-  }
-
-  bool get_scaling_parameters(Number& obj_scaling, bool& use_x_scaling, Index n, Number* x_scaling,
-                              bool& use_g_scaling, Index, Number*) override {
-    obj_scaling = 1;
-    use_g_scaling = false;
-    use_x_scaling = false;
-    if (!scale_) return true;
-    // Column norms of the Jacobian at the start point; Ipopt then solves for
-    // x_scaling * x.
-    std::vector<double> col(static_cast<size_t>(n), 0.0);
-    if (!p_.evaluate(x_->data(), r_.data(), jac_.data())) return true;
-    for (size_t k = 0; k < jac_.size(); ++k) col[p_.jac_cols[k]] += jac_[k] * jac_[k];
-    // The objective is scaled to about 1 at the start: the scaled gradient
-    // can then reach `tol` above the round-off floor of the line search,
-    // sqrt(eps * f) in unscaled units (a chi-square of 100 stalls at a
-    // gradient of 1e-7 otherwise, 1e-7 sigma from the optimum).
-    double f0 = 0;
-    for (double v : r_) f0 += 0.5 * v * v;
-    if (std::isfinite(f0) && f0 > 1) obj_scaling = 1.0 / f0;
-    for (Index i = 0; i < n; ++i) {
-      const double c = std::sqrt(col[static_cast<size_t>(i)]);
-      x_scaling[i] = std::isfinite(c) && c > 0 ? c : 1.0;
-    }
-    use_x_scaling = true;
-    valid_ = false;  // the cache holds the start point, not Ipopt's current x
-    return true;
-  }
-
-  bool eval_f(Index, const Number* x, bool new_x, Number& obj_value) override {
-    if (!Update(x, new_x, false)) return false;
-    double s = 0;
-    for (double v : r_) s += v * v;
-    obj_value = 0.5 * s;
-    if (!have_initial_) {
-      initial_cost_ = obj_value;
-      have_initial_ = true;
-    }
-    return true;
-  }
-
-  bool eval_grad_f(Index n, const Number* x, bool new_x, Number* grad_f) override {
-    if (!Update(x, new_x, true)) return false;
-    std::fill(grad_f, grad_f + n, 0.0);
-    for (size_t k = 0; k < jac_.size(); ++k) grad_f[p_.jac_cols[k]] += jac_[k] * r_[p_.jac_rows[k]];
-    return true;
-  }
-
-  bool eval_g(Index, const Number*, bool, Index, Number*) override { return true; }
-  bool eval_jac_g(Index, const Number*, bool, Index, Index, Index*, Index*, Number*) override {
-    return true;
-  }
-
-  bool eval_h(Index, const Number* x, bool new_x, Number obj_factor, Index, const Number*, bool,
-              Index, Index* iRow, Index* jCol, Number* values) override {
-    if (values == nullptr) {
-      for (size_t k = 0; k < hess_rows_.size(); ++k) {
-        iRow[k] = hess_rows_[k];
-        jCol[k] = hess_cols_[k];
-      }
-      return true;
-    }
-    if (!Update(x, new_x, true)) return false;
-    std::fill(values, values + hess_rows_.size(), 0.0);
-    for (const Pair& pr : pairs_) values[pr.hess] += obj_factor * jac_[pr.a] * jac_[pr.b];
-    return true;
-  }
-
-  void finalize_solution(Ipopt::SolverReturn status, Index n, const Number* x, const Number*,
-                         const Number*, Index, const Number*, const Number*, Number obj_value,
-                         const Ipopt::IpoptData*, Ipopt::IpoptCalculatedQuantities*) override {
-    status_ = status;
-    final_cost_ = obj_value;
-    std::copy(x, x + n, x_->begin());
-  }
-
- private:
-  struct Pair {
-    int a, b, hess;
-  };
-
-  // Residuals at x, and the Jacobian when `need_jac` (line-search trial
-  // points only need the residuals).
-  bool Update(const Number* x, bool new_x, bool need_jac) {
-    if (new_x || !valid_) {
-      valid_ = p_.evaluate(x, r_.data(), need_jac ? jac_.data() : nullptr);
-      have_jac_ = need_jac;
-    } else if (need_jac && !have_jac_) {
-      valid_ = p_.evaluate(x, r_.data(), jac_.data());
-      have_jac_ = true;
-    }
-    if (valid_) {
-      for (double v : r_) valid_ = valid_ && std::isfinite(v);
-    }
-    return valid_;
-  }
-
-  const LeastSquaresProblem& p_;
-  std::vector<double>* x_;
-  std::vector<Pair> pairs_;
-  std::vector<Index> hess_rows_, hess_cols_;
-  std::vector<double> r_, jac_;
-  bool valid_ = false;
-  bool have_jac_ = false;
-  bool scale_ = true;
-  bool have_initial_ = false;
-  double initial_cost_ = 0, final_cost_ = 0;
-  Ipopt::SolverReturn status_ = Ipopt::UNASSIGNED;
-};
 
 }  // namespace
 
@@ -311,23 +88,6 @@ std::string SolverSummary::BriefReport() const {
   return s.str();
 }
 
-// A fresh IpoptApplication (its own options list and journalist), without
-// the default constructor's registration of all of Ipopt's options: some
-// 350, 0.4 ms on the benchmark machine, repeated for every solve although
-// the registry never changes. Each thread registers them once.
-static Ipopt::SmartPtr<Ipopt::IpoptApplication> NewIpoptApplication() {
-  thread_local const Ipopt::SmartPtr<Ipopt::RegisteredOptions> registry = [] {
-    Ipopt::SmartPtr<Ipopt::RegisteredOptions> r = new Ipopt::RegisteredOptions();
-    Ipopt::IpoptApplication::RegisterAllIpoptOptions(r);
-    return r;
-  }();
-  Ipopt::SmartPtr<Ipopt::Journalist> journalist = new Ipopt::Journalist();
-  Ipopt::SmartPtr<Ipopt::OptionsList> options = new Ipopt::OptionsList();
-  options->SetJournalist(journalist);
-  options->SetRegisteredOptions(registry);
-  return new Ipopt::IpoptApplication(registry, options, journalist);
-}
-
 SolverSummary SolveLeastSquares(const SolverOptions& options, const LeastSquaresProblem& problem,
                                 std::vector<double>* x) {
   if (problem.num_params <= 0 || static_cast<int>(x->size()) != problem.num_params ||
@@ -343,59 +103,11 @@ SolverSummary SolveLeastSquares(const SolverOptions& options, const LeastSquares
     }
   }
   SolverSummary summary;
-  Ipopt::SmartPtr<LeastSquaresTnlp> tnlp =
-      new LeastSquaresTnlp(problem, x, options.scale_parameters);
-  Ipopt::SmartPtr<Ipopt::IpoptApplication> app = NewIpoptApplication();
-  auto opts = app->Options();
-  opts->SetIntegerValue("print_level", 0);
-  if (!options.log_file.empty()) {
-    opts->SetStringValue("output_file", options.log_file);
-    opts->SetIntegerValue("file_print_level", 5);
-  }
-  opts->SetStringValue("nlp_scaling_method",
-                       options.scale_parameters ? "user-scaling" : "gradient-based");
-  opts->SetStringValue("sb", "yes");
-  opts->SetIntegerValue("max_iter", options.max_iterations);
-  opts->SetNumericValue("tol", options.tolerance);
-  opts->SetNumericValue("acceptable_tol", options.acceptable_tolerance);
-  opts->SetNumericValue("max_cpu_time", options.max_cpu_time_s);
-  opts->SetStringValue("hessian_approximation", "exact");
-  opts->SetStringValue("linear_solver", "mumps");
-  if (options.start_is_near_optimum) {
-    // The interior-point barrier starts small and the start point is not
-    // pushed away from the bounds: Ipopt then verifies and polishes the
-    // start in a few iterations instead of re-solving from a central path.
-    opts->SetStringValue("mu_strategy", "monotone");
-    opts->SetNumericValue("mu_init", 1e-9);
-    opts->SetNumericValue("bound_push", 1e-9);
-    opts->SetNumericValue("bound_frac", 1e-9);
-  } else {
-    opts->SetStringValue("mu_strategy", "adaptive");
-  }
-  opts->SetNumericValue("nlp_lower_bound_inf", -kInfiniteBound * 0.99);
-  opts->SetNumericValue("nlp_upper_bound_inf", kInfiniteBound * 0.99);
   if (options.check_derivatives) {
     summary.derivative_check_errors =
         CheckJacobian(problem, *x, options.derivative_check_tolerance);
   }
-  // "" skips reading an ipopt.opt that may lie in the working directory.
-  if (app->Initialize("") != Ipopt::Solve_Succeeded) {
-    summary.termination = SolverTermination::kInternalError;
-    summary.message = "Ipopt failed to initialise";
-    return summary;
-  }
-  const Ipopt::ApplicationReturnStatus rc = app->OptimizeTNLP(tnlp);
-  summary.termination = MapStatus(tnlp->status());
-  if (tnlp->status() == Ipopt::UNASSIGNED) {
-    summary.termination = SolverTermination::kInternalError;
-    summary.message = "Ipopt returned status " + std::to_string(static_cast<int>(rc));
-  } else {
-    summary.message.clear();
-  }
-  Ipopt::SmartPtr<Ipopt::SolveStatistics> stats = app->Statistics();
-  if (Ipopt::IsValid(stats)) summary.iterations = stats->IterationCount();
-  summary.initial_cost = tnlp->initial_cost();
-  summary.final_cost = tnlp->final_cost();
+  Module().solve(options, problem, x, &summary);
   return summary;
 }
 

@@ -1,14 +1,11 @@
 #include "report/png_module.h"
 
 #include <dlfcn.h>
-#include <unistd.h>
 
-#include <cstdlib>
-#include <filesystem>
 #include <mutex>
-#include <vector>
 
 #include "core/error.h"
+#include "core/module_loader.h"
 
 #ifndef CHAMBERCAL_PNG_MODULE_BUILD_PATH
 #define CHAMBERCAL_PNG_MODULE_BUILD_PATH ""
@@ -30,48 +27,17 @@ struct Module {
   std::string error;  // why loading failed
 };
 
-std::string ExecutableDir() {
-  std::error_code ec;
-  const std::filesystem::path exe = std::filesystem::read_symlink("/proc/self/exe", ec);
-  return ec ? std::string() : exe.parent_path().string();
-}
-
 Module Load() {
   Module m;
-  std::vector<std::string> candidates;
-  if (const char* env = std::getenv("CHAMBERCAL_PNG_MODULE"); env != nullptr && *env != '\0') {
-    candidates.push_back(env);
-  }
-  const std::string exe_dir = ExecutableDir();
-  if (!exe_dir.empty()) {
-    candidates.push_back(exe_dir + "/" + kModuleName);
-    candidates.push_back(exe_dir + "/../lib/chambercal/" + kModuleName);
-  }
-  if (*CHAMBERCAL_PNG_MODULE_BUILD_PATH != '\0')
-    candidates.push_back(CHAMBERCAL_PNG_MODULE_BUILD_PATH);
-  for (const std::string& path : candidates) {
-    std::error_code ec;
-    if (!std::filesystem::exists(path, ec)) {
-      m.error += (m.error.empty() ? "" : "; ") + path + ": not found";
-      continue;
-    }
-    void* handle = ::dlopen(path.c_str(), RTLD_NOW | RTLD_LOCAL);
-    if (handle == nullptr) {
-      const char* why = ::dlerror();
-      m.error += (m.error.empty() ? "" : "; ") + path + ": " + (why ? why : "dlopen failed");
-      continue;
-    }
-    m.encode = reinterpret_cast<EncodeFn>(::dlsym(handle, "chambercal_png_encode"));
-    m.release = reinterpret_cast<FreeFn>(::dlsym(handle, "chambercal_png_free"));
-    if (m.encode == nullptr || m.release == nullptr) {
-      m.error += (m.error.empty() ? "" : "; ") + path + ": not a chambercal PNG module";
-      m.encode = nullptr;
-      m.release = nullptr;
-      ::dlclose(handle);
-      continue;
-    }
-    m.path = path;  // the handle stays open for the life of the process
-    return m;
+  void* handle = OpenModule(kModuleName, "CHAMBERCAL_PNG_MODULE", CHAMBERCAL_PNG_MODULE_BUILD_PATH,
+                            "chambercal_png_encode", &m.error, &m.path);
+  if (handle == nullptr) return m;
+  m.encode = reinterpret_cast<EncodeFn>(::dlsym(handle, "chambercal_png_encode"));
+  m.release = reinterpret_cast<FreeFn>(::dlsym(handle, "chambercal_png_free"));
+  if (m.release == nullptr) {
+    m.encode = nullptr;
+    m.error = m.path + ": not a chambercal PNG module (no chambercal_png_free)";
+    m.path.clear();
   }
   return m;
 }

@@ -1,7 +1,6 @@
 #include "thermal/joint_fit.h"
 
 #include <Eigen/Cholesky>
-#include <Eigen/CholmodSupport>
 #include <Eigen/Geometry>
 #include <Eigen/QR>
 #include <Eigen/SparseCore>
@@ -17,6 +16,7 @@
 #include "core/error.h"
 #include "core/text_util.h"
 #include "fit/fit_stage.h"
+#include "thermal/cholmod_module.h"
 #include "thermal/compensator.h"
 
 namespace chambercal {
@@ -302,11 +302,13 @@ std::vector<double> ScoreTests(const Eigen::SparseMatrix<double>& jac, const std
   for (Eigen::Index c = 0; c < h.cols(); ++c)
     d[c] = 1.0 / std::sqrt(std::max(h.coeff(c, c), 1e-300));
   const Eigen::SparseMatrix<double> hs = d.asDiagonal() * h * d.asDiagonal();
-  Eigen::CholmodSupernodalLLT<Eigen::SparseMatrix<double>, Eigen::Lower> chol(hs);
   std::vector<double> out(candidates.size(), 0.0);
-  if (chol.info() != Eigen::Success) return out;
   const Eigen::MatrixXd v = Eigen::MatrixXd(j.transpose() * a);
-  const Eigen::MatrixXd w = d.asDiagonal() * chol.solve(Eigen::MatrixXd(d.asDiagonal() * v));
+  Eigen::MatrixXd hs_inv_dv;
+  if (CholmodSolveSpd(hs, Eigen::MatrixXd(d.asDiagonal() * v), &hs_inv_dv) != CholmodStatus::kOk) {
+    return out;
+  }
+  const Eigen::MatrixXd w = d.asDiagonal() * hs_inv_dv;
   for (size_t k = 0; k < candidates.size(); ++k) {
     const Eigen::VectorXd ak = a.col(static_cast<Eigen::Index>(k));
     const double denom =
@@ -564,16 +566,16 @@ Eigen::MatrixXd CoefficientCovarianceFromJacobian(const Eigen::SparseMatrix<doub
     d[c] = 1.0 / std::sqrt(hc);
   }
   const Eigen::SparseMatrix<double> hs = d.asDiagonal() * h * d.asDiagonal();
-  Eigen::CholmodSupernodalLLT<Eigen::SparseMatrix<double>, Eigen::Lower> chol(hs);
-  if (chol.info() != Eigen::Success) {
+  Eigen::MatrixXd rhs = Eigen::MatrixXd::Zero(n, num_coeffs);
+  for (int c = 0; c < num_coeffs; ++c) rhs(c, c) = 1.0;
+  Eigen::MatrixXd cols;
+  const CholmodStatus status = CholmodSolveSpd(hs, rhs, &cols);
+  if (status == CholmodStatus::kNotPositiveDefinite) {
     throw Error(ErrorKind::kNumerical,
                 "the information matrix is singular (coefficients not determined)",
                 "add plateaus or poses, or lower the polynomial orders");
   }
-  Eigen::MatrixXd rhs = Eigen::MatrixXd::Zero(n, num_coeffs);
-  for (int c = 0; c < num_coeffs; ++c) rhs(c, c) = 1.0;
-  const Eigen::MatrixXd cols = chol.solve(rhs);
-  if (chol.info() != Eigen::Success || !cols.allFinite()) {
+  if (status != CholmodStatus::kOk || !cols.allFinite()) {
     throw Error(ErrorKind::kNumerical, "covariance solve failed",
                 "the information matrix is (nearly) singular");
   }
