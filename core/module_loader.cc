@@ -2,6 +2,7 @@
 
 #include <dlfcn.h>
 
+#include <algorithm>
 #include <cstdlib>
 #include <filesystem>
 #include <vector>
@@ -22,15 +23,20 @@ std::string ExecutableDir() {
 void* OpenModule(const char* file, const char* env_var, const char* build_path, const char* entry,
                  std::string* error, std::string* path) {
   std::vector<std::string> candidates;
-  if (const char* env = std::getenv(env_var); env != nullptr && *env != '\0') {
-    candidates.push_back(env);
-  }
+  // Each place once: for chambercal itself the build path is the place
+  // beside the executable.
+  const auto add = [&candidates](std::string path) {
+    if (std::find(candidates.begin(), candidates.end(), path) == candidates.end()) {
+      candidates.push_back(std::move(path));
+    }
+  };
+  if (const char* env = std::getenv(env_var); env != nullptr && *env != '\0') add(env);
   const std::string exe_dir = ExecutableDir();
   if (!exe_dir.empty()) {
-    candidates.push_back(exe_dir + "/" + file);
-    candidates.push_back(exe_dir + "/../lib/chambercal/" + file);
+    add(exe_dir + "/" + file);
+    add(exe_dir + "/../lib/chambercal/" + file);
   }
-  if (*build_path != '\0') candidates.push_back(build_path);
+  if (*build_path != '\0') add(build_path);
   error->clear();
   for (const std::string& candidate : candidates) {
     std::error_code ec;

@@ -166,7 +166,10 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
     pf.plateau = plateau.index;
     pf.temp_c = plateau.temp_c;
     pf.direction = plateau.direction;
+    // The plateau in the message, except for I/O errors (the solver module
+    // that cannot be loaded), which are not about the plateau.
     auto with_context = [&](const Error& e) {
+      if (e.kind() == ErrorKind::kIo) return e;
       return Error(e.kind(), PlateauText(plateau) + ": " + e.message(), e.hint(), e.where());
     };
     if (reference_free) {
