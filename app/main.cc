@@ -35,8 +35,11 @@ void PrintSummary(const std::string& text) {
 #if defined(__GLIBC__) && !defined(__SANITIZE_ADDRESS__)
 namespace {
 // The heap below the first 2 MiB boundary of its reserve, set aside and
-// never touched: reachable, so no leak checker reports it.
-void* heap_head = nullptr;
+// never touched: reachable, so no leak checker reports it. Volatile: the
+// pointer is never read, and GCC drops an allocation whose result nobody
+// reads (it did, and that part of the heap, on small pages, served the
+// first megabyte or so of allocations).
+void* volatile heap_head = nullptr;
 
 // A stage is a short batch process, and on the benchmark machine (a virtual
 // machine) a 4 KiB page fault costs 10-12 us and an unmap a TLB shootdown,
