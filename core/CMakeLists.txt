@@ -3,6 +3,7 @@ add_library(chambercal_core
   atomic_file.cc
   error.cc
   gravity.cc
+  json_reader.cc
   module_loader.cc
   pose_plan.cc
   profile.cc
@@ -14,5 +15,6 @@ target_link_libraries(chambercal_core PUBLIC Eigen3::Eigen
   PRIVATE nlohmann_json::nlohmann_json ${CMAKE_DL_LIBS})
 
 chambercal_add_test(core_test
-  SOURCES sensor_model_test.cc artifacts_test.cc gravity_test.cc module_loader_test.cc
-  LIBS chambercal_core)
+  SOURCES sensor_model_test.cc artifacts_test.cc gravity_test.cc json_reader_test.cc
+          module_loader_test.cc
+  LIBS chambercal_core nlohmann_json::nlohmann_json)

@@ -7,6 +7,7 @@
 
 #include "core/atomic_file.h"
 #include "core/error.h"
+#include "core/json_reader.h"
 #include "core/text_util.h"
 
 namespace chambercal {
@@ -40,9 +41,9 @@ void CheckFinite(const Json& j, const std::string& pointer, const std::string& p
 Json ParseJson(const std::string& text, const std::string& path, const char* kind, int version) {
   Json j;
   try {
-    j = Json::parse(text);
-  } catch (const Json::exception& e) {  // parse_error, or out_of_range for 1e999
-    ThrowInput({path, 0, 0}, std::string("not valid JSON: ") + e.what(),
+    j = ReadJson(text);
+  } catch (const JsonSyntaxError& e) {
+    ThrowInput({path, e.line(), e.column()}, "not valid JSON: " + e.message(),
                std::string("pass a chambercal/") + kind + " artifact");
   }
   if (!j.is_object() || !j.contains("format") || !j["format"].is_string()) {

@@ -12,6 +12,7 @@
 #include <unistd.h>
 #include <zlib.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <limits>
@@ -662,16 +663,22 @@ TEST_F(BadInput, PlateausArtifactPassedToThermal) {
 
 TEST_F(BadInput, LogPassedAsArtifact) {
   const CommandResult r = RunChambercal("fit " + Base("sim/log.csv") + " -o " + Path("fit.json"));
-  ExpectError(r, kInputExit, "input", "not valid JSON", Base("sim/log.csv") + ": ");
+  // The first byte ('#' of the metadata) is where it stops being JSON.
+  ExpectError(r, kInputExit, "input", "not valid JSON", Base("sim/log.csv") + ":1:1: ");
   ExpectNoOutput(Path("fit.json"));
 }
 
 TEST_F(BadInput, TruncatedArtifact) {
   const std::string text = Slurp(Base("fit.json"));
-  WriteText(Path("cut.json"), text.substr(0, text.size() / 2));
+  const std::string cut = text.substr(0, text.size() / 2);
+  WriteText(Path("cut.json"), cut);
   const CommandResult r =
       RunChambercal("thermal " + Path("cut.json") + " -o " + Path("model.json"));
-  ExpectError(r, kInputExit, "input", "not valid JSON", Path("cut.json") + ": ");
+  // The error is at the end of the text, or at the start of the string or
+  // number cut there: on the last line.
+  const auto lines = std::count(cut.begin(), cut.end(), '\n') + 1;
+  ExpectError(r, kInputExit, "input", "not valid JSON",
+              Path("cut.json") + ":" + std::to_string(lines) + ":");
   ExpectNoOutput(Path("model.json"));
 }
 
@@ -695,7 +702,11 @@ TEST_F(BadInput, ArtifactWithOverflowingNumber) {
   text.replace(v, text.find_first_of(",\n", v) - v, "1e999");
   WriteText(Path("p.json"), text);
   const CommandResult r = RunChambercal("fit " + Path("p.json") + " -o " + Path("fit.json"));
-  ExpectError(r, kInputExit, "input", "1e999", Path("p.json") + ": ");
+  // Located at the number.
+  const auto line = std::count(text.begin(), text.begin() + static_cast<long>(v), '\n') + 1;
+  const size_t column = v - text.rfind('\n', v - 1);
+  ExpectError(r, kInputExit, "input", "1e999",
+              Path("p.json") + ":" + std::to_string(line) + ":" + std::to_string(column) + ": ");
   ExpectNoOutput(Path("fit.json"));
 }
 
