@@ -25,16 +25,41 @@ std::string FormatTag(const char* kind, int version) {
 }
 
 // ---- finite-number validation (an artifact never carries NaN or Inf)
-void CheckFinite(const Json& j, const std::string& pointer, const std::string& path) {
-  if (j.is_number_float()) {
-    if (!std::isfinite(j.get<double>())) {
-      throw Error(ErrorKind::kNumerical, "refusing to write a non-finite number at " + pointer,
-                  "the estimate is unusable; check the input data", {path, 0, 0});
+// The JSON pointer of the first non-finite number in j ("" for j itself),
+// false when every number is finite. The pointer is built on the way back
+// from that number only.
+bool FindNonFinite(const Json& j, std::string* pointer) {
+  switch (j.type()) {
+    case Json::value_t::number_float:
+      return !std::isfinite(j.get_ref<const Json::number_float_t&>());
+    case Json::value_t::array: {
+      const auto& items = j.get_ref<const Json::array_t&>();
+      for (size_t i = 0; i < items.size(); ++i) {
+        if (FindNonFinite(items[i], pointer)) {
+          *pointer = "/" + std::to_string(i) + *pointer;
+          return true;
+        }
+      }
+      return false;
     }
-  } else if (j.is_array()) {
-    for (size_t i = 0; i < j.size(); ++i) CheckFinite(j[i], pointer + "/" + std::to_string(i), path);
-  } else if (j.is_object()) {
-    for (auto it = j.begin(); it != j.end(); ++it) CheckFinite(it.value(), pointer + "/" + it.key(), path);
+    case Json::value_t::object:
+      for (const auto& [key, value] : j.get_ref<const Json::object_t&>()) {
+        if (FindNonFinite(value, pointer)) {
+          *pointer = "/" + key + *pointer;
+          return true;
+        }
+      }
+      return false;
+    default:
+      return false;
+  }
+}
+
+void CheckFinite(const Json& j, const std::string& path) {
+  std::string pointer;
+  if (FindNonFinite(j, &pointer)) {
+    throw Error(ErrorKind::kNumerical, "refusing to write a non-finite number at " + pointer,
+                "the estimate is unusable; check the input data", {path, 0, 0});
   }
 }
 
@@ -107,8 +132,31 @@ T GetInt(const Json& v, const char* key = "") {
 // and dump() throws on invalid UTF-8, which surfaced as an internal error;
 // invalid bytes are written as U+FFFD instead.
 std::string Dump(const Json& j) {
-  return j.dump(1, ' ', false, Json::error_handler_t::replace) + "\n";
+  std::string text = j.dump(1, ' ', false, Json::error_handler_t::replace);
+  text += '\n';
+  return text;
 }
+
+// ---- building objects
+// An object built member by member, in order, from names that differ
+// (literals here): Members().Add("a", 1).Add("b", x).Build(). nlohmann's
+// initializer-list form compares each name with all before it and copies
+// the values; fit.json's objects have up to 30 members, and that was a third
+// of the fit stage's formatting.
+class Members {
+ public:
+  template <typename V>
+  Members& Add(const char* name, V&& value) {
+    using Vector = std::vector<std::pair<const std::string, Json>>;
+    static_cast<Vector&>(j_.get_ref<Json::object_t&>())
+        .emplace_back(name, Json(std::forward<V>(value)));
+    return *this;
+  }
+  Json Build() { return std::move(j_); }
+
+ private:
+  Json j_ = Json::object();
+};
 
 // ---- Eigen <-> JSON
 Json Vec(const Eigen::VectorXd& v) {
@@ -203,10 +251,13 @@ PosePlan ToPlan(const Json& a, const std::string& path) {
 Json AllanJson(const AllanCurve& c) {
   Json adev = Json::array();
   for (const auto& axis : c.adev) adev.push_back(Vec(Eigen::Map<const Eigen::VectorXd>(axis.data(), static_cast<Eigen::Index>(axis.size()))));
-  return Json{{"tau_s", Vec(Eigen::Map<const Eigen::VectorXd>(c.tau_s.data(), static_cast<Eigen::Index>(c.tau_s.size())))},
-              {"adev", adev},
-              {"white_noise_density", Vec(c.white_noise_density)},
-              {"bias_instability", Vec(c.bias_instability)}};
+  return Members()
+      .Add("tau_s", Vec(Eigen::Map<const Eigen::VectorXd>(
+                        c.tau_s.data(), static_cast<Eigen::Index>(c.tau_s.size()))))
+      .Add("adev", std::move(adev))
+      .Add("white_noise_density", Vec(c.white_noise_density))
+      .Add("bias_instability", Vec(c.bias_instability))
+      .Build();
 }
 std::vector<double> ToStd(const Json& a) { return a.get<std::vector<double>>(); }
 AllanCurve ToAllan(const Json& j, const std::string& path) {
@@ -246,17 +297,19 @@ std::string FormatPlateaus(const PlateausArtifact& a) {
             {"direction", p.direction}};
     Json poses = Json::array();
     for (const PoseStats& s : p.poses) {
-      poses.push_back(Json{{"pose", s.pose},
-                           {"n_samples", s.n_samples},
-                           {"t_start_s", s.t_start_s},
-                           {"t_end_s", s.t_end_s},
-                           {"temp_c", s.temp_c},
-                           {"accel_mean", Vec(s.mean[0])},
-                           {"accel_cov", Mat(s.cov[0])},
-                           {"gyro_mean", Vec(s.mean[1])},
-                           {"gyro_cov", Mat(s.cov[1])}});
+      poses.push_back(Members()
+                          .Add("pose", s.pose)
+                          .Add("n_samples", s.n_samples)
+                          .Add("t_start_s", s.t_start_s)
+                          .Add("t_end_s", s.t_end_s)
+                          .Add("temp_c", s.temp_c)
+                          .Add("accel_mean", Vec(s.mean[0]))
+                          .Add("accel_cov", Mat(s.cov[0]))
+                          .Add("gyro_mean", Vec(s.mean[1]))
+                          .Add("gyro_cov", Mat(s.cov[1]))
+                          .Build());
     }
-    pj["poses"] = poses;
+    pj["poses"] = std::move(poses);
     if (p.noise) {
       pj["noise"] = Json{{"t_start_s", p.noise->t_start_s},
                          {"t_end_s", p.noise->t_end_s},
@@ -272,14 +325,14 @@ std::string FormatPlateaus(const PlateausArtifact& a) {
                               {"t_s", m.t_s},
                               {"gyro", Json::array({m.gyro[0], m.gyro[1], m.gyro[2]})}});
       }
-      pj["motion"] = motion;
+      pj["motion"] = std::move(motion);
     }
-    plateaus.push_back(pj);
+    plateaus.push_back(std::move(pj));
   }
-  j["plateaus"] = plateaus;
+  j["plateaus"] = std::move(plateaus);
   j["trace"] = Json{{"t_s", a.trace_t_s}, {"temp_c", a.trace_temp_c}};
   if (!a.trace_chamber_c.empty()) j["trace"]["chamber_c"] = a.trace_chamber_c;
-  CheckFinite(j, "", "plateaus");
+  CheckFinite(j, "plateaus");
   return Dump(j);
 }
 
@@ -368,50 +421,54 @@ namespace {
 Json SensorFitJson(const SensorFit& f) {
   Json residuals = Json::array();
   for (const PoseResidual& r : f.residuals) {
-    residuals.push_back(Json{{"pose", r.pose},
-                             {"split", r.train ? "train" : "test"},
-                             {"outlier", r.outlier},
-                             {"residual_si", Vec(r.residual_si)},
-                             {"raw_residual_si", Vec(r.raw_residual_si)},
-                             {"kind", r.kind},
-                             {"unit", r.unit},
-                             {"residual", Vec(r.residual)},
-                             {"raw_residual", Vec(r.raw_residual)},
-                             {"rho", r.rho},
-                             {"weight", r.weight}});
+    residuals.push_back(Members()
+                            .Add("pose", r.pose)
+                            .Add("split", r.train ? "train" : "test")
+                            .Add("outlier", r.outlier)
+                            .Add("residual_si", Vec(r.residual_si))
+                            .Add("raw_residual_si", Vec(r.raw_residual_si))
+                            .Add("kind", r.kind)
+                            .Add("unit", r.unit)
+                            .Add("residual", Vec(r.residual))
+                            .Add("raw_residual", Vec(r.raw_residual))
+                            .Add("rho", r.rho)
+                            .Add("weight", r.weight)
+                            .Build());
   }
   Eigen::VectorXd sd = f.covariance.diagonal().cwiseMax(0).cwiseSqrt();
   Eigen::VectorXd crb_sd = f.crb.diagonal().cwiseMax(0).cwiseSqrt();
-  return Json{{"status", f.status},
-              {"converged", f.converged},
-              {"iterations", f.iterations},
-              {"cost", f.cost},
-              {"params", Params(f.params)},
-              {"std", Params(sd)},
-              {"crb_std", Params(crb_sd)},
-              {"covariance", Mat(f.covariance)},
-              {"crb", Mat(f.crb)},
-              {"rms_train_si", f.rms_train_si},
-              {"rms_test_si", f.rms_test_si},
-              {"rms_raw_train_si", f.rms_raw_train_si},
-              {"rms_raw_test_si", f.rms_raw_test_si},
-              {"residuals", residuals},
-              {"gauge", f.gauge},
-              {"fixed_params", f.fixed_params},
-              {"correlation", Mat(f.correlation)},
-              {"std_over_crb", Params(f.std_over_crb)},
-              {"crb_noise", f.crb_noise},
-              {"residual_unit", f.residual_unit},
-              {"rms_train", f.rms_train},
-              {"rms_test", f.rms_test},
-              {"rms_raw_train", f.rms_raw_train},
-              {"rms_raw_test", f.rms_raw_test},
-              {"dof", f.dof},
-              {"robust_loss", f.robust_loss},
-              {"robust_scale_sigma", f.robust_scale_sigma},
-              {"robust_iterations", f.robust_iterations},
-              {"outliers", f.outliers},
-              {"residual_scale", f.residual_scale}};
+  return Members()
+      .Add("status", f.status)
+      .Add("converged", f.converged)
+      .Add("iterations", f.iterations)
+      .Add("cost", f.cost)
+      .Add("params", Params(f.params))
+      .Add("std", Params(sd))
+      .Add("crb_std", Params(crb_sd))
+      .Add("covariance", Mat(f.covariance))
+      .Add("crb", Mat(f.crb))
+      .Add("rms_train_si", f.rms_train_si)
+      .Add("rms_test_si", f.rms_test_si)
+      .Add("rms_raw_train_si", f.rms_raw_train_si)
+      .Add("rms_raw_test_si", f.rms_raw_test_si)
+      .Add("residuals", std::move(residuals))
+      .Add("gauge", f.gauge)
+      .Add("fixed_params", f.fixed_params)
+      .Add("correlation", Mat(f.correlation))
+      .Add("std_over_crb", Params(f.std_over_crb))
+      .Add("crb_noise", f.crb_noise)
+      .Add("residual_unit", f.residual_unit)
+      .Add("rms_train", f.rms_train)
+      .Add("rms_test", f.rms_test)
+      .Add("rms_raw_train", f.rms_raw_train)
+      .Add("rms_raw_test", f.rms_raw_test)
+      .Add("dof", f.dof)
+      .Add("robust_loss", f.robust_loss)
+      .Add("robust_scale_sigma", f.robust_scale_sigma)
+      .Add("robust_iterations", f.robust_iterations)
+      .Add("outliers", f.outliers)
+      .Add("residual_scale", f.residual_scale)
+      .Build();
 }
 SensorFit ToSensorFit(const Json& j, const std::string& path) {
   SensorFit f;
@@ -478,14 +535,16 @@ std::string FormatFit(const FitArtifact& a) {
   j["param_order"] = ParamNames();
   Json plateaus = Json::array();
   for (const PlateauFit& p : a.plateaus) {
-    plateaus.push_back(Json{{"plateau", p.plateau},
-                            {"temp_c", p.temp_c},
-                            {"direction", p.direction},
-                            {"accel", SensorFitJson(p.sensor[0])},
-                            {"gyro", SensorFitJson(p.sensor[1])}});
+    plateaus.push_back(Members()
+                           .Add("plateau", p.plateau)
+                           .Add("temp_c", p.temp_c)
+                           .Add("direction", p.direction)
+                           .Add("accel", SensorFitJson(p.sensor[0]))
+                           .Add("gyro", SensorFitJson(p.sensor[1]))
+                           .Build());
   }
-  j["plateaus"] = plateaus;
-  CheckFinite(j, "", "fit");
+  j["plateaus"] = std::move(plateaus);
+  CheckFinite(j, "fit");
   return Dump(j);
 }
 
@@ -563,10 +622,11 @@ Json HysteresisJson(const HysteresisReport& h) {
                               {"std_dev", q.std_dev},
                               {"z", q.z}});
       }
-      sj[ParamNames()[i]] =
-          Json{{"max_abs_z", p.max_abs_z}, {"significant", p.significant}, {"points", points}};
+      sj[ParamNames()[i]] = Json{{"max_abs_z", p.max_abs_z},
+                                 {"significant", p.significant},
+                                 {"points", std::move(points)}};
     }
-    j[SensorName(s)] = sj;
+    j[SensorName(s)] = std::move(sj);
   }
   return j;
 }
@@ -655,14 +715,16 @@ std::string FormatModel(const ThermalModel& a) {
     Json sj = Json::object();
     for (int i = 0; i < kNumParams; ++i) {
       const ParamPolynomial& p = a.params[static_cast<int>(s)][i];
-      sj[ParamNames()[i]] = Json{{"order", p.order},
-                                 {"coeffs", p.coeffs},
-                                 {"covariance", Mat(p.covariance)},
-                                 {"loo_rms", p.loo_rms},
-                                 {"chi2", p.chi2},
-                                 {"dof", p.dof}};
+      sj[ParamNames()[i]] = Members()
+                                .Add("order", p.order)
+                                .Add("coeffs", p.coeffs)
+                                .Add("covariance", Mat(p.covariance))
+                                .Add("loo_rms", p.loo_rms)
+                                .Add("chi2", p.chi2)
+                                .Add("dof", p.dof)
+                                .Build();
     }
-    j[SensorName(s)] = sj;
+    j[SensorName(s)] = std::move(sj);
   }
   // Appended fields.
   j["method"] = a.method;
@@ -671,7 +733,7 @@ std::string FormatModel(const ThermalModel& a) {
                                {"gyro", Mat(a.coeff_covariance[1])}};
   if (a.hysteresis) j["hysteresis"] = HysteresisJson(*a.hysteresis);
   if (a.joint) j["joint"] = JointJson(*a.joint);
-  CheckFinite(j, "", "model");
+  CheckFinite(j, "model");
   return Dump(j);
 }
 
@@ -752,9 +814,9 @@ std::string FormatTruth(const TruthArtifact& a) {
     for (int i = 0; i < kNumParams; ++i) {
       coeffs[ParamNames()[i]] = a.coeffs[static_cast<int>(s)][i];
     }
-    sj["coeffs"] = coeffs;
+    sj["coeffs"] = std::move(coeffs);
     sj["noise_density_per_sqrt_hz"] = Vec(a.noise_density[static_cast<int>(s)]);
-    j[SensorName(s)] = sj;
+    j[SensorName(s)] = std::move(sj);
   }
   Json plateaus = Json::array();
   for (const auto& p : a.plateaus) {
@@ -763,8 +825,8 @@ std::string FormatTruth(const TruthArtifact& a) {
                             {"accel", Params(p.params[0])},
                             {"gyro", Params(p.params[1])}});
   }
-  j["plateaus"] = plateaus;
-  CheckFinite(j, "", "truth");
+  j["plateaus"] = std::move(plateaus);
+  CheckFinite(j, "truth");
   return Dump(j);
 }
 
