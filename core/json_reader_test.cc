@@ -120,6 +120,16 @@ TEST(JsonReader, ValidDocumentsAsNlohmann) {
                                          "\xEF\xBB\xBF{\"bom\": 1}",
                                          "[1e308, -1e308, 1.0e+2, 0e0, -0E-0]"};
   for (const std::string& d : docs) ExpectLikeNlohmann(d);
+  // Objects beyond 16 members (duplicates found by sorting), with and
+  // without a repeated name, the repeat first, last and in between.
+  for (int repeat : {-1, 0, 7, 19}) {
+    std::string text = "{";
+    for (int i = 0; i < 20; ++i) {
+      text += (i ? ", \"m" : "\"m") + std::to_string(i) + "\": " + std::to_string(i);
+    }
+    if (repeat >= 0) text += ", \"m" + std::to_string(repeat) + "\": [\"again\"]";
+    ExpectLikeNlohmann(text + "}");
+  }
 }
 
 TEST(JsonReader, InvalidDocumentsRejected) {
