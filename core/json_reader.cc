@@ -1,5 +1,6 @@
 #include "core/json_reader.h"
 
+#include <algorithm>
 #include <charconv>
 #include <cmath>
 #include <cstdint>
@@ -360,8 +361,12 @@ class Reader {
     } else if (r.ec != std::errc() || r.ptr != p_) {
       FailAt(start, "invalid number");
     }
-    if (!std::isfinite(v))
-      FailAt(start, "number " + std::string(start, p_) + " overflows a double");
+    if (!std::isfinite(v)) {
+      // (At most 40 characters of it: the message is one line.)
+      const size_t n = static_cast<size_t>(p_ - start);
+      FailAt(start, "number " + std::string(start, std::min<size_t>(n, 40)) +
+                        (n > 40 ? "..." : "") + " overflows a double");
+    }
     *out = v;
   }
 

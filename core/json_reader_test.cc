@@ -214,6 +214,22 @@ TEST(JsonReader, ErrorsSayLineAndColumn) {
   }
 }
 
+TEST(JsonReader, OverflowNamesTheNumberBriefly) {
+  try {
+    ReadJson("[1e999]");
+    FAIL() << "no error";
+  } catch (const JsonSyntaxError& e) {
+    EXPECT_EQ(e.message(), "number 1e999 overflows a double");
+    EXPECT_EQ(e.column(), 2);
+  }
+  try {
+    ReadJson("1" + std::string(100000, '0') + "e999");
+    FAIL() << "no error";
+  } catch (const JsonSyntaxError& e) {
+    EXPECT_EQ(e.message(), "number 1" + std::string(39, '0') + "... overflows a double");
+  }
+}
+
 TEST(JsonReader, DepthIsLimited) {
   const std::string ok(kMaxJsonDepth, '[');
   EXPECT_NO_THROW(ReadJson(ok + std::string(kMaxJsonDepth, ']')));
