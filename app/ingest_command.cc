@@ -25,7 +25,7 @@ struct IngestArgs {
   bool no_saturation_check = false;
   bool no_motion = false;
   bool full_summary = false;
-  double block_mib = 1;
+  double block_mib = 0.5;
   ingest::IngestOptions options;
 };
 

@@ -54,11 +54,16 @@ void* volatile heap_head = nullptr;
 //   once (untouched pages cost no memory), is marked MADV_HUGEPAGE from its
 //   first 2 MiB boundary on, and the part below that boundary is set aside,
 //   so that allocations start on huge pages. Growth beyond uses small pages.
-// Ingest's large buffers map their own memory (LargeBuffer); its peak memory
-// is unchanged. AddressSanitizer builds have their own allocator.
+// - One heap for all threads (M_ARENA_MAX 1): glibc gives each further
+//   thread an arena of its own on small pages, and ingest's parse threads
+//   allocate their blocks' rows there. The threads allocate a few blocks
+//   each and then reuse them, so sharing costs no waiting.
+// Ingest's buffers of 2 MiB and more map their own memory (LargeBuffer).
+// AddressSanitizer builds have their own allocator.
 void TuneHeap() {
   mallopt(M_MMAP_THRESHOLD, 64 << 20);
   mallopt(M_TRIM_THRESHOLD, 256 << 20);
+  mallopt(M_ARENA_MAX, 1);
   constexpr uintptr_t kHuge = uintptr_t{2} << 20, kReserve = uintptr_t{64} << 20;
   // Below M_MMAP_THRESHOLD, so from the heap, which grows by as much. malloc
   // writes a header at its end, where the one 2 MiB range with small pages

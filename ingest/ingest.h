@@ -145,8 +145,8 @@ struct IngestOptions {
   size_t trace_points = 2000;  // at most this many points in the artifact
 
   // ---- reading
-  int threads = 0;  // LogReaderOptions::threads
-  size_t block_bytes = 1u << 20;
+  int threads = 0;                  // LogReaderOptions::threads
+  size_t block_bytes = 512u << 10;  // LogReaderOptions::block_bytes
   size_t max_line_bytes = 1u << 20;
 
   // ---- progress (called from the calling thread at most every

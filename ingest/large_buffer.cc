@@ -13,9 +13,10 @@ namespace {
 constexpr size_t kHugePage = size_t{2} << 20;
 constexpr std::align_val_t kAlign{64};
 
-// Whether an allocation of this size (requested, or as allocated: rounding
-// up keeps it above the threshold) is a mapping of its own.
-bool Maps(size_t bytes) { return kLargeBufferMaps && bytes >= kLargeBufferMinBytes; }
+// Whether an allocation of this size and kind is a mapping of its own.
+bool Maps(size_t bytes, bool sparse) {
+  return kLargeBufferMaps && bytes >= (sparse ? kLargeBufferSparseMinBytes : kLargeBufferMinBytes);
+}
 
 #if defined(__linux__)
 // n bytes (whole huge pages) on a 2 MiB boundary: one huge page more is
@@ -44,9 +45,10 @@ void Unmap(void*, size_t) {}
 }  // namespace
 
 LargeBuffer::LargeBuffer(size_t min_bytes, Init init) {
-  if (Maps(min_bytes)) {
+  if (Maps(min_bytes, init == kZeroedSparse)) {
     bytes_ = (min_bytes + kHugePage - 1) / kHugePage * kHugePage;
     data_ = Map(bytes_, init != kZeroedSparse);  // a fresh mapping reads as zeros
+    mapped_ = true;
     return;
   }
   bytes_ = min_bytes;
@@ -56,7 +58,7 @@ LargeBuffer::LargeBuffer(size_t min_bytes, Init init) {
 
 void LargeBuffer::Free() {
   if (data_ == nullptr) return;
-  if (Maps(bytes_)) {
+  if (mapped_) {
     Unmap(data_, bytes_);
   } else {
     ::operator delete(data_, kAlign);

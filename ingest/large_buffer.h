@@ -2,14 +2,21 @@
 // an Allan curve and its prefix sums, histograms.
 //
 // On virtual machines a page fault can cost as much as parsing a few hundred
-// rows: 8-9 us for each 4 KiB page on the benchmark machine, 0.1 ms for a
-// 2 MiB one. On Linux an allocation of kLargeBufferMinBytes or more is
-// mapped on its own, 2 MiB aligned and rounded up to whole 2 MiB pages, and
-// marked for transparent huge pages (madvise MADV_HUGEPAGE, which the
-// kernel honours in its default "madvise" mode): the first touch of each
-// 2 MiB takes one page fault instead of 512. Smaller allocations, other
-// systems and AddressSanitizer builds (which must see the exact size to
-// catch overruns) use aligned operator new.
+// rows: 8-9 us for each 4 KiB page on the benchmark machine; a 2 MiB huge
+// page 0.1 ms when the memory was in use shortly before, but about 2 ms when
+// the host has taken it back (free memory after a few seconds idle, or after
+// another process's small pages). So what counts is how much memory a stage
+// touches for the first time, and huge pages help only when they are filled.
+// On Linux an allocation of kLargeBufferMinBytes or more is mapped on its
+// own, 2 MiB aligned and rounded up to whole 2 MiB pages, and marked for
+// transparent huge pages (madvise MADV_HUGEPAGE, which the kernel honours in
+// its default "madvise" mode): the first touch of each 2 MiB takes one page
+// fault instead of 512. Smaller allocations come from aligned operator new,
+// so that several share the heap's pages (which the chambercal binary puts on
+// huge pages), except sparse zeroed ones, mapped on small pages from
+// kLargeBufferSparseMinBytes on. Other systems and AddressSanitizer builds
+// (which must see the exact size to catch overruns) always use aligned
+// operator new.
 #pragma once
 
 #include <cstddef>
@@ -22,10 +29,13 @@ inline constexpr bool kLargeBufferMaps = true;
 inline constexpr bool kLargeBufferMaps = false;
 #endif
 
-// From this size on an allocation gets its own huge-page mapping: 64 small
-// pages fault in slower than one huge one, and the unused rest of the huge
-// page costs memory only.
-inline constexpr size_t kLargeBufferMinBytes = size_t{256} << 10;
+// From this size on an allocation gets its own huge-page mapping. Below, a
+// mapping of its own would fault in a whole huge page for less (ingest's
+// blocks and rows took 16 huge pages, 36 MB, for a 100 MB log).
+inline constexpr size_t kLargeBufferMinBytes = size_t{2} << 20;
+// From this size on a kZeroedSparse allocation gets a mapping of its own on
+// small pages, of which only those touched cost memory.
+inline constexpr size_t kLargeBufferSparseMinBytes = size_t{256} << 10;
 
 // One such allocation, 64-byte aligned, move-only.
 class LargeBuffer {
@@ -42,7 +52,7 @@ class LargeBuffer {
   // for a mapping). Throws std::bad_alloc.
   explicit LargeBuffer(size_t min_bytes, Init init = kUninitialized);
   ~LargeBuffer() { Free(); }
-  LargeBuffer(LargeBuffer&& o) noexcept : data_(o.data_), bytes_(o.bytes_) {
+  LargeBuffer(LargeBuffer&& o) noexcept : data_(o.data_), bytes_(o.bytes_), mapped_(o.mapped_) {
     o.data_ = nullptr;
     o.bytes_ = 0;
   }
@@ -51,6 +61,7 @@ class LargeBuffer {
       Free();
       data_ = o.data_;
       bytes_ = o.bytes_;
+      mapped_ = o.mapped_;
       o.data_ = nullptr;
       o.bytes_ = 0;
     }
@@ -66,6 +77,7 @@ class LargeBuffer {
   void Free();
   void* data_ = nullptr;
   size_t bytes_ = 0;
+  bool mapped_ = false;  // a mapping of its own (else from operator new)
 };
 
 }  // namespace chambercal::ingest

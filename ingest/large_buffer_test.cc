@@ -39,11 +39,36 @@ TEST(LargeBuffer, LargeAllocationCoversTheRequestAndIsAligned) {
   }
 }
 
+// Below kLargeBufferMinBytes a buffer shares the heap's pages (its size is
+// exact), except a sparse zeroed one from kLargeBufferSparseMinBytes on, which
+// is a mapping (whole 2 MiB, aligned).
+TEST(LargeBuffer, OnlyLargeOrSparseBuffersAreMappings) {
+  const size_t want = kLargeBufferSparseMinBytes + 4096;
+  ASSERT_LT(want, kLargeBufferMinBytes);
+  LargeBuffer dense(want), zeroed(want, LargeBuffer::kZeroed);
+  EXPECT_EQ(dense.bytes(), want);
+  EXPECT_EQ(zeroed.bytes(), want);
+  LargeBuffer sparse(want, LargeBuffer::kZeroedSparse);
+  std::memset(sparse.data(), 0x11, want);
+  if (!kLargeBufferMaps) {
+    EXPECT_EQ(sparse.bytes(), want);
+    return;
+  }
+  EXPECT_EQ(sparse.bytes(), size_t{2} << 20);
+  EXPECT_EQ(reinterpret_cast<uintptr_t>(sparse.data()) % (size_t{2} << 20), 0u);
+  // A mapping and a heap block keep their kind through moves (freed as such).
+  LargeBuffer moved(std::move(sparse));
+  dense = std::move(moved);
+  EXPECT_EQ(dense.bytes(), size_t{2} << 20);
+  moved = LargeBuffer(want);
+  EXPECT_EQ(moved.bytes(), want);
+}
+
 TEST(LargeBuffer, ZeroedReadsAsZerosAtEverySize) {
   // The sizes straddle the mapping threshold, so both ways are tested; the
   // small one reuses memory a non-zero buffer of its size just freed.
-  for (size_t want :
-       {size_t{4096}, kLargeBufferMinBytes - 64, kLargeBufferMinBytes, size_t{3} << 20}) {
+  for (size_t want : {size_t{4096}, kLargeBufferSparseMinBytes - 64, kLargeBufferSparseMinBytes,
+                      kLargeBufferMinBytes - 64, kLargeBufferMinBytes, size_t{3} << 20}) {
     {
       LargeBuffer dirty(want);
       std::memset(dirty.data(), 0x5A, dirty.bytes());

@@ -479,7 +479,11 @@ struct LogReader::Impl {
 
   void Parse(Work* w) {
     if (w->end || w->error.set) return;
-    w->batch.rows.reserve(w->batch.text.size() / 24 + 16);
+    // Room for rows of 32 bytes on average (a chambercal log has about 44):
+    // the rows take twice the text, and what is reserved shares the heap's
+    // pages, so it costs memory. A block of shorter rows grows its buffer
+    // once, which it keeps for the blocks after.
+    w->batch.rows.reserve(w->batch.text.size() / 32 + 16);
     parse_block(plan, w->batch.text, &w->batch, &w->lines, &w->error);
   }
 

@@ -101,8 +101,11 @@ struct LogReaderOptions {
   int threads = 0;
   // Bytes read per block [bytes]. Larger blocks mean fewer hand-offs and
   // more memory: at most threads + 2 blocks and their rows (about 3 x the
-  // block) are alive.
-  size_t block_bytes = 1u << 20;
+  // block) are alive. Memory touched for the first time is what costs on a
+  // virtual machine (see large_buffer.h): on a 100 MB log after a few seconds
+  // idle, ingest took 107 ms with 512 KiB blocks and 119 ms with 1 MiB ones;
+  // back to back 84 and 81 ms, and the same time from 400 MB on.
+  size_t block_bytes = 512u << 10;
   // Longest accepted line [bytes]; a longer line is an input error (a file
   // without line breaks, binary data).
   size_t max_line_bytes = 1u << 20;
