@@ -64,15 +64,16 @@ AdevFromSums(const double* s, size_t n, const std::vector<long long>& m) {
   return out;
 }
 
+// y[i * stride], i < n.
 template <typename T>
-void PrefixSums(const T* y, size_t n, double* s) {
+void PrefixSums(const T* y, size_t n, size_t stride, double* s) {
   double mean = 0;
-  for (size_t i = 0; i < n; ++i) mean += static_cast<double>(y[i]);
+  for (size_t i = 0; i < n; ++i) mean += static_cast<double>(y[i * stride]);
   mean /= static_cast<double>(n);
   double acc = 0;
   s[0] = 0;
   for (size_t i = 0; i < n; ++i) {
-    acc += static_cast<double>(y[i]) - mean;
+    acc += static_cast<double>(y[i * stride]) - mean;
     s[i + 1] = acc;
   }
 }
@@ -95,7 +96,7 @@ std::vector<double> OverlappingAllanDeviation(const double* y, size_t n, double 
   (void)rate_hz;  // ADEV in output units does not depend on tau0 once m is fixed
   if (n == 0) return {};
   double* s = PrefixSumStore(n);
-  PrefixSums(y, n, s);
+  PrefixSums(y, n, 1, s);
   return AdevFromSums(s, n, m);
 }
 
@@ -152,14 +153,14 @@ double BiasInstability(const std::vector<double>& adev) {
 
 template <typename T>
 AllanCurve ComputeAllanCurve(const std::array<const T*, 3>& axis, size_t n, double rate_hz,
-                             const AllanOptions& options) {
+                             const AllanOptions& options, size_t stride) {
   AllanCurve curve;
   const std::vector<long long> m = AllanClusterSizes(n, options);
   if (m.empty() || !(rate_hz > 0)) return curve;
   for (long long mm : m) curve.tau_s.push_back(static_cast<double>(mm) / rate_hz);
   double* s = PrefixSumStore(n);
   for (int a = 0; a < 3; ++a) {
-    PrefixSums(axis[a], n, s);
+    PrefixSums(axis[a], n, stride, s);
     curve.adev[a] = AdevFromSums(s, n, m);
     curve.white_noise_density[a] = WhiteNoiseDensity(curve.tau_s, curve.adev[a], m, n, options);
     curve.bias_instability[a] = BiasInstability(curve.adev[a]);
@@ -168,8 +169,8 @@ AllanCurve ComputeAllanCurve(const std::array<const T*, 3>& axis, size_t n, doub
 }
 
 template AllanCurve ComputeAllanCurve<float>(const std::array<const float*, 3>&, size_t, double,
-                                             const AllanOptions&);
+                                             const AllanOptions&, size_t);
 template AllanCurve ComputeAllanCurve<double>(const std::array<const double*, 3>&, size_t, double,
-                                              const AllanOptions&);
+                                              const AllanOptions&, size_t);
 
 }  // namespace chambercal::ingest

@@ -53,16 +53,16 @@ double WhiteNoiseDensity(const std::vector<double>& tau_s, const std::vector<dou
 // upper bound.
 double BiasInstability(const std::vector<double>& adev);
 
-// The full curve of three axes sampled together (`axis[k][i]`, any offset
-// removed by the caller is irrelevant to ADEV). Empty curve (no taus) when
-// n < options.min_samples.
+// The full curve of three axes sampled together (sample i of axis k at
+// `axis[k][i * stride]`, any offset removed by the caller is irrelevant to
+// ADEV). Empty curve (no taus) when n < options.min_samples.
 template <typename T>
 AllanCurve ComputeAllanCurve(const std::array<const T*, 3>& axis, size_t n, double rate_hz,
-                             const AllanOptions& options = {});
+                             const AllanOptions& options = {}, size_t stride = 1);
 
 extern template AllanCurve ComputeAllanCurve<float>(const std::array<const float*, 3>&, size_t,
-                                                    double, const AllanOptions&);
+                                                    double, const AllanOptions&, size_t);
 extern template AllanCurve ComputeAllanCurve<double>(const std::array<const double*, 3>&, size_t,
-                                                     double, const AllanOptions&);
+                                                     double, const AllanOptions&, size_t);
 
 }  // namespace chambercal::ingest

@@ -89,6 +89,19 @@ TEST(Allan, FloatAndDoubleAgree) {
   const AllanCurve cf = ComputeAllanCurve<float>({f[0].data(), f[1].data(), f[2].data()}, n, 50);
   ASSERT_EQ(cd.tau_s, cf.tau_s);
   for (int a = 0; a < 3; ++a) EXPECT_EQ(cd.adev[a], cf.adev[a]);
+  // The same samples interleaved (x y z x y z ..., as ingest keeps them):
+  // the same curve, bit for bit.
+  std::vector<float> xyz;
+  for (size_t i = 0; i < n; ++i) {
+    for (int a = 0; a < 3; ++a) xyz.push_back(f[a][i]);
+  }
+  const AllanCurve ci =
+      ComputeAllanCurve<float>({xyz.data(), xyz.data() + 1, xyz.data() + 2}, n, 50, {}, 3);
+  ASSERT_EQ(ci.tau_s, cf.tau_s);
+  for (int a = 0; a < 3; ++a) {
+    EXPECT_EQ(ci.adev[a], cf.adev[a]);
+    EXPECT_EQ(ci.white_noise_density[a], cf.white_noise_density[a]);
+  }
 }
 
 TEST(Allan, FallsBackToTauOneSecondWithoutWhiteRegion) {

@@ -331,34 +331,39 @@ struct AllanBuffer {
     for (int k = 0; k < 2; ++k) {
       ns.sensor[k] =
           ComputeAllanCurve<float>({Channel(3 * k), Channel(3 * k + 1), Channel(3 * k + 2)}, points,
-                                   rate / static_cast<double>(block), options);
+                                   rate / static_cast<double>(block), options, 6);
     }
     return ns;
   }
 
  private:
   const float* Channel(int i) const {
-    const auto* ch = static_cast<const float*>(store_.data());
-    return ch == nullptr ? nullptr : ch + i * cap_;  // no point yet: nothing to offset
+    const auto* p = static_cast<const float*>(store_.data());
+    return p == nullptr ? nullptr : p + i;  // no point yet: nothing to offset
   }
-  void Push(const double d[6]) {
-    // One allocation for the 6 channels at the first point, whatever the
-    // run's length: as a LargeBuffer its huge page faults in once.
+  [[gnu::always_inline]] void Push(const double d[6]) {
+    // One allocation at the first point, whatever the run's length. The six
+    // values of a point side by side: one short run of stores per row (six
+    // arrays took six cache lines, and a call).
     if (store_.data() == nullptr) store_ = LargeBuffer(6 * cap_ * sizeof(float));
-    float* ch = static_cast<float*>(store_.data());
-    for (int i = 0; i < 6; ++i) ch[i * cap_ + points] = static_cast<float>(d[i]);
-    if (++points < cap_) return;
-    for (int i = 0; i < 6; ++i) {
-      float* b = ch + i * cap_;
-      for (size_t j = 0; j < cap_ / 2; ++j) {
-        b[j] = static_cast<float>(0.5 * (static_cast<double>(b[2 * j]) + b[2 * j + 1]));
+    float* p = static_cast<float*>(store_.data()) + 6 * points;
+    for (int i = 0; i < 6; ++i) p[i] = static_cast<float>(d[i]);
+    if (++points == cap_) Halve();
+  }
+  // Full: neighbouring points averaged in pairs.
+  [[gnu::noinline]] void Halve() {
+    auto* b = static_cast<float*>(store_.data());
+    for (size_t j = 0; j < cap_ / 2; ++j) {
+      for (int i = 0; i < 6; ++i) {
+        b[6 * j + i] =
+            static_cast<float>(0.5 * (static_cast<double>(b[12 * j + i]) + b[12 * j + 6 + i]));
       }
     }
     points = cap_ / 2;
     block *= 2;
   }
   size_t cap_;
-  LargeBuffer store_;  // channel i's points at [i cap_, i cap_ + points)
+  LargeBuffer store_;  // point j's six values at [6 j, 6 j + 6)
 };
 
 // Points an AllanBuffer holds before it averages pairs: the largest power of
