@@ -10,6 +10,7 @@
 #include <CLI/CLI.hpp>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <exception>
 #include <iostream>
 
@@ -92,14 +93,28 @@ int main(int argc, char** argv) {
                "  simulate -> ingest -> fit -> thermal -> report; export, apply; fleet", "chambercal"};
   app.set_version_flag("--version", std::string("chambercal ") + CHAMBERCAL_VERSION);
   app.require_subcommand(1);
-  app::AddSimulateCommand(app);
-  app::AddIngestCommand(app);
-  app::AddFitCommand(app);
-  app::AddThermalCommand(app);
-  app::AddExportCommand(app);
-  app::AddApplyCommand(app);
-  app::AddReportCommand(app);
-  app::AddFleetCommand(app);
+  // A stage is a short process, and setting up the options of all
+  // subcommands took about 2.4 M instructions, half of `chambercal
+  // --version`: when the first argument names a subcommand, only that one is
+  // set up. Anything else (no arguments, --help, --version, a misspelt
+  // name) sets up all, so that help and errors list them.
+  const struct {
+    const char* name;
+    void (*add)(CLI::App&);
+  } kCommands[] = {{"simulate", app::AddSimulateCommand}, {"ingest", app::AddIngestCommand},
+                   {"fit", app::AddFitCommand},           {"thermal", app::AddThermalCommand},
+                   {"export", app::AddExportCommand},     {"apply", app::AddApplyCommand},
+                   {"report", app::AddReportCommand},     {"fleet", app::AddFleetCommand}};
+  bool named = false;
+  for (const auto& c : kCommands) {
+    if (argc > 1 && std::strcmp(argv[1], c.name) == 0) {
+      c.add(app);
+      named = true;
+    }
+  }
+  if (!named) {
+    for (const auto& c : kCommands) c.add(app);
+  }
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
