@@ -87,27 +87,37 @@ class LeastSquaresTnlp : public Ipopt::TNLP {
   LeastSquaresTnlp(const LeastSquaresProblem& p, std::vector<double>* x, bool scale)
       : p_(p), x_(x), scale_(scale) {
     // Hessian pattern of J^T J (lower triangle): for every residual row, all
-    // pairs of its Jacobian entries.
-    std::vector<std::vector<int>> row_entries(static_cast<size_t>(p.num_residuals));
-    for (size_t k = 0; k < p.jac_rows.size(); ++k)
-      row_entries[p.jac_rows[k]].push_back(static_cast<int>(k));
-    std::map<std::pair<int, int>, int> hess_index;
-    for (const auto& entries : row_entries) {
-      for (int a : entries) {
-        for (int b : entries) {
+    // pairs of its Jacobian entries; an entry of the pattern is numbered when
+    // first met. The entries of each row, in order (CSR).
+    const size_t rows = static_cast<size_t>(p.num_residuals), nnz = p.jac_rows.size();
+    std::vector<int> row_start(rows + 1, 0), row_entries(nnz);
+    for (size_t k = 0; k < nnz; ++k) ++row_start[static_cast<size_t>(p.jac_rows[k]) + 1];
+    for (size_t r = 0; r < rows; ++r) row_start[r + 1] += row_start[r];
+    std::vector<int> fill(row_start.begin(), row_start.end() - 1);
+    for (size_t k = 0; k < nnz; ++k) row_entries[fill[p.jac_rows[k]]++] = static_cast<int>(k);
+    // Pattern entry of (column a, column b): a table for the problems fit
+    // solves (12 to a few hundred parameters), a map beyond.
+    const size_t n = static_cast<size_t>(p.num_params);
+    const bool dense = n <= 512;
+    std::vector<int> table(dense ? n * n : 0, -1);
+    std::map<std::pair<int, int>, int> sparse;
+    for (size_t r = 0; r < rows; ++r) {
+      for (int i = row_start[r]; i < row_start[r + 1]; ++i) {
+        const int a = row_entries[i];
+        for (int j = row_start[r]; j < row_start[r + 1]; ++j) {
+          const int b = row_entries[j];
           const int ca = p.jac_cols[a], cb = p.jac_cols[b];
           if (ca < cb) continue;
-          auto [it, inserted] =
-              hess_index.emplace(std::make_pair(ca, cb), static_cast<int>(hess_index.size()));
-          pairs_.push_back({a, b, it->second});
+          int& entry = dense ? table[static_cast<size_t>(ca) * n + static_cast<size_t>(cb)]
+                             : sparse.try_emplace({ca, cb}, -1).first->second;
+          if (entry < 0) {
+            entry = static_cast<int>(hess_rows_.size());
+            hess_rows_.push_back(ca);
+            hess_cols_.push_back(cb);
+          }
+          pairs_.push_back({a, b, entry});
         }
       }
-    }
-    hess_rows_.resize(hess_index.size());
-    hess_cols_.resize(hess_index.size());
-    for (const auto& [rc, idx] : hess_index) {
-      hess_rows_[idx] = rc.first;
-      hess_cols_[idx] = rc.second;
     }
     r_.resize(static_cast<size_t>(p.num_residuals));
     jac_.resize(p.jac_rows.size());
