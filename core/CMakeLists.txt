@@ -4,6 +4,7 @@ add_library(chambercal_core
   error.cc
   gravity.cc
   json_reader.cc
+  json_writer.cc
   module_loader.cc
   pose_plan.cc
   profile.cc
@@ -16,5 +17,6 @@ target_link_libraries(chambercal_core PUBLIC Eigen3::Eigen
 
 chambercal_add_test(core_test
   SOURCES sensor_model_test.cc artifacts_test.cc gravity_test.cc json_reader_test.cc
+          json_writer_test.cc
           module_loader_test.cc
   LIBS chambercal_core nlohmann_json::nlohmann_json)

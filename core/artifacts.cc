@@ -8,6 +8,7 @@
 #include "core/atomic_file.h"
 #include "core/error.h"
 #include "core/json_reader.h"
+#include "core/json_writer.h"
 #include "core/text_util.h"
 
 namespace chambercal {
@@ -55,12 +56,20 @@ bool FindNonFinite(const Json& j, std::string* pointer) {
   }
 }
 
+void ThrowNonFinite(const std::string& pointer, const std::string& path) {
+  throw Error(ErrorKind::kNumerical, "refusing to write a non-finite number at " + pointer,
+              "the estimate is unusable; check the input data", {path, 0, 0});
+}
+
 void CheckFinite(const Json& j, const std::string& path) {
   std::string pointer;
-  if (FindNonFinite(j, &pointer)) {
-    throw Error(ErrorKind::kNumerical, "refusing to write a non-finite number at " + pointer,
-                "the estimate is unusable; check the input data", {path, 0, 0});
-  }
+  if (FindNonFinite(j, &pointer)) ThrowNonFinite(pointer, path);
+}
+
+// The text a JsonWriter wrote, unless it met a NaN or infinity.
+std::string Finished(JsonWriter& w, const std::string& path) {
+  if (w.non_finite()) ThrowNonFinite(w.non_finite_pointer(), path);
+  return w.Finish();
 }
 
 Json ParseJson(const std::string& text, const std::string& path, const char* kind, int version) {
@@ -213,6 +222,34 @@ ParamVector ToParams(const Json& o) {
 }
 
 Json Units(const std::array<std::string, 2>& u) { return Json{{"accel", u[0]}, {"gyro", u[1]}}; }
+
+// ---- the same, written straight to a JsonWriter (the text Dump gives for
+// the documents above)
+template <typename V>
+void WriteVec(JsonWriter& w, const V& v) {
+  w.BeginArray();
+  for (Eigen::Index i = 0; i < v.size(); ++i) w.Double(v[i]);
+  w.EndArray();
+}
+void WriteMat(JsonWriter& w, const Eigen::MatrixXd& m) {
+  w.BeginArray();
+  for (Eigen::Index r = 0; r < m.rows(); ++r) WriteVec(w, m.row(r));
+  w.EndArray();
+}
+void WriteParams(JsonWriter& w, const ParamVector& theta) {
+  w.BeginObject();
+  for (int i = 0; i < kNumParams; ++i) w.Field(ParamNames()[i], theta[i]);
+  w.EndObject();
+}
+void WriteUnits(JsonWriter& w, const std::array<std::string, 2>& u) {
+  w.BeginObject().Field("accel", u[0]).Field("gyro", u[1]).EndObject();
+}
+template <typename Strings>
+void WriteStrings(JsonWriter& w, const Strings& list) {
+  w.BeginArray();
+  for (const auto& s : list) w.String(s);
+  w.EndArray();
+}
 std::array<std::string, 2> ToUnits(const Json& j) {
   return {j.at("accel").get<std::string>(), j.at("gyro").get<std::string>()};
 }
@@ -418,57 +455,53 @@ PlateausArtifact ParsePlateaus(const std::string& text, const std::string& path)
 
 // ---------------------------------------------------------------- fit
 namespace {
-Json SensorFitJson(const SensorFit& f) {
-  Json residuals = Json::array();
+void WriteSensorFit(JsonWriter& w, const SensorFit& f) {
+  const Eigen::VectorXd sd = f.covariance.diagonal().cwiseMax(0).cwiseSqrt();
+  const Eigen::VectorXd crb_sd = f.crb.diagonal().cwiseMax(0).cwiseSqrt();
+  w.BeginObject()
+      .Field("status", f.status)
+      .Field("converged", f.converged)
+      .Field("iterations", f.iterations)
+      .Field("cost", f.cost);
+  WriteParams(w.Key("params"), f.params);
+  WriteParams(w.Key("std"), sd);
+  WriteParams(w.Key("crb_std"), crb_sd);
+  WriteMat(w.Key("covariance"), f.covariance);
+  WriteMat(w.Key("crb"), f.crb);
+  w.Field("rms_train_si", f.rms_train_si)
+      .Field("rms_test_si", f.rms_test_si)
+      .Field("rms_raw_train_si", f.rms_raw_train_si)
+      .Field("rms_raw_test_si", f.rms_raw_test_si);
+  w.Key("residuals").BeginArray();
   for (const PoseResidual& r : f.residuals) {
-    residuals.push_back(Members()
-                            .Add("pose", r.pose)
-                            .Add("split", r.train ? "train" : "test")
-                            .Add("outlier", r.outlier)
-                            .Add("residual_si", Vec(r.residual_si))
-                            .Add("raw_residual_si", Vec(r.raw_residual_si))
-                            .Add("kind", r.kind)
-                            .Add("unit", r.unit)
-                            .Add("residual", Vec(r.residual))
-                            .Add("raw_residual", Vec(r.raw_residual))
-                            .Add("rho", r.rho)
-                            .Add("weight", r.weight)
-                            .Build());
+    w.BeginObject()
+        .Field("pose", r.pose)
+        .Field("split", r.train ? "train" : "test")
+        .Field("outlier", r.outlier);
+    WriteVec(w.Key("residual_si"), r.residual_si);
+    WriteVec(w.Key("raw_residual_si"), r.raw_residual_si);
+    w.Field("kind", r.kind).Field("unit", r.unit);
+    WriteVec(w.Key("residual"), r.residual);
+    WriteVec(w.Key("raw_residual"), r.raw_residual);
+    w.Field("rho", r.rho).Field("weight", r.weight).EndObject();
   }
-  Eigen::VectorXd sd = f.covariance.diagonal().cwiseMax(0).cwiseSqrt();
-  Eigen::VectorXd crb_sd = f.crb.diagonal().cwiseMax(0).cwiseSqrt();
-  return Members()
-      .Add("status", f.status)
-      .Add("converged", f.converged)
-      .Add("iterations", f.iterations)
-      .Add("cost", f.cost)
-      .Add("params", Params(f.params))
-      .Add("std", Params(sd))
-      .Add("crb_std", Params(crb_sd))
-      .Add("covariance", Mat(f.covariance))
-      .Add("crb", Mat(f.crb))
-      .Add("rms_train_si", f.rms_train_si)
-      .Add("rms_test_si", f.rms_test_si)
-      .Add("rms_raw_train_si", f.rms_raw_train_si)
-      .Add("rms_raw_test_si", f.rms_raw_test_si)
-      .Add("residuals", std::move(residuals))
-      .Add("gauge", f.gauge)
-      .Add("fixed_params", f.fixed_params)
-      .Add("correlation", Mat(f.correlation))
-      .Add("std_over_crb", Params(f.std_over_crb))
-      .Add("crb_noise", f.crb_noise)
-      .Add("residual_unit", f.residual_unit)
-      .Add("rms_train", f.rms_train)
-      .Add("rms_test", f.rms_test)
-      .Add("rms_raw_train", f.rms_raw_train)
-      .Add("rms_raw_test", f.rms_raw_test)
-      .Add("dof", f.dof)
-      .Add("robust_loss", f.robust_loss)
-      .Add("robust_scale_sigma", f.robust_scale_sigma)
-      .Add("robust_iterations", f.robust_iterations)
-      .Add("outliers", f.outliers)
-      .Add("residual_scale", f.residual_scale)
-      .Build();
+  w.EndArray().Field("gauge", f.gauge);
+  WriteStrings(w.Key("fixed_params"), f.fixed_params);
+  WriteMat(w.Key("correlation"), f.correlation);
+  WriteParams(w.Key("std_over_crb"), f.std_over_crb);
+  w.Field("crb_noise", f.crb_noise)
+      .Field("residual_unit", f.residual_unit)
+      .Field("rms_train", f.rms_train)
+      .Field("rms_test", f.rms_test)
+      .Field("rms_raw_train", f.rms_raw_train)
+      .Field("rms_raw_test", f.rms_raw_test)
+      .Field("dof", f.dof)
+      .Field("robust_loss", f.robust_loss)
+      .Field("robust_scale_sigma", f.robust_scale_sigma)
+      .Field("robust_iterations", f.robust_iterations);
+  w.Key("outliers").BeginArray();
+  for (const int i : f.outliers) w.Int(i);
+  w.EndArray().Field("residual_scale", f.residual_scale).EndObject();
 }
 SensorFit ToSensorFit(const Json& j, const std::string& path) {
   SensorFit f;
@@ -525,27 +558,29 @@ SensorFit ToSensorFit(const Json& j, const std::string& path) {
 }
 }  // namespace
 
+// Written straight to text: building fit.json as a document and dumping it
+// took twice as long (the largest part of the fit stage's own work).
 std::string FormatFit(const FitArtifact& a) {
-  Json j;
-  j["format"] = FormatTag("fit", kFitVersion);
-  j["unit_id"] = a.unit_id;
-  j["mode"] = a.mode;
-  j["units"] = Units(a.units);
-  j["gravity_mps2"] = a.gravity_mps2;
-  j["param_order"] = ParamNames();
-  Json plateaus = Json::array();
+  JsonWriter w;
+  w.BeginObject()
+      .Field("format", FormatTag("fit", kFitVersion))
+      .Field("unit_id", a.unit_id)
+      .Field("mode", a.mode);
+  WriteUnits(w.Key("units"), a.units);
+  w.Field("gravity_mps2", a.gravity_mps2);
+  WriteStrings(w.Key("param_order"), ParamNames());
+  w.Key("plateaus").BeginArray();
   for (const PlateauFit& p : a.plateaus) {
-    plateaus.push_back(Members()
-                           .Add("plateau", p.plateau)
-                           .Add("temp_c", p.temp_c)
-                           .Add("direction", p.direction)
-                           .Add("accel", SensorFitJson(p.sensor[0]))
-                           .Add("gyro", SensorFitJson(p.sensor[1]))
-                           .Build());
+    w.BeginObject()
+        .Field("plateau", p.plateau)
+        .Field("temp_c", p.temp_c)
+        .Field("direction", p.direction);
+    WriteSensorFit(w.Key("accel"), p.sensor[0]);
+    WriteSensorFit(w.Key("gyro"), p.sensor[1]);
+    w.EndObject();
   }
-  j["plateaus"] = std::move(plateaus);
-  CheckFinite(j, "fit");
-  return Dump(j);
+  w.EndArray().EndObject();
+  return Finished(w, "fit");
 }
 
 FitArtifact ParseFit(const std::string& text, const std::string& path) {

@@ -9,6 +9,8 @@
 #include <string>
 #include <vector>
 
+#include "core/json_test_util.h"
+
 namespace chambercal {
 namespace {
 
@@ -242,68 +244,11 @@ TEST(JsonReader, DepthIsLimited) {
 // Random documents, written by nlohmann (compact and indented), read back
 // the same; then every one of them with bytes changed, inserted or removed:
 // accepted or rejected as nlohmann does, and the same tree when accepted.
-Json RandomValue(std::mt19937_64& rng, int depth) {
-  std::uniform_int_distribution<int> kind(0, depth > 3 ? 5 : 7);
-  switch (kind(rng)) {
-    case 0:
-      return nullptr;
-    case 1:
-      return rng() % 2 == 0;
-    case 2:
-      return static_cast<int64_t>(rng()) >> (rng() % 64);
-    case 3:
-      return static_cast<uint64_t>(rng()) >> (rng() % 64);
-    case 4: {
-      double v;
-      do {
-        const uint64_t bits = rng();
-        std::memcpy(&v, &bits, sizeof v);
-      } while (!std::isfinite(v));
-      if (rng() % 2) v = std::ldexp(static_cast<double>(rng() % 100000) - 50000, -(rng() % 20));
-      return v;
-    }
-    case 5: {
-      static const std::vector<std::string> pieces = {"a",
-                                                      "Z",
-                                                      " ",
-                                                      "\"",
-                                                      "\\",
-                                                      "/",
-                                                      "\n",
-                                                      "\t",
-                                                      "\x01",
-                                                      "\x1F",
-                                                      "\xC2\xB0",
-                                                      "\xE2\x82\xAC",
-                                                      "\xF0\x9F\x98\x80",
-                                                      "temp_c",
-                                                      "k_x",
-                                                      "\x7F"};
-      std::string s;
-      const int n = static_cast<int>(rng() % 6);
-      for (int i = 0; i < n; ++i) s += pieces[rng() % pieces.size()];
-      return s;
-    }
-    case 6: {
-      Json a = Json::array();
-      const int n = static_cast<int>(rng() % 5);
-      for (int i = 0; i < n; ++i) a.push_back(RandomValue(rng, depth + 1));
-      return a;
-    }
-    default: {
-      Json o = Json::object();
-      const int n = static_cast<int>(rng() % 5);
-      for (int i = 0; i < n; ++i) o["k" + std::to_string(rng() % 7)] = RandomValue(rng, depth + 1);
-      return o;
-    }
-  }
-}
-
 TEST(JsonReader, RandomAndMutatedDocumentsAsNlohmann) {
   std::mt19937_64 rng(20261220);
   const std::string alphabet = "{}[],:\"\\ -+.0123456789eEtrufalsn\x01\n\xC2\xB0\xFF";
   for (int trial = 0; trial < 400; ++trial) {
-    const Json doc = RandomValue(rng, 0);
+    const Json doc = testing::RandomValue(rng, 0);
     for (const std::string& text : {doc.dump(), doc.dump(1), doc.dump(-1, ' ', true)}) {
       Json got;
       ASSERT_NO_THROW(got = ReadJson(text)) << text;
