@@ -231,6 +231,11 @@ void WriteVec(JsonWriter& w, const V& v) {
   for (Eigen::Index i = 0; i < v.size(); ++i) w.Double(v[i]);
   w.EndArray();
 }
+void WriteVec(JsonWriter& w, const std::vector<double>& v) {
+  w.BeginArray();
+  for (const double x : v) w.Double(x);
+  w.EndArray();
+}
 void WriteMat(JsonWriter& w, const Eigen::MatrixXd& m) {
   w.BeginArray();
   for (Eigen::Index r = 0; r < m.rows(); ++r) WriteVec(w, m.row(r));
@@ -254,13 +259,6 @@ std::array<std::string, 2> ToUnits(const Json& j) {
   return {j.at("accel").get<std::string>(), j.at("gyro").get<std::string>()};
 }
 
-Json PlanJson(const PosePlan& plan) {
-  Json a = Json::array();
-  for (const Pose& p : plan.poses) {
-    a.push_back(Json{{"pose", p.id}, {"up", Vec(p.up)}, {"rate_dps", Vec(p.rate_dps)}});
-  }
-  return a;
-}
 PosePlan ToPlan(const Json& a, const std::string& path) {
   // The same rules as ParsePosePlan: the fit takes up and rate at face value.
   PosePlan plan;
@@ -285,17 +283,6 @@ PosePlan ToPlan(const Json& a, const std::string& path) {
   return plan;
 }
 
-Json AllanJson(const AllanCurve& c) {
-  Json adev = Json::array();
-  for (const auto& axis : c.adev) adev.push_back(Vec(Eigen::Map<const Eigen::VectorXd>(axis.data(), static_cast<Eigen::Index>(axis.size()))));
-  return Members()
-      .Add("tau_s", Vec(Eigen::Map<const Eigen::VectorXd>(
-                        c.tau_s.data(), static_cast<Eigen::Index>(c.tau_s.size()))))
-      .Add("adev", std::move(adev))
-      .Add("white_noise_density", Vec(c.white_noise_density))
-      .Add("bias_instability", Vec(c.bias_instability))
-      .Build();
-}
 std::vector<double> ToStd(const Json& a) { return a.get<std::vector<double>>(); }
 AllanCurve ToAllan(const Json& j, const std::string& path) {
   AllanCurve c;
@@ -306,71 +293,106 @@ AllanCurve ToAllan(const Json& j, const std::string& path) {
   return c;
 }
 
+void WritePlan(JsonWriter& w, const PosePlan& plan) {
+  w.BeginArray();
+  for (const Pose& p : plan.poses) {
+    w.BeginObject().Field("pose", p.id);
+    WriteVec(w.Key("up"), p.up);
+    WriteVec(w.Key("rate_dps"), p.rate_dps);
+    w.EndObject();
+  }
+  w.EndArray();
+}
+void WriteAllan(JsonWriter& w, const AllanCurve& c) {
+  w.BeginObject();
+  WriteVec(w.Key("tau_s"), c.tau_s);
+  w.Key("adev").BeginArray();
+  for (const auto& axis : c.adev) WriteVec(w, axis);
+  w.EndArray();
+  WriteVec(w.Key("white_noise_density"), c.white_noise_density);
+  WriteVec(w.Key("bias_instability"), c.bias_instability);
+  w.EndObject();
+}
+
 }  // namespace
 
 // ---------------------------------------------------------------- plateaus
+// Written straight to text, as FormatFit.
 std::string FormatPlateaus(const PlateausArtifact& a) {
-  Json j;
-  j["format"] = FormatTag("plateaus", kPlateausVersion);
-  j["unit_id"] = a.unit_id;
-  j["sensor_profile"] = a.sensor_profile;
-  j["metadata"] = Json::object();
-  for (const auto& [k, v] : a.metadata) j["metadata"][k] = v;
-  j["units"] = Units(a.units);
-  j["gravity_mps2"] = a.gravity_mps2;
-  j["summary"] = Json{{"files", a.summary.files},
-                      {"rows_read", a.summary.rows_read},
-                      {"rows_used", a.summary.rows_used},
-                      {"rejected", Json::object()},
-                      {"duration_s", a.summary.duration_s},
-                      {"rate_hz", a.summary.rate_hz}};
-  for (const auto& [k, v] : a.summary.rejected) j["summary"]["rejected"][k] = v;
-  if (!a.summary.notes.empty()) j["summary"]["notes"] = a.summary.notes;
-  j["pose_plan"] = PlanJson(a.plan);
-  Json plateaus = Json::array();
+  JsonWriter w;
+  w.BeginObject()
+      .Field("format", FormatTag("plateaus", kPlateausVersion))
+      .Field("unit_id", a.unit_id)
+      .Field("sensor_profile", a.sensor_profile);
+  w.Key("metadata").BeginObject();
+  for (const auto& [k, v] : a.metadata) w.Field(k, v);
+  w.EndObject();
+  WriteUnits(w.Key("units"), a.units);
+  w.Field("gravity_mps2", a.gravity_mps2);
+  w.Key("summary").BeginObject();
+  WriteStrings(w.Key("files"), a.summary.files);
+  w.Field("rows_read", a.summary.rows_read).Field("rows_used", a.summary.rows_used);
+  w.Key("rejected").BeginObject();
+  for (const auto& [k, v] : a.summary.rejected) w.Field(k, v);
+  w.EndObject().Field("duration_s", a.summary.duration_s).Field("rate_hz", a.summary.rate_hz);
+  if (!a.summary.notes.empty()) WriteStrings(w.Key("notes"), a.summary.notes);
+  w.EndObject();
+  WritePlan(w.Key("pose_plan"), a.plan);
+  w.Key("plateaus").BeginArray();
   for (const Plateau& p : a.plateaus) {
-    Json pj{{"index", p.index},       {"temp_c", p.temp_c},       {"temp_min_c", p.temp_min_c},
-            {"temp_max_c", p.temp_max_c}, {"t_start_s", p.t_start_s}, {"t_end_s", p.t_end_s},
-            {"direction", p.direction}};
-    Json poses = Json::array();
-    for (const PoseStats& s : p.poses) {
-      poses.push_back(Members()
-                          .Add("pose", s.pose)
-                          .Add("n_samples", s.n_samples)
-                          .Add("t_start_s", s.t_start_s)
-                          .Add("t_end_s", s.t_end_s)
-                          .Add("temp_c", s.temp_c)
-                          .Add("accel_mean", Vec(s.mean[0]))
-                          .Add("accel_cov", Mat(s.cov[0]))
-                          .Add("gyro_mean", Vec(s.mean[1]))
-                          .Add("gyro_cov", Mat(s.cov[1]))
-                          .Build());
+    w.BeginObject()
+        .Field("index", p.index)
+        .Field("temp_c", p.temp_c)
+        .Field("temp_min_c", p.temp_min_c)
+        .Field("temp_max_c", p.temp_max_c)
+        .Field("t_start_s", p.t_start_s)
+        .Field("t_end_s", p.t_end_s)
+        .Field("direction", p.direction);
+    w.Key("poses").BeginArray();
+    for (const PoseStats& st : p.poses) {
+      w.BeginObject()
+          .Field("pose", st.pose)
+          .Field("n_samples", st.n_samples)
+          .Field("t_start_s", st.t_start_s)
+          .Field("t_end_s", st.t_end_s)
+          .Field("temp_c", st.temp_c);
+      WriteVec(w.Key("accel_mean"), st.mean[0]);
+      WriteMat(w.Key("accel_cov"), st.cov[0]);
+      WriteVec(w.Key("gyro_mean"), st.mean[1]);
+      WriteMat(w.Key("gyro_cov"), st.cov[1]);
+      w.EndObject();
     }
-    pj["poses"] = std::move(poses);
+    w.EndArray();
     if (p.noise) {
-      pj["noise"] = Json{{"t_start_s", p.noise->t_start_s},
-                         {"t_end_s", p.noise->t_end_s},
-                         {"accel", AllanJson(p.noise->sensor[0])},
-                         {"gyro", AllanJson(p.noise->sensor[1])}};
+      w.Key("noise")
+          .BeginObject()
+          .Field("t_start_s", p.noise->t_start_s)
+          .Field("t_end_s", p.noise->t_end_s);
+      WriteAllan(w.Key("accel"), p.noise->sensor[0]);
+      WriteAllan(w.Key("gyro"), p.noise->sensor[1]);
+      w.EndObject();
     }
-    if (!p.temp_known) pj["temp_known"] = false;
+    if (!p.temp_known) w.Field("temp_known", false);
     if (!p.motion.empty()) {
-      Json motion = Json::array();
+      w.Key("motion").BeginArray();
       for (const MotionSegment& m : p.motion) {
-        motion.push_back(Json{{"from", m.from},
-                              {"to", m.to},
-                              {"t_s", m.t_s},
-                              {"gyro", Json::array({m.gyro[0], m.gyro[1], m.gyro[2]})}});
+        w.BeginObject().Field("from", m.from).Field("to", m.to);
+        WriteVec(w.Key("t_s"), m.t_s);
+        w.Key("gyro").BeginArray();
+        for (const auto& axis : m.gyro) WriteVec(w, axis);
+        w.EndArray().EndObject();
       }
-      pj["motion"] = std::move(motion);
+      w.EndArray();
     }
-    plateaus.push_back(std::move(pj));
+    w.EndObject();
   }
-  j["plateaus"] = std::move(plateaus);
-  j["trace"] = Json{{"t_s", a.trace_t_s}, {"temp_c", a.trace_temp_c}};
-  if (!a.trace_chamber_c.empty()) j["trace"]["chamber_c"] = a.trace_chamber_c;
-  CheckFinite(j, "plateaus");
-  return Dump(j);
+  w.EndArray();
+  w.Key("trace").BeginObject();
+  WriteVec(w.Key("t_s"), a.trace_t_s);
+  WriteVec(w.Key("temp_c"), a.trace_temp_c);
+  if (!a.trace_chamber_c.empty()) WriteVec(w.Key("chamber_c"), a.trace_chamber_c);
+  w.EndObject().EndObject();
+  return Finished(w, "plateaus");
 }
 
 PlateausArtifact ParsePlateaus(const std::string& text, const std::string& path) {
