@@ -37,25 +37,17 @@ JsonWriter& JsonWriter::BeginArray() {
   return *this;
 }
 
-JsonWriter& JsonWriter::EndObject() {
-  const bool empty = stack_.back().count == 0;
-  stack_.pop_back();
-  if (!empty) {
-    out_ += '\n';
-    out_.append(stack_.size(), ' ');
-  }
-  out_ += '}';
-  return *this;
-}
+JsonWriter& JsonWriter::EndObject() { return End('}'); }
+JsonWriter& JsonWriter::EndArray() { return End(']'); }
 
-JsonWriter& JsonWriter::EndArray() {
+JsonWriter& JsonWriter::End(char bracket) {
   const bool empty = stack_.back().count == 0;
   stack_.pop_back();
   if (!empty) {
     out_ += '\n';
     out_.append(stack_.size(), ' ');
   }
-  out_ += ']';
+  out_ += bracket;
   return *this;
 }
 

@@ -68,6 +68,8 @@ class JsonWriter {
   };
   // Separator, indent and name before a value.
   void Prefix();
+  // Closes the innermost container with its bracket.
+  JsonWriter& End(char bracket);
   void RecordNonFinite();
   void Escaped(std::string_view s);
 
