@@ -103,7 +103,7 @@ struct LogReaderOptions {
   // more memory: at most threads + 2 blocks and their rows (about 3 x the
   // block) are alive. Memory touched for the first time is what costs on a
   // virtual machine (see large_buffer.h): on a 100 MB log after a few seconds
-  // idle, ingest took 107 ms with 512 KiB blocks and 119 ms with 1 MiB ones;
+  // idle, ingest took 101 ms with 512 KiB blocks and 113 ms with 1 MiB ones;
   // back to back 84 and 81 ms, and the same time from 400 MB on.
   size_t block_bytes = 512u << 10;
   // Longest accepted line [bytes]; a longer line is an input error (a file
