@@ -223,8 +223,13 @@ ParamVector ToParams(const Json& o) {
 
 Json Units(const std::array<std::string, 2>& u) { return Json{{"accel", u[0]}, {"gyro", u[1]}}; }
 
+std::array<std::string, 2> ToUnits(const Json& j) {
+  return {j.at("accel").get<std::string>(), j.at("gyro").get<std::string>()};
+}
+
 // ---- the same, written straight to a JsonWriter (the text Dump gives for
-// the documents above)
+// the documents above). The two large artifacts, plateaus.json and fit.json,
+// are written this way; the model and the truth as documents.
 template <typename V>
 void WriteVec(JsonWriter& w, const V& v) {
   w.BeginArray();
@@ -254,9 +259,6 @@ void WriteStrings(JsonWriter& w, const Strings& list) {
   w.BeginArray();
   for (const auto& s : list) w.String(s);
   w.EndArray();
-}
-std::array<std::string, 2> ToUnits(const Json& j) {
-  return {j.at("accel").get<std::string>(), j.at("gyro").get<std::string>()};
 }
 
 PosePlan ToPlan(const Json& a, const std::string& path) {
