@@ -583,7 +583,8 @@ SensorFit ToSensorFit(const Json& j, const std::string& path) {
 }  // namespace
 
 // Written straight to text: building fit.json as a document and dumping it
-// took twice as long (the largest part of the fit stage's own work).
+// took 2.6 times the instructions (23.9 M against 9.3 M on a 5-plateau sweep,
+// a quarter of the fit stage's).
 std::string FormatFit(const FitArtifact& a) {
   JsonWriter w;
   w.BeginObject()

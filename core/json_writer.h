@@ -3,7 +3,7 @@
 // would make (one space of indent per level, members in the order written,
 // doubles as nlohmann's shortest round-trip form, invalid UTF-8 in strings
 // written as U+FFFD), without building the document: fit.json, of several
-// hundred KB, took twice as long to build as a document and dump.
+// hundred KB, took 2.6 times the instructions to build as a document and dump.
 //
 //   JsonWriter w;
 //   w.BeginObject().Field("format", "chambercal/fit/1").Key("plateaus").BeginArray();
