@@ -68,19 +68,16 @@ JsonWriter& JsonWriter::Bool(bool v) {
   return *this;
 }
 
-JsonWriter& JsonWriter::Int(long long v) {
+template <typename T>
+JsonWriter& JsonWriter::Integer(T v) {
   Prefix();
   std::array<char, 24> buf;
   out_.append(buf.data(), std::to_chars(buf.data(), buf.data() + buf.size(), v).ptr);
   return *this;
 }
 
-JsonWriter& JsonWriter::UInt(unsigned long long v) {
-  Prefix();
-  std::array<char, 24> buf;
-  out_.append(buf.data(), std::to_chars(buf.data(), buf.data() + buf.size(), v).ptr);
-  return *this;
-}
+JsonWriter& JsonWriter::Int(long long v) { return Integer(v); }
+JsonWriter& JsonWriter::UInt(unsigned long long v) { return Integer(v); }
 
 JsonWriter& JsonWriter::Double(double v) {
   Prefix();

@@ -16,7 +16,7 @@
 // (the writer keeps a view of it for non_finite_pointer()).
 #pragma once
 
-#include <cstdint>
+#include <cstddef>
 #include <optional>
 #include <string>
 #include <string_view>
@@ -68,6 +68,9 @@ class JsonWriter {
   };
   // Separator, indent and name before a value.
   void Prefix();
+  // Int and UInt.
+  template <typename T>
+  JsonWriter& Integer(T v);
   // Closes the innermost container with its bracket.
   JsonWriter& End(char bracket);
   void RecordNonFinite();
