@@ -7,6 +7,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <utility>
+#include <vector>
 
 namespace chambercal {
 
@@ -111,19 +112,25 @@ class Reader {
     }
   }
 
+  // The values of an array (the members of an object) are gathered on a
+  // stack shared by all levels, then moved into a container of their number:
+  // growing each container as its values came reallocated and moved it
+  // several times (fit.json holds thousands of arrays of 12 numbers), and
+  // object members, whose names are const, were copied on each move.
   void Array(Json* out, int depth) {
     Enter(depth);
     ++p_;  // '['
-    *out = Json::array();
-    auto& items = out->get_ref<Json::array_t&>();
     SkipSpace();
     if (p_ != end_ && *p_ == ']') {
       ++p_;
+      *out = Json::array();
       return;
     }
+    const size_t base = items_.size();
     while (true) {
-      items.emplace_back();
-      Value(&items.back(), depth);
+      Json v;
+      Value(&v, depth);
+      items_.push_back(std::move(v));
       SkipSpace();
       if (p_ != end_ && *p_ == ',') {
         ++p_;
@@ -132,31 +139,38 @@ class Reader {
       }
       if (p_ != end_ && *p_ == ']') {
         ++p_;
-        return;
+        break;
       }
       Fail("unexpected " + Describe() + " in an array, expected ',' or ']'");
     }
+    *out = Json::array();
+    auto& items = out->get_ref<Json::array_t&>();
+    items.reserve(items_.size() - base);
+    for (size_t i = base; i < items_.size(); ++i) items.push_back(std::move(items_[i]));
+    items_.resize(base);
   }
 
   void Object(Json* out, int depth) {
     Enter(depth);
     ++p_;  // '{'
-    *out = Json::object();
-    auto& members = out->get_ref<Json::object_t&>();
     SkipSpace();
     if (p_ != end_ && *p_ == '}') {
       ++p_;
+      *out = Json::object();
       return;
     }
-    std::string key;
+    const size_t base = members_.size();
     while (true) {
       if (p_ == end_ || *p_ != '"') Fail("unexpected " + Describe() + ", expected a member name");
+      std::string key;
       String(&key);
       SkipSpace();
       if (p_ == end_ || *p_ != ':') Fail("unexpected " + Describe() + ", expected ':'");
       ++p_;
       SkipSpace();
-      Value(&members[key], depth);
+      Json v;
+      Value(&v, depth);
+      members_.emplace_back(std::move(key), std::move(v));
       SkipSpace();
       if (p_ != end_ && *p_ == ',') {
         ++p_;
@@ -165,10 +179,27 @@ class Reader {
       }
       if (p_ != end_ && *p_ == '}') {
         ++p_;
-        return;
+        break;
       }
       Fail("unexpected " + Describe() + " in an object, expected ',' or '}'");
     }
+    *out = Json::object();
+    // ordered_map is a vector of (name, value) pairs.
+    auto& members = static_cast<std::vector<std::pair<const std::string, Json>>&>(
+        out->get_ref<Json::object_t&>());
+    members.reserve(members_.size() - base);
+    for (size_t i = base; i < members_.size(); ++i) {
+      auto& [key, value] = members_[i];
+      // A later duplicate replaces the value of the first, in its place.
+      auto same = members.begin();
+      while (same != members.end() && same->first != key) ++same;
+      if (same != members.end()) {
+        same->second = std::move(value);
+      } else {
+        members.emplace_back(std::move(key), std::move(value));
+      }
+    }
+    members_.resize(base);
   }
 
   static int Hex(char c) {
@@ -373,6 +404,8 @@ class Reader {
   const char* begin_;
   const char* p_;
   const char* end_;
+  std::vector<Json> items_;                            // see Array
+  std::vector<std::pair<std::string, Json>> members_;  // see Object
 };
 
 }  // namespace
