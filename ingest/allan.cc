@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 
 #include "ingest/large_buffer.h"
 
@@ -28,38 +29,72 @@ namespace {
 // k = 0..n; the tau0 factors cancel:
 //   AVAR(m) = sum_k (S_{k+2m} - 2 S_{k+m} + S_k)^2 / (2 m^2 (N + 1 - 2m)).
 // Four partial sums in a fixed order: vectorisable and deterministic.
-// A copy for AVX2 CPUs (the four sums in the lanes of one register, in the same
-// order: without FMA no operation is contracted, so both copies give the
+//
+// Four cluster sizes at a time, sharing the loads of S_k: each size's sums
+// are a chain of additions, each waiting for the one before, and one size
+// alone ran at the latency of an addition. Every size's four sums take their
+// terms in the same order as alone, so the result is the same (2^16 points,
+// six axes: 2.19 -> 1.79 ms).
+//
+// A copy for AVX2 CPUs (the four sums in the lanes of one register, in the
+// same order: without FMA no operation is contracted, so both copies give the
 // same bits).
+// Four doubles (two registers without AVX): lane j sums the terms k = j mod 4.
+typedef double V4 __attribute__((vector_size(32)));
+inline void Load(V4* v, const double* p) { std::memcpy(v, p, sizeof *v); }
+
 #if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
 __attribute__((target_clones("avx2", "default")))
 #endif
 std::vector<double>
 AdevFromSums(const double* s, size_t n, const std::vector<long long>& m) {
-  std::vector<double> out;
-  out.reserve(m.size());
-  for (long long mm : m) {
-    const size_t mu = static_cast<size_t>(mm);
-    if (2 * mu >= n) break;
-    const size_t terms = n + 1 - 2 * mu;  // k = 0 .. N - 2m
-    const double* a = s;
-    const double* b = s + mu;
-    const double* c = s + 2 * mu;
-    double acc[4] = {0, 0, 0, 0};
+  constexpr size_t kGroup = 4;
+  size_t count = 0;  // cluster sizes with terms (2 m < n)
+  while (count < m.size() && 2 * static_cast<size_t>(m[count]) < n) ++count;
+  std::vector<double> out(count);
+  for (size_t g = 0; g < count; g += kGroup) {
+    const size_t sizes = std::min(kGroup, count - g);
+    size_t mu[kGroup], terms[kGroup];
+    V4 acc[kGroup];
+    for (size_t i = 0; i < kGroup; ++i) {
+      // Unused slots repeat the group's last size (summed, not stored).
+      mu[i] = static_cast<size_t>(m[g + std::min(i, sizes - 1)]);
+      terms[i] = n + 1 - 2 * mu[i];  // k = 0 .. N - 2m
+      acc[i] = V4{0, 0, 0, 0};
+    }
+    // The sizes ascend, so the last has the fewest terms: all sizes together
+    // up to its last group of four, then each alone.
     size_t k = 0;
-    for (; k + 4 <= terms; k += 4) {
-      for (int j = 0; j < 4; ++j) {
-        const double d = c[k + j] - 2 * b[k + j] + a[k + j];
-        acc[j] += d * d;
+    for (; k + 4 <= terms[kGroup - 1]; k += 4) {
+      V4 a, b, c;
+      Load(&a, s + k);
+      for (size_t i = 0; i < kGroup; ++i) {
+        Load(&b, s + k + mu[i]);
+        Load(&c, s + k + 2 * mu[i]);
+        const V4 d = c - 2 * b + a;
+        acc[i] += d * d;
       }
     }
-    for (; k < terms; ++k) {
-      const double d = c[k] - 2 * b[k] + a[k];
-      acc[0] += d * d;
+    for (size_t i = 0; i < sizes; ++i) {
+      size_t j = k;
+      for (; j + 4 <= terms[i]; j += 4) {
+        V4 a, b, c;
+        Load(&a, s + j);
+        Load(&b, s + j + mu[i]);
+        Load(&c, s + j + 2 * mu[i]);
+        const V4 d = c - 2 * b + a;
+        acc[i] += d * d;
+      }
+      double lane[4];
+      std::memcpy(lane, &acc[i], sizeof lane);
+      for (; j < terms[i]; ++j) {
+        const double d = s[j + 2 * mu[i]] - 2 * s[j + mu[i]] + s[j];
+        lane[0] += d * d;
+      }
+      const double total = (lane[0] + lane[1]) + (lane[2] + lane[3]);
+      const double md = static_cast<double>(mu[i]);
+      out[g + i] = std::sqrt(total / (2 * md * md * static_cast<double>(terms[i])));
     }
-    const double total = (acc[0] + acc[1]) + (acc[2] + acc[3]);
-    const double md = static_cast<double>(mm);
-    out.push_back(std::sqrt(total / (2 * md * md * static_cast<double>(terms))));
   }
   return out;
 }

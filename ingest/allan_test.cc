@@ -36,6 +36,45 @@ TEST(Allan, RampGivesExactAllanDeviation) {
   }
 }
 
+// The deviation of each cluster size does not depend on the sizes computed
+// beside it (they are summed several at a time): the same bits as alone, for
+// every number of sizes, and the direct sum over the terms.
+TEST(Allan, EachClusterSizeAsAlone) {
+  std::mt19937_64 rng(11);
+  std::normal_distribution<double> normal(0, 1);
+  const size_t n = 1001;  // odd: every size leaves a tail of terms
+  std::vector<double> y(n);
+  for (double& v : y) v = 3 + normal(rng);
+  const auto m = AllanClusterSizes(n, AllanOptions{});
+  ASSERT_GT(m.size(), 9u);
+  const auto all = OverlappingAllanDeviation(y.data(), n, 1, m);
+  ASSERT_EQ(all.size(), m.size());
+  for (size_t count = 1; count <= m.size(); ++count) {
+    const std::vector<long long> first(m.begin(), m.begin() + static_cast<long>(count));
+    const auto part = OverlappingAllanDeviation(y.data(), n, 1, first);
+    ASSERT_EQ(part.size(), count);
+    for (size_t j = 0; j < count; ++j) EXPECT_EQ(part[j], all[j]) << count << " sizes, m " << m[j];
+  }
+  // Against the definition, summed directly.
+  double mean = 0;
+  for (double v : y) mean += v;
+  mean /= static_cast<double>(n);
+  std::vector<double> s(n + 1, 0);
+  for (size_t i = 0; i < n; ++i) s[i + 1] = s[i] + (y[i] - mean);
+  for (size_t j = 0; j < m.size(); ++j) {
+    const auto mu = static_cast<size_t>(m[j]);
+    const size_t terms = n + 1 - 2 * mu;
+    double sum = 0;
+    for (size_t k = 0; k < terms; ++k) {
+      const double d = s[k + 2 * mu] - 2 * s[k + mu] + s[k];
+      sum += d * d;
+    }
+    const double md = static_cast<double>(mu);
+    EXPECT_NEAR(all[j], std::sqrt(sum / (2 * md * md * static_cast<double>(terms))),
+                1e-12 * all[j]);
+  }
+}
+
 // White noise of standard deviation sigma at rate f: density N = sigma /
 // sqrt(f) and ADEV(tau) = N / sqrt(tau). An ADEV estimate from K = n / m
 // independent clusters has a relative standard deviation of about
