@@ -8,10 +8,13 @@
 #include <cctype>
 #include <chrono>
 #include <cmath>
+#include <exception>
 #include <filesystem>
 #include <limits>
 #include <optional>
 #include <sstream>
+#include <system_error>
+#include <thread>
 
 #include "core/error.h"
 #include "core/gravity.h"
@@ -323,15 +326,45 @@ struct AllanBuffer {
     partial = {};
     partial_n = 0;
   }
-  NoiseStats Compute(const AllanOptions& options) const {
+  // `two_threads`: the gyroscope's curve on a thread of its own, beside the
+  // accelerometer's (the same curves). For the curves computed after the
+  // last row, which no parse thread overlaps: a run of the full 2^16 points
+  // took about 4 ms for both sensors, a twentieth of ingesting 100 MB.
+  NoiseStats Compute(const AllanOptions& options, bool two_threads = false) const {
     const double rate = static_cast<double>(n - 1) / (t1 - t0);  // samples per second
     NoiseStats ns;
     ns.t_start_s = t0;
     ns.t_end_s = t1;
-    for (int k = 0; k < 2; ++k) {
-      ns.sensor[k] =
-          ComputeAllanCurve<float>({Channel(3 * k), Channel(3 * k + 1), Channel(3 * k + 2)}, points,
-                                   rate / static_cast<double>(block), options, 6);
+    const auto curve = [&](int k) {
+      return ComputeAllanCurve<float>({Channel(3 * k), Channel(3 * k + 1), Channel(3 * k + 2)},
+                                      points, rate / static_cast<double>(block), options, 6);
+    };
+    std::thread gyro;
+    std::exception_ptr gyro_error;
+    if (two_threads) {
+      try {
+        gyro = std::thread([&] {
+          try {
+            ns.sensor[1] = curve(1);
+          } catch (...) {
+            gyro_error = std::current_exception();
+          }
+        });
+      } catch (const std::system_error&) {
+        // No thread to be had: both curves here.
+      }
+    }
+    try {
+      ns.sensor[0] = curve(0);
+    } catch (...) {
+      if (gyro.joinable()) gyro.join();
+      throw;
+    }
+    if (gyro.joinable()) {
+      gyro.join();
+      if (gyro_error) std::rethrow_exception(gyro_error);
+    } else {
+      ns.sensor[1] = curve(1);
     }
     return ns;
   }
@@ -524,14 +557,15 @@ class RestTracker {
     }
   }
 
-  void FinishVisit() {
+  // `two_threads`: see AllanBuffer::Compute.
+  void FinishVisit(bool two_threads = false) {
     if (rest_visit_.have && rest_visit_.best.n_samples > 0) {
       RunRecord rec;
       rec.stats = rest_visit_.best;
       rec.is_static = true;
       // Computed here, on the buffer that is then reused: the number of
       // sample buffers alive (so the peak memory) does not depend on timing.
-      rec.noise = rest_visit_.buf.Compute(o_.allan);
+      rec.noise = rest_visit_.buf.Compute(o_.allan, two_threads);
       rests_.push_back(std::move(rec));
     }
     rest_visit_.have = false;
@@ -598,9 +632,9 @@ class RestFeed {
     tracked_ = false;
     tracker_->Interrupt();
   }
-  // Ends the last visit.
-  void Finish() {
-    if (tracker_) tracker_->FinishVisit();
+  // Ends the last visit (its curves on two threads when `two_threads`).
+  void Finish(bool two_threads) {
+    if (tracker_) tracker_->FinishVisit(two_threads);
   }
   // Empty when not enabled.
   std::vector<RunRecord>& rests() { return tracker_ ? tracker_->rests() : none_; }
@@ -647,9 +681,13 @@ class Processor {
   }
   // A new file continues the sweep: only a time gap breaks runs there.
   void BeginFile() { new_file_ = true; }
+  // After the pass's last row: the reader's threads are idle, so the last
+  // visit's noise curves may take two (unless a single thread was asked for).
   void EndPass() {
     Break();
-    if (rests_feed_.enabled()) rests_feed_.Finish();
+    if (rests_feed_.enabled()) {
+      rests_feed_.Finish(o_.threads != 1 && std::thread::hardware_concurrency() > 1);
+    }
   }
   bool TwoPasses() const { return detector_.has_value(); }
 
