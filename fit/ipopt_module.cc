@@ -296,14 +296,27 @@ void Solve(const SolverOptions& options, const LeastSquaresProblem& problem, std
   opts->SetNumericValue("max_cpu_time", options.max_cpu_time_s);
   opts->SetStringValue("hessian_approximation", "exact");
   opts->SetStringValue("linear_solver", "mumps");
+  // The problems have bounds only (no constraints): a second-order
+  // correction corrects a constraint violation there is none of, yet Ipopt
+  // 3.11 still solves the KKT system for one after each rejected trial point
+  // (13 times in the 10 solves of a 100 MB bench sweep: 9 % of the fit
+  // stage's instructions).
+  opts->SetIntegerValue("max_soc", 0);
   if (options.start_is_near_optimum) {
     // The interior-point barrier starts small and the start point is not
     // pushed away from the bounds: Ipopt then verifies and polishes the
     // start in a few iterations instead of re-solving from a central path.
+    // The bound multipliers start at mu / slack, not 1: with 1, the
+    // complementarity of a start far inside its bounds is that distance, and
+    // Ipopt spent two iterations (line searches over steps of 1e-12)
+    // bringing the multipliers down when the start already was the optimum.
+    // Now it finds such a start optimal at iteration 0 and iterates when a
+    // bound or the nonlinearity of the problem asks for it.
     opts->SetStringValue("mu_strategy", "monotone");
     opts->SetNumericValue("mu_init", 1e-9);
     opts->SetNumericValue("bound_push", 1e-9);
     opts->SetNumericValue("bound_frac", 1e-9);
+    opts->SetStringValue("bound_mult_init_method", "mu-based");
   } else {
     opts->SetStringValue("mu_strategy", "adaptive");
   }
