@@ -25,6 +25,11 @@ std::vector<long long> AllanClusterSizes(size_t n, const AllanOptions& options) 
 
 namespace {
 
+// Four doubles (two registers without AVX): in AdevFromSums, lane j sums
+// the terms k = j mod 4.
+typedef double V4 __attribute__((vector_size(32)));
+inline void Load(V4* v, const double* p) { std::memcpy(v, p, sizeof *v); }
+
 // ADEV for each cluster size from the prefix sums S_k = sum_{i<k} (y_i - mean),
 // k = 0..n; the tau0 factors cancel:
 //   AVAR(m) = sum_k (S_{k+2m} - 2 S_{k+m} + S_k)^2 / (2 m^2 (N + 1 - 2m)).
@@ -34,15 +39,11 @@ namespace {
 // are a chain of additions, each waiting for the one before, and one size
 // alone ran at the latency of an addition. Every size's four sums take their
 // terms in the same order as alone, so the result is the same (2^16 points,
-// six axes: 2.19 -> 1.79 ms).
+// six axes: 2.19 -> 1.80 ms).
 //
 // A copy for AVX2 CPUs (the four sums in the lanes of one register, in the
 // same order: without FMA no operation is contracted, so both copies give the
 // same bits).
-// Four doubles (two registers without AVX): lane j sums the terms k = j mod 4.
-typedef double V4 __attribute__((vector_size(32)));
-inline void Load(V4* v, const double* p) { std::memcpy(v, p, sizeof *v); }
-
 #if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
 __attribute__((target_clones("avx2", "default")))
 #endif
