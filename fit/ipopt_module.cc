@@ -304,8 +304,8 @@ void Solve(const SolverOptions& options, const LeastSquaresProblem& problem, std
   opts->SetIntegerValue("max_soc", 0);
   if (options.start_is_near_optimum) {
     // The interior-point barrier starts small and the start point is not
-    // pushed away from the bounds: Ipopt then verifies and polishes the
-    // start in a few iterations instead of re-solving from a central path.
+    // pushed away from the bounds: Ipopt then verifies the start, and
+    // polishes it where needed, instead of re-solving from a central path.
     // The bound multipliers start at mu / slack, not 1: with 1, the
     // complementarity of a start far inside its bounds is that distance, and
     // Ipopt spent two iterations (line searches over steps of 1e-12)
