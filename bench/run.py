@@ -83,7 +83,10 @@ def machine_info(binary):
     try:
         commit = subprocess.run(["git", "-C", ROOT, "rev-parse", "--short", "HEAD"],
                                 capture_output=True, text=True).stdout.strip()
-        dirty = subprocess.run(["git", "-C", ROOT, "status", "--porcelain", "--untracked-files=no"],
+        # The results of an earlier run (bench/results, which this run
+        # rewrites) do not change what is measured.
+        dirty = subprocess.run(["git", "-C", ROOT, "status", "--porcelain", "--untracked-files=no",
+                                "--", ".", ":(exclude)bench/results"],
                                capture_output=True, text=True).stdout.strip()
         info["git_commit"] = commit + ("+uncommitted changes" if dirty else "")
     except OSError:
