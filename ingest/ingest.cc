@@ -8,8 +8,8 @@
 #include <cctype>
 #include <chrono>
 #include <cmath>
-#include <exception>
 #include <filesystem>
+#include <future>
 #include <limits>
 #include <optional>
 #include <sstream>
@@ -339,33 +339,18 @@ struct AllanBuffer {
       return ComputeAllanCurve<float>({Channel(3 * k), Channel(3 * k + 1), Channel(3 * k + 2)},
                                       points, rate / static_cast<double>(block), options, 6);
     };
-    std::thread gyro;
-    std::exception_ptr gyro_error;
+    // (A std::async future waits for its thread when destroyed, also when
+    // the accelerometer's curve throws; get() rethrows the gyroscope's.)
+    std::future<AllanCurve> gyro;
     if (two_threads) {
       try {
-        gyro = std::thread([&] {
-          try {
-            ns.sensor[1] = curve(1);
-          } catch (...) {
-            gyro_error = std::current_exception();
-          }
-        });
+        gyro = std::async(std::launch::async, curve, 1);
       } catch (const std::system_error&) {
         // No thread to be had: both curves here.
       }
     }
-    try {
-      ns.sensor[0] = curve(0);
-    } catch (...) {
-      if (gyro.joinable()) gyro.join();
-      throw;
-    }
-    if (gyro.joinable()) {
-      gyro.join();
-      if (gyro_error) std::rethrow_exception(gyro_error);
-    } else {
-      ns.sensor[1] = curve(1);
-    }
+    ns.sensor[0] = curve(0);
+    ns.sensor[1] = gyro.valid() ? gyro.get() : curve(1);
     return ns;
   }
 
