@@ -378,16 +378,65 @@ void MovingVariance6::Recompute() {
 
 LogHistogram::LogHistogram() : store_(kBins * sizeof(long long), LargeBuffer::kZeroedSparse) {}
 
-double LogHistogram::Quantile(double q) const {
+namespace {
+// Bit j set where p[j + 1] differs from p[j] (j = 0..63): where a run of
+// equal values ends. Reads p[0 .. 64].
+inline uint64_t RunEnds64(const uint16_t* p) {
+  uint64_t ends = 0;
+#if defined(__SSE2__)
+  for (int k = 0; k < 64; k += 16) {
+    const auto* q = reinterpret_cast<const __m128i*>(p + k);
+    const __m128i e0 = _mm_cmpeq_epi16(
+        _mm_loadu_si128(q), _mm_loadu_si128(reinterpret_cast<const __m128i*>(p + k + 1)));
+    const __m128i e1 = _mm_cmpeq_epi16(
+        _mm_loadu_si128(q + 1), _mm_loadu_si128(reinterpret_cast<const __m128i*>(p + k + 9)));
+    // One byte per value (0xFF: equal), then one bit.
+    const auto equal = static_cast<uint32_t>(_mm_movemask_epi8(_mm_packs_epi16(e0, e1)));
+    ends |= static_cast<uint64_t>(~equal & 0xFFFFu) << k;
+  }
+#else
+  for (int j = 0; j < 64; ++j) ends |= static_cast<uint64_t>(p[j + 1] != p[j]) << j;
+#endif
+  return ends;
+}
+}  // namespace
+
+void LogHistogram::CountPending() {
+  const size_t n = n_pending_;
+  if (n == 0) return;
+  long long* c = counts();
+  size_t lo = lo_, hi = hi_;
+  const auto count_run = [&](size_t bin, long long length) {
+    c[bin] += length;
+    lo = std::min(lo, bin);
+    hi = std::max(hi, bin);
+  };
+  size_t run_start = 0;  // the current run: values run_start .. of bin pending_[run_start]
+  for (size_t base = 0; base < n; base += 64) {
+    uint64_t ends = RunEnds64(pending_.data() + base);
+    // Only ends before the last value count (the values past it are stale).
+    if (n - base <= 64) ends &= (uint64_t{1} << (n - base - 1)) - 1;
+    while (ends != 0) {
+      const size_t end = base + static_cast<size_t>(std::countr_zero(ends));  // last of its run
+      count_run(pending_[run_start], static_cast<long long>(end + 1 - run_start));
+      run_start = end + 1;
+      ends &= ends - 1;
+    }
+  }
+  count_run(pending_[run_start], static_cast<long long>(n - run_start));
+  lo_ = lo;
+  hi_ = hi;
+  n_pending_ = 0;
+}
+
+double LogHistogram::Quantile(double q) {
   if (total_ == 0) return 0;
+  CountPending();
   const long long target = static_cast<long long>(std::floor(q * static_cast<double>(total_)));
   long long seen = zero_;
   if (seen > target) return 0;
-  // The pending run counts in its bin.
-  const size_t lo = run_n_ > 0 ? std::min(lo_, run_bin_) : lo_;
-  const size_t hi = run_n_ > 0 ? std::max(hi_, run_bin_) : hi_;
-  for (size_t b = lo; b <= hi && b < kBins; ++b) {
-    seen += bins()[b] + (b == run_bin_ ? run_n_ : 0);
+  for (size_t b = lo_; b <= hi_ && b < kBins; ++b) {
+    seen += counts()[b];
     if (seen > target) {
       // Centre of the bin: the next mantissa bit set.
       return std::bit_cast<double>((static_cast<uint64_t>(b) << 47) | (uint64_t{1} << 46));

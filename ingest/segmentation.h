@@ -472,24 +472,29 @@ class LogHistogram {
   void Add(double v);
   long long count() const { return total_; }
   // The q-quantile (bin centre); 0 when empty or when more than q of the
-  // values are 0.
-  double Quantile(double q) const;
+  // values are 0. (Not const: it first counts the values still pending.)
+  double Quantile(double q);
 
  private:
   static constexpr size_t kBins = size_t{1} << 16;
+  // Values are kept as their bin (16 bits) and counted kPending at a time,
+  // as runs of one bin. Counting each value as it came took a branch on
+  // whether the bin changed: over a short window (a few hundred samples) the
+  // moving variance crosses a bin every two or three values, and the branch
+  // mispredicted about as often (at 500 Hz, a quarter of the row processing
+  // of a pose-column log). The runs' ends are found 64 values at a time.
+  static constexpr size_t kPending = 1024;
   // 512 KiB of counts, of which the values use a few octaves: a sparse
   // zeroed LargeBuffer faults in those pages only, where a std::vector
   // would clear all 128.
-  long long* bins() const { return static_cast<long long*>(store_.data()); }
-  void Flush();
+  long long* counts() const { return static_cast<long long*>(store_.data()); }
+  [[gnu::noinline]] void CountPending();
   LargeBuffer store_;
-  size_t lo_ = SIZE_MAX, hi_ = 0;  // occupied bin range (of bins(), not the run)
+  size_t lo_ = SIZE_MAX, hi_ = 0;  // occupied bin range
   long long zero_ = 0, total_ = 0;
-  // The latest values that fell into one bin, not yet in bins(): a moving
-  // variance stays in a bin for many samples, and an increment in memory
-  // whose address the previous increment's store may share stalls each row.
-  size_t run_bin_ = 0;
-  long long run_n_ = 0;
+  size_t n_pending_ = 0;
+  // The pending bins, and room for the 64 that RunEnds64 reads past them.
+  std::array<uint16_t, kPending + 64> pending_{};
 };
 
 inline void LogHistogram::Add(double v) {
@@ -503,22 +508,9 @@ inline void LogHistogram::Add(double v) {
     return;
   }
   // Their top bits (after the sign) order like the values; 11 exponent + 5
-  // mantissa bits = 32 bins per octave.
-  const size_t b = static_cast<size_t>(bits >> 47);
-  if (b == run_bin_) {
-    ++run_n_;
-    return;
-  }
-  Flush();
-  run_bin_ = b;
-  run_n_ = 1;
-}
-
-inline void LogHistogram::Flush() {
-  if (run_n_ == 0) return;
-  bins()[run_bin_] += run_n_;
-  if (run_bin_ < lo_) lo_ = run_bin_;
-  if (run_bin_ > hi_) hi_ = run_bin_;
+  // mantissa bits = 32 bins per octave (below 0xFFE0: 16 bits).
+  pending_[n_pending_] = static_cast<uint16_t>(bits >> 47);
+  if (++n_pending_ == kPending) CountPending();
 }
 
 // Streaming moving-variance detector (centred window).

@@ -280,6 +280,66 @@ TEST(LogHistogram, QuantilesMatchAllValuesAtEveryPoint) {
   }
 }
 
+// The values between two quantiles are counted in batches, as runs of one
+// bin found 64 values at a time: runs of every length up to a few hundred,
+// bins that alternate value by value, zeros inside runs, and thousands of
+// values (several batches) between two quantiles, against a reference that
+// counts every value as it comes.
+TEST(LogHistogram, QuantilesMatchAcrossBatchesOfValues) {
+  LogHistogram h;
+  std::vector<long long> want(size_t{1} << 16, 0);
+  long long zeros = 0, total = 0;
+  uint64_t state = 987654321;
+  const auto next = [&] {
+    state = state * 6364136223846793005ull + 1442695040888963407ull;
+    return state >> 11;
+  };
+  const auto add = [&](double v) {
+    h.Add(v);
+    ++total;
+    if (v > 0) {
+      ++want[std::bit_cast<uint64_t>(v) >> 47];
+    } else {
+      ++zeros;
+    }
+  };
+  const auto check = [&](int step) {
+    for (double q : {0.0, 0.1, 0.5, 0.9, 0.999}) {
+      const long long target = static_cast<long long>(std::floor(q * static_cast<double>(total)));
+      double expect = 0;
+      long long seen = zeros;
+      for (size_t b = 0; seen <= target && b < want.size(); ++b) {
+        seen += want[b];
+        if (seen > target) expect = std::bit_cast<double>((b << 47) | (uint64_t{1} << 46));
+      }
+      ASSERT_EQ(h.Quantile(q), expect) << "step " << step << " q " << q;
+    }
+  };
+  long long until_check = 1;
+  for (int step = 0; step < 4000; ++step) {
+    const uint64_t r = next();
+    const double a = std::ldexp(1.0 + (r % 997) / 997.0, static_cast<int>(r % 7) - 3);
+    const double b = a * 1.07;  // the next bin or two
+    const int kind = static_cast<int>(r % 5);
+    const int length = 1 + static_cast<int>((r >> 20) % (kind == 0 ? 400 : 70));
+    for (int k = 0; k < length; ++k) {
+      if (kind == 1) {
+        add(k % 2 == 0 ? a : b);  // alternating bins
+      } else if (kind == 2 && k % 9 == 4) {
+        add(0.0);  // a zero inside a run
+      } else {
+        add(a);
+      }
+      if (--until_check == 0) {
+        check(step);
+        // Mostly far apart (several batches), sometimes a few values.
+        until_check = 1 + static_cast<long long>(next() % (next() % 3 == 0 ? 5 : 5000));
+      }
+    }
+  }
+  check(-1);
+}
+
 // Zero, negative, infinite and NaN values count as 0; the smallest and the
 // largest positive finite values get bins of their own.
 TEST(LogHistogram, NonPositiveAndNonFiniteValuesCountAsZero) {
