@@ -493,7 +493,8 @@ class LogHistogram {
   size_t lo_ = SIZE_MAX, hi_ = 0;  // occupied bin range
   long long zero_ = 0, total_ = 0;
   size_t n_pending_ = 0;
-  // The pending bins, and room for the 64 that RunEnds64 reads past them.
+  // The pending bins, and room after them for RunEnds64, which reads up to
+  // 64 values past the last (stale values, left out by a mask).
   std::array<uint16_t, kPending + 64> pending_{};
 };
 
