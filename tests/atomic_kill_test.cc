@@ -153,7 +153,8 @@ TEST(AtomicKill, SimulateKilledMidWriteKeepsThePreviousLog) {
 }
 
 // ingest writes plateaus.json only at the end: killed while reading a log,
-// the previous plateaus.json stays.
+// the previous plateaus.json stays. A kill that lands after the rename (the
+// stage was closing its files or exiting) finds the complete new version.
 TEST(AtomicKill, IngestKilledKeepsThePreviousArtifact) {
   TempDir tmp;
   const std::string d = tmp.path().string();
@@ -164,27 +165,42 @@ TEST(AtomicKill, IngestKilledKeepsThePreviousArtifact) {
                     "/plateaus.json");
   ASSERT_EQ(r.exit_code, 0) << r.err;
   std::string before = Slurp(d + "/plateaus.json");
-  // A ~60 MB log to read.
+  // A ~50 MB log to read.
   r = RunChambercal("simulate --seed 4 --rate-hz 1000 --plateaus=25 --noise-interval-s 300 -o " +
                     d + "/big");
   ASSERT_EQ(r.exit_code, 0) << r.err;
   ASSERT_GT(fs::file_size(d + "/big/log.csv"), 20u << 20);
-  for (int delay_ms : {50, 200}) {
+  // The complete result, and how long it takes here: the kills come at a
+  // fraction of that, while the log is being read (ingest reads 50 MB in
+  // well under 0.1 s on a fast machine).
+  const std::string ingest_big = "ingest " + d + "/big/log.csv --plan " + d + "/big/plan.csv -o ";
+  const auto t0 = std::chrono::steady_clock::now();
+  r = RunChambercal(ingest_big + d + "/complete.json");
+  const auto full = std::chrono::steady_clock::now() - t0;
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const std::string complete = Slurp(d + "/complete.json");
+  fs::remove(d + "/complete.json");
+  int kept = 0;
+  for (int eighths : {1, 2, 4}) {
+    SCOPED_TRACE("kill after " + std::to_string(eighths) + "/8 of a run");
     const pid_t pid = SpawnChambercal(
         {"ingest", d + "/big/log.csv", "--plan", d + "/big/plan.csv", "-o", d + "/plateaus.json"});
-    std::this_thread::sleep_for(std::chrono::milliseconds(delay_ms));
+    std::this_thread::sleep_for(full * eighths / 8);
     ::kill(pid, SIGKILL);
     int status = 0;
     ASSERT_EQ(::waitpid(pid, &status, 0), pid);
-    if (!WIFSIGNALED(status)) {
-      // Finished first (a very fast machine): then the target is complete
-      // and becomes the previous version.
-      EXPECT_NO_THROW(ReadPlateaus(d + "/plateaus.json"));
-      before = Slurp(d + "/plateaus.json");
+    const std::string now = Slurp(d + "/plateaus.json");
+    if (!WIFSIGNALED(status) || now != before) {
+      // Finished, or killed after the rename: the complete new version,
+      // which becomes the previous one.
+      EXPECT_EQ(now, complete) << "plateaus.json is neither the previous nor the complete version";
+      before = now;
       continue;
     }
-    EXPECT_EQ(Slurp(d + "/plateaus.json"), before);
+    ++kept;
   }
+  // An eighth of a run has not got to the rename, whatever the machine.
+  EXPECT_GE(kept, 1) << "no kill landed while the log was read";
   ExpectOnlyTargetsAndTemporaries(tmp.path(), {"plateaus.json", "small", "big"});
 }
 
