@@ -48,6 +48,16 @@ Profile ChamberProfile(const std::vector<double>& setpoints, double hold_s, doub
   return p;
 }
 
+// A 64-bit linear congruential generator (Knuth's MMIX constants), top 53
+// bits: the histogram tests' values, the same with every standard library.
+struct Lcg {
+  uint64_t state;
+  uint64_t operator()() {
+    state = state * 6364136223846793005ull + 1442695040888963407ull;
+    return state >> 11;
+  }
+};
+
 TemperatureTrace TraceOf(const Profile& p, double bin_s = 1.0) {
   TemperatureTrace trace(bin_s);
   for (size_t i = 0; i < p.t.size(); ++i) trace.Add(p.t[i], p.temp[i]);
@@ -247,11 +257,7 @@ TEST(LogHistogram, QuantilesMatchAllValuesAtEveryPoint) {
   LogHistogram h;
   std::vector<double> all;  // positive values, sorted for each check
   long long zeros = 0;
-  uint64_t state = 12345;
-  const auto next = [&] {
-    state = state * 6364136223846793005ull + 1442695040888963407ull;
-    return state >> 11;
-  };
+  Lcg next{12345ull};
   const auto add = [&](double v) {
     h.Add(v);
     if (v > 0) {
@@ -289,11 +295,7 @@ TEST(LogHistogram, QuantilesMatchAcrossBatchesOfValues) {
   LogHistogram h;
   std::vector<long long> want(size_t{1} << 16, 0);
   long long zeros = 0, total = 0;
-  uint64_t state = 987654321;
-  const auto next = [&] {
-    state = state * 6364136223846793005ull + 1442695040888963407ull;
-    return state >> 11;
-  };
+  Lcg next{987654321ull};
   const auto add = [&](double v) {
     h.Add(v);
     ++total;
