@@ -14,6 +14,11 @@
 // (all threads) and the process's peak resident memory so far.
 //
 // BM_CountLines is the `wc -l` baseline (read(2) + memchr over the file).
+// BM_ReaderCopy runs each copy of the parser on one thread: 0 the baseline,
+// 1 x86-64-v3 (AVX2, BMI2), 2 AVX-512 (a copy this CPU cannot run falls back
+// to the one below). The generated log's times have 3 decimals; a log at
+// 1024 Hz (10 decimals: the log.csv of `chambercal simulate --rate-hz 1024`) as
+// $CHAMBERCAL_BENCH_LOG shows the copies on long fields.
 #include <benchmark/benchmark.h>
 #include <fcntl.h>
 #include <sys/resource.h>
@@ -190,6 +195,21 @@ void BM_Reader(benchmark::State& state) {
   Finish(state, path);
 }
 
+void BM_ReaderCopy(benchmark::State& state) {
+  const std::string& path = Log();
+  LogReaderOptions o;
+  o.threads = 1;
+  o.use_v3 = state.range(0) >= 1;
+  o.use_v4 = state.range(0) >= 2;
+  for (auto _ : state) {
+    LogReader reader(path, o);
+    long long rows = 0;
+    while (const RowBatch* b = reader.Next()) rows += static_cast<long long>(b->rows.size());
+    benchmark::DoNotOptimize(rows);
+  }
+  Finish(state, path);
+}
+
 void RunIngest(benchmark::State& state, const std::string& path) {
   IngestOptions o;
   o.threads = static_cast<int>(state.range(0));
@@ -212,6 +232,14 @@ BENCHMARK(BM_CountLines)
     ->MeasureProcessCPUTime()
     ->Iterations(3);
 BENCHMARK(BM_Reader)
+    ->Arg(1)
+    ->Arg(2)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime()
+    ->MeasureProcessCPUTime()
+    ->Iterations(2);
+BENCHMARK(BM_ReaderCopy)
+    ->Arg(0)
     ->Arg(1)
     ->Arg(2)
     ->Unit(benchmark::kMillisecond)

@@ -22,7 +22,7 @@
 // builds for x86-64 the parser is compiled a second time for CPUs with AVX2
 // and BMI2 (LogReaderOptions::use_v3) and a third time for CPUs that also
 // have AVX-512 VBMI/VBMI2 (use_v4), where the fields of an all-mapped line
-// (up to 16 of at most 8 digits) convert together in vector registers; the
+// (up to 16 of at most 15 digits) convert together in vector registers; the
 // copy is picked at run time. All copies are the same source (the AVX-512
 // one adds that vector step and falls back to the scalar one outside its
 // limits) and give the same rows.

@@ -188,21 +188,28 @@ TEST(LogReader, LinesParseExactlyLikeFromChars) {
 
 // The per-line fast paths at their edges: lines of every length around the
 // 32- and 64-byte mask widths (so lines start anywhere in a mask and blocks
-// end anywhere in one), fields of 8 and 9 digits with and without a point,
+// end anywhere in one), fields of 8 and 9 and of 15 and 16 digits (the
+// limits of one and two 8-byte words and of the fast paths) with and
+// without a point,
 // '-0', CRLF and a last line without a line break. Every value must equal
 // from_chars of its text (pose ids: the integer), in the three parser
 // copies, on one and two threads, whatever the block size.
 TEST(LogReader, FastPathEdgesParseLikeFromChars) {
   std::mt19937_64 rng(17);
   const char* kTokens[] = {
-      "0",         "-0",         "0.0",       "-0.0",      "7",          "-7",
-      "12345678",  "-12345678",  "123456789", "1234.5678", "-1234.5678", "1234567.8",
-      "1.2345678", "0.00000001", "99999999",  "9999999.9", "12.5",       "-40.00",
-      "0.005",     "262",        "-143",      "1",         "22.5",       "1234567.12345678",
+      "0", "-0", "0.0", "-0.0", "7", "-7", "12345678", "-12345678", "123456789", "1234.5678",
+      "-1234.5678", "1234567.8", "1.2345678", "0.00000001", "99999999", "9999999.9", "12.5",
+      "-40.00", "0.005", "262", "-143", "1", "22.5", "1234567.12345678",
       // 15 and 16 digits: the last has a mantissa above 2^53, where converting
       // it and then dividing by 10^4 rounds twice and misses the correctly
       // rounded value (the parsers must not take that route).
-      "91424536013.7893", "-914245360137.7893", "914245360137.7893"};
+      "91424536013.7893", "-914245360137.7893", "914245360137.7893",
+      // Times at 1024 and 6400 Hz (8 to 10 decimals), 9 to 15 digits on
+      // either side of the point, and runs just past 15 digits.
+      "0.962890625", "-0.0009765625", "1234.00015625", "0.00015625", "123456789.5",
+      "123456789012345", "-12345678901234", "1.00000000000001", "-0.00000000000001",
+      "99999999999999.9", "0.123456789012345", "1234567890123456", "12345678901234567",
+      "9007199254740993", "0.9007199254740993"};
   const char* kPoses[] = {"-1", "0", "-0", "3", "27", "2.0", "12345678", "2000000000"};
   const int kPoseValue[] = {-1, 0, 0, 3, 27, 2, 12345678, 2000000000};
   std::string text = "t,temp_c,ax,ay,az,gx,gy,gz,pose,chamber_c\n";

@@ -14,10 +14,26 @@ constexpr double kPow10[] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,  1e8
 // (the signs of a column vary from line to line): x * -1 and x / -10^f are
 // exactly -(x * 1) and -(x / 10^f), -0 included.
 constexpr double kSign[] = {1, -1};
-constexpr double kSignedPow10[2][8] = {{1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7},
-                                       {-1e0, -1e1, -1e2, -1e3, -1e4, -1e5, -1e6, -1e7}};
+constexpr double kSignedPow10[2][15] = {
+    {1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14},
+    {-1e0, -1e1, -1e2, -1e3, -1e4, -1e5, -1e6, -1e7, -1e8, -1e9, -1e10, -1e11, -1e12, -1e13,
+     -1e14}};
 
-constexpr uint64_t kPow10Int[] = {1, 10, 100, 1000, 10000, 100000, 1000000, 10000000, 100000000};
+constexpr uint64_t kPow10Int[] = {1,
+                                  10,
+                                  100,
+                                  1000,
+                                  10000,
+                                  100000,
+                                  1000000,
+                                  10000000,
+                                  100000000,
+                                  1000000000,
+                                  10000000000,
+                                  100000000000,
+                                  1000000000000,
+                                  10000000000000,
+                                  100000000000000};
 
 // Number of leading ASCII digits in the 8 bytes of v (first byte lowest),
 // without carries between bytes.
@@ -61,6 +77,35 @@ inline uint32_t DigitsValue4(uint64_t v, int k) {
 }
 inline uint64_t DigitsValueAny(uint64_t v, int k) {
   return k <= 4 ? DigitsValue4(v, k) : DigitsValue(v, k);
+}
+
+// Value of the n (1..15) ASCII digits at s: a second word for n > 8 (times
+// of logs at rates such as 1024 or 6400 Hz have 8 to 10 decimals).
+inline uint64_t DigitsAt(const char* s, int n) {
+  uint64_t w;
+  std::memcpy(&w, s, 8);
+  if (n <= 8) return DigitsValueAny(w, n);
+  uint64_t w2;
+  std::memcpy(&w2, s + 8, 8);
+  return DigitsValue(w, 8) * kPow10Int[n - 8] + DigitsValueAny(w2, n - 8);
+}
+
+// The run of ASCII digits at q: its length, 0..15, or 16 for a longer run,
+// and for 1..15 its value. Reads up to 16 bytes at q.
+[[gnu::always_inline]] inline int DigitRun(const char* q, uint64_t* value) {
+  uint64_t w;
+  std::memcpy(&w, q, 8);
+  const int k = LeadingDigits(w);
+  if (k < 8) {
+    if (k > 0) *value = DigitsValue(w, k);
+    return k;
+  }
+  uint64_t w2;
+  std::memcpy(&w2, q + 8, 8);
+  const int k2 = LeadingDigits(w2);
+  if (k2 == 8) return 16;
+  *value = k2 == 0 ? DigitsValue(w, 8) : DigitsValue(w, 8) * kPow10Int[k2] + DigitsValue(w2, k2);
+  return 8 + k2;
 }
 
 // Appends the run of digits at p (< end) to *m, 8 at a time. Returns the
@@ -309,13 +354,13 @@ inline bool StoreField(const ParsePlan& plan, int field, double value, const cha
 
 // ------------------------------------------------------------ fast path
 // Most lines of a log are plain: every mapped field a decimal number
-// [-]digits[.digits] (at most 7 integer and 7 fraction digits, no blanks, no
-// exponent) and a '\n' (or "\r\n") at the end. FastNumber and FastLine
-// parse those in one pass over the bytes, with the same results as
-// ParseNumber (the mantissa has at most 14 digits, so the single rounding of
-// mantissa / 10^k is the correctly rounded value). Anything else (blanks,
-// comments, exponents, long numbers, errors) returns nullptr and the line
-// goes through the general path, which also words the errors.
+// [-]digits[.digits] (at most 15 digits, no blanks, no exponent) and a '\n'
+// (or "\r\n") at the end. FastNumber and FastLine parse those in one pass
+// over the bytes, with the same results as ParseNumber (the mantissa is below
+// 10^15 < 2^53, so the single rounding of mantissa / 10^k is the correctly
+// rounded value). Anything else (blanks, comments, exponents, long numbers,
+// errors) returns nullptr and the line goes through the general path, which
+// also words the errors.
 
 // Parses the number at q followed by `term`; returns the position of `term`
 // or nullptr. Reads at most kParsePadding bytes past any byte it consumes;
@@ -323,19 +368,17 @@ inline bool StoreField(const ParsePlan& plan, int field, double value, const cha
 [[gnu::always_inline]] inline const char* FastNumber(const char* q, char term, double* out) {
   const bool neg = *q == '-';
   q += neg;
-  uint64_t w;
-  std::memcpy(&w, q, 8);
-  const int k = LeadingDigits(w);
-  if (k == 0 || k == 8) return nullptr;
-  uint64_t m = DigitsValue(w, k);
+  uint64_t m;
+  const int k = DigitRun(q, &m);
+  if (k == 0 || k > 15) return nullptr;
   q += k;
   double v;
   if (*q == '.') {
     ++q;
-    std::memcpy(&w, q, 8);
-    const int f = LeadingDigits(w);
-    if (f == 0 || f == 8) return nullptr;
-    m = m * kPow10Int[f] + DigitsValue(w, f);
+    uint64_t frac;
+    const int f = DigitRun(q, &frac);
+    if (f == 0 || k + f > 15) return nullptr;
+    m = m * kPow10Int[f] + frac;
     q += f;
     v = static_cast<double>(m) / kPow10[f];
   } else {
@@ -413,20 +456,20 @@ inline void ByteMasks(const char* p, char a, char b, uint64_t* ma, uint64_t* mb)
   s += neg;
   len -= neg;
   if (len <= 0 || len > 16) return false;
-  uint64_t w;
-  std::memcpy(&w, s, 8);
-  const int k = LeadingDigits(w);
+  uint64_t m;
+  const int k = DigitRun(s, &m);
   double v;
   if (k >= len) {
-    v = static_cast<double>(DigitsValue(w, len));
+    if (k > len) return false;  // (a digit cannot follow the field)
+    if (k > 15) return false;
+    v = static_cast<double>(m);
   } else {
     if (k == 0 || s[k] != '.') return false;
     const int f = len - k - 1;
-    if (f <= 0 || f > 7) return false;
-    uint64_t w2;
-    std::memcpy(&w2, s + k + 1, 8);
-    if (LeadingDigits(w2) < f) return false;
-    const uint64_t m = DigitsValue(w, k) * kPow10Int[f] + DigitsValue(w2, f);
+    if (f <= 0 || k + f > 15) return false;
+    uint64_t frac;
+    if (DigitRun(s + k + 1, &frac) != f) return false;
+    m = m * kPow10Int[f] + frac;
     v = static_cast<double>(m) / kPow10[f];
   }
   *out = neg ? -v : v;
@@ -552,8 +595,8 @@ inline bool FastPoseId(double v, int32_t* id) {
 }
 
 // The field loop of MaskLineAllMapped, one field at a time: plain fields of
-// at most 8 digits, or 15 with a point and at most 7 decimals. false:
-// another path must convert the line (fields stored so far are discarded).
+// at most 15 digits. false: another path must convert the line (fields
+// stored so far are discarded).
 [[gnu::always_inline]] inline bool FieldsScalar(const ParsePlan& plan, const char* p,
                                                 uint64_t minus, uint64_t dot, uint64_t seps,
                                                 char* row_bytes) {
@@ -571,10 +614,8 @@ inline bool FastPoseId(double v, int32_t* id) {
     const int len = end - ds;  // digits and the point
     double v;
     if (fdot == 0) {
-      if (len > 8) return false;
-      uint64_t w;
-      std::memcpy(&w, p + ds, 8);
-      v = static_cast<double>(DigitsValueAny(w, len)) * kSign[neg];
+      if (len > 15) return false;
+      v = static_cast<double>(DigitsAt(p + ds, len)) * kSign[neg];
     } else {
       dots &= dots - 1;
       if ((fdot & (fdot - 1)) != 0) return false;  // two dots
@@ -590,11 +631,8 @@ inline bool FastPoseId(double v, int32_t* id) {
         const uint64_t below = ~uint64_t{0} >> (64 - 8 * k);  // k <= 7 here
         mant = DigitsValue((lo & below) | (hi & ~below), len - 1);
       } else {
-        if (k > 8 || f > 7) return false;
-        uint64_t w, w2;
-        std::memcpy(&w, p + ds, 8);
-        std::memcpy(&w2, p + dp + 1, 8);
-        mant = DigitsValueAny(w, k) * kPow10Int[f] + DigitsValueAny(w2, f);
+        if (len > 16) return false;  // more than 15 digits
+        mant = DigitsAt(p + ds, k) * kPow10Int[f] + DigitsAt(p + dp + 1, f);
       }
       // mant < 10^15; -x / 10^f is -(x / 10^f) exactly, -0 included.
       v = static_cast<double>(static_cast<int64_t>(mant)) / kSignedPow10[neg][f];
