@@ -392,6 +392,13 @@ size_t AllanCap(const IngestOptions& o) {
   return cap;
 }
 
+// Rows per evaluation of the rest tracker's window variances
+// (IngestOptions::rest_stride; 0: a 64th of the window, 1 to 8 rows).
+size_t RestStride(const IngestOptions& o, size_t window) {
+  if (o.rest_stride > 0) return o.rest_stride;
+  return std::clamp<size_t>(window / 64, 1, 8);
+}
+
 // Computes an Allan curve only for a run longer than every earlier run of
 // the same "visit" (consecutive runs within tolerance of the visit's first
 // temperature), so that the longest static run of each plateau has one
@@ -424,13 +431,17 @@ class RestTracker {
         rest_visit_(allan_cap),
         rest_buf_(allan_cap),
         rest_window_(window) {
-    mv_.emplace(window);
-    for (RestChannel& ch : rest_ch_) ch.until_floor = static_cast<long long>(4 * mv_->window());
+    mv_.emplace(window, RestStride(o, window));
+    // (In metric values: one per stride.)
+    for (RestChannel& ch : rest_ch_) {
+      ch.until_floor = static_cast<long long>(4 * mv_->window() / mv_->stride());
+    }
   }
 
   void Interrupt() {
     if (mv_->count() == 0) return;
     mv_->Reset();
+    stride_quiet_ = false;
     CloseRest(true);
   }
 
@@ -441,29 +452,31 @@ class RestTracker {
     // floor (the gyroscope catches the slow start of a move that leaves the
     // accelerometer almost unchanged, e.g. a turn about the vertical).
     // Compared squared: norm2 < factor^2 floor2, floor2 the quantile of norm2.
-    bool quiet = eligible;
+    // The variances come once per stride (IngestOptions::rest_stride), and
+    // each row takes the verdict of the last window ended at or before it.
     double m2s[2];
-    mv_->AddSquared(v.data(), m2s);
-    for (int k = 0; k < 2; ++k) {
-      RestChannel& ch = rest_ch_[k];
-      const double m2 = m2s[k];
-      if (m2 >= 0) {
+    if (mv_->Add(v.data(), m2s)) {
+      bool quiet = true;
+      for (int k = 0; k < 2; ++k) {
+        RestChannel& ch = rest_ch_[k];
+        const double m2 = m2s[k];
         ch.hist.Add(m2);
-        // The floor: first after 4 windows of values, then every 1024 values
+        // The floor: first after 4 windows of values, then every 1024 rows
         // (every value while it is 0).
         if (--ch.until_floor == 0) {
           ch.floor2 = ch.hist.Quantile(o_.detector.floor_quantile);
-          ch.until_floor = ch.floor2 == 0 ? 1 : 1024;
+          ch.until_floor = ch.floor2 == 0
+                               ? 1
+                               : static_cast<long long>(std::max<size_t>(1, 1024 / mv_->stride()));
           const double f2 = o_.detector.threshold_factor * o_.detector.threshold_factor;
           ch.limit2 = ch.floor2 > 0 ? f2 * ch.floor2 : 0;
         }
+        // (m2 < limit2 is false while the floor is 0.)
+        quiet = quiet && m2 < ch.limit2;
       }
-      // & rather than &&: no branch on each comparison (they flip near the
-      // threshold).
-      // (m2 < limit2 is false while the floor is 0.)
-      quiet = quiet & (m2 >= 0) & (m2 < ch.limit2);
+      stride_quiet_ = quiet;
     }
-    if (!quiet) {
+    if (!(eligible && stride_quiet_)) {
       CloseRest(true);
       return;
     }
@@ -563,7 +576,10 @@ class RestTracker {
   const IngestOptions& o_;
   bool has_temp_ = false;
   // Trailing-window variance of the accelerometer and the gyroscope.
-  std::optional<MovingVariance6> mv_;
+  std::optional<StridedMovingVariance6> mv_;
+  // Both sensors quiet over the last window ended (false until a window is
+  // full after a reset).
+  bool stride_quiet_ = false;
   struct RestChannel {
     LogHistogram hist;
     double floor2 = 0;

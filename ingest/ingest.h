@@ -133,6 +133,13 @@ struct IngestOptions {
   // and their gyroscope mean lies within rest_gyro_sigmas sample standard
   // deviations of the runs' median (at rest, not turning).
   bool noise_from_rests = true;
+  // Rows per evaluation of the rests' trailing-window variances: each row
+  // takes the verdict of the last window that ended at or before it, and the
+  // window is a whole number of strides (the detector's window rounded).
+  // 0: a 64th of the window, 1 to 8 rows (8 from 512 Hz at the 1 s
+  // default); 1: every row. A rest then starts up to stride - 1 rows later
+  // than with 1; its end rolls back by one or two windows anyway.
+  size_t rest_stride = 0;
   double rest_variance_factor = 3.0;
   double rest_gyro_sigmas = 10.0;
 

@@ -341,39 +341,56 @@ void MovingVariance::Recompute() {
   since_recompute_ = 0;
 }
 
-MovingVariance6::MovingVariance6(size_t window) : window_(std::max<size_t>(window, 2)) {
-  ring_.resize(window_);
-  inv_w_ = 1.0 / static_cast<double>(window_);
-  inv_w1_ = 1.0 / static_cast<double>(window_ - 1);
+StridedMovingVariance6::StridedMovingVariance6(size_t window, size_t stride)
+    : stride_(std::max<size_t>(stride, 1)) {
+  blocks_ = std::max<size_t>(2, static_cast<size_t>(std::llround(static_cast<double>(window) /
+                                                                 static_cast<double>(stride_))));
+  ring_.resize(blocks_);
+  inv_w_ = 1.0 / static_cast<double>(blocks_ * stride_);
+  inv_w1_ = 1.0 / static_cast<double>(blocks_ * stride_ - 1);
 }
 
-void MovingVariance6::Recompute() {
-#if defined(__SSE2__)
-  __m128d s[3], q[3];
-  for (int k = 0; k < 3; ++k) s[k] = q[k] = _mm_setzero_pd();
-  const double* x = ring_.front().data();
-  for (size_t i = 0; i < window_; ++i, x += 6) {
-    for (int k = 0; k < 3; ++k) {
-      const __m128d d = _mm_loadu_pd(x + 2 * k);
-      s[k] = _mm_add_pd(s[k], d);
-      q[k] = _mm_add_pd(q[k], _mm_mul_pd(d, d));
+bool StridedMovingVariance6::EndStride(double m2[2]) {
+  in_stride_ = 0;
+  std::array<double, 12>& slot = ring_[head_];
+  const bool full = strides_ >= blocks_;
+  for (int a = 0; a < 6; ++a) {
+    if (full) {
+      sum_[a] -= slot[a];
+      sum2_[a] -= slot[6 + a];
+    } else if (strides_ == 0) {
+      sum_[a] = sum2_[a] = 0;
+    }
+    slot[a] = part_[a];
+    slot[6 + a] = part2_[a];
+    sum_[a] += part_[a];
+    sum2_[a] += part2_[a];
+  }
+  part_ = {};
+  part2_ = {};
+  ++strides_;
+  head_ = head_ + 1 == blocks_ ? 0 : head_ + 1;
+  if (strides_ < blocks_) return false;
+  // Once per window (the ring wrapped), the totals afresh from the ring: the
+  // running ones drift by a rounding per stride.
+  if (head_ == 0) {
+    sum_ = {};
+    sum2_ = {};
+    for (const std::array<double, 12>& r : ring_) {
+      for (int a = 0; a < 6; ++a) {
+        sum_[a] += r[a];
+        sum2_[a] += r[6 + a];
+      }
     }
   }
-  for (int k = 0; k < 3; ++k) {
-    _mm_storeu_pd(sum_.data() + 2 * k, s[k]);
-    _mm_storeu_pd(sum2_.data() + 2 * k, q[k]);
+  double n[6];
+  for (int a = 0; a < 6; ++a) {
+    const double var = std::max(0.0, (sum2_[a] - sum_[a] * sum_[a] * inv_w_) * inv_w1_);
+    n[a] = var * var;
   }
-#else
-  sum_ = {};
-  sum2_ = {};
-  for (size_t i = 0; i < window_; ++i) {
-    for (int a = 0; a < 6; ++a) {
-      const double d = ring_[i][a];
-      sum_[a] += d;
-      sum2_[a] += d * d;
-    }
-  }
-#endif
+  m2[0] = (n[0] + n[1]) + n[2];
+  m2[1] = (n[3] + n[4]) + n[5];
+  return true;
 }
 
 LogHistogram::LogHistogram() : store_(kBins * sizeof(long long), LargeBuffer::kZeroedSparse) {}

@@ -200,43 +200,46 @@ class MovingVariance {
   double inv_w_ = 0, inv_w1_ = 0;
 };
 
-// Two MovingVariance in lockstep, for the accelerometer (values 0..2) and the
-// gyroscope (3..5) of one row: one window, one ring, the same resets and
-// recomputations, so each triple gets the same metric, bit for bit, as a
-// MovingVariance of its own; with SSE2 the six values fill three 128-bit
-// registers instead of four half-used ones.
-class MovingVariance6 {
+// The metric of MovingVariance (squared) for both triples of a row, the
+// accelerometer (values 0..2) and the gyroscope (3..5), evaluated every
+// `stride` samples instead of every sample: the window is the last `blocks`
+// whole strides, blocks = max(2, round(window / stride)). Each sample adds
+// its offsets from the first sample since the last Reset() and their squares
+// to the sums of its stride (two additions per value); at the end of a
+// stride those sums enter a ring of the window's strides, whose running
+// totals are recomputed from the ring once per window, and the metric is
+// computed. With SSE2 the six values fill three 128-bit registers.
+class StridedMovingVariance6 {
  public:
-  explicit MovingVariance6(size_t window);
+  StridedMovingVariance6(size_t window, size_t stride);
+  // Forgets the window (a discontinuity).
   void Reset() {
     count_ = 0;
+    in_stride_ = 0;
+    strides_ = 0;
     head_ = 0;
-    steady_end_ = 0;
+    part_ = {};
+    part2_ = {};
   }
-  // Adds a sample; m2[k] receives MovingVariance::AddSquared of triple k
-  // (-1 while the window is filling).
-  [[gnu::always_inline]] inline void AddSquared(const double x[6], double m2[2]);
-  size_t window() const { return window_; }
+  // Adds a sample. True when it ends a stride and the window is full: then
+  // m2[k] = var_x^2 + var_y^2 + var_z^2 of triple k over the window's
+  // samples (the last window() ones).
+  [[gnu::always_inline]] inline bool Add(const double x[6], double m2[2]);
+  size_t stride() const { return stride_; }
+  // Samples in a full window: blocks x stride.
+  size_t window() const { return blocks_ * stride_; }
+  // Samples since the last Reset().
   size_t count() const { return count_; }
 
  private:
-#if defined(__SSE2__)
-  template <bool kSteady>
-  [[gnu::always_inline]] inline void Step(const double x[6], double m2[2]);
-#endif
-  void Recompute();
-  size_t window_;
-  // The window's samples as offsets from ref_ (MovingVariance keeps the
-  // samples; the offsets are the same differences, taken once).
-  std::vector<std::array<double, 6>> ring_;
-  // The recomputations of MovingVariance come every window_ samples from
-  // the first full window on: in step with the ring, when head_ becomes
-  // window_ - 1 (so no separate counter). A sample written at head_ <
-  // steady_end_ (window_ - 2 once a window is full, else 0) takes the
-  // steady path: it replaces the oldest, and neither wraps the ring nor
-  // recomputes.
-  size_t count_ = 0, head_ = 0, steady_end_ = 0;
-  std::array<double, 6> ref_{}, sum_{}, sum2_{};
+  bool EndStride(double m2[2]);
+  size_t stride_, blocks_;
+  size_t count_ = 0, in_stride_ = 0, strides_ = 0, head_ = 0;
+  // Offsets from ref_: this stride's sums and squares, then per stride in
+  // the ring (12 values: 6 sums, 6 sums of squares), and the window's totals.
+  std::array<double, 6> ref_{}, part_{}, part2_{};
+  std::vector<std::array<double, 12>> ring_;
+  std::array<double, 6> sum_{}, sum2_{};
   double inv_w_ = 0, inv_w1_ = 0;
 };
 
@@ -351,116 +354,32 @@ inline double MovingVariance::AddSquared(const double x_in[3]) {
 #endif
 }
 
-inline void MovingVariance6::AddSquared(const double x_in[6], double m2[2]) {
+inline bool StridedMovingVariance6::Add(const double x_in[6], double m2[2]) {
 #if defined(__SSE2__)
-  if (head_ < steady_end_) {
-    Step<true>(x_in, m2);
-  } else {
-    Step<false>(x_in, m2);
-  }
-}
-
-template <bool kSteady>
-inline void MovingVariance6::Step(const double x_in[6], double m2[2]) {
-  // Registers hold the value pairs (0 1) (2 3) (4 5): the operations of
-  // MovingVariance::AddSquared on every value, in the same order.
-  __m128d x[3], r[3], s[3], q[3];
+  __m128d x[3];
   for (int i = 0; i < 3; ++i) x[i] = _mm_loadu_pd(x_in + 2 * i);
-  if (!kSteady && count_ == 0) {
-    for (int i = 0; i < 3; ++i) _mm_storeu_pd(ref_.data() + 2 * i, x[i]);
-    sum_ = {};
-    sum2_ = {};
-  }
-  for (int i = 0; i < 3; ++i) {
-    r[i] = _mm_loadu_pd(ref_.data() + 2 * i);
-    s[i] = _mm_loadu_pd(sum_.data() + 2 * i);
-    q[i] = _mm_loadu_pd(sum2_.data() + 2 * i);
-  }
-  double* slot = ring_[head_].data();
-  if (kSteady || count_ >= window_) {
-    for (int i = 0; i < 3; ++i) {
-      const __m128d d = _mm_loadu_pd(slot + 2 * i);
-      s[i] = _mm_sub_pd(s[i], d);
-      q[i] = _mm_sub_pd(q[i], _mm_mul_pd(d, d));
-    }
-  }
-  for (int i = 0; i < 3; ++i) {
-    const __m128d d = _mm_sub_pd(x[i], r[i]);
-    _mm_storeu_pd(slot + 2 * i, d);
-    s[i] = _mm_add_pd(s[i], d);
-    q[i] = _mm_add_pd(q[i], _mm_mul_pd(d, d));
-    _mm_storeu_pd(sum_.data() + 2 * i, s[i]);
-    _mm_storeu_pd(sum2_.data() + 2 * i, q[i]);
-  }
-  ++count_;
-  if (kSteady) {
-    ++head_;
-  } else {
-    head_ = head_ + 1 == window_ ? 0 : head_ + 1;
-    if (count_ < window_) {
-      m2[0] = m2[1] = -1;
-      return;
-    }
-    steady_end_ = window_ - 2;
-    if (head_ == window_ - 1) {
-      Recompute();
-      for (int i = 0; i < 3; ++i) {
-        s[i] = _mm_loadu_pd(sum_.data() + 2 * i);
-        q[i] = _mm_loadu_pd(sum2_.data() + 2 * i);
-      }
-    }
-  }
-  const __m128d w = _mm_set1_pd(inv_w_), w1 = _mm_set1_pd(inv_w1_), zero = _mm_setzero_pd();
-  __m128d n[3];
-  for (int i = 0; i < 3; ++i) {
-    const __m128d v =
-        _mm_max_pd(_mm_mul_pd(_mm_sub_pd(q[i], _mm_mul_pd(_mm_mul_pd(s[i], s[i]), w)), w1), zero);
-    n[i] = _mm_mul_pd(v, v);
-  }
-  // (v0^2 + v1^2) + v2^2 for each triple, as MovingVariance::AddSquared.
-  double n_lo[3], n_hi[3];
-  for (int i = 0; i < 3; ++i) {
-    n_lo[i] = _mm_cvtsd_f64(n[i]);
-    n_hi[i] = _mm_cvtsd_f64(_mm_unpackhi_pd(n[i], n[i]));
-  }
-  m2[0] = (n_lo[0] + n_hi[0]) + n_lo[1];
-  m2[1] = (n_hi[1] + n_lo[2]) + n_hi[2];
-#else
-  // Locals: the stores below cannot alias the input or each other.
-  double x[6];
-  for (int a = 0; a < 6; ++a) x[a] = x_in[a];
   if (count_ == 0) {
-    for (int a = 0; a < 6; ++a) ref_[a] = x[a];
-    sum_ = {};
-    sum2_ = {};
+    for (int i = 0; i < 3; ++i) _mm_storeu_pd(ref_.data() + 2 * i, x[i]);
   }
-  double* slot = ring_[head_].data();
+  for (int i = 0; i < 3; ++i) {
+    const __m128d d = _mm_sub_pd(x[i], _mm_loadu_pd(ref_.data() + 2 * i));
+    _mm_storeu_pd(part_.data() + 2 * i, _mm_add_pd(_mm_loadu_pd(part_.data() + 2 * i), d));
+    _mm_storeu_pd(part2_.data() + 2 * i,
+                  _mm_add_pd(_mm_loadu_pd(part2_.data() + 2 * i), _mm_mul_pd(d, d)));
+  }
+#else
+  if (count_ == 0) {
+    for (int a = 0; a < 6; ++a) ref_[a] = x_in[a];
+  }
   for (int a = 0; a < 6; ++a) {
-    if (count_ >= window_) {
-      const double d = slot[a];
-      sum_[a] -= d;
-      sum2_[a] -= d * d;
-    }
-    const double d = x[a] - ref_[a];
-    slot[a] = d;
-    sum_[a] += d;
-    sum2_[a] += d * d;
+    const double d = x_in[a] - ref_[a];
+    part_[a] += d;
+    part2_[a] += d * d;
   }
-  head_ = head_ + 1 == window_ ? 0 : head_ + 1;
-  ++count_;
-  if (count_ < window_) {
-    m2[0] = m2[1] = -1;
-    return;
-  }
-  if (head_ == window_ - 1) Recompute();
-  double n[6];
-  for (int a = 0; a < 6; ++a) {
-    const double v = std::max(0.0, (sum2_[a] - sum_[a] * sum_[a] * inv_w_) * inv_w1_);
-    n[a] = v * v;
-  }
-  m2[0] = (n[0] + n[1]) + n[2];
-  m2[1] = (n[3] + n[4]) + n[5];
 #endif
+  ++count_;
+  if (++in_stride_ < stride_) return false;
+  return EndStride(m2);
 }
 
 // Quantiles of positive values from a histogram binned on the double's

@@ -208,29 +208,54 @@ TEST(MovingVariance, MatchesDirectComputation) {
   }
 }
 
-// The six-value version gives each triple the same bits as a MovingVariance
-// of its own, through fills, recomputations and resets.
-TEST(MovingVariance, SixValuesInLockstepAreBitIdenticalToTwoTriples) {
+// The strided version: a metric exactly at the ends of strides once a
+// window of whole strides is full, and then the two-pass variance of that
+// window's samples, through resets, large offsets and recomputations.
+TEST(StridedMovingVariance6, MatchesDirectComputationAtTheEndOfEachStride) {
   std::mt19937_64 rng(11);
   std::normal_distribution<double> noise(0, 3);
-  for (size_t w : {size_t{2}, size_t{5}, size_t{64}}) {
-    MovingVariance a(w), g(w);
-    MovingVariance6 both(w);
-    for (int i = 0; i < 5000; ++i) {
-      if (i % 997 == 0) {  // a discontinuity
-        a.Reset();
-        g.Reset();
-        both.Reset();
+  for (const auto& [window, stride] :
+       {std::pair<size_t, size_t>{64, 1}, {37, 4}, {500, 7}, {1024, 8}, {3, 8}}) {
+    StridedMovingVariance6 mv(window, stride);
+    const size_t n = mv.window();
+    ASSERT_EQ(n % stride, 0u);
+    ASSERT_GE(n, 2 * stride);
+    const auto whole = static_cast<size_t>(std::llround(static_cast<double>(window) / stride));
+    EXPECT_EQ(n, stride * std::max<size_t>(2, whole));
+    std::vector<std::array<double, 6>> since_reset;
+    for (int i = 0; i < 20000; ++i) {
+      if (i % 4999 == 0) {  // a discontinuity
+        mv.Reset();
+        since_reset.clear();
       }
-      double x[6];
-      for (int k = 0; k < 6; ++k) x[k] = (k == 2 ? 512 : -7.25 * k) + noise(rng) * (1 + i % 5);
-      if (i % 13 == 0) x[4] = std::round(x[4]);  // counts and decimals mixed
-      const double ma = a.AddSquared(x), mg = g.AddSquared(x + 3);
-      double m2[2];
-      both.AddSquared(x, m2);
-      ASSERT_EQ(std::bit_cast<uint64_t>(m2[0]), std::bit_cast<uint64_t>(ma)) << w << " " << i;
-      ASSERT_EQ(std::bit_cast<uint64_t>(m2[1]), std::bit_cast<uint64_t>(mg)) << w << " " << i;
-      ASSERT_EQ(both.count(), a.count());
+      std::array<double, 6> x;
+      for (int k = 0; k < 6; ++k) {
+        x[k] = (k == 2 ? 32768 : -7.25 * k) + noise(rng) * (1 + (i / 300) % 5);
+      }
+      if (i % 13 == 0) x[4] = std::round(x[4]);
+      since_reset.push_back(x);
+      double m2[2] = {-5, -5};
+      const bool got = mv.Add(x.data(), m2);
+      ASSERT_EQ(mv.count(), since_reset.size());
+      const bool want = since_reset.size() >= n && since_reset.size() % stride == 0;
+      ASSERT_EQ(got, want) << window << " " << stride << " " << i;
+      if (!got) continue;
+      for (int t = 0; t < 2; ++t) {
+        double norm2 = 0;
+        for (int a = 3 * t; a < 3 * t + 3; ++a) {
+          double mean = 0, ss = 0;
+          for (size_t j = since_reset.size() - n; j < since_reset.size(); ++j) {
+            mean += since_reset[j][a];
+          }
+          mean /= static_cast<double>(n);
+          for (size_t j = since_reset.size() - n; j < since_reset.size(); ++j) {
+            ss += (since_reset[j][a] - mean) * (since_reset[j][a] - mean);
+          }
+          const double var = ss / static_cast<double>(n - 1);
+          norm2 += var * var;
+        }
+        ASSERT_NEAR(m2[t], norm2, 1e-9 * norm2) << window << " " << stride << " " << i;
+      }
     }
   }
 }
