@@ -398,10 +398,11 @@ class LogHistogram {
   static constexpr size_t kBins = size_t{1} << 16;
   // Values are kept as their bin (16 bits) and counted kPending at a time,
   // as runs of one bin. Counting each value as it came took a branch on
-  // whether the bin changed: over a short window (a few hundred samples) the
-  // moving variance crosses a bin every two or three values, and the branch
-  // mispredicted about as often (at 500 Hz, a quarter of the row processing
-  // of a pose-column log). The runs' ends are found 64 values at a time.
+  // whether the bin changed: a moving variance crosses a bin every few
+  // values, and the branch mispredicted about as often (when the rest
+  // tracker still added a value every row, at 500 Hz a quarter of the row
+  // processing of a pose-column log). The runs' ends are found 64 values at
+  // a time.
   static constexpr size_t kPending = 1024;
   // 512 KiB of counts, of which the values use a few octaves: a sparse
   // zeroed LargeBuffer faults in those pages only, where a std::vector
