@@ -182,10 +182,8 @@ void BM_CountLines(benchmark::State& state) {
   Finish(state, path);
 }
 
-void BM_Reader(benchmark::State& state) {
+void ReadAllRows(benchmark::State& state, const LogReaderOptions& o) {
   const std::string& path = Log();
-  LogReaderOptions o;
-  o.threads = static_cast<int>(state.range(0));
   for (auto _ : state) {
     LogReader reader(path, o);
     long long rows = 0;
@@ -195,19 +193,18 @@ void BM_Reader(benchmark::State& state) {
   Finish(state, path);
 }
 
+void BM_Reader(benchmark::State& state) {
+  LogReaderOptions o;
+  o.threads = static_cast<int>(state.range(0));
+  ReadAllRows(state, o);
+}
+
 void BM_ReaderCopy(benchmark::State& state) {
-  const std::string& path = Log();
   LogReaderOptions o;
   o.threads = 1;
   o.use_v3 = state.range(0) >= 1;
   o.use_v4 = state.range(0) >= 2;
-  for (auto _ : state) {
-    LogReader reader(path, o);
-    long long rows = 0;
-    while (const RowBatch* b = reader.Next()) rows += static_cast<long long>(b->rows.size());
-    benchmark::DoNotOptimize(rows);
-  }
-  Finish(state, path);
+  ReadAllRows(state, o);
 }
 
 void RunIngest(benchmark::State& state, const std::string& path) {
@@ -226,40 +223,17 @@ void RunIngest(benchmark::State& state, const std::string& path) {
 void BM_Ingest(benchmark::State& state) { RunIngest(state, Log()); }
 void BM_IngestGzip(benchmark::State& state) { RunIngest(state, GzLog()); }
 
-BENCHMARK(BM_CountLines)
-    ->Unit(benchmark::kMillisecond)
-    ->UseRealTime()
-    ->MeasureProcessCPUTime()
-    ->Iterations(3);
-BENCHMARK(BM_Reader)
-    ->Arg(1)
-    ->Arg(2)
-    ->Unit(benchmark::kMillisecond)
-    ->UseRealTime()
-    ->MeasureProcessCPUTime()
-    ->Iterations(2);
-BENCHMARK(BM_ReaderCopy)
-    ->Arg(0)
-    ->Arg(1)
-    ->Arg(2)
-    ->Unit(benchmark::kMillisecond)
-    ->UseRealTime()
-    ->MeasureProcessCPUTime()
-    ->Iterations(2);
-BENCHMARK(BM_Ingest)
-    ->Arg(1)
-    ->Arg(2)
-    ->Unit(benchmark::kMillisecond)
-    ->UseRealTime()
-    ->MeasureProcessCPUTime()
-    ->Iterations(2);
-BENCHMARK(BM_IngestGzip)
-    ->Arg(1)
-    ->Arg(2)
-    ->Unit(benchmark::kMillisecond)
-    ->UseRealTime()
-    ->MeasureProcessCPUTime()
-    ->Iterations(1);
+// What every benchmark here reports: milliseconds of wall time, and the CPU
+// time of the whole process.
+void Timed(benchmark::internal::Benchmark* b) {
+  b->Unit(benchmark::kMillisecond)->UseRealTime()->MeasureProcessCPUTime();
+}
+
+BENCHMARK(BM_CountLines)->Apply(Timed)->Iterations(3);
+BENCHMARK(BM_Reader)->Arg(1)->Arg(2)->Apply(Timed)->Iterations(2);
+BENCHMARK(BM_ReaderCopy)->Arg(0)->Arg(1)->Arg(2)->Apply(Timed)->Iterations(2);
+BENCHMARK(BM_Ingest)->Arg(1)->Arg(2)->Apply(Timed)->Iterations(2);
+BENCHMARK(BM_IngestGzip)->Arg(1)->Arg(2)->Apply(Timed)->Iterations(1);
 
 }  // namespace
 }  // namespace chambercal::ingest
