@@ -138,7 +138,8 @@ struct IngestOptions {
   // window is a whole number of strides (the detector's window rounded).
   // 0: a 64th of the window, 1 to 8 rows (8 from 512 Hz at the 1 s
   // default); 1: every row. A rest then starts up to stride - 1 rows later
-  // than with 1; its end rolls back by one or two windows anyway.
+  // than with 1, or earlier by the window's rounding; its end rolls back by
+  // one or two windows anyway.
   size_t rest_stride = 0;
   double rest_variance_factor = 3.0;
   double rest_gyro_sigmas = 10.0;
