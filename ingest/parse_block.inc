@@ -460,8 +460,7 @@ inline void ByteMasks(const char* p, char a, char b, uint64_t* ma, uint64_t* mb)
   const int k = DigitRun(s, &m);
   double v;
   if (k >= len) {
-    if (k > len) return false;  // (a digit cannot follow the field)
-    if (k > 15) return false;
+    if (k != len || k > 15) return false;  // (a digit cannot follow the field)
     v = static_cast<double>(m);
   } else {
     if (k == 0 || s[k] != '.') return false;

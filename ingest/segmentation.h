@@ -399,10 +399,10 @@ class LogHistogram {
   // Values are kept as their bin (16 bits) and counted kPending at a time,
   // as runs of one bin. Counting each value as it came took a branch on
   // whether the bin changed: a moving variance crosses a bin every few
-  // values, and the branch mispredicted about as often (when the rest
-  // tracker still added a value every row, at 500 Hz a quarter of the row
-  // processing of a pose-column log). The runs' ends are found 64 values at
-  // a time.
+  // values, and the branch mispredicted about as often. StaticDetector adds
+  // a value every row; so did the rest tracker before its strides, where at
+  // 500 Hz that was a quarter of the row processing of a pose-column log.
+  // The runs' ends are found 64 values at a time.
   static constexpr size_t kPending = 1024;
   // 512 KiB of counts, of which the values use a few octaves: a sparse
   // zeroed LargeBuffer faults in those pages only, where a std::vector
