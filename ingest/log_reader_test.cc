@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <array>
 #include <charconv>
 #include <cstring>
@@ -463,6 +464,11 @@ TEST(LogReaderErrors, WrongFieldCount) {
   ExpectInputError(dir.File("few.csv"), "3:14", "row has 5 fields, the header has 9");
   WriteText(dir.File("many.csv"), std::string(kHeader) + "0,25,1,2,3,4,5,6,0,7,8\n");
   ExpectInputError(dir.File("many.csv"), "2:19", "row has 11 fields, the header has 9");
+  // An unmapped last column ends at a delimiter too: the extra field is an
+  // error on every path (a line without blanks once took it as the note's).
+  WriteText(dir.File("note.csv"), std::string("t,temp_c,ax,ay,az,gx,gy,gz,pose,note\n") +
+                                      "0,25,1,2,3,4,5,6,0,ok\n0.01,25,1,2,3,4,5,6,0,a,b\n");
+  ExpectInputError(dir.File("note.csv"), "3:24", "row has 11 fields, the header has 10");
 }
 
 TEST(LogReaderErrors, MissingRequiredColumn) {
@@ -592,6 +598,201 @@ TEST(LogReaderErrors, SameErrorInEveryParserCopy) {
       EXPECT_EQ(e, ErrorOf(path, v4)) << line;
     }
   }
+}
+
+// What one read of a file gave: its rows with their absolute lines, and the
+// error that ended it ("" for none).
+struct ReadOutcome {
+  std::vector<LogRow> rows;
+  std::vector<long long> lines;
+  std::string error;
+};
+
+ReadOutcome ReadOutcomeOf(const std::string& path, const LogReaderOptions& o) {
+  ReadOutcome out;
+  try {
+    LogReader reader(path, o);
+    while (const RowBatch* b = reader.Next()) {
+      for (const LogRow& r : b->rows) {
+        out.rows.push_back(r);
+        out.lines.push_back(b->first_line + r.line_in_block);
+      }
+    }
+  } catch (const Error& e) {
+    out.error = std::string(e.kind() == ErrorKind::kInput ? "input|" : "other|") + e.what();
+  }
+  return out;
+}
+
+// Logs of valid lines with a few random byte edits (stray signs, points,
+// delimiters, blanks, CRs, exponents, letters, NULs, long digit runs, lines
+// cut short or joined), in four layouts (all columns mapped or not, with
+// and without pose and chamber columns), read by every copy of the parser:
+//   - all copies give the same rows and the same error;
+//   - the rows are exactly the data lines before the line the error names
+//     (all of them when there is none): nothing is skipped silently;
+//   - every value of a row equals from_chars of its field's text.
+TEST(LogReader, MutatedLinesReadTheSameInEveryCopyAndLikeFromChars) {
+  std::mt19937_64 rng(23);
+  const char* kValid[] = {"0",      "-0",     "12",     "-143",  "262",        "7.25",
+                          "-40.00", "22.5",   "0.0005", "1e-3",  "1234.56789", "0.962890625",
+                          "16384",  "-16384", "3",      "99.99", "100.000001", "-0.5"};
+  const std::string kAlphabet = std::string("0123456789.-+,eE \t\r#x\xff\n", 24) + '\0';
+  // All columns mapped (MaskLineAllMapped), unmapped ones at the end and in
+  // the middle (MaskLine), and a layout without pose and chamber columns.
+  const std::vector<std::string> kLayouts[] = {
+      {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose", "chamber_c"},
+      {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose", "chamber_c", "note"},
+      {"t", "note", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose"},
+      {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz"}};
+  TempDir dir;
+  int with_error = 0, rows_checked = 0;
+  for (int trial = 0; trial < 3000; ++trial) {
+    const std::vector<std::string>& names = kLayouts[trial % std::size(kLayouts)];
+    const int ncols = static_cast<int>(names.size());
+    std::string header;
+    for (const std::string& n : names) header += (header.empty() ? "" : ",") + n;
+    std::vector<std::string> lines;
+    const int nlines = 4 + static_cast<int>(rng() % 10);
+    for (int i = 0; i < nlines; ++i) {
+      std::string line;
+      for (int c = 0; c < ncols; ++c) {
+        if (c > 0) line += ',';
+        line += names[static_cast<size_t>(c)] == "pose"
+                    ? std::to_string(static_cast<int>(rng() % 30) - 1)
+                    : std::string(kValid[rng() % std::size(kValid)]);
+      }
+      lines.push_back(line);
+    }
+    const int edits = 1 + static_cast<int>(rng() % 3);
+    for (int e = 0; e < edits; ++e) {
+      std::string& line = lines[rng() % lines.size()];
+      const size_t at = rng() % (line.size() + 1);
+      const char c = kAlphabet[rng() % kAlphabet.size()];
+      switch (rng() % 7) {
+        case 0:
+          if (at < line.size()) line[at] = c;
+          break;
+        case 1:
+          line.insert(at, 1, c);
+          break;
+        case 2:
+          if (at < line.size()) line.erase(at, 1);
+          break;
+        case 3:  // a long run of digits: 13 to 22
+          line.insert(at, std::string(13 + rng() % 10, static_cast<char>('1' + rng() % 9)));
+          break;
+        case 4:
+          line.resize(at);
+          break;
+        case 5:  // a field too many or too few
+          line.insert(at, 1, ',');
+          break;
+        default:
+          line.insert(at, "e" + std::to_string(static_cast<int>(rng() % 40) - 20));
+          break;
+      }
+    }
+    // The file's lines after the edits (an edit may add line breaks).
+    std::string text = header + "\n";
+    for (const std::string& l : lines) text += l + "\n";
+    if (rng() % 4 == 0) text.pop_back();  // no line break at the end
+    std::vector<std::string> file_lines;
+    for (size_t b = 0; b <= text.size();) {
+      size_t nl = text.find('\n', b);
+      if (nl == std::string::npos) nl = text.size();
+      file_lines.push_back(text.substr(b, nl - b));
+      b = nl + 1;
+    }
+    const std::string path = dir.File("m" + std::to_string(trial) + ".csv");
+    WriteText(path, text);
+
+    LogReaderOptions base = SingleThread(), v3 = SingleThread(), v4 = SingleThread(), two;
+    base.use_v3 = false;
+    v3.use_v4 = false;
+    two.threads = 2;
+    two.block_bytes = 4096;
+    const ReadOutcome ref = ReadOutcomeOf(path, base);
+    for (const LogReaderOptions& o : {v3, v4, two}) {
+      const ReadOutcome got = ReadOutcomeOf(path, o);
+      ASSERT_EQ(got.error, ref.error) << text;
+      ASSERT_EQ(got.lines, ref.lines) << text;
+      ASSERT_EQ(got.rows.size(), ref.rows.size()) << text;
+      for (size_t i = 0; i < got.rows.size(); ++i) {
+        const LogRow &a = got.rows[i], &b = ref.rows[i];
+        ASSERT_TRUE(std::memcmp(&a, &b, offsetof(LogRow, line_in_block)) == 0)
+            << "row " << i << " of\n"
+            << text;
+      }
+    }
+    // The data lines before the error's line (1-based; the header is line 1).
+    long long stop = static_cast<long long>(file_lines.size()) + 1;
+    if (!ref.error.empty()) {
+      ++with_error;
+      const std::string at = path + ":";
+      const size_t p = ref.error.find(at);
+      ASSERT_NE(p, std::string::npos) << ref.error;
+      stop = std::atoll(ref.error.c_str() + p + at.size());
+      ASSERT_GE(stop, 2) << ref.error;
+    }
+    std::vector<long long> data_lines;
+    for (long long n = 2; n < stop && n <= static_cast<long long>(file_lines.size()); ++n) {
+      std::string_view l = file_lines[static_cast<size_t>(n - 1)];
+      while (!l.empty() && (l.front() == ' ' || l.front() == '\t')) l.remove_prefix(1);
+      if (!l.empty() && l.back() == '\r') l.remove_suffix(1);
+      if (l.empty() || l.front() == '#') continue;  // blank lines and comments
+      data_lines.push_back(n);
+    }
+    ASSERT_EQ(ref.lines, data_lines) << ref.error << "\n" << text;
+    for (size_t i = 0; i < ref.rows.size(); ++i) {
+      std::string line = file_lines[static_cast<size_t>(ref.lines[i] - 1)];
+      if (!line.empty() && line.back() == '\r') line.pop_back();
+      std::vector<std::string> f;
+      for (size_t b = 0;;) {
+        const size_t comma = line.find(',', b);
+        f.push_back(line.substr(b, comma == std::string::npos ? std::string::npos : comma - b));
+        if (comma == std::string::npos) break;
+        b = comma + 1;
+      }
+      ASSERT_EQ(f.size(), static_cast<size_t>(ncols)) << line;
+      const LogRow& r = ref.rows[i];
+      if (std::find(names.begin(), names.end(), "pose") == names.end()) {
+        ASSERT_EQ(r.pose, -1);
+      }
+      if (std::find(names.begin(), names.end(), "chamber_c") == names.end()) {
+        ASSERT_EQ(r.chamber_c, 0);
+      }
+      for (int c = 0; c < ncols; ++c) {
+        const std::string& name = names[static_cast<size_t>(c)];
+        if (name == "note") continue;
+        const char* kSensor[] = {"ax", "ay", "az", "gx", "gy", "gz"};
+        double value = name == "t"           ? r.t
+                       : name == "temp_c"    ? r.temp_c
+                       : name == "chamber_c" ? r.chamber_c
+                       : name == "pose"      ? static_cast<double>(r.pose)
+                                             : 0;
+        for (int k = 0; k < 6; ++k) {
+          if (name == kSensor[k]) value = r.v[static_cast<size_t>(k)];
+        }
+        std::string s = f[static_cast<size_t>(c)];
+        while (!s.empty() && (s.front() == ' ' || s.front() == '\t')) s.erase(0, 1);
+        while (!s.empty() && (s.back() == ' ' || s.back() == '\t')) s.pop_back();
+        if (!s.empty() && s.front() == '+') s.erase(0, 1);
+        double want = 0;
+        const auto [end, ec] = std::from_chars(s.data(), s.data() + s.size(), want);
+        ASSERT_TRUE(ec == std::errc() && end == s.data() + s.size())
+            << "column " << c << " '" << s << "' was read from line " << ref.lines[i] << ": "
+            << line;
+        if (name == "pose") want = static_cast<double>(static_cast<int32_t>(want));
+        ASSERT_EQ(std::memcmp(&want, &value, sizeof(double)), 0)
+            << "column " << c << " '" << s << "' in line " << ref.lines[i] << ": " << line;
+      }
+      ++rows_checked;
+    }
+  }
+  // Both outcomes occur often enough to mean something.
+  EXPECT_GT(with_error, 300);
+  EXPECT_GT(rows_checked, 3000);
 }
 
 }  // namespace

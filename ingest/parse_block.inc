@@ -403,7 +403,9 @@ inline bool StoreField(const ParsePlan& plan, int field, double value, const cha
     const char term = last ? '\n' : delim;
     const FastColumn fc = cols[c];
     if (fc.kind == FastColumn::kSkip) {
-      while (q < end && *q != term && *q != '\n') ++q;
+      // An unmapped field ends at the next delimiter, also in the last
+      // column (one more delimiter there is one field too many).
+      while (q < end && *q != delim && *q != '\n') ++q;
       if (q >= end || *q != term) return nullptr;
     } else {
       double v;
