@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <array>
 #include <charconv>
+#include <cmath>
 #include <cstring>
 #include <random>
 
@@ -471,6 +472,32 @@ TEST(LogReaderErrors, WrongFieldCount) {
   ExpectInputError(dir.File("note.csv"), "3:24", "row has 11 fields, the header has 10");
 }
 
+// A tab delimiter is not a blank around a field: lines that leave the fast
+// paths (an exponent, a blank, an empty field) read as the others do, and an
+// empty field is reported as empty where it is.
+TEST(LogReaderErrors, TabIsADelimiterNotABlank) {
+  TempDir dir;
+  LogReaderOptions o = SingleThread();
+  o.mapping.delimiter = '\t';
+  WriteText(dir.File("a.tsv"),
+            "t\ttemp_c\tax\tay\taz\tgx\tgy\tgz\n0\t25\t1\t2\t3\t4\t5\t6\n"
+            "0.01\t25\t1e1\t 2 \t3\t4\t5\t6\n\n");
+  const std::vector<LogRow> rows = ReadAll(dir.File("a.tsv"), o);
+  ASSERT_EQ(rows.size(), 2u);
+  EXPECT_EQ(rows[1].t, 0.01);
+  EXPECT_EQ(rows[1].v[0], 10);
+  EXPECT_EQ(rows[1].v[1], 2);
+  WriteText(dir.File("b.tsv"), "t\ttemp_c\tax\tay\taz\tgx\tgy\tgz\n0.01\t25\t\t2\t3\t4\t5\t6\n");
+  EXPECT_NE(ErrorOf(dir.File("b.tsv"), o).find("b.tsv:2:9: input error: column 3 ('ax') is empty"),
+            std::string::npos)
+      << ErrorOf(dir.File("b.tsv"), o);
+  // A line of delimiters only is a row of empty fields, not a blank line.
+  WriteText(dir.File("c.tsv"), "t\ttemp_c\tax\tay\taz\tgx\tgy\tgz\n\t\t\t\t\t\t\t\n");
+  EXPECT_NE(ErrorOf(dir.File("c.tsv"), o).find("c.tsv:2:1: input error: column 1 ('t') is empty"),
+            std::string::npos)
+      << ErrorOf(dir.File("c.tsv"), o);
+}
+
 TEST(LogReaderErrors, MissingRequiredColumn) {
   TempDir dir;
   WriteText(dir.File("a.csv"), "# unit: x\nt,temp_c,ax,ay,gx,gy,gz\n0,1,2,3,4,5,6\n");
@@ -626,8 +653,9 @@ ReadOutcome ReadOutcomeOf(const std::string& path, const LogReaderOptions& o) {
 
 // Logs of valid lines with a few random byte edits (stray signs, points,
 // delimiters, blanks, CRs, exponents, letters, NULs, long digit runs, lines
-// cut short or joined), in four layouts (all columns mapped or not, with
-// and without pose and chamber columns), read by every copy of the parser:
+// cut short or joined), in layouts with all columns mapped or not, with and
+// without pose and chamber columns, and with comma, tab, semicolon and
+// whitespace delimiters, read by every copy of the parser:
 //   - all copies give the same rows and the same error;
 //   - the rows are exactly the data lines before the line the error names
 //     (all of them when there is none): nothing is skipped silently;
@@ -637,27 +665,48 @@ TEST(LogReader, MutatedLinesReadTheSameInEveryCopyAndLikeFromChars) {
   const char* kValid[] = {"0",      "-0",     "12",     "-143",  "262",        "7.25",
                           "-40.00", "22.5",   "0.0005", "1e-3",  "1234.56789", "0.962890625",
                           "16384",  "-16384", "3",      "99.99", "100.000001", "-0.5"};
-  const std::string kAlphabet = std::string("0123456789.-+,eE \t\r#x\xff\n", 24) + '\0';
+  const std::string kAlphabet = std::string("0123456789.-+,;eE \t\r#x\xff\n", 25) + '\0';
   // All columns mapped (MaskLineAllMapped), unmapped ones at the end and in
-  // the middle (MaskLine), and a layout without pose and chamber columns.
-  const std::vector<std::string> kLayouts[] = {
-      {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose", "chamber_c"},
-      {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose", "chamber_c", "note"},
-      {"t", "note", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose"},
-      {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz"}};
+  // the middle (MaskLine), a layout without pose and chamber columns, and
+  // tab and semicolon delimiters (a tab delimiter is not a blank).
+  struct Layout {
+    char delim;
+    std::vector<std::string> names;
+  };
+  const Layout kLayouts[] = {
+      {',', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose", "chamber_c"}},
+      {',', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose", "chamber_c", "note"}},
+      {',', {"t", "note", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose"}},
+      {',', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz"}},
+      {'\t', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose", "chamber_c"}},
+      {'\t', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose", "note"}},
+      {';', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose", "chamber_c"}},
+      {' ', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose"}}};
+  // Blanks around a field are allowed, except a tab that is the delimiter
+  // (' ': columns separated by runs of blanks).
+  const auto trim = [](std::string_view f, char delim) {
+    const auto blank = [delim](char c) {
+      return (c == ' ' || c == '\t') && (c != delim || delim == ' ');
+    };
+    while (!f.empty() && blank(f.front())) f.remove_prefix(1);
+    while (!f.empty() && blank(f.back())) f.remove_suffix(1);
+    return f;
+  };
   TempDir dir;
   int with_error = 0, rows_checked = 0;
-  for (int trial = 0; trial < 3000; ++trial) {
-    const std::vector<std::string>& names = kLayouts[trial % std::size(kLayouts)];
+  for (int trial = 0; trial < 4000; ++trial) {
+    const Layout& layout = kLayouts[trial % std::size(kLayouts)];
+    const std::vector<std::string>& names = layout.names;
+    const char delim = layout.delim;
     const int ncols = static_cast<int>(names.size());
     std::string header;
-    for (const std::string& n : names) header += (header.empty() ? "" : ",") + n;
+    for (const std::string& n : names) header += (header.empty() ? "" : std::string(1, delim)) + n;
     std::vector<std::string> lines;
     const int nlines = 4 + static_cast<int>(rng() % 10);
     for (int i = 0; i < nlines; ++i) {
       std::string line;
       for (int c = 0; c < ncols; ++c) {
-        if (c > 0) line += ',';
+        if (c > 0) line += delim;
         line += names[static_cast<size_t>(c)] == "pose"
                     ? std::to_string(static_cast<int>(rng() % 30) - 1)
                     : std::string(kValid[rng() % std::size(kValid)]);
@@ -686,7 +735,7 @@ TEST(LogReader, MutatedLinesReadTheSameInEveryCopyAndLikeFromChars) {
           line.resize(at);
           break;
         case 5:  // a field too many or too few
-          line.insert(at, 1, ',');
+          line.insert(at, 1, delim);
           break;
         default:
           line.insert(at, "e" + std::to_string(static_cast<int>(rng() % 40) - 20));
@@ -708,6 +757,7 @@ TEST(LogReader, MutatedLinesReadTheSameInEveryCopyAndLikeFromChars) {
     WriteText(path, text);
 
     LogReaderOptions base = SingleThread(), v3 = SingleThread(), v4 = SingleThread(), two;
+    for (LogReaderOptions* o : {&base, &v3, &v4, &two}) o->mapping.delimiter = delim;
     base.use_v3 = false;
     v3.use_v4 = false;
     two.threads = 2;
@@ -725,36 +775,79 @@ TEST(LogReader, MutatedLinesReadTheSameInEveryCopyAndLikeFromChars) {
             << text;
       }
     }
-    // The data lines before the error's line (1-based; the header is line 1).
-    long long stop = static_cast<long long>(file_lines.size()) + 1;
+    // The oracle: each line after the header is blank, a comment, a row
+    // (its fields split at the delimiter, blanks around them trimmed, each
+    // mapped one a finite number for from_chars, the pose an integer in
+    // -1..2e9) or bad. The reader must return the rows up to the first bad
+    // line and then report that line, or all rows and no error.
+    struct Expected {
+      long long line;
+      std::vector<double> values;  // per column (0 for the note)
+    };
+    std::vector<Expected> want;
+    long long first_bad = 0;
+    for (size_t n = 1; n < file_lines.size() && first_bad == 0; ++n) {
+      std::string_view l = file_lines[n];
+      if (!l.empty() && l.back() == '\r') l.remove_suffix(1);
+      const std::string_view trimmed = trim(l, delim);
+      if (trimmed.empty() || trimmed.front() == '#') continue;  // blank lines and comments
+      std::vector<std::string_view> f;
+      if (delim == ' ') {
+        for (size_t b = 0; b < trimmed.size();) {
+          size_t d = trimmed.find_first_of(" \t", b);
+          if (d == std::string_view::npos) d = trimmed.size();
+          f.push_back(trimmed.substr(b, d - b));
+          b = trimmed.find_first_not_of(" \t", d);
+        }
+      } else {
+        for (size_t b = 0;;) {
+          const size_t d = l.find(delim, b);
+          f.push_back(l.substr(b, d == std::string_view::npos ? std::string_view::npos : d - b));
+          if (d == std::string_view::npos) break;
+          b = d + 1;
+        }
+      }
+      Expected e{static_cast<long long>(n) + 1, {}};
+      bool ok = f.size() == static_cast<size_t>(ncols);
+      for (int c = 0; ok && c < ncols; ++c) {
+        const std::string& name = names[static_cast<size_t>(c)];
+        if (name == "note") {
+          e.values.push_back(0);
+          continue;
+        }
+        std::string_view s = trim(f[static_cast<size_t>(c)], delim);
+        if (!s.empty() && s.front() == '+') {
+          s.remove_prefix(1);
+          if (!s.empty() && (s.front() == '-' || s.front() == '+')) ok = false;
+        }
+        double v = 0;
+        const auto [end, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
+        ok =
+            ok && !s.empty() && ec == std::errc() && end == s.data() + s.size() && std::isfinite(v);
+        if (ok && name == "pose") {
+          ok = v >= -1 && v <= 2e9 && v == std::floor(v);
+          v = static_cast<double>(static_cast<int32_t>(v));
+        }
+        e.values.push_back(v);
+      }
+      if (ok) {
+        want.push_back(std::move(e));
+      } else {
+        first_bad = static_cast<long long>(n) + 1;
+      }
+    }
+    long long error_line = 0;
     if (!ref.error.empty()) {
       ++with_error;
       const std::string at = path + ":";
       const size_t p = ref.error.find(at);
       ASSERT_NE(p, std::string::npos) << ref.error;
-      stop = std::atoll(ref.error.c_str() + p + at.size());
-      ASSERT_GE(stop, 2) << ref.error;
+      error_line = std::atoll(ref.error.c_str() + p + at.size());
     }
-    std::vector<long long> data_lines;
-    for (long long n = 2; n < stop && n <= static_cast<long long>(file_lines.size()); ++n) {
-      std::string_view l = file_lines[static_cast<size_t>(n - 1)];
-      while (!l.empty() && (l.front() == ' ' || l.front() == '\t')) l.remove_prefix(1);
-      if (!l.empty() && l.back() == '\r') l.remove_suffix(1);
-      if (l.empty() || l.front() == '#') continue;  // blank lines and comments
-      data_lines.push_back(n);
-    }
-    ASSERT_EQ(ref.lines, data_lines) << ref.error << "\n" << text;
-    for (size_t i = 0; i < ref.rows.size(); ++i) {
-      std::string line = file_lines[static_cast<size_t>(ref.lines[i] - 1)];
-      if (!line.empty() && line.back() == '\r') line.pop_back();
-      std::vector<std::string> f;
-      for (size_t b = 0;;) {
-        const size_t comma = line.find(',', b);
-        f.push_back(line.substr(b, comma == std::string::npos ? std::string::npos : comma - b));
-        if (comma == std::string::npos) break;
-        b = comma + 1;
-      }
-      ASSERT_EQ(f.size(), static_cast<size_t>(ncols)) << line;
+    ASSERT_EQ(error_line, first_bad) << ref.error << "\n" << text;
+    ASSERT_EQ(ref.rows.size(), want.size()) << ref.error << "\n" << text;
+    for (size_t i = 0; i < want.size(); ++i) {
+      ASSERT_EQ(ref.lines[i], want[i].line) << text;
       const LogRow& r = ref.rows[i];
       if (std::find(names.begin(), names.end(), "pose") == names.end()) {
         ASSERT_EQ(r.pose, -1);
@@ -774,18 +867,10 @@ TEST(LogReader, MutatedLinesReadTheSameInEveryCopyAndLikeFromChars) {
         for (int k = 0; k < 6; ++k) {
           if (name == kSensor[k]) value = r.v[static_cast<size_t>(k)];
         }
-        std::string s = f[static_cast<size_t>(c)];
-        while (!s.empty() && (s.front() == ' ' || s.front() == '\t')) s.erase(0, 1);
-        while (!s.empty() && (s.back() == ' ' || s.back() == '\t')) s.pop_back();
-        if (!s.empty() && s.front() == '+') s.erase(0, 1);
-        double want = 0;
-        const auto [end, ec] = std::from_chars(s.data(), s.data() + s.size(), want);
-        ASSERT_TRUE(ec == std::errc() && end == s.data() + s.size())
-            << "column " << c << " '" << s << "' was read from line " << ref.lines[i] << ": "
-            << line;
-        if (name == "pose") want = static_cast<double>(static_cast<int32_t>(want));
-        ASSERT_EQ(std::memcmp(&want, &value, sizeof(double)), 0)
-            << "column " << c << " '" << s << "' in line " << ref.lines[i] << ": " << line;
+        const double expect = want[i].values[static_cast<size_t>(c)];
+        ASSERT_EQ(std::memcmp(&expect, &value, sizeof(double)), 0)
+            << "column " << c << " of line " << want[i].line << ": "
+            << file_lines[static_cast<size_t>(want[i].line - 1)];
       }
       ++rows_checked;
     }

@@ -194,6 +194,13 @@ const char* SkipBlanks(const char* p, const char* end) {
   return p;
 }
 
+// SkipBlanks for a delimited line: a tab that is the delimiter is not a
+// blank (delim 0, whitespace columns: every blank is one).
+const char* SkipPadding(const char* p, const char* end, char delim) {
+  while (p < end && IsBlank(*p) && *p != delim) ++p;
+  return p;
+}
+
 std::string Printable(std::string_view s) {
   if (s.size() > 40) s = s.substr(0, 40);
   std::string out;
@@ -971,7 +978,7 @@ void ParseBlockTo(const ParsePlan& plan, std::string_view text, RowBatch* out, u
     }
     const char* e = le;
     if (e > p && e[-1] == '\r') --e;
-    const char* q = SkipBlanks(p, e);
+    const char* q = SkipPadding(p, e, delim);
     if (q == e || *q == '#') {  // blank line or comment
       ++line;
       p = next;
@@ -988,7 +995,7 @@ void ParseBlockTo(const ParsePlan& plan, std::string_view text, RowBatch* out, u
         const int f = col_field[c];
         const char* field_start = q;
         if (f >= 0) {
-          q = SkipBlanks(q, e);
+          q = SkipPadding(q, e, delim);
           double value;
           const char* ne = ParseNumber(q, e, &value);
           if (ne == nullptr) {
@@ -1000,7 +1007,7 @@ void ParseBlockTo(const ParsePlan& plan, std::string_view text, RowBatch* out, u
             ok = false;
             break;
           }
-          q = SkipBlanks(ne, e);
+          q = SkipPadding(ne, e, delim);
           if (q < e && *q != delim) {
             FieldError(plan, p, field_start, e, c, line, err);
             ok = false;
