@@ -12,6 +12,7 @@ endif()
 option(CHAMBERCAL_BUILD_TESTS "Build the test suite" ON)
 option(CHAMBERCAL_BUILD_BENCHMARKS "Build the benchmarks" ON)
 option(CHAMBERCAL_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(CHAMBERCAL_FUZZ "Build the libFuzzer targets of fuzz/ (clang; cmake --preset fuzz)" OFF)
 option(CHAMBERCAL_PRECOMPILE_HEADERS
   "Share precompiled standard, Eigen, JSON and GoogleTest headers between targets (GCC; build time only)"
   ON)
@@ -108,6 +109,9 @@ add_subdirectory(app)
 add_subdirectory(examples)
 if(CHAMBERCAL_BUILD_TESTS)
   add_subdirectory(tests)
+endif()
+if(CHAMBERCAL_FUZZ)
+  add_subdirectory(fuzz)
 endif()
 
 # Build time: nearly every source includes Eigen and the same standard headers

@@ -334,8 +334,9 @@ namespace v4 {
 #endif
 
 namespace {
-// True when this CPU runs the v3 copy of the parser.
-bool CpuRunsParseV3() {
+// True when this CPU runs the v3 copy of the parser (unused where the
+// copies are not built: clang, other architectures).
+[[maybe_unused]] bool CpuRunsParseV3() {
 #if CHAMBERCAL_PARSE_V3
   static const bool ok = [] {
     __builtin_cpu_init();
@@ -348,7 +349,7 @@ bool CpuRunsParseV3() {
 #endif
 }
 // True when this CPU runs the v4 copy.
-bool CpuRunsParseV4() {
+[[maybe_unused]] bool CpuRunsParseV4() {
 #if CHAMBERCAL_PARSE_V4
   static const bool ok = [] {
     __builtin_cpu_init();
