@@ -5,6 +5,7 @@
 //   byte % 4 == 1  imu_tk accelerometer file (headerless whitespace `t x y z`)
 //   byte % 4 == 2  log v1 without a time column, t from a 100 Hz rate
 //   byte % 4 == 3  log v1 header names with whitespace-separated columns
+//   for 0 and 2, (byte >> 2) % 4 picks the delimiter: ',', tab, ';', ','
 //   byte >= 0xf0   the second read uses two parser threads (1 input in 16:
 //                  starting threads costs ten times a small parse)
 // The file is read twice: with 8 kB blocks on the calling thread (the
@@ -85,15 +86,18 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   const std::string path = "/proc/self/fd/" + std::to_string(fd);
 
   LogReaderOptions a;
+  const char kDelimiters[] = {',', '\t', ';', ','};
   switch (mode % 4) {
     case 0:
       a.mapping = ColumnMapping::ChambercalV1();
+      a.mapping.delimiter = kDelimiters[(mode >> 2) % 4];
       break;
     case 1:
       a.mapping = ColumnMapping::ImuTk(Field::kAx);
       break;
     case 2:
       a.mapping = ColumnMapping::ChambercalV1();
+      a.mapping.delimiter = kDelimiters[(mode >> 2) % 4];
       a.mapping.source[static_cast<int>(Field::kT)] = "-";
       a.mapping.rate_hz = 100;
       break;
