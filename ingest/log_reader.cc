@@ -756,6 +756,18 @@ bool ParseMetadataLine(std::string_view line, std::string* key, std::string* val
   return true;
 }
 
+// A header name in double quotes, as spreadsheet and data-logger exports
+// write them ("t","temp_c",...), is the name without them ("" inside is ").
+std::string Unquote(std::string_view name) {
+  if (name.size() < 2 || name.front() != '"' || name.back() != '"') return std::string(name);
+  std::string out;
+  for (size_t i = 1; i + 1 < name.size(); ++i) {
+    out += name[i];
+    if (name[i] == '"' && name[i + 1] == '"') ++i;
+  }
+  return out;
+}
+
 std::vector<std::string> SplitHeader(std::string_view line, char delim) {
   std::vector<std::string> out;
   if (delim == 0) {
@@ -765,11 +777,11 @@ std::vector<std::string> SplitHeader(std::string_view line, char delim) {
       if (i >= line.size()) break;
       const size_t s = i;
       while (i < line.size() && !IsBlank(line[i])) ++i;
-      out.emplace_back(line.substr(s, i - s));
+      out.push_back(Unquote(line.substr(s, i - s)));
     }
     return out;
   }
-  for (std::string_view f : SplitFields(line, delim)) out.emplace_back(Trim(f));
+  for (std::string_view f : SplitFields(line, delim)) out.push_back(Unquote(Trim(f)));
   return out;
 }
 

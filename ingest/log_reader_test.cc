@@ -308,6 +308,24 @@ TEST(LogReader, MapsColumnsByNameInAnyOrder) {
   for (int k = 0; k < 6; ++k) EXPECT_EQ(rows[0].v[k], k + 1);
 }
 
+// Exports that quote their header names ("t","temp_c",...) map like bare
+// names; a doubled quote inside is one quote.
+TEST(LogReader, QuotedHeaderNamesMapLikeBareOnes) {
+  TempDir dir;
+  WriteText(dir.File("a.csv"),
+            "\"t\", \"temp_c\",\"ax\",\"ay\",\"az\",\"gx\",\"gy\",\"gz\",\"a \"\"b\"\"\"\n"
+            "0.5,21.5,1,2,3,4,5,6,x\n");
+  LogReader reader(dir.File("a.csv"), SingleThread());
+  ASSERT_EQ(reader.header().columns.size(), 9u);
+  EXPECT_EQ(reader.header().columns[1], "temp_c");
+  EXPECT_EQ(reader.header().columns[8], "a \"b\"");
+  const auto rows = ReadAll(dir.File("a.csv"), SingleThread());
+  ASSERT_EQ(rows.size(), 1u);
+  EXPECT_EQ(rows[0].t, 0.5);
+  EXPECT_EQ(rows[0].temp_c, 21.5);
+  for (int k = 0; k < 6; ++k) EXPECT_EQ(rows[0].v[k], k + 1);
+}
+
 TEST(LogReader, ForeignLayoutByIndexNameDelimiterAndRate) {
   TempDir dir;
   // Semicolons, renamed columns, time in milliseconds.
