@@ -6,6 +6,7 @@
 #include <limits>
 
 #include "core/error.h"
+#include "core/pose_plan.h"
 
 namespace chambercal {
 namespace {
@@ -85,6 +86,28 @@ TEST(Artifacts, PolynomialEvaluatesHorner) {
   p.covariance = Eigen::Matrix3d::Identity();
   EXPECT_DOUBLE_EQ(p.Evaluate(2), 1 + 4 + 12);
   EXPECT_DOUBLE_EQ(p.StdDev(2), std::sqrt(1 + 4 + 16));
+}
+
+// The pose plan's errors name the column in the file's line, blanks before
+// the text included.
+TEST(PosePlan, ErrorColumnsCountLeadingBlanks) {
+  const std::string header = "pose,up_x,up_y,up_z,rate_x_dps,rate_y_dps,rate_z_dps\n";
+  const auto error_of = [](const std::string& text) {
+    try {
+      ParsePosePlan(text, "plan.csv");
+    } catch (const Error& e) {
+      return std::string(e.what());
+    }
+    return std::string("no error");
+  };
+  EXPECT_NE(error_of(header + "0,0,0,1,0,fast,0\n").find("plan.csv:2:11: "), std::string::npos);
+  EXPECT_NE(error_of(header + "   0,0,0,1,0,fast,0\n").find("plan.csv:2:14: "), std::string::npos);
+  EXPECT_NE(error_of(header + "\t1,1,1,0,0,0,0\n").find("plan.csv:2:4: "), std::string::npos)
+      << error_of(header + "\t1,1,1,0,0,0,0\n");
+  EXPECT_NE(
+      error_of("  pose,up_x,upy,up_z,rate_x_dps,rate_y_dps,rate_z_dps\n").find("plan.csv:1:13: "),
+      std::string::npos);
+  EXPECT_EQ(error_of(header + "  0,0,0,1,0,0,0\n"), "no error");
 }
 
 }  // namespace

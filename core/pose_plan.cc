@@ -29,7 +29,10 @@ PosePlan ParsePosePlan(const std::string& text_in, const std::string& path) {
   while (pos < text.size()) {
     size_t eol = text.find('\n', pos);
     if (eol == std::string_view::npos) eol = text.size();
-    std::string_view line = Trim(text.substr(pos, eol - pos));
+    const std::string_view raw = text.substr(pos, eol - pos);
+    std::string_view line = Trim(raw);
+    // Columns are counted in the file's line, blanks before the text included.
+    const int lead = static_cast<int>(line.data() - raw.data());
     pos = eol + 1;
     ++line_no;
     if (line.empty() || line.front() == '#') continue;
@@ -40,7 +43,7 @@ PosePlan ParsePosePlan(const std::string& text_in, const std::string& path) {
                    "pose plan header has " + std::to_string(fields.size()) + " columns, expected 7",
                    "the header must be pose,up_x,up_y,up_z,rate_x_dps,rate_y_dps,rate_z_dps");
       }
-      int col = 1;
+      int col = 1 + lead;
       for (int i = 0; i < 7; ++i) {
         if (Trim(fields[i]) != kColumns[i]) {
           ThrowInput({path, line_no, col},
@@ -59,7 +62,7 @@ PosePlan ParsePosePlan(const std::string& text_in, const std::string& path) {
                  "fix or remove the row");
     }
     double v[7];
-    int col = 1;
+    int col = 1 + lead;
     for (int i = 0; i < 7; ++i) {
       if (!ParseDouble(fields[i], &v[i])) {
         ThrowInput({path, line_no, col},
@@ -71,18 +74,18 @@ PosePlan ParsePosePlan(const std::string& text_in, const std::string& path) {
     }
     Pose p;
     if (v[0] != std::floor(v[0]) || v[0] < 0 || v[0] > 1e9) {
-      ThrowInput({path, line_no, 1}, "pose id must be a non-negative integer",
+      ThrowInput({path, line_no, 1 + lead}, "pose id must be a non-negative integer",
                  "number the poses 0, 1, 2, ...");
     }
     p.id = static_cast<int>(v[0]);
     if (!ids.insert(p.id).second) {
-      ThrowInput({path, line_no, 1}, "pose id " + std::to_string(p.id) + " appears twice",
+      ThrowInput({path, line_no, 1 + lead}, "pose id " + std::to_string(p.id) + " appears twice",
                  "give every pose its own id");
     }
     p.up = Eigen::Vector3d(v[1], v[2], v[3]);
     p.rate_dps = Eigen::Vector3d(v[4], v[5], v[6]);
     if (std::abs(p.up.norm() - 1.0) > 1e-3) {
-      ThrowInput({path, line_no, static_cast<int>(fields[0].size()) + 2},
+      ThrowInput({path, line_no, lead + static_cast<int>(fields[0].size()) + 2},
                  "up vector of pose " + std::to_string(p.id) + " has norm " +
                      FormatDouble(p.up.norm()) + ", expected 1",
                  "give a unit vector (opposite to gravity, platform frame)");
