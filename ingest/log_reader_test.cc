@@ -28,16 +28,23 @@ const char* kSmallLog =
     "0.01,25.02,-2,3,16385,4,-5,6,0\n"
     "0.02,25.03,1.5e2,-0.25,16386,5,-6,7,0\n";
 
-std::vector<LogRow> ReadAll(const std::string& path, LogReaderOptions options = {},
-                            std::vector<long long>* lines = nullptr) {
+// Appends the rows of the file to *rows (and their absolute lines to
+// *lines), up to an error, which it throws.
+void ReadInto(const std::string& path, const LogReaderOptions& options, std::vector<LogRow>* rows,
+              std::vector<long long>* lines) {
   LogReader reader(path, options);
-  std::vector<LogRow> rows;
   while (const RowBatch* b = reader.Next()) {
     for (const LogRow& r : b->rows) {
-      rows.push_back(r);
+      rows->push_back(r);
       if (lines) lines->push_back(b->first_line + r.line_in_block);
     }
   }
+}
+
+std::vector<LogRow> ReadAll(const std::string& path, LogReaderOptions options = {},
+                            std::vector<long long>* lines = nullptr) {
+  std::vector<LogRow> rows;
+  ReadInto(path, options, &rows, lines);
   return rows;
 }
 
@@ -656,13 +663,7 @@ struct ReadOutcome {
 ReadOutcome ReadOutcomeOf(const std::string& path, const LogReaderOptions& o) {
   ReadOutcome out;
   try {
-    LogReader reader(path, o);
-    while (const RowBatch* b = reader.Next()) {
-      for (const LogRow& r : b->rows) {
-        out.rows.push_back(r);
-        out.lines.push_back(b->first_line + r.line_in_block);
-      }
-    }
+    ReadInto(path, o, &out.rows, &out.lines);
   } catch (const Error& e) {
     out.error = std::string(e.kind() == ErrorKind::kInput ? "input|" : "other|") + e.what();
   }
