@@ -4,6 +4,9 @@
 #include <sys/stat.h>
 #include <unistd.h>
 #include <zlib.h>
+#if defined(CHAMBERCAL_HAVE_ISAL)
+#include <isa-l/igzip_lib.h>
+#endif
 
 #if defined(__SSE2__)
 #include <emmintrin.h>
@@ -159,6 +162,126 @@ class GzSource : public ByteSource {
   bool failed_ = false;  // the stream failed after delivering data; next Read throws
   std::atomic<long long> consumed_{0};
 };
+
+#if defined(CHAMBERCAL_HAVE_ISAL)
+// GzSource with ISA-L's inflate (igzip), which decompresses a chamber log
+// about 5 x as fast as zlib (100 MB log: 79 against 437 ms for gzip -dc).
+// The same stream semantics as zlib's gzread: members of a concatenated
+// file follow each other, bytes after a member that do not start another one
+// are ignored, and a damaged or truncated stream yields every byte
+// decompressed before the damage, then the error on the next call. The
+// output is decompressed in chunks of kOut bytes into a buffer of its own,
+// from input read kIn bytes at a time, so where the data ends on damage
+// depends on the stream only, not on the sizes the reader asks for.
+class IsalGzSource : public ByteSource {
+ public:
+  IsalGzSource(int fd, std::string path)
+      : fd_(fd), path_(std::move(path)), in_(new uint8_t[kIn]), out_(new uint8_t[kOut]) {
+    isal_inflate_init(&state_);
+    state_.crc_flag = ISAL_GZIP;
+    state_.next_in = in_.get();
+    state_.avail_in = 0;
+  }
+  ~IsalGzSource() override { ::close(fd_); }
+  size_t Read(char* dst, size_t n) override {
+    size_t got = 0;
+    while (got < n) {
+      if (out_pos_ < out_len_) {
+        const size_t k = std::min(n - got, out_len_ - out_pos_);
+        std::memcpy(dst + got, out_.get() + out_pos_, k);
+        out_pos_ += k;
+        got += k;
+        continue;
+      }
+      if (end_ || !error_.empty()) break;
+      Fill();
+    }
+    consumed_.store(read_ - state_.avail_in, std::memory_order_relaxed);
+    if (got == 0 && !error_.empty()) Corrupt();
+    return got;
+  }
+  long long Consumed() const override { return consumed_.load(std::memory_order_relaxed); }
+  bool ErrorPending() const override { return !error_.empty(); }
+
+ private:
+  // Decompresses up to kOut bytes into out_.
+  void Fill() {
+    state_.next_out = out_.get();
+    state_.avail_out = kOut;
+    while (state_.avail_out > 0) {
+      if (state_.block_state == ISAL_BLOCK_FINISH) {  // a member ended (its CRC checked)
+        if (state_.avail_in < 2) Refill();
+        if (state_.avail_in >= 2 && state_.next_in[0] == 0x1f && state_.next_in[1] == 0x8b) {
+          uint8_t* const next_in = state_.next_in;
+          const uint32_t avail_in = state_.avail_in;
+          isal_inflate_reset(&state_);
+          state_.crc_flag = ISAL_GZIP;
+          state_.next_in = next_in;
+          state_.avail_in = avail_in;
+          continue;
+        }
+        end_ = true;  // the end, or trailing bytes that are not a member (ignored)
+        break;
+      }
+      if (state_.avail_in == 0 && !Refill()) {
+        error_ = "unexpected end of file";
+        break;
+      }
+      const uint32_t in_before = state_.avail_in, out_before = state_.avail_out;
+      const int r = isal_inflate(&state_);
+      if (r >= 0 && state_.block_state != ISAL_BLOCK_FINISH && state_.avail_in == in_before &&
+          state_.avail_out == out_before && !Refill()) {
+        error_ = "unexpected end of file";  // no progress: it needs input there is not
+        break;
+      }
+      if (r < 0) {
+        error_ = r == ISAL_INCORRECT_CHECKSUM   ? "incorrect data check"
+                 : r == ISAL_INVALID_WRAPPER    ? "incorrect header"
+                 : r == ISAL_UNSUPPORTED_METHOD ? "unknown compression method"
+                                                : "invalid compressed data";
+        break;
+      }
+    }
+    out_pos_ = 0;
+    out_len_ = kOut - state_.avail_out;
+  }
+  // Moves the unread input to the buffer's start and reads up to kIn bytes
+  // in all; false at the end of the file.
+  bool Refill() {
+    const uint32_t keep = state_.avail_in;
+    if (keep > 0 && state_.next_in != in_.get()) std::memmove(in_.get(), state_.next_in, keep);
+    size_t have = keep;
+    while (have < kIn) {
+      const ssize_t r = ::read(fd_, in_.get() + have, kIn - have);
+      if (r < 0) {
+        if (errno == EINTR) continue;
+        ThrowIo(path_, std::string("read failed: ") + std::strerror(errno));
+      }
+      if (r == 0) break;
+      have += static_cast<size_t>(r);
+      read_ += r;
+    }
+    state_.next_in = in_.get();
+    state_.avail_in = static_cast<uint32_t>(have);
+    return have > keep;
+  }
+  [[noreturn]] void Corrupt() {
+    ThrowInput({path_, 0, 0}, "gzip data is damaged or truncated: " + error_,
+               "the file was cut short or corrupted in transfer; copy it again or decompress it "
+               "with gzip -t to check");
+  }
+  static constexpr size_t kIn = 1u << 20, kOut = 1u << 20;
+  int fd_;
+  std::string path_;
+  std::unique_ptr<uint8_t[]> in_, out_;
+  inflate_state state_{};
+  size_t out_pos_ = 0, out_len_ = 0;
+  long long read_ = 0;  // compressed bytes read from the file
+  bool end_ = false;
+  std::string error_;  // set when the stream failed; thrown once its data is read
+  std::atomic<long long> consumed_{0};
+};
+#endif
 
 struct ParseError {
   bool set = false;
@@ -411,14 +534,18 @@ struct LogReader::Impl {
   // them) read the next block themselves, one at a time (`reading`), then
   // parse it. On two cores this saves the reader's wake-ups, each of which
   // preempted a parse thread (1 GB sweep, 2 threads: wall 0.76-0.79 ->
-  // 0.73 s). gzip keeps the reader thread: decompressing takes several
-  // times as long as parsing (1 GB sweep: gzip -dc 4.3 s), and the parse
-  // threads would wait that long for their turn (tried: 2.4 -> 2.8 s).
+  // 0.73 s). gzip keeps the reader thread: decompressing takes longer than
+  // parsing (400 MB log: 0.26 s with ISA-L, 1 s with zlib), and the parse
+  // threads would wait that long for their turn (tried: zlib, 1 GB sweep
+  // 2.4 -> 2.8 s; ISA-L, 400 MB 0.40 -> 0.46 s).
   bool self_read = false;
   bool reading = false;    // a thread is in ReadBlock
   bool read_done = false;  // the block with `end` (or an error) was read
 
-  ~Impl() {
+  ~Impl() { StopThreads(); }
+
+  // Stops the pipeline threads; blocks they hold are dropped.
+  void StopThreads() {
     {
       std::lock_guard<std::mutex> lock(mu);
       stop = true;
@@ -428,6 +555,7 @@ struct LogReader::Impl {
     cv_done.notify_all();
     if (reader.joinable()) reader.join();
     for (auto& w : workers) w.join();
+    workers.clear();
   }
 
   // Reads the next block (cut at the last newline) into *w. Sets w->end at the
@@ -695,7 +823,8 @@ struct LogReader::Impl {
 namespace {
 
 std::unique_ptr<ByteSource> OpenSource(const std::string& path, TextBuffer* first,
-                                       size_t first_bytes, bool* gzip, long long* file_bytes) {
+                                       size_t first_bytes, bool use_isal, bool* gzip,
+                                       long long* file_bytes) {
   const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
   if (fd < 0) {
     ThrowIo(path, std::string("cannot open log: ") + std::strerror(errno),
@@ -723,7 +852,13 @@ std::unique_ptr<ByteSource> OpenSource(const std::string& path, TextBuffer* firs
     const int fd2 = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
     if (fd2 < 0) ThrowIo(path, std::string("cannot reopen log: ") + std::strerror(errno));
     plain.reset();
-    auto gz = std::make_unique<GzSource>(fd2, path);
+    std::unique_ptr<ByteSource> gz;
+#if defined(CHAMBERCAL_HAVE_ISAL)
+    if (use_isal) gz = std::make_unique<IsalGzSource>(fd2, path);
+#else
+    (void)use_isal;
+#endif
+    if (!gz) gz = std::make_unique<GzSource>(fd2, path);
     first->SetSize(gz->Read(first->data(), first_bytes));
     return gz;
   }
@@ -797,7 +932,8 @@ LogReader::LogReader(const std::string& path, const LogReaderOptions& options)
     throw Error(ErrorKind::kUsage, "block size below 4096 bytes", "use a larger block size");
   }
   TextBuffer text;
-  im.source = OpenSource(path, &text, options.block_bytes, &header_.gzip, &header_.file_bytes);
+  im.source = OpenSource(path, &text, options.block_bytes, options.use_isal, &header_.gzip,
+                         &header_.file_bytes);
   if (text.size() < options.block_bytes && !im.source->ErrorPending()) im.source_eof = true;
   const ColumnMapping& map = options.mapping;
   im.plan.delim = map.delimiter == ' ' ? 0 : map.delimiter;
@@ -1040,7 +1176,30 @@ SourceLocation LogReader::Where(const RowBatch& batch, const LogRow& row, Field 
 
 void LogReader::ThrowAt(const RowBatch& batch, const LogRow& row, Field field,
                         const std::string& message, const std::string& hint) const {
-  ThrowInput(Where(batch, row, field), message, hint);
+  throw DamageOr(Error(ErrorKind::kInput, message, hint, Where(batch, row, field)));
+}
+
+// Deflate has no check until the end of a member: a damaged stream may
+// decompress to wrong bytes for a while before an invalid code or the CRC
+// shows the damage, and those bytes then fail as a bad line (or a time that
+// goes back). Reporting that line would send the user to fix the data; the
+// file is what needs replacing. Only error paths pay for reading on.
+Error LogReader::DamageOr(Error e) const {
+  Impl& im = *impl_;
+  if (!header_.gzip) return e;
+  im.StopThreads();
+  try {
+    std::vector<char> buf(1u << 20);
+    while (im.source->Read(buf.data(), buf.size()) > 0) {
+    }
+  } catch (const Error& damage) {
+    if (damage.kind() != ErrorKind::kInput) throw;
+    return Error(ErrorKind::kInput,
+                 damage.message() + "; the text before the damage may be garbled too (line " +
+                     std::to_string(e.where().line) + ": " + e.message() + ")",
+                 damage.hint(), damage.where());
+  }
+  return e;
 }
 
 const RowBatch* LogReader::Next() {
@@ -1061,8 +1220,8 @@ const RowBatch* LogReader::Next() {
     im.finished = true;
     const ParseError& e = w->error;
     im.pending = std::make_exception_ptr(
-        Error(ErrorKind::kInput, e.message, e.hint,
-              SourceLocation{header_.path, w->batch.first_line + e.line, e.column}));
+        DamageOr(Error(ErrorKind::kInput, e.message, e.hint,
+                       SourceLocation{header_.path, w->batch.first_line + e.line, e.column})));
     if (w->batch.rows.empty()) std::rethrow_exception(im.pending);
   } else if (w->end) {
     im.finished = true;

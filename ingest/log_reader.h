@@ -118,6 +118,10 @@ struct LogReaderOptions {
   // converted together by vector instructions); false: the v3 copy. The
   // rows do not depend on it.
   bool use_v4 = true;
+  // Decompress gzip logs with ISA-L's inflate where the build has it (about
+  // 5 x zlib's speed); false: zlib. The rows and errors do not depend on it
+  // (the detail of a damaged stream's message may).
+  bool use_isal = true;
 };
 
 // A parsed row. Absent fields read 0 (pose: -1).
@@ -233,7 +237,10 @@ class LogReader {
   long long BytesConsumed() const;
   long long RowsReturned() const { return rows_returned_; }
 
-  // Throws kInput at `row` of `batch`, column of `field`.
+  // Throws kInput at `row` of `batch`, column of `field`. In a gzip log it
+  // first decompresses the rest of the stream: when that is damaged, the
+  // damage is the error thrown (it may have garbled the text before it),
+  // naming this one. The same holds for the bad lines Next() throws.
   [[noreturn]] void ThrowAt(const RowBatch& batch, const LogRow& row, Field field,
                             const std::string& message, const std::string& hint) const;
   // Source location of a row's field.
@@ -242,6 +249,10 @@ class LogReader {
   struct Impl;
 
  private:
+  // `e`, an error in the log's text, or for a gzip log whose stream is
+  // damaged after it, that damage (see ThrowAt). Stops the parse threads.
+  Error DamageOr(Error e) const;
+
   LogHeader header_;
   std::unique_ptr<Impl> impl_;
   long long rows_returned_ = 0;

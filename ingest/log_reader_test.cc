@@ -572,6 +572,89 @@ TEST(LogReaderErrors, TenMegabyteLine) {
   ExpectInputError(dir.File("c.csv"), "2:1", "line is longer than 1048576 bytes");
 }
 
+// The two gzip decoders (ISA-L where the build has it, and zlib) read the
+// same streams alike: one member, concatenated members, bytes after the last
+// member that do not start another (ignored, as gzip and zlib do), blocks
+// of every size and two threads. A truncated stream, a damaged one and one
+// whose CRC is wrong are input errors in both, also when a bad line comes
+// before the damage.
+TEST(LogReader, GzipDecodersReadTheSameStreams) {
+  TempDir dir;
+  testing::SweepOptions so;
+  so.plateaus_c = {20, 30};
+  const std::string text = testing::MakeSweep(so);
+  const size_t half = text.find('\n', text.size() / 2) + 1;
+  WriteText(dir.File("plain.csv"), text);
+  WriteGzip(dir.File("one.csv.gz"), text);
+  WriteGzip(dir.File("a.gz"), text.substr(0, half));
+  WriteGzip(dir.File("b.gz"), text.substr(half));
+  const std::string one = testing::ReadText(dir.File("one.csv.gz"));
+  WriteText(dir.File("two.csv.gz"),
+            testing::ReadText(dir.File("a.gz")) + testing::ReadText(dir.File("b.gz")));
+  WriteText(dir.File("trailing.csv.gz"), one + std::string(5000, '\0') + "junk");
+  const std::vector<LogRow> want = ReadAll(dir.File("plain.csv"), SingleThread());
+  for (const char* name : {"one.csv.gz", "two.csv.gz", "trailing.csv.gz"}) {
+    for (int config = 0; config < 6; ++config) {
+      LogReaderOptions o;
+      o.use_isal = config % 2 == 0;
+      o.threads = config < 4 ? 1 : 2;
+      o.block_bytes = config < 2 ? 4096 : config < 4 ? 100003 : 1 << 19;
+      SCOPED_TRACE(std::string(name) + " config " + std::to_string(config));
+      ExpectSameRows(want, ReadAll(dir.File(name), o));
+    }
+  }
+  std::string bad_crc = one;
+  bad_crc[bad_crc.size() - 6] ^= 0x40;  // the CRC-32 of the trailer
+  std::string damaged = one;
+  for (size_t i = damaged.size() / 2; i < damaged.size() / 2 + 64; ++i) damaged[i] = '\x55';
+  WriteText(dir.File("cut.csv.gz"), one.substr(0, one.size() / 2));
+  WriteText(dir.File("crc.csv.gz"), bad_crc);
+  WriteText(dir.File("damaged.csv.gz"), damaged);
+  for (const char* name : {"cut.csv.gz", "crc.csv.gz", "damaged.csv.gz"}) {
+    for (bool isal : {true, false}) {
+      LogReaderOptions o = SingleThread();
+      o.use_isal = isal;
+      const std::string e = ErrorOf(dir.File(name), o);
+      EXPECT_NE(
+          e.find("input|" + dir.File(name) + ": input error: gzip data is damaged or truncated"),
+          std::string::npos)
+          << name << " isal " << isal << ": " << e;
+    }
+  }
+  // A bad line in an intact stream is that line's error; before damage, the
+  // damage is the error, and it names the line (which it may have garbled).
+  const size_t bad_at = text.find('\n', 2000) + 1;
+  const std::string bad_text =
+      text.substr(0, bad_at) + "1.2.3" + text.substr(text.find(',', bad_at));
+  WriteGzip(dir.File("bad_line.csv.gz"), bad_text);
+  std::string bad_then_cut = testing::ReadText(dir.File("bad_line.csv.gz"));
+  bad_then_cut.resize(bad_then_cut.size() - 100);
+  WriteText(dir.File("bad_then_cut.csv.gz"), bad_then_cut);
+  const long long bad_line = std::count(bad_text.begin(), bad_text.begin() + bad_at, '\n') + 1;
+  for (int config = 0; config < 4; ++config) {
+    LogReaderOptions o;
+    o.use_isal = config % 2 == 0;
+    o.threads = config < 2 ? 1 : 2;
+    o.block_bytes = 4096;
+    const std::string line_error = ErrorOf(dir.File("bad_line.csv.gz"), o);
+    EXPECT_NE(line_error.find("bad_line.csv.gz:" + std::to_string(bad_line) +
+                              ":1: input error: "
+                              "column 1 ('t'): '1.2.3' is not a finite number"),
+              std::string::npos)
+        << line_error;
+    const std::string damage = ErrorOf(dir.File("bad_then_cut.csv.gz"), o);
+    EXPECT_NE(damage.find("bad_then_cut.csv.gz: input error: gzip data is damaged or truncated: "),
+              std::string::npos)
+        << damage;
+    EXPECT_NE(damage.find("the text before the damage may be garbled too (line " +
+                          std::to_string(bad_line) +
+                          ": column 1 ('t'): '1.2.3' is not a finite "
+                          "number)"),
+              std::string::npos)
+        << damage;
+  }
+}
+
 TEST(LogReaderErrors, DamagedCompression) {
   TempDir dir;
   testing::SweepOptions so;

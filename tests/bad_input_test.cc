@@ -526,11 +526,11 @@ TEST_F(BadInput, TruncatedGzip) {
   ExpectNoOutput(Path("plateaus.json"));
 }
 
-// A bad row early in a gzip log that is also cut short: the row comes first
-// in the file, so it is the error, whatever the read block size (found by
-// fuzz/log_reader_fuzzer: large blocks lost the rows decompressed before the
-// damage and reported the gzip error instead).
-TEST_F(BadInput, TruncatedGzipReportsTheEarlierBadRowForEveryBlockSize) {
+// A bad row early in a gzip log that is also cut short: the damage is the
+// error (it may have garbled the row: deflate has no check before the end),
+// and it names the row, whatever the read block size (the fuzzer once found
+// large blocks losing the rows decompressed before the damage).
+TEST_F(BadInput, TruncatedGzipReportsTheDamageAndTheEarlierBadRowForEveryBlockSize) {
   CsvLog log = clean_;
   const size_t i = 5;
   log.SetField(i, "ax", "12a");
@@ -541,8 +541,12 @@ TEST_F(BadInput, TruncatedGzipReportsTheEarlierBadRowForEveryBlockSize) {
     const CommandResult r =
         RunChambercal("ingest " + Path("log.csv.gz") + " --plan " + Base("sim/plan.csv") + " -o " +
                       Path("plateaus.json") + block);
-    ExpectError(r, kInputExit, "input", "column 3 ('ax'): '12a' is not a finite number",
-                Path("log.csv.gz") + Loc(log.LineOf(i), ColumnOf(log.rows[i], 2)));
+    ExpectError(r, kInputExit, "input",
+                "gzip data is damaged or truncated: unexpected end of file; the text before the "
+                "damage may be garbled too (line " +
+                    std::to_string(log.LineOf(i)) +
+                    ": column 3 ('ax'): '12a' is not a finite number)",
+                Path("log.csv.gz") + ": ");
     ExpectNoOutput(Path("plateaus.json"));
   }
 }
