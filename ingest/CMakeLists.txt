@@ -10,15 +10,18 @@ target_link_libraries(chambercal_ingest
   PRIVATE ZLIB::ZLIB Threads::Threads)
 # gzip logs are decompressed with ISA-L's igzip when it is installed
 # (libisal-dev, about 5 x zlib's inflate on a chamber log), else with zlib.
-find_path(ISAL_INCLUDE_DIR isa-l/igzip_lib.h)
-find_library(ISAL_LIBRARY isal)
-if(ISAL_INCLUDE_DIR AND ISAL_LIBRARY)
+option(CHAMBERCAL_ISAL "Decompress gzip logs with ISA-L when it is installed" ON)
+if(CHAMBERCAL_ISAL)
+  find_path(ISAL_INCLUDE_DIR isa-l/igzip_lib.h)
+  find_library(ISAL_LIBRARY isal)
+endif()
+if(CHAMBERCAL_ISAL AND ISAL_INCLUDE_DIR AND ISAL_LIBRARY)
   message(STATUS "ingest: gzip logs decompress with ISA-L (${ISAL_LIBRARY})")
   target_include_directories(chambercal_ingest PRIVATE ${ISAL_INCLUDE_DIR})
   target_link_libraries(chambercal_ingest PRIVATE ${ISAL_LIBRARY})
   target_compile_definitions(chambercal_ingest PRIVATE CHAMBERCAL_HAVE_ISAL=1)
 else()
-  message(STATUS "ingest: ISA-L not found (libisal-dev); gzip logs decompress with zlib")
+  message(STATUS "ingest: gzip logs decompress with zlib (ISA-L: CHAMBERCAL_ISAL off, or libisal-dev not found)")
 endif()
 
 chambercal_add_test(ingest_test
