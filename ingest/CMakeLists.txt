@@ -9,7 +9,8 @@ target_link_libraries(chambercal_ingest
   PUBLIC chambercal_core
   PRIVATE ZLIB::ZLIB Threads::Threads)
 # gzip logs are decompressed with ISA-L's igzip when it is installed
-# (libisal-dev, about 5 x zlib's inflate on a chamber log), else with zlib.
+# (libisal-dev; ingest of a gzip log 2.5 x as fast as with zlib), else with
+# zlib.
 option(CHAMBERCAL_ISAL "Decompress gzip logs with ISA-L when it is installed" ON)
 if(CHAMBERCAL_ISAL)
   find_path(ISAL_INCLUDE_DIR isa-l/igzip_lib.h)

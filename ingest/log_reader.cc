@@ -164,8 +164,9 @@ class GzSource : public ByteSource {
 };
 
 #if defined(CHAMBERCAL_HAVE_ISAL)
-// GzSource with ISA-L's inflate (igzip), which decompresses a chamber log
-// about 5 x as fast as zlib (100 MB log: 79 against 437 ms for gzip -dc).
+// GzSource with ISA-L's inflate (igzip), which decompresses far faster than
+// zlib: ingest of the gzip of a 100 MB log took 0.12 s with it against 0.30 s
+// with zlib (igzip -dc 79 ms, gzip -dc 437 ms).
 // The same stream semantics as zlib's gzread: members of a concatenated
 // file follow each other, bytes after a member that do not start another one
 // are ignored, and a damaged or truncated stream yields every byte

@@ -118,9 +118,10 @@ struct LogReaderOptions {
   // converted together by vector instructions); false: the v3 copy. The
   // rows do not depend on it.
   bool use_v4 = true;
-  // Decompress gzip logs with ISA-L's inflate where the build has it (about
-  // 5 x zlib's speed); false: zlib. The rows and errors do not depend on it
-  // (the detail of a damaged stream's message may).
+  // Decompress gzip logs with ISA-L's inflate where the build has it (ingest
+  // of a gzip log 2.5 x as fast); false: zlib. The rows of an intact stream
+  // do not depend on it; in a damaged one both report the damage, but its
+  // detail, and how many rows come before it, may differ.
   bool use_isal = true;
 };
 
