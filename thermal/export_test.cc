@@ -297,6 +297,37 @@ TEST(Export, CountModelNeedsTheDriverScale) {
   EXPECT_THROW(FormatExport(SimModel(), o, nullptr), Error);
 }
 
+// Text from the model lands in comments of the generated files. A unit id
+// with a line break, "*/" or "/*" must stay inside them: no parameter line
+// of its own in the PX4 and ArduPilot files, no code in the header.
+TEST(Export, ModelTextStaysInsideComments) {
+  ThermalModel m = SimModel();
+  m.unit_id = "u1 */ int injected; /* x\nTC_A0_ID\t1\rINS_TCAL1_ENABLE,0";
+  m.units[0] += "*/";
+  ExportOptions o;
+  o.counts_per_si = kDriver;
+  o.px4_device_id = {1442826, 2494218};
+  for (ExportFormat f : {ExportFormat::kPx4, ExportFormat::kArduPilot}) {
+    o.format = f;
+    std::istringstream in(FormatExport(m, o, nullptr));
+    std::string line;
+    while (std::getline(in, line)) {
+      EXPECT_TRUE(line.empty() || line[0] == '#' || line.rfind("1\t1\t", 0) == 0 ||
+                  line.rfind("INS_TCAL1_", 0) == 0)
+          << line;
+      EXPECT_NE(line, "INS_TCAL1_ENABLE,0");
+    }
+  }
+  o.format = ExportFormat::kHeader;
+  const std::string h = FormatExport(m, o, nullptr);
+  const size_t first_end = h.find("*/");
+  ASSERT_NE(first_end, std::string::npos);
+  EXPECT_GT(first_end, h.find("int injected; / * x TC_A0_ID 1 INS_TCAL1_ENABLE,0")) << h;
+  EXPECT_GT(first_end, h.find("counts* /")) << h;
+  const std::string comment = h.substr(0, first_end);
+  EXPECT_EQ(comment.find("/*", 2), std::string::npos) << comment;
+}
+
 TEST(Export, JsonCarriesEveryCoefficient) {
   ExportOptions o;
   o.format = ExportFormat::kJson;
