@@ -56,4 +56,13 @@ std::string FormatDouble(double v) {
   return ec == std::errc() ? std::string(buf, ptr) : std::string("nan");
 }
 
+std::string OneLine(std::string_view s) {
+  std::string out(s);
+  for (char& c : out) {
+    const auto u = static_cast<unsigned char>(c);
+    if (u < 0x20 || u == 0x7f) c = ' ';
+  }
+  return out;
+}
+
 }  // namespace chambercal

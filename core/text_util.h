@@ -23,4 +23,9 @@ bool ParseInt(std::string_view s, long long* out);
 // round-trip form, locale independent).
 std::string FormatDouble(double v);
 
+// `s` with its control characters (line breaks, tabs, ...) replaced by
+// blanks: text from an artifact written into one line of a generated file
+// (a comment), where a line break would start a line of its own.
+std::string OneLine(std::string_view s);
+
 }  // namespace chambercal

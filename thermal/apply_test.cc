@@ -104,6 +104,28 @@ TEST(CompensatedLogWriter, WritesSiValuesAndFlagsClampedRows) {
   EXPECT_EQ(rows[1][9], "1");
 }
 
+// The model's text and the metadata go into comment lines: a line break in
+// them must not put a line of its own (here a header) into the log.
+TEST(CompensatedLogWriter, TextWithLineBreaksStaysInItsCommentLine) {
+  const fs::path dir = TempDir("writer_text");
+  ThermalModel m = LinearModel();
+  m.unit_id = "u1\nt,temp_c,ax,ay,az,gx,gy,gz";
+  const std::string out = (dir / "c.csv").string();
+  {
+    CompensatedLogWriter w(m, out, {{"note", "a\r\n0,1,2,3,4,5,6,7"}}, "log.csv", false, false);
+    w.Add(0.0, 25.0, Eigen::Vector3d(31, 5, -21), Eigen::Vector3d(5, 5, 5));
+    w.Commit();
+  }
+  const std::string text = ReadFile(out);
+  std::string header;
+  const auto rows = DataRows(text, &header);
+  EXPECT_EQ(header, "t,temp_c,ax,ay,az,gx,gy,gz,clamped") << text;
+  EXPECT_EQ(rows.size(), 1u) << text;
+  EXPECT_NE(text.find("model of unit u1 t,temp_c,ax,ay,az,gx,gy,gz, valid"), std::string::npos)
+      << text;
+  EXPECT_NE(text.find("# note: a  0,1,2,3,4,5,6,7\n"), std::string::npos) << text;
+}
+
 TEST(CompensatedLogWriter, RefusesLogsOfOtherUnitsAndEmptyLogs) {
   const fs::path dir = TempDir("refuse");
   const ThermalModel m = LinearModel();

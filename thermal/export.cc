@@ -56,16 +56,14 @@ std::string JsonString(const std::string& s) {
 }
 
 // Text from the model (unit id, method, units) inside a comment of a
-// generated file: control characters (a line break would start a parameter
-// line) become blanks, and in a C comment "*/" (which would end it and make
-// the rest code) and "/*" become "* /" and "/ *".
+// generated file: on one line (a line break would start a parameter line),
+// and in a C comment with "*/" (which would end it and make the rest code)
+// and "/*" split by a blank.
 std::string CommentText(const std::string& s, bool c_comment) {
+  if (!c_comment) return OneLine(s);
   std::string out;
-  for (char c : s) {
-    const auto u = static_cast<unsigned char>(c);
-    if (u < 0x20 || u == 0x7f) c = ' ';
-    if (c_comment && !out.empty() &&
-        ((c == '/' && out.back() == '*') || (c == '*' && out.back() == '/'))) {
+  for (char c : OneLine(s)) {
+    if (!out.empty() && ((c == '/' && out.back() == '*') || (c == '*' && out.back() == '/'))) {
       out += ' ';
     }
     out += c;
