@@ -74,21 +74,34 @@ class ByteSource {
   virtual bool ErrorPending() const { return false; }
 };
 
+// Reads up to n bytes of fd into dst, fewer only at the end of the file.
+size_t ReadFull(int fd, const std::string& path, void* dst, size_t n) {
+  size_t got = 0;
+  while (got < n) {
+    const ssize_t r = ::read(fd, static_cast<char*>(dst) + got, n - got);
+    if (r < 0) {
+      if (errno == EINTR) continue;
+      ThrowIo(path, std::string("read failed: ") + std::strerror(errno));
+    }
+    if (r == 0) break;
+    got += static_cast<size_t>(r);
+  }
+  return got;
+}
+
+// The error of a gzip stream that cannot be decompressed (both decoders).
+[[noreturn]] void ThrowGzipDamage(const std::string& path, const std::string& detail) {
+  ThrowInput({path, 0, 0}, "gzip data is damaged or truncated: " + detail,
+             "the file was cut short or corrupted in transfer; copy it again or decompress it "
+             "with gzip -t to check");
+}
+
 class FdSource : public ByteSource {
  public:
   FdSource(int fd, std::string path) : fd_(fd), path_(std::move(path)) {}
   ~FdSource() override { ::close(fd_); }
   size_t Read(char* dst, size_t n) override {
-    size_t got = 0;
-    while (got < n) {
-      const ssize_t r = ::read(fd_, dst + got, n - got);
-      if (r < 0) {
-        if (errno == EINTR) continue;
-        ThrowIo(path_, std::string("read failed: ") + std::strerror(errno));
-      }
-      if (r == 0) break;
-      got += static_cast<size_t>(r);
-    }
+    const size_t got = ReadFull(fd_, path_, dst, n);
     consumed_.fetch_add(static_cast<long long>(got), std::memory_order_relaxed);
     return got;
   }
@@ -150,11 +163,7 @@ class GzSource : public ByteSource {
   [[noreturn]] void Corrupt() {
     int err = Z_OK;
     const char* msg = gzerror(gz_, &err);
-    ThrowInput(
-        {path_, 0, 0},
-        std::string("gzip data is damaged or truncated: ") + (msg ? msg : "unknown zlib error"),
-        "the file was cut short or corrupted in transfer; copy it again or decompress it "
-        "with gzip -t to check");
+    ThrowGzipDamage(path_, msg ? msg : "unknown zlib error");
   }
   static constexpr unsigned kBuffer = 1u << 20;  // zlib's buffer size (gzbuffer)
   std::string path_;
@@ -251,26 +260,14 @@ class IsalGzSource : public ByteSource {
   bool Refill() {
     const uint32_t keep = state_.avail_in;
     if (keep > 0 && state_.next_in != in_.get()) std::memmove(in_.get(), state_.next_in, keep);
-    size_t have = keep;
-    while (have < kIn) {
-      const ssize_t r = ::read(fd_, in_.get() + have, kIn - have);
-      if (r < 0) {
-        if (errno == EINTR) continue;
-        ThrowIo(path_, std::string("read failed: ") + std::strerror(errno));
-      }
-      if (r == 0) break;
-      have += static_cast<size_t>(r);
-      read_ += r;
-    }
+    const size_t got = ReadFull(fd_, path_, in_.get() + keep, kIn - keep);
+    read_ += static_cast<long long>(got);
+    const size_t have = keep + got;
     state_.next_in = in_.get();
     state_.avail_in = static_cast<uint32_t>(have);
-    return have > keep;
+    return got > 0;
   }
-  [[noreturn]] void Corrupt() {
-    ThrowInput({path_, 0, 0}, "gzip data is damaged or truncated: " + error_,
-               "the file was cut short or corrupted in transfer; copy it again or decompress it "
-               "with gzip -t to check");
-  }
+  [[noreturn]] void Corrupt() { ThrowGzipDamage(path_, error_); }
   static constexpr size_t kIn = 1u << 20, kOut = 1u << 20;
   int fd_;
   std::string path_;
