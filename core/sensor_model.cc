@@ -1,6 +1,7 @@
 #include "core/sensor_model.h"
 
 #include <Eigen/LU>
+#include <Eigen/QR>
 #include <cmath>
 
 namespace chambercal {
@@ -121,6 +122,30 @@ bool SensorParams::FromAffine(const Eigen::Matrix3d& M, const Eigen::Vector3d& b
   p.b = b;
   *out = p;
   return true;
+}
+
+SensorParams UpperTriangularGauge(const SensorParams& params, Eigen::Matrix3d* rotation) {
+  // inv(M) = T inv(K); in the frame s' = R s: inv(M') = R T inv(K) = T' inv(K')
+  // with T' unit upper triangular, i.e. the QR factorisation inv(M) = Q Rf,
+  // R = Q^T (signs chosen so that diag(Rf) > 0).
+  const Eigen::Matrix3d a = params.T() * params.k.cwiseInverse().asDiagonal();
+  Eigen::HouseholderQR<Eigen::Matrix3d> qr(a);
+  Eigen::Matrix3d q = qr.householderQ();
+  Eigen::Matrix3d rf = qr.matrixQR().triangularView<Eigen::Upper>();
+  for (int i = 0; i < 3; ++i) {
+    if (rf(i, i) < 0) {
+      rf.row(i) *= -1;
+      q.col(i) *= -1;
+    }
+  }
+  SensorParams out;
+  out.b = params.b;
+  out.k = rf.diagonal().cwiseInverse();
+  const Eigen::Matrix3d t = rf * out.k.asDiagonal();
+  out.alpha << -t(2, 0), t(1, 0), t(2, 1), -t(0, 1), -t(1, 2), t(0, 2);
+  out.alpha[0] = out.alpha[1] = out.alpha[2] = 0;  // exactly zero (round-off)
+  if (rotation) *rotation = q.transpose();
+  return out;
 }
 
 }  // namespace chambercal

@@ -73,4 +73,10 @@ struct SensorParams {
   static bool FromAffine(const Eigen::Matrix3d& M, const Eigen::Vector3d& b, SensorParams* out);
 };
 
+// The parameters of the same sensor expressed in the rotated platform frame
+// in which T is upper triangular (alpha_xy = alpha_xz = alpha_yx = 0; the
+// default reference-free gauge): y = K inv(T) s is unchanged when s is
+// rotated with the frame. `rotation` receives R with s' = R s.
+SensorParams UpperTriangularGauge(const SensorParams& params, Eigen::Matrix3d* rotation = nullptr);
+
 }  // namespace chambercal

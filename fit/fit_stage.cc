@@ -6,6 +6,7 @@
 #include <sstream>
 
 #include "core/error.h"
+#include "core/gravity.h"
 
 namespace chambercal {
 namespace {
@@ -146,7 +147,7 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
   sum.mode = reference_free ? "reference_free" : "known_orientation";
 
   const double g = options.gravity_mps2 > 0 ? options.gravity_mps2 : in.gravity_mps2;
-  if (!(g > 9 && g < 10.5)) {
+  if (!IsEarthGravity(g)) {
     throw Error(ErrorKind::kUsage, "local gravity " + std::to_string(g) + " m/s^2 is implausible",
                 "pass --gravity or --latitude-deg/--height-m to ingest or fit");
   }

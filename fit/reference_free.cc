@@ -3,7 +3,6 @@
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 #include <Eigen/LU>
-#include <Eigen/QR>
 #include <Eigen/SVD>
 #include <algorithm>
 #include <cmath>
@@ -34,17 +33,9 @@ const char* GyroGaugeText() {
 }
 
 Eigen::Matrix3d AccelGaugeFromPlatform(const SensorParams& accel) {
-  const Eigen::Matrix3d m_inv = accel.T() * accel.k.cwiseInverse().asDiagonal();
-  Eigen::HouseholderQR<Eigen::Matrix3d> qr(m_inv);
-  Eigen::Matrix3d q = qr.householderQ();
-  Eigen::Matrix3d u = qr.matrixQR().triangularView<Eigen::Upper>();
-  for (int i = 0; i < 3; ++i) {
-    if (u(i, i) < 0) {
-      u.row(i) *= -1;
-      q.col(i) *= -1;
-    }
-  }
-  return q.transpose();
+  Eigen::Matrix3d rotation;
+  UpperTriangularGauge(accel, &rotation);
+  return rotation;
 }
 
 SensorParams InFrame(const SensorParams& params, const Eigen::Matrix3d& new_from_platform) {

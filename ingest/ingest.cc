@@ -1284,7 +1284,7 @@ PlateausArtifact Ingest(const IngestOptions& o, const std::vector<std::string>& 
         "no site given: standard gravity 9.80665 m/s^2 used (give --gravity or "
         "--latitude-deg/--height-m)");
   }
-  if (!(r.gravity > 9.7 && r.gravity < 9.9)) {
+  if (!IsEarthGravity(r.gravity)) {
     const std::string message = "gravity " + FormatDouble(r.gravity) + " m/s^2 is not on Earth";
     if (r.gravity_source == "log metadata") {
       // Bad data in the log, not a bad option.

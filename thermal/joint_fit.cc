@@ -2,7 +2,6 @@
 
 #include <Eigen/Cholesky>
 #include <Eigen/Geometry>
-#include <Eigen/QR>
 #include <Eigen/SparseCore>
 #include <algorithm>
 #include <chrono>
@@ -14,6 +13,7 @@
 #include <sstream>
 
 #include "core/error.h"
+#include "core/gravity.h"
 #include "core/text_util.h"
 #include "fit/fit_stage.h"
 #include "thermal/cholmod_module.h"
@@ -752,30 +752,6 @@ ShrinkageResult EmpiricalBayesShrinkage(const Eigen::MatrixXd& information,
   return out;
 }
 
-SensorParams UpperTriangularGauge(const SensorParams& params, Eigen::Matrix3d* rotation) {
-  // inv(M) = T inv(K); in the frame s' = R s: inv(M') = R T inv(K) = T' inv(K')
-  // with T' unit upper triangular, i.e. the QR factorisation inv(M) = Q Rf,
-  // R = Q^T (signs chosen so that diag(Rf) > 0).
-  const Eigen::Matrix3d a = params.T() * params.k.cwiseInverse().asDiagonal();
-  Eigen::HouseholderQR<Eigen::Matrix3d> qr(a);
-  Eigen::Matrix3d q = qr.householderQ();
-  Eigen::Matrix3d rf = qr.matrixQR().triangularView<Eigen::Upper>();
-  for (int i = 0; i < 3; ++i) {
-    if (rf(i, i) < 0) {
-      rf.row(i) *= -1;
-      q.col(i) *= -1;
-    }
-  }
-  SensorParams out;
-  out.b = params.b;
-  out.k = rf.diagonal().cwiseInverse();
-  const Eigen::Matrix3d t = rf * out.k.asDiagonal();
-  out.alpha << -t(2, 0), t(1, 0), t(2, 1), -t(0, 1), -t(1, 2), t(0, 2);
-  out.alpha[0] = out.alpha[1] = out.alpha[2] = 0;  // exactly zero (round-off)
-  if (rotation) *rotation = q.transpose();
-  return out;
-}
-
 ThermalModel RefineThermalModel(const JointOptions& options, const PlateausArtifact& in,
                                 const FitArtifact* fit, const ThermalModel& start,
                                 JointSummary* summary) {
@@ -787,7 +763,7 @@ ThermalModel RefineThermalModel(const JointOptions& options, const PlateausArtif
   sum.mode = reference_free ? "reference_free" : "known_orientation";
 
   const double g = options.gravity_mps2 > 0 ? options.gravity_mps2 : in.gravity_mps2;
-  if (!(g > 9 && g < 10.5)) {
+  if (!IsEarthGravity(g)) {
     throw Error(ErrorKind::kUsage, "local gravity " + std::to_string(g) + " m/s^2 is implausible",
                 "pass --gravity or --latitude-deg/--height-m to ingest, or --gravity to thermal");
   }

@@ -272,10 +272,4 @@ ShrinkageResult EmpiricalBayesShrinkage(const Eigen::MatrixXd& information,
                                         const Eigen::VectorXd& estimate,
                                         const std::vector<int>& group);
 
-// The parameters of the same sensor expressed in the rotated platform frame
-// in which T is upper triangular (alpha_xy = alpha_xz = alpha_yx = 0; the
-// default reference-free gauge): y = K inv(T) s is unchanged when s is
-// rotated with the frame. `rotation` receives R with s' = R s.
-SensorParams UpperTriangularGauge(const SensorParams& params, Eigen::Matrix3d* rotation = nullptr);
-
 }  // namespace chambercal
