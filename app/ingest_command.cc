@@ -19,6 +19,7 @@ struct IngestArgs {
   std::string output;
   std::string accel_file, gyro_file;
   std::vector<std::string> columns;
+  std::string layout = "chambercal", detect_static = "auto";  // parsed in Run
   std::string delimiter = ",";
   bool no_header = false;
   double latitude_deg = 0;
@@ -70,12 +71,15 @@ void Run(IngestArgs& a) {
       throw Error(ErrorKind::kUsage, "--accel and --gyro go together and replace LOG...",
                   "chambercal ingest --layout imu_tk --accel acc.txt --gyro gyro.txt -o out.json");
     }
-    o.layout = "imu_tk";
+    a.layout = "imu_tk";
     logs = {a.accel_file, a.gyro_file};
-  } else if (o.layout == "imu_tk") {
+  } else if (a.layout == "imu_tk") {
     throw Error(ErrorKind::kUsage, "layout imu_tk needs --accel FILE --gyro FILE");
   }
   if (logs.empty()) throw Error(ErrorKind::kUsage, "no log given", "pass LOG... or --accel/--gyro");
+  // (CLI11 checked both names.)
+  ingest::ParseLayout(a.layout, &o.layout);
+  ingest::ParseDetectStatic(a.detect_static, &o.detect_static);
   ApplyColumns(a);
   if (a.no_saturation_check) o.check_saturation = false;
   if (a.no_motion) o.keep_motion = false;
@@ -110,38 +114,24 @@ void Run(IngestArgs& a) {
   PrintSummary(a.full_summary ? summary.FullReport() : summary.BriefReport());
 }
 
-}  // namespace
-
-void AddIngestCommand(CLI::App& app) {
-  auto args = std::make_shared<IngestArgs>();
-  ingest::IngestOptions& o = args->options;
-  CLI::App* cmd = app.add_subcommand(
-      "ingest",
-      "Read chamber logs, find temperature plateaus and settled poses, write plateaus.json");
-  cmd->footer(
-      "Logs: chambercal log v1 CSV (plain or gzip), several files of one sweep in time order.\n"
-      "Without a pose column, static intervals are detected (reference-free).\n"
-      "Sensor profiles are looked up in --profiles-dir, default $CHAMBERCAL_PROFILES_DIR,\n"
-      "<exe>/../share/chambercal/profiles, or the source tree's datasets/profiles.");
-  cmd->add_option("logs", args->logs, "log files (CSV, optionally gzip-compressed), in time order");
-  cmd->add_option("-o,--output", args->output, "output plateaus artifact (JSON)")->required();
-  cmd->add_option("--plan", args->plan, "pose plan CSV (pose,up_x,up_y,up_z,rate_x_dps,...)");
-
+// Layout, column mapping, units and identity.
+void AddInputOptions(CLI::App* cmd, IngestArgs& a) {
+  ingest::IngestOptions& o = a.options;
   // Layout.
-  cmd->add_option("--layout", o.layout, "input layout: chambercal (default) or imu_tk")
+  cmd->add_option("--layout", a.layout, "input layout: chambercal (default) or imu_tk")
       ->check(CLI::IsMember({"chambercal", "imu_tk"}));
-  cmd->add_option("--accel", args->accel_file, "imu_tk layout: accelerometer file (t x y z)");
-  cmd->add_option("--gyro", args->gyro_file, "imu_tk layout: gyroscope file (t x y z)");
+  cmd->add_option("--accel", a.accel_file, "imu_tk layout: accelerometer file (t x y z)");
+  cmd->add_option("--gyro", a.gyro_file, "imu_tk layout: gyroscope file (t x y z)");
   cmd->add_option("--merge-tolerance-s", o.merge_tolerance_s,
                   "imu_tk: max timestamp difference of merged rows [s]")
       ->capture_default_str();
   cmd->add_option(
-      "--column", args->columns,
+      "--column", a.columns,
       "column mapping FIELD=SOURCE (repeatable): SOURCE is a header name, #N "
       "(1-based index) or - (absent); fields t temp_c ax ay az gx gy gz pose chamber_c");
-  cmd->add_option("--delimiter", args->delimiter, "field delimiter: ',', ';', tab or space")
+  cmd->add_option("--delimiter", a.delimiter, "field delimiter: ',', ';', tab or space")
       ->capture_default_str();
-  cmd->add_flag("--no-header", args->no_header, "the log has no header row (columns as #N)");
+  cmd->add_flag("--no-header", a.no_header, "the log has no header row (columns as #N)");
   cmd->add_option("--time-scale", o.columns.time_scale,
                   "factor from the time column's unit to seconds (0.001 for ms)")
       ->capture_default_str();
@@ -160,12 +150,16 @@ void AddIngestCommand(CLI::App& app) {
                   "gyroscope output unit (counts, rad/s, deg/s; default metadata or counts)");
   cmd->add_option("--temp-unit", o.temp_unit,
                   "temp_c column unit: c, or counts (raw register, profile conversion)");
+}
 
+// Site and row checks.
+void AddCheckOptions(CLI::App* cmd, IngestArgs& a) {
+  ingest::IngestOptions& o = a.options;
   // Site.
   cmd->add_option("--gravity", o.gravity_mps2, "local gravity [m/s^2]");
-  cmd->add_option("--latitude-deg", args->latitude_deg,
+  cmd->add_option("--latitude-deg", a.latitude_deg,
                   "site latitude [deg] for WGS84 normal gravity")
-      ->each([&o](const std::string&) { o.has_latitude = true; });
+      ->each([options = &o](const std::string&) { options->has_latitude = true; });
   cmd->add_option("--height-m", o.height_m, "site ellipsoidal height [m]")->capture_default_str();
 
   // Row checks.
@@ -179,13 +173,17 @@ void AddIngestCommand(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--temp-max-c", o.temp_max_c, "highest plausible temperature [deg C]")
       ->capture_default_str();
-  cmd->add_flag("--no-saturation-check", args->no_saturation_check,
+  cmd->add_flag("--no-saturation-check", a.no_saturation_check,
                 "keep rows at the profile's output limits");
   cmd->add_option("--min-run-s", o.min_run_s, "shortest settled run kept [s]")
       ->capture_default_str();
   cmd->add_option("--settle-s", o.settle_s, "rows rejected at the start of every run [s]")
       ->capture_default_str();
+}
 
+// Plateaus and the static-interval detector.
+void AddSegmentationOptions(CLI::App* cmd, IngestArgs& a) {
+  ingest::IngestOptions& o = a.options;
   // Segmentation.
   cmd->add_option("--plateau-max-rate", o.plateau.max_rate_c_per_min,
                   "plateau: |dT/dt| below this [deg C/min]")
@@ -204,7 +202,7 @@ void AddIngestCommand(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--ramp-origin-c", o.plateau.ramp_origin_c, "ramp bins start here [deg C]")
       ->capture_default_str();
-  cmd->add_option("--detect-static", o.detect_static,
+  cmd->add_option("--detect-static", a.detect_static,
                   "static-interval detector: auto (when no pose column), on, off")
       ->check(CLI::IsMember({"auto", "on", "off"}))
       ->capture_default_str();
@@ -224,8 +222,30 @@ void AddIngestCommand(CLI::App& app) {
   cmd->add_option("--match-angle-deg", o.max_match_angle_deg,
                   "detector: match intervals to plan poses within this angle [deg]")
       ->capture_default_str();
-  cmd->add_flag("--no-motion", args->no_motion,
+  cmd->add_flag("--no-motion", a.no_motion,
                 "detector: do not keep the gyroscope samples between static intervals");
+}
+
+}  // namespace
+
+void AddIngestCommand(CLI::App& app) {
+  auto args = std::make_shared<IngestArgs>();
+  ingest::IngestOptions& o = args->options;
+  CLI::App* cmd = app.add_subcommand(
+      "ingest",
+      "Read chamber logs, find temperature plateaus and settled poses, write plateaus.json");
+  cmd->footer(
+      "Logs: chambercal log v1 CSV (plain or gzip), several files of one sweep in time order.\n"
+      "Without a pose column, static intervals are detected (reference-free).\n"
+      "Sensor profiles are looked up in --profiles-dir, default $CHAMBERCAL_PROFILES_DIR,\n"
+      "<exe>/../share/chambercal/profiles, or the source tree's datasets/profiles.");
+  cmd->add_option("logs", args->logs, "log files (CSV, optionally gzip-compressed), in time order");
+  cmd->add_option("-o,--output", args->output, "output plateaus artifact (JSON)")->required();
+  cmd->add_option("--plan", args->plan, "pose plan CSV (pose,up_x,up_y,up_z,rate_x_dps,...)");
+
+  AddInputOptions(cmd, *args);
+  AddCheckOptions(cmd, *args);
+  AddSegmentationOptions(cmd, *args);
 
   // Reading.
   cmd->add_option("--threads", o.threads,

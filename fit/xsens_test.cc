@@ -32,7 +32,7 @@ struct XsensFit {
 XsensFit Calibrate() {
   XsensFit out;
   ingest::IngestOptions io;
-  io.layout = "imu_tk";
+  io.layout = ingest::Layout::kImuTk;
   io.profile = "xsens_mti";
   io.profiles_dir = std::string(CHAMBERCAL_SOURCE_DIR) + "/datasets/profiles";
   io.gravity_mps2 = 9.81744;  // the value the imu_tk authors used (README)

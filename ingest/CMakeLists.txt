@@ -1,7 +1,9 @@
 add_library(chambercal_ingest
   allan.cc
+  assemble_plateaus.cc
   large_buffer.cc
   ingest.cc
+  ingest_inputs.cc
   log_reader.cc
   segmentation.cc
 )

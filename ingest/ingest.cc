@@ -21,30 +21,21 @@
 #include "core/pose_plan.h"
 #include "core/profile.h"
 #include "core/text_util.h"
+#include "ingest/ingest_internal.h"
 #include "ingest/large_buffer.h"
 
 namespace chambercal::ingest {
-namespace {
 
-constexpr double kPi = 3.14159265358979323846;
+using namespace internal;  // the steps' shared types (ingest_internal.h)
 
-// Rejection reasons (keys of IngestSummary::rejected).
-enum Reason : int {
-  kMoving = 0,
-  kSaturated,
-  kTempGlitch,
-  kSettling,
-  kShortRun,
-  kOutsidePlateau,
-  kUnmatched,
-  kNumReasons
-};
-const char* ReasonName(int r) {
+const char* internal::ReasonName(int r) {
   static const char* kNames[kNumReasons] = {
       "moving",    "saturated",       "temp_glitch",        "settling",
       "short_run", "outside_plateau", "unmatched_timestamp"};
   return kNames[r];
 }
+
+namespace {
 
 std::string Stem(const std::string& path) {
   std::filesystem::path p(path);
@@ -66,44 +57,10 @@ std::string Human(double v) {
   return buf;
 }
 
-std::string Fixed(double v, int digits) {
-  char buf[48];
-  std::snprintf(buf, sizeof(buf), "%.*f", digits, v);
-  return buf;
-}
-
 // Where a row came from, for error messages.
 struct Origin {
   const LogReader* reader = nullptr;
   const RowBatch* batch = nullptr;
-};
-
-// A closed settled run (pose run or static interval).
-struct RunRecord {
-  PoseStats stats;
-  double temp_min = 0, temp_max = 0;
-  bool is_static = false;
-  std::optional<NoiseStats> noise;
-};
-
-// A motion segment between two stored runs.
-struct MotionRecord {
-  size_t from_run = 0, to_run = 0;
-  MotionSegment segment;
-};
-
-// Options resolved from the first file's metadata.
-struct Resolved {
-  bool has_pose = false, has_temp = false, has_chamber = false;
-  bool detector = false;
-  bool temp_raw = false;
-  std::optional<SensorProfile> profile;
-  std::array<std::string, 2> units{"counts", "counts"};
-  bool saturation = false;
-  std::array<double, 6> lo{}, hi{};
-  double rate_hz = 0;
-  double gravity = kStandardGravity;
-  std::string gravity_source;
 };
 
 // True when any of the six values is <= its lo or >= its hi (the saturation
@@ -807,24 +764,33 @@ class Processor {
   }
 
   // ---- results
-  const TemperatureTrace& trace() const { return trace_; }
-  std::vector<RunRecord>& runs() { return runs_; }
-  std::vector<RunRecord>& rests() { return rests_feed_.rests(); }
-  std::vector<MotionRecord>& motion() { return motion_; }
-  std::array<long long, kNumReasons>& rejected() { return rejected_; }
-  long long rows_read() const { return rows_read_; }
-  long long gaps() const { return gaps_; }
-  double longest_gap() const { return longest_gap_; }
-  double first_t() const { return first_t_; }
-  double last_t() const { return last_t_; }
-  double mean_rate() const {
-    return period_n_ > 0 && period_sum_ > 0 ? static_cast<double>(period_n_) / period_sum_ : 0;
+  // imu_tk rows without a partner (the counting pass): read and rejected.
+  void AddUnmatched(long long rows) {
+    rejected_[kUnmatched] += rows;
+    rows_read_ += rows;
   }
-  size_t intervals_found() const { return intervals_.size(); }
-  double noise_floor() const { return noise_floor_; }
-  double threshold() const { return threshold_; }
-  long long motion_dropped() const { return motion_dropped_; }
-  bool motion_capped() const { return motion_capped_; }
+  // After the last pass.
+  PassResults TakeResults() {
+    PassResults res;
+    res.trace = std::move(trace_);
+    res.runs = std::move(runs_);
+    res.rests = std::move(rests_feed_.rests());
+    res.motion = std::move(motion_);
+    res.rejected = rejected_;
+    res.rows_read = rows_read_;
+    res.gaps = gaps_;
+    res.longest_gap = longest_gap_;
+    res.first_t = first_t_;
+    res.last_t = last_t_;
+    res.mean_rate =
+        period_n_ > 0 && period_sum_ > 0 ? static_cast<double>(period_n_) / period_sum_ : 0;
+    res.intervals_found = intervals_.size();
+    res.noise_floor = noise_floor_;
+    res.threshold = threshold_;
+    res.motion_dropped = motion_dropped_;
+    res.motion_capped = motion_capped_;
+    return res;
+  }
 
  private:
   int CountingPass() const { return TwoPasses() ? 2 : 1; }
@@ -1014,101 +980,315 @@ class Processor {
   long long motion_dropped_ = 0, motion_samples_ = 0;
 };
 
-// ------------------------------------------------------------ helpers
-LogReaderOptions ReaderOptions(const IngestOptions& o, const ColumnMapping& mapping) {
-  LogReaderOptions r;
-  r.mapping = mapping;
-  r.threads = o.threads;
-  r.block_bytes = o.block_bytes;
-  r.max_line_bytes = o.max_line_bytes;
-  return r;
-}
+// ------------------------------------------------------------ passes
+// Reports progress to IngestOptions::progress, at most every
+// progress_interval_s.
+class ProgressReporter {
+ public:
+  ProgressReporter(const IngestOptions& o, const std::vector<std::string>& logs, int passes,
+                   std::chrono::steady_clock::time_point t_begin)
+      : o_(o), logs_(logs), passes_(passes), t_begin_(t_begin), last_(t_begin) {}
 
-double MedianRate(const std::string& path, LogReaderOptions ro) {
-  ro.threads = 1;
-  LogReader reader(path, ro);
-  std::vector<double> t;
-  while (t.size() < 2001) {
-    const RowBatch* b = reader.Next();
-    if (b == nullptr) break;
-    for (const LogRow& r : b->rows) {
-      t.push_back(r.t);
-      if (t.size() >= 2001) break;
+  long long bytes_before = 0;  // bytes of this pass's files before the current one
+  long long total_bytes = 0;   // bytes of all files (known once pass 1 opened them)
+
+  void Report(int pass, size_t file_index, const LogReader& reader, long long rows) {
+    if (!o_.progress) return;
+    const auto now = std::chrono::steady_clock::now();
+    if (std::chrono::duration<double>(now - last_).count() < o_.progress_interval_s) return;
+    last_ = now;
+    IngestProgress p;
+    p.pass = pass;
+    p.passes = passes_;
+    p.file_index = static_cast<int>(file_index);
+    p.file_count = static_cast<int>(logs_.size());
+    p.file = logs_[file_index];
+    p.bytes_done = bytes_before + reader.BytesConsumed();
+    p.bytes_total = total_bytes;
+    p.rows = rows;
+    p.elapsed_s = std::chrono::duration<double>(now - t_begin_).count();
+    const double done_all = static_cast<double>(p.bytes_done) +
+                            static_cast<double>(pass - 1) * static_cast<double>(total_bytes);
+    p.mb_per_s = p.elapsed_s > 0 ? done_all / 1e6 / p.elapsed_s : 0;
+    const double left = static_cast<double>(passes_) * static_cast<double>(total_bytes) - done_all;
+    p.eta_s = p.mb_per_s > 0 ? left / 1e6 / p.mb_per_s : 0;
+    o_.progress(p);
+  }
+
+ private:
+  const IngestOptions& o_;
+  const std::vector<std::string>& logs_;
+  int passes_;
+  std::chrono::steady_clock::time_point t_begin_, last_;
+};
+
+// One file of an imu_tk pair, row by row, each row's time checked once.
+class PairFile {
+ public:
+  PairFile(const std::string& path, const LogReaderOptions& ro) : reader_(path, ro) {
+    batch_ = reader_.Next();
+    SkipEmpty();
+  }
+  const LogReader& reader() const { return reader_; }
+  const RowBatch* batch() const { return batch_; }
+  bool done() const { return batch_ == nullptr; }
+  // The current row, its time checked against the previous row's.
+  const LogRow& Row() {
+    const LogRow& row = batch_->rows[i_];
+    if (!checked_) {
+      if (!(row.t > t_prev_)) {
+        reader_.ThrowAt(*batch_, row, Field::kT,
+                        "time does not increase: t = " + FormatDouble(row.t) +
+                            " s after t = " + FormatDouble(t_prev_) + " s",
+                        "t must be monotonic (seconds)");
+      }
+      t_prev_ = row.t;
+      checked_ = true;
+    }
+    return row;
+  }
+  void Advance() {
+    checked_ = false;
+    if (++i_ < batch_->rows.size()) return;
+    batch_ = reader_.Next();
+    i_ = 0;
+    SkipEmpty();
+  }
+
+ private:
+  void SkipEmpty() {
+    while (batch_ && batch_->rows.empty()) batch_ = reader_.Next();
+  }
+  LogReader reader_;
+  const RowBatch* batch_ = nullptr;
+  size_t i_ = 0;
+  double t_prev_ = -std::numeric_limits<double>::infinity();
+  bool checked_ = false;
+};
+
+// The passes over the rows (two with the static detector): the files in
+// order, or the imu_tk pair merged on equal timestamps.
+class Passes {
+ public:
+  Passes(const IngestOptions& o, const std::vector<std::string>& logs, const ResolvedInputs& in,
+         Processor* proc, std::chrono::steady_clock::time_point t_begin)
+      : o_(o),
+        logs_(logs),
+        in_(in),
+        proc_(*proc),
+        passes_(proc->TwoPasses() ? 2 : 1),
+        progress_(o, logs, passes_, t_begin),
+        metadata_(in.first.metadata),
+        sizes_(logs.size(), 0) {}
+
+  void Run() {
+    for (int pass = 1; pass <= passes_; ++pass) {
+      proc_.BeginPass(pass);
+      progress_.bytes_before = 0;
+      if (in_.imu_tk) {
+        MergePair(pass);
+      } else {
+        ReadFiles(pass);
+      }
+      proc_.EndPass();
     }
   }
-  std::vector<double> dt;
-  for (size_t i = 1; i < t.size(); ++i) {
-    if (t[i] > t[i - 1]) dt.push_back(t[i] - t[i - 1]);
+
+  int passes() const { return passes_; }
+  // The first file's metadata, plus keys only later files have.
+  const std::map<std::string, std::string>& metadata() const { return metadata_; }
+  long long bytes() const {
+    long long total = 0;
+    for (long long s : sizes_) total += s;
+    return total;
   }
-  if (dt.empty()) return 0;
-  std::nth_element(dt.begin(), dt.begin() + static_cast<std::ptrdiff_t>(dt.size() / 2), dt.end());
-  return 1.0 / dt[dt.size() / 2];
-}
 
-const std::string* Meta(const std::map<std::string, std::string>& m, const char* key) {
-  auto it = m.find(key);
-  return it == m.end() || it->second.empty() ? nullptr : &it->second;
-}
-
-double MetaNumber(const LogHeader& h, const char* key) {
-  const std::string* v = Meta(h.metadata, key);
-  if (v == nullptr) return 0;
-  double x = 0;
-  if (!ParseDouble(*v, &x) || !(x > 0)) {
-    ThrowInput({h.path, 0, 0},
-               std::string("metadata '") + key + "' is '" + *v + "', expected a positive number",
-               std::string("fix the '# ") + key + ": ...' line");
-  }
-  return x;
-}
-
-double Median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  const size_t n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
-
-std::string NormUnit(std::string u) {
-  for (char& c : u) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  if (u == "m/s2" || u == "m/s/s" || u == "mps2") return "m/s^2";
-  if (u == "dps" || u == "deg/s" || u == "°/s") return "deg/s";
-  if (u == "rad/sec") return "rad/s";
-  if (u == "count" || u == "raw" || u == "lsb") return "counts";
-  return u;
-}
-
-Eigen::Vector3d UpFromAccel(const Eigen::Vector3d& mean, const Resolved& r, bool* ok) {
-  Eigen::Vector3d a = mean;
-  *ok = true;
-  if (r.units[0] == "counts") {
-    if (!r.profile) {
-      *ok = false;
-      return a;
+ private:
+  void ReadFiles(int pass) {
+    long long rows = 0;
+    for (size_t f = 0; f < logs_.size(); ++f) {
+      LogReader reader(logs_[f], ReaderOptions(o_, in_.mappings[f]));
+      const LogHeader& h = reader.header();
+      if (pass == 1) {
+        sizes_[f] = h.file_bytes;
+        progress_.total_bytes = bytes();
+        if (f > 0) CheckLaterFile(h);
+      }
+      proc_.BeginFile();
+      while (const RowBatch* b = reader.Next()) {
+        proc_.Rows(*b, Origin{&reader, b});
+        rows += static_cast<long long>(b->rows.size());
+        progress_.Report(pass, f, reader, rows);
+      }
+      progress_.bytes_before += h.file_bytes;
     }
-    const SensorChannelProfile& c = r.profile->sensor[0];
-    a = (mean - c.zero_counts).cwiseQuotient(c.sensitivity);
   }
-  if (a.norm() == 0) {
-    *ok = false;
-    return a;
+
+  // A later file of a sweep must match the first's unit and columns; it adds
+  // its metadata keys the first lacks.
+  void CheckLaterFile(const LogHeader& h) {
+    const LogHeader& first = in_.first;
+    for (const char* key :
+         {"unit", "sensor", "accel_unit", "gyro_unit", "temp_unit", "rate_hz", "gravity_mps2"}) {
+      const std::string* a = Meta(first.metadata, key);
+      const std::string* b = Meta(h.metadata, key);
+      if (a && b && *a != *b) {
+        ThrowInput({h.path, 0, 0},
+                   std::string("metadata '") + key + "' is '" + *b + "' here but '" + *a +
+                       "' in " + first.path,
+                   "the files of one sweep must come from one unit and configuration");
+      }
+    }
+    for (const auto& [k, v] : h.metadata) metadata_.emplace(k, v);
+    const bool pose = h.Has(Field::kPose), temp = h.Has(Field::kTempC);
+    if ((pose != first.Has(Field::kPose) && o_.detect_static != DetectStatic::kOn) ||
+        temp != first.Has(Field::kTempC) ||
+        h.Has(Field::kChamberC) != first.Has(Field::kChamberC)) {
+      ThrowInput({h.path, h.header_line, 1},
+                 "columns differ from the first file " + first.path +
+                     " (pose, temp_c and chamber_c must be present in all files or none)",
+                 "pass files of one recording setup");
+    }
   }
-  return a.normalized();
+
+  // imu_tk: a row of each file with timestamps within merge_tolerance_s is
+  // one row (accelerometer, gyroscope); a row without a partner is
+  // "unmatched_timestamp".
+  void MergePair(int pass) {
+    PairFile acc(logs_[0], ReaderOptions(o_, in_.mappings[0]));
+    PairFile gyr(logs_[1], ReaderOptions(o_, in_.mappings[1]));
+    sizes_[0] = acc.reader().header().file_bytes;
+    sizes_[1] = gyr.reader().header().file_bytes;
+    progress_.total_bytes = bytes();
+    proc_.BeginFile();
+    long long rows = 0, unmatched = 0;
+    while (!acc.done() && !gyr.done()) {
+      const LogRow& ra = acc.Row();
+      const LogRow& rg = gyr.Row();
+      if (std::abs(ra.t - rg.t) <= o_.merge_tolerance_s) {
+        LogRow m = ra;
+        m.v[3] = rg.v[3];
+        m.v[4] = rg.v[4];
+        m.v[5] = rg.v[5];
+        proc_.Row(m, Origin{&acc.reader(), acc.batch()});
+        ++rows;
+        acc.Advance();
+        gyr.Advance();
+      } else if (ra.t < rg.t) {
+        ++unmatched;
+        acc.Advance();
+      } else {
+        ++unmatched;
+        gyr.Advance();
+      }
+      if ((rows & 0xffff) == 0) progress_.Report(pass, 0, acc.reader(), rows);
+    }
+    for (PairFile* rest : {&acc, &gyr}) {
+      for (; !rest->done(); rest->Advance()) {
+        rest->Row();
+        ++unmatched;
+      }
+    }
+    if (pass == passes_) proc_.AddUnmatched(unmatched);
+    progress_.bytes_before = progress_.total_bytes;
+  }
+
+  const IngestOptions& o_;
+  const std::vector<std::string>& logs_;
+  const ResolvedInputs& in_;
+  Processor& proc_;
+  int passes_;
+  ProgressReporter progress_;
+  std::map<std::string, std::string> metadata_;
+  std::vector<long long> sizes_;  // bytes on disk per file
+};
+
+// ------------------------------------------------------------ artifact
+PlateausArtifact BuildArtifact(const IngestOptions& o, const std::vector<std::string>& logs,
+                               const ResolvedInputs& in, const Passes& passes,
+                               const PassResults& res, AssembledPlateaus* plateaus) {
+  PlateausArtifact a;
+  a.plateaus = std::move(plateaus->plateaus);
+  const auto& metadata = passes.metadata();
+  a.unit_id = !o.unit_id.empty()       ? o.unit_id
+              : Meta(metadata, "unit") ? *Meta(metadata, "unit")
+                                       : Stem(logs[0]);
+  a.sensor_profile = in.r.profile ? in.r.profile->name : "";
+  a.metadata = metadata;
+  a.units = in.r.units;
+  a.gravity_mps2 = in.r.gravity;
+  if (in.plan) a.plan = *in.plan;
+  res.trace.Decimate(o.trace_points, &a.trace_t_s, &a.trace_temp_c, &a.trace_chamber_c);
+  a.summary.files = logs;
+  a.summary.rows_read = res.rows_read;
+  a.summary.rows_used = plateaus->rows_used;
+  for (int k = 0; k < kNumReasons; ++k) {
+    if (res.rejected[k] > 0) a.summary.rejected[ReasonName(k)] = res.rejected[k];
+  }
+  a.summary.duration_s = res.last_t - res.first_t;
+  a.summary.rate_hz = res.mean_rate > 0 ? res.mean_rate : in.r.rate_hz;
+  a.summary.notes = in.notes;
+
+  // Accounting must close: every row is used or rejected for a reason.
+  long long rej_total = 0;
+  for (const auto& [k, v] : a.summary.rejected) rej_total += v;
+  if (a.summary.rows_used + rej_total != a.summary.rows_read) {
+    throw Error(ErrorKind::kInternal,
+                "row accounting does not close: " + std::to_string(a.summary.rows_read) +
+                    " read, " + std::to_string(a.summary.rows_used) + " used, " +
+                    std::to_string(rej_total) + " rejected");
+  }
+  return a;
+}
+
+IngestStageSummary Summarize(const PlateausArtifact& a, const ResolvedInputs& in,
+                             const Passes& passes, const PassResults& res,
+                             const AssembledPlateaus& plateaus,
+                             std::chrono::steady_clock::time_point t_begin) {
+  IngestStageSummary s;
+  s.files = a.summary.files;
+  s.bytes = passes.bytes();
+  s.passes = passes.passes();
+  s.rows_read = a.summary.rows_read;
+  s.rows_used = a.summary.rows_used;
+  s.rejected = a.summary.rejected;
+  s.segmentation = plateaus.ramp_bins ? Segmentation::kRampBins
+                   : in.r.detector    ? Segmentation::kStaticDetector
+                                      : Segmentation::kPoseColumn;
+  s.plateaus = static_cast<int>(a.plateaus.size());
+  for (const Plateau& p : a.plateaus) s.pose_runs += static_cast<int>(p.poses.size());
+  s.static_intervals = static_cast<int>(res.intervals_found);
+  s.motion_segments = plateaus.motion_kept;
+  s.noise_plateaus = plateaus.noise_plateaus;
+  s.noise_rows = plateaus.noise_rows;
+  s.noise_rows_labelled_moving = plateaus.noise_rows_labelled_moving;
+  s.detector_noise_floor = res.noise_floor;
+  s.detector_threshold = res.threshold;
+  s.time_gaps = res.gaps;
+  s.longest_gap_s = res.longest_gap;
+  s.gravity_mps2 = in.r.gravity;
+  s.gravity_source = in.r.gravity_source;
+  s.profile = a.sensor_profile;
+  s.rate_hz = a.summary.rate_hz;
+  s.notes = a.summary.notes;
+  s.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_begin).count();
+  s.mb_per_s =
+      s.seconds > 0 ? static_cast<double>(s.bytes) * s.passes / 1e6 / s.seconds : 0;
+  return s;
 }
 
 }  // namespace
 
-double SiToUnit(const std::string& unit_in, bool accel, double gravity_mps2) {
-  const std::string unit = NormUnit(unit_in);
-  if (accel) {
-    if (unit == "m/s^2") return 1;
-    if (unit == "g") return 1 / gravity_mps2;
-    if (unit == "mg") return 1000 / gravity_mps2;
-    return 0;
+const char* SegmentationName(Segmentation segmentation) {
+  switch (segmentation) {
+    case Segmentation::kPoseColumn:
+      return "pose column";
+    case Segmentation::kStaticDetector:
+      return "static detector";
+    case Segmentation::kRampBins:
+      return "ramp bins";
   }
-  if (unit == "rad/s") return 1;
-  if (unit == "deg/s") return 180 / kPi;
-  if (unit == "mrad/s") return 1000;
-  return 0;
+  return "";
 }
 
 std::string IngestStageSummary::BriefReport() const {
@@ -1117,7 +1297,7 @@ std::string IngestStageSummary::BriefReport() const {
       Human(static_cast<double>(rows_read)) + " rows (" + Human(static_cast<double>(rows_used)) +
       " used), " + std::to_string(plateaus) + (plateaus == 1 ? " plateau, " : " plateaus, ") +
       std::to_string(pose_runs) + " poses";
-  if (segmentation == "static detector") {
+  if (segmentation == Segmentation::kStaticDetector) {
     s += " (" + std::to_string(static_intervals) + " static intervals detected)";
   }
   std::string rej;
@@ -1144,8 +1324,8 @@ std::string IngestStageSummary::FullReport() const {
   s << "  rows read       " << rows_read << "\n";
   s << "  rows used       " << rows_used << "\n";
   for (const auto& [k, v] : rejected) s << "  rejected        " << k << ": " << v << "\n";
-  s << "  segmentation    " << segmentation << "\n";
-  if (segmentation == "static detector") {
+  s << "  segmentation    " << SegmentationName(segmentation) << "\n";
+  if (segmentation == Segmentation::kStaticDetector) {
     s << "  static intervals " << static_intervals << " (noise floor " << detector_noise_floor
       << ", threshold " << detector_threshold << ")\n";
     s << "  motion segments " << motion_segments << "\n";
@@ -1166,625 +1346,19 @@ std::string IngestStageSummary::FullReport() const {
 PlateausArtifact Ingest(const IngestOptions& o, const std::vector<std::string>& logs,
                         const std::string& plan_path, IngestStageSummary* summary_out) {
   const auto t_begin = std::chrono::steady_clock::now();
-  IngestStageSummary summary;
-  std::vector<std::string> notes;
-
-  // ---- options
-  const bool imu_tk = o.layout == "imu_tk";
-  if (!imu_tk && o.layout != "chambercal") {
-    throw Error(ErrorKind::kUsage, "unknown layout '" + o.layout + "'",
-                "use --layout chambercal or --layout imu_tk");
+  ResolvedInputs in = ResolveInputs(o, logs, plan_path);
+  Processor proc(o, in.plan, in.r);
+  Passes passes(o, logs, in, &proc, t_begin);
+  passes.Run();
+  PassResults res = proc.TakeResults();
+  AssembledPlateaus plateaus = AssemblePlateaus(o, logs, &in, &res);
+  if (res.gaps > 0) {
+    in.notes.push_back(std::to_string(res.gaps) + " time gaps longer than " +
+                       FormatDouble(o.max_gap_periods) + " sample periods (longest " +
+                       Fixed(res.longest_gap, 3) + " s); runs were split at the gaps");
   }
-  if (logs.empty()) throw Error(ErrorKind::kUsage, "no log given", "pass one or more log files");
-  if (imu_tk && logs.size() != 2) {
-    throw Error(ErrorKind::kUsage,
-                "layout imu_tk needs exactly two files (accelerometer, gyroscope), got " +
-                    std::to_string(logs.size()),
-                "pass --accel FILE --gyro FILE");
-  }
-  if (o.detect_static != "auto" && o.detect_static != "on" && o.detect_static != "off") {
-    throw Error(ErrorKind::kUsage, "detect_static must be auto, on or off");
-  }
-  if (!(o.max_gap_periods > 1) || !(o.plateau.max_rate_c_per_min > 0) ||
-      !(o.plateau.slope_window_s > 0) || !(o.detector.window_s > 0) || !(o.trace_bin_s > 0)) {
-    throw Error(ErrorKind::kUsage, "a threshold option is not positive",
-                "check --max-gap-periods (> 1), --plateau-max-rate, --plateau-window, "
-                "--static-window and the trace bin");
-  }
-
-  std::optional<PosePlan> plan;
-  if (!plan_path.empty()) plan = ReadPosePlan(plan_path);
-
-  // ---- first file: metadata and layout
-  std::vector<ColumnMapping> mappings;
-  if (imu_tk) {
-    mappings = {ColumnMapping::ImuTk(Field::kAx), ColumnMapping::ImuTk(Field::kGx)};
-  } else {
-    mappings.assign(logs.size(), o.columns);
-  }
-  LogHeader first;
-  {
-    LogReaderOptions ro = ReaderOptions(o, mappings[0]);
-    ro.threads = 1;
-    LogReader probe(logs[0], ro);
-    first = probe.header();
-  }
-  Resolved r;
-  r.has_pose = !imu_tk && first.Has(Field::kPose);
-  r.has_temp = !imu_tk && first.Has(Field::kTempC);
-  r.has_chamber = !imu_tk && first.Has(Field::kChamberC);
-  const auto& meta = first.metadata;
-  if (o.detect_static == "on") {
-    r.detector = true;
-    if (r.has_pose) notes.push_back("pose column ignored: static intervals detected instead");
-    r.has_pose = false;
-  } else if (o.detect_static == "off") {
-    if (!r.has_pose) {
-      throw Error(ErrorKind::kUsage, "the log has no pose column and static detection is off",
-                  "turn static detection on (auto) for a log without pose ids");
-    }
-  } else {
-    r.detector = !r.has_pose;
-  }
-
-  // Profile.
-  std::string profile_name = o.profile;
-  if (profile_name.empty()) {
-    if (const std::string* v = Meta(meta, "sensor")) profile_name = *v;
-  }
-  if (!profile_name.empty()) {
-    const std::string dir = o.profiles_dir.empty() ? DefaultProfilesDir() : o.profiles_dir;
-    try {
-      r.profile = LoadProfile(profile_name, dir);
-    } catch (const Error& e) {
-      // A profile named by the log's '# sensor:' line: the error is in the log.
-      if (!o.profile.empty() || e.kind() != ErrorKind::kInput || !e.where().file.empty()) throw;
-      ThrowInput({first.path, 0, 0}, "metadata 'sensor': " + e.message(), e.hint());
-    }
-  }
-  // Units.
-  const std::string* mu_a = Meta(meta, "accel_unit");
-  const std::string* mu_g = Meta(meta, "gyro_unit");
-  r.units[0] = NormUnit(!o.accel_unit.empty() ? o.accel_unit : mu_a ? *mu_a : "counts");
-  r.units[1] = NormUnit(!o.gyro_unit.empty() ? o.gyro_unit : mu_g ? *mu_g : "counts");
-  std::string temp_unit = o.temp_unit;
-  if (temp_unit.empty()) {
-    if (const std::string* v = Meta(meta, "temp_unit")) temp_unit = *v;
-  }
-  temp_unit = NormUnit(temp_unit);
-  if (temp_unit == "counts") {
-    if (!r.profile || !r.profile->temperature.available) {
-      ThrowInput({first.path, 0, 0},
-                 "temperature is in raw counts but " +
-                     (r.profile ? "profile '" + r.profile->name + "' has no temperature conversion"
-                                : std::string("no sensor profile is given")),
-                 "name the sensor profile (--profile or '# sensor:') or log temp_c in deg C");
-    }
-    r.temp_raw = true;
-  } else if (!temp_unit.empty() && temp_unit != "c" && temp_unit != "degc" &&
-             temp_unit != "celsius" && temp_unit != "deg c") {
-    ThrowInput({first.path, 0, 0}, "unknown temperature unit '" + temp_unit + "'",
-               "use temp_unit c (degrees Celsius) or counts (raw register)");
-  }
-  // Gravity.
-  if (o.gravity_mps2 > 0) {
-    r.gravity = o.gravity_mps2;
-    r.gravity_source = "option";
-  } else if (o.has_latitude) {
-    r.gravity = NormalGravity(o.latitude_deg, o.height_m);
-    r.gravity_source = "WGS84 normal gravity at latitude " + FormatDouble(o.latitude_deg) +
-                       " deg, height " + FormatDouble(o.height_m) + " m";
-  } else if (const double g = MetaNumber(first, "gravity_mps2"); g > 0) {
-    r.gravity = g;
-    r.gravity_source = "log metadata";
-  } else {
-    r.gravity = kStandardGravity;
-    r.gravity_source = "standard gravity";
-    notes.push_back(
-        "no site given: standard gravity 9.80665 m/s^2 used (give --gravity or "
-        "--latitude-deg/--height-m)");
-  }
-  if (!(r.gravity > 9.7 && r.gravity < 9.9)) {
-    const std::string message = "gravity " + FormatDouble(r.gravity) + " m/s^2 is not on Earth";
-    if (r.gravity_source == "log metadata") {
-      // Bad data in the log, not a bad option.
-      ThrowInput({first.path, 0, 0}, "metadata 'gravity_mps2': " + message,
-                 "fix the '# gravity_mps2: ...' line, or give --gravity");
-    }
-    throw Error(ErrorKind::kUsage, message, "give local gravity in m/s^2 (about 9.78 .. 9.83)");
-  }
-  // Saturation limits.
-  if (o.check_saturation && r.profile) {
-    r.saturation = true;
-    for (int s = 0; s < 2; ++s) {
-      const SensorChannelProfile& c = r.profile->sensor[s];
-      double lo = c.counts_min, hi = c.counts_max;
-      if (r.units[s] != "counts") {
-        const double f = SiToUnit(r.units[s], s == 0, r.gravity);
-        if (f > 0) {
-          lo = -c.full_scale_si * f;
-          hi = c.full_scale_si * f;
-        } else {
-          lo = -std::numeric_limits<double>::infinity();
-          hi = std::numeric_limits<double>::infinity();
-          notes.push_back(std::string("unit '") + r.units[s] + "' of the " +
-                          (s == 0 ? "accelerometer" : "gyroscope") +
-                          " is not known: saturation not checked");
-        }
-      }
-      for (int i = 0; i < 3; ++i) {
-        r.lo[3 * s + i] = lo;
-        r.hi[3 * s + i] = hi;
-      }
-    }
-  } else if (o.check_saturation) {
-    notes.push_back("no sensor profile: saturation not checked");
-  }
-  // Rate.
-  if (o.rate_hz > 0) {
-    r.rate_hz = o.rate_hz;
-  } else if (!imu_tk && mappings[0].rate_hz > 0 && !first.Has(Field::kT)) {
-    r.rate_hz = mappings[0].rate_hz;
-  } else if (const double m = MetaNumber(first, "rate_hz"); m > 0) {
-    r.rate_hz = m;
-  } else {
-    r.rate_hz = MedianRate(logs[0], ReaderOptions(o, mappings[0]));
-    if (!(r.rate_hz > 0)) {
-      ThrowInput({logs[0], 0, 0}, "cannot tell the sample rate: fewer than two distinct times",
-                 "give the rate (--rate-hz) or more data");
-    }
-  }
-  if (plan && r.has_pose == false && !r.detector) {
-    notes.push_back("pose plan given but not used");
-  }
-
-  // ---- passes
-  Processor proc(o, plan, r);
-  const int passes = proc.TwoPasses() ? 2 : 1;
-  long long total_bytes = 0;
-  std::map<std::string, std::string> metadata = first.metadata;
-  std::vector<long long> sizes(logs.size(), 0);
-  auto last_progress = std::chrono::steady_clock::now();
-  long long bytes_before = 0;
-  auto report = [&](int pass, size_t file_index, const LogReader& reader, long long rows,
-                    bool force) {
-    if (!o.progress) return;
-    const auto now = std::chrono::steady_clock::now();
-    if (!force &&
-        std::chrono::duration<double>(now - last_progress).count() < o.progress_interval_s) {
-      return;
-    }
-    last_progress = now;
-    IngestProgress p;
-    p.pass = pass;
-    p.passes = passes;
-    p.file_index = static_cast<int>(file_index);
-    p.file_count = static_cast<int>(logs.size());
-    p.file = logs[file_index];
-    p.bytes_done = bytes_before + reader.BytesConsumed();
-    p.bytes_total = total_bytes;
-    p.rows = rows;
-    p.elapsed_s = std::chrono::duration<double>(now - t_begin).count();
-    const double done_all = static_cast<double>(p.bytes_done) +
-                            static_cast<double>(pass - 1) * static_cast<double>(total_bytes);
-    p.mb_per_s = p.elapsed_s > 0 ? done_all / 1e6 / p.elapsed_s : 0;
-    const double left = static_cast<double>(passes) * static_cast<double>(total_bytes) - done_all;
-    p.eta_s = p.mb_per_s > 0 ? left / 1e6 / p.mb_per_s : 0;
-    o.progress(p);
-  };
-
-  for (int pass = 1; pass <= passes; ++pass) {
-    proc.BeginPass(pass);
-    bytes_before = 0;
-    long long rows = 0;
-    if (!imu_tk) {
-      for (size_t f = 0; f < logs.size(); ++f) {
-        LogReader reader(logs[f], ReaderOptions(o, mappings[f]));
-        const LogHeader& h = reader.header();
-        if (pass == 1) {
-          sizes[f] = h.file_bytes;
-          total_bytes = 0;
-          for (long long s : sizes) total_bytes += s;
-          if (f > 0) {
-            for (const char* key : {"unit", "sensor", "accel_unit", "gyro_unit", "temp_unit",
-                                    "rate_hz", "gravity_mps2"}) {
-              const std::string* a = Meta(first.metadata, key);
-              const std::string* b = Meta(h.metadata, key);
-              if (a && b && *a != *b) {
-                ThrowInput({h.path, 0, 0},
-                           std::string("metadata '") + key + "' is '" + *b + "' here but '" + *a +
-                               "' in " + first.path,
-                           "the files of one sweep must come from one unit and configuration");
-              }
-            }
-            for (const auto& [k, v] : h.metadata) {
-              auto it = metadata.find(k);
-              if (it == metadata.end()) {
-                metadata.emplace(k, v);
-              }
-            }
-            const bool pose = h.Has(Field::kPose), temp = h.Has(Field::kTempC);
-            if ((pose != first.Has(Field::kPose) && o.detect_static != "on") ||
-                temp != first.Has(Field::kTempC) ||
-                h.Has(Field::kChamberC) != first.Has(Field::kChamberC)) {
-              ThrowInput({h.path, h.header_line, 1},
-                         "columns differ from the first file " + first.path +
-                             " (pose, temp_c and chamber_c must be present in all files or none)",
-                         "pass files of one recording setup");
-            }
-          }
-        }
-        proc.BeginFile();
-        while (const RowBatch* b = reader.Next()) {
-          const Origin origin{&reader, b};
-          proc.Rows(*b, origin);
-          rows += static_cast<long long>(b->rows.size());
-          report(pass, f, reader, rows, false);
-        }
-        bytes_before += h.file_bytes;
-      }
-    } else {
-      // Merge the two files on their timestamps.
-      LogReader acc(logs[0], ReaderOptions(o, mappings[0]));
-      LogReader gyr(logs[1], ReaderOptions(o, mappings[1]));
-      sizes[0] = acc.header().file_bytes;
-      sizes[1] = gyr.header().file_bytes;
-      total_bytes = sizes[0] + sizes[1];
-      proc.BeginFile();
-      auto first_batch = [](LogReader& rd) {
-        const RowBatch* b = rd.Next();
-        while (b && b->rows.empty()) b = rd.Next();
-        return b;
-      };
-      const RowBatch* ba = first_batch(acc);
-      const RowBatch* bg = first_batch(gyr);
-      size_t ia = 0, ig = 0;
-      double ta_prev = -std::numeric_limits<double>::infinity(), tg_prev = ta_prev;
-      long long unmatched = 0;
-      auto advance = [](LogReader& rd, const RowBatch*& b, size_t& i) {
-        if (++i >= b->rows.size()) {
-          b = rd.Next();
-          i = 0;
-          while (b && b->rows.empty()) b = rd.Next();
-        }
-      };
-      auto check_time = [](const LogReader& rd, const RowBatch& b, const LogRow& row,
-                           double* prev) {
-        if (!(row.t > *prev)) {
-          rd.ThrowAt(b, row, Field::kT,
-                     "time does not increase: t = " + FormatDouble(row.t) +
-                         " s after t = " + FormatDouble(*prev) + " s",
-                     "t must be monotonic (seconds)");
-        }
-        *prev = row.t;
-      };
-      bool checked_a = false, checked_g = false;
-      while (ba && bg) {
-        const LogRow& ra = ba->rows[ia];
-        const LogRow& rg = bg->rows[ig];
-        if (!checked_a) check_time(acc, *ba, ra, &ta_prev), checked_a = true;
-        if (!checked_g) check_time(gyr, *bg, rg, &tg_prev), checked_g = true;
-        if (std::abs(ra.t - rg.t) <= o.merge_tolerance_s) {
-          LogRow m = ra;
-          m.v[3] = rg.v[3];
-          m.v[4] = rg.v[4];
-          m.v[5] = rg.v[5];
-          proc.Row(m, Origin{&acc, ba});
-          ++rows;
-          advance(acc, ba, ia);
-          advance(gyr, bg, ig);
-          checked_a = checked_g = false;
-        } else if (ra.t < rg.t) {
-          ++unmatched;
-          advance(acc, ba, ia);
-          checked_a = false;
-        } else {
-          ++unmatched;
-          advance(gyr, bg, ig);
-          checked_g = false;
-        }
-        if ((rows & 0xffff) == 0) report(pass, 0, acc, rows, false);
-      }
-      while (ba) {
-        if (!checked_a) check_time(acc, *ba, ba->rows[ia], &ta_prev);
-        checked_a = false;
-        ++unmatched;
-        advance(acc, ba, ia);
-      }
-      while (bg) {
-        if (!checked_g) check_time(gyr, *bg, bg->rows[ig], &tg_prev);
-        checked_g = false;
-        ++unmatched;
-        advance(gyr, bg, ig);
-      }
-      if (pass == passes) {
-        proc.rejected()[kUnmatched] += unmatched;
-        summary.rows_read += unmatched;
-      }
-      bytes_before = total_bytes;
-    }
-    proc.EndPass();
-  }
-
-  // ---- plateaus
-  std::vector<RunRecord>& runs = proc.runs();
-  auto& rejected = proc.rejected();
-  if (runs.empty()) {
-    // Say where the rows went: "every row has pose -1" is wrong when they were
-    // rejected (saturated, temperature glitches, short runs after time gaps).
-    std::string why;
-    for (int k = 0; k < kNumReasons; ++k) {
-      if (rejected[k] > 0) {
-        why += (why.empty() ? "; rows rejected: " : ", ") + std::string(ReasonName(k)) + " " +
-               std::to_string(rejected[k]);
-      }
-    }
-    ThrowInput({logs[0], 0, 0},
-               r.detector ? "no static interval found in the log" + why
-                          : "no settled pose run in the log (every row has pose -1, or the runs "
-                            "are too short)" +
-                                why,
-               r.detector ? "check the log (it must hold still between moves), or set the "
-                            "detector threshold (--static-threshold-factor, --static-min-s)"
-                          : "check the pose column: the id of the plan pose while settled, -1 "
-                            "while moving");
-  }
-  PlateausArtifact a;
-  std::vector<PlateauSpan> spans;
-  std::vector<int> run_plateau(runs.size(), -1);
-  const TemperatureTrace& trace = proc.trace();
-  if (!r.has_temp) {
-    PlateauSpan s;
-    s.t_start_s = proc.first_t();
-    s.t_end_s = proc.last_t();
-    spans.push_back(s);
-    std::fill(run_plateau.begin(), run_plateau.end(), 0);
-    notes.push_back("the log has no temperature: one plateau, temperature unknown");
-    summary.segmentation = r.detector ? "static detector" : "pose column";
-  } else if (o.plateau.ramp_bin_c > 0) {
-    std::vector<RunSpan> rs;
-    for (const RunRecord& rec : runs)
-      rs.push_back({rec.stats.t_start_s, rec.stats.t_end_s, rec.stats.temp_c});
-    run_plateau = GroupRampRuns(rs, trace, o.plateau, &spans);
-    summary.segmentation = "ramp bins";
-  } else {
-    spans = FindPlateaus(trace, o.plateau);
-    double tmin = std::numeric_limits<double>::infinity(), tmax = -tmin;
-    for (const auto& b : trace.bins()) {
-      tmin = std::min(tmin, b.temp_min);
-      tmax = std::max(tmax, b.temp_max);
-    }
-    if (tmax - tmin < o.plateau.merge_tolerance_c) {
-      // Isothermal log (e.g. shorter than a plateau): the whole log is one.
-      spans.clear();
-      PlateauSpan s;
-      s.t_start_s = proc.first_t();
-      s.t_end_s = proc.last_t();
-      spans.push_back(s);
-    }
-    if (spans.empty()) {
-      ThrowInput({logs[0], 0, 0},
-                 "no temperature plateau found: |dT/dt| never stays below " +
-                     FormatDouble(o.plateau.max_rate_c_per_min) + " deg C/min for " +
-                     FormatDouble(o.plateau.min_duration_s) + " s (temperature " + Fixed(tmin, 2) +
-                     " .. " + Fixed(tmax, 2) + " deg C)",
-                 "raise --plateau-max-rate, lower --plateau-min-s, or use --ramp-bin-c for a "
-                 "continuous ramp");
-    }
-    for (size_t i = 0; i < runs.size(); ++i) {
-      run_plateau[i] = FindSpan(spans, 0.5 * (runs[i].stats.t_start_s + runs[i].stats.t_end_s));
-    }
-    summary.segmentation = r.detector ? "static detector" : "pose column";
-  }
-  // Pose matching of detected intervals.
-  if (r.detector && plan) {
-    int unmatched = 0;
-    bool ok_all = true;
-    const double cos_max = std::cos(o.max_match_angle_deg * kPi / 180);
-    for (RunRecord& rec : runs) {
-      bool ok = false;
-      const Eigen::Vector3d up = UpFromAccel(rec.stats.mean[0], r, &ok);
-      if (!ok) {
-        ok_all = false;
-        break;
-      }
-      double best = -2;
-      int best_id = -1;
-      for (const Pose& p : plan->poses) {
-        if (!p.IsStatic()) continue;
-        const double c = p.up.dot(up);
-        if (c > best) {
-          best = c;
-          best_id = p.id;
-        }
-      }
-      if (best >= cos_max) {
-        rec.stats.pose = best_id;
-      } else {
-        ++unmatched;
-      }
-    }
-    if (!ok_all) {
-      notes.push_back(
-          "static intervals not matched to the plan: raw counts need a sensor "
-          "profile for the accelerometer zero offset");
-    } else if (unmatched > 0) {
-      notes.push_back(std::to_string(unmatched) + " static intervals matched no plan pose within " +
-                      FormatDouble(o.max_match_angle_deg) + " deg (pose -1)");
-    }
-  }
-  // Assemble.
-  std::vector<int> plateau_of_span(spans.size(), -1);
-  std::vector<std::vector<size_t>> members(spans.size());
-  long long used = 0;
-  for (size_t i = 0; i < runs.size(); ++i) {
-    if (run_plateau[i] < 0) {
-      rejected[kOutsidePlateau] += runs[i].stats.n_samples;
-    } else {
-      members[static_cast<size_t>(run_plateau[i])].push_back(i);
-      used += runs[i].stats.n_samples;
-    }
-  }
-  std::vector<long long> run_index_in_plateau(runs.size(), -1);
-  int empty_spans = 0;
-  for (size_t s = 0; s < spans.size(); ++s) {
-    if (members[s].empty()) {
-      ++empty_spans;
-      continue;
-    }
-    Plateau p;
-    p.index = static_cast<int>(a.plateaus.size());
-    p.temp_known = r.has_temp;
-    double wsum = 0, tsum = 0;
-    p.temp_min_c = std::numeric_limits<double>::infinity();
-    p.temp_max_c = -p.temp_min_c;
-    const RunRecord* noise_run = nullptr;
-    for (size_t i : members[s]) {
-      const RunRecord& rec = runs[i];
-      run_index_in_plateau[i] = static_cast<long long>(p.poses.size());
-      p.poses.push_back(rec.stats);
-      const double w = static_cast<double>(rec.stats.n_samples);
-      wsum += w;
-      tsum += w * rec.stats.temp_c;
-      p.temp_min_c = std::min(p.temp_min_c, rec.temp_min);
-      p.temp_max_c = std::max(p.temp_max_c, rec.temp_max);
-      if (rec.noise && (noise_run == nullptr || rec.stats.n_samples > noise_run->stats.n_samples)) {
-        noise_run = &rec;
-      }
-    }
-    p.temp_c = r.has_temp ? tsum / wsum : 0;
-    if (!r.has_temp) p.temp_min_c = p.temp_max_c = 0;
-    p.t_start_s = std::min(spans[s].t_start_s, p.poses.front().t_start_s);
-    p.t_end_s = std::max(spans[s].t_end_s, p.poses.back().t_end_s);
-    // Rests labelled -1 inside the plateau qualify when they look like its
-    // static pose runs (not a slow motion, not a spinning rate table).
-    std::vector<double> acc_var, gyr_var;
-    std::array<std::vector<double>, 3> gyr_mean;
-    for (size_t i : members[s]) {
-      if (!runs[i].is_static || runs[i].stats.n_samples < 2) continue;
-      acc_var.push_back(runs[i].stats.cov[0].trace() / 3);
-      gyr_var.push_back(runs[i].stats.cov[1].trace() / 3);
-      for (int k = 0; k < 3; ++k) gyr_mean[k].push_back(runs[i].stats.mean[1][k]);
-    }
-    if (!acc_var.empty()) {
-      const double ma = Median(acc_var), mg = Median(gyr_var);
-      std::array<double, 3> mm;
-      for (int k = 0; k < 3; ++k) mm[k] = Median(gyr_mean[k]);
-      for (const RunRecord& rest : proc.rests()) {
-        const double mid = 0.5 * (rest.stats.t_start_s + rest.stats.t_end_s);
-        if (mid < p.t_start_s || mid > p.t_end_s) continue;
-        bool ok = rest.stats.cov[0].trace() / 3 <= o.rest_variance_factor * ma &&
-                  rest.stats.cov[1].trace() / 3 <= o.rest_variance_factor * mg;
-        for (int k = 0; k < 3 && ok; ++k) {
-          ok = std::abs(rest.stats.mean[1][k] - mm[k]) <= o.rest_gyro_sigmas * std::sqrt(mg);
-        }
-        if (ok && (noise_run == nullptr || rest.stats.n_samples > noise_run->stats.n_samples)) {
-          noise_run = &rest;
-        }
-      }
-    }
-    if (noise_run) {
-      p.noise = noise_run->noise;
-      ++summary.noise_plateaus;
-      summary.noise_rows += noise_run->stats.n_samples;
-      if (r.has_pose && noise_run->stats.pose < 0) {
-        summary.noise_rows_labelled_moving += noise_run->stats.n_samples;
-      }
-    }
-    plateau_of_span[s] = p.index;
-    a.plateaus.push_back(std::move(p));
-  }
-  if (empty_spans > 0) {
-    notes.push_back(std::to_string(empty_spans) +
-                    " stable temperature periods without settled poses left out");
-  }
-  {
-    std::vector<double> temps;
-    for (const Plateau& p : a.plateaus) temps.push_back(p.temp_c);
-    const std::vector<std::string> dirs = PlateauDirections(temps);
-    for (size_t i = 0; i < a.plateaus.size(); ++i) a.plateaus[i].direction = dirs[i];
-  }
-  int motion_kept = 0;
-  for (MotionRecord& m : proc.motion()) {
-    if (m.to_run >= runs.size()) continue;
-    const int pa = run_plateau[m.from_run], pb = run_plateau[m.to_run];
-    if (pa < 0 || pa != pb) continue;
-    Plateau& p = a.plateaus[static_cast<size_t>(plateau_of_span[static_cast<size_t>(pa)])];
-    m.segment.from = static_cast<int>(run_index_in_plateau[m.from_run]);
-    m.segment.to = static_cast<int>(run_index_in_plateau[m.to_run]);
-    // Only consecutive stored runs bracket a motion.
-    if (m.segment.to != m.segment.from + 1) continue;
-    p.motion.push_back(std::move(m.segment));
-    ++motion_kept;
-  }
-  if (proc.motion_dropped() > 0) {
-    notes.push_back(std::to_string(proc.motion_dropped()) +
-                    " motion segments left out: the gyroscope saturated during the motion");
-  }
-  if (proc.motion_capped()) {
-    notes.push_back("motion samples capped at " + std::to_string(o.max_motion_samples) +
-                    ": later motion segments left out");
-  }
-  if (proc.gaps() > 0) {
-    notes.push_back(std::to_string(proc.gaps()) + " time gaps longer than " +
-                    FormatDouble(o.max_gap_periods) + " sample periods (longest " +
-                    Fixed(proc.longest_gap(), 3) + " s); runs were split at the gaps");
-  }
-
-  // ---- artifact
-  a.unit_id = !o.unit_id.empty()       ? o.unit_id
-              : Meta(metadata, "unit") ? *Meta(metadata, "unit")
-                                       : Stem(logs[0]);
-  a.sensor_profile = r.profile ? r.profile->name : "";
-  a.metadata = metadata;
-  a.units = r.units;
-  a.gravity_mps2 = r.gravity;
-  if (plan) a.plan = *plan;
-  trace.Decimate(o.trace_points, &a.trace_t_s, &a.trace_temp_c, &a.trace_chamber_c);
-  a.summary.files = logs;
-  a.summary.rows_read = proc.rows_read() + summary.rows_read;
-  a.summary.rows_used = used;
-  for (int k = 0; k < kNumReasons; ++k) {
-    if (rejected[k] > 0) a.summary.rejected[ReasonName(k)] = rejected[k];
-  }
-  a.summary.duration_s = proc.last_t() - proc.first_t();
-  a.summary.rate_hz = proc.mean_rate() > 0 ? proc.mean_rate() : r.rate_hz;
-  a.summary.notes = notes;
-
-  // Accounting must close: every row is used or rejected for a reason.
-  long long rej_total = 0;
-  for (const auto& [k, v] : a.summary.rejected) rej_total += v;
-  if (a.summary.rows_used + rej_total != a.summary.rows_read) {
-    throw Error(ErrorKind::kInternal,
-                "row accounting does not close: " + std::to_string(a.summary.rows_read) +
-                    " read, " + std::to_string(a.summary.rows_used) + " used, " +
-                    std::to_string(rej_total) + " rejected");
-  }
-
-  summary.files = logs;
-  for (long long s : sizes) summary.bytes += s;
-  summary.passes = passes;
-  summary.rows_read = a.summary.rows_read;
-  summary.rows_used = a.summary.rows_used;
-  summary.rejected = a.summary.rejected;
-  summary.plateaus = static_cast<int>(a.plateaus.size());
-  for (const Plateau& p : a.plateaus) summary.pose_runs += static_cast<int>(p.poses.size());
-  summary.static_intervals = static_cast<int>(proc.intervals_found());
-  summary.motion_segments = motion_kept;
-  summary.detector_noise_floor = proc.noise_floor();
-  summary.detector_threshold = proc.threshold();
-  summary.time_gaps = proc.gaps();
-  summary.longest_gap_s = proc.longest_gap();
-  summary.gravity_mps2 = r.gravity;
-  summary.gravity_source = r.gravity_source;
-  summary.profile = a.sensor_profile;
-  summary.rate_hz = a.summary.rate_hz;
-  summary.notes = notes;
-  summary.seconds =
-      std::chrono::duration<double>(std::chrono::steady_clock::now() - t_begin).count();
-  summary.mb_per_s =
-      summary.seconds > 0 ? static_cast<double>(summary.bytes) * passes / 1e6 / summary.seconds : 0;
-  if (summary_out) *summary_out = summary;
+  PlateausArtifact a = BuildArtifact(o, logs, in, passes, res, &plateaus);
+  if (summary_out) *summary_out = Summarize(a, in, passes, res, plateaus, t_begin);
   return a;
 }
 

@@ -36,13 +36,27 @@ struct IngestProgress {
   double eta_s = 0;     // remaining time at the current rate, all passes
 };
 
+// Input layout: kChambercal (log v1, or any CSV described by
+// IngestOptions::columns) or kImuTk (two headerless whitespace files
+// `t x y z`: logs[0] accelerometer, logs[1] gyroscope, merged on equal
+// timestamps). Text: "chambercal", "imu_tk".
+enum class Layout { kChambercal, kImuTk };
+// Static intervals by the detector (reference-free): kAuto when the log has
+// no pose column, kOn always, kOff never. Text: "auto", "on", "off".
+enum class DetectStatic { kAuto, kOn, kOff };
+// How the pose runs were found and grouped (IngestStageSummary). Text:
+// "pose column", "static detector", "ramp bins".
+enum class Segmentation { kPoseColumn, kStaticDetector, kRampBins };
+
+const char* SegmentationName(Segmentation segmentation);
+// The enum of a text above (the CLI's spelling); false for an unknown one.
+bool ParseLayout(const std::string& name, Layout* layout);
+bool ParseDetectStatic(const std::string& name, DetectStatic* mode);
+
 struct IngestOptions {
   // ---- input layout
-  // "chambercal" (log v1, or any CSV described by `columns`) or "imu_tk"
-  // (two headerless whitespace files `t x y z`: logs[0] accelerometer,
-  // logs[1] gyroscope, merged on equal timestamps).
-  std::string layout = "chambercal";
-  // Column mapping for the "chambercal" layout (see ColumnMapping).
+  Layout layout = Layout::kChambercal;
+  // Column mapping for Layout::kChambercal (see ColumnMapping).
   ColumnMapping columns;
   // imu_tk: timestamps of the two files match when they differ by at most
   // this [s]; rows without a partner are rejected as "unmatched_timestamp".
@@ -102,9 +116,8 @@ struct IngestOptions {
 
   // ---- segmentation
   PlateauOptions plateau;
-  // Static intervals by the detector (reference-free): "auto" when the log
-  // has no pose column, "on", "off".
-  std::string detect_static = "auto";
+  // Static intervals by the detector (see DetectStatic).
+  DetectStatic detect_static = DetectStatic::kAuto;
   StaticDetectorOptions detector;
   // Detected intervals match the plan pose with the nearest up vector when
   // within this angle [deg]; others keep pose -1.
@@ -169,7 +182,7 @@ struct IngestStageSummary {
   int passes = 0;
   long long rows_read = 0, rows_used = 0;
   std::map<std::string, long long> rejected;
-  std::string segmentation;  // "pose column", "static detector", "ramp bins"
+  Segmentation segmentation = Segmentation::kPoseColumn;
   int plateaus = 0;
   int pose_runs = 0;         // runs that entered the artifact
   int static_intervals = 0;  // detector mode: intervals found
@@ -197,7 +210,7 @@ struct IngestStageSummary {
 };
 
 // Runs the stage. `logs` in time order (several files of one sweep, or for
-// layout "imu_tk" exactly the accelerometer and the gyroscope file);
+// Layout::kImuTk exactly the accelerometer and the gyroscope file);
 // `plan_path` may be empty. Throws chambercal::Error: kInput for bad logs or
 // plans (file:line:column), kUsage for inconsistent options, kIo.
 PlateausArtifact Ingest(const IngestOptions& options, const std::vector<std::string>& logs,

@@ -397,7 +397,7 @@ TEST(Ingest, ContinuousRampModeBinsPoses) {
   o.plateau.ramp_bin_c = 5;
   IngestStageSummary summary;
   const PlateausArtifact a = Ingest(o, {dir.File("a.csv")}, PlanFile(dir), &summary);
-  EXPECT_EQ(summary.segmentation, "ramp bins");
+  EXPECT_EQ(summary.segmentation, Segmentation::kRampBins);
   ASSERT_EQ(a.plateaus.size(), 4u);  // [20,25) [25,30) [30,35) [35,40)
   for (size_t i = 0; i < a.plateaus.size(); ++i) {
     EXPECT_EQ(a.plateaus[i].direction, i == 0 ? "first" : "heating");
@@ -478,7 +478,7 @@ TEST(IngestErrors, InconsistentFilesAndOptions) {
       ErrorKind::kInput, {dir.File("b.csv"), "metadata 'sensor' is 'bmi088' here but 'mpu6050'"});
   EXPECT_EQ(e.find("MISSING"), std::string::npos) << e;
   IngestOptions o = Defaults();
-  o.layout = "imu_tk";
+  o.layout = Layout::kImuTk;
   e = ExpectError([&] { Ingest(o, {dir.File("a.csv")}, "", nullptr); }, ErrorKind::kUsage,
                   {"exactly two files"});
   EXPECT_EQ(e.find("MISSING"), std::string::npos) << e;
@@ -580,7 +580,7 @@ TEST(Ingest, DetectsStaticIntervalsWithoutPoseColumn) {
   o.detector.min_duration_s = 0.5;
   IngestStageSummary summary;
   const PlateausArtifact a = Ingest(o, {dir.File("a.csv")}, PlanFile(dir), &summary);
-  EXPECT_EQ(summary.segmentation, "static detector");
+  EXPECT_EQ(summary.segmentation, Segmentation::kStaticDetector);
   EXPECT_EQ(summary.passes, 2);
   ASSERT_EQ(a.plateaus.size(), 1u);
   const Plateau& p = a.plateaus[0];
@@ -615,7 +615,7 @@ TEST(Ingest, XsensImuTkStaticIntervals) {
   const std::string dir = std::string(CHAMBERCAL_SHARED_DIR) + "/datasets/imu_tk_xsens";
   if (!std::filesystem::exists(dir)) GTEST_SKIP() << dir << " not present";
   IngestOptions o = Defaults();
-  o.layout = "imu_tk";
+  o.layout = Layout::kImuTk;
   o.profile = "xsens_mti";
   o.gravity_mps2 = 9.81744;
   IngestStageSummary summary;

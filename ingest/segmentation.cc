@@ -283,13 +283,26 @@ std::vector<int> GroupRampRuns(const std::vector<RunSpan>& runs, const Temperatu
   return index;
 }
 
-std::vector<std::string> PlateauDirections(const std::vector<double>& temps_c) {
-  std::vector<std::string> d;
+const char* PlateauDirectionName(PlateauDirection direction) {
+  switch (direction) {
+    case PlateauDirection::kFirst:
+      return "first";
+    case PlateauDirection::kHeating:
+      return "heating";
+    case PlateauDirection::kCooling:
+      return "cooling";
+  }
+  return "";
+}
+
+std::vector<PlateauDirection> PlateauDirections(const std::vector<double>& temps_c) {
+  std::vector<PlateauDirection> d;
   for (size_t i = 0; i < temps_c.size(); ++i) {
     if (i == 0) {
-      d.push_back("first");
+      d.push_back(PlateauDirection::kFirst);
     } else {
-      d.push_back(temps_c[i] >= temps_c[i - 1] ? "heating" : "cooling");
+      d.push_back(temps_c[i] >= temps_c[i - 1] ? PlateauDirection::kHeating
+                                               : PlateauDirection::kCooling);
     }
   }
   return d;

@@ -145,9 +145,14 @@ struct RunSpan {
 std::vector<int> GroupRampRuns(const std::vector<RunSpan>& runs, const TemperatureTrace& trace,
                                const PlateauOptions& options, std::vector<PlateauSpan>* plateaus);
 
-// "first" for the first plateau, then "heating"/"cooling" by comparison with
-// the previous plateau's temperature.
-std::vector<std::string> PlateauDirections(const std::vector<double>& temps_c);
+// A plateau's place in the sweep: the first, or not colder (heating) or
+// colder (cooling) than the one before. Text (Plateau::direction):
+// "first", "heating", "cooling".
+enum class PlateauDirection { kFirst, kHeating, kCooling };
+const char* PlateauDirectionName(PlateauDirection direction);
+
+// The direction of each plateau from its temperature and the previous one's.
+std::vector<PlateauDirection> PlateauDirections(const std::vector<double>& temps_c);
 
 // ------------------------------------------------------------ static intervals
 struct StaticDetectorOptions {

@@ -128,7 +128,9 @@ TEST(Plateaus, FindsHoldsOfAChamberProgram) {
     temps.push_back(spans[i].temp_c);
   }
   EXPECT_EQ(PlateauDirections(temps),
-            (std::vector<std::string>{"first", "heating", "heating", "cooling"}));
+            (std::vector<PlateauDirection>{PlateauDirection::kFirst, PlateauDirection::kHeating,
+                                           PlateauDirection::kHeating,
+                                           PlateauDirection::kCooling}));
   EXPECT_EQ(FindSpan(spans, 0.5 * (spans[1].t_start_s + spans[1].t_end_s)), 1);
   EXPECT_EQ(FindSpan(spans, spans[1].t_end_s + 1), -1);
 }
@@ -171,8 +173,8 @@ TEST(Plateaus, ContinuousRampGroupsRunsIntoBins) {
   std::vector<double> temps;
   for (const auto& s : spans) temps.push_back(s.temp_c);
   const auto dirs = PlateauDirections(temps);
-  EXPECT_EQ(dirs[1], "heating");
-  EXPECT_EQ(dirs[5], "cooling");
+  EXPECT_EQ(dirs[1], PlateauDirection::kHeating);
+  EXPECT_EQ(dirs[5], PlateauDirection::kCooling);
   for (size_t k = 0; k < runs.size(); ++k) {
     const int bin = static_cast<int>(std::floor(runs[k].temp_c / 10));
     const bool heating = runs[k].t_start_s < 2400;

@@ -1,0 +1,134 @@
+// What the steps of ingest::Ingest hand each other (internal to the stage):
+//
+//   ResolveInputs (ingest_inputs.cc)       options + first log -> ResolvedInputs
+//   passes over the rows (ingest.cc)       -> PassResults
+//   AssemblePlateaus (assemble_plateaus.cc) runs + trace -> AssembledPlateaus
+//   the artifact and the summary (ingest.cc)
+#pragma once
+
+#include <array>
+#include <map>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "core/artifacts.h"
+#include "core/gravity.h"
+#include "core/pose_plan.h"
+#include "core/profile.h"
+#include "ingest/ingest.h"
+
+namespace chambercal::ingest::internal {
+
+inline constexpr double kPi = 3.14159265358979323846;
+
+// Rejection reasons (keys of IngestSummary::rejected).
+enum Reason : int {
+  kMoving = 0,
+  kSaturated,
+  kTempGlitch,
+  kSettling,
+  kShortRun,
+  kOutsidePlateau,
+  kUnmatched,
+  kNumReasons
+};
+const char* ReasonName(int r);
+
+// Where local gravity came from (IngestOptions::gravity_mps2).
+enum class GravitySource { kOption, kLatitude, kMetadata, kStandard };
+
+// Options resolved from the first file's metadata.
+struct Resolved {
+  bool has_pose = false, has_temp = false, has_chamber = false;
+  bool detector = false;  // runs from the static detector (else the pose column)
+  bool temp_raw = false;
+  std::optional<SensorProfile> profile;
+  std::array<std::string, 2> units{"counts", "counts"};
+  bool saturation = false;
+  std::array<double, 6> lo{}, hi{};
+  double rate_hz = 0;
+  double gravity = kStandardGravity;
+  GravitySource gravity_from = GravitySource::kStandard;
+  std::string gravity_source;  // for the summary
+};
+
+// Everything known before the first row: the plan, each log's column
+// mapping, the first log's header, the resolved options and the notes so far.
+struct ResolvedInputs {
+  bool imu_tk = false;
+  std::optional<PosePlan> plan;
+  std::vector<ColumnMapping> mappings;  // one per log
+  LogHeader first;
+  Resolved r;
+  std::vector<std::string> notes;
+};
+
+// Checks the options against the logs (kUsage errors), reads the plan and the
+// first log's header, and resolves profile, units, gravity, saturation
+// limits and rate.
+ResolvedInputs ResolveInputs(const IngestOptions& o, const std::vector<std::string>& logs,
+                             const std::string& plan_path);
+
+// The reader options of a log with `mapping`.
+LogReaderOptions ReaderOptions(const IngestOptions& o, const ColumnMapping& mapping);
+
+// A closed settled run (pose run or static interval).
+struct RunRecord {
+  PoseStats stats;
+  double temp_min = 0, temp_max = 0;
+  bool is_static = false;
+  std::optional<NoiseStats> noise;
+};
+
+// A motion segment between two stored runs.
+struct MotionRecord {
+  size_t from_run = 0, to_run = 0;
+  MotionSegment segment;
+};
+
+// What the passes over the rows leave.
+struct PassResults {
+  TemperatureTrace trace;
+  std::vector<RunRecord> runs;
+  std::vector<RunRecord> rests;  // pose-column logs: candidates for the noise statistics
+  std::vector<MotionRecord> motion;
+  std::array<long long, kNumReasons> rejected{};
+  long long rows_read = 0;  // rows of the counting pass, unmatched imu_tk rows included
+  long long gaps = 0;
+  double longest_gap = 0;
+  double first_t = 0, last_t = 0;
+  double mean_rate = 0;  // from the steps between rows; 0 when unknown
+  size_t intervals_found = 0;
+  double noise_floor = 0, threshold = 0;
+  long long motion_dropped = 0;
+  bool motion_capped = false;
+};
+
+// The plateaus built from the runs.
+struct AssembledPlateaus {
+  std::vector<Plateau> plateaus;
+  long long rows_used = 0;
+  int motion_kept = 0;
+  int noise_plateaus = 0;
+  long long noise_rows = 0, noise_rows_labelled_moving = 0;
+  bool ramp_bins = false;  // continuous-ramp mode grouped the runs
+};
+
+// Groups the runs into plateaus (by the trace's stable spans, or ramp bins),
+// matches detected intervals to plan poses, picks each plateau's noise
+// interval and attaches the motion segments; runs outside every plateau are
+// counted in res->rejected, notes appended to in->notes. Throws kInput when
+// there is no run or no plateau.
+AssembledPlateaus AssemblePlateaus(const IngestOptions& o, const std::vector<std::string>& logs,
+                                   ResolvedInputs* in, PassResults* res);
+
+// ---- small helpers shared by the steps
+// The metadata value of `key`, or nullptr when absent or empty.
+const std::string* Meta(const std::map<std::string, std::string>& m, const char* key);
+// v with `digits` decimals.
+std::string Fixed(double v, int digits);
+// Unit name in canonical spelling ("m/s2" -> "m/s^2", "dps" -> "deg/s", ...).
+std::string NormUnit(std::string u);
+
+}  // namespace chambercal::ingest::internal
