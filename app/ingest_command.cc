@@ -157,8 +157,7 @@ void AddCheckOptions(CLI::App* cmd, IngestArgs& a) {
   ingest::IngestOptions& o = a.options;
   // Site.
   cmd->add_option("--gravity", o.gravity_mps2, "local gravity [m/s^2]");
-  cmd->add_option("--latitude-deg", a.latitude_deg,
-                  "site latitude [deg] for WGS84 normal gravity")
+  cmd->add_option("--latitude-deg", a.latitude_deg, "site latitude [deg] for WGS84 normal gravity")
       ->each([options = &o](const std::string&) { options->has_latitude = true; });
   cmd->add_option("--height-m", o.height_m, "site ellipsoidal height [m]")->capture_default_str();
 

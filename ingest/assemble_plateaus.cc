@@ -71,8 +71,7 @@ std::vector<PlateauSpan> StableSpans(const IngestOptions& o, const std::string& 
   }
   const std::vector<RunRecord>& runs = res.runs;
   for (size_t i = 0; i < runs.size(); ++i) {
-    (*run_plateau)[i] =
-        FindSpan(spans, 0.5 * (runs[i].stats.t_start_s + runs[i].stats.t_end_s));
+    (*run_plateau)[i] = FindSpan(spans, 0.5 * (runs[i].stats.t_start_s + runs[i].stats.t_end_s));
   }
   return spans;
 }

@@ -1134,8 +1134,8 @@ class Passes {
       const std::string* b = Meta(h.metadata, key);
       if (a && b && *a != *b) {
         ThrowInput({h.path, 0, 0},
-                   std::string("metadata '") + key + "' is '" + *b + "' here but '" + *a +
-                       "' in " + first.path,
+                   std::string("metadata '") + key + "' is '" + *b + "' here but '" + *a + "' in " +
+                       first.path,
                    "the files of one sweep must come from one unit and configuration");
       }
     }
@@ -1272,8 +1272,7 @@ IngestStageSummary Summarize(const PlateausArtifact& a, const ResolvedInputs& in
   s.rate_hz = a.summary.rate_hz;
   s.notes = a.summary.notes;
   s.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_begin).count();
-  s.mb_per_s =
-      s.seconds > 0 ? static_cast<double>(s.bytes) * s.passes / 1e6 / s.seconds : 0;
+  s.mb_per_s = s.seconds > 0 ? static_cast<double>(s.bytes) * s.passes / 1e6 / s.seconds : 0;
   return s;
 }
 

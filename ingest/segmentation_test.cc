@@ -127,10 +127,9 @@ TEST(Plateaus, FindsHoldsOfAChamberProgram) {
     EXPECT_LE(spans[i].t_end_s, p.holds[i].second + 60) << i;
     temps.push_back(spans[i].temp_c);
   }
-  EXPECT_EQ(PlateauDirections(temps),
-            (std::vector<PlateauDirection>{PlateauDirection::kFirst, PlateauDirection::kHeating,
-                                           PlateauDirection::kHeating,
-                                           PlateauDirection::kCooling}));
+  EXPECT_EQ(PlateauDirections(temps), (std::vector<PlateauDirection>{
+                                          PlateauDirection::kFirst, PlateauDirection::kHeating,
+                                          PlateauDirection::kHeating, PlateauDirection::kCooling}));
   EXPECT_EQ(FindSpan(spans, 0.5 * (spans[1].t_start_s + spans[1].t_end_s)), 1);
   EXPECT_EQ(FindSpan(spans, spans[1].t_end_s + 1), -1);
 }
