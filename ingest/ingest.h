@@ -77,7 +77,8 @@ struct IngestOptions {
   // Folder of the profile files (empty = DefaultProfilesDir()).
   std::string profiles_dir;
   // Nominal sample rate [Hz]; 0 = metadata rate_hz, else the median of the
-  // first 2000 time steps.
+  // first 2000 time steps. A log without a time column (columns: t "-", or
+  // no "t" in the header) has t = row / rate_hz unless columns.rate_hz is set.
   double rate_hz = 0;
 
   // ---- site

@@ -203,8 +203,7 @@ void ResolveSaturation(const IngestOptions& o, ResolvedInputs* in) {
 
 // The nominal rate: the option, the mapping's (a log without time), the
 // metadata, else the median step of the first rows.
-void ResolveRate(const IngestOptions& o, const std::vector<std::string>& logs,
-                 ResolvedInputs* in) {
+void ResolveRate(const IngestOptions& o, const std::vector<std::string>& logs, ResolvedInputs* in) {
   Resolved& r = in->r;
   const ColumnMapping& mapping = in->mappings[0];
   if (o.rate_hz > 0) {
@@ -263,6 +262,10 @@ ResolvedInputs ResolveInputs(const IngestOptions& o, const std::vector<std::stri
     in.mappings = {ColumnMapping::ImuTk(Field::kAx), ColumnMapping::ImuTk(Field::kGx)};
   } else {
     in.mappings.assign(logs.size(), o.columns);
+    // A log without a time column takes its times from the rate option.
+    for (ColumnMapping& m : in.mappings) {
+      if (!(m.rate_hz > 0)) m.rate_hz = o.rate_hz;
+    }
   }
   {
     LogReaderOptions ro = ReaderOptions(o, in.mappings[0]);

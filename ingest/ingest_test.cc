@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <random>
 
 #include "core/atomic_file.h"
 #include "core/gravity.h"
@@ -718,6 +719,87 @@ TEST(IngestCommand, IngestsASimulatedSweep) {
     EXPECT_GT(a.plateaus[i].noise->t_end_s - a.plateaus[i].noise->t_start_s, 30);
   }
   EXPECT_EQ(a.summary.rows_used, static_cast<long long>(27 * 100 * truth.plateaus.size()));
+}
+
+// A logger without time and without header: six space-separated SI columns
+// `ax ay az gx gy gz` at 100 Hz, the sensor at rest in six poses (10 s each)
+// with 2 s quarter turns between them. --rate-hz gives the times (row /
+// rate) and the static detector finds the six rests. The noise (0.01 m/s^2,
+// 0.001 rad/s) is far below the turns: a 1 s window of it exceeds 4 x the
+// noise floor with a probability below 1e-10, so every hold is one interval
+// for any seed, and the threshold admits at most a few samples of a turn
+// (within 0.03 rad of the pose) into an interval.
+TEST(IngestCommand, SpaceSeparatedLogWithoutTimeTakesItsTimesFromTheRate) {
+  const std::string bin = CHAMBERCAL_BINARY;
+  if (!std::filesystem::exists(bin)) GTEST_SKIP() << bin << " not built";
+  constexpr double kRate = 100, kHoldS = 10, kTurnS = 2, kG = 9.81;
+  constexpr double kPi = 3.14159265358979323846;
+  const long long hold_rows = std::llround(kHoldS * kRate),
+                  turn_rows = std::llround(kTurnS * kRate);
+  const std::vector<Eigen::Vector3d> ups = {Eigen::Vector3d::UnitZ(),  Eigen::Vector3d::UnitX(),
+                                            Eigen::Vector3d::UnitY(),  -Eigen::Vector3d::UnitZ(),
+                                            -Eigen::Vector3d::UnitX(), -Eigen::Vector3d::UnitY()};
+  std::mt19937_64 rng(29);
+  std::normal_distribution<double> normal;
+  std::string log;
+  long long rows = 0;
+  const auto emit = [&](const Eigen::Vector3d& accel, const Eigen::Vector3d& gyro) {
+    char line[160];
+    std::snprintf(line, sizeof(line), "%.5f %.5f %.5f %.6f %.6f %.6f\n",
+                  accel.x() + 0.01 * normal(rng), accel.y() + 0.01 * normal(rng),
+                  accel.z() + 0.01 * normal(rng), gyro.x() + 0.001 * normal(rng),
+                  gyro.y() + 0.001 * normal(rng), gyro.z() + 0.001 * normal(rng));
+    log += line;
+    ++rows;
+  };
+  std::vector<long long> hold_start;
+  for (size_t k = 0; k < ups.size(); ++k) {
+    if (k > 0) {
+      // The up vector turns from ups[k - 1] to ups[k] about n = u0 x u1 at a
+      // constant rate; in the sensor frame the rate is -rate n.
+      const Eigen::Vector3d n = ups[k - 1].cross(ups[k]);
+      const double rate = kPi / 2 / kTurnS;
+      for (long long i = 0; i < turn_rows; ++i) {
+        const double angle =
+            (static_cast<double>(i) + 0.5) / static_cast<double>(turn_rows) * kPi / 2;
+        emit(kG * (std::cos(angle) * ups[k - 1] + std::sin(angle) * ups[k]), -rate * n);
+      }
+    }
+    hold_start.push_back(rows);
+    for (long long i = 0; i < hold_rows; ++i) emit(kG * ups[k], Eigen::Vector3d::Zero());
+  }
+  TempDir dir;
+  WriteText(dir.File("imu.txt"), log);
+  std::string out;
+  const int rc = RunCommand(bin + " ingest " + dir.File("imu.txt") +
+                                " --delimiter space --no-header --column t=- --column ax=#1"
+                                " --column ay=#2 --column az=#3 --column gx=#4 --column gy=#5"
+                                " --column gz=#6 --rate-hz 100 --accel-unit m/s^2"
+                                " --gyro-unit rad/s --gravity 9.81 -o " +
+                                dir.File("p.json"),
+                            &out);
+  ASSERT_EQ(rc, 0) << out;
+  const PlateausArtifact a = ReadPlateaus(dir.File("p.json"));
+  EXPECT_EQ(a.summary.rows_read, rows);
+  // t = row / rate: the mean step is 1 / rate up to rounding of the sums.
+  EXPECT_NEAR(a.summary.rate_hz, kRate, 1e-6);
+  EXPECT_NEAR(a.summary.duration_s, static_cast<double>(rows - 1) / kRate, 1e-9);
+  ASSERT_EQ(a.plateaus.size(), 1u);
+  const Plateau& p = a.plateaus[0];
+  EXPECT_FALSE(p.temp_known);
+  ASSERT_EQ(p.poses.size(), ups.size());
+  for (size_t k = 0; k < ups.size(); ++k) {
+    const PoseStats& s = p.poses[k];
+    // Inside the hold and at most half of each neighbouring turn, and at
+    // least the hold less the detector's centred 1 s window (the rows within
+    // half a window of a turn see it) and a row at each end.
+    const double t0 = static_cast<double>(hold_start[k]) / kRate;
+    EXPECT_GT(s.t_start_s, t0 - kTurnS / 2) << k;
+    EXPECT_LT(s.t_end_s, t0 + kHoldS + kTurnS / 2) << k;
+    EXPECT_GE(s.t_end_s - s.t_start_s, kHoldS - 1.0 - 2 / kRate) << k;
+    EXPECT_LT(std::acos(s.mean[0].normalized().dot(ups[k])), 1.0 * kPi / 180) << k;
+  }
+  EXPECT_EQ(p.motion.size(), ups.size() - 1);
 }
 
 }  // namespace
