@@ -40,7 +40,43 @@ struct SimulateArgs {
   std::string plan_path;
   double start_c = 0;
   double latitude_deg = 0, height_m = 0;
+  // Effects outside the calibration model (SimulateOptions), as given.
+  std::vector<double> lever_arm_m, g_sensitivity_dps_per_g, accel_quadratic, gyro_quadratic;
+  std::vector<int> mislabel;
 };
+
+// A 3-vector from 1 value (all axes) or 3 values.
+Eigen::Vector3d AxesOf(const std::vector<double>& v, const std::string& flag) {
+  if (v.size() == 1) return Eigen::Vector3d::Constant(v[0]);
+  if (v.size() == 3) return Eigen::Vector3d(v[0], v[1], v[2]);
+  throw Error(ErrorKind::kUsage, flag + " takes 1 or 3 values", "e.g. " + flag + " 0.03,0.02,0.01");
+}
+
+// The effects given on the command line, into the options.
+void SetEffects(const SimulateArgs& a, SimulateOptions* o) {
+  constexpr double kRadPerDeg = 3.14159265358979323846 / 180.0;
+  if (!a.lever_arm_m.empty()) o->lever_arm_m = AxesOf(a.lever_arm_m, "--lever-arm-m");
+  const std::vector<double>& k = a.g_sensitivity_dps_per_g;
+  const double to_si = kRadPerDeg / kStandardGravity;  // (deg/s)/g -> (rad/s)/(m/s^2)
+  if (k.size() == 9) {
+    for (int i = 0; i < 9; ++i) o->g_sensitivity(i / 3, i % 3) = k[i] * to_si;
+  } else if (!k.empty()) {
+    o->g_sensitivity = (AxesOf(k, "--g-sensitivity-dps-per-g") * to_si).asDiagonal();
+  }
+  if (!a.accel_quadratic.empty()) {
+    o->quadratic_scale[0] = AxesOf(a.accel_quadratic, "--accel-quadratic-scale");
+  }
+  if (!a.gyro_quadratic.empty()) {
+    o->quadratic_scale[1] = AxesOf(a.gyro_quadratic, "--gyro-quadratic-scale");
+  }
+  if (!a.mislabel.empty()) {
+    if (a.mislabel.size() != 3) {
+      throw Error(ErrorKind::kUsage, "--mislabel takes PLATEAU,POSE,AS_POSE",
+                  "e.g. --mislabel 0,5,8 writes pose 5 of the first plateau as pose 8");
+    }
+    o->mislabel = {a.mislabel[0], a.mislabel[1], a.mislabel[2]};
+  }
+}
 
 }  // namespace
 
@@ -129,6 +165,31 @@ void AddSimulateCommand(CLI::App& app) {
   cmd->add_flag("--no-pose-column{false}", o.pose_column,
                 "leave out the pose column (a log for reference-free calibration)");
   cmd->add_flag("--no-chamber-column{false}", o.chamber_column, "leave out the chamber_c column");
+  cmd->add_option("--lever-arm-m", args->lever_arm_m,
+                  "IMU position off the rate-table axis, platform frame [m], x,y,z (adds the "
+                  "centripetal acceleration of spinning poses; default 0: off)")
+      ->delimiter(',');
+  cmd->add_option("--g-sensitivity-dps-per-g", args->g_sensitivity_dps_per_g,
+                  "gyroscope g-sensitivity [(deg/s)/g]: 1 value or x,y,z (diagonal) or 9 values "
+                  "(row-major matrix); default 0: off")
+      ->delimiter(',');
+  cmd->add_option("--accel-clip-counts", o.accel_clip_counts,
+                  "accelerometer output saturates at +-N counts (0: off, the register range only)")
+      ->capture_default_str();
+  cmd->add_option("--gyro-clip-counts", o.gyro_clip_counts,
+                  "gyroscope output saturates at +-N counts (0: off, the register range only)")
+      ->capture_default_str();
+  cmd->add_option("--accel-quadratic-scale", args->accel_quadratic,
+                  "accelerometer second-order scale term: error at full-scale input as a "
+                  "fraction of full scale, 1 value or x,y,z (default 0: off)")
+      ->delimiter(',');
+  cmd->add_option("--gyro-quadratic-scale", args->gyro_quadratic,
+                  "gyroscope second-order scale term, as --accel-quadratic-scale")
+      ->delimiter(',');
+  cmd->add_option("--mislabel", args->mislabel,
+                  "PLATEAU,POSE,AS_POSE: write the hold of POSE in plateau PLATEAU (0-based) with "
+                  "the label AS_POSE (default: off)")
+      ->delimiter(',');
   cmd->add_flag("--gzip", o.gzip, "write log.csv.gz instead of log.csv");
   cmd->add_option("--gzip-level", o.gzip_level, "zlib level 1 (fast) .. 9 (small)")
       ->check(CLI::Range(1, 9))
@@ -137,6 +198,7 @@ void AddSimulateCommand(CLI::App& app) {
   cmd->callback([args, cmd] {
     SimulateOptions options = args->options;
     options.chamber.setpoints_c = ParseSetpoints(args->plateaus);
+    SetEffects(*args, &options);
     if (cmd->count("--start-c") > 0) options.chamber.start_c = args->start_c;
     if (cmd->count("--latitude-deg") > 0) {
       if (cmd->count("--gravity") > 0) {

@@ -27,7 +27,27 @@ struct ThermalArgs {
   std::string joint_poses = "training";
   std::string joint_selection = "eb";
   double gravity_mps2 = 0;
+  bool accept_inconsistent = false;
 };
+
+// Refuses a fit.json with a plateau fit that failed the consistency gate
+// (fit/consistency.h): its parameters come from a model the data contradict.
+void CheckConsistentFits(const FitArtifact& fit, const std::string& path) {
+  for (const PlateauFit& p : fit.plateaus) {
+    for (Sensor s : kSensors) {
+      const SensorFit& f = p.sensor[static_cast<int>(s)];
+      if (f.status != kStatusInconsistent) continue;
+      throw Error(ErrorKind::kInput,
+                  "plateau " + std::to_string(p.plateau) + " " + SensorName(s) +
+                      ": the fit is inconsistent with its noise (" + ConsistencyText(f) +
+                      "): the data or the model is wrong (lever arm, g-sensitivity, clipping, "
+                      "mislabelled pose?)",
+                  "fix the data or the model and re-run fit, or pass --accept-inconsistent to "
+                  "use the fit anyway",
+                  {path, 0, 0});
+    }
+  }
+}
 
 void Run(const ThermalArgs& a) {
   ThermalOptions options = a.options;
@@ -44,6 +64,7 @@ void Run(const ThermalArgs& a) {
                 "pass --plateaus plateaus.json (the input of `chambercal fit`)");
   }
   const FitArtifact fit = ReadFit(a.fit);
+  if (!a.accept_inconsistent) CheckConsistentFits(fit, a.fit);
   ThermalSummary summary;
   ThermalModel model = FitThermalModel(options, fit, &summary);
   std::string report = a.verbose ? summary.FullReport() : summary.BriefReport();
@@ -145,6 +166,9 @@ void AddThermalCommand(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--gravity", args->gravity_mps2,
                   "local gravity [m/s^2] for the joint refinement (default: fit.json's)");
+  cmd->add_flag("--accept-inconsistent", args->accept_inconsistent,
+                "use plateau fits that failed fit's consistency gate (status \"inconsistent\": "
+                "chi-square far above the noise) instead of refusing them");
   cmd->add_flag("-v,--verbose", args->verbose,
                 "print the order and leave-one-plateau-out error of every parameter");
   cmd->callback([args] { Run(*args); });

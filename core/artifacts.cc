@@ -1,6 +1,7 @@
 #include "core/artifacts.h"
 
 #include <cmath>
+#include <cstdio>
 #include <cstdint>
 #include <limits>
 #include <nlohmann/json.hpp>
@@ -478,6 +479,25 @@ PlateausArtifact ParsePlateaus(const std::string& text, const std::string& path)
 }
 
 // ---------------------------------------------------------------- fit
+std::string ConsistencyText(const SensorFit& f) {
+  auto g3 = [](double v) {
+    char buf[32];
+    std::snprintf(buf, sizeof(buf), "%.3g", v);
+    return std::string(buf);
+  };
+  std::string s = "chi2/dof " + g3(f.dof > 0 ? f.chi2 / f.dof : 0) + " (chi2 " + g3(f.chi2) +
+                  " on " + std::to_string(f.dof) + " dof), p " + g3(f.p_value);
+  if (!f.worst_poses.empty()) {
+    s += "; worst poses by studentized leave-one-out t2 (3 dof):";
+    for (size_t i = 0; i < f.worst_poses.size(); ++i) {
+      const PoseDiscrepancy& d = f.worst_poses[i];
+      s += std::string(i ? ", " : " ") + std::to_string(d.pose) + " (" +
+           (d.train ? "train" : "test") + ") " + g3(d.t2);
+    }
+  }
+  return s;
+}
+
 namespace {
 void WriteSensorFit(JsonWriter& w, const SensorFit& f) {
   const Eigen::VectorXd sd = f.covariance.diagonal().cwiseMax(0).cwiseSqrt();
@@ -525,7 +545,21 @@ void WriteSensorFit(JsonWriter& w, const SensorFit& f) {
       .Field("robust_iterations", f.robust_iterations);
   w.Key("outliers").BeginArray();
   for (const int i : f.outliers) w.Int(i);
-  w.EndArray().Field("residual_scale", f.residual_scale).EndObject();
+  w.EndArray().Field("residual_scale", f.residual_scale);
+  if (f.p_value >= 0) {
+    w.Field("chi2", f.chi2).Field("p_value", f.p_value);
+    w.Key("worst_poses").BeginArray();
+    for (const PoseDiscrepancy& d : f.worst_poses) {
+      w.BeginObject()
+          .Field("pose", d.pose)
+          .Field("split", d.train ? "train" : "test")
+          .Field("t2", d.t2)
+          .Field("p_value", d.p_value)
+          .EndObject();
+    }
+    w.EndArray();
+  }
+  w.EndObject();
 }
 SensorFit ToSensorFit(const Json& j, const std::string& path) {
   SensorFit f;
@@ -578,6 +612,18 @@ SensorFit ToSensorFit(const Json& j, const std::string& path) {
   }
   if (j.contains("outliers")) f.outliers = j.at("outliers").get<std::vector<int>>();
   if (j.contains("residual_scale")) f.residual_scale = j.at("residual_scale").get<double>();
+  if (j.contains("p_value")) {
+    f.chi2 = j.at("chi2").get<double>();
+    f.p_value = j.at("p_value").get<double>();
+    for (const Json& dj : j.at("worst_poses")) {
+      PoseDiscrepancy d;
+      d.pose = GetInt<int>(dj.at("pose"), "pose");
+      d.train = dj.at("split").get<std::string>() == "train";
+      d.t2 = dj.at("t2").get<double>();
+      d.p_value = dj.at("p_value").get<double>();
+      f.worst_poses.push_back(d);
+    }
+  }
   return f;
 }
 }  // namespace

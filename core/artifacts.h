@@ -130,8 +130,24 @@ struct PoseResidual {
   double weight = 1;
 };
 
+// One pose's studentized leave-one-out residual (fit/consistency.h): the
+// whitened error of predicting the pose from a fit without it,
+// chi-square(3) distributed under a correct model.
+struct PoseDiscrepancy {
+  int pose = -1;
+  bool train = true;
+  double t2 = 0;
+  double p_value = 1;  // P(chi-square(3) >= t2)
+};
+
+// SensorFit::status of a converged fit whose chi-square is far above what
+// its noise allows (fit/consistency.h).
+inline constexpr const char* kStatusInconsistent = "inconsistent";
+
 struct SensorFit {
-  std::string status;          // "converged" or the reason it did not
+  // "converged", "inconsistent" (converged, but failed the consistency gate)
+  // or the reason the solver did not converge.
+  std::string status;
   bool converged = false;
   int iterations = 0;
   double cost = 0;             // final objective value (chi-square)
@@ -176,7 +192,19 @@ struct SensorFit {
   // poses with rho above the outlier threshold times this. Reference-free
   // gyroscope: of the motion residuals.
   double residual_scale = 1;
+  // Consistency gate (fit/consistency.h; written only when it ran, i.e.
+  // p_value >= 0): the training chi-square with unit weights, its upper-tail
+  // probability with `dof` degrees of freedom, and the poses with the
+  // largest studentized leave-one-out residual, largest first.
+  double chi2 = 0;
+  double p_value = -1;
+  std::vector<PoseDiscrepancy> worst_poses;
 };
+
+// The consistency gate's result of a fit as one line: chi2/dof, chi2, dof,
+// p and the worst poses, e.g. "chi2/dof 12.3 (chi2 850 on 69 dof), p 1.2e-40;
+// worst poses by studentized leave-one-out t2 (3 dof): 8 (train) 412, ...".
+std::string ConsistencyText(const SensorFit& fit);
 
 struct PlateauFit {
   int plateau = 0;

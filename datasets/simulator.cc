@@ -27,6 +27,8 @@ constexpr uint64_t kPoseStatsStream = 3;
 std::string FlagOf(const std::string& field) {
   if (field == "setpoints_c") return "--plateaus";
   if (field == "gravity_mps2") return "--gravity";
+  if (field == "g_sensitivity") return "--g-sensitivity-dps-per-g";
+  if (field == "quadratic_scale") return "--accel-quadratic-scale/--gyro-quadratic-scale";
   std::string flag = "--" + field;
   for (char& c : flag) c = c == '_' ? '-' : c;
   return flag;
@@ -58,6 +60,14 @@ void CheckOptions(const SimulateOptions& o) {
   Require(o.temp_decimals <= 9, "temp_decimals", "must be <= 9");
   Require(o.chamber_decimals <= 9, "chamber_decimals", "must be <= 9");
   Require(!o.gzip || (o.gzip_level >= 1 && o.gzip_level <= 9), "gzip_level", "must be 1..9");
+  Require(o.lever_arm_m.allFinite(), "lever_arm_m", "must be finite");
+  Require(o.g_sensitivity.allFinite(), "g_sensitivity", "must be finite");
+  Require(std::isfinite(o.accel_clip_counts) && o.accel_clip_counts >= 0, "accel_clip_counts",
+          "must be >= 0");
+  Require(std::isfinite(o.gyro_clip_counts) && o.gyro_clip_counts >= 0, "gyro_clip_counts",
+          "must be >= 0");
+  Require(o.quadratic_scale[0].allFinite() && o.quadratic_scale[1].allFinite(), "quadratic_scale",
+          "must be finite");
   CheckChamberOptions(o.chamber);
 }
 
@@ -124,14 +134,17 @@ inline double RoundHalfAway(double x) {
   return r;
 }
 
-// One output sample of one sensor: stage(M s_true + b + sigma .* z). The
+// One output sample of one sensor: stage(u + quad .* u.^2 + b + sigma .* z),
+// u = M s_true (quad = q / FS, see SimulateOptions::quadratic_scale). The
 // three axes draw their normals in x, y, z order.
 inline Eigen::Vector3d MeasureSample(const Eigen::Matrix3d& M, const Eigen::Vector3d& b,
                                      const Eigen::Vector3d& sigma, const Eigen::Vector3d& s_true,
-                                     bool round_to_integer, double lo, double hi, SimRng* rng,
-                                     long long* saturated) {
-  Eigen::Vector3d v = M * s_true + b;
+                                     const Eigen::Vector3d& quad, bool round_to_integer, double lo,
+                                     double hi, SimRng* rng, long long* saturated) {
+  const Eigen::Vector3d u = M * s_true;
+  Eigen::Vector3d v = u + b;
   for (int a = 0; a < 3; ++a) {
+    if (quad[a] != 0) v[a] += quad[a] * u[a] * u[a];
     double x = v[a] + sigma[a] * rng->Normal();
     if (round_to_integer) x = RoundHalfAway(x);
     if (x < lo) {
@@ -144,6 +157,31 @@ inline Eigen::Vector3d MeasureSample(const Eigen::Matrix3d& M, const Eigen::Vect
     v[a] = x;
   }
   return v;
+}
+
+// The output stage with the options' clipping levels (inside the register
+// range) and the quadratic terms as q / FS per sensor and axis.
+OutputStage ClippedStage(const SimulateOptions& o, bool si, std::array<Eigen::Vector3d, 2>* quad) {
+  OutputStage stage = MakeOutputStage(o.chip, si);
+  const std::array<double, 2> clip{o.accel_clip_counts, o.gyro_clip_counts};
+  for (int s = 0; s < 2; ++s) {
+    const double scale = si ? 1.0 / o.chip.sensor[s].nominal_counts_per_si : 1.0;
+    (*quad)[s] = o.quadratic_scale[s] / stage.max_output[s];
+    if (clip[s] <= 0) continue;
+    stage.min_output[s] = std::max(stage.min_output[s], -clip[s] * scale);
+    stage.max_output[s] = std::min(stage.max_output[s], clip[s] * scale);
+  }
+  return stage;
+}
+
+// The sensors' inputs at a fixture state: specific force (gravity and the
+// lever arm's centripetal term) and the gyroscope's rate plus K_g f.
+std::array<Eigen::Vector3d, 2> SensorInputs(const SimulateOptions& o, double g,
+                                            const FixtureState& motion) {
+  std::array<Eigen::Vector3d, 2> in{g * motion.up, motion.omega};
+  if (!o.lever_arm_m.isZero()) in[0] += motion.omega.cross(motion.omega.cross(o.lever_arm_m));
+  if (!o.g_sensitivity.isZero()) in[1] += o.g_sensitivity * in[0];
+  return in;
 }
 
 const PosePlan& PlanOf(const SimulateOptions& options, PosePlan* storage) {
@@ -206,7 +244,8 @@ SimulateSummary SimulateRows(const SimulateOptions& options, TruthArtifact* trut
   const double rate = options.rate_hz;
   const Eigen::Vector3d home_up = Eigen::Vector3d::UnitZ();
   const std::vector<FixtureSegment> tumble = BuildTumble(plan, options.fixture, rate, home_up);
-  const OutputStage stage = MakeOutputStage(options.chip, TruthIsSi(truth));
+  std::array<Eigen::Vector3d, 2> quad;
+  const OutputStage stage = ClippedStage(options, TruthIsSi(truth), &quad);
   std::array<Eigen::Vector3d, 2> sigma;
   for (Sensor s : kSensors) sigma[static_cast<int>(s)] = NoiseSigmaPerSample(truth, s, rate);
   const std::vector<double>& setpoints = options.chamber.setpoints_c;
@@ -350,10 +389,11 @@ SimulateSummary SimulateRows(const SimulateOptions& options, TruthArtifact* trut
     row.sensor_c = temp;
     row.pose = motion.label;
     row.plateau = phase == Phase::kRamp || phase == Phase::kTail ? -1 : static_cast<int>(plateau);
-    row.s_true[0] = g * motion.up;
-    row.s_true[1] = motion.omega;
+    const SimulateOptions::Mislabel& ml = options.mislabel;
+    if (ml.plateau >= 0 && row.plateau == ml.plateau && row.pose == ml.pose) row.pose = ml.as_pose;
+    row.s_true = SensorInputs(options, g, motion);
     for (int s = 0; s < 2; ++s) {
-      row.out[s] = MeasureSample(lin.M[s], lin.b[s], sigma[s], row.s_true[s],
+      row.out[s] = MeasureSample(lin.M[s], lin.b[s], sigma[s], row.s_true[s], quad[s],
                                  stage.round_to_integer[s], stage.min_output[s],
                                  stage.max_output[s], &rng, &summary.saturated_samples[s]);
     }
@@ -521,8 +561,9 @@ std::vector<PoseStats> SimulatePoseStats(const TruthArtifact& truth, const PoseP
     for (int k = 0; k < samples_per_pose; ++k) {
       for (int s = 0; s < 2; ++s) {
         const Eigen::Vector3d v =
-            MeasureSample(lin.M[s], lin.b[s], sigma[s], s_true[s], stage.round_to_integer[s],
-                          stage.min_output[s], stage.max_output[s], &rng, &saturated);
+            MeasureSample(lin.M[s], lin.b[s], sigma[s], s_true[s], Eigen::Vector3d::Zero(),
+                          stage.round_to_integer[s], stage.min_output[s], stage.max_output[s],
+                          &rng, &saturated);
         if (k == 0) {
           shift[s] = v;
           sum[s].setZero();

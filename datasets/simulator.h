@@ -23,7 +23,9 @@
 // sample from the unit's cubics (datasets/unit_model.h), sigma = noise density
 // * sqrt(rate_hz) (Allan convention: sigma_allan(tau) = density / sqrt(tau)),
 // and stage() rounding to integer counts and clamping to the register range
-// (count mode) or only clamping (SI mode).
+// (count mode) or only clamping (SI mode). Optional effects outside that
+// model (lever arm, g-sensitivity, clipping, quadratic scale, a mislabelled
+// pose) are listed in SimulateOptions; all are off by default.
 //
 // Log columns: t,temp_c,ax,ay,az,gx,gy,gz,pose,chamber_c (the last two can be
 // left out). t = i / rate_hz
@@ -108,6 +110,39 @@ struct SimulateOptions {
   // zlib compression level 1 (fast) .. 9 (small).
   int gzip_level = 6;
 
+  // Rig and sensor effects outside the calibration model, each off by
+  // default (with all off the output is byte-identical to a run without
+  // them); for testing that a wrong model is detected, not hidden.
+  //
+  // Position of the IMU relative to the rate-table axis, platform frame [m]:
+  // the accelerometer's input is the specific force f = g up + omega x (omega
+  // x r) (centripetal term; the tangential term domega/dt x r during spin-ups
+  // and moves is left out: those samples are not labelled with a pose).
+  Eigen::Vector3d lever_arm_m = Eigen::Vector3d::Zero();
+  // Gyroscope g-sensitivity, input-referred [rad/s per m/s^2]: the
+  // gyroscope's input is omega + K_g f (so out = K inv(T) (omega + K_g f) + b).
+  Eigen::Matrix3d g_sensitivity = Eigen::Matrix3d::Zero();
+  // Clipping: outputs saturate at +-N counts (N / nominal sensitivity in SI
+  // mode), when that is inside the register range; 0 = off.
+  double accel_clip_counts = 0;
+  double gyro_clip_counts = 0;
+  // Second-order scale term per sensor (index by Sensor) and axis: with u =
+  // K inv(T) s_true (output units, before offset and noise) and FS the
+  // register's positive limit (output units), the output is
+  //   u_a + q_a u_a^2 / FS_a + b_a + noise,
+  // i.e. q_a is the error as a fraction of full scale at full-scale input.
+  std::array<Eigen::Vector3d, 2> quadratic_scale{Eigen::Vector3d::Zero(),
+                                                 Eigen::Vector3d::Zero()};
+  // A mislabelled pose: in plateau `plateau` (index into the setpoints), the
+  // hold of pose `pose` is written with the label `as_pose` (the truth and
+  // the motion are those of `pose`). plateau < 0 = off.
+  struct Mislabel {
+    int plateau = -1;
+    int pose = -1;
+    int as_pose = -1;
+  };
+  Mislabel mislabel;
+
   // Called about every million rows with (rows so far, t [s]); may be empty.
   std::function<void(long long rows, double t_s)> progress;
 };
@@ -156,7 +191,9 @@ struct SimRow {
   int plateau = -1;  // index into the setpoints, -1 during ramps
   // Sensor outputs (after rounding / clamping) and the true inputs, per sensor.
   std::array<Eigen::Vector3d, 2> out;
-  std::array<Eigen::Vector3d, 2> s_true;  // m/s^2, rad/s; platform frame
+  // m/s^2, rad/s; platform frame: specific force (with the lever arm's
+  // centripetal term) and rate (plus K_g f).
+  std::array<Eigen::Vector3d, 2> s_true;
 };
 
 // The unit a run uses: options.truth, or DrawTruth(options.chip, options.seed,

@@ -4,6 +4,7 @@
 #include <unistd.h>
 #include <zlib.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <map>
@@ -441,6 +442,126 @@ TEST(Simulator, OutputsSaturateAtTheRegisterRange) {
   EXPECT_EQ(out_of_range, 0);
   EXPECT_GT(s.saturated_samples[0], 0);
   EXPECT_EQ(s.saturated_samples[1], 0);
+}
+
+// ------------------------------------------------------------------ effects
+// Rows of a one-plateau SI sweep (no rounding, so that two runs with the
+// same seed draw the same noise and differ by exactly the effect's term).
+std::vector<SimRow> EffectRows(const SimulateOptions& o) {
+  std::vector<SimRow> rows;
+  SimulateRows(o, nullptr, [&](const SimRow& r) { rows.push_back(r); });
+  return rows;
+}
+
+SimulateOptions EffectOptions() {
+  SimulateOptions o = SmallOptions();
+  o.chamber.setpoints_c = {25};
+  o.si_units = true;
+  return o;
+}
+
+// The lever arm adds omega x (omega x r) to the specific force of spinning
+// poses and nothing at rest; the output moves by K inv(T) of it. Both are
+// identities of the same noise draws, exact to rounding (1e-9 of g).
+TEST(SimulatorEffects, LeverArmAddsTheCentripetalAcceleration) {
+  SimulateOptions o = EffectOptions();
+  const std::vector<SimRow> plain = EffectRows(o);
+  o.lever_arm_m = Eigen::Vector3d(0.03, 0.02, 0.01);
+  const std::vector<SimRow> arm = EffectRows(o);
+  const TruthArtifact truth = UnitTruth(o);
+  ASSERT_EQ(plain.size(), arm.size());
+  int spinning = 0;
+  for (size_t i = 0; i < arm.size(); ++i) {
+    const Eigen::Vector3d w = plain[i].s_true[1];
+    const Eigen::Vector3d c = w.cross(w.cross(o.lever_arm_m));
+    EXPECT_LT((arm[i].s_true[0] - plain[i].s_true[0] - c).norm(), 1e-12);
+    if (arm[i].pose >= 0 && w.norm() > 1) {
+      ++spinning;
+      // The mean of a pose is g up + c: c is -|w|^2 r_perp, here non-zero.
+      EXPECT_GT(c.norm(), 0.5 * w.squaredNorm() * 0.01);
+      const Eigen::Matrix3d m = truth.Evaluate(Sensor::kAccel, arm[i].sensor_c).M();
+      EXPECT_LT((arm[i].out[0] - plain[i].out[0] - m * c).norm(), 1e-9);
+    }
+    EXPECT_EQ(arm[i].out[1], plain[i].out[1]);
+  }
+  EXPECT_GT(spinning, 0);
+}
+
+// K_g f enters the gyroscope's input: at rest the output moves by
+// K inv(T) K_g g up.
+TEST(SimulatorEffects, GSensitivityAddsKgTimesSpecificForce) {
+  SimulateOptions o = EffectOptions();
+  const std::vector<SimRow> plain = EffectRows(o);
+  o.g_sensitivity = Eigen::Matrix3d::Identity() * (0.1 * kDeg / kStandardGravity);
+  const std::vector<SimRow> kg = EffectRows(o);
+  const TruthArtifact truth = UnitTruth(o);
+  for (size_t i = 0; i < kg.size(); ++i) {
+    const Eigen::Vector3d f = plain[i].s_true[0];
+    const Eigen::Matrix3d m = truth.Evaluate(Sensor::kGyro, kg[i].sensor_c).M();
+    EXPECT_LT((kg[i].out[1] - plain[i].out[1] - m * o.g_sensitivity * f).norm(), 1e-12);
+    EXPECT_EQ(kg[i].out[0], plain[i].out[0]);
+  }
+}
+
+// The quadratic term is q u^2 / FS: at full-scale input (u = FS) it is q FS.
+TEST(SimulatorEffects, QuadraticScaleIsAFractionOfFullScale) {
+  SimulateOptions o = EffectOptions();
+  const std::vector<SimRow> plain = EffectRows(o);
+  o.quadratic_scale[0] = Eigen::Vector3d(0.01, -0.02, 0.005);
+  const std::vector<SimRow> quad = EffectRows(o);
+  const TruthArtifact truth = UnitTruth(o);
+  const double fs = MakeOutputStage(o.chip, true).max_output[0];
+  for (size_t i = 0; i < quad.size(); i += 97) {
+    const Eigen::Vector3d u =
+        truth.Evaluate(Sensor::kAccel, quad[i].sensor_c).M() * plain[i].s_true[0];
+    for (int a = 0; a < 3; ++a) {
+      EXPECT_NEAR(quad[i].out[0][a] - plain[i].out[0][a],
+                  o.quadratic_scale[0][a] * u[a] * u[a] / fs, 1e-12);
+    }
+  }
+}
+
+// Clipping saturates the output at +-N counts and counts what it clipped;
+// everything inside the level is unchanged. At 2100 deg/s the ITG-3200's
+// spin axis reads >= 0.98 x 14.375 x 2100 - 72 > 29500 counts unclipped.
+TEST(SimulatorEffects, ClippingSaturatesAtTheLevel) {
+  SimulateOptions o = SmallOptions();
+  o.chamber.setpoints_c = {25};
+  o.rate_table_dps = 2100;
+  const std::vector<SimRow> plain = EffectRows(o);
+  o.gyro_clip_counts = 28750;
+  std::vector<SimRow> clipped;
+  const SimulateSummary s =
+      SimulateRows(o, nullptr, [&](const SimRow& r) { clipped.push_back(r); });
+  long long expected = 0;
+  for (size_t i = 0; i < clipped.size(); ++i) {
+    for (int a = 0; a < 3; ++a) {
+      const double v = plain[i].out[1][a];
+      const double want = std::clamp(v, -28750.0, 28750.0);
+      EXPECT_EQ(clipped[i].out[1][a], want);
+      expected += v != want;
+    }
+    EXPECT_EQ(clipped[i].out[0], plain[i].out[0]);
+  }
+  EXPECT_GT(expected, 0);
+  EXPECT_EQ(s.saturated_samples[1], expected);
+}
+
+// The mislabelled hold carries the other label in that plateau only; the
+// data are those of the true pose.
+TEST(SimulatorEffects, MislabelRelabelsOneHold) {
+  SimulateOptions o = SmallOptions();
+  const std::vector<SimRow> plain = EffectRows(o);
+  o.mislabel = {1, 5, 8};
+  const std::vector<SimRow> ml = EffectRows(o);
+  int relabelled = 0;
+  for (size_t i = 0; i < ml.size(); ++i) {
+    EXPECT_EQ(ml[i].out[0], plain[i].out[0]);
+    const bool hit = plain[i].plateau == 1 && plain[i].pose == 5;
+    EXPECT_EQ(ml[i].pose, hit ? 8 : plain[i].pose);
+    relabelled += hit;
+  }
+  EXPECT_EQ(relabelled, std::llround(o.fixture.hold_s * o.rate_hz));
 }
 
 // ------------------------------------------------------------------ files

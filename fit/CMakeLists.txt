@@ -1,4 +1,5 @@
 add_library(chambercal_fit
+  consistency.cc
   fit_stage.cc
   fit_util.cc
   least_squares.cc
@@ -29,7 +30,7 @@ target_include_directories(chambercal_fit_testing PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(chambercal_fit_testing PUBLIC chambercal_fit chambercal_core)
 
 chambercal_add_test(fit_test
-  SOURCES least_squares_test.cc static_fit_test.cc rotation_test.cc reference_free_test.cc
+  SOURCES consistency_test.cc least_squares_test.cc static_fit_test.cc rotation_test.cc reference_free_test.cc
           fit_stage_test.cc
   LIBS chambercal_fit chambercal_fit_testing)
 

@@ -42,6 +42,11 @@ void Record(const SensorFit& fit, Sensor sensor, const Plateau& plateau, int der
     sum->warnings.push_back(PlateauText(plateau) + " " + SensorName(sensor) + ": solver " +
                             fit.status);
   }
+  if (fit.status == kStatusInconsistent) {
+    ++sum->inconsistent;
+    sum->warnings.push_back(PlateauText(plateau) + " " + SensorName(sensor) +
+                            ": inconsistent fit, " + ConsistencyText(fit));
+  }
   if (!fit.outliers.empty()) {
     std::string ids;
     for (int id : fit.outliers) ids += (ids.empty() ? "" : ", ") + std::to_string(id);
@@ -95,7 +100,9 @@ void SetFromProfile(const SensorProfile& profile, const std::array<double, 2>& u
 std::string FitStageSummary::BriefReport() const {
   std::ostringstream s;
   s << "fit (" << mode << "): " << plateaus << " plateaus, " << fits << " sensor fits, "
-    << not_converged << " not converged, " << outlier_poses << " outlier residuals, "
+    << not_converged << " not converged, ";
+  if (inconsistent > 0) s << inconsistent << " inconsistent, ";
+  s << outlier_poses << " outlier residuals, "
     << total_iterations << " Ipopt iterations, " << seconds << " s";
   for (const auto& w : warnings) s << "\n  warning: " << w;
   return s.str();
@@ -229,6 +236,7 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
           throw with_context(e);
         }
         pf.sensor[si] = std::move(r.fit);
+        CheckConsistency(options.consistency, options.estimator, obs, &pf.sensor[si]);
         Record(pf.sensor[si], sensor, plateau, r.solver.derivative_check_errors, &sum);
       }
     }

@@ -17,6 +17,7 @@
 
 #include "core/artifacts.h"
 #include "core/profile.h"
+#include "fit/consistency.h"
 #include "fit/reference_free.h"
 #include "fit/static_fit.h"
 
@@ -54,6 +55,9 @@ struct FitStageOptions {
   std::array<double, 2> bias_bound_si{0, 0};
   // Options only the reference-free mode uses.
   ReferenceFreeOptions reference_free;
+  // Consistency gate of the known-orientation fits (p < 1e-6 by default; not
+  // run in reference-free mode, whose gyroscope chi-square is not honest).
+  ConsistencyOptions consistency;
 };
 
 struct FitStageSummary {
@@ -61,6 +65,7 @@ struct FitStageSummary {
   int plateaus = 0;
   int fits = 0;           // plateaus x sensors
   int not_converged = 0;  // fits whose solver status is not usable
+  int inconsistent = 0;   // converged fits that failed the consistency gate
   int total_iterations = 0;
   int outlier_poses = 0;            // pose residuals flagged as outliers, all fits
   int derivative_check_errors = 0;  // with StaticFitOptions::solver.check_derivatives

@@ -302,6 +302,32 @@ void ScalarCheck(std::vector<Check>* out, const std::string& sensor, const std::
   out->push_back(c);
 }
 
+// Fails when any plateau fit failed the consistency gate; absent when the
+// gate did not run on any plateau (reference-free fits, older fit.json).
+void ConsistencyCheck(std::vector<Check>* out, const std::string& sensor,
+                      const std::vector<PlateauQuantities>& plateaus) {
+  const PlateauQuantities* worst = nullptr;
+  int tested = 0, bad = 0;
+  for (const PlateauQuantities& p : plateaus) {
+    if (!Set(p.p_value)) continue;
+    ++tested;
+    bad += p.inconsistent ? 1 : 0;
+    if (worst == nullptr || p.p_value < worst->p_value) worst = &p;
+  }
+  if (worst == nullptr) return;
+  Check c;
+  c.kind = CheckKind::kConsistency;
+  c.sensor = sensor;
+  c.name = "data / model consistency (chi-square vs noise)";
+  c.limit = "every plateau fit consistent";
+  c.measured = bad == 0 ? "all " + std::to_string(tested) + " consistent"
+                        : std::to_string(bad) + " of " + std::to_string(tested) + " inconsistent";
+  c.detail = "worst: plateau " + std::to_string(worst->plateau) + ", " + worst->consistency;
+  if (bad > 0) c.detail = "data or model wrong, not the unit; " + c.detail;
+  c.status = bad == 0 ? CheckStatus::kPass : CheckStatus::kFail;
+  out->push_back(c);
+}
+
 }  // namespace
 
 std::vector<Check> EvaluateLimits(const Limits& limits, const UnitQuantities& q) {
@@ -311,6 +337,7 @@ std::vector<Check> EvaluateLimits(const Limits& limits, const UnitQuantities& q)
     const SensorQuantities& sq = q.sensor[static_cast<int>(s)];
     const SensorLimits& sl = limits.sensor[static_cast<int>(s)];
     const std::string sn = SensorName(s);
+    ConsistencyCheck(&out, sn, sq.plateaus);
     if (limits.require_converged) {
       Check c;
       c.sensor = sn;

@@ -92,7 +92,13 @@ Limits ParseLimits(const std::string& text, const std::string& path);
 enum class CheckStatus { kPass, kFail, kNotEvaluated };
 const char* CheckStatusName(CheckStatus s);  // "PASS", "FAIL", "n/a"
 
+// kLimit: the unit against a limit. kConsistency: whether the data fit the
+// calibration model at all (fit's consistency gate); its failure says the
+// data or the model is wrong, not the unit, and the calibration is void.
+enum class CheckKind { kLimit, kConsistency };
+
 struct Check {
+  CheckKind kind = CheckKind::kLimit;
   std::string sensor;    // "accel", "gyro", or "unit"
   std::string name;      // what is checked
   std::string measured;  // formatted value with unit (worst axis/plateau)
@@ -101,7 +107,9 @@ struct Check {
   CheckStatus status = CheckStatus::kNotEvaluated;
 };
 
-// Evaluates every limit that is set. Limits whose quantity is missing (no
+// Evaluates every limit that is set, and per sensor a kConsistency check
+// when fit.json carries the consistency gate's result (it fails when any
+// plateau fit is inconsistent). Limits whose quantity is missing (no
 // noise statistics, no fit) give kNotEvaluated, which does not fail the unit.
 std::vector<Check> EvaluateLimits(const Limits& limits, const UnitQuantities& q);
 // True when no check failed.

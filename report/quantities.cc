@@ -202,6 +202,11 @@ UnitQuantities ComputeQuantities(const ThermalModel& model, const FitArtifact* f
         pq.converged = f.converged;
         pq.iterations = f.iterations;
         pq.cost = f.cost;
+        if (f.p_value >= 0) {
+          pq.p_value = f.p_value;
+          pq.inconsistent = f.status == kStatusInconsistent;
+          pq.consistency = ConsistencyText(f);
+        }
         if (!f.residual_unit.empty()) {
           pq.rms_unit = ResidualUnitLabel(f.residual_unit);
           pq.rms_train = f.rms_train;

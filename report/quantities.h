@@ -71,6 +71,12 @@ struct PlateauQuantities {
   // temperature ("compensated") and with the model frozen at T_ref
   // ("fixed"), against this plateau's own fit (see ComputeQuantities()).
   double error_compensated = kNaN, error_fixed = kNaN;
+  // The fit's consistency gate (fit/consistency.h), when it ran: its
+  // chi-square's upper-tail probability (NaN: not tested), whether it failed,
+  // and the gate's result as text (ConsistencyText).
+  double p_value = kNaN;
+  bool inconsistent = false;
+  std::string consistency;
 };
 
 // Noise of one plateau (from its Allan deviation), datasheet units.

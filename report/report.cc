@@ -132,7 +132,9 @@ Table ChecksTable(const std::vector<Check>& checks, const Limits& limits) {
   t.header = {"Sensor", "Check", "Measured", "Limit", "Result", "Detail"};
   // Failures first: a bad unit's reasons are the first thing on the page.
   std::vector<const Check*> order;
-  for (const Check& c : checks) order.push_back(&c);
+  for (const Check& c : checks) {
+    if (c.kind == CheckKind::kLimit) order.push_back(&c);
+  }
   auto rank = [](CheckStatus s) {
     return s == CheckStatus::kFail ? 0 : (s == CheckStatus::kPass ? 1 : 2);
   };
@@ -145,6 +147,26 @@ Table ChecksTable(const std::vector<Check>& checks, const Limits& limits) {
   }
   t.note = "Limits: " + limits.name + " — " + limits.source +
            ". n/a: the quantity is not available and does not fail the unit.";
+  t.pdf_weights = {0.7, 3.1, 1.5, 1.2, 0.7, 2.0};
+  return t;
+}
+
+// The consistency checks, apart from the limits: their failure voids the
+// calibration (the data or the model is wrong) rather than rejecting the unit.
+Table ConsistencyTable(const std::vector<Check>& checks) {
+  Table t;
+  t.title = "Data / model consistency";
+  t.header = {"Sensor", "Check", "Measured", "Required", "Result", "Detail"};
+  for (const Check& c : checks) {
+    if (c.kind != CheckKind::kConsistency) continue;
+    t.rows.push_back({C(c.sensor), C(c.name), C(c.measured), C(c.limit), StatusCell(c.status),
+                      C(c.detail, CellClass::kMuted)});
+  }
+  t.note =
+      "Each known-orientation plateau fit's chi-square against its degrees of freedom: a fit with "
+      "p below the gate's threshold (1e-6 by default) contradicts its own noise model, so its "
+      "parameters are not a calibration. Worst poses: largest studentized leave-one-out residual "
+      "(chi-square, 3 dof).";
   t.pdf_weights = {0.7, 3.1, 1.5, 1.2, 0.7, 2.0};
   return t;
 }
@@ -500,6 +522,12 @@ ReportSummary WriteReport(const ReportOptions& options, const PlateausArtifact& 
       summary.pass ? "all " + std::to_string(summary.checks_passed) + " evaluated checks passed"
                    : std::to_string(summary.checks_failed) + " of " + std::to_string(total_checks) +
                          " checks failed";
+  for (const Check& c : checks) {
+    if (c.kind == CheckKind::kConsistency && c.status == CheckStatus::kFail) {
+      doc.verdict_detail += "; " + c.sensor + " data / model consistency failed: the data or the "
+                            "model is wrong, the calibration is void";
+    }
+  }
   doc.warnings = warnings;
   doc.footer = "chambercal datasheet · unit " + plateaus.unit_id + " · limits: " + limits.name;
   if (options.write_pdf) doc.links.push_back({"Datasheet (PDF)", "datasheet.pdf"});
@@ -509,6 +537,8 @@ ReportSummary WriteReport(const ReportOptions& options, const PlateausArtifact& 
   const std::string tref = Temp(model.t_ref_c);
 
   doc.blocks.push_back(Heading("Summary"));
+  const Table consistency = ConsistencyTable(checks);
+  if (!consistency.rows.empty()) doc.blocks.push_back(TableBlock(consistency));
   doc.blocks.push_back(TableBlock(ChecksTable(checks, limits)));
   doc.blocks.push_back(
       TableBlock(ConditionsTable(options, plateaus, fit, model, profile ? &*profile : nullptr)));

@@ -23,3 +23,11 @@ chambercal_add_test(determinism_test
   LIBS chambercal_core)
 target_include_directories(determinism_test PRIVATE ${PROJECT_SOURCE_DIR})
 add_dependencies(determinism_test chambercal)
+
+# The consistency gate through the command line: rig effects and a
+# mislabelled pose are flagged by fit, refused by thermal, failed by report.
+chambercal_add_test(consistency_gate_test
+  SOURCES consistency_gate_test.cc
+  LIBS chambercal_core)
+target_include_directories(consistency_gate_test PRIVATE ${PROJECT_SOURCE_DIR})
+add_dependencies(consistency_gate_test chambercal)

@@ -1,0 +1,151 @@
+#include "fit/consistency.h"
+
+#include <Eigen/Cholesky>
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+#include "fit/fit_util.h"
+
+namespace chambercal {
+namespace {
+
+using fit_internal::Floored;
+using fit_internal::PooledCovariance;
+using fit_internal::Whitener;
+
+constexpr int kMaxTerms = 100000;
+constexpr double kEps = 1e-16;
+
+// P(a, x) by its series: e^-x x^a / Gamma(a + 1) * sum_n x^n / ((a+1)...(a+n)).
+double GammaPSeries(double a, double x) {
+  double term = 1.0 / a, sum = term;
+  for (int n = 1; n < kMaxTerms; ++n) {
+    term *= x / (a + n);
+    sum += term;
+    if (std::abs(term) < std::abs(sum) * kEps) break;
+  }
+  return sum * std::exp(-x + a * std::log(x) - std::lgamma(a));
+}
+
+// Q(a, x) by its continued fraction, evaluated with the modified Lentz method.
+double GammaQContinuedFraction(double a, double x) {
+  constexpr double kTiny = 1e-300;
+  double b = x + 1.0 - a, c = 1.0 / kTiny, d = 1.0 / b, h = d;
+  for (int i = 1; i < kMaxTerms; ++i) {
+    const double an = -i * (i - a);
+    b += 2.0;
+    d = an * d + b;
+    if (std::abs(d) < kTiny) d = kTiny;
+    c = b + an / c;
+    if (std::abs(c) < kTiny) c = kTiny;
+    d = 1.0 / d;
+    const double delta = d * c;
+    h *= delta;
+    if (std::abs(delta - 1.0) < kEps) break;
+  }
+  return std::exp(-x + a * std::log(x) - std::lgamma(a)) * h;
+}
+
+// The covariance of each pose mean as FitStaticSensor forms it.
+std::vector<Eigen::Matrix3d> MeanCovariances(const StaticFitOptions& options,
+                                             const std::vector<PoseObservation>& poses) {
+  std::vector<Eigen::Matrix3d> covs;
+  std::vector<long long> ns;
+  for (const PoseObservation& p : poses) {
+    covs.push_back(p.sample_cov);
+    ns.push_back(p.n_samples);
+  }
+  const Eigen::Matrix3d pooled = Floored(PooledCovariance(covs, ns), options.variance_floor);
+  std::vector<Eigen::Matrix3d> out;
+  for (const PoseObservation& p : poses) {
+    const Eigen::Matrix3d sample = options.weighting == StaticFitOptions::Weighting::kPooled
+                                       ? pooled
+                                       : Floored(p.sample_cov, options.variance_floor);
+    out.push_back(sample / static_cast<double>(std::max<long long>(1, p.n_samples)));
+  }
+  return out;
+}
+
+// Whitened residual e = W (y - f(theta)) and Jacobian A = W df/dtheta of a pose.
+struct WhitenedPose {
+  Eigen::Vector3d e;
+  Eigen::Matrix<double, 3, kNumParams> a;
+};
+
+std::vector<WhitenedPose> Whiten(const StaticFitOptions& options,
+                                 const std::vector<PoseObservation>& poses,
+                                 const ParamVector& params) {
+  const SensorParams est = SensorParams::FromVector(params);
+  const std::vector<Eigen::Matrix3d> mean_cov = MeanCovariances(options, poses);
+  std::vector<WhitenedPose> out(poses.size());
+  for (size_t i = 0; i < poses.size(); ++i) {
+    ParamJacobian j;
+    const Eigen::Vector3d pred = est.Predict(poses[i].s_true_si, &j);
+    const Eigen::Matrix3d w = Whitener(mean_cov[i]);
+    out[i].e = w * (poses[i].mean - pred);
+    out[i].a = w * j;
+  }
+  return out;
+}
+
+}  // namespace
+
+double RegularizedGammaQ(double a, double x) {
+  if (!(a > 0) || !(x >= 0)) return std::numeric_limits<double>::quiet_NaN();
+  if (x == 0) return 1.0;
+  if (std::isinf(x)) return 0.0;
+  if (x < a + 1.0) return 1.0 - GammaPSeries(a, x);
+  return GammaQContinuedFraction(a, x);
+}
+
+double ChiSquareUpperTail(double chi2, int dof) {
+  return RegularizedGammaQ(0.5 * dof, 0.5 * std::max(0.0, chi2));
+}
+
+std::vector<PoseDiscrepancy> PoseDiscrepancies(const StaticFitOptions& options,
+                                               const std::vector<PoseObservation>& poses,
+                                               const ParamVector& params) {
+  const std::vector<WhitenedPose> w = Whiten(options, poses, params);
+  ParamMatrix fisher = ParamMatrix::Zero();
+  for (size_t i = 0; i < poses.size(); ++i) {
+    if (poses[i].train) fisher += w[i].a.transpose() * w[i].a;
+  }
+  const ParamMatrix cov = fisher.ldlt().solve(ParamMatrix::Identity());
+  std::vector<PoseDiscrepancy> out;
+  for (size_t i = 0; i < poses.size(); ++i) {
+    const Eigen::Matrix3d h = w[i].a * cov * w[i].a.transpose();
+    const double sign = poses[i].train ? -1.0 : 1.0;
+    const Eigen::Matrix3d m = Eigen::Matrix3d::Identity() + sign * h;
+    PoseDiscrepancy d;
+    d.pose = poses[i].pose;
+    d.train = poses[i].train;
+    d.t2 = std::max(0.0, w[i].e.dot(m.ldlt().solve(w[i].e)));
+    d.p_value = ChiSquareUpperTail(d.t2, 3);
+    out.push_back(d);
+  }
+  return out;
+}
+
+void CheckConsistency(const ConsistencyOptions& options, const StaticFitOptions& estimator,
+                      const std::vector<PoseObservation>& poses, SensorFit* fit) {
+  if (!options.enabled || !fit->converged || fit->dof < 1) return;
+  // Unit weights: a robust loss must not hide the poses that make the fit
+  // inconsistent.
+  double chi2 = 0;
+  const std::vector<WhitenedPose> w = Whiten(estimator, poses, fit->params);
+  for (size_t i = 0; i < poses.size(); ++i) {
+    if (poses[i].train) chi2 += w[i].e.squaredNorm();
+  }
+  fit->chi2 = chi2;
+  fit->p_value = ChiSquareUpperTail(chi2, fit->dof);
+  std::vector<PoseDiscrepancy> d = PoseDiscrepancies(estimator, poses, fit->params);
+  std::stable_sort(d.begin(), d.end(), [](const PoseDiscrepancy& x, const PoseDiscrepancy& y) {
+    return x.t2 > y.t2;
+  });
+  d.resize(std::min<size_t>(d.size(), static_cast<size_t>(std::max(0, options.worst_poses))));
+  fit->worst_poses = std::move(d);
+  if (fit->p_value < options.p_threshold) fit->status = kStatusInconsistent;
+}
+
+}  // namespace chambercal
