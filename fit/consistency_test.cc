@@ -34,10 +34,14 @@ TEST(Consistency, ChiSquareTailMatchesClosedForms) {
     const double q1 = std::erfc(std::sqrt(0.5 * x));
     const double q3 = q1 + std::sqrt(2 * x / 3.14159265358979323846) * std::exp(-0.5 * x);
     EXPECT_NEAR(ChiSquareUpperTail(x, 1) / q1, 1.0, 1e-10) << x;
-    if (q3 > 0) EXPECT_NEAR(ChiSquareUpperTail(x, 3) / q3, 1.0, 1e-10) << x;
+    if (q3 > 0) {
+      EXPECT_NEAR(ChiSquareUpperTail(x, 3) / q3, 1.0, 1e-10) << x;
+    }
     for (int dof : {2, 30, 70, 200}) {
       const double q = EvenDofTail(x, dof);
-      if (q > 1e-300) EXPECT_NEAR(ChiSquareUpperTail(x, dof) / q, 1.0, 1e-10) << x << " " << dof;
+      if (q > 1e-300) {
+        EXPECT_NEAR(ChiSquareUpperTail(x, dof) / q, 1.0, 1e-10) << x << " " << dof;
+      }
     }
   }
   EXPECT_EQ(ChiSquareUpperTail(0, 5), 1.0);
@@ -131,9 +135,11 @@ TEST(Consistency, CleanFitsPassTheGate) {
 
 // One training pose's up vector mislabelled by a small tilt of 0.01 rad
 // (0.01 g = 2.6 counts at 26 counts/(m/s^2), against a mean noise of 0.8 /
-// sqrt(400) = 0.04 counts): its leave-one-out t2 is ~ (2.6 / 0.04)^2 ~ 4000,
-// far above every clean pose's chi-square(3) (P(t2 > 40) = 1e-8 each), and
-// chi2 ~ 30 + 4000 (1 - h) gives p ~ 1e-100 << 1e-6.
+// sqrt(400) = 0.04 counts): chi2 ~ 30 + (2.6 / 0.04)^2 (1 - h) ~ 3000, p ~ 0.
+// Its leave-one-out t2 does not contain its own pull on the fit: without
+// noise it is ~3300, the next pose's (pulled by it) ~680; t2 = |a + n|^2
+// with n ~ N(0, I3) moves each by about 2 |a| (115 and 52), so the order
+// cannot swap by chance.
 TEST(Consistency, MislabelledPoseTripsTheGateAndIsNamed) {
   std::mt19937_64 rng(5);
   std::vector<PoseObservation> obs = Observe(DefaultPosePlan(100), 0.8, 400, rng);
@@ -146,8 +152,7 @@ TEST(Consistency, MislabelledPoseTripsTheGateAndIsNamed) {
   EXPECT_LT(fit.p_value, 1e-6);
   ASSERT_FALSE(fit.worst_poses.empty());
   EXPECT_EQ(fit.worst_poses[0].pose, 12) << ConsistencyText(fit);
-  EXPECT_GT(fit.worst_poses[0].t2, 40.0);
-  EXPECT_LT(fit.worst_poses[1].t2, 40.0) << ConsistencyText(fit);
+  EXPECT_GT(fit.worst_poses[0].t2, 1.5 * fit.worst_poses[1].t2) << ConsistencyText(fit);
 }
 
 }  // namespace

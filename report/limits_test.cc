@@ -136,6 +136,46 @@ TEST(EvaluateLimits, LargeBiasAndDivergedPlateauFail) {
   EXPECT_EQ(conv->detail, "not converged: plateau 2");
 }
 
+// The consistency check appears only when fit.json carries the gate's
+// result, and fails the unit as a data / model problem when a plateau fit
+// is inconsistent, although every limit passes.
+TEST(EvaluateLimits, InconsistentPlateauFailsTheConsistencyCheck) {
+  auto u = testing::MakeSyntheticUnit();
+  {
+    const UnitQuantities q = ComputeQuantities(u.model, &u.fit, &u.plateaus);
+    const auto checks = EvaluateLimits(DefaultLimitsForClass("consumer"), q);
+    EXPECT_EQ(Find(checks, "accel", "data / model consistency"), nullptr);
+  }
+  for (PlateauFit& pf : u.fit.plateaus) {
+    for (SensorFit& f : pf.sensor) {
+      f.chi2 = f.dof;
+      f.p_value = 0.5;
+    }
+  }
+  SensorFit& bad = u.fit.plateaus[1].sensor[0];
+  bad.status = kStatusInconsistent;
+  bad.chi2 = 40 * bad.dof;
+  bad.p_value = 1e-30;
+  bad.worst_poses = {{8, true, 900, 1e-190}};
+  const UnitQuantities q = ComputeQuantities(u.model, &u.fit, &u.plateaus);
+  const auto checks = EvaluateLimits(DefaultLimitsForClass("consumer"), q);
+  EXPECT_FALSE(Passed(checks));
+  const Check* accel = Find(checks, "accel", "data / model consistency");
+  ASSERT_NE(accel, nullptr);
+  EXPECT_EQ(accel->kind, CheckKind::kConsistency);
+  EXPECT_EQ(accel->status, CheckStatus::kFail);
+  EXPECT_NE(accel->detail.find("plateau " + std::to_string(u.fit.plateaus[1].plateau)),
+            std::string::npos)
+      << accel->detail;
+  EXPECT_NE(accel->detail.find("8 (train) 900"), std::string::npos) << accel->detail;
+  const Check* gyro = Find(checks, "gyro", "data / model consistency");
+  ASSERT_NE(gyro, nullptr);
+  EXPECT_EQ(gyro->status, CheckStatus::kPass);
+  for (const Check& c : checks) {
+    if (c.kind == CheckKind::kLimit) EXPECT_NE(c.status, CheckStatus::kFail) << c.name;
+  }
+}
+
 TEST(EvaluateLimits, MissingQuantitiesAreNotEvaluatedAndDoNotFail) {
   testing::SyntheticOptions o;
   o.with_noise = false;

@@ -346,7 +346,7 @@ Table PlateauTable(const UnitQuantities& q) {
   for (size_t i = 0; i < a.size() && i < g.size(); ++i) {
     auto status = [](const PlateauQuantities& p) {
       return C(p.converged ? p.status : "NOT CONVERGED: " + p.status,
-               p.converged ? CellClass::kPass : CellClass::kFail);
+               p.converged && !p.inconsistent ? CellClass::kPass : CellClass::kFail);
     };
     auto rms = [](const PlateauQuantities& p) {
       return p.converged ? C(FormatCompact(p.rms_test, 3) + " " + p.rms_unit)

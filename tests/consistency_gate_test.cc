@@ -62,7 +62,9 @@ void ExpectRefusedAndFailed(const TempDir& tmp) {
                                              d + "/model.json -o " + d + "/report");
   ASSERT_EQ(report.exit_code, 0) << report.err;
   EXPECT_NE(report.err.find(": FAIL"), std::string::npos) << report.err;
-  EXPECT_NE(report.err.find("data / model consistency"), std::string::npos) << report.err;
+  const std::string html = testing::Slurp(d + "/report/index.html");
+  EXPECT_NE(html.find("Data / model consistency"), std::string::npos);
+  EXPECT_NE(html.find("data / model consistency failed"), std::string::npos);
 }
 
 const SensorFit& Of(const FitArtifact& fit, Sensor s) {
