@@ -39,8 +39,8 @@ void CheckConsistentFits(const FitArtifact& fit, const std::string& path) {
       if (f.status != kStatusInconsistent) continue;
       throw Error(ErrorKind::kInput,
                   "plateau " + std::to_string(p.plateau) + " " + SensorName(s) +
-                      ": the fit is inconsistent with its noise (" + ConsistencyText(f) +
-                      "): the data or the model is wrong (lever arm, g-sensitivity, clipping, "
+                      ": the fit is inconsistent with its noise, " + ConsistencyText(f) +
+                      "; the data or the model is wrong (lever arm, g-sensitivity, clipping, a "
                       "mislabelled pose?)",
                   "fix the data or the model and re-run fit, or pass --accept-inconsistent to "
                   "use the fit anyway",
