@@ -7,6 +7,7 @@
 #include "core/error.h"
 #include "core/pose_plan.h"
 #include "fit/testing/synthetic.h"
+#include "tests/stat_util.h"
 
 namespace chambercal {
 namespace {
@@ -136,14 +137,17 @@ TEST(ReferenceFree, NormBoundEqualsSchurComplementBound) {
 // The joint refinement on simulated plateaus with the even/odd split (the
 // test statics enter through their direction only): its error is at the
 // bound of that data (ReferenceFreeBound::*_joint_split), and its reported
-// standard deviation is that bound. Tolerances: 60 trials give the RMS error
-// over the bound to 1/sqrt(120) = 9 % (one sigma); 1.3 is over 3 sigma for
-// one parameter. The reported standard deviation is the inverse Gauss-Newton
+// standard deviation is that bound. Tolerances: the estimate is efficient
+// to first order (its variance exceeds the bound by the relative parameter
+// error, < 1e-3), so over 60 trials sum (e_i^2 / bound_ii) ~ chi2_60 for each
+// parameter, checked against its upper quantile at 5e-5 / (free
+// parameters). The reported standard deviation is the inverse Gauss-Newton
 // information with the pooled sample covariance; the bound is at the truth
 // with the simulated noise (sigma^2 + 1/12 count^2 of rounding): the pooled
-// variance over 27 x 399 degrees of freedom is within 1.4 % (one sigma), its
-// square root 0.7 %, and evaluating at the estimate moves it by the
-// relative parameter error (< 1e-3): 3 %. On this plan the training statics
+// variance over 27 x 399 degrees of freedom has relative sd 1.4 %, and
+// 60 trials x 2 sensors x 3 axes of those stay within 5.3 sd (P 5e-5, union
+// bound), 7.3 %: 3.7 % in the standard deviation, plus < 0.1 % for
+// evaluating at the estimate: 3.8 %. On this plan the training statics
 // alone determine the accelerometer's shape poorly, and the joint bound is
 // below half the norm bound's variance for its scales and biases: there the
 // joint estimate's mean squared error must be below the sequential one's.
@@ -164,7 +168,8 @@ TEST(ReferenceFree, JointRefinementReachesItsBound) {
   std::array<ParamMatrix, 2> bound;
   ParamMatrix norm_bound;
   for (int t = 0; t < trials; ++t) {
-    const auto sim = SimulateReferenceFree(TruthAccel(), TruthGyro(), orient, so, 500 + t);
+    const auto sim =
+        SimulateReferenceFree(TruthAccel(), TruthGyro(), orient, so, testing::TestSeed(500) + t);
     const ReferenceFreeResult rj =
         FitReferenceFree(StaticFitOptions{}, joint, sim.data, Nominals(), noise);
     const ReferenceFreeResult rs =
@@ -181,18 +186,20 @@ TEST(ReferenceFree, JointRefinementReachesItsBound) {
       ASSERT_TRUE(rj.fit[s].converged) << rj.solver[s].BriefReport();
       for (int i = 0; i < kNumParams; ++i) {
         if (bound[s](i, i) <= 0) continue;
-        EXPECT_NEAR(std::sqrt(rj.fit[s].covariance(i, i) / bound[s](i, i)), 1.0, 0.03)
+        EXPECT_NEAR(std::sqrt(rj.fit[s].covariance(i, i) / bound[s](i, i)), 1.0, 0.038)
             << SensorName(static_cast<Sensor>(s)) << " " << ParamNames()[i] << " trial " << t;
       }
       sq_joint[s] += (rj.fit[s].params - truth[s].ToVector()).cwiseAbs2();
       sq_seq[s] += (rs.fit[s].params - truth[s].ToVector()).cwiseAbs2();
     }
   }
+  int free = 0;
+  for (int s = 0; s < 2; ++s) free += (bound[s].diagonal().array() > 0).count();
+  const double limit = testing::ChiSquareUpperQuantile(5e-5 / free, trials);
   for (int s = 0; s < 2; ++s) {
     for (int i = 0; i < kNumParams; ++i) {
       if (bound[s](i, i) <= 0) continue;
-      const double rms = std::sqrt(sq_joint[s][i] / trials);
-      EXPECT_LT(rms / std::sqrt(bound[s](i, i)), 1.3)
+      EXPECT_LT(sq_joint[s][i] / bound[s](i, i), limit)
           << SensorName(static_cast<Sensor>(s)) << " " << ParamNames()[i];
       if (s == 0 && bound[0](i, i) < 0.5 * norm_bound(i, i)) {
         EXPECT_LT(sq_joint[s][i], sq_seq[s][i]) << ParamNames()[i];
@@ -289,30 +296,46 @@ TEST(ReferenceFree, RobustLossRejectsAnOutlierPose) {
 }
 
 // Monte-Carlo: the reported standard deviations of both sensors match the
-// spread of the estimates. 150 trials give an empirical standard deviation
-// to 1/sqrt(300) = 5.8 %; 25 % is over 4 sigma.
+// spread of the estimates. Per trial e_i / sd_i ~ N(0, 1) to within the
+// reported variance's own error: the pooled sample variance over 27 x 399
+// degrees of freedom has relative sd 1.4 %, so it is within 5 x 1.4 % = 7 %
+// (6e-7 per axis to be exceeded); evaluating it at the estimate adds < 1e-3.
+// Over 150 trials, per free parameter sum (e_i / sd_i)^2 ~ chi2_150 within
+// that factor; bounds: its quantiles at 1e-4 / (2 x free parameters) each
+// side, widened by 7 %. A variance about 1.8x too small or large fails half
+// the time.
 TEST(ReferenceFree, ReportedStdMatchesMonteCarloSpread) {
   const auto orient = OrientationsFromPlan(DefaultPosePlan(100), 7);
   const auto truth = GaugeTruth();
   const int trials = 150;
-  std::array<ParamVector, 2> sum_sq{ParamVector::Zero(), ParamVector::Zero()};
+  std::array<ParamVector, 2> sum_z2{ParamVector::Zero(), ParamVector::Zero()};
   std::array<ParamVector, 2> reported{ParamVector::Zero(), ParamVector::Zero()};
+  const uint64_t seed = testing::TestSeed(100);
   for (int t = 0; t < trials; ++t) {
     const auto sim =
-        SimulateReferenceFree(TruthAccel(), TruthGyro(), orient, NoisyOptions(), 100 + t);
+        SimulateReferenceFree(TruthAccel(), TruthGyro(), orient, NoisyOptions(), seed + t);
     const ReferenceFreeResult r =
         FitReferenceFree(StaticFitOptions{}, ReferenceFreeOptions{}, sim.data, Nominals(), {});
     for (int s = 0; s < 2; ++s) {
       ASSERT_TRUE(r.fit[s].converged) << r.solver[s].BriefReport();
-      sum_sq[s] += (r.fit[s].params - truth[s].ToVector()).cwiseAbs2();
-      reported[s] += r.fit[s].covariance.diagonal();
+      const ParamVector e = r.fit[s].params - truth[s].ToVector();
+      for (int i = 0; i < kNumParams; ++i) {
+        const double v = r.fit[s].covariance(i, i);
+        if (v > 0) sum_z2[s][i] += e[i] * e[i] / v;
+        reported[s][i] += v;
+      }
     }
   }
+  int free = 0;
+  for (int s = 0; s < 2; ++s) free += (reported[s].array() > 0).count();
+  const double tail = 1e-4 / (2 * free), margin = 1.07;
+  const double lo = testing::ChiSquareLowerQuantile(tail, trials) / margin;
+  const double hi = testing::ChiSquareUpperQuantile(tail, trials) * margin;
   for (int s = 0; s < 2; ++s) {
     for (int i = 0; i < kNumParams; ++i) {
       if (reported[s][i] == 0) continue;  // gauge
-      EXPECT_NEAR(std::sqrt(sum_sq[s][i] / reported[s][i]), 1.0, 0.25)
-          << SensorName(static_cast<Sensor>(s)) << " " << ParamNames()[i];
+      EXPECT_GT(sum_z2[s][i], lo) << SensorName(static_cast<Sensor>(s)) << " " << ParamNames()[i];
+      EXPECT_LT(sum_z2[s][i], hi) << SensorName(static_cast<Sensor>(s)) << " " << ParamNames()[i];
     }
   }
 }

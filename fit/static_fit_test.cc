@@ -7,6 +7,7 @@
 
 #include "core/error.h"
 #include "core/pose_plan.h"
+#include "tests/stat_util.h"
 
 namespace chambercal {
 namespace {
@@ -53,16 +54,23 @@ TEST(StaticFit, RecoversExactParameters) {
   EXPECT_LT(r.fit.rms_test_si, 1e-9);
 }
 
-// Monte-Carlo: the reported standard deviations must match the spread of the
-// estimates over repeated noise draws. With 400 trials the relative standard
-// error of an empirical std is 1/sqrt(2*400) = 3.5 %, so 15 % is > 4 sigma.
+// Monte-Carlo: the reported covariance C must match the spread of the
+// estimates over repeated noise draws. The noise is Gaussian with the exact
+// sample covariance given to the fit, and the model is nearly linear at this
+// noise (pose-mean noise / signal = 0.06 / 255 counts), so per trial
+// e_i / sd_i ~ N(0, 1) and e^T C^-1 e ~ chi2_12 to well within the margins
+// below. Over 400 trials: per parameter sum (e_i / sd_i)^2 ~ chi2_400, pooled
+// sum e^T C^-1 e ~ chi2_4800. False-failure budget 1e-4: 12 parameters x 2
+// tails x 2e-6 plus 2 tails x 2.6e-5. Power: the pooled check fails a
+// covariance 9 % too small or large half the time, each per-parameter
+// check a single variance off by 40 %.
 TEST(StaticFit, ReportedStdMatchesMonteCarloSpread) {
-  std::mt19937_64 rng(7);
+  std::mt19937_64 rng(testing::TestSeed(7));
   const SensorParams truth = TruthAccel();
   const PosePlan plan = DefaultPosePlan(100);
   const int trials = 400;
-  ParamVector sum_sq = ParamVector::Zero();
-  ParamMatrix reported = ParamMatrix::Zero();
+  ParamVector sum_z2 = ParamVector::Zero();
+  double sum_m2 = 0;
   StaticFitOptions o;
   o.variance_floor = 0;
   for (int t = 0; t < trials; ++t) {
@@ -70,13 +78,15 @@ TEST(StaticFit, ReportedStdMatchesMonteCarloSpread) {
     const StaticFitResult r = FitStaticSensor(o, Sensor::kAccel, obs, truth, std::nullopt);
     ASSERT_TRUE(r.fit.converged);
     const ParamVector e = r.fit.params - truth.ToVector();
-    sum_sq += e.cwiseAbs2();
-    reported += r.fit.covariance;
+    sum_z2 += e.cwiseAbs2().cwiseQuotient(r.fit.covariance.diagonal());
+    sum_m2 += e.dot(r.fit.covariance.ldlt().solve(e));
   }
-  const ParamVector empirical = (sum_sq / trials).cwiseSqrt();
-  const ParamVector predicted = (reported.diagonal() / trials).cwiseSqrt();
+  const double pooled = trials * kNumParams;
+  EXPECT_GT(sum_m2, testing::ChiSquareLowerQuantile(2.6e-5, pooled)) << sum_m2 / pooled;
+  EXPECT_LT(sum_m2, testing::ChiSquareUpperQuantile(2.6e-5, pooled)) << sum_m2 / pooled;
   for (int i = 0; i < kNumParams; ++i) {
-    EXPECT_NEAR(empirical[i] / predicted[i], 1.0, 0.15) << ParamNames()[i];
+    EXPECT_GT(sum_z2[i], testing::ChiSquareLowerQuantile(2e-6, trials)) << ParamNames()[i];
+    EXPECT_LT(sum_z2[i], testing::ChiSquareUpperQuantile(2e-6, trials)) << ParamNames()[i];
   }
 }
 
@@ -139,30 +149,52 @@ TEST(StaticFit, RefusesSixPosesWithTheDefaultSplit) {
 }
 
 // A pose whose mean is off by 40 sigma (a knock during the hold): flagged as
-// an outlier; with a Huber loss its weight drops and the estimate stays within
-// 4 reported sigma of the truth, plain least squares does not.
+// an outlier; with a Huber loss its weight drops and the estimate stays near
+// the truth, plain least squares does not. The outlier's pull is found
+// without noise (the same data, noise-free: bias b_i in reported sd); the
+// noise adds e_i / sd_i ~ N(0, 1) on top (Huber's influence is constant
+// beyond its corner, so the noise acts linearly). Bounds: |z_i| <= |b_i| +
+// 4.89 for the robust fit (P(|N(0,1)| > 4.89) = 1e-6, x 12 parameters); the
+// plain fit's most pulled parameter has |b| >= 4 + 4.75 (about 11.6), so its
+// error exceeds 4 sd unless the noise cancels 4.75 sd of it (P = 1e-6).
+// The inlier poses' rho exceed the 5-sigma outlier threshold with P(chi2_3
+// > 75) = 5e-16 each, beyond the pull they get from the outlier (checked
+// without noise).
 TEST(StaticFit, RobustLossDownweightsAnOutlierPose) {
-  std::mt19937_64 rng(12);
   const SensorParams truth = TruthAccel();
-  auto obs = Observe(truth, DefaultPosePlan(100), 0.8, 200, rng);
-  obs[4].mean += Eigen::Vector3d(40 * 0.8 / std::sqrt(200.0), 0, 0);  // pose 4 trains
+  const double sigma = 0.8, knock = 40 * sigma / std::sqrt(200.0);
+  std::mt19937_64 rng(testing::TestSeed(12));
+  auto clean = Observe(truth, DefaultPosePlan(100), 0.0, 200, rng);
+  for (auto& c : clean) c.sample_cov = sigma * sigma * Eigen::Matrix3d::Identity();
+  auto obs = Observe(truth, DefaultPosePlan(100), sigma, 200, rng);
+  clean[4].mean += Eigen::Vector3d(knock, 0, 0);  // pose 4 trains
+  obs[4].mean += Eigen::Vector3d(knock, 0, 0);
   StaticFitOptions o;
   o.variance_floor = 0;
   const StaticFitResult plain = FitStaticSensor(o, Sensor::kAccel, obs, truth, std::nullopt);
+  const StaticFitResult plain0 = FitStaticSensor(o, Sensor::kAccel, clean, truth, std::nullopt);
   o.robust.type = RobustLossOptions::Type::kHuber;
   const StaticFitResult robust = FitStaticSensor(o, Sensor::kAccel, obs, truth, std::nullopt);
+  const StaticFitResult robust0 = FitStaticSensor(o, Sensor::kAccel, clean, truth, std::nullopt);
+  EXPECT_EQ(plain0.fit.outliers, std::vector<int>{4});
+  EXPECT_EQ(robust0.fit.outliers, std::vector<int>{4});
   EXPECT_EQ(plain.fit.outliers, std::vector<int>{4});
   EXPECT_EQ(robust.fit.outliers, std::vector<int>{4});
   EXPECT_LT(robust.fit.residuals[4].weight, 0.2);
   EXPECT_GT(robust.fit.robust_iterations, 1);
-  double worst_plain = 0, worst_robust = 0;
+  double pull_plain = 0, worst_plain = 0;
   for (int i = 0; i < kNumParams; ++i) {
     const double sd = std::sqrt(robust.fit.covariance(i, i));
-    worst_plain = std::max(worst_plain, std::abs(plain.fit.params[i] - truth.ToVector()[i]) / sd);
-    worst_robust =
-        std::max(worst_robust, std::abs(robust.fit.params[i] - truth.ToVector()[i]) / sd);
+    const double bias = std::abs(robust0.fit.params[i] - truth.ToVector()[i]) / sd;
+    EXPECT_LT(std::abs(robust.fit.params[i] - truth.ToVector()[i]) / sd, bias + 4.89)
+        << ParamNames()[i];
+    const double b_plain = std::abs(plain0.fit.params[i] - truth.ToVector()[i]) / sd;
+    if (b_plain > pull_plain) {
+      pull_plain = b_plain;
+      worst_plain = std::abs(plain.fit.params[i] - truth.ToVector()[i]) / sd;
+    }
   }
-  EXPECT_LT(worst_robust, 4.0);
+  ASSERT_GT(pull_plain, 4 + 4.75) << "the knock is too small to tell the fits apart";
   EXPECT_GT(worst_plain, 4.0);
   // Residuals in physical units: mg for the accelerometer.
   EXPECT_EQ(robust.fit.residual_unit, "mg");
