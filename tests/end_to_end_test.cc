@@ -5,10 +5,13 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <limits>
+#include <string>
 
 #include "core/artifacts.h"
 #include "fit/fit_stage.h"
 #include "fit/static_fit.h"
+#include "tests/stat_util.h"
 #include "tests/test_util.h"
 
 namespace chambercal {
@@ -22,12 +25,12 @@ using testing::TempDir;
 // the sensor's temperature changes by less than 0.005 degC/min, so that over
 // a ~3 min tumble the temperature moves by < 0.02 degC and the per-plateau
 // model (constant parameters within a plateau) holds to well below the noise.
-std::string SimulateArgs(int seed, const std::string& dir) {
+std::string SimulateArgs(uint64_t seed, const std::string& dir) {
   return "simulate --seed " + std::to_string(seed) +
          " --plateaus=-20,25,70 --settle-c-per-min 0.005 --noise-interval-s 20 -o " + dir;
 }
 
-void RunPipeline(const TempDir& tmp, int seed) {
+void RunPipeline(const TempDir& tmp, uint64_t seed) {
   const std::string d = tmp.path().string();
   auto check = [](const testing::CommandResult& r, const char* stage) {
     ASSERT_EQ(r.exit_code, 0) << stage << " failed: " << r.err;
@@ -52,14 +55,15 @@ void RunPipeline(const TempDir& tmp, int seed) {
 // covariance, so |error| <= 5 sigma fails with probability < 6e-7 per parameter;
 // over 3 plateaus x 24 parameters the chance of a false failure is < 5e-5.
 // The remaining systematic error (temperature drift within the plateau, bounded
-// by 0.02 degC x |d theta / dT|) is added.
+// by 0.02 degC x |d theta / dT|) is added. The sweep's seed: 11, or one from
+// CHAMBERCAL_TEST_SEED.
 TEST(EndToEnd, RecoversEveryParameterAtEveryPlateau) {
   TempDir tmp;
-  RunPipeline(tmp, 11);
+  RunPipeline(tmp, testing::TestSeed(11));
   if (HasFatalFailure()) return;
-  const TruthArtifact truth = ReadTruth(tmp / "sim/truth.json");
-  const PlateausArtifact plateaus = ReadPlateaus(tmp / "plateaus.json");
-  const FitArtifact fit = ReadFit(tmp / "fit.json");
+  const TruthArtifact truth = ReadTruth(tmp.File("sim/truth.json"));
+  const PlateausArtifact plateaus = ReadPlateaus(tmp.File("plateaus.json"));
+  const FitArtifact fit = ReadFit(tmp.File("fit.json"));
   ASSERT_EQ(fit.plateaus.size(), truth.plateaus.size());
   ASSERT_EQ(plateaus.plateaus.size(), truth.plateaus.size());
   // The joint refinement on the command line, with the order rule chosen
@@ -71,15 +75,15 @@ TEST(EndToEnd, RecoversEveryParameterAtEveryPlateau) {
         RunChambercal("thermal " + d + "/fit.json --plateaus " + d + "/plateaus.json --joint " +
                       "--joint-selection " + flag + " -o " + d + "/joint_" + flag + ".json");
     ASSERT_EQ(r.exit_code, 0) << r.err;
-    const ThermalModel m = ReadModel(tmp / ("joint_" + flag + ".json"));
+    const ThermalModel m = ReadModel(tmp.File("joint_" + flag + ".json"));
     ASSERT_TRUE(m.joint);
     for (Sensor sensor : kSensors) {
       EXPECT_EQ(m.joint->sensor[static_cast<int>(sensor)].selection, rule) << flag;
     }
   }
   // The report stage ran on the same artifacts and wrote both deliverables.
-  EXPECT_TRUE(std::filesystem::exists(tmp / "report/index.html"));
-  EXPECT_TRUE(std::filesystem::exists(tmp / "report/datasheet.pdf"));
+  EXPECT_TRUE(std::filesystem::exists(tmp.File("report/index.html")));
+  EXPECT_TRUE(std::filesystem::exists(tmp.File("report/datasheet.pdf")));
   for (size_t p = 0; p < fit.plateaus.size(); ++p) {
     const auto& tp = truth.plateaus[p];
     EXPECT_NEAR(fit.plateaus[p].temp_c, tp.temp_c, 0.05) << "plateau " << p;
@@ -118,37 +122,96 @@ TEST(EndToEnd, RecoversEveryParameterAtEveryPlateau) {
   }
 }
 
-// The fit's reported standard deviations against the spread of the errors
-// over seeds: for each parameter, the RMS of (estimate - truth) / reported std
-// over 6 seeds x 3 plateaus = 18 draws must be within a factor 1.5 of 1. For a
-// correct std, RMS^2 ~ chi2_18 / 18: P(RMS > 1.5) = 1e-4, P(RMS < 1/1.5) = 2e-2
-// per parameter; the seeds are fixed, so the outcome is reproducible.
+// The largest systematic error of each parameter of plateau p: the
+// temperature drift within the plateau (< 0.02 degC, see SimulateArgs) times
+// the truth's slope d theta / dT there.
+ParamVector DriftBound(const TruthArtifact& truth, size_t p, int s) {
+  const double dt = truth.plateaus[p].temp_c - truth.t_ref_c;
+  ParamVector bound;
+  for (int i = 0; i < kNumParams; ++i) {
+    const auto& c = truth.coeffs[s][i];
+    bound[i] = 0.02 * std::abs(c[1] + 2 * c[2] * dt + 3 * c[3] * dt * dt);
+  }
+  return bound;
+}
+
+// Accepts sum_z2 = sum of n squared standardised errors when, for errors that
+// are N(0, reported variance) up to the two effects below, it lies within the
+// chi2_dof quantiles of tail probability `tail` each side:
+//  - the reported variance is the inverse Fisher information with the noise
+//    variance estimated from >= min_samples samples, so it is off by a factor
+//    (1 + r) with |r| <= 5 sqrt(2 / min_samples) (a 5-sigma bound on the
+//    sample variance's relative error, < 6e-7 per axis to be exceeded);
+//  - a systematic error of whitened norm <= bias_norm (summed in squares over
+//    the draws) moves sqrt(sum_z2) by at most bias_norm (triangle inequality).
+void ExpectChiSquareWithin(double sum_z2, double dof, double tail, long long min_samples,
+                           double bias_norm, const std::string& what) {
+  const double r = 5 * std::sqrt(2.0 / static_cast<double>(min_samples));
+  const double lo = std::sqrt(testing::ChiSquareLowerQuantile(tail, dof) / (1 + r)) - bias_norm;
+  const double hi = std::sqrt(testing::ChiSquareUpperQuantile(tail, dof) * (1 + r)) + bias_norm;
+  std::printf("%s: rms(z) = %.3f over %g dof, accepted [%.3f, %.3f]\n", what.c_str(),
+              std::sqrt(sum_z2 / dof), dof, std::max(lo, 0.0) / std::sqrt(dof),
+              hi / std::sqrt(dof));
+  EXPECT_GT(std::sqrt(sum_z2), lo) << what;
+  EXPECT_LT(std::sqrt(sum_z2), hi) << what;
+}
+
+// The fit's reported covariance against the spread of the errors over 6 seeds
+// x 3 plateaus = 18 independent draws (independent noise per plateau and
+// seed; another unit per seed). If the covariance C is right, per parameter
+// sum (error / sd)^2 ~ chi2_18, and per sensor the Mahalanobis sum of
+// e^T C^-1 e ~ chi2_(18 x 12) = chi2_216. Power (median statistic at the
+// bound): the pooled check fails a covariance 1.5x too small or too large
+// half the time, the per-parameter checks a single variance 3.6x too small
+// or 9x too large.
+// False-failure budget 1e-4: 24 parameters x 2 tails x 1e-6 plus 2 sensors x
+// 2 tails x 1.25e-5 = 9.8e-5, plus the 5-sigma bounds of the noise variance
+// estimates (ExpectChiSquareWithin; 6 x 6e-7). The fit is linear in b and
+// nearly linear in k and alpha at this noise (the estimate's relative error
+// is ~1e-4), so the errors are Gaussian to well within those margins. Seeds
+// 101..106, or six from CHAMBERCAL_TEST_SEED.
 TEST(EndToEnd, ReportedStdMatchesSpreadOverSeeds) {
   std::array<ParamVector, 2> sum_z2{ParamVector::Zero(), ParamVector::Zero()};
+  std::array<ParamVector, 2> bias2{ParamVector::Zero(), ParamVector::Zero()};
+  std::array<double, 2> sum_m2{0, 0}, bias_m2{0, 0};
+  long long min_samples = std::numeric_limits<long long>::max();
   int draws = 0;
   for (int seed = 101; seed <= 106; ++seed) {
     TempDir tmp;
-    RunPipeline(tmp, seed);
+    RunPipeline(tmp, testing::TestSeed(seed));
     if (HasFatalFailure()) return;
-    const TruthArtifact truth = ReadTruth(tmp / "sim/truth.json");
-    const FitArtifact fit = ReadFit(tmp / "fit.json");
+    const TruthArtifact truth = ReadTruth(tmp.File("sim/truth.json"));
+    const PlateausArtifact plateaus = ReadPlateaus(tmp.File("plateaus.json"));
+    const FitArtifact fit = ReadFit(tmp.File("fit.json"));
     ASSERT_EQ(fit.plateaus.size(), truth.plateaus.size());
     for (size_t p = 0; p < fit.plateaus.size(); ++p) {
+      long long samples = 0;
+      for (const PoseStats& ps : plateaus.plateaus[p].poses) samples += ps.n_samples;
+      min_samples = std::min(min_samples, samples);
       for (int s = 0; s < 2; ++s) {
         const SensorFit& sf = fit.plateaus[p].sensor[s];
+        const ParamVector e = sf.params - truth.plateaus[p].params[s];
         const ParamVector sd = sf.covariance.diagonal().cwiseSqrt();
-        sum_z2[s] += ((sf.params - truth.plateaus[p].params[s]).cwiseQuotient(sd)).cwiseAbs2();
+        ASSERT_GT(sd.minCoeff(), 0) << "a parameter without variance";
+        const ParamVector drift = DriftBound(truth, p, s);
+        sum_z2[s] += e.cwiseQuotient(sd).cwiseAbs2();
+        bias2[s] += drift.cwiseQuotient(sd).cwiseAbs2();
+        // Mahalanobis distance; the drift's largest whitened norm over its
+        // box |d_i| <= drift_i is at most sum_ij |C^-1_ij| drift_i drift_j.
+        const ParamMatrix info = sf.covariance.inverse();
+        sum_m2[s] += e.dot(info * e);
+        bias_m2[s] += drift.dot(info.cwiseAbs() * drift);
       }
       ++draws;
     }
   }
   for (int s = 0; s < 2; ++s) {
+    const std::string name = SensorName(static_cast<Sensor>(s));
+    ExpectChiSquareWithin(sum_m2[s], draws * kNumParams, 1.25e-5, min_samples,
+                          std::sqrt(bias_m2[s]), name + " Mahalanobis");
     for (int i = 0; i < kNumParams; ++i) {
-      const double rms = std::sqrt(sum_z2[s][i] / draws);
-      std::printf("%s.%s rms(error/std) = %.3f over %d draws\n",
-                  SensorName(static_cast<Sensor>(s)), ParamNames()[i], rms, draws);
-      EXPECT_GT(rms, 1 / 1.5) << SensorName(static_cast<Sensor>(s)) << "." << ParamNames()[i];
-      EXPECT_LT(rms, 1.5) << SensorName(static_cast<Sensor>(s)) << "." << ParamNames()[i];
+      ExpectChiSquareWithin(sum_z2[s][i], draws, 1e-6, min_samples, std::sqrt(bias2[s][i]),
+                            name + "." + ParamNames()[i]);
     }
   }
 }
