@@ -5,6 +5,8 @@
 #include <cmath>
 #include <random>
 
+#include "tests/stat_util.h"
+
 namespace chambercal::ingest {
 namespace {
 
@@ -75,15 +77,45 @@ TEST(Allan, EachClusterSizeAsAlone) {
   }
 }
 
+// Bounds on the overlapping Allan deviation of white noise, in units of its
+// expectation N / sqrt(tau), each exceeded with probability <= tail. With m
+// samples per cluster the T = n + 1 - 2m terms are d_k = (sum of the m
+// samples after k + m) - (sum of the m from k), so sum d_k^2 / sigma^2 =
+// z^T W^T W z for iid N(0, 1) z: a Gaussian quadratic form with mean tr =
+// 2 m T, whose eigenvalues a_i >= 0 have sum a_i^2 = sum_l (T - |l|) r(l)^2
+// and max a_i <= sum_l |r(l)| (Gershgorin), r(l) = 2m - 3|l| (|l| <= m),
+// |l| - 2m (m <= |l| < 2m) the kernel's autocorrelation. Laurent & Massart
+// (2000, Lemma 1): P(Q - tr >= 2 |a|_2 sqrt(x) + 2 |a|_inf x) <= e^-x and
+// P(tr - Q >= 2 |a|_2 sqrt(x)) <= e^-x. ADEV^2 / (N^2 / tau) = Q / tr.
+std::pair<double, double> WhiteAdevRatioBounds(size_t n, long long m, double tail) {
+  const double md = static_cast<double>(m);
+  const double terms = static_cast<double>(n) + 1 - 2 * md;
+  double sum_a2 = 0, max_a = 0;
+  for (long long l = 0; l < 2 * m; ++l) {
+    const double ld = static_cast<double>(l);
+    const double r = l <= m ? 2 * md - 3 * ld : ld - 2 * md;
+    const double copies = l == 0 ? 1 : 2;
+    sum_a2 += copies * std::max(terms - ld, 0.0) * r * r;
+    max_a += copies * std::abs(r);
+  }
+  const double tr = 2 * md * terms, x = -std::log(tail);
+  const double lo = std::max(tr - 2 * std::sqrt(sum_a2 * x), 0.0);
+  const double hi = tr + 2 * std::sqrt(sum_a2 * x) + 2 * max_a * x;
+  return {std::sqrt(lo / tr), std::sqrt(hi / tr)};
+}
+
 // White noise of standard deviation sigma at rate f: density N = sigma /
-// sqrt(f) and ADEV(tau) = N / sqrt(tau). An ADEV estimate from K = n / m
-// independent clusters has a relative standard deviation of about
-// 1 / sqrt(2 (K - 1)) (overlapping estimates are better, so this is
-// conservative); the tests allow 4 of those.
+// sqrt(f) and ADEV(tau) = N / sqrt(tau). Each ADEV point is checked against
+// WhiteAdevRatioBounds, the false-failure budget 1e-4 split evenly over the
+// 2 tails of the 3 axes x all taus. The density is a weighted mean of log
+// (ADEV sqrt(tau)) over the white region, so it lies inside the envelope of
+// those bounds whenever the points pass: no extra probability, and a weak
+// check (the points carry the power: at tau = 1 s the bounds are about
+// +-8 %).
 TEST(Allan, RecoversWhiteNoiseDensity) {
   const double rate = 100, sigma = 2.0;
   const size_t n = 200000;
-  std::mt19937_64 rng(5);
+  std::mt19937_64 rng(chambercal::testing::TestSeed(5));
   std::normal_distribution<double> normal(0, sigma);
   std::array<std::vector<double>, 3> y;
   for (auto& axis : y) {
@@ -93,18 +125,20 @@ TEST(Allan, RecoversWhiteNoiseDensity) {
   const AllanCurve c = ComputeAllanCurve<double>({y[0].data(), y[1].data(), y[2].data()}, n, rate);
   const double density = sigma / std::sqrt(rate);
   ASSERT_FALSE(c.tau_s.empty());
+  const double tail = 1e-4 / (2 * 3 * static_cast<double>(c.tau_s.size()));
   for (int axis = 0; axis < 3; ++axis) {
+    double envelope_lo = 1e300, envelope_hi = 0;
     for (size_t j = 0; j < c.tau_s.size(); ++j) {
-      const double k = static_cast<double>(n) / (c.tau_s[j] * rate);
-      const double tol = 4 / std::sqrt(2 * (k - 1));
-      EXPECT_NEAR(c.adev[axis][j] / (density / std::sqrt(c.tau_s[j])), 1.0, tol)
-          << "axis " << axis << " tau " << c.tau_s[j];
+      const auto m = std::llround(c.tau_s[j] * rate);
+      const auto [lo, hi] = WhiteAdevRatioBounds(n, m, tail);
+      envelope_lo = std::min(envelope_lo, lo);
+      envelope_hi = std::max(envelope_hi, hi);
+      const double ratio = c.adev[axis][j] / (density / std::sqrt(c.tau_s[j]));
+      EXPECT_GT(ratio, lo) << "axis " << axis << " tau " << c.tau_s[j];
+      EXPECT_LT(ratio, hi) << "axis " << axis << " tau " << c.tau_s[j];
     }
-    // The estimate weights short taus most; the tolerance of the tau = 1 s
-    // point bounds it.
-    const double k1 = static_cast<double>(n) / rate;
-    const double tol1 = 4 / std::sqrt(2 * (k1 - 1));
-    EXPECT_NEAR(c.white_noise_density[axis] / density, 1.0, tol1) << axis;
+    EXPECT_GT(c.white_noise_density[axis] / density, envelope_lo) << axis;
+    EXPECT_LT(c.white_noise_density[axis] / density, envelope_hi) << axis;
     EXPECT_DOUBLE_EQ(c.bias_instability[axis],
                      *std::min_element(c.adev[axis].begin(), c.adev[axis].end()) / 0.664);
   }

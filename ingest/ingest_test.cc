@@ -12,6 +12,7 @@
 #include "core/profile.h"
 #include "core/text_util.h"
 #include "ingest/test_util.h"
+#include "tests/stat_util.h"
 
 namespace chambercal::ingest {
 namespace {
@@ -44,9 +45,22 @@ std::string Canonical(PlateausArtifact a) {
   return FormatPlateaus(a);
 }
 
+// z of the white-noise density checks: two-sided 5e-5 / 9 (3 plateaus x 3
+// axes).
+const double kDensityZ = 4.54;
+
+// The pose statistics against the sweep's noise: 3 plateaus x 10 poses x 3
+// axes x (accel mean, gyro mean, accel variance) = 270 checks, each allowed a
+// false-failure probability of 1.9e-7 (5e-5 in all; the density checks take
+// the other 5e-5): the means N(truth, sigma^2 / n) within z = 5.21 sd (+ 0.5
+// count for the rounding of the true value), the sample variance
+// (n - 1) s^2 / var ~ chi2_(n - 1) within its quantiles (the samples are
+// normal plus the near-uniform rounding of variance 1/12, whose negative
+// excess kurtosis only narrows the spread).
 TEST(Ingest, KnownPosesOnASyntheticSweep) {
   TempDir dir;
   SweepOptions so;
+  so.seed = static_cast<unsigned>(chambercal::testing::TestSeed(so.seed));
   so.plateaus_c = {20, 40, 0};
   so.poses = {0, 1, 2, 3, 4, 5, 6, 9, 12, 26};
   SweepTruth truth;
@@ -62,6 +76,10 @@ TEST(Ingest, KnownPosesOnASyntheticSweep) {
   const std::vector<std::string> dirs = {"first", "heating", "cooling"};
   const PosePlan plan = DefaultPosePlan(30);
   const double n = so.hold_s * so.rate_hz;
+  const double tail = 5e-5 / 270 / 2;
+  const double kZ = chambercal::testing::NormalUpperQuantile(tail);
+  const double var_lo = chambercal::testing::ChiSquareLowerQuantile(tail, n - 1) / (n - 1);
+  const double var_hi = chambercal::testing::ChiSquareUpperQuantile(tail, n - 1) / (n - 1);
   size_t k = 0;
   for (size_t p = 0; p < 3; ++p) {
     const Plateau& pl = a.plateaus[p];
@@ -81,22 +99,24 @@ TEST(Ingest, KnownPosesOnASyntheticSweep) {
         // the rounding of the true value to counts).
         const double a_true = pose.up[i] * so.gravity * so.accel_counts_per_mps2;
         const double g_true = pose.rate_dps[i] * M_PI / 180 * so.gyro_counts_per_rads;
-        EXPECT_NEAR(s.mean[0][i], a_true, 5 * so.accel_noise / std::sqrt(n) + 0.5);
-        EXPECT_NEAR(s.mean[1][i], g_true, 5 * so.gyro_noise / std::sqrt(n) + 0.5);
-        // Sample variance of n normal samples: relative sd sqrt(2/(n-1));
-        // rounding adds 1/12.
+        EXPECT_NEAR(s.mean[0][i], a_true, kZ * so.accel_noise / std::sqrt(n) + 0.5);
+        EXPECT_NEAR(s.mean[1][i], g_true, kZ * so.gyro_noise / std::sqrt(n) + 0.5);
         const double va = so.accel_noise * so.accel_noise + 1.0 / 12;
-        EXPECT_NEAR(s.cov[0](i, i), va, 5 * std::sqrt(2 / (n - 1)) * va);
+        EXPECT_GT(s.cov[0](i, i), va * var_lo) << "pose " << s.pose << " axis " << i;
+        EXPECT_LT(s.cov[0](i, i), va * var_hi) << "pose " << s.pose << " axis " << i;
       }
     }
     // Noise from the 150 s soak (labelled -1), the longest static interval.
     ASSERT_TRUE(pl.noise.has_value());
     EXPECT_GT(pl.noise->t_end_s - pl.noise->t_start_s, 100);
     EXPECT_LT(pl.noise->t_end_s, pl.poses.front().t_start_s);
-    // Density sigma_total / sqrt(rate); tolerance of the tau = 1 s point,
-    // 4 / sqrt(2 (K - 1)) with K clusters of 1 s in the interval.
+    // Density sigma_total / sqrt(rate). The overlapping ADEV at tau = 1 s
+    // from K clusters has relative sd sqrt(1 / (3 K)) for white noise, below
+    // 1 / sqrt(2 (K - 1)); assuming the density (a fit weighted to short
+    // taus) is no noisier, 4.54 of those is exceeded with probability
+    // 5.6e-6 per axis (normal tail), 5e-5 over 3 plateaus x 3 axes.
     const double k1 = pl.noise->t_end_s - pl.noise->t_start_s;
-    const double tol = 4 / std::sqrt(2 * (k1 - 1));
+    const double tol = kDensityZ / std::sqrt(2 * (k1 - 1));
     const double density =
         std::sqrt(so.accel_noise * so.accel_noise + 1.0 / 12) / std::sqrt(so.rate_hz);
     for (int i = 0; i < 3; ++i) {
@@ -137,6 +157,7 @@ TEST(Ingest, KnownPosesOnASyntheticSweep) {
 TEST(Ingest, LongRestIsAveragedIntoBoundedAllanBuffer) {
   TempDir dir;
   SweepOptions so;
+  so.seed = static_cast<unsigned>(chambercal::testing::TestSeed(so.seed));
   so.plateaus_c = {20};
   so.poses = {0, 1, 2, 3, 4, 5};
   WriteText(dir.File("sweep.csv"), MakeSweep(so, nullptr));
@@ -165,7 +186,7 @@ TEST(Ingest, LongRestIsAveragedIntoBoundedAllanBuffer) {
   EXPECT_LT(b.sensor[0].tau_s.size(), a.sensor[0].tau_s.size());
   // Density: the tolerance of KnownPosesOnASyntheticSweep (tau = 1 s
   // clusters), applied to both.
-  const double tol = 4 / std::sqrt(2 * (span - 1));
+  const double tol = kDensityZ / std::sqrt(2 * (span - 1));
   const double density =
       std::sqrt(so.accel_noise * so.accel_noise + 1.0 / 12) / std::sqrt(so.rate_hz);
   for (int i = 0; i < 3; ++i) {
