@@ -7,6 +7,7 @@
 
 #include "core/error.h"
 #include "core/pose_plan.h"
+#include "fit/robust_loss.h"
 #include "tests/stat_util.h"
 
 namespace chambercal {
@@ -180,7 +181,14 @@ TEST(StaticFit, RobustLossDownweightsAnOutlierPose) {
   EXPECT_EQ(robust0.fit.outliers, std::vector<int>{4});
   EXPECT_EQ(plain.fit.outliers, std::vector<int>{4});
   EXPECT_EQ(robust.fit.outliers, std::vector<int>{4});
-  EXPECT_LT(robust.fit.residuals[4].weight, 0.2);
+  // The knock's Huber weight c / (rho / s): without noise rho0; the noise
+  // moves the pose's rho by at most 2 x 3.2 (its own whitened noise and the
+  // fit's prediction there, whose covariance is at most the noise's: each
+  // sqrt(30.7 / 3), the 1e-6 quantile of chi2_3), and the residual scale s
+  // stays below 2 (it needs 7 of 14 inlier rho above 1.78: P ~ 1e-8).
+  const double rho0 = robust0.fit.residuals[4].rho;
+  EXPECT_LT(robust.fit.residuals[4].weight, RobustWeight(o.robust, (rho0 - 6.4) / 2));
+  EXPECT_LT(robust0.fit.residuals[4].weight, 0.2);
   EXPECT_GT(robust.fit.robust_iterations, 1);
   double pull_plain = 0, worst_plain = 0;
   for (int i = 0; i < kNumParams; ++i) {
