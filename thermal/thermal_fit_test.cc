@@ -8,6 +8,7 @@
 #include <random>
 
 #include "core/error.h"
+#include "tests/stat_util.h"
 #include "thermal/compensator.h"
 
 namespace chambercal {
@@ -25,21 +26,35 @@ TEST(ThermalFit, PolynomialRecoversExactCubic) {
   EXPECT_EQ(p.dof, 2);
 }
 
-// The weighted fit's coefficient covariance must match the Monte-Carlo spread
-// (2000 draws: relative standard error of the std is 1.6 %, tolerance 8 %).
+// The weighted fit's coefficient covariance must match the Monte-Carlo spread.
+// The fit is linear with the exact noise sd, so each draw's (c - truth)^T C^-1
+// (c - truth) ~ chi2_2 exactly, and over 2000 draws the sum ~ chi2_4000;
+// each coefficient's sum of (error / sd)^2 ~ chi2_2000. False failure: 6
+// tails x 1.6e-5 = 9.6e-5. Power: a covariance 10 % too small or large fails
+// the pooled check half the time.
 TEST(ThermalFit, CovarianceMatchesSpread) {
-  std::mt19937_64 rng(5);
+  std::mt19937_64 rng(testing::TestSeed(5));
   std::normal_distribution<double> normal;
   std::vector<double> dt = {-65, -40, -15, 10, 35, 60}, sd = {0.1, 0.2, 0.1, 0.3, 0.1, 0.2};
-  double sum_sq = 0, var = 0;
-  for (int t = 0; t < 2000; ++t) {
+  const int draws = 2000;
+  Eigen::Vector2d sum_z2 = Eigen::Vector2d::Zero();
+  double sum_m2 = 0;
+  for (int t = 0; t < draws; ++t) {
     std::vector<double> y;
     for (size_t i = 0; i < dt.size(); ++i) y.push_back(2 + 0.01 * dt[i] + sd[i] * normal(rng));
     const ParamPolynomial p = FitPolynomial(dt, y, sd, 1, false);
-    sum_sq += std::pow(p.coeffs[1] - 0.01, 2);
-    var += p.covariance(1, 1);
+    const Eigen::Vector2d e(p.coeffs[0] - 2, p.coeffs[1] - 0.01);
+    const Eigen::Matrix2d c = p.covariance;
+    sum_z2 += e.cwiseAbs2().cwiseQuotient(c.diagonal());
+    sum_m2 += e.dot(c.ldlt().solve(e));
   }
-  EXPECT_NEAR(std::sqrt(sum_sq / var), 1.0, 0.08);
+  const double tail = 1.6e-5;
+  EXPECT_GT(sum_m2, testing::ChiSquareLowerQuantile(tail, 2 * draws)) << sum_m2 / (2 * draws);
+  EXPECT_LT(sum_m2, testing::ChiSquareUpperQuantile(tail, 2 * draws)) << sum_m2 / (2 * draws);
+  for (int i = 0; i < 2; ++i) {
+    EXPECT_GT(sum_z2[i], testing::ChiSquareLowerQuantile(tail, draws)) << i;
+    EXPECT_LT(sum_z2[i], testing::ChiSquareUpperQuantile(tail, draws)) << i;
+  }
 }
 
 TEST(ThermalFit, OrderSelectionFollowsTheData) {
@@ -234,16 +249,33 @@ FitArtifact SyntheticFit(int n, double sd, double rho, uint64_t seed,
   return fit;
 }
 
-// AIC with known variances picks the true (linear) order most of the time:
-// a higher order wins when its chi2 drop exceeds 2 per term, i.e. with
-// probability P(chi2_1 > 2) = 0.16 for one term and P(chi2_2 > 4) = 0.14 for
-// two, so the true order is chosen with probability ~0.75 (0 never: the slope
-// is 6 sigma). 300 draws: standard error 2.5 %; bound 0.65 is 4 SE below.
+// AIC with known variances picks the true (linear) order most of the time.
+// For nested linear fits with known variances the chi2 drops from order 1 to
+// 2 and from 2 to 3 are independent chi2_1 variables X1, X2, so order 1 wins
+// (chi2 + 2k smallest) iff X1 < 2 and X1 + X2 < 4: probability
+//   q = int_0^sqrt(2) sqrt(2 / pi) exp(-u^2 / 2) erf(sqrt((4 - u^2) / 2)) du
+// (x = u^2), about 0.73. Order 0 loses: the slope is ~9 sd of its estimate
+// (P < 1e-15); order 3 for k_x's cubic term (hundreds of sd) always wins. The
+// count of right choices over 300 draws is Binomial(300, q); the bound is
+// its 1e-4 lower quantile.
+double ProbabilityAicKeepsLinear() {
+  const int n = 2000;  // Simpson's rule: the integrand is smooth
+  const double h = std::sqrt(2.0) / n;
+  double sum = 0;
+  for (int i = 0; i <= n; ++i) {
+    const double u = i * h;
+    const double f = std::sqrt(2 / M_PI) * std::exp(-u * u / 2) * std::erf(std::sqrt((4 - u * u) / 2));
+    sum += f * (i == 0 || i == n ? 1 : i % 2 ? 4 : 2);
+  }
+  return sum * h / 3;
+}
+
 TEST(ThermalFit, AicChoosesTheTrueOrderMostOfTheTime) {
   int right = 0, cubic_right = 0;
   const int draws = 300;
+  const uint64_t seed = testing::TestSeed(1000);
   for (int t = 0; t < draws; ++t) {
-    const FitArtifact fit = SyntheticFit(8, 0.01, 0, 1000 + t, [](int j, double d) {
+    const FitArtifact fit = SyntheticFit(8, 0.01, 0, seed + t, [](int j, double d) {
       return j == kKx ? 26 + 0.05 * d + 1e-3 * d * d + 1e-5 * d * d * d : 1 + 0.001 * d;
     });
     ThermalSummary summary;
@@ -251,7 +283,12 @@ TEST(ThermalFit, AicChoosesTheTrueOrderMostOfTheTime) {
     right += summary.order[0][kKy] == 1;
     cubic_right += summary.order[0][kKx] == 3;
   }
-  EXPECT_GT(right, 0.65 * draws);
+  const double q = ProbabilityAicKeepsLinear();
+  int lo = 0, hi = draws;
+  while (testing::BinomialLowerTail(draws, q, lo) < 5e-5) ++lo;
+  while (testing::BinomialUpperTail(draws, q, hi) < 5e-5) --hi;
+  EXPECT_GE(right, lo) << "q = " << q;
+  EXPECT_LE(right, hi) << "q = " << q;
   EXPECT_EQ(cubic_right, draws);
 }
 
@@ -288,8 +325,13 @@ TEST(ThermalFit, HeldParameterBecomesAnExactConstant) {
 // The joint coefficient covariance: its diagonal blocks are the per-parameter
 // covariances, and the cross block of k_x and b_x (correlated -0.8 at every
 // plateau) matches the Monte-Carlo covariance of the fitted coefficients.
-// 2000 draws: the sample correlation of c0(k_x), c0(b_x) has standard error
-// (1 - rho^2) / sqrt(n) = 0.008; tolerance 0.04 (5 SE).
+// Known variances (no chi2 inflation) and a linear fit: (dk, db) is exactly
+// Gaussian with the covariance c. Over 2000 draws, skk / c_kk ~ chi2_2000,
+// and the correlation of the zero-mean pairs, through Fisher's transform
+// atanh(r), is N(atanh(rho), 1 / (n - 3)) up to O(1 / n) corrections in the
+// tails; the bound is 1.1 x its 2.5e-5 quantile (4.06 sd), a 10 % margin for
+// those. False failure: 4 tails x 2.5e-5 = 1e-4. Power: a cross correlation
+// off by 0.04 fails half the time (sd of r: (1 - rho^2) / sqrt(n) = 0.008).
 TEST(ThermalFit, CoefficientCovarianceCarriesCrossParameterCorrelation) {
   const auto value = [](int j, double d) { return j == kKx ? 26 + 0.02 * d : 1 + 1e-3 * d; };
   ThermalOptions options;
@@ -304,17 +346,21 @@ TEST(ThermalFit, CoefficientCovarianceCarriesCrossParameterCorrelation) {
   const double predicted = c(ik, ib) / std::sqrt(c(ik, ik) * c(ib, ib));
   double skk = 0, sbb = 0, skb = 0;
   const int draws = 2000;
+  const uint64_t seed = testing::TestSeed(10);
   for (int t = 0; t < draws; ++t) {
     const ThermalModel m =
-        FitThermalModel(options, SyntheticFit(7, 0.02, -0.8, 10 + t, value), nullptr);
+        FitThermalModel(options, SyntheticFit(7, 0.02, -0.8, seed + t, value), nullptr);
     const double dk = m.params[0][kKx].coeffs[0] - 26, db = m.params[0][kBx].coeffs[0] - 1;
     skk += dk * dk;
     sbb += db * db;
     skb += dk * db;
   }
   EXPECT_NEAR(predicted, -0.8, 1e-9);  // same design at every plateau: the correlation carries over
-  EXPECT_NEAR(skb / std::sqrt(skk * sbb), predicted, 0.04);
-  EXPECT_NEAR(std::sqrt(skk / draws / c(ik, ik)), 1.0, 0.08);  // std error 1.6 %, 5 SE
+  const double tail = 2.5e-5;
+  const double z = testing::NormalUpperQuantile(tail) / std::sqrt(draws - 3.0);
+  EXPECT_NEAR(std::atanh(skb / std::sqrt(skk * sbb)), std::atanh(predicted), 1.1 * z);
+  EXPECT_GT(skk / c(ik, ik), testing::ChiSquareLowerQuantile(tail, draws));
+  EXPECT_LT(skk / c(ik, ik), testing::ChiSquareUpperQuantile(tail, draws));
 }
 
 // Heating to 85 then cooling to -27: the cooling branch has b_x 6 sigma-of-
@@ -379,34 +425,43 @@ TEST(ThermalFit, HysteresisIsDetectedAndReported) {
 }
 
 // Without hysteresis the z-scores are standard normal (the branch fits'
-// bands are right): over 200 sweeps x 23 parameters x the overlap points the
-// RMS z is 1 (tolerance 0.06: the z of one sweep are correlated across
-// temperatures, ~2 independent per parameter -> ~9000 -> 1 % SE, plus the
-// Student-t excess of 9-dof chi2 inflation), and a 4-sigma false alarm is
-// rare (expected <= 0.8 % of sweeps; bound 3 %).
+// bands are right). With known variances (no chi2 inflation) and linear
+// branch fits, each z is exactly N(0, 1); the z of one parameter at several
+// temperatures are correlated, so the check takes one per parameter and
+// sweep (the middle overlap temperature): over 200 sweeps x 24 independent
+// parameters, sum z^2 ~ chi2_4800 (2 tails x 2.5e-5; a band 9 % too narrow
+// or wide fails half the time). A false alarm (|z| > 4 at any of the 24 x T
+// points) has per sweep probability q <= 24 T x 6.33e-5 (union bound), so the
+// number of alarming sweeps is stochastically below Binomial(200, q); the
+// bound is that binomial's 5e-5 upper quantile.
 TEST(ThermalFit, HysteresisZScoresAreStandardNormalWithoutHysteresis) {
   ThermalOptions options;
   options.fixed_order = 1;
   options.inflate_by_chi2 = false;
   double sum_z2 = 0;
-  long long n = 0;
-  int alarms = 0;
+  int n = 0, alarms = 0, points = 0;
   const int sweeps = 200;
+  const uint64_t seed = testing::TestSeed(100);
   for (int t = 0; t < sweeps; ++t) {
-    const ThermalModel m = FitThermalModel(options, HysteresisFit(0, 100 + t), nullptr);
+    const ThermalModel m = FitThermalModel(options, HysteresisFit(0, seed + t), nullptr);
     ASSERT_TRUE(m.hysteresis.has_value());
     alarms += m.hysteresis->significant_params > 0;
     for (const auto& sensor : m.hysteresis->params) {
       for (const ParamHysteresis& p : sensor) {
-        for (const HysteresisPoint& q : p.points) {
-          sum_z2 += q.z * q.z;
-          ++n;
-        }
+        ASSERT_FALSE(p.points.empty());
+        points = static_cast<int>(p.points.size());
+        const double z = p.points[p.points.size() / 2].z;
+        sum_z2 += z * z;
+        ++n;
       }
     }
   }
-  EXPECT_NEAR(std::sqrt(sum_z2 / n), 1.0, 0.06);
-  EXPECT_LT(alarms, 0.03 * sweeps);
+  EXPECT_GT(sum_z2, testing::ChiSquareLowerQuantile(2.5e-5, n)) << std::sqrt(sum_z2 / n);
+  EXPECT_LT(sum_z2, testing::ChiSquareUpperQuantile(2.5e-5, n)) << std::sqrt(sum_z2 / n);
+  const double q = std::min(1.0, 2 * kNumParams * points * std::erfc(4 / std::sqrt(2.0)) / 2);
+  int bound = 0;
+  while (testing::BinomialUpperTail(sweeps, q, bound) > 5e-5) ++bound;
+  EXPECT_LT(alarms, bound) << "q = " << q;
 }
 
 TEST(ThermalFit, ModelWithReportsRoundTripsByteIdentically) {
