@@ -8,6 +8,7 @@
 #include <fstream>
 
 #include "core/error.h"
+#include "tests/temp_dir.h"
 
 namespace chambercal {
 namespace {
@@ -26,8 +27,8 @@ TEST(ModuleLoader, ListsEveryPlaceTriedWhenNoneHasTheModule) {
 }
 
 TEST(ModuleLoader, ReportsAFileThatIsNotASharedObject) {
-  const std::filesystem::path bad = std::filesystem::temp_directory_path() /
-                                    ("chambercal_not_a_module_" + std::to_string(::getpid()));
+  const testing::TempDir tmp;
+  const std::filesystem::path bad = tmp.path() / "chambercal_not_a_module";
   std::ofstream(bad) << "not an ELF file\n";
   ::setenv("CHAMBERCAL_TEST_MODULE", bad.c_str(), 1);
   std::string error;
@@ -45,7 +46,6 @@ TEST(ModuleLoader, ReportsAFileThatIsNotASharedObject) {
     EXPECT_NE(std::string(e.what()).find("CHAMBERCAL_TEST_MODULE"), std::string::npos) << e.what();
   }
   ::unsetenv("CHAMBERCAL_TEST_MODULE");
-  std::filesystem::remove(bad);
 }
 
 }  // namespace

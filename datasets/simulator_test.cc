@@ -17,29 +17,14 @@
 #include "core/text_util.h"
 #include "datasets/log_writer.h"
 #include "datasets/random.h"
+#include "tests/temp_dir.h"
 
 namespace chambercal {
 namespace {
 
 constexpr double kDeg = std::numbers::pi / 180.0;
 
-// A folder under the system temp dir, removed at the end of the test.
-class TempDir {
- public:
-  TempDir() {
-    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    path_ = (std::filesystem::temp_directory_path() /
-             (std::string("chambercal_sim_") + info->test_suite_name() + "_" + info->name() + "_" +
-              std::to_string(::getpid())))
-                .string();
-    std::filesystem::remove_all(path_);
-  }
-  ~TempDir() { std::filesystem::remove_all(path_); }
-  std::string Sub(const std::string& name) const { return path_ + "/" + name; }
-
- private:
-  std::string path_;
-};
+using testing::TempDir;
 
 // A short sweep: two plateaus, fast ramp, short soak. Still exercises every
 // phase (ramp, soak, noise interval, tumble, tail).
@@ -447,30 +432,30 @@ TEST(Simulator, OutputsSaturateAtTheRegisterRange) {
 TEST(Simulate, SameSeedSameBytesAndGzipHoldsTheSameText) {
   TempDir tmp;
   SimulateOptions o = SmallOptions();
-  const SimulateSummary s1 = Simulate(o, tmp.Sub("a"));
-  Simulate(o, tmp.Sub("b"));
+  const SimulateSummary s1 = Simulate(o, tmp.File("a"));
+  Simulate(o, tmp.File("b"));
   for (const char* f : {"log.csv", "plan.csv", "truth.json"}) {
-    EXPECT_EQ(ReadFile(tmp.Sub("a/") + f), ReadFile(tmp.Sub("b/") + f)) << f;
+    EXPECT_EQ(ReadFile(tmp.File("a/") + f), ReadFile(tmp.File("b/") + f)) << f;
   }
-  EXPECT_EQ(s1.log_text_bytes, static_cast<long long>(ReadFile(tmp.Sub("a/log.csv")).size()));
+  EXPECT_EQ(s1.log_text_bytes, static_cast<long long>(ReadFile(tmp.File("a/log.csv")).size()));
   o.gzip = true;
-  const SimulateSummary gz = Simulate(o, tmp.Sub("c"));
-  Simulate(o, tmp.Sub("d"));
-  const std::string gz_bytes = ReadFile(tmp.Sub("c/log.csv.gz"));
-  EXPECT_EQ(gz_bytes, ReadFile(tmp.Sub("d/log.csv.gz")));
+  const SimulateSummary gz = Simulate(o, tmp.File("c"));
+  Simulate(o, tmp.File("d"));
+  const std::string gz_bytes = ReadFile(tmp.File("c/log.csv.gz"));
+  EXPECT_EQ(gz_bytes, ReadFile(tmp.File("d/log.csv.gz")));
   EXPECT_EQ(gz.log_file_bytes, static_cast<long long>(gz_bytes.size()));
   EXPECT_LT(gz.log_file_bytes, gz.log_text_bytes);
-  EXPECT_EQ(Gunzip(gz_bytes), ReadFile(tmp.Sub("a/log.csv")));
-  EXPECT_EQ(ReadFile(tmp.Sub("c/truth.json")), ReadFile(tmp.Sub("a/truth.json")));
+  EXPECT_EQ(Gunzip(gz_bytes), ReadFile(tmp.File("a/log.csv")));
+  EXPECT_EQ(ReadFile(tmp.File("c/truth.json")), ReadFile(tmp.File("a/truth.json")));
   // Writing the plain log into the gzip folder replaces the stale .gz.
   o.gzip = false;
-  Simulate(o, tmp.Sub("c"));
-  EXPECT_FALSE(std::filesystem::exists(tmp.Sub("c/log.csv.gz")));
+  Simulate(o, tmp.File("c"));
+  EXPECT_FALSE(std::filesystem::exists(tmp.File("c/log.csv.gz")));
   // Another seed, another sweep; no temporary files left behind.
   o.seed = 8;
-  Simulate(o, tmp.Sub("e"));
-  EXPECT_NE(ReadFile(tmp.Sub("e/log.csv")), ReadFile(tmp.Sub("a/log.csv")));
-  for (const auto& entry : std::filesystem::directory_iterator(tmp.Sub("e"))) {
+  Simulate(o, tmp.File("e"));
+  EXPECT_NE(ReadFile(tmp.File("e/log.csv")), ReadFile(tmp.File("a/log.csv")));
+  for (const auto& entry : std::filesystem::directory_iterator(tmp.File("e"))) {
     EXPECT_EQ(entry.path().filename().string().find(".tmp"), std::string::npos);
   }
 }
@@ -478,11 +463,11 @@ TEST(Simulate, SameSeedSameBytesAndGzipHoldsTheSameText) {
 TEST(Simulate, LogFollowsTheV1FormatAndThePlan) {
   TempDir tmp;
   const SimulateOptions o = SmallOptions();
-  const SimulateSummary summary = Simulate(o, tmp.Sub("out"));
-  const std::string text = ReadFile(tmp.Sub("out/log.csv"));
-  EXPECT_EQ(ReadFile(tmp.Sub("out/plan.csv")), FormatPosePlan(DefaultPosePlan(o.rate_table_dps)));
-  const PosePlan plan = ReadPosePlan(tmp.Sub("out/plan.csv"));
-  const TruthArtifact truth = ReadTruth(tmp.Sub("out/truth.json"));
+  const SimulateSummary summary = Simulate(o, tmp.File("out"));
+  const std::string text = ReadFile(tmp.File("out/log.csv"));
+  EXPECT_EQ(ReadFile(tmp.File("out/plan.csv")), FormatPosePlan(DefaultPosePlan(o.rate_table_dps)));
+  const PosePlan plan = ReadPosePlan(tmp.File("out/plan.csv"));
+  const TruthArtifact truth = ReadTruth(tmp.File("out/truth.json"));
   ASSERT_EQ(truth.plateaus.size(), 2u);
   EXPECT_EQ(truth.rate_hz, 50);
 
@@ -592,11 +577,11 @@ TEST(Simulate, OptionalColumnsCanBeLeftOut) {
   TempDir tmp;
   SimulateOptions o = SmallOptions();
   o.chamber.setpoints_c = {25};
-  Simulate(o, tmp.Sub("full"));
+  Simulate(o, tmp.File("full"));
   o.pose_column = false;
-  Simulate(o, tmp.Sub("no_pose"));
+  Simulate(o, tmp.File("no_pose"));
   o.chamber_column = false;
-  Simulate(o, tmp.Sub("bare"));
+  Simulate(o, tmp.File("bare"));
   const auto lines = [](const std::string& text) {
     std::vector<std::string> out;
     for (std::string_view l : SplitFields(text, '\n')) {
@@ -604,9 +589,9 @@ TEST(Simulate, OptionalColumnsCanBeLeftOut) {
     }
     return out;
   };
-  const auto full = lines(ReadFile(tmp.Sub("full/log.csv")));
-  const auto no_pose = lines(ReadFile(tmp.Sub("no_pose/log.csv")));
-  const auto bare = lines(ReadFile(tmp.Sub("bare/log.csv")));
+  const auto full = lines(ReadFile(tmp.File("full/log.csv")));
+  const auto no_pose = lines(ReadFile(tmp.File("no_pose/log.csv")));
+  const auto bare = lines(ReadFile(tmp.File("bare/log.csv")));
   ASSERT_EQ(full.size(), no_pose.size());
   ASSERT_EQ(full.size(), bare.size());
   EXPECT_EQ(no_pose[0], "t,temp_c,ax,ay,az,gx,gy,gz,chamber_c");
@@ -637,9 +622,9 @@ TEST(Simulate, RegeneratesTheBundledSample) {
   o.noise_interval_s = 40;
   o.gzip = true;
   o.gzip_level = 9;
-  const SimulateSummary s = Simulate(o, tmp.Sub("sample"));
+  const SimulateSummary s = Simulate(o, tmp.File("sample"));
   for (const char* f : {"log.csv.gz", "plan.csv", "truth.json"}) {
-    EXPECT_TRUE(ReadFile(tmp.Sub("sample/") + f) == ReadFile(sample + "/" + f))
+    EXPECT_TRUE(ReadFile(tmp.File("sample/") + f) == ReadFile(sample + "/" + f))
         << f << " differs from " << sample << "; regenerate it with the README command";
   }
   // Small enough to ship, large enough to fit: 200 samples per pose.

@@ -1,4 +1,4 @@
-// Test helpers for ingest/: temporary files and synthetic chamber logs
+// Test helpers for ingest/: files and synthetic chamber logs
 // generated in the tests themselves (deterministic seeds).
 #pragma once
 
@@ -16,27 +16,11 @@
 
 #include "core/error.h"
 #include "core/pose_plan.h"
+#include "tests/temp_dir.h"
 
 namespace chambercal::ingest::testing {
 
-// A folder under the system temp dir, removed with the object.
-class TempDir {
- public:
-  TempDir() {
-    std::string tmpl =
-        (std::filesystem::temp_directory_path() / "chambercal_ingest_XXXXXX").string();
-    path_ = ::mkdtemp(tmpl.data());
-  }
-  ~TempDir() {
-    std::error_code ec;
-    std::filesystem::remove_all(path_, ec);
-  }
-  std::string File(const std::string& name) const { return path_ + "/" + name; }
-  const std::string& path() const { return path_; }
-
- private:
-  std::string path_;
-};
+using chambercal::testing::TempDir;
 
 inline void WriteText(const std::string& path, const std::string& text) {
   std::ofstream out(path, std::ios::binary);

@@ -11,26 +11,13 @@
 #include "core/error.h"
 #include "report/report.h"
 #include "report/testing/synthetic.h"
+#include "tests/temp_dir.h"
 
 namespace chambercal::report {
 namespace {
 namespace fs = std::filesystem;
 
-class TempDir {
- public:
-  TempDir() {
-    std::string templ = (fs::temp_directory_path() / "chambercal_fleet_test_XXXXXX").string();
-    path_ = ::mkdtemp(templ.data());
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path_, ec);
-  }
-  const std::string& path() const { return path_; }
-
- private:
-  std::string path_;
-};
+using chambercal::testing::TempDir;
 
 TEST(FleetStatistics, RobustZScoreFlagsOnlyTheOutlier) {
   FleetMetric m;
@@ -102,10 +89,10 @@ Batch MakeBatch(const std::string& root, bool write_reports) {
 
 TEST(WriteFleetReport, DistributionsYieldOutliersAndLinks) {
   TempDir tmp;
-  const Batch b = MakeBatch(tmp.path() + "/units", true);
+  const Batch b = MakeBatch(tmp.File("units"), true);
   FleetOptions o;
   o.dpi = 50;
-  const std::string out = tmp.path() + "/fleet";
+  const std::string out = tmp.File("fleet");
   const FleetSummary s = WriteFleetReport(o, b.units, out);
   EXPECT_EQ(s.units, 6);
   EXPECT_EQ(s.failed, 1);
@@ -151,18 +138,18 @@ TEST(WriteFleetReport, DistributionsYieldOutliersAndLinks) {
 
 TEST(WriteFleetReport, EscapesUnitIds) {
   TempDir tmp;
-  Batch b = MakeBatch(tmp.path() + "/units", false);
+  Batch b = MakeBatch(tmp.File("units"), false);
   b.units[0].model.unit_id = "<script>alert('x')</script>";
   b.units[0].fit->unit_id = b.units[0].model.unit_id;
   FleetOptions o;
   o.dpi = 40;
   o.write_pdf = false;
-  o.report_pattern = tmp.path() + "/reports/{unit}";
-  const std::string report_dir = tmp.path() + "/reports/" + b.units[0].model.unit_id;
+  o.report_pattern = tmp.File("reports/{unit}");
+  const std::string report_dir = tmp.File("reports/") + b.units[0].model.unit_id;
   MakeDirectories(report_dir);
   WriteFileAtomic(report_dir + "/index.html", "report");
-  WriteFleetReport(o, b.units, tmp.path() + "/fleet");
-  const std::string html = ReadFile(tmp.path() + "/fleet/index.html");
+  WriteFleetReport(o, b.units, tmp.File("fleet"));
+  const std::string html = ReadFile(tmp.File("fleet/index.html"));
   EXPECT_EQ(html.find("<script"), std::string::npos);
   EXPECT_NE(html.find("&lt;script&gt;alert(&#39;x&#39;)&lt;/script&gt;"), std::string::npos);
   // The unit id in the link is percent-encoded.
@@ -172,33 +159,33 @@ TEST(WriteFleetReport, EscapesUnitIds) {
 
 TEST(WriteFleetReport, RejectsDuplicateUnitsAndMismatchedFits) {
   TempDir tmp;
-  Batch b = MakeBatch(tmp.path() + "/units", false);
+  Batch b = MakeBatch(tmp.File("units"), false);
   FleetOptions o;
   std::vector<FleetUnit> dup = {b.units[0], b.units[0]};
   try {
-    WriteFleetReport(o, dup, tmp.path() + "/fleet");
+    WriteFleetReport(o, dup, tmp.File("fleet"));
     ADD_FAILURE();
   } catch (const Error& e) {
     EXPECT_EQ(e.kind(), ErrorKind::kInput);
   }
   std::vector<FleetUnit> mismatched = {b.units[0], b.units[1]};
   mismatched[1].fit = b.units[2].fit;
-  EXPECT_THROW(WriteFleetReport(o, mismatched, tmp.path() + "/fleet"), Error);
-  EXPECT_THROW(WriteFleetReport(o, {}, tmp.path() + "/fleet"), Error);
-  EXPECT_FALSE(fs::exists(tmp.path() + "/fleet"));
+  EXPECT_THROW(WriteFleetReport(o, mismatched, tmp.File("fleet")), Error);
+  EXPECT_THROW(WriteFleetReport(o, {}, tmp.File("fleet")), Error);
+  EXPECT_FALSE(fs::exists(tmp.File("fleet")));
 }
 
 TEST(WriteFleetReport, ModelsWithoutFitsStillSummarise) {
   TempDir tmp;
-  Batch b = MakeBatch(tmp.path() + "/units", false);
+  Batch b = MakeBatch(tmp.File("units"), false);
   for (auto& u : b.units) u.fit.reset();
   FleetOptions o;
   o.dpi = 40;
   o.write_pdf = false;
-  const FleetSummary s = WriteFleetReport(o, b.units, tmp.path() + "/fleet");
+  const FleetSummary s = WriteFleetReport(o, b.units, tmp.File("fleet"));
   EXPECT_EQ(s.units_with_fit, 0);
   EXPECT_EQ(s.warnings.size(), 6u);
-  EXPECT_FALSE(fs::exists(tmp.path() + "/fleet/fleet_accel_residuals.png"));
+  EXPECT_FALSE(fs::exists(tmp.File("fleet/fleet_accel_residuals.png")));
   EXPECT_EQ(s.failed, 1);  // unit 4's bias still fails from the model alone
 }
 

@@ -15,26 +15,13 @@
 #include "report/html_page.h"
 #include "report/staging_dir.h"
 #include "report/testing/synthetic.h"
+#include "tests/temp_dir.h"
 
 namespace chambercal::report {
 namespace {
 namespace fs = std::filesystem;
 
-class TempDir {
- public:
-  TempDir() {
-    std::string templ = (fs::temp_directory_path() / "chambercal_report_test_XXXXXX").string();
-    path_ = ::mkdtemp(templ.data());
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path_, ec);
-  }
-  const std::string& path() const { return path_; }
-
- private:
-  std::string path_;
-};
+using chambercal::testing::TempDir;
 
 ReportOptions TestOptions() {
   ReportOptions o;
@@ -77,11 +64,11 @@ TEST(WriteReport, WritesEveryFileAndLeavesNoTemporaryFolder) {
   testing::SyntheticOptions so;
   so.not_converged_plateau = 5;
   const auto u = testing::MakeSyntheticUnit(so);
-  const std::string out = tmp.path() + "/unit/report";
+  const std::string out = tmp.File("unit/report");
   const ReportSummary s = WriteReport(TestOptions(), u.plateaus, u.fit, u.model, out);
 
   // Only the report folder beside it: the staging folder was renamed.
-  EXPECT_EQ(Listing(tmp.path() + "/unit"), (std::set<std::string>{"report"}));
+  EXPECT_EQ(Listing(tmp.File("unit")), (std::set<std::string>{"report"}));
   const std::set<std::string> expected = {".chambercal-report",
                                           "index.html",
                                           "datasheet.pdf",
@@ -131,11 +118,11 @@ TEST(WriteReport, GoodUnitPasses) {
   const auto u = testing::MakeSyntheticUnit();
   ReportOptions o = TestOptions();
   o.write_pdf = false;
-  const ReportSummary s = WriteReport(o, u.plateaus, u.fit, u.model, tmp.path() + "/r");
+  const ReportSummary s = WriteReport(o, u.plateaus, u.fit, u.model, tmp.File("r"));
   EXPECT_TRUE(s.pass) << s.BriefReport();
   EXPECT_EQ(s.checks_failed, 0);
-  EXPECT_FALSE(fs::exists(tmp.path() + "/r/datasheet.pdf"));
-  const std::string html = ReadFile(tmp.path() + "/r/index.html");
+  EXPECT_FALSE(fs::exists(tmp.File("r/datasheet.pdf")));
+  const std::string html = ReadFile(tmp.File("r/index.html"));
   EXPECT_NE(html.find("class=\"badge pass\""), std::string::npos);
   EXPECT_EQ(html.find("datasheet.pdf"), std::string::npos);
 }
@@ -147,14 +134,14 @@ TEST(WriteReport, UncomputedLeaveOneOutRmsIsADash) {
   auto u = testing::MakeSyntheticUnit();
   ReportOptions o = TestOptions();
   o.write_pdf = false;
-  WriteReport(o, u.plateaus, u.fit, u.model, tmp.path() + "/a");
-  const std::string before = ReadFile(tmp.path() + "/a/index.html");
+  WriteReport(o, u.plateaus, u.fit, u.model, tmp.File("a"));
+  const std::string before = ReadFile(tmp.File("a/index.html"));
   EXPECT_EQ(before.find("<td class=\"muted nw\">–</td></tr>"), std::string::npos);
   for (auto& sensor : u.model.params) {
     for (auto& p : sensor) p.loo_rms = 0;
   }
-  WriteReport(o, u.plateaus, u.fit, u.model, tmp.path() + "/b");
-  const std::string after = ReadFile(tmp.path() + "/b/index.html");
+  WriteReport(o, u.plateaus, u.fit, u.model, tmp.File("b"));
+  const std::string after = ReadFile(tmp.File("b/index.html"));
   EXPECT_EQ(after.find(">0 ppm<"), std::string::npos);
   EXPECT_NE(after.find("<td class=\"muted nw\">–</td></tr>"), std::string::npos);
   EXPECT_NE(after.find("not computed"), std::string::npos);
@@ -175,7 +162,7 @@ TEST(WriteReport, EscapesEveryStringFromTheInput) {
   u.fit.plateaus[1].sensor[0].converged = false;
   ReportOptions o = TestOptions();
   o.plateaus_path = "in/'quote'.json";
-  const std::string out = tmp.path() + "/r";
+  const std::string out = tmp.File("r");
   WriteReport(o, u.plateaus, u.fit, u.model, out);
   const std::string html = ReadFile(out + "/index.html");
 
@@ -207,10 +194,10 @@ TEST(WriteReport, OutputIsDeterministic) {
   TempDir tmp;
   const auto u = testing::MakeSyntheticUnit();
   const ReportOptions o = TestOptions();
-  WriteReport(o, u.plateaus, u.fit, u.model, tmp.path() + "/a");
-  WriteReport(o, u.plateaus, u.fit, u.model, tmp.path() + "/b");
-  for (const std::string& f : Listing(tmp.path() + "/a")) {
-    EXPECT_EQ(ReadFile(tmp.path() + "/a/" + f), ReadFile(tmp.path() + "/b/" + f)) << f;
+  WriteReport(o, u.plateaus, u.fit, u.model, tmp.File("a"));
+  WriteReport(o, u.plateaus, u.fit, u.model, tmp.File("b"));
+  for (const std::string& f : Listing(tmp.File("a"))) {
+    EXPECT_EQ(ReadFile(tmp.File("a/") + f), ReadFile(tmp.File("b/") + f)) << f;
   }
 }
 
@@ -220,8 +207,8 @@ TEST(WriteReport, EmbeddedImagesMakeOneSelfContainedPage) {
   ReportOptions o = TestOptions();
   o.embed_images = true;
   o.write_pdf = false;
-  WriteReport(o, u.plateaus, u.fit, u.model, tmp.path() + "/r");
-  const std::string html = ReadFile(tmp.path() + "/r/index.html");
+  WriteReport(o, u.plateaus, u.fit, u.model, tmp.File("r"));
+  const std::string html = ReadFile(tmp.File("r/index.html"));
   int data_uris = 0;
   for (const std::string& r : References(html)) {
     EXPECT_EQ(r.rfind("data:image/png;base64,", 0), 0u) << r.substr(0, 40);
@@ -233,7 +220,7 @@ TEST(WriteReport, EmbeddedImagesMakeOneSelfContainedPage) {
 TEST(WriteReport, ReplacesAPreviousReportCompletely) {
   TempDir tmp;
   const auto u = testing::MakeSyntheticUnit();
-  const std::string out = tmp.path() + "/r";
+  const std::string out = tmp.File("r");
   WriteReport(TestOptions(), u.plateaus, u.fit, u.model, out);
   WriteFileAtomic(out + "/stale.txt", "from an older version");
   WriteReport(TestOptions(), u.plateaus, u.fit, u.model, out + "/");  // trailing slash too
@@ -245,7 +232,7 @@ TEST(WriteReport, ReplacesAPreviousReportCompletely) {
 TEST(WriteReport, RefusesToReplaceAFolderThatIsNotAReport) {
   TempDir tmp;
   const auto u = testing::MakeSyntheticUnit();
-  const std::string out = tmp.path() + "/precious";
+  const std::string out = tmp.File("precious");
   MakeDirectories(out);
   WriteFileAtomic(out + "/thesis.tex", "years of work");
   try {
@@ -265,25 +252,25 @@ TEST(WriteReport, RejectsArtifactsOfDifferentUnits) {
   ReportOptions o = TestOptions();
   o.fit_path = "fit.json";
   try {
-    WriteReport(o, u.plateaus, u.fit, u.model, tmp.path() + "/r");
+    WriteReport(o, u.plateaus, u.fit, u.model, tmp.File("r"));
     ADD_FAILURE();
   } catch (const Error& e) {
     EXPECT_EQ(e.kind(), ErrorKind::kInput);
     EXPECT_EQ(e.where().file, "fit.json");
   }
-  EXPECT_FALSE(fs::exists(tmp.path() + "/r"));
+  EXPECT_FALSE(fs::exists(tmp.File("r")));
 }
 
 TEST(WriteReport, BadLimitsFileLeavesThePreviousReport) {
   TempDir tmp;
   const auto u = testing::MakeSyntheticUnit();
-  const std::string out = tmp.path() + "/r";
+  const std::string out = tmp.File("r");
   WriteReport(TestOptions(), u.plateaus, u.fit, u.model, out);
   const std::string before = ReadFile(out + "/index.html");
-  WriteFileAtomic(tmp.path() + "/limits.json",
+  WriteFileAtomic(tmp.File("limits.json"),
                   R"({"format": "chambercal/limits/1", "accel": {"typo_mg": 1}})");
   ReportOptions o = TestOptions();
-  o.limits_path = tmp.path() + "/limits.json";
+  o.limits_path = tmp.File("limits.json");
   EXPECT_THROW(WriteReport(o, u.plateaus, u.fit, u.model, out), Error);
   EXPECT_EQ(ReadFile(out + "/index.html"), before);
   EXPECT_EQ(Listing(tmp.path()), (std::set<std::string>{"r", "limits.json"}));
@@ -293,16 +280,16 @@ TEST(WriteReport, LimitsFileDecidesTheVerdict) {
   TempDir tmp;
   const auto u = testing::MakeSyntheticUnit();
   WriteFileAtomic(
-      tmp.path() + "/limits.json",
+      tmp.File("limits.json"),
       R"({"format": "chambercal/limits/1", "name": "strict", "gyro": {"bias_max_dps": 1}})");
   ReportOptions o = TestOptions();
-  o.limits_path = tmp.path() + "/limits.json";
-  const ReportSummary s = WriteReport(o, u.plateaus, u.fit, u.model, tmp.path() + "/r");
+  o.limits_path = tmp.File("limits.json");
+  const ReportSummary s = WriteReport(o, u.plateaus, u.fit, u.model, tmp.File("r"));
   EXPECT_FALSE(s.pass);  // synthetic gyro y bias is -2.4 °/s
   ASSERT_EQ(s.failed_checks.size(), 1u);
   EXPECT_NE(s.failed_checks[0].find("gyro: bias at 25.0 °C = -2.4 °/s"), std::string::npos)
       << s.failed_checks[0];
-  EXPECT_EQ(s.limits_source, tmp.path() + "/limits.json");
+  EXPECT_EQ(s.limits_source, tmp.File("limits.json"));
 }
 
 TEST(WriteReport, UsesTheShippedProfileWhenAvailable) {
@@ -314,7 +301,7 @@ TEST(WriteReport, UsesTheShippedProfileWhenAvailable) {
   o.use_profile = true;
   o.profiles_dir = dir;
   o.write_pdf = false;
-  const ReportSummary s = WriteReport(o, u.plateaus, u.fit, u.model, tmp.path() + "/r");
+  const ReportSummary s = WriteReport(o, u.plateaus, u.fit, u.model, tmp.File("r"));
   EXPECT_NE(s.limits_source.find("mpu6050"), std::string::npos) << s.limits_source;
   EXPECT_TRUE(s.warnings.empty()) << s.warnings.front();
 }
@@ -336,11 +323,11 @@ TEST(WriteReport, DegenerateInputsStillGiveACompleteReport) {
       p.covariance = Eigen::MatrixXd::Zero(1, 1);
     }
   }
-  const ReportSummary s = WriteReport(TestOptions(), u.plateaus, u.fit, u.model, tmp.path() + "/r");
+  const ReportSummary s = WriteReport(TestOptions(), u.plateaus, u.fit, u.model, tmp.File("r"));
   EXPECT_EQ(s.plateaus, 0);
-  EXPECT_TRUE(fs::exists(tmp.path() + "/r/index.html"));
-  EXPECT_TRUE(fs::exists(tmp.path() + "/r/datasheet.pdf"));
-  EXPECT_FALSE(fs::exists(tmp.path() + "/r/allan.png"));  // no noise statistics
+  EXPECT_TRUE(fs::exists(tmp.File("r/index.html")));
+  EXPECT_TRUE(fs::exists(tmp.File("r/datasheet.pdf")));
+  EXPECT_FALSE(fs::exists(tmp.File("r/allan.png")));  // no noise statistics
   // Fit-based checks cannot be evaluated; the model-based ones still are.
   EXPECT_GT(s.checks_not_evaluated, 0);
   EXPECT_GT(s.checks_passed, 0);
@@ -348,7 +335,7 @@ TEST(WriteReport, DegenerateInputsStillGiveACompleteReport) {
 
 TEST(StagingDirectory, AnUncommittedStagingFolderVanishesAndTheTargetStays) {
   TempDir tmp;
-  const std::string target = tmp.path() + "/r";
+  const std::string target = tmp.File("r");
   MakeDirectories(target);
   WriteFileAtomic(target + "/" + kReportMarkerFile, "x");
   WriteFileAtomic(target + "/index.html", "old");
@@ -364,7 +351,7 @@ TEST(StagingDirectory, AnUncommittedStagingFolderVanishesAndTheTargetStays) {
 TEST(StagingDirectory, TheReportFolderHasTheUsualPermissions) {
   TempDir tmp;
   const mode_t old_mask = ::umask(022);
-  const std::string target = tmp.path() + "/r";
+  const std::string target = tmp.File("r");
   {
     StagingDirectory staging(target);
     WriteFileAtomic(staging.File("index.html"), "page");

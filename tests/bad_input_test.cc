@@ -83,7 +83,7 @@ class BadInput : public ::testing::Test {
   }
 
   static std::string Base(const std::string& name) { return base_ + "/" + name; }
-  std::string Path(const std::string& name) const { return dir_ / name; }
+  std::string Path(const std::string& name) const { return dir_.File(name); }
 
   // Writes `log` (and `plan`, default: the clean plan) into this test's
   // folder and runs ingest on them into plateaus.json.
@@ -776,7 +776,7 @@ TEST_F(BadInput, LogIsAFolder) {
 // reading, so the kernel's /proc/self/mem stands in: open succeeds, read fails).
 std::string UnreadableFile(const TempDir& dir) {
   if (::geteuid() == 0) return "/proc/self/mem";
-  const std::string p = dir / "unreadable.csv";
+  const std::string p = dir.File("unreadable.csv");
   WriteText(p, "x\n");
   std::filesystem::permissions(p, std::filesystem::perms::none);
   return p;
@@ -863,7 +863,7 @@ class NonFiniteWrite : public ::testing::Test {
  protected:
   template <typename Artifact, typename Writer>
   void ExpectRefused(const Artifact& a, Writer write, const std::string& pointer) {
-    const std::string path = dir_ / "artifact.json";
+    const std::string path = dir_.File("artifact.json");
     try {
       write(a, path);
       ADD_FAILURE() << "non-finite value at " << pointer << " was written";
@@ -937,14 +937,14 @@ TruthArtifact SmallTruth() {
 TEST_F(NonFiniteWrite, CleanArtifactsAreWritten) {
   // The fixtures themselves are valid, so the refusals below are caused by
   // the one value each test breaks.
-  WritePlateaus(SmallPlateaus(), dir_ / "p.json");
-  WriteFit(SmallFit(), dir_ / "f.json");
-  WriteModel(SmallModel(), dir_ / "m.json");
-  WriteTruth(SmallTruth(), dir_ / "t.json");
-  EXPECT_EQ(ReadPlateaus(dir_ / "p.json").plateaus.size(), 1u);
-  EXPECT_EQ(ReadFit(dir_ / "f.json").plateaus.size(), 1u);
-  EXPECT_EQ(ReadModel(dir_ / "m.json").params[1][11].coeffs.size(), 2u);
-  EXPECT_EQ(ReadTruth(dir_ / "t.json").plateaus.size(), 1u);
+  WritePlateaus(SmallPlateaus(), dir_.File("p.json"));
+  WriteFit(SmallFit(), dir_.File("f.json"));
+  WriteModel(SmallModel(), dir_.File("m.json"));
+  WriteTruth(SmallTruth(), dir_.File("t.json"));
+  EXPECT_EQ(ReadPlateaus(dir_.File("p.json")).plateaus.size(), 1u);
+  EXPECT_EQ(ReadFit(dir_.File("f.json")).plateaus.size(), 1u);
+  EXPECT_EQ(ReadModel(dir_.File("m.json")).params[1][11].coeffs.size(), 2u);
+  EXPECT_EQ(ReadTruth(dir_.File("t.json")).plateaus.size(), 1u);
 }
 
 TEST_F(NonFiniteWrite, Plateaus) {
@@ -1031,7 +1031,7 @@ TEST_F(NonFiniteWrite, Truth) {
 
 // A NaN reaching a writer leaves the previous version of the target intact.
 TEST_F(NonFiniteWrite, PreviousTargetSurvives) {
-  const std::string path = dir_ / "fit.json";
+  const std::string path = dir_.File("fit.json");
   WriteFit(SmallFit(), path);
   const std::string before = Slurp(path);
   FitArtifact a = SmallFit();

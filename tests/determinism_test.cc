@@ -38,7 +38,7 @@ class Determinism : public ::testing::Test {
     ASSERT_EQ(r.exit_code, 0) << "chambercal " << args << "\n" << r.err;
   }
   std::string Ingest(const std::string& name, const std::string& reading) {
-    const std::string out = tmp_ / name;
+    const std::string out = tmp_.File(name);
     Run("ingest " + Sim("log.csv") + " --plan " + Sim("plan.csv") + " -o " + out + " " + reading);
     return out;
   }
@@ -54,20 +54,20 @@ std::string Determinism::setup_error_;
 TEST_F(Determinism, SimulateIsByteIdentical) {
   for (const char* extra : {"", " --gzip"}) {
     SCOPED_TRACE(extra);
-    Run(std::string(kSimulate) + extra + " -o " + (tmp_ / "a"));
-    Run(std::string(kSimulate) + extra + " -o " + (tmp_ / "b"));
+    Run(std::string(kSimulate) + extra + " -o " + (tmp_.File("a")));
+    Run(std::string(kSimulate) + extra + " -o " + (tmp_.File("b")));
     const std::string log = *extra ? "log.csv.gz" : "log.csv";
     for (const std::string& f : {log, std::string("plan.csv"), std::string("truth.json")}) {
-      const std::string a = Slurp(tmp_ / ("a/" + f));
+      const std::string a = Slurp(tmp_.File("a/" + f));
       ASSERT_FALSE(a.empty()) << f;
-      EXPECT_TRUE(a == Slurp(tmp_ / ("b/" + f))) << f << " differs between runs";
+      EXPECT_TRUE(a == Slurp(tmp_.File("b/" + f))) << f << " differs between runs";
     }
     if (!*extra) {
-      EXPECT_TRUE(Slurp(tmp_ / "a/log.csv") == Slurp(Sim("log.csv")))
+      EXPECT_TRUE(Slurp(tmp_.File("a/log.csv")) == Slurp(Sim("log.csv")))
           << "log.csv differs from the fixture's run";
     }
-    fs::remove_all(tmp_ / "a");
-    fs::remove_all(tmp_ / "b");
+    fs::remove_all(tmp_.File("a"));
+    fs::remove_all(tmp_.File("b"));
   }
 }
 
@@ -98,37 +98,33 @@ TEST_F(Determinism, FitAndThermalAreByteIdentical) {
   const std::string plateaus = Ingest("plateaus.json", "");
   if (HasFatalFailure()) return;
   for (const char* run : {"a", "b"}) {
-    Run("fit " + plateaus + " -o " + (tmp_ / (std::string("fit_") + run + ".json")));
-    Run("thermal " + (tmp_ / (std::string("fit_") + run + ".json")) + " -o " +
-        (tmp_ / (std::string("model_") + run + ".json")));
+    Run("fit " + plateaus + " -o " + (tmp_.File(std::string("fit_") + run + ".json")));
+    Run("thermal " + (tmp_.File(std::string("fit_") + run + ".json")) + " -o " +
+        (tmp_.File(std::string("model_") + run + ".json")));
     if (HasFatalFailure()) return;
   }
-  EXPECT_TRUE(Slurp(tmp_ / "fit_a.json") == Slurp(tmp_ / "fit_b.json")) << "fit.json differs";
-  EXPECT_TRUE(Slurp(tmp_ / "model_a.json") == Slurp(tmp_ / "model_b.json")) << "model.json differs";
+  EXPECT_TRUE(Slurp(tmp_.File("fit_a.json")) == Slurp(tmp_.File("fit_b.json"))) << "fit.json differs";
+  EXPECT_TRUE(Slurp(tmp_.File("model_a.json")) == Slurp(tmp_.File("model_b.json"))) << "model.json differs";
   // The plateaus from a multi-threaded read give the same fit.
   const std::string threaded = Ingest("plateaus_t2.json", "--threads 2 --block-mib 0.004");
-  Run("fit " + threaded + " -o " + (tmp_ / "fit_t2.json"));
-  EXPECT_TRUE(Slurp(tmp_ / "fit_a.json") == Slurp(tmp_ / "fit_t2.json"));
+  Run("fit " + threaded + " -o " + (tmp_.File("fit_t2.json")));
+  EXPECT_TRUE(Slurp(tmp_.File("fit_a.json")) == Slurp(tmp_.File("fit_t2.json")));
 }
 
 TEST_F(Determinism, ReportIsByteIdentical) {
-  const CommandResult help = RunChambercal("report --help");
-  if (help.out.find("not built yet") != std::string::npos) {
-    GTEST_SKIP() << "the report stage is not built yet (placeholder command)";
-  }
   const std::string plateaus = Ingest("plateaus.json", "");
-  Run("fit " + plateaus + " -o " + (tmp_ / "fit.json"));
-  Run("thermal " + (tmp_ / "fit.json") + " -o " + (tmp_ / "model.json"));
+  Run("fit " + plateaus + " -o " + (tmp_.File("fit.json")));
+  Run("thermal " + (tmp_.File("fit.json")) + " -o " + (tmp_.File("model.json")));
   if (HasFatalFailure()) return;
   for (const char* run : {"ra", "rb"}) {
-    Run("report --plateaus " + plateaus + " --fit " + (tmp_ / "fit.json") + " --model " +
-        (tmp_ / "model.json") + " -o " + (tmp_ / run));
+    Run("report --plateaus " + plateaus + " --fit " + (tmp_.File("fit.json")) + " --model " +
+        (tmp_.File("model.json")) + " -o " + tmp_.File(run));
     if (HasFatalFailure()) return;
   }
   int files = 0;
-  for (const auto& e : fs::recursive_directory_iterator(tmp_ / "ra")) {
+  for (const auto& e : fs::recursive_directory_iterator(tmp_.File("ra"))) {
     if (!e.is_regular_file()) continue;
-    const fs::path rel = fs::relative(e.path(), tmp_ / "ra");
+    const fs::path rel = fs::relative(e.path(), tmp_.File("ra"));
     ++files;
     EXPECT_TRUE(Slurp(e.path().string()) == Slurp((tmp_.path() / "rb" / rel).string()))
         << "report/" << rel.string() << " differs between runs";

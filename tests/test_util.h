@@ -7,9 +7,10 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
-#include <random>
 #include <sstream>
 #include <string>
+
+#include "tests/temp_dir.h"
 
 namespace chambercal::testing {
 
@@ -25,26 +26,6 @@ inline std::string Slurp(const std::string& path) {
   s << in.rdbuf();
   return s.str();
 }
-
-// A fresh empty folder under the system temp dir, removed on destruction.
-class TempDir {
- public:
-  TempDir() {
-    std::random_device rd;
-    path_ = std::filesystem::temp_directory_path() /
-            ("chambercal-test-" + std::to_string(rd()) + std::to_string(rd()));
-    std::filesystem::create_directories(path_);
-  }
-  ~TempDir() {
-    std::error_code ec;
-    std::filesystem::remove_all(path_, ec);
-  }
-  std::string operator/(const std::string& name) const { return (path_ / name).string(); }
-  const std::filesystem::path& path() const { return path_; }
-
- private:
-  std::filesystem::path path_;
-};
 
 // Runs `chambercal <args>` through the shell; captures stdout and stderr.
 inline CommandResult RunChambercal(const std::string& args) {

@@ -10,6 +10,7 @@
 #include "core/atomic_file.h"
 #include "core/error.h"
 #include "core/text_util.h"
+#include "tests/temp_dir.h"
 #include "thermal/compensator.h"
 
 namespace chambercal {
@@ -36,12 +37,7 @@ ThermalModel LinearModel() {
   return m;
 }
 
-fs::path TempDir(const std::string& name) {
-  const fs::path d = fs::temp_directory_path() / ("chambercal_apply_" + name);
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
-}
+using chambercal::testing::TempDir;
 
 std::vector<std::vector<std::string>> DataRows(const std::string& text, std::string* header) {
   std::vector<std::vector<std::string>> rows;
@@ -61,7 +57,8 @@ std::vector<std::vector<std::string>> DataRows(const std::string& text, std::str
 }
 
 TEST(CompensatedLogWriter, WritesSiValuesAndFlagsClampedRows) {
-  const fs::path dir = TempDir("writer");
+  const TempDir tmp;
+  const fs::path dir = tmp.path();
   const ThermalModel m = LinearModel();
   const std::string out = (dir / "c.csv").string();
   {
@@ -107,7 +104,8 @@ TEST(CompensatedLogWriter, WritesSiValuesAndFlagsClampedRows) {
 // The model's text and the metadata go into comment lines: a line break in
 // them must not put a line of its own (here a header) into the log.
 TEST(CompensatedLogWriter, TextWithLineBreaksStaysInItsCommentLine) {
-  const fs::path dir = TempDir("writer_text");
+  const TempDir tmp;
+  const fs::path dir = tmp.path();
   ThermalModel m = LinearModel();
   m.unit_id = "u1\nt,temp_c,ax,ay,az,gx,gy,gz";
   const std::string out = (dir / "c.csv").string();
@@ -127,7 +125,8 @@ TEST(CompensatedLogWriter, TextWithLineBreaksStaysInItsCommentLine) {
 }
 
 TEST(CompensatedLogWriter, RefusesLogsOfOtherUnitsAndEmptyLogs) {
-  const fs::path dir = TempDir("refuse");
+  const TempDir tmp;
+  const fs::path dir = tmp.path();
   const ThermalModel m = LinearModel();
   EXPECT_THROW(CompensatedLogWriter(m, (dir / "a.csv").string(), {{"gyro_unit", "rad/s"}},
                                     "log.csv", false, false),
@@ -139,19 +138,11 @@ TEST(CompensatedLogWriter, RefusesLogsOfOtherUnitsAndEmptyLogs) {
   EXPECT_FALSE(fs::exists(dir / "b.csv"));
 }
 
-// The command line (once `apply` and `export` are registered in app/main.cc):
-// compensate a log and export a model end to end.
+// The command line: compensate a log and export a model end to end.
 TEST(ApplyCommand, CompensatesALogEndToEnd) {
   const std::string bin = CHAMBERCAL_BINARY;
-  const fs::path dir = TempDir("cli");
-  // `chambercal apply --help` prints the subcommand's help only when it is
-  // registered (otherwise the main help).
-  std::system((bin + " apply --help > " + (dir / "help.txt").string() + " 2>&1").c_str());
-  if (!fs::exists(dir / "help.txt") ||
-      ReadFile((dir / "help.txt").string()).find("Compensate a chambercal log") ==
-          std::string::npos) {
-    GTEST_SKIP() << "`chambercal apply` is not registered in this build";
-  }
+  const TempDir tmp;
+  const fs::path dir = tmp.path();
   WriteModel(LinearModel(), (dir / "model.json").string());
   std::ofstream(dir / "log.csv") << "# format: chambercal-log/1\n# unit: u1\n"
                                     "# accel_unit: counts\n# gyro_unit: counts\n"

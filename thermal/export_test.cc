@@ -14,6 +14,7 @@
 
 #include "core/error.h"
 #include "core/text_util.h"
+#include "tests/temp_dir.h"
 #include "thermal/compensator.h"
 #include "thermal/thermal_fit.h"
 #include "thermal/thermal_test_util.h"
@@ -351,8 +352,8 @@ TEST(Export, HeaderCompilesAndMatchesTheCompensator) {
   ExportOptions o;
   o.format = ExportFormat::kHeader;
   o.c_prefix = "unit3";
-  const auto dir = std::filesystem::temp_directory_path() / "chambercal_header_test";
-  std::filesystem::create_directories(dir);
+  const testing::TempDir tmp;
+  const std::filesystem::path dir = tmp.path();
   std::ofstream(dir / "model.h") << FormatExport(m, o, nullptr);
   std::ofstream(dir / "main.c") << R"(#include <stdio.h>
 #include "model.h"

@@ -27,6 +27,7 @@
 #include <vector>
 
 #include "core/artifacts.h"
+#include "tests/temp_dir.h"
 
 namespace chambercal {
 namespace {
@@ -59,23 +60,7 @@ ShellResult Shell(const std::string& cmd, const fs::path& log) {
   return r;
 }
 
-class TempDir {
- public:
-  TempDir() {
-    std::random_device rd;
-    path_ = fs::temp_directory_path() /
-            ("chambercal-batch-" + std::to_string(rd()) + std::to_string(rd()));
-    fs::create_directories(path_);
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path_, ec);
-  }
-  const fs::path& path() const { return path_; }
-
- private:
-  fs::path path_;
-};
+using chambercal::testing::TempDir;
 
 // A short sweep: three plateaus (a thermal model needs a span, and three give
 // it a curve to plot), a fast chamber and 1.5 s holds, about 75k rows per log.
