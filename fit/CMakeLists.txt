@@ -3,6 +3,10 @@ add_library(chambercal_fit
   fit_util.cc
   least_squares.cc
   reference_free.cc
+  reference_free_accel.cc
+  reference_free_bound.cc
+  reference_free_gyro.cc
+  reference_free_joint.cc
   robust_loss.cc
   rotation.cc
   static_fit.cc
