@@ -7,6 +7,7 @@
 
 #include "core/error.h"
 #include "core/gravity.h"
+#include "fit/fit_util.h"
 
 namespace chambercal {
 namespace {
@@ -43,10 +44,8 @@ void Record(const SensorFit& fit, Sensor sensor, const Plateau& plateau, int der
                             fit.status);
   }
   if (!fit.outliers.empty()) {
-    std::string ids;
-    for (int id : fit.outliers) ids += (ids.empty() ? "" : ", ") + std::to_string(id);
     sum->warnings.push_back(PlateauText(plateau) + " " + SensorName(sensor) + ": outlier poses " +
-                            ids);
+                            fit_internal::IdList(fit.outliers));
   }
   if (derivative_errors != 0) {
     sum->warnings.push_back(PlateauText(plateau) + " " + SensorName(sensor) +

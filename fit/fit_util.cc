@@ -25,12 +25,12 @@ Eigen::Matrix3d Floored(Eigen::Matrix3d c, double floor) {
   return c;
 }
 
-Eigen::Matrix3d Whitener(const Eigen::Matrix3d& cov) {
-  Eigen::LLT<Eigen::Matrix3d> llt(cov);
-  if (llt.info() != Eigen::Success) {
-    return cov.diagonal().cwiseMax(1e-300).cwiseInverse().cwiseSqrt().asDiagonal();
-  }
-  return llt.matrixL().solve(Eigen::Matrix3d::Identity());
+Eigen::Matrix3d MeanCovariance(const StaticFitOptions& o, const Eigen::Matrix3d& pooled,
+                               const Eigen::Matrix3d& sample_cov, long long n_samples) {
+  const Eigen::Matrix3d sample = o.weighting == StaticFitOptions::Weighting::kPooled
+                                     ? pooled
+                                     : Floored(sample_cov, o.variance_floor);
+  return sample / static_cast<double>(std::max<long long>(1, n_samples));
 }
 
 Eigen::Matrix<double, 3, 2> TangentBasis(const Eigen::Vector3d& u) {
@@ -94,6 +94,12 @@ Eigen::MatrixXd SymmetricInverse(const Eigen::MatrixXd& m) {
   return eig.eigenvectors() * inv.asDiagonal() * eig.eigenvectors().transpose();
 }
 
+const std::vector<int>& AllParams() {
+  static_assert(kNumParams == 12);
+  static const std::vector<int> kAll = {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11};
+  return kAll;
+}
+
 ParamMatrix Embed(const Eigen::MatrixXd& m, const std::vector<int>& index) {
   ParamMatrix out = ParamMatrix::Zero();
   for (size_t r = 0; r < index.size(); ++r) {
@@ -114,6 +120,88 @@ void FinishUncertainty(SensorFit* fit) {
     const double crb = fit->crb(r, r);
     fit->std_over_crb[r] = crb > 0 ? sd[r] / std::sqrt(crb) : 0.0;
   }
+}
+
+void SetBounds(const std::vector<int>& free, const std::optional<SensorParams>& nominal,
+               const StaticFitOptions& o, double bias_bound, LeastSquaresProblem* problem,
+               std::vector<double>* x) {
+  problem->lower.assign(free.size(), -kInfiniteBound);
+  problem->upper.assign(free.size(), kInfiniteBound);
+  for (size_t i = 0; i < free.size(); ++i) {
+    const int p = free[i];
+    if (p >= kAlphaXY) {
+      problem->lower[i] = -o.max_alpha_rad;
+      problem->upper[i] = o.max_alpha_rad;
+    } else if (p < kBx && nominal) {
+      const double k = nominal->k[p], d = o.sensitivity_bound_fraction * std::abs(k);
+      problem->lower[i] = k - d;
+      problem->upper[i] = k + d;
+    } else if (p >= kBx && p < kAlphaXY && nominal && bias_bound > 0) {
+      const double d = bias_bound * std::abs(nominal->k[p - kBx]);
+      problem->lower[i] = nominal->b[p - kBx] - d;
+      problem->upper[i] = nominal->b[p - kBx] + d;
+    }
+    (*x)[i] = std::clamp((*x)[i], problem->lower[i], problem->upper[i]);
+  }
+}
+
+SensorParams UncalibratedModel(const std::optional<SensorParams>& nominal,
+                               const SensorParams& estimate) {
+  if (nominal) return *nominal;
+  SensorParams raw;
+  raw.k = Eigen::Vector3d::Constant(estimate.k.mean());
+  return raw;
+}
+
+double Reweight(const RobustLossOptions& o, const std::vector<double>& rho, int components,
+                const std::vector<size_t>& index, std::vector<double>* weight) {
+  const double scale = ResidualScale(o, rho, components);
+  double change = 0;
+  for (size_t i = 0; i < index.size(); ++i) {
+    const double w = RobustWeight(o, rho[i] / scale);
+    change = std::max(change, std::abs(w - (*weight)[index[i]]));
+    (*weight)[index[i]] = w;
+  }
+  return change;
+}
+
+double SplitRms::Rms(const double* sum, int split) const {
+  return count_[split] ? std::sqrt(sum[split] / (components_ * count_[split])) : 0.0;
+}
+
+void SplitRms::SetCalibrated(double to_unit, SensorFit* fit) const {
+  fit->rms_train_si = Rms(sum_, 0);
+  fit->rms_test_si = Rms(sum_, 1);
+  fit->rms_train = to_unit * fit->rms_train_si;
+  fit->rms_test = to_unit * fit->rms_test_si;
+}
+
+void SplitRms::SetRaw(double to_unit, SensorFit* fit) const {
+  fit->rms_raw_train_si = Rms(raw_sum_, 0);
+  fit->rms_raw_test_si = Rms(raw_sum_, 1);
+  fit->rms_raw_train = to_unit * fit->rms_raw_train_si;
+  fit->rms_raw_test = to_unit * fit->rms_raw_test_si;
+}
+
+void SetSolverFields(const SolverSummary& solver, const RobustLossOptions& robust, int passes,
+                     SensorFit* fit) {
+  fit->status = solver.Status();
+  fit->converged = solver.IsSolutionUsable();
+  fit->iterations = solver.iterations;
+  fit->robust_loss = RobustLossName(robust.type);
+  fit->robust_scale_sigma =
+      robust.type != RobustLossOptions::Type::kNone ? robust.scale_sigma : 0;
+  fit->robust_iterations = passes;
+}
+
+void CollectOutliers(SensorFit* fit) {
+  for (const PoseResidual& r : fit->residuals) {
+    if (r.outlier &&
+        std::find(fit->outliers.begin(), fit->outliers.end(), r.pose) == fit->outliers.end()) {
+      fit->outliers.push_back(r.pose);
+    }
+  }
+  std::sort(fit->outliers.begin(), fit->outliers.end());
 }
 
 std::string IdList(const std::vector<int>& ids) {

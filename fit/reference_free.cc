@@ -69,33 +69,8 @@ NormTerm EvalNorm(const SensorParams& p, const Eigen::Vector3d& y) {
   return t;
 }
 
-// Standard deviation of |c| for Cov(y) = mean_cov.
 double NormSigma(const NormTerm& t, const Eigen::Matrix3d& mean_cov) {
   return std::sqrt(std::max(1e-300, (t.dnorm_dy * mean_cov * t.dnorm_dy.transpose())(0, 0)));
-}
-
-// Bounds of a problem over `free` parameters.
-void SetBounds(const std::vector<int>& free, const std::optional<SensorParams>& nominal,
-               const StaticFitOptions& o, double bias_bound, LeastSquaresProblem* problem,
-               std::vector<double>* x) {
-  problem->lower.assign(free.size(), -kInfiniteBound);
-  problem->upper.assign(free.size(), kInfiniteBound);
-  for (size_t i = 0; i < free.size(); ++i) {
-    const int p = free[i];
-    if (p >= kAlphaXY) {
-      problem->lower[i] = -o.max_alpha_rad;
-      problem->upper[i] = o.max_alpha_rad;
-    } else if (p < kBx && nominal) {
-      const double k = nominal->k[p], d = o.sensitivity_bound_fraction * std::abs(k);
-      problem->lower[i] = k - d;
-      problem->upper[i] = k + d;
-    } else if (p >= kBx && p < kAlphaXY && nominal && bias_bound > 0) {
-      const double d = bias_bound * std::abs(nominal->k[p - kBx]);
-      problem->lower[i] = nominal->b[p - kBx] - d;
-      problem->upper[i] = nominal->b[p - kBx] + d;
-    }
-    (*x)[i] = std::clamp((*x)[i], problem->lower[i], problem->upper[i]);
-  }
 }
 
 StaticNoise NoiseAtStatics(const StaticFitOptions& o, const ReferenceFreeData& data, int sensor) {
@@ -109,10 +84,7 @@ StaticNoise NoiseAtStatics(const StaticFitOptions& o, const ReferenceFreeData& d
   noise.pooled = Floored(PooledCovariance(covs, ns), o.variance_floor);
   noise.mean_cov.resize(covs.size());
   for (size_t k = 0; k < covs.size(); ++k) {
-    const Eigen::Matrix3d sample = o.weighting == StaticFitOptions::Weighting::kPooled
-                                       ? noise.pooled
-                                       : Floored(covs[k], o.variance_floor);
-    noise.mean_cov[k] = sample / static_cast<double>(std::max<long long>(1, ns[k]));
+    noise.mean_cov[k] = MeanCovariance(o, noise.pooled, covs[k], ns[k]);
   }
   return noise;
 }

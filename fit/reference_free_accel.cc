@@ -1,5 +1,6 @@
-#include "fit/reference_free.h"
-
+// The reference-free accelerometer stage (see fit/reference_free.h): check
+// the poses, start from the ellipsoid fit, solve the IRLS passes over the
+// weighted gravity norms, then the covariance and the residuals.
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 #include <Eigen/LU>
@@ -9,6 +10,7 @@
 
 #include "core/error.h"
 #include "fit/fit_util.h"
+#include "fit/reference_free.h"
 #include "fit/reference_free_internal.h"
 #include "fit/robust_loss.h"
 
@@ -141,28 +143,16 @@ void CheckAccelPoses(const ReferenceFreeData& data, const StaticFitOptions& esti
               "add static poses whose up vector has a component along " + DirectionText(normal));
 }
 
-}  // namespace
-
-AccelStage FitAccel(const StaticFitOptions& o, const ReferenceFreeOptions& options,
-                    const ReferenceFreeData& data, const std::optional<SensorParams>& nominal,
-                    const std::optional<Eigen::Matrix3d>& crb_sample_cov) {
-  const double g = data.gravity_mps2;
-  const auto& free = AccelGaugeFree();
-  const size_t n_static = data.statics.size();
-  CheckAccelPoses(data, o, options, nominal);
-
-  StaticNoise noise = NoiseAtStatics(o, data, 0);
-  const Eigen::Matrix3d pooled = noise.pooled;
-  AccelStage st;
-  st.mean_cov = std::move(noise.mean_cov);
-
-  // Start point.
+// Start point: the ellipsoid fit when it lies within the sensitivity
+// bounds, else the nominal model.
+SensorParams AccelStart(const StaticFitOptions& o, const ReferenceFreeData& data,
+                        const std::optional<SensorParams>& nominal, std::string* start_text) {
   std::vector<Eigen::Vector3d> train_means;
   for (const auto& s : data.statics) {
     if (s.train) train_means.push_back(s.mean[0]);
   }
   SensorParams start;
-  bool have_start = EllipsoidStart(train_means, g, &start);
+  bool have_start = EllipsoidStart(train_means, data.gravity_mps2, &start);
   if (have_start && nominal) {
     for (int i = 0; i < 3; ++i) {
       if (std::abs(start.k[i] - nominal->k[i]) >
@@ -172,32 +162,32 @@ AccelStage FitAccel(const StaticFitOptions& o, const ReferenceFreeOptions& optio
     }
   }
   if (have_start) {
-    st.start = "ellipsoid fit";
+    *start_text = "ellipsoid fit";
   } else if (nominal) {
     start = *nominal;
     for (int i : kAccelGaugeFixed) start.alpha[i - kAlphaXY] = 0;
-    st.start = "nominal";
+    *start_text = "nominal";
   } else {
     throw Error(ErrorKind::kNumerical,
                 "accel: the static poses' means do not lie on an ellipsoid, and no nominal "
                 "model was given to start from",
                 "pass the sensor profile (--profile) or check the static intervals");
   }
+  return start;
+}
 
-  ParamVector theta = start.ToVector();
-  std::vector<double> weight(n_static, 1.0), sigma(n_static, 1.0);
-  for (size_t k = 0; k < n_static; ++k) {
-    if (!data.statics[k].train) weight[k] = 0;
-  }
-  const bool robust = o.robust.type != RobustLossOptions::Type::kNone;
-  const int max_passes =
-      std::max(1, robust ? std::max(o.robust.max_iterations, options.reweight_passes)
-                         : options.reweight_passes);
-  std::vector<size_t> train;
-  for (size_t k = 0; k < n_static; ++k) {
-    if (data.statics[k].train) train.push_back(k);
-  }
-
+// The IRLS passes over the weighted norm residuals of the training statics
+// `train` from theta; noise weights (sigma_k) re-evaluated at every pass.
+// Returns the passes run; st->solver holds the last solve with the total
+// iterations.
+int SolveAccel(const StaticFitOptions& o, const ReferenceFreeOptions& options,
+               const ReferenceFreeData& data, const std::optional<SensorParams>& nominal,
+               const std::vector<size_t>& train, ParamVector* theta, std::vector<double>* weight,
+               AccelStage* st) {
+  const double g = data.gravity_mps2;
+  const auto& free = AccelGaugeFree();
+  const size_t n_static = data.statics.size();
+  std::vector<double> sigma(n_static, 1.0);
   LeastSquaresProblem problem;
   problem.num_params = kNumAccelFree;
   problem.num_residuals = static_cast<int>(train.size());
@@ -207,23 +197,23 @@ AccelStage FitAccel(const StaticFitOptions& o, const ReferenceFreeOptions& optio
       problem.jac_cols.push_back(c);
     }
   }
-  int passes = 0;
-  int total_iterations = 0;
+  int passes = 0, total_iterations = 0;
+  const int max_passes = IrlsPasses(o.robust, options.reweight_passes);
   for (int pass = 0; pass < max_passes; ++pass) {
-    const SensorParams cur = SensorParams::FromVector(theta);
+    const SensorParams cur = SensorParams::FromVector(*theta);
     for (size_t k = 0; k < n_static; ++k) {
-      sigma[k] = NormSigma(EvalNorm(cur, data.statics[k].mean[0]), st.mean_cov[k]);
+      sigma[k] = NormSigma(EvalNorm(cur, data.statics[k].mean[0]), st->mean_cov[k]);
     }
     std::vector<double> x(kNumAccelFree);
-    for (int i = 0; i < kNumAccelFree; ++i) x[i] = theta[free[static_cast<size_t>(i)]];
+    for (int i = 0; i < kNumAccelFree; ++i) x[i] = (*theta)[free[static_cast<size_t>(i)]];
     SetBounds(free, nominal, o, options.bias_bound_si[0], &problem, &x);
-    const ParamVector base = theta;
+    const ParamVector base = *theta;
     problem.evaluate = [&](const double* px, double* r, double* jac) {
       const SensorParams p = WithFree(base, free, px);
       for (size_t i = 0; i < train.size(); ++i) {
         const size_t k = train[i];
         const NormTerm t = EvalNorm(p, data.statics[k].mean[0]);
-        const double s = std::sqrt(weight[k]) / sigma[k];
+        const double s = std::sqrt((*weight)[k]) / sigma[k];
         r[i] = s * (t.norm - g);
         if (jac) {
           for (int c = 0; c < kNumAccelFree; ++c) {
@@ -236,34 +226,36 @@ AccelStage FitAccel(const StaticFitOptions& o, const ReferenceFreeOptions& optio
     SolverOptions so = o.solver;
     so.start_is_near_optimum = true;
     so.check_derivatives = o.solver.check_derivatives && pass == 0;
-    const int checked = st.solver.derivative_check_errors;
-    st.solver = SolveLeastSquares(so, problem, &x);
-    if (pass > 0) st.solver.derivative_check_errors = checked;
-    total_iterations += st.solver.iterations;
-    theta = WithFree(base, free, x.data()).ToVector();
+    const int checked = st->solver.derivative_check_errors;
+    st->solver = SolveLeastSquares(so, problem, &x);
+    if (pass > 0) st->solver.derivative_check_errors = checked;
+    total_iterations += st->solver.iterations;
+    *theta = WithFree(base, free, x.data()).ToVector();
     ++passes;
-    // New noise weights and robust weights at the estimate.
-    const SensorParams est = SensorParams::FromVector(theta);
-    double change = 0;
+    // New robust weights at the estimate.
+    const SensorParams est = SensorParams::FromVector(*theta);
     std::vector<double> rho;
     for (size_t k : train) {
       const NormTerm t = EvalNorm(est, data.statics[k].mean[0]);
-      rho.push_back(std::abs(t.norm - g) / NormSigma(t, st.mean_cov[k]));
+      rho.push_back(std::abs(t.norm - g) / NormSigma(t, st->mean_cov[k]));
     }
-    const double scale = ResidualScale(o.robust, rho, 1);
-    for (size_t i = 0; i < train.size(); ++i) {
-      const double w = RobustWeight(o.robust, rho[i] / scale);
-      change = std::max(change, std::abs(w - weight[train[i]]));
-      weight[train[i]] = w;
-    }
+    const double change = Reweight(o.robust, rho, 1, train, weight);
     if (pass + 1 >= options.reweight_passes && change <= o.robust.weight_tolerance) break;
   }
-  st.solver.iterations = total_iterations;
-  st.params = SensorParams::FromVector(theta);
-  for (int i : kAccelGaugeFixed) st.params.alpha[i - kAlphaXY] = 0;
+  st->solver.iterations = total_iterations;
+  return passes;
+}
 
-  // Observability and covariance at the estimate.
-  const Eigen::MatrixXd fisher = NormFisher(st.params, data, st.mean_cov, weight);
+// Observability, covariance and bound at the estimate st->params, the norm
+// terms, the cost and the sensitivity of the estimate to the pose means (for
+// the gyroscope's covariance): d(x) = -inv(F) sum_k j_k^T dr_k.
+void AccelCovariance(const StaticFitOptions& o, const ReferenceFreeData& data,
+                     const std::optional<Eigen::Matrix3d>& crb_sample_cov,
+                     const std::vector<double>& weight, AccelStage* st) {
+  const double g = data.gravity_mps2;
+  const auto& free = AccelGaugeFree();
+  const size_t n_static = data.statics.size();
+  const Eigen::MatrixXd fisher = NormFisher(st->params, data, st->mean_cov, weight);
   const std::string undetermined = UndeterminedParams(fisher, free, o.observability_threshold);
   if (!undetermined.empty()) {
     throw Error(
@@ -272,69 +264,56 @@ AccelStage FitAccel(const StaticFitOptions& o, const ReferenceFreeOptions& optio
         "add static poses in orientations along more directions");
   }
   const Eigen::MatrixXd cov_free = SymmetricInverse(fisher);
-  SensorFit& fit = st.fit;
+  SensorFit& fit = st->fit;
   fit.covariance = Embed(cov_free, free);
   // Bound: the same Fisher information with the CRB noise and unit weights.
   std::vector<Eigen::Matrix3d> crb_cov(n_static);
-  const Eigen::Matrix3d crb_sample = crb_sample_cov ? *crb_sample_cov : pooled;
+  const Eigen::Matrix3d crb_sample =
+      crb_sample_cov ? *crb_sample_cov : NoiseAtStatics(o, data, 0).pooled;
   for (size_t k = 0; k < n_static; ++k) {
     crb_cov[k] =
         crb_sample / static_cast<double>(std::max<long long>(1, data.statics[k].n_samples));
   }
   std::vector<double> unit(n_static, 1.0);
-  fit.crb = Embed(SymmetricInverse(NormFisher(st.params, data, crb_cov, unit)), free);
+  fit.crb = Embed(SymmetricInverse(NormFisher(st->params, data, crb_cov, unit)), free);
   fit.crb_noise = crb_sample_cov ? "profile" : "pooled";
 
-  // Sensitivity of the estimate to the pose means (for the gyroscope's
-  // covariance): d(x) = -inv(F) sum_k j_k^T dr_k.
-  st.terms.resize(n_static);
-  st.sensitivity.assign(n_static, Eigen::Matrix<double, kNumParams, 3>::Zero());
+  st->terms.resize(n_static);
+  st->sensitivity.assign(n_static, Eigen::Matrix<double, kNumParams, 3>::Zero());
   double cost = 0;
   for (size_t k = 0; k < n_static; ++k) {
-    st.terms[k] = EvalNorm(st.params, data.statics[k].mean[0]);
+    st->terms[k] = EvalNorm(st->params, data.statics[k].mean[0]);
     if (!data.statics[k].train) continue;
-    const NormTerm& t = st.terms[k];
-    const double s = std::sqrt(weight[k]) / NormSigma(t, st.mean_cov[k]);
+    const NormTerm& t = st->terms[k];
+    const double s = std::sqrt(weight[k]) / NormSigma(t, st->mean_cov[k]);
     cost += s * s * (t.norm - g) * (t.norm - g);
     Eigen::VectorXd j(kNumAccelFree);
     for (int i = 0; i < kNumAccelFree; ++i) j[i] = s * t.dnorm_dtheta[free[static_cast<size_t>(i)]];
     const Eigen::MatrixXd d = -cov_free * j * (s * t.dnorm_dy);  // 9 x 3
     for (int i = 0; i < kNumAccelFree; ++i)
-      st.sensitivity[k].row(free[static_cast<size_t>(i)]) = d.row(i);
+      st->sensitivity[k].row(free[static_cast<size_t>(i)]) = d.row(i);
   }
-
-  fit.status = st.solver.Status();
-  fit.converged = st.solver.IsSolutionUsable();
-  fit.iterations = st.solver.iterations;
   fit.cost = cost;
-  fit.params = st.params.ToVector();
-  fit.dof = static_cast<int>(train.size()) - kNumAccelFree;
-  fit.gauge = AccelGaugeText();
-  for (int i : kAccelGaugeFixed) fit.fixed_params.push_back(ParamNames()[i]);
-  fit.residual_unit = "mg";
-  fit.robust_loss = RobustLossName(o.robust.type);
-  fit.robust_scale_sigma = robust ? o.robust.scale_sigma : 0;
-  fit.robust_iterations = passes;
-  FinishUncertainty(&fit);
+}
 
-  SensorParams raw;
-  if (nominal) {
-    raw = *nominal;
-  } else {
-    raw.k = Eigen::Vector3d::Constant(st.params.k.mean());
-  }
+// Per-static residuals, their RMS and outliers at the estimate (the terms
+// and fit.covariance set).
+void AccelResiduals(const StaticFitOptions& o, const ReferenceFreeData& data,
+                    const std::vector<size_t>& train, const std::vector<double>& weight,
+                    const SensorParams& raw, AccelStage* st) {
+  const double g = data.gravity_mps2;
+  SensorFit& fit = st->fit;
   {
     std::vector<double> rho;
     for (size_t k : train) {
-      rho.push_back(std::abs(st.terms[k].norm - g) / NormSigma(st.terms[k], st.mean_cov[k]));
+      rho.push_back(std::abs(st->terms[k].norm - g) / NormSigma(st->terms[k], st->mean_cov[k]));
     }
     fit.residual_scale = ResidualScale(o.robust, rho, 1);
   }
-  double sum[2] = {0, 0}, raw_sum[2] = {0, 0};
-  int count[2] = {0, 0};
-  for (size_t k = 0; k < n_static; ++k) {
+  SplitRms rms(1);
+  for (size_t k = 0; k < data.statics.size(); ++k) {
     const StaticObservation& s = data.statics[k];
-    const NormTerm& t = st.terms[k];
+    const NormTerm& t = st->terms[k];
     const Eigen::Vector3d raw_c = raw.Correct(s.mean[0]);
     PoseResidual r;
     r.pose = s.id;
@@ -346,27 +325,53 @@ AccelStage FitAccel(const StaticFitOptions& o, const ReferenceFreeOptions& optio
     r.residual = kMilliGPerMps2 * r.residual_si;
     r.raw_residual = kMilliGPerMps2 * r.raw_residual_si;
     // Test poses: the prediction's uncertainty adds to the noise.
-    double var = std::pow(NormSigma(t, st.mean_cov[k]), 2);
+    double var = std::pow(NormSigma(t, st->mean_cov[k]), 2);
     if (!s.train) var += (t.dnorm_dtheta * fit.covariance * t.dnorm_dtheta.transpose())(0, 0);
     r.rho = std::abs(t.norm - g) / std::sqrt(var);
     r.weight = s.train ? weight[k] : 0.0;
     r.outlier = r.rho > o.robust.outlier_threshold_sigma * fit.residual_scale;
     if (r.outlier) fit.outliers.push_back(s.id);
-    const int split = s.train ? 0 : 1;
-    sum[split] += (t.norm - g) * (t.norm - g);
-    raw_sum[split] += (raw_c.norm() - g) * (raw_c.norm() - g);
-    ++count[split];
+    rms.Add(s.train, (t.norm - g) * (t.norm - g), (raw_c.norm() - g) * (raw_c.norm() - g));
     fit.residuals.push_back(r);
   }
-  auto rms = [](double s, int n) { return n ? std::sqrt(s / n) : 0.0; };
-  fit.rms_train_si = rms(sum[0], count[0]);
-  fit.rms_test_si = rms(sum[1], count[1]);
-  fit.rms_raw_train_si = rms(raw_sum[0], count[0]);
-  fit.rms_raw_test_si = rms(raw_sum[1], count[1]);
-  fit.rms_train = kMilliGPerMps2 * fit.rms_train_si;
-  fit.rms_test = kMilliGPerMps2 * fit.rms_test_si;
-  fit.rms_raw_train = kMilliGPerMps2 * fit.rms_raw_train_si;
-  fit.rms_raw_test = kMilliGPerMps2 * fit.rms_raw_test_si;
+  rms.SetCalibrated(kMilliGPerMps2, &fit);
+  rms.SetRaw(kMilliGPerMps2, &fit);
+}
+
+}  // namespace
+
+AccelStage FitAccel(const StaticFitOptions& o, const ReferenceFreeOptions& options,
+                    const ReferenceFreeData& data, const std::optional<SensorParams>& nominal,
+                    const std::optional<Eigen::Matrix3d>& crb_sample_cov) {
+  const size_t n_static = data.statics.size();
+  CheckAccelPoses(data, o, options, nominal);
+  AccelStage st;
+  st.mean_cov = NoiseAtStatics(o, data, 0).mean_cov;
+  ParamVector theta = AccelStart(o, data, nominal, &st.start).ToVector();
+
+  std::vector<double> weight(n_static, 1.0);
+  std::vector<size_t> train;
+  for (size_t k = 0; k < n_static; ++k) {
+    if (data.statics[k].train) {
+      train.push_back(k);
+    } else {
+      weight[k] = 0;
+    }
+  }
+  const int passes = SolveAccel(o, options, data, nominal, train, &theta, &weight, &st);
+  st.params = SensorParams::FromVector(theta);
+  for (int i : kAccelGaugeFixed) st.params.alpha[i - kAlphaXY] = 0;
+
+  AccelCovariance(o, data, crb_sample_cov, weight, &st);
+  SensorFit& fit = st.fit;
+  SetSolverFields(st.solver, o.robust, passes, &fit);
+  fit.params = st.params.ToVector();
+  fit.dof = static_cast<int>(train.size()) - kNumAccelFree;
+  fit.gauge = AccelGaugeText();
+  for (int i : kAccelGaugeFixed) fit.fixed_params.push_back(ParamNames()[i]);
+  fit.residual_unit = "mg";
+  FinishUncertainty(&fit);
+  AccelResiduals(o, data, train, weight, UncalibratedModel(nominal, st.params), &st);
   return st;
 }
 

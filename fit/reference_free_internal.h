@@ -6,6 +6,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <algorithm>
 #include <array>
 #include <optional>
 #include <string>
@@ -15,10 +16,12 @@
 #include "core/sensor_model.h"
 #include "fit/least_squares.h"
 #include "fit/reference_free.h"
+#include "fit/robust_loss.h"
 #include "fit/static_fit.h"
 
 namespace chambercal::fit_internal {
 
+// Free accelerometer parameters in the gauge (AccelGaugeFree).
 inline constexpr int kNumAccelFree = 9;
 
 // The sensor `base` with the parameters `free` set to x.
@@ -40,12 +43,6 @@ NormTerm EvalNorm(const SensorParams& p, const Eigen::Vector3d& y);
 // Standard deviation of |c| for Cov(y) = mean_cov.
 double NormSigma(const NormTerm& t, const Eigen::Matrix3d& mean_cov);
 
-// Bounds of a problem over `free` parameters (sensitivities around the
-// nominal, misalignments, optionally the bias); clamps x into them.
-void SetBounds(const std::vector<int>& free, const std::optional<SensorParams>& nominal,
-               const StaticFitOptions& o, double bias_bound, LeastSquaresProblem* problem,
-               std::vector<double>* x);
-
 // One sensor's noise at the statics (0 accelerometer, 1 gyroscope): the
 // per-sample covariance pooled over them (floored), and each static mean's
 // covariance, the pooled or the static's own floored sample covariance (by
@@ -55,6 +52,20 @@ struct StaticNoise {
   std::vector<Eigen::Matrix3d> mean_cov;
 };
 StaticNoise NoiseAtStatics(const StaticFitOptions& o, const ReferenceFreeData& data, int sensor);
+
+// IRLS passes of a sequential stage: at least reweight_passes (noise weights
+// depend on the parameters), with a robust loss up to its max_iterations.
+inline int IrlsPasses(const RobustLossOptions& robust, int reweight_passes) {
+  const bool is_robust = robust.type != RobustLossOptions::Type::kNone;
+  return std::max(1, is_robust ? std::max(robust.max_iterations, reweight_passes)
+                               : reweight_passes);
+}
+
+// Index of the gravity direction of every static that has one in the
+// joint problem and the bound: the training statics first (in order), then
+// the other end points of training motions (in motion order); -1 for the
+// others. *n_att: how many.
+std::vector<int> AttitudeIndex(const ReferenceFreeData& data, int* n_att);
 
 // ------------------------------------------------------------ accelerometer
 struct AccelStage {

@@ -33,12 +33,6 @@ Eigen::Matrix3d PooledOf(const std::vector<PoseObservation>& poses) {
   return PooledCovariance(covs, ns);
 }
 
-std::vector<int> AllParams() {
-  std::vector<int> all(kNumParams);
-  for (int i = 0; i < kNumParams; ++i) all[i] = i;
-  return all;
-}
-
 // Names of the parameters in the (near) null space of the scaled Fisher
 // information at `params` (identity noise): the combinations the poses do not
 // determine. Empty when all 12 are determined.
@@ -120,6 +114,138 @@ bool LinearStart(const std::vector<const PoseObservation*>& train,
   return SensorParams::FromAffine(m, lin.segment<3>(9), out);
 }
 
+
+// Covariance of a pose mean (MeanCovariance).
+Eigen::Matrix3d PoseMeanCovariance(const StaticFitOptions& options, const Eigen::Matrix3d& pooled,
+                                   const PoseObservation& p) {
+  return MeanCovariance(options, pooled, p.sample_cov, p.n_samples);
+}
+
+// The training poses, their whiteners and robust weights.
+struct StaticProblem {
+  std::vector<const PoseObservation*> train;
+  std::vector<Eigen::Matrix3d> whiten;
+  std::vector<double> weight;
+  // Whitened residual W_i (y_i - K inv(T) s_i - b) of training pose i.
+  Eigen::Vector3d Residual(const SensorParams& p, size_t i) const {
+    return whiten[i] * (train[i]->mean - p.Predict(train[i]->s_true_si));
+  }
+};
+
+// Whitened, weighted residuals sqrt(w_i) W_i (y_i - K inv(T) s_i - b) and
+// their dense Jacobian.
+LeastSquaresProblem StaticLeastSquares(const StaticProblem& sp) {
+  LeastSquaresProblem problem;
+  problem.num_params = kNumParams;
+  problem.num_residuals = static_cast<int>(3 * sp.train.size());
+  for (int r = 0; r < problem.num_residuals; ++r) {
+    for (int c = 0; c < kNumParams; ++c) {
+      problem.jac_rows.push_back(r);
+      problem.jac_cols.push_back(c);
+    }
+  }
+  problem.evaluate = [&sp](const double* x, double* r, double* jac) {
+    const SensorParams p = SensorParams::FromVector(Eigen::Map<const ParamVector>(x));
+    for (size_t i = 0; i < sp.train.size(); ++i) {
+      ParamJacobian j;
+      const Eigen::Vector3d pred = p.Predict(sp.train[i]->s_true_si, jac ? &j : nullptr);
+      const double s = std::sqrt(sp.weight[i]);
+      Eigen::Map<Eigen::Vector3d>(r + 3 * i) = s * sp.whiten[i] * (sp.train[i]->mean - pred);
+      if (jac) {
+        const Eigen::Matrix<double, 3, kNumParams> wj = -s * sp.whiten[i] * j;
+        for (int row = 0; row < 3; ++row) {
+          for (int c = 0; c < kNumParams; ++c) jac[(3 * i + row) * kNumParams + c] = wj(row, c);
+        }
+      }
+    }
+    return true;
+  };
+  return problem;
+}
+
+// The IRLS passes, each from the weighted closed-form solve; returns the
+// passes run and the estimate in *x.
+int SolveStatic(const StaticFitOptions& options, Sensor sensor,
+                const std::optional<SensorParams>& nominal, StaticProblem* sp,
+                std::vector<double>* x, SolverSummary* solver) {
+  LeastSquaresProblem problem = StaticLeastSquares(*sp);
+  const bool robust = options.robust.type != RobustLossOptions::Type::kNone;
+  const int max_passes = robust ? std::max(1, options.robust.max_iterations) : 1;
+  std::vector<size_t> all(sp->train.size());
+  for (size_t i = 0; i < all.size(); ++i) all[i] = i;
+  int passes = 0, total_iterations = 0, checked = 0;
+  for (int pass = 0; pass < max_passes; ++pass) {
+    // Closed-form start: the weighted linear solve is the unbounded optimum.
+    SensorParams start;
+    if (!LinearStart(sp->train, sp->whiten, sp->weight, &start)) {
+      throw Error(
+          ErrorKind::kNumerical,
+          std::string(SensorName(sensor)) + ": the linear solve gives a singular scale matrix",
+          "check that the log's sensor columns are not constant");
+    }
+    const ParamVector theta0 = start.ToVector();
+    x->assign(theta0.data(), theta0.data() + kNumParams);
+    SetBounds(AllParams(), nominal, options, options.bias_bound_si, &problem, x);
+    SolverOptions solver_options = options.solver;
+    solver_options.start_is_near_optimum = true;
+    solver_options.check_derivatives = options.solver.check_derivatives && pass == 0;
+    *solver = SolveLeastSquares(solver_options, problem, x);
+    if (pass == 0) checked = solver->derivative_check_errors;
+    total_iterations += solver->iterations;
+    ++passes;
+    if (!robust) break;
+    const SensorParams est = SensorParams::FromVector(Eigen::Map<const ParamVector>(x->data()));
+    std::vector<double> rho(sp->train.size());
+    for (size_t i = 0; i < sp->train.size(); ++i) {
+      rho[i] = sp->Residual(est, i).norm() / std::sqrt(3.0);
+    }
+    if (Reweight(options.robust, rho, 3, all, &sp->weight) <= options.robust.weight_tolerance) {
+      break;
+    }
+  }
+  solver->iterations = total_iterations;
+  solver->derivative_check_errors = checked;
+  return passes;
+}
+
+// Per-pose residuals, their RMS and outliers at the estimate (the
+// covariance set).
+void StaticResiduals(const StaticFitOptions& options, const std::vector<PoseObservation>& poses,
+                     const StaticProblem& sp, const Eigen::Matrix3d& pooled,
+                     const SensorParams& est, const SensorParams& raw, double to_phys,
+                     SensorFit* fit) {
+  std::vector<double> train_rho;
+  for (size_t i = 0; i < sp.train.size(); ++i) {
+    train_rho.push_back(sp.Residual(est, i).norm() / std::sqrt(3.0));
+  }
+  fit->residual_scale = ResidualScale(options.robust, train_rho, 3);
+  SplitRms rms(3);  // per-axis RMS over the poses of each split
+  size_t train_index = 0;
+  for (const auto& p : poses) {
+    PoseResidual r;
+    r.pose = p.pose;
+    r.train = p.train;
+    r.kind = "pose";
+    r.unit = fit->residual_unit;
+    r.residual_si = est.Correct(p.mean) - p.s_true_si;
+    r.raw_residual_si = raw.Correct(p.mean) - p.s_true_si;
+    r.residual = to_phys * r.residual_si;
+    r.raw_residual = to_phys * r.raw_residual_si;
+    ParamJacobian j;
+    const Eigen::Vector3d pred = est.Predict(p.s_true_si, &j);
+    Eigen::Matrix3d c = PoseMeanCovariance(options, pooled, p);
+    if (!p.train) c += j * fit->covariance * j.transpose();
+    r.rho = (Whitener(c) * (p.mean - pred)).norm() / std::sqrt(3.0);
+    r.weight = p.train ? sp.weight[train_index++] : 0.0;
+    r.outlier = r.rho > options.robust.outlier_threshold_sigma * fit->residual_scale;
+    if (r.outlier) fit->outliers.push_back(p.pose);
+    rms.Add(p.train, r.residual_si.squaredNorm(), r.raw_residual_si.squaredNorm());
+    fit->residuals.push_back(r);
+  }
+  rms.SetCalibrated(to_phys, fit);
+  rms.SetRaw(to_phys, fit);
+}
+
 }  // namespace
 
 ParamMatrix CramerRaoBound(const SensorParams& params, const std::vector<PoseObservation>& poses,
@@ -139,206 +265,54 @@ StaticFitResult FitStaticSensor(const StaticFitOptions& options, Sensor sensor,
                                 const std::vector<PoseObservation>& poses,
                                 const std::optional<SensorParams>& nominal,
                                 const std::optional<Eigen::Matrix3d>& crb_sample_cov) {
-  const auto train = TrainingPoses(poses);
-  CheckObservability(sensor, train, nominal.value_or(SensorParams{}), options);
-
-  // Covariance of each pose mean and its whitener.
+  StaticProblem sp;
+  sp.train = TrainingPoses(poses);
+  CheckObservability(sensor, sp.train, nominal.value_or(SensorParams{}), options);
   const Eigen::Matrix3d pooled = Floored(PooledOf(poses), options.variance_floor);
-  auto mean_cov = [&](const PoseObservation& p) {
-    const Eigen::Matrix3d sample = options.weighting == StaticFitOptions::Weighting::kPooled
-                                       ? pooled
-                                       : Floored(p.sample_cov, options.variance_floor);
-    return Eigen::Matrix3d(sample / static_cast<double>(std::max<long long>(1, p.n_samples)));
-  };
-  std::vector<Eigen::Matrix3d> whiten(train.size());
-  for (size_t i = 0; i < train.size(); ++i) whiten[i] = Whitener(mean_cov(*train[i]));
-
-  // Problem: whitened, weighted residuals sqrt(w_i) W_i (y_i - K inv(T) s_i - b).
-  LeastSquaresProblem problem;
-  problem.num_params = kNumParams;
-  problem.num_residuals = static_cast<int>(3 * train.size());
-  for (int r = 0; r < problem.num_residuals; ++r) {
-    for (int c = 0; c < kNumParams; ++c) {
-      problem.jac_rows.push_back(r);
-      problem.jac_cols.push_back(c);
-    }
-  }
-  problem.lower.assign(kNumParams, -kInfiniteBound);
-  problem.upper.assign(kNumParams, kInfiniteBound);
-  for (int i = 0; i < 6; ++i) {
-    problem.lower[kAlphaXY + i] = -options.max_alpha_rad;
-    problem.upper[kAlphaXY + i] = options.max_alpha_rad;
-  }
-  if (nominal) {
-    for (int i = 0; i < 3; ++i) {
-      const double k = nominal->k[i], d = options.sensitivity_bound_fraction * std::abs(k);
-      problem.lower[kKx + i] = k - d;
-      problem.upper[kKx + i] = k + d;
-      if (options.bias_bound_si > 0) {
-        const double db = options.bias_bound_si * std::abs(k);
-        problem.lower[kBx + i] = nominal->b[i] - db;
-        problem.upper[kBx + i] = nominal->b[i] + db;
-      }
-    }
-  }
-  std::vector<double> weight(train.size(), 1.0);
-  problem.evaluate = [&](const double* x, double* r, double* jac) {
-    const SensorParams p = SensorParams::FromVector(Eigen::Map<const ParamVector>(x));
-    for (size_t i = 0; i < train.size(); ++i) {
-      ParamJacobian j;
-      const Eigen::Vector3d pred = p.Predict(train[i]->s_true_si, jac ? &j : nullptr);
-      const double s = std::sqrt(weight[i]);
-      Eigen::Map<Eigen::Vector3d>(r + 3 * i) = s * whiten[i] * (train[i]->mean - pred);
-      if (jac) {
-        const Eigen::Matrix<double, 3, kNumParams> wj = -s * whiten[i] * j;
-        for (int row = 0; row < 3; ++row) {
-          for (int c = 0; c < kNumParams; ++c) jac[(3 * i + row) * kNumParams + c] = wj(row, c);
-        }
-      }
-    }
-    return true;
-  };
+  for (const auto* p : sp.train) sp.whiten.push_back(Whitener(PoseMeanCovariance(options, pooled, *p)));
+  sp.weight.assign(sp.train.size(), 1.0);
 
   StaticFitResult result;
-  const bool robust = options.robust.type != RobustLossOptions::Type::kNone;
-  const int max_passes = robust ? std::max(1, options.robust.max_iterations) : 1;
-  int passes = 0, total_iterations = 0, checked = 0;
   std::vector<double> x(kNumParams);
-  for (int pass = 0; pass < max_passes; ++pass) {
-    // Closed-form start: the weighted linear solve is the unbounded optimum.
-    SensorParams start;
-    if (!LinearStart(train, whiten, weight, &start)) {
-      throw Error(
-          ErrorKind::kNumerical,
-          std::string(SensorName(sensor)) + ": the linear solve gives a singular scale matrix",
-          "check that the log's sensor columns are not constant");
-    }
-    const ParamVector theta0 = start.ToVector();
-    for (int i = 0; i < kNumParams; ++i) {
-      x[i] = std::clamp(theta0[i], problem.lower[i], problem.upper[i]);
-    }
-    SolverOptions solver_options = options.solver;
-    solver_options.start_is_near_optimum = true;
-    solver_options.check_derivatives = options.solver.check_derivatives && pass == 0;
-    result.solver = SolveLeastSquares(solver_options, problem, &x);
-    if (pass == 0) checked = result.solver.derivative_check_errors;
-    total_iterations += result.solver.iterations;
-    ++passes;
-    if (!robust) break;
-    const SensorParams est = SensorParams::FromVector(Eigen::Map<const ParamVector>(x.data()));
-    double change = 0;
-    std::vector<double> rho(train.size());
-    for (size_t i = 0; i < train.size(); ++i) {
-      rho[i] =
-          (whiten[i] * (train[i]->mean - est.Predict(train[i]->s_true_si))).norm() / std::sqrt(3.0);
-    }
-    const double scale = ResidualScale(options.robust, rho, 3);
-    for (size_t i = 0; i < train.size(); ++i) {
-      const double w = RobustWeight(options.robust, rho[i] / scale);
-      change = std::max(change, std::abs(w - weight[i]));
-      weight[i] = w;
-    }
-    if (change <= options.robust.weight_tolerance) break;
-  }
-  result.solver.iterations = total_iterations;
-  result.solver.derivative_check_errors = checked;
+  const int passes = SolveStatic(options, sensor, nominal, &sp, &x, &result.solver);
   const SensorParams est = SensorParams::FromVector(Eigen::Map<const ParamVector>(x.data()));
 
   // Covariance: inverse of J^T J of the weighted, whitened residuals.
   ParamMatrix fisher = ParamMatrix::Zero();
   double cost = 0;
-  for (size_t i = 0; i < train.size(); ++i) {
+  for (size_t i = 0; i < sp.train.size(); ++i) {
     ParamJacobian j;
-    const Eigen::Vector3d pred = est.Predict(train[i]->s_true_si, &j);
-    const Eigen::Matrix<double, 3, kNumParams> wj = whiten[i] * j;
-    fisher += weight[i] * wj.transpose() * wj;
-    cost += weight[i] * (whiten[i] * (train[i]->mean - pred)).squaredNorm();
+    const Eigen::Vector3d pred = est.Predict(sp.train[i]->s_true_si, &j);
+    const Eigen::Matrix<double, 3, kNumParams> wj = sp.whiten[i] * j;
+    fisher += sp.weight[i] * wj.transpose() * wj;
+    cost += sp.weight[i] * (sp.whiten[i] * (sp.train[i]->mean - pred)).squaredNorm();
   }
   // Observability at the solution (catches degeneracies the affine test
   // cannot see, e.g. bounds pushing the estimate to a singular point).
-  const std::string undetermined = UnobservableParams(est, train, options.observability_threshold);
+  const std::string undetermined =
+      UnobservableParams(est, sp.train, options.observability_threshold);
   if (!undetermined.empty()) {
     throw Error(ErrorKind::kNumerical,
                 std::string(SensorName(sensor)) + ": parameters " + undetermined +
                     " are not determined by the training poses",
                 "add poses with inputs along more directions");
   }
-  const ParamMatrix cov = fisher.ldlt().solve(ParamMatrix::Identity());
 
   SensorFit& fit = result.fit;
-  fit.status = result.solver.Status();
-  fit.converged = result.solver.IsSolutionUsable();
-  fit.iterations = result.solver.iterations;
+  SetSolverFields(result.solver, options.robust, passes, &fit);
   fit.cost = cost;
   fit.params = est.ToVector();
-  fit.covariance = cov;
+  fit.covariance = fisher.ldlt().solve(ParamMatrix::Identity());
   fit.crb = CramerRaoBound(est, poses, crb_sample_cov ? *crb_sample_cov : pooled);
   fit.crb_noise = crb_sample_cov ? "profile" : "pooled";
   FinishUncertainty(&fit);
   result.chi2 = fit.cost;
-  result.dof = static_cast<int>(3 * train.size()) - kNumParams;
+  result.dof = static_cast<int>(3 * sp.train.size()) - kNumParams;
   fit.dof = result.dof;
   const bool accel = sensor == Sensor::kAccel;
-  const double to_phys = accel ? kMilliGPerMps2 : kDegPerRad;
   fit.residual_unit = accel ? "mg" : "deg/s";
-  fit.robust_loss = RobustLossName(options.robust.type);
-  fit.robust_scale_sigma = robust ? options.robust.scale_sigma : 0;
-  fit.robust_iterations = passes;
-
-  // Uncalibrated reference model.
-  SensorParams raw;
-  if (nominal) {
-    raw = *nominal;
-  } else {
-    raw.k = Eigen::Vector3d::Constant(est.k.mean());
-  }
-  std::vector<double> train_rho;
-  for (size_t i = 0; i < train.size(); ++i) {
-    train_rho.push_back((whiten[i] * (train[i]->mean - est.Predict(train[i]->s_true_si))).norm() /
-                        std::sqrt(3.0));
-  }
-  fit.residual_scale = ResidualScale(options.robust, train_rho, 3);
-  double sum_train = 0, sum_test = 0, raw_train = 0, raw_test = 0;
-  int n_train = 0, n_test = 0;
-  size_t train_index = 0;
-  for (const auto& p : poses) {
-    PoseResidual r;
-    r.pose = p.pose;
-    r.train = p.train;
-    r.kind = "pose";
-    r.unit = fit.residual_unit;
-    r.residual_si = est.Correct(p.mean) - p.s_true_si;
-    r.raw_residual_si = raw.Correct(p.mean) - p.s_true_si;
-    r.residual = to_phys * r.residual_si;
-    r.raw_residual = to_phys * r.raw_residual_si;
-    ParamJacobian j;
-    const Eigen::Vector3d pred = est.Predict(p.s_true_si, &j);
-    Eigen::Matrix3d c = mean_cov(p);
-    if (!p.train) c += j * cov * j.transpose();
-    r.rho = (Whitener(c) * (p.mean - pred)).norm() / std::sqrt(3.0);
-    r.weight = p.train ? weight[train_index++] : 0.0;
-    r.outlier = r.rho > options.robust.outlier_threshold_sigma * fit.residual_scale;
-    if (r.outlier) fit.outliers.push_back(p.pose);
-    if (p.train) {
-      sum_train += r.residual_si.squaredNorm();
-      raw_train += r.raw_residual_si.squaredNorm();
-      ++n_train;
-    } else {
-      sum_test += r.residual_si.squaredNorm();
-      raw_test += r.raw_residual_si.squaredNorm();
-      ++n_test;
-    }
-    fit.residuals.push_back(r);
-  }
-  // Per-axis RMS over the poses of each split.
-  fit.rms_train_si = n_train ? std::sqrt(sum_train / (3 * n_train)) : 0;
-  fit.rms_test_si = n_test ? std::sqrt(sum_test / (3 * n_test)) : 0;
-  fit.rms_raw_train_si = n_train ? std::sqrt(raw_train / (3 * n_train)) : 0;
-  fit.rms_raw_test_si = n_test ? std::sqrt(raw_test / (3 * n_test)) : 0;
-  fit.rms_train = to_phys * fit.rms_train_si;
-  fit.rms_test = to_phys * fit.rms_test_si;
-  fit.rms_raw_train = to_phys * fit.rms_raw_train_si;
-  fit.rms_raw_test = to_phys * fit.rms_raw_test_si;
+  StaticResiduals(options, poses, sp, pooled, est, UncalibratedModel(nominal, est),
+                  accel ? kMilliGPerMps2 : kDegPerRad, &fit);
   return result;
 }
 
