@@ -91,9 +91,19 @@ void SetFromProfile(const SensorProfile& profile, const std::array<double, 2>& u
   }
 }
 
+const char* FitModeName(FitStageOptions::Mode mode) {
+  switch (mode) {
+    case FitStageOptions::Mode::kKnownOrientation:
+      return "known_orientation";
+    case FitStageOptions::Mode::kReferenceFree:
+      return "reference_free";
+  }
+  return "known_orientation";
+}
+
 std::string FitStageSummary::BriefReport() const {
   std::ostringstream s;
-  s << "fit (" << mode << "): " << plateaus << " plateaus, " << fits << " sensor fits, "
+  s << "fit (" << FitModeName(mode) << "): " << plateaus << " plateaus, " << fits << " sensor fits, "
     << not_converged << " not converged, " << outlier_poses << " outlier residuals, "
     << total_iterations << " Ipopt iterations, " << seconds << " s";
   for (const auto& w : warnings) s << "\n  warning: " << w;
@@ -143,7 +153,7 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
   FitStageSummary& sum = summary ? *summary : local;
   sum = FitStageSummary{};
   const bool reference_free = options.mode == FitStageOptions::Mode::kReferenceFree;
-  sum.mode = reference_free ? "reference_free" : "known_orientation";
+  sum.mode = options.mode;
 
   const double g = options.gravity_mps2 > 0 ? options.gravity_mps2 : in.gravity_mps2;
   if (!IsEarthGravity(g)) {
@@ -158,7 +168,7 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
 
   FitArtifact out;
   out.unit_id = in.unit_id;
-  out.mode = sum.mode;
+  out.mode = FitModeName(options.mode);
   out.units = in.units;
   out.gravity_mps2 = g;
   for (const Plateau& plateau : in.plateaus) {

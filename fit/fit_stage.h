@@ -56,8 +56,12 @@ struct FitStageOptions {
   ReferenceFreeOptions reference_free;
 };
 
+// The mode as fit.json and the summary write it: "known_orientation" or
+// "reference_free".
+const char* FitModeName(FitStageOptions::Mode mode);
+
 struct FitStageSummary {
-  std::string mode;  // "known_orientation" or "reference_free"
+  FitStageOptions::Mode mode = FitStageOptions::Mode::kKnownOrientation;
   int plateaus = 0;
   int fits = 0;           // plateaus x sensors
   int not_converged = 0;  // fits whose solver status is not usable

@@ -140,6 +140,11 @@ const std::vector<int>& AllParams();
 // (zero elsewhere).
 ParamMatrix Embed(const Eigen::MatrixXd& m, const std::vector<int>& index);
 
+// SensorFit::crb_noise of a bound from the profile's noise or the pooled one.
+inline const char* CrbNoiseSource(bool from_profile) {
+  return from_profile ? "profile" : "pooled";
+}
+
 // Fills SensorFit::correlation and std_over_crb from covariance and crb.
 void FinishUncertainty(SensorFit* fit);
 

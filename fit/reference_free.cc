@@ -119,7 +119,7 @@ ReferenceFreeResult FitReferenceFree(
     const SensorParams gyro_params = SensorParams::FromVector(gyro.params);
     result.bound = ReferenceFreeCramerRao(accel.params, gyro_params, data, result.up, noise);
     gyro.crb = result.bound.gyro;
-    gyro.crb_noise = crb_sample_cov[1] ? "profile" : "pooled";
+    gyro.crb_noise = CrbNoiseSource(crb_sample_cov[1].has_value());
     FinishUncertainty(&gyro);
     result.fit[0] = std::move(accel.fit);
     result.fit[1] = std::move(gyro);
@@ -149,7 +149,7 @@ ReferenceFreeResult FitReferenceFree(
     fit.params = est[s].ToVector();
     fit.covariance = 0.5 * (cov[s] + cov[s].transpose());
     fit.crb = crb[s];
-    fit.crb_noise = crb_sample_cov[s] ? "profile" : "pooled";
+    fit.crb_noise = CrbNoiseSource(crb_sample_cov[s].has_value());
     // A sequential stage that did not converge keeps its status.
     if (fit.converged) fit.status = j.solver.Status();
     fit.converged = fit.converged && j.solver.IsSolutionUsable();

@@ -276,7 +276,7 @@ void AccelCovariance(const StaticFitOptions& o, const ReferenceFreeData& data,
   }
   std::vector<double> unit(n_static, 1.0);
   fit.crb = Embed(SymmetricInverse(NormFisher(st->params, data, crb_cov, unit)), free);
-  fit.crb_noise = crb_sample_cov ? "profile" : "pooled";
+  fit.crb_noise = CrbNoiseSource(crb_sample_cov.has_value());
 
   st->terms.resize(n_static);
   st->sensitivity.assign(n_static, Eigen::Matrix<double, kNumParams, 3>::Zero());

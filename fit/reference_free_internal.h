@@ -76,7 +76,7 @@ struct AccelStage {
   std::vector<Eigen::Matrix3d> mean_cov;  // Cov(y_k) used for the weights
   // d(theta)/d(y_k) of the estimate (12 x 3 per static; zero for test statics).
   std::vector<Eigen::Matrix<double, kNumParams, 3>> sensitivity;
-  std::string start;
+  std::string start;  // how the start point was found
 };
 
 // The accelerometer from the gravity norms of the static means.

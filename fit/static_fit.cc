@@ -304,7 +304,7 @@ StaticFitResult FitStaticSensor(const StaticFitOptions& options, Sensor sensor,
   fit.params = est.ToVector();
   fit.covariance = fisher.ldlt().solve(ParamMatrix::Identity());
   fit.crb = CramerRaoBound(est, poses, crb_sample_cov ? *crb_sample_cov : pooled);
-  fit.crb_noise = crb_sample_cov ? "profile" : "pooled";
+  fit.crb_noise = CrbNoiseSource(crb_sample_cov.has_value());
   FinishUncertainty(&fit);
   result.chi2 = fit.cost;
   result.dof = static_cast<int>(3 * sp.train.size()) - kNumParams;
