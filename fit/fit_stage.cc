@@ -7,6 +7,7 @@
 
 #include "core/error.h"
 #include "core/gravity.h"
+#include "fit/fit_util.h"
 
 namespace chambercal {
 namespace {
@@ -48,10 +49,8 @@ void Record(const SensorFit& fit, Sensor sensor, const Plateau& plateau, int der
                             ": inconsistent fit, " + ConsistencyText(fit));
   }
   if (!fit.outliers.empty()) {
-    std::string ids;
-    for (int id : fit.outliers) ids += (ids.empty() ? "" : ", ") + std::to_string(id);
     sum->warnings.push_back(PlateauText(plateau) + " " + SensorName(sensor) + ": outlier poses " +
-                            ids);
+                            fit_internal::IdList(fit.outliers));
   }
   if (derivative_errors != 0) {
     sum->warnings.push_back(PlateauText(plateau) + " " + SensorName(sensor) +
@@ -97,10 +96,20 @@ void SetFromProfile(const SensorProfile& profile, const std::array<double, 2>& u
   }
 }
 
+const char* FitModeName(FitStageOptions::Mode mode) {
+  switch (mode) {
+    case FitStageOptions::Mode::kKnownOrientation:
+      return "known_orientation";
+    case FitStageOptions::Mode::kReferenceFree:
+      return "reference_free";
+  }
+  return "known_orientation";
+}
+
 std::string FitStageSummary::BriefReport() const {
   std::ostringstream s;
-  s << "fit (" << mode << "): " << plateaus << " plateaus, " << fits << " sensor fits, "
-    << not_converged << " not converged, ";
+  s << "fit (" << FitModeName(mode) << "): " << plateaus << " plateaus, " << fits
+    << " sensor fits, " << not_converged << " not converged, ";
   if (inconsistent > 0) s << inconsistent << " inconsistent, ";
   s << outlier_poses << " outlier residuals, "
     << total_iterations << " Ipopt iterations, " << seconds << " s";
@@ -151,7 +160,7 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
   FitStageSummary& sum = summary ? *summary : local;
   sum = FitStageSummary{};
   const bool reference_free = options.mode == FitStageOptions::Mode::kReferenceFree;
-  sum.mode = reference_free ? "reference_free" : "known_orientation";
+  sum.mode = options.mode;
 
   const double g = options.gravity_mps2 > 0 ? options.gravity_mps2 : in.gravity_mps2;
   if (!IsEarthGravity(g)) {
@@ -166,7 +175,7 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
 
   FitArtifact out;
   out.unit_id = in.unit_id;
-  out.mode = sum.mode;
+  out.mode = FitModeName(options.mode);
   out.units = in.units;
   out.gravity_mps2 = g;
   for (const Plateau& plateau : in.plateaus) {
