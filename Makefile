@@ -1,6 +1,7 @@
 # chambercal: the two set-up commands of the README.
-#   make demo   build everything and calibrate the bundled sample sweep -> out/demo/report/index.html
-#   make test   build everything and run the whole test suite
+#   make demo   build the binary (and the libraries and modules it loads) and calibrate the
+#               bundled sample sweep -> out/demo/report/index.html
+#   make test   build everything (tests, benchmarks, examples) and run the whole test suite
 #   make test-asan  the test suite under AddressSanitizer + UndefinedBehaviorSanitizer (CMake
 #               preset `asan`: build-asan/, -O1 -g1; ASAN_OPTIONS/UBSAN_OPTIONS, among
 #               them detect_leaks=1 and halt_on_error=1, come from the `asan` test preset).
@@ -18,7 +19,7 @@ BIN := $(BUILD)/app/chambercal
 SAMPLE := datasets/sample
 DEMO := out/demo
 
-.PHONY: all deps build demo test test-asan fuzz bench bench-quick bench-ingest clean
+.PHONY: all deps configure build build-bin demo test test-asan fuzz bench bench-quick bench-ingest clean
 .DELETE_ON_ERROR:
 
 all: build
@@ -26,11 +27,17 @@ all: build
 deps:
 	scripts/install-deps.sh
 
-build: deps
+configure: deps
 	cmake -S . -B $(BUILD) $(CMAKE_FLAGS) >/dev/null
+
+build: configure
 	cmake --build $(BUILD) -j$(JOBS)
 
-demo: build
+# Only what the demo runs: the tests and benchmarks are most of a full build.
+build-bin: configure
+	cmake --build $(BUILD) -j$(JOBS) --target chambercal
+
+demo: build-bin
 	@mkdir -p $(DEMO)
 	$(BIN) ingest $(SAMPLE)/log.csv.gz --plan $(SAMPLE)/plan.csv -o $(DEMO)/plateaus.json
 	$(BIN) fit $(DEMO)/plateaus.json -o $(DEMO)/fit.json
