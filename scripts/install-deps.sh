@@ -9,7 +9,7 @@ packages=(
   build-essential cmake pkg-config
   libeigen3-dev libsuitesparse-dev coinor-libipopt-dev
   libopenimageio-dev openimageio-tools libcairo2-dev fonts-dejavu-core
-  nlohmann-json3-dev libcli11-dev libfmt-dev zlib1g-dev libisal-dev
+  nlohmann-json3-dev libcli11-dev libfmt-dev zlib1g-dev libisal-dev libsqlite3-dev
   libgtest-dev libgmock-dev libbenchmark-dev
 )
 for arg in "$@"; do
