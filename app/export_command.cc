@@ -9,6 +9,7 @@
 #include "core/artifacts.h"
 #include "core/error.h"
 #include "thermal/export.h"
+#include "thermal/kalibr_export.h"
 
 namespace chambercal::app {
 namespace {
@@ -19,9 +20,24 @@ struct ExportArgs {
   std::string format;
   ExportOptions options;
   double cal_temp_c = std::numeric_limits<double>::quiet_NaN();
+  std::string plateaus;  // kalibr
+  KalibrOptions kalibr;
 };
 
+// --format kalibr: the noise of a plateau (plateaus.json) in the model's SI scale.
+void RunKalibr(const ExportArgs& a) {
+  if (a.plateaus.empty()) {
+    throw Error(ErrorKind::kUsage, "--format kalibr needs the Allan analysis",
+                "pass --plateaus plateaus.json (the ingest output the model was fitted from)");
+  }
+  const ThermalModel model = ReadModel(a.model);
+  const KalibrNoise noise = ComputeKalibrNoise(ReadPlateaus(a.plateaus), model, a.kalibr);
+  WriteKalibr(noise, model.unit_id, a.kalibr, a.output);
+  PrintSummary("kalibr: plateau " + std::to_string(noise.plateau) + "\n  -> " + a.output);
+}
+
 void Run(const ExportArgs& a) {
+  if (a.format == "kalibr") return RunKalibr(a);
   ExportOptions o = a.options;
   if (!ParseExportFormat(a.format, &o.format)) {
     throw Error(ErrorKind::kUsage, "unknown export format '" + a.format + "'",
@@ -46,9 +62,15 @@ void AddExportCommand(CLI::App& app) {
       "  printed in mg and deg/s.");
   cmd->add_option("model", args->model, "model.json written by `chambercal thermal`")->required();
   cmd->add_option("-o,--output", args->output, "file to write")->required();
-  cmd->add_option("--format", args->format, "px4, ardupilot, header or json")
+  cmd->add_option("--format", args->format, "px4, ardupilot, header, json or kalibr (imu.yaml)")
       ->required()
-      ->check(CLI::IsMember({"px4", "ardupilot", "header", "json"}));
+      ->check(CLI::IsMember({"px4", "ardupilot", "header", "json", "kalibr"}));
+  cmd->add_option("--plateaus", args->plateaus, "kalibr: plateaus.json with the Allan analysis");
+  cmd->add_option("--temp-c", args->kalibr.temp_c,
+                  "kalibr: use the plateau nearest to this temperature [degC]")
+      ->capture_default_str();
+  cmd->add_option("--rostopic", args->kalibr.rostopic, "kalibr: the IMU topic of the bag")
+      ->capture_default_str();
   cmd->add_option("--accel-counts-per-si", args->options.counts_per_si[0],
                   "firmware driver's accelerometer scale [LSB per m/s^2] (count models; e.g. "
                   "26.105 for 256 LSB/g)");

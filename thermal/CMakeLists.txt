@@ -8,6 +8,7 @@ add_library(chambercal_thermal
   compensator.cc
   evaluation.cc
   export.cc
+  kalibr_export.cc
   joint_fit.cc
   thermal_fit.cc
 )
@@ -29,6 +30,7 @@ add_dependencies(chambercal_thermal chambercal_cholmod)
 chambercal_add_test(thermal_test
   SOURCES thermal_fit_test.cc joint_fit_test.cc export_test.cc apply_test.cc
   LIBS chambercal_thermal chambercal_datasets nlohmann_json::nlohmann_json)
+chambercal_add_test(kalibr_export_test SOURCES kalibr_export_test.cc LIBS chambercal_thermal)
 
 if(CHAMBERCAL_BUILD_BENCHMARKS)
   # The Monte-Carlo accuracy study behind the stage's accuracy figures.
