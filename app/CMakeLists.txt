@@ -8,14 +8,15 @@ add_executable(chambercal
   apply_command.cc
   report_command.cc
   fleet_command.cc
+  db_command.cc
 )
 target_include_directories(chambercal PRIVATE ${PROJECT_SOURCE_DIR})
 target_compile_definitions(chambercal PRIVATE CHAMBERCAL_VERSION="${PROJECT_VERSION}")
 target_link_libraries(chambercal PRIVATE
   chambercal_core chambercal_ingest chambercal_fit chambercal_thermal
-  chambercal_report chambercal_datasets CLI11::CLI11)
+  chambercal_report chambercal_datasets chambercal_db CLI11::CLI11)
 # Build time: every command source includes CLI11 (app/commands.h), whose
 # header-only Debian build costs about 9 s of compilation per source at -O3,
 # mostly for objects every source defines again. A unity build compiles the
-# nine sources as two files (two, so that -j2 still has two to build).
+# ten sources as two files (two, so that -j2 still has two to build).
 set_target_properties(chambercal PROPERTIES UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE 5)

@@ -14,6 +14,7 @@ void AddFitCommand(CLI::App& app);
 void AddThermalCommand(CLI::App& app);
 void AddReportCommand(CLI::App& app);
 void AddFleetCommand(CLI::App& app);
+void AddDbCommand(CLI::App& app);
 
 // True when stderr is a terminal: progress and chatter are printed only then.
 bool StderrIsTerminal();

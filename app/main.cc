@@ -104,7 +104,8 @@ int main(int argc, char** argv) {
   } kCommands[] = {{"simulate", app::AddSimulateCommand}, {"ingest", app::AddIngestCommand},
                    {"fit", app::AddFitCommand},           {"thermal", app::AddThermalCommand},
                    {"export", app::AddExportCommand},     {"apply", app::AddApplyCommand},
-                   {"report", app::AddReportCommand},     {"fleet", app::AddFleetCommand}};
+                   {"report", app::AddReportCommand},     {"fleet", app::AddFleetCommand},
+                   {"db", app::AddDbCommand}};
   bool named = false;
   for (const auto& c : kCommands) {
     if (argc > 1 && std::strcmp(argv[1], c.name) == 0) {
