@@ -9,6 +9,9 @@ add_library(chambercal_thermal
   evaluation.cc
   export.cc
   joint_fit.cc
+  joint_problem.cc
+  order_selection.cc
+  shrinkage.cc
   thermal_fit.cc
 )
 target_include_directories(chambercal_thermal PUBLIC ${PROJECT_SOURCE_DIR})

@@ -16,8 +16,11 @@
 #include "core/gravity.h"
 #include "core/text_util.h"
 #include "fit/fit_stage.h"
+#include "fit/fit_util.h"
 #include "thermal/cholmod_module.h"
 #include "thermal/compensator.h"
+#include "thermal/joint_problem.h"
+#include "thermal/order_selection.h"
 
 namespace chambercal {
 namespace {
@@ -28,38 +31,14 @@ double Seconds(Clock::time_point since) {
   return std::chrono::duration<double>(Clock::now() - since).count();
 }
 
-// One pose mean of one sensor in the joint problem.
-struct Observation {
-  double dt = 0;                                    // pose temperature - t_ref [degC]
-  Eigen::Vector3d y = Eigen::Vector3d::Zero();      // pose mean, output units
-  Eigen::Matrix3d w = Eigen::Matrix3d::Identity();  // whitener, lower triangular
-  // Known input (SI, platform frame); for an attitude pose the start
-  // direction u0 (unit).
-  Eigen::Vector3d s = Eigen::Vector3d::Zero();
-  bool attitude = false;
-  Eigen::Matrix<double, 3, 2> tangent = Eigen::Matrix<double, 3, 2>::Zero();
-  int attitude_col = -1;
-};
-
-Eigen::Matrix3d PooledSampleCovariance(const Plateau& p, int si) {
-  Eigen::Matrix3d sum = Eigen::Matrix3d::Zero();
-  double dof = 0;
-  for (const PoseStats& s : p.poses) {
-    if (s.n_samples < 2) continue;
-    sum += static_cast<double>(s.n_samples - 1) * s.cov[si];
-    dof += static_cast<double>(s.n_samples - 1);
-  }
-  return dof > 0 ? Eigen::Matrix3d(sum / dof) : Eigen::Matrix3d::Identity();
-}
-
-// W with W^T W = inv(cov), lower triangular (L^-1 of cov = L L^T).
-Eigen::Matrix3d LowerWhitener(const Eigen::Matrix3d& cov) {
-  Eigen::LLT<Eigen::Matrix3d> llt(cov);
-  if (llt.info() != Eigen::Success) {
-    return cov.diagonal().cwiseMax(1e-300).cwiseInverse().cwiseSqrt().asDiagonal();
-  }
-  return llt.matrixL().solve(Eigen::Matrix3d::Identity());
-}
+using fit_internal::Floored;
+using fit_internal::PooledCovariance;
+using fit_internal::Whitener;
+using thermal_internal::JointSelection;
+using thermal_internal::Observation;
+using thermal_internal::RefitAttitudes;
+using thermal_internal::SelectJointOrders;
+using thermal_internal::SensorProblem;
 
 // Orthonormal basis of the plane orthogonal to the unit vector u.
 Eigen::Matrix<double, 3, 2> TangentBasis(const Eigen::Vector3d& u) {
@@ -69,208 +48,6 @@ Eigen::Matrix<double, 3, 2> TangentBasis(const Eigen::Vector3d& u) {
   Eigen::Matrix<double, 3, 2> e;
   e << e1, e2;
   return e;
-}
-
-// u(d) = (u0 + E d) / |u0 + E d| and du/dd.
-Eigen::Vector3d Direction(const Observation& o, const double* d, Eigen::Matrix<double, 3, 2>* j) {
-  const Eigen::Vector3d v = o.s + o.tangent * Eigen::Vector2d(d[0], d[1]);
-  const double n = v.norm();
-  const Eigen::Vector3d u = v / n;
-  if (j) *j = (Eigen::Matrix3d::Identity() - u * u.transpose()) * o.tangent / n;
-  return u;
-}
-
-bool IsAlpha(int j) { return j >= kAlphaXY; }
-
-// Parameters whose derivative can be non-zero in whitened row `a` with a
-// lower-triangular whitener: k and b of raw rows <= a, and every alpha (inv(T)
-// couples all axes).
-bool InRow(int a, int j) {
-  if (IsAlpha(j)) return true;
-  const int axis = j < kBx ? j - kKx : j - kBx;
-  return axis <= a;
-}
-
-// One sensor's problem.
-struct SensorProblem {
-  Sensor sensor = Sensor::kAccel;
-  std::vector<Observation> obs;
-  double span = 1;  // temperature scale of the coefficients
-  double gravity = 0;
-  std::array<int, kNumParams> col{};              // first column of each free parameter, -1 held
-  std::array<int, kNumParams> ncoef{};            // coefficients of each free parameter
-  std::array<ParamPolynomial, kNumParams> fixed;  // values of the held parameters
-  int num_coeffs = 0, num_nuisance = 0;
-  std::array<std::vector<int>, 3> row_params;  // free parameters in each whitened row
-
-  int NumParams() const { return num_coeffs + num_nuisance; }
-
-  // Column layout for `n` coefficients per parameter (0: held at `fixed`):
-  // the coefficients first, parameter by parameter, then two attitude
-  // columns per attitude pose.
-  void SetLayout(const std::array<int, kNumParams>& n) {
-    num_coeffs = 0;
-    for (int j = 0; j < kNumParams; ++j) {
-      ncoef[j] = n[j];
-      col[j] = n[j] > 0 ? num_coeffs : -1;
-      num_coeffs += n[j];
-    }
-    for (int a = 0; a < 3; ++a) {
-      row_params[a].clear();
-      for (int j = 0; j < kNumParams; ++j) {
-        if (n[j] > 0 && InRow(a, j)) row_params[a].push_back(j);
-      }
-    }
-    num_nuisance = 0;
-    for (Observation& o : obs) {
-      if (!o.attitude) continue;
-      o.attitude_col = num_coeffs + num_nuisance;
-      num_nuisance += 2;
-    }
-  }
-
-  // Unknowns of the current layout from span-scaled coefficients per
-  // parameter (missing powers are 0) and attitudes (2 per attitude pose).
-  std::vector<double> Pack(const std::array<std::vector<double>, kNumParams>& c,
-                           const std::vector<double>& att) const {
-    std::vector<double> x(static_cast<size_t>(NumParams()), 0.0);
-    for (int j = 0; j < kNumParams; ++j) {
-      for (int k = 0; k < ncoef[j] && k < static_cast<int>(c[j].size()); ++k) {
-        x[static_cast<size_t>(col[j] + k)] = c[j][static_cast<size_t>(k)];
-      }
-    }
-    std::copy(att.begin(), att.end(), x.begin() + num_coeffs);
-    return x;
-  }
-  void Unpack(const std::vector<double>& x, std::array<std::vector<double>, kNumParams>* c,
-              std::vector<double>* att) const {
-    for (int j = 0; j < kNumParams; ++j) {
-      (*c)[j].assign(x.begin() + std::max(col[j], 0), x.begin() + std::max(col[j], 0) + ncoef[j]);
-    }
-    att->assign(x.begin() + num_coeffs, x.end());
-  }
-
-  LeastSquaresProblem Problem() const {
-    LeastSquaresProblem ls;
-    ls.num_params = NumParams();
-    ls.num_residuals = 3 * static_cast<int>(obs.size());
-    Pattern(&ls.jac_rows, &ls.jac_cols);
-    ls.evaluate = [this](const double* xx, double* r, double* jac) { return Evaluate(xx, r, jac); };
-    return ls;
-  }
-
-  // Residuals and sparse Jacobian at x.
-  bool Linearize(const std::vector<double>& x, Eigen::VectorXd* r,
-                 Eigen::SparseMatrix<double>* jac) const {
-    std::vector<int> rows, cols;
-    Pattern(&rows, &cols);
-    std::vector<double> jv(rows.size());
-    r->resize(3 * static_cast<Eigen::Index>(obs.size()));
-    if (!Evaluate(x.data(), r->data(), jv.data())) return false;
-    std::vector<Eigen::Triplet<double>> trip;
-    trip.reserve(jv.size());
-    for (size_t k = 0; k < jv.size(); ++k) trip.emplace_back(rows[k], cols[k], jv[k]);
-    *jac = Eigen::SparseMatrix<double>(r->size(), NumParams());
-    jac->setFromTriplets(trip.begin(), trip.end());
-    return true;
-  }
-
-  ParamVector Theta(const double* x, double dt) const {
-    ParamVector theta;
-    const double u = dt / span;
-    for (int j = 0; j < kNumParams; ++j) {
-      if (col[j] < 0) {
-        theta[j] = fixed[j].Evaluate(dt);
-        continue;
-      }
-      double v = 0;
-      for (int k = ncoef[j]; k-- > 0;) v = v * u + x[col[j] + k];
-      theta[j] = v;
-    }
-    return theta;
-  }
-
-  void Pattern(std::vector<int>* rows, std::vector<int>* cols) const {
-    for (size_t i = 0; i < obs.size(); ++i) {
-      for (int a = 0; a < 3; ++a) {
-        const int r = static_cast<int>(3 * i) + a;
-        for (int j : row_params[a]) {
-          for (int k = 0; k < ncoef[j]; ++k) {
-            rows->push_back(r);
-            cols->push_back(col[j] + k);
-          }
-        }
-        if (obs[i].attitude) {
-          for (int c = 0; c < 2; ++c) {
-            rows->push_back(r);
-            cols->push_back(obs[i].attitude_col + c);
-          }
-        }
-      }
-    }
-  }
-
-  // Residuals and (if jac) Jacobian values in the order of Pattern().
-  bool Evaluate(const double* x, double* r, double* jac) const {
-    double* jv = jac;
-    for (size_t i = 0; i < obs.size(); ++i) {
-      const Observation& o = obs[i];
-      const SensorParams p = SensorParams::FromVector(Theta(x, o.dt));
-      Eigen::Vector3d s = o.s;
-      Eigen::Matrix<double, 3, 2> j_dir;
-      if (o.attitude) s = gravity * Direction(o, x + o.attitude_col, jac ? &j_dir : nullptr);
-      ParamJacobian j_theta;
-      Eigen::Matrix3d j_true;
-      const Eigen::Vector3d pred = p.Predict(s, jac ? &j_theta : nullptr, jac ? &j_true : nullptr);
-      Eigen::Map<Eigen::Vector3d>(r + 3 * i) = o.w * (o.y - pred);
-      if (!jac) continue;
-      const Eigen::Matrix<double, 3, kNumParams> wj = -o.w * j_theta;
-      Eigen::Matrix<double, 3, 2> wa;
-      if (o.attitude) wa = -o.w * j_true * (gravity * j_dir);
-      const double u = o.dt / span;
-      for (int a = 0; a < 3; ++a) {
-        for (int j : row_params[a]) {
-          double pw = 1;
-          for (int k = 0; k < ncoef[j]; ++k, pw *= u) *jv++ = wj(a, j) * pw;
-        }
-        if (o.attitude) {
-          *jv++ = wa(a, 0);
-          *jv++ = wa(a, 1);
-        }
-      }
-    }
-    for (int k = 0; k < 3 * static_cast<int>(obs.size()); ++k) {
-      if (!std::isfinite(r[k])) return false;
-    }
-    return true;
-  }
-};
-
-// Gauss-Newton on the attitude parameters alone (coefficients held): each
-// attitude pose's 2 unknowns against its 3 residuals, 3 iterations (the
-// start is the largest model's solution, a small step away).
-void RefitAttitudes(const SensorProblem& prob, std::vector<double>* x) {
-  if (prob.num_nuisance == 0) return;
-  for (int it = 0; it < 3; ++it) {
-    Eigen::VectorXd r;
-    Eigen::SparseMatrix<double> jac;
-    if (!prob.Linearize(*x, &r, &jac)) return;
-    for (size_t i = 0; i < prob.obs.size(); ++i) {
-      const Observation& o = prob.obs[i];
-      if (!o.attitude) continue;
-      Eigen::Matrix<double, 3, 2> a;
-      for (int row = 0; row < 3; ++row) {
-        for (int c = 0; c < 2; ++c)
-          a(row, c) = jac.coeff(static_cast<Eigen::Index>(3 * i) + row, o.attitude_col + c);
-      }
-      const Eigen::Vector2d step =
-          -(a.transpose() * a)
-               .ldlt()
-               .solve(a.transpose() * r.segment<3>(static_cast<Eigen::Index>(3 * i)));
-      (*x)[static_cast<size_t>(o.attitude_col)] += step[0];
-      (*x)[static_cast<size_t>(o.attitude_col) + 1] += step[1];
-    }
-  }
 }
 
 std::string PlateauName(const Plateau& p) { return "plateau " + std::to_string(p.index); }
@@ -318,191 +95,6 @@ std::vector<double> ScoreTests(const Eigen::SparseMatrix<double>& jac, const std
     const double g = ak.dot(r);
     out[k] = g * g / denom;
   }
-  return out;
-}
-
-// The joint-AIC order selection (JointOptions::Selection::kJointAic) on the
-// linearisation at the largest model: coefficients c (its solution, columns
-// col[j] .. col[j] + full_n[j] - 1 of parameter j, -1 for held parameters)
-// with information h (coefficient block, nuisance profiled out). A model
-// keeping the coefficient set S has chi2(S) - chi2(full) = c^T h c -
-// g_S^T inv(h_SS) g_S with g = h c, and linear solution inv(h_SS) g_S.
-struct JointSelection {
-  std::array<int, kNumParams> n{};  // selected coefficient counts
-  int steps = 0;                    // accepted moves of the stepwise search
-  double aic_drop = 0;              // AIC(start orders) - AIC(selected)
-  // The estimate in the full layout (0 for dropped powers) and its
-  // covariance: the selected model's, or with averaging the Akaike-weighted
-  // average over the selected model and its neighbours and the unconditional
-  // covariance sum_m w_m (C_m + (c_m - c_avg)(c_m - c_avg)^T).
-  Eigen::VectorXd c;
-  Eigen::MatrixXd cov;
-  int models = 1;              // models averaged
-  double selected_weight = 1;  // Akaike weight of the selected model
-  double effective = 0;        // coefficients: |S|, or sum_m w_m |S_m| with averaging
-};
-
-// Starting from `n` (coefficients per parameter), each step moves the one
-// parameter, to any count 1..full_n[j], that lowers chi2(S) + price |S| the
-// most, until no move lowers it. With `average`, the estimate is averaged
-// over the selected model and every model that differs from it in the
-// counts of up to `radius` (1 or 2) parameters, with Akaike weights
-// exp(-AIC/2).
-JointSelection SelectJointOrders(const Eigen::MatrixXd& h, const Eigen::VectorXd& c,
-                                 const std::array<int, kNumParams>& col,
-                                 const std::array<int, kNumParams>& full_n,
-                                 std::array<int, kNumParams> n, double price, bool average,
-                                 int radius) {
-  // Jacobi scaling (the criterion does not depend on the units).
-  const Eigen::Index m = h.rows();
-  Eigen::VectorXd d(m);
-  for (Eigen::Index i = 0; i < m; ++i) d[i] = 1.0 / std::sqrt(std::max(h(i, i), 1e-300));
-  const Eigen::MatrixXd hs = d.asDiagonal() * h * d.asDiagonal();
-  const Eigen::VectorXd g = hs * c.cwiseQuotient(d);
-  // AIC(S) - chi2(full) - c^T h c; +inf when h_SS is not positive definite.
-  // Optionally the linear solution and its covariance in the full layout.
-  auto evaluate = [&](const std::array<int, kNumParams>& counts, Eigen::VectorXd* solution,
-                      Eigen::MatrixXd* covariance) {
-    std::vector<Eigen::Index> idx;
-    for (int j = 0; j < kNumParams; ++j) {
-      for (int k = 0; k < counts[j] && col[j] >= 0; ++k) idx.push_back(col[j] + k);
-    }
-    const Eigen::Index ns = static_cast<Eigen::Index>(idx.size());
-    Eigen::MatrixXd hss(ns, ns);
-    Eigen::VectorXd gs(ns);
-    for (Eigen::Index a = 0; a < ns; ++a) {
-      gs[a] = g[idx[static_cast<size_t>(a)]];
-      for (Eigen::Index b = 0; b < ns; ++b) {
-        hss(a, b) = hs(idx[static_cast<size_t>(a)], idx[static_cast<size_t>(b)]);
-      }
-    }
-    Eigen::LLT<Eigen::MatrixXd> llt(hss);
-    if (llt.info() != Eigen::Success) return std::numeric_limits<double>::infinity();
-    const Eigen::VectorXd sol = llt.solve(gs);
-    if (solution) {
-      solution->setZero(m);
-      for (Eigen::Index a = 0; a < ns; ++a) {
-        (*solution)[idx[static_cast<size_t>(a)]] = sol[a] * d[idx[static_cast<size_t>(a)]];
-      }
-    }
-    if (covariance) {
-      const Eigen::MatrixXd inv = llt.solve(Eigen::MatrixXd::Identity(ns, ns));
-      covariance->setZero(m, m);
-      for (Eigen::Index a = 0; a < ns; ++a) {
-        for (Eigen::Index b = 0; b < ns; ++b) {
-          const Eigen::Index ia = idx[static_cast<size_t>(a)], ib = idx[static_cast<size_t>(b)];
-          (*covariance)(ia, ib) = inv(a, b) * d[ia] * d[ib];
-        }
-      }
-    }
-    return -gs.dot(sol) + price * static_cast<double>(ns);
-  };
-  auto size = [&](const std::array<int, kNumParams>& counts) {
-    double total = 0;
-    for (int j = 0; j < kNumParams; ++j) total += col[j] >= 0 ? counts[j] : 0;
-    return total;
-  };
-  for (int j = 0; j < kNumParams; ++j) {
-    if (col[j] >= 0) n[j] = std::clamp(n[j], 1, full_n[j]);
-  }
-  JointSelection out;
-  const double start = evaluate(n, nullptr, nullptr);
-  double best = start;
-  for (;;) {
-    // Round-off margin: a move must lower the criterion by more than this.
-    const double margin = 1e-9 * (1 + std::abs(best));
-    double step_best = best;
-    int step_j = -1, step_n = 0;
-    for (int j = 0; j < kNumParams; ++j) {
-      if (col[j] < 0) continue;
-      for (int k = 1; k <= full_n[j]; ++k) {
-        if (k == n[j]) continue;
-        std::array<int, kNumParams> trial = n;
-        trial[j] = k;
-        const double v = evaluate(trial, nullptr, nullptr);
-        if (v < step_best - margin) {
-          step_best = v;
-          step_j = j;
-          step_n = k;
-        }
-      }
-    }
-    if (step_j < 0) break;
-    n[step_j] = step_n;
-    best = step_best;
-    ++out.steps;
-  }
-  out.n = n;
-  out.aic_drop = start - best;
-  evaluate(n, &out.c, &out.cov);
-  out.effective = size(n);
-  if (!average) return out;
-
-  // Akaike weights over the selected model and its neighbours: one
-  // parameter's count changed, then (radius 2) two parameters' counts.
-  std::vector<Eigen::VectorXd> sols;
-  std::vector<Eigen::MatrixXd> covs;
-  std::vector<double> weights, sizes;
-  sols.push_back(out.c);
-  covs.push_back(out.cov);
-  weights.push_back(1.0);
-  sizes.push_back(size(n));
-  // Evaluates a neighbouring model and adds it with its Akaike weight; v >=
-  // best (the search stopped), so every weight is <= 1.
-  const auto add = [&](const std::array<int, kNumParams>& trial) {
-    Eigen::VectorXd sol;
-    Eigen::MatrixXd cov;
-    const double v = evaluate(trial, &sol, &cov);
-    if (!std::isfinite(v)) return;
-    weights.push_back(std::exp(-0.5 * (v - best)));
-    sizes.push_back(size(trial));
-    sols.push_back(sol);
-    covs.push_back(cov);
-  };
-  for (int j = 0; j < kNumParams; ++j) {
-    if (col[j] < 0) continue;
-    for (int k = 1; k <= full_n[j]; ++k) {
-      if (k == n[j]) continue;
-      std::array<int, kNumParams> trial = n;
-      trial[j] = k;
-      add(trial);
-    }
-  }
-  if (radius >= 2) {
-    for (int j = 0; j < kNumParams; ++j) {
-      if (col[j] < 0) continue;
-      for (int j2 = j + 1; j2 < kNumParams; ++j2) {
-        if (col[j2] < 0) continue;
-        for (int k = 1; k <= full_n[j]; ++k) {
-          if (k == n[j]) continue;
-          for (int k2 = 1; k2 <= full_n[j2]; ++k2) {
-            if (k2 == n[j2]) continue;
-            std::array<int, kNumParams> trial = n;
-            trial[j] = k;
-            trial[j2] = k2;
-            add(trial);
-          }
-        }
-      }
-    }
-  }
-  double total = 0;
-  for (double w : weights) total += w;
-  Eigen::VectorXd avg = Eigen::VectorXd::Zero(m);
-  out.effective = 0;
-  for (size_t i = 0; i < sols.size(); ++i) {
-    avg += weights[i] / total * sols[i];
-    out.effective += weights[i] / total * sizes[i];
-  }
-  Eigen::MatrixXd cov = Eigen::MatrixXd::Zero(m, m);
-  for (size_t i = 0; i < sols.size(); ++i) {
-    const Eigen::VectorXd dev = sols[i] - avg;
-    cov += weights[i] / total * (covs[i] + dev * dev.transpose());
-  }
-  out.c = avg;
-  out.cov = 0.5 * (cov + cov.transpose());
-  out.models = static_cast<int>(sols.size());
-  out.selected_weight = weights[0] / total;
   return out;
 }
 
@@ -585,232 +177,54 @@ Eigen::MatrixXd CoefficientCovarianceFromJacobian(const Eigen::SparseMatrix<doub
 }
 
 namespace {
-// inv(a) as scale * inv(scale * a * scale) * scale (the Cholesky factorisation
-// on the diagonally scaled matrix); throws kNumerical with `message` when that
-// matrix is not positive definite.
-Eigen::MatrixXd ScaledSpdInverse(const Eigen::MatrixXd& a, const Eigen::VectorXd& scale,
-                                 const char* message) {
-  Eigen::LLT<Eigen::MatrixXd> llt(scale.asDiagonal() * a * scale.asDiagonal());
-  if (llt.info() != Eigen::Success) {
-    throw Error(ErrorKind::kNumerical, message, "add plateaus or poses, or lower max_order");
-  }
-  return scale.asDiagonal() *
-         Eigen::MatrixXd(llt.solve(Eigen::MatrixXd::Identity(a.rows(), a.cols()))) *
-         scale.asDiagonal();
-}
-}  // namespace
 
-ShrinkageResult EmpiricalBayesShrinkage(const Eigen::MatrixXd& information,
-                                        const Eigen::VectorXd& estimate,
-                                        const std::vector<int>& group) {
-  const Eigen::Index m = information.rows();
-  if (information.cols() != m || estimate.size() != m ||
-      static_cast<Eigen::Index>(group.size()) != m) {
-    throw Error(ErrorKind::kInternal, "EmpiricalBayesShrinkage: inconsistent sizes");
-  }
-  const Eigen::MatrixXd h = 0.5 * (information + information.transpose());
-  int num_groups = 0;
-  for (int g : group) num_groups = std::max(num_groups, g + 1);
-  ShrinkageResult out;
-  out.prior_variance.assign(static_cast<size_t>(num_groups), 0.0);
-  out.error_variance.assign(static_cast<size_t>(num_groups), 0.0);
-  // Covariance of the estimate (Jacobi-scaled inverse).
-  Eigen::VectorXd d(m);
-  for (Eigen::Index i = 0; i < m; ++i) d[i] = 1.0 / std::sqrt(std::max(h(i, i), 1e-300));
-  const Eigen::MatrixXd v =
-      ScaledSpdInverse(h, d, "empirical-Bayes shrinkage: the information is singular");
-  std::vector<Eigen::Index> pen;
-  for (Eigen::Index i = 0; i < m; ++i) {
-    if (group[static_cast<size_t>(i)] >= 0) pen.push_back(i);
-  }
-  const Eigen::Index np = static_cast<Eigen::Index>(pen.size());
-  Eigen::MatrixXd vgg(np, np);
-  Eigen::VectorXd cg(np);
-  std::vector<int> g_of(static_cast<size_t>(np)), count(static_cast<size_t>(num_groups), 0);
-  for (Eigen::Index a = 0; a < np; ++a) {
-    const Eigen::Index ia = pen[static_cast<size_t>(a)];
-    cg[a] = estimate[ia];
-    for (Eigen::Index b = 0; b < np; ++b) vgg(a, b) = v(ia, pen[static_cast<size_t>(b)]);
-    const int g = group[static_cast<size_t>(ia)];
-    g_of[static_cast<size_t>(a)] = g;
-    out.error_variance[static_cast<size_t>(g)] += vgg(a, a);
-    ++count[static_cast<size_t>(g)];
-  }
-  for (int g = 0; g < num_groups; ++g) {
-    if (count[static_cast<size_t>(g)]) {
-      out.error_variance[static_cast<size_t>(g)] /= count[static_cast<size_t>(g)];
-    }
-  }
-  // -2 log marginal likelihood of the penalised estimates (+ constant):
-  // log det(S) + c_G^T inv(S) c_G, S = v_GG + diag(tau^2).
-  std::vector<double>& tau2 = out.prior_variance;
-  auto nll = [&]() {
-    Eigen::MatrixXd sm = vgg;
-    for (Eigen::Index a = 0; a < np; ++a)
-      sm(a, a) += tau2[static_cast<size_t>(g_of[static_cast<size_t>(a)])];
-    const Eigen::VectorXd e = sm.diagonal().cwiseSqrt().cwiseInverse();
-    Eigen::LLT<Eigen::MatrixXd> llt(e.asDiagonal() * sm * e.asDiagonal());
-    if (llt.info() != Eigen::Success) return std::numeric_limits<double>::infinity();
-    const Eigen::VectorXd z = e.cwiseProduct(cg);
-    double logdet = -2 * e.array().log().sum();
-    for (Eigen::Index a = 0; a < np; ++a) logdet += 2 * std::log(llt.matrixL()(a, a));
-    return logdet + z.dot(llt.solve(z));
-  };
-  // Coordinate search in x = log10(tau_g^2 / error_variance_g): a grid
-  // (0 and 10^-3 .. 10^10 in steps of 0.25) for the bracket, then golden
-  // section to 0.002 decades; sweeps over the groups until none moves by
-  // more than 0.01 decades (at most 8).
-  for (int g = 0; g < num_groups; ++g)
-    tau2[static_cast<size_t>(g)] = out.error_variance[static_cast<size_t>(g)];
-  for (int sweep = 0; sweep < 8; ++sweep) {
-    bool moved = false;
-    for (int g = 0; g < num_groups; ++g) {
-      if (!count[static_cast<size_t>(g)]) continue;
-      double& t = tau2[static_cast<size_t>(g)];
-      const double scale = out.error_variance[static_cast<size_t>(g)];
-      const double before = t;
-      auto at = [&](double x) {
-        t = scale * std::pow(10.0, x);
-        return nll();
-      };
-      t = 0;
-      double best = nll(), best_x = -std::numeric_limits<double>::infinity();
-      constexpr double kLo = -3, kHi = 10, kStep = 0.25;
-      for (double x = kLo; x <= kHi + 1e-9; x += kStep) {
-        const double f = at(x);
-        if (f < best) {
-          best = f;
-          best_x = x;
-        }
-      }
-      if (std::isfinite(best_x)) {
-        double a = std::max(kLo, best_x - kStep), b = std::min(kHi, best_x + kStep);
-        const double r = 0.5 * (std::sqrt(5.0) - 1);
-        double x1 = b - r * (b - a), x2 = a + r * (b - a);
-        double f1 = at(x1), f2 = at(x2);
-        while (b - a > 0.002) {
-          if (f1 < f2) {
-            b = x2;
-            x2 = x1;
-            f2 = f1;
-            x1 = b - r * (b - a);
-            f1 = at(x1);
-          } else {
-            a = x1;
-            x1 = x2;
-            f1 = f2;
-            x2 = a + r * (b - a);
-            f2 = at(x2);
-          }
-        }
-        const double xm = f1 < f2 ? x1 : x2;
-        if (std::min(f1, f2) < best) best_x = xm;
-        t = scale * std::pow(10.0, best_x);
-      } else {
-        t = 0;
-      }
-      const bool same = (before == 0 && t == 0) ||
-                        (before > 0 && t > 0 && std::abs(std::log10(t / before)) < 0.01);
-      moved = moved || !same;
-    }
-    if (!moved) break;
-  }
-  // Posterior over the coefficients whose prior is not a point mass at 0.
-  std::vector<Eigen::Index> idx;
-  for (Eigen::Index i = 0; i < m; ++i) {
-    const int g = group[static_cast<size_t>(i)];
-    if (g < 0 || tau2[static_cast<size_t>(g)] > 0) idx.push_back(i);
-  }
-  const Eigen::Index ns = static_cast<Eigen::Index>(idx.size());
-  const Eigen::VectorXd hc = h * estimate;
-  Eigen::MatrixXd hss(ns, ns);
-  Eigen::VectorXd gs(ns);
-  for (Eigen::Index a = 0; a < ns; ++a) {
-    const Eigen::Index ia = idx[static_cast<size_t>(a)];
-    gs[a] = hc[ia];
-    for (Eigen::Index b = 0; b < ns; ++b) hss(a, b) = h(ia, idx[static_cast<size_t>(b)]);
-  }
-  Eigen::MatrixXd pss = hss;
-  for (Eigen::Index a = 0; a < ns; ++a) {
-    const int g = group[static_cast<size_t>(idx[static_cast<size_t>(a)])];
-    if (g >= 0) pss(a, a) += 1.0 / tau2[static_cast<size_t>(g)];
-  }
-  const Eigen::VectorXd e = pss.diagonal().cwiseSqrt().cwiseInverse();
-  const Eigen::MatrixXd inv =
-      ScaledSpdInverse(pss, e, "empirical-Bayes shrinkage: singular posterior information");
-  const Eigen::VectorXd sol = inv * gs;
-  out.mean.setZero(m);
-  out.covariance.setZero(m, m);
-  for (Eigen::Index a = 0; a < ns; ++a) {
-    out.mean[idx[static_cast<size_t>(a)]] = sol[a];
-    for (Eigen::Index b = 0; b < ns; ++b) {
-      out.covariance(idx[static_cast<size_t>(a)], idx[static_cast<size_t>(b)]) = inv(a, b);
-    }
-  }
-  out.covariance = 0.5 * (out.covariance + out.covariance.transpose());
-  out.effective_coefficients = (inv * hss).trace();
-  return out;
-}
-
-ThermalModel RefineThermalModel(const JointOptions& options, const PlateausArtifact& in,
-                                const FitArtifact* fit, const ThermalModel& start,
-                                JointSummary* summary) {
-  const auto t0 = Clock::now();
-  JointSummary local;
-  JointSummary& sum = summary ? *summary : local;
-  sum = JointSummary{};
-  const bool reference_free = options.mode == JointOptions::Mode::kReferenceFree;
-  sum.mode = reference_free ? "reference_free" : "known_orientation";
-
-  const double g = options.gravity_mps2 > 0 ? options.gravity_mps2 : in.gravity_mps2;
-  if (!IsEarthGravity(g)) {
-    throw Error(ErrorKind::kUsage, "local gravity " + std::to_string(g) + " m/s^2 is implausible",
-                "pass --gravity or --latitude-deg/--height-m to ingest, or --gravity to thermal");
-  }
-  for (Sensor s : kSensors) {
-    if (in.units[static_cast<int>(s)] != start.units[static_cast<int>(s)]) {
-      throw Error(ErrorKind::kInput,
-                  std::string(SensorName(s)) + " units differ: plateaus.json has '" +
-                      in.units[static_cast<int>(s)] + "', the model '" +
-                      start.units[static_cast<int>(s)] + "'",
-                  "pass the plateaus.json the fit and model were made from");
-    }
-  }
+// The inputs of a refinement, checked.
+struct JointInputs {
+  bool reference_free = false;
+  double gravity = 0;
+  // Reference-free: the gauge's parameter indices and names.
   std::array<int, 3> gauge_index{-1, -1, -1};
   std::vector<std::string> gauge_names;
-  if (reference_free) {
-    if (options.gauge.size() != 3) {
-      throw Error(ErrorKind::kUsage, "the reference-free gauge must name 3 misalignment angles");
-    }
-    std::set<int> pairs;
-    for (size_t k = 0; k < 3; ++k) {
-      const int j = ParamIndex(options.gauge[k]);
-      if (j < kAlphaXY) {
-        throw Error(ErrorKind::kUsage, "gauge parameter '" + options.gauge[k] + "' is not an alpha",
-                    "name three of alpha_xy alpha_xz alpha_yx alpha_yz alpha_zx alpha_zy");
-      }
-      // A rotation about z moves alpha_yz and alpha_xz, about y alpha_zy and
-      // alpha_xy, about x alpha_zx and alpha_yx.
-      const int pair = (j == kAlphaYZ || j == kAlphaXZ)   ? 0
-                       : (j == kAlphaZY || j == kAlphaXY) ? 1
-                                                          : 2;
-      pairs.insert(pair);
-      gauge_index[k] = j;
-    }
-    if (pairs.size() != 3) {
-      throw Error(ErrorKind::kUsage,
-                  "the gauge must hold one angle of each pair {alpha_yz, alpha_xz}, {alpha_zy, "
-                  "alpha_xy}, {alpha_zx, alpha_yx}",
-                  "e.g. alpha_xy alpha_xz alpha_yx");
-    }
-    gauge_names = options.gauge;
-  }
+  std::map<int, const PlateauFit*> fit_of;  // plateau index -> its fit (fit.json)
+  std::vector<const Plateau*> plateaus;     // those refined on
+  bool constant = false;                    // the start is a constant model
+};
 
-  // Plateaus and training flags.
-  std::map<int, const PlateauFit*> fit_of;
-  if (fit) {
-    for (const PlateauFit& p : fit->plateaus) fit_of[p.plateau] = &p;
+// The parameter indices of a reference-free gauge: three alphas, one of each
+// pair a small rotation moves together.
+std::array<int, 3> GaugeIndices(const std::vector<std::string>& gauge) {
+  if (gauge.size() != 3) {
+    throw Error(ErrorKind::kUsage, "the reference-free gauge must name 3 misalignment angles");
   }
+  std::array<int, 3> index{-1, -1, -1};
+  std::set<int> pairs;
+  for (size_t k = 0; k < 3; ++k) {
+    const int j = ParamIndex(gauge[k]);
+    if (j < kAlphaXY) {
+      throw Error(ErrorKind::kUsage, "gauge parameter '" + gauge[k] + "' is not an alpha",
+                  "name three of alpha_xy alpha_xz alpha_yx alpha_yz alpha_zx alpha_zy");
+    }
+    // A rotation about z moves alpha_yz and alpha_xz, about y alpha_zy and
+    // alpha_xy, about x alpha_zx and alpha_yx.
+    const int pair = (j == kAlphaYZ || j == kAlphaXZ)   ? 0
+                     : (j == kAlphaZY || j == kAlphaXY) ? 1
+                                                        : 2;
+    pairs.insert(pair);
+    index[k] = j;
+  }
+  if (pairs.size() != 3) {
+    throw Error(ErrorKind::kUsage,
+                "the gauge must hold one angle of each pair {alpha_yz, alpha_xz}, {alpha_zy, "
+                "alpha_xy}, {alpha_zx, alpha_yx}",
+                "e.g. alpha_xy alpha_xz alpha_yx");
+  }
+  return index;
+}
+
+// The plateaus to refine on, with the span guard of the two-stage model
+// (thermal_fit.h); a constant start stays constant.
+std::vector<const Plateau*> SelectPlateaus(const JointOptions& options, const PlateausArtifact& in,
+                                           bool constant) {
   std::vector<const Plateau*> plateaus;
   for (const Plateau& p : in.plateaus) {
     if (!options.plateaus.empty() && std::find(options.plateaus.begin(), options.plateaus.end(),
@@ -823,9 +237,6 @@ ThermalModel RefineThermalModel(const JointOptions& options, const PlateausArtif
     }
     plateaus.push_back(&p);
   }
-  // The span guard of the two-stage model (thermal_fit.h), on the plateaus
-  // used here; a constant start stays constant.
-  const bool constant = start.method == "constant";
   if (plateaus.empty()) {
     throw Error(ErrorKind::kInput, "joint refinement: no plateau to refine on",
                 "pass the plateaus.json of the whole sweep");
@@ -844,67 +255,133 @@ ThermalModel RefineThermalModel(const JointOptions& options, const PlateausArtif
                 "pass the plateaus.json of the whole sweep, or write a constant model "
                 "(thermal --constant)");
   }
-  sum.plateaus = static_cast<int>(plateaus.size());
+  return plateaus;
+}
 
-  ThermalModel out = start;
-  out.method = constant ? "constant" : "joint";
-  JointReport report;
-  report.mode = sum.mode;
-  report.gauge_fixed = gauge_names;
-  report.plateaus = sum.plateaus;
+JointInputs ValidateInputs(const JointOptions& options, const PlateausArtifact& in,
+                           const FitArtifact* fit, const ThermalModel& start) {
+  JointInputs inputs;
+  inputs.reference_free = options.mode == JointOptions::Mode::kReferenceFree;
+  inputs.gravity = options.gravity_mps2 > 0 ? options.gravity_mps2 : in.gravity_mps2;
+  const double g = inputs.gravity;
+  if (!IsEarthGravity(g)) {
+    throw Error(ErrorKind::kUsage, "local gravity " + std::to_string(g) + " m/s^2 is implausible",
+                "pass --gravity or --latitude-deg/--height-m to ingest, or --gravity to thermal");
+  }
+  for (Sensor s : kSensors) {
+    if (in.units[static_cast<int>(s)] != start.units[static_cast<int>(s)]) {
+      throw Error(ErrorKind::kInput,
+                  std::string(SensorName(s)) + " units differ: plateaus.json has '" +
+                      in.units[static_cast<int>(s)] + "', the model '" +
+                      start.units[static_cast<int>(s)] + "'",
+                  "pass the plateaus.json the fit and model were made from");
+    }
+  }
+  if (inputs.reference_free) {
+    inputs.gauge_index = GaugeIndices(options.gauge);
+    inputs.gauge_names = options.gauge;
+  }
+  if (fit) {
+    for (const PlateauFit& p : fit->plateaus) inputs.fit_of[p.plateau] = &p;
+  }
+  inputs.constant = start.method == "constant";
+  inputs.plateaus = SelectPlateaus(options, in, inputs.constant);
+  return inputs;
+}
 
-  for (Sensor sensor : kSensors) {
-    const int si = static_cast<int>(sensor);
+// The refinement of one sensor: its problem, the unknowns' current values
+// and the summary it fills, in the steps RefineThermalModel runs.
+class SensorRefinement {
+ public:
+  SensorRefinement(const JointOptions& options, const PlateausArtifact& in, const FitArtifact* fit,
+                   const ThermalModel& start, const JointInputs& inputs, Sensor sensor,
+                   JointSummary* sum)
+      : options_(options),
+        in_(in),
+        fit_(fit),
+        start_(start),
+        inputs_(inputs),
+        sensor_(sensor),
+        si_(static_cast<int>(sensor)),
+        attitudes_(inputs.reference_free && sensor == Sensor::kAccel),
+        sum_(*sum),
+        ss_(sum->sensor[si_]) {
+    prob_.sensor = sensor;
+    prob_.gravity = inputs.gravity;
+  }
+
+  // Fills out's polynomials and coefficient covariance of the sensor and
+  // the sensor's report.
+  void Run(ThermalModel* out, JointSensorReport* rep) {
     const auto ts = Clock::now();
-    JointSensorSummary& ss = sum.sensor[si];
-    SensorProblem prob;
-    prob.sensor = sensor;
-    prob.gravity = g;
-    const bool attitudes = reference_free && sensor == Sensor::kAccel;
-    const double floor = options.variance_floor >= 0
-                             ? options.variance_floor
-                             : (in.units[si] == "counts" ? 1.0 / 12.0 : 0.0);
+    HoldParameters();
+    BuildObservations();
+    StartCoefficients();
+    ChooseOrdersAndSolve();
+    ss_.solve_seconds = Seconds(ts);
+    const auto tc = Clock::now();
+    const Eigen::MatrixXd cov_c = Covariance();
+    ss_.covariance_seconds = Seconds(tc);
+    WritePolynomials(cov_c, out);
+    WriteReport(rep);
+  }
 
-    // Held parameters: the gauge, and those the start holds (zero variance).
-    std::array<bool, kNumParams> held{};
+ private:
+  std::string Name() const { return SensorName(sensor_); }
+
+  // Held parameters: the gauge, and those the start holds (zero variance).
+  void HoldParameters() {
     for (int j = 0; j < kNumParams; ++j) {
-      const ParamPolynomial& p = start.params[si][j];
-      held[j] = p.covariance.size() > 0 && p.covariance.cwiseAbs().maxCoeff() == 0;
-      prob.fixed[j] = p;
+      const ParamPolynomial& p = start_.params[si_][j];
+      held_[j] = p.covariance.size() > 0 && p.covariance.cwiseAbs().maxCoeff() == 0;
+      prob_.fixed[j] = p;
     }
-    if (attitudes) {
-      for (int j : gauge_index) {
-        held[j] = true;
-        prob.fixed[j] = ParamPolynomial{};
-        prob.fixed[j].coeffs = {0.0};
-        prob.fixed[j].covariance = Eigen::MatrixXd::Zero(1, 1);
+    if (attitudes_) {
+      for (int j : inputs_.gauge_index) {
+        held_[j] = true;
+        prob_.fixed[j] = ParamPolynomial{};
+        prob_.fixed[j].coeffs = {0.0};
+        prob_.fixed[j].covariance = Eigen::MatrixXd::Zero(1, 1);
       }
     }
+  }
 
-    // Start parameters at a temperature, with the gauge applied.
-    auto start_at = [&](double dt) {
-      ParamVector theta;
-      for (int j = 0; j < kNumParams; ++j) {
-        theta[j] = held[j] ? prob.fixed[j].Evaluate(dt) : start.params[si][j].Evaluate(dt);
-      }
-      return SensorParams::FromVector(theta);
-    };
+  // Start parameters at a temperature, with the gauge applied.
+  SensorParams StartAt(double dt) const {
+    ParamVector theta;
+    for (int j = 0; j < kNumParams; ++j) {
+      theta[j] = held_[j] ? prob_.fixed[j].Evaluate(dt) : start_.params[si_][j].Evaluate(dt);
+    }
+    return SensorParams::FromVector(theta);
+  }
 
+  // The pose means of the plateaus (the training poses of fit.json with
+  // PoseSelection::kTraining), whitened by their covariance.
+  void BuildObservations() {
+    const double floor = options_.variance_floor >= 0
+                             ? options_.variance_floor
+                             : (in_.units[si_] == "counts" ? 1.0 / 12.0 : 0.0);
+    const bool training = fit_ && options_.poses == JointOptions::PoseSelection::kTraining;
     bool any_rate = false;
-    for (const Plateau* p : plateaus) {
-      const Eigen::Matrix3d pooled = PooledSampleCovariance(*p, si);
-      const PlateauFit* pf = fit_of.count(p->index) ? fit_of[p->index] : nullptr;
-      if (fit && options.poses == JointOptions::PoseSelection::kTraining) {
-        if (!pf || pf->sensor[si].residuals.size() != p->poses.size()) {
-          throw Error(ErrorKind::kInput,
-                      PlateauName(*p) + " of plateaus.json has no matching plateau fit in fit.json",
-                      "pass the fit.json made from this plateaus.json, or use all poses");
-        }
+    for (const Plateau* p : inputs_.plateaus) {
+      std::vector<Eigen::Matrix3d> covs;
+      std::vector<long long> n_samples;
+      for (const PoseStats& s : p->poses) {
+        covs.push_back(s.cov[si_]);
+        n_samples.push_back(s.n_samples);
+      }
+      const Eigen::Matrix3d pooled = PooledCovariance(covs, n_samples);
+      const auto found = inputs_.fit_of.find(p->index);
+      const PlateauFit* pf = found != inputs_.fit_of.end() ? found->second : nullptr;
+      if (training && (!pf || pf->sensor[si_].residuals.size() != p->poses.size())) {
+        throw Error(ErrorKind::kInput,
+                    PlateauName(*p) + " of plateaus.json has no matching plateau fit in fit.json",
+                    "pass the fit.json made from this plateaus.json, or use all poses");
       }
       for (size_t k = 0; k < p->poses.size(); ++k) {
         const PoseStats& ps = p->poses[k];
-        if (fit && pf && options.poses == JointOptions::PoseSelection::kTraining) {
-          const PoseResidual& res = pf->sensor[si].residuals[k];
+        if (training && pf) {
+          const PoseResidual& res = pf->sensor[si_].residuals[k];
           if (res.pose != ps.pose) {
             throw Error(ErrorKind::kInput,
                         PlateauName(*p) + ": pose " + std::to_string(k) + " is id " +
@@ -915,368 +392,379 @@ ThermalModel RefineThermalModel(const JointOptions& options, const PlateausArtif
           if (!res.train) continue;
         }
         if (ps.n_samples < 1) continue;
+        const Eigen::Matrix3d sample =
+            options_.weighting == StaticFitOptions::Weighting::kPooled ? pooled : ps.cov[si_];
         Observation o;
-        o.dt = ps.temp_c - start.t_ref_c;
-        o.y = ps.mean[si];
-        Eigen::Matrix3d sample =
-            options.weighting == StaticFitOptions::Weighting::kPooled ? pooled : ps.cov[si];
-        for (int a = 0; a < 3; ++a) sample(a, a) = std::max(sample(a, a), floor);
-        o.w = LowerWhitener(sample / static_cast<double>(ps.n_samples));
-        const int idx = in.plan.Find(ps.pose);
-        if (attitudes) {
-          o.attitude = true;
-          const Eigen::Vector3d c = start_at(o.dt).Correct(o.y);
-          if (!(c.norm() > 0.5 * g)) {
-            throw Error(ErrorKind::kInput,
-                        PlateauName(*p) + ": pose " + std::to_string(ps.pose) +
-                            " does not look static (calibrated |a| = " + std::to_string(c.norm()) +
-                            " m/s^2)",
-                        "check the pose segmentation of ingest");
-          }
-          o.s = c.normalized();
-          o.tangent = TangentBasis(o.s);
-        } else if (reference_free) {
-          // Gyroscope, reference-free: the platform frame is the
-          // accelerometer's gauge frame, in which a plan's rates are not
-          // known; static poses (zero rate in any frame) only.
-          if (idx >= 0 && !in.plan.poses[static_cast<size_t>(idx)].IsStatic()) continue;
-          o.s.setZero();
-        } else if (idx >= 0) {
-          o.s = TrueInput(sensor, in.plan.poses[static_cast<size_t>(idx)], g);
-        } else {
-          throw Error(ErrorKind::kInput,
-                      PlateauName(*p) + " has pose id " + std::to_string(ps.pose) +
-                          ", which is not in the pose plan",
-                      "known-orientation refinement needs every pose in the plan; use "
-                      "reference-free mode for logs without pose ids");
-        }
+        if (!MakeObservation(*p, ps, Floored(sample, floor), &o)) continue;
         if (!o.attitude && o.s.squaredNorm() > 0) any_rate = true;
-        prob.obs.push_back(o);
+        prob_.obs.push_back(o);
       }
     }
-    if (prob.obs.empty()) {
-      throw Error(ErrorKind::kInput, std::string(SensorName(sensor)) + ": no poses to refine on",
+    if (prob_.obs.empty()) {
+      throw Error(ErrorKind::kInput, Name() + ": no poses to refine on",
                   "check the plateaus and the train/test split");
     }
-    if (sensor == Sensor::kGyro && !any_rate) {
+    if (sensor_ == Sensor::kGyro && !any_rate) {
       // Static poses only: K and T do not enter (zero input); refine b only.
       for (int j = 0; j < kNumParams; ++j) {
-        if (j < kBx || j > kBz) held[j] = true;
+        if (j < kBx || j > kBz) held_[j] = true;
       }
-      sum.warnings.push_back(
+      sum_.warnings.push_back(
           "gyro: no pose with a known rate, only the bias polynomials are refined (the others "
           "are the start's)");
     }
+    for (const Observation& o : prob_.obs) prob_.span = std::max(prob_.span, std::abs(o.dt));
+    ss_.poses = static_cast<int>(prob_.obs.size());
+  }
 
-    for (const Observation& o : prob.obs) prob.span = std::max(prob.span, std::abs(o.dt));
-    ss.poses = static_cast<int>(prob.obs.size());
+  // One pose mean with its (floored) sample covariance; false for a pose the
+  // problem does not use (a moving gyroscope pose, reference-free).
+  bool MakeObservation(const Plateau& p, const PoseStats& ps, const Eigen::Matrix3d& sample,
+                       Observation* o) const {
+    const double g = inputs_.gravity;
+    o->dt = ps.temp_c - start_.t_ref_c;
+    o->y = ps.mean[si_];
+    o->w = Whitener(sample / static_cast<double>(ps.n_samples));
+    const int idx = in_.plan.Find(ps.pose);
+    if (attitudes_) {
+      o->attitude = true;
+      const Eigen::Vector3d c = StartAt(o->dt).Correct(o->y);
+      if (!(c.norm() > 0.5 * g)) {
+        throw Error(ErrorKind::kInput,
+                    PlateauName(p) + ": pose " + std::to_string(ps.pose) +
+                        " does not look static (calibrated |a| = " + std::to_string(c.norm()) +
+                        " m/s^2)",
+                    "check the pose segmentation of ingest");
+      }
+      o->s = c.normalized();
+      o->tangent = TangentBasis(o->s);
+    } else if (inputs_.reference_free) {
+      // Gyroscope, reference-free: the platform frame is the
+      // accelerometer's gauge frame, in which a plan's rates are not
+      // known; static poses (zero rate in any frame) only.
+      if (idx >= 0 && !in_.plan.poses[static_cast<size_t>(idx)].IsStatic()) return false;
+      o->s.setZero();
+    } else if (idx >= 0) {
+      o->s = TrueInput(sensor_, in_.plan.poses[static_cast<size_t>(idx)], g);
+    } else {
+      throw Error(ErrorKind::kInput,
+                  PlateauName(p) + " has pose id " + std::to_string(ps.pose) +
+                      ", which is not in the pose plan",
+                  "known-orientation refinement needs every pose in the plan; use "
+                  "reference-free mode for logs without pose ids");
+    }
+    return true;
+  }
 
-    // Start: the two-stage coefficients (span-scaled), attitudes at u0.
-    std::array<int, kNumParams> n{};
-    std::array<std::vector<double>, kNumParams> coef;
+  // Start: the two-stage coefficients (span-scaled), attitudes at u0.
+  void StartCoefficients() {
     for (int j = 0; j < kNumParams; ++j) {
-      if (held[j]) continue;
-      n[j] = static_cast<int>(start.params[si][j].coeffs.size());
-      for (int k = 0; k < n[j]; ++k) {
-        coef[j].push_back(start.params[si][j].coeffs[static_cast<size_t>(k)] *
-                          std::pow(prob.span, k));
+      if (held_[j]) continue;
+      n_[j] = static_cast<int>(start_.params[si_][j].coeffs.size());
+      for (int k = 0; k < n_[j]; ++k) {
+        coef_[j].push_back(start_.params[si_][j].coeffs[static_cast<size_t>(k)] *
+                           std::pow(prob_.span, k));
       }
     }
-    const std::array<int, kNumParams> start_n = n;
-    std::vector<double> att;
-    int max_coeffs = options.max_order + 1;
-    max_coeffs = std::min(max_coeffs, static_cast<int>(plateaus.size()) - 1);
-    SolverOptions solver = options.solver;
-    solver.start_is_near_optimum = true;
-    std::vector<double> x;
-    // One Ipopt solve at the coefficient counts `counts`, from coef / att;
-    // false when the residuals cannot determine the unknowns.
-    bool first_solve = true;
-    auto solve = [&](const std::array<int, kNumParams>& counts, bool throw_if_undetermined) {
-      prob.SetLayout(counts);
-      if (att.empty()) att.assign(static_cast<size_t>(prob.num_nuisance), 0.0);
-      x = prob.Pack(coef, att);
-      const LeastSquaresProblem ls = prob.Problem();
-      if (ls.num_residuals <= ls.num_params) {
-        if (!throw_if_undetermined) return false;
-        throw Error(ErrorKind::kNumerical,
-                    std::string(SensorName(sensor)) + ": " + std::to_string(ls.num_residuals) +
-                        " residuals cannot determine " + std::to_string(ls.num_params) +
-                        " unknowns",
-                    "add plateaus or poses, or lower the polynomial orders");
-      }
-      const SolverSummary sol = SolveLeastSquares(solver, ls, &x);
-      if (first_solve) {
-        ss.initial_chi2 = 2 * sol.initial_cost;
-        ss.derivative_check_errors = sol.derivative_check_errors;
-        first_solve = false;
-      }
-      ss.iterations += sol.iterations;
-      ss.status = sol.Status();
-      if (!sol.IsSolutionUsable()) {
-        throw Error(
-            ErrorKind::kNumerical,
-            std::string(SensorName(sensor)) + ": joint refinement failed: " + sol.BriefReport(),
-            "use the two-stage model (without --joint), or check the plateaus");
-      }
-      prob.Unpack(x, &coef, &att);
-      return true;
-    };
+    start_n_ = n_;
+    max_coeffs_ = options_.max_order + 1;
+    max_coeffs_ = std::min(max_coeffs_, static_cast<int>(inputs_.plateaus.size()) - 1);
+    solver_ = options_.solver;
+    solver_.start_is_near_optimum = true;
+  }
 
-    const bool select = options.grow_orders && !constant;
-    // With model averaging: the averaged estimate's covariance (unknowns of
-    // the full layout); the estimate is not re-solved.
-    std::optional<Eigen::MatrixXd> averaged_cov;
-    bool score_growth = select && options.selection == JointOptions::Selection::kScoreGrowth;
-    if (select && (options.selection == JointOptions::Selection::kJointAic ||
-                   options.selection == JointOptions::Selection::kEmpiricalBayes)) {
-      // The largest model, its linearisation, the stepwise AIC search, and
-      // the start of the selected model (its linear solution).
-      std::array<int, kNumParams> full_n{};
-      for (int j = 0; j < kNumParams; ++j) {
-        if (n[j] > 0) full_n[j] = std::max(n[j], max_coeffs);
-      }
-      bool selected = false;
+  // One Ipopt solve at the coefficient counts `counts`, from coef_ / att_;
+  // false when the residuals cannot determine the unknowns.
+  bool Solve(const std::array<int, kNumParams>& counts, bool throw_if_undetermined) {
+    prob_.SetLayout(counts);
+    if (att_.empty()) att_.assign(static_cast<size_t>(prob_.num_nuisance), 0.0);
+    x_ = prob_.Pack(coef_, att_);
+    const LeastSquaresProblem ls = prob_.Problem();
+    if (ls.num_residuals <= ls.num_params) {
+      if (!throw_if_undetermined) return false;
+      throw Error(ErrorKind::kNumerical,
+                  Name() + ": " + std::to_string(ls.num_residuals) +
+                      " residuals cannot determine " + std::to_string(ls.num_params) + " unknowns",
+                  "add plateaus or poses, or lower the polynomial orders");
+    }
+    const SolverSummary sol = SolveLeastSquares(solver_, ls, &x_);
+    if (first_solve_) {
+      ss_.initial_chi2 = 2 * sol.initial_cost;
+      ss_.derivative_check_errors = sol.derivative_check_errors;
+      first_solve_ = false;
+    }
+    ss_.iterations += sol.iterations;
+    ss_.status = sol.Status();
+    if (!sol.IsSolutionUsable()) {
+      throw Error(ErrorKind::kNumerical, Name() + ": joint refinement failed: " + sol.BriefReport(),
+                  "use the two-stage model (without --joint), or check the plateaus");
+    }
+    prob_.Unpack(x_, &coef_, &att_);
+    return true;
+  }
+
+  // The orders (JointOptions::grow_orders, selection) and the solution at
+  // them.
+  void ChooseOrdersAndSolve() {
+    const bool select = options_.grow_orders && !inputs_.constant;
+    score_growth_ = select && options_.selection == JointOptions::Selection::kScoreGrowth;
+    if (select && (options_.selection == JointOptions::Selection::kJointAic ||
+                   options_.selection == JointOptions::Selection::kEmpiricalBayes)) {
       std::string why = "the poses cannot determine it";
-      bool solved = false;
-      try {
-        solved = solve(full_n, false);
-      } catch (const Error& err) {
-        why = err.message();
-      }
-      if (solved) {
-        Eigen::VectorXd r;
-        Eigen::SparseMatrix<double> jac;
-        if (prob.Linearize(x, &r, &jac)) {
-          try {
-            const Eigen::MatrixXd cov = CoefficientCovarianceFromJacobian(jac, prob.num_coeffs);
-            Eigen::VectorXd e = cov.diagonal().cwiseMax(1e-300).cwiseSqrt().cwiseInverse();
-            const Eigen::MatrixXd cs = e.asDiagonal() * cov * e.asDiagonal();
-            Eigen::LDLT<Eigen::MatrixXd> ldlt(cs);
-            if (ldlt.info() == Eigen::Success && ldlt.isPositive()) {
-              const Eigen::MatrixXd h =
-                  e.asDiagonal() *
-                  Eigen::MatrixXd(ldlt.solve(Eigen::MatrixXd::Identity(cs.rows(), cs.cols()))) *
-                  e.asDiagonal();
-              const Eigen::VectorXd c =
-                  Eigen::Map<const Eigen::VectorXd>(x.data(), prob.num_coeffs);
-              JointSelection sel;
-              const bool eb = options.selection == JointOptions::Selection::kEmpiricalBayes;
-              if (eb) {
-                // Groups: family (k, b, alpha) x power (1..max_order); the
-                // constants are free.
-                std::vector<int> group(static_cast<size_t>(prob.num_coeffs), -1);
-                for (int j = 0; j < kNumParams; ++j) {
-                  if (prob.col[j] < 0) continue;
-                  const int family = j <= kKz ? 0 : (j <= kBz ? 1 : 2);
-                  if (family < 2 &&
-                      options.shrink_groups == JointOptions::ShrinkGroups::kMisalignment) {
-                    continue;
-                  }
-                  for (int k = 1; k < full_n[j]; ++k) {
-                    group[static_cast<size_t>(prob.col[j] + k)] = 3 * family + k - 1;
-                  }
-                }
-                const ShrinkageResult shrunk = EmpiricalBayesShrinkage(h, c, group);
-                sel.c = shrunk.mean;
-                sel.cov = shrunk.covariance;
-                sel.effective = shrunk.effective_coefficients;
-                sel.models = 0;
-                sel.selected_weight = 0;
-                for (size_t g = 0; g < shrunk.prior_variance.size() && g < 9; ++g) {
-                  if (shrunk.error_variance[g] > 0) {
-                    ss.prior_to_error[g] =
-                        std::sqrt(shrunk.prior_variance[g] / shrunk.error_variance[g]);
-                  }
-                }
-                sel.n = full_n;
-              } else {
-                sel = SelectJointOrders(0.5 * (h + h.transpose()), c, prob.col, full_n, n,
-                                        options.grow_threshold, options.average_models,
-                                        options.average_radius);
-              }
-              ss.selection_steps = sel.steps;
-              ss.averaged_models = sel.models;
-              ss.selected_weight = sel.selected_weight;
-              ss.effective_coefficients = sel.effective;
-              const std::array<int, kNumParams> chosen =
-                  options.average_models || eb ? full_n : sel.n;
-              for (int j = 0; j < kNumParams; ++j) {
-                if (prob.col[j] < 0) continue;
-                coef[j].assign(static_cast<size_t>(chosen[j]), 0.0);
-                for (int k = 0; k < chosen[j]; ++k) {
-                  coef[j][static_cast<size_t>(k)] = sel.c[prob.col[j] + k];
-                }
-              }
-              if (options.average_models || eb) averaged_cov = sel.cov;
-              n = chosen;
-              selected = true;
-            } else {
-              why = "its information matrix is singular";
-            }
-          } catch (const Error& err) {
-            why = err.message();
-          }
-        }
-      }
-      if (!selected) {
-        sum.warnings.push_back(std::string(SensorName(sensor)) +
-                               ": joint order selection needs the model of order " +
-                               std::to_string(max_coeffs - 1) + ", but " + why +
-                               "; orders grown by score tests from the start's instead");
-        score_growth = true;
+      if (!SelectOnLargestModel(&why)) {
+        sum_.warnings.push_back(Name() + ": joint order selection needs the model of order " +
+                                std::to_string(max_coeffs_ - 1) + ", but " + why +
+                                "; orders grown by score tests from the start's instead");
+        score_growth_ = true;
         for (int j = 0; j < kNumParams; ++j) {
-          if (coef[j].size() > static_cast<size_t>(start_n[j])) {
-            coef[j].resize(static_cast<size_t>(start_n[j]));
+          if (coef_[j].size() > static_cast<size_t>(start_n_[j])) {
+            coef_[j].resize(static_cast<size_t>(start_n_[j]));
           }
         }
       }
     }
-    std::string selection_name = "start";
-    if (score_growth) {
-      selection_name = "score_growth";
-    } else if (select && options.selection == JointOptions::Selection::kEmpiricalBayes) {
-      selection_name = "empirical_bayes";
+    selection_name_ = "start";
+    if (score_growth_) {
+      selection_name_ = "score_growth";
+    } else if (select && options_.selection == JointOptions::Selection::kEmpiricalBayes) {
+      selection_name_ = "empirical_bayes";
     } else if (select) {
-      selection_name = options.average_models ? "joint_aic_average" : "joint_aic";
+      selection_name_ = options_.average_models ? "joint_aic_average" : "joint_aic";
     }
     for (int round = 0;; ++round) {
-      if (averaged_cov) {
+      if (averaged_cov_) {
         // The averaged coefficients are kept; attitudes (reference-free)
         // re-fitted to them by Gauss-Newton, pose by pose.
-        prob.SetLayout(n);
-        x = prob.Pack(coef, att);
-        RefitAttitudes(prob, &x);
-        prob.Unpack(x, &coef, &att);
+        prob_.SetLayout(n_);
+        x_ = prob_.Pack(coef_, att_);
+        RefitAttitudes(prob_, &x_);
+        prob_.Unpack(x_, &coef_, &att_);
         break;
       }
-      solve(n, true);
-      if (!score_growth || round >= kNumParams) break;
-
-      // Score test of one more power for every free parameter below the
-      // highest order: with the current solution (residual r orthogonal to
-      // the current Jacobian J), adding column a lowers chi2 by
-      // (a^T r)^2 / (a^T a - a^T J inv(J^T J) J^T a) to first order. A
-      // power is added when that exceeds grow_threshold; all such powers at
-      // once, then re-solve.
-      std::array<int, kNumParams> grown = n;
-      std::vector<int> candidates;
-      for (int j = 0; j < kNumParams; ++j) {
-        if (n[j] > 0 && n[j] < max_coeffs) {
-          grown[j] = n[j] + 1;
-          candidates.push_back(j);
-        }
-      }
-      if (candidates.empty()) break;
-      SensorProblem ext = prob;
-      ext.SetLayout(grown);
-      Eigen::VectorXd r;
-      Eigen::SparseMatrix<double> jac_ext;
-      if (!ext.Linearize(ext.Pack(coef, att), &r, &jac_ext)) break;
-      std::vector<int> keep_cols, cand_cols;
-      for (int c = 0; c < ext.NumParams(); ++c) {
-        bool is_cand = false;
-        for (int j : candidates) is_cand = is_cand || c == ext.col[j] + grown[j] - 1;
-        (is_cand ? cand_cols : keep_cols).push_back(c);
-      }
-      const std::vector<double> scores = ScoreTests(jac_ext, keep_cols, cand_cols, r);
-      bool added = false;
-      for (size_t k = 0; k < candidates.size(); ++k) {
-        if (scores[k] > options.grow_threshold) {
-          ++n[candidates[k]];
-          added = true;
-        }
-      }
-      if (!added) break;
+      Solve(n_, true);
+      if (!score_growth_ || round >= kNumParams || !GrowByScoreTests()) break;
     }
     for (int j = 0; j < kNumParams; ++j) {
-      if (n[j] > start_n[j]) ++ss.order_increases;
-      if (n[j] < start_n[j]) ++ss.order_decreases;
+      if (n_[j] > start_n_[j]) ++ss_.order_increases;
+      if (n_[j] < start_n_[j]) ++ss_.order_decreases;
     }
-    ss.residuals = 3 * static_cast<int>(prob.obs.size());
-    ss.coefficients = prob.num_coeffs;
-    ss.nuisance = prob.num_nuisance;
-    {
-      std::vector<int> rows, cols;
-      prob.Pattern(&rows, &cols);
-      ss.jacobian_nonzeros = static_cast<int>(rows.size());
-    }
-    ss.solve_seconds = Seconds(ts);
+    ss_.residuals = 3 * static_cast<int>(prob_.obs.size());
+    ss_.coefficients = prob_.num_coeffs;
+    ss_.nuisance = prob_.num_nuisance;
+    std::vector<int> rows, cols;
+    prob_.Pattern(&rows, &cols);
+    ss_.jacobian_nonzeros = static_cast<int>(rows.size());
+  }
 
-    // Covariance: coefficient block of inv(J^T J), by CHOLMOD.
-    const auto tc = Clock::now();
+  // kJointAic / kEmpiricalBayes: the largest model, its linearisation, and
+  // the selected (or shrunk) estimate on it. False, with the reason in
+  // `why`, when the largest model is not determined.
+  bool SelectOnLargestModel(std::string* why) {
+    std::array<int, kNumParams> full_n{};
+    for (int j = 0; j < kNumParams; ++j) {
+      if (n_[j] > 0) full_n[j] = std::max(n_[j], max_coeffs_);
+    }
+    try {
+      if (!Solve(full_n, false)) return false;
+    } catch (const Error& err) {
+      *why = err.message();
+      return false;
+    }
     Eigen::VectorXd r;
     Eigen::SparseMatrix<double> jac;
-    if (!prob.Linearize(x, &r, &jac)) {
-      throw Error(ErrorKind::kNumerical,
-                  std::string(SensorName(sensor)) + ": non-finite residuals at the solution");
+    if (!prob_.Linearize(x_, &r, &jac)) return false;
+    try {
+      const Eigen::MatrixXd cov = CoefficientCovarianceFromJacobian(jac, prob_.num_coeffs);
+      Eigen::VectorXd e = cov.diagonal().cwiseMax(1e-300).cwiseSqrt().cwiseInverse();
+      const Eigen::MatrixXd cs = e.asDiagonal() * cov * e.asDiagonal();
+      Eigen::LDLT<Eigen::MatrixXd> ldlt(cs);
+      if (ldlt.info() != Eigen::Success || !ldlt.isPositive()) {
+        *why = "its information matrix is singular";
+        return false;
+      }
+      const Eigen::MatrixXd h =
+          e.asDiagonal() *
+          Eigen::MatrixXd(ldlt.solve(Eigen::MatrixXd::Identity(cs.rows(), cs.cols()))) *
+          e.asDiagonal();
+      const Eigen::VectorXd c = Eigen::Map<const Eigen::VectorXd>(x_.data(), prob_.num_coeffs);
+      const bool eb = options_.selection == JointOptions::Selection::kEmpiricalBayes;
+      const JointSelection sel =
+          eb ? Shrink(h, c, full_n)
+             : SelectJointOrders(0.5 * (h + h.transpose()), c, prob_.col, full_n, n_,
+                                 options_.grow_threshold, options_.average_models,
+                                 options_.average_radius);
+      ss_.selection_steps = sel.steps;
+      ss_.averaged_models = sel.models;
+      ss_.selected_weight = sel.selected_weight;
+      ss_.effective_coefficients = sel.effective;
+      const std::array<int, kNumParams> chosen = options_.average_models || eb ? full_n : sel.n;
+      for (int j = 0; j < kNumParams; ++j) {
+        if (prob_.col[j] < 0) continue;
+        coef_[j].assign(static_cast<size_t>(chosen[j]), 0.0);
+        for (int k = 0; k < chosen[j]; ++k) {
+          coef_[j][static_cast<size_t>(k)] = sel.c[prob_.col[j] + k];
+        }
+      }
+      if (options_.average_models || eb) averaged_cov_ = sel.cov;
+      n_ = chosen;
+    } catch (const Error& err) {
+      *why = err.message();
+      return false;
+    }
+    return true;
+  }
+
+  // kEmpiricalBayes on the largest model's linearisation (estimate c,
+  // information h): groups family (k, b, alpha) x power (1..max_order), the
+  // constants free.
+  JointSelection Shrink(const Eigen::MatrixXd& h, const Eigen::VectorXd& c,
+                        const std::array<int, kNumParams>& full_n) {
+    std::vector<int> group(static_cast<size_t>(prob_.num_coeffs), -1);
+    for (int j = 0; j < kNumParams; ++j) {
+      if (prob_.col[j] < 0) continue;
+      const int family = j <= kKz ? 0 : (j <= kBz ? 1 : 2);
+      if (family < 2 && options_.shrink_groups == JointOptions::ShrinkGroups::kMisalignment) {
+        continue;
+      }
+      for (int k = 1; k < full_n[j]; ++k) {
+        group[static_cast<size_t>(prob_.col[j] + k)] = 3 * family + k - 1;
+      }
+    }
+    const ShrinkageResult shrunk = EmpiricalBayesShrinkage(h, c, group);
+    JointSelection sel;
+    sel.c = shrunk.mean;
+    sel.cov = shrunk.covariance;
+    sel.effective = shrunk.effective_coefficients;
+    sel.models = 0;
+    sel.selected_weight = 0;
+    for (size_t g = 0; g < shrunk.prior_variance.size() && g < 9; ++g) {
+      if (shrunk.error_variance[g] > 0) {
+        ss_.prior_to_error[g] = std::sqrt(shrunk.prior_variance[g] / shrunk.error_variance[g]);
+      }
+    }
+    sel.n = full_n;
+    return sel;
+  }
+
+  // Score test of one more power for every free parameter below the
+  // highest order: with the current solution (residual r orthogonal to the
+  // current Jacobian J), adding column a lowers chi2 by
+  // (a^T r)^2 / (a^T a - a^T J inv(J^T J) J^T a) to first order. A power is
+  // added when that exceeds grow_threshold, all such powers at once; true
+  // when one was added (the caller re-solves).
+  bool GrowByScoreTests() {
+    std::array<int, kNumParams> grown = n_;
+    std::vector<int> candidates;
+    for (int j = 0; j < kNumParams; ++j) {
+      if (n_[j] > 0 && n_[j] < max_coeffs_) {
+        grown[j] = n_[j] + 1;
+        candidates.push_back(j);
+      }
+    }
+    if (candidates.empty()) return false;
+    SensorProblem ext = prob_;
+    ext.SetLayout(grown);
+    Eigen::VectorXd r;
+    Eigen::SparseMatrix<double> jac_ext;
+    if (!ext.Linearize(ext.Pack(coef_, att_), &r, &jac_ext)) return false;
+    std::vector<int> keep_cols, cand_cols;
+    for (int c = 0; c < ext.NumParams(); ++c) {
+      bool is_cand = false;
+      for (int j : candidates) is_cand = is_cand || c == ext.col[j] + grown[j] - 1;
+      (is_cand ? cand_cols : keep_cols).push_back(c);
+    }
+    const std::vector<double> scores = ScoreTests(jac_ext, keep_cols, cand_cols, r);
+    bool added = false;
+    for (size_t k = 0; k < candidates.size(); ++k) {
+      if (scores[k] > options_.grow_threshold) {
+        ++n_[candidates[k]];
+        added = true;
+      }
+    }
+    return added;
+  }
+
+  // Covariance of the coefficients (unscaled to the model's units, in the
+  // problem's column layout): the coefficient block of inv(J^T J) by
+  // CHOLMOD (or the averaged / shrunk one), with the chi2/dof inflation and
+  // the start's between-plateau excess (JointOptions::inflate_by_chi2).
+  Eigen::MatrixXd Covariance() {
+    Eigen::VectorXd r;
+    Eigen::SparseMatrix<double> jac;
+    if (!prob_.Linearize(x_, &r, &jac)) {
+      throw Error(ErrorKind::kNumerical, Name() + ": non-finite residuals at the solution");
     }
     const double chi2 = r.squaredNorm();
-    ss.chi2 = chi2;
+    ss_.chi2 = chi2;
     Eigen::MatrixXd cov_x;
     try {
       cov_x =
-          averaged_cov ? *averaged_cov : CoefficientCovarianceFromJacobian(jac, prob.num_coeffs);
+          averaged_cov_ ? *averaged_cov_ : CoefficientCovarianceFromJacobian(jac, prob_.num_coeffs);
     } catch (const Error& e) {
-      throw Error(e.kind(), std::string(SensorName(sensor)) + ": " + e.message(), e.hint());
+      throw Error(e.kind(), Name() + ": " + e.message(), e.hint());
     }
-    const int dof = ss.residuals - prob.NumParams();
+    dof_ = ss_.residuals - prob_.NumParams();
     // The chi2/dof inflation counts an averaged model's coefficients as the
     // weighted mean size of the models averaged (its effective number of
     // parameters; the stored coefficients of tiny weight fit little).
-    if (!averaged_cov) ss.effective_coefficients = prob.num_coeffs;
-    const double dof_eff = ss.residuals - prob.num_nuisance - ss.effective_coefficients;
-    double scale = 1;
-    if (options.inflate_by_chi2 && dof_eff > 0 && chi2 > dof_eff) scale = chi2 / dof_eff;
-    Eigen::VectorXd unscale(prob.num_coeffs);
+    if (!averaged_cov_) ss_.effective_coefficients = prob_.num_coeffs;
+    const double dof_eff = ss_.residuals - prob_.num_nuisance - ss_.effective_coefficients;
+    scale_ = 1;
+    if (options_.inflate_by_chi2 && dof_eff > 0 && chi2 > dof_eff) scale_ = chi2 / dof_eff;
+    unscale_.resize(prob_.num_coeffs);
     for (int j = 0; j < kNumParams; ++j) {
-      for (int k = 0; k < prob.ncoef[j]; ++k) unscale[prob.col[j] + k] = std::pow(prob.span, -k);
+      for (int k = 0; k < prob_.ncoef[j]; ++k)
+        unscale_[prob_.col[j] + k] = std::pow(prob_.span, -k);
     }
-    Eigen::MatrixXd cov_c = scale * unscale.asDiagonal() * cov_x * unscale.asDiagonal();
-    // Between-plateau excess: the part of the start's (two-stage) covariance
-    // that its chi2/dof inflation added, C_ij (1 - 1/sqrt(f_i f_j)). It is
-    // the scatter of the per-plateau estimates about each polynomial beyond
-    // their error bars (hysteresis, or an order the joint did not raise): an
-    // absolute error of the curve that the pose-level information of the
-    // joint problem cannot see, so it is added, not scaled. Only for
-    // parameters whose order the joint kept.
-    if (options.inflate_by_chi2) {
-      const Eigen::MatrixXd start_cov = CoefficientCovariance(start, sensor);
-      std::array<double, kNumParams> f;
-      for (int j = 0; j < kNumParams; ++j) {
-        const ParamPolynomial& sp = start.params[si][j];
-        f[j] = sp.dof > 0 && sp.chi2 > sp.dof ? sp.chi2 / sp.dof : 1.0;
-      }
-      for (int i = 0; i < kNumParams; ++i) {
-        for (int j = 0; j < kNumParams; ++j) {
-          if (prob.col[i] < 0 || prob.col[j] < 0) continue;
-          if (n[i] != start_n[i] || n[j] != start_n[j]) continue;
-          const double excess = 1.0 - 1.0 / std::sqrt(f[i] * f[j]);
-          if (excess <= 0) continue;
-          cov_c.block(prob.col[i], prob.col[j], n[i], n[j]) +=
-              excess * start_cov.block(start.CoeffIndex(sensor, i, 0),
-                                       start.CoeffIndex(sensor, j, 0), n[i], n[j]);
-        }
-      }
-    }
-    ss.covariance_seconds = Seconds(tc);
+    Eigen::MatrixXd cov_c = scale_ * unscale_.asDiagonal() * cov_x * unscale_.asDiagonal();
+    if (options_.inflate_by_chi2) AddBetweenPlateauExcess(&cov_c);
+    return cov_c;
+  }
 
-    // Write the sensor's polynomials.
+  // Between-plateau excess: the part of the start's (two-stage) covariance
+  // that its chi2/dof inflation added, C_ij (1 - 1/sqrt(f_i f_j)). It is the
+  // scatter of the per-plateau estimates about each polynomial beyond their
+  // error bars (hysteresis, or an order the joint did not raise): an
+  // absolute error of the curve that the pose-level information of the
+  // joint problem cannot see, so it is added, not scaled. Only for
+  // parameters whose order the joint kept.
+  void AddBetweenPlateauExcess(Eigen::MatrixXd* cov_c) const {
+    const Eigen::MatrixXd start_cov = CoefficientCovariance(start_, sensor_);
+    std::array<double, kNumParams> f;
     for (int j = 0; j < kNumParams; ++j) {
-      ParamPolynomial& p = out.params[si][j];
-      if (prob.col[j] < 0) {
-        p = prob.fixed[j];
+      const ParamPolynomial& sp = start_.params[si_][j];
+      f[j] = sp.dof > 0 && sp.chi2 > sp.dof ? sp.chi2 / sp.dof : 1.0;
+    }
+    for (int i = 0; i < kNumParams; ++i) {
+      for (int j = 0; j < kNumParams; ++j) {
+        if (prob_.col[i] < 0 || prob_.col[j] < 0) continue;
+        if (n_[i] != start_n_[i] || n_[j] != start_n_[j]) continue;
+        const double excess = 1.0 - 1.0 / std::sqrt(f[i] * f[j]);
+        if (excess <= 0) continue;
+        cov_c->block(prob_.col[i], prob_.col[j], n_[i], n_[j]) +=
+            excess * start_cov.block(start_.CoeffIndex(sensor_, i, 0),
+                                     start_.CoeffIndex(sensor_, j, 0), n_[i], n_[j]);
+      }
+    }
+  }
+
+  // The sensor's polynomials and full coefficient covariance into `out`.
+  void WritePolynomials(const Eigen::MatrixXd& cov_c, ThermalModel* out) const {
+    for (int j = 0; j < kNumParams; ++j) {
+      ParamPolynomial& p = out->params[si_][j];
+      if (prob_.col[j] < 0) {
+        p = prob_.fixed[j];
         if (!p.covariance.size()) p.covariance = Eigen::MatrixXd::Zero(1, 1);
         continue;
       }
-      p.order = n[j] - 1;
-      p.coeffs.resize(static_cast<size_t>(n[j]));
-      for (int k = 0; k < n[j]; ++k) {
+      p.order = n_[j] - 1;
+      p.coeffs.resize(static_cast<size_t>(n_[j]));
+      for (int k = 0; k < n_[j]; ++k) {
         p.coeffs[static_cast<size_t>(k)] =
-            coef[j][static_cast<size_t>(k)] * unscale[prob.col[j] + k];
+            coef_[j][static_cast<size_t>(k)] * unscale_[prob_.col[j] + k];
       }
-      p.covariance = cov_c.block(prob.col[j], prob.col[j], n[j], n[j]);
-      if (n[j] != start_n[j]) {
+      p.covariance = cov_c.block(prob_.col[j], prob_.col[j], n_[j], n_[j]);
+      if (n_[j] != start_n_[j]) {
         // The two-stage regression statistics are of another order.
         p.loo_rms = 0;
         p.chi2 = 0;
@@ -1286,44 +774,100 @@ ThermalModel RefineThermalModel(const JointOptions& options, const PlateausArtif
     // Full coefficient covariance in the model's ordering. Held parameters
     // keep their start covariance (blocks among themselves), uncorrelated
     // with the refined ones.
-    const int total = out.NumCoeffs(sensor);
+    const int total = out->NumCoeffs(sensor_);
     Eigen::MatrixXd full = Eigen::MatrixXd::Zero(total, total);
-    const bool start_full = start.coeff_covariance[si].rows() == start.NumCoeffs(sensor);
+    const bool start_full = start_.coeff_covariance[si_].rows() == start_.NumCoeffs(sensor_);
+    const std::array<int, 3>& gauge = inputs_.gauge_index;
     for (int i = 0; i < kNumParams; ++i) {
       for (int j = 0; j < kNumParams; ++j) {
-        const int ri = out.CoeffIndex(sensor, i, 0), rj = out.CoeffIndex(sensor, j, 0);
-        const int ni = static_cast<int>(out.params[si][i].coeffs.size());
-        const int nj = static_cast<int>(out.params[si][j].coeffs.size());
-        if (prob.col[i] >= 0 && prob.col[j] >= 0) {
-          full.block(ri, rj, ni, nj) = cov_c.block(prob.col[i], prob.col[j], ni, nj);
-        } else if (prob.col[i] < 0 && prob.col[j] < 0) {
-          const bool gauge_i = attitudes && std::count(gauge_index.begin(), gauge_index.end(), i);
-          const bool gauge_j = attitudes && std::count(gauge_index.begin(), gauge_index.end(), j);
+        const int ri = out->CoeffIndex(sensor_, i, 0), rj = out->CoeffIndex(sensor_, j, 0);
+        const int ni = static_cast<int>(out->params[si_][i].coeffs.size());
+        const int nj = static_cast<int>(out->params[si_][j].coeffs.size());
+        if (prob_.col[i] >= 0 && prob_.col[j] >= 0) {
+          full.block(ri, rj, ni, nj) = cov_c.block(prob_.col[i], prob_.col[j], ni, nj);
+        } else if (prob_.col[i] < 0 && prob_.col[j] < 0) {
+          const bool gauge_i = attitudes_ && std::count(gauge.begin(), gauge.end(), i);
+          const bool gauge_j = attitudes_ && std::count(gauge.begin(), gauge.end(), j);
           if (gauge_i || gauge_j) continue;
           if (start_full) {
-            full.block(ri, rj, ni, nj) = start.coeff_covariance[si].block(
-                start.CoeffIndex(sensor, i, 0), start.CoeffIndex(sensor, j, 0), ni, nj);
+            full.block(ri, rj, ni, nj) = start_.coeff_covariance[si_].block(
+                start_.CoeffIndex(sensor_, i, 0), start_.CoeffIndex(sensor_, j, 0), ni, nj);
           } else if (i == j) {
-            full.block(ri, rj, ni, nj) = out.params[si][i].covariance;
+            full.block(ri, rj, ni, nj) = out->params[si_][i].covariance;
           }
         }
       }
     }
-    out.coeff_covariance[si] = full;
+    out->coeff_covariance[si_] = full;
+  }
 
-    JointSensorReport& rep = report.sensor[si];
-    rep.status = ss.status;
-    rep.converged = true;
-    rep.iterations = ss.iterations;
-    rep.initial_chi2 = ss.initial_chi2;
-    rep.chi2 = ss.chi2;
-    rep.residuals = ss.residuals;
-    rep.coefficients = ss.coefficients;
-    rep.nuisance = ss.nuisance;
-    rep.dof = dof;
-    rep.covariance_scale = scale;
-    rep.selection = selection_name;
-    report.poses = std::max(report.poses, ss.poses);
+  void WriteReport(JointSensorReport* rep) const {
+    rep->status = ss_.status;
+    rep->converged = true;
+    rep->iterations = ss_.iterations;
+    rep->initial_chi2 = ss_.initial_chi2;
+    rep->chi2 = ss_.chi2;
+    rep->residuals = ss_.residuals;
+    rep->coefficients = ss_.coefficients;
+    rep->nuisance = ss_.nuisance;
+    rep->dof = dof_;
+    rep->covariance_scale = scale_;
+    rep->selection = selection_name_;
+  }
+
+  const JointOptions& options_;
+  const PlateausArtifact& in_;
+  const FitArtifact* fit_;
+  const ThermalModel& start_;
+  const JointInputs& inputs_;
+  const Sensor sensor_;
+  const int si_;
+  const bool attitudes_;  // reference-free accelerometer: per-pose attitudes
+  JointSummary& sum_;
+  JointSensorSummary& ss_;
+
+  SensorProblem prob_;
+  std::array<bool, kNumParams> held_{};
+  std::array<int, kNumParams> n_{}, start_n_{};  // coefficients per parameter: current, start's
+  std::array<std::vector<double>, kNumParams> coef_;  // span-scaled coefficients
+  std::vector<double> att_, x_;                       // attitudes; all unknowns
+  int max_coeffs_ = 0;
+  SolverOptions solver_;
+  bool first_solve_ = true;
+  bool score_growth_ = false;
+  // With model averaging or shrinkage: the estimate's covariance (unknowns
+  // of the full layout); the estimate is not re-solved.
+  std::optional<Eigen::MatrixXd> averaged_cov_;
+  std::string selection_name_;
+  Eigen::VectorXd unscale_;  // span scaling of each coefficient column
+  double scale_ = 1;         // chi2/dof inflation
+  int dof_ = 0;
+};
+
+}  // namespace
+
+ThermalModel RefineThermalModel(const JointOptions& options, const PlateausArtifact& in,
+                                const FitArtifact* fit, const ThermalModel& start,
+                                JointSummary* summary) {
+  const auto t0 = Clock::now();
+  JointSummary local;
+  JointSummary& sum = summary ? *summary : local;
+  sum = JointSummary{};
+  sum.mode =
+      options.mode == JointOptions::Mode::kReferenceFree ? "reference_free" : "known_orientation";
+  const JointInputs inputs = ValidateInputs(options, in, fit, start);
+  sum.plateaus = static_cast<int>(inputs.plateaus.size());
+
+  ThermalModel out = start;
+  out.method = inputs.constant ? "constant" : "joint";
+  JointReport report;
+  report.mode = sum.mode;
+  report.gauge_fixed = inputs.gauge_names;
+  report.plateaus = sum.plateaus;
+  for (Sensor sensor : kSensors) {
+    const int si = static_cast<int>(sensor);
+    SensorRefinement(options, in, fit, start, inputs, sensor, &sum).Run(&out, &report.sensor[si]);
+    report.poses = std::max(report.poses, sum.sensor[si].poses);
   }
   out.joint = report;
   sum.seconds = Seconds(t0);

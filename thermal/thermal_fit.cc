@@ -11,6 +11,7 @@
 #include <sstream>
 
 #include "core/error.h"
+#include "thermal/order_selection.h"
 
 namespace chambercal {
 namespace {
@@ -95,30 +96,6 @@ Series MakeSeries(const std::vector<const PlateauFit*>& plateaus, int si, int pa
   return s;
 }
 
-int SelectOrder(const ThermalOptions& options, const Series& s, int max_order) {
-  const int n = static_cast<int>(s.dt.size());
-  int best = 0;
-  double best_score = std::numeric_limits<double>::infinity();
-  for (int order = 0; order <= max_order; ++order) {
-    double score;
-    if (options.criterion == ThermalOptions::Criterion::kAic) {
-      const ParamPolynomial p = FitPolynomial(s.dt, s.y, s.sd, order, false);
-      score = p.chi2 + 2.0 * (order + 1);
-    } else if (options.criterion == ThermalOptions::Criterion::kAicc) {
-      const ParamPolynomial p = FitPolynomial(s.dt, s.y, s.sd, order, false);
-      const double k = order + 1;
-      score = p.chi2 + 2 * k + (n - k - 1 > 0 ? 2 * k * (k + 1) / (n - k - 1) : 1e300);
-    } else {
-      LeaveOneOutRms(s.dt, s.y, s.sd, order, &score);
-    }
-    if (score < best_score) {
-      best_score = score;
-      best = order;
-    }
-  }
-  return best;
-}
-
 // Regression of all 24 parameters over `plateaus`. With `orders` null the
 // order of each parameter is selected (up to max_order and the plateau
 // count), otherwise min(orders[s][i], plateaus - 1) is used. Fills
@@ -148,8 +125,10 @@ void Regress(const ThermalOptions& options, const std::vector<const PlateauFit*>
         inflation[i] = 1;
       } else {
         const int order = orders ? std::max(0, std::min((*orders)[si][i], n - 1))
-                          : options.fixed_order >= 0 ? std::min(options.fixed_order, n - 1)
-                                                     : SelectOrder(options, s, max_order);
+                          : options.fixed_order >= 0
+                              ? std::min(options.fixed_order, n - 1)
+                              : thermal_internal::SelectTwoStageOrder(options.criterion, s.dt, s.y,
+                                                                      s.sd, max_order);
         poly = FitPolynomial(s.dt, s.y, s.sd, order, false);
         inflation[i] = options.inflate_by_chi2 && poly.dof > 0 && poly.chi2 > poly.dof
                            ? poly.chi2 / poly.dof
@@ -192,7 +171,17 @@ std::vector<double> MergeTemperatures(std::vector<double> t, double merge_c) {
   return out;
 }
 
-HysteresisReport Hysteresis(const ThermalOptions& options, const FitArtifact& fit,
+// Lowest and highest plateau temperature [degC] of a branch.
+void TempRange(const std::vector<const PlateauFit*>& v, double* lo, double* hi) {
+  *lo = std::numeric_limits<double>::infinity();
+  *hi = -*lo;
+  for (const PlateauFit* p : v) {
+    *lo = std::min(*lo, p->temp_c);
+    *hi = std::max(*hi, p->temp_c);
+  }
+}
+
+HysteresisReport Hysteresis(const ThermalOptions& options,
                             const std::vector<const PlateauFit*>& heating,
                             const std::vector<const PlateauFit*>& cooling,
                             const ThermalModel& pooled) {
@@ -203,20 +192,11 @@ HysteresisReport Hysteresis(const ThermalOptions& options, const FitArtifact& fi
   ThermalModel h = pooled, c = pooled;
   Regress(options, heating, &orders, false, &h);
   Regress(options, cooling, &orders, false, &c);
-  (void)fit;
 
   HysteresisReport report;
-  auto range = [](const std::vector<const PlateauFit*>& v, double* lo, double* hi) {
-    *lo = std::numeric_limits<double>::infinity();
-    *hi = -*lo;
-    for (const PlateauFit* p : v) {
-      *lo = std::min(*lo, p->temp_c);
-      *hi = std::max(*hi, p->temp_c);
-    }
-  };
   double h_lo, h_hi, c_lo, c_hi;
-  range(heating, &h_lo, &h_hi);
-  range(cooling, &c_lo, &c_hi);
+  TempRange(heating, &h_lo, &h_hi);
+  TempRange(cooling, &c_lo, &c_hi);
   report.overlap_min_c = std::max(h_lo, c_lo);
   report.overlap_max_c = std::min(h_hi, c_hi);
   report.z_threshold = options.hysteresis_z_threshold;
@@ -363,11 +343,9 @@ std::vector<std::string> PlateauBranches(const FitArtifact& fit, bool first_join
   return out;
 }
 
-ThermalModel FitThermalModel(const ThermalOptions& options, const FitArtifact& fit,
-                             ThermalSummary* summary) {
-  ThermalSummary local;
-  ThermalSummary& sum = summary ? *summary : local;
-  sum = ThermalSummary{};
+namespace {
+
+void ValidateOptions(const ThermalOptions& options) {
   if (options.max_order < 0 || options.max_order > 6) {
     throw Error(ErrorKind::kUsage, "max_order must be within 0..6", "pass --max-order 0..6");
   }
@@ -379,8 +357,19 @@ ThermalModel FitThermalModel(const ThermalOptions& options, const FitArtifact& f
     throw Error(ErrorKind::kUsage, "hysteresis_z_threshold must be > 0",
                 "pass a positive --hysteresis-z");
   }
-  const std::vector<std::string> branches = PlateauBranches(fit, options.first_joins_next_branch);
+}
+
+// The converged plateau fits, all and per branch.
+struct BranchPlateaus {
   std::vector<const PlateauFit*> used, heating, cooling;
+};
+
+// Sorts the plateaus into branches, skipping (or refusing) unconverged ones,
+// and picks those of the written model (ThermalOptions::branch).
+BranchPlateaus SortPlateaus(const ThermalOptions& options, const FitArtifact& fit,
+                            ThermalSummary* sum) {
+  const std::vector<std::string> branches = PlateauBranches(fit, options.first_joins_next_branch);
+  BranchPlateaus b;
   for (size_t k = 0; k < fit.plateaus.size(); ++k) {
     const PlateauFit& p = fit.plateaus[k];
     const bool ok = p.sensor[0].converged && p.sensor[1].converged;
@@ -390,21 +379,51 @@ ThermalModel FitThermalModel(const ThermalOptions& options, const FitArtifact& f
                     "plateau " + std::to_string(p.plateau) + " did not converge in the fit",
                     "re-run fit, or allow skipping unconverged plateaus");
       }
-      sum.plateaus_skipped.push_back(p.plateau);
+      sum->plateaus_skipped.push_back(p.plateau);
       continue;
     }
-    used.push_back(&p);
-    if (branches[k] == "heating") heating.push_back(&p);
-    if (branches[k] == "cooling") cooling.push_back(&p);
+    b.used.push_back(&p);
+    if (branches[k] == "heating") b.heating.push_back(&p);
+    if (branches[k] == "cooling") b.cooling.push_back(&p);
   }
-  sum.heating_plateaus = static_cast<int>(heating.size());
-  sum.cooling_plateaus = static_cast<int>(cooling.size());
-  const std::vector<const PlateauFit*>* model_plateaus = &used;
-  if (options.branch == ThermalOptions::Branch::kHeating) model_plateaus = &heating;
-  if (options.branch == ThermalOptions::Branch::kCooling) model_plateaus = &cooling;
+  sum->heating_plateaus = static_cast<int>(b.heating.size());
+  sum->cooling_plateaus = static_cast<int>(b.cooling.size());
+  return b;
+}
+
+// The hysteresis report into `model` when both branches have 2 plateaus
+// and overlap in temperature.
+void AddHysteresis(const ThermalOptions& options, const BranchPlateaus& b, ThermalModel* model,
+                   ThermalSummary* sum) {
+  if (!options.hysteresis || b.heating.size() < 2 || b.cooling.size() < 2) return;
+  double h_lo, h_hi, c_lo, c_hi;
+  TempRange(b.heating, &h_lo, &h_hi);
+  TempRange(b.cooling, &c_lo, &c_hi);
+  if (std::min(h_hi, c_hi) >= std::max(h_lo, c_lo)) {
+    model->hysteresis = Hysteresis(options, b.heating, b.cooling, *model);
+    sum->hysteresis_params = model->hysteresis->significant_params;
+  } else {
+    sum->warnings.push_back(
+        "heating and cooling branches do not overlap in temperature; no "
+        "hysteresis report");
+  }
+}
+
+}  // namespace
+
+ThermalModel FitThermalModel(const ThermalOptions& options, const FitArtifact& fit,
+                             ThermalSummary* summary) {
+  ThermalSummary local;
+  ThermalSummary& sum = summary ? *summary : local;
+  sum = ThermalSummary{};
+  ValidateOptions(options);
+  const BranchPlateaus b = SortPlateaus(options, fit, &sum);
+  const std::vector<const PlateauFit*>* model_plateaus = &b.used;
+  if (options.branch == ThermalOptions::Branch::kHeating) model_plateaus = &b.heating;
+  if (options.branch == ThermalOptions::Branch::kCooling) model_plateaus = &b.cooling;
   sum.branch = BranchName(options.branch);
   if (model_plateaus->empty()) {
-    if (used.empty()) {
+    if (b.used.empty()) {
       throw Error(ErrorKind::kInput, "no converged plateau fits to regress on temperature",
                   "check the fit stage's summary");
     }
@@ -419,23 +438,18 @@ ThermalModel FitThermalModel(const ThermalOptions& options, const FitArtifact& f
   model.unit_id = fit.unit_id;
   model.units = fit.units;
   model.t_ref_c = options.t_ref_c;
-  model.t_min_c = std::numeric_limits<double>::infinity();
-  model.t_max_c = -std::numeric_limits<double>::infinity();
-  for (const PlateauFit* p : *model_plateaus) {
-    model.t_min_c = std::min(model.t_min_c, p->temp_c);
-    model.t_max_c = std::max(model.t_max_c, p->temp_c);
-  }
+  TempRange(*model_plateaus, &model.t_min_c, &model.t_max_c);
   model.criterion = CriterionName(options.criterion);
   model.method = "two_stage";
   model.branch = sum.branch;
   const double span = model.t_max_c - model.t_min_c;
   ThermalOptions regress_options = options;
   if (model_plateaus->size() < 2 || span < options.min_span_c) {
-    const std::string what =
-        std::to_string(model_plateaus->size()) + " usable plateau" +
-        (model_plateaus->size() == 1 ? "" : "s") + " spanning " + FormatDouble(span) +
-        " degC (a temperature model needs at least 2 plateaus " +
-        FormatDouble(options.min_span_c) + " degC apart)";
+    const std::string what = std::to_string(model_plateaus->size()) + " usable plateau" +
+                             (model_plateaus->size() == 1 ? "" : "s") + " spanning " +
+                             FormatDouble(span) +
+                             " degC (a temperature model needs at least 2 plateaus " +
+                             FormatDouble(options.min_span_c) + " degC apart)";
     if (!options.allow_constant) {
       throw Error(ErrorKind::kInput, "the sweep has " + what,
                   "add plateaus at other temperatures, or pass --constant to write a "
@@ -455,31 +469,7 @@ ThermalModel FitThermalModel(const ThermalOptions& options, const FitArtifact& f
       sum.loo_rms[si][i] = model.params[si][i].loo_rms;
     }
   }
-
-  if (options.hysteresis && heating.size() >= 2 && cooling.size() >= 2) {
-    const double overlap_lo =
-        std::max((*std::min_element(heating.begin(), heating.end(),
-                                    [](auto* a, auto* b) { return a->temp_c < b->temp_c; }))
-                     ->temp_c,
-                 (*std::min_element(cooling.begin(), cooling.end(), [](auto* a, auto* b) {
-                   return a->temp_c < b->temp_c;
-                 }))->temp_c);
-    const double overlap_hi =
-        std::min((*std::max_element(heating.begin(), heating.end(),
-                                    [](auto* a, auto* b) { return a->temp_c < b->temp_c; }))
-                     ->temp_c,
-                 (*std::max_element(cooling.begin(), cooling.end(), [](auto* a, auto* b) {
-                   return a->temp_c < b->temp_c;
-                 }))->temp_c);
-    if (overlap_hi >= overlap_lo) {
-      model.hysteresis = Hysteresis(options, fit, heating, cooling, model);
-      sum.hysteresis_params = model.hysteresis->significant_params;
-    } else {
-      sum.warnings.push_back(
-          "heating and cooling branches do not overlap in temperature; no "
-          "hysteresis report");
-    }
-  }
+  AddHysteresis(options, b, &model, &sum);
   return model;
 }
 
