@@ -40,7 +40,13 @@ using thermal_internal::RefitAttitudes;
 using thermal_internal::SelectJointOrders;
 using thermal_internal::SensorProblem;
 
-// Orthonormal basis of the plane orthogonal to the unit vector u.
+// Orthonormal basis of the plane orthogonal to the unit vector u: the
+// attitude parametrisation of a reference-free pose. fit_internal::TangentBasis
+// spans the same plane with another basis; the estimate is mathematically
+// the same, but Ipopt stops at another point within its tolerance (model
+// coefficients move by up to 1e-7 relative, chi2 by 5e-10), so the joint
+// refinement keeps this one until both are one function with the basis as a
+// parameter.
 Eigen::Matrix<double, 3, 2> TangentBasis(const Eigen::Vector3d& u) {
   Eigen::Vector3d a = std::abs(u.x()) < 0.9 ? Eigen::Vector3d::UnitX() : Eigen::Vector3d::UnitY();
   Eigen::Vector3d e1 = (a - a.dot(u) * u).normalized();
