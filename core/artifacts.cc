@@ -715,8 +715,30 @@ HysteresisReport ToHysteresis(const Json& j) {
   return h;
 }
 
+constexpr std::array<const char*, 3> kModelMethodNames = {"two_stage", "joint", "constant"};
+constexpr std::array<const char*, 3> kModelBranchNames = {"pooled", "heating", "cooling"};
+constexpr std::array<const char*, 2> kJointModeNames = {"known_orientation", "reference_free"};
+constexpr std::array<const char*, 6> kJointOrderRuleNames = {
+    "", "start", "empirical_bayes", "joint_aic", "joint_aic_average", "score_growth"};
+
+// The enum value named `text` in model.json field `key`; malformed when
+// the name is unknown.
+template <typename E, size_t N>
+E FromName(const std::string& text, const std::array<const char*, N>& names, const char* key,
+           const std::string& path) {
+  for (size_t i = 0; i < N; ++i) {
+    if (text == names[i]) return static_cast<E>(i);
+  }
+  std::string known;
+  for (const char* n : names) {
+    if (*n) known += (known.empty() ? "" : ", ") + std::string(n);
+  }
+  ThrowInput({path, 0, 0}, std::string("'") + key + "' is '" + text + "', not one of " + known,
+             "regenerate the model with `chambercal thermal`");
+}
+
 Json JointJson(const JointReport& r) {
-  Json j{{"mode", r.mode},
+  Json j{{"mode", JointModeName(r.mode)},
          {"gauge_fixed", r.gauge_fixed},
          {"plateaus", r.plateaus},
          {"poses", r.poses}};
@@ -732,14 +754,17 @@ Json JointJson(const JointReport& r) {
                             {"nuisance", q.nuisance},
                             {"dof", q.dof},
                             {"covariance_scale", q.covariance_scale}};
-    if (!q.selection.empty()) j[SensorName(s)]["selection"] = q.selection;
+    if (q.selection != JointOrderRule::kUnrecorded) {
+      j[SensorName(s)]["selection"] = JointOrderRuleName(q.selection);
+    }
   }
   return j;
 }
 
-JointReport ToJoint(const Json& j) {
+JointReport ToJoint(const Json& j, const std::string& path) {
   JointReport r;
-  r.mode = j.at("mode").get<std::string>();
+  r.mode = FromName<JointMode>(j.at("mode").get<std::string>(), kJointModeNames, "joint.mode",
+                               path);
   r.gauge_fixed = j.at("gauge_fixed").get<std::vector<std::string>>();
   r.plateaus = GetInt<int>(j.at("plateaus"), "plateaus");
   r.poses = GetInt<int>(j.at("poses"), "poses");
@@ -756,12 +781,21 @@ JointReport ToJoint(const Json& j) {
     o.nuisance = GetInt<int>(q.at("nuisance"), "nuisance");
     o.dof = GetInt<int>(q.at("dof"), "dof");
     o.covariance_scale = q.at("covariance_scale").get<double>();
-    o.selection = q.value("selection", std::string());  // absent in older models
+    // "selection" is absent in older models.
+    o.selection = FromName<JointOrderRule>(q.value("selection", std::string()),
+                                           kJointOrderRuleNames, "selection", path);
   }
   return r;
 }
 
 }  // namespace
+
+const char* ModelMethodName(ModelMethod m) { return kModelMethodNames[static_cast<size_t>(m)]; }
+const char* ModelBranchName(ModelBranch b) { return kModelBranchNames[static_cast<size_t>(b)]; }
+const char* JointModeName(JointMode m) { return kJointModeNames[static_cast<size_t>(m)]; }
+const char* JointOrderRuleName(JointOrderRule r) {
+  return kJointOrderRuleNames[static_cast<size_t>(r)];
+}
 
 std::string FormatModel(const ThermalModel& a) {
   Json j;
@@ -787,8 +821,8 @@ std::string FormatModel(const ThermalModel& a) {
     j[SensorName(s)] = std::move(sj);
   }
   // Appended fields.
-  j["method"] = a.method;
-  j["branch"] = a.branch;
+  j["method"] = ModelMethodName(a.method);
+  j["branch"] = ModelBranchName(a.branch);
   j["coeff_covariance"] = Json{{"accel", Mat(a.coeff_covariance[0])},
                                {"gyro", Mat(a.coeff_covariance[1])}};
   if (a.hysteresis) j["hysteresis"] = HysteresisJson(*a.hysteresis);
@@ -829,8 +863,14 @@ ThermalModel ParseModel(const std::string& text, const std::string& path) {
       }
     }
     // Appended fields (absent in older model artifacts).
-    if (j.contains("method")) a.method = j.at("method").get<std::string>();
-    if (j.contains("branch")) a.branch = j.at("branch").get<std::string>();
+    if (j.contains("method")) {
+      a.method = FromName<ModelMethod>(j.at("method").get<std::string>(), kModelMethodNames,
+                                       "method", path);
+    }
+    if (j.contains("branch")) {
+      a.branch = FromName<ModelBranch>(j.at("branch").get<std::string>(), kModelBranchNames,
+                                       "branch", path);
+    }
     if (j.contains("coeff_covariance")) {
       for (Sensor s : kSensors) {
         const Json& cj = j.at("coeff_covariance").at(SensorName(s));
@@ -845,7 +885,7 @@ ThermalModel ParseModel(const std::string& text, const std::string& path) {
       }
     }
     if (j.contains("hysteresis")) a.hysteresis = ToHysteresis(j.at("hysteresis"));
-    if (j.contains("joint")) a.joint = ToJoint(j.at("joint"));
+    if (j.contains("joint")) a.joint = ToJoint(j.at("joint"), path);
     return a;
   });
 }

@@ -232,6 +232,32 @@ struct HysteresisReport {
   std::array<std::array<ParamHysteresis, kNumParams>, 2> params;
 };
 
+// How a temperature model was made (model.json "method"): per-plateau fits
+// regressed on temperature (thermal/thermal_fit.h), refined over all poses
+// at once (thermal/joint_fit.h), or a constant (temperature-independent)
+// model of a single plateau or a narrow sweep.
+enum class ModelMethod { kTwoStage, kJoint, kConstant };
+// Plateaus a model is fitted to (model.json "branch"): all, or one branch.
+enum class ModelBranch { kPooled, kHeating, kCooling };
+// The joint refinement's pose inputs (model.json joint.mode).
+enum class JointMode { kKnownOrientation, kReferenceFree };
+// The rule that chose the joint refinement's polynomial orders
+// (joint.<sensor>.selection; kUnrecorded: absent, as in older models).
+enum class JointOrderRule {
+  kUnrecorded,
+  kStart,
+  kEmpiricalBayes,
+  kJointAic,
+  kJointAicAverage,
+  kScoreGrowth
+};
+// Their names in model.json ("two_stage", "heating", "reference_free",
+// "joint_aic_average", ...; "" for kUnrecorded).
+const char* ModelMethodName(ModelMethod m);
+const char* ModelBranchName(ModelBranch b);
+const char* JointModeName(JointMode m);
+const char* JointOrderRuleName(JointOrderRule r);
+
 // How one sensor's joint refinement went (thermal/joint_fit.h).
 struct JointSensorReport {
   std::string status;       // solver status ("converged", ...)
@@ -245,14 +271,15 @@ struct JointSensorReport {
   int dof = 0;              // residuals - coefficients - nuisance
   double covariance_scale = 1;  // factor applied to the inverse Fisher information
   // How the polynomial orders were chosen (JointOptions::selection):
-  // "empirical_bayes", "joint_aic", "joint_aic_average", "score_growth" (also
-  // the fallback when the largest model is not determined), or "start" (the
-  // two-stage orders kept: a constant model or selection switched off).
-  std::string selection;
+  // empirical Bayes, joint AIC (with or without averaging), score growth
+  // (also the fallback when the largest model is not determined), or the
+  // start's (the two-stage orders kept: a constant model or selection
+  // switched off).
+  JointOrderRule selection = JointOrderRule::kUnrecorded;
 };
 
 struct JointReport {
-  std::string mode;                    // "known_orientation" or "reference_free"
+  JointMode mode = JointMode::kKnownOrientation;
   std::vector<std::string> gauge_fixed;  // accelerometer parameters held at 0 (reference-free)
   int plateaus = 0, poses = 0;
   std::array<JointSensorReport, 2> sensor;
@@ -268,12 +295,9 @@ struct ThermalModel {
 
   SensorParams Evaluate(Sensor sensor, double temp_c) const;
 
-  // Appended fields (model artifacts without them read with these defaults):
-  // "two_stage" (per-plateau fits regressed on temperature) or "joint"
-  // (refined over all poses at once).
-  std::string method = "two_stage";
-  // Plateaus the model is fitted to: "pooled" (all), "heating" or "cooling".
-  std::string branch = "pooled";
+  // Appended fields (model artifacts without them read with these defaults).
+  ModelMethod method = ModelMethod::kTwoStage;
+  ModelBranch branch = ModelBranch::kPooled;
   // Per sensor: covariance of all coefficients of the 12 polynomials at once,
   // ordered by parameter (eq. 5 order), then power (CoeffIndex). Empty when
   // unknown; then only the per-parameter blocks (ParamPolynomial::covariance)

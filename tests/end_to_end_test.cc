@@ -74,7 +74,8 @@ TEST(EndToEnd, RecoversEveryParameterAtEveryPlateau) {
     const ThermalModel m = ReadModel(tmp / ("joint_" + flag + ".json"));
     ASSERT_TRUE(m.joint);
     for (Sensor sensor : kSensors) {
-      EXPECT_EQ(m.joint->sensor[static_cast<int>(sensor)].selection, rule) << flag;
+      EXPECT_EQ(JointOrderRuleName(m.joint->sensor[static_cast<int>(sensor)].selection), rule)
+          << flag;
     }
   }
   // The report stage ran on the same artifacts and wrote both deliverables.

@@ -44,9 +44,9 @@ CompensatedLogWriter::CompensatedLogWriter(const ThermalModel& model, const std:
   pre += "# accel_unit: m/s^2\n# gyro_unit: rad/s\n";
   // The model's text on the comment's line: a line break in it would put a
   // line of its own (a header, rows) into the log.
-  pre += "# compensated: chambercal apply with the " + OneLine(model.method) + " model of unit " +
-         OneLine(model.unit_id) + ", valid " + FormatDouble(model.t_min_c) + " .. " +
-         FormatDouble(model.t_max_c) +
+  pre += "# compensated: chambercal apply with the " + std::string(ModelMethodName(model.method)) +
+         " model of unit " + OneLine(model.unit_id) + ", valid " + FormatDouble(model.t_min_c) +
+         " .. " + FormatDouble(model.t_max_c) +
          " degC; clamped = 1 where temp_c was outside it and its nearest end was used\n";
   pre += "t,temp_c,ax,ay,az,gx,gy,gz";
   if (has_pose_) pre += ",pose";

@@ -108,7 +108,7 @@ std::vector<double> ScoreTests(const Eigen::SparseMatrix<double>& jac, const std
 
 std::string JointSummary::BriefReport() const {
   std::ostringstream s;
-  s << "joint refinement (" << mode << "): " << plateaus << " plateaus";
+  s << "joint refinement (" << JointModeName(mode) << "): " << plateaus << " plateaus";
   for (Sensor which : kSensors) {
     const JointSensorSummary& q = sensor[static_cast<int>(which)];
     s << "; " << SensorName(which) << " " << q.poses << " poses, " << q.coefficients
@@ -290,7 +290,7 @@ JointInputs ValidateInputs(const JointOptions& options, const PlateausArtifact& 
   if (fit) {
     for (const PlateauFit& p : fit->plateaus) inputs.fit_of[p.plateau] = &p;
   }
-  inputs.constant = start.method == "constant";
+  inputs.constant = start.method == ModelMethod::kConstant;
   inputs.plateaus = SelectPlateaus(options, in, inputs.constant);
   return inputs;
 }
@@ -312,7 +312,6 @@ class SensorRefinement {
         attitudes_(inputs.reference_free && sensor == Sensor::kAccel),
         sum_(*sum),
         ss_(sum->sensor[si_]) {
-    prob_.sensor = sensor;
     prob_.gravity = inputs.gravity;
   }
 
@@ -529,13 +528,14 @@ class SensorRefinement {
         }
       }
     }
-    selection_name_ = "start";
+    rule_ = JointOrderRule::kStart;
     if (score_growth_) {
-      selection_name_ = "score_growth";
+      rule_ = JointOrderRule::kScoreGrowth;
     } else if (select && options_.selection == JointOptions::Selection::kEmpiricalBayes) {
-      selection_name_ = "empirical_bayes";
+      rule_ = JointOrderRule::kEmpiricalBayes;
     } else if (select) {
-      selection_name_ = options_.average_models ? "joint_aic_average" : "joint_aic";
+      rule_ =
+          options_.average_models ? JointOrderRule::kJointAicAverage : JointOrderRule::kJointAic;
     }
     for (int round = 0;; ++round) {
       if (averaged_cov_) {
@@ -818,7 +818,7 @@ class SensorRefinement {
     rep->nuisance = ss_.nuisance;
     rep->dof = dof_;
     rep->covariance_scale = scale_;
-    rep->selection = selection_name_;
+    rep->selection = rule_;
   }
 
   const JointOptions& options_;
@@ -844,7 +844,7 @@ class SensorRefinement {
   // With model averaging or shrinkage: the estimate's covariance (unknowns
   // of the full layout); the estimate is not re-solved.
   std::optional<Eigen::MatrixXd> averaged_cov_;
-  std::string selection_name_;
+  JointOrderRule rule_ = JointOrderRule::kStart;
   Eigen::VectorXd unscale_;  // span scaling of each coefficient column
   double scale_ = 1;         // chi2/dof inflation
   int dof_ = 0;
@@ -859,13 +859,12 @@ ThermalModel RefineThermalModel(const JointOptions& options, const PlateausArtif
   JointSummary local;
   JointSummary& sum = summary ? *summary : local;
   sum = JointSummary{};
-  sum.mode =
-      options.mode == JointOptions::Mode::kReferenceFree ? "reference_free" : "known_orientation";
+  sum.mode = options.mode;
   const JointInputs inputs = ValidateInputs(options, in, fit, start);
   sum.plateaus = static_cast<int>(inputs.plateaus.size());
 
   ThermalModel out = start;
-  out.method = inputs.constant ? "constant" : "joint";
+  out.method = inputs.constant ? ModelMethod::kConstant : ModelMethod::kJoint;
   JointReport report;
   report.mode = sum.mode;
   report.gauge_fixed = inputs.gauge_names;

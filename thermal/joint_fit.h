@@ -57,7 +57,7 @@
 namespace chambercal {
 
 struct JointOptions {
-  enum class Mode { kKnownOrientation, kReferenceFree };
+  using Mode = JointMode;
   Mode mode = Mode::kKnownOrientation;
   // Poses that enter: kTraining takes, per plateau, the poses the fit
   // trained on (fit.json's residuals; the test poses stay out of sample and
@@ -228,7 +228,7 @@ struct JointSensorSummary {
 };
 
 struct JointSummary {
-  std::string mode;
+  JointMode mode = JointMode::kKnownOrientation;
   int plateaus = 0;
   std::array<JointSensorSummary, 2> sensor;
   double seconds = 0;

@@ -160,7 +160,7 @@ TEST(JointFit, AnalyticJacobianMatchesFiniteDifferences) {
     RefineThermalModel(o, c.sweep.plateaus, &c.fit, c.two_stage, &s);
     for (Sensor sensor : kSensors) {
       EXPECT_EQ(s.sensor[static_cast<int>(sensor)].derivative_check_errors, 0)
-          << s.mode << " " << SensorName(sensor);
+          << JointModeName(s.mode) << " " << SensorName(sensor);
     }
     if (mode == JointOptions::Mode::kReferenceFree) {
       EXPECT_EQ(s.sensor[0].nuisance, 2 * s.sensor[0].poses);
@@ -178,10 +178,10 @@ TEST(JointFit, UsesTheSelectedPosesAndChecksTheArtifacts) {
   all.poses = JointOptions::PoseSelection::kAll;
   const ThermalModel m = RefineThermalModel(all, c.sweep.plateaus, &c.fit, c.two_stage, &s);
   EXPECT_EQ(s.sensor[0].poses, 3 * 27);
-  EXPECT_EQ(m.method, "joint");
+  EXPECT_EQ(m.method, ModelMethod::kJoint);
   ASSERT_TRUE(m.joint.has_value());
   EXPECT_EQ(m.joint->sensor[0].residuals, 3 * 3 * 27);
-  EXPECT_EQ(m.joint->mode, "known_orientation");
+  EXPECT_EQ(m.joint->mode, JointMode::kKnownOrientation);
   // The fit of another sweep does not match.
   FitArtifact other = c.fit;
   other.plateaus[1].sensor[0].residuals.pop_back();
@@ -229,13 +229,13 @@ TEST(JointFit, RaisesAnOrderTheDataDemand) {
     EXPECT_EQ(grown.params[1][kBx].order, 3);
     EXPECT_GE(s.sensor[1].order_increases, 1);
     ASSERT_TRUE(grown.joint);
-    EXPECT_EQ(grown.joint->sensor[1].selection, name);  // model.json says which rule ran
+    EXPECT_EQ(JointOrderRuleName(grown.joint->sensor[1].selection), name);  // model.json says which rule ran
   }
   JointOptions fixed;
   fixed.grow_orders = false;
   const ThermalModel kept = RefineThermalModel(fixed, c.sweep.plateaus, &c.fit, start, nullptr);
   EXPECT_EQ(kept.params[1][kBx].order, 0);
-  EXPECT_EQ(kept.joint->sensor[1].selection, "start");
+  EXPECT_EQ(kept.joint->sensor[1].selection, JointOrderRule::kStart);
 }
 
 // The joint AIC selection evaluates chi2 on the linearisation at the
@@ -435,18 +435,19 @@ TEST(JointFit, RespectsTheSpanGuard) {
   // A narrower limit lets it through.
   JointOptions narrow;
   narrow.min_span_c = 2;
-  EXPECT_EQ(RefineThermalModel(narrow, sweep.plateaus, &fit, polynomial, nullptr).method, "joint");
+  EXPECT_EQ(RefineThermalModel(narrow, sweep.plateaus, &fit, polynomial, nullptr).method,
+            ModelMethod::kJoint);
 
   ThermalOptions constant;
   constant.allow_constant = true;
   const ThermalModel start = FitThermalModel(constant, fit, nullptr);
-  ASSERT_EQ(start.method, "constant");
+  ASSERT_EQ(start.method, ModelMethod::kConstant);
   for (const std::vector<int>& used : {std::vector<int>{}, std::vector<int>{2}}) {
     JointOptions o;
     o.plateaus = used;
     JointSummary s;
     const ThermalModel m = RefineThermalModel(o, sweep.plateaus, &fit, start, &s);
-    EXPECT_EQ(m.method, "constant");
+    EXPECT_EQ(m.method, ModelMethod::kConstant);
     EXPECT_EQ(s.plateaus, used.empty() ? 4 : 1);
     for (int si = 0; si < 2; ++si) {
       EXPECT_EQ(s.sensor[si].order_increases, 0);

@@ -16,18 +16,6 @@
 namespace chambercal {
 namespace {
 
-const char* BranchName(ThermalOptions::Branch b) {
-  switch (b) {
-    case ThermalOptions::Branch::kPooled:
-      return "pooled";
-    case ThermalOptions::Branch::kHeating:
-      return "heating";
-    case ThermalOptions::Branch::kCooling:
-      return "cooling";
-  }
-  return "pooled";
-}
-
 const char* CriterionName(ThermalOptions::Criterion c) {
   switch (c) {
     case ThermalOptions::Criterion::kAic:
@@ -239,7 +227,7 @@ HysteresisReport Hysteresis(const ThermalOptions& options,
 
 std::string ThermalSummary::BriefReport() const {
   std::ostringstream s;
-  s << "thermal: " << plateaus_used << " plateaus used (" << branch << ")";
+  s << "thermal: " << plateaus_used << " plateaus used (" << ModelBranchName(branch) << ")";
   if (!plateaus_skipped.empty()) {
     s << ", skipped (fit not converged):";
     for (int p : plateaus_skipped) s << " " << p;
@@ -326,19 +314,22 @@ double LeaveOneOutRms(const std::vector<double>& dt, const std::vector<double>& 
   return n ? std::sqrt(sum / static_cast<double>(n)) : 0;
 }
 
-std::vector<std::string> PlateauBranches(const FitArtifact& fit, bool first_joins_next_branch) {
-  std::vector<std::string> out;
+std::vector<std::optional<ModelBranch>> PlateauBranches(const FitArtifact& fit,
+                                                        bool first_joins_next_branch) {
+  // fit.json's direction of a plateau: "first", "heating" or "cooling".
+  const auto branch_of = [](const std::string& d) -> std::optional<ModelBranch> {
+    if (d == "heating") return ModelBranch::kHeating;
+    if (d == "cooling") return ModelBranch::kCooling;
+    return std::nullopt;
+  };
+  std::vector<std::optional<ModelBranch>> out;
   for (size_t i = 0; i < fit.plateaus.size(); ++i) {
     const std::string& d = fit.plateaus[i].direction;
-    if (d == "heating" || d == "cooling") {
-      out.push_back(d);
-    } else if (d == "first" && first_joins_next_branch && i + 1 < fit.plateaus.size() &&
-               (fit.plateaus[i + 1].direction == "heating" ||
-                fit.plateaus[i + 1].direction == "cooling")) {
-      out.push_back(fit.plateaus[i + 1].direction);
-    } else {
-      out.push_back("");
+    std::optional<ModelBranch> b = branch_of(d);
+    if (!b && d == "first" && first_joins_next_branch && i + 1 < fit.plateaus.size()) {
+      b = branch_of(fit.plateaus[i + 1].direction);
     }
+    out.push_back(b);
   }
   return out;
 }
@@ -368,7 +359,8 @@ struct BranchPlateaus {
 // and picks those of the written model (ThermalOptions::branch).
 BranchPlateaus SortPlateaus(const ThermalOptions& options, const FitArtifact& fit,
                             ThermalSummary* sum) {
-  const std::vector<std::string> branches = PlateauBranches(fit, options.first_joins_next_branch);
+  const std::vector<std::optional<ModelBranch>> branches =
+      PlateauBranches(fit, options.first_joins_next_branch);
   BranchPlateaus b;
   for (size_t k = 0; k < fit.plateaus.size(); ++k) {
     const PlateauFit& p = fit.plateaus[k];
@@ -383,8 +375,8 @@ BranchPlateaus SortPlateaus(const ThermalOptions& options, const FitArtifact& fi
       continue;
     }
     b.used.push_back(&p);
-    if (branches[k] == "heating") b.heating.push_back(&p);
-    if (branches[k] == "cooling") b.cooling.push_back(&p);
+    if (branches[k] == ModelBranch::kHeating) b.heating.push_back(&p);
+    if (branches[k] == ModelBranch::kCooling) b.cooling.push_back(&p);
   }
   sum->heating_plateaus = static_cast<int>(b.heating.size());
   sum->cooling_plateaus = static_cast<int>(b.cooling.size());
@@ -421,15 +413,16 @@ ThermalModel FitThermalModel(const ThermalOptions& options, const FitArtifact& f
   const std::vector<const PlateauFit*>* model_plateaus = &b.used;
   if (options.branch == ThermalOptions::Branch::kHeating) model_plateaus = &b.heating;
   if (options.branch == ThermalOptions::Branch::kCooling) model_plateaus = &b.cooling;
-  sum.branch = BranchName(options.branch);
+  sum.branch = options.branch;
   if (model_plateaus->empty()) {
     if (b.used.empty()) {
       throw Error(ErrorKind::kInput, "no converged plateau fits to regress on temperature",
                   "check the fit stage's summary");
     }
-    throw Error(ErrorKind::kInput,
-                std::string("the sweep has no converged ") + sum.branch + " plateaus",
-                "write the pooled model or the other branch");
+    throw Error(
+        ErrorKind::kInput,
+        std::string("the sweep has no converged ") + ModelBranchName(sum.branch) + " plateaus",
+        "write the pooled model or the other branch");
   }
   sum.plateaus_used = static_cast<int>(model_plateaus->size());
   for (const PlateauFit* p : *model_plateaus) sum.model_plateaus.push_back(p->plateau);
@@ -440,7 +433,7 @@ ThermalModel FitThermalModel(const ThermalOptions& options, const FitArtifact& f
   model.t_ref_c = options.t_ref_c;
   TempRange(*model_plateaus, &model.t_min_c, &model.t_max_c);
   model.criterion = CriterionName(options.criterion);
-  model.method = "two_stage";
+  model.method = ModelMethod::kTwoStage;
   model.branch = sum.branch;
   const double span = model.t_max_c - model.t_min_c;
   ThermalOptions regress_options = options;
@@ -458,7 +451,7 @@ ThermalModel FitThermalModel(const ThermalOptions& options, const FitArtifact& f
     sum.warnings.push_back("constant model: the sweep has " + what);
     regress_options.fixed_order = 0;
     regress_options.orders.reset();
-    model.method = "constant";
+    model.method = ModelMethod::kConstant;
   }
   Regress(regress_options, *model_plateaus,
           regress_options.orders ? &*regress_options.orders : nullptr, true, &model);

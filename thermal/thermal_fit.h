@@ -73,7 +73,7 @@ struct ThermalOptions {
 
   // Which plateaus the written model is fitted to: both branches (kPooled),
   // or only the heating or only the cooling branch (PlateauFit::direction).
-  enum class Branch { kPooled, kHeating, kCooling };
+  using Branch = ModelBranch;
   Branch branch = Branch::kPooled;
   // The plateau labelled "first" has an unknown thermal history. With true it
   // joins the branch of the plateau after it (a sweep that starts cold and
@@ -109,7 +109,7 @@ struct ThermalSummary {
   // per sensor and parameter.
   std::array<std::array<int, kNumParams>, 2> order{};
   std::array<std::array<double, kNumParams>, 2> loo_rms{};
-  std::string branch = "pooled";
+  ModelBranch branch = ModelBranch::kPooled;
   // Plateaus per branch (after assigning the "first" plateau) and the
   // hysteresis outcome; hysteresis_params = -1 when it was not computed.
   int heating_plateaus = 0, cooling_plateaus = 0;
@@ -135,9 +135,10 @@ double LeaveOneOutRms(const std::vector<double>& dt, const std::vector<double>& 
 ThermalModel FitThermalModel(const ThermalOptions& options, const FitArtifact& fit,
                              ThermalSummary* summary);
 
-// The branch of every plateau of `fit` ("heating", "cooling" or "" for none),
-// in the order of fit.plateaus, after assigning the "first" plateau as
+// The branch of every plateau of `fit` (kHeating, kCooling or none), in the
+// order of fit.plateaus, after assigning the "first" plateau as
 // `first_joins_next_branch` says.
-std::vector<std::string> PlateauBranches(const FitArtifact& fit, bool first_joins_next_branch);
+std::vector<std::optional<ModelBranch>> PlateauBranches(const FitArtifact& fit,
+                                                        bool first_joins_next_branch);
 
 }  // namespace chambercal

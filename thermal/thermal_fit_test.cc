@@ -136,9 +136,10 @@ TEST(ThermalFit, RefusesASinglePlateauOrANarrowSpan) {
   ThermalOptions narrow;
   narrow.min_span_c = 4;
   const ThermalModel m = FitThermalModel(narrow, FlatFit({24, 25, 26, 27, 28.9}, 3), nullptr);
-  EXPECT_EQ(m.method, "two_stage");
+  EXPECT_EQ(m.method, ModelMethod::kTwoStage);
   // Two plateaus 5 degC apart meet the default.
-  EXPECT_EQ(FitThermalModel(ThermalOptions{}, FlatFit({20, 25}, 3), nullptr).method, "two_stage");
+  EXPECT_EQ(FitThermalModel(ThermalOptions{}, FlatFit({20, 25}, 3), nullptr).method,
+            ModelMethod::kTwoStage);
 }
 
 // With allow_constant the same sweeps give an order-0 model labelled
@@ -152,7 +153,7 @@ TEST(ThermalFit, ConstantModelIsLabelledAndIsThePlateauMean) {
     options.allow_constant = true;
     ThermalSummary summary;
     const ThermalModel m = FitThermalModel(options, fit, &summary);
-    EXPECT_EQ(m.method, "constant");
+    EXPECT_EQ(m.method, ModelMethod::kConstant);
     ASSERT_FALSE(summary.warnings.empty());
     EXPECT_NE(summary.warnings[0].find("constant model"), std::string::npos);
     EXPECT_DOUBLE_EQ(m.t_min_c, temps.front());
@@ -372,7 +373,7 @@ TEST(ThermalFit, HysteresisIsDetectedAndReported) {
   // Writing one branch: only its plateaus.
   options.branch = ThermalOptions::Branch::kCooling;
   const ThermalModel cool = FitThermalModel(options, HysteresisFit(0.06, 7), &summary);
-  EXPECT_EQ(cool.branch, "cooling");
+  EXPECT_EQ(cool.branch, ModelBranch::kCooling);
   EXPECT_EQ(summary.model_plateaus, (std::vector<int>{6, 7, 8, 9, 10}));
   EXPECT_DOUBLE_EQ(cool.t_min_c, -27);
   EXPECT_NEAR(cool.params[0][kBx].coeffs[0], 1 + 0.06, 0.03);
@@ -414,28 +415,28 @@ TEST(ThermalFit, ModelWithReportsRoundTripsByteIdentically) {
   options.fixed_order = 1;
   ThermalModel m = FitThermalModel(options, HysteresisFit(0.06, 7), nullptr);
   JointReport j;
-  j.mode = "reference_free";
+  j.mode = JointMode::kReferenceFree;
   j.gauge_fixed = {"alpha_xy", "alpha_xz", "alpha_yx"};
   j.plateaus = 11;
   j.poses = 27;
   j.sensor[0].status = "converged";
   j.sensor[0].chi2 = 123.25;
   j.sensor[1].covariance_scale = 1.5;
-  j.sensor[1].selection = "joint_aic";
+  j.sensor[1].selection = JointOrderRule::kJointAic;
   m.joint = j;
-  m.method = "joint";
+  m.method = ModelMethod::kJoint;
   const std::string text = FormatModel(m);
   const ThermalModel back = ParseModel(text, "m.json");
   EXPECT_EQ(FormatModel(back), text);
   ASSERT_TRUE(back.hysteresis && back.joint);
   EXPECT_EQ(back.joint->gauge_fixed.size(), 3u);
-  EXPECT_EQ(back.joint->sensor[0].selection, "");
-  EXPECT_EQ(back.joint->sensor[1].selection, "joint_aic");
+  EXPECT_EQ(back.joint->sensor[0].selection, JointOrderRule::kUnrecorded);
+  EXPECT_EQ(back.joint->sensor[1].selection, JointOrderRule::kJointAic);
   EXPECT_EQ(back.coeff_covariance[1], m.coeff_covariance[1]);
   // An older model artifact without the appended fields still reads.
   std::string old = text.substr(0, text.find(",\n \"method\"")) + "\n}\n";
   const ThermalModel legacy = ParseModel(old, "old.json");
-  EXPECT_EQ(legacy.method, "two_stage");
+  EXPECT_EQ(legacy.method, ModelMethod::kTwoStage);
   EXPECT_FALSE(legacy.hysteresis.has_value());
   EXPECT_EQ(legacy.coeff_covariance[0].size(), 0);
 }
