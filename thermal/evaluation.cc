@@ -47,30 +47,10 @@ AccuracyCurve CompareWithTruth(const ThermalModel& model, const TruthArtifact& t
   return c;
 }
 
-Eigen::Vector3d AccuracyCurve::MaxAbsError() const {
-  Eigen::Vector3d m = Eigen::Vector3d::Zero();
-  for (const auto& row : error) {
-    for (const auto& e : row) m = m.cwiseMax(e.cwiseAbs());
-  }
-  return m;
-}
-
 Eigen::Vector3d AccuracyCurve::RmsError() const {
   Eigen::Vector3d s = Eigen::Vector3d::Zero();
   double n = 0;
   for (const auto& row : error) {
-    for (const auto& e : row) {
-      s += e.cwiseAbs2();
-      ++n;
-    }
-  }
-  return n > 0 ? Eigen::Vector3d((s / n).cwiseSqrt()) : s;
-}
-
-Eigen::Vector3d AccuracyCurve::RmsSigma() const {
-  Eigen::Vector3d s = Eigen::Vector3d::Zero();
-  double n = 0;
-  for (const auto& row : sigma) {
     for (const auto& e : row) {
       s += e.cwiseAbs2();
       ++n;

@@ -37,10 +37,8 @@ struct AccuracyCurve {
   // propagated 1-sigma per axis (Compensator::ApplyCovariance), SI units.
   std::vector<std::vector<Eigen::Vector3d>> error, sigma;
 
-  // Per axis over temperatures and inputs: max |error|, RMS error, RMS sigma.
-  Eigen::Vector3d MaxAbsError() const;
+  // Per axis over temperatures and inputs: RMS error.
   Eigen::Vector3d RmsError() const;
-  Eigen::Vector3d RmsSigma() const;
 };
 
 // The truth's output for each input at each grid temperature, compensated

@@ -30,7 +30,6 @@ struct Observation {
 };
 
 struct SensorProblem {
-  Sensor sensor = Sensor::kAccel;
   std::vector<Observation> obs;
   double span = 1;  // temperature scale of the coefficients
   double gravity = 0;

@@ -224,7 +224,6 @@ JointSelection SelectJointOrders(const Eigen::MatrixXd& h, const Eigen::VectorXd
     ++out.steps;
   }
   out.n = n;
-  out.aic_drop = start - best;
   models.Evaluate(n, &out.c, &out.cov);
   out.effective = models.Size(n);
   if (average) AverageNeighbours(models, col, full_n, radius, best, &out);

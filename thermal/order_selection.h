@@ -28,7 +28,6 @@ int SelectTwoStageOrder(ThermalOptions::Criterion criterion, const std::vector<d
 struct JointSelection {
   std::array<int, kNumParams> n{};  // selected coefficient counts
   int steps = 0;                    // accepted moves of the stepwise search
-  double aic_drop = 0;              // AIC(start orders) - AIC(selected)
   // The estimate in the full layout (0 for dropped powers) and its
   // covariance: the selected model's, or with averaging the Akaike-weighted
   // average over the selected model and its neighbours and the unconditional
