@@ -11,21 +11,10 @@
 #include <sstream>
 
 #include "core/error.h"
+#include "thermal/order_selection.h"
 
 namespace chambercal {
 namespace {
-
-const char* BranchName(ThermalOptions::Branch b) {
-  switch (b) {
-    case ThermalOptions::Branch::kPooled:
-      return "pooled";
-    case ThermalOptions::Branch::kHeating:
-      return "heating";
-    case ThermalOptions::Branch::kCooling:
-      return "cooling";
-  }
-  return "pooled";
-}
 
 const char* CriterionName(ThermalOptions::Criterion c) {
   switch (c) {
@@ -95,30 +84,6 @@ Series MakeSeries(const std::vector<const PlateauFit*>& plateaus, int si, int pa
   return s;
 }
 
-int SelectOrder(const ThermalOptions& options, const Series& s, int max_order) {
-  const int n = static_cast<int>(s.dt.size());
-  int best = 0;
-  double best_score = std::numeric_limits<double>::infinity();
-  for (int order = 0; order <= max_order; ++order) {
-    double score;
-    if (options.criterion == ThermalOptions::Criterion::kAic) {
-      const ParamPolynomial p = FitPolynomial(s.dt, s.y, s.sd, order, false);
-      score = p.chi2 + 2.0 * (order + 1);
-    } else if (options.criterion == ThermalOptions::Criterion::kAicc) {
-      const ParamPolynomial p = FitPolynomial(s.dt, s.y, s.sd, order, false);
-      const double k = order + 1;
-      score = p.chi2 + 2 * k + (n - k - 1 > 0 ? 2 * k * (k + 1) / (n - k - 1) : 1e300);
-    } else {
-      LeaveOneOutRms(s.dt, s.y, s.sd, order, &score);
-    }
-    if (score < best_score) {
-      best_score = score;
-      best = order;
-    }
-  }
-  return best;
-}
-
 // Regression of all 24 parameters over `plateaus`. With `orders` null the
 // order of each parameter is selected (up to max_order and the plateau
 // count), otherwise min(orders[s][i], plateaus - 1) is used. Fills
@@ -148,8 +113,10 @@ void Regress(const ThermalOptions& options, const std::vector<const PlateauFit*>
         inflation[i] = 1;
       } else {
         const int order = orders ? std::max(0, std::min((*orders)[si][i], n - 1))
-                          : options.fixed_order >= 0 ? std::min(options.fixed_order, n - 1)
-                                                     : SelectOrder(options, s, max_order);
+                          : options.fixed_order >= 0
+                              ? std::min(options.fixed_order, n - 1)
+                              : thermal_internal::SelectTwoStageOrder(options.criterion, s.dt, s.y,
+                                                                      s.sd, max_order);
         poly = FitPolynomial(s.dt, s.y, s.sd, order, false);
         inflation[i] = options.inflate_by_chi2 && poly.dof > 0 && poly.chi2 > poly.dof
                            ? poly.chi2 / poly.dof
@@ -192,7 +159,17 @@ std::vector<double> MergeTemperatures(std::vector<double> t, double merge_c) {
   return out;
 }
 
-HysteresisReport Hysteresis(const ThermalOptions& options, const FitArtifact& fit,
+// Lowest and highest plateau temperature [degC] of a branch.
+void TempRange(const std::vector<const PlateauFit*>& v, double* lo, double* hi) {
+  *lo = std::numeric_limits<double>::infinity();
+  *hi = -*lo;
+  for (const PlateauFit* p : v) {
+    *lo = std::min(*lo, p->temp_c);
+    *hi = std::max(*hi, p->temp_c);
+  }
+}
+
+HysteresisReport Hysteresis(const ThermalOptions& options,
                             const std::vector<const PlateauFit*>& heating,
                             const std::vector<const PlateauFit*>& cooling,
                             const ThermalModel& pooled) {
@@ -203,20 +180,11 @@ HysteresisReport Hysteresis(const ThermalOptions& options, const FitArtifact& fi
   ThermalModel h = pooled, c = pooled;
   Regress(options, heating, &orders, false, &h);
   Regress(options, cooling, &orders, false, &c);
-  (void)fit;
 
   HysteresisReport report;
-  auto range = [](const std::vector<const PlateauFit*>& v, double* lo, double* hi) {
-    *lo = std::numeric_limits<double>::infinity();
-    *hi = -*lo;
-    for (const PlateauFit* p : v) {
-      *lo = std::min(*lo, p->temp_c);
-      *hi = std::max(*hi, p->temp_c);
-    }
-  };
   double h_lo, h_hi, c_lo, c_hi;
-  range(heating, &h_lo, &h_hi);
-  range(cooling, &c_lo, &c_hi);
+  TempRange(heating, &h_lo, &h_hi);
+  TempRange(cooling, &c_lo, &c_hi);
   report.overlap_min_c = std::max(h_lo, c_lo);
   report.overlap_max_c = std::min(h_hi, c_hi);
   report.z_threshold = options.hysteresis_z_threshold;
@@ -259,7 +227,7 @@ HysteresisReport Hysteresis(const ThermalOptions& options, const FitArtifact& fi
 
 std::string ThermalSummary::BriefReport() const {
   std::ostringstream s;
-  s << "thermal: " << plateaus_used << " plateaus used (" << branch << ")";
+  s << "thermal: " << plateaus_used << " plateaus used (" << ModelBranchName(branch) << ")";
   if (!plateaus_skipped.empty()) {
     s << ", skipped (fit not converged):";
     for (int p : plateaus_skipped) s << " " << p;
@@ -346,28 +314,29 @@ double LeaveOneOutRms(const std::vector<double>& dt, const std::vector<double>& 
   return n ? std::sqrt(sum / static_cast<double>(n)) : 0;
 }
 
-std::vector<std::string> PlateauBranches(const FitArtifact& fit, bool first_joins_next_branch) {
-  std::vector<std::string> out;
+std::vector<std::optional<ModelBranch>> PlateauBranches(const FitArtifact& fit,
+                                                        bool first_joins_next_branch) {
+  // fit.json's direction of a plateau: "first", "heating" or "cooling".
+  const auto branch_of = [](const std::string& d) -> std::optional<ModelBranch> {
+    if (d == "heating") return ModelBranch::kHeating;
+    if (d == "cooling") return ModelBranch::kCooling;
+    return std::nullopt;
+  };
+  std::vector<std::optional<ModelBranch>> out;
   for (size_t i = 0; i < fit.plateaus.size(); ++i) {
     const std::string& d = fit.plateaus[i].direction;
-    if (d == "heating" || d == "cooling") {
-      out.push_back(d);
-    } else if (d == "first" && first_joins_next_branch && i + 1 < fit.plateaus.size() &&
-               (fit.plateaus[i + 1].direction == "heating" ||
-                fit.plateaus[i + 1].direction == "cooling")) {
-      out.push_back(fit.plateaus[i + 1].direction);
-    } else {
-      out.push_back("");
+    std::optional<ModelBranch> b = branch_of(d);
+    if (!b && d == "first" && first_joins_next_branch && i + 1 < fit.plateaus.size()) {
+      b = branch_of(fit.plateaus[i + 1].direction);
     }
+    out.push_back(b);
   }
   return out;
 }
 
-ThermalModel FitThermalModel(const ThermalOptions& options, const FitArtifact& fit,
-                             ThermalSummary* summary) {
-  ThermalSummary local;
-  ThermalSummary& sum = summary ? *summary : local;
-  sum = ThermalSummary{};
+namespace {
+
+void ValidateOptions(const ThermalOptions& options) {
   if (options.max_order < 0 || options.max_order > 6) {
     throw Error(ErrorKind::kUsage, "max_order must be within 0..6", "pass --max-order 0..6");
   }
@@ -379,8 +348,20 @@ ThermalModel FitThermalModel(const ThermalOptions& options, const FitArtifact& f
     throw Error(ErrorKind::kUsage, "hysteresis_z_threshold must be > 0",
                 "pass a positive --hysteresis-z");
   }
-  const std::vector<std::string> branches = PlateauBranches(fit, options.first_joins_next_branch);
+}
+
+// The converged plateau fits, all and per branch.
+struct BranchPlateaus {
   std::vector<const PlateauFit*> used, heating, cooling;
+};
+
+// Sorts the plateaus into branches, skipping (or refusing) unconverged ones,
+// and picks those of the written model (ThermalOptions::branch).
+BranchPlateaus SortPlateaus(const ThermalOptions& options, const FitArtifact& fit,
+                            ThermalSummary* sum) {
+  const std::vector<std::optional<ModelBranch>> branches =
+      PlateauBranches(fit, options.first_joins_next_branch);
+  BranchPlateaus b;
   for (size_t k = 0; k < fit.plateaus.size(); ++k) {
     const PlateauFit& p = fit.plateaus[k];
     const bool ok = p.sensor[0].converged && p.sensor[1].converged;
@@ -390,27 +371,58 @@ ThermalModel FitThermalModel(const ThermalOptions& options, const FitArtifact& f
                     "plateau " + std::to_string(p.plateau) + " did not converge in the fit",
                     "re-run fit, or allow skipping unconverged plateaus");
       }
-      sum.plateaus_skipped.push_back(p.plateau);
+      sum->plateaus_skipped.push_back(p.plateau);
       continue;
     }
-    used.push_back(&p);
-    if (branches[k] == "heating") heating.push_back(&p);
-    if (branches[k] == "cooling") cooling.push_back(&p);
+    b.used.push_back(&p);
+    if (branches[k] == ModelBranch::kHeating) b.heating.push_back(&p);
+    if (branches[k] == ModelBranch::kCooling) b.cooling.push_back(&p);
   }
-  sum.heating_plateaus = static_cast<int>(heating.size());
-  sum.cooling_plateaus = static_cast<int>(cooling.size());
-  const std::vector<const PlateauFit*>* model_plateaus = &used;
-  if (options.branch == ThermalOptions::Branch::kHeating) model_plateaus = &heating;
-  if (options.branch == ThermalOptions::Branch::kCooling) model_plateaus = &cooling;
-  sum.branch = BranchName(options.branch);
+  sum->heating_plateaus = static_cast<int>(b.heating.size());
+  sum->cooling_plateaus = static_cast<int>(b.cooling.size());
+  return b;
+}
+
+// The hysteresis report into `model` when both branches have 2 plateaus
+// and overlap in temperature.
+void AddHysteresis(const ThermalOptions& options, const BranchPlateaus& b, ThermalModel* model,
+                   ThermalSummary* sum) {
+  if (!options.hysteresis || b.heating.size() < 2 || b.cooling.size() < 2) return;
+  double h_lo, h_hi, c_lo, c_hi;
+  TempRange(b.heating, &h_lo, &h_hi);
+  TempRange(b.cooling, &c_lo, &c_hi);
+  if (std::min(h_hi, c_hi) >= std::max(h_lo, c_lo)) {
+    model->hysteresis = Hysteresis(options, b.heating, b.cooling, *model);
+    sum->hysteresis_params = model->hysteresis->significant_params;
+  } else {
+    sum->warnings.push_back(
+        "heating and cooling branches do not overlap in temperature; no "
+        "hysteresis report");
+  }
+}
+
+}  // namespace
+
+ThermalModel FitThermalModel(const ThermalOptions& options, const FitArtifact& fit,
+                             ThermalSummary* summary) {
+  ThermalSummary local;
+  ThermalSummary& sum = summary ? *summary : local;
+  sum = ThermalSummary{};
+  ValidateOptions(options);
+  const BranchPlateaus b = SortPlateaus(options, fit, &sum);
+  const std::vector<const PlateauFit*>* model_plateaus = &b.used;
+  if (options.branch == ThermalOptions::Branch::kHeating) model_plateaus = &b.heating;
+  if (options.branch == ThermalOptions::Branch::kCooling) model_plateaus = &b.cooling;
+  sum.branch = options.branch;
   if (model_plateaus->empty()) {
-    if (used.empty()) {
+    if (b.used.empty()) {
       throw Error(ErrorKind::kInput, "no converged plateau fits to regress on temperature",
                   "check the fit stage's summary");
     }
-    throw Error(ErrorKind::kInput,
-                std::string("the sweep has no converged ") + sum.branch + " plateaus",
-                "write the pooled model or the other branch");
+    throw Error(
+        ErrorKind::kInput,
+        std::string("the sweep has no converged ") + ModelBranchName(sum.branch) + " plateaus",
+        "write the pooled model or the other branch");
   }
   sum.plateaus_used = static_cast<int>(model_plateaus->size());
   for (const PlateauFit* p : *model_plateaus) sum.model_plateaus.push_back(p->plateau);
@@ -419,23 +431,18 @@ ThermalModel FitThermalModel(const ThermalOptions& options, const FitArtifact& f
   model.unit_id = fit.unit_id;
   model.units = fit.units;
   model.t_ref_c = options.t_ref_c;
-  model.t_min_c = std::numeric_limits<double>::infinity();
-  model.t_max_c = -std::numeric_limits<double>::infinity();
-  for (const PlateauFit* p : *model_plateaus) {
-    model.t_min_c = std::min(model.t_min_c, p->temp_c);
-    model.t_max_c = std::max(model.t_max_c, p->temp_c);
-  }
+  TempRange(*model_plateaus, &model.t_min_c, &model.t_max_c);
   model.criterion = CriterionName(options.criterion);
-  model.method = "two_stage";
+  model.method = ModelMethod::kTwoStage;
   model.branch = sum.branch;
   const double span = model.t_max_c - model.t_min_c;
   ThermalOptions regress_options = options;
   if (model_plateaus->size() < 2 || span < options.min_span_c) {
-    const std::string what =
-        std::to_string(model_plateaus->size()) + " usable plateau" +
-        (model_plateaus->size() == 1 ? "" : "s") + " spanning " + FormatDouble(span) +
-        " degC (a temperature model needs at least 2 plateaus " +
-        FormatDouble(options.min_span_c) + " degC apart)";
+    const std::string what = std::to_string(model_plateaus->size()) + " usable plateau" +
+                             (model_plateaus->size() == 1 ? "" : "s") + " spanning " +
+                             FormatDouble(span) +
+                             " degC (a temperature model needs at least 2 plateaus " +
+                             FormatDouble(options.min_span_c) + " degC apart)";
     if (!options.allow_constant) {
       throw Error(ErrorKind::kInput, "the sweep has " + what,
                   "add plateaus at other temperatures, or pass --constant to write a "
@@ -444,7 +451,7 @@ ThermalModel FitThermalModel(const ThermalOptions& options, const FitArtifact& f
     sum.warnings.push_back("constant model: the sweep has " + what);
     regress_options.fixed_order = 0;
     regress_options.orders.reset();
-    model.method = "constant";
+    model.method = ModelMethod::kConstant;
   }
   Regress(regress_options, *model_plateaus,
           regress_options.orders ? &*regress_options.orders : nullptr, true, &model);
@@ -455,31 +462,7 @@ ThermalModel FitThermalModel(const ThermalOptions& options, const FitArtifact& f
       sum.loo_rms[si][i] = model.params[si][i].loo_rms;
     }
   }
-
-  if (options.hysteresis && heating.size() >= 2 && cooling.size() >= 2) {
-    const double overlap_lo =
-        std::max((*std::min_element(heating.begin(), heating.end(),
-                                    [](auto* a, auto* b) { return a->temp_c < b->temp_c; }))
-                     ->temp_c,
-                 (*std::min_element(cooling.begin(), cooling.end(), [](auto* a, auto* b) {
-                   return a->temp_c < b->temp_c;
-                 }))->temp_c);
-    const double overlap_hi =
-        std::min((*std::max_element(heating.begin(), heating.end(),
-                                    [](auto* a, auto* b) { return a->temp_c < b->temp_c; }))
-                     ->temp_c,
-                 (*std::max_element(cooling.begin(), cooling.end(), [](auto* a, auto* b) {
-                   return a->temp_c < b->temp_c;
-                 }))->temp_c);
-    if (overlap_hi >= overlap_lo) {
-      model.hysteresis = Hysteresis(options, fit, heating, cooling, model);
-      sum.hysteresis_params = model.hysteresis->significant_params;
-    } else {
-      sum.warnings.push_back(
-          "heating and cooling branches do not overlap in temperature; no "
-          "hysteresis report");
-    }
-  }
+  AddHysteresis(options, b, &model, &sum);
   return model;
 }
 
