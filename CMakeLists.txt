@@ -115,14 +115,14 @@ if(CHAMBERCAL_FUZZ)
 endif()
 
 # Build time: nearly every source includes Eigen and the same standard headers
-# (the tests also GoogleTest), about 2 s of parsing per file at every
-# optimisation level. They are parsed once per build into two precompiled
-# headers, one for the libraries and executables and one for the test
-# binaries, which every such target reuses (REUSE_FROM). The compiled code is
-# the same; only GCC is set up (a precompiled header GCC finds unusable is
-# ignored with a warning and the headers are parsed as usual). Configure with
-# -DCHAMBERCAL_PRECOMPILE_HEADERS=OFF to check that every source includes what
-# it uses.
+# (the tests also GoogleTest), and parsing them is a large part of every
+# file's compile time at any optimisation level. They are parsed once per
+# build into two precompiled headers, one for the libraries and executables
+# and one for the test binaries, which every such target reuses (REUSE_FROM).
+# The compiled code is the same; only GCC is set up (a precompiled header GCC
+# finds unusable is ignored with a warning and the headers are parsed as
+# usual). Configure with -DCHAMBERCAL_PRECOMPILE_HEADERS=OFF to check that
+# every source includes what it uses.
 if(CHAMBERCAL_PRECOMPILE_HEADERS AND CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
   set(_pch_headers
     <algorithm> <array> <chrono> <cmath> <cstdint> <cstdio> <cstdlib> <cstring> <filesystem>
@@ -142,8 +142,8 @@ if(CHAMBERCAL_PRECOMPILE_HEADERS AND CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
                                                       GTest::gtest)
     target_precompile_headers(chambercal_test_pch PRIVATE ${_pch_headers} <gtest/gtest.h>)
   endif()
-  # Every library and executable of the project except the OpenImageIO module
-  # (position-independent code, a different compilation).
+  # Every static library and executable of the project (a shared library
+  # would need position-independent code, a different compilation).
   set(_pch_dirs core ingest fit thermal report datasets app examples)
   if(CHAMBERCAL_BUILD_TESTS)
     list(APPEND _pch_dirs tests)

@@ -14,8 +14,8 @@ target_compile_definitions(chambercal PRIVATE CHAMBERCAL_VERSION="${PROJECT_VERS
 target_link_libraries(chambercal PRIVATE
   chambercal_core chambercal_ingest chambercal_fit chambercal_thermal
   chambercal_report chambercal_datasets CLI11::CLI11)
-# Build time: every command source includes CLI11 (app/commands.h), whose
-# header-only Debian build costs about 9 s of compilation per source at -O3,
-# mostly for objects every source defines again. A unity build compiles the
-# nine sources as two files (two, so that -j2 still has two to build).
+# Build time: every command source includes CLI11 (app/commands.h), a
+# header-only library whose objects each source would compile again. A unity
+# build compiles the nine sources as two files (two, so that -j2 still has
+# two to build).
 set_target_properties(chambercal PROPERTIES UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE 5)

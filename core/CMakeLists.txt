@@ -5,7 +5,6 @@ add_library(chambercal_core
   gravity.cc
   json_reader.cc
   json_writer.cc
-  module_loader.cc
   pose_plan.cc
   profile.cc
   sensor_model.cc
@@ -13,10 +12,9 @@ add_library(chambercal_core
 )
 target_include_directories(chambercal_core PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(chambercal_core PUBLIC Eigen3::Eigen
-  PRIVATE nlohmann_json::nlohmann_json ${CMAKE_DL_LIBS})
+  PRIVATE nlohmann_json::nlohmann_json)
 
 chambercal_add_test(core_test
   SOURCES sensor_model_test.cc artifacts_test.cc gravity_test.cc json_reader_test.cc
           json_writer_test.cc
-          module_loader_test.cc
   LIBS chambercal_core nlohmann_json::nlohmann_json)

@@ -1,6 +1,7 @@
 add_library(chambercal_fit
   fit_stage.cc
   fit_util.cc
+  ipopt_solver.cc
   least_squares.cc
   reference_free.cc
   robust_loss.cc
@@ -8,19 +9,9 @@ add_library(chambercal_fit
   static_fit.cc
 )
 target_include_directories(chambercal_fit PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(chambercal_fit PUBLIC chambercal_core)
-
-# Ipopt (with MUMPS, BLAS/LAPACK and the Fortran runtime) in a module of its
-# own beside the binary, which SolveLeastSquares loads on first use
-# (fit/ipopt_module.h, core/module_loader.h): the other stages start without
-# those libraries.
-add_library(chambercal_ipopt MODULE ipopt_module.cc)
-target_include_directories(chambercal_ipopt PRIVATE ${PROJECT_SOURCE_DIR})
-target_link_libraries(chambercal_ipopt PRIVATE PkgConfig::IPOPT)
-set_target_properties(chambercal_ipopt PROPERTIES LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/app)
-target_compile_definitions(chambercal_fit PRIVATE
-  CHAMBERCAL_IPOPT_MODULE_BUILD_PATH="$<TARGET_FILE:chambercal_ipopt>")
-add_dependencies(chambercal_fit chambercal_ipopt)
+# Ipopt (with MUMPS and BLAS/LAPACK) is private: only ipopt_solver.cc
+# includes its headers, behind the types of least_squares.h.
+target_link_libraries(chambercal_fit PUBLIC chambercal_core PRIVATE PkgConfig::IPOPT)
 
 # Synthetic reference-free plateaus (static poses and the motions between
 # them) for the tests, the Monte-Carlo study and the benchmarks.
@@ -29,8 +20,8 @@ target_include_directories(chambercal_fit_testing PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(chambercal_fit_testing PUBLIC chambercal_fit chambercal_core)
 
 chambercal_add_test(fit_test
-  SOURCES least_squares_test.cc static_fit_test.cc rotation_test.cc reference_free_test.cc
-          fit_stage_test.cc
+  SOURCES least_squares_test.cc ipopt_options_file_test.cc static_fit_test.cc rotation_test.cc
+          reference_free_test.cc fit_stage_test.cc
   LIBS chambercal_fit chambercal_fit_testing)
 
 if(CHAMBERCAL_BUILD_BENCHMARKS)

@@ -6,25 +6,9 @@
 #include <string>
 
 #include "core/error.h"
-#include "core/module_loader.h"
-#include "fit/ipopt_module.h"
-
-#ifndef CHAMBERCAL_IPOPT_MODULE_BUILD_PATH
-#define CHAMBERCAL_IPOPT_MODULE_BUILD_PATH ""
-#endif
+#include "fit/ipopt_solver.h"
 
 namespace chambercal {
-namespace {
-
-// The Ipopt module, loaded the first time a problem is solved.
-const IpoptModule& Module() {
-  static const auto* const module = static_cast<const IpoptModule*>(
-      LoadModuleTable(kIpoptModuleFile, "CHAMBERCAL_IPOPT_MODULE",
-                      CHAMBERCAL_IPOPT_MODULE_BUILD_PATH, kIpoptModuleEntry, kIpoptModuleSignature));
-  return *module;
-}
-
-}  // namespace
 
 int CheckJacobian(const LeastSquaresProblem& problem, const std::vector<double>& x,
                   double relative_tolerance) {
@@ -107,7 +91,7 @@ SolverSummary SolveLeastSquares(const SolverOptions& options, const LeastSquares
     summary.derivative_check_errors =
         CheckJacobian(problem, *x, options.derivative_check_tolerance);
   }
-  Module().solve(options, problem, x, &summary);
+  SolveWithIpopt(options, problem, x, &summary);
   return summary;
 }
 

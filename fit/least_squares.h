@@ -1,6 +1,5 @@
 // A bound-constrained nonlinear least-squares problem solved by Ipopt, behind
-// the project's own types (no Ipopt header leaks out of ipopt_module.cc, the
-// module that solves it, see ipopt_module.h).
+// the project's own types (no Ipopt header leaks out of ipopt_solver.cc).
 //
 //   minimise  f(x) = 1/2 * sum_i r_i(x)^2   subject to  lower <= x <= upper
 //
@@ -47,8 +46,8 @@ struct SolverOptions {
   // Ipopt `acceptable_tol`: reported as "acceptable" (usable, flagged) when
   // the error stays below it for 15 iterations but `tolerance` is not reached.
   double acceptable_tolerance = 1e-6;
-  // Ipopt `max_cpu_time` [s]: in chambercal the wall time of one solve (see
-  // Ipopt::CpuTime in ipopt_module.cc).
+  // Ipopt `max_cpu_time` [s]: limit on the CPU time of one solve (the user
+  // time of the process, as Ipopt measures it).
   double max_cpu_time_s = 60;
   // The start point is (close to) the optimum, e.g. from a closed-form
   // solve: start the barrier parameter at 1e-9 and keep the start point

@@ -1,10 +1,12 @@
 #include "report/datasheet_pdf.h"
 
+#include <cairo-pdf.h>
+#include <cairo.h>
+
 #include <algorithm>
 #include <cmath>
 
 #include "core/error.h"
-#include "report/cairo_api.h"
 #include "report/text.h"
 
 namespace chambercal::report {
@@ -18,29 +20,29 @@ constexpr double kCaptionFont = 7.8;
 constexpr double kCellPad = 3.5;
 
 void SetFont(cairo_t* cr, double size, bool bold = false, bool italic = false) {
-  Cairo().cairo_select_font_face(cr, kFontFamily,
+  cairo_select_font_face(cr, kFontFamily,
                          italic ? CAIRO_FONT_SLANT_OBLIQUE : CAIRO_FONT_SLANT_NORMAL,
                          bold ? CAIRO_FONT_WEIGHT_BOLD : CAIRO_FONT_WEIGHT_NORMAL);
-  Cairo().cairo_set_font_size(cr, size);
+  cairo_set_font_size(cr, size);
 }
 
-void SetRgb(cairo_t* cr, const Color& c) { Cairo().cairo_set_source_rgba(cr, c.r, c.g, c.b, c.a); }
+void SetRgb(cairo_t* cr, const Color& c) { cairo_set_source_rgba(cr, c.r, c.g, c.b, c.a); }
 
 double Width(cairo_t* cr, const std::string& s) {
   cairo_text_extents_t e;
-  Cairo().cairo_text_extents(cr, s.c_str(), &e);
+  cairo_text_extents(cr, s.c_str(), &e);
   return e.x_advance;
 }
 
 double LineHeight(cairo_t* cr) {
   cairo_font_extents_t fe;
-  Cairo().cairo_font_extents(cr, &fe);
+  cairo_font_extents(cr, &fe);
   return fe.ascent + fe.descent;
 }
 
 double Ascent(cairo_t* cr) {
   cairo_font_extents_t fe;
-  Cairo().cairo_font_extents(cr, &fe);
+  cairo_font_extents(cr, &fe);
   return fe.ascent;
 }
 
@@ -101,11 +103,11 @@ class Flow {
  public:
   Flow(cairo_t* cr, const Document& doc, const PdfOptions& o, int total_pages, bool draw)
       : cr_(cr), doc_(doc), o_(o), total_(total_pages), draw_(draw) {
-    cairo_font_options_t* fo = Cairo().cairo_font_options_create();
-    Cairo().cairo_font_options_set_hint_style(fo, CAIRO_HINT_STYLE_NONE);
-    Cairo().cairo_font_options_set_hint_metrics(fo, CAIRO_HINT_METRICS_OFF);
-    Cairo().cairo_set_font_options(cr_, fo);
-    Cairo().cairo_font_options_destroy(fo);
+    cairo_font_options_t* fo = cairo_font_options_create();
+    cairo_font_options_set_hint_style(fo, CAIRO_HINT_STYLE_NONE);
+    cairo_font_options_set_hint_metrics(fo, CAIRO_HINT_METRICS_OFF);
+    cairo_set_font_options(cr_, fo);
+    cairo_font_options_destroy(fo);
     left_ = o_.margin_pt;
     width_ = o_.page_width_pt - 2 * o_.margin_pt;
     bottom_ = o_.page_height_pt - o_.margin_pt;
@@ -144,36 +146,36 @@ class Flow {
     y_ = top_;
     // Footer.
     SetFont(cr_, 7.2);
-    Cairo().cairo_set_source_rgb(cr_, 0.45, 0.45, 0.45);
+    cairo_set_source_rgb(cr_, 0.45, 0.45, 0.45);
     const double fy = o_.page_height_pt - o_.margin_pt * 0.55;
-    Cairo().cairo_move_to(cr_, left_, fy);
-    Cairo().cairo_show_text(cr_, Ellipsize(cr_, SanitizeUtf8(doc_.footer), width_ * 0.75).c_str());
+    cairo_move_to(cr_, left_, fy);
+    cairo_show_text(cr_, Ellipsize(cr_, SanitizeUtf8(doc_.footer), width_ * 0.75).c_str());
     const std::string pg =
         "page " + std::to_string(page_) + " of " + std::to_string(std::max(total_, page_));
-    Cairo().cairo_move_to(cr_, left_ + width_ - Width(cr_, pg), fy);
-    Cairo().cairo_show_text(cr_, pg.c_str());
-    Cairo().cairo_set_line_width(cr_, 0.5);
-    Cairo().cairo_move_to(cr_, left_, fy - 9);
-    Cairo().cairo_line_to(cr_, left_ + width_, fy - 9);
-    Cairo().cairo_stroke(cr_);
+    cairo_move_to(cr_, left_ + width_ - Width(cr_, pg), fy);
+    cairo_show_text(cr_, pg.c_str());
+    cairo_set_line_width(cr_, 0.5);
+    cairo_move_to(cr_, left_, fy - 9);
+    cairo_line_to(cr_, left_ + width_, fy - 9);
+    cairo_stroke(cr_);
     if (page_ > 1) {
       // Running header: unit and verdict on every page.
       SetFont(cr_, 7.6, true);
-      Cairo().cairo_set_source_rgb(cr_, 0.3, 0.3, 0.3);
+      cairo_set_source_rgb(cr_, 0.3, 0.3, 0.3);
       const std::string t = SanitizeUtf8(doc_.title);
-      Cairo().cairo_move_to(cr_, left_, top_ + 6);
-      Cairo().cairo_show_text(cr_, Ellipsize(cr_, t, width_ * 0.8).c_str());
+      cairo_move_to(cr_, left_, top_ + 6);
+      cairo_show_text(cr_, Ellipsize(cr_, t, width_ * 0.8).c_str());
       if (doc_.has_verdict) {
         const std::string v = doc_.pass ? "PASS" : "FAIL";
         SetRgb(cr_, doc_.pass ? PassColor() : FailColor());
-        Cairo().cairo_move_to(cr_, left_ + width_ - Width(cr_, v), top_ + 6);
-        Cairo().cairo_show_text(cr_, v.c_str());
+        cairo_move_to(cr_, left_ + width_ - Width(cr_, v), top_ + 6);
+        cairo_show_text(cr_, v.c_str());
       }
       y_ = top_ + 16;
     }
   }
 
-  void EndPage() { Cairo().cairo_show_page(cr_); }
+  void EndPage() { cairo_show_page(cr_); }
 
   void NewPage() {
     EndPage();
@@ -190,48 +192,48 @@ class Flow {
     const double badge_w = doc_.has_verdict ? 150 : 0, badge_h = 74;
     const double text_w = width_ - badge_w - (doc_.has_verdict ? 16 : 0);
     SetFont(cr_, kTitleFont, true);
-    Cairo().cairo_set_source_rgb(cr_, 0.08, 0.08, 0.08);
+    cairo_set_source_rgb(cr_, 0.08, 0.08, 0.08);
     double ty = y_;
     for (const auto& line : Wrap(cr_, SanitizeUtf8(doc_.title), text_w)) {
-      Cairo().cairo_move_to(cr_, left_, ty + Ascent(cr_));
-      Cairo().cairo_show_text(cr_, line.c_str());
+      cairo_move_to(cr_, left_, ty + Ascent(cr_));
+      cairo_show_text(cr_, line.c_str());
       ty += LineHeight(cr_) + 2;
     }
     SetFont(cr_, kBodyFont);
-    Cairo().cairo_set_source_rgb(cr_, 0.25, 0.25, 0.25);
+    cairo_set_source_rgb(cr_, 0.25, 0.25, 0.25);
     ty += 3;
     for (const auto& line : Wrap(cr_, SanitizeUtf8(doc_.subtitle), text_w)) {
-      Cairo().cairo_move_to(cr_, left_, ty + Ascent(cr_));
-      Cairo().cairo_show_text(cr_, line.c_str());
+      cairo_move_to(cr_, left_, ty + Ascent(cr_));
+      cairo_show_text(cr_, line.c_str());
       ty += LineHeight(cr_) + 1.5;
     }
     if (doc_.has_verdict) {
       const double bx = left_ + width_ - badge_w, by = y_;
       const double r = 9;
-      Cairo().cairo_new_sub_path(cr_);
-      Cairo().cairo_arc(cr_, bx + badge_w - r, by + r, r, -M_PI / 2, 0);
-      Cairo().cairo_arc(cr_, bx + badge_w - r, by + badge_h - r, r, 0, M_PI / 2);
-      Cairo().cairo_arc(cr_, bx + r, by + badge_h - r, r, M_PI / 2, M_PI);
-      Cairo().cairo_arc(cr_, bx + r, by + r, r, M_PI, 1.5 * M_PI);
-      Cairo().cairo_close_path(cr_);
+      cairo_new_sub_path(cr_);
+      cairo_arc(cr_, bx + badge_w - r, by + r, r, -M_PI / 2, 0);
+      cairo_arc(cr_, bx + badge_w - r, by + badge_h - r, r, 0, M_PI / 2);
+      cairo_arc(cr_, bx + r, by + badge_h - r, r, M_PI / 2, M_PI);
+      cairo_arc(cr_, bx + r, by + r, r, M_PI, 1.5 * M_PI);
+      cairo_close_path(cr_);
       SetRgb(cr_, doc_.pass ? PassColor() : FailColor());
-      Cairo().cairo_fill(cr_);
-      Cairo().cairo_set_source_rgb(cr_, 1, 1, 1);
+      cairo_fill(cr_);
+      cairo_set_source_rgb(cr_, 1, 1, 1);
       SetFont(cr_, 36, true);
       const std::string word = doc_.pass ? "PASS" : "FAIL";
-      Cairo().cairo_move_to(cr_, bx + (badge_w - Width(cr_, word)) / 2, by + 44);
-      Cairo().cairo_show_text(cr_, word.c_str());
+      cairo_move_to(cr_, bx + (badge_w - Width(cr_, word)) / 2, by + 44);
+      cairo_show_text(cr_, word.c_str());
       SetFont(cr_, 8);
       const std::string d = Ellipsize(cr_, SanitizeUtf8(doc_.verdict_detail), badge_w - 12);
-      Cairo().cairo_move_to(cr_, bx + (badge_w - Width(cr_, d)) / 2, by + 62);
-      Cairo().cairo_show_text(cr_, d.c_str());
+      cairo_move_to(cr_, bx + (badge_w - Width(cr_, d)) / 2, by + 62);
+      cairo_show_text(cr_, d.c_str());
     }
     y_ = std::max(ty, y_ + (doc_.has_verdict ? badge_h : 0)) + 8;
-    Cairo().cairo_set_source_rgb(cr_, 0.2, 0.2, 0.2);
-    Cairo().cairo_set_line_width(cr_, 1.6);
-    Cairo().cairo_move_to(cr_, left_, y_);
-    Cairo().cairo_line_to(cr_, left_ + width_, y_);
-    Cairo().cairo_stroke(cr_);
+    cairo_set_source_rgb(cr_, 0.2, 0.2, 0.2);
+    cairo_set_line_width(cr_, 1.6);
+    cairo_move_to(cr_, left_, y_);
+    cairo_line_to(cr_, left_ + width_, y_);
+    cairo_stroke(cr_);
     y_ += 8;
     if (!doc_.warnings.empty()) {
       SetFont(cr_, kBodyFont);
@@ -241,22 +243,22 @@ class Flow {
       }
       const double lh = LineHeight(cr_) + 1.5;
       const double h = lh * static_cast<double>(lines.size()) + 10 + lh;
-      Cairo().cairo_rectangle(cr_, left_, y_, width_, h);
-      Cairo().cairo_set_source_rgb(cr_, 1.0, 0.957, 0.898);
-      Cairo().cairo_fill(cr_);
-      Cairo().cairo_rectangle(cr_, left_, y_, 3.5, h);
-      Cairo().cairo_set_source_rgb(cr_, 0.9, 0.62, 0);
-      Cairo().cairo_fill(cr_);
+      cairo_rectangle(cr_, left_, y_, width_, h);
+      cairo_set_source_rgb(cr_, 1.0, 0.957, 0.898);
+      cairo_fill(cr_);
+      cairo_rectangle(cr_, left_, y_, 3.5, h);
+      cairo_set_source_rgb(cr_, 0.9, 0.62, 0);
+      cairo_fill(cr_);
       SetFont(cr_, kBodyFont, true);
-      Cairo().cairo_set_source_rgb(cr_, 0.1, 0.1, 0.1);
+      cairo_set_source_rgb(cr_, 0.1, 0.1, 0.1);
       double ly = y_ + 5;
-      Cairo().cairo_move_to(cr_, left_ + 10, ly + Ascent(cr_));
-      Cairo().cairo_show_text(cr_, "Warnings");
+      cairo_move_to(cr_, left_ + 10, ly + Ascent(cr_));
+      cairo_show_text(cr_, "Warnings");
       ly += lh;
       SetFont(cr_, kBodyFont);
       for (const auto& l : lines) {
-        Cairo().cairo_move_to(cr_, left_ + 10, ly + Ascent(cr_));
-        Cairo().cairo_show_text(cr_, l.c_str());
+        cairo_move_to(cr_, left_ + 10, ly + Ascent(cr_));
+        cairo_show_text(cr_, l.c_str());
         ly += lh;
       }
       y_ += h + 8;
@@ -268,15 +270,15 @@ class Flow {
     const double h = LineHeight(cr_) + 8;
     Ensure(h + 90);  // keep a heading with the start of what follows
     y_ += 6;
-    Cairo().cairo_set_source_rgb(cr_, 0.08, 0.08, 0.08);
-    Cairo().cairo_move_to(cr_, left_, y_ + Ascent(cr_));
-    Cairo().cairo_show_text(cr_, Ellipsize(cr_, SanitizeUtf8(text), width_).c_str());
+    cairo_set_source_rgb(cr_, 0.08, 0.08, 0.08);
+    cairo_move_to(cr_, left_, y_ + Ascent(cr_));
+    cairo_show_text(cr_, Ellipsize(cr_, SanitizeUtf8(text), width_).c_str());
     y_ += LineHeight(cr_) + 2;
-    Cairo().cairo_set_source_rgb(cr_, 0.75, 0.75, 0.75);
-    Cairo().cairo_set_line_width(cr_, 0.6);
-    Cairo().cairo_move_to(cr_, left_, y_);
-    Cairo().cairo_line_to(cr_, left_ + width_, y_);
-    Cairo().cairo_stroke(cr_);
+    cairo_set_source_rgb(cr_, 0.75, 0.75, 0.75);
+    cairo_set_line_width(cr_, 0.6);
+    cairo_move_to(cr_, left_, y_);
+    cairo_line_to(cr_, left_ + width_, y_);
+    cairo_stroke(cr_);
     y_ += 5;
   }
 
@@ -285,9 +287,9 @@ class Flow {
     const double lh = LineHeight(cr_) + 1.5;
     for (const auto& line : Wrap(cr_, SanitizeUtf8(text), width_)) {
       Ensure(lh);
-      Cairo().cairo_set_source_rgb(cr_, italic ? 0.3 : 0.1, italic ? 0.3 : 0.1, italic ? 0.3 : 0.1);
-      Cairo().cairo_move_to(cr_, left_, y_ + Ascent(cr_));
-      Cairo().cairo_show_text(cr_, line.c_str());
+      cairo_set_source_rgb(cr_, italic ? 0.3 : 0.1, italic ? 0.3 : 0.1, italic ? 0.3 : 0.1);
+      cairo_move_to(cr_, left_, y_ + Ascent(cr_));
+      cairo_show_text(cr_, line.c_str());
       y_ += lh;
     }
     y_ += 4;
@@ -335,15 +337,15 @@ class Flow {
 
   void TableHeader(const Table& t, const std::vector<double>& w, double row_h) {
     double x = left_;
-    Cairo().cairo_rectangle(cr_, left_, y_, Sum(w), row_h);
-    Cairo().cairo_set_source_rgb(cr_, 0.92, 0.92, 0.92);
-    Cairo().cairo_fill(cr_);
+    cairo_rectangle(cr_, left_, y_, Sum(w), row_h);
+    cairo_set_source_rgb(cr_, 0.92, 0.92, 0.92);
+    cairo_fill(cr_);
     SetFont(cr_, kTableFont, true);
-    Cairo().cairo_set_source_rgb(cr_, 0.1, 0.1, 0.1);
+    cairo_set_source_rgb(cr_, 0.1, 0.1, 0.1);
     for (size_t i = 0; i < t.header.size() && i < w.size(); ++i) {
       const std::string s = Ellipsize(cr_, SanitizeUtf8(t.header[i]), w[i] - 2 * kCellPad);
-      Cairo().cairo_move_to(cr_, x + kCellPad, y_ + (row_h + Ascent(cr_)) / 2 - 1);
-      Cairo().cairo_show_text(cr_, s.c_str());
+      cairo_move_to(cr_, x + kCellPad, y_ + (row_h + Ascent(cr_)) / 2 - 1);
+      cairo_show_text(cr_, s.c_str());
       x += w[i];
     }
     y_ += row_h;
@@ -366,10 +368,10 @@ class Flow {
     auto title = [&](bool continued) {
       if (t.title.empty()) return;
       SetFont(cr_, kBodyFont, true);
-      Cairo().cairo_set_source_rgb(cr_, 0.1, 0.1, 0.1);
-      Cairo().cairo_move_to(cr_, left_, y_ + Ascent(cr_));
+      cairo_set_source_rgb(cr_, 0.1, 0.1, 0.1);
+      cairo_move_to(cr_, left_, y_ + Ascent(cr_));
       const std::string s = SanitizeUtf8(t.title) + (continued ? " (continued)" : "");
-      Cairo().cairo_show_text(cr_, Ellipsize(cr_, s, width_).c_str());
+      cairo_show_text(cr_, Ellipsize(cr_, s, width_).c_str());
       y_ += title_h;
     };
     title(false);
@@ -385,9 +387,9 @@ class Flow {
       for (size_t i = 0; i < row.size() && i < w.size(); ++i) {
         const Cell& c = row[i];
         if (c.cls == CellClass::kFail) {
-          Cairo().cairo_rectangle(cr_, x, y_, w[i], row_h);
-          Cairo().cairo_set_source_rgb(cr_, 0.992, 0.925, 0.925);
-          Cairo().cairo_fill(cr_);
+          cairo_rectangle(cr_, x, y_, w[i], row_h);
+          cairo_set_source_rgb(cr_, 0.992, 0.925, 0.925);
+          cairo_fill(cr_);
         }
         const bool bold =
             c.cls == CellClass::kPass || c.cls == CellClass::kFail || c.cls == CellClass::kStrong;
@@ -400,22 +402,22 @@ class Flow {
             SetRgb(cr_, FailColor());
             break;
           case CellClass::kMuted:
-            Cairo().cairo_set_source_rgb(cr_, 0.45, 0.45, 0.45);
+            cairo_set_source_rgb(cr_, 0.45, 0.45, 0.45);
             break;
           default:
-            Cairo().cairo_set_source_rgb(cr_, 0.1, 0.1, 0.1);
+            cairo_set_source_rgb(cr_, 0.1, 0.1, 0.1);
         }
         const std::string s = Ellipsize(cr_, SanitizeUtf8(c.text), w[i] - 2 * kCellPad);
-        Cairo().cairo_move_to(cr_, x + kCellPad, y_ + (row_h + Ascent(cr_)) / 2 - 1);
-        Cairo().cairo_show_text(cr_, s.c_str());
+        cairo_move_to(cr_, x + kCellPad, y_ + (row_h + Ascent(cr_)) / 2 - 1);
+        cairo_show_text(cr_, s.c_str());
         x += w[i];
       }
       y_ += row_h;
-      Cairo().cairo_set_source_rgb(cr_, 0.85, 0.85, 0.85);
-      Cairo().cairo_set_line_width(cr_, 0.4);
-      Cairo().cairo_move_to(cr_, left_, y_);
-      Cairo().cairo_line_to(cr_, left_ + Sum(w), y_);
-      Cairo().cairo_stroke(cr_);
+      cairo_set_source_rgb(cr_, 0.85, 0.85, 0.85);
+      cairo_set_line_width(cr_, 0.4);
+      cairo_move_to(cr_, left_, y_);
+      cairo_line_to(cr_, left_ + Sum(w), y_);
+      cairo_stroke(cr_);
     }
     y_ += 3;
     if (!t.note.empty()) Paragraph(t.note, kCaptionFont, true);
@@ -437,19 +439,19 @@ class Flow {
     }
     Ensure(h + cap_h);
     if (draw_) {
-      Cairo().cairo_save(cr_);
+      cairo_save(cr_);
       const double fw = f.width_pt * scale;
-      Cairo().cairo_translate(cr_, left_ + (width_ - fw) / 2, y_);
-      Cairo().cairo_scale(cr_, scale, scale);
+      cairo_translate(cr_, left_ + (width_ - fw) / 2, y_);
+      cairo_scale(cr_, scale, scale);
       f.figure.Draw(cr_, 0, 0, f.width_pt, f.height_pt);
-      Cairo().cairo_restore(cr_);
+      cairo_restore(cr_);
     }
     y_ += h + 2;
     SetFont(cr_, kCaptionFont, false, true);
-    Cairo().cairo_set_source_rgb(cr_, 0.3, 0.3, 0.3);
+    cairo_set_source_rgb(cr_, 0.3, 0.3, 0.3);
     for (const auto& line : caption) {
-      Cairo().cairo_move_to(cr_, left_, y_ + Ascent(cr_));
-      Cairo().cairo_show_text(cr_, line.c_str());
+      cairo_move_to(cr_, left_, y_ + Ascent(cr_));
+      cairo_show_text(cr_, line.c_str());
       y_ += LineHeight(cr_) + 1.5;
     }
     y_ += 8;
@@ -466,27 +468,27 @@ class Flow {
 
 int RenderPass(const Document& doc, const PdfOptions& o, int total, bool draw, std::string* out) {
   cairo_surface_t* surface = out != nullptr
-                                 ? Cairo().cairo_pdf_surface_create_for_stream(
+                                 ? cairo_pdf_surface_create_for_stream(
                                        AppendToString, out, o.page_width_pt, o.page_height_pt)
-                                 : Cairo().cairo_pdf_surface_create_for_stream(
+                                 : cairo_pdf_surface_create_for_stream(
                                        Discard, nullptr, o.page_width_pt, o.page_height_pt);
   // Deterministic output: a fixed creation date instead of the current time.
-  Cairo().cairo_pdf_surface_set_metadata(surface, CAIRO_PDF_METADATA_CREATE_DATE, "2000-01-01T00:00:00Z");
-  Cairo().cairo_pdf_surface_set_metadata(surface, CAIRO_PDF_METADATA_TITLE,
+  cairo_pdf_surface_set_metadata(surface, CAIRO_PDF_METADATA_CREATE_DATE, "2000-01-01T00:00:00Z");
+  cairo_pdf_surface_set_metadata(surface, CAIRO_PDF_METADATA_TITLE,
                                  SanitizeUtf8(doc.title).c_str());
-  Cairo().cairo_pdf_surface_set_metadata(surface, CAIRO_PDF_METADATA_CREATOR, "chambercal report");
-  cairo_t* cr = Cairo().cairo_create(surface);
+  cairo_pdf_surface_set_metadata(surface, CAIRO_PDF_METADATA_CREATOR, "chambercal report");
+  cairo_t* cr = cairo_create(surface);
   Flow flow(cr, doc, o, total, draw);
   const int pages = flow.Run();
-  const cairo_status_t status = Cairo().cairo_status(cr);
-  Cairo().cairo_destroy(cr);
-  Cairo().cairo_surface_finish(surface);
-  const cairo_status_t sstatus = Cairo().cairo_surface_status(surface);
-  Cairo().cairo_surface_destroy(surface);
+  const cairo_status_t status = cairo_status(cr);
+  cairo_destroy(cr);
+  cairo_surface_finish(surface);
+  const cairo_status_t sstatus = cairo_surface_status(surface);
+  cairo_surface_destroy(surface);
   if (status != CAIRO_STATUS_SUCCESS || sstatus != CAIRO_STATUS_SUCCESS) {
     throw Error(ErrorKind::kInternal,
                 std::string("PDF rendering failed: ") +
-                    Cairo().cairo_status_to_string(status != CAIRO_STATUS_SUCCESS ? status : sstatus));
+                    cairo_status_to_string(status != CAIRO_STATUS_SUCCESS ? status : sstatus));
   }
   return pages;
 }

@@ -1,5 +1,7 @@
 #include "report/plot.h"
 
+#include <cairo.h>
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -7,8 +9,6 @@
 
 #include "core/atomic_file.h"
 #include "core/error.h"
-#include "report/cairo_api.h"
-#include "report/png_module.h"
 #include "report/text.h"
 
 namespace chambercal::report {
@@ -30,20 +30,20 @@ const Color kGridColor{0.88, 0.88, 0.88, 1};
 
 bool Finite(double v) { return std::isfinite(v); }
 
-void SetColor(cairo_t* cr, const Color& c) { Cairo().cairo_set_source_rgba(cr, c.r, c.g, c.b, c.a); }
+void SetColor(cairo_t* cr, const Color& c) { cairo_set_source_rgba(cr, c.r, c.g, c.b, c.a); }
 
 void SetFont(cairo_t* cr, double size, bool bold = false, bool italic = false) {
-  Cairo().cairo_select_font_face(cr, kFontFamily,
+  cairo_select_font_face(cr, kFontFamily,
                          italic ? CAIRO_FONT_SLANT_OBLIQUE : CAIRO_FONT_SLANT_NORMAL,
                          bold ? CAIRO_FONT_WEIGHT_BOLD : CAIRO_FONT_WEIGHT_NORMAL);
-  Cairo().cairo_set_font_size(cr, size);
+  cairo_set_font_size(cr, size);
 }
 
 double TextWidth(cairo_t* cr, const std::string& s) {
   if (s.empty()) return 0;
   const std::string clean = SanitizeUtf8(s);
   cairo_text_extents_t e;
-  Cairo().cairo_text_extents(cr, clean.c_str(), &e);
+  cairo_text_extents(cr, clean.c_str(), &e);
   return e.x_advance;
 }
 
@@ -56,9 +56,9 @@ void DrawText(cairo_t* cr, const std::string& s, double x, double y, HAlign h, V
   if (s.empty()) return;
   const std::string clean = SanitizeUtf8(s);
   cairo_font_extents_t fe;
-  Cairo().cairo_font_extents(cr, &fe);
+  cairo_font_extents(cr, &fe);
   cairo_text_extents_t te;
-  Cairo().cairo_text_extents(cr, clean.c_str(), &te);
+  cairo_text_extents(cr, clean.c_str(), &te);
   double bx = x;
   if (h == HAlign::kCenter) bx -= te.x_advance / 2;
   if (h == HAlign::kRight) bx -= te.x_advance;
@@ -66,13 +66,13 @@ void DrawText(cairo_t* cr, const std::string& s, double x, double y, HAlign h, V
   if (v == VAlign::kTop) by += fe.ascent;
   if (v == VAlign::kMiddle) by += (fe.ascent - fe.descent) / 2;
   if (v == VAlign::kBottom) by -= fe.descent;
-  Cairo().cairo_move_to(cr, bx, by);
-  Cairo().cairo_show_text(cr, clean.c_str());
+  cairo_move_to(cr, bx, by);
+  cairo_show_text(cr, clean.c_str());
 }
 
 double FontHeight(cairo_t* cr) {
   cairo_font_extents_t fe;
-  Cairo().cairo_font_extents(cr, &fe);
+  cairo_font_extents(cr, &fe);
   return fe.ascent + fe.descent;
 }
 
@@ -80,21 +80,21 @@ void SetDash(cairo_t* cr, DashPattern dash, double lw) {
   const double s = std::max(1.0, lw);
   switch (dash) {
     case DashPattern::kSolid:
-      Cairo().cairo_set_dash(cr, nullptr, 0, 0);
+      cairo_set_dash(cr, nullptr, 0, 0);
       break;
     case DashPattern::kDashed: {
       const double d[] = {4.5 * s, 2.5 * s};
-      Cairo().cairo_set_dash(cr, d, 2, 0);
+      cairo_set_dash(cr, d, 2, 0);
       break;
     }
     case DashPattern::kDotted: {
       const double d[] = {0.01, 2.2 * s};
-      Cairo().cairo_set_dash(cr, d, 2, 0);
+      cairo_set_dash(cr, d, 2, 0);
       break;
     }
     case DashPattern::kDashDot: {
       const double d[] = {5 * s, 2 * s, 0.01, 2 * s};
-      Cairo().cairo_set_dash(cr, d, 4, 0);
+      cairo_set_dash(cr, d, 4, 0);
       break;
     }
   }
@@ -102,87 +102,87 @@ void SetDash(cairo_t* cr, DashPattern dash, double lw) {
 
 void StrokeStyled(cairo_t* cr, const Style& st) {
   SetColor(cr, st.color);
-  Cairo().cairo_set_line_width(cr, st.line_width_pt);
+  cairo_set_line_width(cr, st.line_width_pt);
   SetDash(cr, st.dash, st.line_width_pt);
-  Cairo().cairo_set_line_cap(cr,
+  cairo_set_line_cap(cr,
                      st.dash == DashPattern::kSolid ? CAIRO_LINE_CAP_BUTT : CAIRO_LINE_CAP_ROUND);
-  Cairo().cairo_set_line_join(cr, CAIRO_LINE_JOIN_ROUND);
-  Cairo().cairo_stroke(cr);
-  Cairo().cairo_set_dash(cr, nullptr, 0, 0);
-  Cairo().cairo_set_line_cap(cr, CAIRO_LINE_CAP_BUTT);
+  cairo_set_line_join(cr, CAIRO_LINE_JOIN_ROUND);
+  cairo_stroke(cr);
+  cairo_set_dash(cr, nullptr, 0, 0);
+  cairo_set_line_cap(cr, CAIRO_LINE_CAP_BUTT);
 }
 
 void DrawMarker(cairo_t* cr, const Style& st, double x, double y) {
   const double r = st.marker_size_pt / 2;
-  Cairo().cairo_new_path(cr);
+  cairo_new_path(cr);
   bool stroke_only = false;
   switch (st.marker) {
     case MarkerShape::kNone:
       return;
     case MarkerShape::kCircle:
-      Cairo().cairo_arc(cr, x, y, r, 0, 2 * M_PI);
+      cairo_arc(cr, x, y, r, 0, 2 * M_PI);
       break;
     case MarkerShape::kSquare: {
       const double h = r * 0.86;
-      Cairo().cairo_rectangle(cr, x - h, y - h, 2 * h, 2 * h);
+      cairo_rectangle(cr, x - h, y - h, 2 * h, 2 * h);
       break;
     }
     case MarkerShape::kTriangleUp:
     case MarkerShape::kTriangleDown: {
       const double s = st.marker == MarkerShape::kTriangleUp ? -1 : 1;
       const double rr = r * 1.15;
-      Cairo().cairo_move_to(cr, x, y + s * rr);
-      Cairo().cairo_line_to(cr, x + rr * 0.866, y - s * rr * 0.5);
-      Cairo().cairo_line_to(cr, x - rr * 0.866, y - s * rr * 0.5);
-      Cairo().cairo_close_path(cr);
+      cairo_move_to(cr, x, y + s * rr);
+      cairo_line_to(cr, x + rr * 0.866, y - s * rr * 0.5);
+      cairo_line_to(cr, x - rr * 0.866, y - s * rr * 0.5);
+      cairo_close_path(cr);
       break;
     }
     case MarkerShape::kDiamond: {
       const double rr = r * 1.15;
-      Cairo().cairo_move_to(cr, x, y - rr);
-      Cairo().cairo_line_to(cr, x + rr * 0.8, y);
-      Cairo().cairo_line_to(cr, x, y + rr);
-      Cairo().cairo_line_to(cr, x - rr * 0.8, y);
-      Cairo().cairo_close_path(cr);
+      cairo_move_to(cr, x, y - rr);
+      cairo_line_to(cr, x + rr * 0.8, y);
+      cairo_line_to(cr, x, y + rr);
+      cairo_line_to(cr, x - rr * 0.8, y);
+      cairo_close_path(cr);
       break;
     }
     case MarkerShape::kCross: {
       const double h = r * 0.8;
-      Cairo().cairo_move_to(cr, x - h, y - h);
-      Cairo().cairo_line_to(cr, x + h, y + h);
-      Cairo().cairo_move_to(cr, x - h, y + h);
-      Cairo().cairo_line_to(cr, x + h, y - h);
+      cairo_move_to(cr, x - h, y - h);
+      cairo_line_to(cr, x + h, y + h);
+      cairo_move_to(cr, x - h, y + h);
+      cairo_line_to(cr, x + h, y - h);
       stroke_only = true;
       break;
     }
     case MarkerShape::kPlus: {
-      Cairo().cairo_move_to(cr, x - r, y);
-      Cairo().cairo_line_to(cr, x + r, y);
-      Cairo().cairo_move_to(cr, x, y - r);
-      Cairo().cairo_line_to(cr, x, y + r);
+      cairo_move_to(cr, x - r, y);
+      cairo_line_to(cr, x + r, y);
+      cairo_move_to(cr, x, y - r);
+      cairo_line_to(cr, x, y + r);
       stroke_only = true;
       break;
     }
   }
-  Cairo().cairo_set_dash(cr, nullptr, 0, 0);
+  cairo_set_dash(cr, nullptr, 0, 0);
   if (stroke_only) {
     SetColor(cr, st.color);
-    Cairo().cairo_set_line_width(cr, std::max(1.2, st.line_width_pt));
-    Cairo().cairo_stroke(cr);
+    cairo_set_line_width(cr, std::max(1.2, st.line_width_pt));
+    cairo_stroke(cr);
     return;
   }
   if (st.filled) {
     SetColor(cr, st.color);
-    Cairo().cairo_fill_preserve(cr);
-    Cairo().cairo_set_source_rgba(cr, 1, 1, 1, 0.9);
-    Cairo().cairo_set_line_width(cr, 0.5);
-    Cairo().cairo_stroke(cr);
+    cairo_fill_preserve(cr);
+    cairo_set_source_rgba(cr, 1, 1, 1, 0.9);
+    cairo_set_line_width(cr, 0.5);
+    cairo_stroke(cr);
   } else {
-    Cairo().cairo_set_source_rgb(cr, 1, 1, 1);
-    Cairo().cairo_fill_preserve(cr);
+    cairo_set_source_rgb(cr, 1, 1, 1);
+    cairo_fill_preserve(cr);
     SetColor(cr, st.color);
-    Cairo().cairo_set_line_width(cr, 1.1);
-    Cairo().cairo_stroke(cr);
+    cairo_set_line_width(cr, 1.1);
+    cairo_stroke(cr);
   }
 }
 
@@ -312,15 +312,15 @@ double LegendRowHeight(cairo_t* cr) { return FontHeight(cr) * 1.25; }
 void DrawLegendSample(cairo_t* cr, const LegendEntry& e, double x, double ymid, int kind_band,
                       int kind_span, int kind_errorbars, int kind_markers) {
   if (e.kind == kind_band || e.kind == kind_span) {
-    Cairo().cairo_rectangle(cr, x, ymid - 4, kLegendSample, 8);
+    cairo_rectangle(cr, x, ymid - 4, kLegendSample, 8);
     SetColor(cr, e.fill);
-    Cairo().cairo_fill(cr);
+    cairo_fill(cr);
     return;
   }
   if (e.kind == kind_errorbars) {
-    Cairo().cairo_new_path(cr);
-    Cairo().cairo_move_to(cr, x + kLegendSample / 2, ymid - 5);
-    Cairo().cairo_line_to(cr, x + kLegendSample / 2, ymid + 5);
+    cairo_new_path(cr);
+    cairo_move_to(cr, x + kLegendSample / 2, ymid - 5);
+    cairo_line_to(cr, x + kLegendSample / 2, ymid + 5);
     Style bar = e.style;
     bar.dash = DashPattern::kSolid;
     bar.line_width_pt = 0.9;
@@ -332,9 +332,9 @@ void DrawLegendSample(cairo_t* cr, const LegendEntry& e, double x, double ymid, 
     DrawMarker(cr, e.style, x + kLegendSample / 2, ymid);
     return;
   }
-  Cairo().cairo_new_path(cr);
-  Cairo().cairo_move_to(cr, x, ymid);
-  Cairo().cairo_line_to(cr, x + kLegendSample, ymid);
+  cairo_new_path(cr);
+  cairo_move_to(cr, x, ymid);
+  cairo_line_to(cr, x + kLegendSample, ymid);
   StrokeStyled(cr, e.style);
   if (e.style.marker != MarkerShape::kNone) DrawMarker(cr, e.style, x + kLegendSample / 2, ymid);
 }
@@ -636,54 +636,54 @@ class AxesPainter {
     }
 
     // ---- background, grid, frame
-    Cairo().cairo_save(cr_);
-    Cairo().cairo_rectangle(cr_, left, top, plot_w, plot_h);
-    Cairo().cairo_set_source_rgb(cr_, 1, 1, 1);
-    Cairo().cairo_fill(cr_);
-    Cairo().cairo_set_line_width(cr_, 0.5);
+    cairo_save(cr_);
+    cairo_rectangle(cr_, left, top, plot_w, plot_h);
+    cairo_set_source_rgb(cr_, 1, 1, 1);
+    cairo_fill(cr_);
+    cairo_set_line_width(cr_, 0.5);
     SetColor(cr_, kGridColor);
     for (double v : yt.values) {
       if (!ys_.Valid(v) || v < std::min(yr.lo, yr.hi) || v > std::max(yr.lo, yr.hi)) continue;
       const double py = ys_.Map(v);
-      Cairo().cairo_move_to(cr_, left, py);
-      Cairo().cairo_line_to(cr_, left + plot_w, py);
+      cairo_move_to(cr_, left, py);
+      cairo_line_to(cr_, left + plot_w, py);
     }
     for (double v : xt.values) {
       if (!xs_.Valid(v) || v < xr.lo || v > xr.hi) continue;
       const double px = xs_.Map(v);
-      Cairo().cairo_move_to(cr_, px, top);
-      Cairo().cairo_line_to(cr_, px, top + plot_h);
+      cairo_move_to(cr_, px, top);
+      cairo_line_to(cr_, px, top + plot_h);
     }
-    Cairo().cairo_stroke(cr_);
+    cairo_stroke(cr_);
 
     // ---- items, clipped to the plot area
-    Cairo().cairo_save(cr_);
-    Cairo().cairo_rectangle(cr_, left, top, plot_w, plot_h);
-    Cairo().cairo_clip(cr_);
+    cairo_save(cr_);
+    cairo_rectangle(cr_, left, top, plot_w, plot_h);
+    cairo_clip(cr_);
     std::vector<const Axes::Item*> order;
     for (const Axes::Item& it : ax_.items_) order.push_back(&it);
     std::stable_sort(order.begin(), order.end(), [](const Axes::Item* a, const Axes::Item* b) {
       return static_cast<int>(a->kind) < static_cast<int>(b->kind);
     });
     for (const Axes::Item* it : order) PaintItem(*it);
-    Cairo().cairo_restore(cr_);
+    cairo_restore(cr_);
 
     if (!ax_.note_.empty()) {
       SetFont(cr_, kLabelFont, false, true);
-      Cairo().cairo_set_source_rgb(cr_, 0.45, 0.45, 0.45);
+      cairo_set_source_rgb(cr_, 0.45, 0.45, 0.45);
       DrawText(cr_, ax_.note_, left + plot_w / 2, top + plot_h / 2, HAlign::kCenter,
                VAlign::kMiddle);
     }
 
-    Cairo().cairo_rectangle(cr_, left, top, plot_w, plot_h);
+    cairo_rectangle(cr_, left, top, plot_w, plot_h);
     SetColor(cr_, kFrameColor);
-    Cairo().cairo_set_line_width(cr_, 0.8);
-    Cairo().cairo_stroke(cr_);
+    cairo_set_line_width(cr_, 0.8);
+    cairo_stroke(cr_);
 
     // ---- ticks and labels
     SetFont(cr_, kTickFont);
     SetColor(cr_, kTextColor);
-    Cairo().cairo_set_line_width(cr_, 0.8);
+    cairo_set_line_width(cr_, 0.8);
     // y
     double last_label_y = std::numeric_limits<double>::infinity();
     for (size_t i = 0; i < yt.values.size(); ++i) {
@@ -692,9 +692,9 @@ class AxesPainter {
       const double py = ys_.Map(v);
       if (py < top - 0.5 || py > bottom + 0.5) continue;
       SetColor(cr_, kFrameColor);
-      Cairo().cairo_move_to(cr_, left, py);
-      Cairo().cairo_line_to(cr_, left - kTickLength, py);
-      Cairo().cairo_stroke(cr_);
+      cairo_move_to(cr_, left, py);
+      cairo_line_to(cr_, left - kTickLength, py);
+      cairo_stroke(cr_);
       if (last_label_y - py < tick_h * 1.1) continue;  // would overlap the previous label
       SetColor(cr_, kTextColor);
       DrawText(cr_, yt.labels[i], left - kTickLength - 2, py, HAlign::kRight, VAlign::kMiddle);
@@ -704,9 +704,9 @@ class AxesPainter {
       const double py = ys_.Map(v);
       if (py < top || py > bottom) continue;
       SetColor(cr_, kFrameColor);
-      Cairo().cairo_move_to(cr_, left, py);
-      Cairo().cairo_line_to(cr_, left - kMinorTickLength, py);
-      Cairo().cairo_stroke(cr_);
+      cairo_move_to(cr_, left, py);
+      cairo_line_to(cr_, left - kMinorTickLength, py);
+      cairo_stroke(cr_);
     }
     // x: thin out labels so that neighbours keep a gap.
     double widest = 0, min_gap = std::numeric_limits<double>::infinity();
@@ -725,9 +725,9 @@ class AxesPainter {
       const double px = xs_.Map(v);
       if (px < left - 0.5 || px > left + plot_w + 0.5) continue;
       SetColor(cr_, kFrameColor);
-      Cairo().cairo_move_to(cr_, px, bottom);
-      Cairo().cairo_line_to(cr_, px, bottom + kTickLength);
-      Cairo().cairo_stroke(cr_);
+      cairo_move_to(cr_, px, bottom);
+      cairo_line_to(cr_, px, bottom + kTickLength);
+      cairo_stroke(cr_);
       if (i % stride != 0) continue;
       SetColor(cr_, kTextColor);
       DrawText(cr_, xt.labels[i], px, bottom + kTickLength + 1.5, HAlign::kCenter, VAlign::kTop);
@@ -736,9 +736,9 @@ class AxesPainter {
       const double px = xs_.Map(v);
       if (px < left || px > left + plot_w) continue;
       SetColor(cr_, kFrameColor);
-      Cairo().cairo_move_to(cr_, px, bottom);
-      Cairo().cairo_line_to(cr_, px, bottom + kMinorTickLength);
-      Cairo().cairo_stroke(cr_);
+      cairo_move_to(cr_, px, bottom);
+      cairo_line_to(cr_, px, bottom + kMinorTickLength);
+      cairo_stroke(cr_);
     }
     SetColor(cr_, kTextColor);
     if (!yt.multiplier.empty()) {
@@ -756,11 +756,11 @@ class AxesPainter {
                VAlign::kBottom);
     }
     if (!ax_.ylabel_.empty()) {
-      Cairo().cairo_save(cr_);
-      Cairo().cairo_translate(cr_, x0 + kCellPad, top + plot_h / 2);
-      Cairo().cairo_rotate(cr_, -M_PI / 2);
+      cairo_save(cr_);
+      cairo_translate(cr_, x0 + kCellPad, top + plot_h / 2);
+      cairo_rotate(cr_, -M_PI / 2);
       DrawText(cr_, ax_.ylabel_, 0, 0, HAlign::kCenter, VAlign::kTop);
-      Cairo().cairo_restore(cr_);
+      cairo_restore(cr_);
     }
     if (!ax_.title_.empty()) {
       SetFont(cr_, kTitleFont, true);
@@ -795,7 +795,7 @@ class AxesPainter {
     // ---- legend
     if (legend_allowed_ && ax_.legend_ != LegendLocation::kNone)
       PaintLegend(left, top, plot_w, plot_h);
-    Cairo().cairo_restore(cr_);
+    cairo_restore(cr_);
   }
 
  private:
@@ -804,9 +804,9 @@ class AxesPainter {
       case Axes::Kind::kVSpan: {
         if (it.x.size() < 2 || !xs_.Valid(it.x[0]) || !xs_.Valid(it.x[1])) return;
         const double a = xs_.Map(it.x[0]), b = xs_.Map(it.x[1]);
-        Cairo().cairo_rectangle(cr_, std::min(a, b), ys_.p1, std::fabs(b - a), ys_.p0 - ys_.p1);
+        cairo_rectangle(cr_, std::min(a, b), ys_.p1, std::fabs(b - a), ys_.p0 - ys_.p1);
         SetColor(cr_, it.fill);
-        Cairo().cairo_fill(cr_);
+        cairo_fill(cr_);
         return;
       }
       case Axes::Kind::kBand: {
@@ -818,12 +818,12 @@ class AxesPainter {
           size_t j = i;
           while (j < n && xs_.Valid(it.x[j]) && ys_.Valid(it.lo[j]) && ys_.Valid(it.hi[j])) ++j;
           if (j - i >= 2) {
-            Cairo().cairo_new_path(cr_);
-            for (size_t k = i; k < j; ++k) Cairo().cairo_line_to(cr_, xs_.Map(it.x[k]), ys_.Map(it.hi[k]));
-            for (size_t k = j; k-- > i;) Cairo().cairo_line_to(cr_, xs_.Map(it.x[k]), ys_.Map(it.lo[k]));
-            Cairo().cairo_close_path(cr_);
+            cairo_new_path(cr_);
+            for (size_t k = i; k < j; ++k) cairo_line_to(cr_, xs_.Map(it.x[k]), ys_.Map(it.hi[k]));
+            for (size_t k = j; k-- > i;) cairo_line_to(cr_, xs_.Map(it.x[k]), ys_.Map(it.lo[k]));
+            cairo_close_path(cr_);
             SetColor(cr_, it.fill);
-            Cairo().cairo_fill(cr_);
+            cairo_fill(cr_);
           }
           i = j;
         }
@@ -832,14 +832,14 @@ class AxesPainter {
       case Axes::Kind::kHLine: {
         if (it.y.empty() || !ys_.Valid(it.y[0])) return;
         const double py = ys_.Map(it.y[0]);
-        Cairo().cairo_new_path(cr_);
-        Cairo().cairo_move_to(cr_, xs_.p0, py);
-        Cairo().cairo_line_to(cr_, xs_.p1, py);
+        cairo_new_path(cr_);
+        cairo_move_to(cr_, xs_.p0, py);
+        cairo_line_to(cr_, xs_.p1, py);
         StrokeStyled(cr_, it.style);
         return;
       }
       case Axes::Kind::kLine: {
-        Cairo().cairo_new_path(cr_);
+        cairo_new_path(cr_);
         bool pen = false;
         const size_t n = std::min(it.x.size(), it.y.size());
         for (size_t i = 0; i < n; ++i) {
@@ -849,9 +849,9 @@ class AxesPainter {
           }
           const double px = xs_.Map(it.x[i]), py = ys_.Map(it.y[i]);
           if (pen) {
-            Cairo().cairo_line_to(cr_, px, py);
+            cairo_line_to(cr_, px, py);
           } else {
-            Cairo().cairo_move_to(cr_, px, py);
+            cairo_move_to(cr_, px, py);
           }
           pen = true;
         }
@@ -878,13 +878,13 @@ class AxesPainter {
           if (ys_.log && lo <= 0) lo = ys_.lo;
           if (!ys_.Valid(lo) || !ys_.Valid(hi) || hi == lo) continue;
           const double pl = ys_.Map(lo), ph = ys_.Map(hi);
-          Cairo().cairo_new_path(cr_);
-          Cairo().cairo_move_to(cr_, px, pl);
-          Cairo().cairo_line_to(cr_, px, ph);
-          Cairo().cairo_move_to(cr_, px - cap, pl);
-          Cairo().cairo_line_to(cr_, px + cap, pl);
-          Cairo().cairo_move_to(cr_, px - cap, ph);
-          Cairo().cairo_line_to(cr_, px + cap, ph);
+          cairo_new_path(cr_);
+          cairo_move_to(cr_, px, pl);
+          cairo_line_to(cr_, px, ph);
+          cairo_move_to(cr_, px - cap, pl);
+          cairo_line_to(cr_, px + cap, pl);
+          cairo_move_to(cr_, px - cap, ph);
+          cairo_line_to(cr_, px + cap, ph);
           StrokeStyled(cr_, bar);
         }
         for (size_t i = 0; i < n; ++i) {
@@ -952,12 +952,12 @@ class AxesPainter {
         if (c.loc == ax_.legend_) chosen = c;
       }
     }
-    Cairo().cairo_rectangle(cr_, chosen.x, chosen.y, bw, bh);
-    Cairo().cairo_set_source_rgba(cr_, 1, 1, 1, 0.88);
-    Cairo().cairo_fill_preserve(cr_);
-    Cairo().cairo_set_source_rgb(cr_, 0.7, 0.7, 0.7);
-    Cairo().cairo_set_line_width(cr_, 0.6);
-    Cairo().cairo_stroke(cr_);
+    cairo_rectangle(cr_, chosen.x, chosen.y, bw, bh);
+    cairo_set_source_rgba(cr_, 1, 1, 1, 0.88);
+    cairo_fill_preserve(cr_);
+    cairo_set_source_rgb(cr_, 0.7, 0.7, 0.7);
+    cairo_set_line_width(cr_, 0.6);
+    cairo_stroke(cr_);
     double y = chosen.y + kLegendPad + row / 2;
     for (const auto& e : entries) {
       DrawSample(cr_, e, chosen.x + kLegendPad, y);
@@ -1007,16 +1007,16 @@ class AxesPainter {
 };
 
 void Figure::Draw(cairo_t* cr, double x, double y, double width_pt, double height_pt) const {
-  Cairo().cairo_save(cr);
-  cairo_font_options_t* fo = Cairo().cairo_font_options_create();
+  cairo_save(cr);
+  cairo_font_options_t* fo = cairo_font_options_create();
   // No hinting: identical layout on raster and PDF surfaces and across font
   // rasteriser versions.
-  Cairo().cairo_font_options_set_hint_style(fo, CAIRO_HINT_STYLE_NONE);
-  Cairo().cairo_font_options_set_hint_metrics(fo, CAIRO_HINT_METRICS_OFF);
-  Cairo().cairo_font_options_set_antialias(fo, CAIRO_ANTIALIAS_GRAY);
-  Cairo().cairo_set_font_options(cr, fo);
-  Cairo().cairo_font_options_destroy(fo);
-  Cairo().cairo_set_antialias(cr, CAIRO_ANTIALIAS_DEFAULT);
+  cairo_font_options_set_hint_style(fo, CAIRO_HINT_STYLE_NONE);
+  cairo_font_options_set_hint_metrics(fo, CAIRO_HINT_METRICS_OFF);
+  cairo_font_options_set_antialias(fo, CAIRO_ANTIALIAS_GRAY);
+  cairo_set_font_options(cr, fo);
+  cairo_font_options_destroy(fo);
+  cairo_set_antialias(cr, CAIRO_ANTIALIAS_DEFAULT);
 
   double top = y;
   if (!title_.empty()) {
@@ -1087,7 +1087,7 @@ void Figure::Draw(cairo_t* cr, double x, double y, double width_pt, double heigh
       ly += row;
     }
   }
-  Cairo().cairo_restore(cr);
+  cairo_restore(cr);
 }
 
 // ---------------------------------------------------------------- raster
@@ -1095,22 +1095,22 @@ RgbaImage Rasterize(const Figure& figure, double width_pt, double height_pt, dou
   RgbaImage img;
   img.width = std::max(1, static_cast<int>(std::lround(width_pt / 72.0 * dpi)));
   img.height = std::max(1, static_cast<int>(std::lround(height_pt / 72.0 * dpi)));
-  cairo_surface_t* surface = Cairo().cairo_image_surface_create(CAIRO_FORMAT_ARGB32, img.width, img.height);
-  cairo_t* cr = Cairo().cairo_create(surface);
-  Cairo().cairo_set_source_rgb(cr, 1, 1, 1);
-  Cairo().cairo_paint(cr);
-  Cairo().cairo_scale(cr, img.width / width_pt, img.height / height_pt);
+  cairo_surface_t* surface = cairo_image_surface_create(CAIRO_FORMAT_ARGB32, img.width, img.height);
+  cairo_t* cr = cairo_create(surface);
+  cairo_set_source_rgb(cr, 1, 1, 1);
+  cairo_paint(cr);
+  cairo_scale(cr, img.width / width_pt, img.height / height_pt);
   figure.Draw(cr, 0, 0, width_pt, height_pt);
-  const cairo_status_t status = Cairo().cairo_status(cr);
-  Cairo().cairo_destroy(cr);
-  Cairo().cairo_surface_flush(surface);
+  const cairo_status_t status = cairo_status(cr);
+  cairo_destroy(cr);
+  cairo_surface_flush(surface);
   if (status != CAIRO_STATUS_SUCCESS) {
-    Cairo().cairo_surface_destroy(surface);
+    cairo_surface_destroy(surface);
     throw Error(ErrorKind::kInternal,
-                std::string("cairo drawing failed: ") + Cairo().cairo_status_to_string(status));
+                std::string("cairo drawing failed: ") + cairo_status_to_string(status));
   }
-  const unsigned char* data = Cairo().cairo_image_surface_get_data(surface);
-  const int stride = Cairo().cairo_image_surface_get_stride(surface);
+  const unsigned char* data = cairo_image_surface_get_data(surface);
+  const int stride = cairo_image_surface_get_stride(surface);
   img.pixels.resize(static_cast<size_t>(img.width) * img.height * 4);
   for (int yy = 0; yy < img.height; ++yy) {
     const auto* row =
@@ -1129,12 +1129,8 @@ RgbaImage Rasterize(const Figure& figure, double width_pt, double height_pt, dou
       out[4 * xx + 3] = static_cast<std::uint8_t>(a);
     }
   }
-  Cairo().cairo_surface_destroy(surface);
+  cairo_surface_destroy(surface);
   return img;
-}
-
-std::string EncodePng(const RgbaImage& image, double dpi) {
-  return EncodePngWithModule(image.pixels.data(), image.width, image.height, dpi);
 }
 
 void WritePng(const RgbaImage& image, double dpi, const std::string& path) {

@@ -206,9 +206,9 @@ struct RgbaImage {
 // Renders `figure` at `dpi` pixels per inch on an opaque white background:
 // the image is round(width_pt / 72 * dpi) x round(height_pt / 72 * dpi).
 RgbaImage Rasterize(const Figure& figure, double width_pt, double height_pt, double dpi);
-// PNG bytes of `image`, written by OpenImageIO (loaded on first use, see
-// report/png_module.h); the resolution is stored as `dpi`. Throws
-// chambercal::Error (kIo) if encoding fails.
+// PNG bytes of `image`, written by OpenImageIO (report/png_writer.cc); the
+// resolution is stored as `dpi`. Throws chambercal::Error (kIo) if encoding
+// fails.
 std::string EncodePng(const RgbaImage& image, double dpi);
 // EncodePng() written atomically to `path`.
 void WritePng(const RgbaImage& image, double dpi, const std::string& path);

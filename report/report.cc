@@ -16,7 +16,6 @@
 #include "report/figures.h"
 #include "report/html_page.h"
 #include "report/limits.h"
-#include "report/png_module.h"
 #include "report/quantities.h"
 #include "report/staging_dir.h"
 #include "report/text.h"
@@ -405,17 +404,6 @@ ReportSummary WriteReport(const ReportOptions& options, const PlateausArtifact& 
       options.threads > 0
           ? options.threads
           : static_cast<int>(std::clamp(std::thread::hardware_concurrency(), 1u, 4u));
-  // Loading the PNG writer (OpenImageIO and its ~260 shared libraries) costs
-  // about half a second of CPU; with more than one thread it happens while the
-  // document is assembled and the plots are drawn.
-  std::thread preload;
-  if (threads > 1) preload = std::thread(PreloadPngModule);
-  struct JoinOnExit {
-    std::thread& t;
-    ~JoinOnExit() {
-      if (t.joinable()) t.join();
-    }
-  } join_preload{preload};
   ReportSummary summary;
   summary.unit_id = plateaus.unit_id;
   summary.out_dir = out_dir;

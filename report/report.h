@@ -43,7 +43,7 @@ struct ReportOptions {
   // evaluated; 0: the largest rate of the pose plan (100 °/s if none).
   double reference_rate_dps = 0;
   // Threads that rasterise and PNG-encode the plots while the calling thread
-  // draws the PDF; the PNG writer module is loaded on one of them meanwhile.
+  // draws the PDF.
   // 0: std::thread::hardware_concurrency(), at most 4; 1: everything on the
   // calling thread. The output files do not depend on it.
   int threads = 0;

@@ -1,8 +1,7 @@
 // Time to render one unit's report (10 PNGs at the default 120 dpi,
 // index.html and the PDF datasheet), from in-memory artifacts of the
-// synthetic 9-plateau, 27-pose unit. Target: < 1 s. The PNG writer module
-// (OpenImageIO, about 0.5 s of CPU to load) is loaded in the first iteration
-// only; a whole `chambercal report` process, which pays for it every time,
+// synthetic 9-plateau, 27-pose unit. Target: < 1 s. A whole `chambercal
+// report` process, which also loads the libraries and sets up OpenImageIO,
 // is timed on the command line:
 //
 //   ./report_benchmark --benchmark_repetitions=5

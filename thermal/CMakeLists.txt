@@ -1,10 +1,10 @@
 # The thermal stage: temperature models (two-stage regression, joint
 # refinement with Ipopt + CHOLMOD), hysteresis, per-sample and whole-log
 # compensation, firmware exports. Ipopt is reached through fit/'s
-# SolveLeastSquares, CHOLMOD through its own module.
+# SolveLeastSquares; CHOLMOD is private to cholmod_solve.cc.
 add_library(chambercal_thermal
   apply.cc
-  cholmod_loader.cc
+  cholmod_solve.cc
   compensator.cc
   evaluation.cc
   export.cc
@@ -12,17 +12,8 @@ add_library(chambercal_thermal
   thermal_fit.cc
 )
 target_include_directories(chambercal_thermal PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(chambercal_thermal PUBLIC chambercal_core chambercal_fit)
-
-# CHOLMOD (SuiteSparse, with its orderings) in a module of its own beside the
-# binary, loaded by the joint fit on first use (thermal/cholmod_module.h).
-add_library(chambercal_cholmod MODULE cholmod_module.cc)
-target_include_directories(chambercal_cholmod PRIVATE ${PROJECT_SOURCE_DIR})
-target_link_libraries(chambercal_cholmod PRIVATE Eigen3::Eigen SuiteSparse::CHOLMOD)
-set_target_properties(chambercal_cholmod PROPERTIES LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/app)
-target_compile_definitions(chambercal_thermal PRIVATE
-  CHAMBERCAL_CHOLMOD_MODULE_BUILD_PATH="$<TARGET_FILE:chambercal_cholmod>")
-add_dependencies(chambercal_thermal chambercal_cholmod)
+target_link_libraries(chambercal_thermal PUBLIC chambercal_core chambercal_fit
+  PRIVATE SuiteSparse::CHOLMOD)
 
 # Tests simulate sweeps with cubic truth (datasets/), fit them (fit/) and
 # check the models against the truth; the CLI tests run the built binary.

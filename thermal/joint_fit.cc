@@ -16,7 +16,7 @@
 #include "core/error.h"
 #include "core/text_util.h"
 #include "fit/fit_stage.h"
-#include "thermal/cholmod_module.h"
+#include "thermal/cholmod_solve.h"
 #include "thermal/compensator.h"
 
 namespace chambercal {

@@ -1,51 +1,16 @@
-// The Ipopt module (libchambercal_ipopt.so): SolveLeastSquares' solver,
-// loaded on first use (fit/ipopt_module.h, core/module_loader.h). It uses
-// nothing of chambercal but the types of fit/least_squares.h.
-#include "fit/ipopt_module.h"
+// SolveWithIpopt: the least-squares problem of least_squares.h as an Ipopt
+// TNLP (objective 1/2 |r|^2, exact gradient J^T r, Gauss-Newton Hessian
+// J^T J), solved with MUMPS.
+#include "fit/ipopt_solver.h"
 
-#include <time.h>
 #include <IpIpoptApplication.hpp>
 #include <IpSolveStatistics.hpp>
 #include <IpTNLP.hpp>
-#include <IpUtils.hpp>
 
 #include <algorithm>
 #include <cmath>
 #include <map>
 #include <string>
-
-// Ipopt 3.11 times every step of every iteration with getrusage(2), for its
-// CPU and system times: some 3,300 calls in a fit stage of 10 solves, 4 ms
-// of its 53 on the benchmark machine (a system call costs 1.2 us there), for
-// timing statistics chambercal never prints. Ipopt calls these two through
-// the dynamic linker, and this module comes before libipopt in the search
-// order of the libraries it loads, so its definitions replace the library's:
-// the CPU time is the monotonic clock (read without a system call) and the
-// system time 0. Ipopt's `max_cpu_time` therefore limits the wall time of a
-// solve (SolverOptions::max_cpu_time_s).
-namespace Ipopt {
-Number CpuTime() {
-  timespec ts{};
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return static_cast<Number>(ts.tv_sec) + 1e-9 * static_cast<Number>(ts.tv_nsec);
-}
-Number SysTime() { return 0; }
-}  // namespace Ipopt
-
-// MUMPS 5.5 computes, after every call and at the start of every solve, the
-// size a save of its instance to disk would take (JOB = 7, which chambercal
-// never uses): a walk over its whole structure that was 11 % of the fit
-// stage, more than the factorizations. The results only fill informational
-// entries (KEEP8(55..58), RINFO(7..8), RINFOG(17..18)) that Ipopt does not
-// read. MUMPS calls it through the dynamic linker, so this definition (found
-// first, as above) replaces it and reports sizes of 0 (its signature in 5.4
-// and 5.5: the instance, then the two INTEGER(8) sizes it returns).
-extern "C" void __dmumps_save_restore_MOD_dmumps_compute_memory_save(void* /*id*/,
-                                                                     long long* file_size,
-                                                                     long long* struc_size) {
-  *file_size = 0;
-  *struc_size = 0;
-}
 
 namespace chambercal {
 namespace {
@@ -259,10 +224,9 @@ class LeastSquaresTnlp : public Ipopt::TNLP {
   Ipopt::SolverReturn status_ = Ipopt::UNASSIGNED;
 };
 
-// A fresh IpoptApplication (its own options list and journalist), without
-// the default constructor's registration of all of Ipopt's options: some
-// 350, 0.4 ms on the benchmark machine, repeated for every solve although
-// the registry never changes. Each thread registers them once.
+// A fresh IpoptApplication (its own options list and journalist) that shares
+// one registry of Ipopt's options per thread: the default constructor
+// registers all of them again for every solve, although they never change.
 Ipopt::SmartPtr<Ipopt::IpoptApplication> NewIpoptApplication() {
   thread_local const Ipopt::SmartPtr<Ipopt::RegisteredOptions> registry = [] {
     Ipopt::SmartPtr<Ipopt::RegisteredOptions> r = new Ipopt::RegisteredOptions();
@@ -276,8 +240,10 @@ Ipopt::SmartPtr<Ipopt::IpoptApplication> NewIpoptApplication() {
   return new Ipopt::IpoptApplication(registry, options, journalist);
 }
 
-void Solve(const SolverOptions& options, const LeastSquaresProblem& problem, std::vector<double>* x,
-           SolverSummary* summary) {
+}  // namespace
+
+void SolveWithIpopt(const SolverOptions& options, const LeastSquaresProblem& problem,
+                    std::vector<double>* x, SolverSummary* summary) {
   Ipopt::SmartPtr<LeastSquaresTnlp> tnlp =
       new LeastSquaresTnlp(problem, x, options.scale_parameters);
   Ipopt::SmartPtr<Ipopt::IpoptApplication> app = NewIpoptApplication();
@@ -296,22 +262,17 @@ void Solve(const SolverOptions& options, const LeastSquaresProblem& problem, std
   opts->SetNumericValue("max_cpu_time", options.max_cpu_time_s);
   opts->SetStringValue("hessian_approximation", "exact");
   opts->SetStringValue("linear_solver", "mumps");
-  // The problems have bounds only (no constraints): a second-order
-  // correction corrects a constraint violation there is none of, yet Ipopt
-  // 3.11 still solves the KKT system for one after each rejected trial point
-  // (13 times in the 10 solves of a 100 MB bench sweep: 9 % of the fit
-  // stage's instructions).
+  // The problems have bounds only (no constraints), so a second-order
+  // correction has no constraint violation to correct; Ipopt 3.11 would still
+  // solve the KKT system for one after each rejected trial point.
   opts->SetIntegerValue("max_soc", 0);
   if (options.start_is_near_optimum) {
-    // The interior-point barrier starts small and the start point is not
-    // pushed away from the bounds: Ipopt then verifies the start, and
-    // polishes it where needed, instead of re-solving from a central path.
-    // The bound multipliers start at mu / slack, not 1: with 1, the
-    // complementarity of a start far inside its bounds is that distance, and
-    // Ipopt spent two iterations (line searches over steps of 1e-12)
-    // bringing the multipliers down when the start already was the optimum.
-    // Now it finds such a start optimal at iteration 0 and iterates when a
-    // bound or the nonlinearity of the problem asks for it.
+    // The barrier starts small and the start point is not pushed away from
+    // the bounds, so Ipopt verifies and polishes the start instead of
+    // re-solving from the central path. The bound multipliers start at
+    // mu / slack rather than 1: with 1 the complementarity of a start far
+    // inside its bounds is that distance, and Ipopt would spend iterations
+    // bringing the multipliers down at a start that already is the optimum.
     opts->SetStringValue("mu_strategy", "monotone");
     opts->SetNumericValue("mu_init", 1e-9);
     opts->SetNumericValue("bound_push", 1e-9);
@@ -322,7 +283,9 @@ void Solve(const SolverOptions& options, const LeastSquaresProblem& problem, std
   }
   opts->SetNumericValue("nlp_lower_bound_inf", -kInfiniteBound * 0.99);
   opts->SetNumericValue("nlp_upper_bound_inf", kInfiniteBound * 0.99);
-  // "" skips reading an ipopt.opt that may lie in the working directory.
+  // "" reads no options file: an ipopt.opt in the working directory (which
+  // Initialize() reads by default) must not change chambercal's results or
+  // make it print.
   if (app->Initialize("") != Ipopt::Solve_Succeeded) {
     summary->termination = SolverTermination::kInternalError;
     summary->message = "Ipopt failed to initialise";
@@ -342,11 +305,4 @@ void Solve(const SolverOptions& options, const LeastSquaresProblem& problem, std
   summary->final_cost = tnlp->final_cost();
 }
 
-}  // namespace
 }  // namespace chambercal
-
-extern "C" __attribute__((visibility("default"))) const void* chambercal_ipopt_module_v1() {
-  static const chambercal::IpoptModule kModule{chambercal::kIpoptModuleSignature,
-                                               &chambercal::Solve};
-  return &kModule;
-}
