@@ -12,11 +12,10 @@
 // transparent huge pages (madvise MADV_HUGEPAGE, which the kernel honours in
 // its default "madvise" mode): the first touch of each 2 MiB takes one page
 // fault instead of 512. Smaller allocations come from aligned operator new,
-// so that several share the heap's pages (which the chambercal binary puts on
-// huge pages), except sparse zeroed ones, mapped on small pages from
-// kLargeBufferSparseMinBytes on. Other systems and AddressSanitizer builds
-// (which must see the exact size to catch overruns) always use aligned
-// operator new.
+// so that several share the heap's pages, except sparse zeroed ones, mapped
+// on small pages from kLargeBufferSparseMinBytes on. Other systems and
+// AddressSanitizer builds (which must see the exact size to catch overruns)
+// always use aligned operator new.
 #pragma once
 
 #include <cstddef>
