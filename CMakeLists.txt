@@ -46,7 +46,6 @@ find_package(Threads REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(IPOPT REQUIRED IMPORTED_TARGET ipopt)
 pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
-find_package(PNG REQUIRED)
 find_package(OpenImageIO REQUIRED CONFIG)
 # OpenImageIO 2.4 on Debian lists /usr/include/opencv4 although OpenCV is not
 # installed; drop folders that do not exist.

@@ -1,10 +1,8 @@
-# The report stage: plots (cairo, written as PNG with libpng), the per-unit
-# HTML report and PDF datasheet, and the fleet summary. cairo and libpng are
-# private: the headers other folders include (report.h, fleet.h, limits.h,
-# quantities.h) include neither, and only png_writer.cc includes png.h.
-# libpng writes the plots rather than OpenImageIO, whose Debian build links
-# some 260 shared libraries that every chambercal process would load at
-# start-up; the tests read the images back with OpenImageIO.
+# The report stage: plots (cairo, written as PNG with OpenImageIO), the
+# per-unit HTML report and PDF datasheet, and the fleet summary. cairo and
+# OpenImageIO are private: the headers other folders include (report.h,
+# fleet.h, limits.h, quantities.h) include neither, and only png_writer.cc
+# includes OpenImageIO.
 add_library(chambercal_report
   datasheet_pdf.cc
   figures.cc
@@ -21,7 +19,7 @@ add_library(chambercal_report
 target_include_directories(chambercal_report PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(chambercal_report
   PUBLIC chambercal_core
-  PRIVATE nlohmann_json::nlohmann_json PkgConfig::CAIRO PNG::PNG)
+  PRIVATE nlohmann_json::nlohmann_json PkgConfig::CAIRO OpenImageIO::OpenImageIO)
 
 # Synthetic artifacts for the tests and the benchmark.
 add_library(chambercal_report_testing STATIC testing/synthetic.cc)

@@ -6,7 +6,7 @@
 // context (an image surface for PNGs, a PDF surface for vector plots in the
 // datasheet), so both outputs come from the same drawing code. Rasterize()
 // renders into an in-memory RGBA buffer and EncodePng()/WritePng() write it
-// with libpng.
+// with OpenImageIO.
 //
 // This header does not include cairo: cairo_t is declared exactly as cairo.h
 // declares it, so callers that only build figures need no cairo headers.
@@ -206,7 +206,7 @@ struct RgbaImage {
 // Renders `figure` at `dpi` pixels per inch on an opaque white background:
 // the image is round(width_pt / 72 * dpi) x round(height_pt / 72 * dpi).
 RgbaImage Rasterize(const Figure& figure, double width_pt, double height_pt, double dpi);
-// PNG bytes of `image`, written by libpng (report/png_writer.cc); the
+// PNG bytes of `image`, written by OpenImageIO (report/png_writer.cc); the
 // resolution is stored as `dpi`. Throws chambercal::Error (kIo) if encoding
 // fails.
 std::string EncodePng(const RgbaImage& image, double dpi);

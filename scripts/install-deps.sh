@@ -8,7 +8,7 @@ set -euo pipefail
 packages=(
   build-essential cmake pkg-config
   libeigen3-dev libsuitesparse-dev coinor-libipopt-dev
-  libopenimageio-dev openimageio-tools libcairo2-dev libpng-dev fonts-dejavu-core
+  libopenimageio-dev openimageio-tools libcairo2-dev fonts-dejavu-core
   nlohmann-json3-dev libcli11-dev libfmt-dev zlib1g-dev libisal-dev
   libgtest-dev libgmock-dev libbenchmark-dev
 )
