@@ -1,8 +1,19 @@
 # The report stage: plots (cairo, written as PNG with OpenImageIO), the
 # per-unit HTML report and PDF datasheet, and the fleet summary. cairo and
 # OpenImageIO are private: the headers other folders include (report.h,
-# fleet.h, limits.h, quantities.h) include neither, and only png_writer.cc
-# includes OpenImageIO.
+# fleet.h, limits.h, quantities.h) include neither.
+#
+# The project's one plugin: OpenImageIO is linked only into the module
+# libchambercal_png.so, which png_writer.cc dlopen()s on the first PNG,
+# because Debian's OpenImageIO brings some 260 shared libraries that every
+# chambercal process (ingest, fit, ... of a batch over hundreds of units)
+# would otherwise load at start-up. The module is built beside the binary.
+add_library(chambercal_png MODULE png_plugin_oiio.cc)
+set_target_properties(chambercal_png PROPERTIES
+  CXX_VISIBILITY_PRESET hidden
+  LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/app)
+target_link_libraries(chambercal_png PRIVATE OpenImageIO::OpenImageIO)
+
 add_library(chambercal_report
   datasheet_pdf.cc
   figures.cc
@@ -19,7 +30,12 @@ add_library(chambercal_report
 target_include_directories(chambercal_report PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(chambercal_report
   PUBLIC chambercal_core
-  PRIVATE nlohmann_json::nlohmann_json PkgConfig::CAIRO OpenImageIO::OpenImageIO)
+  PRIVATE nlohmann_json::nlohmann_json PkgConfig::CAIRO ${CMAKE_DL_LIBS})
+# The module's place in the build tree, the last place png_writer.cc looks.
+target_compile_definitions(chambercal_report PRIVATE
+  CHAMBERCAL_PNG_PLUGIN_BUILD_PATH="$<TARGET_FILE:chambercal_png>")
+# Whatever links the report library gets the module built.
+add_dependencies(chambercal_report chambercal_png)
 
 # Synthetic artifacts for the tests and the benchmark.
 add_library(chambercal_report_testing STATIC testing/synthetic.cc)
