@@ -3,45 +3,38 @@
 # OpenImageIO are private: the headers other folders include (report.h,
 # fleet.h, limits.h, quantities.h) include neither.
 #
-# OpenImageIO lives in a module, libchambercal_png.so, that the library
-# dlopen()s on the first PNG it writes (report/png_module.h): Debian's
-# libOpenImageIO loads some 260 shared libraries, about a second of start-up
-# that every chambercal subcommand would otherwise pay.
-add_library(chambercal_png MODULE oiio_png_module.cc)
+# The project's one plugin: OpenImageIO is linked only into the module
+# libchambercal_png.so, which png_writer.cc dlopen()s on the first PNG,
+# because Debian's OpenImageIO brings some 260 shared libraries that every
+# chambercal process (ingest, fit, ... of a batch over hundreds of units)
+# would otherwise load at start-up. The module is built beside the binary.
+add_library(chambercal_png MODULE png_plugin_oiio.cc)
 set_target_properties(chambercal_png PROPERTIES
-  OUTPUT_NAME chambercal_png
   CXX_VISIBILITY_PRESET hidden
   LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/app)
 target_link_libraries(chambercal_png PRIVATE OpenImageIO::OpenImageIO)
 
 add_library(chambercal_report
-  cairo_api.cc
   datasheet_pdf.cc
   figures.cc
   fleet.cc
   html_page.cc
   limits.cc
   plot.cc
-  png_module.cc
+  png_writer.cc
   quantities.cc
   report.cc
   staging_dir.cc
   text.cc
 )
 target_include_directories(chambercal_report PUBLIC ${PROJECT_SOURCE_DIR})
-# cairo is loaded at run time (report/cairo_api.h): its headers only, no link.
-target_include_directories(chambercal_report PRIVATE
-  $<TARGET_PROPERTY:PkgConfig::CAIRO,INTERFACE_INCLUDE_DIRECTORIES>)
 target_link_libraries(chambercal_report
   PUBLIC chambercal_core
-  PRIVATE nlohmann_json::nlohmann_json ${CMAKE_DL_LIBS})
-# The library file the build found, beside the soname, for Cairo() to load.
-find_library(CHAMBERCAL_CAIRO_LIBRARY NAMES cairo HINTS ${CAIRO_LIBRARY_DIRS} REQUIRED)
-file(REAL_PATH "${CHAMBERCAL_CAIRO_LIBRARY}" CHAMBERCAL_CAIRO_REAL_PATH)
+  PRIVATE nlohmann_json::nlohmann_json PkgConfig::CAIRO ${CMAKE_DL_LIBS})
+# The module's place in the build tree, the last place png_writer.cc looks.
 target_compile_definitions(chambercal_report PRIVATE
-  CHAMBERCAL_PNG_MODULE_BUILD_PATH="$<TARGET_FILE:chambercal_png>"
-  CHAMBERCAL_CAIRO_BUILD_PATH="${CHAMBERCAL_CAIRO_REAL_PATH}")
-# Whatever links the report library needs the module built.
+  CHAMBERCAL_PNG_PLUGIN_BUILD_PATH="$<TARGET_FILE:chambercal_png>")
+# Whatever links the report library gets the module built.
 add_dependencies(chambercal_report chambercal_png)
 
 # Synthetic artifacts for the tests and the benchmark.

@@ -17,7 +17,7 @@
 #include "core/text_util.h"
 #include "fit/fit_stage.h"
 #include "fit/fit_util.h"
-#include "thermal/cholmod_module.h"
+#include "thermal/cholmod_solve.h"
 #include "thermal/compensator.h"
 #include "thermal/joint_problem.h"
 #include "thermal/order_selection.h"
