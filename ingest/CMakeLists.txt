@@ -3,6 +3,7 @@ add_library(chambercal_ingest
   large_buffer.cc
   ingest.cc
   log_reader.cc
+  parse_block.cc
   segmentation.cc
 )
 target_link_libraries(chambercal_ingest

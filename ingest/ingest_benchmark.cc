@@ -14,11 +14,9 @@
 // (all threads) and the process's peak resident memory so far.
 //
 // BM_CountLines is the `wc -l` baseline (read(2) + memchr over the file).
-// BM_ReaderCopy runs each copy of the parser on one thread: 0 the baseline,
-// 1 x86-64-v3 (AVX2, BMI2), 2 AVX-512 (a copy this CPU cannot run falls back
-// to the one below). The generated log's times have 3 decimals; a log at
-// 1024 Hz (10 decimals: the log.csv of `chambercal simulate --rate-hz 1024`) as
-// $CHAMBERCAL_BENCH_LOG shows the copies on long fields.
+// The generated log's times have 3 decimals; a log at 1024 Hz (10 decimals:
+// the log.csv of `chambercal simulate --rate-hz 1024`) as
+// $CHAMBERCAL_BENCH_LOG shows the parser on long fields.
 #include <benchmark/benchmark.h>
 #include <fcntl.h>
 #include <sys/resource.h>
@@ -199,14 +197,6 @@ void BM_Reader(benchmark::State& state) {
   ReadAllRows(state, o);
 }
 
-void BM_ReaderCopy(benchmark::State& state) {
-  LogReaderOptions o;
-  o.threads = 1;
-  o.use_v3 = state.range(0) >= 1;
-  o.use_v4 = state.range(0) >= 2;
-  ReadAllRows(state, o);
-}
-
 void RunIngest(benchmark::State& state, const std::string& path) {
   IngestOptions o;
   o.threads = static_cast<int>(state.range(0));
@@ -231,7 +221,6 @@ void Timed(benchmark::internal::Benchmark* b) {
 
 BENCHMARK(BM_CountLines)->Apply(Timed)->Iterations(3);
 BENCHMARK(BM_Reader)->Arg(1)->Arg(2)->Apply(Timed)->Iterations(2);
-BENCHMARK(BM_ReaderCopy)->Arg(0)->Arg(1)->Arg(2)->Apply(Timed)->Iterations(2);
 BENCHMARK(BM_Ingest)->Arg(1)->Arg(2)->Apply(Timed)->Iterations(2);
 BENCHMARK(BM_IngestGzip)->Arg(1)->Arg(2)->Apply(Timed)->Iterations(1);
 

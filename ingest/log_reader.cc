@@ -8,15 +8,6 @@
 #include <isa-l/igzip_lib.h>
 #endif
 
-#if defined(__SSE2__)
-#include <emmintrin.h>
-#endif
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
-// The AVX2/BMI intrinsics of the v3 copy of the parser (GCC declares them
-// whatever the build's target; they inline into functions compiled for it).
-#include <immintrin.h>
-#endif
-
 #include <algorithm>
 #include <atomic>
 #include <cctype>
@@ -36,6 +27,7 @@
 
 #include "core/text_util.h"
 #include "ingest/large_buffer.h"
+#include "ingest/parse_block.h"
 
 namespace chambercal::ingest {
 
@@ -57,10 +49,6 @@ ColumnMapping ColumnMapping::ImuTk(Field sensor_first_field) {
 }
 
 namespace {
-
-// Every buffer handed to ParseNumber has this many readable bytes past the
-// end of the text (the digit scanner loads 8 bytes at a time).
-constexpr size_t kParsePadding = 64;
 
 // ------------------------------------------------------------ byte sources
 class ByteSource {
@@ -281,72 +269,6 @@ class IsalGzSource : public ByteSource {
 };
 #endif
 
-struct ParseError {
-  bool set = false;
-  uint32_t line = 0;  // 0-based within the block
-  int column = 0;     // 1-based, 0 = n/a
-  std::string message, hint;
-};
-
-// How the fast path stores a column.
-struct FastColumn {
-  enum Kind : uint8_t { kSkip, kDouble, kTime, kPose };
-  Kind kind = kSkip;
-  uint8_t offset = 0;  // kDouble: byte offset of the double in LogRow
-};
-// The all-mapped fast path stores a pose id first as a double over the
-// bytes of LogRow::pose and LogRow::line_in_block (set after the line).
-static_assert(offsetof(LogRow, line_in_block) == offsetof(LogRow, pose) + 4 &&
-                  offsetof(LogRow, pose) + sizeof(double) <= sizeof(LogRow),
-              "LogRow layout");
-// ... and the AVX-512 copy writes LogRow's doubles as eight and one.
-static_assert(offsetof(LogRow, t) == 0 && offsetof(LogRow, v) + 5 * sizeof(double) == 64 &&
-                  offsetof(LogRow, pose) == 72,
-              "LogRow layout");
-
-struct ParsePlan {
-  int ncols = 0;
-  char delim = ',';  // 0: whitespace runs
-  std::vector<int8_t> col_field;
-  std::vector<FastColumn> fast;  // per column; empty: no fast path
-  bool fast_all_mapped = false;  // no kSkip column
-  // Per column, where the all-mapped fast path stores its double: a byte
-  // offset in LogRow (kDouble: its slot; kTime: t, scaled after the line;
-  // kPose: over LogRow::pose, checked and converted after the line).
-  std::vector<uint8_t> fast_code;
-  bool fast_time = false;  // a kTime column
-  // Rows go to the batch with non-temporal stores (parse threads: the rows
-  // are read on another core; see RowStage).
-  bool stream_rows = false;
-  // The same stores for the AVX-512 copy, from the line's values in two
-  // registers (columns 0..7 and 8..15): LogRow's first eight doubles (t ..
-  // v[4]) are the columns row_col[0..7] (a VPERMT2PD index; row_mask bit i
-  // clear: that double is not mapped and stays 0), v[5] the column row_col8
-  // (-1: not mapped); row_scale is time_scale for t and 1 for the others
-  // (x * 1 is x). pose_col: the kPose column, -1 when there is none (every
-  // copy).
-  alignas(64) std::array<int64_t, 8> row_col{};
-  alignas(64) std::array<double, 8> row_scale{1, 1, 1, 1, 1, 1, 1, 1};
-  uint8_t row_mask = 0;
-  int row_col8 = -1;
-  int pose_col = -1;
-  std::vector<std::string> col_name;
-  double time_scale = 1;
-  size_t max_line = 1u << 20;
-};
-
-// The parser (number parsing, the parse plan's stores and error messages,
-// the fast path and ParseBlock), compiled twice: here for the baseline of
-// the build and, on GCC for x86-64, once more below for CPUs with AVX2 and
-// BMI2 (chosen at run time). Both copies are the same source, so they give
-// the same rows. Each copy has its own namespace (the functions take the
-// types above, so argument-dependent lookup must find no parser functions
-// next to them).
-namespace base {
-#include "ingest/parse_block.inc"
-}  // namespace base
-using namespace base;  // NOLINT: the baseline copy is the default
-
 // Growable byte buffer that, unlike std::string::resize, does not clear
 // what it exposes (the bytes are read into it right away).
 class TextBuffer {
@@ -405,87 +327,6 @@ struct Work {
 
 }  // namespace
 
-// The parser once more, for x86-64 CPUs with AVX2, BMI1/2, POPCNT and LZCNT
-// (x86-64-v3 without FMA, so no operation can be contracted): bit counts,
-// trailing-zero counts and variable shifts become single instructions.
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
-#define CHAMBERCAL_PARSE_V3 1
-#pragma GCC push_options
-#pragma GCC target("avx2,bmi,bmi2,popcnt,lzcnt")
-#pragma GCC diagnostic push
-// The header and metadata code outside the parser uses the baseline copy only.
-#pragma GCC diagnostic ignored "-Wunused-function"
-// GCC does not define __AVX2__ and friends for the target pragma in C++, so
-// the copy is told by a macro of its own.
-#define CHAMBERCAL_PARSE_V3_COPY 1
-namespace {
-namespace v3 {
-#include "ingest/parse_block.inc"
-}  // namespace v3
-}  // namespace
-#undef CHAMBERCAL_PARSE_V3_COPY
-#pragma GCC diagnostic pop
-#pragma GCC pop_options
-#else
-#define CHAMBERCAL_PARSE_V3 0
-#endif
-
-// And once more for x86-64 CPUs that also have AVX-512 F/BW/DQ/VL/VBMI/VBMI2
-// (still no FMA): MaskLineAllMapped converts all fields of a line with a
-// few vector instructions (FieldsV4 in parse_block.inc).
-#if CHAMBERCAL_PARSE_V3
-#define CHAMBERCAL_PARSE_V4 1
-#pragma GCC push_options
-#pragma GCC target("avx2,bmi,bmi2,popcnt,lzcnt,avx512f,avx512bw,avx512dq,avx512vl,avx512vbmi,avx512vbmi2")
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wunused-function"
-#define CHAMBERCAL_PARSE_V3_COPY 1
-#define CHAMBERCAL_PARSE_V4_COPY 1
-namespace {
-namespace v4 {
-#include "ingest/parse_block.inc"
-}  // namespace v4
-}  // namespace
-#undef CHAMBERCAL_PARSE_V4_COPY
-#undef CHAMBERCAL_PARSE_V3_COPY
-#pragma GCC diagnostic pop
-#pragma GCC pop_options
-#else
-#define CHAMBERCAL_PARSE_V4 0
-#endif
-
-namespace {
-// True when this CPU runs the v3 copy of the parser (unused where the
-// copies are not built: clang, other architectures).
-[[maybe_unused]] bool CpuRunsParseV3() {
-#if CHAMBERCAL_PARSE_V3
-  static const bool ok = [] {
-    __builtin_cpu_init();
-    return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("bmi") &&
-           __builtin_cpu_supports("bmi2") && __builtin_cpu_supports("popcnt");
-  }();
-  return ok;
-#else
-  return false;
-#endif
-}
-// True when this CPU runs the v4 copy.
-[[maybe_unused]] bool CpuRunsParseV4() {
-#if CHAMBERCAL_PARSE_V4
-  static const bool ok = [] {
-    __builtin_cpu_init();
-    return CpuRunsParseV3() && __builtin_cpu_supports("avx512f") &&
-           __builtin_cpu_supports("avx512bw") && __builtin_cpu_supports("avx512dq") &&
-           __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("avx512vbmi") &&
-           __builtin_cpu_supports("avx512vbmi2");
-  }();
-  return ok;
-#else
-  return false;
-#endif
-}
-}  // namespace
-
 // ------------------------------------------------------------ RowBuffer
 void RowBuffer::reserve(size_t n) {
   if (n <= capacity_) return;
@@ -500,9 +341,6 @@ void RowBuffer::reserve(size_t n) {
 struct LogReader::Impl {
   LogReaderOptions options;
   ParsePlan plan;
-  // ParseBlock of the copy this CPU runs (baseline, v3 or v4).
-  void (*parse_block)(const ParsePlan&, std::string_view, RowBatch*, uint32_t*,
-                      ParseError*) = &base::ParseBlock;
   std::string path;
   std::unique_ptr<ByteSource> source;
   TextBuffer carry;
@@ -611,7 +449,7 @@ struct LogReader::Impl {
     // pages, so it costs memory. A block of shorter rows grows its buffer
     // once, which it keeps for the blocks after.
     w->batch.rows.reserve(w->batch.text.size() / 32 + 16);
-    parse_block(plan, w->batch.text, &w->batch, &w->lines, &w->error);
+    ParseBlock(plan, w->batch.text, &w->batch, &w->lines, &w->error);
   }
 
   // Read on a pipeline thread (or the caller's single thread): a read
@@ -937,12 +775,6 @@ LogReader::LogReader(const std::string& path, const LogReaderOptions& options)
   im.plan.delim = map.delimiter == ' ' ? 0 : map.delimiter;
   im.plan.time_scale = map.time_scale;
   im.plan.max_line = options.max_line_bytes;
-#if CHAMBERCAL_PARSE_V3
-  if (options.use_v3 && CpuRunsParseV3()) im.parse_block = &v3::ParseBlock;
-#endif
-#if CHAMBERCAL_PARSE_V4
-  if (options.use_v3 && options.use_v4 && CpuRunsParseV4()) im.parse_block = &v4::ParseBlock;
-#endif
 
   if (text.size() == 0) {
     ThrowInput({path, 0, 0}, "log file is empty", "the logger wrote nothing; check the recording");
@@ -1100,45 +932,7 @@ LogReader::LogReader(const std::string& path, const LogReaderOptions& options)
     }
     header_.column_of[f] = col;
   }
-  if (im.plan.delim != 0 && im.plan.delim != '\n' && im.plan.delim != '-' && im.plan.delim != '.' &&
-      !IsDigit(im.plan.delim)) {
-    im.plan.fast.resize(names.size());
-    im.plan.fast_all_mapped = true;
-    for (size_t c = 0; c < names.size(); ++c) {
-      FastColumn& fc = im.plan.fast[c];
-      const int f = im.plan.col_field[c];
-      if (f < 0) {
-        fc.kind = FastColumn::kSkip;
-        im.plan.fast_all_mapped = false;
-      } else if (f == static_cast<int>(Field::kPose)) {
-        fc.kind = FastColumn::kPose;
-      } else if (f == static_cast<int>(Field::kT) && im.plan.time_scale != 1) {
-        fc.kind = FastColumn::kTime;
-      } else {
-        LogRow probe;
-        fc.kind = FastColumn::kDouble;
-        fc.offset = static_cast<uint8_t>(reinterpret_cast<const char*>(Slot(f, &probe)) -
-                                         reinterpret_cast<const char*>(&probe));
-      }
-      im.plan.fast_code.push_back(static_cast<uint8_t>(fc.kind == FastColumn::kDouble ? fc.offset
-                                                       : fc.kind == FastColumn::kTime
-                                                           ? offsetof(LogRow, t)
-                                                           : offsetof(LogRow, pose)));
-      im.plan.fast_time |= fc.kind == FastColumn::kTime;
-      if (fc.kind == FastColumn::kPose) {
-        im.plan.pose_col = static_cast<int>(c);
-      } else if (f >= 0) {
-        const size_t slot = im.plan.fast_code.back() / sizeof(double);
-        if (slot < 8) {
-          im.plan.row_col[slot] = static_cast<int64_t>(c);
-          im.plan.row_mask |= static_cast<uint8_t>(1u << slot);
-          if (fc.kind == FastColumn::kTime) im.plan.row_scale[slot] = im.plan.time_scale;
-        } else {
-          im.plan.row_col8 = static_cast<int>(c);
-        }
-      }
-    }
-  }
+  SetUpFastPaths(&im.plan);
   if (!header_.Has(Field::kT) && !(map.rate_hz > 0)) {
     throw Error(ErrorKind::kUsage, std::string("no time column mapped in ") + path,
                 "map the time column, or give a sample rate for a log without time");
@@ -1240,18 +1034,6 @@ const RowBatch* LogReader::Next() {
   rows_returned_ += static_cast<long long>(w->batch.rows.size());
   im.current = std::move(w);
   return &im.current->batch;
-}
-
-bool ParseNumberExact(std::string_view field, double* out) {
-  std::string padded(field);
-  padded.append(kParsePadding, '\0');
-  const char* p = padded.data();
-  const char* e = p + field.size();
-  p = SkipBlanks(p, e);
-  while (e > p && (IsBlank(e[-1]) || e[-1] == '\r')) --e;
-  if (p == e) return false;
-  const char* ne = ParseNumber(p, e, out);
-  return ne == e;
 }
 
 }  // namespace chambercal::ingest

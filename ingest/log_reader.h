@@ -10,22 +10,11 @@
 // line is parsed on its own, so the rows are identical whatever the number
 // of threads. Memory is bounded by (in-flight blocks) x (block + its rows).
 //
-// Numbers are parsed exactly (correctly rounded, the same value as
-// std::from_chars): a fast path for plain decimals with at most 19
-// significant digits and a power of ten up to 22 (Clinger's exact case), and
-// std::from_chars for everything else. Lines of delimited layouts take a
-// per-line fast path first: field boundaries and (when every column is
-// mapped) the syntax of all fields come from SSE2 byte masks of the line, and
-// each plain field ([-]digits[.digits], at most 15 digits) converts with
-// SWAR digit arithmetic to the same value; any other line (blanks, comments,
-// exponents, long numbers, errors) goes through the general path. On GCC
-// builds for x86-64 the parser is compiled a second time for CPUs with AVX2
-// and BMI2 (LogReaderOptions::use_v3) and a third time for CPUs that also
-// have AVX-512 VBMI/VBMI2 (use_v4), where the fields of an all-mapped line
-// (up to 16 of at most 15 digits) convert together in vector registers; the
-// copy is picked at run time. All copies are the same source (the AVX-512
-// one adds that vector step and falls back to the scalar one outside its
-// limits) and give the same rows.
+// Numbers are parsed exactly: correctly rounded, the same value as
+// std::from_chars. Plain lines (every mapped field [-]digits[.digits] of at
+// most 15 digits) take per-line fast paths that give the same values; any
+// other line goes through the general path, which also words the errors.
+// One portable parser (parse_block.h): the rows are the same on every CPU.
 //
 // Bad input throws chambercal::Error (kInput) at the first bad line in file
 // order, naming the file, line and column, what is wrong and what to do.
@@ -109,15 +98,6 @@ struct LogReaderOptions {
   // Longest accepted line [bytes]; a longer line is an input error (a file
   // without line breaks, binary data).
   size_t max_line_bytes = 1u << 20;
-  // Parse with the copy of the parser built for x86-64 CPUs with AVX2 and
-  // BMI2 when this CPU has them (GCC builds); false: always the baseline
-  // copy. The same source compiled twice: the rows do not depend on it.
-  bool use_v3 = true;
-  // With use_v3: the copy built for CPUs that also have AVX-512 F, BW, DQ,
-  // VL, VBMI and VBMI2, when this CPU has them (the fields of a line
-  // converted together by vector instructions); false: the v3 copy. The
-  // rows do not depend on it.
-  bool use_v4 = true;
   // Decompress gzip logs with ISA-L's inflate where the build has it (ingest
   // of a gzip log 2.5 x as fast); false: zlib. The rows of an intact stream
   // do not depend on it; in a damaged one both report the damage, but its

@@ -169,14 +169,10 @@ TEST(LogReader, LinesParseExactlyLikeFromChars) {
   }
   TempDir dir;
   WriteText(dir.File("mix.csv"), text);
-  // The three copies of the parser (the baseline and, where the CPU has
-  // them, the x86-64-v3 and the AVX-512 ones), each on one and two threads.
-  for (int config = 0; config < 6; ++config) {
+  for (int threads : {1, 2}) {
     LogReaderOptions o;
-    o.threads = 1 + config % 2;
+    o.threads = threads;
     o.block_bytes = 4096 + 17;
-    o.use_v3 = config >= 2;
-    o.use_v4 = config >= 4;
     const std::vector<LogRow> rows = ReadAll(dir.File("mix.csv"), o);
     ASSERT_EQ(rows.size(), fields.size());
     for (size_t i = 0; i < rows.size(); ++i) {
@@ -201,8 +197,8 @@ TEST(LogReader, LinesParseExactlyLikeFromChars) {
 // limits of one and two 8-byte words and of the fast paths) with and
 // without a point,
 // '-0', CRLF and a last line without a line break. Every value must equal
-// from_chars of its text (pose ids: the integer), in the three parser
-// copies, on one and two threads, whatever the block size.
+// from_chars of its text (pose ids: the integer), on one and two threads,
+// whatever the block size.
 TEST(LogReader, FastPathEdgesParseLikeFromChars) {
   std::mt19937_64 rng(17);
   const char* kTokens[] = {
@@ -249,12 +245,10 @@ TEST(LogReader, FastPathEdgesParseLikeFromChars) {
   }
   TempDir dir;
   WriteText(dir.File("edges.csv"), text);
-  for (int config = 0; config < 18; ++config) {
+  for (int config = 0; config < 6; ++config) {
     LogReaderOptions o;
     o.threads = 1 + config % 2;
-    o.use_v3 = (config / 2) % 3 >= 1;  // copies: baseline, v3, AVX-512
-    o.use_v4 = (config / 2) % 3 == 2;
-    o.block_bytes = 4096 + static_cast<size_t>(config / 6) * 29;
+    o.block_bytes = 4096 + static_cast<size_t>(config / 2) * 29;
     const std::vector<LogRow> rows = ReadAll(dir.File("edges.csv"), o);
     ASSERT_EQ(rows.size(), fields.size()) << config;
     for (size_t i = 0; i < rows.size(); ++i) {
@@ -366,7 +360,7 @@ TEST(LogReader, ForeignLayoutByIndexNameDelimiterAndRate) {
 // Layouts whose every column is mapped take the all-mapped fast path, which
 // writes whole rows: the fields a layout lacks keep their defaults (temp_c
 // and chamber_c 0, pose -1), columns in any order land in their fields, and
-// a time in milliseconds is scaled, in every parser copy.
+// a time in milliseconds is scaled.
 TEST(LogReader, AllMappedLayoutsKeepDefaultsOfAbsentFields) {
   TempDir dir;
   WriteText(dir.File("a.csv"),
@@ -376,35 +370,30 @@ TEST(LogReader, AllMappedLayoutsKeepDefaultsOfAbsentFields) {
   WriteText(dir.File("b.csv"),
             "chamber_c,pose,t,ax,ay,az,gx,gy,gz\n"
             "-40.25,7,0.5,1,2,3,4,5,6\n");
-  for (int config = 0; config < 3; ++config) {
-    LogReaderOptions o = SingleThread();
-    o.use_v3 = config >= 1;
-    o.use_v4 = config >= 2;
-    LogReaderOptions a = o;
-    a.mapping.time_scale = 1e-3;
-    a.mapping.source[static_cast<int>(Field::kT)] = "ms";
-    a.mapping.source[static_cast<int>(Field::kTempC)] = "-";
-    auto rows = ReadAll(dir.File("a.csv"), a);
-    ASSERT_EQ(rows.size(), 2u) << config;
-    EXPECT_EQ(rows[1].t, 1012 * 1e-3) << config;
-    const std::array<double, 6> want = {11, 12, 13, 14, -15, 16};
-    EXPECT_EQ(rows[1].v, want) << config;
-    EXPECT_EQ(rows[0].v[4], 5.5) << config;
-    for (const LogRow& r : rows) {
-      EXPECT_EQ(r.temp_c, 0) << config;
-      EXPECT_EQ(r.chamber_c, 0) << config;
-      EXPECT_EQ(r.pose, -1) << config;
-    }
-    LogReaderOptions b = o;
-    b.mapping.source[static_cast<int>(Field::kTempC)] = "-";
-    rows = ReadAll(dir.File("b.csv"), b);
-    ASSERT_EQ(rows.size(), 1u) << config;
-    EXPECT_EQ(rows[0].t, 0.5) << config;
-    EXPECT_EQ(rows[0].temp_c, 0) << config;
-    EXPECT_EQ(rows[0].chamber_c, -40.25) << config;
-    EXPECT_EQ(rows[0].pose, 7) << config;
-    EXPECT_EQ(rows[0].v[5], 6) << config;
+  LogReaderOptions a = SingleThread();
+  a.mapping.time_scale = 1e-3;
+  a.mapping.source[static_cast<int>(Field::kT)] = "ms";
+  a.mapping.source[static_cast<int>(Field::kTempC)] = "-";
+  auto rows = ReadAll(dir.File("a.csv"), a);
+  ASSERT_EQ(rows.size(), 2u);
+  EXPECT_EQ(rows[1].t, 1012 * 1e-3);
+  const std::array<double, 6> want = {11, 12, 13, 14, -15, 16};
+  EXPECT_EQ(rows[1].v, want);
+  EXPECT_EQ(rows[0].v[4], 5.5);
+  for (const LogRow& r : rows) {
+    EXPECT_EQ(r.temp_c, 0);
+    EXPECT_EQ(r.chamber_c, 0);
+    EXPECT_EQ(r.pose, -1);
   }
+  LogReaderOptions b = SingleThread();
+  b.mapping.source[static_cast<int>(Field::kTempC)] = "-";
+  rows = ReadAll(dir.File("b.csv"), b);
+  ASSERT_EQ(rows.size(), 1u);
+  EXPECT_EQ(rows[0].t, 0.5);
+  EXPECT_EQ(rows[0].temp_c, 0);
+  EXPECT_EQ(rows[0].chamber_c, -40.25);
+  EXPECT_EQ(rows[0].pose, 7);
+  EXPECT_EQ(rows[0].v[5], 6);
 }
 
 TEST(LogReader, ImuTkLayout) {
@@ -701,9 +690,9 @@ TEST(LogReaderErrors, MissingFileAndFolderAreIoErrors) {
   EXPECT_EQ(f.find("MISSING"), std::string::npos) << f;
 }
 
-// A bad line gives the same error (line, column, message) in the three
-// parser copies, wherever it sits in the masks of the fast paths.
-TEST(LogReaderErrors, SameErrorInEveryParserCopy) {
+// A bad line is reported at its line and the bad field's column, on one
+// and two threads, wherever it sits in the 64-byte masks of the fast paths.
+TEST(LogReaderErrors, BadFieldReportedWhereverItSitsInTheMasks) {
   const char* kBad[] = {"1.2.3", "--1",  "1-2", "",  "1e",         "2x",  "- 1",
                         "+-1",   "1..2", ".",   "-", "123456789x", "\x01"};
   const char* kBadPose[] = {"2.5", "-2", "2000000001", "-1.5", "1e400"};
@@ -720,17 +709,29 @@ TEST(LogReaderErrors, SameErrorInEveryParserCopy) {
       } else {
         line += n % 2 ? "0,20,7" : "0";  // too many or too few fields
       }
+      // The column named: the bad field's first byte; for a field too few,
+      // the end of the line; for one too many, the delimiter before it.
+      size_t column = 0;
+      if (which < 2) {
+        const int field = which == 0 ? 9 : 8;  // 0-based: chamber_c, pose
+        size_t at = 0;
+        for (int k = 0; k < field; ++k) at = line.find(',', at) + 1;
+        column = at + 1;
+      } else {
+        column = n % 2 ? line.rfind(',') + 1 : line.size() + 1;
+      }
       const std::string path = dir.File("bad" + std::to_string(n++) + ".csv");
       WriteText(path, "t,temp_c,ax,ay,az,gx,gy,gz,pose,chamber_c\n0,25,1,2,3,4,5,6,0,20\n" + line +
                           "\n0,25,1,2,3,4,5,6,0,20\n");
-      LogReaderOptions base = SingleThread(), v3 = SingleThread(), v4 = SingleThread();
-      base.use_v3 = false;
-      v3.use_v4 = false;
-      const std::string e = ErrorOf(path, base);
+      LogReaderOptions two;
+      two.threads = 2;
+      two.block_bytes = 4096;
+      const std::string e = ErrorOf(path);
       EXPECT_EQ(e.rfind("input|", 0), 0u) << line << ": " << e;
-      EXPECT_NE(e.find(path + ":3:"), std::string::npos) << line << ": " << e;
-      EXPECT_EQ(e, ErrorOf(path, v3)) << line;
-      EXPECT_EQ(e, ErrorOf(path, v4)) << line;
+      EXPECT_NE(e.find(path + ":3:" + std::to_string(column) + ": input error: "),
+                std::string::npos)
+          << line << ": " << e;
+      EXPECT_EQ(e, ErrorOf(path, two)) << line;
     }
   }
 }
@@ -757,12 +758,12 @@ ReadOutcome ReadOutcomeOf(const std::string& path, const LogReaderOptions& o) {
 // delimiters, blanks, CRs, exponents, letters, NULs, long digit runs, lines
 // cut short or joined), in layouts with all columns mapped or not, with and
 // without pose and chamber columns, and with comma, tab, semicolon and
-// whitespace delimiters, read by every copy of the parser:
-//   - all copies give the same rows and the same error;
+// whitespace delimiters, read on one thread and on two with small blocks:
+//   - both reads give the same rows and the same error;
 //   - the rows are exactly the data lines before the line the error names
 //     (all of them when there is none): nothing is skipped silently;
 //   - every value of a row equals from_chars of its field's text.
-TEST(LogReader, MutatedLinesReadTheSameInEveryCopyAndLikeFromChars) {
+TEST(LogReader, MutatedLinesReadLikeFromChars) {
   std::mt19937_64 rng(23);
   const char* kValid[] = {"0",      "-0",     "12",     "-143",  "262",        "7.25",
                           "-40.00", "22.5",   "0.0005", "1e-3",  "1234.56789", "0.962890625",
@@ -858,15 +859,13 @@ TEST(LogReader, MutatedLinesReadTheSameInEveryCopyAndLikeFromChars) {
     const std::string path = dir.File("m" + std::to_string(trial) + ".csv");
     WriteText(path, text);
 
-    LogReaderOptions base = SingleThread(), v3 = SingleThread(), v4 = SingleThread(), two;
-    for (LogReaderOptions* o : {&base, &v3, &v4, &two}) o->mapping.delimiter = delim;
-    base.use_v3 = false;
-    v3.use_v4 = false;
+    LogReaderOptions one = SingleThread(), two;
+    for (LogReaderOptions* o : {&one, &two}) o->mapping.delimiter = delim;
     two.threads = 2;
     two.block_bytes = 4096;
-    const ReadOutcome ref = ReadOutcomeOf(path, base);
-    for (const LogReaderOptions& o : {v3, v4, two}) {
-      const ReadOutcome got = ReadOutcomeOf(path, o);
+    const ReadOutcome ref = ReadOutcomeOf(path, one);
+    {
+      const ReadOutcome got = ReadOutcomeOf(path, two);
       ASSERT_EQ(got.error, ref.error) << text;
       ASSERT_EQ(got.lines, ref.lines) << text;
       ASSERT_EQ(got.rows.size(), ref.rows.size()) << text;

@@ -1,11 +1,73 @@
-// The line parser of log_reader.cc: number parsing, the stores of the parse
-// plan, the error messages of bad lines, the per-line fast paths and
-// ParseBlock. Included by log_reader.cc only, twice (see there): every
-// definition here has internal linkage, and the file has no include guard on
-// purpose.
+// The line parser of the log reader: numbers, the per-line fast paths, the
+// general path with its error messages, and ParseBlock (see parse_block.h).
+#include "ingest/parse_block.h"
+
+#include <bit>
+#include <charconv>
+#include <cmath>
+#include <cstddef>
+#include <cstdio>
+#include <cstring>
+
+#include "core/text_util.h"
+
+#if defined(__SSE2__)
+#include <emmintrin.h>  // streaming stores of RowStage only
+#endif
+
+namespace chambercal::ingest {
+
+// The digit arithmetic reads 8 bytes as a word, first byte lowest.
+static_assert(std::endian::native == std::endian::little, "a little-endian CPU");
+// The all-mapped fast path stores a pose id first as a double over the
+// bytes of LogRow::pose and LogRow::line_in_block (set after the line).
+static_assert(offsetof(LogRow, line_in_block) == offsetof(LogRow, pose) + 4 &&
+                  offsetof(LogRow, pose) + sizeof(double) <= sizeof(LogRow),
+              "LogRow layout");
+
+bool HasBinaryByte(std::string_view s, unsigned char* which) {
+  for (char c : s) {
+    const auto u = static_cast<unsigned char>(c);
+    if ((u < 0x20 && u != '\t' && u != '\r') || u == 0x7f) {
+      *which = u;
+      return true;
+    }
+  }
+  return false;
+}
+
+// Byte column (1-based) of column `col` in a line.
+int ColumnOffset(const ParsePlan& plan, std::string_view line, int col) {
+  size_t i = 0;
+  if (plan.delim == 0) {
+    int c = -1;
+    while (i < line.size()) {
+      while (i < line.size() && IsBlank(line[i])) ++i;
+      if (i >= line.size()) break;
+      if (++c == col) return static_cast<int>(i) + 1;
+      while (i < line.size() && !IsBlank(line[i])) ++i;
+    }
+    return static_cast<int>(line.size()) + 1;
+  }
+  for (int c = 0; c < col; ++c) {
+    const size_t pos = line.find(plan.delim, i);
+    if (pos == std::string_view::npos) return static_cast<int>(line.size()) + 1;
+    i = pos + 1;
+  }
+  return static_cast<int>(i) + 1;
+}
+
+void SetError(ParseError* err, uint32_t line, int column, std::string message, std::string hint) {
+  err->set = true;
+  err->line = line;
+  err->column = column;
+  err->message = std::move(message);
+  err->hint = std::move(hint);
+}
+
+namespace {
+
 // ------------------------------------------------------------ number parsing
-inline bool IsDigit(char c) { return static_cast<unsigned char>(c - '0') < 10; }
-inline bool IsBlank(char c) { return c == ' ' || c == '\t'; }
 
 constexpr double kPow10[] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,  1e8,  1e9,  1e10, 1e11,
                              1e12, 1e13, 1e14, 1e15, 1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
@@ -55,12 +117,9 @@ inline uint64_t DigitsValue(uint64_t v, int k) {
   return ((v & 0x0000FFFF0000FFFFull) * 42949672960001ull) >> 32;
 }
 
-// Set bits of x (SWAR: __builtin_popcountll is a library call without
-// -mpopcnt; the v3 copy has the instruction).
+// Set bits of x (SWAR: std::popcount is a library call on CPUs without a
+// population count instruction in the build's baseline).
 inline int BitCount(uint64_t x) {
-#if defined(CHAMBERCAL_PARSE_V3_COPY)
-  return __builtin_popcountll(x);
-#endif
   x -= (x >> 1) & 0x5555555555555555ull;
   x = (x & 0x3333333333333333ull) + ((x >> 2) & 0x3333333333333333ull);
   x = (x + (x >> 4)) & 0x0F0F0F0F0F0F0F0Full;
@@ -217,17 +276,6 @@ std::string Printable(std::string_view s) {
   return out;
 }
 
-bool HasBinaryByte(std::string_view s, unsigned char* which) {
-  for (char c : s) {
-    const auto u = static_cast<unsigned char>(c);
-    if ((u < 0x20 && u != '\t' && u != '\r') || u == 0x7f) {
-      *which = u;
-      return true;
-    }
-  }
-  return false;
-}
-
 // ------------------------------------------------------------ parse plan
 // Stores a fast-path field value into its place in the row; false for a pose
 // id that is not an integer in -1..2e9 (the general path then reports it).
@@ -246,38 +294,10 @@ inline bool StoreFastField(const FastColumn& fc, const ParsePlan& plan, double v
   return true;
 }
 
-// Byte column (1-based) of column `col` in a line.
-int ColumnOffset(const ParsePlan& plan, std::string_view line, int col) {
-  size_t i = 0;
-  if (plan.delim == 0) {
-    int c = -1;
-    while (i < line.size()) {
-      while (i < line.size() && IsBlank(line[i])) ++i;
-      if (i >= line.size()) break;
-      if (++c == col) return static_cast<int>(i) + 1;
-      while (i < line.size() && !IsBlank(line[i])) ++i;
-    }
-    return static_cast<int>(line.size()) + 1;
-  }
-  for (int c = 0; c < col; ++c) {
-    const size_t pos = line.find(plan.delim, i);
-    if (pos == std::string_view::npos) return static_cast<int>(line.size()) + 1;
-    i = pos + 1;
-  }
-  return static_cast<int>(i) + 1;
-}
-
 std::string ColumnLabel(const ParsePlan& plan, int col) {
   return "column " + std::to_string(col + 1) + " ('" + plan.col_name[col] + "')";
 }
 
-void SetError(ParseError* err, uint32_t line, int column, std::string message, std::string hint) {
-  err->set = true;
-  err->line = line;
-  err->column = column;
-  err->message = std::move(message);
-  err->hint = std::move(hint);
-}
 
 void FieldError(const ParsePlan& plan, const char* line_start, const char* field_start,
                 const char* line_end, int col, uint32_t line, ParseError* err) {
@@ -432,32 +452,6 @@ inline bool StoreField(const ParsePlan& plan, int field, double value, const cha
   return q;
 }
 
-// Bits i set where p[i] == a (*ma) and where p[i] == b (*mb), for the 64
-// bytes at p.
-inline void ByteMasks(const char* p, char a, char b, uint64_t* ma, uint64_t* mb) {
-#if defined(__SSE2__)
-  const __m128i ka = _mm_set1_epi8(a), kb = _mm_set1_epi8(b);
-  uint64_t x = 0, y = 0;
-  for (int i = 0; i < 4; ++i) {
-    const __m128i v = _mm_loadu_si128(reinterpret_cast<const __m128i*>(p + 16 * i));
-    x |= static_cast<uint64_t>(static_cast<uint32_t>(_mm_movemask_epi8(_mm_cmpeq_epi8(v, ka))))
-         << (16 * i);
-    y |= static_cast<uint64_t>(static_cast<uint32_t>(_mm_movemask_epi8(_mm_cmpeq_epi8(v, kb))))
-         << (16 * i);
-  }
-  *ma = x;
-  *mb = y;
-#else
-  uint64_t x = 0, y = 0;
-  for (int i = 0; i < 64; ++i) {
-    x |= static_cast<uint64_t>(p[i] == a) << i;
-    y |= static_cast<uint64_t>(p[i] == b) << i;
-  }
-  *ma = x;
-  *mb = y;
-#endif
-}
-
 // Value of the plain decimal field [s, s + len) ([-]digits[.digits], at
 // most 15 digits); false for anything else. The same value as ParseNumber.
 [[gnu::always_inline]] inline bool FieldValue(const char* s, int len, double* out) {
@@ -484,19 +478,69 @@ inline void ByteMasks(const char* p, char a, char b, uint64_t* ma, uint64_t* mb)
   return true;
 }
 
+// ------------------------------------------------------------ line masks
+// Where the 64 bytes at p hold a line break, the delimiter, an ASCII digit,
+// '.' and '-' (bit i for p[i]): one mask per byte class, from 8 words of 8
+// bytes each, exact byte by byte (no carries between bytes).
+struct LineMasks {
+  uint64_t nl = 0, delim = 0, digit = 0, dot = 0, minus = 0;
+};
+
+constexpr uint64_t kOnes = 0x0101010101010101ull;
+constexpr uint64_t kHigh = 0x8080808080808080ull;
+constexpr uint64_t kLow7 = 0x7F7F7F7F7F7F7F7Full;
+
+// The delimiter in every byte of a word, made once per block: made per line
+// from plan.delim (which the row stores may alias, so it is reloaded) it
+// would be a store-to-load stall on every line.
+struct MaskConsts {
+  explicit MaskConsts(char d) : delim(kOnes * static_cast<unsigned char>(d)) {}
+  uint64_t delim;
+};
+
+// The top bit of each zero byte of x.
+inline uint64_t ZeroBytes(uint64_t x) { return ~(((x & kLow7) + kLow7) | x) & kHigh; }
+// The top bit of each digit byte of w.
+inline uint64_t DigitBytes(uint64_t w) {
+  const uint64_t lo = w & kLow7;  // bit 7 of lo + 0x50 set iff byte >= '0', of lo + 0x46 iff > '9'
+  return (lo + 0x5050505050505050ull) & ~(lo + 0x4646464646464646ull) & ~w & kHigh;
+}
+// Bit k: the top bit of byte k of x, whose other bits are clear (the
+// products of the multiply land on distinct bits: no carries).
+inline uint64_t TopBits(uint64_t x) { return (x * 0x0002040810204081ull) >> 56; }
+
+// The masks of the 64 bytes at p: nl and delim, and with kSyntax also
+// digit, dot and minus.
+template <bool kSyntax>
+[[gnu::always_inline]] inline void MasksAt(const char* p, const MaskConsts& k, LineMasks* m) {
+  for (int i = 0; i < 8; ++i) {
+    uint64_t w;
+    std::memcpy(&w, p + 8 * i, 8);
+    const int at = 8 * i;
+    m->nl |= TopBits(ZeroBytes(w ^ (kOnes * '\n'))) << at;
+    m->delim |= TopBits(ZeroBytes(w ^ k.delim)) << at;
+    if constexpr (kSyntax) {
+      m->dot |= TopBits(ZeroBytes(w ^ (kOnes * '.'))) << at;
+      m->minus |= TopBits(ZeroBytes(w ^ (kOnes * '-'))) << at;
+      m->digit |= TopBits(DigitBytes(w)) << at;
+    }
+  }
+}
+
 // FastLine for a line of at most 63 bytes: the field boundaries come from
 // byte masks of the 64 bytes at p, so the fields parse independently of
 // each other. `limit` = bytes of text from p. nullptr: use FastLine.
-[[gnu::always_inline]] inline const char* MaskLine(const ParsePlan& plan, const char* p,
-                                                   size_t limit, LogRow* row) {
-  uint64_t nl, delims;
-  ByteMasks(p, '\n', plan.delim, &nl, &delims);
+[[gnu::always_inline]] inline const char* MaskLine(const ParsePlan& plan, const MaskConsts& consts,
+                                                   const char* p, size_t limit, LogRow* row) {
+  LineMasks masks;
+  MasksAt<false>(p, consts, &masks);
+  uint64_t nl = masks.nl;
   if (limit < 64) nl &= (uint64_t{1} << limit) - 1;
   if (nl == 0) return nullptr;
   const int line_end = __builtin_ctzll(nl);
   if (static_cast<size_t>(line_end) > plan.max_line) return nullptr;
   const uint64_t upto = (uint64_t{2} << line_end) - 1;  // bits 0 .. line_end
-  uint64_t seps = (delims & upto) | (uint64_t{1} << line_end);
+  uint64_t seps = (masks.delim & upto) | (uint64_t{1} << line_end);
   const int ncols = plan.ncols;
   const int cr = line_end > 0 && p[line_end - 1] == '\r';
   const FastColumn* cols = plan.fast.data();
@@ -516,80 +560,6 @@ inline void ByteMasks(const char* p, char a, char b, uint64_t* ma, uint64_t* mb)
   }
   if (seps != 0) return nullptr;  // too many fields
   return p + line_end + 1;
-}
-
-// Where the 64 bytes at p hold a line break, the delimiter, an ASCII
-// digit, '.' and '-' (bit i for p[i]).
-struct LineMasks {
-  uint64_t nl = 0, delim = 0, digit = 0, dot = 0, minus = 0;
-};
-// The byte constants of MasksAt, built once per block: built per line from
-// plan.delim (which the row stores may alias, so it is reloaded), the
-// broadcast went through a byte store and a wider load that cannot be
-// forwarded, a stall on every line.
-struct MaskConsts {
-#if defined(CHAMBERCAL_PARSE_V3_COPY)
-  __m256i nl, delim, dot, minus, zero, nine;
-#elif defined(__SSE2__)
-  __m128i nl, delim, dot, minus, zero, nine;
-#endif
-  char delim_char = ',';
-  explicit MaskConsts(char d) : delim_char(d) {
-#if defined(CHAMBERCAL_PARSE_V3_COPY)
-    nl = _mm256_set1_epi8('\n');
-    delim = _mm256_set1_epi8(d);
-    dot = _mm256_set1_epi8('.');
-    minus = _mm256_set1_epi8('-');
-    zero = _mm256_set1_epi8('0');
-    nine = _mm256_set1_epi8(9);
-#elif defined(__SSE2__)
-    nl = _mm_set1_epi8('\n');
-    delim = _mm_set1_epi8(d);
-    dot = _mm_set1_epi8('.');
-    minus = _mm_set1_epi8('-');
-    zero = _mm_set1_epi8('0');
-    nine = _mm_set1_epi8(9);
-#endif
-  }
-};
-[[gnu::always_inline]] inline void MasksAt(const char* p, const MaskConsts& k, LineMasks* m) {
-#if defined(CHAMBERCAL_PARSE_V3_COPY)
-  const __m256i a = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(p));
-  const __m256i b = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(p + 32));
-  const auto bits = [](__m256i x, __m256i y) {
-    return static_cast<uint64_t>(static_cast<uint32_t>(_mm256_movemask_epi8(x))) |
-           static_cast<uint64_t>(static_cast<uint32_t>(_mm256_movemask_epi8(y))) << 32;
-  };
-  m->nl = bits(_mm256_cmpeq_epi8(a, k.nl), _mm256_cmpeq_epi8(b, k.nl));
-  m->delim = bits(_mm256_cmpeq_epi8(a, k.delim), _mm256_cmpeq_epi8(b, k.delim));
-  m->dot = bits(_mm256_cmpeq_epi8(a, k.dot), _mm256_cmpeq_epi8(b, k.dot));
-  m->minus = bits(_mm256_cmpeq_epi8(a, k.minus), _mm256_cmpeq_epi8(b, k.minus));
-  const __m256i da = _mm256_sub_epi8(a, k.zero), db = _mm256_sub_epi8(b, k.zero);
-  m->digit = bits(_mm256_cmpeq_epi8(_mm256_min_epu8(da, k.nine), da),  // d <= 9 unsigned
-                  _mm256_cmpeq_epi8(_mm256_min_epu8(db, k.nine), db));
-#elif defined(__SSE2__)
-  const auto bits = [](__m128i x, int i) {
-    return static_cast<uint64_t>(static_cast<uint32_t>(_mm_movemask_epi8(x))) << (16 * i);
-  };
-  for (int i = 0; i < 4; ++i) {
-    const __m128i v = _mm_loadu_si128(reinterpret_cast<const __m128i*>(p + 16 * i));
-    const __m128i d = _mm_sub_epi8(v, k.zero);
-    m->nl |= bits(_mm_cmpeq_epi8(v, k.nl), i);
-    m->delim |= bits(_mm_cmpeq_epi8(v, k.delim), i);
-    m->dot |= bits(_mm_cmpeq_epi8(v, k.dot), i);
-    m->minus |= bits(_mm_cmpeq_epi8(v, k.minus), i);
-    m->digit |= bits(_mm_cmpeq_epi8(_mm_min_epu8(d, k.nine), d), i);  // d <= 9 unsigned
-  }
-#else
-  for (int i = 0; i < 64; ++i) {
-    const uint64_t b = uint64_t{1} << i;
-    m->nl |= p[i] == '\n' ? b : 0;
-    m->delim |= p[i] == k.delim_char ? b : 0;
-    m->dot |= p[i] == '.' ? b : 0;
-    m->minus |= p[i] == '-' ? b : 0;
-    m->digit |= IsDigit(p[i]) ? b : 0;
-  }
-#endif
 }
 
 // The pose checks of StoreFastField on the all-mapped path's double: an
@@ -652,161 +622,6 @@ inline bool FastPoseId(double v, int32_t* id) {
   return true;
 }
 
-#if defined(CHAMBERCAL_PARSE_V4_COPY)
-// Byte tables of FieldsV4: 0..63; the field (0..15) whose 8-byte lane a byte
-// is in, for the lanes of fields 0..7 and 8..15; 56 + the byte's place in
-// its lane.
-struct alignas(64) ByteTable {
-  uint8_t b[64];
-};
-constexpr ByteTable MakeIota() {
-  ByteTable t{};
-  for (int i = 0; i < 64; ++i) t.b[i] = static_cast<uint8_t>(i);
-  return t;
-}
-constexpr ByteTable MakeLaneField(int half) {
-  ByteTable t{};
-  for (int i = 0; i < 64; ++i) t.b[i] = static_cast<uint8_t>(8 * half + i / 8);
-  return t;
-}
-constexpr ByteTable MakeLanePlace() {
-  ByteTable t{};
-  for (int i = 0; i < 64; ++i) t.b[i] = static_cast<uint8_t>(56 + i % 8);
-  return t;
-}
-constexpr ByteTable kIota = MakeIota();
-constexpr ByteTable kLaneField[2] = {MakeLaneField(0), MakeLaneField(1)};
-constexpr ByteTable kLanePlace = MakeLanePlace();
-inline __m512i LoadTable(const ByteTable& t) { return _mm512_load_si512(t.b); }
-
-// The integers of 8-byte lanes of digit values (most significant byte first).
-[[gnu::always_inline]] inline __m512i LanesValue(__m512i d) {
-  d = _mm512_maddubs_epi16(d, _mm512_set1_epi16(0x010A));   // 10 d0 + d1, ...
-  d = _mm512_madd_epi16(d, _mm512_set1_epi32(0x00010064));  // 100 d01 + d23, ...
-  return _mm512_add_epi64(_mm512_maskz_mul_epu32(0xFF, d, _mm512_set1_epi64(10000)),
-                          _mm512_maskz_srli_epi64(0xFF, d, 32));  // hi 4 x 10^4 + lo 4
-}
-
-// The conversions of FieldsScalar for all fields of the line at once (up to
-// 16 fields of at most 15 digits, point excluded), eight per AVX-512
-// register, without a loop over the fields:
-//  - VPCOMPRESSB drops the signs and points from the line (the digits of a
-//    field become contiguous, the delimiters stay), PEXT maps the masks to
-//    the compressed line, and VPCOMPRESSB of 0..63 gives every field's end,
-//    start and first decimal there;
-//  - VPERMB gathers each field's last 8 digits right-aligned into its 8-byte
-//    lane (the bytes before its start zeroed), and when a field has more,
-//    its 7 digits before those into another; VPMADDUBSW / VPMADDWD /
-//    VPMULUDQ combine them to the integer (exact, < 10^15), VCVTQQ2PD
-//    converts it (exact, < 2^53), VDIVPD divides by 10^f (1 for an integer
-//    field; exact for f <= 15), correctly rounded, and the sign is flipped
-//    (x * -1 and x / -10^f are -(x) and -(x / 10^f) exactly): the correctly
-//    rounded value, the same as FieldsScalar's and from_chars'.
-// The syntax is checked by the caller (fields [-]digits[.digits]). false,
-// nothing stored: a field is outside these limits or has two points;
-// FieldsScalar decides.
-[[gnu::always_inline]] inline bool FieldsV4(const ParsePlan& plan, const char* p, uint64_t content,
-                                            uint64_t minus, uint64_t dot, uint64_t delims,
-                                            uint64_t seps, LogRow* row) {
-  const int ncols = plan.ncols;  // == the fields of the line (checked)
-  if (ncols > 16) return false;
-  // Full masks on the permutes, shifts and conversions: their unmasked forms
-  // pass an undefined vector that GCC 12 warns about (-Wmaybe-uninitialized).
-  constexpr __mmask64 kAll = ~__mmask64{0};
-  // Decimals: from each point up to its field's end (the subtraction
-  // borrows from the end); a second point of a field would be inside.
-  const uint64_t frac = (seps - (dot << 1)) & ~seps;
-  if ((frac & dot) != 0) return false;
-  const uint64_t keep = (content & ~(minus | dot)) | seps;  // digits and separators
-  const uint64_t sep_c = _pext_u64(seps, keep);
-  // One mark per field: its first decimal, or its end when it has none.
-  const uint64_t mark_c = _pext_u64((dot << 1) | (seps & ~(frac << 1)), keep);
-  const uint64_t negs = _pext_u64(minus, ((delims << 1) | 1) & content);  // bit j: field j
-  const __m512i iota = LoadTable(kIota);
-  const __m512i digits = _mm512_maskz_compress_epi8(
-      keep, _mm512_sub_epi8(_mm512_loadu_si512(p), _mm512_set1_epi8('0')));
-  const __m512i end = _mm512_maskz_compress_epi8(sep_c, iota);   // byte j: end of field j
-  const __m512i dec = _mm512_maskz_compress_epi8(mark_c, iota);  // ... its first decimal or end
-  const __m512i start = _mm512_maskz_add_epi8(                   // ... end of field j - 1, + 1
-      ~uint64_t{1},
-      _mm512_maskz_permutexvar_epi8(kAll, _mm512_sub_epi8(iota, _mm512_set1_epi8(1)), end),
-      _mm512_set1_epi8(1));
-  const __m512i nd = _mm512_sub_epi8(end, start);  // digits
-  const __m512i nf = _mm512_sub_epi8(end, dec);    // decimals
-  const uint64_t fields = (uint64_t{1} << ncols) - 1;
-  if ((_mm512_cmpgt_epu8_mask(nd, _mm512_set1_epi8(15)) & fields) != 0) return false;
-  // Fields of more than 8 digits (bit j: field j), which take a second
-  // gather in their half of the line.
-  const uint64_t long_fields = _mm512_cmpgt_epu8_mask(nd, _mm512_set1_epi8(8)) & fields;
-  const __m512d pow10 = _mm512_setr_pd(1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7);
-  const __m512d pow10_hi = _mm512_setr_pd(1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15);
-  const __m512i place = LoadTable(kLanePlace);
-  __m512d vals[2] = {_mm512_setzero_pd(), _mm512_setzero_pd()};
-  long long pose_digits = 0;  // the pose field's integer, before the conversion
-  for (int h = 0; h * 8 < ncols; ++h) {
-    const __m512i lane_field = LoadTable(kLaneField[h]);
-    // Byte b of field j's lane reads compressed byte end_j - 8 + b (+ 64:
-    // VPERMB reads the index modulo 64; every byte stays below 128), when
-    // that is at or after start_j.
-    const __m512i ix = _mm512_add_epi8(_mm512_maskz_permutexvar_epi8(kAll, lane_field, end), place);
-    const __m512i first = _mm512_add_epi8(_mm512_maskz_permutexvar_epi8(kAll, lane_field, start),
-                                          _mm512_set1_epi8(64));
-    __m512i d =
-        LanesValue(_mm512_maskz_permutexvar_epi8(_mm512_cmpge_epu8_mask(ix, first), ix, digits));
-    // The digits 9..15 from the end (byte end_j - 16 + b), when a field of
-    // this half has them.
-    if ((long_fields >> (8 * h) & 0xFF) != 0) {
-      const __m512i ix_hi = _mm512_sub_epi8(ix, _mm512_set1_epi8(8));
-      const __m512i hi = LanesValue(
-          _mm512_maskz_permutexvar_epi8(_mm512_cmpge_epu8_mask(ix_hi, first), ix_hi, digits));
-      d = _mm512_add_epi64(_mm512_maskz_mul_epu32(0xFF, hi, _mm512_set1_epi64(100000000)), d);
-    }
-    if (plan.pose_col >> 3 == h) {
-      pose_digits = _mm_cvtsi128_si64(_mm512_maskz_extracti64x2_epi64(
-          0x3, _mm512_maskz_permutexvar_epi64(0xFF, _mm512_set1_epi64(plan.pose_col & 7), d), 0));
-    }
-    __m512d v = _mm512_cvtepi64_pd(d);
-    __m128i f = _mm512_maskz_extracti32x4_epi32(0xF, nf, 0);  // bytes 0..15
-    if (h == 1) f = _mm_srli_si128(f, 8);
-    v = _mm512_div_pd(v,
-                      _mm512_maskz_permutex2var_pd(0xFF, pow10, _mm512_maskz_cvtepu8_epi64(0xFF, f),
-                                                   pow10_hi));  // 10^f, f = 0..15
-    vals[h] =
-        _mm512_mask_xor_pd(v, static_cast<__mmask8>(negs >> (8 * h)), v, _mm512_set1_pd(-0.0));
-  }
-  // The row from the registers (through memory, each value would wait for
-  // the forwarding of the 64-byte store to an 8-byte load): the pose first,
-  // which may still send the line to FieldsScalar (and on to the checks
-  // that report it).
-  if (plan.pose_col >= 0) {
-    if ((_mm512_test_epi8_mask(nf, nf) >> plan.pose_col & 1) == 0) {
-      // No decimals: the integer itself, off the division's path (the same
-      // checks: -1 .. 2e9; "-0" is 0).
-      const long long id = (negs >> plan.pose_col & 1) ? -pose_digits : pose_digits;
-      if (id < -1 || id > 2000000000) return false;
-      row->pose = static_cast<int32_t>(id);
-    } else {
-      const double v = _mm512_cvtsd_f64(
-          _mm512_permutex2var_pd(vals[0], _mm512_set1_epi64(plan.pose_col), vals[1]));
-      if (!FastPoseId(v, &row->pose)) return false;
-    }
-  }
-  const __m512d first8 = _mm512_maskz_permutex2var_pd(
-      plan.row_mask, vals[0], _mm512_load_si512(plan.row_col.data()), vals[1]);
-  _mm512_storeu_pd(&row->t, _mm512_mul_pd(first8, _mm512_load_pd(plan.row_scale.data())));
-  if (plan.row_col8 >= 0) {
-    row->v[5] = _mm512_cvtsd_f64(
-        _mm512_permutex2var_pd(vals[0], _mm512_set1_epi64(plan.row_col8), vals[1]));
-  }
-  return true;
-}
-#else
-// The baseline and v3 copies convert field by field (FieldsScalar).
-inline bool FieldsV4(const ParsePlan&, const char*, uint64_t, uint64_t, uint64_t, uint64_t,
-                     uint64_t, LogRow*) {
-  return false;
-}
-#endif
 
 // MaskLine for layouts whose every column is mapped: the syntax of all
 // fields ([-]digits[.digits]) is checked on the masks of the whole line at
@@ -816,7 +631,7 @@ inline bool FieldsV4(const ParsePlan&, const char*, uint64_t, uint64_t, uint64_t
                                                             const MaskConsts& consts, const char* p,
                                                             size_t limit, LogRow* row) {
   LineMasks m;
-  MasksAt(p, consts, &m);
+  MasksAt<true>(p, consts, &m);
   uint64_t nl = m.nl;
   if (limit < 64) nl &= (uint64_t{1} << limit) - 1;
   if (nl == 0) return nullptr;
@@ -836,8 +651,6 @@ inline bool FieldsV4(const ParsePlan&, const char*, uint64_t, uint64_t, uint64_t
   }
   const uint64_t seps = delims | (uint64_t{1} << content_end);
   if (BitCount(seps) != plan.ncols) return nullptr;  // too few or too many fields
-  // FieldsV4 stores the whole row (the pose checked, the time scaled).
-  if (FieldsV4(plan, p, content, minus, dot, delims, seps, row)) return p + line_end + 1;
   char* const row_bytes = reinterpret_cast<char*>(row);
   if (!FieldsScalar(plan, p, minus, dot, seps, row_bytes)) return nullptr;
   if (plan.pose_col >= 0) {  // the checks of StoreFastField
@@ -852,12 +665,10 @@ inline bool FieldsV4(const ParsePlan&, const char*, uint64_t, uint64_t, uint64_t
 // Where ParseBlock puts its rows. With kStream (a reader with parse
 // threads: another core reads the rows) they pass through a stage of
 // RowBuffer::kGroup rows on the stack and go to the batch a group (11 cache
-// lines) at a time with non-temporal stores: normal stores would first have
-// to take each line back from the cache of the core that read the rows of
-// the batch before (on a 2-core machine, 2 GB passed from one thread to
-// another through 2 MB buffers in 0.25 s with normal stores, 0.055 s with
-// streaming ones). Without, they are written in place (the same core reads
-// them next).
+// lines) at a time with streaming (non-temporal) stores where the CPU has
+// them: normal stores would first take each cache line back from the core
+// that read the rows of the batch before. Without kStream they are written
+// in place (the same core reads them next).
 template <bool kStream>
 class RowStage {
  public:
@@ -900,17 +711,8 @@ class RowStage {
     const auto* src = reinterpret_cast<const unsigned char*>(rows_);
     constexpr size_t kBytes = sizeof(rows_);
     static_assert(kBytes % 64 == 0, "a group is whole cache lines");
-#if defined(CHAMBERCAL_PARSE_V4_COPY)
-    for (size_t i = 0; i < kBytes; i += 64) {
-      _mm512_stream_si512(reinterpret_cast<__m512i*>(dst + i),
-                          _mm512_load_si512(reinterpret_cast<const __m512i*>(src + i)));
-    }
-#elif defined(CHAMBERCAL_PARSE_V3_COPY)
-    for (size_t i = 0; i < kBytes; i += 32) {
-      _mm256_stream_si256(reinterpret_cast<__m256i*>(dst + i),
-                          _mm256_load_si256(reinterpret_cast<const __m256i*>(src + i)));
-    }
-#elif defined(__SSE2__)
+#if defined(__SSE2__)
+    // The streaming store of the x86-64 baseline (a copy of the same bytes).
     for (size_t i = 0; i < kBytes; i += 16) {
       _mm_stream_si128(reinterpret_cast<__m128i*>(dst + i),
                        _mm_load_si128(reinterpret_cast<const __m128i*>(src + i)));
@@ -928,7 +730,96 @@ class RowStage {
   RowBuffer* out_;
 };
 
-// Parses a whole block into rows. Stops at the first error.
+// ------------------------------------------------------------ general path
+// The fields of the delimited line [p, e) (no line break) into *row; false
+// after describing the first problem in *err.
+bool ParseDelimitedFields(const ParsePlan& plan, const char* p, const char* e, uint32_t line,
+                          LogRow* row, ParseError* err) {
+  const char delim = plan.delim;
+  const int ncols = plan.ncols;
+  const char* q = p;
+  for (int c = 0; c < ncols; ++c) {
+    const int f = plan.col_field[c];
+    const char* field_start = q;
+    if (f >= 0) {
+      q = SkipPadding(q, e, delim);
+      double value;
+      const char* ne = ParseNumber(q, e, &value);
+      if (ne == nullptr) {
+        if (q == e && c + 1 < ncols) {
+          FieldCountError(plan, p, e, e, c + 1, line, err);
+        } else {
+          FieldError(plan, p, field_start, e, c, line, err);
+        }
+        return false;
+      }
+      q = SkipPadding(ne, e, delim);
+      if (q < e && *q != delim) {
+        FieldError(plan, p, field_start, e, c, line, err);
+        return false;
+      }
+      if (!StoreField(plan, f, value, p, field_start, q, c, line, row, err)) return false;
+    } else {
+      const void* d = std::memchr(q, delim, static_cast<size_t>(e - q));
+      q = d ? static_cast<const char*>(d) : e;
+    }
+    if (c + 1 < ncols) {
+      if (q >= e) {
+        FieldCountError(plan, p, e, e, c + 1, line, err);
+        return false;
+      }
+      ++q;  // the delimiter
+    } else if (q < e) {
+      int fields = ncols;
+      for (const char* r = q; r < e; ++r) fields += (*r == delim);
+      FieldCountError(plan, p, e, q, fields, line, err);
+      return false;
+    }
+  }
+  return true;
+}
+
+// ParseDelimitedFields for columns separated by runs of blanks.
+bool ParseBlankSeparatedFields(const ParsePlan& plan, const char* p, const char* e, uint32_t line,
+                               LogRow* row, ParseError* err) {
+  const int ncols = plan.ncols;
+  const char* q = SkipBlanks(p, e);
+  for (int c = 0; c < ncols; ++c) {
+    if (q >= e) {
+      FieldCountError(plan, p, e, e, c, line, err);
+      return false;
+    }
+    const char* te = q;
+    while (te < e && !IsBlank(*te)) ++te;
+    const int f = plan.col_field[c];
+    if (f >= 0) {
+      double value;
+      const char* ne = ParseNumber(q, te, &value);
+      if (ne != te) {
+        FieldError(plan, p, q, e, c, line, err);
+        return false;
+      }
+      if (!StoreField(plan, f, value, p, q, te, c, line, row, err)) return false;
+    }
+    q = SkipBlanks(te, e);
+  }
+  if (q < e) {
+    int fields = ncols;
+    const char* r = q;
+    while (r < e) {
+      ++fields;
+      while (r < e && !IsBlank(*r)) ++r;
+      r = SkipBlanks(r, e);
+    }
+    FieldCountError(plan, p, e, q, fields, line, err);
+    return false;
+  }
+  return true;
+}
+
+// Parses a whole block into rows: each line through the fast paths when it
+// is plain, else through the general path (which also skips blank and
+// comment lines). Stops at the first error.
 template <bool kStream>
 void ParseBlockTo(const ParsePlan& plan, std::string_view text, RowBatch* out, uint32_t* lines,
                   ParseError* err) {
@@ -936,15 +827,11 @@ void ParseBlockTo(const ParsePlan& plan, std::string_view text, RowBatch* out, u
   const char* p = text.data();
   const char* const end = p + text.size();
   uint32_t line = 0;
-  const char delim = plan.delim;
-  const int ncols = plan.ncols;
-  const int8_t* col_field = plan.col_field.data();
   const bool fast = !plan.fast.empty();
   const MaskConsts consts(plan.delim);
-  // Copied into each new row: cheaper than value-initialising it (which
-  // compiles to a rep stos with its start-up cost on every row). Static: a
-  // copy on the stack was rebuilt by GCC on every row, and the row copy then
-  // read it back across that store (a store-forwarding stall per row).
+  // Copied into each new row: cheaper than value-initialising it (a rep stos
+  // on every row). Static: a copy on the stack is rebuilt on every row and
+  // read back across that store.
   static constexpr LogRow blank{};
   RowStage<kStream> stage(&out->rows);
   while (p < end) {
@@ -953,7 +840,7 @@ void ParseBlockTo(const ParsePlan& plan, std::string_view text, RowBatch* out, u
       row = blank;
       const size_t limit = static_cast<size_t>(end - p);
       const char* next = plan.fast_all_mapped ? MaskLineAllMapped(plan, consts, p, limit, &row)
-                                              : MaskLine(plan, p, limit, &row);
+                                              : MaskLine(plan, consts, p, limit, &row);
       if (next == nullptr) {
         row = LogRow{};
         next = FastLine(plan, p, end, &row);
@@ -973,117 +860,28 @@ void ParseBlockTo(const ParsePlan& plan, std::string_view text, RowBatch* out, u
     if (static_cast<size_t>(le - p) > plan.max_line) {
       SetError(err, line, 1, "line is longer than " + std::to_string(plan.max_line) + " bytes",
                "this is not a line-oriented text log (binary data or missing line breaks)");
-      *lines = line;
-      return;
+      break;
     }
     const char* e = le;
     if (e > p && e[-1] == '\r') --e;
-    const char* q = SkipPadding(p, e, delim);
-    if (q == e || *q == '#') {  // blank line or comment
-      ++line;
-      p = next;
-      continue;
+    const char* q = SkipPadding(p, e, plan.delim);
+    if (q != e && *q != '#') {  // not a blank line or comment
+      LogRow& row = stage.Next();
+      row = LogRow{};
+      row.line_in_block = line;
+      row.offset = static_cast<uint32_t>(p - text.data());
+      const bool ok = plan.delim != 0 ? ParseDelimitedFields(plan, p, e, line, &row, err)
+                                      : ParseBlankSeparatedFields(plan, p, e, line, &row, err);
+      if (!ok) break;
+      stage.Keep();
     }
-    LogRow& row = stage.Next();
-    row = LogRow{};
-    row.line_in_block = line;
-    row.offset = static_cast<uint32_t>(p - text.data());
-    bool ok = true;
-    if (delim != 0) {
-      q = p;
-      for (int c = 0; c < ncols; ++c) {
-        const int f = col_field[c];
-        const char* field_start = q;
-        if (f >= 0) {
-          q = SkipPadding(q, e, delim);
-          double value;
-          const char* ne = ParseNumber(q, e, &value);
-          if (ne == nullptr) {
-            if (q == e && c + 1 < ncols) {
-              FieldCountError(plan, p, e, e, c + 1, line, err);
-            } else {
-              FieldError(plan, p, field_start, e, c, line, err);
-            }
-            ok = false;
-            break;
-          }
-          q = SkipPadding(ne, e, delim);
-          if (q < e && *q != delim) {
-            FieldError(plan, p, field_start, e, c, line, err);
-            ok = false;
-            break;
-          }
-          if (!StoreField(plan, f, value, p, field_start, q, c, line, &row, err)) {
-            ok = false;
-            break;
-          }
-        } else {
-          const void* d = std::memchr(q, delim, static_cast<size_t>(e - q));
-          q = d ? static_cast<const char*>(d) : e;
-        }
-        if (c + 1 < ncols) {
-          if (q < e) {
-            ++q;  // the delimiter
-          } else {
-            FieldCountError(plan, p, e, e, c + 1, line, err);
-            ok = false;
-            break;
-          }
-        } else if (q < e) {
-          int fields = ncols;
-          for (const char* r = q; r < e; ++r) fields += (*r == delim);
-          FieldCountError(plan, p, e, q, fields, line, err);
-          ok = false;
-        }
-      }
-    } else {
-      q = SkipBlanks(p, e);
-      for (int c = 0; c < ncols; ++c) {
-        if (q >= e) {
-          FieldCountError(plan, p, e, e, c, line, err);
-          ok = false;
-          break;
-        }
-        const char* te = q;
-        while (te < e && !IsBlank(*te)) ++te;
-        const int f = col_field[c];
-        if (f >= 0) {
-          double value;
-          const char* ne = ParseNumber(q, te, &value);
-          if (ne != te) {
-            FieldError(plan, p, q, e, c, line, err);
-            ok = false;
-            break;
-          }
-          if (!StoreField(plan, f, value, p, q, te, c, line, &row, err)) {
-            ok = false;
-            break;
-          }
-        }
-        q = SkipBlanks(te, e);
-      }
-      if (ok && q < e) {
-        int fields = ncols;
-        const char* r = q;
-        while (r < e) {
-          ++fields;
-          while (r < e && !IsBlank(*r)) ++r;
-          r = SkipBlanks(r, e);
-        }
-        FieldCountError(plan, p, e, q, fields, line, err);
-        ok = false;
-      }
-    }
-    if (!ok) {
-      *lines = line;
-      return;
-    }
-    stage.Keep();
     ++line;
     p = next;
   }
   *lines = line;
 }
+
+}  // namespace
 
 void ParseBlock(const ParsePlan& plan, std::string_view text, RowBatch* out, uint32_t* lines,
                 ParseError* err) {
@@ -1093,3 +891,49 @@ void ParseBlock(const ParsePlan& plan, std::string_view text, RowBatch* out, uin
     ParseBlockTo<false>(plan, text, out, lines, err);
   }
 }
+
+void SetUpFastPaths(ParsePlan* plan) {
+  const char d = plan->delim;
+  if (d == 0 || d == '\n' || d == '-' || d == '.' || IsDigit(d)) return;
+  const size_t ncols = static_cast<size_t>(plan->ncols);
+  plan->fast.assign(ncols, FastColumn{});
+  plan->fast_code.clear();
+  plan->fast_all_mapped = true;
+  for (size_t c = 0; c < ncols; ++c) {
+    FastColumn& fc = plan->fast[c];
+    const int f = plan->col_field[c];
+    if (f < 0) {
+      fc.kind = FastColumn::kSkip;
+      plan->fast_all_mapped = false;
+    } else if (f == static_cast<int>(Field::kPose)) {
+      fc.kind = FastColumn::kPose;
+      plan->pose_col = static_cast<int>(c);
+    } else if (f == static_cast<int>(Field::kT) && plan->time_scale != 1) {
+      fc.kind = FastColumn::kTime;
+      plan->fast_time = true;
+    } else {
+      LogRow probe;
+      fc.kind = FastColumn::kDouble;
+      fc.offset = static_cast<uint8_t>(reinterpret_cast<const char*>(Slot(f, &probe)) -
+                                       reinterpret_cast<const char*>(&probe));
+    }
+    plan->fast_code.push_back(static_cast<uint8_t>(fc.kind == FastColumn::kDouble ? fc.offset
+                                                   : fc.kind == FastColumn::kTime
+                                                       ? offsetof(LogRow, t)
+                                                       : offsetof(LogRow, pose)));
+  }
+}
+
+bool ParseNumberExact(std::string_view field, double* out) {
+  std::string padded(field);
+  padded.append(kParsePadding, '\0');
+  const char* p = padded.data();
+  const char* e = p + field.size();
+  p = SkipBlanks(p, e);
+  while (e > p && (IsBlank(e[-1]) || e[-1] == '\r')) --e;
+  if (p == e) return false;
+  const char* ne = ParseNumber(p, e, out);
+  return ne == e;
+}
+
+}  // namespace chambercal::ingest

@@ -1,0 +1,85 @@
+// The line parser of the log reader (log_reader.cc), internal to ingest:
+// the parse plan a reader builds from its header, and ParseBlock, which turns
+// a block of whole lines into rows or the first bad line's error.
+//
+// One portable implementation: plain C++ (64-bit words as byte vectors; the
+// loops are left to the compiler to vectorise), the same code and the same
+// rows on every CPU and compiler.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "ingest/log_reader.h"
+
+namespace chambercal::ingest {
+
+// Every text handed to ParseBlock (and to the number parser) has this many
+// readable bytes past its end that are not digits: the parser reads 8 and 64
+// bytes at a time.
+inline constexpr size_t kParsePadding = 64;
+
+inline bool IsDigit(char c) { return static_cast<unsigned char>(c - '0') < 10; }
+inline bool IsBlank(char c) { return c == ' ' || c == '\t'; }
+
+// The first bad line of a block.
+struct ParseError {
+  bool set = false;
+  uint32_t line = 0;  // 0-based within the block
+  int column = 0;     // 1-based, 0 = n/a
+  std::string message, hint;
+};
+
+// How the fast paths store a column.
+struct FastColumn {
+  enum Kind : uint8_t { kSkip, kDouble, kTime, kPose };
+  Kind kind = kSkip;
+  uint8_t offset = 0;  // kDouble: byte offset of the double in LogRow
+};
+
+// What ParseBlock needs to know of the layout.
+struct ParsePlan {
+  int ncols = 0;
+  char delim = ',';               // 0: runs of blanks
+  std::vector<int8_t> col_field;  // per column: its Field, -1 unmapped
+  std::vector<std::string> col_name;
+  double time_scale = 1;
+  size_t max_line = 1u << 20;
+  // Rows go to the batch with streaming stores (set when other threads
+  // read the rows; see RowStage in parse_block.cc).
+  bool stream_rows = false;
+  // The per-line fast paths (SetUpFastPaths): per column, empty for none.
+  std::vector<FastColumn> fast;
+  bool fast_all_mapped = false;  // no kSkip column
+  // Per column, where the all-mapped path stores its double: a byte offset
+  // in LogRow (kDouble: its slot; kTime: t, scaled after the line; kPose:
+  // over LogRow::pose, checked and converted after the line).
+  std::vector<uint8_t> fast_code;
+  bool fast_time = false;  // a kTime column
+  int pose_col = -1;       // the kPose column, -1 for none
+};
+
+// Fills the fast-path members of `plan` from its delimiter, col_field and
+// time_scale (no fast path for blank-separated columns or a delimiter that
+// can be part of a number).
+void SetUpFastPaths(ParsePlan* plan);
+
+// Parses the whole lines of `text` (followed by kParsePadding readable
+// bytes) into out->rows; *lines = lines consumed. Stops at the first bad
+// line and describes it in *err.
+void ParseBlock(const ParsePlan& plan, std::string_view text, RowBatch* out, uint32_t* lines,
+                ParseError* err);
+
+// Byte column (1-based) of column `col` in a line.
+int ColumnOffset(const ParsePlan& plan, std::string_view line, int col);
+
+// True when s holds a control byte other than tab and CR (or DEL); *which
+// is the first.
+bool HasBinaryByte(std::string_view s, unsigned char* which);
+
+void SetError(ParseError* err, uint32_t line, int column, std::string message, std::string hint);
+
+}  // namespace chambercal::ingest
