@@ -2,10 +2,9 @@
 // an Allan curve and its prefix sums, histograms.
 //
 // On virtual machines a page fault can cost as much as parsing a few hundred
-// rows: 8-9 us for each 4 KiB page on the benchmark machine; a 2 MiB huge
-// page 0.1 ms when the memory was in use shortly before, but about 2 ms when
-// the host has taken it back (free memory after a few seconds idle, or after
-// another process's small pages). So what counts is how much memory a stage
+// rows, and a 2 MiB huge page far more when the host has taken the memory
+// back (after a few seconds idle, or after another process's small pages)
+// than when it was in use shortly before. So what counts is how much memory a stage
 // touches for the first time, and huge pages help only when they are filled.
 // On Linux an allocation of kLargeBufferMinBytes or more is mapped on its
 // own, 2 MiB aligned and rounded up to whole 2 MiB pages, and marked for
@@ -30,8 +29,7 @@ inline constexpr bool kLargeBufferMaps = false;
 #endif
 
 // From this size on an allocation gets its own huge-page mapping. Below, a
-// mapping of its own would fault in a whole huge page for less (ingest's
-// blocks and rows took 16 huge pages, 36 MB, for a 100 MB log).
+// mapping of its own would fault in a whole huge page for less.
 inline constexpr size_t kLargeBufferMinBytes = size_t{2} << 20;
 // From this size on a kZeroedSparse allocation gets a mapping of its own on
 // small pages, of which only those touched cost memory.

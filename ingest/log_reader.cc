@@ -161,9 +161,8 @@ class GzSource : public ByteSource {
 };
 
 #if defined(CHAMBERCAL_HAVE_ISAL)
-// GzSource with ISA-L's inflate (igzip), which decompresses far faster than
-// zlib: ingest of the gzip of a 100 MB log took 0.12 s with it against 0.30 s
-// with zlib (igzip -dc 79 ms, gzip -dc 437 ms).
+// GzSource with ISA-L's inflate (igzip), which decompresses several times
+// faster than zlib.
 // The same stream semantics as zlib's gzread: members of a concatenated
 // file follow each other, bytes after a member that do not start another one
 // are ignored, and a damaged or truncated stream yields every byte
@@ -368,12 +367,9 @@ struct LogReader::Impl {
   bool stop = false;
   // Plain files: no reader thread; the parse threads (the caller among
   // them) read the next block themselves, one at a time (`reading`), then
-  // parse it. On two cores this saves the reader's wake-ups, each of which
-  // preempted a parse thread (1 GB sweep, 2 threads: wall 0.76-0.79 ->
-  // 0.73 s). gzip keeps the reader thread: decompressing takes longer than
-  // parsing (400 MB log: 0.26 s with ISA-L, 1 s with zlib), and the parse
-  // threads would wait that long for their turn (tried: zlib, 1 GB sweep
-  // 2.4 -> 2.8 s; ISA-L, 400 MB 0.40 -> 0.46 s).
+  // parse it, which saves the reader's wake-ups that preempt a parse thread.
+  // gzip keeps the reader thread: decompressing takes longer than parsing,
+  // and the parse threads would wait that long for their turn.
   bool self_read = false;
   bool reading = false;    // a thread is in ReadBlock
   bool read_done = false;  // the block with `end` (or an error) was read
@@ -600,9 +596,9 @@ struct LogReader::Impl {
     }
     reader = std::thread([this] { ReaderLoop(); });
     // The calling thread is one of the parse threads: it parses blocks while
-    // the one it needs next is not ready, so threads - 1 workers suffice.
-    // (On two cores, a second worker only preempted the caller, whose row
-    // processing is the critical path: 1 GB sweep 1.57 s -> 1.32 s wall.)
+    // the one it needs next is not ready, so threads - 1 workers suffice
+    // (another would only preempt the caller, whose row processing is the
+    // critical path).
     for (int i = 1; i < threads; ++i) workers.emplace_back([this] { WorkerLoop(); });
   }
 
@@ -756,6 +752,173 @@ std::vector<std::string> SplitHeader(std::string_view line, char delim) {
   return out;
 }
 
+
+// The error of a line longer than the reader accepts.
+[[noreturn]] void ThrowLongLine(const std::string& path, long long line, size_t max_line_bytes) {
+  ThrowInput({path, line, 1}, "line is longer than " + std::to_string(max_line_bytes) + " bytes",
+             "this is not a line-oriented text log (binary data or missing line breaks)");
+}
+
+// Where the lines before the data end: `pos` is the byte after them in the
+// text read so far, `line_no` the last line's number, `header_line` the
+// header row (or the first data row of a headerless layout; empty when the
+// file has neither).
+struct HeaderScan {
+  size_t pos = 0;
+  long long line_no = 0;
+  std::string_view header_line;
+};
+
+// Reads the metadata ("# key: value") and comment lines and the blank lines
+// before the header row into header->metadata, reading more of the source
+// into *text while no line break ends the line. Throws for a line that is
+// too long or holds binary data.
+HeaderScan ScanToHeader(LogReader::Impl& im, TextBuffer* text, LogHeader* header) {
+  const LogReaderOptions& options = im.options;
+  HeaderScan scan;
+  if (text->size() >= 3 && StripBom(text->view()).size() == text->size() - 3) scan.pos = 3;
+  while (true) {
+    size_t nl = text->view().find('\n', scan.pos);
+    if (nl == std::string::npos && !im.source_eof) {
+      if (text->size() - scan.pos > options.max_line_bytes) {
+        ThrowLongLine(im.path, scan.line_no + 1, options.max_line_bytes);
+      }
+      const size_t old = text->size();
+      text->Reserve(old + options.block_bytes);
+      const size_t got = im.source->Read(text->data() + old, options.block_bytes);
+      text->SetSize(old + got);
+      if (got < options.block_bytes && !im.source->ErrorPending()) im.source_eof = true;
+      continue;
+    }
+    if (nl == std::string::npos) nl = text->size();
+    if (scan.pos >= text->size()) return scan;
+    ++scan.line_no;
+    const std::string_view raw(text->data() + scan.pos, nl - scan.pos);
+    if (raw.size() > options.max_line_bytes) {
+      ThrowLongLine(im.path, scan.line_no, options.max_line_bytes);
+    }
+    unsigned char bad = 0;
+    if (HasBinaryByte(raw, &bad)) {
+      const size_t at = raw.find(static_cast<char>(bad));
+      char buf[8];
+      std::snprintf(buf, sizeof(buf), "0x%02x", bad);
+      ThrowInput({im.path, scan.line_no, static_cast<int>(at) + 1},
+                 std::string("binary data (byte ") + buf + "): not a text log",
+                 "pass a CSV/text log (gzip-compressed is fine)");
+    }
+    const std::string_view line = Trim(raw);
+    if (!line.empty() && line.front() != '#') {
+      scan.header_line = line;
+      if (options.mapping.header) {
+        header->header_line = scan.line_no;
+        scan.pos = nl + 1;
+      } else {
+        --scan.line_no;  // the data starts here
+      }
+      return scan;
+    }
+    std::string k, v;
+    if (!line.empty() && ParseMetadataLine(line, &k, &v)) header->metadata.emplace(k, v);
+    scan.pos = nl + 1;
+  }
+}
+
+// The column names of the header row ("#1", "#2", ... without a header).
+// Throws for an unnamed column or a name given twice.
+std::vector<std::string> ColumnNames(const ParsePlan& plan, const ColumnMapping& map,
+                                     const std::string& path, const HeaderScan& scan) {
+  std::vector<std::string> names = SplitHeader(scan.header_line, plan.delim);
+  if (!map.header) {
+    for (size_t i = 0; i < names.size(); ++i) names[i] = "#" + std::to_string(i + 1);
+    return names;
+  }
+  for (size_t i = 0; i < names.size(); ++i) {
+    const auto column = [&] { return ColumnOffset(plan, scan.header_line, static_cast<int>(i)); };
+    if (names[i].empty()) {
+      ThrowInput({path, scan.line_no, column()},
+                 "header column " + std::to_string(i + 1) + " has no name",
+                 "name every column, e.g. t,temp_c,ax,ay,az,gx,gy,gz,pose");
+    }
+    for (size_t j = 0; j < i; ++j) {
+      if (names[j] == names[i]) {
+        ThrowInput({path, scan.line_no, column()}, "header names column '" + names[i] + "' twice",
+                   "give every column its own name");
+      }
+    }
+  }
+  return names;
+}
+
+// The 0-based column of `field` by the mapping (-1: absent). Throws for a
+// bad or missing source.
+int SourceColumn(const ColumnMapping& map, Field field, const std::vector<std::string>& names,
+                 const std::string& path, long long line_no) {
+  const std::string& src = map.source[static_cast<int>(field)];
+  if (src == "-") return -1;
+  if (!src.empty() && src[0] == '#') {
+    long long n = 0;
+    if (!ParseInt(std::string_view(src).substr(1), &n) || n < 1) {
+      throw Error(ErrorKind::kUsage,
+                  "column index '" + src + "' for " + FieldName(field) + " is not #N (N >= 1)",
+                  "give columns as #1, #2, ...");
+    }
+    if (n > static_cast<long long>(names.size())) {
+      ThrowInput({path, line_no + (map.header ? 0 : 1), 0},
+                 std::string("column ") + src + " for '" + FieldName(field) +
+                     "' does not exist: the file has " + std::to_string(names.size()) + " columns",
+                 "check the column mapping");
+    }
+    return static_cast<int>(n - 1);
+  }
+  if (!map.header) {
+    if (!src.empty()) {
+      throw Error(ErrorKind::kUsage,
+                  std::string("column '") + src + "' for " + FieldName(field) +
+                      " is a name, but the layout has no header",
+                  "give columns as #N for a headerless layout");
+    }
+    return -1;  // headerless default: absent
+  }
+  const std::string want = src.empty() ? FieldName(field) : src;
+  const auto it = std::find(names.begin(), names.end(), want);
+  if (it != names.end()) return static_cast<int>(it - names.begin());
+  const bool optional_field = field == Field::kPose || field == Field::kChamberC ||
+                              (field == Field::kT && map.rate_hz > 0);
+  if (src.empty() && optional_field) return -1;
+  std::string all;
+  for (const auto& n : names) all += (all.empty() ? "" : ",") + n;
+  ThrowInput({path, line_no, 1},
+             std::string("missing required column '") + want + "'" +
+                 (src.empty() ? "" : std::string(" (for ") + FieldName(field) + ")") +
+                 "; the header has: " + all,
+             src.empty() && field == Field::kT
+                 ? "add the time column, or give --rate-hz for a log without time"
+                 : "rename the column in the header, or map it with --column " +
+                       std::string(FieldName(field)) + "=NAME (or =- when absent)");
+}
+
+// Maps every field to its column: plan->col_field and header->column_of.
+// Throws when two fields share a column.
+void MapFields(const ColumnMapping& map, const std::string& path, long long line_no,
+               ParsePlan* plan, LogHeader* header) {
+  const std::vector<std::string>& names = header->columns;
+  plan->col_field.assign(names.size(), -1);
+  for (int f = 0; f < kNumFields; ++f) {
+    const Field field = FieldAt(f);
+    const int col = SourceColumn(map, field, names, path, line_no);
+    if (col >= 0) {
+      if (plan->col_field[col] >= 0) {
+        throw Error(ErrorKind::kUsage,
+                    std::string("column '") + names[col] + "' is mapped to both " +
+                        FieldName(FieldAt(plan->col_field[col])) + " and " + FieldName(field),
+                    "map every field to its own column");
+      }
+      plan->col_field[col] = static_cast<int8_t>(f);
+    }
+    header->column_of[f] = col;
+  }
+}
+
 }  // namespace
 
 LogReader::LogReader(const std::string& path, const LogReaderOptions& options)
@@ -771,175 +934,36 @@ LogReader::LogReader(const std::string& path, const LogReaderOptions& options)
   im.source = OpenSource(path, &text, options.block_bytes, options.use_isal, &header_.gzip,
                          &header_.file_bytes);
   if (text.size() < options.block_bytes && !im.source->ErrorPending()) im.source_eof = true;
+  if (text.size() == 0) {
+    ThrowInput({path, 0, 0}, "log file is empty", "the logger wrote nothing; check the recording");
+  }
   const ColumnMapping& map = options.mapping;
   im.plan.delim = map.delimiter == ' ' ? 0 : map.delimiter;
   im.plan.time_scale = map.time_scale;
   im.plan.max_line = options.max_line_bytes;
 
-  if (text.size() == 0) {
-    ThrowInput({path, 0, 0}, "log file is empty", "the logger wrote nothing; check the recording");
-  }
-  // Header phase: metadata and comment lines, blank lines, then the header
-  // row (or the first data row without a header).
-  size_t pos = 0;
-  long long line_no = 0;
-  bool bom = text.size() >= 3 && StripBom(text.view()).size() == text.size() - 3;
-  if (bom) pos = 3;
-  bool found = false;
-  std::string_view header_line;
-  while (!found) {
-    size_t nl = text.view().find('\n', pos);
-    if (nl == std::string::npos && !im.source_eof) {
-      if (text.size() - pos > options.max_line_bytes) {
-        ThrowInput({path, line_no + 1, 1},
-                   "line is longer than " + std::to_string(options.max_line_bytes) + " bytes",
-                   "this is not a line-oriented text log (binary data or missing line breaks)");
-      }
-      const size_t old = text.size();
-      text.Reserve(old + options.block_bytes);
-      const size_t got = im.source->Read(text.data() + old, options.block_bytes);
-      text.SetSize(old + got);
-      if (got < options.block_bytes && !im.source->ErrorPending()) im.source_eof = true;
-      continue;
-    }
-    if (nl == std::string::npos) nl = text.size();
-    if (pos >= text.size()) break;
-    ++line_no;
-    std::string_view raw(text.data() + pos, nl - pos);
-    if (raw.size() > options.max_line_bytes) {
-      ThrowInput({path, line_no, 1},
-                 "line is longer than " + std::to_string(options.max_line_bytes) + " bytes",
-                 "this is not a line-oriented text log (binary data or missing line breaks)");
-    }
-    unsigned char bad = 0;
-    if (HasBinaryByte(raw, &bad)) {
-      const size_t at = raw.find(static_cast<char>(bad));
-      char buf[8];
-      std::snprintf(buf, sizeof(buf), "0x%02x", bad);
-      ThrowInput({path, line_no, static_cast<int>(at) + 1},
-                 std::string("binary data (byte ") + buf + "): not a text log",
-                 "pass a CSV/text log (gzip-compressed is fine)");
-    }
-    const std::string_view line = Trim(raw);
-    if (line.empty()) {
-      pos = nl + 1;
-      continue;
-    }
-    if (line.front() == '#') {
-      std::string k, v;
-      if (ParseMetadataLine(line, &k, &v)) header_.metadata.emplace(k, v);
-      pos = nl + 1;
-      continue;
-    }
-    header_line = line;
-    found = true;
-    if (map.header) {
-      header_.header_line = line_no;
-      pos = nl + 1;
-    } else {
-      --line_no;  // the data starts here
-    }
-  }
-  if (!found) {
-    ThrowInput({path, line_no, 0},
+  const HeaderScan scan = ScanToHeader(im, &text, &header_);
+  if (scan.header_line.empty()) {
+    ThrowInput({path, scan.line_no, 0},
                map.header ? "log has no header row (only metadata, comments or blank lines)"
                           : "log has no data rows",
                map.header ? "the first line that is not a '# key: value' line must be the "
                             "header t,temp_c,ax,ay,az,gx,gy,gz[,pose][,chamber_c]"
                           : "check that this is the right file");
   }
-  // Columns.
-  std::vector<std::string> names = SplitHeader(header_line, im.plan.delim);
-  if (!map.header) {
-    for (size_t i = 0; i < names.size(); ++i) names[i] = "#" + std::to_string(i + 1);
-  } else {
-    for (size_t i = 0; i < names.size(); ++i) {
-      if (names[i].empty()) {
-        ThrowInput({path, line_no, ColumnOffset(im.plan, header_line, static_cast<int>(i))},
-                   "header column " + std::to_string(i + 1) + " has no name",
-                   "name every column, e.g. t,temp_c,ax,ay,az,gx,gy,gz,pose");
-      }
-      for (size_t j = 0; j < i; ++j) {
-        if (names[j] == names[i]) {
-          ThrowInput({path, line_no, ColumnOffset(im.plan, header_line, static_cast<int>(i))},
-                     "header names column '" + names[i] + "' twice",
-                     "give every column its own name");
-        }
-      }
-    }
-  }
-  header_.columns = names;
-  im.plan.ncols = static_cast<int>(names.size());
-  im.plan.col_name = names;
-  im.plan.col_field.assign(names.size(), -1);
-  std::string all;
-  for (const auto& n : names) all += (all.empty() ? "" : ",") + n;
-  for (int f = 0; f < kNumFields; ++f) {
-    const Field field = FieldAt(f);
-    const std::string& src = map.source[f];
-    int col = -1;
-    const bool optional_field = field == Field::kPose || field == Field::kChamberC ||
-                                (field == Field::kT && map.rate_hz > 0);
-    if (src == "-") {
-      col = -1;
-    } else if (!src.empty() && src[0] == '#') {
-      long long n = 0;
-      if (!ParseInt(std::string_view(src).substr(1), &n) || n < 1) {
-        throw Error(ErrorKind::kUsage,
-                    "column index '" + src + "' for " + FieldName(field) + " is not #N (N >= 1)",
-                    "give columns as #1, #2, ...");
-      }
-      if (n > static_cast<long long>(names.size())) {
-        ThrowInput({path, line_no + (map.header ? 0 : 1), 0},
-                   std::string("column ") + src + " for '" + FieldName(field) +
-                       "' does not exist: the file has " + std::to_string(names.size()) +
-                       " columns",
-                   "check the column mapping");
-      }
-      col = static_cast<int>(n - 1);
-    } else if (!map.header) {
-      if (!src.empty()) {
-        throw Error(ErrorKind::kUsage,
-                    std::string("column '") + src + "' for " + FieldName(field) +
-                        " is a name, but the layout has no header",
-                    "give columns as #N for a headerless layout");
-      }
-      col = -1;  // headerless default: absent
-    } else {
-      const std::string want = src.empty() ? FieldName(field) : src;
-      const auto it = std::find(names.begin(), names.end(), want);
-      if (it != names.end()) {
-        col = static_cast<int>(it - names.begin());
-      } else if (!src.empty() || !optional_field) {
-        ThrowInput({path, line_no, 1},
-                   std::string("missing required column '") + want + "'" +
-                       (src.empty() ? "" : std::string(" (for ") + FieldName(field) + ")") +
-                       "; the header has: " + all,
-                   src.empty() && field == Field::kT
-                       ? "add the time column, or give --rate-hz for a log without time"
-                       : "rename the column in the header, or map it with --column " +
-                             std::string(FieldName(field)) + "=NAME (or =- when absent)");
-      }
-    }
-    if (col >= 0) {
-      if (im.plan.col_field[col] >= 0) {
-        throw Error(ErrorKind::kUsage,
-                    std::string("column '") + names[col] + "' is mapped to both " +
-                        FieldName(FieldAt(im.plan.col_field[col])) + " and " + FieldName(field),
-                    "map every field to its own column");
-      }
-      im.plan.col_field[col] = static_cast<int8_t>(f);
-    }
-    header_.column_of[f] = col;
-  }
+  header_.columns = ColumnNames(im.plan, map, path, scan);
+  im.plan.ncols = static_cast<int>(header_.columns.size());
+  im.plan.col_name = header_.columns;
+  MapFields(map, path, scan.line_no, &im.plan, &header_);
   SetUpFastPaths(&im.plan);
   if (!header_.Has(Field::kT) && !(map.rate_hz > 0)) {
     throw Error(ErrorKind::kUsage, std::string("no time column mapped in ") + path,
                 "map the time column, or give a sample rate for a log without time");
   }
-  im.next_line = line_no + 1;
+
   // The rest of what was read is the start of the first block.
-  text.EraseFront(std::min(pos, text.size()));
+  im.next_line = scan.line_no + 1;
+  text.EraseFront(std::min(scan.pos, text.size()));
   im.carry = std::move(text);
   int threads = options.threads;
   if (threads <= 0) {

@@ -90,16 +90,14 @@ struct LogReaderOptions {
   int threads = 0;
   // Bytes read per block [bytes]. Larger blocks mean fewer hand-offs and
   // more memory: at most threads + 2 blocks and their rows (about 3 x the
-  // block) are alive. Memory touched for the first time is what costs on a
-  // virtual machine (see large_buffer.h): on a 100 MB log after a few seconds
-  // idle, ingest took 101 ms with 512 KiB blocks and 113 ms with 1 MiB ones;
-  // back to back 84 and 81 ms, and the same time from 400 MB on.
+  // block) are alive, and memory touched for the first time is what costs
+  // on a virtual machine (see large_buffer.h).
   size_t block_bytes = 512u << 10;
   // Longest accepted line [bytes]; a longer line is an input error (a file
   // without line breaks, binary data).
   size_t max_line_bytes = 1u << 20;
-  // Decompress gzip logs with ISA-L's inflate where the build has it (ingest
-  // of a gzip log 2.5 x as fast); false: zlib. The rows of an intact stream
+  // Decompress gzip logs with ISA-L's inflate where the build has it (it
+  // decompresses faster than zlib); false: zlib. The rows of an intact stream
   // do not depend on it; in a damaged one both report the damage, but its
   // detail, and how many rows come before it, may differ.
   bool use_isal = true;
@@ -216,7 +214,6 @@ class LogReader {
 
   // Input bytes consumed so far (compressed bytes for gzip), for progress.
   long long BytesConsumed() const;
-  long long RowsReturned() const { return rows_returned_; }
 
   // Throws kInput at `row` of `batch`, column of `field`. In a gzip log it
   // first decompresses the rest of the stream: when that is damaged, the
@@ -236,7 +233,7 @@ class LogReader {
 
   LogHeader header_;
   std::unique_ptr<Impl> impl_;
-  long long rows_returned_ = 0;
+  long long rows_returned_ = 0;  // rows of the batches returned so far
 };
 
 // Parses one number exactly as the reader does (leading/trailing blanks

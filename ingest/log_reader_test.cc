@@ -754,28 +754,198 @@ ReadOutcome ReadOutcomeOf(const std::string& path, const LogReaderOptions& o) {
   return out;
 }
 
-// Logs of valid lines with a few random byte edits (stray signs, points,
-// delimiters, blanks, CRs, exponents, letters, NULs, long digit runs, lines
-// cut short or joined), in layouts with all columns mapped or not, with and
-// without pose and chamber columns, and with comma, tab, semicolon and
-// whitespace delimiters, read on one thread and on two with small blocks:
-//   - both reads give the same rows and the same error;
-//   - the rows are exactly the data lines before the line the error names
-//     (all of them when there is none): nothing is skipped silently;
-//   - every value of a row equals from_chars of its field's text.
-TEST(LogReader, MutatedLinesReadLikeFromChars) {
-  std::mt19937_64 rng(23);
+// A column layout of the mutation test.
+struct Layout {
+  char delim;
+  std::vector<std::string> names;
+};
+
+// A log of `layout`: its header and 4..13 valid lines, then 1..3 random
+// edits (stray signs, points, delimiters, blanks, CRs, exponents, letters,
+// NULs, long digit runs, lines cut short or joined).
+std::string MutatedLog(std::mt19937_64& rng, const Layout& layout) {
   const char* kValid[] = {"0",      "-0",     "12",     "-143",  "262",        "7.25",
                           "-40.00", "22.5",   "0.0005", "1e-3",  "1234.56789", "0.962890625",
                           "16384",  "-16384", "3",      "99.99", "100.000001", "-0.5"};
   const std::string kAlphabet = std::string("0123456789.-+,;eE \t\r#x\xff\n", 25) + '\0';
-  // All columns mapped (MaskLineAllMapped), unmapped ones at the end and in
-  // the middle (MaskLine), a layout without pose and chamber columns, and
-  // tab and semicolon delimiters (a tab delimiter is not a blank).
-  struct Layout {
-    char delim;
-    std::vector<std::string> names;
+  const char delim = layout.delim;
+  std::string header;
+  for (const std::string& n : layout.names) {
+    header += (header.empty() ? "" : std::string(1, delim)) + n;
+  }
+  std::vector<std::string> lines;
+  const int nlines = 4 + static_cast<int>(rng() % 10);
+  for (int i = 0; i < nlines; ++i) {
+    std::string line;
+    for (const std::string& name : layout.names) {
+      if (!line.empty()) line += delim;
+      line += name == "pose" ? std::to_string(static_cast<int>(rng() % 30) - 1)
+                             : std::string(kValid[rng() % std::size(kValid)]);
+    }
+    lines.push_back(line);
+  }
+  const int edits = 1 + static_cast<int>(rng() % 3);
+  for (int e = 0; e < edits; ++e) {
+    std::string& line = lines[rng() % lines.size()];
+    const size_t at = rng() % (line.size() + 1);
+    const char c = kAlphabet[rng() % kAlphabet.size()];
+    switch (rng() % 7) {
+      case 0:
+        if (at < line.size()) line[at] = c;
+        break;
+      case 1:
+        line.insert(at, 1, c);
+        break;
+      case 2:
+        if (at < line.size()) line.erase(at, 1);
+        break;
+      case 3:  // a long run of digits: 13 to 22
+        line.insert(at, std::string(13 + rng() % 10, static_cast<char>('1' + rng() % 9)));
+        break;
+      case 4:
+        line.resize(at);
+        break;
+      case 5:  // a field too many or too few
+        line.insert(at, 1, delim);
+        break;
+      default:
+        line.insert(at, "e" + std::to_string(static_cast<int>(rng() % 40) - 20));
+        break;
+    }
+  }
+  std::string text = header + "\n";
+  for (const std::string& l : lines) text += l + "\n";
+  if (rng() % 4 == 0) text.pop_back();  // no line break at the end
+  return text;
+}
+
+// The lines of a text (an edit may have added line breaks).
+std::vector<std::string> LinesOf(const std::string& text) {
+  std::vector<std::string> out;
+  for (size_t b = 0; b <= text.size();) {
+    size_t nl = text.find('\n', b);
+    if (nl == std::string::npos) nl = text.size();
+    out.push_back(text.substr(b, nl - b));
+    b = nl + 1;
+  }
+  return out;
+}
+
+// Blanks around a field are allowed, except a tab that is the delimiter
+// (' ': columns separated by runs of blanks).
+std::string_view TrimField(std::string_view f, char delim) {
+  const auto blank = [delim](char c) {
+    return (c == ' ' || c == '\t') && (c != delim || delim == ' ');
   };
+  while (!f.empty() && blank(f.front())) f.remove_prefix(1);
+  while (!f.empty() && blank(f.back())) f.remove_suffix(1);
+  return f;
+}
+
+// A data row the oracle expects: its line and per column its value (0 for
+// the note).
+struct ExpectedRow {
+  long long line;
+  std::vector<double> values;
+};
+
+// The oracle's reading of one line (no line break): its values, or false
+// when the reader must reject it.
+bool OracleLine(std::string_view l, const Layout& layout, std::vector<double>* values) {
+  const char delim = layout.delim;
+  std::vector<std::string_view> f;
+  if (delim == ' ') {
+    const std::string_view trimmed = TrimField(l, delim);
+    for (size_t b = 0; b < trimmed.size();) {
+      size_t d = trimmed.find_first_of(" \t", b);
+      if (d == std::string_view::npos) d = trimmed.size();
+      f.push_back(trimmed.substr(b, d - b));
+      b = trimmed.find_first_not_of(" \t", d);
+    }
+  } else {
+    for (size_t b = 0;;) {
+      const size_t d = l.find(delim, b);
+      f.push_back(l.substr(b, d == std::string_view::npos ? std::string_view::npos : d - b));
+      if (d == std::string_view::npos) break;
+      b = d + 1;
+    }
+  }
+  if (f.size() != layout.names.size()) return false;
+  for (size_t c = 0; c < f.size(); ++c) {
+    const std::string& name = layout.names[c];
+    if (name == "note") {
+      values->push_back(0);
+      continue;
+    }
+    std::string_view s = TrimField(f[c], delim);
+    if (!s.empty() && s.front() == '+') {
+      s.remove_prefix(1);
+      if (!s.empty() && (s.front() == '-' || s.front() == '+')) return false;
+    }
+    double v = 0;
+    const auto [end, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
+    if (s.empty() || ec != std::errc() || end != s.data() + s.size() || !std::isfinite(v)) {
+      return false;
+    }
+    if (name == "pose") {
+      if (!(v >= -1 && v <= 2e9 && v == std::floor(v))) return false;
+      v = static_cast<double>(static_cast<int32_t>(v));
+    }
+    values->push_back(v);
+  }
+  return true;
+}
+
+// The oracle: each line after the header is blank, a comment, a row (its
+// fields split at the delimiter, blanks around them trimmed, each mapped
+// one a finite number for from_chars, the pose an integer in -1..2e9) or
+// bad. The reader must return the rows up to the first bad line (*first_bad,
+// 1-based; 0 for none) and then report that line.
+std::vector<ExpectedRow> OracleRows(const std::vector<std::string>& file_lines,
+                                    const Layout& layout, long long* first_bad) {
+  std::vector<ExpectedRow> want;
+  *first_bad = 0;
+  for (size_t n = 1; n < file_lines.size(); ++n) {
+    std::string_view l = file_lines[n];
+    if (!l.empty() && l.back() == '\r') l.remove_suffix(1);
+    const std::string_view trimmed = TrimField(l, layout.delim);
+    if (trimmed.empty() || trimmed.front() == '#') continue;  // blank lines and comments
+    ExpectedRow e{static_cast<long long>(n) + 1, {}};
+    if (!OracleLine(l, layout, &e.values)) {
+      *first_bad = static_cast<long long>(n) + 1;
+      break;
+    }
+    want.push_back(std::move(e));
+  }
+  return want;
+}
+
+// The value of the column named `name` in a row.
+double RowValue(const LogRow& r, const std::string& name) {
+  const char* kSensor[] = {"ax", "ay", "az", "gx", "gy", "gz"};
+  for (int k = 0; k < 6; ++k) {
+    if (name == kSensor[k]) return r.v[static_cast<size_t>(k)];
+  }
+  return name == "t"           ? r.t
+         : name == "temp_c"    ? r.temp_c
+         : name == "chamber_c" ? r.chamber_c
+         : name == "pose"      ? static_cast<double>(r.pose)
+                               : 0;
+}
+
+// Mutated logs (MutatedLog) in layouts with all columns mapped or not, with
+// and without pose and chamber columns, and with comma, tab, semicolon and
+// whitespace delimiters, read on one thread and on two with small blocks:
+//   - both reads give the same rows and the same error;
+//   - the rows are exactly the data lines before the line the error names
+//     (all of them when there is none): nothing is skipped silently;
+//   - every value of a row equals from_chars of its field's text (the
+//     oracle, OracleRows).
+TEST(LogReader, MutatedLinesReadLikeFromChars) {
+  std::mt19937_64 rng(23);
+  // All columns mapped, unmapped ones at the end and in the middle, a layout
+  // without pose and chamber columns, and tab and semicolon delimiters (a tab
+  // delimiter is not a blank).
   const Layout kLayouts[] = {
       {',', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose", "chamber_c"}},
       {',', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose", "chamber_c", "note"}},
@@ -785,158 +955,33 @@ TEST(LogReader, MutatedLinesReadLikeFromChars) {
       {'\t', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose", "note"}},
       {';', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose", "chamber_c"}},
       {' ', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose"}}};
-  // Blanks around a field are allowed, except a tab that is the delimiter
-  // (' ': columns separated by runs of blanks).
-  const auto trim = [](std::string_view f, char delim) {
-    const auto blank = [delim](char c) {
-      return (c == ' ' || c == '\t') && (c != delim || delim == ' ');
-    };
-    while (!f.empty() && blank(f.front())) f.remove_prefix(1);
-    while (!f.empty() && blank(f.back())) f.remove_suffix(1);
-    return f;
-  };
   TempDir dir;
   int with_error = 0, rows_checked = 0;
   for (int trial = 0; trial < 4000; ++trial) {
     const Layout& layout = kLayouts[trial % std::size(kLayouts)];
     const std::vector<std::string>& names = layout.names;
-    const char delim = layout.delim;
-    const int ncols = static_cast<int>(names.size());
-    std::string header;
-    for (const std::string& n : names) header += (header.empty() ? "" : std::string(1, delim)) + n;
-    std::vector<std::string> lines;
-    const int nlines = 4 + static_cast<int>(rng() % 10);
-    for (int i = 0; i < nlines; ++i) {
-      std::string line;
-      for (int c = 0; c < ncols; ++c) {
-        if (c > 0) line += delim;
-        line += names[static_cast<size_t>(c)] == "pose"
-                    ? std::to_string(static_cast<int>(rng() % 30) - 1)
-                    : std::string(kValid[rng() % std::size(kValid)]);
-      }
-      lines.push_back(line);
-    }
-    const int edits = 1 + static_cast<int>(rng() % 3);
-    for (int e = 0; e < edits; ++e) {
-      std::string& line = lines[rng() % lines.size()];
-      const size_t at = rng() % (line.size() + 1);
-      const char c = kAlphabet[rng() % kAlphabet.size()];
-      switch (rng() % 7) {
-        case 0:
-          if (at < line.size()) line[at] = c;
-          break;
-        case 1:
-          line.insert(at, 1, c);
-          break;
-        case 2:
-          if (at < line.size()) line.erase(at, 1);
-          break;
-        case 3:  // a long run of digits: 13 to 22
-          line.insert(at, std::string(13 + rng() % 10, static_cast<char>('1' + rng() % 9)));
-          break;
-        case 4:
-          line.resize(at);
-          break;
-        case 5:  // a field too many or too few
-          line.insert(at, 1, delim);
-          break;
-        default:
-          line.insert(at, "e" + std::to_string(static_cast<int>(rng() % 40) - 20));
-          break;
-      }
-    }
-    // The file's lines after the edits (an edit may add line breaks).
-    std::string text = header + "\n";
-    for (const std::string& l : lines) text += l + "\n";
-    if (rng() % 4 == 0) text.pop_back();  // no line break at the end
-    std::vector<std::string> file_lines;
-    for (size_t b = 0; b <= text.size();) {
-      size_t nl = text.find('\n', b);
-      if (nl == std::string::npos) nl = text.size();
-      file_lines.push_back(text.substr(b, nl - b));
-      b = nl + 1;
-    }
+    const std::string text = MutatedLog(rng, layout);
+    const std::vector<std::string> file_lines = LinesOf(text);
     const std::string path = dir.File("m" + std::to_string(trial) + ".csv");
     WriteText(path, text);
 
     LogReaderOptions one = SingleThread(), two;
-    for (LogReaderOptions* o : {&one, &two}) o->mapping.delimiter = delim;
+    for (LogReaderOptions* o : {&one, &two}) o->mapping.delimiter = layout.delim;
     two.threads = 2;
     two.block_bytes = 4096;
     const ReadOutcome ref = ReadOutcomeOf(path, one);
-    {
-      const ReadOutcome got = ReadOutcomeOf(path, two);
-      ASSERT_EQ(got.error, ref.error) << text;
-      ASSERT_EQ(got.lines, ref.lines) << text;
-      ASSERT_EQ(got.rows.size(), ref.rows.size()) << text;
-      for (size_t i = 0; i < got.rows.size(); ++i) {
-        const LogRow &a = got.rows[i], &b = ref.rows[i];
-        ASSERT_TRUE(std::memcmp(&a, &b, offsetof(LogRow, line_in_block)) == 0)
-            << "row " << i << " of\n"
-            << text;
-      }
+    const ReadOutcome got = ReadOutcomeOf(path, two);
+    ASSERT_EQ(got.error, ref.error) << text;
+    ASSERT_EQ(got.lines, ref.lines) << text;
+    ASSERT_EQ(got.rows.size(), ref.rows.size()) << text;
+    for (size_t i = 0; i < got.rows.size(); ++i) {
+      ASSERT_TRUE(std::memcmp(&got.rows[i], &ref.rows[i], offsetof(LogRow, line_in_block)) == 0)
+          << "row " << i << " of\n"
+          << text;
     }
-    // The oracle: each line after the header is blank, a comment, a row
-    // (its fields split at the delimiter, blanks around them trimmed, each
-    // mapped one a finite number for from_chars, the pose an integer in
-    // -1..2e9) or bad. The reader must return the rows up to the first bad
-    // line and then report that line, or all rows and no error.
-    struct Expected {
-      long long line;
-      std::vector<double> values;  // per column (0 for the note)
-    };
-    std::vector<Expected> want;
+
     long long first_bad = 0;
-    for (size_t n = 1; n < file_lines.size() && first_bad == 0; ++n) {
-      std::string_view l = file_lines[n];
-      if (!l.empty() && l.back() == '\r') l.remove_suffix(1);
-      const std::string_view trimmed = trim(l, delim);
-      if (trimmed.empty() || trimmed.front() == '#') continue;  // blank lines and comments
-      std::vector<std::string_view> f;
-      if (delim == ' ') {
-        for (size_t b = 0; b < trimmed.size();) {
-          size_t d = trimmed.find_first_of(" \t", b);
-          if (d == std::string_view::npos) d = trimmed.size();
-          f.push_back(trimmed.substr(b, d - b));
-          b = trimmed.find_first_not_of(" \t", d);
-        }
-      } else {
-        for (size_t b = 0;;) {
-          const size_t d = l.find(delim, b);
-          f.push_back(l.substr(b, d == std::string_view::npos ? std::string_view::npos : d - b));
-          if (d == std::string_view::npos) break;
-          b = d + 1;
-        }
-      }
-      Expected e{static_cast<long long>(n) + 1, {}};
-      bool ok = f.size() == static_cast<size_t>(ncols);
-      for (int c = 0; ok && c < ncols; ++c) {
-        const std::string& name = names[static_cast<size_t>(c)];
-        if (name == "note") {
-          e.values.push_back(0);
-          continue;
-        }
-        std::string_view s = trim(f[static_cast<size_t>(c)], delim);
-        if (!s.empty() && s.front() == '+') {
-          s.remove_prefix(1);
-          if (!s.empty() && (s.front() == '-' || s.front() == '+')) ok = false;
-        }
-        double v = 0;
-        const auto [end, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
-        ok =
-            ok && !s.empty() && ec == std::errc() && end == s.data() + s.size() && std::isfinite(v);
-        if (ok && name == "pose") {
-          ok = v >= -1 && v <= 2e9 && v == std::floor(v);
-          v = static_cast<double>(static_cast<int32_t>(v));
-        }
-        e.values.push_back(v);
-      }
-      if (ok) {
-        want.push_back(std::move(e));
-      } else {
-        first_bad = static_cast<long long>(n) + 1;
-      }
-    }
+    const std::vector<ExpectedRow> want = OracleRows(file_lines, layout, &first_bad);
     long long error_line = 0;
     if (!ref.error.empty()) {
       ++with_error;
@@ -947,29 +992,21 @@ TEST(LogReader, MutatedLinesReadLikeFromChars) {
     }
     ASSERT_EQ(error_line, first_bad) << ref.error << "\n" << text;
     ASSERT_EQ(ref.rows.size(), want.size()) << ref.error << "\n" << text;
+    const bool has_pose = std::find(names.begin(), names.end(), "pose") != names.end();
+    const bool has_chamber = std::find(names.begin(), names.end(), "chamber_c") != names.end();
     for (size_t i = 0; i < want.size(); ++i) {
       ASSERT_EQ(ref.lines[i], want[i].line) << text;
       const LogRow& r = ref.rows[i];
-      if (std::find(names.begin(), names.end(), "pose") == names.end()) {
+      if (!has_pose) {
         ASSERT_EQ(r.pose, -1);
       }
-      if (std::find(names.begin(), names.end(), "chamber_c") == names.end()) {
+      if (!has_chamber) {
         ASSERT_EQ(r.chamber_c, 0);
       }
-      for (int c = 0; c < ncols; ++c) {
-        const std::string& name = names[static_cast<size_t>(c)];
-        if (name == "note") continue;
-        const char* kSensor[] = {"ax", "ay", "az", "gx", "gy", "gz"};
-        double value = name == "t"           ? r.t
-                       : name == "temp_c"    ? r.temp_c
-                       : name == "chamber_c" ? r.chamber_c
-                       : name == "pose"      ? static_cast<double>(r.pose)
-                                             : 0;
-        for (int k = 0; k < 6; ++k) {
-          if (name == kSensor[k]) value = r.v[static_cast<size_t>(k)];
-        }
-        const double expect = want[i].values[static_cast<size_t>(c)];
-        ASSERT_EQ(std::memcmp(&expect, &value, sizeof(double)), 0)
+      for (size_t c = 0; c < names.size(); ++c) {
+        if (names[c] == "note") continue;
+        const double value = RowValue(r, names[c]);
+        ASSERT_EQ(std::memcmp(&want[i].values[c], &value, sizeof(double)), 0)
             << "column " << c << " of line " << want[i].line << ": "
             << file_lines[static_cast<size_t>(want[i].line - 1)];
       }
