@@ -527,6 +527,16 @@ template <bool kSyntax>
   }
 }
 
+// The offset of the line break that ends the line at p, from the line-break
+// mask of its 64 bytes and the bytes of text there (`limit`); -1 when there
+// is none in them or the line is longer than max_line.
+inline int MaskLineEnd(uint64_t nl, size_t limit, size_t max_line) {
+  if (limit < 64) nl &= (uint64_t{1} << limit) - 1;
+  if (nl == 0) return -1;
+  const int line_end = __builtin_ctzll(nl);
+  return static_cast<size_t>(line_end) > max_line ? -1 : line_end;
+}
+
 // FastLine for a line of at most 63 bytes: the field boundaries come from
 // byte masks of the 64 bytes at p, so the fields parse independently of
 // each other. `limit` = bytes of text from p. nullptr: use FastLine.
@@ -534,11 +544,8 @@ template <bool kSyntax>
                                                    const char* p, size_t limit, LogRow* row) {
   LineMasks masks;
   MasksAt<false>(p, consts, &masks);
-  uint64_t nl = masks.nl;
-  if (limit < 64) nl &= (uint64_t{1} << limit) - 1;
-  if (nl == 0) return nullptr;
-  const int line_end = __builtin_ctzll(nl);
-  if (static_cast<size_t>(line_end) > plan.max_line) return nullptr;
+  const int line_end = MaskLineEnd(masks.nl, limit, plan.max_line);
+  if (line_end < 0) return nullptr;
   const uint64_t upto = (uint64_t{2} << line_end) - 1;  // bits 0 .. line_end
   uint64_t seps = (masks.delim & upto) | (uint64_t{1} << line_end);
   const int ncols = plan.ncols;
@@ -632,11 +639,8 @@ inline bool FastPoseId(double v, int32_t* id) {
                                                             size_t limit, LogRow* row) {
   LineMasks m;
   MasksAt<true>(p, consts, &m);
-  uint64_t nl = m.nl;
-  if (limit < 64) nl &= (uint64_t{1} << limit) - 1;
-  if (nl == 0) return nullptr;
-  const int line_end = __builtin_ctzll(nl);
-  if (static_cast<size_t>(line_end) > plan.max_line) return nullptr;
+  const int line_end = MaskLineEnd(m.nl, limit, plan.max_line);
+  if (line_end < 0) return nullptr;
   const int content_end = line_end - (line_end > 0 && p[line_end - 1] == '\r');
   const uint64_t content = (uint64_t{1} << content_end) - 1;
   const uint64_t digit = m.digit & content, minus = m.minus & content, dot = m.dot & content;
