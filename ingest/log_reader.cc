@@ -941,6 +941,7 @@ LogReader::LogReader(const std::string& path, const LogReaderOptions& options)
   im.plan.delim = map.delimiter == ' ' ? 0 : map.delimiter;
   im.plan.time_scale = map.time_scale;
   im.plan.max_line = options.max_line_bytes;
+  im.plan.path = options.portable_parser ? ParsePath::kPortable : WidestParsePath();
 
   const HeaderScan scan = ScanToHeader(im, &text, &header_);
   if (scan.header_line.empty()) {

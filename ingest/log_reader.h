@@ -101,6 +101,9 @@ struct LogReaderOptions {
   // do not depend on it; in a damaged one both report the damage, but its
   // detail, and how many rows come before it, may differ.
   bool use_isal = true;
+  // Parse with the portable implementation even where the CPU has a faster
+  // one (ingest/parse_block.h); the rows and errors are the same. For tests.
+  bool portable_parser = false;
 };
 
 // A parsed row. Absent fields read 0 (pose: -1).

@@ -12,7 +12,13 @@
 #include "core/text_util.h"
 
 #if defined(__SSE2__)
-#include <emmintrin.h>  // streaming stores of RowStage only
+#include <emmintrin.h>  // the byte masks and the streaming stores of RowStage
+#endif
+#if defined(__x86_64__) && defined(__GNUC__)
+#include <immintrin.h>  // Avx512Masks
+#define CHAMBERCAL_AVX512_PARSER 1
+#else
+#define CHAMBERCAL_AVX512_PARSER 0
 #endif
 
 namespace chambercal::ingest {
@@ -510,22 +516,68 @@ inline uint64_t DigitBytes(uint64_t w) {
 inline uint64_t TopBits(uint64_t x) { return (x * 0x0002040810204081ull) >> 56; }
 
 // The masks of the 64 bytes at p: nl and delim, and with kSyntax also
-// digit, dot and minus.
-template <bool kSyntax>
-[[gnu::always_inline]] inline void MasksAt(const char* p, const MaskConsts& k, LineMasks* m) {
-  for (int i = 0; i < 8; ++i) {
-    uint64_t w;
-    std::memcpy(&w, p + 8 * i, 8);
-    const int at = 8 * i;
-    m->nl |= TopBits(ZeroBytes(w ^ (kOnes * '\n'))) << at;
-    m->delim |= TopBits(ZeroBytes(w ^ k.delim)) << at;
+// digit, dot and minus. Two implementations, chosen per block by ParseBlock:
+// PortableMasks (SSE2, which every x86-64 CPU has, 16 bytes per compare; the
+// word arithmetic above elsewhere) and, on x86-64 CPUs with AVX-512BW,
+// Avx512Masks (64 bytes per compare, straight into a bit mask).
+struct PortableMasks {
+  template <bool kSyntax>
+  [[gnu::always_inline]] static void At(const char* p, const MaskConsts& k, LineMasks* m) {
+#if defined(__SSE2__)
+    const __m128i nl = _mm_set1_epi8('\n'), delim = _mm_set1_epi8(static_cast<char>(k.delim));
+    for (int i = 0; i < 4; ++i) {
+      const __m128i v = _mm_loadu_si128(reinterpret_cast<const __m128i*>(p + 16 * i));
+      const auto bits = [i](__m128i x) {
+        return static_cast<uint64_t>(static_cast<uint32_t>(_mm_movemask_epi8(x))) << (16 * i);
+      };
+      m->nl |= bits(_mm_cmpeq_epi8(v, nl));
+      m->delim |= bits(_mm_cmpeq_epi8(v, delim));
+      if constexpr (kSyntax) {
+        const __m128i d = _mm_sub_epi8(v, _mm_set1_epi8('0'));
+        m->dot |= bits(_mm_cmpeq_epi8(v, _mm_set1_epi8('.')));
+        m->minus |= bits(_mm_cmpeq_epi8(v, _mm_set1_epi8('-')));
+        m->digit |= bits(_mm_cmpeq_epi8(_mm_min_epu8(d, _mm_set1_epi8(9)), d));  // d <= 9
+      }
+    }
+#else
+    for (int i = 0; i < 8; ++i) {
+      uint64_t w;
+      std::memcpy(&w, p + 8 * i, 8);
+      const int at = 8 * i;
+      m->nl |= TopBits(ZeroBytes(w ^ (kOnes * '\n'))) << at;
+      m->delim |= TopBits(ZeroBytes(w ^ k.delim)) << at;
+      if constexpr (kSyntax) {
+        m->dot |= TopBits(ZeroBytes(w ^ (kOnes * '.'))) << at;
+        m->minus |= TopBits(ZeroBytes(w ^ (kOnes * '-'))) << at;
+        m->digit |= TopBits(DigitBytes(w)) << at;
+      }
+    }
+#endif
+  }
+};
+
+#if CHAMBERCAL_AVX512_PARSER
+// Compiled for AVX-512 by its target attribute, and inlined only into
+// ParseBlockAvx512, which has the same target: nothing else of the program
+// has AVX-512 instructions, so a CPU without them never meets one. (Not
+// always_inline: GCC checks that attribute against the intermediate
+// callers, which have the default target.)
+struct Avx512Masks {
+  template <bool kSyntax>
+  [[gnu::target("avx512f,avx512bw")]] static void At(const char* p, const MaskConsts& k,
+                                                     LineMasks* m) {
+    const __m512i v = _mm512_loadu_si512(p);
+    m->nl = _mm512_cmpeq_epi8_mask(v, _mm512_set1_epi8('\n'));
+    m->delim = _mm512_cmpeq_epi8_mask(v, _mm512_set1_epi8(static_cast<char>(k.delim)));
     if constexpr (kSyntax) {
-      m->dot |= TopBits(ZeroBytes(w ^ (kOnes * '.'))) << at;
-      m->minus |= TopBits(ZeroBytes(w ^ (kOnes * '-'))) << at;
-      m->digit |= TopBits(DigitBytes(w)) << at;
+      m->dot = _mm512_cmpeq_epi8_mask(v, _mm512_set1_epi8('.'));
+      m->minus = _mm512_cmpeq_epi8_mask(v, _mm512_set1_epi8('-'));
+      m->digit = _mm512_cmple_epu8_mask(_mm512_sub_epi8(v, _mm512_set1_epi8('0')),
+                                        _mm512_set1_epi8(9));
     }
   }
-}
+};
+#endif
 
 // The offset of the line break that ends the line at p, from the line-break
 // mask of its 64 bytes and the bytes of text there (`limit`); -1 when there
@@ -540,10 +592,11 @@ inline int MaskLineEnd(uint64_t nl, size_t limit, size_t max_line) {
 // FastLine for a line of at most 63 bytes: the field boundaries come from
 // byte masks of the 64 bytes at p, so the fields parse independently of
 // each other. `limit` = bytes of text from p. nullptr: use FastLine.
+template <class Masks>
 [[gnu::always_inline]] inline const char* MaskLine(const ParsePlan& plan, const MaskConsts& consts,
                                                    const char* p, size_t limit, LogRow* row) {
   LineMasks masks;
-  MasksAt<false>(p, consts, &masks);
+  Masks::template At<false>(p, consts, &masks);
   const int line_end = MaskLineEnd(masks.nl, limit, plan.max_line);
   if (line_end < 0) return nullptr;
   const uint64_t upto = (uint64_t{2} << line_end) - 1;  // bits 0 .. line_end
@@ -634,11 +687,12 @@ inline bool FastPoseId(double v, int32_t* id) {
 // fields ([-]digits[.digits]) is checked on the masks of the whole line at
 // once, so each field only converts its digits. The same values as
 // FieldValue. nullptr: use the other paths.
+template <class Masks>
 [[gnu::always_inline]] inline const char* MaskLineAllMapped(const ParsePlan& plan,
                                                             const MaskConsts& consts, const char* p,
                                                             size_t limit, LogRow* row) {
   LineMasks m;
-  MasksAt<true>(p, consts, &m);
+  Masks::template At<true>(p, consts, &m);
   const int line_end = MaskLineEnd(m.nl, limit, plan.max_line);
   if (line_end < 0) return nullptr;
   const int content_end = line_end - (line_end > 0 && p[line_end - 1] == '\r');
@@ -824,8 +878,8 @@ bool ParseBlankSeparatedFields(const ParsePlan& plan, const char* p, const char*
 // Parses a whole block into rows: each line through the fast paths when it
 // is plain, else through the general path (which also skips blank and
 // comment lines). Stops at the first error.
-template <bool kStream>
-void ParseBlockTo(const ParsePlan& plan, std::string_view text, RowBatch* out, uint32_t* lines,
+template <bool kStream, class Masks>
+[[gnu::always_inline]] inline void ParseBlockTo(const ParsePlan& plan, std::string_view text, RowBatch* out, uint32_t* lines,
                   ParseError* err) {
   out->rows.clear();
   const char* p = text.data();
@@ -843,8 +897,9 @@ void ParseBlockTo(const ParsePlan& plan, std::string_view text, RowBatch* out, u
       LogRow& row = stage.Next();
       row = blank;
       const size_t limit = static_cast<size_t>(end - p);
-      const char* next = plan.fast_all_mapped ? MaskLineAllMapped(plan, consts, p, limit, &row)
-                                              : MaskLine(plan, consts, p, limit, &row);
+      const char* next = plan.fast_all_mapped
+                             ? MaskLineAllMapped<Masks>(plan, consts, p, limit, &row)
+                             : MaskLine<Masks>(plan, consts, p, limit, &row);
       if (next == nullptr) {
         row = LogRow{};
         next = FastLine(plan, p, end, &row);
@@ -885,15 +940,68 @@ void ParseBlockTo(const ParsePlan& plan, std::string_view text, RowBatch* out, u
   *lines = line;
 }
 
+template <class Masks>
+[[gnu::always_inline]] inline void ParseBlockWith(const ParsePlan& plan, std::string_view text,
+                                                  RowBatch* out, uint32_t* lines,
+                                                  ParseError* err) {
+  if (plan.stream_rows) {
+    ParseBlockTo<true, Masks>(plan, text, out, lines, err);
+  } else {
+    ParseBlockTo<false, Masks>(plan, text, out, lines, err);
+  }
+}
+
+void ParseBlockPortable(const ParsePlan& plan, std::string_view text, RowBatch* out,
+                        uint32_t* lines, ParseError* err) {
+  ParseBlockWith<PortableMasks>(plan, text, out, lines, err);
+}
+
+#if CHAMBERCAL_AVX512_PARSER
+// The whole block loop is inlined here, so it is compiled for AVX-512 with
+// the masks; the functions it calls (the general path, the errors) stay
+// baseline code. ParseBlock calls it only where ParsePathAvailable says the
+// CPU has the instructions.
+[[gnu::target("avx512f,avx512bw,avx512vl,avx512dq,avx2,bmi,bmi2,lzcnt,popcnt,fma")]] void
+ParseBlockAvx512(const ParsePlan& plan, std::string_view text, RowBatch* out, uint32_t* lines,
+                 ParseError* err) {
+  ParseBlockWith<Avx512Masks>(plan, text, out, lines, err);
+}
+#endif
+
 }  // namespace
+
+const char* ParsePathName(ParsePath path) {
+  return path == ParsePath::kAvx512 ? "avx512" : "portable";
+}
+
+bool ParsePathAvailable(ParsePath path) {
+  if (path == ParsePath::kPortable) return true;
+#if CHAMBERCAL_AVX512_PARSER
+  static const bool avx512 = __builtin_cpu_supports("avx512f") &&
+                             __builtin_cpu_supports("avx512bw") &&
+                             __builtin_cpu_supports("avx512vl") &&
+                             __builtin_cpu_supports("avx512dq") &&
+                             __builtin_cpu_supports("avx2") && __builtin_cpu_supports("bmi2") &&
+                             __builtin_cpu_supports("fma") && __builtin_cpu_supports("popcnt");
+  return avx512;
+#else
+  return false;
+#endif
+}
+
+ParsePath WidestParsePath() {
+  return ParsePathAvailable(ParsePath::kAvx512) ? ParsePath::kAvx512 : ParsePath::kPortable;
+}
 
 void ParseBlock(const ParsePlan& plan, std::string_view text, RowBatch* out, uint32_t* lines,
                 ParseError* err) {
-  if (plan.stream_rows) {
-    ParseBlockTo<true>(plan, text, out, lines, err);
-  } else {
-    ParseBlockTo<false>(plan, text, out, lines, err);
+#if CHAMBERCAL_AVX512_PARSER
+  if (plan.path == ParsePath::kAvx512) {
+    ParseBlockAvx512(plan, text, out, lines, err);
+    return;
   }
+#endif
+  ParseBlockPortable(plan, text, out, lines, err);
 }
 
 void SetUpFastPaths(ParsePlan* plan) {

@@ -41,7 +41,20 @@ struct FastColumn {
 };
 
 // What ParseBlock needs to know of the layout.
+// The two implementations of ParseBlock. They give the same rows and the
+// same errors; they differ only in how the byte masks of a line's fast path
+// are computed: portable C++ (SSE2 on x86-64), or AVX-512 on the x86-64 CPUs
+// that have it, 64 bytes per instruction (the measured gain is in
+// ingest/bench/results).
+enum class ParsePath : uint8_t { kPortable, kAvx512 };
+const char* ParsePathName(ParsePath path);
+// Whether this build and this CPU can run `path`.
+bool ParsePathAvailable(ParsePath path);
+// The fastest available path: what the log reader uses unless told otherwise.
+ParsePath WidestParsePath();
+
 struct ParsePlan {
+  ParsePath path = ParsePath::kPortable;
   int ncols = 0;
   char delim = ',';               // 0: runs of blanks
   std::vector<int8_t> col_field;  // per column: its Field, -1 unmapped
