@@ -17,6 +17,9 @@
 #if defined(__x86_64__) && defined(__GNUC__)
 #include <immintrin.h>  // Avx512Masks
 #define CHAMBERCAL_AVX512_PARSER 1
+// The instructions of ParseBlockAvx512 and of all it inlines.
+#define CHAMBERCAL_AVX512_TARGET \
+  "avx512f,avx512bw,avx512vl,avx512dq,avx512vbmi,avx512vbmi2,avx2,bmi,bmi2,lzcnt,popcnt,fma"
 #else
 #define CHAMBERCAL_AVX512_PARSER 0
 #endif
@@ -484,6 +487,89 @@ inline bool StoreField(const ParsePlan& plan, int field, double value, const cha
   return true;
 }
 
+// The pose checks of StoreFastField on the all-mapped path's double: an
+// integer in -1 .. 2e9. false: another path decides (and reports it).
+inline bool FastPoseId(double v, int32_t* id) {
+  if (!(v >= -1 && v <= 2e9)) return false;
+  const auto i = static_cast<int32_t>(v);
+  if (static_cast<double>(i) != v) return false;  // not an integer
+  *id = i;
+  return true;
+}
+
+// The field loop of MaskLineAllMapped, one field at a time: plain fields of
+// at most 15 digits. false: another path must convert the line (fields
+// stored so far are discarded).
+[[gnu::always_inline]] inline bool FieldsScalar(const ParsePlan& plan, const char* p,
+                                                uint64_t minus, uint64_t dot, uint64_t seps,
+                                                char* row_bytes) {
+  const uint8_t* code = plan.fast_code.data();
+  int start = 0;
+  // The points not yet consumed: those of the fields before this one are
+  // cleared as the loop passes them, so the lowest is this field's (if any).
+  uint64_t dots = dot;
+  do {  // once per field (seps has ncols >= 1 bits)
+    const int end = __builtin_ctzll(seps);
+    seps &= seps - 1;
+    const int neg = static_cast<int>((minus >> start) & 1);
+    const int ds = start + neg;
+    const uint64_t fdot = dots & ((uint64_t{1} << end) - 1);
+    const int len = end - ds;  // digits and the point
+    double v;
+    if (fdot == 0) {
+      if (len > 15) return false;
+      v = static_cast<double>(DigitsAt(p + ds, len)) * kSign[neg];
+    } else {
+      dots &= dots - 1;
+      if ((fdot & (fdot - 1)) != 0) return false;  // two dots
+      const int dp = __builtin_ctzll(fdot);
+      const int k = dp - ds, f = end - dp - 1;  // k, f >= 1 (checked on the masks)
+      uint64_t mant;
+      if (len <= 9) {
+        // At most 8 digits: both sides of the point in one word, the bytes
+        // below the point from p + ds and those above it from p + ds + 1.
+        uint64_t lo, hi;
+        std::memcpy(&lo, p + ds, 8);
+        std::memcpy(&hi, p + ds + 1, 8);
+        const uint64_t below = ~uint64_t{0} >> (64 - 8 * k);  // k <= 7 here
+        mant = DigitsValue((lo & below) | (hi & ~below), len - 1);
+      } else {
+        if (len > 16) return false;  // more than 15 digits
+        mant = DigitsAt(p + ds, k) * kPow10Int[f] + DigitsAt(p + dp + 1, f);
+      }
+      // mant < 10^15; -x / 10^f is -(x / 10^f) exactly, -0 included.
+      v = static_cast<double>(static_cast<int64_t>(mant)) / kSignedPow10[neg][f];
+    }
+    std::memcpy(row_bytes + *code, &v, sizeof(double));
+    ++code;
+    start = end + 1;
+  } while (seps != 0);
+  return true;
+}
+
+// The masks of a plain all-mapped line that its field conversion needs
+// (bit i: byte p[i]): the bytes of its content (no line break or CR), the
+// signs, the points, the delimiters, and seps = the delimiters and the end.
+struct FieldMasks {
+  uint64_t content, minus, dot, delims, seps;
+};
+
+// The whole row of a plain all-mapped line, one field at a time
+// (FieldsScalar, then the pose checks of StoreFastField and the time scale).
+// false: another path must parse the line.
+[[gnu::always_inline]] inline bool StoreFieldsScalar(const ParsePlan& plan, const char* p,
+                                                     const FieldMasks& f, LogRow* row) {
+  char* const row_bytes = reinterpret_cast<char*>(row);
+  if (!FieldsScalar(plan, p, f.minus, f.dot, f.seps, row_bytes)) return false;
+  if (plan.pose_col >= 0) {
+    double v;
+    std::memcpy(&v, row_bytes + offsetof(LogRow, pose), sizeof(double));
+    if (!FastPoseId(v, &row->pose)) return false;
+  }
+  if (plan.fast_time) row->t *= plan.time_scale;
+  return true;
+}
+
 // ------------------------------------------------------------ line masks
 // Where the 64 bytes at p hold a line break, the delimiter, an ASCII digit,
 // '.' and '-' (bit i for p[i]): one mask per byte class, from 8 words of 8
@@ -554,18 +640,54 @@ struct PortableMasks {
     }
 #endif
   }
+  // The row of a plain all-mapped line (MaskLineAllMapped); false: another
+  // path must parse it.
+  [[gnu::always_inline]] static bool Fields(const ParsePlan& plan, const char* p,
+                                            const FieldMasks& f, LogRow* row) {
+    return StoreFieldsScalar(plan, p, f, row);
+  }
 };
 
 #if CHAMBERCAL_AVX512_PARSER
-// Compiled for AVX-512 by its target attribute, and inlined only into
+// Fields stores LogRow's doubles as eight from one register and one more.
+static_assert(offsetof(LogRow, t) == 0 && offsetof(LogRow, v) + 5 * sizeof(double) == 64 &&
+                  offsetof(LogRow, pose) == 72,
+              "LogRow layout");
+
+// Byte tables of Avx512Masks::Fields: 0..63; the field (0..15) whose 8-byte
+// lane a byte is in, for the lanes of fields 0..7 and 8..15; 56 + the
+// byte's place in its lane.
+struct alignas(64) ByteTable {
+  uint8_t b[64];
+};
+constexpr ByteTable MakeIota() {
+  ByteTable t{};
+  for (int i = 0; i < 64; ++i) t.b[i] = static_cast<uint8_t>(i);
+  return t;
+}
+constexpr ByteTable MakeLaneField(int half) {
+  ByteTable t{};
+  for (int i = 0; i < 64; ++i) t.b[i] = static_cast<uint8_t>(8 * half + i / 8);
+  return t;
+}
+constexpr ByteTable MakeLanePlace() {
+  ByteTable t{};
+  for (int i = 0; i < 64; ++i) t.b[i] = static_cast<uint8_t>(56 + i % 8);
+  return t;
+}
+constexpr ByteTable kIota = MakeIota();
+constexpr ByteTable kLaneField[2] = {MakeLaneField(0), MakeLaneField(1)};
+constexpr ByteTable kLanePlace = MakeLanePlace();
+
+// Compiled for AVX-512 by their target attribute, and inlined only into
 // ParseBlockAvx512, which has the same target: nothing else of the program
 // has AVX-512 instructions, so a CPU without them never meets one. (Not
 // always_inline: GCC checks that attribute against the intermediate
 // callers, which have the default target.)
 struct Avx512Masks {
   template <bool kSyntax>
-  [[gnu::target("avx512f,avx512bw")]] static void At(const char* p, const MaskConsts& k,
-                                                     LineMasks* m) {
+  [[gnu::target(CHAMBERCAL_AVX512_TARGET)]] static void At(const char* p, const MaskConsts& k,
+                                                          LineMasks* m) {
     const __m512i v = _mm512_loadu_si512(p);
     m->nl = _mm512_cmpeq_epi8_mask(v, _mm512_set1_epi8('\n'));
     m->delim = _mm512_cmpeq_epi8_mask(v, _mm512_set1_epi8(static_cast<char>(k.delim)));
@@ -575,6 +697,144 @@ struct Avx512Masks {
       m->digit = _mm512_cmple_epu8_mask(_mm512_sub_epi8(v, _mm512_set1_epi8('0')),
                                         _mm512_set1_epi8(9));
     }
+  }
+
+  // PortableMasks::Fields with all fields of the line converted at once
+  // (AllFields), one field at a time where that declines.
+  [[gnu::target(CHAMBERCAL_AVX512_TARGET)]] static bool Fields(const ParsePlan& plan,
+                                                               const char* p, const FieldMasks& f,
+                                                               LogRow* row) {
+    return AllFields(plan, p, f, row) || StoreFieldsScalar(plan, p, f, row);
+  }
+
+ private:
+  [[gnu::target(CHAMBERCAL_AVX512_TARGET)]] static __m512i Table(const ByteTable& t) {
+    return _mm512_load_si512(t.b);
+  }
+
+  // The integers of 8-byte lanes of digit values (most significant first).
+  [[gnu::target(CHAMBERCAL_AVX512_TARGET)]] static __m512i LanesValue(__m512i d) {
+    d = _mm512_maddubs_epi16(d, _mm512_set1_epi16(0x010A));   // 10 d0 + d1, ...
+    d = _mm512_madd_epi16(d, _mm512_set1_epi32(0x00010064));  // 100 d01 + d23, ...
+    return _mm512_add_epi64(_mm512_maskz_mul_epu32(0xFF, d, _mm512_set1_epi64(10000)),
+                            _mm512_maskz_srli_epi64(0xFF, d, 32));  // hi 4 x 10^4 + lo 4
+  }
+
+  // The conversions of FieldsScalar for all fields of the line at once (up
+  // to 16 fields of at most 15 digits, point excluded), eight per register,
+  // without a loop over the fields:
+  //  - VPCOMPRESSB drops the signs and points from the line (the digits of a
+  //    field become contiguous, the delimiters stay), PEXT maps the masks to
+  //    the compressed line, and VPCOMPRESSB of 0..63 gives every field's
+  //    end, start and first decimal there;
+  //  - VPERMB gathers each field's last 8 digits right-aligned into its
+  //    8-byte lane (the bytes before its start zeroed), and when a field has
+  //    more, its 7 digits before those into another; VPMADDUBSW / VPMADDWD /
+  //    VPMULUDQ combine them to the integer (exact, < 10^15), VCVTQQ2PD
+  //    converts it (exact, < 2^53), VDIVPD divides by 10^f (1 for an integer
+  //    field), correctly rounded, and the sign is flipped (x * -1 and
+  //    x / -10^f are -(x) and -(x / 10^f) exactly): the same value as
+  //    FieldsScalar's and from_chars'.
+  // The row is stored from the registers with the plan's row_* members. The
+  // syntax is checked by the caller. false, nothing stored: a field is
+  // outside these limits or has two points.
+  [[gnu::target(CHAMBERCAL_AVX512_TARGET)]] static bool AllFields(const ParsePlan& plan,
+                                                                  const char* p,
+                                                                  const FieldMasks& m,
+                                                                  LogRow* row) {
+    const int ncols = plan.ncols;  // == the fields of the line (checked)
+    if (ncols > 16) return false;
+    // Full masks on the permutes, shifts and conversions: their unmasked
+    // forms pass an undefined vector that GCC 12 warns about.
+    constexpr __mmask64 kAll = ~__mmask64{0};
+    // Decimals: from each point up to its field's end (the subtraction
+    // borrows from the end); a second point of a field would be inside.
+    const uint64_t frac = (m.seps - (m.dot << 1)) & ~m.seps;
+    if ((frac & m.dot) != 0) return false;
+    const uint64_t keep = (m.content & ~(m.minus | m.dot)) | m.seps;  // digits and separators
+    const uint64_t sep_c = _pext_u64(m.seps, keep);
+    // One mark per field: its first decimal, or its end when it has none.
+    const uint64_t mark_c = _pext_u64((m.dot << 1) | (m.seps & ~(frac << 1)), keep);
+    const uint64_t negs = _pext_u64(m.minus, ((m.delims << 1) | 1) & m.content);  // bit j: field j
+    const __m512i iota = Table(kIota);
+    const __m512i digits = _mm512_maskz_compress_epi8(
+        keep, _mm512_sub_epi8(_mm512_loadu_si512(p), _mm512_set1_epi8('0')));
+    const __m512i end = _mm512_maskz_compress_epi8(sep_c, iota);   // byte j: end of field j
+    const __m512i dec = _mm512_maskz_compress_epi8(mark_c, iota);  // its first decimal or end
+    const __m512i start = _mm512_maskz_add_epi8(                   // end of field j - 1, + 1
+        ~uint64_t{1},
+        _mm512_maskz_permutexvar_epi8(kAll, _mm512_sub_epi8(iota, _mm512_set1_epi8(1)), end),
+        _mm512_set1_epi8(1));
+    const __m512i nd = _mm512_sub_epi8(end, start);  // digits
+    const __m512i nf = _mm512_sub_epi8(end, dec);    // decimals
+    const uint64_t fields = (uint64_t{1} << ncols) - 1;
+    if ((_mm512_cmpgt_epu8_mask(nd, _mm512_set1_epi8(15)) & fields) != 0) return false;
+    // Fields of more than 8 digits (bit j: field j), which take a second
+    // gather in their half of the line.
+    const uint64_t long_fields = _mm512_cmpgt_epu8_mask(nd, _mm512_set1_epi8(8)) & fields;
+    const __m512d pow10 = _mm512_setr_pd(1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7);
+    const __m512d pow10_hi = _mm512_setr_pd(1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15);
+    const __m512i place = Table(kLanePlace);
+    __m512d vals[2] = {_mm512_setzero_pd(), _mm512_setzero_pd()};
+    long long pose_digits = 0;  // the pose field's integer, before the conversion
+    for (int h = 0; h * 8 < ncols; ++h) {
+      const __m512i lane_field = Table(kLaneField[h]);
+      // Byte b of field j's lane reads compressed byte end_j - 8 + b (+ 64:
+      // VPERMB reads the index modulo 64; every byte stays below 128), when
+      // that is at or after start_j.
+      const __m512i ix =
+          _mm512_add_epi8(_mm512_maskz_permutexvar_epi8(kAll, lane_field, end), place);
+      const __m512i first = _mm512_add_epi8(
+          _mm512_maskz_permutexvar_epi8(kAll, lane_field, start), _mm512_set1_epi8(64));
+      __m512i d =
+          LanesValue(_mm512_maskz_permutexvar_epi8(_mm512_cmpge_epu8_mask(ix, first), ix, digits));
+      // The digits 9..15 from the end (byte end_j - 16 + b), when a field of
+      // this half has them.
+      if ((long_fields >> (8 * h) & 0xFF) != 0) {
+        const __m512i ix_hi = _mm512_sub_epi8(ix, _mm512_set1_epi8(8));
+        const __m512i hi = LanesValue(
+            _mm512_maskz_permutexvar_epi8(_mm512_cmpge_epu8_mask(ix_hi, first), ix_hi, digits));
+        d = _mm512_add_epi64(_mm512_maskz_mul_epu32(0xFF, hi, _mm512_set1_epi64(100000000)), d);
+      }
+      if (plan.pose_col >> 3 == h) {
+        pose_digits = _mm_cvtsi128_si64(_mm512_maskz_extracti64x2_epi64(
+            0x3, _mm512_maskz_permutexvar_epi64(0xFF, _mm512_set1_epi64(plan.pose_col & 7), d),
+            0));
+      }
+      __m512d v = _mm512_cvtepi64_pd(d);
+      __m128i f = _mm512_maskz_extracti32x4_epi32(0xF, nf, 0);  // bytes 0..15
+      if (h == 1) f = _mm_srli_si128(f, 8);
+      v = _mm512_div_pd(
+          v, _mm512_maskz_permutex2var_pd(0xFF, pow10, _mm512_maskz_cvtepu8_epi64(0xFF, f),
+                                          pow10_hi));  // 10^f, f = 0..15
+      vals[h] =
+          _mm512_mask_xor_pd(v, static_cast<__mmask8>(negs >> (8 * h)), v, _mm512_set1_pd(-0.0));
+    }
+    // The row from the registers (through memory, each value would wait for
+    // the forwarding of the 64-byte store to an 8-byte load): the pose
+    // first, which may still send the line to FieldsScalar (and on to the
+    // checks that report it).
+    if (plan.pose_col >= 0) {
+      if ((_mm512_test_epi8_mask(nf, nf) >> plan.pose_col & 1) == 0) {
+        // No decimals: the integer itself, off the division's path (the same
+        // checks: -1 .. 2e9; "-0" is 0).
+        const long long id = (negs >> plan.pose_col & 1) ? -pose_digits : pose_digits;
+        if (id < -1 || id > 2000000000) return false;
+        row->pose = static_cast<int32_t>(id);
+      } else {
+        const double v = _mm512_cvtsd_f64(
+            _mm512_permutex2var_pd(vals[0], _mm512_set1_epi64(plan.pose_col), vals[1]));
+        if (!FastPoseId(v, &row->pose)) return false;
+      }
+    }
+    const __m512d first8 = _mm512_maskz_permutex2var_pd(
+        plan.row_mask, vals[0], _mm512_load_si512(plan.row_col.data()), vals[1]);
+    _mm512_storeu_pd(&row->t, _mm512_mul_pd(first8, _mm512_load_pd(plan.row_scale.data())));
+    if (plan.row_col8 >= 0) {
+      row->v[5] = _mm512_cvtsd_f64(
+          _mm512_permutex2var_pd(vals[0], _mm512_set1_epi64(plan.row_col8), vals[1]));
+    }
+    return true;
   }
 };
 #endif
@@ -622,67 +882,6 @@ template <class Masks>
   return p + line_end + 1;
 }
 
-// The pose checks of StoreFastField on the all-mapped path's double: an
-// integer in -1 .. 2e9. false: another path decides (and reports it).
-inline bool FastPoseId(double v, int32_t* id) {
-  if (!(v >= -1 && v <= 2e9)) return false;
-  const auto i = static_cast<int32_t>(v);
-  if (static_cast<double>(i) != v) return false;  // not an integer
-  *id = i;
-  return true;
-}
-
-// The field loop of MaskLineAllMapped, one field at a time: plain fields of
-// at most 15 digits. false: another path must convert the line (fields
-// stored so far are discarded).
-[[gnu::always_inline]] inline bool FieldsScalar(const ParsePlan& plan, const char* p,
-                                                uint64_t minus, uint64_t dot, uint64_t seps,
-                                                char* row_bytes) {
-  const uint8_t* code = plan.fast_code.data();
-  int start = 0;
-  // The points not yet consumed: those of the fields before this one are
-  // cleared as the loop passes them, so the lowest is this field's (if any).
-  uint64_t dots = dot;
-  do {  // once per field (seps has ncols >= 1 bits)
-    const int end = __builtin_ctzll(seps);
-    seps &= seps - 1;
-    const int neg = static_cast<int>((minus >> start) & 1);
-    const int ds = start + neg;
-    const uint64_t fdot = dots & ((uint64_t{1} << end) - 1);
-    const int len = end - ds;  // digits and the point
-    double v;
-    if (fdot == 0) {
-      if (len > 15) return false;
-      v = static_cast<double>(DigitsAt(p + ds, len)) * kSign[neg];
-    } else {
-      dots &= dots - 1;
-      if ((fdot & (fdot - 1)) != 0) return false;  // two dots
-      const int dp = __builtin_ctzll(fdot);
-      const int k = dp - ds, f = end - dp - 1;  // k, f >= 1 (checked on the masks)
-      uint64_t mant;
-      if (len <= 9) {
-        // At most 8 digits: both sides of the point in one word, the bytes
-        // below the point from p + ds and those above it from p + ds + 1.
-        uint64_t lo, hi;
-        std::memcpy(&lo, p + ds, 8);
-        std::memcpy(&hi, p + ds + 1, 8);
-        const uint64_t below = ~uint64_t{0} >> (64 - 8 * k);  // k <= 7 here
-        mant = DigitsValue((lo & below) | (hi & ~below), len - 1);
-      } else {
-        if (len > 16) return false;  // more than 15 digits
-        mant = DigitsAt(p + ds, k) * kPow10Int[f] + DigitsAt(p + dp + 1, f);
-      }
-      // mant < 10^15; -x / 10^f is -(x / 10^f) exactly, -0 included.
-      v = static_cast<double>(static_cast<int64_t>(mant)) / kSignedPow10[neg][f];
-    }
-    std::memcpy(row_bytes + *code, &v, sizeof(double));
-    ++code;
-    start = end + 1;
-  } while (seps != 0);
-  return true;
-}
-
-
 // MaskLine for layouts whose every column is mapped: the syntax of all
 // fields ([-]digits[.digits]) is checked on the masks of the whole line at
 // once, so each field only converts its digits. The same values as
@@ -709,14 +908,7 @@ template <class Masks>
   }
   const uint64_t seps = delims | (uint64_t{1} << content_end);
   if (BitCount(seps) != plan.ncols) return nullptr;  // too few or too many fields
-  char* const row_bytes = reinterpret_cast<char*>(row);
-  if (!FieldsScalar(plan, p, minus, dot, seps, row_bytes)) return nullptr;
-  if (plan.pose_col >= 0) {  // the checks of StoreFastField
-    double v;
-    std::memcpy(&v, row_bytes + offsetof(LogRow, pose), sizeof(double));
-    if (!FastPoseId(v, &row->pose)) return nullptr;
-  }
-  if (plan.fast_time) row->t *= plan.time_scale;
+  if (!Masks::Fields(plan, p, FieldMasks{content, minus, dot, delims, seps}, row)) return nullptr;
   return p + line_end + 1;
 }
 
@@ -879,8 +1071,8 @@ bool ParseBlankSeparatedFields(const ParsePlan& plan, const char* p, const char*
 // is plain, else through the general path (which also skips blank and
 // comment lines). Stops at the first error.
 template <bool kStream, class Masks>
-[[gnu::always_inline]] inline void ParseBlockTo(const ParsePlan& plan, std::string_view text, RowBatch* out, uint32_t* lines,
-                  ParseError* err) {
+[[gnu::always_inline]] inline void ParseBlockTo(const ParsePlan& plan, std::string_view text,
+                                               RowBatch* out, uint32_t* lines, ParseError* err) {
   out->rows.clear();
   const char* p = text.data();
   const char* const end = p + text.size();
@@ -961,9 +1153,10 @@ void ParseBlockPortable(const ParsePlan& plan, std::string_view text, RowBatch* 
 // the masks; the functions it calls (the general path, the errors) stay
 // baseline code. ParseBlock calls it only where ParsePathAvailable says the
 // CPU has the instructions.
-[[gnu::target("avx512f,avx512bw,avx512vl,avx512dq,avx2,bmi,bmi2,lzcnt,popcnt,fma")]] void
-ParseBlockAvx512(const ParsePlan& plan, std::string_view text, RowBatch* out, uint32_t* lines,
-                 ParseError* err) {
+[[gnu::target(CHAMBERCAL_AVX512_TARGET)]] void ParseBlockAvx512(const ParsePlan& plan,
+                                                               std::string_view text,
+                                                               RowBatch* out, uint32_t* lines,
+                                                               ParseError* err) {
   ParseBlockWith<Avx512Masks>(plan, text, out, lines, err);
 }
 #endif
@@ -981,6 +1174,8 @@ bool ParsePathAvailable(ParsePath path) {
                              __builtin_cpu_supports("avx512bw") &&
                              __builtin_cpu_supports("avx512vl") &&
                              __builtin_cpu_supports("avx512dq") &&
+                             __builtin_cpu_supports("avx512vbmi") &&
+                             __builtin_cpu_supports("avx512vbmi2") &&
                              __builtin_cpu_supports("avx2") && __builtin_cpu_supports("bmi2") &&
                              __builtin_cpu_supports("fma") && __builtin_cpu_supports("popcnt");
   return avx512;
@@ -1033,6 +1228,16 @@ void SetUpFastPaths(ParsePlan* plan) {
                                                    : fc.kind == FastColumn::kTime
                                                        ? offsetof(LogRow, t)
                                                        : offsetof(LogRow, pose)));
+    if (fc.kind == FastColumn::kDouble || fc.kind == FastColumn::kTime) {
+      const size_t slot = plan->fast_code.back() / sizeof(double);
+      if (slot < 8) {
+        plan->row_col[slot] = static_cast<int64_t>(c);
+        plan->row_mask |= static_cast<uint8_t>(1u << slot);
+        if (fc.kind == FastColumn::kTime) plan->row_scale[slot] = plan->time_scale;
+      } else {
+        plan->row_col8 = static_cast<int>(c);
+      }
+    }
   }
 }
 

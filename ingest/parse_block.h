@@ -7,6 +7,7 @@
 // rows on every CPU and compiler.
 #pragma once
 
+#include <array>
 #include <cstddef>
 #include <cstdint>
 #include <string>
@@ -42,10 +43,11 @@ struct FastColumn {
 
 // What ParseBlock needs to know of the layout.
 // The two implementations of ParseBlock. They give the same rows and the
-// same errors; they differ only in how the byte masks of a line's fast path
-// are computed: portable C++ (SSE2 on x86-64), or AVX-512 on the x86-64 CPUs
-// that have it, 64 bytes per instruction (the measured gain is in
-// ingest/bench/results).
+// same errors; they differ only in the fast path of plain lines: portable
+// C++ (SSE2 byte masks on x86-64, fields converted one at a time), or on
+// the x86-64 CPUs that have AVX-512 (with VBMI2) byte masks 64 bytes per
+// instruction and all fields of a line converted at once (the measured gain
+// is in ingest/bench/results).
 enum class ParsePath : uint8_t { kPortable, kAvx512 };
 const char* ParsePathName(ParsePath path);
 // Whether this build and this CPU can run `path`.
@@ -73,6 +75,16 @@ struct ParsePlan {
   std::vector<uint8_t> fast_code;
   bool fast_time = false;  // a kTime column
   int pose_col = -1;       // the kPose column, -1 for none
+  // Only for the AVX-512 path, which stores an all-mapped row from the
+  // line's values in two registers (columns 0..7 and 8..15): LogRow's first
+  // eight doubles (t .. v[4]) are the columns row_col[0..7] (a VPERMT2PD
+  // index; row_mask bit i clear: that double is not mapped and stays 0),
+  // v[5] is the column row_col8 (-1: not mapped); row_scale is time_scale
+  // for t and 1 for the others (x * 1 is x).
+  alignas(64) std::array<int64_t, 8> row_col{};
+  alignas(64) std::array<double, 8> row_scale{1, 1, 1, 1, 1, 1, 1, 1};
+  uint8_t row_mask = 0;
+  int row_col8 = -1;
 };
 
 // Fills the fast-path members of `plan` from its delimiter, col_field and
