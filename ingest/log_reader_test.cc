@@ -7,8 +7,10 @@
 #include <charconv>
 #include <cmath>
 #include <cstring>
+#include <iostream>
 #include <random>
 
+#include "ingest/parse_block.h"
 #include "ingest/test_util.h"
 
 namespace chambercal::ingest {
@@ -690,9 +692,36 @@ TEST(LogReaderErrors, MissingFileAndFolderAreIoErrors) {
   EXPECT_EQ(f.find("MISSING"), std::string::npos) << f;
 }
 
+// The tests that run on each parse path (parse_block.h): the portable one
+// (LogReaderOptions::portable_parser) and the default, the widest this build
+// and CPU have. Where that is the portable one too, the second run is
+// skipped and says that the wide path was not tested.
+class LogReaderOnParsePath : public ::testing::TestWithParam<bool> {
+ protected:
+  void SetUp() override {
+    if (GetParam()) return;
+    const ParsePath widest = WidestParsePath();
+    std::cout << "default parse path: " << ParsePathName(widest) << "\n";
+    if (widest == ParsePath::kPortable) {
+      GTEST_SKIP() << "no wider parse path than the portable one on this CPU or build: the "
+                      "wide path is NOT tested here";
+    }
+  }
+  // `o` on this test's parse path.
+  static LogReaderOptions On(LogReaderOptions o) {
+    o.portable_parser = GetParam();
+    return o;
+  }
+};
+
+INSTANTIATE_TEST_SUITE_P(ParsePaths, LogReaderOnParsePath, ::testing::Values(true, false),
+                         [](const ::testing::TestParamInfo<bool>& info) {
+                           return std::string(info.param ? "Portable" : "Default");
+                         });
+
 // A bad line is reported at its line and the bad field's column, on one
 // and two threads, wherever it sits in the 64-byte masks of the fast paths.
-TEST(LogReaderErrors, BadFieldReportedWhereverItSitsInTheMasks) {
+TEST_P(LogReaderOnParsePath, BadFieldReportedWhereverItSitsInTheMasks) {
   const char* kBad[] = {"1.2.3", "--1",  "1-2", "",  "1e",         "2x",  "- 1",
                         "+-1",   "1..2", ".",   "-", "123456789x", "\x01"};
   const char* kBadPose[] = {"2.5", "-2", "2000000001", "-1.5", "1e400"};
@@ -726,12 +755,12 @@ TEST(LogReaderErrors, BadFieldReportedWhereverItSitsInTheMasks) {
       LogReaderOptions two;
       two.threads = 2;
       two.block_bytes = 4096;
-      const std::string e = ErrorOf(path);
+      const std::string e = ErrorOf(path, On(SingleThread()));
       EXPECT_EQ(e.rfind("input|", 0), 0u) << line << ": " << e;
       EXPECT_NE(e.find(path + ":3:" + std::to_string(column) + ": input error: "),
                 std::string::npos)
           << line << ": " << e;
-      EXPECT_EQ(e, ErrorOf(path, two)) << line;
+      EXPECT_EQ(e, ErrorOf(path, On(two))) << line;
     }
   }
 }
@@ -759,6 +788,19 @@ struct Layout {
   char delim;
   std::vector<std::string> names;
 };
+
+// The layouts of the mutation tests: all columns mapped, unmapped ones at
+// the end and in the middle, a layout without pose and chamber columns, and
+// tab and semicolon delimiters (a tab delimiter is not a blank).
+const Layout kMutationLayouts[] = {
+    {',', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose", "chamber_c"}},
+    {',', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose", "chamber_c", "note"}},
+    {',', {"t", "note", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose"}},
+    {',', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz"}},
+    {'\t', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose", "chamber_c"}},
+    {'\t', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose", "note"}},
+    {';', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose", "chamber_c"}},
+    {' ', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose"}}};
 
 // A log of `layout`: its header and 4..13 valid lines, then 1..3 random
 // edits (stray signs, points, delimiters, blanks, CRs, exponents, letters,
@@ -941,20 +983,9 @@ double RowValue(const LogRow& r, const std::string& name) {
 //     (all of them when there is none): nothing is skipped silently;
 //   - every value of a row equals from_chars of its field's text (the
 //     oracle, OracleRows).
-TEST(LogReader, MutatedLinesReadLikeFromChars) {
+TEST_P(LogReaderOnParsePath, MutatedLinesReadLikeFromChars) {
   std::mt19937_64 rng(23);
-  // All columns mapped, unmapped ones at the end and in the middle, a layout
-  // without pose and chamber columns, and tab and semicolon delimiters (a tab
-  // delimiter is not a blank).
-  const Layout kLayouts[] = {
-      {',', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose", "chamber_c"}},
-      {',', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose", "chamber_c", "note"}},
-      {',', {"t", "note", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose"}},
-      {',', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz"}},
-      {'\t', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose", "chamber_c"}},
-      {'\t', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose", "note"}},
-      {';', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose", "chamber_c"}},
-      {' ', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose"}}};
+  const auto& kLayouts = kMutationLayouts;
   TempDir dir;
   int with_error = 0, rows_checked = 0;
   for (int trial = 0; trial < 4000; ++trial) {
@@ -965,7 +996,7 @@ TEST(LogReader, MutatedLinesReadLikeFromChars) {
     const std::string path = dir.File("m" + std::to_string(trial) + ".csv");
     WriteText(path, text);
 
-    LogReaderOptions one = SingleThread(), two;
+    LogReaderOptions one = On(SingleThread()), two = On({});
     for (LogReaderOptions* o : {&one, &two}) o->mapping.delimiter = layout.delim;
     two.threads = 2;
     two.block_bytes = 4096;
@@ -1016,6 +1047,89 @@ TEST(LogReader, MutatedLinesReadLikeFromChars) {
   // Both outcomes occur often enough to mean something.
   EXPECT_GT(with_error, 300);
   EXPECT_GT(rows_checked, 3000);
+}
+
+// A log of `layout` whose lines are plain numbers ([-]digits[.digits])
+// of 1 to 19 digits, and pose ids around their limits: lines that the
+// all-fields conversion of the wide path takes and lines it declines.
+std::string PlainNumbersLog(std::mt19937_64& rng, const Layout& layout) {
+  const char* kPose[] = {"-1", "0",  "7",   "29", "-0", "2000000000",
+                         "2000000001", "-2", "3.0", "2.5"};
+  const auto digits = [&rng](int n) {
+    std::string d;
+    for (int i = 0; i < n; ++i) d += static_cast<char>('0' + rng() % 10);
+    return d;
+  };
+  std::string text;
+  for (const std::string& n : layout.names) {
+    text += (text.empty() ? "" : std::string(1, layout.delim)) + n;
+  }
+  text += "\n";
+  const int nlines = 4 + static_cast<int>(rng() % 20);
+  for (int i = 0; i < nlines; ++i) {
+    std::string line;
+    for (const std::string& name : layout.names) {
+      if (!line.empty()) line += layout.delim;
+      if (name == "pose") {
+        line += kPose[rng() % std::size(kPose)];
+        continue;
+      }
+      const bool longer = rng() % 4 == 0;  // up to 19 digits, else up to 6
+      if (rng() % 3 == 0) line += '-';
+      line += digits(1 + static_cast<int>(rng() % (longer ? 12 : 4)));
+      const int f = static_cast<int>(rng() % (longer ? 8 : 4));
+      if (f > 0) line += "." + digits(f);
+    }
+    text += line + (rng() % 8 == 0 ? "\r\n" : "\n");
+  }
+  return text;
+}
+
+// The default parse path (the widest) gives bit for bit the rows and the
+// errors of the portable one, on plain logs (PlainNumbersLog) and mutated
+// ones (MutatedLog), on one thread and on two with small blocks, with and
+// without a time scale.
+TEST(LogReader, WideParsePathReadsLikeThePortableOne) {
+  const ParsePath widest = WidestParsePath();
+  std::cout << "default parse path: " << ParsePathName(widest) << "\n";
+  if (widest == ParsePath::kPortable) {
+    GTEST_SKIP() << "no wider parse path than the portable one on this CPU or build: the wide "
+                    "path is NOT tested here";
+  }
+  std::mt19937_64 rng(29);
+  TempDir dir;
+  int rows_compared = 0, errors_compared = 0;
+  for (int trial = 0; trial < 3000; ++trial) {
+    const Layout& layout = kMutationLayouts[trial % std::size(kMutationLayouts)];
+    const std::string text = trial % 2 ? PlainNumbersLog(rng, layout) : MutatedLog(rng, layout);
+    const std::string path = dir.File("w" + std::to_string(trial) + ".csv");
+    WriteText(path, text);
+    LogReaderOptions o = trial % 4 < 2 ? SingleThread() : LogReaderOptions{};
+    if (trial % 4 >= 2) {
+      o.threads = 2;
+      o.block_bytes = 4096;
+    }
+    o.mapping.delimiter = layout.delim;
+    if (trial % 3 == 0) o.mapping.time_scale = 0.001;
+    LogReaderOptions portable = o;
+    portable.portable_parser = true;
+    const ReadOutcome want = ReadOutcomeOf(path, portable);
+    const ReadOutcome got = ReadOutcomeOf(path, o);
+    ASSERT_EQ(got.error, want.error) << text;
+    ASSERT_EQ(got.lines, want.lines) << text;
+    ASSERT_EQ(got.rows.size(), want.rows.size()) << text;
+    for (size_t i = 0; i < got.rows.size(); ++i) {
+      // All members (the padding after them excluded).
+      ASSERT_EQ(std::memcmp(&got.rows[i], &want.rows[i], offsetof(LogRow, offset) + 4), 0)
+          << "row " << i << " of\n"
+          << text;
+    }
+    rows_compared += static_cast<int>(got.rows.size());
+    errors_compared += !want.error.empty();
+  }
+  // Both outcomes occur often enough to mean something.
+  EXPECT_GT(rows_compared, 10000);
+  EXPECT_GT(errors_compared, 500);
 }
 
 }  // namespace
