@@ -679,11 +679,13 @@ constexpr ByteTable kIota = MakeIota();
 constexpr ByteTable kLaneField[2] = {MakeLaneField(0), MakeLaneField(1)};
 constexpr ByteTable kLanePlace = MakeLanePlace();
 
-// Compiled for AVX-512 by their target attribute, and inlined only into
-// ParseBlockAvx512, which has the same target: nothing else of the program
-// has AVX-512 instructions, so a CPU without them never meets one. (Not
-// always_inline: GCC checks that attribute against the intermediate
-// callers, which have the default target.)
+// Compiled for AVX-512 by their target attribute and called only from
+// ParseBlockAvx512, which has the same target: At is inlined there, Fields
+// (too large for the inliner) stays a local function that only
+// ParseBlockAvx512 calls. Nothing else of the program has AVX-512
+// instructions, so a CPU without them never meets one. (Not always_inline:
+// GCC checks that attribute against the intermediate callers, which have
+// the default target.)
 struct Avx512Masks {
   template <bool kSyntax>
   [[gnu::target(CHAMBERCAL_AVX512_TARGET)]] static void At(const char* p, const MaskConsts& k,
