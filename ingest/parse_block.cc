@@ -679,13 +679,11 @@ constexpr ByteTable kIota = MakeIota();
 constexpr ByteTable kLaneField[2] = {MakeLaneField(0), MakeLaneField(1)};
 constexpr ByteTable kLanePlace = MakeLanePlace();
 
-// Compiled for AVX-512 by their target attribute and called only from
-// ParseBlockAvx512, which has the same target: At is inlined there, Fields
-// (too large for the inliner) stays a local function that only
-// ParseBlockAvx512 calls. Nothing else of the program has AVX-512
-// instructions, so a CPU without them never meets one. (Not always_inline:
-// GCC checks that attribute against the intermediate callers, which have
-// the default target.)
+// Compiled for AVX-512 by their target attribute, and inlined only into
+// ParseBlockAvx512, which has the same target: nothing else of the program
+// has AVX-512 instructions, so a CPU without them never meets one. (Not
+// always_inline: GCC checks that attribute against the intermediate
+// callers, which have the default target; ParseBlockAvx512 flattens.)
 struct Avx512Masks {
   template <bool kSyntax>
   [[gnu::target(CHAMBERCAL_AVX512_TARGET)]] static void At(const char* p, const MaskConsts& k,
@@ -983,10 +981,19 @@ class RowStage {
 };
 
 // ------------------------------------------------------------ general path
+// The functions of the general path are noinline: they stay baseline code
+// also where ParseBlockAvx512 flattens the block loop.
+
+// The error of a line longer than max_line.
+[[gnu::noinline]] void LongLineError(const ParsePlan& plan, uint32_t line, ParseError* err) {
+  SetError(err, line, 1, "line is longer than " + std::to_string(plan.max_line) + " bytes",
+           "this is not a line-oriented text log (binary data or missing line breaks)");
+}
+
 // The fields of the delimited line [p, e) (no line break) into *row; false
 // after describing the first problem in *err.
-bool ParseDelimitedFields(const ParsePlan& plan, const char* p, const char* e, uint32_t line,
-                          LogRow* row, ParseError* err) {
+[[gnu::noinline]] bool ParseDelimitedFields(const ParsePlan& plan, const char* p, const char* e,
+                                            uint32_t line, LogRow* row, ParseError* err) {
   const char delim = plan.delim;
   const int ncols = plan.ncols;
   const char* q = p;
@@ -1032,8 +1039,9 @@ bool ParseDelimitedFields(const ParsePlan& plan, const char* p, const char* e, u
 }
 
 // ParseDelimitedFields for columns separated by runs of blanks.
-bool ParseBlankSeparatedFields(const ParsePlan& plan, const char* p, const char* e, uint32_t line,
-                               LogRow* row, ParseError* err) {
+[[gnu::noinline]] bool ParseBlankSeparatedFields(const ParsePlan& plan, const char* p,
+                                                 const char* e, uint32_t line, LogRow* row,
+                                                 ParseError* err) {
   const int ncols = plan.ncols;
   const char* q = SkipBlanks(p, e);
   for (int c = 0; c < ncols; ++c) {
@@ -1111,8 +1119,7 @@ template <bool kStream, class Masks>
     const char* le = nl ? nl : end;
     const char* next = nl ? nl + 1 : end;
     if (static_cast<size_t>(le - p) > plan.max_line) {
-      SetError(err, line, 1, "line is longer than " + std::to_string(plan.max_line) + " bytes",
-               "this is not a line-oriented text log (binary data or missing line breaks)");
+      LongLineError(plan, line, err);
       break;
     }
     const char* e = le;
@@ -1151,14 +1158,14 @@ void ParseBlockPortable(const ParsePlan& plan, std::string_view text, RowBatch* 
 }
 
 #if CHAMBERCAL_AVX512_PARSER
-// The whole block loop is inlined here, so it is compiled for AVX-512 with
-// the masks; the functions it calls (the general path, the errors) stay
-// baseline code. ParseBlock calls it only where ParsePathAvailable says the
-// CPU has the instructions.
-[[gnu::target(CHAMBERCAL_AVX512_TARGET)]] void ParseBlockAvx512(const ParsePlan& plan,
-                                                               std::string_view text,
-                                                               RowBatch* out, uint32_t* lines,
-                                                               ParseError* err) {
+// The whole block loop is inlined here (flatten: with Avx512Masks::Fields,
+// which the inliner would leave as a call per line), so it is compiled for
+// AVX-512; the general path and its errors (noinline) stay baseline code.
+// ParseBlock calls it only where ParsePathAvailable says the CPU has the
+// instructions.
+[[gnu::target(CHAMBERCAL_AVX512_TARGET), gnu::flatten]] void ParseBlockAvx512(
+    const ParsePlan& plan, std::string_view text, RowBatch* out, uint32_t* lines,
+    ParseError* err) {
   ParseBlockWith<Avx512Masks>(plan, text, out, lines, err);
 }
 #endif
