@@ -783,6 +783,19 @@ ReadOutcome ReadOutcomeOf(const std::string& path, const LogReaderOptions& o) {
   return out;
 }
 
+// The same error, lines and rows (their first `row_bytes` bytes) in two
+// reads of `text`.
+void ExpectSameOutcome(const ReadOutcome& got, const ReadOutcome& want, size_t row_bytes,
+                       const std::string& text) {
+  ASSERT_EQ(got.error, want.error) << text;
+  ASSERT_EQ(got.lines, want.lines) << text;
+  ASSERT_EQ(got.rows.size(), want.rows.size()) << text;
+  for (size_t i = 0; i < got.rows.size(); ++i) {
+    ASSERT_EQ(std::memcmp(&got.rows[i], &want.rows[i], row_bytes), 0) << "row " << i << " of\n"
+                                                                      << text;
+  }
+}
+
 // A column layout of the mutation test.
 struct Layout {
   char delim;
@@ -1002,14 +1015,8 @@ TEST_P(LogReaderOnParsePath, MutatedLinesReadLikeFromChars) {
     two.block_bytes = 4096;
     const ReadOutcome ref = ReadOutcomeOf(path, one);
     const ReadOutcome got = ReadOutcomeOf(path, two);
-    ASSERT_EQ(got.error, ref.error) << text;
-    ASSERT_EQ(got.lines, ref.lines) << text;
-    ASSERT_EQ(got.rows.size(), ref.rows.size()) << text;
-    for (size_t i = 0; i < got.rows.size(); ++i) {
-      ASSERT_TRUE(std::memcmp(&got.rows[i], &ref.rows[i], offsetof(LogRow, line_in_block)) == 0)
-          << "row " << i << " of\n"
-          << text;
-    }
+    // Without line_in_block and offset, which depend on the blocks.
+    ASSERT_NO_FATAL_FAILURE(ExpectSameOutcome(got, ref, offsetof(LogRow, line_in_block), text));
 
     long long first_bad = 0;
     const std::vector<ExpectedRow> want = OracleRows(file_lines, layout, &first_bad);
@@ -1050,7 +1057,7 @@ TEST_P(LogReaderOnParsePath, MutatedLinesReadLikeFromChars) {
 }
 
 // A log of `layout` whose lines are plain numbers ([-]digits[.digits])
-// of 1 to 19 digits, and pose ids around their limits: lines that the
+// of 1 to 26 digits, and pose ids around their limits: lines that the
 // all-fields conversion of the wide path takes and lines it declines.
 std::string PlainNumbersLog(std::mt19937_64& rng, const Layout& layout) {
   const char* kPose[] = {"-1", "0",  "7",   "29", "-0", "2000000000",
@@ -1074,10 +1081,10 @@ std::string PlainNumbersLog(std::mt19937_64& rng, const Layout& layout) {
         line += kPose[rng() % std::size(kPose)];
         continue;
       }
-      const bool longer = rng() % 4 == 0;  // up to 19 digits, else up to 6
+      const bool longer = rng() % 4 == 0;  // up to 26 digits, else up to 6
       if (rng() % 3 == 0) line += '-';
       line += digits(1 + static_cast<int>(rng() % (longer ? 12 : 4)));
-      const int f = static_cast<int>(rng() % (longer ? 8 : 4));
+      const int f = static_cast<int>(rng() % (longer ? 15 : 4));
       if (f > 0) line += "." + digits(f);
     }
     text += line + (rng() % 8 == 0 ? "\r\n" : "\n");
@@ -1100,7 +1107,8 @@ TEST(LogReader, WideParsePathReadsLikeThePortableOne) {
   TempDir dir;
   int rows_compared = 0, errors_compared = 0;
   for (int trial = 0; trial < 3000; ++trial) {
-    const Layout& layout = kMutationLayouts[trial % std::size(kMutationLayouts)];
+    // Every layout with either kind of log.
+    const Layout& layout = kMutationLayouts[(trial / 2) % std::size(kMutationLayouts)];
     const std::string text = trial % 2 ? PlainNumbersLog(rng, layout) : MutatedLog(rng, layout);
     const std::string path = dir.File("w" + std::to_string(trial) + ".csv");
     WriteText(path, text);
@@ -1115,15 +1123,8 @@ TEST(LogReader, WideParsePathReadsLikeThePortableOne) {
     portable.portable_parser = true;
     const ReadOutcome want = ReadOutcomeOf(path, portable);
     const ReadOutcome got = ReadOutcomeOf(path, o);
-    ASSERT_EQ(got.error, want.error) << text;
-    ASSERT_EQ(got.lines, want.lines) << text;
-    ASSERT_EQ(got.rows.size(), want.rows.size()) << text;
-    for (size_t i = 0; i < got.rows.size(); ++i) {
-      // All members (the padding after them excluded).
-      ASSERT_EQ(std::memcmp(&got.rows[i], &want.rows[i], offsetof(LogRow, offset) + 4), 0)
-          << "row " << i << " of\n"
-          << text;
-    }
+    // All members (the padding after them excluded).
+    ASSERT_NO_FATAL_FAILURE(ExpectSameOutcome(got, want, offsetof(LogRow, offset) + 4, text));
     rows_compared += static_cast<int>(got.rows.size());
     errors_compared += !want.error.empty();
   }

@@ -2,9 +2,9 @@
 // the parse plan a reader builds from its header, and ParseBlock, which turns
 // a block of whole lines into rows or the first bad line's error.
 //
-// One portable implementation: plain C++ (64-bit words as byte vectors; the
-// loops are left to the compiler to vectorise), the same code and the same
-// rows on every CPU and compiler.
+// One portable implementation (plain C++, with SSE2 byte masks on x86-64),
+// and on x86-64 CPUs with AVX-512 one wider fast path chosen at run time
+// (ParsePath below); both give the same rows and errors.
 #pragma once
 
 #include <array>
