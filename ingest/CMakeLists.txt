@@ -5,6 +5,7 @@ add_library(chambercal_ingest
   ingest.cc
   ingest_inputs.cc
   log_reader.cc
+  parse_block.cc
   segmentation.cc
 )
 target_link_libraries(chambercal_ingest

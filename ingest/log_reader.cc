@@ -8,15 +8,6 @@
 #include <isa-l/igzip_lib.h>
 #endif
 
-#if defined(__SSE2__)
-#include <emmintrin.h>
-#endif
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
-// The AVX2/BMI intrinsics of the v3 copy of the parser (GCC declares them
-// whatever the build's target; they inline into functions compiled for it).
-#include <immintrin.h>
-#endif
-
 #include <algorithm>
 #include <atomic>
 #include <cctype>
@@ -36,6 +27,7 @@
 
 #include "core/text_util.h"
 #include "ingest/large_buffer.h"
+#include "ingest/parse_block.h"
 
 namespace chambercal::ingest {
 
@@ -57,10 +49,6 @@ ColumnMapping ColumnMapping::ImuTk(Field sensor_first_field) {
 }
 
 namespace {
-
-// Every buffer handed to ParseNumber has this many readable bytes past the
-// end of the text (the digit scanner loads 8 bytes at a time).
-constexpr size_t kParsePadding = 64;
 
 // ------------------------------------------------------------ byte sources
 class ByteSource {
@@ -173,9 +161,8 @@ class GzSource : public ByteSource {
 };
 
 #if defined(CHAMBERCAL_HAVE_ISAL)
-// GzSource with ISA-L's inflate (igzip), which decompresses far faster than
-// zlib: ingest of the gzip of a 100 MB log took 0.12 s with it against 0.30 s
-// with zlib (igzip -dc 79 ms, gzip -dc 437 ms).
+// GzSource with ISA-L's inflate (igzip), which decompresses several times
+// faster than zlib.
 // The same stream semantics as zlib's gzread: members of a concatenated
 // file follow each other, bytes after a member that do not start another one
 // are ignored, and a damaged or truncated stream yields every byte
@@ -281,72 +268,6 @@ class IsalGzSource : public ByteSource {
 };
 #endif
 
-struct ParseError {
-  bool set = false;
-  uint32_t line = 0;  // 0-based within the block
-  int column = 0;     // 1-based, 0 = n/a
-  std::string message, hint;
-};
-
-// How the fast path stores a column.
-struct FastColumn {
-  enum Kind : uint8_t { kSkip, kDouble, kTime, kPose };
-  Kind kind = kSkip;
-  uint8_t offset = 0;  // kDouble: byte offset of the double in LogRow
-};
-// The all-mapped fast path stores a pose id first as a double over the
-// bytes of LogRow::pose and LogRow::line_in_block (set after the line).
-static_assert(offsetof(LogRow, line_in_block) == offsetof(LogRow, pose) + 4 &&
-                  offsetof(LogRow, pose) + sizeof(double) <= sizeof(LogRow),
-              "LogRow layout");
-// ... and the AVX-512 copy writes LogRow's doubles as eight and one.
-static_assert(offsetof(LogRow, t) == 0 && offsetof(LogRow, v) + 5 * sizeof(double) == 64 &&
-                  offsetof(LogRow, pose) == 72,
-              "LogRow layout");
-
-struct ParsePlan {
-  int ncols = 0;
-  char delim = ',';  // 0: whitespace runs
-  std::vector<int8_t> col_field;
-  std::vector<FastColumn> fast;  // per column; empty: no fast path
-  bool fast_all_mapped = false;  // no kSkip column
-  // Per column, where the all-mapped fast path stores its double: a byte
-  // offset in LogRow (kDouble: its slot; kTime: t, scaled after the line;
-  // kPose: over LogRow::pose, checked and converted after the line).
-  std::vector<uint8_t> fast_code;
-  bool fast_time = false;  // a kTime column
-  // Rows go to the batch with non-temporal stores (parse threads: the rows
-  // are read on another core; see RowStage).
-  bool stream_rows = false;
-  // The same stores for the AVX-512 copy, from the line's values in two
-  // registers (columns 0..7 and 8..15): LogRow's first eight doubles (t ..
-  // v[4]) are the columns row_col[0..7] (a VPERMT2PD index; row_mask bit i
-  // clear: that double is not mapped and stays 0), v[5] the column row_col8
-  // (-1: not mapped); row_scale is time_scale for t and 1 for the others
-  // (x * 1 is x). pose_col: the kPose column, -1 when there is none (every
-  // copy).
-  alignas(64) std::array<int64_t, 8> row_col{};
-  alignas(64) std::array<double, 8> row_scale{1, 1, 1, 1, 1, 1, 1, 1};
-  uint8_t row_mask = 0;
-  int row_col8 = -1;
-  int pose_col = -1;
-  std::vector<std::string> col_name;
-  double time_scale = 1;
-  size_t max_line = 1u << 20;
-};
-
-// The parser (number parsing, the parse plan's stores and error messages,
-// the fast path and ParseBlock), compiled twice: here for the baseline of
-// the build and, on GCC for x86-64, once more below for CPUs with AVX2 and
-// BMI2 (chosen at run time). Both copies are the same source, so they give
-// the same rows. Each copy has its own namespace (the functions take the
-// types above, so argument-dependent lookup must find no parser functions
-// next to them).
-namespace base {
-#include "ingest/parse_block.inc"
-}  // namespace base
-using namespace base;  // NOLINT: the baseline copy is the default
-
 // Growable byte buffer that, unlike std::string::resize, does not clear
 // what it exposes (the bytes are read into it right away).
 class TextBuffer {
@@ -405,87 +326,6 @@ struct Work {
 
 }  // namespace
 
-// The parser once more, for x86-64 CPUs with AVX2, BMI1/2, POPCNT and LZCNT
-// (x86-64-v3 without FMA, so no operation can be contracted): bit counts,
-// trailing-zero counts and variable shifts become single instructions.
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
-#define CHAMBERCAL_PARSE_V3 1
-#pragma GCC push_options
-#pragma GCC target("avx2,bmi,bmi2,popcnt,lzcnt")
-#pragma GCC diagnostic push
-// The header and metadata code outside the parser uses the baseline copy only.
-#pragma GCC diagnostic ignored "-Wunused-function"
-// GCC does not define __AVX2__ and friends for the target pragma in C++, so
-// the copy is told by a macro of its own.
-#define CHAMBERCAL_PARSE_V3_COPY 1
-namespace {
-namespace v3 {
-#include "ingest/parse_block.inc"
-}  // namespace v3
-}  // namespace
-#undef CHAMBERCAL_PARSE_V3_COPY
-#pragma GCC diagnostic pop
-#pragma GCC pop_options
-#else
-#define CHAMBERCAL_PARSE_V3 0
-#endif
-
-// And once more for x86-64 CPUs that also have AVX-512 F/BW/DQ/VL/VBMI/VBMI2
-// (still no FMA): MaskLineAllMapped converts all fields of a line with a
-// few vector instructions (FieldsV4 in parse_block.inc).
-#if CHAMBERCAL_PARSE_V3
-#define CHAMBERCAL_PARSE_V4 1
-#pragma GCC push_options
-#pragma GCC target("avx2,bmi,bmi2,popcnt,lzcnt,avx512f,avx512bw,avx512dq,avx512vl,avx512vbmi,avx512vbmi2")
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wunused-function"
-#define CHAMBERCAL_PARSE_V3_COPY 1
-#define CHAMBERCAL_PARSE_V4_COPY 1
-namespace {
-namespace v4 {
-#include "ingest/parse_block.inc"
-}  // namespace v4
-}  // namespace
-#undef CHAMBERCAL_PARSE_V4_COPY
-#undef CHAMBERCAL_PARSE_V3_COPY
-#pragma GCC diagnostic pop
-#pragma GCC pop_options
-#else
-#define CHAMBERCAL_PARSE_V4 0
-#endif
-
-namespace {
-// True when this CPU runs the v3 copy of the parser (unused where the
-// copies are not built: clang, other architectures).
-[[maybe_unused]] bool CpuRunsParseV3() {
-#if CHAMBERCAL_PARSE_V3
-  static const bool ok = [] {
-    __builtin_cpu_init();
-    return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("bmi") &&
-           __builtin_cpu_supports("bmi2") && __builtin_cpu_supports("popcnt");
-  }();
-  return ok;
-#else
-  return false;
-#endif
-}
-// True when this CPU runs the v4 copy.
-[[maybe_unused]] bool CpuRunsParseV4() {
-#if CHAMBERCAL_PARSE_V4
-  static const bool ok = [] {
-    __builtin_cpu_init();
-    return CpuRunsParseV3() && __builtin_cpu_supports("avx512f") &&
-           __builtin_cpu_supports("avx512bw") && __builtin_cpu_supports("avx512dq") &&
-           __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("avx512vbmi") &&
-           __builtin_cpu_supports("avx512vbmi2");
-  }();
-  return ok;
-#else
-  return false;
-#endif
-}
-}  // namespace
-
 // ------------------------------------------------------------ RowBuffer
 void RowBuffer::reserve(size_t n) {
   if (n <= capacity_) return;
@@ -500,9 +340,6 @@ void RowBuffer::reserve(size_t n) {
 struct LogReader::Impl {
   LogReaderOptions options;
   ParsePlan plan;
-  // ParseBlock of the copy this CPU runs (baseline, v3 or v4).
-  void (*parse_block)(const ParsePlan&, std::string_view, RowBatch*, uint32_t*,
-                      ParseError*) = &base::ParseBlock;
   std::string path;
   std::unique_ptr<ByteSource> source;
   TextBuffer carry;
@@ -530,12 +367,9 @@ struct LogReader::Impl {
   bool stop = false;
   // Plain files: no reader thread; the parse threads (the caller among
   // them) read the next block themselves, one at a time (`reading`), then
-  // parse it. On two cores this saves the reader's wake-ups, each of which
-  // preempted a parse thread (1 GB sweep, 2 threads: wall 0.76-0.79 ->
-  // 0.73 s). gzip keeps the reader thread: decompressing takes longer than
-  // parsing (400 MB log: 0.26 s with ISA-L, 1 s with zlib), and the parse
-  // threads would wait that long for their turn (tried: zlib, 1 GB sweep
-  // 2.4 -> 2.8 s; ISA-L, 400 MB 0.40 -> 0.46 s).
+  // parse it, which saves the reader's wake-ups that preempt a parse thread.
+  // gzip keeps the reader thread: decompressing takes longer than parsing,
+  // and the parse threads would wait that long for their turn.
   bool self_read = false;
   bool reading = false;    // a thread is in ReadBlock
   bool read_done = false;  // the block with `end` (or an error) was read
@@ -611,7 +445,7 @@ struct LogReader::Impl {
     // pages, so it costs memory. A block of shorter rows grows its buffer
     // once, which it keeps for the blocks after.
     w->batch.rows.reserve(w->batch.text.size() / 32 + 16);
-    parse_block(plan, w->batch.text, &w->batch, &w->lines, &w->error);
+    ParseBlock(plan, w->batch.text, &w->batch, &w->lines, &w->error);
   }
 
   // Read on a pipeline thread (or the caller's single thread): a read
@@ -762,9 +596,9 @@ struct LogReader::Impl {
     }
     reader = std::thread([this] { ReaderLoop(); });
     // The calling thread is one of the parse threads: it parses blocks while
-    // the one it needs next is not ready, so threads - 1 workers suffice.
-    // (On two cores, a second worker only preempted the caller, whose row
-    // processing is the critical path: 1 GB sweep 1.57 s -> 1.32 s wall.)
+    // the one it needs next is not ready, so threads - 1 workers suffice
+    // (another would only preempt the caller, whose row processing is the
+    // critical path).
     for (int i = 1; i < threads; ++i) workers.emplace_back([this] { WorkerLoop(); });
   }
 
@@ -918,6 +752,173 @@ std::vector<std::string> SplitHeader(std::string_view line, char delim) {
   return out;
 }
 
+
+// The error of a line longer than the reader accepts.
+[[noreturn]] void ThrowLongLine(const std::string& path, long long line, size_t max_line_bytes) {
+  ThrowInput({path, line, 1}, "line is longer than " + std::to_string(max_line_bytes) + " bytes",
+             "this is not a line-oriented text log (binary data or missing line breaks)");
+}
+
+// Where the lines before the data end: `pos` is the byte after them in the
+// text read so far, `line_no` the last line's number, `header_line` the
+// header row (or the first data row of a headerless layout; empty when the
+// file has neither).
+struct HeaderScan {
+  size_t pos = 0;
+  long long line_no = 0;
+  std::string_view header_line;
+};
+
+// Reads the metadata ("# key: value") and comment lines and the blank lines
+// before the header row into header->metadata, reading more of the source
+// into *text while no line break ends the line. Throws for a line that is
+// too long or holds binary data.
+HeaderScan ScanToHeader(LogReader::Impl& im, TextBuffer* text, LogHeader* header) {
+  const LogReaderOptions& options = im.options;
+  HeaderScan scan;
+  if (text->size() >= 3 && StripBom(text->view()).size() == text->size() - 3) scan.pos = 3;
+  while (true) {
+    size_t nl = text->view().find('\n', scan.pos);
+    if (nl == std::string::npos && !im.source_eof) {
+      if (text->size() - scan.pos > options.max_line_bytes) {
+        ThrowLongLine(im.path, scan.line_no + 1, options.max_line_bytes);
+      }
+      const size_t old = text->size();
+      text->Reserve(old + options.block_bytes);
+      const size_t got = im.source->Read(text->data() + old, options.block_bytes);
+      text->SetSize(old + got);
+      if (got < options.block_bytes && !im.source->ErrorPending()) im.source_eof = true;
+      continue;
+    }
+    if (nl == std::string::npos) nl = text->size();
+    if (scan.pos >= text->size()) return scan;
+    ++scan.line_no;
+    const std::string_view raw(text->data() + scan.pos, nl - scan.pos);
+    if (raw.size() > options.max_line_bytes) {
+      ThrowLongLine(im.path, scan.line_no, options.max_line_bytes);
+    }
+    unsigned char bad = 0;
+    if (HasBinaryByte(raw, &bad)) {
+      const size_t at = raw.find(static_cast<char>(bad));
+      char buf[8];
+      std::snprintf(buf, sizeof(buf), "0x%02x", bad);
+      ThrowInput({im.path, scan.line_no, static_cast<int>(at) + 1},
+                 std::string("binary data (byte ") + buf + "): not a text log",
+                 "pass a CSV/text log (gzip-compressed is fine)");
+    }
+    const std::string_view line = Trim(raw);
+    if (!line.empty() && line.front() != '#') {
+      scan.header_line = line;
+      if (options.mapping.header) {
+        header->header_line = scan.line_no;
+        scan.pos = nl + 1;
+      } else {
+        --scan.line_no;  // the data starts here
+      }
+      return scan;
+    }
+    std::string k, v;
+    if (!line.empty() && ParseMetadataLine(line, &k, &v)) header->metadata.emplace(k, v);
+    scan.pos = nl + 1;
+  }
+}
+
+// The column names of the header row ("#1", "#2", ... without a header).
+// Throws for an unnamed column or a name given twice.
+std::vector<std::string> ColumnNames(const ParsePlan& plan, const ColumnMapping& map,
+                                     const std::string& path, const HeaderScan& scan) {
+  std::vector<std::string> names = SplitHeader(scan.header_line, plan.delim);
+  if (!map.header) {
+    for (size_t i = 0; i < names.size(); ++i) names[i] = "#" + std::to_string(i + 1);
+    return names;
+  }
+  for (size_t i = 0; i < names.size(); ++i) {
+    const auto column = [&] { return ColumnOffset(plan, scan.header_line, static_cast<int>(i)); };
+    if (names[i].empty()) {
+      ThrowInput({path, scan.line_no, column()},
+                 "header column " + std::to_string(i + 1) + " has no name",
+                 "name every column, e.g. t,temp_c,ax,ay,az,gx,gy,gz,pose");
+    }
+    for (size_t j = 0; j < i; ++j) {
+      if (names[j] == names[i]) {
+        ThrowInput({path, scan.line_no, column()}, "header names column '" + names[i] + "' twice",
+                   "give every column its own name");
+      }
+    }
+  }
+  return names;
+}
+
+// The 0-based column of `field` by the mapping (-1: absent). Throws for a
+// bad or missing source.
+int SourceColumn(const ColumnMapping& map, Field field, const std::vector<std::string>& names,
+                 const std::string& path, long long line_no) {
+  const std::string& src = map.source[static_cast<int>(field)];
+  if (src == "-") return -1;
+  if (!src.empty() && src[0] == '#') {
+    long long n = 0;
+    if (!ParseInt(std::string_view(src).substr(1), &n) || n < 1) {
+      throw Error(ErrorKind::kUsage,
+                  "column index '" + src + "' for " + FieldName(field) + " is not #N (N >= 1)",
+                  "give columns as #1, #2, ...");
+    }
+    if (n > static_cast<long long>(names.size())) {
+      ThrowInput({path, line_no + (map.header ? 0 : 1), 0},
+                 std::string("column ") + src + " for '" + FieldName(field) +
+                     "' does not exist: the file has " + std::to_string(names.size()) + " columns",
+                 "check the column mapping");
+    }
+    return static_cast<int>(n - 1);
+  }
+  if (!map.header) {
+    if (!src.empty()) {
+      throw Error(ErrorKind::kUsage,
+                  std::string("column '") + src + "' for " + FieldName(field) +
+                      " is a name, but the layout has no header",
+                  "give columns as #N for a headerless layout");
+    }
+    return -1;  // headerless default: absent
+  }
+  const std::string want = src.empty() ? FieldName(field) : src;
+  const auto it = std::find(names.begin(), names.end(), want);
+  if (it != names.end()) return static_cast<int>(it - names.begin());
+  const bool optional_field = field == Field::kPose || field == Field::kChamberC ||
+                              (field == Field::kT && map.rate_hz > 0);
+  if (src.empty() && optional_field) return -1;
+  std::string all;
+  for (const auto& n : names) all += (all.empty() ? "" : ",") + n;
+  ThrowInput({path, line_no, 1},
+             std::string("missing required column '") + want + "'" +
+                 (src.empty() ? "" : std::string(" (for ") + FieldName(field) + ")") +
+                 "; the header has: " + all,
+             src.empty() && field == Field::kT
+                 ? "add the time column, or give --rate-hz for a log without time"
+                 : "rename the column in the header, or map it with --column " +
+                       std::string(FieldName(field)) + "=NAME (or =- when absent)");
+}
+
+// Maps every field to its column: plan->col_field and header->column_of.
+// Throws when two fields share a column.
+void MapFields(const ColumnMapping& map, const std::string& path, long long line_no,
+               ParsePlan* plan, LogHeader* header) {
+  const std::vector<std::string>& names = header->columns;
+  plan->col_field.assign(names.size(), -1);
+  for (int f = 0; f < kNumFields; ++f) {
+    const Field field = FieldAt(f);
+    const int col = SourceColumn(map, field, names, path, line_no);
+    if (col >= 0) {
+      if (plan->col_field[col] >= 0) {
+        throw Error(ErrorKind::kUsage,
+                    std::string("column '") + names[col] + "' is mapped to both " +
+                        FieldName(FieldAt(plan->col_field[col])) + " and " + FieldName(field),
+                    "map every field to its own column");
+      }
+      plan->col_field[col] = static_cast<int8_t>(f);
+    }
+    header->column_of[f] = col;
+  }
+}
+
 }  // namespace
 
 LogReader::LogReader(const std::string& path, const LogReaderOptions& options)
@@ -933,219 +934,37 @@ LogReader::LogReader(const std::string& path, const LogReaderOptions& options)
   im.source = OpenSource(path, &text, options.block_bytes, options.use_isal, &header_.gzip,
                          &header_.file_bytes);
   if (text.size() < options.block_bytes && !im.source->ErrorPending()) im.source_eof = true;
+  if (text.size() == 0) {
+    ThrowInput({path, 0, 0}, "log file is empty", "the logger wrote nothing; check the recording");
+  }
   const ColumnMapping& map = options.mapping;
   im.plan.delim = map.delimiter == ' ' ? 0 : map.delimiter;
   im.plan.time_scale = map.time_scale;
   im.plan.max_line = options.max_line_bytes;
-#if CHAMBERCAL_PARSE_V3
-  if (options.use_v3 && CpuRunsParseV3()) im.parse_block = &v3::ParseBlock;
-#endif
-#if CHAMBERCAL_PARSE_V4
-  if (options.use_v3 && options.use_v4 && CpuRunsParseV4()) im.parse_block = &v4::ParseBlock;
-#endif
+  im.plan.path = options.portable_parser ? ParsePath::kPortable : WidestParsePath();
 
-  if (text.size() == 0) {
-    ThrowInput({path, 0, 0}, "log file is empty", "the logger wrote nothing; check the recording");
-  }
-  // Header phase: metadata and comment lines, blank lines, then the header
-  // row (or the first data row without a header).
-  size_t pos = 0;
-  long long line_no = 0;
-  bool bom = text.size() >= 3 && StripBom(text.view()).size() == text.size() - 3;
-  if (bom) pos = 3;
-  bool found = false;
-  std::string_view header_line;
-  while (!found) {
-    size_t nl = text.view().find('\n', pos);
-    if (nl == std::string::npos && !im.source_eof) {
-      if (text.size() - pos > options.max_line_bytes) {
-        ThrowInput({path, line_no + 1, 1},
-                   "line is longer than " + std::to_string(options.max_line_bytes) + " bytes",
-                   "this is not a line-oriented text log (binary data or missing line breaks)");
-      }
-      const size_t old = text.size();
-      text.Reserve(old + options.block_bytes);
-      const size_t got = im.source->Read(text.data() + old, options.block_bytes);
-      text.SetSize(old + got);
-      if (got < options.block_bytes && !im.source->ErrorPending()) im.source_eof = true;
-      continue;
-    }
-    if (nl == std::string::npos) nl = text.size();
-    if (pos >= text.size()) break;
-    ++line_no;
-    std::string_view raw(text.data() + pos, nl - pos);
-    if (raw.size() > options.max_line_bytes) {
-      ThrowInput({path, line_no, 1},
-                 "line is longer than " + std::to_string(options.max_line_bytes) + " bytes",
-                 "this is not a line-oriented text log (binary data or missing line breaks)");
-    }
-    unsigned char bad = 0;
-    if (HasBinaryByte(raw, &bad)) {
-      const size_t at = raw.find(static_cast<char>(bad));
-      char buf[8];
-      std::snprintf(buf, sizeof(buf), "0x%02x", bad);
-      ThrowInput({path, line_no, static_cast<int>(at) + 1},
-                 std::string("binary data (byte ") + buf + "): not a text log",
-                 "pass a CSV/text log (gzip-compressed is fine)");
-    }
-    const std::string_view line = Trim(raw);
-    if (line.empty()) {
-      pos = nl + 1;
-      continue;
-    }
-    if (line.front() == '#') {
-      std::string k, v;
-      if (ParseMetadataLine(line, &k, &v)) header_.metadata.emplace(k, v);
-      pos = nl + 1;
-      continue;
-    }
-    header_line = line;
-    found = true;
-    if (map.header) {
-      header_.header_line = line_no;
-      pos = nl + 1;
-    } else {
-      --line_no;  // the data starts here
-    }
-  }
-  if (!found) {
-    ThrowInput({path, line_no, 0},
+  const HeaderScan scan = ScanToHeader(im, &text, &header_);
+  if (scan.header_line.empty()) {
+    ThrowInput({path, scan.line_no, 0},
                map.header ? "log has no header row (only metadata, comments or blank lines)"
                           : "log has no data rows",
                map.header ? "the first line that is not a '# key: value' line must be the "
                             "header t,temp_c,ax,ay,az,gx,gy,gz[,pose][,chamber_c]"
                           : "check that this is the right file");
   }
-  // Columns.
-  std::vector<std::string> names = SplitHeader(header_line, im.plan.delim);
-  if (!map.header) {
-    for (size_t i = 0; i < names.size(); ++i) names[i] = "#" + std::to_string(i + 1);
-  } else {
-    for (size_t i = 0; i < names.size(); ++i) {
-      if (names[i].empty()) {
-        ThrowInput({path, line_no, ColumnOffset(im.plan, header_line, static_cast<int>(i))},
-                   "header column " + std::to_string(i + 1) + " has no name",
-                   "name every column, e.g. t,temp_c,ax,ay,az,gx,gy,gz,pose");
-      }
-      for (size_t j = 0; j < i; ++j) {
-        if (names[j] == names[i]) {
-          ThrowInput({path, line_no, ColumnOffset(im.plan, header_line, static_cast<int>(i))},
-                     "header names column '" + names[i] + "' twice",
-                     "give every column its own name");
-        }
-      }
-    }
-  }
-  header_.columns = names;
-  im.plan.ncols = static_cast<int>(names.size());
-  im.plan.col_name = names;
-  im.plan.col_field.assign(names.size(), -1);
-  std::string all;
-  for (const auto& n : names) all += (all.empty() ? "" : ",") + n;
-  for (int f = 0; f < kNumFields; ++f) {
-    const Field field = FieldAt(f);
-    const std::string& src = map.source[f];
-    int col = -1;
-    const bool optional_field = field == Field::kPose || field == Field::kChamberC ||
-                                (field == Field::kT && map.rate_hz > 0);
-    if (src == "-") {
-      col = -1;
-    } else if (!src.empty() && src[0] == '#') {
-      long long n = 0;
-      if (!ParseInt(std::string_view(src).substr(1), &n) || n < 1) {
-        throw Error(ErrorKind::kUsage,
-                    "column index '" + src + "' for " + FieldName(field) + " is not #N (N >= 1)",
-                    "give columns as #1, #2, ...");
-      }
-      if (n > static_cast<long long>(names.size())) {
-        ThrowInput({path, line_no + (map.header ? 0 : 1), 0},
-                   std::string("column ") + src + " for '" + FieldName(field) +
-                       "' does not exist: the file has " + std::to_string(names.size()) +
-                       " columns",
-                   "check the column mapping");
-      }
-      col = static_cast<int>(n - 1);
-    } else if (!map.header) {
-      if (!src.empty()) {
-        throw Error(ErrorKind::kUsage,
-                    std::string("column '") + src + "' for " + FieldName(field) +
-                        " is a name, but the layout has no header",
-                    "give columns as #N for a headerless layout");
-      }
-      col = -1;  // headerless default: absent
-    } else {
-      const std::string want = src.empty() ? FieldName(field) : src;
-      const auto it = std::find(names.begin(), names.end(), want);
-      if (it != names.end()) {
-        col = static_cast<int>(it - names.begin());
-      } else if (!src.empty() || !optional_field) {
-        ThrowInput({path, line_no, 1},
-                   std::string("missing required column '") + want + "'" +
-                       (src.empty() ? "" : std::string(" (for ") + FieldName(field) + ")") +
-                       "; the header has: " + all,
-                   src.empty() && field == Field::kT
-                       ? "add the time column, or give --rate-hz for a log without time"
-                       : "rename the column in the header, or map it with --column " +
-                             std::string(FieldName(field)) + "=NAME (or =- when absent)");
-      }
-    }
-    if (col >= 0) {
-      if (im.plan.col_field[col] >= 0) {
-        throw Error(ErrorKind::kUsage,
-                    std::string("column '") + names[col] + "' is mapped to both " +
-                        FieldName(FieldAt(im.plan.col_field[col])) + " and " + FieldName(field),
-                    "map every field to its own column");
-      }
-      im.plan.col_field[col] = static_cast<int8_t>(f);
-    }
-    header_.column_of[f] = col;
-  }
-  if (im.plan.delim != 0 && im.plan.delim != '\n' && im.plan.delim != '-' && im.plan.delim != '.' &&
-      !IsDigit(im.plan.delim)) {
-    im.plan.fast.resize(names.size());
-    im.plan.fast_all_mapped = true;
-    for (size_t c = 0; c < names.size(); ++c) {
-      FastColumn& fc = im.plan.fast[c];
-      const int f = im.plan.col_field[c];
-      if (f < 0) {
-        fc.kind = FastColumn::kSkip;
-        im.plan.fast_all_mapped = false;
-      } else if (f == static_cast<int>(Field::kPose)) {
-        fc.kind = FastColumn::kPose;
-      } else if (f == static_cast<int>(Field::kT) && im.plan.time_scale != 1) {
-        fc.kind = FastColumn::kTime;
-      } else {
-        LogRow probe;
-        fc.kind = FastColumn::kDouble;
-        fc.offset = static_cast<uint8_t>(reinterpret_cast<const char*>(Slot(f, &probe)) -
-                                         reinterpret_cast<const char*>(&probe));
-      }
-      im.plan.fast_code.push_back(static_cast<uint8_t>(fc.kind == FastColumn::kDouble ? fc.offset
-                                                       : fc.kind == FastColumn::kTime
-                                                           ? offsetof(LogRow, t)
-                                                           : offsetof(LogRow, pose)));
-      im.plan.fast_time |= fc.kind == FastColumn::kTime;
-      if (fc.kind == FastColumn::kPose) {
-        im.plan.pose_col = static_cast<int>(c);
-      } else if (f >= 0) {
-        const size_t slot = im.plan.fast_code.back() / sizeof(double);
-        if (slot < 8) {
-          im.plan.row_col[slot] = static_cast<int64_t>(c);
-          im.plan.row_mask |= static_cast<uint8_t>(1u << slot);
-          if (fc.kind == FastColumn::kTime) im.plan.row_scale[slot] = im.plan.time_scale;
-        } else {
-          im.plan.row_col8 = static_cast<int>(c);
-        }
-      }
-    }
-  }
+  header_.columns = ColumnNames(im.plan, map, path, scan);
+  im.plan.ncols = static_cast<int>(header_.columns.size());
+  im.plan.col_name = header_.columns;
+  MapFields(map, path, scan.line_no, &im.plan, &header_);
+  SetUpFastPaths(&im.plan);
   if (!header_.Has(Field::kT) && !(map.rate_hz > 0)) {
     throw Error(ErrorKind::kUsage, std::string("no time column mapped in ") + path,
                 "map the time column, or give a sample rate for a log without time");
   }
-  im.next_line = line_no + 1;
+
   // The rest of what was read is the start of the first block.
-  text.EraseFront(std::min(pos, text.size()));
+  im.next_line = scan.line_no + 1;
+  text.EraseFront(std::min(scan.pos, text.size()));
   im.carry = std::move(text);
   int threads = options.threads;
   if (threads <= 0) {
@@ -1240,18 +1059,6 @@ const RowBatch* LogReader::Next() {
   rows_returned_ += static_cast<long long>(w->batch.rows.size());
   im.current = std::move(w);
   return &im.current->batch;
-}
-
-bool ParseNumberExact(std::string_view field, double* out) {
-  std::string padded(field);
-  padded.append(kParsePadding, '\0');
-  const char* p = padded.data();
-  const char* e = p + field.size();
-  p = SkipBlanks(p, e);
-  while (e > p && (IsBlank(e[-1]) || e[-1] == '\r')) --e;
-  if (p == e) return false;
-  const char* ne = ParseNumber(p, e, out);
-  return ne == e;
 }
 
 }  // namespace chambercal::ingest

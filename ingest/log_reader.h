@@ -10,22 +10,11 @@
 // line is parsed on its own, so the rows are identical whatever the number
 // of threads. Memory is bounded by (in-flight blocks) x (block + its rows).
 //
-// Numbers are parsed exactly (correctly rounded, the same value as
-// std::from_chars): a fast path for plain decimals with at most 19
-// significant digits and a power of ten up to 22 (Clinger's exact case), and
-// std::from_chars for everything else. Lines of delimited layouts take a
-// per-line fast path first: field boundaries and (when every column is
-// mapped) the syntax of all fields come from SSE2 byte masks of the line, and
-// each plain field ([-]digits[.digits], at most 15 digits) converts with
-// SWAR digit arithmetic to the same value; any other line (blanks, comments,
-// exponents, long numbers, errors) goes through the general path. On GCC
-// builds for x86-64 the parser is compiled a second time for CPUs with AVX2
-// and BMI2 (LogReaderOptions::use_v3) and a third time for CPUs that also
-// have AVX-512 VBMI/VBMI2 (use_v4), where the fields of an all-mapped line
-// (up to 16 of at most 15 digits) convert together in vector registers; the
-// copy is picked at run time. All copies are the same source (the AVX-512
-// one adds that vector step and falls back to the scalar one outside its
-// limits) and give the same rows.
+// Numbers are parsed exactly: correctly rounded, the same value as
+// std::from_chars. Plain lines (every mapped field [-]digits[.digits] of at
+// most 15 digits) take per-line fast paths that give the same values; any
+// other line goes through the general path, which also words the errors.
+// One portable parser (parse_block.h): the rows are the same on every CPU.
 //
 // Bad input throws chambercal::Error (kInput) at the first bad line in file
 // order, naming the file, line and column, what is wrong and what to do.
@@ -101,28 +90,20 @@ struct LogReaderOptions {
   int threads = 0;
   // Bytes read per block [bytes]. Larger blocks mean fewer hand-offs and
   // more memory: at most threads + 2 blocks and their rows (about 3 x the
-  // block) are alive. Memory touched for the first time is what costs on a
-  // virtual machine (see large_buffer.h): on a 100 MB log after a few seconds
-  // idle, ingest took 101 ms with 512 KiB blocks and 113 ms with 1 MiB ones;
-  // back to back 84 and 81 ms, and the same time from 400 MB on.
+  // block) are alive, and memory touched for the first time is what costs
+  // on a virtual machine (see large_buffer.h).
   size_t block_bytes = 512u << 10;
   // Longest accepted line [bytes]; a longer line is an input error (a file
   // without line breaks, binary data).
   size_t max_line_bytes = 1u << 20;
-  // Parse with the copy of the parser built for x86-64 CPUs with AVX2 and
-  // BMI2 when this CPU has them (GCC builds); false: always the baseline
-  // copy. The same source compiled twice: the rows do not depend on it.
-  bool use_v3 = true;
-  // With use_v3: the copy built for CPUs that also have AVX-512 F, BW, DQ,
-  // VL, VBMI and VBMI2, when this CPU has them (the fields of a line
-  // converted together by vector instructions); false: the v3 copy. The
-  // rows do not depend on it.
-  bool use_v4 = true;
-  // Decompress gzip logs with ISA-L's inflate where the build has it (ingest
-  // of a gzip log 2.5 x as fast); false: zlib. The rows of an intact stream
+  // Decompress gzip logs with ISA-L's inflate where the build has it (it
+  // decompresses faster than zlib); false: zlib. The rows of an intact stream
   // do not depend on it; in a damaged one both report the damage, but its
   // detail, and how many rows come before it, may differ.
   bool use_isal = true;
+  // Parse with the portable implementation even where the CPU has a faster
+  // one (ingest/parse_block.h); the rows and errors are the same. For tests.
+  bool portable_parser = false;
 };
 
 // A parsed row. Absent fields read 0 (pose: -1).
@@ -236,7 +217,6 @@ class LogReader {
 
   // Input bytes consumed so far (compressed bytes for gzip), for progress.
   long long BytesConsumed() const;
-  long long RowsReturned() const { return rows_returned_; }
 
   // Throws kInput at `row` of `batch`, column of `field`. In a gzip log it
   // first decompresses the rest of the stream: when that is damaged, the
@@ -256,7 +236,7 @@ class LogReader {
 
   LogHeader header_;
   std::unique_ptr<Impl> impl_;
-  long long rows_returned_ = 0;
+  long long rows_returned_ = 0;  // rows of the batches returned so far
 };
 
 // Parses one number exactly as the reader does (leading/trailing blanks

@@ -7,8 +7,10 @@
 #include <charconv>
 #include <cmath>
 #include <cstring>
+#include <iostream>
 #include <random>
 
+#include "ingest/parse_block.h"
 #include "ingest/test_util.h"
 
 namespace chambercal::ingest {
@@ -169,14 +171,10 @@ TEST(LogReader, LinesParseExactlyLikeFromChars) {
   }
   TempDir dir;
   WriteText(dir.File("mix.csv"), text);
-  // The three copies of the parser (the baseline and, where the CPU has
-  // them, the x86-64-v3 and the AVX-512 ones), each on one and two threads.
-  for (int config = 0; config < 6; ++config) {
+  for (int threads : {1, 2}) {
     LogReaderOptions o;
-    o.threads = 1 + config % 2;
+    o.threads = threads;
     o.block_bytes = 4096 + 17;
-    o.use_v3 = config >= 2;
-    o.use_v4 = config >= 4;
     const std::vector<LogRow> rows = ReadAll(dir.File("mix.csv"), o);
     ASSERT_EQ(rows.size(), fields.size());
     for (size_t i = 0; i < rows.size(); ++i) {
@@ -201,8 +199,8 @@ TEST(LogReader, LinesParseExactlyLikeFromChars) {
 // limits of one and two 8-byte words and of the fast paths) with and
 // without a point,
 // '-0', CRLF and a last line without a line break. Every value must equal
-// from_chars of its text (pose ids: the integer), in the three parser
-// copies, on one and two threads, whatever the block size.
+// from_chars of its text (pose ids: the integer), on one and two threads,
+// whatever the block size.
 TEST(LogReader, FastPathEdgesParseLikeFromChars) {
   std::mt19937_64 rng(17);
   const char* kTokens[] = {
@@ -249,12 +247,10 @@ TEST(LogReader, FastPathEdgesParseLikeFromChars) {
   }
   TempDir dir;
   WriteText(dir.File("edges.csv"), text);
-  for (int config = 0; config < 18; ++config) {
+  for (int config = 0; config < 6; ++config) {
     LogReaderOptions o;
     o.threads = 1 + config % 2;
-    o.use_v3 = (config / 2) % 3 >= 1;  // copies: baseline, v3, AVX-512
-    o.use_v4 = (config / 2) % 3 == 2;
-    o.block_bytes = 4096 + static_cast<size_t>(config / 6) * 29;
+    o.block_bytes = 4096 + static_cast<size_t>(config / 2) * 29;
     const std::vector<LogRow> rows = ReadAll(dir.File("edges.csv"), o);
     ASSERT_EQ(rows.size(), fields.size()) << config;
     for (size_t i = 0; i < rows.size(); ++i) {
@@ -366,7 +362,7 @@ TEST(LogReader, ForeignLayoutByIndexNameDelimiterAndRate) {
 // Layouts whose every column is mapped take the all-mapped fast path, which
 // writes whole rows: the fields a layout lacks keep their defaults (temp_c
 // and chamber_c 0, pose -1), columns in any order land in their fields, and
-// a time in milliseconds is scaled, in every parser copy.
+// a time in milliseconds is scaled.
 TEST(LogReader, AllMappedLayoutsKeepDefaultsOfAbsentFields) {
   TempDir dir;
   WriteText(dir.File("a.csv"),
@@ -376,35 +372,30 @@ TEST(LogReader, AllMappedLayoutsKeepDefaultsOfAbsentFields) {
   WriteText(dir.File("b.csv"),
             "chamber_c,pose,t,ax,ay,az,gx,gy,gz\n"
             "-40.25,7,0.5,1,2,3,4,5,6\n");
-  for (int config = 0; config < 3; ++config) {
-    LogReaderOptions o = SingleThread();
-    o.use_v3 = config >= 1;
-    o.use_v4 = config >= 2;
-    LogReaderOptions a = o;
-    a.mapping.time_scale = 1e-3;
-    a.mapping.source[static_cast<int>(Field::kT)] = "ms";
-    a.mapping.source[static_cast<int>(Field::kTempC)] = "-";
-    auto rows = ReadAll(dir.File("a.csv"), a);
-    ASSERT_EQ(rows.size(), 2u) << config;
-    EXPECT_EQ(rows[1].t, 1012 * 1e-3) << config;
-    const std::array<double, 6> want = {11, 12, 13, 14, -15, 16};
-    EXPECT_EQ(rows[1].v, want) << config;
-    EXPECT_EQ(rows[0].v[4], 5.5) << config;
-    for (const LogRow& r : rows) {
-      EXPECT_EQ(r.temp_c, 0) << config;
-      EXPECT_EQ(r.chamber_c, 0) << config;
-      EXPECT_EQ(r.pose, -1) << config;
-    }
-    LogReaderOptions b = o;
-    b.mapping.source[static_cast<int>(Field::kTempC)] = "-";
-    rows = ReadAll(dir.File("b.csv"), b);
-    ASSERT_EQ(rows.size(), 1u) << config;
-    EXPECT_EQ(rows[0].t, 0.5) << config;
-    EXPECT_EQ(rows[0].temp_c, 0) << config;
-    EXPECT_EQ(rows[0].chamber_c, -40.25) << config;
-    EXPECT_EQ(rows[0].pose, 7) << config;
-    EXPECT_EQ(rows[0].v[5], 6) << config;
+  LogReaderOptions a = SingleThread();
+  a.mapping.time_scale = 1e-3;
+  a.mapping.source[static_cast<int>(Field::kT)] = "ms";
+  a.mapping.source[static_cast<int>(Field::kTempC)] = "-";
+  auto rows = ReadAll(dir.File("a.csv"), a);
+  ASSERT_EQ(rows.size(), 2u);
+  EXPECT_EQ(rows[1].t, 1012 * 1e-3);
+  const std::array<double, 6> want = {11, 12, 13, 14, -15, 16};
+  EXPECT_EQ(rows[1].v, want);
+  EXPECT_EQ(rows[0].v[4], 5.5);
+  for (const LogRow& r : rows) {
+    EXPECT_EQ(r.temp_c, 0);
+    EXPECT_EQ(r.chamber_c, 0);
+    EXPECT_EQ(r.pose, -1);
   }
+  LogReaderOptions b = SingleThread();
+  b.mapping.source[static_cast<int>(Field::kTempC)] = "-";
+  rows = ReadAll(dir.File("b.csv"), b);
+  ASSERT_EQ(rows.size(), 1u);
+  EXPECT_EQ(rows[0].t, 0.5);
+  EXPECT_EQ(rows[0].temp_c, 0);
+  EXPECT_EQ(rows[0].chamber_c, -40.25);
+  EXPECT_EQ(rows[0].pose, 7);
+  EXPECT_EQ(rows[0].v[5], 6);
 }
 
 TEST(LogReader, ImuTkLayout) {
@@ -701,9 +692,36 @@ TEST(LogReaderErrors, MissingFileAndFolderAreIoErrors) {
   EXPECT_EQ(f.find("MISSING"), std::string::npos) << f;
 }
 
-// A bad line gives the same error (line, column, message) in the three
-// parser copies, wherever it sits in the masks of the fast paths.
-TEST(LogReaderErrors, SameErrorInEveryParserCopy) {
+// The tests that run on each parse path (parse_block.h): the portable one
+// (LogReaderOptions::portable_parser) and the default, the widest this build
+// and CPU have. Where that is the portable one too, the second run is
+// skipped and says that the wide path was not tested.
+class LogReaderOnParsePath : public ::testing::TestWithParam<bool> {
+ protected:
+  void SetUp() override {
+    if (GetParam()) return;
+    const ParsePath widest = WidestParsePath();
+    std::cout << "default parse path: " << ParsePathName(widest) << "\n";
+    if (widest == ParsePath::kPortable) {
+      GTEST_SKIP() << "no wider parse path than the portable one on this CPU or build: the "
+                      "wide path is NOT tested here";
+    }
+  }
+  // `o` on this test's parse path.
+  static LogReaderOptions On(LogReaderOptions o) {
+    o.portable_parser = GetParam();
+    return o;
+  }
+};
+
+INSTANTIATE_TEST_SUITE_P(ParsePaths, LogReaderOnParsePath, ::testing::Values(true, false),
+                         [](const ::testing::TestParamInfo<bool>& info) {
+                           return std::string(info.param ? "Portable" : "Default");
+                         });
+
+// A bad line is reported at its line and the bad field's column, on one
+// and two threads, wherever it sits in the 64-byte masks of the fast paths.
+TEST_P(LogReaderOnParsePath, BadFieldReportedWhereverItSitsInTheMasks) {
   const char* kBad[] = {"1.2.3", "--1",  "1-2", "",  "1e",         "2x",  "- 1",
                         "+-1",   "1..2", ".",   "-", "123456789x", "\x01"};
   const char* kBadPose[] = {"2.5", "-2", "2000000001", "-1.5", "1e400"};
@@ -720,17 +738,29 @@ TEST(LogReaderErrors, SameErrorInEveryParserCopy) {
       } else {
         line += n % 2 ? "0,20,7" : "0";  // too many or too few fields
       }
+      // The column named: the bad field's first byte; for a field too few,
+      // the end of the line; for one too many, the delimiter before it.
+      size_t column = 0;
+      if (which < 2) {
+        const int field = which == 0 ? 9 : 8;  // 0-based: chamber_c, pose
+        size_t at = 0;
+        for (int k = 0; k < field; ++k) at = line.find(',', at) + 1;
+        column = at + 1;
+      } else {
+        column = n % 2 ? line.rfind(',') + 1 : line.size() + 1;
+      }
       const std::string path = dir.File("bad" + std::to_string(n++) + ".csv");
       WriteText(path, "t,temp_c,ax,ay,az,gx,gy,gz,pose,chamber_c\n0,25,1,2,3,4,5,6,0,20\n" + line +
                           "\n0,25,1,2,3,4,5,6,0,20\n");
-      LogReaderOptions base = SingleThread(), v3 = SingleThread(), v4 = SingleThread();
-      base.use_v3 = false;
-      v3.use_v4 = false;
-      const std::string e = ErrorOf(path, base);
+      LogReaderOptions two;
+      two.threads = 2;
+      two.block_bytes = 4096;
+      const std::string e = ErrorOf(path, On(SingleThread()));
       EXPECT_EQ(e.rfind("input|", 0), 0u) << line << ": " << e;
-      EXPECT_NE(e.find(path + ":3:"), std::string::npos) << line << ": " << e;
-      EXPECT_EQ(e, ErrorOf(path, v3)) << line;
-      EXPECT_EQ(e, ErrorOf(path, v4)) << line;
+      EXPECT_NE(e.find(path + ":3:" + std::to_string(column) + ": input error: "),
+                std::string::npos)
+          << line << ": " << e;
+      EXPECT_EQ(e, ErrorOf(path, On(two))) << line;
     }
   }
 }
@@ -753,191 +783,243 @@ ReadOutcome ReadOutcomeOf(const std::string& path, const LogReaderOptions& o) {
   return out;
 }
 
-// Logs of valid lines with a few random byte edits (stray signs, points,
-// delimiters, blanks, CRs, exponents, letters, NULs, long digit runs, lines
-// cut short or joined), in layouts with all columns mapped or not, with and
-// without pose and chamber columns, and with comma, tab, semicolon and
-// whitespace delimiters, read by every copy of the parser:
-//   - all copies give the same rows and the same error;
-//   - the rows are exactly the data lines before the line the error names
-//     (all of them when there is none): nothing is skipped silently;
-//   - every value of a row equals from_chars of its field's text.
-TEST(LogReader, MutatedLinesReadTheSameInEveryCopyAndLikeFromChars) {
-  std::mt19937_64 rng(23);
+// The same error, lines and rows (their first `row_bytes` bytes) in two
+// reads of `text`.
+void ExpectSameOutcome(const ReadOutcome& got, const ReadOutcome& want, size_t row_bytes,
+                       const std::string& text) {
+  ASSERT_EQ(got.error, want.error) << text;
+  ASSERT_EQ(got.lines, want.lines) << text;
+  ASSERT_EQ(got.rows.size(), want.rows.size()) << text;
+  for (size_t i = 0; i < got.rows.size(); ++i) {
+    ASSERT_EQ(std::memcmp(&got.rows[i], &want.rows[i], row_bytes), 0) << "row " << i << " of\n"
+                                                                      << text;
+  }
+}
+
+// A column layout of the mutation test.
+struct Layout {
+  char delim;
+  std::vector<std::string> names;
+};
+
+// The layouts of the mutation tests: all columns mapped, unmapped ones at
+// the end and in the middle, a layout without pose and chamber columns, and
+// tab and semicolon delimiters (a tab delimiter is not a blank).
+const Layout kMutationLayouts[] = {
+    {',', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose", "chamber_c"}},
+    {',', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose", "chamber_c", "note"}},
+    {',', {"t", "note", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose"}},
+    {',', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz"}},
+    {'\t', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose", "chamber_c"}},
+    {'\t', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose", "note"}},
+    {';', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose", "chamber_c"}},
+    {' ', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose"}}};
+
+// A log of `layout`: its header and 4..13 valid lines, then 1..3 random
+// edits (stray signs, points, delimiters, blanks, CRs, exponents, letters,
+// NULs, long digit runs, lines cut short or joined).
+std::string MutatedLog(std::mt19937_64& rng, const Layout& layout) {
   const char* kValid[] = {"0",      "-0",     "12",     "-143",  "262",        "7.25",
                           "-40.00", "22.5",   "0.0005", "1e-3",  "1234.56789", "0.962890625",
                           "16384",  "-16384", "3",      "99.99", "100.000001", "-0.5"};
   const std::string kAlphabet = std::string("0123456789.-+,;eE \t\r#x\xff\n", 25) + '\0';
-  // All columns mapped (MaskLineAllMapped), unmapped ones at the end and in
-  // the middle (MaskLine), a layout without pose and chamber columns, and
-  // tab and semicolon delimiters (a tab delimiter is not a blank).
-  struct Layout {
-    char delim;
-    std::vector<std::string> names;
+  const char delim = layout.delim;
+  std::string header;
+  for (const std::string& n : layout.names) {
+    header += (header.empty() ? "" : std::string(1, delim)) + n;
+  }
+  std::vector<std::string> lines;
+  const int nlines = 4 + static_cast<int>(rng() % 10);
+  for (int i = 0; i < nlines; ++i) {
+    std::string line;
+    for (const std::string& name : layout.names) {
+      if (!line.empty()) line += delim;
+      line += name == "pose" ? std::to_string(static_cast<int>(rng() % 30) - 1)
+                             : std::string(kValid[rng() % std::size(kValid)]);
+    }
+    lines.push_back(line);
+  }
+  const int edits = 1 + static_cast<int>(rng() % 3);
+  for (int e = 0; e < edits; ++e) {
+    std::string& line = lines[rng() % lines.size()];
+    const size_t at = rng() % (line.size() + 1);
+    const char c = kAlphabet[rng() % kAlphabet.size()];
+    switch (rng() % 7) {
+      case 0:
+        if (at < line.size()) line[at] = c;
+        break;
+      case 1:
+        line.insert(at, 1, c);
+        break;
+      case 2:
+        if (at < line.size()) line.erase(at, 1);
+        break;
+      case 3:  // a long run of digits: 13 to 22
+        line.insert(at, std::string(13 + rng() % 10, static_cast<char>('1' + rng() % 9)));
+        break;
+      case 4:
+        line.resize(at);
+        break;
+      case 5:  // a field too many or too few
+        line.insert(at, 1, delim);
+        break;
+      default:
+        line.insert(at, "e" + std::to_string(static_cast<int>(rng() % 40) - 20));
+        break;
+    }
+  }
+  std::string text = header + "\n";
+  for (const std::string& l : lines) text += l + "\n";
+  if (rng() % 4 == 0) text.pop_back();  // no line break at the end
+  return text;
+}
+
+// The lines of a text (an edit may have added line breaks).
+std::vector<std::string> LinesOf(const std::string& text) {
+  std::vector<std::string> out;
+  for (size_t b = 0; b <= text.size();) {
+    size_t nl = text.find('\n', b);
+    if (nl == std::string::npos) nl = text.size();
+    out.push_back(text.substr(b, nl - b));
+    b = nl + 1;
+  }
+  return out;
+}
+
+// Blanks around a field are allowed, except a tab that is the delimiter
+// (' ': columns separated by runs of blanks).
+std::string_view TrimField(std::string_view f, char delim) {
+  const auto blank = [delim](char c) {
+    return (c == ' ' || c == '\t') && (c != delim || delim == ' ');
   };
-  const Layout kLayouts[] = {
-      {',', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose", "chamber_c"}},
-      {',', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose", "chamber_c", "note"}},
-      {',', {"t", "note", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose"}},
-      {',', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz"}},
-      {'\t', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose", "chamber_c"}},
-      {'\t', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose", "note"}},
-      {';', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose", "chamber_c"}},
-      {' ', {"t", "temp_c", "ax", "ay", "az", "gx", "gy", "gz", "pose"}}};
-  // Blanks around a field are allowed, except a tab that is the delimiter
-  // (' ': columns separated by runs of blanks).
-  const auto trim = [](std::string_view f, char delim) {
-    const auto blank = [delim](char c) {
-      return (c == ' ' || c == '\t') && (c != delim || delim == ' ');
-    };
-    while (!f.empty() && blank(f.front())) f.remove_prefix(1);
-    while (!f.empty() && blank(f.back())) f.remove_suffix(1);
-    return f;
-  };
+  while (!f.empty() && blank(f.front())) f.remove_prefix(1);
+  while (!f.empty() && blank(f.back())) f.remove_suffix(1);
+  return f;
+}
+
+// A data row the oracle expects: its line and per column its value (0 for
+// the note).
+struct ExpectedRow {
+  long long line;
+  std::vector<double> values;
+};
+
+// The oracle's reading of one line (no line break): its values, or false
+// when the reader must reject it.
+bool OracleLine(std::string_view l, const Layout& layout, std::vector<double>* values) {
+  const char delim = layout.delim;
+  std::vector<std::string_view> f;
+  if (delim == ' ') {
+    const std::string_view trimmed = TrimField(l, delim);
+    for (size_t b = 0; b < trimmed.size();) {
+      size_t d = trimmed.find_first_of(" \t", b);
+      if (d == std::string_view::npos) d = trimmed.size();
+      f.push_back(trimmed.substr(b, d - b));
+      b = trimmed.find_first_not_of(" \t", d);
+    }
+  } else {
+    for (size_t b = 0;;) {
+      const size_t d = l.find(delim, b);
+      f.push_back(l.substr(b, d == std::string_view::npos ? std::string_view::npos : d - b));
+      if (d == std::string_view::npos) break;
+      b = d + 1;
+    }
+  }
+  if (f.size() != layout.names.size()) return false;
+  for (size_t c = 0; c < f.size(); ++c) {
+    const std::string& name = layout.names[c];
+    if (name == "note") {
+      values->push_back(0);
+      continue;
+    }
+    std::string_view s = TrimField(f[c], delim);
+    if (!s.empty() && s.front() == '+') {
+      s.remove_prefix(1);
+      if (!s.empty() && (s.front() == '-' || s.front() == '+')) return false;
+    }
+    double v = 0;
+    const auto [end, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
+    if (s.empty() || ec != std::errc() || end != s.data() + s.size() || !std::isfinite(v)) {
+      return false;
+    }
+    if (name == "pose") {
+      if (!(v >= -1 && v <= 2e9 && v == std::floor(v))) return false;
+      v = static_cast<double>(static_cast<int32_t>(v));
+    }
+    values->push_back(v);
+  }
+  return true;
+}
+
+// The oracle: each line after the header is blank, a comment, a row (its
+// fields split at the delimiter, blanks around them trimmed, each mapped
+// one a finite number for from_chars, the pose an integer in -1..2e9) or
+// bad. The reader must return the rows up to the first bad line (*first_bad,
+// 1-based; 0 for none) and then report that line.
+std::vector<ExpectedRow> OracleRows(const std::vector<std::string>& file_lines,
+                                    const Layout& layout, long long* first_bad) {
+  std::vector<ExpectedRow> want;
+  *first_bad = 0;
+  for (size_t n = 1; n < file_lines.size(); ++n) {
+    std::string_view l = file_lines[n];
+    if (!l.empty() && l.back() == '\r') l.remove_suffix(1);
+    const std::string_view trimmed = TrimField(l, layout.delim);
+    if (trimmed.empty() || trimmed.front() == '#') continue;  // blank lines and comments
+    ExpectedRow e{static_cast<long long>(n) + 1, {}};
+    if (!OracleLine(l, layout, &e.values)) {
+      *first_bad = static_cast<long long>(n) + 1;
+      break;
+    }
+    want.push_back(std::move(e));
+  }
+  return want;
+}
+
+// The value of the column named `name` in a row.
+double RowValue(const LogRow& r, const std::string& name) {
+  const char* kSensor[] = {"ax", "ay", "az", "gx", "gy", "gz"};
+  for (int k = 0; k < 6; ++k) {
+    if (name == kSensor[k]) return r.v[static_cast<size_t>(k)];
+  }
+  return name == "t"           ? r.t
+         : name == "temp_c"    ? r.temp_c
+         : name == "chamber_c" ? r.chamber_c
+         : name == "pose"      ? static_cast<double>(r.pose)
+                               : 0;
+}
+
+// Mutated logs (MutatedLog) in layouts with all columns mapped or not, with
+// and without pose and chamber columns, and with comma, tab, semicolon and
+// whitespace delimiters, read on one thread and on two with small blocks:
+//   - both reads give the same rows and the same error;
+//   - the rows are exactly the data lines before the line the error names
+//     (all of them when there is none): nothing is skipped silently;
+//   - every value of a row equals from_chars of its field's text (the
+//     oracle, OracleRows).
+TEST_P(LogReaderOnParsePath, MutatedLinesReadLikeFromChars) {
+  std::mt19937_64 rng(23);
+  const auto& kLayouts = kMutationLayouts;
   TempDir dir;
   int with_error = 0, rows_checked = 0;
   for (int trial = 0; trial < 4000; ++trial) {
     const Layout& layout = kLayouts[trial % std::size(kLayouts)];
     const std::vector<std::string>& names = layout.names;
-    const char delim = layout.delim;
-    const int ncols = static_cast<int>(names.size());
-    std::string header;
-    for (const std::string& n : names) header += (header.empty() ? "" : std::string(1, delim)) + n;
-    std::vector<std::string> lines;
-    const int nlines = 4 + static_cast<int>(rng() % 10);
-    for (int i = 0; i < nlines; ++i) {
-      std::string line;
-      for (int c = 0; c < ncols; ++c) {
-        if (c > 0) line += delim;
-        line += names[static_cast<size_t>(c)] == "pose"
-                    ? std::to_string(static_cast<int>(rng() % 30) - 1)
-                    : std::string(kValid[rng() % std::size(kValid)]);
-      }
-      lines.push_back(line);
-    }
-    const int edits = 1 + static_cast<int>(rng() % 3);
-    for (int e = 0; e < edits; ++e) {
-      std::string& line = lines[rng() % lines.size()];
-      const size_t at = rng() % (line.size() + 1);
-      const char c = kAlphabet[rng() % kAlphabet.size()];
-      switch (rng() % 7) {
-        case 0:
-          if (at < line.size()) line[at] = c;
-          break;
-        case 1:
-          line.insert(at, 1, c);
-          break;
-        case 2:
-          if (at < line.size()) line.erase(at, 1);
-          break;
-        case 3:  // a long run of digits: 13 to 22
-          line.insert(at, std::string(13 + rng() % 10, static_cast<char>('1' + rng() % 9)));
-          break;
-        case 4:
-          line.resize(at);
-          break;
-        case 5:  // a field too many or too few
-          line.insert(at, 1, delim);
-          break;
-        default:
-          line.insert(at, "e" + std::to_string(static_cast<int>(rng() % 40) - 20));
-          break;
-      }
-    }
-    // The file's lines after the edits (an edit may add line breaks).
-    std::string text = header + "\n";
-    for (const std::string& l : lines) text += l + "\n";
-    if (rng() % 4 == 0) text.pop_back();  // no line break at the end
-    std::vector<std::string> file_lines;
-    for (size_t b = 0; b <= text.size();) {
-      size_t nl = text.find('\n', b);
-      if (nl == std::string::npos) nl = text.size();
-      file_lines.push_back(text.substr(b, nl - b));
-      b = nl + 1;
-    }
+    const std::string text = MutatedLog(rng, layout);
+    const std::vector<std::string> file_lines = LinesOf(text);
     const std::string path = dir.File("m" + std::to_string(trial) + ".csv");
     WriteText(path, text);
 
-    LogReaderOptions base = SingleThread(), v3 = SingleThread(), v4 = SingleThread(), two;
-    for (LogReaderOptions* o : {&base, &v3, &v4, &two}) o->mapping.delimiter = delim;
-    base.use_v3 = false;
-    v3.use_v4 = false;
+    LogReaderOptions one = On(SingleThread()), two = On({});
+    for (LogReaderOptions* o : {&one, &two}) o->mapping.delimiter = layout.delim;
     two.threads = 2;
     two.block_bytes = 4096;
-    const ReadOutcome ref = ReadOutcomeOf(path, base);
-    for (const LogReaderOptions& o : {v3, v4, two}) {
-      const ReadOutcome got = ReadOutcomeOf(path, o);
-      ASSERT_EQ(got.error, ref.error) << text;
-      ASSERT_EQ(got.lines, ref.lines) << text;
-      ASSERT_EQ(got.rows.size(), ref.rows.size()) << text;
-      for (size_t i = 0; i < got.rows.size(); ++i) {
-        const LogRow &a = got.rows[i], &b = ref.rows[i];
-        ASSERT_TRUE(std::memcmp(&a, &b, offsetof(LogRow, line_in_block)) == 0)
-            << "row " << i << " of\n"
-            << text;
-      }
-    }
-    // The oracle: each line after the header is blank, a comment, a row
-    // (its fields split at the delimiter, blanks around them trimmed, each
-    // mapped one a finite number for from_chars, the pose an integer in
-    // -1..2e9) or bad. The reader must return the rows up to the first bad
-    // line and then report that line, or all rows and no error.
-    struct Expected {
-      long long line;
-      std::vector<double> values;  // per column (0 for the note)
-    };
-    std::vector<Expected> want;
+    const ReadOutcome ref = ReadOutcomeOf(path, one);
+    const ReadOutcome got = ReadOutcomeOf(path, two);
+    // Without line_in_block and offset, which depend on the blocks.
+    ASSERT_NO_FATAL_FAILURE(ExpectSameOutcome(got, ref, offsetof(LogRow, line_in_block), text));
+
     long long first_bad = 0;
-    for (size_t n = 1; n < file_lines.size() && first_bad == 0; ++n) {
-      std::string_view l = file_lines[n];
-      if (!l.empty() && l.back() == '\r') l.remove_suffix(1);
-      const std::string_view trimmed = trim(l, delim);
-      if (trimmed.empty() || trimmed.front() == '#') continue;  // blank lines and comments
-      std::vector<std::string_view> f;
-      if (delim == ' ') {
-        for (size_t b = 0; b < trimmed.size();) {
-          size_t d = trimmed.find_first_of(" \t", b);
-          if (d == std::string_view::npos) d = trimmed.size();
-          f.push_back(trimmed.substr(b, d - b));
-          b = trimmed.find_first_not_of(" \t", d);
-        }
-      } else {
-        for (size_t b = 0;;) {
-          const size_t d = l.find(delim, b);
-          f.push_back(l.substr(b, d == std::string_view::npos ? std::string_view::npos : d - b));
-          if (d == std::string_view::npos) break;
-          b = d + 1;
-        }
-      }
-      Expected e{static_cast<long long>(n) + 1, {}};
-      bool ok = f.size() == static_cast<size_t>(ncols);
-      for (int c = 0; ok && c < ncols; ++c) {
-        const std::string& name = names[static_cast<size_t>(c)];
-        if (name == "note") {
-          e.values.push_back(0);
-          continue;
-        }
-        std::string_view s = trim(f[static_cast<size_t>(c)], delim);
-        if (!s.empty() && s.front() == '+') {
-          s.remove_prefix(1);
-          if (!s.empty() && (s.front() == '-' || s.front() == '+')) ok = false;
-        }
-        double v = 0;
-        const auto [end, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
-        ok =
-            ok && !s.empty() && ec == std::errc() && end == s.data() + s.size() && std::isfinite(v);
-        if (ok && name == "pose") {
-          ok = v >= -1 && v <= 2e9 && v == std::floor(v);
-          v = static_cast<double>(static_cast<int32_t>(v));
-        }
-        e.values.push_back(v);
-      }
-      if (ok) {
-        want.push_back(std::move(e));
-      } else {
-        first_bad = static_cast<long long>(n) + 1;
-      }
-    }
+    const std::vector<ExpectedRow> want = OracleRows(file_lines, layout, &first_bad);
     long long error_line = 0;
     if (!ref.error.empty()) {
       ++with_error;
@@ -948,29 +1030,21 @@ TEST(LogReader, MutatedLinesReadTheSameInEveryCopyAndLikeFromChars) {
     }
     ASSERT_EQ(error_line, first_bad) << ref.error << "\n" << text;
     ASSERT_EQ(ref.rows.size(), want.size()) << ref.error << "\n" << text;
+    const bool has_pose = std::find(names.begin(), names.end(), "pose") != names.end();
+    const bool has_chamber = std::find(names.begin(), names.end(), "chamber_c") != names.end();
     for (size_t i = 0; i < want.size(); ++i) {
       ASSERT_EQ(ref.lines[i], want[i].line) << text;
       const LogRow& r = ref.rows[i];
-      if (std::find(names.begin(), names.end(), "pose") == names.end()) {
+      if (!has_pose) {
         ASSERT_EQ(r.pose, -1);
       }
-      if (std::find(names.begin(), names.end(), "chamber_c") == names.end()) {
+      if (!has_chamber) {
         ASSERT_EQ(r.chamber_c, 0);
       }
-      for (int c = 0; c < ncols; ++c) {
-        const std::string& name = names[static_cast<size_t>(c)];
-        if (name == "note") continue;
-        const char* kSensor[] = {"ax", "ay", "az", "gx", "gy", "gz"};
-        double value = name == "t"           ? r.t
-                       : name == "temp_c"    ? r.temp_c
-                       : name == "chamber_c" ? r.chamber_c
-                       : name == "pose"      ? static_cast<double>(r.pose)
-                                             : 0;
-        for (int k = 0; k < 6; ++k) {
-          if (name == kSensor[k]) value = r.v[static_cast<size_t>(k)];
-        }
-        const double expect = want[i].values[static_cast<size_t>(c)];
-        ASSERT_EQ(std::memcmp(&expect, &value, sizeof(double)), 0)
+      for (size_t c = 0; c < names.size(); ++c) {
+        if (names[c] == "note") continue;
+        const double value = RowValue(r, names[c]);
+        ASSERT_EQ(std::memcmp(&want[i].values[c], &value, sizeof(double)), 0)
             << "column " << c << " of line " << want[i].line << ": "
             << file_lines[static_cast<size_t>(want[i].line - 1)];
       }
@@ -980,6 +1054,83 @@ TEST(LogReader, MutatedLinesReadTheSameInEveryCopyAndLikeFromChars) {
   // Both outcomes occur often enough to mean something.
   EXPECT_GT(with_error, 300);
   EXPECT_GT(rows_checked, 3000);
+}
+
+// A log of `layout` whose lines are plain numbers ([-]digits[.digits])
+// of 1 to 26 digits, and pose ids around their limits: lines that the
+// all-fields conversion of the wide path takes and lines it declines.
+std::string PlainNumbersLog(std::mt19937_64& rng, const Layout& layout) {
+  const char* kPose[] = {"-1", "0",  "7",   "29", "-0", "2000000000",
+                         "2000000001", "-2", "3.0", "2.5"};
+  const auto digits = [&rng](int n) {
+    std::string d;
+    for (int i = 0; i < n; ++i) d += static_cast<char>('0' + rng() % 10);
+    return d;
+  };
+  std::string text;
+  for (const std::string& n : layout.names) {
+    text += (text.empty() ? "" : std::string(1, layout.delim)) + n;
+  }
+  text += "\n";
+  const int nlines = 4 + static_cast<int>(rng() % 20);
+  for (int i = 0; i < nlines; ++i) {
+    std::string line;
+    for (const std::string& name : layout.names) {
+      if (!line.empty()) line += layout.delim;
+      if (name == "pose") {
+        line += kPose[rng() % std::size(kPose)];
+        continue;
+      }
+      const bool longer = rng() % 4 == 0;  // up to 26 digits, else up to 6
+      if (rng() % 3 == 0) line += '-';
+      line += digits(1 + static_cast<int>(rng() % (longer ? 12 : 4)));
+      const int f = static_cast<int>(rng() % (longer ? 15 : 4));
+      if (f > 0) line += "." + digits(f);
+    }
+    text += line + (rng() % 8 == 0 ? "\r\n" : "\n");
+  }
+  return text;
+}
+
+// The default parse path (the widest) gives bit for bit the rows and the
+// errors of the portable one, on plain logs (PlainNumbersLog) and mutated
+// ones (MutatedLog), on one thread and on two with small blocks, with and
+// without a time scale.
+TEST(LogReader, WideParsePathReadsLikeThePortableOne) {
+  const ParsePath widest = WidestParsePath();
+  std::cout << "default parse path: " << ParsePathName(widest) << "\n";
+  if (widest == ParsePath::kPortable) {
+    GTEST_SKIP() << "no wider parse path than the portable one on this CPU or build: the wide "
+                    "path is NOT tested here";
+  }
+  std::mt19937_64 rng(29);
+  TempDir dir;
+  int rows_compared = 0, errors_compared = 0;
+  for (int trial = 0; trial < 3000; ++trial) {
+    // Every layout with either kind of log.
+    const Layout& layout = kMutationLayouts[(trial / 2) % std::size(kMutationLayouts)];
+    const std::string text = trial % 2 ? PlainNumbersLog(rng, layout) : MutatedLog(rng, layout);
+    const std::string path = dir.File("w" + std::to_string(trial) + ".csv");
+    WriteText(path, text);
+    LogReaderOptions o = trial % 4 < 2 ? SingleThread() : LogReaderOptions{};
+    if (trial % 4 >= 2) {
+      o.threads = 2;
+      o.block_bytes = 4096;
+    }
+    o.mapping.delimiter = layout.delim;
+    if (trial % 3 == 0) o.mapping.time_scale = 0.001;
+    LogReaderOptions portable = o;
+    portable.portable_parser = true;
+    const ReadOutcome want = ReadOutcomeOf(path, portable);
+    const ReadOutcome got = ReadOutcomeOf(path, o);
+    // All members (the padding after them excluded).
+    ASSERT_NO_FATAL_FAILURE(ExpectSameOutcome(got, want, offsetof(LogRow, offset) + 4, text));
+    rows_compared += static_cast<int>(got.rows.size());
+    errors_compared += !want.error.empty();
+  }
+  // Both outcomes occur often enough to mean something.
+  EXPECT_GT(rows_compared, 10000);
+  EXPECT_GT(errors_compared, 500);
 }
 
 }  // namespace
