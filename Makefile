@@ -2,6 +2,7 @@
 #   make demo   build the binary (and the libraries and modules it loads) and calibrate the
 #               bundled sample sweep -> out/demo/report/index.html
 #   make test   build everything (tests, benchmarks, examples) and run the whole test suite
+#   make test-seeds  every statistical test under SEEDS (50) random seeds, failures counted
 #   make test-asan  the test suite under AddressSanitizer + UndefinedBehaviorSanitizer (CMake
 #               preset `asan`: build-asan/, -O1 -g1; ASAN_OPTIONS/UBSAN_OPTIONS, among
 #               them detect_leaks=1 and halt_on_error=1, come from the `asan` test preset).
@@ -19,7 +20,7 @@ BIN := $(BUILD)/app/chambercal
 SAMPLE := datasets/sample
 DEMO := out/demo
 
-.PHONY: all deps configure build build-bin demo test test-asan fuzz bench bench-quick bench-ingest clean
+.PHONY: all deps configure build build-bin demo test test-seeds test-asan fuzz bench bench-quick bench-ingest clean
 .DELETE_ON_ERROR:
 
 all: build
@@ -50,6 +51,13 @@ test:
 	cmake -S . -B $(BUILD) $(CMAKE_FLAGS) >/dev/null
 	cmake --build $(BUILD) -j$(JOBS)
 	cd $(BUILD) && ctest --output-on-failure -j$(JOBS) --timeout 900
+
+# Every statistical test under SEEDS random seeds (default 50), failures
+# counted (tests/seed_check.sh): each states a false-failure probability of at
+# most 1e-4, so a correct build fails none. Takes hours; not part of make test.
+SEEDS ?= 50
+test-seeds: build
+	tests/seed_check.sh $(BUILD) $(SEEDS)
 
 test-asan:
 	scripts/install-deps.sh --test
