@@ -36,7 +36,9 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <optional>
 #include <string>
+#include <vector>
 
 #include "thermal/evaluation.h"
 #include "thermal/export.h"
@@ -149,160 +151,194 @@ double Median(std::vector<double> v) {
   return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
 }
 
-int Main(int argc, char** argv) {
-  Args a;
+// Reads the command line into `a`; false (after saying why on stderr) on an
+// unknown argument or a missing value.
+bool ParseArgs(int argc, char** argv, Args* a) {
   for (int i = 1; i < argc; ++i) {
     const std::string k = argv[i];
-    auto next = [&]() -> std::string {
-      if (i + 1 >= argc) {
-        std::fprintf(stderr, "missing value for %s\n", k.c_str());
-        std::exit(2);
-      }
-      return argv[++i];
-    };
-    if (k == "--seeds")
-      a.seeds = std::atoi(next().c_str());
-    else if (k == "--seed-offset")
-      a.seed_offset = std::atoi(next().c_str());
-    else if (k == "--scenario")
-      a.scenario = next();
-    else if (k == "--criterion")
-      a.criterion = next();
-    else if (k == "--samples")
-      a.samples = std::atoi(next().c_str());
-    else if (k == "--unit")
-      a.unit = std::strtoull(next().c_str(), nullptr, 10);
-    else if (k == "--selection")
-      a.selection = next();
-    else if (k == "--reference-free")
-      a.reference_free = true;
-    else {
-      std::fprintf(stderr, "unknown argument %s\n", k.c_str());
-      return 2;
+    const bool takes_value = k == "--seeds" || k == "--seed-offset" || k == "--scenario" ||
+                             k == "--criterion" || k == "--samples" || k == "--unit" ||
+                             k == "--selection";
+    if (k == "--reference-free") {
+      a->reference_free = true;
+      continue;
     }
+    if (!takes_value) {
+      std::fprintf(stderr, "unknown argument %s\n", k.c_str());
+      return false;
+    }
+    if (i + 1 >= argc) {
+      std::fprintf(stderr, "missing value for %s\n", k.c_str());
+      return false;
+    }
+    const std::string v = argv[++i];
+    if (k == "--seeds") a->seeds = std::atoi(v.c_str());
+    if (k == "--seed-offset") a->seed_offset = std::atoi(v.c_str());
+    if (k == "--scenario") a->scenario = v;
+    if (k == "--criterion") a->criterion = v;
+    if (k == "--samples") a->samples = std::atoi(v.c_str());
+    if (k == "--unit") a->unit = std::strtoull(v.c_str(), nullptr, 10);
+    if (k == "--selection") a->selection = v;
   }
+  return true;
+}
+
+ThermalOptions TwoStageOptions(const Args& a) {
   ThermalOptions to;
   if (a.criterion == "aicc") to.criterion = ThermalOptions::Criterion::kAicc;
   if (a.criterion == "loo") to.criterion = ThermalOptions::Criterion::kLeaveOneOut;
   if (a.criterion == "cubic") to.fixed_order = 3;
-  std::printf(
-      "scenario %s, criterion %s, joint %s, %d seeds from offset %d, unit %llu, %d samples per "
-      "pose\n",
-      a.scenario.c_str(), a.criterion.c_str(), a.selection.c_str(), a.seeds, a.seed_offset,
-      static_cast<unsigned long long>(a.unit), a.samples);
+  return to;
+}
 
+// The joint refinement's options for --selection; false on an unknown one.
+bool JointOptionsFor(const std::string& selection, JointOptions* jo) {
+  if (selection == "grow") jo->selection = JointOptions::Selection::kScoreGrowth;
+  if (selection == "average" || selection == "aic") {
+    jo->selection = JointOptions::Selection::kJointAic;
+    jo->average_models = selection == "average";
+  }
+  if (selection == "eb-alpha") jo->shrink_groups = JointOptions::ShrinkGroups::kMisalignment;
+  return selection == "eb" || selection == "eb-alpha" || selection == "grow" ||
+         selection == "aic" || selection == "average";
+}
+
+// The models fitted to one simulated sweep, and the joint refinements' times.
+struct SeedModels {
+  testing::Sweep sweep;
+  ThermalModel two_stage, joint, oracle_two_stage, oracle;
+  std::optional<ThermalModel> reference_free;  // with --reference-free
+  double t_joint = 0, t_oracle = 0, t_free = 0;
+};
+
+// Simulates noise seed `seed` and fits every model to it. With
+// --criterion first, the orders the two-stage fit selects for seed 0 are
+// kept (in `to`) for every later seed.
+SeedModels RunSeed(const Args& a, const JointOptions& jo, int seed, ThermalOptions* to) {
+  SeedModels r;
+  const uint64_t noise_seed = 1000 + static_cast<uint64_t>(a.seed_offset + seed);
+  r.sweep =
+      a.scenario == "drift"
+          ? testing::SimulateDriftSweep(a.unit, noise_seed, testing::TenPlateaus(), a.samples, 3.0)
+          : testing::SimulateSweep(a.unit, noise_seed, testing::TenPlateaus(), a.samples);
+  const FitArtifact fit = testing::FitSweep(r.sweep.plateaus);
+  r.two_stage = FitThermalModel(*to, fit, nullptr);
+  if (seed == 0 && a.criterion == "first") {
+    std::array<std::array<int, kNumParams>, 2> o;
+    for (int s = 0; s < 2; ++s)
+      for (int i = 0; i < kNumParams; ++i) o[s][i] = r.two_stage.params[s][i].order;
+    to->orders = o;
+  }
+  JointSummary js;
+  r.joint = RefineThermalModel(jo, r.sweep.plateaus, &fit, r.two_stage, &js);
+  r.t_joint = js.seconds;
+  // The oracle: true orders, joint maximum likelihood, no order growth.
+  ThermalOptions oracle_options;
+  oracle_options.orders = TrueOrders(r.sweep.truth);
+  r.oracle_two_stage = FitThermalModel(oracle_options, fit, nullptr);
+  JointOptions oracle_joint;
+  oracle_joint.grow_orders = false;
+  r.oracle = RefineThermalModel(oracle_joint, r.sweep.plateaus, &fit, r.oracle_two_stage, &js);
+  r.t_oracle = js.seconds;
+  if (a.reference_free) {
+    JointOptions rf;
+    rf.mode = JointOptions::Mode::kReferenceFree;
+    rf.selection = jo.selection;
+    rf.average_models = jo.average_models;
+    rf.shrink_groups = jo.shrink_groups;
+    r.reference_free = RefineThermalModel(rf, r.sweep.plateaus, &fit, r.two_stage, &js);
+    r.t_free = js.seconds;
+  }
+  return r;
+}
+
+// Everything the tables are computed from, summed over seeds.
+struct StudyResults {
   std::array<testing::CurveAccumulator, 2> two, joint, free, oracle, oracle_two;
   ParamErrors p_two, p_joint, p_oracle;
   std::vector<double> t_joint, t_free, t_oracle;
-  std::array<std::array<double, kNumParams>, 2> loo{};
-  std::array<std::array<double, kNumParams>, 2> order_sum{}, joint_order_sum{};
-  JointOptions jo;
-  if (a.selection == "grow") jo.selection = JointOptions::Selection::kScoreGrowth;
-  if (a.selection == "average" || a.selection == "aic") {
-    jo.selection = JointOptions::Selection::kJointAic;
-    jo.average_models = a.selection == "average";
-  }
-  if (a.selection == "eb-alpha") jo.shrink_groups = JointOptions::ShrinkGroups::kMisalignment;
-  if (a.selection != "eb" && a.selection != "eb-alpha" && a.selection != "grow" &&
-      a.selection != "aic" && a.selection != "average") {
-    std::fprintf(stderr, "unknown --selection %s\n", a.selection.c_str());
-    return 2;
-  }
+  // Means over seeds of the two-stage leave-one-out RMS and of the orders.
+  std::array<std::array<double, kNumParams>, 2> loo{}, order_sum{}, joint_order_sum{};
   // Paired per-seed mean squared error (joint - two-stage), summed over axes.
   std::array<double, 2> d_sum{0, 0}, d_sq{0, 0};
-  for (int seed = 0; seed < a.seeds; ++seed) {
-    const uint64_t noise_seed = 1000 + static_cast<uint64_t>(a.seed_offset + seed);
-    const testing::Sweep sweep =
-        a.scenario == "drift"
-            ? testing::SimulateDriftSweep(a.unit, noise_seed, testing::TenPlateaus(), a.samples,
-                                          3.0)
-            : testing::SimulateSweep(a.unit, noise_seed, testing::TenPlateaus(), a.samples);
-    const FitArtifact fit = testing::FitSweep(sweep.plateaus);
-    const ThermalModel m2 = FitThermalModel(to, fit, nullptr);
-    if (seed == 0 && a.criterion == "first") {
-      std::array<std::array<int, kNumParams>, 2> o;
-      for (int s = 0; s < 2; ++s)
-        for (int i = 0; i < kNumParams; ++i) o[s][i] = m2.params[s][i].order;
-      to.orders = o;
-    }
-    JointSummary js;
-    const ThermalModel mj = RefineThermalModel(jo, sweep.plateaus, &fit, m2, &js);
-    t_joint.push_back(js.seconds);
-    // The oracle: true orders, joint maximum likelihood, no order growth.
-    ThermalOptions oracle_options;
-    oracle_options.orders = TrueOrders(sweep.truth);
-    const ThermalModel mo2 = FitThermalModel(oracle_options, fit, nullptr);
-    JointOptions oracle_joint;
-    oracle_joint.grow_orders = false;
-    const ThermalModel mo = RefineThermalModel(oracle_joint, sweep.plateaus, &fit, mo2, &js);
-    t_oracle.push_back(js.seconds);
-    p_two.Add(m2, sweep.truth);
-    p_joint.Add(mj, sweep.truth);
-    p_oracle.Add(mo, sweep.truth);
-    for (Sensor s : kSensors) {
-      const int si = static_cast<int>(s);
-      const AccuracyCurve c2 = CompareWithTruth(m2, sweep.truth, s, AccuracyOptions{});
-      const AccuracyCurve cj = CompareWithTruth(mj, sweep.truth, s, AccuracyOptions{});
-      two[si].Add(c2);
-      joint[si].Add(cj);
-      oracle[si].Add(CompareWithTruth(mo, sweep.truth, s, AccuracyOptions{}));
-      oracle_two[si].Add(CompareWithTruth(mo2, sweep.truth, s, AccuracyOptions{}));
-      const double d = cj.RmsError().squaredNorm() - c2.RmsError().squaredNorm();
-      d_sum[si] += d;
-      d_sq[si] += d * d;
-      for (int i = 0; i < kNumParams; ++i) {
-        loo[si][i] += m2.params[si][i].loo_rms / a.seeds;
-        order_sum[si][i] += static_cast<double>(m2.params[si][i].order) / a.seeds;
-        joint_order_sum[si][i] += static_cast<double>(mj.params[si][i].order) / a.seeds;
-      }
-    }
-    if (a.reference_free) {
-      JointOptions rf;
-      rf.mode = JointOptions::Mode::kReferenceFree;
-      rf.selection = jo.selection;
-      rf.average_models = jo.average_models;
-      rf.shrink_groups = jo.shrink_groups;
-      const ThermalModel mf = RefineThermalModel(rf, sweep.plateaus, &fit, m2, &js);
-      t_free.push_back(js.seconds);
-      AccuracyOptions ao;
-      ao.upper_triangular_gauge = true;
-      free[0].Add(CompareWithTruth(mf, sweep.truth, Sensor::kAccel, ao));
-      free[1].Add(CompareWithTruth(mf, sweep.truth, Sensor::kGyro, AccuracyOptions{}));
-    }
-    if (seed == 0) {
-      ExportOptions eo;
-      eo.counts_per_si = {256.0 / kStandardGravity, 14.375 * kDegPerRad};
-      for (ExportFormat f : {ExportFormat::kPx4, ExportFormat::kArduPilot}) {
-        eo.format = f;
-        ExportSummary es;
-        FormatExport(mj, eo, &es);
-        std::printf("seed 0 joint model, %s\n", es.BriefReport().c_str());
-      }
+};
+
+void Accumulate(const SeedModels& m, int seeds, StudyResults* r) {
+  const TruthArtifact& truth = m.sweep.truth;
+  r->t_joint.push_back(m.t_joint);
+  r->t_oracle.push_back(m.t_oracle);
+  r->p_two.Add(m.two_stage, truth);
+  r->p_joint.Add(m.joint, truth);
+  r->p_oracle.Add(m.oracle, truth);
+  for (Sensor s : kSensors) {
+    const int si = static_cast<int>(s);
+    const AccuracyCurve c2 = CompareWithTruth(m.two_stage, truth, s, AccuracyOptions{});
+    const AccuracyCurve cj = CompareWithTruth(m.joint, truth, s, AccuracyOptions{});
+    r->two[si].Add(c2);
+    r->joint[si].Add(cj);
+    r->oracle[si].Add(CompareWithTruth(m.oracle, truth, s, AccuracyOptions{}));
+    r->oracle_two[si].Add(CompareWithTruth(m.oracle_two_stage, truth, s, AccuracyOptions{}));
+    const double d = cj.RmsError().squaredNorm() - c2.RmsError().squaredNorm();
+    r->d_sum[si] += d;
+    r->d_sq[si] += d * d;
+    for (int i = 0; i < kNumParams; ++i) {
+      r->loo[si][i] += m.two_stage.params[si][i].loo_rms / seeds;
+      r->order_sum[si][i] += static_cast<double>(m.two_stage.params[si][i].order) / seeds;
+      r->joint_order_sum[si][i] += static_cast<double>(m.joint.params[si][i].order) / seeds;
     }
   }
+  if (m.reference_free) {
+    r->t_free.push_back(m.t_free);
+    AccuracyOptions ao;
+    ao.upper_triangular_gauge = true;
+    r->free[0].Add(CompareWithTruth(*m.reference_free, truth, Sensor::kAccel, ao));
+    r->free[1].Add(CompareWithTruth(*m.reference_free, truth, Sensor::kGyro, AccuracyOptions{}));
+  }
+}
+
+// The seed-0 joint model's export summary for each autopilot format.
+void PrintExports(const ThermalModel& joint) {
+  ExportOptions eo;
+  eo.counts_per_si = {256.0 / kStandardGravity, 14.375 * kDegPerRad};
+  for (ExportFormat f : {ExportFormat::kPx4, ExportFormat::kArduPilot}) {
+    eo.format = f;
+    ExportSummary es;
+    FormatExport(joint, eo, &es);
+    std::printf("seed 0 joint model, %s\n", es.BriefReport().c_str());
+  }
+}
+
+// Error curves and bands, their ratio to the oracle's, and the paired
+// joint - two-stage difference.
+void PrintCurves(const Args& a, const StudyResults& r) {
   std::printf(
       "\nerror curve = RMS over seeds and the 6 inputs at each temperature; band = the "
       "model's propagated 1-sigma, same RMS\n");
-  PrintTable("two-stage", two);
-  PrintTable("joint", joint);
-  PrintTable("oracle", oracle);
-  if (a.reference_free) PrintTable("ref-free joint", free);
+  PrintTable("two-stage", r.two);
+  PrintTable("joint", r.joint);
+  PrintTable("oracle", r.oracle);
+  if (a.reference_free) PrintTable("ref-free joint", r.free);
   std::printf(
       "\nerror curve against the noise-only curve (the oracle's: true orders, joint, same "
       "data); target ratio <= 1.2\n");
-  PrintNoiseRatio("two-stage", two, oracle);
-  PrintNoiseRatio("joint", joint, oracle);
-  PrintNoiseRatio("oracle two-stage", oracle_two, oracle);
+  PrintNoiseRatio("two-stage", r.two, r.oracle);
+  PrintNoiseRatio("joint", r.joint, r.oracle);
+  PrintNoiseRatio("oracle two-stage", r.oracle_two, r.oracle);
   for (Sensor s : kSensors) {
     const int si = static_cast<int>(s);
-    const double mean = d_sum[si] / a.seeds;
-    const double se = std::sqrt(std::max(0.0, d_sq[si] / a.seeds - mean * mean) / a.seeds);
+    const double mean = r.d_sum[si] / a.seeds;
+    const double se = std::sqrt(std::max(0.0, r.d_sq[si] / a.seeds - mean * mean) / a.seeds);
     const double f = Display(s) * Display(s);
     std::printf(
         "%s: mean (joint - two-stage) squared RMS error over axes %.4g +- %.4g %s^2 "
         "(negative: joint better)\n",
         SensorName(s), mean * f, se * f, s == Sensor::kAccel ? "mg" : "(deg/s)");
   }
+}
+
+// RMS parameter errors at kParamTemps, and per sensor how many of them the
+// joint refinement makes worse than the two-stage fit.
+void PrintParamErrors(const Args& a, const StudyResults& r) {
   std::printf(
       "\nRMS parameter error over seeds, two-stage / joint / oracle (k: ppm, b: mg or deg/s, "
       "alpha: urad)\n  %-5s %-9s",
@@ -315,44 +351,74 @@ int Main(int argc, char** argv) {
     for (int i = 0; i < kNumParams; ++i) {
       std::printf("  %-5s %-9s", SensorName(s), ParamNames()[i]);
       for (size_t t = 0; t < kParamTemps.size(); ++t) {
-        std::printf(" | %9.4g %9.4g %9.4g", std::sqrt(p_two.sq[si][i][t] / n),
-                    std::sqrt(p_joint.sq[si][i][t] / n), std::sqrt(p_oracle.sq[si][i][t] / n));
+        std::printf(" | %9.4g %9.4g %9.4g", std::sqrt(r.p_two.sq[si][i][t] / n),
+                    std::sqrt(r.p_joint.sq[si][i][t] / n), std::sqrt(r.p_oracle.sq[si][i][t] / n));
       }
       std::printf("\n");
     }
   }
-  // Summary: parameters whose joint RMS error exceeds the two-stage's.
   for (Sensor s : kSensors) {
     const int si = static_cast<int>(s);
     int worse = 0, cells = 0;
     double worst = 0;
     for (int i = 0; i < kNumParams; ++i) {
       for (size_t t = 0; t < kParamTemps.size(); ++t) {
-        if (p_two.sq[si][i][t] == 0) continue;
-        const double r = std::sqrt(p_joint.sq[si][i][t] / p_two.sq[si][i][t]);
+        if (r.p_two.sq[si][i][t] == 0) continue;
+        const double ratio = std::sqrt(r.p_joint.sq[si][i][t] / r.p_two.sq[si][i][t]);
         ++cells;
-        if (r > 1) ++worse;
-        worst = std::max(worst, r);
+        if (ratio > 1) ++worse;
+        worst = std::max(worst, ratio);
       }
     }
     std::printf("%s: joint/two-stage RMS parameter error > 1 in %d of %d cells, largest %.3f\n",
                 SensorName(s), worse, cells, worst);
   }
-  std::printf("\njoint refinement median %.3f s per sweep (oracle %.3f s)", Median(t_joint),
-              Median(t_oracle));
-  if (a.reference_free) std::printf(", reference-free median %.3f s per sweep", Median(t_free));
+}
+
+// Median refinement times, then the mean leave-one-out RMS and orders of
+// every parameter next to its true order.
+void PrintTimesAndOrders(const Args& a, const StudyResults& r) {
+  std::printf("\njoint refinement median %.3f s per sweep (oracle %.3f s)", Median(r.t_joint),
+              Median(r.t_oracle));
+  if (a.reference_free) std::printf(", reference-free median %.3f s per sweep", Median(r.t_free));
   std::printf(
       "\n\nleave-one-plateau-out prediction RMS per parameter (two-stage, mean over seeds; "
       "mean order; joint mean order; true order)\n");
   const auto true_orders =
       TrueOrders(testing::SimulateSweep(a.unit, 1000, testing::TenPlateaus(), 2).truth);
   for (Sensor s : kSensors) {
+    const int si = static_cast<int>(s);
     for (int i = 0; i < kNumParams; ++i) {
       std::printf("  %-5s %-9s %.4g  (order %.2f; joint %.2f; true %d)\n", SensorName(s),
-                  ParamNames()[i], loo[static_cast<int>(s)][i], order_sum[static_cast<int>(s)][i],
-                  joint_order_sum[static_cast<int>(s)][i], true_orders[static_cast<int>(s)][i]);
+                  ParamNames()[i], r.loo[si][i], r.order_sum[si][i], r.joint_order_sum[si][i],
+                  true_orders[si][i]);
     }
   }
+}
+
+int Main(int argc, char** argv) {
+  Args a;
+  if (!ParseArgs(argc, argv, &a)) return 2;
+  ThermalOptions to = TwoStageOptions(a);
+  std::printf(
+      "scenario %s, criterion %s, joint %s, %d seeds from offset %d, unit %llu, %d samples per "
+      "pose\n",
+      a.scenario.c_str(), a.criterion.c_str(), a.selection.c_str(), a.seeds, a.seed_offset,
+      static_cast<unsigned long long>(a.unit), a.samples);
+  JointOptions jo;
+  if (!JointOptionsFor(a.selection, &jo)) {
+    std::fprintf(stderr, "unknown --selection %s\n", a.selection.c_str());
+    return 2;
+  }
+  StudyResults r;
+  for (int seed = 0; seed < a.seeds; ++seed) {
+    const SeedModels m = RunSeed(a, jo, seed, &to);
+    Accumulate(m, a.seeds, &r);
+    if (seed == 0) PrintExports(m.joint);
+  }
+  PrintCurves(a, r);
+  PrintParamErrors(a, r);
+  PrintTimesAndOrders(a, r);
   return 0;
 }
 
