@@ -77,7 +77,7 @@ void Add(const DbArgs& a) {
   r.profile = !a.fleet.sensor_profile.empty() ? a.fleet.sensor_profile
               : plateaus                      ? plateaus->sensor_profile
                                               : "";
-  r.method = model.method;
+  r.method = ModelMethodName(model.method);
   r.verdict =
       UnitVerdict(a, model, fit ? &*fit : nullptr, plateaus ? &*plateaus : nullptr, r.profile);
   r.t_ref_c = model.t_ref_c;
