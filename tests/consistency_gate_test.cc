@@ -40,7 +40,7 @@ FitArtifact SimulateAndFit(const TempDir& tmp, const std::string& effect, int se
   EXPECT_EQ(ingest.exit_code, 0) << ingest.err;
   const CommandResult fit = RunChambercal("fit " + d + "/plateaus.json -o " + d + "/fit.json");
   EXPECT_EQ(fit.exit_code, 0) << fit.err;
-  return ReadFit(tmp / "fit.json");
+  return ReadFit(tmp.File("fit.json"));
 }
 
 // thermal refuses the fit (exit 3, naming the gate and the override); with
