@@ -8,14 +8,15 @@
 //   for 0 and 2, (byte >> 2) % 4 picks the delimiter: ',', tab, ';', ','
 //   byte >= 0xf0   the second read uses two parser threads (1 input in 16:
 //                  starting threads costs ten times a small parse)
-// The file is read twice: with 8 kB blocks on the calling thread (the
-// reference), and with the smallest block (4096 bytes, so inputs of a few kB
-// cross block boundaries), on two parser threads when asked. Properties:
+// The file is read twice: with 8 kB blocks on the calling thread and the
+// portable parser (the reference), and with the smallest block (4096 bytes,
+// so inputs of a few kB cross block boundaries) and the fastest parser the CPU
+// has (ingest/parse_block.h), on two parser threads when asked. Properties:
 //   - every failure is a kInput error naming the file on one line (a damaged
 //     or truncated gzip stream included);
 //   - both reads return the same rows (every value, pose and absolute line
-//     number) and fail with the same message: neither the block size nor the
-//     thread count changes the result;
+//     number) and fail with the same message: neither the block size, the
+//     thread count nor the parser changes the result;
 //   - no sanitizer report.
 #include <sys/mman.h>
 #include <unistd.h>
@@ -108,8 +109,10 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   }
   a.threads = 1;
   a.block_bytes = 1 << 13;
+  a.portable_parser = true;
   LogReaderOptions b = a;
   b.block_bytes = 4096;
+  b.portable_parser = false;
   b.threads = mode >= 0xf0 ? 2 : 1;
 
   const Outcome ra = ReadAll(path, a);
@@ -117,12 +120,12 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   ::close(fd);
 
   if (ra.error != rb.error) {
-    fuzz::Fail("block size / threads change the error:\n  " + ra.error + "\n  " + rb.error);
+    fuzz::Fail("block size / threads / parser change the error:\n  " + ra.error + "\n  " + rb.error);
   }
-  if (ra.rows.size() != rb.rows.size()) fuzz::Fail("block size / threads change the row count");
+  if (ra.rows.size() != rb.rows.size()) fuzz::Fail("block size / threads / parser change the row count");
   for (size_t i = 0; i < ra.rows.size(); ++i) {
     if (!SameRow(ra.rows[i], rb.rows[i]) || ra.lines[i] != rb.lines[i]) {
-      fuzz::Fail("block size / threads change row " + std::to_string(i));
+      fuzz::Fail("block size / threads / parser change row " + std::to_string(i));
     }
   }
   return 0;
