@@ -437,10 +437,9 @@ class RestTracker {
       CloseRest(true);
       return;
     }
-    // A rest is isothermal: it restarts when the temperature has moved.
-    if (rest_.active && has_temp_ && std::abs(temp - rest_temp0_) > o_.plateau.edge_tolerance_c) {
-      CloseRest(false);
-    }
+    // A rest is isothermal: it restarts when a window's temperature has
+    // moved (checked as each window ends, before its checkpoint).
+    if (rest_.active && rest_phase_ == 0 && has_temp_ && TemperatureMoved()) CloseRest(false);
     if (!rest_.active) {
       rest_ = RunAcc{};
       rest_.diagonal_only = true;  // the rests' covariance enters through its trace only
@@ -469,6 +468,26 @@ class RestTracker {
     rest_fit_[1] += dy;
     rest_fit_[2] += dt * dt;
     rest_fit_[3] += dt * dy;
+  }
+
+  // True when the mean temperature of the window just ended differs from
+  // the mean of the rest before it by more than edge_tolerance_c / 2 (so a
+  // rest in a ramp spans about edge_tolerance_c). Means, not single rows,
+  // and the rest's mean, not its first row: a rest that began in the tail
+  // of a ramp takes the level of the soak after it as the soak's rows come
+  // to outnumber the tail's (within a few windows), and from then on a
+  // clean soak is cut only by a window mean straying almost
+  // edge_tolerance_c / 2 (40 sigma for 1 s of 50 rows with 0.02 deg C
+  // noise). A row against the rest's first row, which may lie in the ramp,
+  // cut soaks at a 3-sigma row of temperature noise.
+  bool TemperatureMoved() const {
+    const RestCheckpoint& before = rest_ckpt_[1];  // one window ago
+    if (before.acc.n == 0) return false;
+    const double m = static_cast<double>(before.acc.n);
+    const double w = static_cast<double>(rest_.n - before.acc.n);
+    // |window sum / w - sum before / m| > h, without the divisions.
+    const double h = 0.5 * o_.plateau.edge_tolerance_c;
+    return std::abs((rest_fit_[1] - before.fit[1]) * m - before.fit[1] * w) > h * w * m;
   }
 
   // Ends the current rest; `rollback` drops its last window or two (the rest

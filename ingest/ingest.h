@@ -141,7 +141,9 @@ struct IngestOptions {
   // Pose-column logs: rests labelled -1 (e.g. the soak before the first
   // pose) are static intervals too. They are found with the detector's
   // window, factor and quantile on a trailing window (floor from the rows so
-  // far), must last detector.min_duration_s, and qualify for the plateau's
+  // far), restart when the mean temperature of a window differs from the
+  // rest's mean before it by more than plateau.edge_tolerance_c / 2, must
+  // last detector.min_duration_s, and qualify for the plateau's
   // noise statistics when their accelerometer and gyroscope variances are at
   // most rest_variance_factor x the median of the plateau's static pose runs
   // and their gyroscope mean lies within rest_gyro_sigmas sample standard

@@ -39,6 +39,24 @@ std::string PlanFile(const TempDir& dir) {
   return path;
 }
 
+// The shortest noise interval [s] the soak (labelled -1) before a plateau's
+// poses gives in a MakeSweep log: the soak and the move before the first
+// pose, less 7 detector windows (w = 1 s). The rest ends one or two windows
+// before the pose (the rollback before motion) and starts at most 5 windows
+// into the soak: in the first soak the noise floor needs 4 windows of values
+// after the first full window; after a ramp (5 deg C/min) the rest holds up
+// to 4 windows of its tail (a window in a ramp lies 0.083 deg C k / 2 from
+// the mean of the k - 1 before, more than edge_tolerance_c / 2 = 0.125 from
+// k = 4 on, 12 sigma) and may restart until the soak outweighs the tail,
+// 3.3 s into the soak (later, a window mean would have to stray 9 sigma
+// with 0.02 deg C noise: < 1e-18 per window). Shorter only when a window of
+// the soak looks like motion, its variance norm above 4 x the 10 % quantile
+// (an axis's chi^2_49 > 167, 7.5 sigma: < 1e-13 per window and axis): the
+// false-failure probability is below 1e-7 for the ~1e5 windows of a sweep.
+double SoakNoiseLowerBound(const SweepOptions& so) {
+  return so.soak_s + so.move_s - 7 * IngestOptions().detector.window_s;
+}
+
 // The artifact without the file list (which names the inputs).
 std::string Canonical(PlateausArtifact a) {
   a.summary.files.clear();
@@ -92,7 +110,7 @@ TEST(Ingest, KnownPosesOnASyntheticSweep) {
     }
     // Noise from the 150 s soak (labelled -1), the longest static interval.
     ASSERT_TRUE(pl.noise.has_value());
-    EXPECT_GT(pl.noise->t_end_s - pl.noise->t_start_s, 100);
+    EXPECT_GT(pl.noise->t_end_s - pl.noise->t_start_s, SoakNoiseLowerBound(so)) << p;
     EXPECT_LT(pl.noise->t_end_s, pl.poses.front().t_start_s);
     // Density sigma_total / sqrt(rate); tolerance of the tau = 1 s point,
     // 4 / sqrt(2 (K - 1)) with K clusters of 1 s in the interval.
@@ -173,6 +191,26 @@ TEST(Ingest, LongRestIsAveragedIntoBoundedAllanBuffer) {
     EXPECT_NEAR(a.sensor[0].white_noise_density[i] / density, 1.0, tol) << i;
     EXPECT_NEAR(b.sensor[0].white_noise_density[i] / density, 1.0, tol) << i;
   }
+}
+
+// A noisy temperature reading (0.06 deg C, 3 x the sweep's) does not cut
+// the soak: the rest compares window means (0.0085 deg C) with the rest's
+// mean, restarting at 0.125 deg C, 10 sigma or more; a row against the
+// rest's first row (0.085 deg C) would pass 0.25 deg C every few hundred
+// rows.
+TEST(Ingest, NoisyTemperatureDoesNotCutTheSoak) {
+  TempDir dir;
+  SweepOptions so;
+  so.plateaus_c = {20};
+  so.temp_noise_c = 0.06;
+  WriteText(dir.File("sweep.csv"), MakeSweep(so));
+  IngestStageSummary summary;
+  const PlateausArtifact a = Ingest(Defaults(), {dir.File("sweep.csv")}, PlanFile(dir), &summary);
+  ASSERT_EQ(a.plateaus.size(), 1u);
+  const Plateau& pl = a.plateaus[0];
+  ASSERT_TRUE(pl.noise.has_value());
+  EXPECT_GT(pl.noise->t_end_s - pl.noise->t_start_s, SoakNoiseLowerBound(so));
+  EXPECT_LT(pl.noise->t_end_s, pl.poses.front().t_start_s);
 }
 
 // A run's Allan buffer is reused by the next run: nothing of the run before
