@@ -8,6 +8,7 @@ add_library(chambercal_core
   pose_plan.cc
   profile.cc
   sensor_model.cc
+  statistics.cc
   text_util.cc
 )
 target_include_directories(chambercal_core PUBLIC ${PROJECT_SOURCE_DIR})

@@ -23,6 +23,7 @@
 #include <vector>
 
 #include "core/artifacts.h"
+#include "core/statistics.h"  // ChiSquareUpperTail
 #include "fit/static_fit.h"
 
 namespace chambercal {
@@ -36,15 +37,6 @@ struct ConsistencyOptions {
   // How many poses SensorFit::worst_poses lists (largest t2 first).
   int worst_poses = 3;
 };
-
-// Regularized upper incomplete gamma function Q(a, x) = Gamma(a, x) / Gamma(a)
-// for a > 0, x >= 0: series for P = 1 - Q when x < a + 1, Lentz's continued
-// fraction for Q otherwise (Numerical Recipes 6.2), relative accuracy ~1e-14
-// and no loss for tiny Q.
-double RegularizedGammaQ(double a, double x);
-
-// P(X >= chi2) for X chi-square distributed with dof degrees of freedom.
-double ChiSquareUpperTail(double chi2, int dof);
 
 // Studentized leave-one-out statistic of every pose of a known-orientation
 // fit (train and test). With whitened residual e_i = W_i (y_i - f_i(theta)),

@@ -14,6 +14,8 @@
 #include <algorithm>
 #include <string>
 
+#include "core/statistics.h"
+
 namespace chambercal::testing {
 
 // The fixed seed `fixed`, or, when CHAMBERCAL_TEST_SEED is set, a seed mixed
@@ -28,51 +30,15 @@ inline uint64_t TestSeed(uint64_t fixed) {
   return z ^ (z >> 31);
 }
 
-// Regularised incomplete gamma functions P(a, x) and Q(a, x) = 1 - P(a, x):
-// the series for x < a + 1, the continued fraction (modified Lentz)
-// otherwise, each tail computed without cancellation; relative accuracy
-// ~1e-14 (Numerical Recipes 6.2).
-inline double GammaSeriesP(double a, double x) {
-  double term = 1 / a, sum = term;
-  for (int n = 1; n < 100000 && std::abs(term) > 1e-17 * sum; ++n) {
-    term *= x / (a + n);
-    sum += term;
-  }
-  return sum * std::exp(a * std::log(x) - x - std::lgamma(a));
-}
-inline double GammaFractionQ(double a, double x) {
-  const double tiny = 1e-300;
-  double b = x + 1 - a, c = 1 / tiny, d = 1 / b, h = d;
-  for (int i = 1; i < 100000; ++i) {
-    const double an = -i * (i - a);
-    b += 2;
-    d = an * d + b;
-    if (std::abs(d) < tiny) d = tiny;
-    c = b + an / c;
-    if (std::abs(c) < tiny) c = tiny;
-    d = 1 / d;
-    const double delta = d * c;
-    h *= delta;
-    if (std::abs(delta - 1) < 1e-16) break;
-  }
-  return h * std::exp(a * std::log(x) - x - std::lgamma(a));
-}
-inline double GammaP(double a, double x) {
-  if (x <= 0) return 0;
-  return x < a + 1 ? GammaSeriesP(a, x) : 1 - GammaFractionQ(a, x);
-}
-inline double GammaQ(double a, double x) {
-  if (x <= 0) return 1;
-  return x < a + 1 ? 1 - GammaSeriesP(a, x) : GammaFractionQ(a, x);
-}
-
 // x with P(chi2_dof <= x) = p (lower) or P(chi2_dof > x) = p (upper), by
-// bisection on the exact tail: accurate to ~1e-12 relative.
+// bisection on the regularised incomplete gamma functions of
+// core/statistics.h (tested against closed forms in fit/consistency_test.cc):
+// accurate to ~1e-12 relative.
 inline double ChiSquareLowerQuantile(double p, double dof) {
   double lo = 0, hi = dof + 100 * std::sqrt(2 * dof) + 100;
   for (int i = 0; i < 200; ++i) {
     const double mid = 0.5 * (lo + hi);
-    (GammaP(dof / 2, mid / 2) < p ? lo : hi) = mid;
+    (RegularizedGammaP(dof / 2, mid / 2) < p ? lo : hi) = mid;
   }
   return 0.5 * (lo + hi);
 }
@@ -80,7 +46,7 @@ inline double ChiSquareUpperQuantile(double p, double dof) {
   double lo = 0, hi = dof + 100 * std::sqrt(2 * dof) + 100;
   for (int i = 0; i < 200; ++i) {
     const double mid = 0.5 * (lo + hi);
-    (GammaQ(dof / 2, mid / 2) > p ? lo : hi) = mid;
+    (RegularizedGammaQ(dof / 2, mid / 2) > p ? lo : hi) = mid;
   }
   return 0.5 * (lo + hi);
 }
