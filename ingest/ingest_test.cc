@@ -224,6 +224,7 @@ TEST(Ingest, NoisyTemperatureDoesNotCutTheSoak) {
   SweepOptions so;
   so.plateaus_c = {20};
   so.temp_noise_c = 0.06;
+  so.seed = static_cast<unsigned>(chambercal::testing::TestSeed(so.seed));
   WriteText(dir.File("sweep.csv"), MakeSweep(so));
   IngestStageSummary summary;
   const PlateausArtifact a = Ingest(Defaults(), {dir.File("sweep.csv")}, PlanFile(dir), &summary);
