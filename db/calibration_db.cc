@@ -153,7 +153,8 @@ CalibrationDb::CalibrationDb(const std::string& path, int schema_version, int bu
     // WAL: readers do not block the writer, and a killed writer's
     // uncommitted transaction is never seen (its frames lack a commit
     // record). FULL sync: a committed record also survives a power loss.
-    Exec("PRAGMA journal_mode = WAL; PRAGMA synchronous = FULL; PRAGMA foreign_keys = ON;");
+    SetWalMode(busy_timeout_ms);
+    Exec("PRAGMA synchronous = FULL; PRAGMA foreign_keys = ON;");
     Migrate(schema_version);
   } catch (...) {
     sqlite3_close(db_);
@@ -162,6 +163,21 @@ CalibrationDb::CalibrationDb(const std::string& path, int schema_version, int bu
 }
 
 CalibrationDb::~CalibrationDb() { sqlite3_close(db_); }
+
+// Switching a new database to WAL needs the file to itself, and SQLite answers
+// SQLITE_BUSY there without calling the busy handler while another process
+// opens it too (as parallel make jobs do): retry until the busy timeout.
+void CalibrationDb::SetWalMode(int busy_timeout_ms) {
+  for (int waited_ms = 0;; waited_ms += 10) {
+    const int rc = sqlite3_exec(db_, "PRAGMA journal_mode = WAL", nullptr, nullptr, nullptr);
+    if (rc == SQLITE_OK) return;
+    if ((rc & 0xff) != SQLITE_BUSY || waited_ms >= busy_timeout_ms) {
+      Exec("PRAGMA journal_mode = WAL");  // throws with SQLite's message
+      return;
+    }
+    sqlite3_sleep(10);
+  }
+}
 
 void CalibrationDb::Exec(const std::string& sql) {
   char* err = nullptr;

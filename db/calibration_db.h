@@ -93,6 +93,7 @@ class CalibrationDb {
   std::string CheckConsistency();
 
  private:
+  void SetWalMode(int busy_timeout_ms);
   void Exec(const std::string& sql);
   void Migrate(int target);
   std::vector<Figure> Figures(long long id);

@@ -1,5 +1,6 @@
 #include "db/calibration_db.h"
 
+#include <cstdio>
 #include <gtest/gtest.h>
 #include <signal.h>
 #include <sqlite3.h>
@@ -166,7 +167,8 @@ TEST(CalibrationDb, ConcurrentWriters) {
           db.Add(Record(unit, "2026-01-" + std::to_string(10 + i), i),
                  unit + "/" + std::to_string(i));
         }
-      } catch (...) {
+      } catch (const std::exception& e) {
+        std::fprintf(stderr, "writer %d: %s\n", w, e.what());
         rc = 1;
       }
       ::_exit(rc);
