@@ -96,6 +96,13 @@ void ResolveProfile(const IngestOptions& o, ResolvedInputs* in) {
     if (const std::string* v = Meta(in->first.metadata, "sensor")) name = *v;
   }
   if (name.empty()) return;
+  // The log's '# sensor:' line names a profile of the profiles folder; a path
+  // there would make the log choose which file ingest opens.
+  if (o.profile.empty() && name.find('/') != std::string::npos) {
+    ThrowInput({in->first.path, 0, 0},
+               "metadata 'sensor': '" + name + "' is not a profile name (it contains '/')",
+               "name a profile of the profiles folder, or give a profile file with --profile");
+  }
   const std::string dir = o.profiles_dir.empty() ? DefaultProfilesDir() : o.profiles_dir;
   try {
     in->r.profile = LoadProfile(name, dir);

@@ -502,6 +502,19 @@ TEST(IngestErrors, PoseNotInPlanNamesFileLineAndColumn) {
   EXPECT_EQ(e.find("WRONG"), std::string::npos) << e;
 }
 
+// A '# sensor:' line names a profile, never a file: a path there is bad data in
+// the log (found by the ingest fuzzer, which saw it reported as an I/O error).
+TEST(IngestErrors, SensorMetadataIsAProfileNameNotAPath) {
+  TempDir dir;
+  WriteText(dir.File("a.csv"),
+            "# sensor: adxl345_itg32/0\nt,temp_c,ax,ay,az,gx,gy,gz\n0,25,1,2,3,4,5,6\n");
+  IngestOptions o = Defaults();
+  ASSERT_TRUE(o.profile.empty());
+  o.rate_hz = 100;
+  ExpectError([&] { Ingest(o, {dir.File("a.csv")}, "", nullptr); }, ErrorKind::kInput,
+              {"metadata 'sensor': 'adxl345_itg32/0' is not a profile name", "--profile"});
+}
+
 TEST(IngestErrors, TimeMustIncrease) {
   TempDir dir;
   WriteText(dir.File("a.csv"),
