@@ -7,11 +7,11 @@
 #include <random>
 
 #include "core/pose_plan.h"
+#include "fit/testing/synthetic.h"
 
 namespace chambercal {
 namespace {
 
-constexpr double kG = 9.80665;
 
 // Reference values from closed forms that do not use the incomplete gamma
 // function: Q(1/2, x/2) = erfc(sqrt(x/2)) (1 dof), Q(3/2, x/2) =
@@ -49,35 +49,6 @@ TEST(Consistency, ChiSquareTailMatchesClosedForms) {
   EXPECT_NEAR(ChiSquareUpperTail(1000, 2) / std::exp(-500.0), 1.0, 1e-10);
 }
 
-SensorParams TruthAccel() {
-  SensorParams p;
-  p.k = Eigen::Vector3d(26.3, 25.9, 26.1);
-  p.b = Eigen::Vector3d(4.0, -3.0, 9.0);
-  p.alpha << 0.004, -0.006, 0.003, 0.008, -0.002, 0.005;
-  return p;
-}
-
-// Pose means with exactly known noise (sample covariance sigma^2 I, as if
-// measured without error), so that chi2 is exactly chi-square(3 n - 12).
-std::vector<PoseObservation> Observe(const PosePlan& plan, double sigma, int n,
-                                     std::mt19937_64& rng) {
-  std::normal_distribution<double> normal(0, 1);
-  const SensorParams truth = TruthAccel();
-  std::vector<PoseObservation> out;
-  for (const Pose& pose : plan.poses) {
-    PoseObservation o;
-    o.pose = pose.id;
-    o.s_true_si = kG * pose.up;
-    o.mean = truth.Predict(o.s_true_si);
-    for (int i = 0; i < 3; ++i) o.mean[i] += sigma / std::sqrt(n) * normal(rng);
-    o.sample_cov = sigma * sigma * Eigen::Matrix3d::Identity();
-    o.n_samples = n;
-    o.train = pose.id % 2 == 0;
-    out.push_back(o);
-  }
-  return out;
-}
-
 SensorFit FitAndCheck(const std::vector<PoseObservation>& obs) {
   StaticFitOptions o;
   o.variance_floor = 0;
@@ -94,7 +65,7 @@ SensorFit FitAndCheck(const std::vector<PoseObservation>& obs) {
 // data, equal up to the solver's tolerance.
 TEST(Consistency, StudentizedResidualEqualsBruteForceLeaveOneOut) {
   std::mt19937_64 rng(3);
-  const std::vector<PoseObservation> obs = Observe(DefaultPosePlan(100), 0.8, 400, rng);
+  const std::vector<PoseObservation> obs = testing::ObservePoses(testing::ExampleAccel(), DefaultPosePlan(100), 0.8, 400, rng);
   StaticFitOptions o;
   o.variance_floor = 0;
   const SensorFit fit = FitStaticSensor(o, Sensor::kAccel, obs, std::nullopt, std::nullopt).fit;
@@ -124,7 +95,7 @@ TEST(Consistency, CleanFitsPassTheGate) {
   std::mt19937_64 rng(11);
   double sum = 0;
   for (int trial = 0; trial < 100; ++trial) {
-    const SensorFit fit = FitAndCheck(Observe(DefaultPosePlan(100), 0.8, 400, rng));
+    const SensorFit fit = FitAndCheck(testing::ObservePoses(testing::ExampleAccel(), DefaultPosePlan(100), 0.8, 400, rng));
     ASSERT_EQ(fit.dof, 30);
     EXPECT_EQ(fit.status, "converged") << ConsistencyText(fit);
     EXPECT_GE(fit.p_value, 0);
@@ -142,7 +113,7 @@ TEST(Consistency, CleanFitsPassTheGate) {
 // cannot swap by chance.
 TEST(Consistency, MislabelledPoseTripsTheGateAndIsNamed) {
   std::mt19937_64 rng(5);
-  std::vector<PoseObservation> obs = Observe(DefaultPosePlan(100), 0.8, 400, rng);
+  std::vector<PoseObservation> obs = testing::ObservePoses(testing::ExampleAccel(), DefaultPosePlan(100), 0.8, 400, rng);
   PoseObservation& bad = obs[12];  // corner (+1, +1, +1), a training pose
   ASSERT_TRUE(bad.train);
   const Eigen::Vector3d axis = Eigen::Vector3d(1, -1, 0).normalized();

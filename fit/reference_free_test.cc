@@ -18,15 +18,6 @@ using testing::SyntheticOptions;
 
 constexpr double kG = 9.80665;
 
-// ADXL345-like accelerometer (counts per m/s^2) and ITG-3200-like gyroscope
-// (counts per rad/s), all six misalignments non-zero (platform frame).
-SensorParams TruthAccel() {
-  SensorParams p;
-  p.k = Eigen::Vector3d(26.3, 25.9, 26.1);
-  p.b = Eigen::Vector3d(4.0, -3.0, 9.0);
-  p.alpha << 0.004, -0.006, 0.003, 0.008, -0.002, 0.005;
-  return p;
-}
 SensorParams TruthGyro() {
   SensorParams p;
   p.k = Eigen::Vector3d(830.1, 815.7, 826.4);
@@ -58,17 +49,17 @@ SyntheticOptions ExactOptions() {
 
 // Truth in the accelerometer's gauge frame: what the fit must return.
 std::array<SensorParams, 2> GaugeTruth() {
-  const Eigen::Matrix3d r = AccelGaugeFromPlatform(TruthAccel());
-  return {InFrame(TruthAccel(), r), InFrame(TruthGyro(), r)};
+  const Eigen::Matrix3d r = AccelGaugeFromPlatform(testing::ExampleAccel());
+  return {InFrame(testing::ExampleAccel(), r), InFrame(TruthGyro(), r)};
 }
 
 TEST(ReferenceFree, GaugeFrameHasTheStatedZeros) {
   const auto truth = GaugeTruth();
   for (int i : kAccelGaugeFixed) EXPECT_NEAR(truth[0].alpha[i - kAlphaXY], 0, 1e-15);
   // The model is unchanged up to the rotation of its input.
-  const Eigen::Matrix3d r = AccelGaugeFromPlatform(TruthAccel());
+  const Eigen::Matrix3d r = AccelGaugeFromPlatform(testing::ExampleAccel());
   const Eigen::Vector3d s(1.0, -2.0, 9.0);
-  EXPECT_LT((truth[0].Predict(r * s) - TruthAccel().Predict(s)).norm(), 1e-12);
+  EXPECT_LT((truth[0].Predict(r * s) - testing::ExampleAccel().Predict(s)).norm(), 1e-12);
   EXPECT_LT((truth[1].Predict(r * s) - TruthGyro().Predict(s)).norm(), 1e-10);
 }
 
@@ -77,7 +68,7 @@ TEST(ReferenceFree, GaugeFrameHasTheStatedZeros) {
 // (relative ~ (1/L)^4 for L ~ 100-200 samples per turn, < 1e-8).
 TEST(ReferenceFree, RecoversExactParametersWithAndWithoutNominal) {
   const auto orient = OrientationsFromPlan(DefaultPosePlan(100), 3);
-  const auto sim = SimulateReferenceFree(TruthAccel(), TruthGyro(), orient, ExactOptions(), 1);
+  const auto sim = SimulateReferenceFree(testing::ExampleAccel(), TruthGyro(), orient, ExactOptions(), 1);
   const auto truth = GaugeTruth();
   for (bool with_nominal : {true, false}) {
     const auto nominal = with_nominal ? Nominals() : std::array<std::optional<SensorParams>, 2>{};
@@ -101,7 +92,7 @@ TEST(ReferenceFree, RecoversExactParametersWithAndWithoutNominal) {
 
 TEST(ReferenceFree, DerivativeCheckPasses) {
   const auto orient = OrientationsFromPlan(DefaultPosePlan(100), 4);
-  const auto sim = SimulateReferenceFree(TruthAccel(), TruthGyro(), orient, NoisyOptions(), 2);
+  const auto sim = SimulateReferenceFree(testing::ExampleAccel(), TruthGyro(), orient, NoisyOptions(), 2);
   StaticFitOptions o;
   o.solver.check_derivatives = true;
   const ReferenceFreeResult r =
@@ -116,7 +107,7 @@ TEST(ReferenceFree, DerivativeCheckPasses) {
 // same point they agree to rounding).
 TEST(ReferenceFree, NormBoundEqualsSchurComplementBound) {
   const auto orient = OrientationsFromPlan(DefaultPosePlan(100), 5);
-  const auto sim = SimulateReferenceFree(TruthAccel(), TruthGyro(), orient, ExactOptions(), 3);
+  const auto sim = SimulateReferenceFree(testing::ExampleAccel(), TruthGyro(), orient, ExactOptions(), 3);
   const SyntheticOptions so = NoisyOptions();
   const std::array<std::optional<Eigen::Matrix3d>, 2> noise = {
       Eigen::Matrix3d(so.accel_sigma.cwiseAbs2().asDiagonal()),
@@ -169,7 +160,7 @@ TEST(ReferenceFree, JointRefinementReachesItsBound) {
   ParamMatrix norm_bound;
   for (int t = 0; t < trials; ++t) {
     const auto sim =
-        SimulateReferenceFree(TruthAccel(), TruthGyro(), orient, so, testing::TestSeed(500) + t);
+        SimulateReferenceFree(testing::ExampleAccel(), TruthGyro(), orient, so, testing::TestSeed(500) + t);
     const ReferenceFreeResult rj =
         FitReferenceFree(StaticFitOptions{}, joint, sim.data, Nominals(), noise);
     const ReferenceFreeResult rs =
@@ -211,7 +202,7 @@ TEST(ReferenceFree, JointRefinementReachesItsBound) {
 TEST(ReferenceFree, RefusesTooFewStaticPoses) {
   PosePlan plan = DefaultPosePlan(100);
   plan.poses.resize(8);
-  const auto sim = SimulateReferenceFree(TruthAccel(), TruthGyro(), OrientationsFromPlan(plan, 1),
+  const auto sim = SimulateReferenceFree(testing::ExampleAccel(), TruthGyro(), OrientationsFromPlan(plan, 1),
                                          NoisyOptions(), 1);
   try {
     FitReferenceFree(StaticFitOptions{}, ReferenceFreeOptions{}, sim.data, Nominals(), {});
@@ -228,7 +219,7 @@ TEST(ReferenceFree, RefusesTooFewStaticPoses) {
 TEST(ReferenceFree, RefusesCoplanarUpVectorsNamingParameters) {
   std::vector<Eigen::Matrix3d> orient;
   for (int i = 0; i < 14; ++i) orient.push_back(ExpSO3(0.45 * i * Eigen::Vector3d::UnitX()));
-  const auto sim = SimulateReferenceFree(TruthAccel(), TruthGyro(), orient, NoisyOptions(), 1);
+  const auto sim = SimulateReferenceFree(testing::ExampleAccel(), TruthGyro(), orient, NoisyOptions(), 1);
   try {
     FitReferenceFree(StaticFitOptions{}, ReferenceFreeOptions{}, sim.data, Nominals(), {});
     FAIL() << "expected an observability error";
@@ -249,7 +240,7 @@ TEST(ReferenceFree, RefusesMotionsAboutOneAxisNamingParameters) {
   for (int i = 1; i <= 10; ++i) {
     orient.push_back(orient.back() * ExpSO3(0.5 * (i % 2 ? 1 : -1.3) * Eigen::Vector3d::UnitX()));
   }
-  auto sim = SimulateReferenceFree(TruthAccel(), TruthGyro(), orient, NoisyOptions(), 1);
+  auto sim = SimulateReferenceFree(testing::ExampleAccel(), TruthGyro(), orient, NoisyOptions(), 1);
   std::vector<MotionObservation> kept;
   for (auto& m : sim.data.motions) {
     if (m.from >= first_x - 1) kept.push_back(m);
@@ -272,9 +263,9 @@ TEST(ReferenceFree, RefusesMotionsAboutOneAxisNamingParameters) {
 // reported sigma of the truth, plain least squares does not.
 TEST(ReferenceFree, RobustLossRejectsAnOutlierPose) {
   const auto orient = OrientationsFromPlan(DefaultPosePlan(100), 6);
-  auto sim = SimulateReferenceFree(TruthAccel(), TruthGyro(), orient, NoisyOptions(), 9);
+  auto sim = SimulateReferenceFree(testing::ExampleAccel(), TruthGyro(), orient, NoisyOptions(), 9);
   const double sigma_mean = NoisyOptions().accel_sigma[0] / std::sqrt(400.0);
-  sim.data.statics[4].mean[0] += 60 * sigma_mean * sim.up[4].cwiseProduct(TruthAccel().k);
+  sim.data.statics[4].mean[0] += 60 * sigma_mean * sim.up[4].cwiseProduct(testing::ExampleAccel().k);
   const auto truth = GaugeTruth()[0].ToVector();
   StaticFitOptions o;
   const ReferenceFreeResult plain =
@@ -313,7 +304,7 @@ TEST(ReferenceFree, ReportedStdMatchesMonteCarloSpread) {
   const uint64_t seed = testing::TestSeed(100);
   for (int t = 0; t < trials; ++t) {
     const auto sim =
-        SimulateReferenceFree(TruthAccel(), TruthGyro(), orient, NoisyOptions(), seed + t);
+        SimulateReferenceFree(testing::ExampleAccel(), TruthGyro(), orient, NoisyOptions(), seed + t);
     const ReferenceFreeResult r =
         FitReferenceFree(StaticFitOptions{}, ReferenceFreeOptions{}, sim.data, Nominals(), {});
     for (int s = 0; s < 2; ++s) {

@@ -8,45 +8,17 @@
 #include "core/error.h"
 #include "core/pose_plan.h"
 #include "fit/robust_loss.h"
+#include "fit/testing/synthetic.h"
 #include "tests/stat_util.h"
 
 namespace chambercal {
 namespace {
 
-constexpr double kG = 9.80665;
-
-SensorParams TruthAccel() {
-  SensorParams p;
-  p.k = Eigen::Vector3d(26.3, 25.9, 26.1);
-  p.b = Eigen::Vector3d(4.0, -3.0, 9.0);
-  p.alpha << 0.004, -0.006, 0.003, 0.008, -0.002, 0.005;
-  return p;
-}
-
-// Pose means drawn from the model with white noise of per-sample std `sigma`
-// (counts) and n samples per pose: the mean's noise is sigma / sqrt(n).
-std::vector<PoseObservation> Observe(const SensorParams& truth, const PosePlan& plan, double sigma,
-                                     int n, std::mt19937_64& rng) {
-  std::normal_distribution<double> normal(0, 1);
-  std::vector<PoseObservation> out;
-  for (const Pose& pose : plan.poses) {
-    PoseObservation o;
-    o.pose = pose.id;
-    o.s_true_si = kG * pose.up;
-    o.mean = truth.Predict(o.s_true_si);
-    for (int i = 0; i < 3; ++i) o.mean[i] += sigma / std::sqrt(n) * normal(rng);
-    o.sample_cov = sigma * sigma * Eigen::Matrix3d::Identity();
-    o.n_samples = n;
-    o.train = pose.id % 2 == 0;
-    out.push_back(o);
-  }
-  return out;
-}
 
 TEST(StaticFit, RecoversExactParameters) {
   std::mt19937_64 rng(1);
-  const SensorParams truth = TruthAccel();
-  const auto obs = Observe(truth, DefaultPosePlan(100), 0.0, 100, rng);
+  const SensorParams truth = testing::ExampleAccel();
+  const auto obs = testing::ObservePoses(truth, DefaultPosePlan(100), 0.0, 100, rng);
   StaticFitOptions o;
   const StaticFitResult r = FitStaticSensor(o, Sensor::kAccel, obs, std::nullopt, std::nullopt);
   EXPECT_TRUE(r.fit.converged) << r.solver.BriefReport();
@@ -67,7 +39,7 @@ TEST(StaticFit, RecoversExactParameters) {
 // check a single variance off by 40 %.
 TEST(StaticFit, ReportedStdMatchesMonteCarloSpread) {
   std::mt19937_64 rng(testing::TestSeed(7));
-  const SensorParams truth = TruthAccel();
+  const SensorParams truth = testing::ExampleAccel();
   const PosePlan plan = DefaultPosePlan(100);
   const int trials = 400;
   ParamVector sum_z2 = ParamVector::Zero();
@@ -75,7 +47,7 @@ TEST(StaticFit, ReportedStdMatchesMonteCarloSpread) {
   StaticFitOptions o;
   o.variance_floor = 0;
   for (int t = 0; t < trials; ++t) {
-    const auto obs = Observe(truth, plan, 0.8, 200, rng);
+    const auto obs = testing::ObservePoses(truth, plan, 0.8, 200, rng);
     const StaticFitResult r = FitStaticSensor(o, Sensor::kAccel, obs, truth, std::nullopt);
     ASSERT_TRUE(r.fit.converged);
     const ParamVector e = r.fit.params - truth.ToVector();
@@ -101,7 +73,7 @@ TEST(StaticFit, RefusesCoplanarPosesNamingParameters) {
     p.up = Eigen::Vector3d(std::cos(a), std::sin(a), 0);
     plan.poses.push_back(p);
   }
-  const auto obs = Observe(TruthAccel(), plan, 0.5, 100, rng);
+  const auto obs = testing::ObservePoses(testing::ExampleAccel(), plan, 0.5, 100, rng);
   try {
     FitStaticSensor(StaticFitOptions{}, Sensor::kAccel, obs, std::nullopt, std::nullopt);
     FAIL() << "expected an observability error";
@@ -118,7 +90,7 @@ TEST(StaticFit, RefusesTooFewPoses) {
   std::mt19937_64 rng(1);
   PosePlan plan = DefaultPosePlan(100);
   plan.poses.resize(5);  // ids 0..4: three training poses
-  const auto obs = Observe(TruthAccel(), plan, 0.5, 100, rng);
+  const auto obs = testing::ObservePoses(testing::ExampleAccel(), plan, 0.5, 100, rng);
   try {
     FitStaticSensor(StaticFitOptions{}, Sensor::kAccel, obs, std::nullopt, std::nullopt);
     FAIL() << "expected an observability error";
@@ -137,7 +109,7 @@ TEST(StaticFit, RefusesSixPosesWithTheDefaultSplit) {
   std::mt19937_64 rng(2);
   PosePlan plan = DefaultPosePlan(100);
   plan.poses.resize(6);
-  auto obs = Observe(TruthAccel(), plan, 0.5, 100, rng);
+  auto obs = testing::ObservePoses(testing::ExampleAccel(), plan, 0.5, 100, rng);
   for (auto& o : obs) o.train = o.pose % 2 == 0;
   try {
     FitStaticSensor(StaticFitOptions{}, Sensor::kAccel, obs, std::nullopt, std::nullopt);
@@ -162,12 +134,12 @@ TEST(StaticFit, RefusesSixPosesWithTheDefaultSplit) {
 // > 75) = 5e-16 each, beyond the pull they get from the outlier (checked
 // without noise).
 TEST(StaticFit, RobustLossDownweightsAnOutlierPose) {
-  const SensorParams truth = TruthAccel();
+  const SensorParams truth = testing::ExampleAccel();
   const double sigma = 0.8, knock = 40 * sigma / std::sqrt(200.0);
   std::mt19937_64 rng(testing::TestSeed(12));
-  auto clean = Observe(truth, DefaultPosePlan(100), 0.0, 200, rng);
+  auto clean = testing::ObservePoses(truth, DefaultPosePlan(100), 0.0, 200, rng);
   for (auto& c : clean) c.sample_cov = sigma * sigma * Eigen::Matrix3d::Identity();
-  auto obs = Observe(truth, DefaultPosePlan(100), sigma, 200, rng);
+  auto obs = testing::ObservePoses(truth, DefaultPosePlan(100), sigma, 200, rng);
   clean[4].mean += Eigen::Vector3d(knock, 0, 0);  // pose 4 trains
   obs[4].mean += Eigen::Vector3d(knock, 0, 0);
   StaticFitOptions o;
@@ -212,7 +184,7 @@ TEST(StaticFit, RobustLossDownweightsAnOutlierPose) {
 
 TEST(StaticFit, DerivativeCheckPassesOnTheModel) {
   std::mt19937_64 rng(3);
-  const auto obs = Observe(TruthAccel(), DefaultPosePlan(100), 0.8, 200, rng);
+  const auto obs = testing::ObservePoses(testing::ExampleAccel(), DefaultPosePlan(100), 0.8, 200, rng);
   StaticFitOptions o;
   o.solver.check_derivatives = true;
   const StaticFitResult r = FitStaticSensor(o, Sensor::kAccel, obs, std::nullopt, std::nullopt);

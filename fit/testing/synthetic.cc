@@ -4,6 +4,7 @@
 #include <cmath>
 #include <random>
 
+#include "core/gravity.h"
 #include "fit/rotation.h"
 
 namespace chambercal::testing {
@@ -153,6 +154,32 @@ PlateausArtifact SimulateReferenceFreePlateaus(
   SyntheticPlateau s = SimulateReferenceFree(accel, gyro, world_from_platform, options, seed);
   a.plateaus.push_back(std::move(s.plateau));
   return a;
+}
+
+SensorParams ExampleAccel() {
+  SensorParams p;
+  p.k = Eigen::Vector3d(26.3, 25.9, 26.1);
+  p.b = Eigen::Vector3d(4.0, -3.0, 9.0);
+  p.alpha << 0.004, -0.006, 0.003, 0.008, -0.002, 0.005;
+  return p;
+}
+
+std::vector<PoseObservation> ObservePoses(const SensorParams& truth, const PosePlan& plan,
+                                          double sigma, int n, std::mt19937_64& rng) {
+  std::normal_distribution<double> normal(0, 1);
+  std::vector<PoseObservation> out;
+  for (const Pose& pose : plan.poses) {
+    PoseObservation o;
+    o.pose = pose.id;
+    o.s_true_si = kStandardGravity * pose.up;
+    o.mean = truth.Predict(o.s_true_si);
+    for (int i = 0; i < 3; ++i) o.mean[i] += sigma / std::sqrt(n) * normal(rng);
+    o.sample_cov = sigma * sigma * Eigen::Matrix3d::Identity();
+    o.n_samples = n;
+    o.train = pose.id % 2 == 0;
+    out.push_back(o);
+  }
+  return out;
 }
 
 }  // namespace chambercal::testing

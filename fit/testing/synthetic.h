@@ -15,12 +15,14 @@
 
 #include <Eigen/Core>
 #include <cstdint>
+#include <random>
 #include <vector>
 
 #include "core/artifacts.h"
 #include "core/pose_plan.h"
 #include "core/sensor_model.h"
 #include "fit/reference_free.h"
+#include "fit/static_fit.h"
 
 namespace chambercal::testing {
 
@@ -62,5 +64,15 @@ PlateausArtifact SimulateReferenceFreePlateaus(
     const SensorParams& accel, const SensorParams& gyro,
     const std::vector<Eigen::Matrix3d>& world_from_platform, const SyntheticOptions& options,
     uint64_t seed);
+
+// The accelerometer the fit tests calibrate (counts per m/s^2 of an ADXL345,
+// offsets of a few counts, misalignments of a few mrad).
+SensorParams ExampleAccel();
+
+// Pose means of `plan` drawn from `truth` with white noise of per-sample std
+// `sigma` (counts) and n samples per pose: the mean's noise is sigma / sqrt(n),
+// and the sample covariance is exactly sigma^2 I. Even pose ids train.
+std::vector<PoseObservation> ObservePoses(const SensorParams& truth, const PosePlan& plan,
+                                          double sigma, int n, std::mt19937_64& rng);
 
 }  // namespace chambercal::testing
