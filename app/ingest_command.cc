@@ -218,6 +218,10 @@ void AddSegmentationOptions(CLI::App* cmd, IngestArgs& a) {
   cmd->add_option("--static-min-s", o.detector.min_duration_s,
                   "detector: shortest static interval [s]")
       ->capture_default_str();
+  cmd->add_option("--static-max-rate-dps", o.max_static_rate_dps,
+                  "detector: an interval turning faster than this from the resting level (a "
+                  "rate-table spin) is motion, not static [deg/s]; 0: not checked")
+      ->capture_default_str();
   cmd->add_option("--match-angle-deg", o.max_match_angle_deg,
                   "detector: match intervals to plan poses within this angle [deg]")
       ->capture_default_str();

@@ -637,7 +637,9 @@ class Processor {
     const size_t window =
         static_cast<size_t>(std::max(3.0, std::round(o.detector.window_s * r.rate_hz)));
     if (r.detector) {
-      detector_.emplace(r.rate_hz, o.detector);
+      StaticDetectorOptions d = o.detector;
+      d.max_turn_rate = r.max_turn_rate;
+      detector_.emplace(r.rate_hz, d);
     } else if (o.noise_from_rests) {
       rests_feed_.Enable(o, r.has_temp, window, AllanCap(o));
     }
@@ -653,7 +655,11 @@ class Processor {
     interval_ = 0;
     motion_active_ = false;
     if (pass == 2 && detector_) {
-      intervals_ = detector_->Finish(&noise_floor_, &threshold_);
+      StaticDetection found = detector_->Finish();
+      intervals_ = std::move(found.intervals);
+      noise_floor_ = found.noise_floor;
+      threshold_ = found.threshold;
+      turning_ = found.turning;
     }
   }
   // A new file continues the sweep: only a time gap breaks runs there.
@@ -733,7 +739,7 @@ class Processor {
       }
     }
     if (detector && pass1) {
-      detector_->Add(row.t, row.v.data());
+      detector_->Add(row.t, row.v.data(), row.v.data() + 3);
       return;
     }
     bool saturated = false;
@@ -804,6 +810,7 @@ class Processor {
     res.mean_rate =
         period_n_ > 0 && period_sum_ > 0 ? static_cast<double>(period_n_) / period_sum_ : 0;
     res.intervals_found = intervals_.size();
+    res.intervals_turning = turning_;
     res.noise_floor = noise_floor_;
     res.threshold = threshold_;
     res.motion_dropped = motion_dropped_;
@@ -990,6 +997,7 @@ class Processor {
   std::vector<StaticInterval> intervals_;
   size_t interval_ = 0;
   double noise_floor_ = 0, threshold_ = 0;
+  int turning_ = 0;
   // Motion.
   bool motion_active_ = false, motion_bad_ = false, motion_capped_ = false;
   size_t motion_from_ = 0;
@@ -1277,6 +1285,7 @@ IngestStageSummary Summarize(const PlateausArtifact& a, const ResolvedInputs& in
   s.plateaus = static_cast<int>(a.plateaus.size());
   for (const Plateau& p : a.plateaus) s.pose_runs += static_cast<int>(p.poses.size());
   s.static_intervals = static_cast<int>(res.intervals_found);
+  s.turning_intervals = res.intervals_turning;
   s.motion_segments = plateaus.motion_kept;
   s.noise_plateaus = plateaus.noise_plateaus;
   s.noise_rows = plateaus.noise_rows;
@@ -1346,6 +1355,7 @@ std::string IngestStageSummary::FullReport() const {
   if (segmentation == Segmentation::kStaticDetector) {
     s << "  static intervals " << static_intervals << " (noise floor " << detector_noise_floor
       << ", threshold " << detector_threshold << ")\n";
+    s << "  turning          " << turning_intervals << " quiet intervals (motion)\n";
     s << "  motion segments " << motion_segments << "\n";
   }
   s << "  plateaus        " << plateaus << "\n";
@@ -1370,6 +1380,12 @@ PlateausArtifact Ingest(const IngestOptions& o, const std::vector<std::string>& 
   passes.Run();
   PassResults res = proc.TakeResults();
   AssembledPlateaus plateaus = AssemblePlateaus(o, logs, &in, &res);
+  if (res.intervals_turning > 0) {
+    in.notes.push_back(std::to_string(res.intervals_turning) +
+                       " quiet intervals turned (gyroscope mean more than " +
+                       FormatDouble(o.max_static_rate_dps) +
+                       " deg/s from the resting level: rate-table spins) and count as motion");
+  }
   if (res.gaps > 0) {
     in.notes.push_back(std::to_string(res.gaps) + " time gaps longer than " +
                        FormatDouble(o.max_gap_periods) + " sample periods (longest " +

@@ -120,6 +120,13 @@ struct IngestOptions {
   // Static intervals by the detector (see DetectStatic).
   DetectStatic detect_static = DetectStatic::kAuto;
   StaticDetectorOptions detector;
+  // A detected interval whose gyroscope mean lies more than this [deg/s]
+  // from the resting level around it turns (a rate-table spin) and counts as
+  // motion (StaticDetectorOptions::max_turn_rate; 0: not checked). Resting
+  // gyroscope means differ by the offset's drift and g-sensitivity, a small
+  // fraction of a deg/s between neighbouring intervals; rate-table rates are
+  // tens of deg/s.
+  double max_static_rate_dps = 2.0;
   // Detected intervals match the plan pose with the nearest up vector when
   // within this angle [deg]; others keep pose -1.
   double max_match_angle_deg = 15;
@@ -188,7 +195,8 @@ struct IngestStageSummary {
   Segmentation segmentation = Segmentation::kPoseColumn;
   int plateaus = 0;
   int pose_runs = 0;         // runs that entered the artifact
-  int static_intervals = 0;  // detector mode: intervals found
+  int static_intervals = 0;  // detector mode: intervals found at rest
+  int turning_intervals = 0;  // detector mode: quiet intervals that turned
   int motion_segments = 0;
   // Plateaus with noise statistics, the rows of their static intervals, and
   // how many of those are rows labelled moving (pose -1) in a pose-column

@@ -209,6 +209,32 @@ void ResolveSaturation(const IngestOptions& o, ResolvedInputs* in) {
   }
 }
 
+// The detector's turn-rate limit in gyroscope output units: through the
+// unit, or the profile's sensitivity for counts.
+void ResolveTurnRate(const IngestOptions& o, ResolvedInputs* in) {
+  Resolved& r = in->r;
+  if (!r.detector || !(o.max_static_rate_dps > 0)) return;
+  const double rad_s = o.max_static_rate_dps * kPi / 180;
+  if (r.units[1] == "counts") {
+    if (!r.profile) {
+      in->notes.push_back(
+          "gyroscope in counts without a sensor profile: static intervals are not checked for "
+          "turning (a rate-table spin reads as static); give --profile");
+      return;
+    }
+    for (int k = 0; k < 3; ++k) r.max_turn_rate[k] = rad_s * std::abs(r.profile->sensor[1].sensitivity[k]);
+    return;
+  }
+  const double f = SiToUnit(r.units[1], false, r.gravity);
+  if (!(f > 0)) {
+    in->notes.push_back("unit '" + r.units[1] +
+                        "' of the gyroscope is not known: static intervals are not checked for "
+                        "turning");
+    return;
+  }
+  r.max_turn_rate = {rad_s * f, rad_s * f, rad_s * f};
+}
+
 // The nominal rate: the option, the mapping's (a log without time), the
 // metadata, else the median step of the first rows.
 void ResolveRate(const IngestOptions& o, const std::vector<std::string>& logs, ResolvedInputs* in) {
@@ -286,6 +312,7 @@ ResolvedInputs ResolveInputs(const IngestOptions& o, const std::vector<std::stri
   ResolveUnits(o, &in);
   ResolveGravity(o, &in);
   ResolveSaturation(o, &in);
+  ResolveTurnRate(o, &in);
   ResolveRate(o, logs, &in);
   if (in.plan && !in.r.has_pose && !in.r.detector) {
     in.notes.push_back("pose plan given but not used");

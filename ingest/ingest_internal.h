@@ -47,6 +47,9 @@ struct Resolved {
   std::array<std::string, 2> units{"counts", "counts"};
   bool saturation = false;
   std::array<double, 6> lo{}, hi{};
+  // StaticDetectorOptions::max_turn_rate in gyroscope output units (zero:
+  // the turning of quiet intervals is not checked).
+  std::array<double, 3> max_turn_rate{0, 0, 0};
   double rate_hz = 0;
   double gravity = kStandardGravity;
   GravitySource gravity_from = GravitySource::kStandard;
@@ -100,6 +103,7 @@ struct PassResults {
   double first_t = 0, last_t = 0;
   double mean_rate = 0;  // from the steps between rows; 0 when unknown
   size_t intervals_found = 0;
+  int intervals_turning = 0;
   double noise_floor = 0, threshold = 0;
   long long motion_dropped = 0;
   bool motion_capped = false;

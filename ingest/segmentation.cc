@@ -479,6 +479,7 @@ StaticDetector::StaticDetector(double rate_hz, const StaticDetectorOptions& opti
     : options_(options),
       mv_(static_cast<size_t>(std::max(3.0, std::round(options.window_s * rate_hz)))) {
   ring_t_.resize(mv_.window());
+  ring_g_.resize(mv_.window());
 }
 
 void StaticDetector::Break() {
@@ -487,27 +488,41 @@ void StaticDetector::Break() {
   pending_break_ = true;
 }
 
-void StaticDetector::Add(double t, const double accel[3]) {
+void StaticDetector::Add(double t, const double accel[3], const double gyro[3]) {
   const size_t w = mv_.window();
   ring_t_[head_] = t;
+  ring_g_[head_] = {static_cast<float>(gyro[0]), static_cast<float>(gyro[1]),
+                    static_cast<float>(gyro[2])};
   head_ = head_ + 1 == w ? 0 : head_ + 1;
   const double metric = mv_.Add(accel);
   if (metric < 0) return;
   // The window ending at this sample is centred on the sample w/2 back.
   const size_t centre = (head_ + w - 1 - w / 2) % w;
-  Emit(ring_t_[centre], metric);
+  Emit(ring_t_[centre], ring_g_[centre], metric);
 }
 
-void StaticDetector::Emit(double t, double metric) {
+namespace {
+
+// Merges b into a (a's samples come first).
+template <typename P>
+void MergeInto(P& a, const P& b) {
+  a.t_last = b.t_last;
+  a.metric = std::max(a.metric, b.metric);
+  const float wb = static_cast<float>(b.n) / static_cast<float>(a.n + b.n);
+  for (int k = 0; k < 3; ++k) a.gyro[k] += wb * (b.gyro[k] - a.gyro[k]);
+  a.n += b.n;
+}
+
+}  // namespace
+
+void StaticDetector::Emit(double t, const std::array<float, 3>& gyro, double metric) {
   histogram_.Add(metric);
-  const float m = static_cast<float>(metric);
+  const Point point{t, t, static_cast<float>(metric), pending_break_, 1, gyro};
   if (!points_.empty() && !pending_break_ && in_current_ < merge_) {
-    Point& p = points_.back();
-    p.t_last = t;
-    p.metric = std::max(p.metric, m);
+    MergeInto(points_.back(), point);
     ++in_current_;
   } else {
-    points_.push_back({t, t, m, pending_break_});
+    points_.push_back(point);
     in_current_ = 1;
     pending_break_ = false;
   }
@@ -518,14 +533,10 @@ void StaticDetector::Compress() {
   std::vector<Point> out;
   out.reserve(points_.size() / 2 + 1);
   for (size_t i = 0; i < points_.size(); ++i) {
+    out.push_back(points_[i]);
     if (i + 1 < points_.size() && !points_[i + 1].break_before) {
-      Point p = points_[i];
-      p.t_last = points_[i + 1].t_last;
-      p.metric = std::max(p.metric, points_[i + 1].metric);
-      out.push_back(p);
+      MergeInto(out.back(), points_[i + 1]);
       ++i;
-    } else {
-      out.push_back(points_[i]);
     }
   }
   points_.swap(out);
@@ -533,17 +544,25 @@ void StaticDetector::Compress() {
   in_current_ = merge_;  // start a new point next
 }
 
-std::vector<StaticInterval> StaticDetector::Finish(double* noise_floor, double* threshold) {
+StaticDetection StaticDetector::Finish() {
+  StaticDetection out;
   const double floor = histogram_.Quantile(options_.floor_quantile);
   const double thr =
       options_.threshold > 0 ? options_.threshold : options_.threshold_factor * floor;
-  if (noise_floor) *noise_floor = floor;
-  if (threshold) *threshold = thr;
-  std::vector<StaticInterval> out;
+  out.noise_floor = floor;
+  out.threshold = thr;
+  // Quiet intervals and their gyroscope means.
+  std::vector<StaticInterval> quiet;
+  std::vector<std::array<double, 3>> gyro;
   bool open = false;
   StaticInterval cur;
+  std::array<double, 3> sum{};
+  double n = 0;
   auto close = [&] {
-    if (open && cur.t_end_s - cur.t_start_s >= options_.min_duration_s) out.push_back(cur);
+    if (open && cur.t_end_s - cur.t_start_s >= options_.min_duration_s) {
+      quiet.push_back(cur);
+      gyro.push_back({sum[0] / n, sum[1] / n, sum[2] / n});
+    }
     open = false;
   };
   for (const Point& p : points_) {
@@ -552,14 +571,58 @@ std::vector<StaticInterval> StaticDetector::Finish(double* noise_floor, double* 
       if (!open) {
         open = true;
         cur.t_start_s = p.t_first;
+        sum = {};
+        n = 0;
       }
       cur.t_end_s = p.t_last;
+      for (int k = 0; k < 3; ++k) sum[k] += static_cast<double>(p.n) * p.gyro[k];
+      n += p.n;
     } else {
       close();
     }
   }
   close();
+  const std::vector<bool> rest =
+      RestingIntervals(gyro, options_.max_turn_rate, options_.turn_neighbours);
+  for (size_t i = 0; i < quiet.size(); ++i) {
+    if (rest[i]) {
+      out.intervals.push_back(quiet[i]);
+    } else {
+      ++out.turning;
+    }
+  }
   return out;
+}
+
+std::vector<bool> RestingIntervals(const std::vector<std::array<double, 3>>& gyro_means,
+                                   const std::array<double, 3>& max_rate, int neighbours) {
+  const int n = static_cast<int>(gyro_means.size());
+  std::vector<bool> rest(gyro_means.size(), true);
+  if (!(max_rate[0] > 0 && max_rate[1] > 0 && max_rate[2] > 0)) return rest;
+  auto near = [&](const std::array<double, 3>& a, const std::array<double, 3>& b) {
+    double d2 = 0;
+    for (int k = 0; k < 3; ++k) d2 += std::pow((a[k] - b[k]) / max_rate[k], 2);
+    return d2 <= 1;
+  };
+  for (int i = 0; i < n; ++i) {
+    const int lo = std::max(0, i - neighbours), hi = std::min(n - 1, i + neighbours);
+    int best = i, best_count = 0;
+    for (int j = lo; j <= hi; ++j) {
+      int count = 0;
+      for (int l = lo; l <= hi; ++l) count += near(gyro_means[j], gyro_means[l]) ? 1 : 0;
+      if (count > best_count) {
+        best = j;
+        best_count = count;
+      }
+    }
+    std::array<double, 3> level{};
+    for (int l = lo; l <= hi; ++l) {
+      if (!near(gyro_means[best], gyro_means[l])) continue;
+      for (int k = 0; k < 3; ++k) level[k] += gyro_means[l][k] / best_count;
+    }
+    rest[i] = near(gyro_means[i], level);
+  }
+  return rest;
 }
 
 }  // namespace chambercal::ingest

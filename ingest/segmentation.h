@@ -168,12 +168,40 @@ struct StaticDetectorOptions {
   double min_duration_s = 1.0;
   // Fixed threshold [output units^2] instead of the automatic one when > 0.
   double threshold = 0;
+  // A static interval is one where the sensor does not turn: a rate-table
+  // spin at constant rate is as steady as a rest, so the accelerometer alone
+  // reads it as static. A quiet interval is kept only when its gyroscope
+  // mean lies within max_turn_rate [gyroscope output units, per axis] of the
+  // resting level around it (RestingIntervals). 0 on any axis: not checked.
+  std::array<double, 3> max_turn_rate{0, 0, 0};
+  // The resting level of an interval is looked for among this many intervals
+  // on either side of it (time order).
+  int turn_neighbours = 10;
   // Cap on stored detector values; past it, neighbours merge (max).
   size_t max_points = size_t{1} << 21;
 };
 
 struct StaticInterval {
   double t_start_s = 0, t_end_s = 0;
+};
+
+// Which of the quiet intervals (time order, their gyroscope means in output
+// units) are at rest. The resting level around interval i is the mean of the
+// largest group of intervals within `neighbours` of i whose gyroscope means
+// all lie within max_rate of one of them (the gyroscope's offset, which
+// drifts only slowly with temperature); interval i rests when its mean lies
+// within max_rate of that level (per-axis scaled distance at most 1). Spins
+// at one rate form a group too, so a plan must rest more often than it
+// spins at any one rate near any interval. All true when max_rate is not
+// positive on every axis.
+std::vector<bool> RestingIntervals(const std::vector<std::array<double, 3>>& gyro_means,
+                                   const std::array<double, 3>& max_rate, int neighbours);
+
+// What StaticDetector::Finish found.
+struct StaticDetection {
+  std::vector<StaticInterval> intervals;  // at rest, time order
+  double noise_floor = 0, threshold = 0;  // of the accelerometer metric
+  int turning = 0;  // quiet intervals left out because the gyroscope turned
 };
 
 // Norm of the per-axis variance vector of the last `window` 3-vectors,
@@ -443,25 +471,29 @@ inline void LogHistogram::Add(double v) {
 class StaticDetector {
  public:
   StaticDetector(double rate_hz, const StaticDetectorOptions& options);
-  // Next accelerometer sample, in time order.
-  void Add(double t, const double accel[3]);
+  // Next sample, in time order.
+  void Add(double t, const double accel[3], const double gyro[3]);
   // A discontinuity (time gap, next file): windows do not span it.
   void Break();
-  // Intervals found, time order. Also reports the floor and threshold used.
-  std::vector<StaticInterval> Finish(double* noise_floor, double* threshold);
+  // The intervals at rest, with the floor and threshold used.
+  StaticDetection Finish();
 
  private:
+  // One or more consecutive samples: the largest metric, the mean gyroscope.
   struct Point {
     double t_first, t_last;
     float metric;
     bool break_before;
+    uint32_t n;
+    std::array<float, 3> gyro;
   };
-  void Emit(double t, double metric);
+  void Emit(double t, const std::array<float, 3>& gyro, double metric);
   void Compress();
 
   StaticDetectorOptions options_;
   MovingVariance mv_;
   std::vector<double> ring_t_;  // times of the window's samples
+  std::vector<std::array<float, 3>> ring_g_;  // their gyroscope values
   size_t head_ = 0;
   bool pending_break_ = true;
   // Stored values.

@@ -419,12 +419,14 @@ TEST(StaticDetector, FindsStaticIntervalsOfSyntheticMotion) {
       for (int k = 0; k < 3; ++k) {
         a[k] = 400 * (k == 2) + noise(rng) + (segs[s].moving ? 300 * std::sin(6.0 * e + k) : 0);
       }
-      det.Add(t, a);
+      const double g[3] = {0, 0, 0};
+      det.Add(t, a, g);
     }
     if (!segs[s].moving && segs[s].duration >= 1.0 + o.window_s) want.push_back({start, t});
   }
-  double floor = 0, thr = 0;
-  const auto found = det.Finish(&floor, &thr);
+  const StaticDetection detection = det.Finish();
+  const std::vector<StaticInterval>& found = detection.intervals;
+  const double floor = detection.noise_floor;
   ASSERT_EQ(found.size(), want.size());
   for (size_t i = 0; i < want.size(); ++i) {
     // The centred window shrinks an interval by half a window at each end;
@@ -434,6 +436,57 @@ TEST(StaticDetector, FindsStaticIntervalsOfSyntheticMotion) {
   }
   // Floor: the norm of the variance vector of white noise, sqrt(3) sigma^2.
   EXPECT_NEAR(floor / (std::sqrt(3.0) * 4), 1.0, 0.3);
+}
+
+// A rate-table spin is as steady as a rest: with the turn check off the
+// detector keeps it; with it on, the spin is motion and the rests stay.
+TEST(StaticDetector, SpinAtConstantRateIsNotStatic) {
+  const double rate = 100;
+  for (const bool check : {false, true}) {
+    StaticDetectorOptions o;
+    if (check) o.max_turn_rate = {30, 30, 30};  // 2 deg/s at 14.375 counts/(deg/s)
+    StaticDetector det(rate, o);
+    std::mt19937_64 rng(3);
+    std::normal_distribution<double> noise(0, 2);
+    // Rest, move, spin (steady), move, rest, move, rest: 5 quiet stretches
+    // of 6 s with the moves between them.
+    const std::vector<double> spin_counts = {0, 0, 1437, 0, 0};  // 100 deg/s about z
+    double t = 0;
+    for (size_t q = 0; q < spin_counts.size(); ++q) {
+      for (int i = 0; i < 600; ++i, t += 1 / rate) {
+        const double a[3] = {noise(rng), noise(rng), 400 + noise(rng)};
+        const double g[3] = {-37 + noise(rng), 72 + noise(rng), 99 + spin_counts[q] + noise(rng)};
+        det.Add(t, a, g);
+      }
+      for (int i = 0; i < 200; ++i, t += 1 / rate) {
+        const double e = i / rate;
+        const double a[3] = {300 * std::sin(6 * e), 300 * std::cos(6 * e), 400};
+        const double g[3] = {500, 0, 99};
+        det.Add(t, a, g);
+      }
+    }
+    const StaticDetection found = det.Finish();
+    EXPECT_EQ(found.intervals.size(), check ? 4u : 5u) << check;
+    EXPECT_EQ(found.turning, check ? 1 : 0) << check;
+  }
+}
+
+// The resting level is the largest group of mutually close gyroscope means
+// around each interval, wherever the group's members sit in time, and it
+// follows a slow drift of the offset.
+TEST(RestingIntervals, SpinsAreTurningAndDriftIsNot) {
+  std::vector<std::array<double, 3>> g;
+  std::vector<bool> want;
+  for (int i = 0; i < 60; ++i) {
+    const double drift = 0.2 * i;  // the offset drifts 12 units over the sweep
+    const bool spin = i % 3 == 1;  // a third of the intervals spin
+    g.push_back({drift + (spin ? 100.0 * (1 + i % 4) : 0.0), 5, -3});
+    want.push_back(!spin);
+  }
+  EXPECT_EQ(RestingIntervals(g, {10, 10, 10}, 10), want);
+  // Not checked: everything rests.
+  EXPECT_EQ(RestingIntervals(g, {0, 0, 0}, 10), std::vector<bool>(g.size(), true));
+  EXPECT_TRUE(RestingIntervals({}, {10, 10, 10}, 10).empty());
 }
 
 }  // namespace
