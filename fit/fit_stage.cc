@@ -93,6 +93,11 @@ void SetFromProfile(const SensorProfile& profile, const std::array<double, 2>& u
                                 unit_per_si[si] > 0 ? 0.0 : 1.0);
     }
     options->bias_bound_si[si] = bias_bound_factor * ch.zero_offset_si;
+    // A log in SI units resolves one LSB of the part (in output units).
+    const double max_sensitivity = ch.sensitivity.cwiseAbs().maxCoeff();
+    if (unit_per_si[si] > 0 && max_sensitivity > 0) {
+      options->variance_floor[si] = std::pow(unit_per_si[si] / max_sensitivity, 2) / 12;
+    }
   }
 }
 
@@ -117,10 +122,17 @@ std::string FitStageSummary::BriefReport() const {
   return s.str();
 }
 
+// The variance floor of sensor si for a log in `unit`.
+double VarianceFloor(const FitStageOptions& options, int si, const std::string& unit) {
+  if (options.variance_floor[si] >= 0) return options.variance_floor[si];
+  return unit == "counts" ? 1.0 / 12 : 0.0;
+}
+
 ReferenceFreeData ReferenceFreeDataOf(const FitStageOptions& options, const Plateau& plateau,
-                                      double gravity_mps2) {
+                                      double gravity_mps2, const std::array<std::string, 2>& units) {
   ReferenceFreeData data;
   data.gravity_mps2 = gravity_mps2;
+  for (int si = 0; si < 2; ++si) data.variance_floor[si] = VarianceFloor(options, si, units[si]);
   for (size_t k = 0; k < plateau.poses.size(); ++k) {
     const PoseStats& ps = plateau.poses[k];
     StaticObservation s;
@@ -204,7 +216,7 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
         for (int si = 0; si < 2; ++si) {
           if (options.bias_bound_si[si] > 0) rf.bias_bound_si[si] = options.bias_bound_si[si];
         }
-        r = FitReferenceFree(options.estimator, rf, ReferenceFreeDataOf(options, plateau, g),
+        r = FitReferenceFree(options.estimator, rf, ReferenceFreeDataOf(options, plateau, g, in.units),
                              options.nominal, options.noise_sample_cov);
       } catch (const Error& e) {
         throw with_context(e);
@@ -236,16 +248,17 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
           o.train = !IsTest(options, ps.pose);
           obs.push_back(o);
         }
+        StaticFitOptions est = options.estimator;
+        if (options.bias_bound_si[si] > 0) est.bias_bound_si = options.bias_bound_si[si];
+        est.variance_floor = VarianceFloor(options, si, in.units[si]);
         StaticFitResult r;
         try {
-          StaticFitOptions est = options.estimator;
-          if (options.bias_bound_si[si] > 0) est.bias_bound_si = options.bias_bound_si[si];
           r = FitStaticSensor(est, sensor, obs, options.nominal[si], options.noise_sample_cov[si]);
         } catch (const Error& e) {
           throw with_context(e);
         }
         pf.sensor[si] = std::move(r.fit);
-        CheckConsistency(options.consistency, options.estimator, obs, &pf.sensor[si]);
+        CheckConsistency(options.consistency, est, obs, &pf.sensor[si]);
         Record(pf.sensor[si], sensor, plateau, r.solver.derivative_check_errors, &sum);
       }
     }

@@ -49,6 +49,12 @@ struct FitStageOptions {
   std::array<std::optional<Eigen::Matrix3d>, 2> noise_sample_cov;
   // Estimator options of both modes (weighting, bounds, robust loss, Ipopt).
   StaticFitOptions estimator;
+  // Per sensor: lower limit on each noise variance [output units^2], the
+  // quantisation of the log's values (overrides estimator.variance_floor and
+  // ReferenceFreeData::variance_floor). Negative: from the plateaus' units,
+  // 1/12 (one count) for counts, else 0 (values with no known resolution);
+  // SetFromProfile sets the profile's LSB^2 / 12 for logs in SI units.
+  std::array<double, 2> variance_floor{-1, -1};
   // Per sensor: bound on the zero-input offset around the nominal bias
   // [m/s^2, rad/s] (overrides estimator.bias_bound_si and
   // reference_free.bias_bound_si); 0 = unbounded. SetFromProfile sets it.
@@ -106,7 +112,8 @@ Eigen::Matrix3d NoiseSampleCovariance(const Eigen::Vector3d& density_si, const E
 // that factor on every axis, b = 0). The per-sample noise is the profile's
 // noise density at `rate_hz` in output units (NoiseSampleCovariance, with
 // one-count quantisation for counts), and b is bounded by
-// bias_bound_factor x the profile's typical zero offset (0: unbounded).
+// bias_bound_factor x the profile's typical zero offset (0: unbounded). For
+// a scaled log the variance floor is the part's LSB^2 / 12 in output units.
 void SetFromProfile(const SensorProfile& profile, const std::array<double, 2>& unit_per_si,
                     double rate_hz, double bias_bound_factor, FitStageOptions* options);
 

@@ -73,7 +73,10 @@ double NormSigma(const NormTerm& t, const Eigen::Matrix3d& mean_cov) {
   return std::sqrt(std::max(1e-300, (t.dnorm_dy * mean_cov * t.dnorm_dy.transpose())(0, 0)));
 }
 
-StaticNoise NoiseAtStatics(const StaticFitOptions& o, const ReferenceFreeData& data, int sensor) {
+StaticNoise NoiseAtStatics(const StaticFitOptions& estimator, const ReferenceFreeData& data,
+                           int sensor) {
+  StaticFitOptions o = estimator;
+  o.variance_floor = data.variance_floor[sensor];
   std::vector<Eigen::Matrix3d> covs;
   std::vector<long long> ns;
   for (const auto& s : data.statics) {

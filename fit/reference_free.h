@@ -94,6 +94,10 @@ struct ReferenceFreeData {
   std::vector<StaticObservation> statics;
   std::vector<MotionObservation> motions;
   double gravity_mps2 = 0;  // local gravity [m/s^2]
+  // Per sensor: lower limit on each noise variance [output units^2], the
+  // quantisation of the values (one count by default). The reference-free
+  // fit takes it from here, not from StaticFitOptions::variance_floor.
+  std::array<double, 2> variance_floor{1.0 / 12, 1.0 / 12};
 };
 
 // Options of the reference-free mode beyond the StaticFitOptions (noise
