@@ -35,6 +35,10 @@ if(CHAMBERCAL_BUILD_BENCHMARKS)
   add_executable(fit_montecarlo fit_montecarlo.cc)
   target_link_libraries(fit_montecarlo PRIVATE chambercal_fit chambercal_fit_testing
                                                chambercal_datasets)
+  # Reported sigma against the errors on whole simulated sweeps (a command):
+  #   sweep_study --mode reference-free --trials 50 --check
+  add_executable(sweep_study sweep_study.cc)
+  target_link_libraries(sweep_study PRIVATE chambercal_fit chambercal_ingest chambercal_datasets)
   # Fit time per plateau (Google Benchmark).
   find_package(benchmark QUIET)
   if(benchmark_FOUND)
