@@ -559,6 +559,12 @@ void WriteSensorFit(JsonWriter& w, const SensorFit& f) {
     }
     w.EndArray();
   }
+  if (f.rms_cv_si >= 0) {
+    w.Field("rms_cv_si", f.rms_cv_si)
+        .Field("rms_cv_expected_si", f.rms_cv_expected_si)
+        .Field("rms_cv", f.rms_cv)
+        .Field("rms_cv_expected", f.rms_cv_expected);
+  }
   w.EndObject();
 }
 SensorFit ToSensorFit(const Json& j, const std::string& path) {
@@ -623,6 +629,12 @@ SensorFit ToSensorFit(const Json& j, const std::string& path) {
       d.p_value = dj.at("p_value").get<double>();
       f.worst_poses.push_back(d);
     }
+  }
+  if (j.contains("rms_cv_si")) {
+    f.rms_cv_si = j.at("rms_cv_si").get<double>();
+    f.rms_cv_expected_si = j.at("rms_cv_expected_si").get<double>();
+    f.rms_cv = j.at("rms_cv").get<double>();
+    f.rms_cv_expected = j.at("rms_cv_expected").get<double>();
   }
   return f;
 }

@@ -177,6 +177,12 @@ struct SensorFit {
   // reference-free gyroscope: RMS of the motion mismatch angle.
   std::string residual_unit;
   double rms_train = 0, rms_test = 0, rms_raw_train = 0, rms_raw_test = 0;
+  // Known orientation: per-axis RMS of the leave-one-out prediction errors
+  // of the training poses (each predicted by the fit without it: the
+  // cross-validated error of the delivered calibration), and the RMS the
+  // noise model predicts for them; SI and residual_unit. Negative: not
+  // computed (reference-free mode), and not written.
+  double rms_cv_si = -1, rms_cv_expected_si = -1, rms_cv = -1, rms_cv_expected = -1;
   // Degrees of freedom of the training fit (residual components minus free
   // parameters); chi-square = cost.
   int dof = 0;

@@ -208,8 +208,41 @@ int SolveStatic(const StaticFitOptions& options, Sensor sensor,
   return passes;
 }
 
+// Leave-one-out prediction errors of the training poses, in closed form.
+// For the affine model (which (K, alpha, b) reparametrises one to one) the
+// fit without pose i predicts it with the error d_i = (I - G_i C_i^-1)^-1 r_i
+// (output units), r_i = y_i - f_i(theta) the full fit's residual, C_i the
+// covariance of the pose mean and G_i = J_i Cov J_i^T that of the fitted
+// value; d_i's covariance under the model is C_i (I - C_i^-1 G_i)^-1. Both are
+// taken to SI through the linear part of the inverse model, inv(M).
+class LeaveOneOut {
+ public:
+  void Add(const Eigen::Matrix3d& inv_m, const Eigen::Matrix3d& c, const Eigen::Matrix3d& g,
+           const Eigen::Vector3d& r) {
+    const Eigen::Matrix3d c_inv = c.inverse();
+    const Eigen::Matrix3d b = (Eigen::Matrix3d::Identity() - g * c_inv).inverse();
+    const Eigen::Matrix3d cov_d = c * (Eigen::Matrix3d::Identity() - c_inv * g).inverse();
+    sum_sq_ += (inv_m * b * r).squaredNorm();
+    expected_ += (inv_m * cov_d * inv_m.transpose()).trace();
+    ++n_;
+  }
+  // fit->rms_cv_si and rms_cv_expected_si (per-axis RMS) and, times to_unit,
+  // rms_cv and rms_cv_expected.
+  void Set(double to_unit, SensorFit* fit) const {
+    if (n_ == 0) return;
+    fit->rms_cv_si = std::sqrt(sum_sq_ / (3.0 * n_));
+    fit->rms_cv_expected_si = std::sqrt(expected_ / (3.0 * n_));
+    fit->rms_cv = to_unit * fit->rms_cv_si;
+    fit->rms_cv_expected = to_unit * fit->rms_cv_expected_si;
+  }
+
+ private:
+  double sum_sq_ = 0, expected_ = 0;
+  int n_ = 0;
+};
+
 // Per-pose residuals, their RMS and outliers at the estimate (the
-// covariance set).
+// covariance set), and the leave-one-out errors.
 void StaticResiduals(const StaticFitOptions& options, const std::vector<PoseObservation>& poses,
                      const StaticProblem& sp, const Eigen::Matrix3d& pooled,
                      const SensorParams& est, const SensorParams& raw, double to_phys,
@@ -220,6 +253,7 @@ void StaticResiduals(const StaticFitOptions& options, const std::vector<PoseObse
   }
   fit->residual_scale = ResidualScale(options.robust, train_rho, 3);
   SplitRms rms(3);  // per-axis RMS over the poses of each split
+  LeaveOneOut cv;
   size_t train_index = 0;
   for (const auto& p : poses) {
     PoseResidual r;
@@ -234,7 +268,11 @@ void StaticResiduals(const StaticFitOptions& options, const std::vector<PoseObse
     ParamJacobian j;
     const Eigen::Vector3d pred = est.Predict(p.s_true_si, &j);
     Eigen::Matrix3d c = PoseMeanCovariance(options, pooled, p);
-    if (!p.train) c += j * fit->covariance * j.transpose();
+    if (p.train) {
+      cv.Add(est.M().inverse(), c, j * fit->covariance * j.transpose(), p.mean - pred);
+    } else {
+      c += j * fit->covariance * j.transpose();
+    }
     r.rho = (Whitener(c) * (p.mean - pred)).norm() / std::sqrt(3.0);
     r.weight = p.train ? sp.weight[train_index++] : 0.0;
     r.outlier = r.rho > options.robust.outlier_threshold_sigma * fit->residual_scale;
@@ -244,6 +282,7 @@ void StaticResiduals(const StaticFitOptions& options, const std::vector<PoseObse
   }
   rms.SetCalibrated(to_phys, fit);
   rms.SetRaw(to_phys, fit);
+  cv.Set(to_phys, fit);
 }
 
 }  // namespace

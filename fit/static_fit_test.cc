@@ -191,5 +191,62 @@ TEST(StaticFit, DerivativeCheckPassesOnTheModel) {
   EXPECT_EQ(r.solver.derivative_check_errors, 0);
 }
 
+// The closed-form leave-one-out error is the refit's: for each training pose,
+// the fit without it predicts it with error y_i - f_-i(s_i); taken to SI
+// through the full fit's inv(M) as the closed form does, the RMS over the
+// poses must equal rms_cv_si. The model is affine in (M, b), so the identity
+// is exact; the margin covers the solver's tolerance.
+TEST(StaticFit, LeaveOneOutErrorEqualsTheRefits) {
+  std::mt19937_64 rng(testing::TestSeed(11));
+  const SensorParams truth = testing::ExampleAccel();
+  std::vector<PoseObservation> obs = testing::ObservePoses(truth, DefaultPosePlan(100), 2.0, 400, rng);
+  for (PoseObservation& o : obs) o.train = true;
+  StaticFitOptions o;
+  o.variance_floor = 0;
+  const StaticFitResult full = FitStaticSensor(o, Sensor::kAccel, obs, truth, std::nullopt);
+  ASSERT_TRUE(full.fit.converged);
+  ASSERT_GT(full.fit.rms_cv_si, 0);
+  const Eigen::Matrix3d inv_m = SensorParams::FromVector(full.fit.params).M().inverse();
+  double sum_sq = 0;
+  for (size_t i = 0; i < obs.size(); ++i) {
+    std::vector<PoseObservation> rest = obs;
+    rest[i].train = false;
+    const StaticFitResult r = FitStaticSensor(o, Sensor::kAccel, rest, truth, std::nullopt);
+    ASSERT_TRUE(r.fit.converged);
+    const Eigen::Vector3d pred = SensorParams::FromVector(r.fit.params).Predict(obs[i].s_true_si);
+    sum_sq += (inv_m * (obs[i].mean - pred)).squaredNorm();
+  }
+  const double rms = std::sqrt(sum_sq / (3.0 * static_cast<double>(obs.size())));
+  EXPECT_NEAR(full.fit.rms_cv_si / rms, 1.0, 1e-5);
+  // The display unit follows the residuals' (mg).
+  EXPECT_NEAR(full.fit.rms_cv / full.fit.rms_cv_si, full.fit.rms_train / full.fit.rms_train_si,
+              1e-9 * full.fit.rms_cv / full.fit.rms_cv_si);
+}
+
+// The leave-one-out mean square error is unbiased for the one the noise
+// model predicts: per trial R = sum_i |e_i|^2 / E[sum_i |e_i|^2] has mean 1
+// (Gaussian noise with the covariance given to the fit, affine model). Each
+// |e_i|^2 is a Gaussian quadratic form, Var <= 2 E^2, so Var(R) <= 2 by
+// Cauchy-Schwarz over the poses; the mean of 400 trials then has standard
+// deviation <= 0.071, and |mean - 1| > 0.35 (4.9 sd) has probability below
+// 1e-5 by the central limit theorem (the mean of 400 independent draws).
+TEST(StaticFit, LeaveOneOutErrorMatchesItsPrediction) {
+  std::mt19937_64 rng(testing::TestSeed(12));
+  const SensorParams truth = testing::ExampleAccel();
+  const PosePlan plan = DefaultPosePlan(100);
+  StaticFitOptions o;
+  o.variance_floor = 0;
+  const int trials = 400;
+  double sum_r = 0;
+  for (int t = 0; t < trials; ++t) {
+    std::vector<PoseObservation> obs = testing::ObservePoses(truth, plan, 0.8, 200, rng);
+    for (PoseObservation& p : obs) p.train = true;
+    const StaticFitResult r = FitStaticSensor(o, Sensor::kAccel, obs, truth, std::nullopt);
+    ASSERT_TRUE(r.fit.converged);
+    sum_r += std::pow(r.fit.rms_cv_si / r.fit.rms_cv_expected_si, 2);
+  }
+  EXPECT_NEAR(sum_r / trials, 1.0, 0.35);
+}
+
 }  // namespace
 }  // namespace chambercal
