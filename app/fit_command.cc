@@ -16,7 +16,7 @@ struct FitArgs {
   std::string plateaus;
   std::string output;
   std::string mode = "known";
-  std::string split = "even-odd";
+  std::string split = "all";
   std::vector<int> test_poses;
   std::string weighting = "pooled";
   std::string robust = "none";
@@ -115,8 +115,9 @@ void AddFitCommand(CLI::App& app) {
       ->check(CLI::IsMember({"known", "reference-free"}))
       ->capture_default_str();
   cmd->add_option("--split", args->split,
-                  "train/test split of the pose ids: even-odd (train even ids, test odd ids: 14/13 "
-                  "of the 27-pose plan), all (train on all), explicit (see --test-poses); "
+                  "train/test split of the pose ids: all (train on every pose; the test error is "
+                  "cross-validated, leave one pose out), even-odd (train even ids, test odd "
+                  "ids: the paper's 14/13 of the 27-pose plan), explicit (see --test-poses); "
                   "reference-free: ids of unmatched static intervals are their indices, and a "
                   "motion belongs to the pose it ends at")
       ->capture_default_str();

@@ -28,14 +28,15 @@ struct FitStageOptions {
   // kKnownOrientation needs a pose plan; kReferenceFree needs motion
   // segments between the static intervals (ingest with static detection).
   Mode mode = Mode::kKnownOrientation;
-  // Train/test split of the pose ids (the paper uses 14/13 of 27):
-  // kEvenOdd trains on even ids and tests on odd ids; kAll trains on every
-  // pose (no test residuals); kExplicit tests on `test_poses` and trains on
-  // the rest. Reference-free mode: a static interval's id is its plan id
+  // Train/test split of the pose ids. kAll (default) trains the delivered
+  // calibration on every pose; its test error is then the cross-validated
+  // one (SensorFit::rms_cv, known orientation). kEvenOdd trains on even ids
+  // and tests on odd ids (the paper's 14/13 of 27, for reproducing it);
+  // kExplicit tests on `test_poses` and trains on the rest. Reference-free mode: a static interval's id is its plan id
   // when ingest matched one, else its index in the plateau; a motion belongs
   // to the split of the static interval it ends at.
   enum class Split { kEvenOdd, kAll, kExplicit };
-  Split split = Split::kEvenOdd;
+  Split split = Split::kAll;
   std::vector<int> test_poses;
   // Local gravity [m/s^2]; 0 takes plateaus.json's gravity_mps2.
   double gravity_mps2 = 0;

@@ -3,10 +3,12 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <random>
 
 #include "core/error.h"
 #include "core/pose_plan.h"
 #include "fit/testing/synthetic.h"
+#include "tests/stat_util.h"
 
 namespace chambercal {
 namespace {
@@ -48,6 +50,7 @@ TEST(FitStage, ReferenceFreeModeOnPlateausArtifact) {
       Accel(), Gyro(), testing::OrientationsFromPlan(DefaultPosePlan(100), 2), Noisy(), 4);
   FitStageOptions o;
   o.mode = FitStageOptions::Mode::kReferenceFree;
+  o.split = FitStageOptions::Split::kEvenOdd;
   FitStageSummary sum;
   const FitArtifact fit = FitPlateaus(o, in, &sum);
   EXPECT_EQ(fit.mode, "reference_free");
@@ -123,6 +126,60 @@ TEST(FitStage, SetFromProfileUsesNominalsNoiseAndOffsets) {
   EXPECT_NEAR((*o.noise_sample_cov[1])(0, 0), std::pow(0.01, 2), 1e-15);
   EXPECT_EQ(o.bias_bound_si[0], 10.0);
   EXPECT_EQ(o.bias_bound_si[1], 0.5);
+  // Counts: the floor follows the unit (one count); the SI gyroscope log
+  // resolves one LSB of the part, 1/4778 rad/s.
+  EXPECT_EQ(o.variance_floor[0], -1);
+  EXPECT_NEAR(o.variance_floor[1], std::pow(1.0 / 4778, 2) / 12, 1e-20);
+}
+
+// A known-orientation plateau of the 27-pose plan with both sensors, in
+// `units` (the same numbers whatever the unit: only the labels differ).
+PlateausArtifact KnownPlateau(const std::array<std::string, 2>& units) {
+  std::mt19937_64 rng(testing::TestSeed(5));
+  const PosePlan plan = DefaultPosePlan(100);
+  // Accelerometer noise 0.2 count: its variance is below one count's 1/12.
+  const auto a = testing::ObservePoses(Accel(), plan, 0.2, 400, rng);
+  PlateausArtifact in;
+  in.plan = plan;
+  in.units = units;
+  in.gravity_mps2 = 9.80665;
+  Plateau p;
+  for (const PoseObservation& o : a) {
+    PoseStats ps;
+    ps.pose = o.pose;
+    ps.n_samples = o.n_samples;
+    const Pose& pose = plan.poses[plan.Find(o.pose)];
+    ps.mean = {o.mean, Gyro().Predict(TrueInput(Sensor::kGyro, pose, in.gravity_mps2))};
+    ps.cov = {o.sample_cov, Eigen::Matrix3d::Identity() * 18.5};
+    p.poses.push_back(ps);
+  }
+  in.plateaus.push_back(p);
+  return in;
+}
+
+// The default fit delivers the calibration of every pose and reports its
+// cross-validated error; the noise floor of a log in SI units is not one
+// count of (m/s^2)^2.
+TEST(FitStage, DefaultTrainsEveryPoseAndCrossValidates) {
+  const PlateausArtifact in = KnownPlateau({"counts", "counts"});
+  const FitArtifact fit = FitPlateaus(FitStageOptions{}, in, nullptr);
+  const SensorFit& a = fit.plateaus[0].sensor[0];
+  for (const PoseResidual& r : a.residuals) EXPECT_TRUE(r.train) << r.pose;
+  EXPECT_EQ(a.dof, 3 * 27 - 12);
+  EXPECT_GT(a.rms_cv_si, a.rms_train_si);  // a pose left out is predicted worse
+  EXPECT_GT(a.rms_cv_expected_si, 0);
+  const std::string text = FormatFit(fit);
+  EXPECT_NE(text.find("\"rms_cv_si\""), std::string::npos);
+  EXPECT_EQ(FormatFit(ParseFit(text, "fit.json")), text);
+
+  // The same numbers labelled m/s^2: without a profile the resolution is
+  // unknown, so no floor, and the covariance is that of the sample noise.
+  const FitArtifact si = FitPlateaus(FitStageOptions{}, KnownPlateau({"m/s^2", "rad/s"}), nullptr);
+  FitStageOptions no_floor;
+  no_floor.variance_floor = {0, 0};
+  const FitArtifact exact = FitPlateaus(no_floor, in, nullptr);
+  EXPECT_EQ(si.plateaus[0].sensor[0].covariance, exact.plateaus[0].sensor[0].covariance);
+  EXPECT_NE(a.covariance, exact.plateaus[0].sensor[0].covariance);  // counts: 1/12 binds
 }
 
 }  // namespace

@@ -396,7 +396,10 @@ std::vector<Check> EvaluateLimits(const Limits& limits, const UnitQuantities& q)
       return at < 0 ? std::string() : "worst: plateau " + std::to_string(at);
     };
     if (sq.rms_unit.empty() || sq.rms_unit == sq.error_unit) {
-      ScalarCheck(&out, sn, "residual RMS after calibration (test poses)", sl.residual_rms_max,
+      ScalarCheck(&out, sn,
+                  sq.test_is_cv ? "residual RMS after calibration (cross-validated)"
+                                : "residual RMS after calibration (test poses)",
+                  sl.residual_rms_max,
                   sq.rms_test_worst, sq.error_unit, worst_plateau(&PlateauQuantities::rms_test));
     } else if (Set(sl.residual_rms_max)) {
       // Reference-free gyroscope residuals are angles, not rates.

@@ -220,6 +220,15 @@ UnitQuantities ComputeQuantities(const ThermalModel& model, const FitArtifact* f
           pq.rms_raw_train = SiToDisplay(s, f.rms_raw_train_si);
           pq.rms_raw_test = SiToDisplay(s, f.rms_raw_test_si);
         }
+        if (std::none_of(f.residuals.begin(), f.residuals.end(),
+                         [](const PoseResidual& r) { return !r.train; })) {
+          pq.test_is_cv = f.rms_cv_si >= 0;
+          pq.rms_test = !pq.test_is_cv             ? kNaN
+                        : !f.residual_unit.empty() ? f.rms_cv
+                                                   : SiToDisplay(s, f.rms_cv_si);
+          pq.rms_raw_test = kNaN;
+          q.test_is_cv |= pq.test_is_cv;
+        }
         const SensorParams truth = SensorParams::FromVector(f.params);
         const bool usable = f.converged && f.params.allFinite() && (truth.k.array() != 0).all();
         if (usable) {

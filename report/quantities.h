@@ -66,6 +66,10 @@ struct PlateauQuantities {
   // mg or °/s.
   double rms_train = kNaN, rms_test = kNaN, rms_raw_train = kNaN, rms_raw_test = kNaN;
   std::string rms_unit;  // "mg", "°/s", or "°" (reference-free gyroscope motions)
+  // A fit on every pose has no test poses: rms_test is then its
+  // cross-validated (leave-one-pose-out) RMS when it has one (test_is_cv),
+  // else NaN, and rms_raw_test is NaN.
+  bool test_is_cv = false;
   // Worst-case error [mg at 1 g] or [°/s at the reference rate] of a
   // calibration with the thermal model evaluated at this plateau's
   // temperature ("compensated") and with the model frozen at T_ref
@@ -120,6 +124,7 @@ struct SensorQuantities {
   std::vector<PlateauQuantities> plateaus;  // in FitArtifact order (empty without a fit)
   int plateaus_converged = 0;
   std::string rms_unit;  // unit of the rms_* values below (that of the converged plateaus)
+  bool test_is_cv = false;  // some plateau's test RMS is its cross-validated one
   // Over the converged plateaus: worst (max) and RMS of the per-plateau values.
   double rms_test_worst = kNaN, rms_train_worst = kNaN;
   double rms_test_all = kNaN, rms_train_all = kNaN, rms_raw_test_all = kNaN,

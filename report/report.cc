@@ -302,7 +302,9 @@ Table ResidualTable(const UnitQuantities& q) {
   t.note =
       "RMS residual of the train and test poses after calibration (each plateau's own fit) "
       "and before (nominal parameters of the sensor profile); worst test: the worst plateau "
-      "after calibration. Compensated / frozen at T_ref: worst-case error over 26 input "
+      "after calibration. A fit on every pose has no test poses: its test RMS is then the "
+      "cross-validated one (each pose predicted by the fit without it), or – when not "
+      "computed (reference-free mode). Compensated / frozen at T_ref: worst-case error over 26 input "
       "directions at 1 g (accelerometer) or the reference rate (gyroscope) with the thermal "
       "model, or with the model frozen at T_ref, against each plateau's fit (see the "
       "compensation plot).";
