@@ -9,6 +9,11 @@ if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
 endif()
 
+include(GNUInstallDirs)
+# The installed headers' root: sources include "core/artifacts.h", so
+# consumers get -I<prefix>/include/chambercal.
+set(CHAMBERCAL_INSTALL_INCLUDEDIR "${CMAKE_INSTALL_INCLUDEDIR}/chambercal")
+
 option(CHAMBERCAL_BUILD_TESTS "Build the test suite" ON)
 option(CHAMBERCAL_BUILD_BENCHMARKS "Build the benchmarks" ON)
 option(CHAMBERCAL_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
@@ -114,6 +119,41 @@ endif()
 if(CHAMBERCAL_FUZZ)
   add_subdirectory(fuzz)
 endif()
+
+# Install (cmake --install build --prefix P, or make install PREFIX=P):
+#   P/bin/chambercal                        the binary (the project's libraries linked in)
+#   P/lib/chambercal/libchambercal_png.so   the PNG module the report stage loads
+#   P/share/chambercal/profiles/            the sensor profiles
+#   P/include/chambercal/{core,thermal}/    headers of chambercal::compensation
+#   P/<libdir>/libchambercal_{core,compensation}.a, P/<libdir>/cmake/chambercal/
+#   (find_package(chambercal) -> chambercal::compensation) and
+#   P/<libdir>/pkgconfig/chambercal.pc
+# The binary finds the module and the profiles relative to its own folder
+# (report/png_writer.cc, core/profile.cc DefaultProfilesDir), so those three
+# places are fixed rather than GNUInstallDirs variables. The libraries are
+# static and built without -fPIC: they link into executables, not into shared
+# libraries.
+install(TARGETS chambercal RUNTIME DESTINATION bin)
+install(TARGETS chambercal_png LIBRARY DESTINATION lib/chambercal)
+install(DIRECTORY datasets/profiles/ DESTINATION share/chambercal/profiles)
+install(FILES core/artifacts.h core/error.h core/pose_plan.h core/profile.h core/sensor_model.h
+        DESTINATION ${CHAMBERCAL_INSTALL_INCLUDEDIR}/core)
+install(FILES thermal/compensator.h DESTINATION ${CHAMBERCAL_INSTALL_INCLUDEDIR}/thermal)
+install(TARGETS chambercal_core chambercal_compensation EXPORT chambercalTargets
+        ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
+set(_cmake_dir ${CMAKE_INSTALL_LIBDIR}/cmake/chambercal)
+install(EXPORT chambercalTargets NAMESPACE chambercal:: DESTINATION ${_cmake_dir})
+include(CMakePackageConfigHelpers)
+write_basic_package_version_file("${CMAKE_BINARY_DIR}/chambercalConfigVersion.cmake"
+  VERSION ${PROJECT_VERSION} COMPATIBILITY SameMinorVersion)
+install(FILES cmake/chambercalConfig.cmake "${CMAKE_BINARY_DIR}/chambercalConfigVersion.cmake"
+        DESTINATION ${_cmake_dir})
+# The .pc file names its prefix relative to its own folder, so that it stays
+# right whatever --prefix the tree is installed with.
+file(RELATIVE_PATH CHAMBERCAL_PC_PREFIX "/${CMAKE_INSTALL_LIBDIR}/pkgconfig" "/")
+string(REGEX REPLACE "/$" "" CHAMBERCAL_PC_PREFIX "${CHAMBERCAL_PC_PREFIX}")
+configure_file(cmake/chambercal.pc.in "${CMAKE_BINARY_DIR}/chambercal.pc" @ONLY)
+install(FILES "${CMAKE_BINARY_DIR}/chambercal.pc" DESTINATION ${CMAKE_INSTALL_LIBDIR}/pkgconfig)
 
 # Build time: nearly every source includes Eigen and the same standard headers
 # (the tests also GoogleTest), and parsing them is a large part of every

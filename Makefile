@@ -9,6 +9,8 @@
 #               ASAN_TARGETS="t1 t2 ..." builds only those targets and runs the tests they
 #               hold (ctest -E _NOT_BUILT$ skips the test binaries left unbuilt); .ci/run uses
 #               it to fit its time budget, see the reason there. Empty: everything.
+#   make install  build the binary and the compensation library and install them
+#               under PREFIX (default /usr/local; README: Install)
 #   make fuzz   build the libFuzzer targets (clang, preset `fuzz`, build-fuzz/) and run each
 #               for FUZZ_SECONDS (fuzz/run.sh; findings in build-fuzz/fuzz-artifacts/)
 # Both install missing Debian packages first (scripts/install-deps.sh).
@@ -20,7 +22,7 @@ BIN := $(BUILD)/app/chambercal
 SAMPLE := datasets/sample
 DEMO := out/demo
 
-.PHONY: all deps configure build build-bin demo test test-seeds test-asan fuzz bench bench-quick bench-ingest clean
+.PHONY: all deps configure build build-bin demo install test test-seeds test-asan fuzz bench bench-quick bench-ingest clean
 .DELETE_ON_ERROR:
 
 all: build
@@ -45,6 +47,14 @@ demo: build-bin
 	$(BIN) thermal $(DEMO)/fit.json --plateaus $(DEMO)/plateaus.json --joint -o $(DEMO)/model.json
 	$(BIN) report --plateaus $(DEMO)/plateaus.json --fit $(DEMO)/fit.json --model $(DEMO)/model.json -o $(DEMO)/report
 	@echo "demo: open $(DEMO)/report/index.html (PDF: $(DEMO)/report/datasheet.pdf)"
+
+# The binary (with the PNG module it loads), the sensor profiles and
+# chambercal::compensation (headers, static libraries, CMake package,
+# pkg-config file): what the install rules of CMakeLists.txt name.
+PREFIX ?= /usr/local
+install: configure
+	cmake --build $(BUILD) -j$(JOBS) --target chambercal chambercal_compensation
+	cmake --install $(BUILD) --prefix $(PREFIX)
 
 test:
 	scripts/install-deps.sh --test

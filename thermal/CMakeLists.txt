@@ -2,10 +2,19 @@
 # refinement with Ipopt + CHOLMOD), hysteresis, per-sample and whole-log
 # compensation, firmware exports. Ipopt is reached through fit/'s
 # SolveLeastSquares; CHOLMOD is private to cholmod_solve.cc.
+#
+# Per-sample compensation (compensator.h) is a library of its own, installed
+# and exported as chambercal::compensation: it needs only the core library
+# (the model reader), not Ipopt or CHOLMOD.
+add_library(chambercal_compensation compensator.cc)
+target_include_directories(chambercal_compensation PUBLIC
+  $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}> $<INSTALL_INTERFACE:${CHAMBERCAL_INSTALL_INCLUDEDIR}>)
+target_link_libraries(chambercal_compensation PUBLIC chambercal_core)
+set_target_properties(chambercal_compensation PROPERTIES EXPORT_NAME compensation)
+
 add_library(chambercal_thermal
   apply.cc
   cholmod_solve.cc
-  compensator.cc
   evaluation.cc
   export.cc
   kalibr_export.cc
@@ -16,7 +25,7 @@ add_library(chambercal_thermal
   thermal_fit.cc
 )
 target_include_directories(chambercal_thermal PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(chambercal_thermal PUBLIC chambercal_core chambercal_fit
+target_link_libraries(chambercal_thermal PUBLIC chambercal_core chambercal_compensation chambercal_fit
   PRIVATE SuiteSparse::CHOLMOD)
 
 # Tests simulate sweeps with cubic truth (datasets/), fit them (fit/) and
