@@ -31,3 +31,15 @@ chambercal_add_test(consistency_gate_test
   LIBS chambercal_core)
 target_include_directories(consistency_gate_test PRIVATE ${PROJECT_SOURCE_DIR})
 add_dependencies(consistency_gate_test chambercal)
+
+# The installed tree on its own (tests/install_test.sh): the binary finds its
+# profiles and PNG module without environment variables, and examples/consumer
+# builds against it (CMake package and pkg-config) and computes what the
+# in-tree library does. Not under the sanitizers: the consumer is built
+# without them, and the installed libraries would need their runtime.
+if(NOT CHAMBERCAL_SANITIZE)
+  add_test(NAME install_test
+    COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/install_test.sh ${PROJECT_SOURCE_DIR} ${CMAKE_BINARY_DIR}
+            ${CMAKE_INSTALL_LIBDIR} $<TARGET_FILE:chambercal_consumer_example>)
+  set_tests_properties(install_test PROPERTIES TIMEOUT 300)
+endif()
