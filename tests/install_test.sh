@@ -55,6 +55,7 @@ chambercal() {
 chambercal simulate --seed 7 --plateaus=-10,20,50 --hold-s 1.5 --noise-interval-s 10 \
   --dwell-after-s 2 --ramp-c-per-min 30 --sensor-lag-s 10 --self-heating-tau-s 10 \
   --min-soak-s 10 --settle-c-per-min 0.2 -o sim >/dev/null
+
 # An unknown profile name: the error names the folder searched, which must be
 # the prefix's (the build also knows the source tree's datasets/profiles).
 if chambercal ingest sim/log.csv --profile no_such_profile -o x.json 2>"$tmp/err"; then
@@ -69,9 +70,12 @@ chambercal fit plateaus.json -o fit.json >/dev/null
 chambercal thermal fit.json -o model.json >/dev/null
 (cd "$work" && env -i PATH=/usr/bin:/bin LD_DEBUG=files "$prefix/bin/chambercal" report \
   --plateaus plateaus.json --fit fit.json --model model.json -o report) \
-  >/dev/null 2>"$tmp/ld_debug"
-[ -f "$work/report/index.html" ] && ls "$work"/report/*.png >/dev/null 2>&1 ||
-  fail "report wrote no index.html or no PNG"
+  >/dev/null 2>"$tmp/ld_debug" || {
+  grep -v '^ *[0-9]*:' "$tmp/ld_debug" >&2
+  fail "report failed"
+}
+[ -f "$work/report/index.html" ] || fail "report wrote no index.html"
+ls "$work"/report/*.png >/dev/null 2>&1 || fail "report wrote no PNG"
 # glibc's loader names every object it opens ("file=<path> [0];  dynamically
 # loaded by ..."): the module must come from the prefix, nothing else from it.
 module=$(grep -o 'file=[^ ]*libchambercal_png\.so' "$tmp/ld_debug" | sed -n '1s/^file=//p')
@@ -104,8 +108,9 @@ c++ -std=c++17 -O2 "$src/examples/consumer/main.cc" -o "$tmp/consumer_pc" $pc_fl
 
 samples=$src/examples/consumer/samples.txt
 "$in_tree_consumer" "$work/model.json" "$samples" >"$tmp/expected"
-[ "$(wc -l <"$tmp/expected")" -eq 5 ] && grep -q ' clamped$' "$tmp/expected" ||
-  fail "unexpected output of the in-tree consumer: $(cat "$tmp/expected")"
+# samples.txt: 5 samples, the last outside the model's range.
+[ "$(wc -l <"$tmp/expected")" -eq 5 ] || fail "in-tree consumer: $(cat "$tmp/expected")"
+[ "$(grep -c ' clamped$' "$tmp/expected")" -eq 1 ] || fail "in-tree consumer: $(cat "$tmp/expected")"
 for bin in "$tmp/consumer/compensate_samples" "$tmp/consumer_pc"; do
   (cd "$work" && env -i PATH=/usr/bin:/bin "$bin" model.json "$samples") >"$tmp/got"
   cmp -s "$tmp/expected" "$tmp/got" ||
