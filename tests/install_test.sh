@@ -44,6 +44,12 @@ for f in bin/chambercal lib/chambercal/libchambercal_png.so \
   [ -f "$prefix/$f" ] || fail "not installed: $f"
 done
 
+for f in bin/chambercal lib/chambercal/libchambercal_png.so; do
+  if ldd "$prefix/$f" | grep -q 'not found'; then
+    fail "$f: shared libraries not found: $(ldd "$prefix/$f" | grep 'not found')"
+  fi
+done
+
 # The installed binary, run in $work with nothing in the environment but PATH
 # (no CHAMBERCAL_PROFILES_DIR, no LD_LIBRARY_PATH).
 chambercal() {
