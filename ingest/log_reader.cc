@@ -31,6 +31,36 @@
 
 namespace chambercal::ingest {
 
+const char* BadLinesName(BadLines mode) { return mode == BadLines::kSkip ? "skip" : "fail"; }
+
+bool ParseBadLines(const std::string& name, BadLines* mode) {
+  if (name != "fail" && name != "skip") return false;
+  *mode = name == "skip" ? BadLines::kSkip : BadLines::kFail;
+  return true;
+}
+
+const char* BadLineReasonName(BadLineReason reason) {
+  switch (reason) {
+    case BadLineReason::kTooFewFields:
+      return "too_few_fields";
+    case BadLineReason::kTooManyFields:
+      return "too_many_fields";
+    case BadLineReason::kNotANumber:
+      return "not_a_number";
+    case BadLineReason::kNonFinite:
+      return "non_finite";
+    case BadLineReason::kBadPoseId:
+      return "bad_pose_id";
+    case BadLineReason::kBinary:
+      return "binary_data";
+    case BadLineReason::kCutShort:
+      return "cut_short_last_line";
+    case BadLineReason::kLongLine:
+      return "long_line";
+  }
+  return "";
+}
+
 const char* FieldName(Field f) {
   static const char* kNames[kNumFields] = {"t",  "temp_c", "ax", "ay",   "az",
                                            "gx", "gy",     "gz", "pose", "chamber_c"};
@@ -425,7 +455,7 @@ struct LogReader::Impl {
       if (source_eof) break;  // final line without a line break
       if (buf.size() > options.max_line_bytes) {
         buf.Clear();
-        SetError(&w->error, 0, 1,
+        SetError(&w->error, 0, 1, BadLineReason::kLongLine,
                  "line is longer than " + std::to_string(options.max_line_bytes) + " bytes",
                  "this is not a line-oriented text log (binary data or missing line breaks)");
         source_eof = true;
@@ -475,6 +505,7 @@ struct LogReader::Impl {
       auto w = std::move(spare.back());
       spare.pop_back();
       w->batch.rows.clear();
+      w->batch.skipped.clear();
       w->batch.text = {};
       w->buf.Clear();
       w->lines = 0;
@@ -941,6 +972,7 @@ LogReader::LogReader(const std::string& path, const LogReaderOptions& options)
   im.plan.delim = map.delimiter == ' ' ? 0 : map.delimiter;
   im.plan.time_scale = map.time_scale;
   im.plan.max_line = options.max_line_bytes;
+  im.plan.skip_bad_lines = options.bad_lines == BadLines::kSkip;
   im.plan.path = options.portable_parser ? ParsePath::kPortable : WidestParsePath();
 
   const HeaderScan scan = ScanToHeader(im, &text, &header_);
@@ -996,6 +1028,8 @@ void LogReader::ThrowAt(const RowBatch& batch, const LogRow& row, Field field,
   throw DamageOr(Error(ErrorKind::kInput, message, hint, Where(batch, row, field)));
 }
 
+void LogReader::ThrowError(Error e) const { throw DamageOr(std::move(e)); }
+
 // Deflate has no check until the end of a member: a damaged stream may
 // decompress to wrong bytes for a while before an invalid code or the CRC
 // shows the damage, and those bytes then fail as a bad line (or a time that
@@ -1017,6 +1051,18 @@ Error LogReader::DamageOr(Error e) const {
                  damage.hint(), damage.where());
   }
   return e;
+}
+
+// t = (sample index from 0) / rate: a skipped line was a sample too (its
+// values unreadable), so the rows after it keep their times.
+void LogReader::TimeFromRate(double rate, RowBatch* batch) const {
+  long long i = rows_returned_ + samples_skipped_;
+  size_t k = 0;
+  const std::vector<SkippedLine>& skipped = batch->skipped;
+  for (size_t r = 0; r < batch->rows.size(); ++r) {
+    for (; k < skipped.size() && skipped[k].rows_before <= r; ++k) ++i;
+    batch->rows[r].t = static_cast<double>(i++) / rate;
+  }
 }
 
 const RowBatch* LogReader::Next() {
@@ -1052,11 +1098,9 @@ const RowBatch* LogReader::Next() {
     return nullptr;
   }
   const double rate = im.options.mapping.rate_hz;
-  if (!header_.Has(Field::kT) && rate > 0) {
-    long long i = rows_returned_;
-    for (LogRow& r : w->batch.rows) r.t = static_cast<double>(i++) / rate;
-  }
+  if (!header_.Has(Field::kT) && rate > 0) TimeFromRate(rate, &w->batch);
   rows_returned_ += static_cast<long long>(w->batch.rows.size());
+  samples_skipped_ += static_cast<long long>(w->batch.skipped.size());
   im.current = std::move(w);
   return &im.current->batch;
 }

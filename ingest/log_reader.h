@@ -17,7 +17,13 @@
 // One portable parser (parse_block.h): the rows are the same on every CPU.
 //
 // Bad input throws chambercal::Error (kInput) at the first bad line in file
-// order, naming the file, line and column, what is wrong and what to do.
+// order, naming the file, line and column, what is wrong and what to do;
+// with BadLines::kSkip such a line is left out and listed in its batch
+// (RowBatch::skipped) instead. A last line that the end of the file cuts
+// short (no line break after it, too few fields or a field that is not a
+// number) is what a killed logger leaves, not data: it is left out and
+// listed as kCutShort in both modes. A complete last line without a line
+// break is data.
 #pragma once
 
 #include <array>
@@ -78,8 +84,37 @@ struct ColumnMapping {
   static ColumnMapping ImuTk(Field sensor_first_field);
 };
 
+// What the reader does with a bad data line (LogReaderOptions::bad_lines).
+// Text: "fail", "skip".
+enum class BadLines { kFail, kSkip };
+const char* BadLinesName(BadLines mode);
+bool ParseBadLines(const std::string& name, BadLines* mode);
+
+// Why a data line was not read as a row. Text (BadLineReasonName):
+// "too_few_fields", "too_many_fields", "not_a_number" (junk or empty),
+// "non_finite" (NaN, Inf, or out of the double range), "bad_pose_id" (not an
+// integer >= -1), "binary_data" (a control byte), "cut_short_last_line".
+// Lines longer than max_line_bytes are never skipped: a file without line
+// breaks is not a log with a few bad lines.
+enum class BadLineReason : uint8_t {
+  kTooFewFields,
+  kTooManyFields,
+  kNotANumber,
+  kNonFinite,
+  kBadPoseId,
+  kBinary,
+  kCutShort,
+  kLongLine,
+};
+inline constexpr int kNumBadLineReasons = 7;  // those a line can be skipped for
+const char* BadLineReasonName(BadLineReason reason);
+
 struct LogReaderOptions {
   ColumnMapping mapping;
+  // kFail: the first bad data line throws (the default). kSkip: bad data
+  // lines are left out of the rows and listed in RowBatch::skipped, for the
+  // caller to count and limit (the reader itself sets no limit).
+  BadLines bad_lines = BadLines::kFail;
   // Threads used to parse: 0 = one per hardware core (at most 4); 1 =
   // everything on the calling thread. With n > 1 the calling thread is one
   // of the n: it parses blocks whenever the one it needs next is not ready
@@ -178,9 +213,19 @@ class RowBuffer {
   size_t size_ = 0, capacity_ = 0;
 };
 
+// A data line of a block that is not a row (LogReaderOptions::bad_lines).
+struct SkippedLine {
+  uint32_t line_in_block = 0;  // 0-based line within its batch
+  uint32_t rows_before = 0;    // rows of the batch before it
+  int column = 0;              // 1-based byte column of the problem, 0 = n/a
+  BadLineReason reason = BadLineReason::kNotANumber;
+  std::string message;  // what is wrong, as the error of kFail words it
+};
+
 // Rows of one block, in file order.
 struct RowBatch {
   RowBuffer rows;
+  std::vector<SkippedLine> skipped;  // in file order
   long long first_line = 0;  // 1-based line number of the block's first line
   std::string_view text;     // the block text (for error columns)
   long long seq = 0;
@@ -224,6 +269,9 @@ class LogReader {
   // naming this one. The same holds for the bad lines Next() throws.
   [[noreturn]] void ThrowAt(const RowBatch& batch, const LogRow& row, Field field,
                             const std::string& message, const std::string& hint) const;
+  // Throws `e`, an input error in this log's text, or the damage of its
+  // gzip stream after it (as ThrowAt).
+  [[noreturn]] void ThrowError(Error e) const;
   // Source location of a row's field.
   SourceLocation Where(const RowBatch& batch, const LogRow& row, Field field) const;
 
@@ -233,10 +281,13 @@ class LogReader {
   // `e`, an error in the log's text, or for a gzip log whose stream is
   // damaged after it, that damage (see ThrowAt). Stops the parse threads.
   Error DamageOr(Error e) const;
+  // Sets the rows' t from their sample index (a log without a time column).
+  void TimeFromRate(double rate, RowBatch* batch) const;
 
   LogHeader header_;
   std::unique_ptr<Impl> impl_;
-  long long rows_returned_ = 0;  // rows of the batches returned so far
+  long long rows_returned_ = 0;    // rows of the batches returned so far
+  long long samples_skipped_ = 0;  // their skipped lines
 };
 
 // Parses one number exactly as the reader does (leading/trailing blanks

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <array>
+#include <cctype>
 #include <charconv>
 #include <cmath>
 #include <cstring>
@@ -904,9 +905,31 @@ struct ExpectedRow {
   std::vector<double> values;
 };
 
-// The oracle's reading of one line (no line break): its values, or false
-// when the reader must reject it.
-bool OracleLine(std::string_view l, const Layout& layout, std::vector<double>* values) {
+// The oracle's verdict on a line: a row, bad the way a cut leaves a line
+// (too few fields, or a field that is not a number), or bad otherwise (too
+// many fields, NaN/Inf/out of range, a bad pose id, binary data). As the
+// reader, it names the first problem from the left.
+enum class Verdict { kRow, kCut, kBad };
+
+// The verdict on a mapped field `raw` that is not a finite number.
+Verdict FieldVerdict(std::string_view raw, std::string_view s) {
+  for (char ch : raw) {
+    const auto u = static_cast<unsigned char>(ch);
+    if ((u < 0x20 && u != '\t' && u != '\r') || u == 0x7f) return Verdict::kBad;
+  }
+  if (!s.empty() && (s[0] == '+' || s[0] == '-')) s.remove_prefix(1);
+  std::string lower(s.substr(0, 3));
+  for (char& ch : lower) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
+  if (lower == "nan" || lower == "inf") return Verdict::kBad;
+  double v = 0;
+  const auto [end, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
+  if (ec == std::errc::result_out_of_range && end == s.data() + s.size()) return Verdict::kBad;
+  return Verdict::kCut;
+}
+
+// The oracle's reading of one line (no line break): its values, or the
+// verdict that the reader must reject it.
+Verdict OracleLine(std::string_view l, const Layout& layout, std::vector<double>* values) {
   const char delim = layout.delim;
   std::vector<std::string_view> f;
   if (delim == ' ') {
@@ -925,37 +948,40 @@ bool OracleLine(std::string_view l, const Layout& layout, std::vector<double>* v
       b = d + 1;
     }
   }
-  if (f.size() != layout.names.size()) return false;
-  for (size_t c = 0; c < f.size(); ++c) {
+  for (size_t c = 0; c < layout.names.size(); ++c) {
+    if (c >= f.size()) return Verdict::kCut;  // too few fields
     const std::string& name = layout.names[c];
     if (name == "note") {
       values->push_back(0);
       continue;
     }
     std::string_view s = TrimField(f[c], delim);
+    if (s.empty()) return Verdict::kCut;
+    const std::string_view unsigned_s = s;
     if (!s.empty() && s.front() == '+') {
       s.remove_prefix(1);
-      if (!s.empty() && (s.front() == '-' || s.front() == '+')) return false;
+      if (!s.empty() && (s.front() == '-' || s.front() == '+')) return FieldVerdict(f[c], unsigned_s);
     }
     double v = 0;
     const auto [end, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
     if (s.empty() || ec != std::errc() || end != s.data() + s.size() || !std::isfinite(v)) {
-      return false;
+      return FieldVerdict(f[c], unsigned_s);
     }
     if (name == "pose") {
-      if (!(v >= -1 && v <= 2e9 && v == std::floor(v))) return false;
+      if (!(v >= -1 && v <= 2e9 && v == std::floor(v))) return Verdict::kBad;
       v = static_cast<double>(static_cast<int32_t>(v));
     }
     values->push_back(v);
   }
-  return true;
+  return f.size() > layout.names.size() ? Verdict::kBad : Verdict::kRow;
 }
 
 // The oracle: each line after the header is blank, a comment, a row (its
 // fields split at the delimiter, blanks around them trimmed, each mapped
 // one a finite number for from_chars, the pose an integer in -1..2e9) or
 // bad. The reader must return the rows up to the first bad line (*first_bad,
-// 1-based; 0 for none) and then report that line.
+// 1-based; 0 for none) and then report that line; a last line without a line
+// break that is bad the way a cut leaves it is dropped instead.
 std::vector<ExpectedRow> OracleRows(const std::vector<std::string>& file_lines,
                                     const Layout& layout, long long* first_bad) {
   std::vector<ExpectedRow> want;
@@ -966,7 +992,10 @@ std::vector<ExpectedRow> OracleRows(const std::vector<std::string>& file_lines,
     const std::string_view trimmed = TrimField(l, layout.delim);
     if (trimmed.empty() || trimmed.front() == '#') continue;  // blank lines and comments
     ExpectedRow e{static_cast<long long>(n) + 1, {}};
-    if (!OracleLine(l, layout, &e.values)) {
+    const Verdict verdict = OracleLine(l, layout, &e.values);
+    // (The last of LinesOf is "" after a final line break.)
+    if (verdict == Verdict::kCut && n + 1 == file_lines.size()) break;
+    if (verdict != Verdict::kRow) {
       *first_bad = static_cast<long long>(n) + 1;
       break;
     }
@@ -1000,7 +1029,7 @@ TEST_P(LogReaderOnParsePath, MutatedLinesReadLikeFromChars) {
   std::mt19937_64 rng(23);
   const auto& kLayouts = kMutationLayouts;
   TempDir dir;
-  int with_error = 0, rows_checked = 0;
+  int with_error = 0, rows_checked = 0, cut_dropped = 0;
   for (int trial = 0; trial < 4000; ++trial) {
     const Layout& layout = kLayouts[trial % std::size(kLayouts)];
     const std::vector<std::string>& names = layout.names;
@@ -1030,6 +1059,10 @@ TEST_P(LogReaderOnParsePath, MutatedLinesReadLikeFromChars) {
     }
     ASSERT_EQ(error_line, first_bad) << ref.error << "\n" << text;
     ASSERT_EQ(ref.rows.size(), want.size()) << ref.error << "\n" << text;
+    // A last line without a line break that is neither a row nor blank: cut.
+    const std::string_view last = TrimField(file_lines.back(), layout.delim);
+    cut_dropped += first_bad == 0 && !last.empty() && last != "\r" && last.front() != '#' &&
+                   (want.empty() || want.back().line != static_cast<long long>(file_lines.size()));
     const bool has_pose = std::find(names.begin(), names.end(), "pose") != names.end();
     const bool has_chamber = std::find(names.begin(), names.end(), "chamber_c") != names.end();
     for (size_t i = 0; i < want.size(); ++i) {
@@ -1054,6 +1087,8 @@ TEST_P(LogReaderOnParsePath, MutatedLinesReadLikeFromChars) {
   // Both outcomes occur often enough to mean something.
   EXPECT_GT(with_error, 300);
   EXPECT_GT(rows_checked, 3000);
+  EXPECT_GT(cut_dropped, 30);
+  std::cout << with_error << " logs with an error, " << cut_dropped << " with a cut last line\n";
 }
 
 // A log of `layout` whose lines are plain numbers ([-]digits[.digits])
@@ -1131,6 +1166,222 @@ TEST(LogReader, WideParsePathReadsLikeThePortableOne) {
   // Both outcomes occur often enough to mean something.
   EXPECT_GT(rows_compared, 10000);
   EXPECT_GT(errors_compared, 500);
+}
+
+// ------------------------------------------------------------ bad lines
+// A log of `n` plain rows (t = i / 100), as text lines without line breaks.
+std::vector<std::string> PlainLines(int n) {
+  std::vector<std::string> lines;
+  for (int i = 0; i < n; ++i) {
+    lines.push_back(std::to_string(i) + ".5," + std::to_string(20 + i % 7) + ".25," +
+                    std::to_string(i % 13) + ",-" + std::to_string(i % 5) + ",16384,3,-4," +
+                    std::to_string(i % 11) + "," + std::to_string(i / 300));
+  }
+  return lines;
+}
+
+std::string Join(const std::vector<std::string>& lines, bool final_break = true) {
+  std::string text = kHeader;
+  for (size_t i = 0; i < lines.size(); ++i) {
+    text += lines[i];
+    if (i + 1 < lines.size() || final_break) text += "\n";
+  }
+  return text;
+}
+
+struct Skipped {
+  long long line;
+  int column;
+  BadLineReason reason;
+};
+
+// Rows and skipped lines of a whole read (which must not throw).
+std::vector<LogRow> ReadSkipping(const std::string& path, const LogReaderOptions& o,
+                                 std::vector<Skipped>* skipped) {
+  std::vector<LogRow> rows;
+  LogReader reader(path, o);
+  while (const RowBatch* b = reader.Next()) {
+    size_t k = 0;
+    for (size_t i = 0; i <= b->rows.size(); ++i) {
+      // A skipped line comes after the rows before it and before this one.
+      for (; k < b->skipped.size() && b->skipped[k].rows_before == i; ++k) {
+        const SkippedLine& s = b->skipped[k];
+        skipped->push_back({b->first_line + s.line_in_block, s.column, s.reason});
+        EXPECT_FALSE(s.message.empty());
+        if (i > 0) {
+          EXPECT_LT(b->rows[i - 1].line_in_block, s.line_in_block);
+        }
+        if (i < b->rows.size()) {
+          EXPECT_GT(b->rows[i].line_in_block, s.line_in_block);
+        }
+      }
+      if (i < b->rows.size()) rows.push_back(b->rows[i]);
+    }
+    EXPECT_EQ(k, b->skipped.size());
+  }
+  return rows;
+}
+
+// The reader options of the bad-line tests: 1 and 2 threads, blocks of
+// 4096 bytes (a few hundred lines each), one parse path.
+std::vector<LogReaderOptions> BadLineReads(bool portable, BadLines mode) {
+  std::vector<LogReaderOptions> all;
+  for (int threads : {1, 2}) {
+    LogReaderOptions o;
+    o.threads = threads;
+    o.block_bytes = 4096;
+    o.portable_parser = portable;
+    o.bad_lines = mode;
+    all.push_back(o);
+  }
+  return all;
+}
+
+// Garbled lines in the middle of a log (one of each reason, some of them at
+// the start or end of a block): fail stops at the first with its line and
+// column; skip reads the rows of the log without them, bit for bit, and
+// lists each with its line, column and reason, plain and gzip.
+TEST_P(LogReaderOnParsePath, SkipLeavesOutBadLinesAndListsThem) {
+  const std::vector<std::string> good = PlainLines(1500);
+  struct Bad {
+    size_t before;  // index in `good` of the row it precedes
+    std::string text;
+    int column;
+    BadLineReason reason;
+  };
+  const std::vector<Bad> bad = {
+      {100, "100.7,25.0,1,2", 15, BadLineReason::kTooFewFields},
+      {101, "100.8,25.0,1,2,3,4,5,6,0,9", 25, BadLineReason::kTooManyFields},
+      {400, "400.1,25.0,1,2x,3,4,5,6,0", 14, BadLineReason::kNotANumber},
+      {401, "400.2,25.0,1,,3,4,5,6,0", 14, BadLineReason::kNotANumber},
+      {700, "700.1,25.0,1,2,3,inf,5,6,0", 18, BadLineReason::kNonFinite},
+      {701, "700.2,25.0,1,2,3,4,5,1e999,0", 22, BadLineReason::kNonFinite},
+      {900, "900.1,25.0,1,2,3,4,5,6,2.5", 24, BadLineReason::kBadPoseId},
+      {1200, std::string("1200.1,25.0,1,2,\x01\x02,4,5,6,0"), 17, BadLineReason::kBinary},
+      {1499, "1499.1,25.0,1,2,3,4,5,6", 24, BadLineReason::kTooFewFields},
+  };
+  std::vector<std::string> lines;
+  std::vector<Skipped> want_skipped;
+  size_t b = 0;
+  for (size_t i = 0; i < good.size(); ++i) {
+    for (; b < bad.size() && bad[b].before == i; ++b) {
+      lines.push_back(bad[b].text);
+      // Line numbers: the header is line 1.
+      want_skipped.push_back({static_cast<long long>(lines.size()) + 1, bad[b].column,
+                              bad[b].reason});
+    }
+    lines.push_back(good[i]);
+  }
+  TempDir dir;
+  WriteText(dir.File("clean.csv"), Join(good));
+  for (const bool gzip : {false, true}) {
+    const std::string path = dir.File(gzip ? "bad.csv.gz" : "bad.csv");
+    if (gzip) {
+      WriteGzip(path, Join(lines));
+    } else {
+      WriteText(path, Join(lines));
+    }
+    const std::vector<LogRow> want = ReadAll(dir.File("clean.csv"), On(SingleThread()));
+    for (const LogReaderOptions& o : BadLineReads(GetParam(), BadLines::kFail)) {
+      const std::string e = ErrorOf(path, o);
+      EXPECT_NE(e.find(path + ":102:15: input error: row has 4 fields, the header has 9"),
+                std::string::npos)
+          << e;
+    }
+    for (const LogReaderOptions& o : BadLineReads(GetParam(), BadLines::kSkip)) {
+      std::vector<Skipped> skipped;
+      const std::vector<LogRow> rows = ReadSkipping(path, o, &skipped);
+      ASSERT_NO_FATAL_FAILURE(ExpectSameRows(rows, want));
+      ASSERT_EQ(skipped.size(), want_skipped.size());
+      for (size_t i = 0; i < skipped.size(); ++i) {
+        EXPECT_EQ(skipped[i].line, want_skipped[i].line) << i;
+        EXPECT_EQ(skipped[i].column, want_skipped[i].column) << i;
+        EXPECT_EQ(skipped[i].reason, want_skipped[i].reason) << i;
+      }
+    }
+  }
+}
+
+// A last line cut short by the end of the file (no line break) is dropped
+// and listed as cut short in both modes, plain and gzip; a complete last
+// line without a line break is data, and one with too many fields is an
+// error (no cut gives it).
+TEST_P(LogReaderOnParsePath, CutLastLineIsDroppedInBothModes) {
+  const std::vector<std::string> good = PlainLines(600);
+  TempDir dir;
+  WriteText(dir.File("clean.csv"), Join(good));
+  const std::vector<LogRow> want = ReadAll(dir.File("clean.csv"), On(SingleThread()));
+  const std::string last = "600.5,21.25,2,-0,16384,3,-4,6,2";
+  for (const std::string& cut : {last.substr(0, 1), last.substr(0, 11), last.substr(0, 12),
+                                 last.substr(0, 14), last.substr(0, last.size() - 1) + "-",
+                                 std::string("600.5,21.25,2,-0,16384,3,-4,6e")}) {
+    std::vector<std::string> lines = good;
+    lines.push_back(cut);
+    for (const bool gzip : {false, true}) {
+      const std::string path = dir.File(gzip ? "cut.csv.gz" : "cut.csv");
+      if (gzip) {
+        WriteGzip(path, Join(lines, false));
+      } else {
+        WriteText(path, Join(lines, false));
+      }
+      for (const BadLines mode : {BadLines::kFail, BadLines::kSkip}) {
+        for (const LogReaderOptions& o : BadLineReads(GetParam(), mode)) {
+          std::vector<Skipped> skipped;
+          const std::vector<LogRow> rows = ReadSkipping(path, o, &skipped);
+          ASSERT_NO_FATAL_FAILURE(ExpectSameRows(rows, want)) << cut;
+          ASSERT_EQ(skipped.size(), 1u) << cut;
+          EXPECT_EQ(skipped[0].line, 602);
+          EXPECT_EQ(skipped[0].reason, BadLineReason::kCutShort);
+        }
+      }
+    }
+  }
+  // Complete without a line break: a row. With a field too many: an error.
+  std::vector<std::string> lines = good;
+  lines.push_back(last);
+  WriteText(dir.File("whole.csv"), Join(lines, false));
+  WriteText(dir.File("whole_nl.csv"), Join(lines));
+  for (const LogReaderOptions& o : BadLineReads(GetParam(), BadLines::kFail)) {
+    std::vector<Skipped> skipped;
+    ExpectSameRows(ReadSkipping(dir.File("whole.csv"), o, &skipped),
+                   ReadAll(dir.File("whole_nl.csv"), On(SingleThread())));
+    EXPECT_TRUE(skipped.empty());
+  }
+  lines.back() += ",7";
+  WriteText(dir.File("many.csv"), Join(lines, false));
+  for (const LogReaderOptions& o : BadLineReads(GetParam(), BadLines::kFail)) {
+    const std::string e = ErrorOf(dir.File("many.csv"), o);
+    EXPECT_NE(e.find(":602:32: input error: row has 10 fields"), std::string::npos) << e;
+  }
+}
+
+// Without a time column a skipped line is a sample: the rows after it keep
+// the times they have in the log (t = line index / rate).
+TEST(LogReader, SkippedLineKeepsTheTimesOfARateLog) {
+  TempDir dir;
+  WriteText(dir.File("a.csv"),
+            "temp_c,ax,ay,az,gx,gy,gz\n25,1,2,3,4,5,6\n25,1,2\n25,1,2,3,4,5,6\n25,1,2,3,4,5,6\n");
+  LogReaderOptions o = SingleThread();
+  o.mapping.source[static_cast<int>(Field::kT)] = "-";
+  o.mapping.rate_hz = 10;
+  o.bad_lines = BadLines::kSkip;
+  const std::vector<LogRow> rows = ReadAll(dir.File("a.csv"), o);
+  ASSERT_EQ(rows.size(), 3u);
+  EXPECT_EQ(rows[0].t, 0.0);
+  EXPECT_EQ(rows[1].t, 2 / 10.0);
+  EXPECT_EQ(rows[2].t, 3 / 10.0);
+}
+
+// A line longer than max_line_bytes is an error in skip mode too.
+TEST(LogReaderErrors, LongLineIsNotSkipped) {
+  TempDir dir;
+  WriteText(dir.File("a.csv"), std::string(kHeader) + "0,25,1,2,3,4,5,6,0\n" +
+                                   std::string(5000, '1') + "\n0.1,25,1,2,3,4,5,6,0\n");
+  LogReaderOptions o = SingleThread();
+  o.max_line_bytes = 4096;
+  o.bad_lines = BadLines::kSkip;
+  EXPECT_NE(ErrorOf(dir.File("a.csv"), o).find(":3:1: input error: line is longer than 4096"),
+            std::string::npos);
 }
 
 }  // namespace

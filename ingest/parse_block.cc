@@ -3,6 +3,7 @@
 #include "ingest/parse_block.h"
 
 #include <bit>
+#include <cctype>
 #include <charconv>
 #include <cmath>
 #include <cstddef>
@@ -66,10 +67,12 @@ int ColumnOffset(const ParsePlan& plan, std::string_view line, int col) {
   return static_cast<int>(i) + 1;
 }
 
-void SetError(ParseError* err, uint32_t line, int column, std::string message, std::string hint) {
+void SetError(ParseError* err, uint32_t line, int column, BadLineReason reason,
+              std::string message, std::string hint) {
   err->set = true;
   err->line = line;
   err->column = column;
+  err->reason = reason;
   err->message = std::move(message);
   err->hint = std::move(hint);
 }
@@ -308,6 +311,24 @@ std::string ColumnLabel(const ParsePlan& plan, int col) {
 }
 
 
+// True for a field that is a number, but not a finite double: NaN, Inf
+// (any case, signed) or out of the double range (1e999).
+bool NonFiniteText(std::string_view s) {
+  if (!s.empty() && (s[0] == '-' || s[0] == '+')) s.remove_prefix(1);
+  const auto starts = [&](const char* w) {
+    if (s.size() < 3) return false;
+    for (int i = 0; i < 3; ++i) {
+      if (std::tolower(static_cast<unsigned char>(s[i])) != w[i]) return false;
+    }
+    return true;
+  };
+  if (starts("nan") || starts("inf")) return true;
+  double v = 0;
+  const auto [ptr, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
+  return ec == std::errc::result_out_of_range && ptr == s.data() + s.size();
+}
+
+// Describes the bad field of column `col` (at field_start) in *err.
 void FieldError(const ParsePlan& plan, const char* line_start, const char* field_start,
                 const char* line_end, int col, uint32_t line, ParseError* err) {
   const char* fe = field_start;
@@ -323,16 +344,17 @@ void FieldError(const ParsePlan& plan, const char* line_start, const char* field
   if (HasBinaryByte(text, &bad)) {
     char buf[8];
     std::snprintf(buf, sizeof(buf), "0x%02x", bad);
-    SetError(err, line, column,
+SetError(err, line, column, BadLineReason::kBinary,
              "binary data (byte " + std::string(buf) + ") in " + ColumnLabel(plan, col) +
                  " where a number was expected",
              "this is not a text log here: the file is damaged, or compressed with something "
              "other than gzip");
   } else if (trimmed.empty()) {
-    SetError(err, line, column, ColumnLabel(plan, col) + " is empty",
+    SetError(err, line, column, BadLineReason::kNotANumber, ColumnLabel(plan, col) + " is empty",
              "every row needs a number in every mapped column; fill or delete the row");
   } else {
     SetError(err, line, column,
+             NonFiniteText(trimmed) ? BadLineReason::kNonFinite : BadLineReason::kNotANumber,
              ColumnLabel(plan, col) + ": '" + Printable(trimmed) + "' is not a finite number",
              "write plain decimal numbers (e.g. -12.5 or 1.2e-3); NaN and Inf are not accepted");
   }
@@ -340,8 +362,9 @@ void FieldError(const ParsePlan& plan, const char* line_start, const char* field
 
 void FieldCountError(const ParsePlan& plan, const char* line_start, const char* line_end,
                      const char* at, int fields, uint32_t line, ParseError* err) {
-  SetError(
+SetError(
       err, line, static_cast<int>(at - line_start) + 1,
+      fields < plan.ncols ? BadLineReason::kTooFewFields : BadLineReason::kTooManyFields,
       "row has " + std::to_string(fields) + " fields, the header has " + std::to_string(plan.ncols),
       fields < plan.ncols ? "the row is cut short; complete or delete it"
                           : "the row has extra fields; check the delimiter or delete the row");
@@ -372,7 +395,7 @@ inline bool StoreField(const ParsePlan& plan, int field, double value, const cha
   if (field == static_cast<int>(Field::kPose)) {
     if (value != std::floor(value) || value < -1 || value > 2e9) {
       SetError(
-          err, line, static_cast<int>(field_start - line_start) + 1,
+          err, line, static_cast<int>(field_start - line_start) + 1, BadLineReason::kBadPoseId,
           ColumnLabel(plan, col) + ": pose id must be an integer >= -1 (-1 = moving), not '" +
               Printable(Trim(std::string_view(field_start, static_cast<size_t>(e - field_start)))
                             .substr(0, 20)) +
@@ -945,6 +968,11 @@ class RowStage {
     }
     return out_->back();
   }
+  // Rows kept so far.
+  size_t Kept() const {
+    if constexpr (kStream) return out_->size() + n_;
+    return out_->size() - (pending_ ? 1 : 0);
+  }
   // Keeps it.
   void Keep() {
     if constexpr (!kStream) {
@@ -986,7 +1014,8 @@ class RowStage {
 
 // The error of a line longer than max_line.
 [[gnu::noinline]] void LongLineError(const ParsePlan& plan, uint32_t line, ParseError* err) {
-  SetError(err, line, 1, "line is longer than " + std::to_string(plan.max_line) + " bytes",
+  SetError(err, line, 1, BadLineReason::kLongLine,
+           "line is longer than " + std::to_string(plan.max_line) + " bytes",
            "this is not a line-oriented text log (binary data or missing line breaks)");
 }
 
@@ -1077,6 +1106,31 @@ class RowStage {
   return true;
 }
 
+// A bad line that is cut short (too few fields, or a field that is not a
+// number): at the end of the file, what a logger killed mid-line leaves.
+bool CutShort(BadLineReason reason) {
+  return reason == BadLineReason::kTooFewFields || reason == BadLineReason::kNotANumber;
+}
+
+// The bad line described in *err goes to out->skipped when the plan skips
+// bad lines or it is the file's last line (`last`: no line break after it)
+// cut short; then *err is cleared and true returned. False: it stays the
+// block's error.
+[[gnu::noinline]] bool SkipBadLine(const ParsePlan& plan, bool last, size_t rows_before,
+                                   ParseError* err, RowBatch* out) {
+  const bool cut = last && CutShort(err->reason);
+  if (!cut && !(plan.skip_bad_lines && err->reason != BadLineReason::kLongLine)) return false;
+  SkippedLine s;
+  s.line_in_block = err->line;
+  s.rows_before = static_cast<uint32_t>(rows_before);
+  s.column = err->column;
+  s.reason = cut ? BadLineReason::kCutShort : err->reason;
+  s.message = std::move(err->message);
+  out->skipped.push_back(std::move(s));
+  *err = ParseError{};
+  return true;
+}
+
 // Parses a whole block into rows: each line through the fast paths when it
 // is plain, else through the general path (which also skips blank and
 // comment lines). Stops at the first error.
@@ -1084,6 +1138,7 @@ template <bool kStream, class Masks>
 [[gnu::always_inline]] inline void ParseBlockTo(const ParsePlan& plan, std::string_view text,
                                                RowBatch* out, uint32_t* lines, ParseError* err) {
   out->rows.clear();
+  out->skipped.clear();
   const char* p = text.data();
   const char* const end = p + text.size();
   uint32_t line = 0;
@@ -1132,8 +1187,11 @@ template <bool kStream, class Masks>
       row.offset = static_cast<uint32_t>(p - text.data());
       const bool ok = plan.delim != 0 ? ParseDelimitedFields(plan, p, e, line, &row, err)
                                       : ParseBlankSeparatedFields(plan, p, e, line, &row, err);
-      if (!ok) break;
-      stage.Keep();
+      if (ok) {
+        stage.Keep();
+      } else if (!SkipBadLine(plan, nl == nullptr, stage.Kept(), err, out)) {
+        break;
+      }
     }
     ++line;
     p = next;

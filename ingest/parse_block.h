@@ -31,6 +31,7 @@ struct ParseError {
   bool set = false;
   uint32_t line = 0;  // 0-based within the block
   int column = 0;     // 1-based, 0 = n/a
+  BadLineReason reason = BadLineReason::kNotANumber;
   std::string message, hint;
 };
 
@@ -63,6 +64,8 @@ struct ParsePlan {
   std::vector<std::string> col_name;
   double time_scale = 1;
   size_t max_line = 1u << 20;
+  // Skip bad lines into RowBatch::skipped (LogReaderOptions::bad_lines).
+  bool skip_bad_lines = false;
   // Rows go to the batch with streaming stores (set when other threads
   // read the rows; see RowStage in parse_block.cc).
   bool stream_rows = false;
@@ -94,7 +97,10 @@ void SetUpFastPaths(ParsePlan* plan);
 
 // Parses the whole lines of `text` (followed by kParsePadding readable
 // bytes) into out->rows; *lines = lines consumed. Stops at the first bad
-// line and describes it in *err.
+// line and describes it in *err, unless plan.skip_bad_lines (then the line
+// goes to out->skipped, long lines excepted). A bad last line without a
+// line break (the end of the file) that is cut short (too few fields, or a
+// field that is not a number) goes to out->skipped as kCutShort in both modes.
 void ParseBlock(const ParsePlan& plan, std::string_view text, RowBatch* out, uint32_t* lines,
                 ParseError* err);
 
@@ -105,6 +111,7 @@ int ColumnOffset(const ParsePlan& plan, std::string_view line, int col);
 // is the first.
 bool HasBinaryByte(std::string_view s, unsigned char* which);
 
-void SetError(ParseError* err, uint32_t line, int column, std::string message, std::string hint);
+void SetError(ParseError* err, uint32_t line, int column, BadLineReason reason,
+              std::string message, std::string hint);
 
 }  // namespace chambercal::ingest
