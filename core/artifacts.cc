@@ -317,9 +317,64 @@ void WriteAllan(JsonWriter& w, const AllanCurve& c) {
   w.EndObject();
 }
 
+// summary.bad_rows and bad_rows_listed, when there are any.
+void WriteBadRows(JsonWriter& w, const IngestSummary& s) {
+  if (!s.bad_rows.empty()) {
+    w.Key("bad_rows").BeginObject();
+    for (const auto& [k, v] : s.bad_rows) w.Field(k, v);
+    w.EndObject();
+  }
+  if (s.bad_rows_listed.empty()) return;
+  w.Key("bad_rows_listed").BeginArray();
+  for (const BadRow& b : s.bad_rows_listed) {
+    w.BeginObject()
+        .Field("file", b.file)
+        .Field("line", b.line)
+        .Field("column", b.column)
+        .Field("reason", b.reason)
+        .Field("message", b.message)
+        .EndObject();
+  }
+  w.EndArray();
+}
+
+void ReadBadRows(const Json& s, IngestSummary* out) {
+  if (s.contains("bad_rows")) {
+    for (auto it = s.at("bad_rows").begin(); it != s.at("bad_rows").end(); ++it) {
+      out->bad_rows[it.key()] = GetInt<long long>(it.value(), "bad_rows");
+    }
+  }
+  if (!s.contains("bad_rows_listed")) return;
+  for (const Json& bj : s.at("bad_rows_listed")) {
+    BadRow b;
+    b.file = bj.at("file").get<std::string>();
+    b.line = GetInt<long long>(bj.at("line"), "line");
+    b.column = GetInt<int>(bj.at("column"), "column");
+    b.reason = bj.at("reason").get<std::string>();
+    b.message = bj.at("message").get<std::string>();
+    out->bad_rows_listed.push_back(std::move(b));
+  }
+}
+
 }  // namespace
 
 // ---------------------------------------------------------------- plateaus
+std::string BadRowsText(const std::map<std::string, long long>& counts,
+                        const std::vector<BadRow>& listed) {
+  long long total = 0;
+  std::string by_reason, lines;
+  for (const auto& [k, v] : counts) {
+    total += v;
+    by_reason += (by_reason.empty() ? "" : ", ") + k + " " + std::to_string(v);
+  }
+  for (const BadRow& b : listed) {
+    lines += (lines.empty() ? "" : ", ") + b.file + ":" + std::to_string(b.line) + ":" +
+             std::to_string(b.column) + " " + b.reason;
+  }
+  if (static_cast<long long>(listed.size()) < total) lines += ", ...";
+  return std::to_string(total) + " not read (" + by_reason + "; " + lines + ")";
+}
+
 // Written straight to text, as FormatFit.
 std::string FormatPlateaus(const PlateausArtifact& a) {
   JsonWriter w;
@@ -339,6 +394,7 @@ std::string FormatPlateaus(const PlateausArtifact& a) {
   for (const auto& [k, v] : a.summary.rejected) w.Field(k, v);
   w.EndObject().Field("duration_s", a.summary.duration_s).Field("rate_hz", a.summary.rate_hz);
   if (!a.summary.notes.empty()) WriteStrings(w.Key("notes"), a.summary.notes);
+  WriteBadRows(w, a.summary);
   w.EndObject();
   WritePlan(w.Key("pose_plan"), a.plan);
   w.Key("plateaus").BeginArray();
@@ -363,6 +419,7 @@ std::string FormatPlateaus(const PlateausArtifact& a) {
       WriteMat(w.Key("accel_cov"), st.cov[0]);
       WriteVec(w.Key("gyro_mean"), st.mean[1]);
       WriteMat(w.Key("gyro_cov"), st.cov[1]);
+      if (st.bad_rows > 0) w.Field("bad_rows", st.bad_rows);
       w.EndObject();
     }
     w.EndArray();
@@ -419,6 +476,7 @@ PlateausArtifact ParsePlateaus(const std::string& text, const std::string& path)
     a.summary.duration_s = s.at("duration_s").get<double>();
     a.summary.rate_hz = s.at("rate_hz").get<double>();
     if (s.contains("notes")) a.summary.notes = s.at("notes").get<std::vector<std::string>>();
+    ReadBadRows(s, &a.summary);
     a.plan = ToPlan(j.at("pose_plan"), path);
     for (const Json& pj : j.at("plateaus")) {
       Plateau p;
@@ -440,6 +498,7 @@ PlateausArtifact ParsePlateaus(const std::string& text, const std::string& path)
         st.cov[0] = ToFixedMat<3>(sj.at("accel_cov"), path);
         st.mean[1] = ToFixedVec<3>(sj.at("gyro_mean"), path);
         st.cov[1] = ToFixedMat<3>(sj.at("gyro_cov"), path);
+        if (sj.contains("bad_rows")) st.bad_rows = GetInt<long long>(sj.at("bad_rows"), "bad_rows");
         p.poses.push_back(st);
       }
       if (pj.contains("noise")) {

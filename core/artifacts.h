@@ -30,6 +30,9 @@ struct PoseStats {
   // white noise.
   std::array<Eigen::Vector3d, 2> mean{Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero()};
   std::array<Eigen::Matrix3d, 2> cov{Eigen::Matrix3d::Zero(), Eigen::Matrix3d::Zero()};
+  // Appended (written only when > 0): bad log lines skipped between the
+  // run's rows (ingest --bad-rows skip); the run keeps its good rows.
+  long long bad_rows = 0;
 };
 
 // Overlapping Allan deviation of one sensor's three axes from a static interval.
@@ -71,6 +74,15 @@ struct Plateau {
   std::vector<MotionSegment> motion;
 };
 
+// A log line that was not read as a row (IngestSummary::bad_rows_listed).
+struct BadRow {
+  std::string file;
+  long long line = 0;  // 1-based
+  int column = 0;      // 1-based byte column of the problem, 0 = the line
+  std::string reason;  // a key of IngestSummary::bad_rows
+  std::string message;
+};
+
 struct IngestSummary {
   std::vector<std::string> files;
   long long rows_read = 0;            // data rows seen
@@ -81,6 +93,14 @@ struct IngestSummary {
   // Appended (written only when non-empty): what the reader assumed or
   // noticed (standard gravity used, time gaps, unmatched intervals, ...).
   std::vector<std::string> notes;
+  // Appended (written only when non-empty): data lines of the logs that are
+  // not rows, so not in rows_read: bad lines skipped (ingest --bad-rows
+  // skip) and a last line cut short at the end of a file. Lines per reason
+  // ("too_few_fields", "too_many_fields", "not_a_number", "non_finite",
+  // "bad_pose_id", "binary_data", "cut_short_last_line"), and the first
+  // ones in file order (at most 10).
+  std::map<std::string, long long> bad_rows;
+  std::vector<BadRow> bad_rows_listed;
 };
 
 struct PlateausArtifact {
@@ -98,6 +118,12 @@ struct PlateausArtifact {
   // trace times, when the log has a chamber_c column.
   std::vector<double> trace_chamber_c;
 };
+
+// The data lines that were not rows as one line: "3 not read (not_a_number
+// 2, too_few_fields 1; a.csv:12:5 not_a_number, a.csv:40:1 ...)", the counts
+// per reason and the lines listed ("..." when more were not listed).
+std::string BadRowsText(const std::map<std::string, long long>& counts,
+                        const std::vector<BadRow>& listed);
 
 // ---------------------------------------------------------------- fit
 struct PoseResidual {

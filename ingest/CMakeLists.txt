@@ -1,6 +1,7 @@
 add_library(chambercal_ingest
   allan.cc
   assemble_plateaus.cc
+  bad_rows.cc
   large_buffer.cc
   ingest.cc
   ingest_inputs.cc

@@ -91,6 +91,7 @@ struct RunAcc {
   bool is_static = false;
   double t_first_row = 0;
   long long n = 0;
+  long long bad_rows = 0;  // bad lines skipped between its rows
   double t_start = 0, t_end = 0;
   double temp_sum = 0, temp_min = 0, temp_max = 0;
   std::array<double, 6> ref{}, s1{};
@@ -197,6 +198,7 @@ struct RunAcc {
     PoseStats s;
     s.pose = pose;
     s.n_samples = n;
+    s.bad_rows = bad_rows;
     s.t_start_s = t_start;
     s.t_end_s = t_end;
     const double nd = static_cast<double>(n);
@@ -646,6 +648,7 @@ class Processor {
   // ---- passes and files
   void BeginPass(int pass) {
     pass_ = pass;
+    skipped_before_ = 0;
     have_prev_ = false;
     have_ref_ = false;
     cand_n_ = 0;
@@ -673,11 +676,35 @@ class Processor {
   // temperature columns, rest tracking on) runs a copy of Row with those
   // settings as constants.
   void Rows(const RowBatch& batch, const Origin& origin) {
+    if (!batch.skipped.empty() || skipped_before_ > 0) {
+      RowsAroundSkipped(batch, origin);
+      return;
+    }
     if (pass_ == 1 && !detector_ && rests_feed_.enabled() && r_.has_pose && r_.has_temp) {
       for (const LogRow& row : batch.rows) Row<true>(row, origin);
     } else {
       for (const LogRow& row : batch.rows) Row<false>(row, origin);
     }
+  }
+
+  // Rows for a batch with skipped lines: a skipped line between two rows of
+  // one run is counted in the run (RunAcc::bad_rows); the lines after the
+  // batch's last row precede the next batch's first.
+  void RowsAroundSkipped(const RowBatch& batch, const Origin& origin) {
+    size_t k = 0;
+    for (size_t i = 0; i < batch.rows.size(); ++i) {
+      for (; k < batch.skipped.size() && batch.skipped[k].rows_before <= i; ++k) ++skipped_before_;
+      const bool was_active = cur_.active;
+      const int key = cur_.key;
+      const double t_first = cur_.t_first_row;
+      Row<false>(batch.rows[i], origin);
+      // The same run still open (not closed, nor reopened by this row).
+      if (was_active && cur_.active && cur_.key == key && cur_.t_first_row == t_first) {
+        cur_.bad_rows += skipped_before_;
+      }
+      skipped_before_ = 0;
+    }
+    skipped_before_ += static_cast<long long>(batch.skipped.size() - k);
   }
 
   // One row. kCommon: the common layout of Rows, whatever the settings say.
@@ -980,6 +1007,7 @@ class Processor {
   TemperatureTrace trace_;
   std::array<long long, kNumReasons> rejected_{};
   RunAcc cur_;
+  long long skipped_before_ = 0;  // skipped lines since the last row
   AllanBuffer buf_;
   VisitTracker run_visits_;
   std::vector<RunRecord> runs_;
@@ -1044,8 +1072,9 @@ class ProgressReporter {
 // One file of an imu_tk pair, row by row, each row's time checked once.
 class PairFile {
  public:
-  PairFile(const std::string& path, const LogReaderOptions& ro) : reader_(path, ro) {
-    batch_ = reader_.Next();
+  PairFile(const std::string& path, const LogReaderOptions& ro, BadRowTally* bad)
+      : reader_(path, ro), bad_(bad) {
+    NextBatch();
     SkipEmpty();
   }
   const LogReader& reader() const { return reader_; }
@@ -1069,16 +1098,21 @@ class PairFile {
   void Advance() {
     checked_ = false;
     if (++i_ < batch_->rows.size()) return;
-    batch_ = reader_.Next();
+    NextBatch();
     i_ = 0;
     SkipEmpty();
   }
 
  private:
+  void NextBatch() {
+    batch_ = reader_.Next();
+    if (batch_) bad_->Add(reader_, *batch_);
+  }
   void SkipEmpty() {
-    while (batch_ && batch_->rows.empty()) batch_ = reader_.Next();
+    while (batch_ && batch_->rows.empty()) NextBatch();
   }
   LogReader reader_;
+  BadRowTally* bad_;
   const RowBatch* batch_ = nullptr;
   size_t i_ = 0;
   double t_prev_ = -std::numeric_limits<double>::infinity();
@@ -1098,11 +1132,13 @@ class Passes {
         passes_(proc->TwoPasses() ? 2 : 1),
         progress_(o, logs, passes_, t_begin),
         metadata_(in.first.metadata),
-        sizes_(logs.size(), 0) {}
+        sizes_(logs.size(), 0),
+        bad_(o.bad_rows == BadLines::kSkip ? o.max_bad_rows : 0) {}
 
   void Run() {
     for (int pass = 1; pass <= passes_; ++pass) {
       proc_.BeginPass(pass);
+      bad_.Reset();
       progress_.bytes_before = 0;
       if (in_.imu_tk) {
         MergePair(pass);
@@ -1114,6 +1150,8 @@ class Passes {
   }
 
   int passes() const { return passes_; }
+  // The data lines that were not rows (of the last pass: each reads the same).
+  const BadRowTally& bad_rows() const { return bad_; }
   // The first file's metadata, plus keys only later files have.
   const std::map<std::string, std::string>& metadata() const { return metadata_; }
   long long bytes() const {
@@ -1135,6 +1173,7 @@ class Passes {
       }
       proc_.BeginFile();
       while (const RowBatch* b = reader.Next()) {
+        bad_.Add(reader, *b);
         proc_.Rows(*b, Origin{&reader, b});
         rows += static_cast<long long>(b->rows.size());
         progress_.Report(pass, f, reader, rows);
@@ -1174,8 +1213,8 @@ class Passes {
   // one row (accelerometer, gyroscope); a row without a partner is
   // "unmatched_timestamp".
   void MergePair(int pass) {
-    PairFile acc(logs_[0], ReaderOptions(o_, in_.mappings[0]));
-    PairFile gyr(logs_[1], ReaderOptions(o_, in_.mappings[1]));
+    PairFile acc(logs_[0], ReaderOptions(o_, in_.mappings[0]), &bad_);
+    PairFile gyr(logs_[1], ReaderOptions(o_, in_.mappings[1]), &bad_);
     sizes_[0] = acc.reader().header().file_bytes;
     sizes_[1] = gyr.reader().header().file_bytes;
     progress_.total_bytes = bytes();
@@ -1220,6 +1259,7 @@ class Passes {
   ProgressReporter progress_;
   std::map<std::string, std::string> metadata_;
   std::vector<long long> sizes_;  // bytes on disk per file
+  BadRowTally bad_;
 };
 
 // ------------------------------------------------------------ artifact
@@ -1247,6 +1287,13 @@ PlateausArtifact BuildArtifact(const IngestOptions& o, const std::vector<std::st
   a.summary.duration_s = res.last_t - res.first_t;
   a.summary.rate_hz = res.mean_rate > 0 ? res.mean_rate : in.r.rate_hz;
   a.summary.notes = in.notes;
+  const BadRowTally& bad = passes.bad_rows();
+  for (int k = 0; k < kNumBadLineReasons; ++k) {
+    if (bad.counts()[k] > 0) {
+      a.summary.bad_rows[BadLineReasonName(static_cast<BadLineReason>(k))] = bad.counts()[k];
+    }
+  }
+  a.summary.bad_rows_listed = bad.listed();
 
   // Accounting must close: every row is used or rejected for a reason.
   long long rej_total = 0;
@@ -1290,6 +1337,9 @@ IngestStageSummary Summarize(const PlateausArtifact& a, const ResolvedInputs& in
   s.profile = a.sensor_profile;
   s.rate_hz = a.summary.rate_hz;
   s.notes = a.summary.notes;
+  s.bad_rows = a.summary.bad_rows;
+  s.bad_rows_listed = a.summary.bad_rows_listed;
+  s.warnings = passes.bad_rows().cut_notes();
   s.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_begin).count();
   s.mb_per_s = s.seconds > 0 ? static_cast<double>(s.bytes) * s.passes / 1e6 / s.seconds : 0;
   return s;
@@ -1328,6 +1378,7 @@ std::string IngestStageSummary::BriefReport() const {
          " static, used for the noise statistics)";
   }
   if (time_gaps > 0) s += "; " + std::to_string(time_gaps) + " time gaps";
+  if (!bad_rows.empty()) s += "; bad lines: " + BadRowsText(bad_rows, bad_rows_listed);
   s += "; " + Human(static_cast<double>(bytes)) + "B in " + Fixed(seconds, 2) + " s (" +
        Fixed(mb_per_s, 0) + " MB/s)";
   return s;
@@ -1357,6 +1408,11 @@ std::string IngestStageSummary::FullReport() const {
   s << "  gravity         " << FormatDouble(gravity_mps2) << " m/s^2 (" << gravity_source << ")\n";
   s << "  profile         " << (profile.empty() ? "(none)" : profile) << "\n";
   s << "  time            " << seconds << " s, " << mb_per_s << " MB/s\n";
+  for (const auto& [k, v] : bad_rows) s << "  bad lines       " << k << ": " << v << "\n";
+  for (const BadRow& b : bad_rows_listed) {
+    s << "  bad line        " << b.file << ":" << b.line << ":" << b.column << ": " << b.reason
+      << ": " << b.message << "\n";
+  }
   for (const auto& n : notes) s << "  note            " << n << "\n";
   return s.str();
 }
@@ -1368,6 +1424,7 @@ PlateausArtifact Ingest(const IngestOptions& o, const std::vector<std::string>& 
   Processor proc(o, in.plan, in.r);
   Passes passes(o, logs, in, &proc, t_begin);
   passes.Run();
+  for (const std::string& n : passes.bad_rows().cut_notes()) in.notes.push_back(n);
   PassResults res = proc.TakeResults();
   AssembledPlateaus plateaus = AssemblePlateaus(o, logs, &in, &res);
   if (res.gaps > 0) {

@@ -107,6 +107,22 @@ struct IngestOptions {
   // Reject rows with an axis at or beyond the profile's output limits.
   bool check_saturation = true;
 
+  // ---- bad lines (a data line that is not a row: too few or too many
+  // fields, a field that is not a finite number, a bad pose id, binary data)
+  // kFail: the first is an input error naming its file, line and column.
+  // kSkip: each is left out, counted by reason and the first
+  // kListedBadRows listed (summary; plateaus.json summary.bad_rows); a pose
+  // run with one between its rows keeps its good rows and is marked
+  // (PoseStats::bad_rows). A time that does not increase stays an error in
+  // both modes: after one corrupt, too large t every good row would be
+  // "not increasing" and skipped. In both modes a last line cut short by
+  // the end of its file (no line break, too few fields or a field that is
+  // not a number) is dropped and noted.
+  BadLines bad_rows = BadLines::kFail;
+  // kSkip: more bad lines than this over all logs is an input error naming
+  // the count and the first bad line.
+  long long max_bad_rows = 1000;
+
   // ---- pose runs
   // Runs shorter than min_run_s [s] or min_run_samples are rejected
   // ("short_run").
@@ -205,8 +221,15 @@ struct IngestStageSummary {
   double seconds = 0;   // wall time
   double mb_per_s = 0;  // input MB per second (all passes)
   std::vector<std::string> notes;
+  // Data lines that are not rows (PlateausArtifact::summary.bad_rows):
+  // per reason, and the first ones.
+  std::map<std::string, long long> bad_rows;
+  std::vector<BadRow> bad_rows_listed;
+  // What the caller should show beside the one-line report (a last line
+  // cut short and dropped); also among the notes.
+  std::vector<std::string> warnings;
 
-  // One line: rows, plateaus, poses, rejections, throughput.
+  // One line: rows, plateaus, poses, rejections, bad lines, throughput.
   std::string BriefReport() const;
   // Several lines with every count.
   std::string FullReport() const;

@@ -28,6 +28,9 @@ void CheckOptions(const IngestOptions& o, const std::vector<std::string>& logs) 
                 "check --max-gap-periods (> 1), --plateau-max-rate, --plateau-window, "
                 "--static-window and the trace bin");
   }
+  if (o.max_bad_rows < 0) {
+    throw Error(ErrorKind::kUsage, "--max-bad-rows is negative", "give a count >= 0");
+  }
 }
 
 // The rate of the first 2000 time steps' median step [Hz], 0 without two
@@ -257,6 +260,7 @@ LogReaderOptions ReaderOptions(const IngestOptions& o, const ColumnMapping& mapp
   r.threads = o.threads;
   r.block_bytes = o.block_bytes;
   r.max_line_bytes = o.max_line_bytes;
+  r.bad_lines = o.bad_rows;
   return r;
 }
 

@@ -70,6 +70,34 @@ struct ResolvedInputs {
 ResolvedInputs ResolveInputs(const IngestOptions& o, const std::vector<std::string>& logs,
                              const std::string& plan_path);
 
+// Bad lines listed in the summary (IngestOptions::bad_rows).
+inline constexpr size_t kListedBadRows = 10;
+
+// Counts the data lines the readers left out (RowBatch::skipped) by reason,
+// lists the first kListedBadRows and enforces IngestOptions::max_bad_rows.
+// Every pass reads the same lines: Reset() at the start of each, and the
+// tally after the last is the run's.
+class BadRowTally {
+ public:
+  explicit BadRowTally(long long max_bad_rows) : max_(max_bad_rows) {}
+  void Reset() { *this = BadRowTally(max_); }
+  // The skipped lines of `batch` of `reader`. Throws kInput when the bad
+  // lines (cut-short last lines not counted) exceed the maximum.
+  void Add(const LogReader& reader, const RowBatch& batch);
+  const std::array<long long, kNumBadLineReasons>& counts() const { return counts_; }
+  const std::vector<BadRow>& listed() const { return listed_; }
+  // One note per last line cut short.
+  const std::vector<std::string>& cut_notes() const { return cut_notes_; }
+
+ private:
+  long long max_;
+  long long skipped_ = 0;  // lines counted against max_
+  BadRow first_;           // the first of them
+  std::array<long long, kNumBadLineReasons> counts_{};
+  std::vector<BadRow> listed_;
+  std::vector<std::string> cut_notes_;
+};
+
 // The reader options of a log with `mapping`.
 LogReaderOptions ReaderOptions(const IngestOptions& o, const ColumnMapping& mapping);
 

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 #include <sys/wait.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -406,6 +407,129 @@ TEST(Ingest, RejectedRowsAreCountedByReason) {
   // The glitches did not reach the trace or the pose temperature.
   for (double temp : a.trace_temp_c) EXPECT_NEAR(temp, 25, 0.2);
   EXPECT_NEAR(a.plateaus[0].poses[2].temp_c, 25, 0.02);
+}
+
+// The text of a MakeSweep log with `line` inserted before data row `row`
+// (0-based; the log's line of that row is row + 6).
+std::string InsertLine(const std::string& text, long long row, const std::string& line) {
+  size_t pos = text.find('\n', text.find("t,temp_c")) + 1;
+  for (long long r = 0; r < row; ++r) pos = text.find('\n', pos) + 1;
+  return text.substr(0, pos) + line + "\n" + text.substr(pos);
+}
+
+// The artifact without what bad lines add (summary.bad_rows, the listing,
+// the marks of the pose runs, and the notes when asked).
+std::string WithoutBadRows(PlateausArtifact a, bool notes = false) {
+  a.summary.bad_rows.clear();
+  a.summary.bad_rows_listed.clear();
+  if (notes) a.summary.notes.clear();
+  for (Plateau& p : a.plateaus) {
+    for (PoseStats& st : p.poses) st.bad_rows = 0;
+  }
+  return Canonical(a);
+}
+
+// Two garbled lines, one inside pose run 2 and one while moving: fail (the
+// default) stops at the first with file, line and column; skip gives the
+// artifact of the log without them, bit for bit, plus their counts, their
+// listing and the mark on run 2, whatever the threads, blocks and gzip;
+// every data line is a row read or a bad line. More bad lines than
+// max_bad_rows is an error naming the count and the first.
+TEST(Ingest, SkippedBadLinesGiveTheArtifactOfTheLogWithoutThem) {
+  TempDir dir;
+  SweepOptions so;
+  so.plateaus_c = {25};
+  SweepTruth truth;
+  const std::string clean = MakeSweep(so, &truth);
+  WriteText(dir.File("clean.csv"), clean);
+  const long long in_run = RowAt(truth, 2, so.rate_hz, 1.0);
+  std::string text = InsertLine(clean, in_run, "12.5,25.0,1,2");  // too few fields
+  text = InsertLine(text, 200, "4.02,25.0,1,2,3,4x,5,6,-1,25");   // not a number
+  WriteText(dir.File("bad.csv"), text);
+  WriteGzip(dir.File("bad.csv.gz"), text);
+  const PlateausArtifact want = Ingest(Defaults(), {dir.File("clean.csv")}, PlanFile(dir), nullptr);
+
+  std::string e = ExpectError(
+      [&] { Ingest(Defaults(), {dir.File("bad.csv")}, PlanFile(dir), nullptr); },
+      ErrorKind::kInput, {dir.File("bad.csv") + ":206:17: input error: column 6 ('gx'): '4x'"});
+  EXPECT_EQ(e.find("MISSING"), std::string::npos) << e;
+
+  IngestOptions o = Defaults();
+  o.bad_rows = BadLines::kSkip;
+  IngestStageSummary summary;
+  const PlateausArtifact a = Ingest(o, {dir.File("bad.csv")}, PlanFile(dir), &summary);
+  EXPECT_EQ(WithoutBadRows(a), Canonical(want));
+  EXPECT_EQ(a.summary.bad_rows,
+            (std::map<std::string, long long>{{"not_a_number", 1}, {"too_few_fields", 1}}));
+  ASSERT_EQ(a.summary.bad_rows_listed.size(), 2u);
+  const BadRow& first = a.summary.bad_rows_listed[0];
+  EXPECT_EQ(first.file, dir.File("bad.csv"));
+  EXPECT_EQ(first.line, 206);
+  EXPECT_EQ(first.column, 17);
+  EXPECT_EQ(first.reason, "not_a_number");
+  const BadRow& second = a.summary.bad_rows_listed[1];
+  EXPECT_EQ(second.line, in_run + 6 + 1);  // after the first inserted line
+  EXPECT_EQ(second.column, 14);
+  EXPECT_EQ(second.reason, "too_few_fields");
+  for (const PoseStats& st : a.plateaus[0].poses) {
+    EXPECT_EQ(st.bad_rows, st.pose == so.poses[2] ? 1 : 0) << st.pose;
+  }
+  const long long data_lines = truth.rows + 2;
+  EXPECT_EQ(a.summary.rows_read + 2, data_lines);
+  const std::string brief = summary.BriefReport();
+  EXPECT_NE(brief.find("bad lines: 2 not read (not_a_number 1, too_few_fields 1; " +
+                       dir.File("bad.csv") + ":206:17 not_a_number, " + dir.File("bad.csv") +
+                       ":" + std::to_string(second.line) + ":14 too_few_fields)"),
+            std::string::npos)
+      << brief;
+  // The same artifact from gzip, two threads and small blocks (the file
+  // name aside).
+  o.threads = 2;
+  o.block_bytes = 4096;
+  PlateausArtifact gz = Ingest(o, {dir.File("bad.csv.gz")}, PlanFile(dir), nullptr);
+  for (BadRow& b : gz.summary.bad_rows_listed) b.file = dir.File("bad.csv");
+  EXPECT_EQ(Canonical(gz), Canonical(a));
+
+  o.max_bad_rows = 1;
+  e = ExpectError([&] { Ingest(o, {dir.File("bad.csv")}, PlanFile(dir), nullptr); },
+                  ErrorKind::kInput,
+                  {dir.File("bad.csv") + ":206:17: input error: 2 bad lines by line " +
+                       std::to_string(second.line) + " of " + dir.File("bad.csv") +
+                       ", more than --max-bad-rows 1 allows; the first (here): column 6 ('gx')",
+                   "raise --max-bad-rows"});
+  EXPECT_EQ(e.find("MISSING"), std::string::npos) << e;
+}
+
+// A last line cut short by the end of the file (what a killed logger
+// leaves) is dropped and noted in both modes: the artifact is that of the
+// log without it, plus the note and its count.
+TEST(Ingest, CutLastLineIsDroppedWithANoteInBothModes) {
+  TempDir dir;
+  SweepOptions so;
+  so.plateaus_c = {25};
+  const std::string clean = MakeSweep(so);
+  const size_t last = clean.rfind('\n', clean.size() - 2) + 1;
+  WriteText(dir.File("clean.csv"), clean.substr(0, last));
+  const std::string cut = clean.substr(0, last) + clean.substr(last, 12);
+  WriteText(dir.File("cut.csv"), cut);
+  const long long line = static_cast<long long>(std::count(cut.begin(), cut.end(), '\n')) + 1;
+  const PlateausArtifact want = Ingest(Defaults(), {dir.File("clean.csv")}, PlanFile(dir), nullptr);
+  for (const BadLines mode : {BadLines::kFail, BadLines::kSkip}) {
+    IngestOptions o = Defaults();
+    o.bad_rows = mode;
+    IngestStageSummary summary;
+    const PlateausArtifact a = Ingest(o, {dir.File("cut.csv")}, PlanFile(dir), &summary);
+    EXPECT_EQ(WithoutBadRows(a, true), WithoutBadRows(want, true));
+    EXPECT_EQ(a.summary.bad_rows, (std::map<std::string, long long>{{"cut_short_last_line", 1}}));
+    ASSERT_EQ(a.summary.bad_rows_listed.size(), 1u);
+    EXPECT_EQ(a.summary.bad_rows_listed[0].line, line);
+    ASSERT_EQ(summary.warnings.size(), 1u);
+    EXPECT_NE(summary.warnings[0].find("last line " + std::to_string(line) + " of " +
+                                       dir.File("cut.csv") + " is cut short"),
+              std::string::npos)
+        << summary.warnings[0];
+    EXPECT_EQ(a.summary.notes.size(), want.summary.notes.size() + 1);
+  }
 }
 
 TEST(Ingest, TimeGapSplitsARunAndIsNoted) {
