@@ -19,7 +19,7 @@ struct IngestArgs {
   std::string output;
   std::string accel_file, gyro_file;
   std::vector<std::string> columns;
-  std::string layout = "chambercal", detect_static = "auto";  // parsed in Run
+  std::string layout = "chambercal", detect_static = "auto", bad_rows = "fail";  // parsed in Run
   std::string delimiter = ",";
   bool no_header = false;
   double latitude_deg = 0;
@@ -80,6 +80,7 @@ void Run(IngestArgs& a) {
   // (CLI11 checked both names.)
   ingest::ParseLayout(a.layout, &o.layout);
   ingest::ParseDetectStatic(a.detect_static, &o.detect_static);
+  ingest::ParseBadLines(a.bad_rows, &o.bad_rows);
   ApplyColumns(a);
   if (a.no_saturation_check) o.check_saturation = false;
   if (a.no_motion) o.keep_motion = false;
@@ -111,6 +112,7 @@ void Run(IngestArgs& a) {
   }
   if (progress_shown) std::fputs("\r\033[K", stderr);
   WritePlateaus(artifact, a.output);
+  for (const std::string& w : summary.warnings) PrintSummary("ingest: warning: " + w);
   PrintSummary(a.full_summary ? summary.FullReport() : summary.BriefReport());
 }
 
@@ -177,6 +179,16 @@ void AddCheckOptions(CLI::App* cmd, IngestArgs& a) {
   cmd->add_option("--min-run-s", o.min_run_s, "shortest settled run kept [s]")
       ->capture_default_str();
   cmd->add_option("--settle-s", o.settle_s, "rows rejected at the start of every run [s]")
+      ->capture_default_str();
+  cmd->add_option("--bad-rows", a.bad_rows,
+                  "a bad data line (too few/many fields, a field that is not a finite number, a "
+                  "bad pose id, binary data): fail = an error naming it; skip = left out, "
+                  "counted and the first 10 listed in the summary and plateaus.json (a last line "
+                  "cut short by the end of the file is dropped with a warning in both modes)")
+      ->check(CLI::IsMember({"fail", "skip"}))
+      ->capture_default_str();
+  cmd->add_option("--max-bad-rows", o.max_bad_rows,
+                  "--bad-rows skip: more bad lines than this over all logs is an error")
       ->capture_default_str();
 }
 

@@ -23,9 +23,9 @@ void BadRowTally::Add(const LogReader& reader, const RowBatch& batch) {
     if (skipped_ <= max_) continue;
     reader.ThrowError(Error(
         ErrorKind::kInput,
-        std::to_string(skipped_) + (skipped_ == 1 ? " bad line" : " bad lines") + " by line " + std::to_string(line) + " of " + path +
-            ", more than --max-bad-rows " + std::to_string(max_) + " allows; the first (here): " +
-            first_.message,
+        std::to_string(skipped_) + (skipped_ == 1 ? " bad line" : " bad lines") + " by line " +
+            std::to_string(line) + " of " + path + ", more than --max-bad-rows " +
+            std::to_string(max_) + " allows; the first (here): " + first_.message,
         "the log is damaged in more than a few lines: check the logger, the file and the layout "
         "options (--delimiter, --column), or raise --max-bad-rows",
         SourceLocation{first_.file, first_.line, first_.column}));

@@ -450,8 +450,8 @@ TEST(Ingest, SkippedBadLinesGiveTheArtifactOfTheLogWithoutThem) {
   const PlateausArtifact want = Ingest(Defaults(), {dir.File("clean.csv")}, PlanFile(dir), nullptr);
 
   std::string e = ExpectError(
-      [&] { Ingest(Defaults(), {dir.File("bad.csv")}, PlanFile(dir), nullptr); },
-      ErrorKind::kInput, {dir.File("bad.csv") + ":206:17: input error: column 6 ('gx'): '4x'"});
+      [&] { Ingest(Defaults(), {dir.File("bad.csv")}, PlanFile(dir), nullptr); }, ErrorKind::kInput,
+      {dir.File("bad.csv") + ":206:17: input error: column 6 ('gx'): '4x'"});
   EXPECT_EQ(e.find("MISSING"), std::string::npos) << e;
 
   IngestOptions o = Defaults();
@@ -478,8 +478,8 @@ TEST(Ingest, SkippedBadLinesGiveTheArtifactOfTheLogWithoutThem) {
   EXPECT_EQ(a.summary.rows_read + 2, data_lines);
   const std::string brief = summary.BriefReport();
   EXPECT_NE(brief.find("bad lines: 2 not read (not_a_number 1, too_few_fields 1; " +
-                       dir.File("bad.csv") + ":206:17 not_a_number, " + dir.File("bad.csv") +
-                       ":" + std::to_string(second.line) + ":14 too_few_fields)"),
+                       dir.File("bad.csv") + ":206:17 not_a_number, " + dir.File("bad.csv") + ":" +
+                       std::to_string(second.line) + ":14 too_few_fields)"),
             std::string::npos)
       << brief;
   // The same artifact from gzip, two threads and small blocks (the file

@@ -957,15 +957,17 @@ Verdict OracleLine(std::string_view l, const Layout& layout, std::vector<double>
     }
     std::string_view s = TrimField(f[c], delim);
     if (s.empty()) return Verdict::kCut;
-    const std::string_view unsigned_s = s;
+    const std::string_view signed_s = s;  // the field with its '+'
     if (!s.empty() && s.front() == '+') {
       s.remove_prefix(1);
-      if (!s.empty() && (s.front() == '-' || s.front() == '+')) return FieldVerdict(f[c], unsigned_s);
+      if (!s.empty() && (s.front() == '-' || s.front() == '+')) {
+        return FieldVerdict(f[c], signed_s);
+      }
     }
     double v = 0;
     const auto [end, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
     if (s.empty() || ec != std::errc() || end != s.data() + s.size() || !std::isfinite(v)) {
-      return FieldVerdict(f[c], unsigned_s);
+      return FieldVerdict(f[c], signed_s);
     }
     if (name == "pose") {
       if (!(v >= -1 && v <= 2e9 && v == std::floor(v))) return Verdict::kBad;
@@ -1267,8 +1269,8 @@ TEST_P(LogReaderOnParsePath, SkipLeavesOutBadLinesAndListsThem) {
     for (; b < bad.size() && bad[b].before == i; ++b) {
       lines.push_back(bad[b].text);
       // Line numbers: the header is line 1.
-      want_skipped.push_back({static_cast<long long>(lines.size()) + 1, bad[b].column,
-                              bad[b].reason});
+      want_skipped.push_back(
+          {static_cast<long long>(lines.size()) + 1, bad[b].column, bad[b].reason});
     }
     lines.push_back(good[i]);
   }
@@ -1312,9 +1314,9 @@ TEST_P(LogReaderOnParsePath, CutLastLineIsDroppedInBothModes) {
   WriteText(dir.File("clean.csv"), Join(good));
   const std::vector<LogRow> want = ReadAll(dir.File("clean.csv"), On(SingleThread()));
   const std::string last = "600.5,21.25,2,-0,16384,3,-4,6,2";
-  for (const std::string& cut : {last.substr(0, 1), last.substr(0, 11), last.substr(0, 12),
-                                 last.substr(0, 14), last.substr(0, last.size() - 1) + "-",
-                                 std::string("600.5,21.25,2,-0,16384,3,-4,6e")}) {
+  for (const std::string& cut :
+       {last.substr(0, 1), last.substr(0, 11), last.substr(0, 12), last.substr(0, 14),
+        last.substr(0, last.size() - 1) + "-", std::string("600.5,21.25,2,-0,16384,3,-4,6e")}) {
     std::vector<std::string> lines = good;
     lines.push_back(cut);
     for (const bool gzip : {false, true}) {

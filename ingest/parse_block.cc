@@ -67,8 +67,8 @@ int ColumnOffset(const ParsePlan& plan, std::string_view line, int col) {
   return static_cast<int>(i) + 1;
 }
 
-void SetError(ParseError* err, uint32_t line, int column, BadLineReason reason,
-              std::string message, std::string hint) {
+void SetError(ParseError* err, uint32_t line, int column, BadLineReason reason, std::string message,
+              std::string hint) {
   err->set = true;
   err->line = line;
   err->column = column;
@@ -310,7 +310,6 @@ std::string ColumnLabel(const ParsePlan& plan, int col) {
   return "column " + std::to_string(col + 1) + " ('" + plan.col_name[col] + "')";
 }
 
-
 // True for a field that is a number, but not a finite double: NaN, Inf
 // (any case, signed) or out of the double range (1e999).
 bool NonFiniteText(std::string_view s) {
@@ -344,7 +343,7 @@ void FieldError(const ParsePlan& plan, const char* line_start, const char* field
   if (HasBinaryByte(text, &bad)) {
     char buf[8];
     std::snprintf(buf, sizeof(buf), "0x%02x", bad);
-SetError(err, line, column, BadLineReason::kBinary,
+    SetError(err, line, column, BadLineReason::kBinary,
              "binary data (byte " + std::string(buf) + ") in " + ColumnLabel(plan, col) +
                  " where a number was expected",
              "this is not a text log here: the file is damaged, or compressed with something "
@@ -362,7 +361,7 @@ SetError(err, line, column, BadLineReason::kBinary,
 
 void FieldCountError(const ParsePlan& plan, const char* line_start, const char* line_end,
                      const char* at, int fields, uint32_t line, ParseError* err) {
-SetError(
+  SetError(
       err, line, static_cast<int>(at - line_start) + 1,
       fields < plan.ncols ? BadLineReason::kTooFewFields : BadLineReason::kTooManyFields,
       "row has " + std::to_string(fields) + " fields, the header has " + std::to_string(plan.ncols),

@@ -111,7 +111,7 @@ int ColumnOffset(const ParsePlan& plan, std::string_view line, int col);
 // is the first.
 bool HasBinaryByte(std::string_view s, unsigned char* which);
 
-void SetError(ParseError* err, uint32_t line, int column, BadLineReason reason,
-              std::string message, std::string hint);
+void SetError(ParseError* err, uint32_t line, int column, BadLineReason reason, std::string message,
+              std::string hint);
 
 }  // namespace chambercal::ingest

@@ -170,6 +170,18 @@ Table ConsistencyTable(const std::vector<Check>& checks) {
   return t;
 }
 
+// The log lines that were not rows (shown only when there are any), and the
+// pose runs kept around skipped lines.
+std::string BadRowsCell(const PlateausArtifact& p) {
+  int runs = 0;
+  for (const Plateau& pl : p.plateaus) {
+    for (const PoseStats& st : pl.poses) runs += st.bad_rows > 0;
+  }
+  std::string s = BadRowsText(p.summary.bad_rows, p.summary.bad_rows_listed);
+  if (runs > 0) s += "; " + std::to_string(runs) + " pose runs kept around skipped lines";
+  return s;
+}
+
 Table ConditionsTable(const ReportOptions& o, const PlateausArtifact& p, const FitArtifact& f,
                       const ThermalModel& m, const SensorProfile* profile) {
   Table t;
@@ -235,6 +247,7 @@ Table ConditionsTable(const ReportOptions& o, const PlateausArtifact& p, const F
         Count(n) + " rows" + (std::isfinite(pct) ? " (" + FormatCompact(pct, 3) + " %)" : ""));
   }
   if (p.summary.rejected.empty()) row("Rejected", "none");
+  if (!p.summary.bad_rows.empty()) row("Bad log lines", BadRowsCell(p));
   row("Local gravity", FormatCompact(p.gravity_mps2, 7) + " m/s²");
   for (const auto& file : p.summary.files) row("Log file", file);
   if (!o.plateaus_path.empty()) row("Plateaus artifact", o.plateaus_path);

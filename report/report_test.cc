@@ -127,6 +127,27 @@ TEST(WriteReport, GoodUnitPasses) {
   EXPECT_EQ(html.find("datasheet.pdf"), std::string::npos);
 }
 
+// Skipped log lines get a row in the test conditions (counts, the pose
+// runs around them, the lines listed); without them there is no such row.
+TEST(WriteReport, BadLogLinesRowOnlyWhenLinesWereSkipped) {
+  TempDir tmp;
+  auto u = testing::MakeSyntheticUnit();
+  ReportOptions o = TestOptions();
+  o.write_pdf = false;
+  WriteReport(o, u.plateaus, u.fit, u.model, tmp.File("a"));
+  EXPECT_EQ(ReadFile(tmp.File("a/index.html")).find("Bad log lines"), std::string::npos);
+  u.plateaus.summary.bad_rows = {{"not_a_number", 2}, {"too_few_fields", 1}};
+  u.plateaus.summary.bad_rows_listed = {{"log.csv", 120, 14, "too_few_fields", "row has 4"},
+                                        {"log.csv", 900, 7, "not_a_number", "'x'"}};
+  u.plateaus.plateaus[0].poses[1].bad_rows = 2;
+  WriteReport(o, u.plateaus, u.fit, u.model, tmp.File("b"));
+  EXPECT_NE(ReadFile(tmp.File("b/index.html"))
+                .find("Bad log lines</td><td>3 not read (not_a_number 2, too_few_fields 1; "
+                      "log.csv:120:14 too_few_fields, log.csv:900:7 not_a_number, ...); 1 pose "
+                      "runs kept around skipped lines</td>"),
+            std::string::npos);
+}
+
 // A leave-one-plateau-out RMS that was not computed (0, e.g. a joint model
 // whose orders were chosen on the pose data) shows as a dash, never "0".
 TEST(WriteReport, UncomputedLeaveOneOutRmsIsADash) {

@@ -162,17 +162,70 @@ TEST_F(BadInput, MetadataOnly) {
   ExpectLogError(text, "log has no header row", ":");
 }
 
-TEST_F(BadInput, TruncatedLastRow) {
-  // The logger died in the middle of a row: the file ends after three fields
-  // without a line break.
+// The logger died in the middle of a row: the file ends after three fields
+// without a line break. That is not data: the line is dropped with a
+// warning (in both --bad-rows modes) and the plateaus are those of the log
+// without it, plus its count, listing and note.
+TEST_F(BadInput, TruncatedLastRowIsDroppedWithAWarning) {
   CsvLog log = clean_;
-  const auto f = testing::SplitCsv(log.rows.back());
-  log.rows.back() = f[0] + "," + f[1] + "," + f[2];
+  log.rows.pop_back();
+  const CommandResult whole = Ingest(log.Format());
+  ASSERT_EQ(whole.exit_code, 0) << whole.err;
+  Json want = Comparable(Path("plateaus.json"));
+  const auto f = testing::SplitCsv(clean_.rows.back());
+  log.rows.push_back(f[0] + "," + f[1] + "," + f[2]);
   std::string text = log.Format();
   text.pop_back();
   const long long line = log.LineOf(log.rows.size() - 1);
-  ExpectLogError(text, "row has 3 fields, the header has 10",
-                 Loc(line, static_cast<int>(log.rows.back().size()) + 1));
+  for (const char* mode : {"", " --bad-rows skip"}) {
+    const CommandResult r = Ingest(text, plan_text_, mode);
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+    EXPECT_NE(
+        r.err.find("ingest: warning: last line " + std::to_string(line) + " of " + Path("log.csv") +
+                   " is cut short at the end of the file (row has 3 "
+                   "fields, the header has 10, no line break): dropped"),
+        std::string::npos)
+        << r.err;
+    Json got = Comparable(Path("plateaus.json"));
+    EXPECT_EQ(got["summary"]["bad_rows"], Json::parse(R"({"cut_short_last_line": 1})"));
+    EXPECT_EQ(got["summary"]["bad_rows_listed"][0]["line"], line);
+    got["summary"].erase("bad_rows");
+    got["summary"].erase("bad_rows_listed");
+    got["summary"]["notes"].erase(got["summary"]["notes"].size() - 1);
+    if (got["summary"]["notes"].empty()) got["summary"].erase("notes");
+    EXPECT_EQ(got, want) << mode;
+  }
+}
+
+// A garbled row in the middle: an error by default (MissingColumnInRow);
+// with --bad-rows skip it is left out and listed, and the summary line says
+// so; more bad rows than --max-bad-rows is an input error naming the first.
+TEST_F(BadInput, GarbledRowIsSkippedOnRequest) {
+  CsvLog log = clean_;
+  const size_t i = log.rows.size() / 3;
+  const std::string garbled = log.rows[i].substr(0, log.rows[i].size() / 2) + "#@!";
+  log.rows.insert(log.rows.begin() + static_cast<long>(i), garbled);
+  const long long line = log.LineOf(i);
+  const CommandResult r = Ingest(log.Format(), plan_text_, " --bad-rows skip");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("bad lines: 1 not read ("), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find(Path("log.csv") + ":" + std::to_string(line) + ":"), std::string::npos)
+      << r.err;
+  Json got = Comparable(Path("plateaus.json"));
+  ASSERT_EQ(got["summary"]["bad_rows_listed"].size(), 1u);
+  EXPECT_EQ(got["summary"]["bad_rows_listed"][0]["line"], line);
+  got["summary"].erase("bad_rows");
+  got["summary"].erase("bad_rows_listed");
+  for (auto& p : got["plateaus"]) {
+    for (auto& pose : p["poses"]) pose.erase("bad_rows");
+  }
+  EXPECT_EQ(got, Comparable(Base("plateaus.json")));
+
+  std::filesystem::remove(Path("plateaus.json"));
+  const CommandResult over = Ingest(log.Format(), plan_text_, " --bad-rows skip --max-bad-rows 0");
+  ExpectError(over, kInputExit, "input", "1 bad line by line " + std::to_string(line),
+              Path("log.csv") + ":" + std::to_string(line) + ":");
+  ExpectNoOutput(Path("plateaus.json"));
 }
 
 TEST_F(BadInput, ExtraColumn) {
