@@ -110,10 +110,12 @@ struct IngestOptions {
   // ---- bad lines (a data line that is not a row: too few or too many
   // fields, a field that is not a finite number, a bad pose id, binary data)
   // kFail: the first is an input error naming its file, line and column.
-  // kSkip: each is left out, counted by reason and the first
-  // kListedBadRows listed (summary; plateaus.json summary.bad_rows); a pose
+  // kSkip: each is left out, counted by reason and the first 10 listed
+  // with file, line and column (summary; plateaus.json summary.bad_rows and
+  // bad_rows_listed); they are not rows, so not in rows_read; a pose
   // run with one between its rows keeps its good rows and is marked
-  // (PoseStats::bad_rows). A time that does not increase stays an error in
+  // (PoseStats::bad_rows; not for Layout::kImuTk, whose rows are merged
+  // from two files). A time that does not increase stays an error in
   // both modes: after one corrupt, too large t every good row would be
   // "not increasing" and skipped. In both modes a last line cut short by
   // the end of its file (no line break, too few fields or a field that is

@@ -500,6 +500,44 @@ TEST(Ingest, SkippedBadLinesGiveTheArtifactOfTheLogWithoutThem) {
   EXPECT_EQ(e.find("MISSING"), std::string::npos) << e;
 }
 
+// Reference-free logs are read twice (detector, then runs): a skipped line
+// is counted once, and marks the detected run it lies in.
+TEST(Ingest, SkippedBadLineInAReferenceFreeLogIsCountedOnce) {
+  TempDir dir;
+  SweepOptions so;
+  so.plateaus_c = {25};
+  so.poses = {0, 1, 2, 3, 5, 12, 13, 19};
+  so.soak_s = 30;
+  so.dwell_s = 10;
+  so.move_s = 2;
+  so.pose_column = false;
+  SweepTruth truth;
+  const std::string clean = MakeSweep(so, &truth);
+  WriteText(dir.File("clean.csv"), clean);
+  // In the middle of the third pose's hold.
+  const long long row = RowAt(truth, 2, so.rate_hz, so.hold_s / 2);
+  WriteText(dir.File("bad.csv"), InsertLine(clean, row, "1,2,3,4,5,6,7,8,9,10,11"));
+  IngestOptions o = Defaults();
+  o.detector.window_s = 0.4;
+  o.detector.min_duration_s = 0.5;
+  const PlateausArtifact want = Ingest(o, {dir.File("clean.csv")}, PlanFile(dir), nullptr);
+  o.bad_rows = BadLines::kSkip;
+  const PlateausArtifact a = Ingest(o, {dir.File("bad.csv")}, PlanFile(dir), nullptr);
+  EXPECT_EQ(WithoutBadRows(a), Canonical(want));
+  EXPECT_EQ(a.summary.bad_rows, (std::map<std::string, long long>{{"too_many_fields", 1}}));
+  ASSERT_EQ(a.summary.bad_rows_listed.size(), 1u);
+  EXPECT_EQ(a.summary.bad_rows_listed[0].line, row + 6);
+  long long marked = 0;
+  for (const PoseStats& st : a.plateaus[0].poses) {
+    marked += st.bad_rows;
+    if (st.bad_rows > 0) {
+      EXPECT_LT(st.t_start_s, truth.runs[2].t_start + so.hold_s / 2);
+      EXPECT_GT(st.t_end_s, truth.runs[2].t_start + so.hold_s / 2);
+    }
+  }
+  EXPECT_EQ(marked, 1);
+}
+
 // A last line cut short by the end of the file (what a killed logger
 // leaves) is dropped and noted in both modes: the artifact is that of the
 // log without it, plus the note and its count.
