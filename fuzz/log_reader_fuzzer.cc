@@ -17,10 +17,17 @@
 //   - both reads return the same rows (every value, pose and absolute line
 //     number) and fail with the same message: neither the block size, the
 //     thread count nor the parser changes the result;
+//   - read again with BadLines::kSkip (both ways), the two skip reads agree
+//     the same way, their skipped lines included (line, column, reason,
+//     message); the rows of the fail read are the first rows of the skip
+//     read, and when the fail read had no error the skip read has the same
+//     rows and skipped lines (a cut-short last line only); skipped lines
+//     are never rows nor long lines, and come in file order;
 //   - no sanitizer report.
 #include <sys/mman.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cstddef>
 #include <cstdint>
 #include <cstring>
@@ -39,6 +46,8 @@ struct Outcome {
   std::vector<LogRow> rows;
   std::vector<long long> lines;  // absolute 1-based line of each row
   std::string error;             // what() of the error that ended the read, or ""
+  std::vector<long long> skipped_lines;  // absolute line of each skipped line
+  std::vector<std::string> skipped;      // "column reason message" of each
 };
 
 Outcome ReadAll(const std::string& path, const LogReaderOptions& options) {
@@ -46,6 +55,23 @@ Outcome ReadAll(const std::string& path, const LogReaderOptions& options) {
   try {
     LogReader reader(path, options);
     while (const RowBatch* batch = reader.Next()) {
+      for (const SkippedLine& s : batch->skipped) {
+        const long long line = batch->first_line + s.line_in_block;
+        if (s.reason == BadLineReason::kLongLine) fuzz::Fail("a long line was skipped");
+        if (!out.skipped_lines.empty() && line <= out.skipped_lines.back()) {
+          fuzz::Fail("skipped lines out of order");
+        }
+        if (s.rows_before > batch->rows.size() ||
+            (s.rows_before > 0 &&
+             batch->rows[s.rows_before - 1].line_in_block >= s.line_in_block) ||
+            (s.rows_before < batch->rows.size() &&
+             batch->rows[s.rows_before].line_in_block <= s.line_in_block)) {
+          fuzz::Fail("a skipped line is not between the rows around it");
+        }
+        out.skipped_lines.push_back(line);
+        out.skipped.push_back(std::to_string(s.column) + " " + BadLineReasonName(s.reason) + " " +
+                              s.message);
+      }
       for (const LogRow& row : batch->rows) {
         out.rows.push_back(row);
         out.lines.push_back(batch->first_line + row.line_in_block);
@@ -68,6 +94,25 @@ bool SameRow(const LogRow& a, const LogRow& b) {
          std::memcmp(&a.temp_c, &b.temp_c, sizeof(double)) == 0 &&
          std::memcmp(&a.chamber_c, &b.chamber_c, sizeof(double)) == 0 &&
          std::memcmp(a.v.data(), b.v.data(), sizeof(double) * 6) == 0 && a.pose == b.pose;
+}
+
+// Both reads of a file gave the same result.
+void ExpectSame(const Outcome& x, const Outcome& y, const std::string& what) {
+  if (x.error != y.error) {
+    fuzz::Fail(what + "block size / threads / parser change the error:\n  " + x.error + "\n  " +
+               y.error);
+  }
+  if (x.rows.size() != y.rows.size()) {
+    fuzz::Fail(what + "block size / threads / parser change the row count");
+  }
+  for (size_t i = 0; i < x.rows.size(); ++i) {
+    if (!SameRow(x.rows[i], y.rows[i]) || x.lines[i] != y.lines[i]) {
+      fuzz::Fail(what + "block size / threads / parser change row " + std::to_string(i));
+    }
+  }
+  if (x.skipped_lines != y.skipped_lines || x.skipped != y.skipped) {
+    fuzz::Fail(what + "block size / threads / parser change the skipped lines");
+  }
 }
 
 }  // namespace
@@ -115,17 +160,27 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   b.portable_parser = false;
   b.threads = mode >= 0xf0 ? 2 : 1;
 
+  LogReaderOptions sa = a, sb = b;
+  sa.bad_lines = sb.bad_lines = BadLines::kSkip;
   const Outcome ra = ReadAll(path, a);
   const Outcome rb = ReadAll(path, b);
+  const Outcome rsa = ReadAll(path, sa);
+  const Outcome rsb = ReadAll(path, sb);
   ::close(fd);
 
-  if (ra.error != rb.error) {
-    fuzz::Fail("block size / threads / parser change the error:\n  " + ra.error + "\n  " + rb.error);
-  }
-  if (ra.rows.size() != rb.rows.size()) fuzz::Fail("block size / threads / parser change the row count");
+  ExpectSame(ra, rb, "");
+  ExpectSame(rsa, rsb, "skip: ");
+  // The fail read's rows start the skip read's.
+  if (ra.rows.size() > rsa.rows.size()) fuzz::Fail("skip read fewer rows than fail");
   for (size_t i = 0; i < ra.rows.size(); ++i) {
-    if (!SameRow(ra.rows[i], rb.rows[i]) || ra.lines[i] != rb.lines[i]) {
-      fuzz::Fail("block size / threads / parser change row " + std::to_string(i));
+    if (!SameRow(ra.rows[i], rsa.rows[i]) || ra.lines[i] != rsa.lines[i]) {
+      fuzz::Fail("skip changes row " + std::to_string(i) + " of the fail read");
+    }
+  }
+  if (ra.error.empty()) ExpectSame(ra, rsa, "fail without error vs skip: ");
+  for (long long line : rsa.skipped_lines) {
+    if (std::binary_search(rsa.lines.begin(), rsa.lines.end(), line)) {
+      fuzz::Fail("a skipped line is also a row");
     }
   }
   return 0;
