@@ -15,6 +15,7 @@
 #include <sstream>
 #include <system_error>
 #include <thread>
+#include <utility>
 
 #include "core/error.h"
 #include "core/gravity.h"
@@ -694,17 +695,24 @@ class Processor {
     size_t k = 0;
     for (size_t i = 0; i < batch.rows.size(); ++i) {
       for (; k < batch.skipped.size() && batch.skipped[k].rows_before <= i; ++k) ++skipped_before_;
-      const bool was_active = cur_.active;
-      const int key = cur_.key;
-      const double t_first = cur_.t_first_row;
-      Row<false>(batch.rows[i], origin);
-      // The same run still open (not closed, nor reopened by this row).
-      if (was_active && cur_.active && cur_.key == key && cur_.t_first_row == t_first) {
-        cur_.bad_rows += skipped_before_;
-      }
-      skipped_before_ = 0;
+      RowAfterSkipped(batch.rows[i], origin);
     }
     skipped_before_ += static_cast<long long>(batch.skipped.size() - k);
+  }
+  // Lines skipped since the last row (imu_tk pairs: RowAfterSkipped follows).
+  void AddSkipped(long long lines) { skipped_before_ += lines; }
+  // A row after the lines of AddSkipped: they are in its run when the row
+  // continues the run of the row before them.
+  void RowAfterSkipped(const LogRow& row, const Origin& origin) {
+    const bool was_active = cur_.active;
+    const int key = cur_.key;
+    const double t_first = cur_.t_first_row;
+    Row<false>(row, origin);
+    // The same run still open (not closed, nor reopened by this row).
+    if (was_active && cur_.active && cur_.key == key && cur_.t_first_row == t_first) {
+      cur_.bad_rows += skipped_before_;
+    }
+    skipped_before_ = 0;
   }
 
   // One row. kCommon: the common layout of Rows, whatever the settings say.
@@ -1099,13 +1107,22 @@ class PairFile {
     checked_ = false;
     if (++i_ < batch_->rows.size()) return;
     NextBatch();
-    i_ = 0;
     SkipEmpty();
+  }
+  // The lines skipped before the current row since the last call.
+  long long TakeSkipped() {
+    if (batch_) {
+      for (; k_ < batch_->skipped.size() && batch_->skipped[k_].rows_before <= i_; ++k_) ++skipped_;
+    }
+    return std::exchange(skipped_, 0);
   }
 
  private:
   void NextBatch() {
+    if (batch_) skipped_ += static_cast<long long>(batch_->skipped.size() - k_);
     batch_ = reader_.Next();
+    i_ = 0;
+    k_ = 0;
     if (batch_) bad_->Add(reader_, *batch_);
   }
   void SkipEmpty() {
@@ -1115,6 +1132,8 @@ class PairFile {
   BadRowTally* bad_;
   const RowBatch* batch_ = nullptr;
   size_t i_ = 0;
+  size_t k_ = 0;           // skipped lines of batch_ counted in skipped_
+  long long skipped_ = 0;  // skipped lines not yet taken
   double t_prev_ = -std::numeric_limits<double>::infinity();
   bool checked_ = false;
 };
@@ -1228,7 +1247,8 @@ class Passes {
         m.v[3] = rg.v[3];
         m.v[4] = rg.v[4];
         m.v[5] = rg.v[5];
-        proc_.Row(m, Origin{&acc.reader(), acc.batch()});
+        proc_.AddSkipped(acc.TakeSkipped() + gyr.TakeSkipped());
+        proc_.RowAfterSkipped(m, Origin{&acc.reader(), acc.batch()});
         ++rows;
         acc.Advance();
         gyr.Advance();

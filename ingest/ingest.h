@@ -114,8 +114,8 @@ struct IngestOptions {
   // with file, line and column (summary; plateaus.json summary.bad_rows and
   // bad_rows_listed); they are not rows, so not in rows_read; a pose
   // run with one between its rows keeps its good rows and is marked
-  // (PoseStats::bad_rows; not for Layout::kImuTk, whose rows are merged
-  // from two files). A time that does not increase stays an error in
+  // (PoseStats::bad_rows; imu_tk: a line of either file between two merged
+  // rows of the run). A time that does not increase stays an error in
   // both modes: after one corrupt, too large t every good row would be
   // "not increasing" and skipped. In both modes a last line cut short by
   // the end of its file (no line break, too few fields or a field that is

@@ -904,6 +904,56 @@ int RunCommand(const std::string& cmd, std::string* output) {
   return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
 }
 
+// imu_tk pairs: a garbled line of the accelerometer file gives the artifact
+// of the pair without that line (its gyroscope partner unmatched), and
+// marks the static interval it lies in.
+TEST(Ingest, SkippedLineOfAnImuTkPairMarksItsInterval) {
+  const std::string dir = std::string(CHAMBERCAL_SHARED_DIR) + "/datasets/imu_tk_xsens";
+  if (!std::filesystem::exists(dir)) GTEST_SKIP() << dir << " not present";
+  TempDir tmp;
+  IngestOptions o = Defaults();
+  o.layout = Layout::kImuTk;
+  o.profile = "xsens_mti";
+  o.gravity_mps2 = 9.81744;
+  const PlateausArtifact clean =
+      Ingest(o, {dir + "/xsens_acc.mat", dir + "/xsens_gyro.mat"}, "", nullptr);
+  ASSERT_GT(clean.plateaus[0].poses.size(), 6u);
+  const PoseStats& in = clean.plateaus[0].poses[5];
+  // The accelerometer line in the middle of static interval 5, garbled or deleted.
+  const std::string acc = testing::ReadText(dir + "/xsens_acc.mat");
+  const double t_mid = 0.5 * (in.t_start_s + in.t_end_s);
+  size_t pos = 0;
+  long long line = 1;
+  while (true) {
+    const size_t nl = acc.find('\n', pos);
+    ASSERT_NE(nl, std::string::npos);
+    if (std::stod(acc.substr(pos, nl - pos)) >= t_mid) break;
+    pos = nl + 1;
+    ++line;
+  }
+  const size_t end = acc.find('\n', pos) + 1;
+  WriteText(tmp.File("garbled.mat"),
+            acc.substr(0, pos) + acc.substr(pos, 12) + " x\n" + acc.substr(end));
+  WriteText(tmp.File("deleted.mat"), acc.substr(0, pos) + acc.substr(end));
+  o.bad_rows = BadLines::kSkip;
+  o.unit_id = "xsens";  // (else the first file's stem)
+  const PlateausArtifact want =
+      Ingest(o, {tmp.File("deleted.mat"), dir + "/xsens_gyro.mat"}, "", nullptr);
+  PlateausArtifact a = Ingest(o, {tmp.File("garbled.mat"), dir + "/xsens_gyro.mat"}, "", nullptr);
+  // (Not EXPECT_EQ: gtest's diff of two large texts takes gigabytes.)
+  EXPECT_TRUE(WithoutBadRows(a) == Canonical(want));
+  ASSERT_EQ(a.summary.bad_rows_listed.size(), 1u);
+  EXPECT_EQ(a.summary.bad_rows_listed[0].line, line);
+  long long marked = 0;
+  for (const PoseStats& st : a.plateaus[0].poses) {
+    marked += st.bad_rows;
+    if (st.bad_rows > 0) {
+      EXPECT_EQ(st.t_start_s, in.t_start_s);
+    }
+  }
+  EXPECT_EQ(marked, 1);
+}
+
 TEST(IngestCommand, WritesArtifactOrFailsWithoutOutput) {
   const std::string bin = CHAMBERCAL_BINARY;
   if (!std::filesystem::exists(bin)) GTEST_SKIP() << bin << " not built";
