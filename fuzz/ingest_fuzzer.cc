@@ -10,6 +10,10 @@
 //     never kNumerical or an internal error);
 //   - a returned artifact formats (no NaN or Inf reaches plateaus.json) and
 //     reads back to the same text;
+//   - ingest again with --bad-rows skip (max 50): every failure is still a
+//     one-line input error, and when the default (fail) run succeeded, the
+//     skip run gives the same bytes (no line to skip, a cut last line aside,
+//     which both drop);
 //   - no sanitizer report.
 #include <sys/mman.h>
 #include <unistd.h>
@@ -32,6 +36,23 @@ namespace {
 std::string plan_path;
 
 void RemovePlan() { ::unlink(plan_path.c_str()); }
+
+// plateaus.json of the log at `path`, or "" after an input error (checked:
+// one line, naming a file).
+std::string IngestText(const ingest::IngestOptions& options, const std::string& path) {
+  ingest::IngestStageSummary summary;
+  try {
+    return FormatPlateaus(ingest::Ingest(options, {path}, plan_path, &summary));
+  } catch (const Error& e) {
+    if (e.kind() != ErrorKind::kInput || e.where().file.empty()) {
+      fuzz::Fail(std::string("ingest threw a non-input error: ") + e.what());
+    }
+    if (std::string(e.what()).find('\n') != std::string::npos) {
+      fuzz::Fail(std::string("error message spans several lines: ") + e.what());
+    }
+  }
+  return "";
+}
 
 }  // namespace
 
@@ -56,23 +77,19 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   options.threads = 1;
   options.block_bytes = 4096;
   options.profiles_dir = CHAMBERCAL_PROFILES_DIR;
-  ingest::IngestStageSummary summary;
-  std::string text;
-  try {
-    const PlateausArtifact a = ingest::Ingest(options, {path}, plan_path, &summary);
-    text = FormatPlateaus(a);
-  } catch (const Error& e) {
-    if (e.kind() != ErrorKind::kInput || e.where().file.empty()) {
-      fuzz::Fail(std::string("ingest threw a non-input error: ") + e.what());
-    }
-    if (std::string(e.what()).find('\n') != std::string::npos) {
-      fuzz::Fail(std::string("error message spans several lines: ") + e.what());
-    }
-  }
+  const std::string text = IngestText(options, path);
+  ingest::IngestOptions skip = options;
+  skip.bad_rows = ingest::BadLines::kSkip;
+  skip.max_bad_rows = 50;
+  const std::string skip_text = IngestText(skip, path);
   ::close(fd);
-  if (!text.empty()) {
+  if (!text.empty() && skip_text != text) {
+    fuzz::Fail("--bad-rows skip changes the artifact of a log without bad lines");
+  }
+  for (const std::string* t : {&text, &skip_text}) {
+    if (t->empty()) continue;
     try {
-      if (FormatPlateaus(ParsePlateaus(text, fuzz::kFuzzPath)) != text) {
+      if (FormatPlateaus(ParsePlateaus(*t, fuzz::kFuzzPath)) != *t) {
         fuzz::Fail("plateaus.json does not read back to the same text");
       }
     } catch (const Error& e) {
