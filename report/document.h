@@ -4,6 +4,7 @@
 #pragma once
 
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "report/figures.h"
@@ -56,5 +57,36 @@ struct Document {
   std::vector<std::pair<std::string, std::string>> links;
   std::string footer;  // one line at the bottom of every page
 };
+
+// Blocks of each kind, for building Document::blocks.
+inline Block Heading(std::string text) {
+  Block b;
+  b.kind = Block::Kind::kHeading;
+  b.text = std::move(text);
+  return b;
+}
+inline Block Paragraph(std::string text) {
+  Block b;
+  b.kind = Block::Kind::kParagraph;
+  b.text = std::move(text);
+  return b;
+}
+inline Block TableBlock(Table t) {
+  Block b;
+  b.kind = Block::Kind::kTable;
+  b.table = std::move(t);
+  return b;
+}
+inline Block PageBreak() {
+  Block b;
+  b.kind = Block::Kind::kPageBreak;
+  return b;
+}
+inline Block FigureBlock(int index) {
+  Block b;
+  b.kind = Block::Kind::kFigure;
+  b.figure = index;
+  return b;
+}
 
 }  // namespace chambercal::report

@@ -191,15 +191,22 @@ std::string FleetSummary::BriefReport() const {
   return s;
 }
 
-FleetSummary WriteFleetReport(const FleetOptions& options, const std::vector<FleetUnit>& units,
-                              const std::string& out_dir) {
-  const auto t_start = std::chrono::steady_clock::now();
-  if (units.empty())
-    throw Error(ErrorKind::kUsage, "no units", "pass one or more model.json files");
-  FleetSummary summary;
-  summary.units = static_cast<int>(units.size());
+namespace {
 
-  // ---- consistency
+// What every section of the summary is made from: the limits, each unit's
+// checks and verdict, and the metrics across the units.
+struct FleetData {
+  Limits limits;
+  std::vector<std::vector<Check>> checks;  // per unit, input order
+  std::vector<bool> pass;                  // per unit
+  std::vector<std::string> ids;            // unit ids
+  std::vector<MetricSpec> specs;
+  std::vector<int> outlier_count;  // outlier flags per unit
+};
+
+// Throws kInput for a unit given twice, output units that differ from the
+// first unit's, or a fit of another unit.
+void CheckUnits(const std::vector<FleetUnit>& units) {
   std::map<std::string, size_t> by_id;
   for (size_t i = 0; i < units.size(); ++i) {
     const auto [it, fresh] = by_id.emplace(units[i].model.unit_id, i);
@@ -224,8 +231,11 @@ FleetSummary WriteFleetReport(const FleetOptions& options, const std::vector<Fle
                  "pair each fit with its unit's model");
     }
   }
+}
 
-  // ---- profile, limits
+// The limits (the file, else the profile's defaults, else the class's) and
+// the profile's nominal zero output for the quantities.
+Limits FleetLimits(const FleetOptions& options, QuantityOptions* qopt) {
   std::optional<SensorProfile> profile;
   if (!options.sensor_profile.empty()) {
     const std::string dir =
@@ -240,32 +250,38 @@ FleetSummary WriteFleetReport(const FleetOptions& options, const std::vector<Fle
   } else {
     limits = DefaultLimitsForClass(options.sensor_class);
   }
-  QuantityOptions qopt;
-  qopt.reference_rate_dps = options.reference_rate_dps;
+  qopt->reference_rate_dps = options.reference_rate_dps;
   if (profile) {
     for (Sensor s : kSensors)
-      qopt.zero_counts[static_cast<int>(s)] = profile->Channel(s).zero_counts;
+      qopt->zero_counts[static_cast<int>(s)] = profile->Channel(s).zero_counts;
   }
+  return limits;
+}
 
-  // ---- per-unit quantities and verdicts
+// Each unit's quantities, checks and verdict; counts and warnings go to the
+// summary.
+std::vector<UnitQuantities> EvaluateUnits(const std::vector<FleetUnit>& units,
+                                          const QuantityOptions& qopt, FleetData* d,
+                                          FleetSummary* summary) {
   std::vector<UnitQuantities> q;
-  std::vector<std::vector<Check>> checks;
-  std::vector<bool> pass;
-  std::vector<std::string> ids;
   for (const FleetUnit& u : units) {
     q.push_back(ComputeQuantities(u.model, u.fit ? &*u.fit : nullptr, nullptr, qopt));
-    checks.push_back(EvaluateLimits(limits, q.back()));
-    pass.push_back(Passed(checks.back()));
-    ids.push_back(u.model.unit_id);
-    summary.units_with_fit += u.fit.has_value();
+    d->checks.push_back(EvaluateLimits(d->limits, q.back()));
+    d->pass.push_back(Passed(d->checks.back()));
+    d->ids.push_back(u.model.unit_id);
+    summary->units_with_fit += u.fit.has_value();
     if (!u.fit)
-      summary.warnings.push_back("unit '" + u.model.unit_id +
-                                 "' has no fit: fit-based checks not evaluated");
+      summary->warnings.push_back("unit '" + u.model.unit_id +
+                                  "' has no fit: fit-based checks not evaluated");
   }
-  for (bool p : pass) (p ? summary.passed : summary.failed) += 1;
+  for (bool p : d->pass) (p ? summary->passed : summary->failed) += 1;
+  return q;
+}
 
-  // ---- metrics
-  std::vector<MetricSpec> specs;
+// One metric per sensor, parameter and axis (and the residuals when a unit
+// has a fit), with its statistics; then the outlier flags per unit.
+void AddMetrics(const FleetOptions& options, const std::vector<UnitQuantities>& q, FleetData* d,
+                FleetSummary* summary) {
   auto add = [&](Sensor s, const std::string& group, const std::string& name,
                  const std::string& unit, double limit, auto&& get) {
     MetricSpec m;
@@ -277,11 +293,11 @@ FleetSummary WriteFleetReport(const FleetOptions& options, const std::vector<Fle
     for (const UnitQuantities& uq : q)
       m.metric.values.push_back(get(uq.sensor[static_cast<int>(s)]));
     ComputeFleetStatistics(options.outlier_z, &m.metric);
-    specs.push_back(std::move(m));
+    d->specs.push_back(std::move(m));
   };
   for (Sensor s : kSensors) {
     const SensorQuantities& s0 = q[0].sensor[static_cast<int>(s)];
-    const SensorLimits& sl = limits.sensor[static_cast<int>(s)];
+    const SensorLimits& sl = d->limits.sensor[static_cast<int>(s)];
     for (int a = 0; a < 3; ++a) {
       add(s, "sensitivity", std::string("k_") + kAxes[a], s0.sensitivity_unit, NAN,
           [a](const SensorQuantities& x) { return x.sensitivity[a].value; });
@@ -306,7 +322,7 @@ FleetSummary WriteFleetReport(const FleetOptions& options, const std::vector<Fle
       add(s, "misalignment tempco", std::string("d") + kAlpha[j] + "/dT", "µrad/°C", NAN,
           [j](const SensorQuantities& x) { return x.alpha_slope_urad[j].value; });
     }
-    if (summary.units_with_fit > 0) {
+    if (summary->units_with_fit > 0) {
       add(s, "residuals", "test RMS (worst plateau)", s0.error_unit, sl.residual_rms_max,
           [](const SensorQuantities& x) {
             return x.rms_unit.empty() || x.rms_unit == x.error_unit ? x.rms_test_worst : NAN;
@@ -315,29 +331,20 @@ FleetSummary WriteFleetReport(const FleetOptions& options, const std::vector<Fle
           [](const SensorQuantities& x) { return x.error_compensated_worst; });
     }
   }
-  std::vector<int> outlier_count(units.size(), 0);
-  for (const MetricSpec& m : specs) {
+  d->outlier_count.assign(d->ids.size(), 0);
+  for (const MetricSpec& m : d->specs) {
     for (int k : m.metric.outliers) {
-      ++outlier_count[static_cast<size_t>(k)];
-      summary.outliers.push_back(
-          ids[static_cast<size_t>(k)] + ": " + m.metric.sensor + " " + m.metric.name +
+      ++d->outlier_count[static_cast<size_t>(k)];
+      summary->outliers.push_back(
+          d->ids[static_cast<size_t>(k)] + ": " + m.metric.sensor + " " + m.metric.name +
           " (z = " + FormatFixed(m.metric.z[static_cast<size_t>(k)], 1) + ")");
     }
   }
+}
 
-  // ---- figures
-  Document doc;
-  doc.title = "Fleet summary: " + std::to_string(units.size()) + " units";
-  doc.subtitle = "Yield " + FormatFixed(100.0 * summary.passed / summary.units, 1) + " % (" +
-                 std::to_string(summary.passed) + " pass, " + std::to_string(summary.failed) +
-                 " fail) against " + limits.name + " · outliers: |robust z| > " +
-                 FormatCompact(options.outlier_z, 3);
-  doc.has_verdict = false;
-  doc.warnings = summary.warnings;
-  if (options.write_pdf) doc.links.push_back({"Fleet summary (PDF)", "fleet.pdf"});
-  if (options.write_csv) doc.links.push_back({"Per-unit values (CSV)", "fleet.csv"});
-  doc.footer = "chambercal fleet summary · " + std::to_string(units.size()) +
-               " units · limits: " + limits.name;
+// One strip-plot figure per sensor and parameter group: the values at T_ref
+// beside their slopes, or one panel per residual metric.
+void AddFigures(const FleetOptions& options, const FleetData& d, Document* doc) {
   const double width_pt = options.plot_width_in * 72;
   struct Group {
     const char* file_suffix;
@@ -349,10 +356,16 @@ FleetSummary WriteFleetReport(const FleetOptions& options, const std::vector<Fle
                           {"bias", "bias", "bias", "bias tempco"},
                           {"misalignment", "misalignment", "misalignment", "misalignment tempco"},
                           {"residuals", "residuals after calibration", "residuals", nullptr}};
+  auto labels = [](const std::vector<const MetricSpec*>& v) {
+    std::vector<std::string> l;
+    for (const MetricSpec* m : v) l.push_back(m->metric.name);
+    return l;
+  };
   for (Sensor s : kSensors) {
+    const std::string sensor_title = s == Sensor::kAccel ? "Accelerometer " : "Gyroscope ";
     for (const Group& g : groups) {
       std::vector<const MetricSpec*> left, right;
-      for (const MetricSpec& m : specs) {
+      for (const MetricSpec& m : d.specs) {
         if (m.metric.sensor != SensorName(s)) continue;
         if (m.metric.group == g.value_group) left.push_back(&m);
         if (g.tempco_group && m.metric.group == g.tempco_group) right.push_back(&m);
@@ -364,147 +377,124 @@ FleetSummary WriteFleetReport(const FleetOptions& options, const std::vector<Fle
       nf.height_pt = width_pt * 0.42;
       const bool residuals = g.tempco_group == nullptr;
       nf.figure = Figure(1, residuals ? static_cast<int>(left.size()) : 2);
-      nf.figure.SetTitle(std::string(s == Sensor::kAccel ? "Accelerometer " : "Gyroscope ") +
-                         g.title + " across the fleet");
+      nf.figure.SetTitle(sensor_title + g.title + " across the fleet");
       nf.figure.SetSharedLegend(true);
-      auto labels = [](const std::vector<const MetricSpec*>& v) {
-        std::vector<std::string> l;
-        for (const MetricSpec* m : v) l.push_back(m->metric.name);
-        return l;
-      };
       if (residuals) {
         for (size_t i = 0; i < left.size(); ++i) {
           Axes& ax = nf.figure.At(0, static_cast<int>(i));
           ax.SetTitle(left[i]->metric.name);
           ax.SetYLabel("[" + left[i]->metric.unit + "]");
-          StripPanel(ax, {left[i]}, {""}, pass, ids);
+          StripPanel(ax, {left[i]}, {""}, d.pass, d.ids);
         }
       } else {
         Axes& a = nf.figure.At(0, 0);
         a.SetTitle(std::string(g.title) + " at T_ref");
         a.SetYLabel(std::string(g.title) + " [" + left[0]->metric.unit + "]");
-        StripPanel(a, left, labels(left), pass, ids);
+        StripPanel(a, left, labels(left), d.pass, d.ids);
         Axes& b = nf.figure.At(0, 1);
         b.SetTitle("slope d/dT at T_ref");
         b.SetYLabel("[" + right[0]->metric.unit + "]");
-        StripPanel(b, right, labels(right), pass, ids);
+        StripPanel(b, right, labels(right), d.pass, d.ids);
       }
-      nf.caption = std::string(s == Sensor::kAccel ? "Accelerometer " : "Gyroscope ") + g.title +
+      nf.caption = sensor_title + g.title +
                    ": one point per unit (blue: pass, red: fail; horizontal jitter only), fleet "
                    "mean ± 1σ, limits (dash-dot) and outliers (ringed, labelled).";
-      doc.figures.push_back(std::move(nf));
+      doc->figures.push_back(std::move(nf));
     }
   }
+}
 
-  // ---- tables
-  auto heading = [&](const std::string& t) {
-    Block b;
-    b.kind = Block::Kind::kHeading;
-    b.text = t;
-    doc.blocks.push_back(b);
-  };
-  auto table = [&](Table t) {
-    Block b;
-    b.kind = Block::Kind::kTable;
-    b.table = std::move(t);
-    doc.blocks.push_back(b);
-  };
+// Units, verdicts, failed checks, outlier flags and links to their reports,
+// relative to out_dir; a link only where the file exists, so every link
+// resolves.
+Table UnitsTable(const FleetOptions& options, const std::vector<FleetUnit>& units,
+                 const FleetData& d, const std::string& out_dir) {
   const fs::path out_abs = fs::absolute(fs::path(out_dir)).lexically_normal();
   const fs::path out_base = out_abs.filename().empty() ? out_abs.parent_path() : out_abs;
+  Table t;
+  t.title = "Units and their reports";
+  t.header = {"Unit", "Verdict", "Failed checks", "Outlier flags", "Report", "Datasheet", "Model"};
+  for (size_t i = 0; i < units.size(); ++i) {
+    std::string failed;
+    for (const Check& c : d.checks[i]) {
+      if (c.status == CheckStatus::kFail)
+        failed += (failed.empty() ? "" : "; ") + c.sensor + " " + c.name;
+    }
+    const std::string model_dir = fs::path(units[i].model_path).parent_path().string();
+    std::string folder = Substitute(options.report_pattern, "{unit}", d.ids[i]);
+    folder = Substitute(folder, "{model_dir}", model_dir.empty() ? "." : model_dir);
+    const fs::path folder_abs = fs::absolute(fs::path(folder)).lexically_normal();
+    const std::string rel = folder_abs.lexically_relative(out_base).string();
+    auto link = [&](const std::string& file) {
+      if (!fs::exists(folder_abs / file)) return C("not found", CellClass::kMuted);
+      return C(file, CellClass::kNormal, (rel.empty() ? std::string(".") : rel) + "/" + file);
+    };
+    const bool pass = d.pass[i];
+    const int flags = d.outlier_count[i];
+    t.rows.push_back(
+        {C(d.ids[i], CellClass::kStrong),
+         C(pass ? "PASS" : "FAIL", pass ? CellClass::kPass : CellClass::kFail),
+         C(failed.empty() ? "–" : failed, failed.empty() ? CellClass::kMuted : CellClass::kNormal),
+         C(std::to_string(flags), flags ? CellClass::kFail : CellClass::kMuted), link("index.html"),
+         link("datasheet.pdf"), C(units[i].model_path)});
+  }
+  t.note = "Links are relative to this folder (report folder pattern '" + options.report_pattern +
+           "'). Limits: " + d.limits.name + " — " + d.limits.source + ".";
+  return t;
+}
 
-  heading("Units");
-  {
-    Table t;
-    t.title = "Units and their reports";
-    t.header = {"Unit",   "Verdict",   "Failed checks", "Outlier flags",
-                "Report", "Datasheet", "Model"};
-    for (size_t i = 0; i < units.size(); ++i) {
-      std::string failed;
-      for (const Check& c : checks[i]) {
-        if (c.status == CheckStatus::kFail)
-          failed += (failed.empty() ? "" : "; ") + c.sensor + " " + c.name;
-      }
-      const std::string model_dir = fs::path(units[i].model_path).parent_path().string();
-      std::string folder = Substitute(options.report_pattern, "{unit}", ids[i]);
-      folder = Substitute(folder, "{model_dir}", model_dir.empty() ? "." : model_dir);
-      const fs::path folder_abs = fs::absolute(fs::path(folder)).lexically_normal();
-      const std::string rel = folder_abs.lexically_relative(out_base).string();
-      // A link only where the file exists, so that every link resolves.
-      auto link = [&](const std::string& file) {
-        if (!fs::exists(folder_abs / file)) return C("not found", CellClass::kMuted);
-        return C(file, CellClass::kNormal, (rel.empty() ? std::string(".") : rel) + "/" + file);
-      };
-      t.rows.push_back({C(ids[i], CellClass::kStrong),
-                        C(pass[i] ? "PASS" : "FAIL", pass[i] ? CellClass::kPass : CellClass::kFail),
-                        C(failed.empty() ? "–" : failed,
-                          failed.empty() ? CellClass::kMuted : CellClass::kNormal),
-                        C(std::to_string(outlier_count[i]),
-                          outlier_count[i] ? CellClass::kFail : CellClass::kMuted),
-                        link("index.html"), link("datasheet.pdf"), C(units[i].model_path)});
+// Pass / fail / not evaluated per check, in the order the checks appear.
+Table YieldTable(const FleetData& d) {
+  std::map<std::string, std::array<int, 3>> per_check;  // name -> pass, fail, n/a
+  std::vector<std::string> order;
+  for (const auto& cs : d.checks) {
+    for (const Check& c : cs) {
+      const std::string key = c.sensor + ": " + c.name;
+      if (!per_check.count(key)) order.push_back(key);
+      per_check[key][c.status == CheckStatus::kPass ? 0 : c.status == CheckStatus::kFail ? 1 : 2]++;
     }
-    t.note = "Links are relative to this folder (report folder pattern '" + options.report_pattern +
-             "'). Limits: " + limits.name + " — " + limits.source + ".";
-    table(std::move(t));
   }
-  {
-    // Yield per check.
-    std::map<std::string, std::array<int, 3>> per_check;  // name -> pass, fail, n/a
-    std::vector<std::string> order;
-    for (const auto& cs : checks) {
-      for (const Check& c : cs) {
-        const std::string key = c.sensor + ": " + c.name;
-        if (!per_check.count(key)) order.push_back(key);
-        per_check[key][c.status == CheckStatus::kPass   ? 0
-                       : c.status == CheckStatus::kFail ? 1
-                                                        : 2]++;
-      }
-    }
-    Table t;
-    t.title = "Yield per check";
-    t.header = {"Check", "Pass", "Fail", "n/a", "Yield"};
-    for (const std::string& k : order) {
-      const auto& v = per_check[k];
-      const int evaluated = v[0] + v[1];
-      t.rows.push_back({C(k), C(std::to_string(v[0])),
-                        C(std::to_string(v[1]), v[1] ? CellClass::kFail : CellClass::kNormal),
-                        C(std::to_string(v[2]), CellClass::kMuted),
-                        C(evaluated ? FormatFixed(100.0 * v[0] / evaluated, 1) + " %" : "n/a")});
-    }
-    table(std::move(t));
+  Table t;
+  t.title = "Yield per check";
+  t.header = {"Check", "Pass", "Fail", "n/a", "Yield"};
+  for (const std::string& k : order) {
+    const auto& v = per_check[k];
+    const int evaluated = v[0] + v[1];
+    t.rows.push_back({C(k), C(std::to_string(v[0])),
+                      C(std::to_string(v[1]), v[1] ? CellClass::kFail : CellClass::kNormal),
+                      C(std::to_string(v[2]), CellClass::kMuted),
+                      C(evaluated ? FormatFixed(100.0 * v[0] / evaluated, 1) + " %" : "n/a")});
   }
-  heading("Distributions");
-  for (size_t i = 0; i < doc.figures.size(); ++i) {
-    Block b;
-    b.kind = Block::Kind::kFigure;
-    b.figure = static_cast<int>(i);
-    doc.blocks.push_back(b);
-  }
-  heading("Statistics");
-  {
-    Table t;
-    t.title = "Per parameter across the fleet";
-    t.header = {"Sensor", "Metric", "Unit", "n", "Mean", "Std", "Min", "Max", "Median", "Outliers"};
-    for (const MetricSpec& m : specs) {
-      std::string out;
-      for (int k : m.metric.outliers) {
-        out += (out.empty() ? "" : ", ") + ids[static_cast<size_t>(k)] +
-               " (z = " + FormatFixed(m.metric.z[static_cast<size_t>(k)], 1) + ")";
-      }
-      t.rows.push_back(
-          {C(m.metric.sensor), C(m.metric.name, CellClass::kStrong), C(m.metric.unit),
-           C(std::to_string(m.metric.n)), C(Num(m.metric.mean)), C(Num(m.metric.std)),
-           C(Num(m.metric.min)), C(Num(m.metric.max)), C(Num(m.metric.median)),
-           C(out.empty() ? "–" : out, out.empty() ? CellClass::kMuted : CellClass::kFail)});
-    }
-    t.note = "Std: sample standard deviation. Outliers: |z| > " +
-             FormatCompact(options.outlier_z, 3) +
-             " with the robust z-score 0.6745 (x − median) / MAD.";
-    table(std::move(t));
-  }
+  return t;
+}
 
-  // ---- CSV: one row per unit
+// The statistics of every metric and the units it flags.
+Table StatisticsTable(const FleetOptions& options, const FleetData& d) {
+  Table t;
+  t.title = "Per parameter across the fleet";
+  t.header = {"Sensor", "Metric", "Unit", "n", "Mean", "Std", "Min", "Max", "Median", "Outliers"};
+  for (const MetricSpec& spec : d.specs) {
+    const FleetMetric& m = spec.metric;
+    std::string out;
+    for (int k : m.outliers) {
+      out += (out.empty() ? "" : ", ") + d.ids[static_cast<size_t>(k)] +
+             " (z = " + FormatFixed(m.z[static_cast<size_t>(k)], 1) + ")";
+    }
+    t.rows.push_back(
+        {C(m.sensor), C(m.name, CellClass::kStrong), C(m.unit), C(std::to_string(m.n)),
+         C(Num(m.mean)), C(Num(m.std)), C(Num(m.min)), C(Num(m.max)), C(Num(m.median)),
+         C(out.empty() ? "–" : out, out.empty() ? CellClass::kMuted : CellClass::kFail)});
+  }
+  t.note = "Std: sample standard deviation. Outliers: |z| > " +
+           FormatCompact(options.outlier_z, 3) +
+           " with the robust z-score 0.6745 (x − median) / MAD.";
+  return t;
+}
+
+// fleet.csv: one row per unit, its verdict, model and every metric.
+std::string FleetCsv(const std::vector<FleetUnit>& units, const FleetData& d) {
   std::string csv = "unit_id,verdict,model";
-  for (const MetricSpec& m : specs) {
+  for (const MetricSpec& m : d.specs) {
     std::string col = m.metric.sensor + "." + m.metric.name + " [" + m.metric.unit + "]";
     // Quote: names contain '/' and units non-ASCII; no commas or quotes occur.
     csv += ",\"" + col + "\"";
@@ -519,39 +509,84 @@ FleetSummary WriteFleetReport(const FleetOptions& options, const std::vector<Fle
     return q + "\"";
   };
   for (size_t i = 0; i < units.size(); ++i) {
-    csv += csv_field(ids[i]) + "," + (pass[i] ? "PASS" : "FAIL") + "," +
+    csv += csv_field(d.ids[i]) + "," + (d.pass[i] ? "PASS" : "FAIL") + "," +
            csv_field(units[i].model_path);
-    for (const MetricSpec& m : specs) {
+    for (const MetricSpec& m : d.specs) {
       const double v = m.metric.values[i];
       csv += "," + (std::isfinite(v) ? FormatDouble(v) : std::string());
     }
     csv += "\n";
   }
+  return csv;
+}
 
-  // ---- write
+// The figures, index.html, fleet.pdf and fleet.csv into a staging folder
+// beside out_dir, swapped into place at the end.
+void WriteFleetFiles(const FleetOptions& options, const Document& doc, const std::string& csv,
+                     const std::string& out_dir, FleetSummary* summary) {
   StagingDirectory staging(out_dir);
   std::vector<std::string> sources;
   for (const NamedFigure& f : doc.figures) {
     WriteFileAtomic(
         staging.File(f.file),
         EncodePng(Rasterize(f.figure, f.width_pt, f.height_pt, options.dpi), options.dpi));
-    summary.files.push_back(f.file);
+    summary->files.push_back(f.file);
     sources.push_back(f.file);
   }
   // Links to unit reports go through "..": the staging folder sits beside
   // out_dir, so relative links are the same from both.
   WriteFileAtomic(staging.File("index.html"), RenderHtml(doc, sources));
-  summary.files.push_back("index.html");
+  summary->files.push_back("index.html");
   if (options.write_pdf) {
     WriteFileAtomic(staging.File("fleet.pdf"), RenderPdf(doc, PdfOptions{}));
-    summary.files.push_back("fleet.pdf");
+    summary->files.push_back("fleet.pdf");
   }
   if (options.write_csv) {
     WriteFileAtomic(staging.File("fleet.csv"), csv);
-    summary.files.push_back("fleet.csv");
+    summary->files.push_back("fleet.csv");
   }
   staging.Commit();
-  std::sort(summary.files.begin(), summary.files.end());
+  std::sort(summary->files.begin(), summary->files.end());
+}
+
+}  // namespace
+
+FleetSummary WriteFleetReport(const FleetOptions& options, const std::vector<FleetUnit>& units,
+                              const std::string& out_dir) {
+  const auto t_start = std::chrono::steady_clock::now();
+  if (units.empty())
+    throw Error(ErrorKind::kUsage, "no units", "pass one or more model.json files");
+  FleetSummary summary;
+  summary.units = static_cast<int>(units.size());
+  CheckUnits(units);
+  FleetData d;
+  QuantityOptions qopt;
+  d.limits = FleetLimits(options, &qopt);
+  AddMetrics(options, EvaluateUnits(units, qopt, &d, &summary), &d, &summary);
+
+  Document doc;
+  doc.title = "Fleet summary: " + std::to_string(units.size()) + " units";
+  doc.subtitle = "Yield " + FormatFixed(100.0 * summary.passed / summary.units, 1) + " % (" +
+                 std::to_string(summary.passed) + " pass, " + std::to_string(summary.failed) +
+                 " fail) against " + d.limits.name + " · outliers: |robust z| > " +
+                 FormatCompact(options.outlier_z, 3);
+  doc.has_verdict = false;
+  doc.warnings = summary.warnings;
+  if (options.write_pdf) doc.links.push_back({"Fleet summary (PDF)", "fleet.pdf"});
+  if (options.write_csv) doc.links.push_back({"Per-unit values (CSV)", "fleet.csv"});
+  doc.footer = "chambercal fleet summary · " + std::to_string(units.size()) +
+               " units · limits: " + d.limits.name;
+  AddFigures(options, d, &doc);
+  doc.blocks.push_back(Heading("Units"));
+  doc.blocks.push_back(TableBlock(UnitsTable(options, units, d, out_dir)));
+  doc.blocks.push_back(TableBlock(YieldTable(d)));
+  doc.blocks.push_back(Heading("Distributions"));
+  for (size_t i = 0; i < doc.figures.size(); ++i)
+    doc.blocks.push_back(FigureBlock(static_cast<int>(i)));
+  doc.blocks.push_back(Heading("Statistics"));
+  doc.blocks.push_back(TableBlock(StatisticsTable(options, d)));
+
+  WriteFleetFiles(options, doc, FleetCsv(units, d), out_dir, &summary);
   summary.seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
   return summary;

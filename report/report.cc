@@ -69,36 +69,6 @@ Cell Num(double v, int significant = 3) {
 
 const char* SensorTitle(Sensor s) { return s == Sensor::kAccel ? "Accelerometer" : "Gyroscope"; }
 
-Block Heading(std::string text) {
-  Block b;
-  b.kind = Block::Kind::kHeading;
-  b.text = std::move(text);
-  return b;
-}
-Block Paragraph(std::string text) {
-  Block b;
-  b.kind = Block::Kind::kParagraph;
-  b.text = std::move(text);
-  return b;
-}
-Block TableBlock(Table t) {
-  Block b;
-  b.kind = Block::Kind::kTable;
-  b.table = std::move(t);
-  return b;
-}
-Block PageBreak() {
-  Block b;
-  b.kind = Block::Kind::kPageBreak;
-  return b;
-}
-Block FigureBlock(int index) {
-  Block b;
-  b.kind = Block::Kind::kFigure;
-  b.figure = index;
-  return b;
-}
-
 void CheckConsistent(const ReportOptions& o, const PlateausArtifact& p, const FitArtifact& f,
                      const ThermalModel& m) {
   if (f.unit_id != p.unit_id) {
