@@ -8,6 +8,7 @@ add_library(chambercal_core
   pose_plan.cc
   profile.cc
   sensor_model.cc
+  sha256.cc
   statistics.cc
   text_util.cc
 )
@@ -18,4 +19,5 @@ target_link_libraries(chambercal_core PUBLIC Eigen3::Eigen
 chambercal_add_test(core_test
   SOURCES sensor_model_test.cc artifacts_test.cc gravity_test.cc json_reader_test.cc
           json_writer_test.cc
+          sha256_test.cc
   LIBS chambercal_core nlohmann_json::nlohmann_json)

@@ -8,6 +8,7 @@
 
 #include "core/atomic_file.h"
 #include "core/error.h"
+#include "core/sha256.h"
 
 namespace chambercal {
 namespace {
@@ -116,6 +117,10 @@ SensorParams SensorChannelProfile::Nominal() const {
   return p;
 }
 
+std::string SensorProfile::Identity() const {
+  return name + " (sha256 " + sha256.substr(0, 16) + ")";
+}
+
 SensorProfile ParseProfile(const std::string& text, const std::string& path) {
   Json j;
   try {
@@ -133,6 +138,7 @@ SensorProfile ParseProfile(const std::string& text, const std::string& path) {
   SensorProfile p;
   p.path = path;
   p.name = Stem(path);
+  p.sha256 = Sha256Hex(text);
   if (j.contains("description") && j["description"].is_string()) {
     p.description = j["description"].get<std::string>();
   }

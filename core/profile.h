@@ -61,17 +61,24 @@ struct TemperatureConversion {
 };
 
 struct SensorProfile {
-  std::string name;                            // file stem, e.g. "adxl345_itg3200"
-  std::string description;                     // one line
-  std::string path;                            // the file it was read from
+  std::string name;         // file stem, e.g. "adxl345_itg3200"
+  std::string description;  // one line
+  std::string path;         // the file it was read from (for messages)
+  // SHA-256 of the file's bytes (lower-case hex, core/sha256.h): the profile
+  // by content, wherever the file lies.
+  std::string sha256;
   std::array<SensorChannelProfile, 2> sensor;  // index by Sensor
   TemperatureConversion temperature;
 
   const SensorChannelProfile& Channel(Sensor s) const { return sensor[static_cast<int>(s)]; }
+  // How reports name the profile: "<name> (sha256 <first 16 hex digits>)".
+  // Never the path, which names a folder of the machine that made the report.
+  std::string Identity() const;
 };
 
-// Parses a profile document (format "chambercal/profile/1"); `path` names the
-// file in error messages and gives the default name. Throws chambercal::Error
+// Parses a profile document (format "chambercal/profile/1"), the file's
+// bytes, which give its sha256; `path` names the file in error messages and
+// gives the name. Throws chambercal::Error
 // (kInput) naming the field that is missing or invalid.
 SensorProfile ParseProfile(const std::string& text, const std::string& path);
 

@@ -8,7 +8,7 @@
 #include <map>
 
 #include "core/error.h"
-#include "db/sha256.h"
+#include "core/sha256.h"
 
 namespace chambercal::db {
 namespace {

@@ -15,7 +15,7 @@
 #include <thread>
 
 #include "core/error.h"
-#include "db/sha256.h"
+#include "core/sha256.h"
 
 namespace chambercal::db {
 namespace {

@@ -196,6 +196,7 @@ namespace {
 // What every section of the summary is made from: the limits, each unit's
 // checks and verdict, and the metrics across the units.
 struct FleetData {
+  std::optional<SensorProfile> profile;
   Limits limits;
   std::vector<std::vector<Check>> checks;  // per unit, input order
   std::vector<bool> pass;                  // per unit
@@ -233,29 +234,26 @@ void CheckUnits(const std::vector<FleetUnit>& units) {
   }
 }
 
-// The limits (the file, else the profile's defaults, else the class's) and
-// the profile's nominal zero output for the quantities.
-Limits FleetLimits(const FleetOptions& options, QuantityOptions* qopt) {
-  std::optional<SensorProfile> profile;
+// The profile, the limits (the file, else the profile's defaults, else the
+// class's) and the profile's nominal zero output for the quantities.
+void LoadFleetLimits(const FleetOptions& options, FleetData* d, QuantityOptions* qopt) {
   if (!options.sensor_profile.empty()) {
     const std::string dir =
         options.profiles_dir.empty() ? DefaultProfilesDir() : options.profiles_dir;
-    profile = LoadProfile(options.sensor_profile, dir);
+    d->profile = LoadProfile(options.sensor_profile, dir);
   }
-  Limits limits;
   if (!options.limits_path.empty()) {
-    limits = ReadLimits(options.limits_path);
-  } else if (profile) {
-    limits = DefaultLimits(options.sensor_profile, &*profile);
+    d->limits = ReadLimits(options.limits_path);
+  } else if (d->profile) {
+    d->limits = DefaultLimits(options.sensor_profile, &*d->profile);
   } else {
-    limits = DefaultLimitsForClass(options.sensor_class);
+    d->limits = DefaultLimitsForClass(options.sensor_class);
   }
   qopt->reference_rate_dps = options.reference_rate_dps;
-  if (profile) {
+  if (d->profile) {
     for (Sensor s : kSensors)
-      qopt->zero_counts[static_cast<int>(s)] = profile->Channel(s).zero_counts;
+      qopt->zero_counts[static_cast<int>(s)] = d->profile->Channel(s).zero_counts;
   }
-  return limits;
 }
 
 // Each unit's quantities, checks and verdict; counts and warnings go to the
@@ -561,15 +559,16 @@ FleetSummary WriteFleetReport(const FleetOptions& options, const std::vector<Fle
   CheckUnits(units);
   FleetData d;
   QuantityOptions qopt;
-  d.limits = FleetLimits(options, &qopt);
+  LoadFleetLimits(options, &d, &qopt);
   AddMetrics(options, EvaluateUnits(units, qopt, &d, &summary), &d, &summary);
 
   Document doc;
   doc.title = "Fleet summary: " + std::to_string(units.size()) + " units";
   doc.subtitle = "Yield " + FormatFixed(100.0 * summary.passed / summary.units, 1) + " % (" +
                  std::to_string(summary.passed) + " pass, " + std::to_string(summary.failed) +
-                 " fail) against " + d.limits.name + " · outliers: |robust z| > " +
-                 FormatCompact(options.outlier_z, 3);
+                 " fail) against " + d.limits.name +
+                 (d.profile ? " · sensor profile " + d.profile->Identity() : "") +
+                 " · outliers: |robust z| > " + FormatCompact(options.outlier_z, 3);
   doc.has_verdict = false;
   doc.warnings = summary.warnings;
   if (options.write_pdf) doc.links.push_back({"Fleet summary (PDF)", "fleet.pdf"});

@@ -142,7 +142,7 @@ Limits DefaultLimits(const std::string& sensor_profile, const SensorProfile* pro
     }
   }
   l.name = cls + " MEMS, " + profile->name + " profile (default)";
-  l.source += " with the part's profile " + (profile->path.empty() ? profile->name : profile->path);
+  l.source += " with the part's profile " + profile->Identity();
   return l;
 }
 

@@ -149,8 +149,8 @@ Table ConditionsTable(const ReportOptions& o, const PlateausArtifact& p, const F
     t.rows.push_back({C(k, CellClass::kStrong), C(v, cls)});
   };
   row("Unit", p.unit_id);
-  row("Sensor profile",
-      p.sensor_profile + (profile ? " — " + profile->description : " (profile not loaded)"));
+  row("Sensor profile", profile ? profile->Identity() + " — " + profile->description
+                                : p.sensor_profile + " (profile not loaded)");
   row("Output units", "accelerometer: " + p.units[0] + ", gyroscope: " + p.units[1]);
   std::string mode = f.mode;
   for (const PlateauFit& pf : f.plateaus) {

@@ -11,6 +11,7 @@
 
 #include "core/atomic_file.h"
 #include "core/error.h"
+#include "core/sha256.h"
 #include "report/document.h"
 #include "report/html_page.h"
 #include "report/staging_dir.h"
@@ -304,6 +305,14 @@ TEST(WriteReport, UsesTheShippedProfileWhenAvailable) {
   const ReportSummary s = WriteReport(o, u.plateaus, u.fit, u.model, tmp.File("r"));
   EXPECT_NE(s.limits_source.find("mpu6050"), std::string::npos) << s.limits_source;
   EXPECT_TRUE(s.warnings.empty()) << s.warnings.front();
+  // The page names the profile by name and content hash, not by the path of
+  // the folder it was read from.
+  const std::string html = ReadFile(tmp.File("r/index.html"));
+  const std::string identity =
+      "mpu6050 (sha256 " + Sha256Hex(ReadFile(dir + "/mpu6050.json")).substr(0, 16) + ")";
+  EXPECT_NE(html.find(identity), std::string::npos);
+  EXPECT_EQ(html.find(CHAMBERCAL_SOURCE_DIR), std::string::npos);
+  EXPECT_EQ(html.find(dir), std::string::npos);
 }
 
 TEST(WriteReport, DegenerateInputsStillGiveACompleteReport) {

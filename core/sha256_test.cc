@@ -1,10 +1,10 @@
-#include "db/sha256.h"
+#include "core/sha256.h"
 
 #include <gtest/gtest.h>
 
 #include <string>
 
-namespace chambercal::db {
+namespace chambercal {
 namespace {
 
 // The FIPS 180-4 / NIST CAVP example vectors, which cover the padding cases:
@@ -24,4 +24,4 @@ TEST(Sha256, KnownVectors) {
 }
 
 }  // namespace
-}  // namespace chambercal::db
+}  // namespace chambercal

@@ -1,10 +1,10 @@
-#include "db/sha256.h"
+#include "core/sha256.h"
 
 #include <array>
 #include <cstdint>
 #include <cstdio>
 
-namespace chambercal::db {
+namespace chambercal {
 namespace {
 
 constexpr std::array<uint32_t, 64> kRound = {
@@ -70,4 +70,4 @@ std::string Sha256Hex(std::string_view bytes) {
   return hex;
 }
 
-}  // namespace chambercal::db
+}  // namespace chambercal
