@@ -6,6 +6,10 @@
 #include <CLI/CLI.hpp>
 #include <string>
 
+namespace chambercal::report {
+struct FleetOptions;
+}
+
 namespace chambercal::app {
 
 void AddSimulateCommand(CLI::App& app);
@@ -15,6 +19,8 @@ void AddThermalCommand(CLI::App& app);
 void AddReportCommand(CLI::App& app);
 void AddFleetCommand(CLI::App& app);
 void AddDbCommand(CLI::App& app);
+// The outlier options of a fleet summary (`fleet`, `db fleet`).
+void AddFleetOutlierOptions(CLI::App* cmd, report::FleetOptions* options);
 
 // True when stderr is a terminal: progress and chatter are printed only then.
 bool StderrIsTerminal();

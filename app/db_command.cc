@@ -206,6 +206,7 @@ void AddDbCommand(CLI::App& app) {
   fleet->add_flag_function(
       "--no-pdf", [a](int64_t) { a->fleet.write_pdf = false; }, "no fleet.pdf");
   AddLimitOptions(fleet, a.get());
+  AddFleetOutlierOptions(fleet, &a->fleet);
 }
 
 }  // namespace chambercal::app

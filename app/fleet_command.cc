@@ -9,6 +9,17 @@
 
 namespace chambercal::app {
 
+void AddFleetOutlierOptions(CLI::App* cmd, report::FleetOptions* options) {
+  cmd->add_option("--outlier-z", options->outlier_z, "robust z-score above which a unit is flagged")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  cmd->add_option("--outlier-min-units", options->outlier_min_units,
+                  "fewest units with a metric for its robust z to flag outliers (fewer: judged "
+                  "against the limits only; see report/fleet.h)")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+}
+
 void AddFleetCommand(CLI::App& app) {
   struct Args {
     std::vector<std::string> models, fits;
@@ -37,10 +48,7 @@ void AddFleetCommand(CLI::App& app) {
                   "folder of each unit's report; {unit} = unit id, {model_dir} = folder of its "
                   "model.json")
       ->capture_default_str();
-  cmd->add_option("--outlier-z", args->options.outlier_z,
-                  "robust z-score above which a unit is flagged")
-      ->capture_default_str()
-      ->check(CLI::PositiveNumber);
+  AddFleetOutlierOptions(cmd, &args->options);
   cmd->add_option("--dpi", args->options.dpi, "PNG resolution [pixels per inch]")
       ->capture_default_str()
       ->check(CLI::Range(30.0, 600.0));

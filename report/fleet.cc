@@ -128,7 +128,7 @@ void StripPanel(Axes& ax, const std::vector<const MetricSpec*>& specs,
 
 }  // namespace
 
-void ComputeFleetStatistics(double outlier_z, FleetMetric* m) {
+void ComputeFleetStatistics(const FleetOptions& options, FleetMetric* m) {
   std::vector<double> v;
   for (double x : m->values) {
     if (std::isfinite(x)) v.push_back(x);
@@ -136,6 +136,7 @@ void ComputeFleetStatistics(double outlier_z, FleetMetric* m) {
   m->n = static_cast<int>(v.size());
   m->z.assign(m->values.size(), NAN);
   m->outliers.clear();
+  m->outliers_evaluated = false;
   if (v.empty()) {
     m->mean = m->std = m->min = m->max = m->median = m->mad = NAN;
     return;
@@ -152,6 +153,9 @@ void ComputeFleetStatistics(double outlier_z, FleetMetric* m) {
   std::vector<double> dev;
   for (double x : v) dev.push_back(std::fabs(x - m->median));
   m->mad = Median(dev);
+  // Too few values for the MAD to be a scale (FleetOptions::outlier_min_units).
+  if (m->n < options.outlier_min_units) return;
+  m->outliers_evaluated = true;
   // z = (x - median) / scale, scale = MAD / 0.6745 (consistent with σ for
   // normal data); fallback: mean absolute deviation x 1.2533 (also
   // σ-consistent). A spread below 1e-9 of the median is round-off of
@@ -173,7 +177,7 @@ void ComputeFleetStatistics(double outlier_z, FleetMetric* m) {
   for (size_t i = 0; i < m->values.size(); ++i) {
     if (!std::isfinite(m->values[i])) continue;
     m->z[i] = (m->values[i] - m->median) / scale;
-    if (std::fabs(m->z[i]) > outlier_z) m->outliers.push_back(static_cast<int>(i));
+    if (std::fabs(m->z[i]) > options.outlier_z) m->outliers.push_back(static_cast<int>(i));
   }
 }
 
@@ -183,7 +187,11 @@ std::string FleetSummary::BriefReport() const {
   if (units > 0) {
     s += " (yield " + FormatFixed(100.0 * passed / units, 1) + " %)";
   }
-  s += ", " + std::to_string(outliers.size()) + " outlier flags";
+  if (units < outlier_min_units) {
+    s += ", no outlier flags (robust z needs >= " + std::to_string(outlier_min_units) + " units)";
+  } else {
+    s += ", " + std::to_string(outliers.size()) + " outlier flags";
+  }
   if (!warnings.empty()) s += ", " + std::to_string(warnings.size()) + " warnings";
   char buf[32];
   std::snprintf(buf, sizeof(buf), "%.2f", seconds);
@@ -290,7 +298,7 @@ void AddMetrics(const FleetOptions& options, const std::vector<UnitQuantities>& 
     m.limit = limit;
     for (const UnitQuantities& uq : q)
       m.metric.values.push_back(get(uq.sensor[static_cast<int>(s)]));
-    ComputeFleetStatistics(options.outlier_z, &m.metric);
+    ComputeFleetStatistics(options, &m.metric);
     d->specs.push_back(std::move(m));
   };
   for (Sensor s : kSensors) {
@@ -429,12 +437,14 @@ Table UnitsTable(const FleetOptions& options, const std::vector<FleetUnit>& unit
     };
     const bool pass = d.pass[i];
     const int flags = d.outlier_count[i];
+    const bool small_fleet = static_cast<int>(units.size()) < options.outlier_min_units;
     t.rows.push_back(
         {C(d.ids[i], CellClass::kStrong),
          C(pass ? "PASS" : "FAIL", pass ? CellClass::kPass : CellClass::kFail),
          C(failed.empty() ? "–" : failed, failed.empty() ? CellClass::kMuted : CellClass::kNormal),
-         C(std::to_string(flags), flags ? CellClass::kFail : CellClass::kMuted), link("index.html"),
-         link("datasheet.pdf"), C(units[i].model_path)});
+         small_fleet ? C("n/a", CellClass::kMuted)
+                     : C(std::to_string(flags), flags ? CellClass::kFail : CellClass::kMuted),
+         link("index.html"), link("datasheet.pdf"), C(units[i].model_path)});
   }
   t.note = "Links are relative to this folder (report folder pattern '" + options.report_pattern +
            "'). Limits: " + d.limits.name + " — " + d.limits.source + ".";
@@ -478,14 +488,19 @@ Table StatisticsTable(const FleetOptions& options, const FleetData& d) {
       out += (out.empty() ? "" : ", ") + d.ids[static_cast<size_t>(k)] +
              " (z = " + FormatFixed(m.z[static_cast<size_t>(k)], 1) + ")";
     }
+    if (m.n > 0 && !m.outliers_evaluated)
+      out = "n/a (n < " + std::to_string(options.outlier_min_units) + ")";
     t.rows.push_back(
         {C(m.sensor), C(m.name, CellClass::kStrong), C(m.unit), C(std::to_string(m.n)),
          C(Num(m.mean)), C(Num(m.std)), C(Num(m.min)), C(Num(m.max)), C(Num(m.median)),
-         C(out.empty() ? "–" : out, out.empty() ? CellClass::kMuted : CellClass::kFail)});
+         C(out.empty() ? "–" : out, m.outliers.empty() ? CellClass::kMuted : CellClass::kFail)});
   }
   t.note = "Std: sample standard deviation. Outliers: |z| > " +
            FormatCompact(options.outlier_z, 3) +
-           " with the robust z-score 0.6745 (x − median) / MAD.";
+           " with the robust z-score 0.6745 (x − median) / MAD, for metrics of at least " +
+           std::to_string(options.outlier_min_units) +
+           " units: the MAD of fewer values rests on a few gaps between units and flags clean "
+           "units routinely, so those are judged against the limits only.";
   return t;
 }
 
@@ -516,6 +531,17 @@ std::string FleetCsv(const std::vector<FleetUnit>& units, const FleetData& d) {
     csv += "\n";
   }
   return csv;
+}
+
+// The outlier rule as the page states it, for a fleet of `units`.
+std::string OutlierRule(const FleetOptions& options, int units) {
+  const std::string min_units = std::to_string(options.outlier_min_units);
+  if (units < options.outlier_min_units) {
+    return "no outlier flags: the robust z needs ≥ " + min_units + " units, these " +
+           std::to_string(units) + " are judged against the limits only";
+  }
+  return "outliers: |robust z| > " + FormatCompact(options.outlier_z, 3) + " for metrics of ≥ " +
+         min_units + " units";
 }
 
 // The figures, index.html, fleet.pdf and fleet.csv into a staging folder
@@ -554,8 +580,13 @@ FleetSummary WriteFleetReport(const FleetOptions& options, const std::vector<Fle
   const auto t_start = std::chrono::steady_clock::now();
   if (units.empty())
     throw Error(ErrorKind::kUsage, "no units", "pass one or more model.json files");
+  if (options.outlier_min_units < 1) {
+    throw Error(ErrorKind::kUsage, "FleetOptions::outlier_min_units must be >= 1, not " +
+                                       std::to_string(options.outlier_min_units));
+  }
   FleetSummary summary;
   summary.units = static_cast<int>(units.size());
+  summary.outlier_min_units = options.outlier_min_units;
   CheckUnits(units);
   FleetData d;
   QuantityOptions qopt;
@@ -567,8 +598,8 @@ FleetSummary WriteFleetReport(const FleetOptions& options, const std::vector<Fle
   doc.subtitle = "Yield " + FormatFixed(100.0 * summary.passed / summary.units, 1) + " % (" +
                  std::to_string(summary.passed) + " pass, " + std::to_string(summary.failed) +
                  " fail) against " + d.limits.name +
-                 (d.profile ? " · sensor profile " + d.profile->Identity() : "") +
-                 " · outliers: |robust z| > " + FormatCompact(options.outlier_z, 3);
+                 (d.profile ? " · sensor profile " + d.profile->Identity() : "") + " · " +
+                 OutlierRule(options, summary.units);
   doc.has_verdict = false;
   doc.warnings = summary.warnings;
   if (options.write_pdf) doc.links.push_back({"Fleet summary (PDF)", "fleet.pdf"});

@@ -8,10 +8,12 @@
 //   out_dir/fleet.csv    one row per unit: verdict and every metric
 //
 // Outliers: robust z-score z = 0.6745 (x - median) / MAD (Iglewicz and
-// Hoaglin); |z| > outlier_z flags the unit for that metric. When MAD is zero
-// (more than half the units identical) the mean absolute deviation from the
-// median scaled by 1.2533 replaces 0.6745 / MAD's denominator; when that is
-// zero too, no unit is flagged.
+// Hoaglin); |z| > outlier_z flags the unit for that metric, for metrics with
+// at least outlier_min_units units (fewer: no z, the units are judged
+// against the limits only). When MAD is zero (more than half the units
+// identical) the mean absolute deviation from the median scaled by 1.2533
+// replaces 0.6745 / MAD's denominator; when that is zero too, no unit is
+// flagged.
 #pragma once
 
 #include <optional>
@@ -48,6 +50,20 @@ struct FleetOptions {
   // |robust z| above which a unit is an outlier for a metric (3.5: the
   // Iglewicz-Hoaglin recommendation).
   double outlier_z = 3.5;
+  // Fewest units with a value of a metric for its robust z to flag outliers.
+  // Why a floor: of n values the median's own deviation is 0 (odd n) or
+  // shared by the two middle values (even n), so the MAD is small as soon as
+  // ⌊n/2⌋ values lie near the median: P(MAD < εσ) ∝ ε^⌊n/2⌋, and the z of a
+  // clean unit has a power tail P(|z| > t) ∝ t^-⌊n/2⌋ (the tail of Student's
+  // t with ν = ⌊n/2⌋ degrees of freedom), not the normal tail that 3.5 is
+  // meant for (P(|Z| > 3.5) = 4.7e-4). P(|t_ν| > 3.5) = 0.18, 0.073, 0.039,
+  // 0.025 for ν = 1, 2, 3, 4. Three units (ν = 1): the MAD is the smaller of
+  // the two gaps, so a clean fleet flags its farther unit whenever one gap is
+  // over 3.5 / 0.6745 = 5.2 times the other; not a statistic. 8 is the fewest
+  // units with ν = 4, where a clean unit crosses 3.5 with probability about
+  // 2.5 % per metric: still above the normal tail, so a flag asks for a look
+  // and never changes a verdict (PASS/FAIL comes from the limits).
+  int outlier_min_units = 8;
   // Folder of each unit's report, from which the links to its index.html and
   // datasheet.pdf are made. "{unit}" is replaced by the unit id and
   // "{model_dir}" by the folder of its model.json (as given, "." when none).
@@ -69,19 +85,25 @@ struct FleetMetric {
   std::vector<double> values;  // per unit (input order); NaN where missing
   int n = 0;
   double mean = 0, std = 0, min = 0, max = 0, median = 0, mad = 0;
-  std::vector<double> z;      // robust z per unit (NaN where missing)
+  // n >= FleetOptions::outlier_min_units: z and outliers are evaluated.
+  bool outliers_evaluated = false;
+  std::vector<double> z;      // robust z per unit (NaN where missing or not evaluated)
   std::vector<int> outliers;  // unit indices with |z| > outlier_z
 };
 
-// Statistics and robust z-scores of `m.values` (fills every other field).
-void ComputeFleetStatistics(double outlier_z, FleetMetric* m);
+// Statistics of `m.values` and, with options.outlier_min_units values or
+// more, their robust z-scores against options.outlier_z (fills every other
+// field).
+void ComputeFleetStatistics(const FleetOptions& options, FleetMetric* m);
 
 struct FleetSummary {
   int units = 0;
   int passed = 0, failed = 0;
   int units_with_fit = 0;
   std::vector<std::string> outliers;  // "IMU-7: accel b_x (z = 5.1)"
-  std::vector<std::string> files;     // written into out_dir, sorted
+  // Copied from FleetOptions; units < outlier_min_units: no outlier flags.
+  int outlier_min_units = 0;
+  std::vector<std::string> files;  // written into out_dir, sorted
   std::vector<std::string> warnings;
   double seconds = 0;
 

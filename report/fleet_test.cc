@@ -9,6 +9,7 @@
 
 #include "core/atomic_file.h"
 #include "core/error.h"
+#include "core/sha256.h"
 #include "report/report.h"
 #include "report/testing/synthetic.h"
 #include "tests/temp_dir.h"
@@ -19,10 +20,17 @@ namespace fs = std::filesystem;
 
 using chambercal::testing::TempDir;
 
+// The robust z itself, without the floor on the number of units.
+FleetOptions NoFloor() {
+  FleetOptions o;
+  o.outlier_min_units = 1;
+  return o;
+}
+
 TEST(FleetStatistics, RobustZScoreFlagsOnlyTheOutlier) {
   FleetMetric m;
   m.values = {10.1, 9.9, 10.0, 10.2, 9.8, 10.05, NAN, 14.0};
-  ComputeFleetStatistics(3.5, &m);
+  ComputeFleetStatistics(NoFloor(), &m);
   EXPECT_EQ(m.n, 7);
   EXPECT_DOUBLE_EQ(m.median, 10.05);
   // Deviations from 10.05: .05 .15 .05 .15 .25 0 3.95 -> MAD = 0.15.
@@ -37,35 +45,67 @@ TEST(FleetStatistics, RobustZScoreFlagsOnlyTheOutlier) {
 TEST(FleetStatistics, ZeroMadFallsBackToTheMeanAbsoluteDeviation) {
   FleetMetric m;
   m.values = {1, 1, 1, 1, 1, 1, 2};
-  ComputeFleetStatistics(3.5, &m);
+  ComputeFleetStatistics(NoFloor(), &m);
   EXPECT_EQ(m.mad, 0);
   // Mean absolute deviation 1/7, scale 1.2533/7: z = 7 / 1.2533 = 5.59.
   EXPECT_NEAR(m.z[6], 7 / 1.2533, 1e-9);
   EXPECT_EQ(m.outliers, (std::vector<int>{6}));
   FleetMetric same;
   same.values = {3, 3, 3};
-  ComputeFleetStatistics(3.5, &same);
+  ComputeFleetStatistics(NoFloor(), &same);
   EXPECT_TRUE(same.outliers.empty());
   // Round-off of identical values is not a spread.
   FleetMetric roundoff;
   roundoff.values = {120, 120, 120 * (1 + 2e-16), 120, 120 * (1 - 4e-16), 120};
-  ComputeFleetStatistics(3.5, &roundoff);
+  ComputeFleetStatistics(NoFloor(), &roundoff);
   EXPECT_TRUE(roundoff.outliers.empty());
 }
 
-// Six units in <root>/<unit>/ (model.json beside report/), one of them with a
-// bias far off and one that fails its limits.
+TEST(FleetStatistics, FewerUnitsThanTheFloorGetNoZ) {
+  // Three units, one far off: the MAD is the smaller gap (0.1), the outlier's
+  // z would be 0.6745 x 40 / 0.1 = 270. Below outlier_min_units (8) the
+  // statistics are given but no unit is scored.
+  FleetMetric m;
+  m.values = {10.0, 10.1, 50.0};
+  ComputeFleetStatistics(FleetOptions{}, &m);
+  EXPECT_EQ(m.n, 3);
+  EXPECT_DOUBLE_EQ(m.median, 10.1);
+  EXPECT_NEAR(m.mad, 0.1, 1e-12);
+  EXPECT_FALSE(m.outliers_evaluated);
+  EXPECT_TRUE(m.outliers.empty());
+  for (double z : m.z) EXPECT_TRUE(std::isnan(z));
+}
+
+TEST(FleetStatistics, EightUnitsFlagTheOneOutlier) {
+  // Deterministic by construction: seven evenly spaced clean values and one
+  // far off. Median 3.5, deviations .5 .5 1.5 1.5 2.5 2.5 3.5 96.5, MAD 2:
+  // the clean units' |z| <= 0.6745 x 3.5 / 2 = 1.18, the outlier's
+  // 0.6745 x 96.5 / 2 = 32.5.
+  FleetMetric m;
+  m.values = {0, 1, 2, 100, 3, 4, 5, 6};
+  ComputeFleetStatistics(FleetOptions{}, &m);
+  EXPECT_TRUE(m.outliers_evaluated);
+  EXPECT_DOUBLE_EQ(m.mad, 2);
+  EXPECT_EQ(m.outliers, (std::vector<int>{3}));
+  EXPECT_NEAR(m.z[3], 0.6745 * 96.5 / 2, 1e-9);
+  EXPECT_NEAR(m.z[0], -0.6745 * 3.5 / 2, 1e-9);
+}
+
+// `count` units in <root>/<unit>/ (model.json beside report/). Noise-free
+// models, equal but for the accelerometer x bias: 35 (1 + 0.02 i) mg for
+// unit i, evenly spaced, and 105 mg for unit `outlier`, which fails the
+// consumer limit (80 mg) and stands out.
 struct Batch {
   std::vector<FleetUnit> units;
 };
 
-Batch MakeBatch(const std::string& root, bool write_reports) {
+Batch MakeBatch(const std::string& root, bool write_reports, int count = 6, int outlier = 4) {
   Batch b;
-  for (int i = 0; i < 6; ++i) {
+  for (int i = 0; i < count; ++i) {
     testing::SyntheticOptions o;
     o.unit_id = "IMU-" + std::to_string(100 + i);
     o.seed = 11 + i;
-    o.accel_bias_scale = i == 4 ? 3.0 : 1.0 + 0.02 * i;  // unit 4: 105 mg, fails and stands out
+    o.accel_bias_scale = i == outlier ? 3.0 : 1.0 + 0.02 * i;
     o.with_noise = false;
     const auto u = testing::MakeSyntheticUnit(o);
     const std::string dir = root + "/" + o.unit_id;
@@ -98,10 +138,8 @@ TEST(WriteFleetReport, DistributionsYieldOutliersAndLinks) {
   EXPECT_EQ(s.failed, 1);
   EXPECT_EQ(s.passed, 5);
   EXPECT_NE(s.BriefReport().find("yield 83.3 %"), std::string::npos) << s.BriefReport();
-  // Unit 4's accelerometer x bias is the outlier.
-  bool found = false;
-  for (const auto& f : s.outliers) found = found || f.rfind("IMU-104: accel b_x", 0) == 0;
-  EXPECT_TRUE(found);
+  // Six units: fewer than the robust z needs, no outlier flags.
+  EXPECT_TRUE(s.outliers.empty());
 
   EXPECT_EQ(fs::exists(out + "/index.html") && fs::exists(out + "/fleet.pdf") &&
                 fs::exists(out + "/fleet.csv"),
@@ -187,6 +225,68 @@ TEST(WriteFleetReport, ModelsWithoutFitsStillSummarise) {
   EXPECT_EQ(s.warnings.size(), 6u);
   EXPECT_FALSE(fs::exists(tmp.File("fleet/fleet_accel_residuals.png")));
   EXPECT_EQ(s.failed, 1);  // unit 4's bias still fails from the model alone
+}
+
+TEST(WriteFleetReport, ThreeUnitsAreJudgedAgainstTheLimitsOnly) {
+  TempDir tmp;
+  const Batch b = MakeBatch(tmp.File("units"), false, 3, /*outlier=*/2);
+  FleetOptions o;
+  o.dpi = 40;
+  o.write_pdf = false;
+  const FleetSummary s = WriteFleetReport(o, b.units, tmp.File("fleet"));
+  // Unit 2's bias fails its limit; without the floor its robust z would be
+  // 0.6745 x 69.3 / 0.7 = 67 (see FewerUnitsThanTheFloorGetNoZ).
+  EXPECT_TRUE(s.outliers.empty());
+  EXPECT_EQ(s.failed, 1);
+  EXPECT_NE(s.BriefReport().find("no outlier flags (robust z needs >= 8 units)"), std::string::npos)
+      << s.BriefReport();
+  const std::string html = ReadFile(tmp.File("fleet/index.html"));
+  EXPECT_NE(html.find("no outlier flags: the robust z needs ≥ 8 units, these 3 are judged "
+                      "against the limits only"),
+            std::string::npos);
+  EXPECT_NE(html.find("for metrics of at least 8 units"), std::string::npos);
+  EXPECT_NE(html.find("n/a (n &lt; 8)"), std::string::npos);
+}
+
+TEST(WriteFleetReport, NineUnitsFlagTheInjectedOutlierOnly) {
+  // Models only, so every metric comes from the noise-free models: all equal
+  // across units but the accelerometer x bias, 35 (1 + 0.02 i) mg for the
+  // eight clean units and 105 mg for unit 4. Median 38.5 mg, MAD 2.1 mg: the
+  // clean units' |z| <= 0.6745 x 3.5 / 2.1 = 1.12, unit 4's 0.6745 x 66.5 /
+  // 2.1 = 21.4; the other metrics have no spread. Deterministic by
+  // construction: one flag, no false ones.
+  TempDir tmp;
+  Batch b = MakeBatch(tmp.File("units"), false, 9);
+  for (auto& u : b.units) u.fit.reset();
+  FleetOptions o;
+  o.dpi = 40;
+  const FleetSummary s = WriteFleetReport(o, b.units, tmp.File("fleet"));
+  ASSERT_EQ(s.outliers.size(), 1u);
+  EXPECT_EQ(s.outliers[0], "IMU-104: accel b_x (z = 21.4)");
+  const std::string html = ReadFile(tmp.File("fleet/index.html"));
+  EXPECT_NE(html.find("outliers: |robust z| &gt; 3.5 for metrics of ≥ 8 units"), std::string::npos);
+  // The same fleet with the floor above its size flags nothing.
+  o.outlier_min_units = 10;
+  EXPECT_TRUE(WriteFleetReport(o, b.units, tmp.File("fleet")).outliers.empty());
+  o.outlier_min_units = 0;
+  EXPECT_THROW(WriteFleetReport(o, b.units, tmp.File("fleet")), Error);
+}
+
+TEST(WriteFleetReport, NamesTheProfileByContentHashNotByPath) {
+  const std::string dir = std::string(CHAMBERCAL_SOURCE_DIR) + "/datasets/profiles";
+  if (!fs::exists(dir + "/mpu6050.json")) GTEST_SKIP() << "no shipped profiles";
+  TempDir tmp;
+  const Batch b = MakeBatch(tmp.File("units"), false, 3);
+  FleetOptions o;
+  o.dpi = 40;
+  o.sensor_profile = "mpu6050";
+  o.profiles_dir = dir;
+  WriteFleetReport(o, b.units, tmp.File("fleet"));
+  const std::string html = ReadFile(tmp.File("fleet/index.html"));
+  const std::string identity =
+      "mpu6050 (sha256 " + Sha256Hex(ReadFile(dir + "/mpu6050.json")).substr(0, 16) + ")";
+  EXPECT_NE(html.find("sensor profile " + identity), std::string::npos);
+  EXPECT_EQ(html.find(CHAMBERCAL_SOURCE_DIR), std::string::npos);
 }
 
 }  // namespace
