@@ -189,6 +189,35 @@ TEST_F(BatchMakefile, BuildsThreeUnitsAndRebuildsOnlyTheTouchedOne) {
         << unit;
   }
 
+  // Three units are too few for robust z-scores: no outlier flags, and the
+  // page says why (report/fleet.h, FleetOptions::outlier_min_units).
+  EXPECT_NE(fleet_html.find("no outlier flags: the robust z needs ≥ 8 units, these 3 are judged "
+                            "against the limits only"),
+            std::string::npos);
+  EXPECT_EQ(fleet_html.find(" (z = "), std::string::npos) << "a unit is flagged as an outlier";
+
+  // No page names a folder of the machine that made it: the sensor profile
+  // (found in the source tree's datasets/profiles) is named by name and
+  // content hash. The pages do show the paths the Makefile passed (under the
+  // temporary folder), so the check holds when that folder lies elsewhere.
+  const std::string source_dir = fs::path(CHAMBERCAL_SOURCE_DIR).lexically_normal().string();
+  const std::string build_dir =
+      fs::path(CHAMBERCAL_BINARY).parent_path().parent_path().lexically_normal().string();
+  const std::string tmp_dir = tmp_.path().string();
+  if (tmp_dir.rfind(source_dir, 0) != 0 && tmp_dir.rfind(build_dir, 0) != 0) {
+    for (const std::string& page :
+         {std::string("fleet"), units[0] + "/report", units[1] + "/report", units[2] + "/report"}) {
+      const std::string html = Slurp(out_ / page / "index.html");
+      EXPECT_EQ(html.find(source_dir), std::string::npos) << page;
+      EXPECT_EQ(html.find(build_dir), std::string::npos) << page;
+    }
+    const std::string profile =
+        ReadPlateaus((out_ / units[0] / "plateaus.json").string()).sensor_profile;
+    EXPECT_NE(Slurp(out_ / units[0] / "report/index.html").find(profile + " (sha256 "),
+              std::string::npos)
+        << profile;
+  }
+
   // The summary links to the reports: it is written after every one of them.
   const auto fleet_time = [&] { return fs::last_write_time(out_ / "fleet/index.html"); };
   for (const std::string& unit : units) {
