@@ -51,7 +51,7 @@ db::Verdict UnitVerdict(const DbArgs& a, const ThermalModel& model, const FitArt
   }
   const report::Limits limits = !a.fleet.limits_path.empty()
                                     ? report::ReadLimits(a.fleet.limits_path)
-                                : profile ? report::DefaultLimits(profile_name, &*profile)
+                                : profile ? report::DefaultLimits(profile->name, &*profile)
                                           : report::DefaultLimitsForClass(a.fleet.sensor_class);
   report::QuantityOptions q;
   if (profile) {

@@ -253,7 +253,8 @@ void LoadFleetLimits(const FleetOptions& options, FleetData* d, QuantityOptions*
   if (!options.limits_path.empty()) {
     d->limits = ReadLimits(options.limits_path);
   } else if (d->profile) {
-    d->limits = DefaultLimits(options.sensor_profile, &*d->profile);
+    // By the profile's name: options.sensor_profile may be a path.
+    d->limits = DefaultLimits(d->profile->name, &*d->profile);
   } else {
     d->limits = DefaultLimitsForClass(options.sensor_class);
   }

@@ -279,14 +279,19 @@ TEST(WriteFleetReport, NamesTheProfileByContentHashNotByPath) {
   const Batch b = MakeBatch(tmp.File("units"), false, 3);
   FleetOptions o;
   o.dpi = 40;
-  o.sensor_profile = "mpu6050";
   o.profiles_dir = dir;
-  WriteFleetReport(o, b.units, tmp.File("fleet"));
-  const std::string html = ReadFile(tmp.File("fleet/index.html"));
   const std::string identity =
       "mpu6050 (sha256 " + Sha256Hex(ReadFile(dir + "/mpu6050.json")).substr(0, 16) + ")";
-  EXPECT_NE(html.find("sensor profile " + identity), std::string::npos);
-  EXPECT_EQ(html.find(CHAMBERCAL_SOURCE_DIR), std::string::npos);
+  // By name from the profiles folder, and by the file's path.
+  for (const std::string& profile : {std::string("mpu6050"), dir + "/mpu6050.json"}) {
+    SCOPED_TRACE(profile);
+    o.sensor_profile = profile;
+    WriteFleetReport(o, b.units, tmp.File("fleet"));
+    const std::string html = ReadFile(tmp.File("fleet/index.html"));
+    EXPECT_NE(html.find("sensor profile " + identity), std::string::npos);
+    EXPECT_NE(html.find("consumer MEMS, mpu6050 profile (default)"), std::string::npos);
+    EXPECT_EQ(html.find(CHAMBERCAL_SOURCE_DIR), std::string::npos);
+  }
 }
 
 }  // namespace
