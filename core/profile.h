@@ -76,10 +76,10 @@ struct SensorProfile {
   std::string Identity() const;
 };
 
-// Parses a profile document (format "chambercal/profile/1"), the file's
-// bytes, which give its sha256; `path` names the file in error messages and
-// gives the name. Throws chambercal::Error
-// (kInput) naming the field that is missing or invalid.
+// Parses a profile document (format "chambercal/profile/1"): `text` is the
+// file's bytes (their SHA-256 is the profile's sha256), `path` names the file
+// in error messages and gives the name. Throws chambercal::Error (kInput)
+// naming the field that is missing or invalid.
 SensorProfile ParseProfile(const std::string& text, const std::string& path);
 
 // Loads a profile by name (`<profiles_dir>/<name>.json`) or by path (anything
