@@ -10,9 +10,15 @@
 namespace chambercal::app {
 
 void AddFleetOutlierOptions(CLI::App* cmd, report::FleetOptions* options) {
-  cmd->add_option("--outlier-z", options->outlier_z, "robust z-score above which a unit is flagged")
+  cmd->add_option("--outlier-alpha", options->outlier_alpha,
+                  "probability that a fleet of clean units gets any outlier flag; sets the "
+                  "robust z threshold z*(n) of each metric (see report/fleet.h)")
       ->capture_default_str()
-      ->check(CLI::PositiveNumber);
+      ->check(CLI::Range(1e-9, 0.5));
+  cmd->add_option("--outlier-z", options->outlier_z,
+                  "fixed robust z threshold instead of z*(n) (0: z*(n) from --outlier-alpha)")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
   cmd->add_option("--outlier-min-units", options->outlier_min_units,
                   "fewest units with a metric for its robust z to flag outliers (fewer: judged "
                   "against the limits only; see report/fleet.h)")

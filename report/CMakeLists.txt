@@ -20,6 +20,7 @@ add_library(chambercal_report
   fleet.cc
   html_page.cc
   limits.cc
+  outlier_threshold.cc
   plot.cc
   png_writer.cc
   quantities.cc
@@ -30,7 +31,7 @@ add_library(chambercal_report
 target_include_directories(chambercal_report PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(chambercal_report
   PUBLIC chambercal_core
-  PRIVATE nlohmann_json::nlohmann_json PkgConfig::CAIRO ${CMAKE_DL_LIBS})
+  PRIVATE chambercal_datasets nlohmann_json::nlohmann_json PkgConfig::CAIRO ${CMAKE_DL_LIBS})
 # The module's place in the build tree, the last place png_writer.cc looks.
 target_compile_definitions(chambercal_report PRIVATE
   CHAMBERCAL_PNG_PLUGIN_BUILD_PATH="$<TARGET_FILE:chambercal_png>")
@@ -47,7 +48,8 @@ chambercal_add_test(report_test
     limits_test.cc
     report_test.cc
     fleet_test.cc
-  LIBS chambercal_report chambercal_report_testing nlohmann_json::nlohmann_json)
+    outlier_threshold_test.cc
+  LIBS chambercal_report chambercal_report_testing chambercal_datasets nlohmann_json::nlohmann_json)
 
 # Tests that read images with OpenImageIO: golden images (report/testdata/;
 # regenerate after an intended change of the plots with

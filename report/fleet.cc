@@ -15,6 +15,7 @@
 #include "report/document.h"
 #include "report/html_page.h"
 #include "report/limits.h"
+#include "report/outlier_threshold.h"
 #include "report/plot.h"
 #include "report/quantities.h"
 #include "report/staging_dir.h"
@@ -27,13 +28,6 @@ namespace {
 const char* const kAxes[] = {"x", "y", "z"};
 const char* const kAlpha[] = {"alpha_xy", "alpha_xz", "alpha_yx",
                               "alpha_yz", "alpha_zx", "alpha_zy"};
-
-double Median(std::vector<double> v) {
-  if (v.empty()) return NAN;
-  std::sort(v.begin(), v.end());
-  const size_t n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
 
 Cell C(std::string text, CellClass cls = CellClass::kNormal, std::string href = {}) {
   return Cell{std::move(text), cls, std::move(href)};
@@ -128,7 +122,7 @@ void StripPanel(Axes& ax, const std::vector<const MetricSpec*>& specs,
 
 }  // namespace
 
-void ComputeFleetStatistics(const FleetOptions& options, FleetMetric* m) {
+void ComputeFleetStatistics(const FleetOptions& options, int metrics_scored, FleetMetric* m) {
   std::vector<double> v;
   for (double x : m->values) {
     if (std::isfinite(x)) v.push_back(x);
@@ -149,13 +143,17 @@ void ComputeFleetStatistics(const FleetOptions& options, FleetMetric* m) {
   m->std = v.size() > 1 ? std::sqrt(ss / static_cast<double>(v.size() - 1)) : 0;
   m->min = *std::min_element(v.begin(), v.end());
   m->max = *std::max_element(v.begin(), v.end());
-  m->median = Median(v);
+  m->median = MedianInPlace(&v);
   std::vector<double> dev;
   for (double x : v) dev.push_back(std::fabs(x - m->median));
-  m->mad = Median(dev);
+  std::vector<double> sorted_dev = dev;
+  m->mad = MedianInPlace(&sorted_dev);
   // Too few values for the MAD to be a scale (FleetOptions::outlier_min_units).
   if (m->n < options.outlier_min_units) return;
   m->outliers_evaluated = true;
+  m->z_threshold = options.outlier_z > 0
+                       ? options.outlier_z
+                       : RobustZThreshold(m->n, options.outlier_alpha / std::max(metrics_scored, 1));
   // z = (x - median) / scale, scale = MAD / 0.6745 (consistent with σ for
   // normal data); fallback: mean absolute deviation x 1.2533 (also
   // σ-consistent). A spread below 1e-9 of the median is round-off of
@@ -177,7 +175,7 @@ void ComputeFleetStatistics(const FleetOptions& options, FleetMetric* m) {
   for (size_t i = 0; i < m->values.size(); ++i) {
     if (!std::isfinite(m->values[i])) continue;
     m->z[i] = (m->values[i] - m->median) / scale;
-    if (std::fabs(m->z[i]) > options.outlier_z) m->outliers.push_back(static_cast<int>(i));
+    if (std::fabs(m->z[i]) > m->z_threshold) m->outliers.push_back(static_cast<int>(i));
   }
 }
 
@@ -211,6 +209,7 @@ struct FleetData {
   std::vector<std::string> ids;            // unit ids
   std::vector<MetricSpec> specs;
   std::vector<int> outlier_count;  // outlier flags per unit
+  int metrics_scored = 0;          // metrics of >= outlier_min_units units
 };
 
 // Throws kInput for a unit given twice, output units that differ from the
@@ -299,7 +298,6 @@ void AddMetrics(const FleetOptions& options, const std::vector<UnitQuantities>& 
     m.limit = limit;
     for (const UnitQuantities& uq : q)
       m.metric.values.push_back(get(uq.sensor[static_cast<int>(s)]));
-    ComputeFleetStatistics(options, &m.metric);
     d->specs.push_back(std::move(m));
   };
   for (Sensor s : kSensors) {
@@ -338,6 +336,13 @@ void AddMetrics(const FleetOptions& options, const std::vector<UnitQuantities>& 
           [](const SensorQuantities& x) { return x.error_compensated_worst; });
     }
   }
+  // z*(n) splits the page's false-flag probability over the metrics scored.
+  for (const MetricSpec& m : d->specs) {
+    const auto n = std::count_if(m.metric.values.begin(), m.metric.values.end(),
+                                 [](double v) { return std::isfinite(v); });
+    d->metrics_scored += n >= options.outlier_min_units ? 1 : 0;
+  }
+  for (MetricSpec& m : d->specs) ComputeFleetStatistics(options, d->metrics_scored, &m.metric);
   d->outlier_count.assign(d->ids.size(), 0);
   for (const MetricSpec& m : d->specs) {
     for (int k : m.metric.outliers) {
@@ -496,9 +501,8 @@ Table StatisticsTable(const FleetOptions& options, const FleetData& d) {
          C(Num(m.mean)), C(Num(m.std)), C(Num(m.min)), C(Num(m.max)), C(Num(m.median)),
          C(out.empty() ? "–" : out, m.outliers.empty() ? CellClass::kMuted : CellClass::kFail)});
   }
-  t.note = "Std: sample standard deviation. Outliers: |z| > " +
-           FormatCompact(options.outlier_z, 3) +
-           " with the robust z-score 0.6745 (x − median) / MAD, for metrics of at least " +
+  t.note = "Std: sample standard deviation. Outliers: robust z-score 0.6745 (x − median) / MAD "
+           "above the threshold stated at the top, for metrics of at least " +
            std::to_string(options.outlier_min_units) +
            " units: the MAD of fewer values rests on a few gaps between units and flags clean "
            "units routinely, so those are judged against the limits only.";
@@ -535,14 +539,27 @@ std::string FleetCsv(const std::vector<FleetUnit>& units, const FleetData& d) {
 }
 
 // The outlier rule as the page states it, for a fleet of `units`.
-std::string OutlierRule(const FleetOptions& options, int units) {
+std::string OutlierRule(const FleetOptions& options, const FleetData& d, int units) {
   const std::string min_units = std::to_string(options.outlier_min_units);
   if (units < options.outlier_min_units) {
     return "no outlier flags: the robust z needs ≥ " + min_units + " units, these " +
            std::to_string(units) + " are judged against the limits only";
   }
-  return "outliers: |robust z| > " + FormatCompact(options.outlier_z, 3) + " for metrics of ≥ " +
-         min_units + " units";
+  if (options.outlier_z > 0) {
+    return "outliers: |robust z| > " + FormatCompact(options.outlier_z, 3) +
+           " (fixed, no false-flag control) for metrics of ≥ " + min_units + " units";
+  }
+  std::map<int, double, std::greater<>> threshold;  // by n
+  for (const MetricSpec& m : d.specs) {
+    if (m.metric.outliers_evaluated) threshold[m.metric.n] = m.metric.z_threshold;
+  }
+  std::string list;
+  for (const auto& [n, z] : threshold)
+    list += (list.empty() ? "" : ", ") + FormatFixed(z, 1) + " for n = " + std::to_string(n);
+  return "outliers: a unit is flagged when its |robust z| exceeds z*(n) = " + list +
+         ", the level at which n clean units get any flag on the " +
+         std::to_string(d.metrics_scored) + " metrics scored (those of ≥ " + min_units +
+         " units) with probability ≤ " + FormatCompact(options.outlier_alpha, 3);
 }
 
 // The figures, index.html, fleet.pdf and fleet.csv into a staging folder
@@ -585,6 +602,12 @@ FleetSummary WriteFleetReport(const FleetOptions& options, const std::vector<Fle
     throw Error(ErrorKind::kUsage, "FleetOptions::outlier_min_units must be >= 1, not " +
                                        std::to_string(options.outlier_min_units));
   }
+  if (!(options.outlier_alpha > 0 && options.outlier_alpha <= 0.5) || !(options.outlier_z >= 0)) {
+    throw Error(ErrorKind::kUsage,
+                "FleetOptions: outlier_alpha must be in (0, 0.5] and outlier_z >= 0, not " +
+                    FormatCompact(options.outlier_alpha, 3) + " and " +
+                    FormatCompact(options.outlier_z, 3));
+  }
   FleetSummary summary;
   summary.units = static_cast<int>(units.size());
   summary.outlier_min_units = options.outlier_min_units;
@@ -600,7 +623,7 @@ FleetSummary WriteFleetReport(const FleetOptions& options, const std::vector<Fle
                  std::to_string(summary.passed) + " pass, " + std::to_string(summary.failed) +
                  " fail) against " + d.limits.name +
                  (d.profile ? " · sensor profile " + d.profile->Identity() : "") + " · " +
-                 OutlierRule(options, summary.units);
+                 OutlierRule(options, d, summary.units);
   doc.has_verdict = false;
   doc.warnings = summary.warnings;
   if (options.write_pdf) doc.links.push_back({"Fleet summary (PDF)", "fleet.pdf"});

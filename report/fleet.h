@@ -8,9 +8,12 @@
 //   out_dir/fleet.csv    one row per unit: verdict and every metric
 //
 // Outliers: robust z-score z = 0.6745 (x - median) / MAD (Iglewicz and
-// Hoaglin); |z| > outlier_z flags the unit for that metric, for metrics with
-// at least outlier_min_units units (fewer: no z, the units are judged
-// against the limits only). When MAD is zero (more than half the units
+// Hoaglin), for metrics with at least outlier_min_units units (fewer: no z,
+// the units are judged against the limits only). A unit is flagged when |z|
+// exceeds z*(n) = RobustZThreshold(n, outlier_alpha / m) (report/
+// outlier_threshold.h), m the number of metrics scored on the page: a fleet
+// of n clean units (normally distributed metrics) then gets any flag with
+// probability <= outlier_alpha. When MAD is zero (more than half the units
 // identical) the mean absolute deviation from the median scaled by 1.2533
 // replaces 0.6745 / MAD's denominator; when that is zero too, no unit is
 // flagged.
@@ -47,22 +50,26 @@ struct FleetOptions {
   std::string sensor_profile;
   // Folder of sensor profiles; empty: DefaultProfilesDir().
   std::string profiles_dir;
-  // |robust z| above which a unit is an outlier for a metric (3.5: the
-  // Iglewicz-Hoaglin recommendation).
-  double outlier_z = 3.5;
+  // Probability that a fleet of clean units gets any outlier flag on the
+  // page: the threshold z*(n) of a metric of n units is the level its largest
+  // |robust z| exceeds with probability outlier_alpha / m for n iid normal
+  // values (m metrics scored), see report/outlier_threshold.h. In (0, 0.5].
+  double outlier_alpha = 0.01;
+  // Fixed |robust z| threshold instead of z*(n) (e.g. 3.5, the
+  // Iglewicz-Hoaglin recommendation, which flags some clean unit on most
+  // pages of a few dozen metrics); 0: z*(n).
+  double outlier_z = 0;
   // Fewest units with a value of a metric for its robust z to flag outliers.
   // Why a floor: of n values the median's own deviation is 0 (odd n) or
   // shared by the two middle values (even n), so the MAD is small as soon as
   // ⌊n/2⌋ values lie near the median: P(MAD < εσ) ∝ ε^⌊n/2⌋, and the z of a
   // clean unit has a power tail P(|z| > t) ∝ t^-⌊n/2⌋ (the tail of Student's
-  // t with ν = ⌊n/2⌋ degrees of freedom), not the normal tail that 3.5 is
-  // meant for (P(|Z| > 3.5) = 4.7e-4). P(|t_ν| > 3.5) = 0.18, 0.073, 0.039,
-  // 0.025 for ν = 1, 2, 3, 4. Three units (ν = 1): the MAD is the smaller of
-  // the two gaps, so a clean fleet flags its farther unit whenever one gap is
-  // over 3.5 / 0.6745 = 5.2 times the other; not a statistic. 8 is the fewest
-  // units with ν = 4, where a clean unit crosses 3.5 with probability about
-  // 2.5 % per metric: still above the normal tail, so a flag asks for a look
-  // and never changes a verdict (PASS/FAIL comes from the limits).
+  // t with ν = ⌊n/2⌋ degrees of freedom). z*(n) accounts for that tail, but
+  // it is then so high that only gross outliers are flagged: at α = 0.01 and
+  // the 52 metrics of a page with fits, z*(n) = 10⁴ for 3 units, 48 for 6,
+  // 27 for 8, 14 for 12, 7.5 for 30, 5.7 for 100 (a unit 10σ off has z ≈ 10).
+  // Below 8 units (ν < 4) a flag is out of reach for all but absurd values,
+  // and the page says the units are judged against the limits only.
   int outlier_min_units = 8;
   // Folder of each unit's report, from which the links to its index.html and
   // datasheet.pdf are made. "{unit}" is replaced by the unit id and
@@ -87,14 +94,15 @@ struct FleetMetric {
   double mean = 0, std = 0, min = 0, max = 0, median = 0, mad = 0;
   // n >= FleetOptions::outlier_min_units: z and outliers are evaluated.
   bool outliers_evaluated = false;
+  double z_threshold = NAN;   // z*(n) or FleetOptions::outlier_z, when evaluated
   std::vector<double> z;      // robust z per unit (NaN where missing or not evaluated)
-  std::vector<int> outliers;  // unit indices with |z| > outlier_z
+  std::vector<int> outliers;  // unit indices with |z| > z_threshold
 };
 
 // Statistics of `m.values` and, with options.outlier_min_units values or
-// more, their robust z-scores against options.outlier_z (fills every other
-// field).
-void ComputeFleetStatistics(const FleetOptions& options, FleetMetric* m);
+// more, their robust z-scores against z*(n) for `metrics_scored` metrics on
+// the page (or options.outlier_z when > 0); fills every other field.
+void ComputeFleetStatistics(const FleetOptions& options, int metrics_scored, FleetMetric* m);
 
 struct FleetSummary {
   int units = 0;

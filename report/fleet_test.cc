@@ -10,8 +10,10 @@
 #include "core/atomic_file.h"
 #include "core/error.h"
 #include "core/sha256.h"
+#include "report/outlier_threshold.h"
 #include "report/report.h"
 #include "report/testing/synthetic.h"
+#include "report/text.h"
 #include "tests/temp_dir.h"
 
 namespace chambercal::report {
@@ -20,17 +22,19 @@ namespace fs = std::filesystem;
 
 using chambercal::testing::TempDir;
 
-// The robust z itself, without the floor on the number of units.
+// The robust z itself against the fixed threshold 3.5, without the floor on
+// the number of units.
 FleetOptions NoFloor() {
   FleetOptions o;
   o.outlier_min_units = 1;
+  o.outlier_z = 3.5;
   return o;
 }
 
 TEST(FleetStatistics, RobustZScoreFlagsOnlyTheOutlier) {
   FleetMetric m;
   m.values = {10.1, 9.9, 10.0, 10.2, 9.8, 10.05, NAN, 14.0};
-  ComputeFleetStatistics(NoFloor(), &m);
+  ComputeFleetStatistics(NoFloor(), 1, &m);
   EXPECT_EQ(m.n, 7);
   EXPECT_DOUBLE_EQ(m.median, 10.05);
   // Deviations from 10.05: .05 .15 .05 .15 .25 0 3.95 -> MAD = 0.15.
@@ -45,19 +49,19 @@ TEST(FleetStatistics, RobustZScoreFlagsOnlyTheOutlier) {
 TEST(FleetStatistics, ZeroMadFallsBackToTheMeanAbsoluteDeviation) {
   FleetMetric m;
   m.values = {1, 1, 1, 1, 1, 1, 2};
-  ComputeFleetStatistics(NoFloor(), &m);
+  ComputeFleetStatistics(NoFloor(), 1, &m);
   EXPECT_EQ(m.mad, 0);
   // Mean absolute deviation 1/7, scale 1.2533/7: z = 7 / 1.2533 = 5.59.
   EXPECT_NEAR(m.z[6], 7 / 1.2533, 1e-9);
   EXPECT_EQ(m.outliers, (std::vector<int>{6}));
   FleetMetric same;
   same.values = {3, 3, 3};
-  ComputeFleetStatistics(NoFloor(), &same);
+  ComputeFleetStatistics(NoFloor(), 1, &same);
   EXPECT_TRUE(same.outliers.empty());
   // Round-off of identical values is not a spread.
   FleetMetric roundoff;
   roundoff.values = {120, 120, 120 * (1 + 2e-16), 120, 120 * (1 - 4e-16), 120};
-  ComputeFleetStatistics(NoFloor(), &roundoff);
+  ComputeFleetStatistics(NoFloor(), 1, &roundoff);
   EXPECT_TRUE(roundoff.outliers.empty());
 }
 
@@ -67,7 +71,7 @@ TEST(FleetStatistics, FewerUnitsThanTheFloorGetNoZ) {
   // statistics are given but no unit is scored.
   FleetMetric m;
   m.values = {10.0, 10.1, 50.0};
-  ComputeFleetStatistics(FleetOptions{}, &m);
+  ComputeFleetStatistics(FleetOptions{}, 1, &m);
   EXPECT_EQ(m.n, 3);
   EXPECT_DOUBLE_EQ(m.median, 10.1);
   EXPECT_NEAR(m.mad, 0.1, 1e-12);
@@ -80,11 +84,12 @@ TEST(FleetStatistics, EightUnitsFlagTheOneOutlier) {
   // Deterministic by construction: seven evenly spaced clean values and one
   // far off. Median 3.5, deviations .5 .5 1.5 1.5 2.5 2.5 3.5 96.5, MAD 2:
   // the clean units' |z| <= 0.6745 x 3.5 / 2 = 1.18, the outlier's
-  // 0.6745 x 96.5 / 2 = 32.5.
+  // 0.6745 x 96.5 / 2 = 32.5, above z*(8) for one metric at α = 0.01 (9.0).
   FleetMetric m;
   m.values = {0, 1, 2, 100, 3, 4, 5, 6};
-  ComputeFleetStatistics(FleetOptions{}, &m);
+  ComputeFleetStatistics(FleetOptions{}, 1, &m);
   EXPECT_TRUE(m.outliers_evaluated);
+  EXPECT_EQ(m.z_threshold, RobustZThreshold(8, 0.01));
   EXPECT_DOUBLE_EQ(m.mad, 2);
   EXPECT_EQ(m.outliers, (std::vector<int>{3}));
   EXPECT_NEAR(m.z[3], 0.6745 * 96.5 / 2, 1e-9);
@@ -254,21 +259,44 @@ TEST(WriteFleetReport, NineUnitsFlagTheInjectedOutlierOnly) {
   // eight clean units and 105 mg for unit 4. Median 38.5 mg, MAD 2.1 mg: the
   // clean units' |z| <= 0.6745 x 3.5 / 2.1 = 1.12, unit 4's 0.6745 x 66.5 /
   // 2.1 = 21.4; the other metrics have no spread. Deterministic by
-  // construction: one flag, no false ones.
+  // construction. 48 metrics are scored (no residuals without fits).
   TempDir tmp;
   Batch b = MakeBatch(tmp.File("units"), false, 9);
   for (auto& u : b.units) u.fit.reset();
   FleetOptions o;
   o.dpi = 40;
-  const FleetSummary s = WriteFleetReport(o, b.units, tmp.File("fleet"));
+  o.write_pdf = false;
+  // At α = 0.01, z*(9) is above 21.4: nothing is flagged.
+  ASSERT_GT(RobustZThreshold(9, 0.01 / 48), 21.4);
+  FleetSummary s = WriteFleetReport(o, b.units, tmp.File("fleet"));
+  EXPECT_TRUE(s.outliers.empty());
+  std::string html = ReadFile(tmp.File("fleet/index.html"));
+  EXPECT_NE(html.find("outliers: a unit is flagged when its |robust z| exceeds z*(n) = " +
+                      FormatFixed(RobustZThreshold(9, 0.01 / 48), 1) +
+                      " for n = 9, the level at which n clean units get any flag on the 48 "
+                      "metrics scored (those of ≥ 8 units) with probability ≤ 0.01"),
+            std::string::npos);
+  // At α = 0.5 (z*(9) below 21.4) unit 4 is flagged, and only it.
+  o.outlier_alpha = 0.5;
+  ASSERT_LT(RobustZThreshold(9, 0.5 / 48), 21.4);
+  s = WriteFleetReport(o, b.units, tmp.File("fleet"));
   ASSERT_EQ(s.outliers.size(), 1u);
   EXPECT_EQ(s.outliers[0], "IMU-104: accel b_x (z = 21.4)");
-  const std::string html = ReadFile(tmp.File("fleet/index.html"));
-  EXPECT_NE(html.find("outliers: |robust z| &gt; 3.5 for metrics of ≥ 8 units"), std::string::npos);
+  // A fixed threshold replaces z*(n), and the page says so.
+  o.outlier_alpha = 0.01;
+  o.outlier_z = 3.5;
+  EXPECT_EQ(WriteFleetReport(o, b.units, tmp.File("fleet")).outliers.size(), 1u);
+  html = ReadFile(tmp.File("fleet/index.html"));
+  EXPECT_NE(html.find("outliers: |robust z| &gt; 3.5 (fixed, no false-flag control) for metrics "
+                      "of ≥ 8 units"),
+            std::string::npos);
   // The same fleet with the floor above its size flags nothing.
   o.outlier_min_units = 10;
   EXPECT_TRUE(WriteFleetReport(o, b.units, tmp.File("fleet")).outliers.empty());
   o.outlier_min_units = 0;
+  EXPECT_THROW(WriteFleetReport(o, b.units, tmp.File("fleet")), Error);
+  o.outlier_min_units = 8;
+  o.outlier_alpha = 0;
   EXPECT_THROW(WriteFleetReport(o, b.units, tmp.File("fleet")), Error);
 }
 

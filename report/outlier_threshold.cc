@@ -1,0 +1,83 @@
+#include "report/outlier_threshold.h"
+
+#include <algorithm>
+#include <cmath>
+#include <map>
+#include <mutex>
+#include <string>
+#include <utility>
+
+#include "core/error.h"
+#include "datasets/random.h"
+
+namespace chambercal::report {
+namespace {
+
+constexpr double kExpectedAbove = 200;       // μ = qN, draws expected above t(n, q)
+constexpr double kMonteCarloFailure = 1e-6;  // P(threshold below t(n, q)), over seeds
+constexpr double kMaxWork = 1e9;             // n N, normal deviates per threshold
+constexpr uint64_t kSeed = 0x6f75746c69657273;  // fixed: the threshold is reproducible
+
+// T_n = max_i 0.6745 |x_i − median| / MAD of the values *x (reordered);
+// *dev is scratch. The largest deviation is that of the minimum or maximum.
+double MaxRobustZ(std::vector<double>* x, std::vector<double>* dev) {
+  const auto [lo, hi] = std::minmax_element(x->begin(), x->end());
+  const double min = *lo, max = *hi;
+  const double median = MedianInPlace(x);
+  dev->clear();
+  for (double v : *x) dev->push_back(std::fabs(v - median));
+  const double mad = MedianInPlace(dev);
+  return 0.6745 * std::max(max - median, median - min) / mad;
+}
+
+double MonteCarloThreshold(int n, double q) {
+  const double mu_target = kExpectedAbove;
+  const auto draws = static_cast<size_t>(std::ceil(mu_target / q));
+  const double mu = q * static_cast<double>(draws);
+  const auto r =
+      static_cast<size_t>(std::floor(mu - std::sqrt(2 * mu * std::log(1 / kMonteCarloFailure))));
+  SimRng rng(kSeed, static_cast<uint64_t>(n));
+  std::vector<double> t(draws), x(static_cast<size_t>(n)), dev;
+  dev.reserve(x.size());
+  for (double& ti : t) {
+    for (double& v : x) v = rng.Normal();
+    ti = MaxRobustZ(&x, &dev);
+  }
+  // The r-th largest (r >= 1 since μ >= 200).
+  std::nth_element(t.begin(), t.end() - static_cast<long>(r), t.end());
+  return *(t.end() - static_cast<long>(r));
+}
+
+}  // namespace
+
+double MedianInPlace(std::vector<double>* v) {
+  if (v->empty()) return NAN;
+  const size_t h = v->size() / 2;
+  std::nth_element(v->begin(), v->begin() + static_cast<long>(h), v->end());
+  const double upper = (*v)[h];
+  if (v->size() % 2) return upper;
+  return 0.5 * (*std::max_element(v->begin(), v->begin() + static_cast<long>(h)) + upper);
+}
+
+double RobustZThreshold(int n, double q) {
+  if (!(q > 0 && q <= 0.5)) {
+    throw Error(ErrorKind::kUsage,
+                "false-flag probability per metric " + std::to_string(q) + " is not in (0, 0.5]");
+  }
+  if (n <= 2) return INFINITY;
+  if (n * kExpectedAbove / q > kMaxWork) {
+    throw Error(ErrorKind::kUsage,
+                "the outlier threshold for " + std::to_string(n) + " units at " +
+                    std::to_string(q) + " per metric needs too many Monte-Carlo draws",
+                "raise the fleet's outlier alpha or set a fixed --outlier-z");
+  }
+  static std::mutex mutex;
+  static std::map<std::pair<int, double>, double> cache;
+  std::lock_guard<std::mutex> lock(mutex);
+  const auto key = std::make_pair(n, q);
+  auto it = cache.find(key);
+  if (it == cache.end()) it = cache.emplace(key, MonteCarloThreshold(n, q)).first;
+  return it->second;
+}
+
+}  // namespace chambercal::report
