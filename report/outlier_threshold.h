@@ -28,11 +28,13 @@ double MedianInPlace(std::vector<double>* v);
 // probability ≤ exp(−(μ − r)² / 2μ) ≤ 1e-6 (Chernoff), so the threshold
 // lies below t(n, q) for at most one seed in 10⁶: P(T_n > threshold) ≤ q
 // but for that chance. It is not much above t(n, q) either: the r-th largest
-// is near the (1 − 0.63 q) quantile. Cost ∝ n / q (n = 100, q = 2e-4: about
-// 5 · 10⁷ normal deviates); results are cached per (n, q) for the process.
-// n ≤ 2: +∞ (|z| = 0.6745 for both of two units, 0 for one: nothing stands
-// out). Throws chambercal::Error(kUsage) for q outside (0, 0.5] or n / q
-// above 10⁹ (too many draws: raise α or the number of units is too large).
+// is near the (1 − 0.63 q) quantile (20000 clean metrics of 12 units at
+// q = 0.01 flagged 127 times, see the test). Cost: 200 n / q normal
+// deviates (n = 100 at α = 0.01 over 52 metrics: 10⁸),
+// cached per (n, q) for the process. n ≤ 2: +∞ (|z| = 0.6745 for both of
+// two units, 0 for one: nothing stands out). Throws chambercal::Error
+// (kUsage) for q outside (0, 0.5] or 200 n / q above 10⁹ (at α = 0.01 over
+// 52 metrics: fleets above 961 units; raise α or set a fixed threshold).
 double RobustZThreshold(int n, double q);
 
 }  // namespace chambercal::report
