@@ -4,6 +4,8 @@
 #include <cmath>
 #include <map>
 #include <mutex>
+#include <optional>
+#include <queue>
 #include <string>
 #include <utility>
 
@@ -18,34 +20,47 @@ constexpr double kMonteCarloFailure = 1e-6;  // P(threshold below t(n, q)), over
 constexpr double kMaxWork = 1e9;             // n N, normal deviates per threshold
 constexpr uint64_t kSeed = 0x6f75746c69657273;  // fixed: the threshold is reproducible
 
-// T_n = max_i 0.6745 |x_i − median| / MAD of the values *x (reordered);
-// *dev is scratch. The largest deviation is that of the minimum or maximum.
-double MaxRobustZ(std::vector<double>* x, std::vector<double>* dev) {
+// T_n = max_i 0.6745 |x_i − median| / MAD of the values *x (reordered), or
+// nothing when T_n <= `floor` (then the MAD is not needed: T_n > floor
+// needs MAD < d = 0.6745 max|x_i − median| / floor, so at least ⌈n/2⌉
+// deviations below d, a count instead of a second selection). The largest
+// deviation is that of the minimum or maximum.
+std::optional<double> MaxRobustZAbove(double floor, std::vector<double>* x) {
   const auto [lo, hi] = std::minmax_element(x->begin(), x->end());
   const double min = *lo, max = *hi;
   const double median = MedianInPlace(x);
-  dev->clear();
-  for (double v : *x) dev->push_back(std::fabs(v - median));
-  const double mad = MedianInPlace(dev);
-  return 0.6745 * std::max(max - median, median - min) / mad;
+  const double max_dev = std::max(max - median, median - min);
+  const double d = floor > 0 ? 0.6745 * max_dev / floor : INFINITY;
+  size_t below = 0;
+  for (double& v : *x) {
+    v = std::fabs(v - median);
+    below += v < d ? 1 : 0;
+  }
+  // The MAD is the ⌈n/2⌉-th smallest deviation (odd n) or at least the
+  // (n/2)-th (even n).
+  if (below < (x->size() + 1) / 2) return std::nullopt;
+  return 0.6745 * max_dev / MedianInPlace(x);
 }
 
 double MonteCarloThreshold(int n, double q) {
-  const double mu_target = kExpectedAbove;
-  const auto draws = static_cast<size_t>(std::ceil(mu_target / q));
+  const auto draws = static_cast<size_t>(std::ceil(kExpectedAbove / q));
   const double mu = q * static_cast<double>(draws);
   const auto r =
       static_cast<size_t>(std::floor(mu - std::sqrt(2 * mu * std::log(1 / kMonteCarloFailure))));
   SimRng rng(kSeed, static_cast<uint64_t>(n));
-  std::vector<double> t(draws), x(static_cast<size_t>(n)), dev;
-  dev.reserve(x.size());
-  for (double& ti : t) {
+  std::vector<double> x(static_cast<size_t>(n));
+  // The r largest draws so far (r >= 1 since μ >= 200); a draw below the
+  // smallest of them cannot be among the r largest of all.
+  std::priority_queue<double, std::vector<double>, std::greater<>> top;
+  for (size_t k = 0; k < draws; ++k) {
     for (double& v : x) v = rng.Normal();
-    ti = MaxRobustZ(&x, &dev);
+    const double floor = top.size() < r ? 0.0 : top.top();
+    const std::optional<double> t = MaxRobustZAbove(floor, &x);
+    if (!t) continue;
+    top.push(*t);
+    if (top.size() > r) top.pop();
   }
-  // The r-th largest (r >= 1 since μ >= 200).
-  std::nth_element(t.begin(), t.end() - static_cast<long>(r), t.end());
-  return *(t.end() - static_cast<long>(r));
+  return top.top();  // the r-th largest
 }
 
 }  // namespace
