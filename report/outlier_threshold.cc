@@ -11,6 +11,7 @@
 
 #include "core/error.h"
 #include "datasets/random.h"
+#include "report/text.h"
 
 namespace chambercal::report {
 namespace {
@@ -77,13 +78,15 @@ double MedianInPlace(std::vector<double>* v) {
 double RobustZThreshold(int n, double q) {
   if (!(q > 0 && q <= 0.5)) {
     throw Error(ErrorKind::kUsage,
-                "false-flag probability per metric " + std::to_string(q) + " is not in (0, 0.5]");
+                "false-flag probability per metric " + FormatCompact(q) + " is not in (0, 0.5]");
   }
   if (n <= 2) return INFINITY;
   if (n * kExpectedAbove / q > kMaxWork) {
     throw Error(ErrorKind::kUsage,
                 "the outlier threshold for " + std::to_string(n) + " units at " +
-                    std::to_string(q) + " per metric needs too many Monte-Carlo draws",
+                    FormatCompact(q) + " per metric needs too many Monte-Carlo draws (" +
+                    FormatCompact(n * kExpectedAbove / q) + " normal deviates, at most " +
+                    FormatCompact(kMaxWork) + ")",
                 "raise the fleet's outlier alpha or set a fixed --outlier-z");
   }
   static std::mutex mutex;
