@@ -151,9 +151,10 @@ void ComputeFleetStatistics(const FleetOptions& options, int metrics_scored, Fle
   // Too few values for the MAD to be a scale (FleetOptions::outlier_min_units).
   if (m->n < options.outlier_min_units) return;
   m->outliers_evaluated = true;
-  m->z_threshold = options.outlier_z > 0
-                       ? options.outlier_z
-                       : RobustZThreshold(m->n, options.outlier_alpha / std::max(metrics_scored, 1));
+  m->z_threshold =
+      options.outlier_z > 0
+          ? options.outlier_z
+          : RobustZThreshold(m->n, options.outlier_alpha / std::max(metrics_scored, 1));
   // z = (x - median) / scale, scale = MAD / 0.6745 (consistent with σ for
   // normal data); fallback: mean absolute deviation x 1.2533 (also
   // σ-consistent). A spread below 1e-9 of the median is round-off of
@@ -501,11 +502,12 @@ Table StatisticsTable(const FleetOptions& options, const FleetData& d) {
          C(Num(m.mean)), C(Num(m.std)), C(Num(m.min)), C(Num(m.max)), C(Num(m.median)),
          C(out.empty() ? "–" : out, m.outliers.empty() ? CellClass::kMuted : CellClass::kFail)});
   }
-  t.note = "Std: sample standard deviation. Outliers: robust z-score 0.6745 (x − median) / MAD "
-           "above the threshold stated at the top, for metrics of at least " +
-           std::to_string(options.outlier_min_units) +
-           " units: the MAD of fewer values rests on a few gaps between units and flags clean "
-           "units routinely, so those are judged against the limits only.";
+  t.note =
+      "Std: sample standard deviation. Outliers: robust z-score 0.6745 (x − median) / MAD "
+      "above the threshold stated at the top, for metrics of at least " +
+      std::to_string(options.outlier_min_units) +
+      " units: the MAD of fewer values rests on a few gaps between units and flags clean "
+      "units routinely, so those are judged against the limits only.";
   return t;
 }
 
@@ -553,6 +555,8 @@ std::string OutlierRule(const FleetOptions& options, const FleetData& d, int uni
   for (const MetricSpec& m : d.specs) {
     if (m.metric.outliers_evaluated) threshold[m.metric.n] = m.metric.z_threshold;
   }
+  if (threshold.empty())
+    return "no outlier flags: no metric has values of ≥ " + min_units + " units";
   std::string list;
   for (const auto& [n, z] : threshold)
     list += (list.empty() ? "" : ", ") + FormatFixed(z, 1) + " for n = " + std::to_string(n);

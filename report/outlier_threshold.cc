@@ -16,9 +16,9 @@
 namespace chambercal::report {
 namespace {
 
-constexpr double kExpectedAbove = 200;       // μ = qN, draws expected above t(n, q)
-constexpr double kMonteCarloFailure = 1e-6;  // P(threshold below t(n, q)), over seeds
-constexpr double kMaxWork = 1e9;             // n N, normal deviates per threshold
+constexpr double kExpectedAbove = 200;          // μ = qN, draws expected above t(n, q)
+constexpr double kMonteCarloFailure = 1e-6;     // P(threshold below t(n, q)), over seeds
+constexpr double kMaxWork = 1e9;                // n N, normal deviates per threshold
 constexpr uint64_t kSeed = 0x6f75746c69657273;  // fixed: the threshold is reproducible
 
 // T_n = max_i 0.6745 |x_i − median| / MAD of the values *x (reordered), or
@@ -83,8 +83,8 @@ double RobustZThreshold(int n, double q) {
   if (n <= 2) return INFINITY;
   if (n * kExpectedAbove / q > kMaxWork) {
     throw Error(ErrorKind::kUsage,
-                "the outlier threshold for " + std::to_string(n) + " units at " +
-                    FormatCompact(q) + " per metric needs too many Monte-Carlo draws (" +
+                "the outlier threshold for " + std::to_string(n) + " units at " + FormatCompact(q) +
+                    " per metric needs too many Monte-Carlo draws (" +
                     FormatCompact(n * kExpectedAbove / q) + " normal deviates, at most " +
                     FormatCompact(kMaxWork) + ")",
                 "raise the fleet's outlier alpha or set a fixed --outlier-z");

@@ -49,7 +49,8 @@ TEST(RobustZThreshold, CleanMetricsFlagAtTheStatedRate) {
   for (double tail = 0; (tail += BinomialPmf(kMetrics, 0.003, lo + 1)) <= 1e-5;) ++lo;
   SimRng rng(TestSeed(2024));
   int flagged = 0;
-  for (int k = 0; k < kMetrics; ++k) flagged += CleanMetric(&rng, kUnits, o).outliers.empty() ? 0 : 1;
+  for (int k = 0; k < kMetrics; ++k)
+    flagged += CleanMetric(&rng, kUnits, o).outliers.empty() ? 0 : 1;
   EXPECT_LT(flagged, hi) << "bounds (" << lo << ", " << hi << ")";
   EXPECT_GT(flagged, lo) << "bounds (" << lo << ", " << hi << ")";
   RecordProperty("flagged", flagged);  // 127 of 20000 with the fixed seed
@@ -83,7 +84,8 @@ std::vector<double> TypicalWithOutlier(int n, double sigmas) {
 // At the page defaults (α = 0.01 over the 52 metrics of a page with fits) a
 // unit 10σ off is flagged among 30 units; among 12 and 8 the threshold z*(n)
 // is above 10 (the heavy tail of a small fleet's robust z, fleet.h) and it
-// takes 20σ (z = 18.0 > z*(12) = 14.4) and 40σ (z = 34 > z*(8) = 26.7). Deterministic: the typical clean sample above.
+// takes 20σ (z = 18.0 > z*(12) = 14.4) and 40σ (z = 34 > z*(8) = 26.7). Deterministic: the typical
+// clean sample above.
 TEST(RobustZThreshold, GrossOutliersAreFlagged) {
   const FleetOptions o;
   struct Case {
