@@ -51,7 +51,7 @@ db::Verdict UnitVerdict(const DbArgs& a, const ThermalModel& model, const FitArt
   }
   const report::Limits limits = !a.fleet.limits_path.empty()
                                     ? report::ReadLimits(a.fleet.limits_path)
-                                : profile ? report::DefaultLimits(profile_name, &*profile)
+                                : profile ? report::DefaultLimits(profile->name, &*profile)
                                           : report::DefaultLimitsForClass(a.fleet.sensor_class);
   report::QuantityOptions q;
   if (profile) {
@@ -206,6 +206,7 @@ void AddDbCommand(CLI::App& app) {
   fleet->add_flag_function(
       "--no-pdf", [a](int64_t) { a->fleet.write_pdf = false; }, "no fleet.pdf");
   AddLimitOptions(fleet, a.get());
+  AddFleetOutlierOptions(fleet, &a->fleet);
 }
 
 }  // namespace chambercal::app

@@ -69,36 +69,6 @@ Cell Num(double v, int significant = 3) {
 
 const char* SensorTitle(Sensor s) { return s == Sensor::kAccel ? "Accelerometer" : "Gyroscope"; }
 
-Block Heading(std::string text) {
-  Block b;
-  b.kind = Block::Kind::kHeading;
-  b.text = std::move(text);
-  return b;
-}
-Block Paragraph(std::string text) {
-  Block b;
-  b.kind = Block::Kind::kParagraph;
-  b.text = std::move(text);
-  return b;
-}
-Block TableBlock(Table t) {
-  Block b;
-  b.kind = Block::Kind::kTable;
-  b.table = std::move(t);
-  return b;
-}
-Block PageBreak() {
-  Block b;
-  b.kind = Block::Kind::kPageBreak;
-  return b;
-}
-Block FigureBlock(int index) {
-  Block b;
-  b.kind = Block::Kind::kFigure;
-  b.figure = index;
-  return b;
-}
-
 void CheckConsistent(const ReportOptions& o, const PlateausArtifact& p, const FitArtifact& f,
                      const ThermalModel& m) {
   if (f.unit_id != p.unit_id) {
@@ -191,8 +161,8 @@ Table ConditionsTable(const ReportOptions& o, const PlateausArtifact& p, const F
     t.rows.push_back({C(k, CellClass::kStrong), C(v, cls)});
   };
   row("Unit", p.unit_id);
-  row("Sensor profile",
-      p.sensor_profile + (profile ? " — " + profile->description : " (profile not loaded)"));
+  row("Sensor profile", profile ? profile->Identity() + " — " + profile->description
+                                : p.sensor_profile + " (profile not loaded)");
   row("Output units", "accelerometer: " + p.units[0] + ", gyroscope: " + p.units[1]);
   std::string mode = f.mode;
   for (const PlateauFit& pf : f.plateaus) {
