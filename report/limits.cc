@@ -302,8 +302,8 @@ void ScalarCheck(std::vector<Check>* out, const std::string& sensor, const std::
   out->push_back(c);
 }
 
-// Fails when any plateau fit failed the consistency gate; absent when the
-// gate did not run on any plateau (reference-free fits, older fit.json).
+// Fails when any plateau fit failed the consistency gate; "not checked"
+// when the gate ran on no plateau (reference-free fits, older fit.json).
 void ConsistencyCheck(std::vector<Check>* out, const std::string& sensor,
                       const std::vector<PlateauQuantities>& plateaus) {
   const PlateauQuantities* worst = nullptr;
@@ -314,12 +314,19 @@ void ConsistencyCheck(std::vector<Check>* out, const std::string& sensor,
     bad += p.inconsistent ? 1 : 0;
     if (worst == nullptr || p.p_value < worst->p_value) worst = &p;
   }
-  if (worst == nullptr) return;
+  if (plateaus.empty()) return;
   Check c;
   c.kind = CheckKind::kConsistency;
   c.sensor = sensor;
   c.name = "data / model consistency (chi-square vs noise)";
   c.limit = "every plateau fit consistent";
+  if (worst == nullptr) {
+    c.measured = "not checked";
+    c.detail = "no plateau fit ran the gate (reference-free fits are not gated)";
+    c.status = CheckStatus::kNotEvaluated;
+    out->push_back(c);
+    return;
+  }
   c.measured = bad == 0 ? "all " + std::to_string(tested) + " consistent"
                         : std::to_string(bad) + " of " + std::to_string(tested) + " inconsistent";
   c.detail = "worst: plateau " + std::to_string(worst->plateau) + ", " + worst->consistency;

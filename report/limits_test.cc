@@ -144,7 +144,11 @@ TEST(EvaluateLimits, InconsistentPlateauFailsTheConsistencyCheck) {
   {
     const UnitQuantities q = ComputeQuantities(u.model, &u.fit, &u.plateaus);
     const auto checks = EvaluateLimits(DefaultLimitsForClass("consumer"), q);
-    EXPECT_EQ(Find(checks, "accel", "data / model consistency"), nullptr);
+    // No plateau ran the gate: the check says so and does not pass or fail.
+    const Check* c = Find(checks, "accel", "data / model consistency");
+    ASSERT_NE(c, nullptr);
+    EXPECT_EQ(c->status, CheckStatus::kNotEvaluated);
+    EXPECT_EQ(c->measured, "not checked");
   }
   for (PlateauFit& pf : u.fit.plateaus) {
     for (SensorFit& f : pf.sensor) {
