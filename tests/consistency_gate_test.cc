@@ -38,7 +38,9 @@ FitArtifact SimulateAndFit(const TempDir& tmp, const std::string& effect, int se
   const CommandResult ingest = RunChambercal("ingest " + d + "/sim/log.csv --plan " + d +
                                              "/sim/plan.csv -o " + d + "/plateaus.json");
   EXPECT_EQ(ingest.exit_code, 0) << ingest.err;
-  const CommandResult fit = RunChambercal("fit " + d + "/plateaus.json -o " + d + "/fit.json");
+  // The paper's split: the derivations below count its 14 training poses.
+  const CommandResult fit =
+      RunChambercal("fit " + d + "/plateaus.json --split even-odd -o " + d + "/fit.json");
   EXPECT_EQ(fit.exit_code, 0) << fit.err;
   return ReadFit(tmp.File("fit.json"));
 }
