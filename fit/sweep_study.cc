@@ -59,6 +59,7 @@ struct Sums {
   ParamVector z2 = ParamVector::Zero(), err2 = ParamVector::Zero(), var = ParamVector::Zero();
   ParamVector n = ParamVector::Zero();
   long long residuals = 0, outliers = 0;
+  int fits = 0, inconsistent = 0;  // the consistency gate
 };
 
 void Accumulate(const SensorFit& fit, const SensorParams& want, Sums* s) {
@@ -71,6 +72,8 @@ void Accumulate(const SensorFit& fit, const SensorParams& want, Sums* s) {
     s->var[i] += var;
     s->n[i] += 1;
   }
+  ++s->fits;
+  s->inconsistent += fit.status == kStatusInconsistent ? 1 : 0;
   for (const PoseResidual& r : fit.residuals) {
     ++s->residuals;
     s->outliers += r.outlier ? 1 : 0;
@@ -121,6 +124,8 @@ double PrintSensor(Sensor s, const Sums& st, double outlier_threshold) {
   const double p = std::erfc(outlier_threshold / std::sqrt(2.0));
   std::printf("\noutlier flags: %lld of %lld pose residuals (clean data: at most %.2g expected)\n",
               st.outliers, st.residuals, p * static_cast<double>(st.residuals));
+  std::printf("consistency gate: %d of %d fits inconsistent (clean data: 1e-6 per fit)\n",
+              st.inconsistent, st.fits);
   return worst;
 }
 
