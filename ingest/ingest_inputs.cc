@@ -240,6 +240,9 @@ void ResolveTurnRate(const IngestOptions& o, ResolvedInputs* in) {
 
 // The nominal rate: the option, the mapping's (a log without time), the
 // metadata, else the median step of the first rows.
+// No IMU log is sampled faster than this [Hz].
+constexpr double kMaxRateHz = 1e6;
+
 void ResolveRate(const IngestOptions& o, const std::vector<std::string>& logs, ResolvedInputs* in) {
   Resolved& r = in->r;
   const ColumnMapping& mapping = in->mappings[0];
@@ -255,6 +258,13 @@ void ResolveRate(const IngestOptions& o, const std::vector<std::string>& logs, R
       ThrowInput({logs[0], 0, 0}, "cannot tell the sample rate: fewer than two distinct times",
                  "give the rate (--rate-hz) or more data");
     }
+  }
+  // The detector's and the noise buffers' sizes are counted in samples.
+  if (!(r.rate_hz <= kMaxRateHz)) {
+    ThrowInput({logs[0], 0, 0},
+               "sample rate " + FormatDouble(r.rate_hz) + " Hz is not plausible (at most " +
+                   FormatDouble(kMaxRateHz) + " Hz)",
+               "check the log's rate_hz metadata and its t column (seconds), or give --rate-hz");
   }
 }
 

@@ -677,6 +677,17 @@ TEST(IngestErrors, SensorMetadataIsAProfileNameNotAPath) {
               {"metadata 'sensor': 'adxl345_itg32/0' is not a profile name", "--profile"});
 }
 
+// A sample rate no IMU has (found by the ingest fuzzer: a 1.6e32 Hz
+// metadata rate overflowed the detector's window size) is bad input.
+TEST(IngestErrors, ImplausibleSampleRate) {
+  TempDir dir;
+  WriteText(dir.File("a.csv"),
+            "# rate_hz: 155555555555555555555555555555550\nt,temp_c,ax,ay,az,gx,gy,gz\n"
+            "0,25,1,2,3,4,5,6\n");
+  ExpectError([&] { Ingest(Defaults(), {dir.File("a.csv")}, "", nullptr); }, ErrorKind::kInput,
+              {"sample rate 1.5555555555555555e+32 Hz is not plausible", "rate_hz"});
+}
+
 TEST(IngestErrors, TimeMustIncrease) {
   TempDir dir;
   WriteText(dir.File("a.csv"),
