@@ -89,12 +89,13 @@ Json ParseJson(const std::string& text, const std::string& path, const char* kin
   const std::string prefix = std::string("chambercal/") + kind + "/";
   if (format.rfind(prefix, 0) != 0) {
     ThrowInput({path, 0, 0},
-               "artifact is '" + format + "', this stage reads chambercal/" + kind,
+               "artifact is '" + OneLine(format) + "', this stage reads chambercal/" + kind,
                "an artifact of another stage was passed; check the command's inputs");
   }
   if (format != FormatTag(kind, version)) {
     ThrowInput({path, 0, 0},
-               "unsupported version '" + format + "', this build reads " + FormatTag(kind, version),
+               "unsupported version '" + OneLine(format) + "', this build reads " +
+                   FormatTag(kind, version),
                "regenerate the artifact with this version of chambercal");
   }
   return j;

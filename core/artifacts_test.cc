@@ -79,6 +79,20 @@ TEST(Artifacts, MalformedJsonIsAnInputError) {
   EXPECT_THROW(ParseModel("{\"format\":\"chambercal/model/1\"}", "m.json"), Error);
 }
 
+// A format string with a line break (a JSON escape) is quoted on one line:
+// an error message is one line (found by the truth fuzzer).
+TEST(Artifacts, FormatQuotedOnOneLine) {
+  for (const char* format : {"chambercal/trut \\nah/1", "chambercal/truth/9\\n"}) {
+    try {
+      ParseTruth(std::string("{\"format\":\"") + format + "\"}", "t.json");
+      FAIL() << "expected an error";
+    } catch (const Error& e) {
+      EXPECT_EQ(e.message().find('\n'), std::string::npos) << e.message();
+      EXPECT_NE(e.message().find("chambercal/truth"), std::string::npos) << e.message();
+    }
+  }
+}
+
 TEST(Artifacts, PolynomialEvaluatesHorner) {
   ParamPolynomial p;
   p.order = 2;
