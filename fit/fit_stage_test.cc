@@ -13,13 +13,7 @@
 namespace chambercal {
 namespace {
 
-SensorParams Accel() {
-  SensorParams p;
-  p.k = Eigen::Vector3d(26.3, 25.9, 26.1);
-  p.b = Eigen::Vector3d(4.0, -3.0, 9.0);
-  p.alpha << 0.004, -0.006, 0.003, 0.008, -0.002, 0.005;
-  return p;
-}
+SensorParams Accel() { return testing::ExampleAccel(); }
 SensorParams Gyro() {
   SensorParams p;
   p.k = Eigen::Vector3d(830.1, 815.7, 826.4);

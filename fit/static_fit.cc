@@ -254,6 +254,7 @@ void StaticResiduals(const StaticFitOptions& options, const std::vector<PoseObse
   fit->residual_scale = ResidualScale(options.robust, train_rho, 3);
   SplitRms rms(3);  // per-axis RMS over the poses of each split
   LeaveOneOut cv;
+  const Eigen::Matrix3d inv_m = est.M().inverse();
   size_t train_index = 0;
   for (const auto& p : poses) {
     PoseResidual r;
@@ -269,7 +270,7 @@ void StaticResiduals(const StaticFitOptions& options, const std::vector<PoseObse
     const Eigen::Vector3d pred = est.Predict(p.s_true_si, &j);
     Eigen::Matrix3d c = PoseMeanCovariance(options, pooled, p);
     if (p.train) {
-      cv.Add(est.M().inverse(), c, j * fit->covariance * j.transpose(), p.mean - pred);
+      cv.Add(inv_m, c, j * fit->covariance * j.transpose(), p.mean - pred);
     } else {
       c += j * fit->covariance * j.transpose();
     }
