@@ -1,3 +1,4 @@
+#include <map>
 #include <memory>
 
 #include "app/commands.h"
@@ -20,6 +21,7 @@ struct FitArgs {
   std::vector<int> test_poses;
   std::string weighting = "pooled";
   std::string robust = "none";
+  std::string lever_arm = "auto";
   std::string profile;
   std::string profiles_dir;
   bool no_profile = false;
@@ -59,6 +61,12 @@ void Run(const FitArgs& a) {
   if (!ParseRobustLossName(a.robust, &options.estimator.robust.type)) {
     throw Error(ErrorKind::kUsage, "--robust must be none, huber or cauchy");
   }
+  const std::map<std::string, StaticFitOptions::LeverArm> lever_arms = {
+      {"auto", StaticFitOptions::LeverArm::kAuto},
+      {"estimate", StaticFitOptions::LeverArm::kEstimate},
+      {"exclude", StaticFitOptions::LeverArm::kExclude},
+      {"ignore", StaticFitOptions::LeverArm::kIgnore}};
+  options.estimator.lever_arm = lever_arms.at(a.lever_arm);
   if (a.gravity > 0) options.gravity_mps2 = a.gravity;
   if (a.latitude_deg < 1000) options.gravity_mps2 = NormalGravity(a.latitude_deg, a.height_m);
 
@@ -130,6 +138,14 @@ void AddFitCommand(CLI::App& app) {
   cmd->add_option("--robust", args->robust,
                   "robust loss over pose residuals (IRLS): none, huber or cauchy")
       ->check(CLI::IsMember({"none", "huber", "cauchy"}))
+      ->capture_default_str();
+  cmd->add_option("--lever-arm", args->lever_arm,
+                  "known orientation: the accelerometer's offset r from the rate-table axis, "
+                  "whose centripetal specific force w x (w x r) spinning poses see: estimate "
+                  "(fit r with the 12 parameters; needs spins about two non-parallel axes), "
+                  "exclude (leave spinning poses out of the accelerometer fit), ignore (r = 0, "
+                  "the paper's model), auto (estimate when the spins determine r, else exclude)")
+      ->check(CLI::IsMember({"auto", "estimate", "exclude", "ignore"}))
       ->capture_default_str();
   cmd->add_option("--robust-scale", args->options.estimator.robust.scale_sigma,
                   "robust loss scale [standard deviations of a pose residual]")

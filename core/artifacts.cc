@@ -357,6 +357,23 @@ void ReadBadRows(const Json& s, IngestSummary* out) {
   }
 }
 
+// The enum value named `text` in field `key` of an artifact; malformed
+// when the name is unknown (`hint`: how to regenerate the artifact).
+template <typename E, size_t N>
+E FromName(const std::string& text, const std::array<const char*, N>& names, const char* key,
+           const std::string& path,
+           const char* hint = "regenerate the model with `chambercal thermal`") {
+  for (size_t i = 0; i < N; ++i) {
+    if (text == names[i]) return static_cast<E>(i);
+  }
+  std::string known;
+  for (const char* n : names) {
+    if (*n) known += (known.empty() ? "" : ", ") + std::string(n);
+  }
+  ThrowInput({path, 0, 0}, std::string("'") + key + "' is '" + text + "', not one of " + known,
+             hint);
+}
+
 }  // namespace
 
 // ---------------------------------------------------------------- plateaus
@@ -559,6 +576,32 @@ std::string ConsistencyText(const SensorFit& f) {
 }
 
 namespace {
+constexpr std::array<const char*, 4> kLeverArmUseNames = {"none", "estimated", "excluded",
+                                                          "ignored"};
+
+void WriteLeverArm(JsonWriter& w, const LeverArmFit& l) {
+  w.BeginObject().Field("use", LeverArmUseName(l.use)).Field("spinning_poses", l.spinning_poses);
+  if (l.use == LeverArmUse::kEstimated) {
+    WriteVec(w.Key("r_m"), l.r_m);
+    WriteVec(w.Key("std_m"), Eigen::Vector3d(l.covariance.diagonal().cwiseMax(0).cwiseSqrt()));
+    WriteMat(w.Key("covariance"), l.covariance);
+  }
+  w.EndObject();
+}
+
+LeverArmFit ToLeverArm(const Json& j, const std::string& path) {
+  LeverArmFit l;
+  l.use = FromName<LeverArmUse>(j.at("use").get<std::string>(), kLeverArmUseNames,
+                                "lever_arm.use", path,
+                                "regenerate the fit with `chambercal fit`");
+  l.spinning_poses = GetInt<int>(j.at("spinning_poses"), "spinning_poses");
+  if (l.use == LeverArmUse::kEstimated) {
+    l.r_m = ToFixedVec<3>(j.at("r_m"), path);
+    l.covariance = ToFixedMat<3>(j.at("covariance"), path);
+  }
+  return l;
+}
+
 void WriteSensorFit(JsonWriter& w, const SensorFit& f) {
   const Eigen::VectorXd sd = f.covariance.diagonal().cwiseMax(0).cwiseSqrt();
   const Eigen::VectorXd crb_sd = f.crb.diagonal().cwiseMax(0).cwiseSqrt();
@@ -625,6 +668,7 @@ void WriteSensorFit(JsonWriter& w, const SensorFit& f) {
         .Field("rms_cv", f.rms_cv)
         .Field("rms_cv_expected", f.rms_cv_expected);
   }
+  if (f.lever_arm.use != LeverArmUse::kNone) WriteLeverArm(w.Key("lever_arm"), f.lever_arm);
   w.EndObject();
 }
 SensorFit ToSensorFit(const Json& j, const std::string& path) {
@@ -696,6 +740,7 @@ SensorFit ToSensorFit(const Json& j, const std::string& path) {
     f.rms_cv = j.at("rms_cv").get<double>();
     f.rms_cv_expected = j.at("rms_cv_expected").get<double>();
   }
+  if (j.contains("lever_arm")) f.lever_arm = ToLeverArm(j.at("lever_arm"), path);
   return f;
 }
 }  // namespace
@@ -839,22 +884,6 @@ constexpr std::array<const char*, 2> kJointModeNames = {"known_orientation", "re
 constexpr std::array<const char*, 6> kJointOrderRuleNames = {
     "", "start", "empirical_bayes", "joint_aic", "joint_aic_average", "score_growth"};
 
-// The enum value named `text` in model.json field `key`; malformed when
-// the name is unknown.
-template <typename E, size_t N>
-E FromName(const std::string& text, const std::array<const char*, N>& names, const char* key,
-           const std::string& path) {
-  for (size_t i = 0; i < N; ++i) {
-    if (text == names[i]) return static_cast<E>(i);
-  }
-  std::string known;
-  for (const char* n : names) {
-    if (*n) known += (known.empty() ? "" : ", ") + std::string(n);
-  }
-  ThrowInput({path, 0, 0}, std::string("'") + key + "' is '" + text + "', not one of " + known,
-             "regenerate the model with `chambercal thermal`");
-}
-
 Json JointJson(const JointReport& r) {
   Json j{{"mode", JointModeName(r.mode)},
          {"gauge_fixed", r.gauge_fixed},
@@ -908,6 +937,10 @@ JointReport ToJoint(const Json& j, const std::string& path) {
 
 }  // namespace
 
+const char* LeverArmUseName(LeverArmUse use) {
+  return kLeverArmUseNames[static_cast<size_t>(use)];
+}
+
 const char* ModelMethodName(ModelMethod m) { return kModelMethodNames[static_cast<size_t>(m)]; }
 const char* ModelBranchName(ModelBranch b) { return kModelBranchNames[static_cast<size_t>(b)]; }
 const char* JointModeName(JointMode m) { return kJointModeNames[static_cast<size_t>(m)]; }
@@ -945,6 +978,17 @@ std::string FormatModel(const ThermalModel& a) {
                                {"gyro", Mat(a.coeff_covariance[1])}};
   if (a.hysteresis) j["hysteresis"] = HysteresisJson(*a.hysteresis);
   if (a.joint) j["joint"] = JointJson(*a.joint);
+  if (a.lever_arm) {
+    const SweepLeverArm& l = *a.lever_arm;
+    j["lever_arm"] = Members()
+                         .Add("r_m", Vec(l.r_m))
+                         .Add("std_m", Vec(l.covariance.diagonal().cwiseMax(0).cwiseSqrt()))
+                         .Add("covariance", Mat(l.covariance))
+                         .Add("plateaus", l.plateaus)
+                         .Add("chi2", l.chi2)
+                         .Add("dof", l.dof)
+                         .Build();
+  }
   CheckFinite(j, "model");
   return Dump(j);
 }
@@ -1004,6 +1048,16 @@ ThermalModel ParseModel(const std::string& text, const std::string& path) {
     }
     if (j.contains("hysteresis")) a.hysteresis = ToHysteresis(j.at("hysteresis"));
     if (j.contains("joint")) a.joint = ToJoint(j.at("joint"), path);
+    if (j.contains("lever_arm")) {
+      const Json& lj = j.at("lever_arm");
+      SweepLeverArm l;
+      l.r_m = ToFixedVec<3>(lj.at("r_m"), path);
+      l.covariance = ToFixedMat<3>(lj.at("covariance"), path);
+      l.plateaus = GetInt<int>(lj.at("plateaus"), "plateaus");
+      l.chi2 = lj.at("chi2").get<double>();
+      l.dof = GetInt<int>(lj.at("dof"), "dof");
+      a.lever_arm = l;
+    }
     return a;
   });
 }

@@ -170,6 +170,21 @@ struct PoseDiscrepancy {
 // its noise allows (fit/consistency.h).
 inline constexpr const char* kStatusInconsistent = "inconsistent";
 
+// What a known-orientation accelerometer fit did with the centripetal
+// specific force w x (w x r) of its spinning poses (r: the sensor's offset
+// from the rate-table axis, fit/static_fit.h LeverArm): kNone, no spinning
+// poses; kEstimated, r fitted with the 12 parameters; kExcluded, the
+// spinning poses left out of the fit; kIgnored, r taken as zero.
+enum class LeverArmUse { kNone, kEstimated, kExcluded, kIgnored };
+const char* LeverArmUseName(LeverArmUse use);
+
+struct LeverArmFit {
+  LeverArmUse use = LeverArmUse::kNone;
+  Eigen::Vector3d r_m = Eigen::Vector3d::Zero();       // platform frame [m], kEstimated
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();  // of r_m [m^2]
+  int spinning_poses = 0;  // spinning poses of the plateau (all of them left out: kExcluded)
+};
+
 struct SensorFit {
   // "converged", "inconsistent" (converged, but failed the consistency gate)
   // or the reason the solver did not converge.
@@ -231,6 +246,10 @@ struct SensorFit {
   double chi2 = 0;
   double p_value = -1;
   std::vector<PoseDiscrepancy> worst_poses;
+  // Known-orientation accelerometer with spinning poses (written only then).
+  // When estimated, `covariance` and `crb` are the 12 parameters' marginal
+  // ones (r a nuisance parameter) and dof counts r's 3 parameters.
+  LeverArmFit lever_arm;
 };
 
 // The consistency gate's result of a fit as one line: chi2/dof, chi2, dof,
@@ -345,6 +364,17 @@ struct JointReport {
   std::array<JointSensorReport, 2> sensor;
 };
 
+// The sweep's lever arm (model.json): one r for every plateau (geometry, not
+// temperature), the inverse-covariance weighted mean of the plateau fits'
+// estimates, with the chi-square of their scatter about it (3 (n - 1) dof).
+struct SweepLeverArm {
+  Eigen::Vector3d r_m = Eigen::Vector3d::Zero();
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
+  int plateaus = 0;  // plateau fits that estimated r
+  double chi2 = 0;
+  int dof = 0;
+};
+
 struct ThermalModel {
   std::string unit_id;
   std::array<std::string, 2> units{"counts", "counts"};
@@ -365,6 +395,7 @@ struct ThermalModel {
   std::array<Eigen::MatrixXd, 2> coeff_covariance;
   std::optional<HysteresisReport> hysteresis;
   std::optional<JointReport> joint;
+  std::optional<SweepLeverArm> lever_arm;
 
   // Index of coefficient `power` of parameter `param` in coeff_covariance.
   int CoeffIndex(Sensor sensor, int param, int power) const;

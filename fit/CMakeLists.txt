@@ -4,6 +4,7 @@ add_library(chambercal_fit
   fit_util.cc
   ipopt_solver.cc
   least_squares.cc
+  lever_arm.cc
   reference_free.cc
   reference_free_accel.cc
   reference_free_bound.cc

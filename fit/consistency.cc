@@ -38,21 +38,19 @@ std::vector<Eigen::Matrix3d> MeanCovariances(const StaticFitOptions& options,
 // Whitened residual e = W (y - f(theta)) and Jacobian A = W df/dtheta of a pose.
 struct WhitenedPose {
   Eigen::Vector3d e;
-  Eigen::Matrix<double, 3, kNumParams> a;
+  Eigen::Matrix<double, 3, Eigen::Dynamic> a;
 };
 
 std::vector<WhitenedPose> Whiten(const StaticFitOptions& options,
                                  const std::vector<PoseObservation>& poses,
-                                 const ParamVector& params) {
+                                 const ParamVector& params, bool with_lever_arm) {
   const SensorParams est = SensorParams::FromVector(params);
   const std::vector<Eigen::Matrix3d> mean_cov = MeanCovariances(options, poses);
   std::vector<WhitenedPose> out(poses.size());
   for (size_t i = 0; i < poses.size(); ++i) {
-    ParamJacobian j;
-    const Eigen::Vector3d pred = est.Predict(poses[i].s_true_si, &j);
     const Eigen::Matrix3d w = Whitener(mean_cov[i]);
-    out[i].e = w * (poses[i].mean - pred);
-    out[i].a = w * j;
+    out[i].e = w * (poses[i].mean - est.Predict(poses[i].s_true_si));
+    out[i].a = w * PoseJacobian(est, poses[i], with_lever_arm);
   }
   return out;
 }
@@ -62,13 +60,15 @@ std::vector<WhitenedPose> Whiten(const StaticFitOptions& options,
 
 std::vector<PoseDiscrepancy> PoseDiscrepancies(const StaticFitOptions& options,
                                                const std::vector<PoseObservation>& poses,
-                                               const ParamVector& params) {
-  const std::vector<WhitenedPose> w = Whiten(options, poses, params);
-  ParamMatrix fisher = ParamMatrix::Zero();
+                                               const ParamVector& params,
+                                               bool with_lever_arm) {
+  const std::vector<WhitenedPose> w = Whiten(options, poses, params, with_lever_arm);
+  const int n = kNumParams + (with_lever_arm ? 3 : 0);
+  Eigen::MatrixXd fisher = Eigen::MatrixXd::Zero(n, n);
   for (size_t i = 0; i < poses.size(); ++i) {
     if (poses[i].train) fisher += w[i].a.transpose() * w[i].a;
   }
-  const ParamMatrix cov = fisher.ldlt().solve(ParamMatrix::Identity());
+  const Eigen::MatrixXd cov = fisher.ldlt().solve(Eigen::MatrixXd::Identity(n, n));
   std::vector<PoseDiscrepancy> out;
   for (size_t i = 0; i < poses.size(); ++i) {
     const Eigen::Matrix3d h = w[i].a * cov * w[i].a.transpose();
@@ -90,13 +90,14 @@ void CheckConsistency(const ConsistencyOptions& options, const StaticFitOptions&
   // Unit weights: a robust loss must not hide the poses that make the fit
   // inconsistent.
   double chi2 = 0;
-  const std::vector<WhitenedPose> w = Whiten(estimator, poses, fit->params);
+  const bool with_lever = fit->lever_arm.use == LeverArmUse::kEstimated;
+  const std::vector<WhitenedPose> w = Whiten(estimator, poses, fit->params, with_lever);
   for (size_t i = 0; i < poses.size(); ++i) {
     if (poses[i].train) chi2 += w[i].e.squaredNorm();
   }
   fit->chi2 = chi2;
   fit->p_value = ChiSquareUpperTail(chi2, fit->dof);
-  std::vector<PoseDiscrepancy> d = PoseDiscrepancies(estimator, poses, fit->params);
+  std::vector<PoseDiscrepancy> d = PoseDiscrepancies(estimator, poses, fit->params, with_lever);
   std::stable_sort(d.begin(), d.end(), [](const PoseDiscrepancy& x, const PoseDiscrepancy& y) {
     return x.t2 > y.t2;
   });

@@ -4,8 +4,8 @@
 // (a lever arm, g-sensitivity, clipping, a mislabelled pose) it converges to
 // the wrong answer with a chi-square far above its degrees of freedom. With a
 // correct model and honest noise, chi2 = sum_i ||W_i (y_i - f_i(theta))||^2
-// over the training poses is chi-square distributed with dof = 3 n - 12, so
-// its upper-tail probability p = Q(dof/2, chi2/2) is uniform on [0, 1] and
+// over the training poses is chi-square distributed with dof = 3 n - 12 (15
+// with a lever arm), so its upper-tail probability p = Q(dof/2, chi2/2) is uniform on [0, 1] and
 // the gate "p < p_threshold" trips on a correct fit with probability
 // p_threshold (1e-6 by default) per sensor and plateau.
 //
@@ -48,15 +48,19 @@ struct ConsistencyOptions {
 // model, which (K, alpha, b) reparametrises one to one). Under a correct
 // model t2_i ~ chi-square(3). W_i is FitStaticSensor's whitener with
 // `options` (pooled or per-pose covariance of the mean, variance floor), with
-// unit weights (no robust loss); `params` is the fit's estimate.
+// unit weights (no robust loss); `params` is the fit's estimate; with
+// `with_lever_arm` theta includes the lever arm (PoseJacobian) and `poses`
+// are the poses as fitted (StaticFitResult::poses).
 std::vector<PoseDiscrepancy> PoseDiscrepancies(const StaticFitOptions& options,
                                                const std::vector<PoseObservation>& poses,
-                                               const ParamVector& params);
+                                               const ParamVector& params,
+                                               bool with_lever_arm = false);
 
 // Runs the gate on one known-orientation sensor fit: sets fit->chi2 (the
 // training poses' chi-square with unit weights: fit->cost without the robust
 // loss's down-weighting), fit->p_value (with dof = fit->dof),
-// fit->worst_poses, and status kStatusInconsistent when p < p_threshold. A fit that did not
+// fit->worst_poses, and status kStatusInconsistent when p < p_threshold.
+// `poses`: as fitted (StaticFitResult::poses). A fit that did not
 // converge, or has dof < 1, is left alone.
 void CheckConsistency(const ConsistencyOptions& options, const StaticFitOptions& estimator,
                       const std::vector<PoseObservation>& poses, SensorFit* fit);

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <sstream>
 
 #include "core/error.h"
@@ -32,6 +33,25 @@ std::string PlateauText(const Plateau& p) {
   return s.str();
 }
 
+// The lever arm in the summary: each estimate (mm, with sigma) as a note,
+// exclusions as a warning.
+void RecordLeverArm(const LeverArmFit& l, const Plateau& plateau, FitStageSummary* sum) {
+  if (l.use == LeverArmUse::kEstimated) {
+    ++sum->lever_arm_estimates;
+    const Eigen::Vector3d r = 1e3 * l.r_m;
+    const Eigen::Vector3d sd = 1e3 * l.covariance.diagonal().cwiseMax(0).cwiseSqrt();
+    char buf[160];
+    std::snprintf(buf, sizeof(buf), "lever arm r = (%.2f, %.2f, %.2f) mm, sigma (%.2f, %.2f, %.2f)",
+                  r.x(), r.y(), r.z(), sd.x(), sd.y(), sd.z());
+    sum->notes.push_back(PlateauText(plateau) + " accel: " + buf);
+  } else if (l.use == LeverArmUse::kExcluded) {
+    sum->lever_arm_excluded_poses += l.spinning_poses;
+    sum->warnings.push_back(PlateauText(plateau) + " accel: " + std::to_string(l.spinning_poses) +
+                            " spinning poses left out (their spins do not determine the lever "
+                            "arm; --lever-arm)");
+  }
+}
+
 void Record(const SensorFit& fit, Sensor sensor, const Plateau& plateau, int derivative_errors,
             FitStageSummary* sum) {
   ++sum->fits;
@@ -48,6 +68,7 @@ void Record(const SensorFit& fit, Sensor sensor, const Plateau& plateau, int der
     sum->warnings.push_back(PlateauText(plateau) + " " + SensorName(sensor) +
                             ": inconsistent fit, " + ConsistencyText(fit));
   }
+  RecordLeverArm(fit.lever_arm, plateau, sum);
   if (!fit.outliers.empty()) {
     sum->warnings.push_back(PlateauText(plateau) + " " + SensorName(sensor) + ": outlier poses " +
                             fit_internal::IdList(fit.outliers));
@@ -65,6 +86,11 @@ Eigen::Vector3d TrueInput(Sensor sensor, const Pose& pose, double gravity_mps2) 
   constexpr double kRadPerDeg = 3.14159265358979323846 / 180.0;
   return sensor == Sensor::kAccel ? Eigen::Vector3d(gravity_mps2 * pose.up)
                                   : Eigen::Vector3d(kRadPerDeg * pose.rate_dps);
+}
+
+Eigen::Matrix3d LeverArmJacobianOf(const Pose& pose) {
+  constexpr double kRadPerDeg = 3.14159265358979323846 / 180.0;
+  return LeverArmJacobian(kRadPerDeg * pose.rate_dps);
 }
 
 Eigen::Matrix3d NoiseSampleCovariance(const Eigen::Vector3d& density_si, const Eigen::Vector3d& k,
@@ -118,6 +144,11 @@ std::string FitStageSummary::BriefReport() const {
   if (inconsistent > 0) s << inconsistent << " inconsistent, ";
   s << outlier_poses << " outlier residuals, "
     << total_iterations << " Ipopt iterations, " << seconds << " s";
+  if (lever_arm_estimates > 0) s << ", lever arm estimated in " << lever_arm_estimates << " plateaus";
+  if (lever_arm_excluded_poses > 0) {
+    s << ", " << lever_arm_excluded_poses << " spinning accelerometer poses left out";
+  }
+  for (const auto& n : notes) s << "\n  note: " << n;
   for (const auto& w : warnings) s << "\n  warning: " << w;
   return s.str();
 }
@@ -242,6 +273,7 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
           PoseObservation o;
           o.pose = ps.pose;
           o.s_true_si = TrueInput(sensor, in.plan.poses[idx], g);
+          if (sensor == Sensor::kAccel) o.lever = LeverArmJacobianOf(in.plan.poses[idx]);
           o.mean = ps.mean[si];
           o.sample_cov = ps.cov[si];
           o.n_samples = ps.n_samples;
@@ -258,7 +290,7 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
           throw with_context(e);
         }
         pf.sensor[si] = std::move(r.fit);
-        CheckConsistency(options.consistency, est, obs, &pf.sensor[si]);
+        CheckConsistency(options.consistency, est, r.poses, &pf.sensor[si]);
         Record(pf.sensor[si], sensor, plateau, r.solver.derivative_check_errors, &sum);
       }
     }

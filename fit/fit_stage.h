@@ -80,7 +80,10 @@ struct FitStageSummary {
   int total_iterations = 0;
   int outlier_poses = 0;            // pose residuals flagged as outliers, all fits
   int derivative_check_errors = 0;  // with StaticFitOptions::solver.check_derivatives
+  int lever_arm_estimates = 0;       // accelerometer fits that estimated the lever arm
+  int lever_arm_excluded_poses = 0;  // spinning accelerometer poses left out, all plateaus
   double seconds = 0;
+  std::vector<std::string> notes;  // per plateau: what was estimated besides the 12 parameters
   std::vector<std::string> warnings;
   std::string BriefReport() const;
 };
@@ -93,6 +96,9 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
 
 // True input of a pose for a sensor, platform frame, SI units.
 Eigen::Vector3d TrueInput(Sensor sensor, const Pose& pose, double gravity_mps2);
+
+// The accelerometer's PoseObservation::lever of a plan pose (zero when static).
+Eigen::Matrix3d LeverArmJacobianOf(const Pose& pose);
 
 // Per-sample noise covariance [output units^2] from a white noise density
 // [SI unit / sqrt(Hz)] per axis, the sensitivity [output units per SI unit]

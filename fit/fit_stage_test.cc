@@ -159,11 +159,14 @@ TEST(FitStage, DefaultTrainsEveryPoseAndCrossValidates) {
   const FitArtifact fit = FitPlateaus(FitStageOptions{}, in, nullptr);
   const SensorFit& a = fit.plateaus[0].sensor[0];
   for (const PoseResidual& r : a.residuals) EXPECT_TRUE(r.train) << r.pose;
-  EXPECT_EQ(a.dof, 3 * 27 - 12);
+  // The plan's 12 spins turn about 12 axes: the lever arm is estimated.
+  EXPECT_EQ(a.lever_arm.use, LeverArmUse::kEstimated);
+  EXPECT_EQ(a.dof, 3 * 27 - 15);
   EXPECT_GT(a.rms_cv_si, a.rms_train_si);  // a pose left out is predicted worse
   EXPECT_GT(a.rms_cv_expected_si, 0);
   const std::string text = FormatFit(fit);
   EXPECT_NE(text.find("\"rms_cv_si\""), std::string::npos);
+  EXPECT_NE(text.find("\"lever_arm\""), std::string::npos);
   EXPECT_EQ(FormatFit(ParseFit(text, "fit.json")), text);
 
   // The same numbers labelled m/s^2: without a profile the resolution is

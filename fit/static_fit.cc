@@ -8,6 +8,7 @@
 
 #include "core/error.h"
 #include "fit/fit_util.h"
+#include "fit/lever_arm.h"
 
 namespace chambercal {
 
@@ -243,10 +244,13 @@ class LeaveOneOut {
 
 // Per-pose residuals, their RMS and outliers at the estimate (the
 // covariance set), and the leave-one-out errors.
+// `cov` is the covariance of all fitted parameters (12, or 15 with the lever
+// arm: PoseJacobian's columns).
 void StaticResiduals(const StaticFitOptions& options, const std::vector<PoseObservation>& poses,
                      const StaticProblem& sp, const Eigen::Matrix3d& pooled,
                      const SensorParams& est, const SensorParams& raw, double to_phys,
-                     SensorFit* fit) {
+                     const Eigen::MatrixXd& cov, SensorFit* fit) {
+  const bool with_lever = cov.rows() > kNumParams;
   std::vector<double> train_rho;
   for (size_t i = 0; i < sp.train.size(); ++i) {
     train_rho.push_back(sp.Residual(est, i).norm() / std::sqrt(3.0));
@@ -266,13 +270,14 @@ void StaticResiduals(const StaticFitOptions& options, const std::vector<PoseObse
     r.raw_residual_si = raw.Correct(p.mean) - p.s_true_si;
     r.residual = to_phys * r.residual_si;
     r.raw_residual = to_phys * r.raw_residual_si;
-    ParamJacobian j;
-    const Eigen::Vector3d pred = est.Predict(p.s_true_si, &j);
+    const Eigen::Matrix<double, 3, Eigen::Dynamic> j = PoseJacobian(est, p, with_lever);
+    const Eigen::Vector3d pred = est.Predict(p.s_true_si);
+    const Eigen::Matrix3d g = j * cov * j.transpose();
     Eigen::Matrix3d c = PoseMeanCovariance(options, pooled, p);
     if (p.train) {
-      cv.Add(inv_m, c, j * fit->covariance * j.transpose(), p.mean - pred);
+      cv.Add(inv_m, c, g, p.mean - pred);
     } else {
-      c += j * fit->covariance * j.transpose();
+      c += g;
     }
     r.rho = (Whitener(c) * (p.mean - pred)).norm() / std::sqrt(3.0);
     r.weight = p.train ? sp.weight[train_index++] : 0.0;
@@ -289,43 +294,82 @@ void StaticResiduals(const StaticFitOptions& options, const std::vector<PoseObse
 }  // namespace
 
 ParamMatrix CramerRaoBound(const SensorParams& params, const std::vector<PoseObservation>& poses,
-                           const Eigen::Matrix3d& sample_cov) {
+                           const Eigen::Matrix3d& sample_cov, bool with_lever_arm) {
   const Eigen::Matrix3d info = sample_cov.inverse();
-  ParamMatrix fisher = ParamMatrix::Zero();
+  const int n = kNumParams + (with_lever_arm ? 3 : 0);
+  Eigen::MatrixXd fisher = Eigen::MatrixXd::Zero(n, n);
   for (const auto& p : poses) {
     if (!p.train) continue;
-    ParamJacobian j;
-    params.Predict(p.s_true_si, &j);
+    const Eigen::Matrix<double, 3, Eigen::Dynamic> j = PoseJacobian(params, p, with_lever_arm);
     fisher += static_cast<double>(p.n_samples) * j.transpose() * info * j;
   }
-  return fisher.ldlt().solve(ParamMatrix::Identity());
+  const Eigen::MatrixXd cov = fisher.ldlt().solve(Eigen::MatrixXd::Identity(n, n));
+  return cov.topLeftCorner<kNumParams, kNumParams>();
 }
 
+namespace {
+
+// The poses `use` fits: the spinning ones left out when excluded.
+std::vector<PoseObservation> PosesToFit(LeverArmUse use, const std::vector<PoseObservation>& in) {
+  if (use != LeverArmUse::kExcluded) return in;
+  std::vector<PoseObservation> out;
+  for (const PoseObservation& p : in) {
+    if (!p.Spinning()) out.push_back(p);
+  }
+  return out;
+}
+
+// The lever arm (when estimated) jointly with (M, b) from the closed-form
+// start; each pose's input then includes its centripetal specific force.
+LeverArmFit FitLeverArm(LeverArmUse use, Sensor sensor, const std::vector<PoseObservation>& input,
+                        StaticProblem* sp, std::vector<PoseObservation>* poses) {
+  LeverArmFit lever;
+  lever.use = use;
+  for (const PoseObservation& p : input) lever.spinning_poses += p.Spinning() ? 1 : 0;
+  if (use != LeverArmUse::kEstimated) return lever;
+  SensorParams start;
+  if (!LinearStart(sp->train, sp->whiten, sp->weight, &start)) {
+    throw Error(ErrorKind::kNumerical,
+                std::string(SensorName(sensor)) + ": the linear solve gives a singular scale matrix",
+                "check that the log's sensor columns are not constant");
+  }
+  lever.r_m = EstimateLeverArm(sp->train, sp->whiten, start.M(), start.b);
+  for (PoseObservation& p : *poses) p.s_true_si += p.lever * lever.r_m;
+  return lever;
+}
+
+}  // namespace
+
 StaticFitResult FitStaticSensor(const StaticFitOptions& options, Sensor sensor,
-                                const std::vector<PoseObservation>& poses,
+                                const std::vector<PoseObservation>& input,
                                 const std::optional<SensorParams>& nominal,
                                 const std::optional<Eigen::Matrix3d>& crb_sample_cov) {
+  const LeverArmUse use = ChooseLeverArm(options.lever_arm, input);
+  StaticFitResult result;
+  result.poses = PosesToFit(use, input);
+  std::vector<PoseObservation>& poses = result.poses;
   StaticProblem sp;
   sp.train = TrainingPoses(poses);
   CheckObservability(sensor, sp.train, nominal.value_or(SensorParams{}), options);
   const Eigen::Matrix3d pooled = Floored(PooledOf(poses), options.variance_floor);
   for (const auto* p : sp.train) sp.whiten.push_back(Whitener(PoseMeanCovariance(options, pooled, *p)));
   sp.weight.assign(sp.train.size(), 1.0);
+  LeverArmFit lever = FitLeverArm(use, sensor, input, &sp, &poses);
+  const bool with_lever = use == LeverArmUse::kEstimated;
+  const int n = kNumParams + (with_lever ? 3 : 0);
 
-  StaticFitResult result;
   std::vector<double> x(kNumParams);
   const int passes = SolveStatic(options, sensor, nominal, &sp, &x, &result.solver);
   const SensorParams est = SensorParams::FromVector(Eigen::Map<const ParamVector>(x.data()));
 
   // Covariance: inverse of J^T J of the weighted, whitened residuals.
-  ParamMatrix fisher = ParamMatrix::Zero();
+  Eigen::MatrixXd fisher = Eigen::MatrixXd::Zero(n, n);
   double cost = 0;
   for (size_t i = 0; i < sp.train.size(); ++i) {
-    ParamJacobian j;
-    const Eigen::Vector3d pred = est.Predict(sp.train[i]->s_true_si, &j);
-    const Eigen::Matrix<double, 3, kNumParams> wj = sp.whiten[i] * j;
+    const Eigen::Matrix<double, 3, Eigen::Dynamic> wj =
+        sp.whiten[i] * PoseJacobian(est, *sp.train[i], with_lever);
     fisher += sp.weight[i] * wj.transpose() * wj;
-    cost += sp.weight[i] * (sp.whiten[i] * (sp.train[i]->mean - pred)).squaredNorm();
+    cost += sp.Residual(est, i).squaredNorm() * sp.weight[i];
   }
   // Observability at the solution (catches degeneracies the affine test
   // cannot see, e.g. bounds pushing the estimate to a singular point).
@@ -337,22 +381,25 @@ StaticFitResult FitStaticSensor(const StaticFitOptions& options, Sensor sensor,
                     " are not determined by the training poses",
                 "add poses with inputs along more directions");
   }
+  const Eigen::MatrixXd cov = fisher.ldlt().solve(Eigen::MatrixXd::Identity(n, n));
 
   SensorFit& fit = result.fit;
   SetSolverFields(result.solver, options.robust, passes, &fit);
   fit.cost = cost;
   fit.params = est.ToVector();
-  fit.covariance = fisher.ldlt().solve(ParamMatrix::Identity());
-  fit.crb = CramerRaoBound(est, poses, crb_sample_cov ? *crb_sample_cov : pooled);
+  fit.covariance = cov.topLeftCorner<kNumParams, kNumParams>();
+  if (with_lever) lever.covariance = cov.bottomRightCorner<3, 3>();
+  fit.lever_arm = lever;
+  fit.crb = CramerRaoBound(est, poses, crb_sample_cov ? *crb_sample_cov : pooled, with_lever);
   fit.crb_noise = CrbNoiseSource(crb_sample_cov.has_value());
   FinishUncertainty(&fit);
   result.chi2 = fit.cost;
-  result.dof = static_cast<int>(3 * sp.train.size()) - kNumParams;
+  result.dof = static_cast<int>(3 * sp.train.size()) - n;
   fit.dof = result.dof;
   const bool accel = sensor == Sensor::kAccel;
   fit.residual_unit = accel ? "mg" : "deg/s";
   StaticResiduals(options, poses, sp, pooled, est, UncalibratedModel(nominal, est),
-                  accel ? kMilliGPerMps2 : kDegPerRad, &fit);
+                  accel ? kMilliGPerMps2 : kDegPerRad, cov, &fit);
   return result;
 }
 

@@ -35,7 +35,17 @@ struct PoseObservation {
   Eigen::Matrix3d sample_cov = Eigen::Matrix3d::Zero();  // of single samples, output units^2
   long long n_samples = 0;
   bool train = true;
+  // Accelerometer on a rate table: d(specific force)/d(r) = [w]x^2 (w the
+  // pose's rate [rad/s], platform frame), so that a sensor at r [m] from the
+  // table's axis sees g up + [w]x^2 r (LeverArmJacobian). Zero for static
+  // poses and for the gyroscope.
+  Eigen::Matrix3d lever = Eigen::Matrix3d::Zero();
+  bool Spinning() const { return !lever.isZero(0.0); }
 };
+
+// [w]x^2 = w w^T - |w|^2 I: the centripetal specific force w x (w x r) of a
+// point at r on a platform turning at w [rad/s] is [w]x^2 r.
+Eigen::Matrix3d LeverArmJacobian(const Eigen::Vector3d& w_radps);
 
 struct StaticFitOptions {
   // How the covariance of each pose mean is formed: kPooled uses the
@@ -64,14 +74,33 @@ struct StaticFitOptions {
   // threshold used to flag poses in fit.json.
   RobustLossOptions robust;
   SolverOptions solver;
+  // What to do with the centripetal specific force of spinning accelerometer
+  // poses (PoseObservation::lever): kEstimate fits the lever arm r (3 more
+  // parameters, platform frame, with unit robust weights) and refuses pose
+  // sets whose spins do not determine it (spins about at least two
+  // non-parallel axes); kExclude leaves the spinning poses out; kIgnore
+  // takes r = 0 (the paper's model); kAuto (default) estimates when the
+  // training spins determine r, else excludes.
+  enum class LeverArm { kAuto, kEstimate, kExclude, kIgnore };
+  LeverArm lever_arm = LeverArm::kAuto;
 };
 
 struct StaticFitResult {
-  SensorFit fit;  // artifact view (params, covariance, residuals, status)
+  SensorFit fit;  // artifact view (params, covariance, residuals, status, lever arm)
   SolverSummary solver;
   double chi2 = 0;  // weighted residual sum over training poses
-  int dof = 0;      // 3 * training poses - 12
+  int dof = 0;      // 3 * training poses - 12 (- 3 with an estimated lever arm)
+  // The poses as fitted: without the excluded spinning poses, and with the
+  // estimated lever arm's specific force added to s_true_si.
+  std::vector<PoseObservation> poses;
 };
+
+// Jacobian of pose `o`'s predicted output at `params` with respect to the
+// 12 parameters and, when `with_lever_arm`, the lever arm r (3 more
+// columns, M o.lever).
+Eigen::Matrix<double, 3, Eigen::Dynamic> PoseJacobian(const SensorParams& params,
+                                                      const PoseObservation& o,
+                                                      bool with_lever_arm);
 
 // Fits one sensor. `nominal` (from the sensor profile) bounds k and gives the
 // "before calibration" residuals; without it the bounds on k are off and the
@@ -95,8 +124,10 @@ StaticFitResult FitStaticSensor(const StaticFitOptions& options, Sensor sensor,
 
 // Inverse Fisher information of the 12 parameters at `params` for the given
 // poses (training poses only) and per-sample noise covariance, i.e. the
-// Cramer-Rao bound of any unbiased estimator on that pose set.
+// Cramer-Rao bound of any unbiased estimator on that pose set; with
+// `with_lever_arm`, the 12 parameters' block of the bound with r a nuisance
+// parameter.
 ParamMatrix CramerRaoBound(const SensorParams& params, const std::vector<PoseObservation>& poses,
-                           const Eigen::Matrix3d& sample_cov);
+                           const Eigen::Matrix3d& sample_cov, bool with_lever_arm = false);
 
 }  // namespace chambercal

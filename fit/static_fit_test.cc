@@ -248,5 +248,92 @@ TEST(StaticFit, LeaveOneOutErrorMatchesItsPrediction) {
   EXPECT_NEAR(sum_r / trials, 1.0, 0.35);
 }
 
+// The lever arm r of a rate table: without noise the fit recovers r and
+// the 12 parameters exactly, and the spinning poses carry no residual.
+TEST(StaticFit, LeverArmRecoveredExactly) {
+  std::mt19937_64 rng(1);
+  const SensorParams truth = testing::ExampleAccel();
+  const Eigen::Vector3d r(0.03, 0.02, 0.01);
+  const auto obs = testing::ObservePoses(truth, DefaultPosePlan(200), 0.0, 100, rng, r);
+  const StaticFitResult fit =
+      FitStaticSensor(StaticFitOptions{}, Sensor::kAccel, obs, std::nullopt, std::nullopt);
+  ASSERT_EQ(fit.fit.lever_arm.use, LeverArmUse::kEstimated);
+  EXPECT_EQ(fit.fit.lever_arm.spinning_poses, 12);
+  EXPECT_LT((fit.fit.lever_arm.r_m - r).norm(), 1e-9);
+  EXPECT_LT((fit.fit.params - truth.ToVector()).cwiseAbs().maxCoeff(), 1e-8);
+  EXPECT_EQ(fit.dof, 3 * 14 - 15);
+  EXPECT_LT(fit.fit.rms_train_si, 1e-9);
+  EXPECT_LT(fit.fit.rms_test_si, 1e-9);
+  // Ignored, the centripetal term is a residual of the spinning poses.
+  StaticFitOptions ignore;
+  ignore.lever_arm = StaticFitOptions::LeverArm::kIgnore;
+  const StaticFitResult biased =
+      FitStaticSensor(ignore, Sensor::kAccel, obs, std::nullopt, std::nullopt);
+  EXPECT_EQ(biased.fit.lever_arm.use, LeverArmUse::kIgnored);
+  EXPECT_GT(biased.fit.rms_train_si, 0.01);
+}
+
+// Monte-Carlo of the lever arm's reported sigma (as ReportedStdMatchesMonte-
+// CarloSpread): per component sum (e_i / sd_i)^2 over 400 trials ~ chi2_400;
+// false-failure budget 3 components x 2 tails x 2e-6. The 12 parameters'
+// marginal covariance (r a nuisance parameter) passes the pooled check of
+// that test with its 2 x 2.6e-5.
+TEST(StaticFit, LeverArmStdMatchesMonteCarloSpread) {
+  std::mt19937_64 rng(testing::TestSeed(11));
+  const SensorParams truth = testing::ExampleAccel();
+  const Eigen::Vector3d r(0.03, 0.02, 0.01);
+  const PosePlan plan = DefaultPosePlan(200);
+  const int trials = 400;
+  Eigen::Vector3d sum_z2 = Eigen::Vector3d::Zero();
+  double sum_m2 = 0;
+  StaticFitOptions o;
+  o.variance_floor = 0;
+  for (int t = 0; t < trials; ++t) {
+    const auto obs = testing::ObservePoses(truth, plan, 0.8, 200, rng, r);
+    const StaticFitResult fit = FitStaticSensor(o, Sensor::kAccel, obs, truth, std::nullopt);
+    ASSERT_EQ(fit.fit.lever_arm.use, LeverArmUse::kEstimated);
+    const Eigen::Vector3d e = fit.fit.lever_arm.r_m - r;
+    sum_z2 += e.cwiseAbs2().cwiseQuotient(fit.fit.lever_arm.covariance.diagonal());
+    const ParamVector ep = fit.fit.params - truth.ToVector();
+    sum_m2 += ep.dot(fit.fit.covariance.ldlt().solve(ep));
+  }
+  for (int i = 0; i < 3; ++i) {
+    EXPECT_GT(sum_z2[i], testing::ChiSquareLowerQuantile(2e-6, trials)) << i;
+    EXPECT_LT(sum_z2[i], testing::ChiSquareUpperQuantile(2e-6, trials)) << i;
+  }
+  const double pooled = trials * kNumParams;
+  EXPECT_GT(sum_m2, testing::ChiSquareLowerQuantile(2.6e-5, pooled)) << sum_m2 / pooled;
+  EXPECT_LT(sum_m2, testing::ChiSquareUpperQuantile(2.6e-5, pooled)) << sum_m2 / pooled;
+}
+
+// Spins about z only do not determine r_z ([w]x^2 has no component along w):
+// kAuto leaves the spinning poses out, kEstimate refuses, naming the remedy.
+TEST(StaticFit, LeverArmNotDeterminedBySpinsAboutOneAxis) {
+  std::mt19937_64 rng(1);
+  PosePlan plan;
+  for (const Pose& p : DefaultPosePlan(200).poses) {
+    if (p.rate_dps.head<2>().isZero(0.0)) plan.poses.push_back(p);
+  }
+  const auto obs = testing::ObservePoses(testing::ExampleAccel(), plan, 0.5, 100, rng,
+                                         Eigen::Vector3d(0.03, 0.02, 0.01));
+  int spinning = 0;
+  for (const auto& p : obs) spinning += p.Spinning() ? 1 : 0;
+  ASSERT_GT(spinning, 0);
+  const StaticFitResult fit =
+      FitStaticSensor(StaticFitOptions{}, Sensor::kAccel, obs, std::nullopt, std::nullopt);
+  EXPECT_EQ(fit.fit.lever_arm.use, LeverArmUse::kExcluded);
+  EXPECT_EQ(fit.fit.lever_arm.spinning_poses, spinning);
+  EXPECT_EQ(fit.fit.residuals.size(), obs.size() - static_cast<size_t>(spinning));
+  StaticFitOptions estimate;
+  estimate.lever_arm = StaticFitOptions::LeverArm::kEstimate;
+  try {
+    FitStaticSensor(estimate, Sensor::kAccel, obs, std::nullopt, std::nullopt);
+    FAIL() << "expected an error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("lever arm is not determined"), std::string::npos)
+        << e.what();
+  }
+}
+
 }  // namespace
 }  // namespace chambercal

@@ -152,6 +152,39 @@ std::string BadRowsCell(const PlateausArtifact& p) {
   return s;
 }
 
+// What the accelerometer fit did with the rate table's lever arm (empty when
+// no plateau had spinning poses): the sweep's r with 1 sigma, or the spinning
+// poses left out or taken without r.
+std::string LeverArmCell(const FitArtifact& f, const ThermalModel& m) {
+  int excluded = 0, ignored = 0;
+  for (const PlateauFit& pf : f.plateaus) {
+    const LeverArmFit& l = pf.sensor[static_cast<int>(Sensor::kAccel)].lever_arm;
+    if (l.use == LeverArmUse::kExcluded) excluded += l.spinning_poses;
+    if (l.use == LeverArmUse::kIgnored) ++ignored;
+  }
+  std::string s;
+  if (m.lever_arm) {
+    const Eigen::Vector3d r = 1e3 * m.lever_arm->r_m;
+    const Eigen::Vector3d sd = 1e3 * m.lever_arm->covariance.diagonal().cwiseMax(0).cwiseSqrt();
+    s = "r = (";
+    for (int i = 0; i < 3; ++i) {
+      s += (i ? ", " : "") + FormatCompact(r[i], 3) + " ± " + FormatCompact(sd[i], 2);
+    }
+    s += ") mm (platform frame), estimated with the accelerometer in " +
+         std::to_string(m.lever_arm->plateaus) + " plateaus";
+  }
+  auto add = [&s](const std::string& part) { s += (s.empty() ? "" : "; ") + part; };
+  if (excluded > 0) {
+    add(std::to_string(excluded) +
+        " spinning poses left out of the accelerometer fit (their spins do not determine r)");
+  }
+  if (ignored > 0) {
+    add("taken as zero in " + std::to_string(ignored) +
+        " plateaus (--lever-arm ignore): spinning poses bias the accelerometer");
+  }
+  return s;
+}
+
 Table ConditionsTable(const ReportOptions& o, const PlateausArtifact& p, const FitArtifact& f,
                       const ThermalModel& m, const SensorProfile* profile) {
   Table t;
@@ -219,6 +252,8 @@ Table ConditionsTable(const ReportOptions& o, const PlateausArtifact& p, const F
   if (p.summary.rejected.empty()) row("Rejected", "none");
   if (!p.summary.bad_rows.empty()) row("Bad log lines", BadRowsCell(p));
   row("Local gravity", FormatCompact(p.gravity_mps2, 7) + " m/s²");
+  const std::string lever = LeverArmCell(f, m);
+  if (!lever.empty()) row("Rate-table lever arm", lever);
   for (const auto& file : p.summary.files) row("Log file", file);
   if (!o.plateaus_path.empty()) row("Plateaus artifact", o.plateaus_path);
   if (!o.fit_path.empty()) row("Fit artifact", o.fit_path);

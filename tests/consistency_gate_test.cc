@@ -15,6 +15,7 @@
 // chance that the gate stays silent.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <string>
 
 #include "core/artifacts.h"
@@ -27,8 +28,10 @@ using testing::CommandResult;
 using testing::RunChambercal;
 using testing::TempDir;
 
-// simulate (with `effect` flags) -> ingest -> fit in `tmp`; returns fit.json.
-FitArtifact SimulateAndFit(const TempDir& tmp, const std::string& effect, int seed = 5) {
+// simulate (with `effect` flags) -> ingest -> fit (with `fit_flags`) in
+// `tmp`; returns fit.json.
+FitArtifact SimulateAndFit(const TempDir& tmp, const std::string& effect,
+                           const std::string& fit_flags = "", int seed = 5) {
   const std::string d = tmp.path().string();
   const CommandResult sim =
       RunChambercal("simulate --seed " + std::to_string(seed) +
@@ -40,7 +43,8 @@ FitArtifact SimulateAndFit(const TempDir& tmp, const std::string& effect, int se
   EXPECT_EQ(ingest.exit_code, 0) << ingest.err;
   // The paper's split: the derivations below count its 14 training poses.
   const CommandResult fit =
-      RunChambercal("fit " + d + "/plateaus.json --split even-odd -o " + d + "/fit.json");
+      RunChambercal("fit " + d + "/plateaus.json --split even-odd " + fit_flags + " -o " + d +
+                    "/fit.json");
   EXPECT_EQ(fit.exit_code, 0) << fit.err;
   return ReadFit(tmp.File("fit.json"));
 }
@@ -94,13 +98,49 @@ TEST(ConsistencyGate, CleanSweepPassesAndThermalAccepts) {
 // counts about z, against a pose-mean noise of sqrt(0.74^2 + 1/12) / 20 =
 // 0.039 counts. Training poses 4 and 10 have the same input (+z up, only 10
 // spins), so |P delta|^2 >= (2.9 / 0.039)^2 / 2 = 2700: chi2 >= (52 + z)^2 <
-// 80 needs z < -43.
+// 80 needs z < -43. With the lever arm ignored (the paper's model):
 TEST(ConsistencyGate, LeverArmTripsTheAccelerometer) {
   TempDir tmp;
-  const FitArtifact fit = SimulateAndFit(tmp, "--lever-arm-m 0.03,0.02,0.01");
+  const FitArtifact fit = SimulateAndFit(tmp, "--lever-arm-m 0.03,0.02,0.01", "--lever-arm ignore");
+  EXPECT_EQ(Of(fit, Sensor::kAccel).lever_arm.use, LeverArmUse::kIgnored);
   EXPECT_EQ(Of(fit, Sensor::kAccel).status, kStatusInconsistent);
   EXPECT_LT(Of(fit, Sensor::kAccel).p_value, 1e-6);
   ExpectRefusedAndFailed(tmp);
+}
+
+// The same sweep with the lever arm estimated (the default: the training
+// spins 6, 8, 10 and 20, 22, 24 turn about six axes): the fit is consistent (false
+// failure 1e-6, chi2 on 3 x 14 - 15 = 27 dof), each component of r is within
+// 5 of its sigmas of the truth (the estimate is unbiased and Gaussian to
+// first order: false failure 3 x 5.7e-7), and thermal carries r into
+// model.json with the same bound.
+TEST(ConsistencyGate, LeverArmEstimatedIsConsistent) {
+  TempDir tmp;
+  const FitArtifact fit = SimulateAndFit(tmp, "--lever-arm-m 0.03,0.02,0.01");
+  const SensorFit& accel = Of(fit, Sensor::kAccel);
+  ASSERT_EQ(accel.lever_arm.use, LeverArmUse::kEstimated);
+  EXPECT_EQ(accel.lever_arm.spinning_poses, 12);
+  EXPECT_EQ(accel.status, "converged") << ConsistencyText(accel);
+  EXPECT_GE(accel.p_value, 1e-6);
+  EXPECT_EQ(accel.dof, 27);
+  const Eigen::Vector3d truth(0.03, 0.02, 0.01);
+  for (int i = 0; i < 3; ++i) {
+    EXPECT_LT(std::abs(accel.lever_arm.r_m[i] - truth[i]),
+              5 * std::sqrt(accel.lever_arm.covariance(i, i)))
+        << i;
+  }
+  const std::string d = tmp.path().string();
+  const CommandResult thermal =
+      RunChambercal("thermal " + d + "/fit.json --constant -o " + d + "/model.json");
+  ASSERT_EQ(thermal.exit_code, 0) << thermal.err;
+  EXPECT_NE(thermal.err.find("lever arm r = ("), std::string::npos) << thermal.err;
+  const ThermalModel model = ReadModel(tmp.File("model.json"));
+  ASSERT_TRUE(model.lever_arm.has_value());
+  EXPECT_EQ(model.lever_arm->plateaus, 1);
+  for (int i = 0; i < 3; ++i) {
+    EXPECT_LT(std::abs(model.lever_arm->r_m[i] - truth[i]),
+              5 * std::sqrt(model.lever_arm->covariance(i, i)));
+  }
 }
 
 // K_g = 0.1 (deg/s)/g on the diagonal: every static pose reads 0.1 deg/s

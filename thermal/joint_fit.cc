@@ -378,15 +378,24 @@ class SensorRefinement {
       const Eigen::Matrix3d pooled = PooledCovariance(covs, n_samples);
       const auto found = inputs_.fit_of.find(p->index);
       const PlateauFit* pf = found != inputs_.fit_of.end() ? found->second : nullptr;
-      if (training && (!pf || pf->sensor[si_].residuals.size() != p->poses.size())) {
+      // Spinning accelerometer poses the plateau fit left out (lever arm).
+      const bool skip_spinning =
+          pf && pf->sensor[si_].lever_arm.use == LeverArmUse::kExcluded;
+      const size_t fitted = p->poses.size() - (skip_spinning ? static_cast<size_t>(
+                                                   pf->sensor[si_].lever_arm.spinning_poses)
+                                                             : 0);
+      if (training && (!pf || pf->sensor[si_].residuals.size() != fitted)) {
         throw Error(ErrorKind::kInput,
                     PlateauName(*p) + " of plateaus.json has no matching plateau fit in fit.json",
                     "pass the fit.json made from this plateaus.json, or use all poses");
       }
+      size_t k_fit = 0;  // index of the pose among those the plateau fit used
       for (size_t k = 0; k < p->poses.size(); ++k) {
         const PoseStats& ps = p->poses[k];
+        if (skip_spinning && Spinning(ps)) continue;
+        const size_t kf = k_fit++;
         if (training && pf) {
-          const PoseResidual& res = pf->sensor[si_].residuals[k];
+          const PoseResidual& res = pf->sensor[si_].residuals[kf];
           if (res.pose != ps.pose) {
             throw Error(ErrorKind::kInput,
                         PlateauName(*p) + ": pose " + std::to_string(k) + " is id " +
@@ -450,7 +459,13 @@ class SensorRefinement {
       if (idx >= 0 && !in_.plan.poses[static_cast<size_t>(idx)].IsStatic()) return false;
       o->s.setZero();
     } else if (idx >= 0) {
-      o->s = TrueInput(sensor_, in_.plan.poses[static_cast<size_t>(idx)], g);
+      const Pose& pose = in_.plan.poses[static_cast<size_t>(idx)];
+      o->s = TrueInput(sensor_, pose, g);
+      // The sweep's lever arm (one r for all plateaus) where the plateau
+      // fits estimated it.
+      if (sensor_ == Sensor::kAccel && start_.lever_arm) {
+        o->s += LeverArmJacobianOf(pose) * start_.lever_arm->r_m;
+      }
     } else {
       throw Error(ErrorKind::kInput,
                   PlateauName(p) + " has pose id " + std::to_string(ps.pose) +
@@ -459,6 +474,13 @@ class SensorRefinement {
                   "reference-free mode for logs without pose ids");
     }
     return true;
+  }
+
+  // A pose of the plan that turns (its accelerometer input has a centripetal
+  // part).
+  bool Spinning(const PoseStats& ps) const {
+    const int idx = in_.plan.Find(ps.pose);
+    return idx >= 0 && !in_.plan.poses[static_cast<size_t>(idx)].IsStatic();
   }
 
   // Start: the two-stage coefficients (span-scaled), attitudes at u0.

@@ -11,6 +11,7 @@
 #include <sstream>
 
 #include "core/error.h"
+#include "core/statistics.h"
 #include "thermal/order_selection.h"
 
 namespace chambercal {
@@ -236,6 +237,21 @@ std::string ThermalSummary::BriefReport() const {
     s << "; " << SensorName(sensor) << " orders";
     for (int i = 0; i < kNumParams; ++i) s << " " << order[static_cast<int>(sensor)][i];
   }
+  if (lever_arm) {
+    char buf[200];
+    const Eigen::Vector3d r = 1e3 * lever_arm->r_m;
+    const Eigen::Vector3d sd = 1e3 * lever_arm->covariance.diagonal().cwiseMax(0).cwiseSqrt();
+    std::snprintf(buf, sizeof(buf),
+                  "; lever arm r = (%.2f, %.2f, %.2f) mm, sigma (%.2f, %.2f, %.2f), from %d "
+                  "plateaus",
+                  r.x(), r.y(), r.z(), sd.x(), sd.y(), sd.z(), lever_arm->plateaus);
+    s << buf;
+    if (lever_arm->dof > 0) {
+      std::snprintf(buf, sizeof(buf), " (scatter chi2 %.3g on %d dof)", lever_arm->chi2,
+                    lever_arm->dof);
+      s << buf;
+    }
+  }
   if (hysteresis_params >= 0) {
     s << "; hysteresis (" << heating_plateaus << " heating / " << cooling_plateaus
       << " cooling plateaus): " << hysteresis_params << " of 24 parameters significant";
@@ -257,6 +273,31 @@ std::string ThermalSummary::FullReport() const {
     }
   }
   return s.str();
+}
+
+std::optional<SweepLeverArm> CombineLeverArms(const std::vector<const PlateauFit*>& plateaus) {
+  Eigen::Matrix3d info = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d weighted = Eigen::Vector3d::Zero();
+  std::vector<const LeverArmFit*> fits;
+  for (const PlateauFit* p : plateaus) {
+    const LeverArmFit& l = p->sensor[static_cast<int>(Sensor::kAccel)].lever_arm;
+    if (l.use != LeverArmUse::kEstimated) continue;
+    const Eigen::Matrix3d w = l.covariance.inverse();
+    info += w;
+    weighted += w * l.r_m;
+    fits.push_back(&l);
+  }
+  if (fits.empty()) return std::nullopt;
+  SweepLeverArm out;
+  out.covariance = info.inverse();
+  out.r_m = out.covariance * weighted;
+  out.plateaus = static_cast<int>(fits.size());
+  for (const LeverArmFit* l : fits) {
+    const Eigen::Vector3d d = l->r_m - out.r_m;
+    out.chi2 += d.dot(l->covariance.ldlt().solve(d));
+  }
+  out.dof = 3 * (out.plateaus - 1);
+  return out;
 }
 
 ParamPolynomial FitPolynomial(const std::vector<double>& dt, const std::vector<double>& y,
@@ -463,6 +504,16 @@ ThermalModel FitThermalModel(const ThermalOptions& options, const FitArtifact& f
     }
   }
   AddHysteresis(options, b, &model, &sum);
+  model.lever_arm = CombineLeverArms(*model_plateaus);
+  sum.lever_arm = model.lever_arm;
+  if (model.lever_arm && model.lever_arm->dof > 0 &&
+      ChiSquareUpperTail(model.lever_arm->chi2, model.lever_arm->dof) < 1e-6) {
+    sum.warnings.push_back("the plateaus' lever-arm estimates disagree (chi2 " +
+                           FormatDouble(model.lever_arm->chi2) + " on " +
+                           std::to_string(model.lever_arm->dof) +
+                           " dof, p < 1e-6): the sensor moved on the table between plateaus, or "
+                           "the accelerometer model does not fit the spinning poses");
+  }
   return model;
 }
 

@@ -114,12 +114,19 @@ struct ThermalSummary {
   // hysteresis outcome; hysteresis_params = -1 when it was not computed.
   int heating_plateaus = 0, cooling_plateaus = 0;
   int hysteresis_params = -1;
+  // The sweep's lever arm (ThermalModel::lever_arm), when plateau fits
+  // estimated one.
+  std::optional<SweepLeverArm> lever_arm;
   std::vector<std::string> warnings;
   std::string BriefReport() const;
   // BriefReport plus a table of orders and leave-one-out errors per
   // parameter, and the significant hysteresis differences.
   std::string FullReport() const;
 };
+
+// The sweep's lever arm from the accelerometer fits of `plateaus` that
+// estimated one (none: nullopt): their inverse-covariance weighted mean.
+std::optional<SweepLeverArm> CombineLeverArms(const std::vector<const PlateauFit*>& plateaus);
 
 // Weighted polynomial fit of one parameter: values y at temperatures
 // (t - t_ref) with standard deviations sd. Order fixed.

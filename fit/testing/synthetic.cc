@@ -165,7 +165,8 @@ SensorParams ExampleAccel() {
 }
 
 std::vector<PoseObservation> ObservePoses(const SensorParams& truth, const PosePlan& plan,
-                                          double sigma, int n, std::mt19937_64& rng) {
+                                          double sigma, int n, std::mt19937_64& rng,
+                                          const std::optional<Eigen::Vector3d>& lever_arm_m) {
   std::normal_distribution<double> normal(0, 1);
   std::vector<PoseObservation> out;
   for (const Pose& pose : plan.poses) {
@@ -173,6 +174,10 @@ std::vector<PoseObservation> ObservePoses(const SensorParams& truth, const PoseP
     o.pose = pose.id;
     o.s_true_si = kStandardGravity * pose.up;
     o.mean = truth.Predict(o.s_true_si);
+    if (lever_arm_m) {
+      o.lever = LeverArmJacobian(pose.rate_dps * (kPi / 180));
+      o.mean = truth.Predict(o.s_true_si + o.lever * *lever_arm_m);
+    }
     for (int i = 0; i < 3; ++i) o.mean[i] += sigma / std::sqrt(n) * normal(rng);
     o.sample_cov = sigma * sigma * Eigen::Matrix3d::Identity();
     o.n_samples = n;

@@ -15,6 +15,7 @@
 
 #include <Eigen/Core>
 #include <cstdint>
+#include <optional>
 #include <random>
 #include <vector>
 
@@ -72,7 +73,11 @@ SensorParams ExampleAccel();
 // Pose means of `plan` drawn from `truth` with white noise of per-sample std
 // `sigma` (counts) and n samples per pose: the mean's noise is sigma / sqrt(n),
 // and the sample covariance is exactly sigma^2 I. Even pose ids train.
+// With `lever_arm_m`, the accelerometer sits at r from the rate table's axis:
+// every pose's PoseObservation::lever is set and its mean includes the
+// centripetal specific force (without, lever stays zero: the paper's model).
 std::vector<PoseObservation> ObservePoses(const SensorParams& truth, const PosePlan& plan,
-                                          double sigma, int n, std::mt19937_64& rng);
+                                          double sigma, int n, std::mt19937_64& rng,
+                                          const std::optional<Eigen::Vector3d>& lever_arm_m = {});
 
 }  // namespace chambercal::testing
