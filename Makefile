@@ -50,10 +50,11 @@ demo: build-bin
 
 # The binary (with the PNG module it loads), the sensor profiles and
 # chambercal::compensation (headers, static libraries, CMake package,
-# pkg-config file): what the install rules of CMakeLists.txt name.
+# pkg-config file) and the Python module (a target doing nothing when
+# pybind11 is missing): what the install rules of CMakeLists.txt name.
 PREFIX ?= /usr/local
 install: configure
-	cmake --build $(BUILD) -j$(JOBS) --target chambercal chambercal_compensation
+	cmake --build $(BUILD) -j$(JOBS) --target chambercal chambercal_compensation chambercal_python
 	cmake --install $(BUILD) --prefix $(PREFIX)
 
 test:

@@ -3,6 +3,7 @@
 #   scripts/install-deps.sh           build + run (the demo)
 #   scripts/install-deps.sh --test    also what the test suite uses
 #   scripts/install-deps.sh --bench   also what the benchmarks compare against
+# The Python module (python/) needs pybind11, the Python headers and numpy.
 set -euo pipefail
 
 packages=(
@@ -11,6 +12,7 @@ packages=(
   libopenimageio-dev openimageio-tools libcairo2-dev fonts-dejavu-core
   nlohmann-json3-dev libcli11-dev libfmt-dev zlib1g-dev libisal-dev libsqlite3-dev
   libgtest-dev libgmock-dev libbenchmark-dev
+  pybind11-dev python3-pybind11 python3-dev python3-numpy
 )
 for arg in "$@"; do
   case "$arg" in

@@ -9,7 +9,12 @@
 #    find_package(chambercal) (CMAKE_PREFIX_PATH) and with pkg-config
 #    (PKG_CONFIG_PATH), runs both on the model.json of that pipeline and
 #    compares their output with the same program linked against this build
-#    tree's libraries (chambercal_consumer_example), byte for byte.
+#    tree's libraries (chambercal_consumer_example), byte for byte;
+#  - when this build has the Python module (python/): imports it from the
+#    prefix's site-packages folder with the build's Python and nothing else
+#    on its path, and prints the consumer's lines from Model.apply and
+#    Model.apply_covariance, which must equal the in-tree program's, byte
+#    for byte.
 #
 #   tests/install_test.sh SOURCE_DIR BUILD_DIR LIBDIR CONSUMER_EXAMPLE
 #
@@ -122,4 +127,33 @@ for bin in "$tmp/consumer/compensate_samples" "$tmp/consumer_pc"; do
   cmp -s "$tmp/expected" "$tmp/got" ||
     fail "$bin differs from the in-tree Compensator: $(diff "$tmp/expected" "$tmp/got")"
 done
+
+# The Python module, installed where CHAMBERCAL_INSTALL_PYTHONDIR says.
+cache_value() { sed -n "s/^$1:[A-Z]*=//p" "$build/CMakeCache.txt"; }
+if ls "$build"/python/chambercal.*.so >/dev/null 2>&1; then
+  python=$(cache_value Python_EXECUTABLE)
+  pydir=$prefix/$(cache_value CHAMBERCAL_INSTALL_PYTHONDIR)
+  ls "$pydir"/chambercal.*.so >/dev/null 2>&1 || fail "Python module not installed in $pydir"
+  (cd "$work" && env -i PATH=/usr/bin:/bin PYTHONPATH="$pydir" "$python" - model.json "$samples" \
+    "$pydir") >"$tmp/got" 2>"$tmp/python.err" <<'EOF' || fail "Python module: $(cat "$tmp/python.err")"
+import sys
+import numpy as np
+import chambercal
+model_path, samples_path, pydir = sys.argv[1:]
+assert chambercal.__file__.startswith(pydir + "/"), chambercal.__file__
+model = chambercal.Model(model_path)
+for line in open(samples_path):
+    fields = line.split("#")[0].split()
+    if not fields:
+        continue
+    sensor, t = fields[0], np.array([float(fields[1])])
+    raw = np.array([[float(v) for v in fields[2:]]])
+    si = model.apply(raw, t, sensor)[0]
+    sigma = np.sqrt(np.diag(model.apply_covariance(raw, t, sensor)[0]))
+    print("%s %g: %.17g %.17g %.17g sigma %.6g %.6g %.6g%s" % (
+        sensor, t[0], *si, *sigma, " clamped" if model.clamped(t)[0] else ""))
+EOF
+  cmp -s "$tmp/expected" "$tmp/got" ||
+    fail "the installed Python module differs from the in-tree Compensator: $(diff "$tmp/expected" "$tmp/got")"
+fi
 echo "install_test: ok ($prefix)"
