@@ -11,6 +11,8 @@
 #               it to fit its time budget, see the reason there. Empty: everything.
 #   make install  build the binary and the compensation library and install them
 #               under PREFIX (default /usr/local; README: Install)
+#   make test-slurm  the cluster recipe of examples/README.md on a one-node Slurm started on
+#               this machine (scripts/slurm_test.sh; root; not part of make test)
 #   make fuzz   build the libFuzzer targets (clang, preset `fuzz`, build-fuzz/) and run each
 #               for FUZZ_SECONDS (fuzz/run.sh; findings in build-fuzz/fuzz-artifacts/)
 # Both install missing Debian packages first (scripts/install-deps.sh).
@@ -22,7 +24,7 @@ BIN := $(BUILD)/app/chambercal
 SAMPLE := datasets/sample
 DEMO := out/demo
 
-.PHONY: all deps configure build build-bin demo install test test-seeds test-asan fuzz bench bench-quick bench-ingest clean
+.PHONY: all deps configure build build-bin demo install test test-seeds test-asan test-slurm fuzz bench bench-quick bench-ingest clean
 .DELETE_ON_ERROR:
 
 all: build
@@ -75,6 +77,11 @@ test-asan:
 	cmake --preset asan >/dev/null
 	cmake --build --preset asan $(if $(ASAN_TARGETS),--target $(ASAN_TARGETS))
 	ctest --preset asan $(if $(ASAN_TARGETS),-E '_NOT_BUILT$$') $(ASAN_CTEST_ARGS)
+
+# Starts and stops its own slurmctld, slurmd and munged (pid files under a
+# temporary folder); about a minute with the binary built.
+test-slurm: build-bin
+	scripts/slurm_test.sh $(BIN)
 
 FUZZ_SECONDS ?= 600
 fuzz:

@@ -3,6 +3,7 @@
 #   scripts/install-deps.sh           build + run (the demo)
 #   scripts/install-deps.sh --test    also what the test suite uses
 #   scripts/install-deps.sh --bench   also what the benchmarks compare against
+#   scripts/install-deps.sh --slurm   also a one-node Slurm (scripts/slurm_test.sh)
 # The Python module (python/) needs pybind11, the Python headers and numpy.
 set -euo pipefail
 
@@ -19,6 +20,7 @@ for arg in "$@"; do
     --test) packages+=(chromium python3) ;;
     --bench) packages+=(python3-pandas python3-numpy python3-scipy python3-matplotlib time) ;;
     --fuzz) packages+=(clang libclang-rt-14-dev) ;;
+    --slurm) packages+=(slurm-wlm munge) ;;
     *) echo "install-deps.sh: unknown option $arg" >&2; exit 2 ;;
   esac
 done
