@@ -12,21 +12,28 @@ find_package(Python 3.7 COMPONENTS Interpreter Development.Module)
 if(Python_FOUND)
   set(PYBIND11_FINDPYTHON ON)
   find_package(pybind11 2.6 CONFIG QUIET)
+  # Installed under the prefix as CPython lays out site-packages (a virtual
+  # environment at the prefix imports it as it is; README: Python).
+  set(CHAMBERCAL_INSTALL_PYTHONDIR
+      "lib/python${Python_VERSION_MAJOR}.${Python_VERSION_MINOR}/site-packages"
+      CACHE STRING "Folder (relative to the prefix) the Python module is installed to")
 endif()
 
-# Installed under the prefix as CPython lays out site-packages (a virtual
-# environment at the prefix imports it as it is; README: Python).
-set(CHAMBERCAL_INSTALL_PYTHONDIR
-    "lib/python${Python_VERSION_MAJOR}.${Python_VERSION_MINOR}/site-packages"
-    CACHE STRING "Folder (relative to the prefix) the Python module is installed to")
-
+# Without pybind11, and under the sanitizers (an instrumented module cannot
+# be loaded into an uninstrumented Python: the sanitizer runtime must be the
+# first library of the process), the module is skipped.
 if(NOT pybind11_FOUND)
-  message(STATUS "pybind11 or the Python headers not found: the Python module is not built "
+  set(_skipped "pybind11 or the Python headers not found")
+  message(STATUS "${_skipped}: the Python module is not built "
                  "(Debian: apt-get install pybind11-dev python3-dev python3-numpy)")
+elseif(CHAMBERCAL_SANITIZE OR CHAMBERCAL_FUZZ)
+  set(_skipped "the Python module is not built with the sanitizers")
+endif()
+if(DEFINED _skipped)
   # The target the Makefile's install builds, doing nothing.
   add_custom_target(chambercal_python)
   if(CHAMBERCAL_BUILD_TESTS)
-    add_test(NAME python_test COMMAND sh -c "echo 'pybind11 not found: module not built'; exit 77")
+    add_test(NAME python_test COMMAND sh -c "echo '${_skipped}'; exit 77")
     set_tests_properties(python_test PROPERTIES SKIP_RETURN_CODE 77)
   endif()
   return()
