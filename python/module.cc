@@ -9,6 +9,7 @@
 
 #include <algorithm>
 #include <string>
+#include <vector>
 
 #include "core/artifacts.h"
 #include "core/error.h"
@@ -43,6 +44,28 @@ py::ssize_t SampleCount(const InArray& raw, const InArray& temp_c) {
   return raw.shape(0);
 }
 
+// An (N, *tail) array whose row i f(raw row i, temp_c[i], row i) fills, the
+// rows computed without the GIL.
+template <typename F>
+py::array_t<double> MapRows(const InArray& raw, const InArray& temp_c,
+                            const std::vector<py::ssize_t>& tail, const F& f) {
+  const py::ssize_t n = SampleCount(raw, temp_c);
+  std::vector<py::ssize_t> shape{n};
+  shape.insert(shape.end(), tail.begin(), tail.end());
+  py::array_t<double> out(shape);
+  const py::ssize_t stride = n == 0 ? 0 : out.size() / n;
+  const double* r = raw.data();
+  const double* t = temp_c.data();
+  double* o = out.mutable_data();
+  {
+    py::gil_scoped_release unlocked;
+    for (py::ssize_t i = 0; i < n; ++i) {
+      f(Eigen::Vector3d(r[3 * i], r[3 * i + 1], r[3 * i + 2]), t[i], o + i * stride);
+    }
+  }
+  return out;
+}
+
 // A model.json with the Compensator of thermal/compensator.h.
 class Model {
  public:
@@ -54,42 +77,20 @@ class Model {
   py::array_t<double> Apply(const InArray& raw, const InArray& temp_c,
                             const std::string& sensor) const {
     const Sensor s = ToSensor(sensor);
-    const py::ssize_t n = SampleCount(raw, temp_c);
-    py::array_t<double> out({n, py::ssize_t{3}});
-    const double* r = raw.data();
-    const double* t = temp_c.data();
-    double* o = out.mutable_data();
-    {
-      py::gil_scoped_release unlocked;
-      for (py::ssize_t i = 0; i < n; ++i) {
-        const Eigen::Vector3d c =
-            comp_.Apply(s, Eigen::Vector3d(r[3 * i], r[3 * i + 1], r[3 * i + 2]), t[i]);
-        for (int k = 0; k < 3; ++k) o[3 * i + k] = c[k];
-      }
-    }
-    return out;
+    return MapRows(raw, temp_c, {3}, [&](const Eigen::Vector3d& r, double t, double* o) {
+      Eigen::Map<Eigen::Vector3d> row(o);
+      row = comp_.Apply(s, r, t);
+    });
   }
 
   // Compensator::ApplyCovariance of every row: (N, 3, 3), SI units^2.
   py::array_t<double> ApplyCovariance(const InArray& raw, const InArray& temp_c,
                                       const std::string& sensor) const {
     const Sensor s = ToSensor(sensor);
-    const py::ssize_t n = SampleCount(raw, temp_c);
-    py::array_t<double> out({n, py::ssize_t{3}, py::ssize_t{3}});
-    const double* r = raw.data();
-    const double* t = temp_c.data();
-    double* o = out.mutable_data();
-    {
-      py::gil_scoped_release unlocked;
-      for (py::ssize_t i = 0; i < n; ++i) {
-        const Eigen::Matrix3d c =
-            comp_.ApplyCovariance(s, Eigen::Vector3d(r[3 * i], r[3 * i + 1], r[3 * i + 2]), t[i]);
-        for (int a = 0; a < 3; ++a) {
-          for (int b = 0; b < 3; ++b) o[9 * i + 3 * a + b] = c(a, b);
-        }
-      }
-    }
-    return out;
+    return MapRows(raw, temp_c, {3, 3}, [&](const Eigen::Vector3d& r, double t, double* o) {
+      Eigen::Map<Eigen::Matrix<double, 3, 3, Eigen::RowMajor>> row(o);
+      row = comp_.ApplyCovariance(s, r, t);
+    });
   }
 
   // True where temp_c is outside the model's validity range, i.e. where

@@ -96,6 +96,13 @@ class PythonModuleTest(unittest.TestCase):
             self.model.apply(raw, self.log["temp_c"][:-1], "accel")
         with self.assertRaises(ValueError):
             self.model.apply(raw, self.log["temp_c"], "magnetometer")
+        self.assertEqual(self.model.apply(np.zeros((0, 3)), np.zeros(0), "gyro").shape, (0, 3))
+        self.assertEqual(self.model.apply_covariance(raw[:2], self.log["temp_c"][:2], "gyro").shape,
+                         (2, 3, 3))
+        # Integer counts are converted, not refused.
+        np.testing.assert_array_equal(
+            self.model.apply(raw[:4].astype(np.int64), self.log["temp_c"][:4], "accel"),
+            self.model.apply(raw[:4], self.log["temp_c"][:4], "accel"))
 
     def test_plateaus_equal_the_json(self):
         got = chambercal.read_plateaus(self.path("plateaus.json"))
