@@ -3,6 +3,8 @@
 #   scripts/install-deps.sh           build + run (the demo)
 #   scripts/install-deps.sh --test    also what the test suite uses
 #   scripts/install-deps.sh --bench   also what the benchmarks compare against
+#   scripts/install-deps.sh --slurm   also a one-node Slurm (scripts/slurm_test.sh)
+# The Python module (python/) needs pybind11, the Python headers and numpy.
 set -euo pipefail
 
 packages=(
@@ -11,12 +13,14 @@ packages=(
   libopenimageio-dev openimageio-tools libcairo2-dev fonts-dejavu-core
   nlohmann-json3-dev libcli11-dev libfmt-dev zlib1g-dev libisal-dev libsqlite3-dev
   libgtest-dev libgmock-dev libbenchmark-dev
+  pybind11-dev python3-pybind11 python3-dev python3-numpy
 )
 for arg in "$@"; do
   case "$arg" in
     --test) packages+=(chromium python3) ;;
     --bench) packages+=(python3-pandas python3-numpy python3-scipy python3-matplotlib time) ;;
     --fuzz) packages+=(clang libclang-rt-14-dev) ;;
+    --slurm) packages+=(slurm-wlm munge) ;;
     *) echo "install-deps.sh: unknown option $arg" >&2; exit 2 ;;
   esac
 done
