@@ -14,6 +14,13 @@
 //   sweep_study [--trials N] [--seed S] [--mode known|reference-free]
 //               [--joint on|off] [--si] [--plateaus A,B,...] [--check]
 //               [--static-max-rate-dps X] [--variance-floor V]
+//               [--lever-arm-m X,Y,Z] [--fit-lever-arm auto|estimate|exclude|ignore]
+//
+// --lever-arm-m puts the simulated IMU at r [m] from the rate table's axis;
+// --fit-lever-arm is the fit's --lever-arm. The tables then also give the
+// RMS error over the Cramer-Rao bound's sigma per parameter and the lever
+// arm's RMS(error / reported sigma) per component. The bound uses the
+// pooled noise of each plateau's poses (the simulated unit's own noise).
 //
 // --check exits 1 when any parameter's reported / empirical is outside
 // [0.8, 1.25] (the +-20 % of an honest sigma). With N trials of P plateaus,
@@ -52,17 +59,24 @@ struct Args {
   // --variance-floor 0.0833 (one count, whatever the unit).
   double static_max_rate_dps = -1;
   double variance_floor = -1;
+  Eigen::Vector3d lever_arm_m = Eigen::Vector3d::Zero();
+  StaticFitOptions::LeverArm fit_lever_arm = StaticFitOptions::LeverArm::kAuto;
 };
 
 // Per-parameter sums over trials and plateaus.
 struct Sums {
   ParamVector z2 = ParamVector::Zero(), err2 = ParamVector::Zero(), var = ParamVector::Zero();
+  ParamVector crb = ParamVector::Zero();
   ParamVector n = ParamVector::Zero();
+  // Lever arm (accelerometer fits that estimated it): sum of (error / sigma)^2.
+  Eigen::Vector3d lever_z2 = Eigen::Vector3d::Zero();
+  int lever_fits = 0;
   long long residuals = 0, outliers = 0;
   int fits = 0, inconsistent = 0;  // the consistency gate
 };
 
-void Accumulate(const SensorFit& fit, const SensorParams& want, Sums* s) {
+void Accumulate(const SensorFit& fit, const SensorParams& want, const Eigen::Vector3d& lever_m,
+                Sums* s) {
   const ParamVector err = fit.params - want.ToVector();
   for (int i = 0; i < kNumParams; ++i) {
     const double var = fit.covariance(i, i);
@@ -70,7 +84,13 @@ void Accumulate(const SensorFit& fit, const SensorParams& want, Sums* s) {
     s->z2[i] += err[i] * err[i] / var;
     s->err2[i] += err[i] * err[i];
     s->var[i] += var;
+    s->crb[i] += fit.crb(i, i);
     s->n[i] += 1;
+  }
+  if (fit.lever_arm.use == LeverArmUse::kEstimated) {
+    const Eigen::Vector3d e = fit.lever_arm.r_m - lever_m;
+    s->lever_z2 += e.cwiseAbs2().cwiseQuotient(fit.lever_arm.covariance.diagonal());
+    ++s->lever_fits;
   }
   ++s->fits;
   s->inconsistent += fit.status == kStatusInconsistent ? 1 : 0;
@@ -102,22 +122,32 @@ void RunTrial(const Args& a, const SimulateOptions& base, const FitStageOptions&
       const Eigen::Matrix3d gauge = AccelGaugeFromPlatform(want[0]);
       for (auto& w : want) w = InFrame(w, gauge);
     }
-    for (int si = 0; si < 2; ++si) Accumulate(fit.plateaus[p].sensor[si], want[si], &(*sums)[si]);
+    for (int si = 0; si < 2; ++si) {
+      Accumulate(fit.plateaus[p].sensor[si], want[si], a.lever_arm_m, &(*sums)[si]);
+    }
   }
 }
 
 // Prints one sensor's table; returns the worst |log(reported / empirical)|.
 double PrintSensor(Sensor s, const Sums& st, double outlier_threshold) {
   std::printf("\n#### %s\n\n", SensorName(s));
-  std::printf("| parameter | fits | RMS(error / reported sigma) | reported / empirical |\n");
-  std::printf("|---|---|---|---|\n");
+  std::printf(
+      "| parameter | fits | RMS(error / reported sigma) | reported / empirical | RMS error / "
+      "CRB sigma |\n");
+  std::printf("|---|---|---|---|---|\n");
   double worst = 0;
   for (int i = 0; i < kNumParams; ++i) {
     if (st.n[i] == 0) continue;
     const double rms_z = std::sqrt(st.z2[i] / st.n[i]);
     const double ratio = std::sqrt(st.var[i] / st.err2[i]);
     worst = std::max(worst, std::abs(std::log(ratio)));
-    std::printf("| %s | %.0f | %.3f | %.3f |\n", ParamNames()[i], st.n[i], rms_z, ratio);
+    std::printf("| %s | %.0f | %.3f | %.3f | %.3f |\n", ParamNames()[i], st.n[i], rms_z, ratio,
+                std::sqrt(st.err2[i] / st.crb[i]));
+  }
+  if (st.lever_fits > 0) {
+    const Eigen::Vector3d z = (st.lever_z2 / st.lever_fits).cwiseSqrt();
+    std::printf("\nlever arm: %d fits estimated it; RMS(error / reported sigma) x %.3f y %.3f "
+                "z %.3f\n", st.lever_fits, z.x(), z.y(), z.z());
   }
   // A clean residual of d components exceeds the threshold t (in sigmas)
   // with P(chi2_d > d t^2), at most the two-sided normal tail at t (d = 1).
@@ -157,6 +187,17 @@ bool ParseArgs(int argc, char** argv, Args* a) {
       a->variance_floor = std::atof(argv[++i]);
     } else if (arg == "--si") {
       a->si = true;
+    } else if (arg == "--lever-arm-m" && i + 1 < argc) {
+      const std::vector<double> r = ParseList(argv[++i]);
+      if (r.size() != 3) return false;
+      a->lever_arm_m = Eigen::Vector3d(r[0], r[1], r[2]);
+    } else if (arg == "--fit-lever-arm" && i + 1 < argc) {
+      const std::string v = argv[++i];
+      using L = StaticFitOptions::LeverArm;
+      a->fit_lever_arm = v == "ignore" ? L::kIgnore
+                         : v == "exclude" ? L::kExclude
+                         : v == "estimate" ? L::kEstimate
+                                           : L::kAuto;
     } else if (arg == "--check") {
       a->check = true;
     } else {
@@ -176,7 +217,8 @@ int main(int argc, char** argv) {
     std::fprintf(stderr,
                  "usage: sweep_study [--trials N] [--seed S] [--mode known|reference-free] "
                  "[--joint on|off] [--si] [--plateaus A,B,...] [--check] "
-                 "[--static-max-rate-dps X] [--variance-floor V]\n");
+                 "[--static-max-rate-dps X] [--variance-floor V] [--lever-arm-m X,Y,Z] "
+                 "[--fit-lever-arm auto|estimate|exclude|ignore]\n");
     return 2;
   }
   SimulateOptions so;
@@ -184,6 +226,7 @@ int main(int argc, char** argv) {
   so.si_units = a.si;
   so.pose_column = !a.reference_free;
   so.chamber.setpoints_c = a.plateaus;
+  so.lever_arm_m = a.lever_arm_m;
   so.truth = UnitTruth(so);
 
   FitStageOptions fo;
@@ -191,11 +234,15 @@ int main(int argc, char** argv) {
                              : FitStageOptions::Mode::kKnownOrientation;
   fo.split = FitStageOptions::Split::kAll;
   fo.reference_free.joint = a.joint;
+  fo.estimator.lever_arm = a.fit_lever_arm;
   const SensorProfile profile = LoadProfile("adxl345_itg3200", DefaultProfilesDir());
   const std::array<double, 2> unit_per_si =
       a.si ? std::array<double, 2>{1.0, 1.0} : std::array<double, 2>{0.0, 0.0};
   SetFromProfile(profile, unit_per_si, so.rate_hz, 5, &fo);
   if (a.variance_floor >= 0) fo.variance_floor = {a.variance_floor, a.variance_floor};
+  // The Cramer-Rao bound from the plateaus' own (pooled) noise: the simulated
+  // unit's noise, not the profile's typical one.
+  fo.noise_sample_cov = {};
 
   char tmpl[] = "/tmp/sweep_study.XXXXXX";
   const char* dir = mkdtemp(tmpl);
