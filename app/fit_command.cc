@@ -97,10 +97,12 @@ void Run(const FitArgs& a) {
   }
   FitStageSummary summary;
   const FitArtifact fit = FitPlateaus(options, plateaus, &summary);
-  if (a.strict && summary.not_converged > 0) {
+  if (a.strict && summary.not_converged + summary.not_determined > 0) {
     throw Error(ErrorKind::kNumerical,
-                std::to_string(summary.not_converged) + " plateau fits did not converge",
-                "inspect the plateaus or drop --strict to record them as not converged");
+                std::to_string(summary.not_converged) + " plateau fits did not converge and " +
+                    std::to_string(summary.not_determined) + " are not determined by their poses",
+                "inspect the plateaus or drop --strict to record them as not converged / not "
+                "determined");
   }
   WriteFit(fit, a.output);
   PrintSummary(summary.BriefReport() + " (" + profile_note + ") -> " + a.output);
@@ -201,8 +203,9 @@ void AddFitCommand(CLI::App& app) {
                 "compare the analytic Jacobian with finite differences before each solve (the "
                 "summary counts mismatching entries)");
   cmd->add_flag("--strict", args->strict,
-                "fail (exit 5, no output) when any plateau fit does not converge; by default such "
-                "fits are written with converged=false and their status");
+                "fail (exit 5, no output) when any plateau fit does not converge or a sensor is not "
+                "determined by its poses; by default such fits are written with converged=false "
+                "and their status (not_determined: with the reason), the other sensor fitted");
   cmd->callback([args] { Run(*args); });
 }
 

@@ -669,6 +669,7 @@ void WriteSensorFit(JsonWriter& w, const SensorFit& f) {
         .Field("rms_cv_expected", f.rms_cv_expected);
   }
   if (f.lever_arm.use != LeverArmUse::kNone) WriteLeverArm(w.Key("lever_arm"), f.lever_arm);
+  if (!f.reason.empty()) w.Field("reason", f.reason);
   w.EndObject();
 }
 SensorFit ToSensorFit(const Json& j, const std::string& path) {
@@ -741,6 +742,7 @@ SensorFit ToSensorFit(const Json& j, const std::string& path) {
     f.rms_cv_expected = j.at("rms_cv_expected").get<double>();
   }
   if (j.contains("lever_arm")) f.lever_arm = ToLeverArm(j.at("lever_arm"), path);
+  if (j.contains("reason")) f.reason = j.at("reason").get<std::string>();
   return f;
 }
 }  // namespace

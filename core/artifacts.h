@@ -169,6 +169,10 @@ struct PoseDiscrepancy {
 // SensorFit::status of a converged fit whose chi-square is far above what
 // its noise allows (fit/consistency.h).
 inline constexpr const char* kStatusInconsistent = "inconsistent";
+// SensorFit::status of a sensor whose parameters the plateau's poses cannot
+// determine (converged = false, SensorFit::reason says why); the plateau's
+// other sensor is still fitted.
+inline constexpr const char* kStatusNotDetermined = "not_determined";
 
 // What a known-orientation accelerometer fit did with the centripetal
 // specific force w x (w x r) of its spinning poses (r: the sensor's offset
@@ -246,6 +250,8 @@ struct SensorFit {
   double chi2 = 0;
   double p_value = -1;
   std::vector<PoseDiscrepancy> worst_poses;
+  // Why the sensor is not_determined, and what to add (written only then).
+  std::string reason;
   // Known-orientation accelerometer with spinning poses (written only then).
   // When estimated, `covariance` and `crb` are the 12 parameters' marginal
   // ones (r a nuisance parameter) and dof counts r's 3 parameters.

@@ -58,7 +58,11 @@ void Record(const SensorFit& fit, Sensor sensor, const Plateau& plateau, int der
   sum->total_iterations += fit.iterations;
   sum->derivative_check_errors += std::max(0, derivative_errors);
   for (const PoseResidual& r : fit.residuals) sum->outlier_poses += r.outlier ? 1 : 0;
-  if (!fit.converged) {
+  if (fit.status == kStatusNotDetermined) {
+    ++sum->not_determined;
+    sum->warnings.push_back(PlateauText(plateau) + " " + SensorName(sensor) +
+                            ": not determined, " + fit.reason);
+  } else if (!fit.converged) {
     ++sum->not_converged;
     sum->warnings.push_back(PlateauText(plateau) + " " + SensorName(sensor) + ": solver " +
                             fit.status);
@@ -78,6 +82,16 @@ void Record(const SensorFit& fit, Sensor sensor, const Plateau& plateau, int der
                             ": derivative check found " + std::to_string(derivative_errors) +
                             " mismatching Jacobian entries");
   }
+}
+
+// The fit of a sensor the poses cannot determine (`e`: the estimator's
+// kNumerical error naming the parameters and the poses to add).
+SensorFit NotDetermined(const Error& e) {
+  SensorFit f;
+  f.status = kStatusNotDetermined;
+  f.converged = false;
+  f.reason = e.message() + (e.hint().empty() ? "" : " (" + e.hint() + ")");
+  return f;
 }
 
 }  // namespace
@@ -141,6 +155,7 @@ std::string FitStageSummary::BriefReport() const {
   std::ostringstream s;
   s << "fit (" << FitModeName(mode) << "): " << plateaus << " plateaus, " << fits
     << " sensor fits, " << not_converged << " not converged, ";
+  if (not_determined > 0) s << not_determined << " not determined, ";
   if (inconsistent > 0) s << inconsistent << " inconsistent, ";
   s << outlier_poses << " outlier residuals, "
     << total_iterations << " Ipopt iterations, " << seconds << " s";
@@ -250,7 +265,10 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
         r = FitReferenceFree(options.estimator, rf, ReferenceFreeDataOf(options, plateau, g, in.units),
                              options.nominal, options.noise_sample_cov);
       } catch (const Error& e) {
-        throw with_context(e);
+        if (e.kind() != ErrorKind::kNumerical) throw with_context(e);
+        // The reference-free sensors are fitted together (the gyroscope
+        // in the accelerometer's gauge): neither is determined.
+        for (SensorFit& f : r.fit) f = NotDetermined(e);
       }
       for (Sensor sensor : kSensors) {
         const int si = static_cast<int>(sensor);
@@ -287,7 +305,10 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
         try {
           r = FitStaticSensor(est, sensor, obs, options.nominal[si], options.noise_sample_cov[si]);
         } catch (const Error& e) {
-          throw with_context(e);
+          if (e.kind() != ErrorKind::kNumerical) throw with_context(e);
+          pf.sensor[si] = NotDetermined(e);
+          Record(pf.sensor[si], sensor, plateau, 0, &sum);
+          continue;
         }
         pf.sensor[si] = std::move(r.fit);
         CheckConsistency(options.consistency, est, r.poses, &pf.sensor[si]);
@@ -296,6 +317,12 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
     }
     out.plateaus.push_back(std::move(pf));
     ++sum.plateaus;
+  }
+  if (sum.not_determined == sum.fits) {
+    throw Error(ErrorKind::kNumerical,
+                "no sensor of any plateau is determined by its poses: " +
+                    out.plateaus.front().sensor[0].reason,
+                "see the plan's poses and the fit mode");
   }
   sum.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return out;

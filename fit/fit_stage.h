@@ -76,6 +76,9 @@ struct FitStageSummary {
   int plateaus = 0;
   int fits = 0;           // plateaus x sensors
   int not_converged = 0;  // fits whose solver status is not usable
+  // Fits whose poses cannot determine the sensor (status not_determined,
+  // SensorFit::reason); the plateau's other sensor is still fitted.
+  int not_determined = 0;
   int inconsistent = 0;   // converged fits that failed the consistency gate
   int total_iterations = 0;
   int outlier_poses = 0;            // pose residuals flagged as outliers, all fits
@@ -88,9 +91,13 @@ struct FitStageSummary {
   std::string BriefReport() const;
 };
 
-// Fits every plateau. Throws chambercal::Error for unobservable pose sets or
-// inconsistent input; a solver that does not converge is recorded in the
-// artifact (status, converged = false) and counted in the summary.
+// Fits every plateau. A sensor whose poses cannot determine it is recorded
+// as not_determined (converged = false, with the reason) and the other
+// sensor is still fitted (reference-free mode fits both together: both are
+// then not_determined); a solver that does not converge is recorded in the
+// artifact (status, converged = false). Both are counted in the summary.
+// Throws chambercal::Error for inconsistent input, and kNumerical when no
+// sensor of any plateau is determined.
 FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& plateaus,
                         FitStageSummary* summary);
 

@@ -128,9 +128,9 @@ TEST(FitStage, SetFromProfileUsesNominalsNoiseAndOffsets) {
 
 // A known-orientation plateau of the 27-pose plan with both sensors, in
 // `units` (the same numbers whatever the unit: only the labels differ).
-PlateausArtifact KnownPlateau(const std::array<std::string, 2>& units) {
+PlateausArtifact KnownPlateau(const std::array<std::string, 2>& units,
+                              const PosePlan& plan = DefaultPosePlan(100)) {
   std::mt19937_64 rng(testing::TestSeed(5));
-  const PosePlan plan = DefaultPosePlan(100);
   // Accelerometer noise 0.2 count: its variance is below one count's 1/12.
   const auto a = testing::ObservePoses(Accel(), plan, 0.2, 400, rng);
   PlateausArtifact in;
@@ -177,6 +177,36 @@ TEST(FitStage, DefaultTrainsEveryPoseAndCrossValidates) {
   const FitArtifact exact = FitPlateaus(no_floor, in, nullptr);
   EXPECT_EQ(si.plateaus[0].sensor[0].covariance, exact.plateaus[0].sensor[0].covariance);
   EXPECT_NE(a.covariance, exact.plateaus[0].sensor[0].covariance);  // counts: 1/12 binds
+}
+
+// A plan without spins determines the accelerometer but not the gyroscope
+// (every rate is zero): the accelerometer is still fitted and written, the
+// gyroscope marked not_determined with the reason. Without any determined
+// sensor the stage fails.
+TEST(FitStage, OneSensorNotDeterminedKeepsTheOther) {
+  PosePlan statics;
+  for (const Pose& p : DefaultPosePlan(100).poses) {
+    if (p.IsStatic()) statics.poses.push_back(p);
+  }
+  FitStageSummary sum;
+  const FitArtifact fit = FitPlateaus(FitStageOptions{}, KnownPlateau({"counts", "counts"}, statics), &sum);
+  const SensorFit& accel = fit.plateaus[0].sensor[0];
+  const SensorFit& gyro = fit.plateaus[0].sensor[1];
+  EXPECT_TRUE(accel.converged);
+  EXPECT_EQ(gyro.status, kStatusNotDetermined);
+  EXPECT_FALSE(gyro.converged);
+  EXPECT_NE(gyro.reason.find("k_x, k_y, k_z"), std::string::npos) << gyro.reason;
+  EXPECT_EQ(sum.not_determined, 1);
+  EXPECT_NE(sum.BriefReport().find("1 not determined"), std::string::npos) << sum.BriefReport();
+  const std::string text = FormatFit(fit);
+  EXPECT_EQ(FormatFit(ParseFit(text, "fit.json")), text);
+
+  PosePlan flat;  // three coplanar faces: neither sensor is determined
+  for (const Pose& p : statics.poses) {
+    if (p.up.z() == 0 && flat.poses.size() < 4) flat.poses.push_back(p);
+  }
+  EXPECT_THROW(FitPlateaus(FitStageOptions{}, KnownPlateau({"counts", "counts"}, flat), nullptr),
+               Error);
 }
 
 }  // namespace

@@ -215,13 +215,21 @@ int SolveStatic(const StaticFitOptions& options, Sensor sensor,
 // (output units), r_i = y_i - f_i(theta) the full fit's residual, C_i the
 // covariance of the pose mean and G_i = J_i Cov J_i^T that of the fitted
 // value; d_i's covariance under the model is C_i (I - C_i^-1 G_i)^-1. Both are
-// taken to SI through the linear part of the inverse model, inv(M).
+// taken to SI through the linear part of the inverse model, inv(M). Not
+// computed (rms_cv stays -1) when a training pose is indispensable.
 class LeaveOneOut {
  public:
   void Add(const Eigen::Matrix3d& inv_m, const Eigen::Matrix3d& c, const Eigen::Matrix3d& g,
            const Eigen::Vector3d& r) {
     const Eigen::Matrix3d c_inv = c.inverse();
-    const Eigen::Matrix3d b = (Eigen::Matrix3d::Identity() - g * c_inv).inverse();
+    // A pose the others cannot predict (leverage 1 along some direction: the
+    // only one that determines a parameter) has no leave-one-out error.
+    const Eigen::Matrix3d keep = Eigen::Matrix3d::Identity() - g * c_inv;
+    if (!(std::abs(keep.determinant()) > 1e-9)) {
+      undefined_ = true;
+      return;
+    }
+    const Eigen::Matrix3d b = keep.inverse();
     const Eigen::Matrix3d cov_d = c * (Eigen::Matrix3d::Identity() - c_inv * g).inverse();
     sum_sq_ += (inv_m * b * r).squaredNorm();
     expected_ += (inv_m * cov_d * inv_m.transpose()).trace();
@@ -230,7 +238,7 @@ class LeaveOneOut {
   // fit->rms_cv_si and rms_cv_expected_si (per-axis RMS) and, times to_unit,
   // rms_cv and rms_cv_expected.
   void Set(double to_unit, SensorFit* fit) const {
-    if (n_ == 0) return;
+    if (n_ == 0 || undefined_) return;
     fit->rms_cv_si = std::sqrt(sum_sq_ / (3.0 * n_));
     fit->rms_cv_expected_si = std::sqrt(expected_ / (3.0 * n_));
     fit->rms_cv = to_unit * fit->rms_cv_si;
@@ -240,6 +248,7 @@ class LeaveOneOut {
  private:
   double sum_sq_ = 0, expected_ = 0;
   int n_ = 0;
+  bool undefined_ = false;
 };
 
 // Per-pose residuals, their RMS and outliers at the estimate (the

@@ -248,6 +248,27 @@ TEST(StaticFit, LeaveOneOutErrorMatchesItsPrediction) {
   EXPECT_NEAR(sum_r / trials, 1.0, 0.35);
 }
 
+// Four training poses determine the 12 parameters exactly: each is
+// indispensable (leverage 1), so there is no leave-one-out error, and it is
+// not written (rather than a non-finite number).
+TEST(StaticFit, NoLeaveOneOutErrorWhenEveryPoseIsIndispensable) {
+  std::mt19937_64 rng(1);
+  PosePlan plan;
+  const Eigen::Vector3d ups[4] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}, {-1, 0, 0}};
+  for (int i = 0; i < 4; ++i) {
+    Pose p;
+    p.id = 2 * i;
+    p.up = ups[i];
+    plan.poses.push_back(p);
+  }
+  const auto obs = testing::ObservePoses(testing::ExampleAccel(), plan, 0.5, 100, rng);
+  const StaticFitResult r =
+      FitStaticSensor(StaticFitOptions{}, Sensor::kAccel, obs, std::nullopt, std::nullopt);
+  EXPECT_EQ(r.dof, 0);
+  EXPECT_EQ(r.fit.rms_cv_si, -1);
+  EXPECT_EQ(r.fit.rms_cv_expected_si, -1);
+}
+
 // The lever arm r of a rate table: without noise the fit recovers r and
 // the 12 parameters exactly, and the spinning poses carry no residual.
 TEST(StaticFit, LeverArmRecoveredExactly) {

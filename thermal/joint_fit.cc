@@ -378,33 +378,8 @@ class SensorRefinement {
       const Eigen::Matrix3d pooled = PooledCovariance(covs, n_samples);
       const auto found = inputs_.fit_of.find(p->index);
       const PlateauFit* pf = found != inputs_.fit_of.end() ? found->second : nullptr;
-      // Spinning accelerometer poses the plateau fit left out (lever arm).
-      const bool skip_spinning =
-          pf && pf->sensor[si_].lever_arm.use == LeverArmUse::kExcluded;
-      const size_t fitted = p->poses.size() - (skip_spinning ? static_cast<size_t>(
-                                                   pf->sensor[si_].lever_arm.spinning_poses)
-                                                             : 0);
-      if (training && (!pf || pf->sensor[si_].residuals.size() != fitted)) {
-        throw Error(ErrorKind::kInput,
-                    PlateauName(*p) + " of plateaus.json has no matching plateau fit in fit.json",
-                    "pass the fit.json made from this plateaus.json, or use all poses");
-      }
-      size_t k_fit = 0;  // index of the pose among those the plateau fit used
-      for (size_t k = 0; k < p->poses.size(); ++k) {
-        const PoseStats& ps = p->poses[k];
-        if (skip_spinning && Spinning(ps)) continue;
-        const size_t kf = k_fit++;
-        if (training && pf) {
-          const PoseResidual& res = pf->sensor[si_].residuals[kf];
-          if (res.pose != ps.pose) {
-            throw Error(ErrorKind::kInput,
-                        PlateauName(*p) + ": pose " + std::to_string(k) + " is id " +
-                            std::to_string(ps.pose) + " in plateaus.json but " +
-                            std::to_string(res.pose) + " in fit.json",
-                        "pass the fit.json made from this plateaus.json");
-          }
-          if (!res.train) continue;
-        }
+      for (const PoseStats* pp : PosesOf(*p, pf, training)) {
+        const PoseStats& ps = *pp;
         if (ps.n_samples < 1) continue;
         const Eigen::Matrix3d sample =
             options_.weighting == StaticFitOptions::Weighting::kPooled ? pooled : ps.cov[si_];
@@ -474,6 +449,39 @@ class SensorRefinement {
                   "reference-free mode for logs without pose ids");
     }
     return true;
+  }
+
+  // The poses of plateau p the refinement uses: with `training`, those the
+  // plateau fit `pf` trained on; never the spinning accelerometer poses the
+  // fit left out (lever arm). A sensor the plateau's poses did not determine
+  // on their own (not_determined) has no split: all its poses enter.
+  std::vector<const PoseStats*> PosesOf(const Plateau& p, const PlateauFit* pf,
+                                        bool training) const {
+    const SensorFit* f = pf ? &pf->sensor[si_] : nullptr;
+    const bool skip_spinning = f && f->lever_arm.use == LeverArmUse::kExcluded;
+    std::vector<const PoseStats*> fitted;
+    for (const PoseStats& ps : p.poses) {
+      if (!(skip_spinning && Spinning(ps))) fitted.push_back(&ps);
+    }
+    if (!training || (f && f->status == kStatusNotDetermined)) return fitted;
+    if (!f || f->residuals.size() != fitted.size()) {
+      throw Error(ErrorKind::kInput,
+                  PlateauName(p) + " of plateaus.json has no matching plateau fit in fit.json",
+                  "pass the fit.json made from this plateaus.json, or use all poses");
+    }
+    std::vector<const PoseStats*> out;
+    for (size_t k = 0; k < fitted.size(); ++k) {
+      const PoseResidual& res = f->residuals[k];
+      if (res.pose != fitted[k]->pose) {
+        throw Error(ErrorKind::kInput,
+                    PlateauName(p) + ": pose " + std::to_string(k) + " is id " +
+                        std::to_string(fitted[k]->pose) + " in plateaus.json but " +
+                        std::to_string(res.pose) + " in fit.json",
+                    "pass the fit.json made from this plateaus.json");
+      }
+      if (res.train) out.push_back(fitted[k]);
+    }
+    return out;
   }
 
   // A pose of the plan that turns (its accelerometer input has a centripetal
