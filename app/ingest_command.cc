@@ -24,6 +24,7 @@ struct IngestArgs {
   bool no_header = false;
   double latitude_deg = 0;
   bool no_saturation_check = false;
+  bool no_pose_check = false, no_clip_detect = false;
   bool no_motion = false;
   bool full_summary = false;
   double block_mib = 0.5;
@@ -83,6 +84,8 @@ void Run(IngestArgs& a) {
   ingest::ParseBadLines(a.bad_rows, &o.bad_rows);
   ApplyColumns(a);
   if (a.no_saturation_check) o.check_saturation = false;
+  if (a.no_pose_check) o.check_pose_labels = false;
+  if (a.no_clip_detect) o.detect_clipping = false;
   if (a.no_motion) o.keep_motion = false;
   o.block_bytes = static_cast<size_t>(a.block_mib * (1 << 20));
   if (o.profiles_dir.empty()) o.profiles_dir = DefaultProfilesDir();
@@ -176,6 +179,22 @@ void AddCheckOptions(CLI::App* cmd, IngestArgs& a) {
       ->capture_default_str();
   cmd->add_flag("--no-saturation-check", a.no_saturation_check,
                 "keep rows at the profile's output limits");
+  cmd->add_flag("--no-pose-check", a.no_pose_check,
+                "keep pose runs whose means do not match their plan pose under the profile's "
+                "nominal calibration (default: checked when a sensor profile is known)");
+  cmd->add_option("--pose-check-margin", o.pose_check_margin,
+                  "pose-label check: allowed difference = margin x the profile's sensitivity, "
+                  "offset and misalignment spreads (+ lever arm, + noise)")
+      ->capture_default_str();
+  cmd->add_option("--pose-check-lever-arm-m", o.pose_check_lever_arm_m,
+                  "pose-label check: largest distance of the IMU from the rate-table axis [m]")
+      ->capture_default_str();
+  cmd->add_flag("--no-clip-detect", a.no_clip_detect,
+                "keep pose runs with an axis sitting at the extreme of the log's range "
+                "(default: left out as clipped)");
+  cmd->add_option("--clip-min-s", o.clip_min_s,
+                  "clip detection: shortest stretch of samples at the extreme [s]")
+      ->capture_default_str();
   cmd->add_option("--min-run-s", o.min_run_s, "shortest settled run kept [s]")
       ->capture_default_str();
   cmd->add_option("--settle-s", o.settle_s, "rows rejected at the start of every run [s]")

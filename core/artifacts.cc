@@ -357,9 +357,104 @@ void ReadBadRows(const Json& s, IngestSummary* out) {
   }
 }
 
+// summary.excluded_poses, when there are any.
+void WriteExcludedPoses(JsonWriter& w, const IngestSummary& s) {
+  if (s.excluded_poses.empty()) return;
+  w.Key("excluded_poses").BeginArray();
+  for (const ExcludedPose& e : s.excluded_poses) {
+    w.BeginObject()
+        .Field("reason", PoseExclusionName(e.reason))
+        .Field("plateau", e.plateau)
+        .Field("pose", e.pose)
+        .Field("n_samples", e.n_samples)
+        .Field("t_start_s", e.t_start_s)
+        .Field("t_end_s", e.t_end_s);
+    if (e.reason == PoseExclusion::kPoseLabel) w.Field("best_match", e.best_match);
+    if (!e.clipped.empty()) {
+      w.Key("clipped").BeginArray();
+      for (const ClippedAxis& c : e.clipped) {
+        w.BeginObject().Field("axis", c.axis).Field("value", c.value).EndObject();
+      }
+      w.EndArray();
+    }
+    w.EndObject();
+  }
+  w.EndArray();
+}
+
+void ReadExcludedPoses(const Json& s, const std::string& path, IngestSummary* out) {
+  if (!s.contains("excluded_poses")) return;
+  for (const Json& ej : s.at("excluded_poses")) {
+    ExcludedPose e;
+    const std::string reason = ej.at("reason").get<std::string>();
+    if (!ParsePoseExclusion(reason, &e.reason)) {
+      ThrowInput({path, 0, 0}, "malformed artifact: excluded pose reason '" + reason + "'",
+                 "regenerate it with the stage that writes it");
+    }
+    e.plateau = GetInt<int>(ej.at("plateau"), "plateau");
+    e.pose = GetInt<int>(ej.at("pose"), "pose");
+    e.n_samples = GetInt<long long>(ej.at("n_samples"), "n_samples");
+    e.t_start_s = ej.at("t_start_s").get<double>();
+    e.t_end_s = ej.at("t_end_s").get<double>();
+    if (ej.contains("best_match")) e.best_match = GetInt<int>(ej.at("best_match"), "best_match");
+    if (ej.contains("clipped")) {
+      for (const Json& cj : ej.at("clipped")) {
+        e.clipped.push_back({cj.at("axis").get<std::string>(), cj.at("value").get<double>()});
+      }
+    }
+    out->excluded_poses.push_back(std::move(e));
+  }
+}
+
 }  // namespace
 
 // ---------------------------------------------------------------- plateaus
+const char* PoseExclusionName(PoseExclusion reason) {
+  return reason == PoseExclusion::kClipped ? "clipped" : "pose_label";
+}
+
+bool ParsePoseExclusion(const std::string& name, PoseExclusion* reason) {
+  for (PoseExclusion r : {PoseExclusion::kClipped, PoseExclusion::kPoseLabel}) {
+    if (name == PoseExclusionName(r)) {
+      *reason = r;
+      return true;
+    }
+  }
+  return false;
+}
+
+std::string ExcludedPoseText(const ExcludedPose& e) {
+  char when[64];
+  std::snprintf(when, sizeof(when), " (t %.1f-%.1f s)", e.t_start_s, e.t_end_s);
+  std::string s = "plateau " + std::to_string(e.plateau) + " pose " + std::to_string(e.pose) + when;
+  if (e.reason == PoseExclusion::kPoseLabel) {
+    return s + ": pose label, " +
+           (e.best_match == e.pose ? std::string("matches no plan pose")
+                                   : "matches pose " + std::to_string(e.best_match));
+  }
+  s += ": clipped";
+  for (size_t i = 0; i < e.clipped.size(); ++i) {
+    s += (i ? ", " : " ") + e.clipped[i].axis + " " + FormatDouble(e.clipped[i].value);
+  }
+  return s;
+}
+
+std::string ExcludedPosesText(const std::vector<ExcludedPose>& excluded, size_t max_listed) {
+  std::map<std::string, int> counts;
+  for (const ExcludedPose& e : excluded) ++counts[PoseExclusionName(e.reason)];
+  std::string by_reason, listed;
+  for (const auto& [k, v] : counts) {
+    by_reason += (by_reason.empty() ? "" : ", ") + k + " " + std::to_string(v);
+  }
+  for (size_t i = 0; i < excluded.size() && i < max_listed; ++i) {
+    listed += (i ? "; " : "") + ExcludedPoseText(excluded[i]);
+  }
+  if (excluded.size() > max_listed && max_listed > 0) listed += "; ...";
+  const std::string head = std::to_string(excluded.size()) +
+                           (excluded.size() == 1 ? " pose run (" : " pose runs (") + by_reason + ")";
+  return max_listed == 0 ? head : head + ": " + listed;
+}
+
 std::string BadRowsText(const std::map<std::string, long long>& counts,
                         const std::vector<BadRow>& listed) {
   long long total = 0;
@@ -396,6 +491,7 @@ std::string FormatPlateaus(const PlateausArtifact& a) {
   w.EndObject().Field("duration_s", a.summary.duration_s).Field("rate_hz", a.summary.rate_hz);
   if (!a.summary.notes.empty()) WriteStrings(w.Key("notes"), a.summary.notes);
   WriteBadRows(w, a.summary);
+  WriteExcludedPoses(w, a.summary);
   w.EndObject();
   WritePlan(w.Key("pose_plan"), a.plan);
   w.Key("plateaus").BeginArray();
@@ -478,6 +574,7 @@ PlateausArtifact ParsePlateaus(const std::string& text, const std::string& path)
     a.summary.rate_hz = s.at("rate_hz").get<double>();
     if (s.contains("notes")) a.summary.notes = s.at("notes").get<std::vector<std::string>>();
     ReadBadRows(s, &a.summary);
+    ReadExcludedPoses(s, path, &a.summary);
     a.plan = ToPlan(j.at("pose_plan"), path);
     for (const Json& pj : j.at("plateaus")) {
       Plateau p;

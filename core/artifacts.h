@@ -83,6 +83,46 @@ struct BadRow {
   std::string message;
 };
 
+// Why ingest left a settled pose run out of its plateau's poses (so out of
+// every fit); its rows are counted in IngestSummary::rejected under the
+// reason's text. Text: "clipped", "pose_label".
+//   kClipped   an axis sat at the extreme of the log's observed range
+//              (ingest::IngestOptions::detect_clipping);
+//   kPoseLabel its mean did not match its label's plan pose under the
+//              profile's nominal calibration (IngestOptions::check_pose_labels).
+enum class PoseExclusion { kClipped, kPoseLabel };
+const char* PoseExclusionName(PoseExclusion reason);
+bool ParsePoseExclusion(const std::string& name, PoseExclusion* reason);
+
+// One axis of a clipped run: the log column ("ax" .. "gz") and the value it
+// sat at (log units).
+struct ClippedAxis {
+  std::string axis;
+  double value = 0;
+};
+
+// A settled pose run left out (IngestSummary::excluded_poses).
+struct ExcludedPose {
+  PoseExclusion reason = PoseExclusion::kClipped;
+  int plateau = -1;  // the plateau it lay in (-1: a plateau left with no pose)
+  int pose = -1;     // its label
+  long long n_samples = 0;
+  double t_start_s = 0, t_end_s = 0;
+  // kPoseLabel: the plan pose whose nominal reading is nearest to its means
+  // (its own label when no pose is nearer: a log of another plan).
+  int best_match = -1;
+  // kClipped: the axes that sat at an extreme.
+  std::vector<ClippedAxis> clipped;
+};
+
+// One excluded run as text: "plateau 0 pose 8 (t 251.3-254.3 s): pose label,
+// matches pose 5" or "... clipped gx 28750, gy 28750".
+std::string ExcludedPoseText(const ExcludedPose& e);
+// The runs as one line: "3 pose runs (clipped 2, pose_label 1): <the first
+// max_listed by ExcludedPoseText, '; '-separated>[; ...]"; the part before
+// ':' alone when max_listed is 0.
+std::string ExcludedPosesText(const std::vector<ExcludedPose>& excluded, size_t max_listed = 5);
+
 struct IngestSummary {
   std::vector<std::string> files;
   long long rows_read = 0;            // data rows seen
@@ -101,6 +141,9 @@ struct IngestSummary {
   // ones in file order (at most 10).
   std::map<std::string, long long> bad_rows;
   std::vector<BadRow> bad_rows_listed;
+  // Appended (written only when non-empty): settled pose runs left out of
+  // the plateaus' poses, in time order.
+  std::vector<ExcludedPose> excluded_poses;
 };
 
 struct PlateausArtifact {

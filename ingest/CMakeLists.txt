@@ -7,6 +7,7 @@ add_library(chambercal_ingest
   ingest_inputs.cc
   log_reader.cc
   parse_block.cc
+  pose_checks.cc
   segmentation.cc
 )
 target_link_libraries(chambercal_ingest

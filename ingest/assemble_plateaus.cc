@@ -40,6 +40,15 @@ double Median(std::vector<double> v) {
                           "while moving");
 }
 
+// Every run inside a plateau was left out by the checks (CheckRuns).
+[[noreturn]] void ThrowAllExcluded(const std::string& log, const std::vector<ExcludedPose>& ex) {
+  ThrowInput({log, 0, 0},
+             "every settled pose run was left out (" + std::to_string(ex.size()) +
+                 (ex.empty() ? std::string(")") : "; the first: " + ExcludedPoseText(ex[0]) + ")"),
+             "check the pose plan and the sensor profile, or switch the checks off "
+             "(--no-pose-check, --no-clip-detect)");
+}
+
 // One span over the whole log.
 std::vector<PlateauSpan> WholeLog(const PassResults& res) {
   PlateauSpan s;
@@ -242,12 +251,18 @@ AssembledPlateaus AssemblePlateaus(const IngestOptions& o, const std::vector<std
   }
   if (r.detector && in->plan) MatchPoses(o, in, &runs);
 
-  // ---- plateaus
+  // ---- plateaus (without the runs the checks leave out)
+  std::vector<std::optional<ExcludedPose>> excluded = CheckRuns(o, *in, runs);
   std::vector<std::vector<const RunRecord*>> members(spans.size());
   std::vector<long long> run_index_in_plateau(runs.size(), -1);
   for (size_t i = 0; i < runs.size(); ++i) {
     if (run_plateau[i] < 0) {
       res->rejected[kOutsidePlateau] += runs[i].stats.n_samples;
+      continue;
+    }
+    if (excluded[i]) {
+      const bool clipped = excluded[i]->reason == PoseExclusion::kClipped;
+      res->rejected[clipped ? kClipped : kPoseLabel] += runs[i].stats.n_samples;
       continue;
     }
     auto& m = members[static_cast<size_t>(run_plateau[i])];
@@ -269,6 +284,12 @@ AssembledPlateaus AssemblePlateaus(const IngestOptions& o, const std::vector<std
     in->notes.push_back(std::to_string(empty_spans) +
                         " stable temperature periods without settled poses left out");
   }
+  for (size_t i = 0; i < runs.size(); ++i) {
+    if (run_plateau[i] < 0 || !excluded[i]) continue;
+    excluded[i]->plateau = plateau_of_span[static_cast<size_t>(run_plateau[i])];
+    out.excluded.push_back(std::move(*excluded[i]));
+  }
+  if (out.plateaus.empty()) ThrowAllExcluded(logs[0], out.excluded);
   std::vector<double> temps;
   for (const Plateau& p : out.plateaus) temps.push_back(p.temp_c);
   const std::vector<PlateauDirection> dirs = PlateauDirections(temps);

@@ -32,7 +32,8 @@ using namespace internal;  // the steps' shared types (ingest_internal.h)
 const char* internal::ReasonName(int r) {
   static const char* kNames[kNumReasons] = {
       "moving",    "saturated",       "temp_glitch",        "settling",
-      "short_run", "outside_plateau", "unmatched_timestamp"};
+      "short_run", "outside_plateau", "unmatched_timestamp", "clipped",
+      "pose_label"};
   return kNames[r];
 }
 
@@ -821,6 +822,7 @@ class Processor {
     double d[6];
     cur_.Add(row, temp, d);
     if (cur_.is_static) buf_.Add(row.t, d);
+    if (r_.clip_check) extremes_.Add(row.v, r_.quantum);
   }
 
   // ---- results
@@ -932,6 +934,7 @@ class Processor {
     cur_.t_first_row = t;
     cur_.is_static = detector_ || !plan_ || plan_kind_[pose] == 2;
     buf_.Clear();
+    extremes_ = RunExtremes{};
   }
 
   void CloseRun() {
@@ -950,6 +953,7 @@ class Processor {
     }
     RunRecord rec;
     rec.stats = c.Stats(r_.has_temp);
+    rec.extremes = extremes_;
     rec.temp_min = c.temp_min;
     rec.temp_max = c.temp_max;
     rec.is_static = c.is_static;
@@ -1024,6 +1028,7 @@ class Processor {
   RunAcc cur_;
   long long skipped_before_ = 0;  // skipped lines since the last row
   AllanBuffer buf_;
+  RunExtremes extremes_;  // of the open run (IngestOptions::detect_clipping)
   VisitTracker run_visits_;
   std::vector<RunRecord> runs_;
   bool last_closed_stored_ = false;
@@ -1322,6 +1327,7 @@ PlateausArtifact BuildArtifact(const IngestOptions& o, const std::vector<std::st
     }
   }
   a.summary.bad_rows_listed = bad.listed();
+  a.summary.excluded_poses = plateaus->excluded;
 
   // Accounting must close: every row is used or rejected for a reason.
   long long rej_total = 0;
@@ -1368,6 +1374,9 @@ IngestStageSummary Summarize(const PlateausArtifact& a, const ResolvedInputs& in
   s.notes = a.summary.notes;
   s.bad_rows = a.summary.bad_rows;
   s.bad_rows_listed = a.summary.bad_rows_listed;
+  s.excluded_poses = a.summary.excluded_poses;
+  s.pose_check = in.r.pose_check_state;
+  s.clip_check = in.r.clip_check_state;
   s.warnings = passes.bad_rows().cut_notes();
   s.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_begin).count();
   s.mb_per_s = s.seconds > 0 ? static_cast<double>(s.bytes) * s.passes / 1e6 / s.seconds : 0;
@@ -1408,6 +1417,7 @@ std::string IngestStageSummary::BriefReport() const {
   }
   if (time_gaps > 0) s += "; " + std::to_string(time_gaps) + " time gaps";
   if (!bad_rows.empty()) s += "; bad lines: " + BadRowsText(bad_rows, bad_rows_listed);
+  if (!excluded_poses.empty()) s += "; left out: " + ExcludedPosesText(excluded_poses);
   s += "; " + Human(static_cast<double>(bytes)) + "B in " + Fixed(seconds, 2) + " s (" +
        Fixed(mb_per_s, 0) + " MB/s)";
   return s;
@@ -1442,6 +1452,11 @@ std::string IngestStageSummary::FullReport() const {
   for (const BadRow& b : bad_rows_listed) {
     s << "  bad line        " << b.file << ":" << b.line << ":" << b.column << ": " << b.reason
       << ": " << b.message << "\n";
+  }
+  s << "  pose-label check " << pose_check << "\n";
+  s << "  clip detection  " << clip_check << "\n";
+  for (const ExcludedPose& e : excluded_poses) {
+    s << "  left out        " << ExcludedPoseText(e) << "\n";
   }
   for (const auto& n : notes) s << "  note            " << n << "\n";
   return s.str();

@@ -125,6 +125,55 @@ struct IngestOptions {
   // the count and the first bad line.
   long long max_bad_rows = 1000;
 
+  // ---- pose-label check (a pose column and a plan)
+  // Each settled run's accelerometer and gyroscope means, converted to SI
+  // under the profile's nominal calibration (counts: (mean - zero_counts) /
+  // sensitivity; SI-like units: through the unit), are compared per axis
+  // with its plan pose's input u (g up; the rate). Within its typical
+  // spreads a part reads (1 + e) u_k + b_k + m . u with |e| <= the profile's
+  // sensitivity_tolerance, |b_k| <= zero_offset_si and |m| <=
+  // sin(pose_check_misalignment_deg) (mounting on the fixture), so an axis
+  // may differ by
+  //   tol_k = pose_check_margin (sens_tol |u_k| + zero_offset_si
+  //           + sin(misalignment) |u|) + lever + pose_check_sigmas sigma_k
+  // with lever = |omega|^2 pose_check_lever_arm_m for the accelerometer of a
+  // spinning pose (|omega x (omega x r)| <= |omega|^2 |r|) and sigma_k the
+  // standard deviation of the mean (sqrt(cov_kk / n), white noise). The
+  // margin covers that "typical" spreads are not maxima and that offsets and
+  // sensitivities drift over the chamber's range. A run off by more on any
+  // axis (a fixture that ran the plan out of step, a log of another plan) is
+  // left out ("pose_label"), named with the plan pose nearest to its means
+  // (least sum of (difference / tol)^2 over both sensors). On when a sensor
+  // profile is known; without one the check is off (said in the summary).
+  bool check_pose_labels = true;
+  double pose_check_margin = 3;
+  double pose_check_misalignment_deg = 2;
+  double pose_check_lever_arm_m = 0.1;
+  double pose_check_sigmas = 6;
+
+  // ---- clipping found from the data (every settled run)
+  // A run is clipped on an axis when its maximum (minimum) there equals the
+  // highest (lowest) value of that axis over all settled runs of the log and
+  // either (a) it sits at that value (the same code: within half a quantum)
+  // for at least clip_min_s [s] of consecutive samples (and at least
+  // clip_min_samples), or (b) its variance is at most quantum^2 / 4
+  // (collapsed to the quantisation floor: it alternates between two adjacent
+  // codes at most) with its mean within one quantum of the value. The quantum
+  // is one count for count logs, the profile's nominal LSB in SI-like units,
+  // else 0 (the same value exactly). An axis whose whole log spans at most
+  // one quantum is not judged (a dead or constant channel). Such runs are
+  // left out ("clipped") and named with the axes and values. With Gaussian
+  // noise of sigma per sample no code holds more than q / (sigma sqrt(2 pi))
+  // of the samples, so (a) fires on clean data with probability at most
+  // n (q / (sigma sqrt(2 pi)))^L (L the stretch), and (b) needs the sample
+  // variance at a fraction of its expectation sigma^2 + q^2 / 12: both are
+  // negligible for sigma >= 0.7 q (true of the profiles' parts at their
+  // rates). A quieter axis at the top of its range looks clipped; a run only
+  // partly clipped (its mean within ~2 sigma of the clip level) is not found.
+  bool detect_clipping = true;
+  double clip_min_s = 1.0;
+  long long clip_min_samples = 20;
+
   // ---- pose runs
   // Runs shorter than min_run_s [s] or min_run_samples are rejected
   // ("short_run").
@@ -235,6 +284,10 @@ struct IngestStageSummary {
   // per reason, and the first ones.
   std::map<std::string, long long> bad_rows;
   std::vector<BadRow> bad_rows_listed;
+  // Pose runs left out (PlateausArtifact::summary.excluded_poses), and
+  // whether each check ran ("on", or "off (" why ")").
+  std::vector<ExcludedPose> excluded_poses;
+  std::string pose_check, clip_check;
   // What the caller should show beside the one-line report (a last line
   // cut short and dropped); also among the notes.
   std::vector<std::string> warnings;

@@ -328,6 +328,7 @@ ResolvedInputs ResolveInputs(const IngestOptions& o, const std::vector<std::stri
   ResolveSaturation(o, &in);
   ResolveTurnRate(o, &in);
   ResolveRate(o, logs, &in);
+  ResolveChecks(o, &in);
   if (in.plan && !in.r.has_pose && !in.r.detector) {
     in.notes.push_back("pose plan given but not used");
   }

@@ -6,6 +6,7 @@
 //   the artifact and the summary (ingest.cc)
 #pragma once
 
+#include <algorithm>
 #include <array>
 #include <map>
 #include <optional>
@@ -31,6 +32,8 @@ enum Reason : int {
   kShortRun,
   kOutsidePlateau,
   kUnmatched,
+  kClipped,    // whole runs (ExcludedPose)
+  kPoseLabel,  // whole runs (ExcludedPose)
   kNumReasons
 };
 const char* ReasonName(int r);
@@ -54,6 +57,12 @@ struct Resolved {
   double gravity = kStandardGravity;
   GravitySource gravity_from = GravitySource::kStandard;
   std::string gravity_source;  // for the summary
+  // IngestOptions::check_pose_labels / detect_clipping as resolved (off
+  // without what they need; the summary says why), and the output quantum
+  // per axis (clipping: 1 for counts, the nominal LSB, else 0).
+  bool pose_check = false, clip_check = false;
+  std::string pose_check_state = "off", clip_check_state = "off";
+  std::array<double, 6> quantum{};
 };
 
 // Everything known before the first row: the plan, each log's column
@@ -104,9 +113,46 @@ class BadRowTally {
 // The reader options of a log with `mapping`.
 LogReaderOptions ReaderOptions(const IngestOptions& o, const ColumnMapping& mapping);
 
+// Per axis of one run (IngestOptions::detect_clipping): its highest and
+// lowest value and the longest stretch of consecutive samples at each (the
+// same code: within half a quantum). A new extreme restarts the count.
+struct RunExtremes {
+  std::array<double, 6> hi{}, lo{};
+  std::array<long long, 6> hi_run{}, lo_run{}, hi_best{}, lo_best{};
+  bool any = false;
+
+  void Add(const std::array<double, 6>& v, const std::array<double, 6>& quantum) {
+    if (!any) {
+      hi = lo = v;
+      hi_run = lo_run = hi_best = lo_best = {1, 1, 1, 1, 1, 1};
+      any = true;
+      return;
+    }
+    for (int i = 0; i < 6; ++i) {
+      Side(v[i], quantum[i], &hi[i], &hi_run[i], &hi_best[i], 1);
+      Side(v[i], quantum[i], &lo[i], &lo_run[i], &lo_best[i], -1);
+    }
+  }
+
+ private:
+  // sign +1: the highest value; -1: the lowest.
+  static void Side(double x, double q, double* ext, long long* run, long long* best, int sign) {
+    const double d = sign * (x - *ext);
+    if (d > 0) {
+      *ext = x;
+      *run = *best = 1;
+    } else if (d >= -q / 2) {
+      *best = std::max(*best, ++*run);
+    } else {
+      *run = 0;
+    }
+  }
+};
+
 // A closed settled run (pose run or static interval).
 struct RunRecord {
   PoseStats stats;
+  RunExtremes extremes;
   double temp_min = 0, temp_max = 0;
   bool is_static = false;
   std::optional<NoiseStats> noise;
@@ -145,6 +191,7 @@ struct AssembledPlateaus {
   int noise_plateaus = 0;
   long long noise_rows = 0, noise_rows_labelled_moving = 0;
   bool ramp_bins = false;  // continuous-ramp mode grouped the runs
+  std::vector<ExcludedPose> excluded;  // runs left out by CheckRuns, time order
 };
 
 // Groups the runs into plateaus (by the trace's stable spans, or ramp bins),
@@ -154,6 +201,16 @@ struct AssembledPlateaus {
 // there is no run or no plateau.
 AssembledPlateaus AssemblePlateaus(const IngestOptions& o, const std::vector<std::string>& logs,
                                    ResolvedInputs* in, PassResults* res);
+
+// The runs ingest leaves out (pose_checks.cc): clipped runs
+// (IngestOptions::detect_clipping) and runs whose means do not match their
+// label (check_pose_labels), one entry per run index (nullopt: kept).
+// Plateau indices are left for the caller.
+std::vector<std::optional<ExcludedPose>> CheckRuns(const IngestOptions& o,
+                                                   const ResolvedInputs& in,
+                                                   const std::vector<RunRecord>& runs);
+// Resolves Resolved::pose_check, clip_check and quantum (pose_checks.cc).
+void ResolveChecks(const IngestOptions& o, ResolvedInputs* in);
 
 // ---- small helpers shared by the steps
 // The metadata value of `key`, or nullptr when absent or empty.

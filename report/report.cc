@@ -152,6 +152,19 @@ std::string BadRowsCell(const PlateausArtifact& p) {
   return s;
 }
 
+// The pose runs ingest left out (clipped, pose label): a count row and one
+// row per run (shown only when there are any).
+void AddExcludedPoseRows(const PlateausArtifact& p, Table* t) {
+  const std::vector<ExcludedPose>& ex = p.summary.excluded_poses;
+  if (ex.empty()) return;
+  t->rows.push_back({C("Poses left out", CellClass::kStrong), C(ExcludedPosesText(ex, 0))});
+  for (const ExcludedPose& e : ex) {
+    t->rows.push_back({C("Left out: " + std::string(PoseExclusionName(e.reason)),
+                         CellClass::kStrong),
+                       C(ExcludedPoseText(e))});
+  }
+}
+
 Table ConditionsTable(const ReportOptions& o, const PlateausArtifact& p, const FitArtifact& f,
                       const ThermalModel& m, const SensorProfile* profile) {
   Table t;
@@ -218,6 +231,7 @@ Table ConditionsTable(const ReportOptions& o, const PlateausArtifact& p, const F
   }
   if (p.summary.rejected.empty()) row("Rejected", "none");
   if (!p.summary.bad_rows.empty()) row("Bad log lines", BadRowsCell(p));
+  AddExcludedPoseRows(p, &t);
   row("Local gravity", FormatCompact(p.gravity_mps2, 7) + " m/s²");
   for (const auto& file : p.summary.files) row("Log file", file);
   if (!o.plateaus_path.empty()) row("Plateaus artifact", o.plateaus_path);

@@ -31,6 +31,12 @@ chambercal_add_test(consistency_gate_test
   LIBS chambercal_core)
 target_include_directories(consistency_gate_test PRIVATE ${PROJECT_SOURCE_DIR})
 add_dependencies(consistency_gate_test chambercal)
+# Ingest's checks (clipping, pose labels) on simulated sweeps.
+chambercal_add_test(ingest_checks_test
+  SOURCES ingest_checks_test.cc
+  LIBS chambercal_core)
+target_include_directories(ingest_checks_test PRIVATE ${PROJECT_SOURCE_DIR})
+add_dependencies(ingest_checks_test chambercal)
 
 # The installed tree on its own (tests/install_test.sh): the binary finds its
 # profiles and PNG module without environment variables, and examples/consumer

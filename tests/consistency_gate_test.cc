@@ -27,8 +27,10 @@ using testing::CommandResult;
 using testing::RunChambercal;
 using testing::TempDir;
 
-// simulate (with `effect` flags) -> ingest -> fit in `tmp`; returns fit.json.
-FitArtifact SimulateAndFit(const TempDir& tmp, const std::string& effect, int seed = 5) {
+// simulate (with `effect` flags) -> ingest (with `ingest_flags`) -> fit in
+// `tmp`; returns fit.json.
+FitArtifact SimulateAndFit(const TempDir& tmp, const std::string& effect,
+                           const std::string& ingest_flags = "", int seed = 5) {
   const std::string d = tmp.path().string();
   const CommandResult sim =
       RunChambercal("simulate --seed " + std::to_string(seed) +
@@ -36,7 +38,8 @@ FitArtifact SimulateAndFit(const TempDir& tmp, const std::string& effect, int se
                     " -o " + d + "/sim");
   EXPECT_EQ(sim.exit_code, 0) << sim.err;
   const CommandResult ingest = RunChambercal("ingest " + d + "/sim/log.csv --plan " + d +
-                                             "/sim/plan.csv -o " + d + "/plateaus.json");
+                                             "/sim/plan.csv " + ingest_flags + " -o " + d +
+                                             "/plateaus.json");
   EXPECT_EQ(ingest.exit_code, 0) << ingest.err;
   // The paper's split: the derivations below count its 14 training poses.
   const CommandResult fit =
@@ -122,10 +125,12 @@ TEST(ConsistencyGate, GSensitivityTripsTheGyroscope) {
 // per axis) are not clipped. Poses 6 (+x spin), 20 and 22 (x, y and x, z
 // edges) and the zero-rate poses over-determine the x axis' 4 parameters;
 // the clipped pose is > 700 counts (3000 sigma of 0.22 counts) off any line
-// through the others. The worst pose named must be a clipped one.
+// through the others. The worst pose named must be a clipped one. Ingest's
+// clip detection, which leaves those poses out, is switched off.
 TEST(ConsistencyGate, ClippingTripsTheGyroscopeAndNamesTheClippedPose) {
   TempDir tmp;
-  const FitArtifact fit = SimulateAndFit(tmp, "--rate-table-dps 2100 --gyro-clip-counts 28750");
+  const FitArtifact fit =
+      SimulateAndFit(tmp, "--rate-table-dps 2100 --gyro-clip-counts 28750", "--no-clip-detect");
   const SensorFit& g = Of(fit, Sensor::kGyro);
   EXPECT_EQ(g.status, kStatusInconsistent);
   ASSERT_FALSE(g.worst_poses.empty());
@@ -138,10 +143,11 @@ TEST(ConsistencyGate, ClippingTripsTheGyroscopeAndNamesTheClippedPose) {
 // accelerometer mean is off by |g (-z - y)| = 362 counts, the gyroscope's by
 // 100 deg/s = 1437 counts, from a second run labelled 8 (a training pose):
 // the two runs of pose 8 have the same input, so |P delta|^2 >= (362 /
-// 0.039)^2 / 2 ~ 4e7.
+// 0.039)^2 / 2 ~ 4e7. Ingest's pose-label check, which leaves the run out,
+// is switched off.
 TEST(ConsistencyGate, MislabelledPoseTripsBothSensors) {
   TempDir tmp;
-  const FitArtifact fit = SimulateAndFit(tmp, "--mislabel 0,5,8");
+  const FitArtifact fit = SimulateAndFit(tmp, "--mislabel 0,5,8", "--no-pose-check");
   for (Sensor s : kSensors) {
     EXPECT_EQ(Of(fit, s).status, kStatusInconsistent) << SensorName(s);
     ASSERT_FALSE(Of(fit, s).worst_poses.empty());

@@ -1,0 +1,164 @@
+// Ingest's checks of the settled runs through the command line: a
+// mislabelled pose and clipped rate poses are left out and named; clean
+// sweeps lose nothing; the off-switches restore the runs.
+//
+// Sweeps come from `chambercal simulate` (ADXL345 + ITG-3200, the default
+// 27-pose plan, 100 Hz, 4 s holds: about 350 samples a run).
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <string>
+
+#include "core/artifacts.h"
+#include "tests/test_util.h"
+
+namespace chambercal {
+namespace {
+
+using testing::CommandResult;
+using testing::RunChambercal;
+using testing::TempDir;
+
+// simulate (with `sim` flags) and ingest (with `ingest` flags) in `tmp`.
+PlateausArtifact SimulateAndIngest(const TempDir& tmp, const std::string& sim,
+                                   const std::string& ingest, int seed) {
+  const std::string d = tmp.path().string();
+  const CommandResult s =
+      RunChambercal("simulate --seed " + std::to_string(seed) +
+                    " --settle-c-per-min 0.005 --noise-interval-s 20 " + sim + " -o " + d + "/sim");
+  EXPECT_EQ(s.exit_code, 0) << s.err;
+  const CommandResult i = RunChambercal("ingest " + d + "/sim/log.csv --plan " + d +
+                                        "/sim/plan.csv " + ingest + " -o " + d + "/plateaus.json");
+  EXPECT_EQ(i.exit_code, 0) << i.err;
+  return ReadPlateaus(tmp.File("plateaus.json"));
+}
+
+int CountPose(const Plateau& p, int pose) {
+  int n = 0;
+  for (const PoseStats& st : p.poses) n += st.pose == pose;
+  return n;
+}
+
+// Pose 5 (-z up, at rest) written as pose 8 (+y up, 100 deg/s) in the one
+// plateau. Its accelerometer mean is g (-z) where pose 8 has g (+y): 9.8
+// m/s^2 off on y and z, against a tolerance there of 3 (0.7845 + 0.34) +
+// 3.05 x 0.1 (lever arm at 100 deg/s) + 6 sigma (0.015) = 3.7 m/s^2 on z and
+// 3 (0.1 x 9.8 + 0.7845 + 0.34) + 0.3 = 6.6 m/s^2 on y: off by 6 m/s^2,
+// 2500 sigma of the mean, so found whatever the noise. Its best match:
+// pose 5 reads g (-z) and zero rate within the unit's spreads (< 1.5 m/s^2,
+// 0.16 rad/s: ClearSweepsLoseNoPose), a score below 3 (0.45^2 per axis at
+// most); every other pose differs by 9.8 m/s^2 (another up vector) or by
+// 100 deg/s on an axis with a tolerance of 3 (0.698 + 0.06 x 1.75 + 0.06)
+// = 2.6 rad/s (the spin about -z, pose 11): a score of at least 3 +
+// (1.75 - 0.26)^2 / 2.6^2 > 3.3, so pose 5 is named.
+TEST(IngestChecks, MislabelledPoseIsLeftOutAndNamed) {
+  TempDir tmp;
+  const PlateausArtifact a = SimulateAndIngest(tmp, "--plateaus=25 --mislabel 0,5,8", "", 5);
+  ASSERT_EQ(a.plateaus.size(), 1u);
+  ASSERT_EQ(a.summary.excluded_poses.size(), 1u);
+  const ExcludedPose& e = a.summary.excluded_poses[0];
+  EXPECT_EQ(e.reason, PoseExclusion::kPoseLabel);
+  EXPECT_EQ(e.plateau, 0);
+  EXPECT_EQ(e.pose, 8);
+  EXPECT_EQ(e.best_match, 5);
+  EXPECT_EQ(a.summary.rejected.at("pose_label"), e.n_samples);
+  // The hold of pose 8 the plan made stays; the mislabelled one is gone.
+  EXPECT_EQ(CountPose(a.plateaus[0], 8), 1);
+  for (const PoseStats& st : a.plateaus[0].poses) {
+    if (st.pose == 8) EXPECT_NE(st.t_start_s, e.t_start_s);
+  }
+  EXPECT_GE(e.t_start_s, a.plateaus[0].t_start_s);
+  EXPECT_LE(e.t_end_s, a.plateaus[0].t_end_s);
+
+  // Switched off: the run is a pose of the plateau again, as before the check.
+  TempDir off;
+  const PlateausArtifact b =
+      SimulateAndIngest(off, "--plateaus=25 --mislabel 0,5,8", "--no-pose-check", 5);
+  EXPECT_TRUE(b.summary.excluded_poses.empty());
+  EXPECT_EQ(b.summary.rejected.count("pose_label"), 0u);
+  ASSERT_EQ(b.plateaus.size(), 1u);
+  EXPECT_EQ(CountPose(b.plateaus[0], 8), 2);
+  EXPECT_EQ(b.plateaus[0].poses.size(), a.plateaus[0].poses.size() + 1);
+}
+
+// Clean sweeps at -20, 25 and 60 degC: no run is left out, for any seed.
+// Pose labels: within the simulated chip's spreads (datasets/unit_model.h,
+// |dT| <= 45 degC from 25) an accelerometer axis reads its input within
+// 1.54 % x g + 119 mg + 2 x 0.0092 rad x g = 1.50 m/s^2, the gyroscope
+// within 3.9 % x 1.75 + 0.158 + 0.032 = 0.26 rad/s at 100 deg/s, against
+// tolerances of at least 3 (0.7845 + 0.34) = 3.4 m/s^2 and 3 x 0.698 = 2.1
+// rad/s: the 1.9 m/s^2 left is 780 sigma of a pose mean (0.042 m/s^2 /
+// sqrt(300)), so a false flag has probability far below 1e-100.
+// Clipping: per sample sigma >= 0.74 counts (accelerometer x, y), so no
+// code holds more than 1 / (0.74 sqrt(2 pi)) = 0.54 of the samples; a run of
+// n <= 400 sits at one for the 100 samples (1 s) of criterion (a) with
+// probability <= 400 x 0.54^100 = 2e-24, and its variance (expectation >=
+// 0.74^2 + 1/12 = 0.63) falls to 1/4 (criterion (b)) with probability <=
+// (0.4 e^0.6)^((n-1)/2) = 3e-21 for n >= 300 (chi-square Chernoff bound).
+// Over 81 runs x 6 axes x 2 sides the total is below 1e-17.
+TEST(IngestChecks, CleanSweepsLoseNoPose) {
+  for (int seed : {3, 11}) {
+    TempDir tmp;
+    const PlateausArtifact a = SimulateAndIngest(tmp, "--plateaus=-20,25,60", "", seed);
+    ASSERT_EQ(a.plateaus.size(), 3u) << "seed " << seed;
+    EXPECT_TRUE(a.summary.excluded_poses.empty())
+        << "seed " << seed << ": " << ExcludedPosesText(a.summary.excluded_poses);
+    EXPECT_EQ(a.summary.rejected.count("clipped"), 0u);
+    EXPECT_EQ(a.summary.rejected.count("pose_label"), 0u);
+    for (const Plateau& p : a.plateaus) EXPECT_EQ(p.poses.size(), 27u) << "seed " << seed;
+  }
+}
+
+// Face spins at 2100 deg/s clip at +-28750 counts (inside the 16-bit
+// register, so no row is saturated): 14.375 x 2100 x (1 - 0.02) - 5 x 14.375
+// = 29500 counts > 28750 + 170 sigma (4.3 counts), so every sample of poses
+// 6-11 reads the clip value, on their spin axis; the edge spins (1485 deg/s
+// per axis, < 22000 counts) do not clip. The six face spins are left out,
+// each named with its axis and value. The fit of the other 21 (all of them
+// training poses: 3 x 21 - 12 = 51 dof) is the correct model: its gate
+// passes with probability 1 - 1e-6 and k_z, determined by the four edge spins
+// with a z component, lies within 5 reported sigma of the truth with
+// probability 1 - 6e-7.
+TEST(IngestChecks, ClippedPosesAreLeftOutAndTheFitIsConsistent) {
+  TempDir tmp;
+  const PlateausArtifact a =
+      SimulateAndIngest(tmp, "--plateaus=25 --rate-table-dps 2100 --gyro-clip-counts 28750", "", 5);
+  ASSERT_EQ(a.plateaus.size(), 1u);
+  ASSERT_EQ(a.summary.excluded_poses.size(), 6u) << ExcludedPosesText(a.summary.excluded_poses);
+  long long rows = 0;
+  for (const ExcludedPose& e : a.summary.excluded_poses) {
+    EXPECT_EQ(e.reason, PoseExclusion::kClipped);
+    EXPECT_EQ(e.plateau, 0);
+    EXPECT_TRUE(e.pose >= 6 && e.pose <= 11) << ExcludedPoseText(e);
+    ASSERT_EQ(e.clipped.size(), 1u) << ExcludedPoseText(e);
+    EXPECT_EQ(e.clipped[0].axis[0], 'g') << ExcludedPoseText(e);
+    EXPECT_EQ(std::abs(e.clipped[0].value), 28750) << ExcludedPoseText(e);
+    rows += e.n_samples;
+  }
+  EXPECT_EQ(a.summary.rejected.at("clipped"), rows);
+  EXPECT_EQ(a.plateaus[0].poses.size(), 21u);
+
+  const std::string d = tmp.path().string();
+  const CommandResult fit =
+      RunChambercal("fit " + d + "/plateaus.json -o " + d + "/fit.json");
+  ASSERT_EQ(fit.exit_code, 0) << fit.err;
+  const SensorFit& g = ReadFit(tmp.File("fit.json")).plateaus.at(0).sensor[1];
+  EXPECT_EQ(g.status, "converged") << ConsistencyText(g);
+  EXPECT_GE(g.p_value, 1e-6);
+  const TruthArtifact truth = ReadTruth(tmp.File("sim/truth.json"));
+  const double k_z = truth.plateaus.at(0).params[1][kKz];
+  const double sigma = std::sqrt(g.covariance(kKz, kKz));
+  EXPECT_LE(std::abs(g.params[kKz] - k_z), 5 * sigma)
+      << "k_z " << g.params[kKz] << " truth " << k_z << " sigma " << sigma;
+
+  // Switched off: the clipped runs are poses again.
+  TempDir off;
+  const PlateausArtifact b = SimulateAndIngest(
+      off, "--plateaus=25 --rate-table-dps 2100 --gyro-clip-counts 28750", "--no-clip-detect", 5);
+  EXPECT_TRUE(b.summary.excluded_poses.empty());
+  ASSERT_EQ(b.plateaus.size(), 1u);
+  EXPECT_EQ(b.plateaus[0].poses.size(), 27u);
+}
+
+}  // namespace
+}  // namespace chambercal
