@@ -44,6 +44,39 @@ TEST(Artifacts, PlateausRoundTripIsByteIdentical) {
   EXPECT_EQ(back.plan.poses.size(), 27u);
 }
 
+// Excluded poses are written only when there are any (the bytes of an
+// artifact without them do not change) and read back as written.
+TEST(Artifacts, ExcludedPosesRoundTrip) {
+  PlateausArtifact a = SamplePlateaus();
+  EXPECT_EQ(FormatPlateaus(a).find("excluded_poses"), std::string::npos);
+  ExcludedPose clipped;
+  clipped.reason = PoseExclusion::kClipped;
+  clipped.plateau = 0;
+  clipped.pose = 6;
+  clipped.n_samples = 400;
+  clipped.t_start_s = 948;
+  clipped.t_end_s = 951.99;
+  clipped.clipped = {{"gx", 28750}};
+  ExcludedPose label;
+  label.reason = PoseExclusion::kPoseLabel;
+  label.pose = 8;
+  label.best_match = 5;
+  a.summary.excluded_poses = {clipped, label};
+  const std::string text = FormatPlateaus(a);
+  const PlateausArtifact back = ParsePlateaus(text, "p.json");
+  EXPECT_EQ(FormatPlateaus(back), text);
+  ASSERT_EQ(back.summary.excluded_poses.size(), 2u);
+  EXPECT_EQ(ExcludedPoseText(back.summary.excluded_poses[0]),
+            "plateau 0 pose 6 (t 948.0-952.0 s): clipped gx 28750");
+  EXPECT_EQ(ExcludedPoseText(back.summary.excluded_poses[1]),
+            "plateau -1 pose 8 (t 0.0-0.0 s): pose label, matches pose 5");
+  EXPECT_EQ(ExcludedPosesText(back.summary.excluded_poses, 0),
+            "2 pose runs (clipped 1, pose_label 1)");
+  std::string bad = text;
+  bad.replace(bad.find("\"pose_label\""), 12, "\"mislabels\"");
+  EXPECT_THROW(ParsePlateaus(bad, "p.json"), Error);
+}
+
 TEST(Artifacts, RefusesArtifactOfAnotherStage) {
   const std::string text = FormatPlateaus(SamplePlateaus());
   try {

@@ -1376,6 +1376,7 @@ IngestStageSummary Summarize(const PlateausArtifact& a, const ResolvedInputs& in
   s.bad_rows_listed = a.summary.bad_rows_listed;
   s.excluded_poses = a.summary.excluded_poses;
   s.pose_check = in.r.pose_check_state;
+  s.pose_check_unresolved = in.r.pose_check_unresolved;
   s.clip_check = in.r.clip_check_state;
   s.warnings = passes.bad_rows().cut_notes();
   s.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_begin).count();
@@ -1418,6 +1419,8 @@ std::string IngestStageSummary::BriefReport() const {
   if (time_gaps > 0) s += "; " + std::to_string(time_gaps) + " time gaps";
   if (!bad_rows.empty()) s += "; bad lines: " + BadRowsText(bad_rows, bad_rows_listed);
   if (!excluded_poses.empty()) s += "; left out: " + ExcludedPosesText(excluded_poses);
+  // A plan and a pose column, but the check could not run: say so here too.
+  if (pose_check_unresolved) s += "; pose labels not checked " + pose_check.substr(4);
   s += "; " + Human(static_cast<double>(bytes)) + "B in " + Fixed(seconds, 2) + " s (" +
        Fixed(mb_per_s, 0) + " MB/s)";
   return s;

@@ -285,9 +285,12 @@ struct IngestStageSummary {
   std::map<std::string, long long> bad_rows;
   std::vector<BadRow> bad_rows_listed;
   // Pose runs left out (PlateausArtifact::summary.excluded_poses), and
-  // whether each check ran ("on", or "off (" why ")").
+  // whether each check ran ("on", or "off (<why>)").
   std::vector<ExcludedPose> excluded_poses;
   std::string pose_check, clip_check;
+  // The pose-label check was asked for and had a plan and a pose column,
+  // but no nominal calibration (no profile, or a unit not known).
+  bool pose_check_unresolved = false;
   // What the caller should show beside the one-line report (a last line
   // cut short and dropped); also among the notes.
   std::vector<std::string> warnings;

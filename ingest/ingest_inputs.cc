@@ -31,6 +31,17 @@ void CheckOptions(const IngestOptions& o, const std::vector<std::string>& logs) 
   if (o.max_bad_rows < 0) {
     throw Error(ErrorKind::kUsage, "--max-bad-rows is negative", "give a count >= 0");
   }
+  if (!(o.pose_check_margin > 0) || !(o.pose_check_lever_arm_m >= 0) ||
+      !(o.pose_check_sigmas >= 0) || !(o.pose_check_misalignment_deg >= 0) ||
+      !(o.pose_check_misalignment_deg < 90)) {
+    throw Error(ErrorKind::kUsage, "a pose-label check option is out of range",
+                "--pose-check-margin > 0, --pose-check-lever-arm-m >= 0 (and sigmas >= 0, "
+                "misalignment 0..90 deg)");
+  }
+  if (!(o.clip_min_s >= 0) || o.clip_min_samples < 1) {
+    throw Error(ErrorKind::kUsage, "a clip detection option is out of range",
+                "--clip-min-s >= 0 (and at least 1 sample)");
+  }
 }
 
 // The rate of the first 2000 time steps' median step [Hz], 0 without two

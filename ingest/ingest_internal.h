@@ -61,6 +61,7 @@ struct Resolved {
   // without what they need; the summary says why), and the output quantum
   // per axis (clipping: 1 for counts, the nominal LSB, else 0).
   bool pose_check = false, clip_check = false;
+  bool pose_check_unresolved = false;  // IngestStageSummary::pose_check_unresolved
   std::string pose_check_state = "off", clip_check_state = "off";
   std::array<double, 6> quantum{};
 };

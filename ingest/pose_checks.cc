@@ -10,6 +10,7 @@ namespace chambercal::ingest::internal {
 namespace {
 
 constexpr const char* kAxisNames[6] = {"ax", "ay", "az", "gx", "gy", "gz"};
+constexpr double kInf = std::numeric_limits<double>::infinity();
 
 // Output -> SI under the profile's nominal calibration, per axis:
 // si = (out - zero) * scale.
@@ -84,7 +85,9 @@ double Score(const IngestOptions& o, const PoseExpectation& e, const SiMeans& m,
       const double tol = e.tol[s][k] + o.pose_check_sigmas * m.sigma[s][k];
       const double d = std::abs(m.mean[s][k] - e.input[s][k]);
       *off |= !(d <= tol);
-      score += tol > 0 ? (d / tol) * (d / tol) : (d > 0 ? 1e300 : 0);
+      // (A zero tolerance, possible only for a profile without spreads at
+      // zero input and noise, admits no difference.)
+      score += tol > 0 ? (d / tol) * (d / tol) : (d > 0 ? kInf : 0);
     }
   }
   return score;
@@ -96,7 +99,7 @@ std::optional<int> MislabelledAs(const IngestOptions& o, const ResolvedInputs& i
                                  const NominalScale& n, const PoseStats& st) {
   const SiMeans m = ToSi(st, n);
   bool off = false, ignored = false;
-  double best = std::numeric_limits<double>::infinity();
+  double best = kInf;
   int best_id = st.pose;
   for (const Pose& p : in.plan->poses) {
     const double score = Score(o, Expect(o, in.r, p), m, p.id == st.pose ? &off : &ignored);
@@ -116,8 +119,8 @@ struct LogRange {
 
 LogRange ObservedRange(const std::vector<RunRecord>& runs) {
   LogRange g;
-  g.hi.fill(-std::numeric_limits<double>::infinity());
-  g.lo.fill(std::numeric_limits<double>::infinity());
+  g.hi.fill(-kInf);
+  g.lo.fill(kInf);
   for (const RunRecord& rec : runs) {
     if (!rec.extremes.any) continue;
     for (int i = 0; i < 6; ++i) {
@@ -166,8 +169,10 @@ void ResolveChecks(const IngestOptions& o, ResolvedInputs* in) {
     r.pose_check_state = "off (no pose plan)";
   } else if (!r.profile) {
     r.pose_check_state = "off (no sensor profile: the nominal calibration is not known)";
+    r.pose_check_unresolved = true;
   } else if (!MakeNominalScale(r, &n)) {
     r.pose_check_state = "off (an output unit is not known)";
+    r.pose_check_unresolved = true;
   } else {
     r.pose_check = true;
     r.pose_check_state = "on";

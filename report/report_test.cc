@@ -149,6 +149,34 @@ TEST(WriteReport, BadLogLinesRowOnlyWhenLinesWereSkipped) {
             std::string::npos);
 }
 
+// Pose runs ingest left out get a count row and one row each in the test
+// conditions; without them there is no such row.
+TEST(WriteReport, LeftOutPoseRowsOnlyWhenPosesWereLeftOut) {
+  TempDir tmp;
+  auto u = testing::MakeSyntheticUnit();
+  ReportOptions o = TestOptions();
+  o.write_pdf = false;
+  WriteReport(o, u.plateaus, u.fit, u.model, tmp.File("a"));
+  EXPECT_EQ(ReadFile(tmp.File("a/index.html")).find("Poses left out"), std::string::npos);
+  ExcludedPose e;
+  e.reason = PoseExclusion::kClipped;
+  e.plateau = 0;
+  e.pose = 6;
+  e.t_start_s = 948;
+  e.t_end_s = 952;
+  e.clipped = {{"gx", 28750}};
+  u.plateaus.summary.excluded_poses = {e};
+  WriteReport(o, u.plateaus, u.fit, u.model, tmp.File("b"));
+  const std::string html = ReadFile(tmp.File("b/index.html"));
+  const size_t count = html.find("Poses left out</td>"), row = html.find("Left out: clipped</td>");
+  ASSERT_NE(count, std::string::npos);
+  ASSERT_NE(row, std::string::npos);
+  // The value cell follows its item cell.
+  EXPECT_NE(html.substr(count, 80).find(">1 pose run (clipped 1)</td>"), std::string::npos);
+  EXPECT_NE(html.substr(row, 120).find(">plateau 0 pose 6 (t 948.0-952.0 s): clipped gx 28750<"),
+            std::string::npos);
+}
+
 // A leave-one-plateau-out RMS that was not computed (0, e.g. a joint model
 // whose orders were chosen on the pose data) shows as a dash, never "0".
 TEST(WriteReport, UncomputedLeaveOneOutRmsIsADash) {
