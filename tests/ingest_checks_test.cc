@@ -40,17 +40,21 @@ int CountPose(const Plateau& p, int pose) {
 }
 
 // Pose 5 (-z up, at rest) written as pose 8 (+y up, 100 deg/s) in the one
-// plateau. Its accelerometer mean is g (-z) where pose 8 has g (+y): 9.8
-// m/s^2 off on y and z, against a tolerance there of 3 (0.7845 + 0.34) +
-// 3.05 x 0.1 (lever arm at 100 deg/s) + 6 sigma (0.015) = 3.7 m/s^2 on z and
-// 3 (0.1 x 9.8 + 0.7845 + 0.34) + 0.3 = 6.6 m/s^2 on y: off by 6 m/s^2,
-// 2500 sigma of the mean, so found whatever the noise. Its best match:
-// pose 5 reads g (-z) and zero rate within the unit's spreads (< 1.5 m/s^2,
-// 0.16 rad/s: ClearSweepsLoseNoPose), a score below 3 (0.45^2 per axis at
-// most); every other pose differs by 9.8 m/s^2 (another up vector) or by
-// 100 deg/s on an axis with a tolerance of 3 (0.698 + 0.06 x 1.75 + 0.06)
-// = 2.6 rad/s (the spin about -z, pose 11): a score of at least 3 +
-// (1.75 - 0.26)^2 / 2.6^2 > 3.3, so pose 5 is named.
+// plateau. Within the unit's spreads (CleanSweepsLoseNoPose: 1.50 m/s^2 per
+// accelerometer axis, 0.16 rad/s per gyroscope axis at rest) its
+// accelerometer mean is g (-z) where pose 8 has g (+y): >= 8.3 m/s^2 off on
+// z, against pose 8's tolerance there of 3 (0.7845 + 0.34) + 1.745^2 x 0.1
+// (lever arm) + 6 sigma (0.015) = 3.7 m/s^2, 4.6 m/s^2 beyond it (1900
+// sigma of the mean): found whatever the noise. Best match: pose 5 scores
+// at most 2 (1.5 / 3.38)^2 + (1.5 / 6.3)^2 + 3 (0.16 / 2.09)^2 = 0.47. The
+// spin about -z (pose 11) is the only other pose with up -z; its wider
+// accelerometer tolerance (+0.3 m/s^2) lowers that part by at most 16 %
+// (0.07), while its gyroscope z reads >= 1.745 - 0.16 = 1.59 rad/s from
+// -100 deg/s against 3 (0.06 x 1.745 + 0.698 + 0.035 x 1.745) = 2.59: +0.38.
+// So pose 11 scores at least 0.38 - 0.07 - 0.02 = 0.29 more than pose 5
+// (the same means enter both scores); every other pose has another up
+// vector and scores at least 1.3 (the edge spins 23 and 25, each axis's
+// difference less the unit's spread): pose 5 is named.
 TEST(IngestChecks, MislabelledPoseIsLeftOutAndNamed) {
   TempDir tmp;
   const PlateausArtifact a = SimulateAndIngest(tmp, "--plateaus=25 --mislabel 0,5,8", "", 5);
