@@ -40,11 +40,12 @@ double Median(std::vector<double> v) {
                           "while moving");
 }
 
-// Every run inside a plateau was left out by the checks (CheckRuns).
+// Every run inside a plateau was left out by the checks (CheckRuns; `ex`
+// not empty).
 [[noreturn]] void ThrowAllExcluded(const std::string& log, const std::vector<ExcludedPose>& ex) {
   ThrowInput({log, 0, 0},
              "every settled pose run was left out (" + std::to_string(ex.size()) +
-                 (ex.empty() ? std::string(")") : "; the first: " + ExcludedPoseText(ex[0]) + ")"),
+                 "; the first: " + ExcludedPoseText(ex[0]) + ")",
              "check the pose plan and the sensor profile, or switch the checks off "
              "(--no-pose-check, --no-clip-detect)");
 }
@@ -214,6 +215,8 @@ void AttachMotion(const std::vector<int>& run_plateau, const std::vector<int>& p
     if (m.to_run >= res->runs.size()) continue;
     const int pa = run_plateau[m.from_run], pb = run_plateau[m.to_run];
     if (pa < 0 || pa != pb) continue;
+    // A run left out by the checks (CheckRuns) has no index in the plateau.
+    if (run_index_in_plateau[m.from_run] < 0 || run_index_in_plateau[m.to_run] < 0) continue;
     Plateau& p = out->plateaus[static_cast<size_t>(plateau_of_span[static_cast<size_t>(pa)])];
     m.segment.from = static_cast<int>(run_index_in_plateau[m.from_run]);
     m.segment.to = static_cast<int>(run_index_in_plateau[m.to_run]);
@@ -289,7 +292,7 @@ AssembledPlateaus AssemblePlateaus(const IngestOptions& o, const std::vector<std
     excluded[i]->plateau = plateau_of_span[static_cast<size_t>(run_plateau[i])];
     out.excluded.push_back(std::move(*excluded[i]));
   }
-  if (out.plateaus.empty()) ThrowAllExcluded(logs[0], out.excluded);
+  if (out.plateaus.empty() && !out.excluded.empty()) ThrowAllExcluded(logs[0], out.excluded);
   std::vector<double> temps;
   for (const Plateau& p : out.plateaus) temps.push_back(p.temp_c);
   const std::vector<PlateauDirection> dirs = PlateauDirections(temps);

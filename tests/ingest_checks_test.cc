@@ -69,7 +69,9 @@ TEST(IngestChecks, MislabelledPoseIsLeftOutAndNamed) {
   // The hold of pose 8 the plan made stays; the mislabelled one is gone.
   EXPECT_EQ(CountPose(a.plateaus[0], 8), 1);
   for (const PoseStats& st : a.plateaus[0].poses) {
-    if (st.pose == 8) EXPECT_NE(st.t_start_s, e.t_start_s);
+    if (st.pose == 8) {
+      EXPECT_NE(st.t_start_s, e.t_start_s);
+    }
   }
   EXPECT_GE(e.t_start_s, a.plateaus[0].t_start_s);
   EXPECT_LE(e.t_end_s, a.plateaus[0].t_end_s);
