@@ -166,5 +166,38 @@ TEST(IngestChecks, ClippedPosesAreLeftOutAndTheFitIsConsistent) {
   EXPECT_EQ(b.plateaus[0].poses.size(), 27u);
 }
 
+// A log without a pose column (static intervals from the detector) with the
+// accelerometer clipping at +-200 counts: a face reads 256 (1 - 0.0154) -
+// 30.4 (119 mg) = 222 counts or more on its axis, 20 sigma (1.1 counts) above
+// the clip, so every face interval and every rest at +z sits at +-200; a
+// corner reads at most 148 (1.0154) + 30.4 + 2.4 (misalignment) = 183
+// counts, 15 sigma below. The six face poses and the rests are left out;
+// the eight corners stay, and the motion segments kept join consecutive
+// kept intervals only.
+TEST(IngestChecks, ClippedStaticIntervalsAreLeftOutWithTheirMotion) {
+  TempDir tmp;
+  const PlateausArtifact a = SimulateAndIngest(
+      tmp, "--plateaus=25 --accel-clip-counts 200 --no-pose-column", "", 4);
+  ASSERT_EQ(a.plateaus.size(), 1u);
+  const Plateau& p = a.plateaus[0];
+  EXPECT_EQ(p.poses.size(), 8u);
+  for (const PoseStats& st : p.poses) EXPECT_TRUE(st.pose >= 12 && st.pose <= 19) << st.pose;
+  int faces = 0;
+  for (const ExcludedPose& e : a.summary.excluded_poses) {
+    EXPECT_EQ(e.reason, PoseExclusion::kClipped);
+    ASSERT_EQ(e.clipped.size(), 1u) << ExcludedPoseText(e);
+    EXPECT_EQ(e.clipped[0].axis[0], 'a') << ExcludedPoseText(e);
+    EXPECT_EQ(std::abs(e.clipped[0].value), 200) << ExcludedPoseText(e);
+    faces += e.pose >= 0 && e.pose <= 5;
+  }
+  EXPECT_GE(faces, 6);
+  EXPECT_FALSE(p.motion.empty());
+  for (const MotionSegment& m : p.motion) {
+    EXPECT_GE(m.from, 0);
+    EXPECT_EQ(m.to, m.from + 1);
+    EXPECT_LT(m.to, static_cast<int>(p.poses.size()));
+  }
+}
+
 }  // namespace
 }  // namespace chambercal
