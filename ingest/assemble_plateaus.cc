@@ -134,10 +134,21 @@ void MatchPoses(const IngestOptions& o, ResolvedInputs* in, std::vector<RunRecor
   }
 }
 
+// True when an axis of the rest's variance is at the quantisation floor
+// (quantum^2 / 4: a clipped output, IngestOptions::detect_clipping), where
+// its Allan deviation is zero.
+bool Collapsed(const Resolved& r, const RunRecord& rest) {
+  if (!r.clip_check) return false;
+  for (int i = 0; i < 6; ++i) {
+    if (rest.stats.cov[i / 3](i % 3, i % 3) <= r.quantum[i] * r.quantum[i] / 4) return true;
+  }
+  return false;
+}
+
 // The longest rest inside plateau p that looks like its static pose runs
-// (not a slow motion, not a spinning rate table) and is longer than
-// `noise_run`; else `noise_run`.
-const RunRecord* LongerQualifiedRest(const IngestOptions& o, const Plateau& p,
+// (not a slow motion, not a spinning rate table, not clipped) and is longer
+// than `noise_run`; else `noise_run`.
+const RunRecord* LongerQualifiedRest(const IngestOptions& o, const Resolved& r, const Plateau& p,
                                      const std::vector<const RunRecord*>& members,
                                      const std::vector<RunRecord>& rests,
                                      const RunRecord* noise_run) {
@@ -157,7 +168,7 @@ const RunRecord* LongerQualifiedRest(const IngestOptions& o, const Plateau& p,
     const double mid = 0.5 * (rest.stats.t_start_s + rest.stats.t_end_s);
     if (mid < p.t_start_s || mid > p.t_end_s) continue;
     bool ok = rest.stats.cov[0].trace() / 3 <= o.rest_variance_factor * ma &&
-              rest.stats.cov[1].trace() / 3 <= o.rest_variance_factor * mg;
+              rest.stats.cov[1].trace() / 3 <= o.rest_variance_factor * mg && !Collapsed(r, rest);
     for (int k = 0; k < 3 && ok; ++k) {
       ok = std::abs(rest.stats.mean[1][k] - mm[k]) <= o.rest_gyro_sigmas * std::sqrt(mg);
     }
@@ -195,7 +206,7 @@ Plateau BuildPlateau(const IngestOptions& o, const Resolved& r, const PlateauSpa
   if (!r.has_temp) p.temp_min_c = p.temp_max_c = 0;
   p.t_start_s = std::min(span.t_start_s, p.poses.front().t_start_s);
   p.t_end_s = std::max(span.t_end_s, p.poses.back().t_end_s);
-  noise_run = LongerQualifiedRest(o, p, members, rests, noise_run);
+  noise_run = LongerQualifiedRest(o, r, p, members, rests, noise_run);
   if (noise_run) {
     p.noise = noise_run->noise;
     ++out->noise_plateaus;

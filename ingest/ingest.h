@@ -221,7 +221,9 @@ struct IngestOptions {
   // noise statistics when their accelerometer and gyroscope variances are at
   // most rest_variance_factor x the median of the plateau's static pose runs
   // and their gyroscope mean lies within rest_gyro_sigmas sample standard
-  // deviations of the runs' median (at rest, not turning).
+  // deviations of the runs' median (at rest, not turning) and, with
+  // detect_clipping, no axis's variance is at the quantisation floor
+  // (clipped: its Allan deviation would be zero).
   bool noise_from_rests = true;
   // Rows per evaluation of the rests' trailing-window variances: each row
   // takes the verdict of the last window that ended at or before it, and the

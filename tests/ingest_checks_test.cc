@@ -199,5 +199,32 @@ TEST(IngestChecks, ClippedStaticIntervalsAreLeftOutWithTheirMotion) {
   }
 }
 
+// The same clip with a pose column, at 25 degC (the sensor within 3 degC of
+// it: k within 1.03 %, b within 44 mg = 11 counts): the faces (static and
+// spinning, poses 0-11 and 26) read >= 256 x 0.99 - 11 - 2.4 = 240 counts,
+// every sample at the clip, and the rests at +z too; edges and corners read
+// at most 181 x 1.0103 + 11 + 2.4 = 196 counts, and a stretch of 100
+// samples at 200 is then out of reach (3.5 sigma above their mean each).
+// The 13 face runs are left out, and the clipped rests are not taken for
+// the plateau's noise (their Allan deviation would be zero, a non-finite
+// white-noise density that made ingest fail): the plateau has noise
+// statistics from an unclipped run, or none.
+TEST(IngestChecks, ClippedRestsAreNotTheNoiseInterval) {
+  TempDir tmp;
+  const PlateausArtifact a =
+      SimulateAndIngest(tmp, "--plateaus=25 --accel-clip-counts 200", "", 4);
+  ASSERT_EQ(a.plateaus.size(), 1u);
+  ASSERT_EQ(a.summary.excluded_poses.size(), 13u) << ExcludedPosesText(a.summary.excluded_poses);
+  for (const ExcludedPose& e : a.summary.excluded_poses) {
+    EXPECT_TRUE(e.pose <= 11 || e.pose == 26) << ExcludedPoseText(e);
+    ASSERT_EQ(e.clipped.size(), 1u) << ExcludedPoseText(e);
+    EXPECT_EQ(std::abs(e.clipped[0].value), 200) << ExcludedPoseText(e);
+  }
+  EXPECT_EQ(a.plateaus[0].poses.size(), 14u);
+  if (a.plateaus[0].noise) {
+    for (double v : a.plateaus[0].noise->sensor[0].white_noise_density) EXPECT_GT(v, 0);
+  }
+}
+
 }  // namespace
 }  // namespace chambercal
