@@ -710,6 +710,44 @@ TEST(IngestErrors, TimeMustIncrease) {
   EXPECT_EQ(e.find("MISSING"), std::string::npos) << e;
 }
 
+// A log of another plan (every up vector and rate reversed): each run is
+// 2 g = 19.6 m/s^2 from its label on its axis (tolerance 3 (0.03 x 9.8 +
+// 0.7845 + 0.34) = 4.3 m/s^2 for the MPU-6050 profile), so all are left
+// out, each naming the pose of the reversed plan it is; nothing is left to
+// calibrate.
+// Out-of-range check options are usage errors.
+TEST(IngestErrors, EveryRunLeftOutAndCheckOptions) {
+  TempDir dir;
+  SweepOptions so;
+  so.plateaus_c = {25};
+  WriteText(dir.File("sweep.csv"), MakeSweep(so));
+  PosePlan reversed = DefaultPosePlan(so.rate_table_dps);
+  for (Pose& p : reversed.poses) {
+    p.up = -p.up;
+    p.rate_dps = -p.rate_dps;
+  }
+  WriteText(dir.File("plan.csv"), FormatPosePlan(reversed));
+  std::string e = ExpectError(
+      [&] { Ingest(Defaults(), {dir.File("sweep.csv")}, dir.File("plan.csv"), nullptr); },
+      ErrorKind::kInput,
+      {"every settled pose run was left out (6;", "pose 0", "pose label, matches pose 1",
+       "--no-pose-check"});
+  EXPECT_EQ(e.find("MISSING"), std::string::npos) << e;
+  IngestOptions o = Defaults();
+  o.check_pose_labels = false;
+  EXPECT_EQ(Ingest(o, {dir.File("sweep.csv")}, dir.File("plan.csv"), nullptr).plateaus.size(), 1u);
+  o = Defaults();
+  o.pose_check_margin = 0;
+  e = ExpectError([&] { Ingest(o, {dir.File("sweep.csv")}, "", nullptr); }, ErrorKind::kUsage,
+                  {"pose-label check option"});
+  EXPECT_EQ(e.find("MISSING"), std::string::npos) << e;
+  o = Defaults();
+  o.clip_min_samples = 0;
+  e = ExpectError([&] { Ingest(o, {dir.File("sweep.csv")}, "", nullptr); }, ErrorKind::kUsage,
+                  {"clip detection option"});
+  EXPECT_EQ(e.find("MISSING"), std::string::npos) << e;
+}
+
 TEST(IngestErrors, InconsistentFilesAndOptions) {
   TempDir dir;
   WriteText(
