@@ -33,6 +33,14 @@ PlateausArtifact SimulateAndIngest(const TempDir& tmp, const std::string& sim,
   return ReadPlateaus(tmp.File("plateaus.json"));
 }
 
+// `e` is clipped on one axis of `sensor` ('a' or 'g') at +-value.
+void ExpectClippedAt(const ExcludedPose& e, char sensor, double value) {
+  EXPECT_EQ(e.reason, PoseExclusion::kClipped) << ExcludedPoseText(e);
+  ASSERT_EQ(e.clipped.size(), 1u) << ExcludedPoseText(e);
+  EXPECT_EQ(e.clipped[0].axis[0], sensor) << ExcludedPoseText(e);
+  EXPECT_EQ(std::abs(e.clipped[0].value), value) << ExcludedPoseText(e);
+}
+
 int CountPose(const Plateau& p, int pose) {
   int n = 0;
   for (const PoseStats& st : p.poses) n += st.pose == pose;
@@ -133,12 +141,9 @@ TEST(IngestChecks, ClippedPosesAreLeftOutAndTheFitIsConsistent) {
   ASSERT_EQ(a.summary.excluded_poses.size(), 6u) << ExcludedPosesText(a.summary.excluded_poses);
   long long rows = 0;
   for (const ExcludedPose& e : a.summary.excluded_poses) {
-    EXPECT_EQ(e.reason, PoseExclusion::kClipped);
+    ExpectClippedAt(e, 'g', 28750);
     EXPECT_EQ(e.plateau, 0);
     EXPECT_TRUE(e.pose >= 6 && e.pose <= 11) << ExcludedPoseText(e);
-    ASSERT_EQ(e.clipped.size(), 1u) << ExcludedPoseText(e);
-    EXPECT_EQ(e.clipped[0].axis[0], 'g') << ExcludedPoseText(e);
-    EXPECT_EQ(std::abs(e.clipped[0].value), 28750) << ExcludedPoseText(e);
     rows += e.n_samples;
   }
   EXPECT_EQ(a.summary.rejected.at("clipped"), rows);
@@ -184,10 +189,7 @@ TEST(IngestChecks, ClippedStaticIntervalsAreLeftOutWithTheirMotion) {
   for (const PoseStats& st : p.poses) EXPECT_TRUE(st.pose >= 12 && st.pose <= 19) << st.pose;
   int faces = 0;
   for (const ExcludedPose& e : a.summary.excluded_poses) {
-    EXPECT_EQ(e.reason, PoseExclusion::kClipped);
-    ASSERT_EQ(e.clipped.size(), 1u) << ExcludedPoseText(e);
-    EXPECT_EQ(e.clipped[0].axis[0], 'a') << ExcludedPoseText(e);
-    EXPECT_EQ(std::abs(e.clipped[0].value), 200) << ExcludedPoseText(e);
+    ExpectClippedAt(e, 'a', 200);
     faces += e.pose >= 0 && e.pose <= 5;
   }
   EXPECT_GE(faces, 6);
@@ -216,9 +218,8 @@ TEST(IngestChecks, ClippedRestsAreNotTheNoiseInterval) {
   ASSERT_EQ(a.plateaus.size(), 1u);
   ASSERT_EQ(a.summary.excluded_poses.size(), 13u) << ExcludedPosesText(a.summary.excluded_poses);
   for (const ExcludedPose& e : a.summary.excluded_poses) {
+    ExpectClippedAt(e, 'a', 200);
     EXPECT_TRUE(e.pose <= 11 || e.pose == 26) << ExcludedPoseText(e);
-    ASSERT_EQ(e.clipped.size(), 1u) << ExcludedPoseText(e);
-    EXPECT_EQ(std::abs(e.clipped[0].value), 200) << ExcludedPoseText(e);
   }
   EXPECT_EQ(a.plateaus[0].poses.size(), 14u);
   if (a.plateaus[0].noise) {
