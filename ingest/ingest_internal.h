@@ -207,8 +207,7 @@ AssembledPlateaus AssemblePlateaus(const IngestOptions& o, const std::vector<std
 // (IngestOptions::detect_clipping) and runs whose means do not match their
 // label (check_pose_labels), one entry per run index (nullopt: kept).
 // Plateau indices are left for the caller.
-std::vector<std::optional<ExcludedPose>> CheckRuns(const IngestOptions& o,
-                                                   const ResolvedInputs& in,
+std::vector<std::optional<ExcludedPose>> CheckRuns(const IngestOptions& o, const ResolvedInputs& in,
                                                    const std::vector<RunRecord>& runs);
 // Resolves Resolved::pose_check, clip_check and quantum (pose_checks.cc).
 void ResolveChecks(const IngestOptions& o, ResolvedInputs* in);

@@ -69,8 +69,8 @@ SiMeans ToSi(const PoseStats& st, const NominalScale& n) {
   const double nd = static_cast<double>(std::max<long long>(st.n_samples, 1));
   for (int s = 0; s < 2; ++s) {
     m.mean[s] = (st.mean[s] - n.zero[s]).cwiseProduct(n.scale[s]);
-    m.sigma[s] = (st.cov[s].diagonal() / nd).cwiseMax(0).cwiseSqrt().cwiseProduct(
-        n.scale[s].cwiseAbs());
+    m.sigma[s] =
+        (st.cov[s].diagonal() / nd).cwiseMax(0).cwiseSqrt().cwiseProduct(n.scale[s].cwiseAbs());
   }
   return m;
 }
@@ -145,8 +145,7 @@ std::vector<ClippedAxis> ClippedAxes(const RunRecord& rec, const LogRange& g,
     if (g.hi[i] - g.lo[i] <= q) continue;
     const double mean = rec.stats.mean[i / 3][i % 3], var = rec.stats.cov[i / 3](i % 3, i % 3);
     const bool collapsed = rec.stats.n_samples > 1 && var <= q * q / 4;
-    if (x.hi[i] == g.hi[i] &&
-        (x.hi_best[i] >= min_run || (collapsed && g.hi[i] - mean <= q))) {
+    if (x.hi[i] == g.hi[i] && (x.hi_best[i] >= min_run || (collapsed && g.hi[i] - mean <= q))) {
       out.push_back({kAxisNames[i], g.hi[i]});
     } else if (x.lo[i] == g.lo[i] &&
                (x.lo_best[i] >= min_run || (collapsed && mean - g.lo[i] <= q))) {
@@ -193,8 +192,7 @@ void ResolveChecks(const IngestOptions& o, ResolvedInputs* in) {
   }
 }
 
-std::vector<std::optional<ExcludedPose>> CheckRuns(const IngestOptions& o,
-                                                   const ResolvedInputs& in,
+std::vector<std::optional<ExcludedPose>> CheckRuns(const IngestOptions& o, const ResolvedInputs& in,
                                                    const std::vector<RunRecord>& runs) {
   std::vector<std::optional<ExcludedPose>> out(runs.size());
   const Resolved& r = in.r;

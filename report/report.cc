@@ -159,9 +159,9 @@ void AddExcludedPoseRows(const PlateausArtifact& p, Table* t) {
   if (ex.empty()) return;
   t->rows.push_back({C("Poses left out", CellClass::kStrong), C(ExcludedPosesText(ex, 0))});
   for (const ExcludedPose& e : ex) {
-    t->rows.push_back({C("Left out: " + std::string(PoseExclusionName(e.reason)),
-                         CellClass::kStrong),
-                       C(ExcludedPoseText(e))});
+    t->rows.push_back(
+        {C("Left out: " + std::string(PoseExclusionName(e.reason)), CellClass::kStrong),
+         C(ExcludedPoseText(e))});
   }
 }
 

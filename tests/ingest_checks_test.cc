@@ -150,8 +150,7 @@ TEST(IngestChecks, ClippedPosesAreLeftOutAndTheFitIsConsistent) {
   EXPECT_EQ(a.plateaus[0].poses.size(), 21u);
 
   const std::string d = tmp.path().string();
-  const CommandResult fit =
-      RunChambercal("fit " + d + "/plateaus.json -o " + d + "/fit.json");
+  const CommandResult fit = RunChambercal("fit " + d + "/plateaus.json -o " + d + "/fit.json");
   ASSERT_EQ(fit.exit_code, 0) << fit.err;
   const SensorFit& g = ReadFit(tmp.File("fit.json")).plateaus.at(0).sensor[1];
   EXPECT_EQ(g.status, "converged") << ConsistencyText(g);
@@ -181,8 +180,8 @@ TEST(IngestChecks, ClippedPosesAreLeftOutAndTheFitIsConsistent) {
 // kept intervals only.
 TEST(IngestChecks, ClippedStaticIntervalsAreLeftOutWithTheirMotion) {
   TempDir tmp;
-  const PlateausArtifact a = SimulateAndIngest(
-      tmp, "--plateaus=25 --accel-clip-counts 200 --no-pose-column", "", 4);
+  const PlateausArtifact a =
+      SimulateAndIngest(tmp, "--plateaus=25 --accel-clip-counts 200 --no-pose-column", "", 4);
   ASSERT_EQ(a.plateaus.size(), 1u);
   const Plateau& p = a.plateaus[0];
   EXPECT_EQ(p.poses.size(), 8u);
@@ -213,8 +212,7 @@ TEST(IngestChecks, ClippedStaticIntervalsAreLeftOutWithTheirMotion) {
 // statistics from an unclipped run, or none.
 TEST(IngestChecks, ClippedRestsAreNotTheNoiseInterval) {
   TempDir tmp;
-  const PlateausArtifact a =
-      SimulateAndIngest(tmp, "--plateaus=25 --accel-clip-counts 200", "", 4);
+  const PlateausArtifact a = SimulateAndIngest(tmp, "--plateaus=25 --accel-clip-counts 200", "", 4);
   ASSERT_EQ(a.plateaus.size(), 1u);
   ASSERT_EQ(a.summary.excluded_poses.size(), 13u) << ExcludedPosesText(a.summary.excluded_poses);
   for (const ExcludedPose& e : a.summary.excluded_poses) {
