@@ -40,6 +40,16 @@ double Median(std::vector<double> v) {
                           "while moving");
 }
 
+// Every run inside a plateau was left out by the checks (CheckRuns; `ex`
+// not empty).
+[[noreturn]] void ThrowAllExcluded(const std::string& log, const std::vector<ExcludedPose>& ex) {
+  ThrowInput({log, 0, 0},
+             "every settled pose run was left out (" + std::to_string(ex.size()) +
+                 "; the first: " + ExcludedPoseText(ex[0]) + ")",
+             "check the pose plan and the sensor profile, or switch the checks off "
+             "(--no-pose-check, --no-clip-detect)");
+}
+
 // One span over the whole log.
 std::vector<PlateauSpan> WholeLog(const PassResults& res) {
   PlateauSpan s;
@@ -124,10 +134,21 @@ void MatchPoses(const IngestOptions& o, ResolvedInputs* in, std::vector<RunRecor
   }
 }
 
+// True when an axis of the rest's variance is at the quantisation floor
+// (quantum^2 / 4: a clipped output, IngestOptions::detect_clipping), where
+// its Allan deviation is zero.
+bool Collapsed(const Resolved& r, const RunRecord& rest) {
+  if (!r.clip_check) return false;
+  for (int i = 0; i < 6; ++i) {
+    if (rest.stats.cov[i / 3](i % 3, i % 3) <= r.quantum[i] * r.quantum[i] / 4) return true;
+  }
+  return false;
+}
+
 // The longest rest inside plateau p that looks like its static pose runs
-// (not a slow motion, not a spinning rate table) and is longer than
-// `noise_run`; else `noise_run`.
-const RunRecord* LongerQualifiedRest(const IngestOptions& o, const Plateau& p,
+// (not a slow motion, not a spinning rate table, not clipped) and is longer
+// than `noise_run`; else `noise_run`.
+const RunRecord* LongerQualifiedRest(const IngestOptions& o, const Resolved& r, const Plateau& p,
                                      const std::vector<const RunRecord*>& members,
                                      const std::vector<RunRecord>& rests,
                                      const RunRecord* noise_run) {
@@ -147,7 +168,7 @@ const RunRecord* LongerQualifiedRest(const IngestOptions& o, const Plateau& p,
     const double mid = 0.5 * (rest.stats.t_start_s + rest.stats.t_end_s);
     if (mid < p.t_start_s || mid > p.t_end_s) continue;
     bool ok = rest.stats.cov[0].trace() / 3 <= o.rest_variance_factor * ma &&
-              rest.stats.cov[1].trace() / 3 <= o.rest_variance_factor * mg;
+              rest.stats.cov[1].trace() / 3 <= o.rest_variance_factor * mg && !Collapsed(r, rest);
     for (int k = 0; k < 3 && ok; ++k) {
       ok = std::abs(rest.stats.mean[1][k] - mm[k]) <= o.rest_gyro_sigmas * std::sqrt(mg);
     }
@@ -185,7 +206,7 @@ Plateau BuildPlateau(const IngestOptions& o, const Resolved& r, const PlateauSpa
   if (!r.has_temp) p.temp_min_c = p.temp_max_c = 0;
   p.t_start_s = std::min(span.t_start_s, p.poses.front().t_start_s);
   p.t_end_s = std::max(span.t_end_s, p.poses.back().t_end_s);
-  noise_run = LongerQualifiedRest(o, p, members, rests, noise_run);
+  noise_run = LongerQualifiedRest(o, r, p, members, rests, noise_run);
   if (noise_run) {
     p.noise = noise_run->noise;
     ++out->noise_plateaus;
@@ -205,6 +226,8 @@ void AttachMotion(const std::vector<int>& run_plateau, const std::vector<int>& p
     if (m.to_run >= res->runs.size()) continue;
     const int pa = run_plateau[m.from_run], pb = run_plateau[m.to_run];
     if (pa < 0 || pa != pb) continue;
+    // A run left out by the checks (CheckRuns) has no index in the plateau.
+    if (run_index_in_plateau[m.from_run] < 0 || run_index_in_plateau[m.to_run] < 0) continue;
     Plateau& p = out->plateaus[static_cast<size_t>(plateau_of_span[static_cast<size_t>(pa)])];
     m.segment.from = static_cast<int>(run_index_in_plateau[m.from_run]);
     m.segment.to = static_cast<int>(run_index_in_plateau[m.to_run]);
@@ -242,12 +265,18 @@ AssembledPlateaus AssemblePlateaus(const IngestOptions& o, const std::vector<std
   }
   if (r.detector && in->plan) MatchPoses(o, in, &runs);
 
-  // ---- plateaus
+  // ---- plateaus (without the runs the checks leave out)
+  std::vector<std::optional<ExcludedPose>> excluded = CheckRuns(o, *in, runs);
   std::vector<std::vector<const RunRecord*>> members(spans.size());
   std::vector<long long> run_index_in_plateau(runs.size(), -1);
   for (size_t i = 0; i < runs.size(); ++i) {
     if (run_plateau[i] < 0) {
       res->rejected[kOutsidePlateau] += runs[i].stats.n_samples;
+      continue;
+    }
+    if (excluded[i]) {
+      const bool clipped = excluded[i]->reason == PoseExclusion::kClipped;
+      res->rejected[clipped ? kClipped : kPoseLabel] += runs[i].stats.n_samples;
       continue;
     }
     auto& m = members[static_cast<size_t>(run_plateau[i])];
@@ -269,6 +298,12 @@ AssembledPlateaus AssemblePlateaus(const IngestOptions& o, const std::vector<std
     in->notes.push_back(std::to_string(empty_spans) +
                         " stable temperature periods without settled poses left out");
   }
+  for (size_t i = 0; i < runs.size(); ++i) {
+    if (run_plateau[i] < 0 || !excluded[i]) continue;
+    excluded[i]->plateau = plateau_of_span[static_cast<size_t>(run_plateau[i])];
+    out.excluded.push_back(std::move(*excluded[i]));
+  }
+  if (out.plateaus.empty() && !out.excluded.empty()) ThrowAllExcluded(logs[0], out.excluded);
   std::vector<double> temps;
   for (const Plateau& p : out.plateaus) temps.push_back(p.temp_c);
   const std::vector<PlateauDirection> dirs = PlateauDirections(temps);
