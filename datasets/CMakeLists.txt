@@ -5,6 +5,7 @@ add_library(chambercal_datasets
   fixture_motion.cc
   log_writer.cc
   random.cc
+  ulog_writer.cc
   simulator.cc
   unit_model.cc
 )

@@ -7,6 +7,7 @@ add_library(chambercal_ingest
   ingest_inputs.cc
   log_reader.cc
   parse_block.cc
+  ulog_reader.cc
   segmentation.cc
 )
 target_link_libraries(chambercal_ingest
@@ -32,6 +33,12 @@ endif()
 chambercal_add_test(ingest_test
   SOURCES log_reader_test.cc large_buffer_test.cc allan_test.cc segmentation_test.cc ingest_test.cc profile_test.cc
   LIBS chambercal_ingest ZLIB::ZLIB)
+
+# ULog: the real log of ../shared/datasets/px4_ulog (skips without it) and
+# files the tests write with datasets/ulog_writer.h.
+chambercal_add_test(ulog_reader_test
+  SOURCES ulog_reader_test.cc
+  LIBS chambercal_ingest chambercal_datasets ZLIB::ZLIB)
 
 if(CHAMBERCAL_BUILD_BENCHMARKS)
   find_package(benchmark QUIET)

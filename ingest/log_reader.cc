@@ -28,6 +28,7 @@
 #include "core/text_util.h"
 #include "ingest/large_buffer.h"
 #include "ingest/parse_block.h"
+#include "ingest/ulog_reader.h"
 
 namespace chambercal::ingest {
 
@@ -55,6 +56,8 @@ const char* BadLineReasonName(BadLineReason reason) {
       return "binary_data";
     case BadLineReason::kCutShort:
       return "cut_short_last_line";
+    case BadLineReason::kDamaged:
+      return "damaged_binary_log";
     case BadLineReason::kLongLine:
       return "long_line";
   }
@@ -961,6 +964,10 @@ LogReader::LogReader(const std::string& path, const LogReaderOptions& options)
   if (options.block_bytes < 4096) {
     throw Error(ErrorKind::kUsage, "block size below 4096 bytes", "use a larger block size");
   }
+  if (IsUlogFile(path)) {
+    ulog_ = std::make_unique<UlogRows>(path, options, &header_);
+    return;
+  }
   TextBuffer text;
   im.source = OpenSource(path, &text, options.block_bytes, options.use_isal, &header_.gzip,
                          &header_.file_bytes);
@@ -1010,9 +1017,12 @@ LogReader::LogReader(const std::string& path, const LogReaderOptions& options)
 
 LogReader::~LogReader() = default;
 
-long long LogReader::BytesConsumed() const { return impl_->source->Consumed(); }
+long long LogReader::BytesConsumed() const {
+  return ulog_ ? ulog_->BytesConsumed() : impl_->source->Consumed();
+}
 
 SourceLocation LogReader::Where(const RowBatch& batch, const LogRow& row, Field field) const {
+  if (ulog_) return {header_.path, 0, 0};
   const Impl& im = *impl_;
   std::string_view line = batch.text.substr(row.offset);
   const size_t nl = line.find('\n');
@@ -1025,7 +1035,12 @@ SourceLocation LogReader::Where(const RowBatch& batch, const LogRow& row, Field 
 
 void LogReader::ThrowAt(const RowBatch& batch, const LogRow& row, Field field,
                         const std::string& message, const std::string& hint) const {
-  throw DamageOr(Error(ErrorKind::kInput, message, hint, Where(batch, row, field)));
+  throw DamageOr(
+      Error(ErrorKind::kInput, message + ByteOffsetText(row), hint, Where(batch, row, field)));
+}
+
+std::string LogReader::ByteOffsetText(const LogRow& row) const {
+  return ulog_ ? " at byte offset " + std::to_string(ulog_->OffsetOf(row)) : std::string();
 }
 
 void LogReader::ThrowError(Error e) const { throw DamageOr(std::move(e)); }
@@ -1066,6 +1081,7 @@ void LogReader::TimeFromRate(double rate, RowBatch* batch) const {
 }
 
 const RowBatch* LogReader::Next() {
+  if (ulog_) return ulog_->Next();
   Impl& im = *impl_;
   if (im.pending) std::rethrow_exception(im.pending);
   if (im.current) im.Recycle(std::move(im.current));

@@ -58,6 +58,18 @@ inline constexpr int kNumFields = 10;
 const char* FieldName(Field f);
 inline Field FieldAt(int i) { return static_cast<Field>(i); }
 
+// PX4 ULog input (a file that starts with the ULog magic, ingest/ulog_reader.h):
+// the topic whose instance gives the rows. Text (UlogTopicName):
+// "sensor_accel", "sensor_gyro", "sensor_combined".
+enum class UlogTopic : uint8_t { kAccel, kGyro, kCombined };
+struct UlogSelection {
+  UlogTopic topic = UlogTopic::kAccel;
+  int multi_id = 0;
+  // List the damage that ends the rows (BadLines::kSkip) as a skipped line;
+  // false for the second stream of a file already read for the first.
+  bool report_damage = true;
+};
+
 // How the columns of a file map onto the fields.
 struct ColumnMapping {
   // Source column of each field (index by Field):
@@ -76,6 +88,8 @@ struct ColumnMapping {
   double rate_hz = 0;
   // Factor from the file's time unit to seconds (1e-3 for milliseconds).
   double time_scale = 1;
+  // A ULog file: which topic instance (the other fields do not apply).
+  UlogSelection ulog;
 
   // chambercal log v1: the defaults.
   static ColumnMapping ChambercalV1() { return {}; }
@@ -93,7 +107,8 @@ bool ParseBadLines(const std::string& name, BadLines* mode);
 // Why a data line was not read as a row. Text (BadLineReasonName):
 // "too_few_fields", "too_many_fields", "not_a_number" (junk or empty),
 // "non_finite" (NaN, Inf, or out of the double range), "bad_pose_id" (not an
-// integer >= -1), "binary_data" (a control byte), "cut_short_last_line".
+// integer >= -1), "binary_data" (a control byte), "cut_short_last_line",
+// "damaged_binary_log" (a ULog file damaged or truncated: the rows end there).
 // Lines longer than max_line_bytes are never skipped: a file without line
 // breaks is not a log with a few bad lines.
 enum class BadLineReason : uint8_t {
@@ -104,9 +119,10 @@ enum class BadLineReason : uint8_t {
   kBadPoseId,
   kBinary,
   kCutShort,
+  kDamaged,
   kLongLine,
 };
-inline constexpr int kNumBadLineReasons = 7;  // those a line can be skipped for
+inline constexpr int kNumBadLineReasons = 8;  // those a line can be skipped for
 const char* BadLineReasonName(BadLineReason reason);
 
 struct LogReaderOptions {
@@ -243,11 +259,15 @@ struct LogHeader {
   bool Has(Field f) const { return column_of[static_cast<int>(f)] >= 0; }
 };
 
+class UlogRows;
+
 class LogReader {
  public:
   // Opens the file and parses metadata and header. Throws kIo when the file
   // cannot be read, kInput for an empty file, a missing header or required
-  // column, or a file that is not text.
+  // column, or a file that is not text. A PX4 ULog file (detected by its
+  // magic bytes) gives the rows of the topic instance mapping.ulog selects
+  // (ingest/ulog_reader.h); its errors name byte offsets, not lines.
   LogReader(const std::string& path, const LogReaderOptions& options);
   ~LogReader();
   LogReader(const LogReader&) = delete;
@@ -281,11 +301,14 @@ class LogReader {
   // `e`, an error in the log's text, or for a gzip log whose stream is
   // damaged after it, that damage (see ThrowAt). Stops the parse threads.
   Error DamageOr(Error e) const;
+  // " at byte offset N" of a ULog file's row (the message), else empty.
+  std::string ByteOffsetText(const LogRow& row) const;
   // Sets the rows' t from their sample index (a log without a time column).
   void TimeFromRate(double rate, RowBatch* batch) const;
 
   LogHeader header_;
   std::unique_ptr<Impl> impl_;
+  std::unique_ptr<UlogRows> ulog_;  // a ULog file: its rows instead of impl_'s
   long long rows_returned_ = 0;    // rows of the batches returned so far
   long long samples_skipped_ = 0;  // their skipped lines
 };

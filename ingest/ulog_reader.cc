@@ -1,0 +1,758 @@
+// UlogReader, ListUlogInstances and UlogRows (ulog_reader.h).
+#include "ingest/ulog_reader.h"
+
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cerrno>
+#include <cstring>
+#include <limits>
+#include <utility>
+
+#include "core/text_util.h"
+
+namespace chambercal::ingest {
+namespace {
+
+constexpr unsigned char kMagic[7] = {'U', 'L', 'o', 'g', 0x01, 0x12, 0x35};
+constexpr unsigned char kSyncMagic[8] = {0x2F, 0x73, 0x13, 0x20, 0x25, 0x0C, 0xBB, 0x12};
+constexpr size_t kMsgHeader = 3;  // uint16 msg_size, uint8 msg_type
+constexpr size_t kMaxMessage = kMsgHeader + 0xffff;
+// Nested formats deeper than this are a cycle or damage.
+constexpr int kMaxNesting = 32;
+// A format larger than this cannot be logged (nor nested in one that is).
+constexpr long long kMaxFormatBytes = 1 << 20;
+// Rows per UlogRows batch.
+constexpr size_t kBatchRows = 4096;
+
+// ---------------------------------------------------------------- bytes
+template <typename T>
+T Load(const char* p) {
+  T v;
+  std::memcpy(&v, p, sizeof(T));  // ULog is little-endian, as every target here
+  return v;
+}
+
+// The file read in chunks: Ensure(n) makes n bytes at the cursor available.
+class ChunkedFile {
+ public:
+  ChunkedFile(const std::string& path, size_t chunk) : path_(path), buf_(chunk) {
+    fd_ = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+    if (fd_ < 0) {
+      throw Error(ErrorKind::kIo, "cannot open " + path + ": " + std::strerror(errno),
+                  "check the path and its permissions");
+    }
+    struct stat st {};
+    if (::fstat(fd_, &st) == 0) size_ = static_cast<long long>(st.st_size);
+  }
+  ~ChunkedFile() { ::close(fd_); }
+  ChunkedFile(const ChunkedFile&) = delete;
+  ChunkedFile& operator=(const ChunkedFile&) = delete;
+
+  long long size() const { return size_; }
+  long long offset() const { return buf_offset_ + static_cast<long long>(begin_); }
+  long long consumed() const { return buf_offset_ + static_cast<long long>(end_); }
+  const char* data() const { return buf_.data() + begin_; }
+  size_t available() const { return end_ - begin_; }
+  void Skip(size_t n) { begin_ += n; }
+
+  // False when the file ends before n bytes (n <= the chunk size).
+  bool Ensure(size_t n) {
+    if (end_ - begin_ >= n) return true;
+    std::memmove(buf_.data(), buf_.data() + begin_, end_ - begin_);
+    buf_offset_ += static_cast<long long>(begin_);
+    end_ -= begin_;
+    begin_ = 0;
+    while (end_ < n) {
+      const ssize_t got = ::read(fd_, buf_.data() + end_, buf_.size() - end_);
+      if (got < 0 && errno == EINTR) continue;
+      if (got < 0) {
+        throw Error(ErrorKind::kIo, "cannot read " + path_ + ": " + std::strerror(errno),
+                    "check the file and the disk");
+      }
+      if (got == 0) return false;
+      end_ += static_cast<size_t>(got);
+    }
+    return true;
+  }
+
+  // Moves the cursor to `offset` (>= the current one).
+  void Seek(long long offset) {
+    if (offset <= consumed()) {
+      begin_ = static_cast<size_t>(offset - buf_offset_);
+      return;
+    }
+    if (::lseek(fd_, offset, SEEK_SET) < 0) {
+      throw Error(ErrorKind::kIo, "cannot seek in " + path_ + ": " + std::strerror(errno));
+    }
+    buf_offset_ = offset;
+    begin_ = end_ = 0;
+  }
+
+ private:
+  std::string path_;
+  int fd_ = -1;
+  long long size_ = 0;
+  std::vector<char> buf_;
+  long long buf_offset_ = 0;  // file offset of buf_[0]
+  size_t begin_ = 0, end_ = 0;
+};
+
+// ---------------------------------------------------------------- formats
+enum class Scalar : uint8_t {
+  kInt8, kUint8, kInt16, kUint16, kInt32, kUint32, kInt64, kUint64,
+  kFloat, kDouble, kBool, kChar, kNested
+};
+
+struct ScalarType {
+  const char* name;
+  Scalar scalar;
+  int bytes;
+};
+constexpr ScalarType kScalars[] = {
+    {"int8_t", Scalar::kInt8, 1},     {"uint8_t", Scalar::kUint8, 1},
+    {"int16_t", Scalar::kInt16, 2},   {"uint16_t", Scalar::kUint16, 2},
+    {"int32_t", Scalar::kInt32, 4},   {"uint32_t", Scalar::kUint32, 4},
+    {"int64_t", Scalar::kInt64, 8},   {"uint64_t", Scalar::kUint64, 8},
+    {"float", Scalar::kFloat, 4},     {"double", Scalar::kDouble, 8},
+    {"bool", Scalar::kBool, 1},       {"char", Scalar::kChar, 1},
+};
+
+struct FormatField {
+  std::string type;  // without the array suffix
+  std::string name;
+  int count = 1;     // array length (1: scalar)
+  bool array = false;
+};
+
+struct Format {
+  std::vector<FormatField> fields;
+  // Resolved (Resolve): total bytes, bytes of a trailing _padding field.
+  bool resolved = false, resolving = false;
+  long long bytes = 0, trailing_padding = 0;
+};
+
+// Where a top-level field lies in a data message.
+struct FieldSlot {
+  int offset = -1;  // -1: absent
+  Scalar scalar = Scalar::kUint8;
+  int count = 1;
+};
+
+double Decode(const char* p, Scalar s) {
+  switch (s) {
+    case Scalar::kInt8: return Load<int8_t>(p);
+    case Scalar::kUint8: case Scalar::kBool: case Scalar::kChar: return Load<uint8_t>(p);
+    case Scalar::kInt16: return Load<int16_t>(p);
+    case Scalar::kUint16: return Load<uint16_t>(p);
+    case Scalar::kInt32: return Load<int32_t>(p);
+    case Scalar::kUint32: return Load<uint32_t>(p);
+    case Scalar::kInt64: return static_cast<double>(Load<int64_t>(p));
+    case Scalar::kUint64: return static_cast<double>(Load<uint64_t>(p));
+    case Scalar::kFloat: return Load<float>(p);
+    case Scalar::kDouble: return Load<double>(p);
+    case Scalar::kNested: return 0;
+  }
+  return 0;
+}
+
+uint64_t DecodeU64(const char* p, Scalar s) {
+  switch (s) {
+    case Scalar::kUint64: case Scalar::kInt64: return Load<uint64_t>(p);
+    case Scalar::kUint32: return Load<uint32_t>(p);
+    default: return static_cast<uint64_t>(std::max(0.0, Decode(p, s)));
+  }
+}
+
+// The decoder of one subscription ('A'): the topic, if an IMU topic, and its
+// fields; every subscription checks its data size.
+struct Subscription {
+  bool active = false;
+  bool imu = false;
+  UlogTopic topic = UlogTopic::kAccel;
+  int multi_id = 0;
+  std::string name;
+  long long min_bytes = 0, max_bytes = 0;  // of the data after msg_id
+  FieldSlot timestamp, timestamp_sample, device_id, temperature;
+  std::array<FieldSlot, 3> xyz;  // accel/gyro x, y, z; combined accelerometer_m_s2
+  FieldSlot gyro;                // combined gyro_rad[3]
+};
+
+}  // namespace
+
+bool HasUlogMagic(std::string_view head) {
+  return head.size() >= sizeof(kMagic) && std::memcmp(head.data(), kMagic, sizeof(kMagic)) == 0;
+}
+
+bool IsUlogFile(const std::string& path) {
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) return false;
+  char head[sizeof(kMagic)];
+  const ssize_t got = ::read(fd, head, sizeof(head));
+  ::close(fd);
+  return got == static_cast<ssize_t>(sizeof(head)) && HasUlogMagic({head, sizeof(head)});
+}
+
+const char* UlogTopicName(UlogTopic topic) {
+  switch (topic) {
+    case UlogTopic::kAccel: return "sensor_accel";
+    case UlogTopic::kGyro: return "sensor_gyro";
+    case UlogTopic::kCombined: return "sensor_combined";
+  }
+  return "";
+}
+
+// ---------------------------------------------------------------- reader
+struct UlogReader::Impl {
+  Impl(const std::string& p, const UlogReaderOptions& o)
+      : path(p), options(o), file(p, std::max<size_t>(o.chunk_bytes, 2 * kMaxMessage)) {}
+
+  std::string path;
+  UlogReaderOptions options;
+  ChunkedFile file;
+  int version = 0;
+  std::map<std::string, Format> formats;
+  std::vector<Subscription> subs = std::vector<Subscription>(0x10000);
+  std::map<std::string, std::string> info;
+  std::vector<long long> part_ends;  // appended offsets, then the file size
+  size_t part = 0;
+  bool first_message = true;
+  bool ended = false;
+  long long dropouts = 0, dropout_ms = 0, cut_messages = 0;
+  std::optional<Error> damage;
+
+  [[noreturn]] void Damaged(long long offset, const std::string& what) const {
+    throw Error(ErrorKind::kInput,
+                "damaged ULog file at byte offset " + std::to_string(offset) + ": " + what,
+                "the file is damaged or cut short; keep the samples before it with --bad-rows "
+                "skip, or take the log from the flight controller again",
+                SourceLocation{path, 0, 0});
+  }
+
+  void ReadHeader();
+  void ReadFlagBits(const char* p, size_t n, long long at);
+  bool NextMessage(UlogSample* sample);
+  bool Dispatch(char type, const char* p, size_t n, long long at, UlogSample* sample);
+  void AddFormat(const char* p, size_t n, long long at);
+  void AddInfo(const char* p, size_t n, long long at);
+  void Subscribe(const char* p, size_t n, long long at);
+  void Resolve(const std::string& name, long long at, int depth);
+  bool Data(const char* p, size_t n, long long at, UlogSample* sample);
+};
+
+void UlogReader::Impl::ReadHeader() {
+  if (!file.Ensure(kUlogHeaderBytes) || !HasUlogMagic({file.data(), file.available()})) {
+    ThrowInput({path, 0, 0}, "not a ULog file (no 'ULog' magic in the first 16 bytes)",
+               "pass a PX4 .ulg log");
+  }
+  version = static_cast<unsigned char>(file.data()[7]);
+  if (version > 1) {
+    ThrowInput({path, 0, 0}, "ULog version " + std::to_string(version) + " is not supported",
+               "versions 0 and 1 are read");
+  }
+  file.Skip(kUlogHeaderBytes);
+  part_ends = {file.size()};
+}
+
+// 'B': compat[8], incompat[8], appended_offsets[3] (uint64).
+void UlogReader::Impl::ReadFlagBits(const char* p, size_t n, long long at) {
+  if (n < 40) Damaged(at, "flag bits message of " + std::to_string(n) + " bytes, expected 40");
+  const auto incompat0 = static_cast<unsigned char>(p[8]);
+  bool unknown = (incompat0 & ~1u) != 0;
+  for (int i = 9; i < 16; ++i) unknown |= p[i] != 0;
+  if (unknown) {
+    ThrowInput({path, 0, 0},
+               "ULog file with incompatible flags this reader does not know (byte offset " +
+                   std::to_string(at) + ")",
+               "the log was written by a newer PX4 logger; convert it with PX4's tools");
+  }
+  if ((incompat0 & 1u) == 0) return;
+  std::vector<long long> ends;
+  for (int i = 0; i < 3; ++i) {
+    const uint64_t off = Load<uint64_t>(p + 16 + 8 * i);
+    if (off == 0) continue;
+    const long long prev = ends.empty() ? at : ends.back();
+    if (off <= static_cast<uint64_t>(prev) || off > static_cast<uint64_t>(file.size())) {
+      Damaged(at, "appended data offset " + std::to_string(off) + " is outside the file (" +
+                      std::to_string(file.size()) + " bytes) or not increasing");
+    }
+    ends.push_back(static_cast<long long>(off));
+  }
+  ends.push_back(file.size());
+  part_ends = std::move(ends);
+}
+
+// "name:type field;type field;..."
+void UlogReader::Impl::AddFormat(const char* p, size_t n, long long at) {
+  const std::string_view text(p, n);
+  const size_t colon = text.find(':');
+  if (colon == 0 || colon == std::string_view::npos) Damaged(at, "format without a name");
+  Format f;
+  std::string_view rest = text.substr(colon + 1);
+  while (!rest.empty()) {
+    const size_t semi = rest.find(';');
+    std::string_view item = rest.substr(0, semi);
+    rest = semi == std::string_view::npos ? std::string_view{} : rest.substr(semi + 1);
+    if (item.empty()) continue;
+    const size_t space = item.rfind(' ');
+    if (space == 0 || space == std::string_view::npos || space + 1 == item.size()) {
+      Damaged(at, "format field '" + std::string(item) + "' is not 'type name'");
+    }
+    FormatField field;
+    field.name = std::string(item.substr(space + 1));
+    std::string_view type = item.substr(0, space);
+    if (const size_t br = type.find('['); br != std::string_view::npos) {
+      long long count = 0;
+      const std::string_view digits =
+          type.size() >= br + 2 ? type.substr(br + 1, type.size() - br - 2) : std::string_view{};
+      if (type.back() != ']' || !ParseInt(digits, &count) || count < 0 || count > 0xffff) {
+        Damaged(at, "format field '" + std::string(item) + "' has a bad array length");
+      }
+      field.count = static_cast<int>(count);
+      field.array = true;
+      type = type.substr(0, br);
+    }
+    field.type = std::string(type);
+    f.fields.push_back(std::move(field));
+  }
+  formats[std::string(text.substr(0, colon))] = std::move(f);
+}
+
+// The sizes of format `name` and its nested formats.
+void UlogReader::Impl::Resolve(const std::string& name, long long at, int depth) {
+  auto it = formats.find(name);
+  if (it == formats.end()) Damaged(at, "no format for message '" + name + "'");
+  Format& f = it->second;
+  if (f.resolved) return;
+  if (f.resolving || depth > kMaxNesting) Damaged(at, "format '" + name + "' nests itself");
+  f.resolving = true;
+  long long bytes = 0, last = 0;
+  for (const FormatField& field : f.fields) {
+    long long one = 0;
+    for (const ScalarType& s : kScalars) {
+      if (field.type == s.name) one = s.bytes;
+    }
+    if (one == 0) {
+      Resolve(field.type, at, depth + 1);
+      one = formats.at(field.type).bytes;
+    }
+    last = one * field.count;
+    bytes += last;
+    if (bytes > kMaxFormatBytes) Damaged(at, "format '" + name + "' is larger than any message");
+  }
+  f.resolving = false;
+  f.resolved = true;
+  f.bytes = bytes;
+  const bool padded = !f.fields.empty() && f.fields.back().name.rfind("_padding", 0) == 0;
+  f.trailing_padding = padded ? last : 0;
+}
+
+// 'I': uint8 key_len, "type name", value. Text and integers are kept.
+void UlogReader::Impl::AddInfo(const char* p, size_t n, long long at) {
+  if (n < 1 || static_cast<unsigned char>(p[0]) + 1u > n) Damaged(at, "info key longer than its message");
+  const std::string_view key(p + 1, static_cast<unsigned char>(p[0]));
+  const std::string_view value(p + 1 + key.size(), n - 1 - key.size());
+  const size_t space = key.rfind(' ');
+  if (space == std::string_view::npos) return;
+  const std::string_view type = key.substr(0, space);
+  const std::string name(key.substr(space + 1));
+  if (type.rfind("char[", 0) == 0) {
+    info[name] = std::string(value.substr(0, value.find('\0')));
+  } else if (type == "int32_t" && value.size() == 4) {
+    info[name] = std::to_string(Load<int32_t>(value.data()));
+  } else if (type == "uint32_t" && value.size() == 4) {
+    info[name] = std::to_string(Load<uint32_t>(value.data()));
+  } else if (type == "uint64_t" && value.size() == 8) {
+    info[name] = std::to_string(Load<uint64_t>(value.data()));
+  }
+}
+
+namespace {
+
+FieldSlot FindField(const std::map<std::string, Format>& formats, const Format& f,
+                  const char* name) {
+  FieldSlot out;
+  int offset = 0;
+  for (const FormatField& field : f.fields) {
+    long long one = 0;
+    Scalar scalar = Scalar::kNested;
+    for (const ScalarType& s : kScalars) {
+      if (field.type == s.name) {
+        one = s.bytes;
+        scalar = s.scalar;
+      }
+    }
+    if (one == 0) one = formats.at(field.type).bytes;
+    if (field.name == name) {
+      out.offset = offset;
+      out.scalar = scalar;
+      out.count = field.count;
+      return out;
+    }
+    offset += static_cast<int>(one * field.count);
+  }
+  return out;
+}
+
+}  // namespace
+
+// 'A': uint8 multi_id, uint16 msg_id, name.
+void UlogReader::Impl::Subscribe(const char* p, size_t n, long long at) {
+  if (n < 4) Damaged(at, "add-logged message of " + std::to_string(n) + " bytes");
+  Subscription s;
+  s.active = true;
+  s.multi_id = static_cast<unsigned char>(p[0]);
+  const uint16_t id = Load<uint16_t>(p + 1);
+  s.name.assign(p + 3, n - 3);
+  s.name.resize(std::strlen(s.name.c_str()));
+  Resolve(s.name, at, 0);
+  const Format& f = formats.at(s.name);
+  s.max_bytes = f.bytes;
+  s.min_bytes = f.bytes - f.trailing_padding;
+  const auto scalar = [](const FieldSlot& a) {
+    return a.offset >= 0 && a.scalar != Scalar::kNested && a.scalar != Scalar::kChar;
+  };
+  if (s.name == "sensor_accel" || s.name == "sensor_gyro") {
+    s.topic = s.name == "sensor_accel" ? UlogTopic::kAccel : UlogTopic::kGyro;
+    s.timestamp = FindField(formats, f, "timestamp");
+    s.timestamp_sample = FindField(formats, f, "timestamp_sample");
+    s.device_id = FindField(formats, f, "device_id");
+    s.temperature = FindField(formats, f, "temperature");
+    const char* axes[3] = {"x", "y", "z"};
+    bool ok = scalar(s.timestamp);
+    for (int i = 0; i < 3; ++i) {
+      s.xyz[i] = FindField(formats, f, axes[i]);
+      ok = ok && scalar(s.xyz[i]);
+    }
+    s.imu = ok;
+  } else if (s.name == "sensor_combined") {
+    s.topic = UlogTopic::kCombined;
+    s.timestamp = FindField(formats, f, "timestamp");
+    const FieldSlot a = FindField(formats, f, "accelerometer_m_s2");
+    s.gyro = FindField(formats, f, "gyro_rad");
+    s.imu = scalar(s.timestamp) && scalar(a) && a.count == 3 && scalar(s.gyro) &&
+            s.gyro.count == 3;
+    if (s.imu) {
+      const int step = a.scalar == Scalar::kDouble ? 8 : 4;
+      for (int i = 0; i < 3; ++i) s.xyz[i] = {a.offset + i * step, a.scalar, 1};
+    }
+  }
+  for (FieldSlot* fa : {&s.timestamp_sample, &s.device_id, &s.temperature}) {
+    if (!scalar(*fa)) fa->offset = -1;
+  }
+  subs[id] = std::move(s);
+}
+
+// 'D': uint16 msg_id, the fields. True when it was an IMU sample.
+bool UlogReader::Impl::Data(const char* p, size_t n, long long at, UlogSample* out) {
+  if (n < 2) Damaged(at, "data message of " + std::to_string(n) + " bytes");
+  const uint16_t id = Load<uint16_t>(p);
+  const Subscription& s = subs[id];
+  if (!s.active) Damaged(at, "data for message id " + std::to_string(id) + ", never added");
+  const long long bytes = static_cast<long long>(n) - 2;
+  if (bytes < s.min_bytes || bytes > s.max_bytes) {
+    Damaged(at, "data message of " + std::to_string(bytes) + " bytes for '" + s.name + "' (" +
+                    std::to_string(s.min_bytes) + " expected)");
+  }
+  if (!s.imu) return false;
+  const char* d = p + 2;
+  // Fields within min_bytes only (a trailing padding field is not written).
+  const auto in = [&](const FieldSlot& f, int size) {
+    return f.offset >= 0 && f.offset + size * f.count <= bytes;
+  };
+  UlogSample& o = *out;
+  o.topic = s.topic;
+  o.multi_id = s.multi_id;
+  o.offset = at;
+  o.timestamp_us = DecodeU64(d + s.timestamp.offset, s.timestamp.scalar);
+  o.sample_us = in(s.timestamp_sample, 1) ? DecodeU64(d + s.timestamp_sample.offset,
+                                                      s.timestamp_sample.scalar)
+                                          : o.timestamp_us;
+  for (int i = 0; i < 3; ++i) o.xyz[i] = Decode(d + s.xyz[i].offset, s.xyz[i].scalar);
+  if (s.topic == UlogTopic::kCombined) {
+    const int step = s.gyro.scalar == Scalar::kDouble ? 8 : 4;
+    for (int i = 0; i < 3; ++i) o.gyro[i] = Decode(d + s.gyro.offset + i * step, s.gyro.scalar);
+  }
+  o.has_temp = in(s.temperature, 1);
+  o.temp_c = o.has_temp ? Decode(d + s.temperature.offset, s.temperature.scalar) : 0;
+  o.device_id = in(s.device_id, 1)
+                    ? static_cast<uint32_t>(DecodeU64(d + s.device_id.offset, s.device_id.scalar))
+                    : 0;
+  return true;
+}
+
+bool UlogReader::Impl::Dispatch(char type, const char* p, size_t n, long long at,
+                                UlogSample* sample) {
+  const bool first = std::exchange(first_message, false);
+  switch (type) {
+    case 'D':
+      return Data(p, n, at, sample);
+    case 'B':
+      if (!first) Damaged(at, "flag bits message after the first message");
+      ReadFlagBits(p, n, at);
+      return false;
+    case 'F':
+      AddFormat(p, n, at);
+      return false;
+    case 'I':
+      AddInfo(p, n, at);
+      return false;
+    case 'M':  // uint8 is_continued, then as 'I'
+    case 'Q':  // uint8 default_types, then as 'P'
+      if (n < 2 || static_cast<unsigned char>(p[1]) + 2u > n) Damaged(at, "key longer than its message");
+      return false;
+    case 'P':
+      if (n < 1 || static_cast<unsigned char>(p[0]) + 1u > n) Damaged(at, "key longer than its message");
+      return false;
+    case 'A':
+      Subscribe(p, n, at);
+      return false;
+    case 'R':
+      if (n < 2) Damaged(at, "remove message of " + std::to_string(n) + " bytes");
+      subs[Load<uint16_t>(p)].active = false;
+      return false;
+    case 'O':
+      if (n < 2) Damaged(at, "dropout message of " + std::to_string(n) + " bytes");
+      ++dropouts;
+      dropout_ms += Load<uint16_t>(p);
+      return false;
+    case 'S':
+      if (n < 8 || std::memcmp(p, kSyncMagic, 8) != 0) Damaged(at, "bad sync message");
+      return false;
+    case 'L':
+      if (n < 9) Damaged(at, "logged string of " + std::to_string(n) + " bytes");
+      return false;
+    case 'C':
+      if (n < 11) Damaged(at, "tagged logged string of " + std::to_string(n) + " bytes");
+      return false;
+    default:
+      break;
+  }
+  Damaged(at, "unknown message type " + std::to_string(static_cast<unsigned char>(type)));
+}
+
+// Messages until the next IMU sample; false at the end of the file.
+bool UlogReader::Impl::NextMessage(UlogSample* sample) {
+  while (true) {
+    const long long at = file.offset();
+    const long long part_end = part_ends[part];
+    const bool last_part = part + 1 == part_ends.size();
+    const long long left = part_end - at;
+    const bool have_header = left >= static_cast<long long>(kMsgHeader) && file.Ensure(kMsgHeader);
+    const size_t n = have_header ? Load<uint16_t>(file.data()) : 0;
+    if (!have_header || static_cast<long long>(kMsgHeader + n) > left ||
+        !file.Ensure(kMsgHeader + n)) {
+      if (left <= 0 && last_part) return false;
+      if (!last_part) {  // the logger stopped inside this message; appended data follows
+        if (left > 0) ++cut_messages;
+        file.Seek(part_end);
+        ++part;
+        continue;
+      }
+      Damaged(at, "the file ends inside a message (" + std::to_string(left) + " bytes left" +
+                      (have_header ? ", " + std::to_string(kMsgHeader + n) + " needed)" : ")"));
+    }
+    const char type = file.data()[2];
+    const char* payload = file.data() + kMsgHeader;
+    const bool imu = Dispatch(type, payload, n, at, sample);
+    file.Skip(kMsgHeader + n);
+    if (imu) return true;
+  }
+}
+
+UlogReader::UlogReader(const std::string& path, const UlogReaderOptions& options)
+    : impl_(std::make_unique<Impl>(path, options)) {
+  impl_->ReadHeader();
+}
+
+UlogReader::~UlogReader() = default;
+
+bool UlogReader::Next(UlogSample* sample) {
+  Impl& im = *impl_;
+  if (im.ended) return false;
+  try {
+    if (im.NextMessage(sample)) return true;
+  } catch (const Error& e) {
+    if (!im.options.stop_at_damage || e.kind() != ErrorKind::kInput) throw;
+    im.damage = e;
+  }
+  im.ended = true;
+  return false;
+}
+
+const std::string& UlogReader::path() const { return impl_->path; }
+long long UlogReader::file_bytes() const { return impl_->file.size(); }
+long long UlogReader::BytesConsumed() const { return impl_->file.consumed(); }
+int UlogReader::version() const { return impl_->version; }
+const std::map<std::string, std::string>& UlogReader::info() const { return impl_->info; }
+long long UlogReader::dropouts() const { return impl_->dropouts; }
+long long UlogReader::dropout_ms() const { return impl_->dropout_ms; }
+int UlogReader::appended_parts() const { return static_cast<int>(impl_->part); }
+long long UlogReader::cut_messages() const { return impl_->cut_messages; }
+const std::optional<Error>& UlogReader::damage() const { return impl_->damage; }
+
+std::vector<UlogInstance> ListUlogInstances(const std::string& path,
+                                            const UlogReaderOptions& options) {
+  UlogReader reader(path, options);
+  std::map<std::pair<int, int>, UlogInstance> found;
+  UlogSample s;
+  while (reader.Next(&s)) {
+    UlogInstance& in = found[{static_cast<int>(s.topic), s.multi_id}];
+    if (in.samples++ == 0) {
+      in.topic = s.topic;
+      in.multi_id = s.multi_id;
+      in.device_id = s.device_id;
+      in.first_timestamp_us = s.timestamp_us;
+    }
+    in.last_timestamp_us = s.timestamp_us;
+  }
+  std::vector<UlogInstance> out;
+  for (auto& [key, in] : found) out.push_back(in);
+  return out;
+}
+
+// ---------------------------------------------------------------- rows
+namespace {
+
+UlogReaderOptions RowReaderOptions(const LogReaderOptions& o) {
+  UlogReaderOptions u;
+  u.chunk_bytes = std::max<size_t>(o.block_bytes, u.chunk_bytes);
+  u.stop_at_damage = true;
+  return u;
+}
+
+}  // namespace
+
+UlogRows::UlogRows(const std::string& path, const LogReaderOptions& options, LogHeader* header)
+    : reader_(path, RowReaderOptions(options)),
+      select_(options.mapping.ulog),
+      skip_(options.bad_lines == BadLines::kSkip) {
+  UlogSample s;
+  while (reader_.Next(&s)) {
+    if (s.topic == select_.topic && s.multi_id == select_.multi_id) {
+      held_ = s;
+      break;
+    }
+  }
+  const std::string what = std::string(UlogTopicName(select_.topic)) + " instance " +
+                           std::to_string(select_.multi_id);
+  if (!held_) {
+    if (reader_.damage()) throw *reader_.damage();
+    ThrowInput({path, 0, 0}, "ULog file has no " + what + " samples",
+               "choose an instance the file has (ingest lists them)");
+  }
+  header->path = path;
+  header->gzip = false;
+  header->file_bytes = reader_.file_bytes();
+  for (const auto& [k, v] : reader_.info()) header->metadata["ulog_" + k] = v;
+  header->column_of.fill(-1);
+  const auto add = [&](Field f, const std::string& name) {
+    header->column_of[static_cast<int>(f)] = static_cast<int>(header->columns.size());
+    header->columns.push_back(name);
+  };
+  add(Field::kT, "timestamp_sample");
+  if (held_->has_temp) add(Field::kTempC, "temperature");
+  if (select_.topic != UlogTopic::kGyro) {
+    add(Field::kAx, "x");
+    add(Field::kAy, "y");
+    add(Field::kAz, "z");
+  }
+  if (select_.topic != UlogTopic::kAccel) {
+    add(Field::kGx, "x");
+    add(Field::kGy, "y");
+    add(Field::kGz, "z");
+  }
+}
+
+UlogRows::~UlogRows() = default;
+
+long long UlogRows::BytesConsumed() const { return reader_.BytesConsumed(); }
+
+long long UlogRows::OffsetOf(const LogRow& row) const { return base_ + row.offset; }
+
+const RowBatch* UlogRows::Next() {
+  if (pending_) throw *pending_;
+  if (finished_) return nullptr;
+  batch_.rows.clear();
+  batch_.skipped.clear();
+  batch_.first_line = 0;
+  batch_.text = {};
+  ++batch_.seq;
+  base_ = -1;
+  UlogSample s;
+  bool end = false;
+  while (batch_.rows.size() + batch_.skipped.size() < kBatchRows) {
+    if (held_) {
+      s = *std::exchange(held_, std::nullopt);
+    } else if (!reader_.Next(&s)) {
+      end = true;
+      break;
+    }
+    if (s.topic != select_.topic || s.multi_id != select_.multi_id) continue;
+    if (base_ < 0) base_ = s.offset;
+    if (s.offset - base_ > std::numeric_limits<uint32_t>::max()) {
+      held_ = s;
+      break;
+    }
+    AddRow(s);
+  }
+  if (end) {
+    finished_ = true;
+    if (const std::optional<Error>& d = reader_.damage()) {
+      if (!skip_) {
+        pending_ = *d;
+        if (batch_.rows.empty()) throw *d;
+      } else if (select_.report_damage) {
+        SkippedLine line;
+        line.rows_before = static_cast<uint32_t>(batch_.rows.size());
+        line.reason = BadLineReason::kDamaged;
+        line.message = d->message();
+        batch_.skipped.push_back(std::move(line));
+      }
+    }
+  }
+  if (batch_.rows.empty() && batch_.skipped.empty()) return nullptr;
+  return &batch_;
+}
+
+// One sample as a row; a value that is not finite is a bad row.
+void UlogRows::AddRow(const UlogSample& s) {
+  LogRow row;
+  row.t = static_cast<double>(s.sample_us) * 1e-6;
+  row.temp_c = s.temp_c;
+  if (s.topic == UlogTopic::kAccel) {
+    for (int i = 0; i < 3; ++i) row.v[i] = s.xyz[i];
+  } else if (s.topic == UlogTopic::kGyro) {
+    for (int i = 0; i < 3; ++i) row.v[3 + i] = s.xyz[i];
+  } else {
+    for (int i = 0; i < 3; ++i) {
+      row.v[i] = s.xyz[i];
+      row.v[3 + i] = s.gyro[i];
+    }
+  }
+  bool finite = std::isfinite(row.temp_c);
+  for (double v : row.v) finite = finite && std::isfinite(v);
+  const std::string where = " at byte offset " + std::to_string(s.offset);
+  if (!finite) {
+    const std::string message = std::string(UlogTopicName(s.topic)) +
+                                " sample with a value that is not a finite number" + where;
+    if (!skip_) {
+      ThrowInput({reader_.path(), 0, 0}, message,
+                 "the sensor reported NaN or Inf; keep the other samples with --bad-rows skip");
+    }
+    SkippedLine line;
+    line.rows_before = static_cast<uint32_t>(batch_.rows.size());
+    line.reason = BadLineReason::kNonFinite;
+    line.message = message;
+    batch_.skipped.push_back(std::move(line));
+    return;
+  }
+  row.line_in_block = static_cast<uint32_t>(batch_.rows.size() + batch_.skipped.size());
+  row.offset = static_cast<uint32_t>(s.offset - base_);
+  batch_.rows.emplace_back(row);
+}
+
+}  // namespace chambercal::ingest
