@@ -1,5 +1,6 @@
 // chambercal ingest [options] LOG... [--plan plan.csv] -o plateaus.json
 #include <cstdio>
+#include <filesystem>
 #include <memory>
 #include <string>
 #include <vector>
@@ -8,7 +9,9 @@
 #include "core/artifacts.h"
 #include "core/error.h"
 #include "core/profile.h"
+#include "core/text_util.h"
 #include "ingest/ingest.h"
+#include "ingest/ulog_reader.h"
 
 namespace chambercal::app {
 namespace {
@@ -18,6 +21,7 @@ struct IngestArgs {
   std::string plan;
   std::string output;
   std::string accel_file, gyro_file;
+  std::string instance;  // ULog: "", N or "all"
   std::vector<std::string> columns;
   std::string layout = "chambercal", detect_static = "auto", bad_rows = "fail";  // parsed in Run
   std::string delimiter = ",";
@@ -63,6 +67,62 @@ void ApplyColumns(IngestArgs& a) {
   }
 }
 
+// One ingest run: its options, output path and results.
+struct Run1 {
+  ingest::IngestOptions options;
+  std::string output;
+  PlateausArtifact artifact;
+  ingest::IngestStageSummary summary;
+};
+
+// `path` with "_<suffix>" before its extension: plateaus.json ->
+// plateaus_2424842.json.
+std::string Suffixed(const std::string& path, const std::string& suffix) {
+  const size_t slash = path.find_last_of('/');
+  const size_t dot = path.find_last_of('.');
+  if (dot == std::string::npos || (slash != std::string::npos && dot < slash)) {
+    return path + "_" + suffix;
+  }
+  return path.substr(0, dot) + "_" + suffix + path.substr(dot);
+}
+
+// --instance: N, or all (one run per sensor_accel instance of a ULog file,
+// unit id and output suffixed with its device id).
+std::vector<Run1> Runs(const IngestArgs& a, const std::vector<std::string>& logs) {
+  Run1 one{a.options, a.output, {}, {}};
+  if (a.instance.empty()) return {one};
+  if (a.instance != "all") {
+    long long n = -1;
+    if (!ParseInt(a.instance, &n) || n < 0 || n > 255) {
+      throw Error(ErrorKind::kUsage, "--instance '" + a.instance + "' is not 0..255 or all",
+                  "e.g. --instance 1");
+    }
+    one.options.ulog_instance = static_cast<int>(n);
+    return {one};
+  }
+  if (logs.size() != 1 || !ingest::IsUlogFile(logs[0])) {
+    throw Error(ErrorKind::kUsage, "--instance all needs one PX4 ULog file");
+  }
+  ingest::UlogReaderOptions uo;
+  uo.stop_at_damage = a.options.bad_rows == ingest::BadLines::kSkip;
+  std::vector<Run1> runs;
+  for (const ingest::UlogInstance& in : ingest::ScanUlog(logs[0], uo).instances) {
+    if (in.topic != ingest::UlogTopic::kAccel) continue;
+    Run1 r = one;
+    const std::string id = std::to_string(in.device_id);
+    r.options.ulog_instance = in.multi_id;
+    r.options.unit_id = (a.options.unit_id.empty() ? std::filesystem::path(logs[0]).stem().string()
+                                                  : a.options.unit_id) + "_" + id;
+    r.output = Suffixed(a.output, id);
+    runs.push_back(std::move(r));
+  }
+  if (runs.empty()) {
+    throw Error(ErrorKind::kInput, "--instance all: the ULog file has no sensor_accel instance", "",
+                SourceLocation{logs[0], 0, 0});
+  }
+  return runs;
+}
+
 void Run(IngestArgs& a) {
   ingest::IngestOptions& o = a.options;
   std::vector<std::string> logs = a.logs;
@@ -102,18 +162,21 @@ void Run(IngestArgs& a) {
       progress_shown = true;
     };
   }
-  ingest::IngestStageSummary summary;
-  PlateausArtifact artifact;
+  // One run per ULog instance with --instance all, else one.
+  std::vector<Run1> runs = Runs(a, logs);
   try {
-    artifact = ingest::Ingest(o, logs, a.plan, &summary);
+    for (Run1& r : runs) r.artifact = ingest::Ingest(r.options, logs, a.plan, &r.summary);
   } catch (...) {
     if (progress_shown) std::fputs("\r\033[K", stderr);
     throw;
   }
   if (progress_shown) std::fputs("\r\033[K", stderr);
-  WritePlateaus(artifact, a.output);
-  for (const std::string& w : summary.warnings) PrintSummary("ingest: warning: " + w);
-  PrintSummary(a.full_summary ? summary.FullReport() : summary.BriefReport());
+  for (const Run1& r : runs) WritePlateaus(r.artifact, r.output);
+  for (const Run1& r : runs) {
+    if (runs.size() > 1) PrintSummary("ingest: " + r.output + " (unit " + r.artifact.unit_id + ")");
+    for (const std::string& w : r.summary.warnings) PrintSummary("ingest: warning: " + w);
+    PrintSummary(a.full_summary ? r.summary.FullReport() : r.summary.BriefReport());
+  }
 }
 
 // Layout, column mapping, units and identity.
@@ -124,8 +187,15 @@ void AddInputOptions(CLI::App* cmd, IngestArgs& a) {
       ->check(CLI::IsMember({"chambercal", "imu_tk"}));
   cmd->add_option("--accel", a.accel_file, "imu_tk layout: accelerometer file (t x y z)");
   cmd->add_option("--gyro", a.gyro_file, "imu_tk layout: gyroscope file (t x y z)");
+  cmd->add_option("--instance", a.instance,
+                  "PX4 ULog (detected by its magic bytes): the IMU instance N (sensor_accel "
+                  "multi_id and its sensor_gyro), or all: one artifact per instance, unit id and "
+                  "output file suffixed with its device id (-o plateaus.json -> "
+                  "plateaus_<device id>.json); default the only one");
+  cmd->add_option("--device-id", o.ulog_device_id,
+                  "PX4 ULog: the IMU instance with this sensor_accel device_id");
   cmd->add_option("--merge-tolerance-s", o.merge_tolerance_s,
-                  "imu_tk: max timestamp difference of merged rows [s]")
+                  "imu_tk and ULog: max timestamp difference of merged rows [s]")
       ->capture_default_str();
   cmd->add_option(
       "--column", a.columns,
@@ -250,7 +320,8 @@ void AddIngestCommand(CLI::App& app) {
       "ingest",
       "Read chamber logs, find temperature plateaus and settled poses, write plateaus.json");
   cmd->footer(
-      "Logs: chambercal log v1 CSV (plain or gzip), several files of one sweep in time order.\n"
+      "Logs: chambercal log v1 CSV (plain or gzip), several files of one sweep in time order,\n"
+      "or one PX4 ULog file (.ulg, detected by its magic bytes; see --instance).\n"
       "Without a pose column, static intervals are detected (reference-free).\n"
       "Sensor profiles are looked up in --profiles-dir, default $CHAMBERCAL_PROFILES_DIR,\n"
       "<exe>/../share/chambercal/profiles, or the source tree's datasets/profiles.");

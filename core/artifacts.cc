@@ -452,7 +452,15 @@ std::string FormatPlateaus(const PlateausArtifact& a) {
   WriteVec(w.Key("t_s"), a.trace_t_s);
   WriteVec(w.Key("temp_c"), a.trace_temp_c);
   if (!a.trace_chamber_c.empty()) WriteVec(w.Key("chamber_c"), a.trace_chamber_c);
-  w.EndObject().EndObject();
+  w.EndObject();
+  if (a.device_ids[0] != 0 || a.device_ids[1] != 0) {
+    w.Key("device_ids")
+        .BeginObject()
+        .Field("accel", static_cast<long long>(a.device_ids[0]))
+        .Field("gyro", static_cast<long long>(a.device_ids[1]))
+        .EndObject();
+  }
+  w.EndObject();
   return Finished(w, "plateaus");
 }
 
@@ -533,6 +541,16 @@ PlateausArtifact ParsePlateaus(const std::string& text, const std::string& path)
     a.trace_temp_c = ToStd(j.at("trace").at("temp_c"));
     if (j.at("trace").contains("chamber_c")) {
       a.trace_chamber_c = ToStd(j.at("trace").at("chamber_c"));
+    }
+    if (j.contains("device_ids")) {
+      const char* keys[2] = {"accel", "gyro"};
+      for (int s = 0; s < 2; ++s) {
+        const long long id = GetInt<long long>(j.at("device_ids").at(keys[s]), "device_ids");
+        if (id < 0 || id > 0xffffffffLL) {
+          ThrowInput({path, 0, 0}, std::string("device_ids.") + keys[s] + " is out of range");
+        }
+        a.device_ids[s] = static_cast<uint32_t>(id);
+      }
     }
     return a;
   });

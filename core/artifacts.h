@@ -117,6 +117,9 @@ struct PlateausArtifact {
   // Appended (written only when non-empty): chamber air temperature at the
   // trace times, when the log has a chamber_c column.
   std::vector<double> trace_chamber_c;
+  // Appended (written only when one is non-zero): the device ids of the
+  // accelerometer and the gyroscope (a PX4 ULog's device_id), 0 = unknown.
+  std::array<uint32_t, 2> device_ids{0, 0};
 };
 
 // The data lines that were not rows as one line: "3 not read (not_a_number

@@ -1241,9 +1241,9 @@ class Passes {
   // "unmatched_timestamp".
   void MergePair(int pass) {
     PairFile acc(logs_[0], ReaderOptions(o_, in_.mappings[0]), &bad_);
-    PairFile gyr(logs_[1], ReaderOptions(o_, in_.mappings[1]), &bad_);
+    PairFile gyr(logs_[in_.ulog ? 0 : 1], ReaderOptions(o_, in_.mappings[1]), &bad_);
     sizes_[0] = acc.reader().header().file_bytes;
-    sizes_[1] = gyr.reader().header().file_bytes;
+    if (!in_.ulog) sizes_[1] = gyr.reader().header().file_bytes;
     progress_.total_bytes = bytes();
     proc_.BeginFile();
     long long rows = 0, unmatched = 0;
@@ -1304,6 +1304,7 @@ PlateausArtifact BuildArtifact(const IngestOptions& o, const std::vector<std::st
   a.metadata = metadata;
   a.units = in.r.units;
   a.gravity_mps2 = in.r.gravity;
+  a.device_ids = in.device_ids;
   if (in.plan) a.plan = *in.plan;
   res.trace.Decimate(o.trace_points, &a.trace_t_s, &a.trace_temp_c, &a.trace_chamber_c);
   a.summary.files = logs;

@@ -62,6 +62,19 @@ struct IngestOptions {
   // this [s]; rows without a partner are rejected as "unmatched_timestamp".
   double merge_tolerance_s = 1e-6;
 
+  // ---- PX4 ULog input: a single log that starts with the ULog magic (its
+  // extension does not matter). Its IMU instance (sensor_accel multi_id N
+  // with the sensor_gyro instance of the same device id, else of multi_id
+  // N) is merged on timestamp_sample as the imu_tk pair (merge_tolerance_s),
+  // with the accelerometer's temperature; a log with neither topic reads
+  // sensor_combined (no temperature). Units m/s^2 and rad/s; the device ids
+  // go into the artifact.
+  // ulog_instance >= 0: that instance; -1: the one with ulog_device_id when
+  // that is > 0, else the only one (an input error listing the instances
+  // with their device ids and sample counts when there are several).
+  int ulog_instance = -1;
+  long long ulog_device_id = 0;
+
   // ---- units and identity (empty = from the log's metadata)
   // Output units per sensor ("counts", "m/s^2", "g", "mg", "rad/s", "deg/s"):
   // metadata accel_unit / gyro_unit, else "counts".

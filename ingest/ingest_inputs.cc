@@ -9,6 +9,7 @@
 #include "core/gravity.h"
 #include "core/text_util.h"
 #include "ingest/ingest_internal.h"
+#include "ingest/ulog_reader.h"
 
 namespace chambercal::ingest {
 namespace internal {
@@ -30,6 +31,107 @@ void CheckOptions(const IngestOptions& o, const std::vector<std::string>& logs) 
   }
   if (o.max_bad_rows < 0) {
     throw Error(ErrorKind::kUsage, "--max-bad-rows is negative", "give a count >= 0");
+  }
+}
+
+// ---- PX4 ULog input (IngestOptions::ulog_instance)
+std::string InstanceList(const std::vector<UlogInstance>& list) {
+  std::string out;
+  for (const UlogInstance& in : list) {
+    out += std::string(out.empty() ? "" : "; ") + UlogTopicName(in.topic) + " instance " +
+           std::to_string(in.multi_id) + " (" +
+           (in.device_id ? "device id " + std::to_string(in.device_id) + ", " : "") +
+           std::to_string(in.samples) + " samples)";
+  }
+  return out;
+}
+
+// The sensor_accel instance chosen by the options.
+const UlogInstance& ChooseAccel(const IngestOptions& o, const std::string& path,
+                                const std::vector<const UlogInstance*>& accel,
+                                const std::vector<UlogInstance>& all) {
+  const std::string hint = "choose one with --instance N or --device-id ID, or --instance all";
+  for (const UlogInstance* a : accel) {
+    if (o.ulog_instance >= 0 ? a->multi_id == o.ulog_instance
+        : o.ulog_device_id > 0 ? a->device_id == o.ulog_device_id
+                               : accel.size() == 1) {
+      return *a;
+    }
+  }
+  const std::string asked = o.ulog_instance >= 0 ? "instance " + std::to_string(o.ulog_instance)
+                            : o.ulog_device_id > 0
+                                ? "device id " + std::to_string(o.ulog_device_id)
+                                : std::string();
+  ThrowInput({path, 0, 0},
+             (asked.empty() ? "ULog file has " + std::to_string(accel.size()) + " IMU instances"
+                            : "ULog file has no sensor_accel " + asked) +
+                 ": " + InstanceList(all),
+             hint);
+}
+
+// The mappings of a ULog file: sensor_accel and sensor_gyro of one
+// instance, merged as the imu_tk pair, else sensor_combined.
+void ResolveUlog(const IngestOptions& o, const std::vector<std::string>& logs, ResolvedInputs* in) {
+  if (logs.size() != 1 || o.layout != Layout::kChambercal) {
+    throw Error(ErrorKind::kUsage, "a ULog file is read alone, in the default layout",
+                "pass one .ulg file (its instances are chosen with --instance)");
+  }
+  UlogReaderOptions uo;
+  uo.stop_at_damage = o.bad_rows == BadLines::kSkip;
+  const UlogScan scan = ScanUlog(logs[0], uo);
+  std::vector<const UlogInstance*> accel, gyro, combined;
+  for (const UlogInstance& i : scan.instances) {
+    (i.topic == UlogTopic::kAccel  ? accel
+     : i.topic == UlogTopic::kGyro ? gyro
+                                   : combined)
+        .push_back(&i);
+  }
+  ColumnMapping m;
+  in->ulog = true;
+  if (accel.empty() || gyro.empty()) {
+    if (combined.empty()) {
+      ThrowInput({logs[0], 0, 0},
+                 "ULog file has no sensor_accel and sensor_gyro samples, nor sensor_combined" +
+                     (scan.instances.empty() ? std::string() : ": " + InstanceList(scan.instances)),
+                 "log the sensor topics (PX4: SDLOG_PROFILE thermal calibration)");
+    }
+    m.ulog = {UlogTopic::kCombined, combined.front()->multi_id, true};
+    in->mappings = {m};
+    in->notes.push_back("ULog: no sensor_accel and sensor_gyro pair; sensor_combined read (no "
+                        "temperature)");
+  } else {
+    const UlogInstance& a = ChooseAccel(o, logs[0], accel, scan.instances);
+    const UlogInstance* g = nullptr;
+    for (const UlogInstance* c : gyro) {
+      if (c->device_id == a.device_id && (!g || c->multi_id == a.multi_id)) g = c;
+    }
+    for (const UlogInstance* c : gyro) {
+      if (!g && c->multi_id == a.multi_id) g = c;
+    }
+    if (!g) {
+      ThrowInput({logs[0], 0, 0},
+                 "ULog file has no sensor_gyro for sensor_accel instance " +
+                     std::to_string(a.multi_id) + ": " + InstanceList(scan.instances),
+                 "choose another instance with --instance N");
+    }
+    in->imu_tk = true;
+    in->device_ids = {a.device_id, g->device_id};
+    m.ulog = {UlogTopic::kAccel, a.multi_id, true};
+    ColumnMapping mg;
+    mg.ulog = {UlogTopic::kGyro, g->multi_id, false};
+    in->mappings = {m, mg};
+    in->notes.push_back("ULog: sensor_accel instance " + std::to_string(a.multi_id) +
+                        " (device id " + std::to_string(a.device_id) + ") and sensor_gyro instance " +
+                        std::to_string(g->multi_id) + " (device id " +
+                        std::to_string(g->device_id) + ") merged on timestamp_sample");
+  }
+  if (scan.dropouts > 0) {
+    in->notes.push_back("ULog: " + std::to_string(scan.dropouts) + " dropouts (" +
+                        std::to_string(scan.dropout_ms) + " ms lost)");
+  }
+  if (scan.cut_messages > 0) {
+    in->notes.push_back("ULog: " + std::to_string(scan.cut_messages) +
+                        " messages cut short before appended data, left out");
   }
 }
 
@@ -73,7 +175,7 @@ void ResolveColumns(const IngestOptions& o, ResolvedInputs* in) {
   Resolved& r = in->r;
   const LogHeader& first = in->first;
   r.has_pose = !in->imu_tk && first.Has(Field::kPose);
-  r.has_temp = !in->imu_tk && first.Has(Field::kTempC);
+  r.has_temp = (!in->imu_tk || in->ulog) && first.Has(Field::kTempC);
   r.has_chamber = !in->imu_tk && first.Has(Field::kChamberC);
   switch (o.detect_static) {
     case DetectStatic::kOn:
@@ -306,7 +408,9 @@ ResolvedInputs ResolveInputs(const IngestOptions& o, const std::vector<std::stri
   ResolvedInputs in;
   in.imu_tk = o.layout == Layout::kImuTk;
   if (!plan_path.empty()) in.plan = ReadPosePlan(plan_path);
-  if (in.imu_tk) {
+  if (IsUlogFile(logs[0])) {
+    ResolveUlog(o, logs, &in);
+  } else if (in.imu_tk) {
     in.mappings = {ColumnMapping::ImuTk(Field::kAx), ColumnMapping::ImuTk(Field::kGx)};
   } else {
     in.mappings.assign(logs.size(), o.columns);

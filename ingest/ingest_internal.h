@@ -59,7 +59,11 @@ struct Resolved {
 // Everything known before the first row: the plan, each log's column
 // mapping, the first log's header, the resolved options and the notes so far.
 struct ResolvedInputs {
+  // Two row streams merged on equal timestamps: the imu_tk pair, or a ULog
+  // file's accelerometer and gyroscope topics (both streams from logs[0]).
   bool imu_tk = false;
+  bool ulog = false;
+  std::array<uint32_t, 2> device_ids{0, 0};  // ULog: accelerometer, gyroscope
   std::optional<PosePlan> plan;
   std::vector<ColumnMapping> mappings;  // one per log
   LogHeader first;

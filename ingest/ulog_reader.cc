@@ -1,4 +1,4 @@
-// UlogReader, ListUlogInstances and UlogRows (ulog_reader.h).
+// UlogReader, ScanUlog and UlogRows (ulog_reader.h).
 #include "ingest/ulog_reader.h"
 
 #include <fcntl.h>
@@ -594,8 +594,7 @@ int UlogReader::appended_parts() const { return static_cast<int>(impl_->part); }
 long long UlogReader::cut_messages() const { return impl_->cut_messages; }
 const std::optional<Error>& UlogReader::damage() const { return impl_->damage; }
 
-std::vector<UlogInstance> ListUlogInstances(const std::string& path,
-                                            const UlogReaderOptions& options) {
+UlogScan ScanUlog(const std::string& path, const UlogReaderOptions& options) {
   UlogReader reader(path, options);
   std::map<std::pair<int, int>, UlogInstance> found;
   UlogSample s;
@@ -609,9 +608,15 @@ std::vector<UlogInstance> ListUlogInstances(const std::string& path,
     }
     in.last_timestamp_us = s.timestamp_us;
   }
-  std::vector<UlogInstance> out;
-  for (auto& [key, in] : found) out.push_back(in);
-  return out;
+  UlogScan scan;
+  for (auto& [key, in] : found) scan.instances.push_back(in);
+  scan.info = reader.info();
+  scan.dropouts = reader.dropouts();
+  scan.dropout_ms = reader.dropout_ms();
+  scan.appended_parts = reader.appended_parts();
+  scan.cut_messages = reader.cut_messages();
+  scan.damage = reader.damage();
+  return scan;
 }
 
 // ---------------------------------------------------------------- rows
@@ -648,6 +653,9 @@ UlogRows::UlogRows(const std::string& path, const LogReaderOptions& options, Log
   header->gzip = false;
   header->file_bytes = reader_.file_bytes();
   for (const auto& [k, v] : reader_.info()) header->metadata["ulog_" + k] = v;
+  // PX4 logs SI units (overridden by the --*-unit options as for any log).
+  header->metadata["accel_unit"] = "m/s^2";
+  header->metadata["gyro_unit"] = "rad/s";
   header->column_of.fill(-1);
   const auto add = [&](Field f, const std::string& name) {
     header->column_of[static_cast<int>(f)] = static_cast<int>(header->columns.size());

@@ -131,10 +131,18 @@ class UlogReader {
   std::unique_ptr<Impl> impl_;
 };
 
+// What a whole pass over a file finds.
+struct UlogScan {
+  std::vector<UlogInstance> instances;  // sorted by topic, then multi_id
+  std::map<std::string, std::string> info;
+  long long dropouts = 0, dropout_ms = 0;
+  int appended_parts = 0;
+  long long cut_messages = 0;
+  std::optional<Error> damage;  // stop_at_damage: where the scan ended
+};
 // Reads the whole file and lists the IMU instances with their device ids and
-// sample counts (sorted by topic, then multi_id). Throws as Next().
-std::vector<UlogInstance> ListUlogInstances(const std::string& path,
-                                            const UlogReaderOptions& options = {});
+// sample counts. Throws as UlogReader::Next().
+UlogScan ScanUlog(const std::string& path, const UlogReaderOptions& options = {});
 
 // The rows of one topic instance (UlogSelection) as LogReader batches: t =
 // time_us * 1e-6 [s] (timestamp_sample when the format has it, else

@@ -9,11 +9,14 @@
 #include <cmath>
 #include <cstring>
 #include <functional>
+#include <sstream>
+#include <stdexcept>
 #include <filesystem>
 #include <string>
 #include <vector>
 
 #include "datasets/ulog_writer.h"
+#include "ingest/ingest.h"
 #include "ingest/test_util.h"
 
 namespace chambercal::ingest {
@@ -106,7 +109,7 @@ TEST(UlogRealLog, ReproducesPyulogTable) {
 
 TEST(UlogRealLog, ListsInstances) {
   if (!std::filesystem::exists(kSample)) GTEST_SKIP() << "no shared dataset at " << kSample;
-  const std::vector<UlogInstance> list = ListUlogInstances(kSample);
+  const std::vector<UlogInstance> list = ScanUlog(kSample).instances;
   ASSERT_EQ(list.size(), 7u);
   for (size_t i = 0; i < 6; ++i) {
     EXPECT_EQ(list[i].topic, kReference[i].topic);
@@ -202,7 +205,7 @@ TEST(UlogReader, MultiInstance) {
       for (int k = 0; k < 1500; ++k) ExpectSample(s[static_cast<size_t>(k)], m, k, gyro);
     }
   }
-  const std::vector<UlogInstance> list = ListUlogInstances(path);
+  const std::vector<UlogInstance> list = ScanUlog(path).instances;
   ASSERT_EQ(list.size(), 6u);
   EXPECT_EQ(list[2].topic, UlogTopic::kAccel);
   EXPECT_EQ(list[2].multi_id, 2);
@@ -370,6 +373,133 @@ TEST(UlogReader, NotUlogAndUnknownFlags) {
   const std::string msg =
       ExpectError([&] { ReadAll(path); }, ErrorKind::kInput, {"incompatible flags"});
   EXPECT_EQ(msg.find("MISSING"), std::string::npos) << msg;
+}
+
+// ---------------------------------------------------------------- through ingest
+// A chamber sweep without pose ids (static intervals detected) as a ULog
+// file (one IMU instance, accel and gyro with one timestamp_sample) and as
+// CSV with the same numbers: the floats the ULog holds, printed with 17
+// digits, so that both give the reader the same doubles.
+struct TwinLogs {
+  std::string ulog, csv;
+};
+
+TwinLogs WriteTwinLogs(const TempDir& dir, uint32_t device_id) {
+  testing::SweepOptions so;
+  so.pose_column = false;
+  so.chamber_column = false;
+  std::istringstream in(testing::MakeSweep(so));
+  std::string csv = "# accel_unit: m/s^2\n# gyro_unit: rad/s\nt,temp_c,ax,ay,az,gx,gy,gz\n";
+  UlogWriter w(0);
+  w.Format(kUlogSensorAccelFormat);
+  w.Format(kUlogSensorGyroFormat);
+  w.AddLogged(0, 0, "sensor_accel");
+  w.AddLogged(1, 0, "sensor_gyro");
+  std::string line;
+  long long i = 0;
+  char buf[512];
+  while (std::getline(in, line)) {
+    if (line.empty() || line[0] == '#' || line[0] == 't') continue;
+    double v[8];
+    if (std::sscanf(line.c_str(), "%lf,%lf,%lf,%lf,%lf,%lf,%lf,%lf", &v[0], &v[1], &v[2], &v[3],
+                    &v[4], &v[5], &v[6], &v[7]) != 8) {
+      throw std::runtime_error("MakeSweep line not read: " + line);
+    }
+    UlogImuSample a, g;
+    a.timestamp_sample_us = g.timestamp_sample_us = static_cast<uint64_t>(i++) * 20000;
+    a.timestamp_us = a.timestamp_sample_us + 300;
+    g.timestamp_us = a.timestamp_sample_us + 250;
+    a.device_id = g.device_id = device_id;
+    a.temperature = g.temperature = static_cast<float>(v[1]);
+    a.x = static_cast<float>(v[2] / so.accel_counts_per_mps2);
+    a.y = static_cast<float>(v[3] / so.accel_counts_per_mps2);
+    a.z = static_cast<float>(v[4] / so.accel_counts_per_mps2);
+    g.x = static_cast<float>(v[5] / so.gyro_counts_per_rads);
+    g.y = static_cast<float>(v[6] / so.gyro_counts_per_rads);
+    g.z = static_cast<float>(v[7] / so.gyro_counts_per_rads);
+    w.Data(1, UlogImuPayload(g));
+    w.Data(0, UlogImuPayload(a));
+    std::snprintf(buf, sizeof(buf), "%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g\n",
+                  static_cast<double>(a.timestamp_sample_us) * 1e-6,
+                  static_cast<double>(a.temperature), static_cast<double>(a.x),
+                  static_cast<double>(a.y), static_cast<double>(a.z), static_cast<double>(g.x),
+                  static_cast<double>(g.y), static_cast<double>(g.z));
+    csv += buf;
+  }
+  TwinLogs out{(dir.path() / "sweep.ulg").string(), (dir.path() / "sweep.csv").string()};
+  WriteUlogFile(out.ulog, w.bytes());
+  testing::WriteText(out.csv, csv);
+  return out;
+}
+
+// The same numbers give the same plateaus: everything but the file names,
+// the metadata, the notes and the device ids is byte-identical.
+TEST(UlogIngest, SameAsCsv) {
+  TempDir dir;
+  const TwinLogs logs = WriteTwinLogs(dir, 2424842);
+  IngestOptions o;
+  IngestStageSummary su, sc;
+  PlateausArtifact u = Ingest(o, {logs.ulog}, "", &su);
+  PlateausArtifact c = Ingest(o, {logs.csv}, "", &sc);
+  EXPECT_EQ(u.device_ids[0], 2424842u);
+  EXPECT_EQ(u.device_ids[1], 2424842u);
+  EXPECT_EQ(c.device_ids[0], 0u);
+  EXPECT_EQ(u.units[0], "m/s^2");
+  EXPECT_EQ(u.units[1], "rad/s");
+  EXPECT_EQ(u.summary.rows_read, sc.rows_read);
+  EXPECT_EQ(u.summary.rejected.count("unmatched_timestamp"), 0u);
+  EXPECT_GE(u.plateaus.size(), 2u);
+  EXPECT_NE(FormatPlateaus(u).find("\"device_ids\""), std::string::npos);
+  for (PlateausArtifact* a : {&u, &c}) {
+    a->summary.files.clear();
+    a->summary.notes.clear();
+    a->metadata.clear();
+    a->device_ids = {0, 0};
+  }
+  EXPECT_EQ(FormatPlateaus(u), FormatPlateaus(c));
+}
+
+TEST(UlogIngest, ChoosesTheInstance) {
+  TempDir dir;
+  const std::string path = Write(dir, "three.ulg", ImuLog(3, 20).bytes());
+  IngestOptions o;
+  const std::string msg = ExpectError([&] { Ingest(o, {path}, "", nullptr); }, ErrorKind::kInput,
+                                      {"3 IMU instances", "sensor_accel instance 2 (device id 1002, "
+                                       "20 samples)", "--instance"});
+  EXPECT_EQ(msg.find("MISSING"), std::string::npos) << msg;
+  o.ulog_device_id = 1005;
+  const std::string none = ExpectError([&] { Ingest(o, {path}, "", nullptr); }, ErrorKind::kInput,
+                                       {"no sensor_accel device id 1005"});
+  EXPECT_EQ(none.find("MISSING"), std::string::npos) << none;
+}
+
+// A cut file: an error naming the offset; under --bad-rows skip the rows
+// before it are kept and the damage is listed once.
+TEST(UlogIngest, CutFile) {
+  TempDir dir;
+  const TwinLogs logs = WriteTwinLogs(dir, 7);
+  std::string bytes = testing::ReadText(logs.ulog);
+  const long long cut = static_cast<long long>(bytes.size()) - 100;
+  bytes.resize(static_cast<size_t>(cut));
+  WriteUlogFile(logs.ulog, bytes);
+  IngestOptions o;
+  const std::string msg =
+      ExpectError([&] { Ingest(o, {logs.ulog}, "", nullptr); }, ErrorKind::kInput,
+                  {"damaged ULog file at byte offset", "ends inside a message", "--bad-rows skip"});
+  EXPECT_EQ(msg.find("MISSING"), std::string::npos) << msg;
+  o.bad_rows = BadLines::kSkip;
+  IngestStageSummary s;
+  const PlateausArtifact a = Ingest(o, {logs.ulog}, "", &s);
+  EXPECT_EQ(a.summary.bad_rows.at("damaged_binary_log"), 1);
+  ASSERT_EQ(a.summary.bad_rows_listed.size(), 1u);
+  EXPECT_NE(a.summary.bad_rows_listed[0].message.find("byte offset"), std::string::npos);
+  // 100 bytes cut: the last two messages (47 bytes each: gyro, accel) and
+  // the end of the accel message before them, so the last two samples of
+  // the accelerometer are gone (the gyro's second last is unmatched).
+  IngestStageSummary full;
+  Ingest(IngestOptions{}, {logs.csv}, "", &full);
+  EXPECT_GE(a.summary.rows_read, full.rows_read - 2);
+  EXPECT_LT(a.summary.rows_read, full.rows_read);
 }
 
 }  // namespace
