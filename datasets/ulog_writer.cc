@@ -24,10 +24,10 @@ std::string UlogImuPayload(const UlogImuSample& s) {
   Put<uint64_t>(&d, s.timestamp_sample_us);
   Put<uint32_t>(&d, s.device_id);
   for (float v : {s.x, s.y, s.z, s.temperature}) Put<float>(&d, v);
-  Put<uint32_t>(&d, 0);     // error_count
-  d.append(3, '\0');        // clip_counter
-  Put<uint8_t>(&d, 1);      // samples
-  return d;                 // 44 bytes: the trailing _padding0[4] is not written
+  Put<uint32_t>(&d, 0);  // error_count
+  d.append(3, '\0');     // clip_counter
+  Put<uint8_t>(&d, 1);   // samples
+  return d;              // 44 bytes: the trailing _padding0[4] is not written
 }
 
 UlogWriter::UlogWriter(uint64_t start_us, bool flag_bits) {

@@ -6,8 +6,8 @@
 #include <unistd.h>
 
 #include <algorithm>
-#include <cmath>
 #include <cerrno>
+#include <cmath>
 #include <cstring>
 #include <limits>
 #include <utility>
@@ -103,8 +103,19 @@ class ChunkedFile {
 
 // ---------------------------------------------------------------- formats
 enum class Scalar : uint8_t {
-  kInt8, kUint8, kInt16, kUint16, kInt32, kUint32, kInt64, kUint64,
-  kFloat, kDouble, kBool, kChar, kNested
+  kInt8,
+  kUint8,
+  kInt16,
+  kUint16,
+  kInt32,
+  kUint32,
+  kInt64,
+  kUint64,
+  kFloat,
+  kDouble,
+  kBool,
+  kChar,
+  kNested
 };
 
 struct ScalarType {
@@ -113,18 +124,18 @@ struct ScalarType {
   int bytes;
 };
 constexpr ScalarType kScalars[] = {
-    {"int8_t", Scalar::kInt8, 1},     {"uint8_t", Scalar::kUint8, 1},
-    {"int16_t", Scalar::kInt16, 2},   {"uint16_t", Scalar::kUint16, 2},
-    {"int32_t", Scalar::kInt32, 4},   {"uint32_t", Scalar::kUint32, 4},
-    {"int64_t", Scalar::kInt64, 8},   {"uint64_t", Scalar::kUint64, 8},
-    {"float", Scalar::kFloat, 4},     {"double", Scalar::kDouble, 8},
-    {"bool", Scalar::kBool, 1},       {"char", Scalar::kChar, 1},
+    {"int8_t", Scalar::kInt8, 1},   {"uint8_t", Scalar::kUint8, 1},
+    {"int16_t", Scalar::kInt16, 2}, {"uint16_t", Scalar::kUint16, 2},
+    {"int32_t", Scalar::kInt32, 4}, {"uint32_t", Scalar::kUint32, 4},
+    {"int64_t", Scalar::kInt64, 8}, {"uint64_t", Scalar::kUint64, 8},
+    {"float", Scalar::kFloat, 4},   {"double", Scalar::kDouble, 8},
+    {"bool", Scalar::kBool, 1},     {"char", Scalar::kChar, 1},
 };
 
 struct FormatField {
   std::string type;  // without the array suffix
   std::string name;
-  int count = 1;     // array length (1: scalar)
+  int count = 1;  // array length (1: scalar)
   bool array = false;
 };
 
@@ -144,26 +155,43 @@ struct FieldSlot {
 
 double Decode(const char* p, Scalar s) {
   switch (s) {
-    case Scalar::kInt8: return Load<int8_t>(p);
-    case Scalar::kUint8: case Scalar::kBool: case Scalar::kChar: return Load<uint8_t>(p);
-    case Scalar::kInt16: return Load<int16_t>(p);
-    case Scalar::kUint16: return Load<uint16_t>(p);
-    case Scalar::kInt32: return Load<int32_t>(p);
-    case Scalar::kUint32: return Load<uint32_t>(p);
-    case Scalar::kInt64: return static_cast<double>(Load<int64_t>(p));
-    case Scalar::kUint64: return static_cast<double>(Load<uint64_t>(p));
-    case Scalar::kFloat: return Load<float>(p);
-    case Scalar::kDouble: return Load<double>(p);
-    case Scalar::kNested: return 0;
+    case Scalar::kInt8:
+      return Load<int8_t>(p);
+    case Scalar::kUint8:
+    case Scalar::kBool:
+    case Scalar::kChar:
+      return Load<uint8_t>(p);
+    case Scalar::kInt16:
+      return Load<int16_t>(p);
+    case Scalar::kUint16:
+      return Load<uint16_t>(p);
+    case Scalar::kInt32:
+      return Load<int32_t>(p);
+    case Scalar::kUint32:
+      return Load<uint32_t>(p);
+    case Scalar::kInt64:
+      return static_cast<double>(Load<int64_t>(p));
+    case Scalar::kUint64:
+      return static_cast<double>(Load<uint64_t>(p));
+    case Scalar::kFloat:
+      return Load<float>(p);
+    case Scalar::kDouble:
+      return Load<double>(p);
+    case Scalar::kNested:
+      return 0;
   }
   return 0;
 }
 
 uint64_t DecodeU64(const char* p, Scalar s) {
   switch (s) {
-    case Scalar::kUint64: case Scalar::kInt64: return Load<uint64_t>(p);
-    case Scalar::kUint32: return Load<uint32_t>(p);
-    default: return static_cast<uint64_t>(std::max(0.0, Decode(p, s)));
+    case Scalar::kUint64:
+    case Scalar::kInt64:
+      return Load<uint64_t>(p);
+    case Scalar::kUint32:
+      return Load<uint32_t>(p);
+    default:
+      return static_cast<uint64_t>(std::max(0.0, Decode(p, s)));
   }
 }
 
@@ -198,9 +226,12 @@ bool IsUlogFile(const std::string& path) {
 
 const char* UlogTopicName(UlogTopic topic) {
   switch (topic) {
-    case UlogTopic::kAccel: return "sensor_accel";
-    case UlogTopic::kGyro: return "sensor_gyro";
-    case UlogTopic::kCombined: return "sensor_combined";
+    case UlogTopic::kAccel:
+      return "sensor_accel";
+    case UlogTopic::kGyro:
+      return "sensor_gyro";
+    case UlogTopic::kCombined:
+      return "sensor_combined";
   }
   return "";
 }
@@ -215,7 +246,9 @@ struct UlogReader::Impl {
   ChunkedFile file;
   int version = 0;
   std::map<std::string, Format> formats;
-  std::vector<Subscription> subs = std::vector<Subscription>(0x10000);
+  // The subscription of each msg_id (index into subs, -1: none).
+  std::vector<int32_t> sub_of = std::vector<int32_t>(0x10000, -1);
+  std::vector<Subscription> subs;
   std::map<std::string, std::string> info;
   std::vector<long long> part_ends;  // appended offsets, then the file size
   size_t part = 0;
@@ -352,7 +385,8 @@ void UlogReader::Impl::Resolve(const std::string& name, long long at, int depth)
 
 // 'I': uint8 key_len, "type name", value. Text and integers are kept.
 void UlogReader::Impl::AddInfo(const char* p, size_t n, long long at) {
-  if (n < 1 || static_cast<unsigned char>(p[0]) + 1u > n) Damaged(at, "info key longer than its message");
+  if (n < 1 || static_cast<unsigned char>(p[0]) + 1u > n)
+    Damaged(at, "info key longer than its message");
   const std::string_view key(p + 1, static_cast<unsigned char>(p[0]));
   const std::string_view value(p + 1 + key.size(), n - 1 - key.size());
   const size_t space = key.rfind(' ');
@@ -373,7 +407,7 @@ void UlogReader::Impl::AddInfo(const char* p, size_t n, long long at) {
 namespace {
 
 FieldSlot FindField(const std::map<std::string, Format>& formats, const Format& f,
-                  const char* name) {
+                    const char* name) {
   FieldSlot out;
   int offset = 0;
   for (const FormatField& field : f.fields) {
@@ -433,8 +467,7 @@ void UlogReader::Impl::Subscribe(const char* p, size_t n, long long at) {
     s.timestamp = FindField(formats, f, "timestamp");
     const FieldSlot a = FindField(formats, f, "accelerometer_m_s2");
     s.gyro = FindField(formats, f, "gyro_rad");
-    s.imu = scalar(s.timestamp) && scalar(a) && a.count == 3 && scalar(s.gyro) &&
-            s.gyro.count == 3;
+    s.imu = scalar(s.timestamp) && scalar(a) && a.count == 3 && scalar(s.gyro) && s.gyro.count == 3;
     if (s.imu) {
       const int step = a.scalar == Scalar::kDouble ? 8 : 4;
       for (int i = 0; i < 3; ++i) s.xyz[i] = {a.offset + i * step, a.scalar, 1};
@@ -443,15 +476,22 @@ void UlogReader::Impl::Subscribe(const char* p, size_t n, long long at) {
   for (FieldSlot* fa : {&s.timestamp_sample, &s.device_id, &s.temperature}) {
     if (!scalar(*fa)) fa->offset = -1;
   }
-  subs[id] = std::move(s);
+  if (sub_of[id] < 0) {
+    sub_of[id] = static_cast<int32_t>(subs.size());
+    subs.emplace_back();
+  }
+  subs[static_cast<size_t>(sub_of[id])] = std::move(s);
 }
 
 // 'D': uint16 msg_id, the fields. True when it was an IMU sample.
 bool UlogReader::Impl::Data(const char* p, size_t n, long long at, UlogSample* out) {
   if (n < 2) Damaged(at, "data message of " + std::to_string(n) + " bytes");
   const uint16_t id = Load<uint16_t>(p);
-  const Subscription& s = subs[id];
-  if (!s.active) Damaged(at, "data for message id " + std::to_string(id) + ", never added");
+  if (sub_of[id] < 0)
+    Damaged(at, "data for message id " + std::to_string(id) + ", never added or removed");
+  const Subscription& s = subs[static_cast<size_t>(sub_of[id])];
+  if (!s.active)
+    Damaged(at, "data for message id " + std::to_string(id) + ", never added or removed");
   const long long bytes = static_cast<long long>(n) - 2;
   if (bytes < s.min_bytes || bytes > s.max_bytes) {
     Damaged(at, "data message of " + std::to_string(bytes) + " bytes for '" + s.name + "' (" +
@@ -468,9 +508,9 @@ bool UlogReader::Impl::Data(const char* p, size_t n, long long at, UlogSample* o
   o.multi_id = s.multi_id;
   o.offset = at;
   o.timestamp_us = DecodeU64(d + s.timestamp.offset, s.timestamp.scalar);
-  o.sample_us = in(s.timestamp_sample, 1) ? DecodeU64(d + s.timestamp_sample.offset,
-                                                      s.timestamp_sample.scalar)
-                                          : o.timestamp_us;
+  o.sample_us = in(s.timestamp_sample, 1)
+                    ? DecodeU64(d + s.timestamp_sample.offset, s.timestamp_sample.scalar)
+                    : o.timestamp_us;
   for (int i = 0; i < 3; ++i) o.xyz[i] = Decode(d + s.xyz[i].offset, s.xyz[i].scalar);
   if (s.topic == UlogTopic::kCombined) {
     const int step = s.gyro.scalar == Scalar::kDouble ? 8 : 4;
@@ -502,17 +542,20 @@ bool UlogReader::Impl::Dispatch(char type, const char* p, size_t n, long long at
       return false;
     case 'M':  // uint8 is_continued, then as 'I'
     case 'Q':  // uint8 default_types, then as 'P'
-      if (n < 2 || static_cast<unsigned char>(p[1]) + 2u > n) Damaged(at, "key longer than its message");
+      if (n < 2 || static_cast<unsigned char>(p[1]) + 2u > n)
+        Damaged(at, "key longer than its message");
       return false;
     case 'P':
-      if (n < 1 || static_cast<unsigned char>(p[0]) + 1u > n) Damaged(at, "key longer than its message");
+      if (n < 1 || static_cast<unsigned char>(p[0]) + 1u > n)
+        Damaged(at, "key longer than its message");
       return false;
     case 'A':
       Subscribe(p, n, at);
       return false;
     case 'R':
       if (n < 2) Damaged(at, "remove message of " + std::to_string(n) + " bytes");
-      subs[Load<uint16_t>(p)].active = false;
+      if (const int32_t i = sub_of[Load<uint16_t>(p)]; i >= 0)
+        subs[static_cast<size_t>(i)].active = false;
       return false;
     case 'O':
       if (n < 2) Damaged(at, "dropout message of " + std::to_string(n) + " bytes");
@@ -642,8 +685,8 @@ UlogRows::UlogRows(const std::string& path, const LogReaderOptions& options, Log
       break;
     }
   }
-  const std::string what = std::string(UlogTopicName(select_.topic)) + " instance " +
-                           std::to_string(select_.multi_id);
+  const std::string what =
+      std::string(UlogTopicName(select_.topic)) + " instance " + std::to_string(select_.multi_id);
   if (!held_) {
     if (reader_.damage()) throw *reader_.damage();
     ThrowInput({path, 0, 0}, "ULog file has no " + what + " samples",

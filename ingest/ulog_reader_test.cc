@@ -8,10 +8,10 @@
 
 #include <cmath>
 #include <cstring>
+#include <filesystem>
 #include <functional>
 #include <sstream>
 #include <stdexcept>
-#include <filesystem>
 #include <string>
 #include <vector>
 
@@ -60,11 +60,14 @@ struct Reference {
 // shared/datasets/px4_ulog/README.md
 const Reference kReference[] = {
     {UlogTopic::kAccel, 0, 6, 2424842, 21312085, 26312508, 0.641646, 0.333882, -9.797073, 40.16914},
-    {UlogTopic::kAccel, 1, 6, 3670050, 21311183, 26311146, 0.349021, 0.335454, -9.909867, 28.367332},
-    {UlogTopic::kAccel, 2, 6, 2621474, 21311609, 26311684, 0.607529, 0.254982, -9.813634, 29.626112},
+    {UlogTopic::kAccel, 1, 6, 3670050, 21311183, 26311146, 0.349021, 0.335454, -9.909867,
+     28.367332},
+    {UlogTopic::kAccel, 2, 6, 2621474, 21311609, 26311684, 0.607529, 0.254982, -9.813634,
+     29.626112},
     {UlogTopic::kGyro, 0, 6, 2424842, 21312030, 26312455, -0.048663, 0.00828, 0.032684, 40.16914},
     {UlogTopic::kGyro, 1, 6, 3670050, 21311176, 26311140, 0.016275, 0.002249, -0.005622, 28.367332},
-    {UlogTopic::kGyro, 2, 6, 2621474, 21311601, 26311676, -0.006258, -0.019508, -0.004771, 29.626112},
+    {UlogTopic::kGyro, 2, 6, 2621474, 21311601, 26311676, -0.006258, -0.019508, -0.004771,
+     29.626112},
 };
 
 TEST(UlogRealLog, ReproducesPyulogTable) {
@@ -128,7 +131,6 @@ TEST(UlogRealLog, ListsInstances) {
   EXPECT_EQ(reader.info().at("sys_name"), "PX4");
   EXPECT_EQ(reader.info().at("ver_hw"), "CUBEPILOT_CUBEORANGE");
 }
-
 
 // ---------------------------------------------------------------- files written here
 // A sample of instance `multi` at step `k` (values that tell instances and
@@ -218,8 +220,9 @@ TEST(UlogReader, MultiInstance) {
 // the offsets must count the nested format's full size.
 TEST(UlogReader, NestedFormats) {
   UlogWriter w(0);
-  w.Format("sensor_gyro:uint64_t timestamp;inner_t[2] inner;double[2] spare;float x;float y;"
-           "float z;uint32_t device_id;");
+  w.Format(
+      "sensor_gyro:uint64_t timestamp;inner_t[2] inner;double[2] spare;float x;float y;"
+      "float z;uint32_t device_id;");
   w.Format("inner_t:uint16_t a;deeper_t d;uint8_t[3] b;uint8_t _padding0;");
   w.Format("deeper_t:int8_t[5] c;");
   w.AddLogged(7, 1, "sensor_gyro");
@@ -322,7 +325,8 @@ TEST(UlogReader, CutFileNamesTheOffset) {
   while (reader.Next(&s)) ++n;
   EXPECT_EQ(n, 40);
   ASSERT_TRUE(reader.damage().has_value());
-  EXPECT_NE(reader.damage()->message().find("byte offset " + std::to_string(at)), std::string::npos);
+  EXPECT_NE(reader.damage()->message().find("byte offset " + std::to_string(at)),
+            std::string::npos);
 }
 
 TEST(UlogReader, DamageNamesTheOffset) {
@@ -336,7 +340,11 @@ TEST(UlogReader, DamageNamesTheOffset) {
       {"short data", [](UlogWriter* w) { w->Data(0, std::string(43, '\0')); }, "43 bytes"},
       {"long data", [](UlogWriter* w) { w->Data(0, std::string(49, '\0')); }, "49 bytes"},
       {"never added", [](UlogWriter* w) { w->Data(9, std::string(44, '\0')); }, "never added"},
-      {"removed", [](UlogWriter* w) { w->Remove(0); w->Data(0, std::string(44, '\0')); },
+      {"removed",
+       [](UlogWriter* w) {
+         w->Remove(0);
+         w->Data(0, std::string(44, '\0'));
+       },
        "never added"},
       {"bad sync", [](UlogWriter* w) { w->Message('S', std::string(8, '\0')); }, "sync"},
       {"flag bits later", [](UlogWriter* w) { w->Message('B', std::string(40, '\0')); },
@@ -464,8 +472,10 @@ TEST(UlogIngest, ChoosesTheInstance) {
   const std::string path = Write(dir, "three.ulg", ImuLog(3, 20).bytes());
   IngestOptions o;
   const std::string msg = ExpectError([&] { Ingest(o, {path}, "", nullptr); }, ErrorKind::kInput,
-                                      {"3 IMU instances", "sensor_accel instance 2 (device id 1002, "
-                                       "20 samples)", "--instance"});
+                                      {"3 IMU instances",
+                                       "sensor_accel instance 2 (device id 1002, "
+                                       "20 samples)",
+                                       "--instance"});
   EXPECT_EQ(msg.find("MISSING"), std::string::npos) << msg;
   o.ulog_device_id = 1005;
   const std::string none = ExpectError([&] { Ingest(o, {path}, "", nullptr); }, ErrorKind::kInput,
