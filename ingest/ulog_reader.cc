@@ -20,7 +20,7 @@ namespace {
 constexpr unsigned char kMagic[7] = {'U', 'L', 'o', 'g', 0x01, 0x12, 0x35};
 constexpr unsigned char kSyncMagic[8] = {0x2F, 0x73, 0x13, 0x20, 0x25, 0x0C, 0xBB, 0x12};
 constexpr size_t kMsgHeader = 3;  // uint16 msg_size, uint8 msg_type
-constexpr size_t kMaxMessage = kMsgHeader + 0xffff;
+constexpr size_t kMinChunk = 4096;
 // Nested formats deeper than this are a cycle or damage.
 constexpr int kMaxNesting = 32;
 // A format larger than this cannot be logged (nor nested in one that is).
@@ -39,7 +39,8 @@ T Load(const char* p) {
 // The file read in chunks: Ensure(n) makes n bytes at the cursor available.
 class ChunkedFile {
  public:
-  ChunkedFile(const std::string& path, size_t chunk) : path_(path), buf_(chunk) {
+  ChunkedFile(const std::string& path, size_t chunk)
+      : path_(path), buf_(new char[chunk]), capacity_(chunk) {
     fd_ = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
     if (fd_ < 0) {
       throw Error(ErrorKind::kIo, "cannot open " + path + ": " + std::strerror(errno),
@@ -55,19 +56,27 @@ class ChunkedFile {
   long long size() const { return size_; }
   long long offset() const { return buf_offset_ + static_cast<long long>(begin_); }
   long long consumed() const { return buf_offset_ + static_cast<long long>(end_); }
-  const char* data() const { return buf_.data() + begin_; }
+  const char* data() const { return buf_.get() + begin_; }
   size_t available() const { return end_ - begin_; }
   void Skip(size_t n) { begin_ += n; }
 
-  // False when the file ends before n bytes (n <= the chunk size).
+  // False when the file ends before n bytes. The buffer grows to n when
+  // smaller (n is at most one message, 64 KiB).
   bool Ensure(size_t n) {
     if (end_ - begin_ >= n) return true;
-    std::memmove(buf_.data(), buf_.data() + begin_, end_ - begin_);
+    if (n > capacity_) {
+      std::unique_ptr<char[]> grown(new char[n]);
+      std::memcpy(grown.get(), buf_.get() + begin_, end_ - begin_);
+      buf_ = std::move(grown);
+      capacity_ = n;
+    } else {
+      std::memmove(buf_.get(), buf_.get() + begin_, end_ - begin_);
+    }
     buf_offset_ += static_cast<long long>(begin_);
     end_ -= begin_;
     begin_ = 0;
     while (end_ < n) {
-      const ssize_t got = ::read(fd_, buf_.data() + end_, buf_.size() - end_);
+      const ssize_t got = ::read(fd_, buf_.get() + end_, capacity_ - end_);
       if (got < 0 && errno == EINTR) continue;
       if (got < 0) {
         throw Error(ErrorKind::kIo, "cannot read " + path_ + ": " + std::strerror(errno),
@@ -96,7 +105,8 @@ class ChunkedFile {
   std::string path_;
   int fd_ = -1;
   long long size_ = 0;
-  std::vector<char> buf_;
+  std::unique_ptr<char[]> buf_;  // not cleared: only the bytes read are touched
+  size_t capacity_ = 0;
   long long buf_offset_ = 0;  // file offset of buf_[0]
   size_t begin_ = 0, end_ = 0;
 };
@@ -239,7 +249,7 @@ const char* UlogTopicName(UlogTopic topic) {
 // ---------------------------------------------------------------- reader
 struct UlogReader::Impl {
   Impl(const std::string& p, const UlogReaderOptions& o)
-      : path(p), options(o), file(p, std::max<size_t>(o.chunk_bytes, 2 * kMaxMessage)) {}
+      : path(p), options(o), file(p, std::max<size_t>(o.chunk_bytes, kMinChunk)) {}
 
   std::string path;
   UlogReaderOptions options;
@@ -247,7 +257,7 @@ struct UlogReader::Impl {
   int version = 0;
   std::map<std::string, Format> formats;
   // The subscription of each msg_id (index into subs, -1: none).
-  std::vector<int32_t> sub_of = std::vector<int32_t>(0x10000, -1);
+  std::vector<int32_t> sub_of;
   std::vector<Subscription> subs;
   std::map<std::string, std::string> info;
   std::vector<long long> part_ends;  // appended offsets, then the file size
@@ -476,6 +486,7 @@ void UlogReader::Impl::Subscribe(const char* p, size_t n, long long at) {
   for (FieldSlot* fa : {&s.timestamp_sample, &s.device_id, &s.temperature}) {
     if (!scalar(*fa)) fa->offset = -1;
   }
+  if (id >= sub_of.size()) sub_of.resize(size_t{id} + 1, -1);
   if (sub_of[id] < 0) {
     sub_of[id] = static_cast<int32_t>(subs.size());
     subs.emplace_back();
@@ -487,11 +498,10 @@ void UlogReader::Impl::Subscribe(const char* p, size_t n, long long at) {
 bool UlogReader::Impl::Data(const char* p, size_t n, long long at, UlogSample* out) {
   if (n < 2) Damaged(at, "data message of " + std::to_string(n) + " bytes");
   const uint16_t id = Load<uint16_t>(p);
-  if (sub_of[id] < 0)
+  if (id >= sub_of.size() || sub_of[id] < 0 || !subs[static_cast<size_t>(sub_of[id])].active) {
     Damaged(at, "data for message id " + std::to_string(id) + ", never added or removed");
+  }
   const Subscription& s = subs[static_cast<size_t>(sub_of[id])];
-  if (!s.active)
-    Damaged(at, "data for message id " + std::to_string(id) + ", never added or removed");
   const long long bytes = static_cast<long long>(n) - 2;
   if (bytes < s.min_bytes || bytes > s.max_bytes) {
     Damaged(at, "data message of " + std::to_string(bytes) + " bytes for '" + s.name + "' (" +
@@ -554,8 +564,9 @@ bool UlogReader::Impl::Dispatch(char type, const char* p, size_t n, long long at
       return false;
     case 'R':
       if (n < 2) Damaged(at, "remove message of " + std::to_string(n) + " bytes");
-      if (const int32_t i = sub_of[Load<uint16_t>(p)]; i >= 0)
-        subs[static_cast<size_t>(i)].active = false;
+      if (const uint16_t id = Load<uint16_t>(p); id < sub_of.size() && sub_of[id] >= 0) {
+        subs[static_cast<size_t>(sub_of[id])].active = false;
+      }
       return false;
     case 'O':
       if (n < 2) Damaged(at, "dropout message of " + std::to_string(n) + " bytes");

@@ -79,7 +79,8 @@ struct UlogSample {
 };
 
 struct UlogReaderOptions {
-  // Bytes read per chunk (at least 128 KiB: two of the largest messages).
+  // Bytes read per chunk (at least 4 KiB; a larger message grows the buffer
+  // to its size, at most 64 KiB).
   size_t chunk_bytes = size_t{1} << 20;
   // false: damage throws (kInput). true: the stream ends at the damage and
   // damage() holds the error.

@@ -194,7 +194,7 @@ std::string Write(const TempDir& dir, const std::string& name, const std::string
 TEST(UlogReader, MultiInstance) {
   TempDir dir;
   const std::string path = Write(dir, "multi.ulg", ImuLog(3, 1500).bytes());
-  // The smallest chunks (128 KiB; the file has 280 kB): messages cross
+  // The smallest chunks (4 KiB; the file has 280 kB): messages cross
   // chunk ends.
   UlogReaderOptions o;
   o.chunk_bytes = 1;
@@ -246,6 +246,21 @@ TEST(UlogReader, NestedFormats) {
   EXPECT_EQ(all[0].xyz[2], 3.0);
   EXPECT_EQ(all[0].device_id, 99u);
   EXPECT_FALSE(all[0].has_temp);
+}
+
+// A message larger than the chunk (4 KiB) grows the buffer.
+TEST(UlogReader, MessageLargerThanChunk) {
+  UlogWriter w = ImuLog(1, 3);
+  w.Format("big_t:uint64_t timestamp;uint8_t[60000] blob;");
+  w.AddLogged(60, 0, "big_t");
+  w.Data(60, std::string(60008, '\7'));
+  w.Data(0, UlogImuPayload(Sample(0, 3, false)));
+  TempDir dir;
+  UlogReaderOptions o;
+  o.chunk_bytes = 4096;
+  const auto all = ReadAll(Write(dir, "big.ulg", w.bytes()), o);
+  ASSERT_EQ(all.size(), 7u);
+  ExpectSample(all.back(), 0, 3, false);
 }
 
 TEST(UlogReader, RecursiveFormatIsDamage) {
