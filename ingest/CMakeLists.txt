@@ -46,5 +46,8 @@ if(CHAMBERCAL_BUILD_BENCHMARKS)
     add_executable(ingest_benchmark ingest_benchmark.cc)
     target_link_libraries(ingest_benchmark PRIVATE chambercal_ingest ZLIB::ZLIB
                                                    benchmark::benchmark)
+    add_executable(ulog_reader_benchmark ulog_reader_benchmark.cc)
+    target_link_libraries(ulog_reader_benchmark PRIVATE chambercal_ingest chambercal_datasets
+                                                        benchmark::benchmark)
   endif()
 endif()

@@ -508,6 +508,9 @@ bool UlogReader::Impl::Data(const char* p, size_t n, long long at, UlogSample* o
                     std::to_string(s.min_bytes) + " expected)");
   }
   if (!s.imu) return false;
+  if (options.only && (s.topic != options.only->topic || s.multi_id != options.only->multi_id)) {
+    return false;
+  }
   const char* d = p + 2;
   // Fields within min_bytes only (a trailing padding field is not written).
   const auto in = [&](const FieldSlot& f, int size) {
@@ -680,6 +683,7 @@ UlogReaderOptions RowReaderOptions(const LogReaderOptions& o) {
   UlogReaderOptions u;
   u.chunk_bytes = std::max<size_t>(o.block_bytes, u.chunk_bytes);
   u.stop_at_damage = true;
+  u.only = o.mapping.ulog;
   return u;
 }
 

@@ -85,6 +85,9 @@ struct UlogReaderOptions {
   // false: damage throws (kInput). true: the stream ends at the damage and
   // damage() holds the error.
   bool stop_at_damage = false;
+  // When set, only this topic instance's samples are decoded and returned
+  // (the other messages are checked as ever).
+  std::optional<UlogSelection> only;
 };
 
 // One logged instance of an IMU topic, counted over the whole file.
