@@ -7,6 +7,10 @@
 // report (out-of-bounds access, overflow, undefined behaviour).
 #pragma once
 
+#include <sys/mman.h>
+#include <unistd.h>
+
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <string>
@@ -36,6 +40,21 @@ inline void CheckInputError(const Error& e, const std::string& path = kFuzzPath)
   if (what.find('\n') != std::string::npos) {
     Fail("error message spans several lines: " + what);
   }
+}
+
+// The readers take a path: `size` bytes at `data` as an anonymous
+// in-memory file (no disk), open as the returned descriptor; its path is
+// "/proc/self/fd/<fd>". The caller closes it.
+inline int MemoryFile(const uint8_t* data, size_t size) {
+  const int fd = ::memfd_create("chambercal-fuzz", MFD_CLOEXEC);
+  if (fd < 0) Fail("memfd_create failed");
+  size_t done = 0;
+  while (done < size) {
+    const ssize_t w = ::write(fd, data + done, size - done);
+    if (w <= 0) Fail("write to memfd failed");
+    done += static_cast<size_t>(w);
+  }
+  return fd;
 }
 
 }  // namespace chambercal::fuzz

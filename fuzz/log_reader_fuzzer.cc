@@ -24,7 +24,6 @@
 //     rows and skipped lines (a cut-short last line only); skipped lines
 //     are never rows nor long lines, and come in file order;
 //   - no sanitizer report.
-#include <sys/mman.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -120,15 +119,7 @@ void ExpectSame(const Outcome& x, const Outcome& y, const std::string& what) {
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   if (size == 0) return 0;
   const uint8_t mode = data[0];
-  // The reader takes a path: an anonymous in-memory file avoids the disk.
-  const int fd = ::memfd_create("chambercal-fuzz", MFD_CLOEXEC);
-  if (fd < 0) fuzz::Fail("memfd_create failed");
-  size_t done = 1;
-  while (done < size) {
-    const ssize_t w = ::write(fd, data + done, size - done);
-    if (w <= 0) fuzz::Fail("write to memfd failed");
-    done += static_cast<size_t>(w);
-  }
+  const int fd = fuzz::MemoryFile(data + 1, size - 1);
   const std::string path = "/proc/self/fd/" + std::to_string(fd);
 
   LogReaderOptions a;

@@ -17,7 +17,6 @@
 //     with their times and values; with kSkip a damaged file ends in one
 //     skipped line, reason kDamaged, whose message is the damage's;
 //   - no sanitizer report.
-#include <sys/mman.h>
 #include <unistd.h>
 
 #include <cmath>
@@ -135,14 +134,7 @@ void CheckRows(const std::string& path, const UlogSelection& select, BadLines mo
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   if (size == 0) return 0;
   const uint8_t mode = data[0];
-  const int fd = ::memfd_create("chambercal-fuzz", MFD_CLOEXEC);
-  if (fd < 0) fuzz::Fail("memfd_create failed");
-  size_t done = 1;
-  while (done < size) {
-    const ssize_t w = ::write(fd, data + done, size - done);
-    if (w <= 0) fuzz::Fail("write to memfd failed");
-    done += static_cast<size_t>(w);
-  }
+  const int fd = fuzz::MemoryFile(data + 1, size - 1);
   const std::string path = "/proc/self/fd/" + std::to_string(fd);
   const long long file_bytes = static_cast<long long>(size) - 1;
 

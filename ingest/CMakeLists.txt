@@ -44,10 +44,7 @@ if(CHAMBERCAL_BUILD_BENCHMARKS)
   find_package(benchmark QUIET)
   if(benchmark_FOUND)
     add_executable(ingest_benchmark ingest_benchmark.cc)
-    target_link_libraries(ingest_benchmark PRIVATE chambercal_ingest ZLIB::ZLIB
-                                                   benchmark::benchmark)
-    add_executable(ulog_reader_benchmark ulog_reader_benchmark.cc)
-    target_link_libraries(ulog_reader_benchmark PRIVATE chambercal_ingest chambercal_datasets
-                                                        benchmark::benchmark)
+    target_link_libraries(ingest_benchmark PRIVATE chambercal_ingest chambercal_datasets
+                                                   ZLIB::ZLIB benchmark::benchmark)
   endif()
 endif()

@@ -17,6 +17,18 @@
 // The generated log's times have 3 decimals; a log at 1024 Hz (10 decimals:
 // the log.csv of `chambercal simulate --rate-hz 1024`) as
 // $CHAMBERCAL_BENCH_LOG shows the parser on long fields.
+//
+// PX4 ULog: a log generated once into $CHAMBERCAL_ULOG_BENCH (default
+// /tmp/chambercal_ulog_bench.ulg) with $CHAMBERCAL_ULOG_BENCH_MB megabytes
+// (default 300; a file there of another size is written anew): three IMU
+// instances (sensor_accel and sensor_gyro, 47 bytes per message with their
+// headers) at 1 kHz each, as a flight controller's thermal-calibration log
+// holds them, a vehicle_status topic at 10 Hz and a sync message every
+// second; the board rests at one temperature. BM_UlogScan reads every
+// sample (ScanUlog: the instance list), BM_UlogRows the rows of one
+// sensor_accel instance (LogReader), BM_UlogIngest the ingest stage on one
+// instance (static intervals detected: two passes, each reading the
+// accelerometer and the gyroscope stream, after the instance list).
 #include <benchmark/benchmark.h>
 #include <fcntl.h>
 #include <sys/resource.h>
@@ -33,7 +45,9 @@
 
 #include "core/pose_plan.h"
 #include "ingest/ingest.h"
+#include "datasets/ulog_writer.h"
 #include "ingest/log_reader.h"
+#include "ingest/ulog_reader.h"
 
 namespace chambercal::ingest {
 namespace {
@@ -213,6 +227,110 @@ void RunIngest(benchmark::State& state, const std::string& path) {
 void BM_Ingest(benchmark::State& state) { RunIngest(state, Log()); }
 void BM_IngestGzip(benchmark::State& state) { RunIngest(state, GzLog()); }
 
+// ---- PX4 ULog
+std::string UlogBenchPath() {
+  const char* p = std::getenv("CHAMBERCAL_ULOG_BENCH");
+  return p ? p : "/tmp/chambercal_ulog_bench.ulg";
+}
+
+long long UlogBenchBytes() {
+  const char* mb = std::getenv("CHAMBERCAL_ULOG_BENCH_MB");
+  return static_cast<long long>((mb ? std::atof(mb) : 300.0) * 1e6);
+}
+
+// Writes a log of at least `bytes` bytes (up to 1 MiB more) to `path`.
+void GenerateUlog(const std::string& path, long long bytes) {
+  UlogWriter w(0);
+  w.Info("char[3] sys_name", "PX4");
+  w.Format(kUlogSensorAccelFormat);
+  w.Format(kUlogSensorGyroFormat);
+  w.Format("vehicle_status:uint64_t timestamp;uint8_t arming_state;uint8_t[7] _padding0;");
+  for (int m = 0; m < 3; ++m) {
+    w.AddLogged(static_cast<uint16_t>(2 * m), static_cast<uint8_t>(m), "sensor_accel");
+    w.AddLogged(static_cast<uint16_t>(2 * m + 1), static_cast<uint8_t>(m), "sensor_gyro");
+  }
+  w.AddLogged(10, 0, "vehicle_status");
+  std::FILE* f = std::fopen(path.c_str(), "wb");
+  if (f == nullptr) std::abort();
+  std::mt19937_64 rng(3);
+  std::normal_distribution<float> noise(0, 1);
+  long long written = 0;
+  for (uint64_t k = 0; written < bytes; ++k) {
+    const uint64_t t = 1000000 + 1000 * k;
+    for (int m = 0; m < 3; ++m) {
+      UlogImuSample a, g;
+      a.timestamp_sample_us = g.timestamp_sample_us = t + 17 * static_cast<uint64_t>(m);
+      a.timestamp_us = a.timestamp_sample_us + 300;
+      g.timestamp_us = a.timestamp_sample_us + 250;
+      a.device_id = g.device_id = 2424842 + static_cast<uint32_t>(m);
+      a.temperature = g.temperature = 40.0f + 0.01f * noise(rng);
+      a.x = 0.02f * noise(rng);
+      a.y = 0.02f * noise(rng);
+      a.z = -9.81f + 0.02f * noise(rng);
+      g.x = 0.002f * noise(rng);
+      g.y = 0.002f * noise(rng);
+      g.z = 0.002f * noise(rng);
+      w.Data(static_cast<uint16_t>(2 * m + 1), UlogImuPayload(g));
+      w.Data(static_cast<uint16_t>(2 * m), UlogImuPayload(a));
+    }
+    if (k % 100 == 0) w.Data(10, std::string(9, '\0'));
+    if (k % 1000 == 0) w.Sync();
+    if (w.size() > (1u << 20)) {
+      written += static_cast<long long>(std::fwrite(w.bytes().data(), 1, w.size(), f));
+      w.mutable_bytes().clear();
+    }
+  }
+  std::fwrite(w.bytes().data(), 1, w.size(), f);
+  std::fclose(f);
+}
+
+const std::string& UlogLog() {
+  static const std::string path = [] {
+    const std::string p = UlogBenchPath();
+    std::error_code ec;
+    const auto size = std::filesystem::file_size(p, ec);
+    if (ec || static_cast<long long>(size) < UlogBenchBytes() ||
+        static_cast<long long>(size) > UlogBenchBytes() + (2 << 20)) {
+      GenerateUlog(p, UlogBenchBytes());
+    }
+    return p;
+  }();
+  return path;
+}
+
+void BM_UlogScan(benchmark::State& state) {
+  for (auto _ : state) {
+    const UlogScan scan = ScanUlog(UlogLog());
+    benchmark::DoNotOptimize(scan.instances.size());
+  }
+  Finish(state, UlogLog());
+}
+
+void BM_UlogRows(benchmark::State& state) {
+  LogReaderOptions o;
+  for (auto _ : state) {
+    LogReader reader(UlogLog(), o);
+    long long rows = 0;
+    while (const RowBatch* b = reader.Next()) rows += static_cast<long long>(b->rows.size());
+    benchmark::DoNotOptimize(rows);
+    state.counters["rows_M"] = static_cast<double>(rows) / 1e6;
+  }
+  Finish(state, UlogLog());
+}
+
+void BM_UlogIngest(benchmark::State& state) {
+  IngestOptions o;
+  o.ulog_instance = 0;
+  for (auto _ : state) {
+    IngestStageSummary summary;
+    PlateausArtifact a = Ingest(o, {UlogLog()}, "", &summary);
+    benchmark::DoNotOptimize(a.plateaus.size());
+    state.counters["rows_M"] = static_cast<double>(summary.rows_read) / 1e6;
+  }
+  Finish(state, UlogLog());
+}
+
+
 // What every benchmark here reports: milliseconds of wall time, and the CPU
 // time of the whole process.
 void Timed(benchmark::internal::Benchmark* b) {
@@ -223,6 +341,9 @@ BENCHMARK(BM_CountLines)->Apply(Timed)->Iterations(3);
 BENCHMARK(BM_Reader)->Arg(1)->Arg(2)->Apply(Timed)->Iterations(2);
 BENCHMARK(BM_Ingest)->Arg(1)->Arg(2)->Apply(Timed)->Iterations(2);
 BENCHMARK(BM_IngestGzip)->Arg(1)->Arg(2)->Apply(Timed)->Iterations(1);
+BENCHMARK(BM_UlogScan)->Apply(Timed)->Iterations(3);
+BENCHMARK(BM_UlogRows)->Apply(Timed)->Iterations(3);
+BENCHMARK(BM_UlogIngest)->Apply(Timed)->Iterations(2);
 
 }  // namespace
 }  // namespace chambercal::ingest

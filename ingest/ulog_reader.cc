@@ -111,6 +111,12 @@ class ChunkedFile {
   size_t begin_ = 0, end_ = 0;
 };
 
+// A name from the file in a message: at most 64 bytes (the message is put
+// on one line by Damaged).
+std::string Shown(std::string_view name) {
+  return name.size() <= 64 ? std::string(name) : std::string(name.substr(0, 64)) + "...";
+}
+
 // ---------------------------------------------------------------- formats
 enum class Scalar : uint8_t {
   kInt8,
@@ -269,7 +275,7 @@ struct UlogReader::Impl {
 
   [[noreturn]] void Damaged(long long offset, const std::string& what) const {
     throw Error(ErrorKind::kInput,
-                "damaged ULog file at byte offset " + std::to_string(offset) + ": " + what,
+                "damaged ULog file at byte offset " + std::to_string(offset) + ": " + OneLine(what),
                 "the file is damaged or cut short; keep the samples before it with --bad-rows "
                 "skip, or take the log from the flight controller again",
                 SourceLocation{path, 0, 0});
@@ -342,7 +348,7 @@ void UlogReader::Impl::AddFormat(const char* p, size_t n, long long at) {
     if (item.empty()) continue;
     const size_t space = item.rfind(' ');
     if (space == 0 || space == std::string_view::npos || space + 1 == item.size()) {
-      Damaged(at, "format field '" + std::string(item) + "' is not 'type name'");
+      Damaged(at, "format field '" + Shown(item) + "' is not 'type name'");
     }
     FormatField field;
     field.name = std::string(item.substr(space + 1));
@@ -352,7 +358,7 @@ void UlogReader::Impl::AddFormat(const char* p, size_t n, long long at) {
       const std::string_view digits =
           type.size() >= br + 2 ? type.substr(br + 1, type.size() - br - 2) : std::string_view{};
       if (type.back() != ']' || !ParseInt(digits, &count) || count < 0 || count > 0xffff) {
-        Damaged(at, "format field '" + std::string(item) + "' has a bad array length");
+        Damaged(at, "format field '" + Shown(item) + "' has a bad array length");
       }
       field.count = static_cast<int>(count);
       field.array = true;
@@ -367,10 +373,10 @@ void UlogReader::Impl::AddFormat(const char* p, size_t n, long long at) {
 // The sizes of format `name` and its nested formats.
 void UlogReader::Impl::Resolve(const std::string& name, long long at, int depth) {
   auto it = formats.find(name);
-  if (it == formats.end()) Damaged(at, "no format for message '" + name + "'");
+  if (it == formats.end()) Damaged(at, "no format for message '" + Shown(name) + "'");
   Format& f = it->second;
   if (f.resolved) return;
-  if (f.resolving || depth > kMaxNesting) Damaged(at, "format '" + name + "' nests itself");
+  if (f.resolving || depth > kMaxNesting) Damaged(at, "format '" + Shown(name) + "' nests itself");
   f.resolving = true;
   long long bytes = 0, last = 0;
   for (const FormatField& field : f.fields) {
@@ -384,7 +390,7 @@ void UlogReader::Impl::Resolve(const std::string& name, long long at, int depth)
     }
     last = one * field.count;
     bytes += last;
-    if (bytes > kMaxFormatBytes) Damaged(at, "format '" + name + "' is larger than any message");
+    if (bytes > kMaxFormatBytes) Damaged(at, "format '" + Shown(name) + "' is larger than any message");
   }
   f.resolving = false;
   f.resolved = true;
@@ -504,7 +510,7 @@ bool UlogReader::Impl::Data(const char* p, size_t n, long long at, UlogSample* o
   const Subscription& s = subs[static_cast<size_t>(sub_of[id])];
   const long long bytes = static_cast<long long>(n) - 2;
   if (bytes < s.min_bytes || bytes > s.max_bytes) {
-    Damaged(at, "data message of " + std::to_string(bytes) + " bytes for '" + s.name + "' (" +
+    Damaged(at, "data message of " + std::to_string(bytes) + " bytes for '" + Shown(s.name) + "' (" +
                     std::to_string(s.min_bytes) + " expected)");
   }
   if (!s.imu) return false;

@@ -365,6 +365,9 @@ TEST(UlogReader, DamageNamesTheOffset) {
       {"flag bits later", [](UlogWriter* w) { w->Message('B', std::string(40, '\0')); },
        "flag bits"},
       {"unknown format", [](UlogWriter* w) { w->AddLogged(9, 0, "nope"); }, "no format"},
+      // A name from the file is shown on one line.
+      {"name with a line break", [](UlogWriter* w) { w->AddLogged(9, 0, "no\npe"); },
+       "'no pe'"},
   };
   TempDir dir;
   for (const Case& c : cases) {
@@ -379,6 +382,7 @@ TEST(UlogReader, DamageNamesTheOffset) {
                                         {"byte offset " + std::to_string(damage_at), c.what});
     EXPECT_EQ(msg.find("MISSING"), std::string::npos) << msg;
     EXPECT_EQ(msg.find("NO ERROR"), std::string::npos) << msg;
+    EXPECT_EQ(msg.find('\n'), std::string::npos) << msg;
   }
 }
 
