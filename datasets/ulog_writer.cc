@@ -30,6 +30,18 @@ std::string UlogImuPayload(const UlogImuSample& s) {
   return d;              // 44 bytes: the trailing _padding0[4] is not written
 }
 
+std::string UlogCombinedPayload(uint64_t timestamp_us, const float accel[3], const float gyro[3]) {
+  std::string d;
+  Put<uint64_t>(&d, timestamp_us);
+  for (int i = 0; i < 3; ++i) Put<float>(&d, gyro[i]);
+  Put<uint32_t>(&d, 4000);  // gyro_integral_dt
+  Put<int32_t>(&d, 0);      // accelerometer_timestamp_relative
+  for (int i = 0; i < 3; ++i) Put<float>(&d, accel[i]);
+  Put<uint32_t>(&d, 4000);  // accelerometer_integral_dt
+  d.append(4, '\0');        // clipping flags, calibration counts
+  return d;
+}
+
 UlogWriter::UlogWriter(uint64_t start_us, bool flag_bits) {
   bytes_.assign("ULog\x01\x12\x35", 7);
   Put<uint8_t>(&bytes_, 1);

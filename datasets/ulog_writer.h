@@ -27,6 +27,13 @@ inline constexpr const char* kUlogSensorGyroFormat =
     "float y;float z;float temperature;uint32_t error_count;uint8_t[3] clip_counter;"
     "uint8_t samples;uint8_t[4] _padding0;";
 
+// PX4's sensor_combined (v1.14, 48 bytes).
+inline constexpr const char* kUlogSensorCombinedFormat =
+    "sensor_combined:uint64_t timestamp;float[3] gyro_rad;uint32_t gyro_integral_dt;"
+    "int32_t accelerometer_timestamp_relative;float[3] accelerometer_m_s2;"
+    "uint32_t accelerometer_integral_dt;uint8_t accelerometer_clipping;uint8_t gyro_clipping;"
+    "uint8_t accel_calibration_count;uint8_t gyro_calibration_count;";
+
 // One sensor_accel / sensor_gyro sample.
 struct UlogImuSample {
   uint64_t timestamp_us = 0, timestamp_sample_us = 0;
@@ -35,6 +42,9 @@ struct UlogImuSample {
 };
 // Its data bytes in the formats above (the trailing padding left out).
 std::string UlogImuPayload(const UlogImuSample& s);
+
+// A sensor_combined sample's data bytes (the format above).
+std::string UlogCombinedPayload(uint64_t timestamp_us, const float accel[3], const float gyro[3]);
 
 class UlogWriter {
  public:

@@ -366,8 +366,7 @@ TEST(UlogReader, DamageNamesTheOffset) {
        "flag bits"},
       {"unknown format", [](UlogWriter* w) { w->AddLogged(9, 0, "nope"); }, "no format"},
       // A name from the file is shown on one line.
-      {"name with a line break", [](UlogWriter* w) { w->AddLogged(9, 0, "no\npe"); },
-       "'no pe'"},
+      {"name with a line break", [](UlogWriter* w) { w->AddLogged(9, 0, "no\npe"); }, "'no pe'"},
   };
   TempDir dir;
   for (const Case& c : cases) {
@@ -411,7 +410,7 @@ struct TwinLogs {
   std::string ulog, csv;
 };
 
-TwinLogs WriteTwinLogs(const TempDir& dir, uint32_t device_id) {
+TwinLogs WriteTwinLogs(const TempDir& dir, uint32_t device_id, bool combined = false) {
   testing::SweepOptions so;
   so.pose_column = false;
   so.chamber_column = false;
@@ -420,8 +419,13 @@ TwinLogs WriteTwinLogs(const TempDir& dir, uint32_t device_id) {
   UlogWriter w(0);
   w.Format(kUlogSensorAccelFormat);
   w.Format(kUlogSensorGyroFormat);
-  w.AddLogged(0, 0, "sensor_accel");
-  w.AddLogged(1, 0, "sensor_gyro");
+  w.Format(kUlogSensorCombinedFormat);
+  if (combined) {
+    w.AddLogged(2, 0, "sensor_combined");
+  } else {
+    w.AddLogged(0, 0, "sensor_accel");
+    w.AddLogged(1, 0, "sensor_gyro");
+  }
   std::string line;
   long long i = 0;
   char buf[512];
@@ -444,8 +448,13 @@ TwinLogs WriteTwinLogs(const TempDir& dir, uint32_t device_id) {
     g.x = static_cast<float>(v[5] / so.gyro_counts_per_rads);
     g.y = static_cast<float>(v[6] / so.gyro_counts_per_rads);
     g.z = static_cast<float>(v[7] / so.gyro_counts_per_rads);
-    w.Data(1, UlogImuPayload(g));
-    w.Data(0, UlogImuPayload(a));
+    if (combined) {
+      const float acc[3] = {a.x, a.y, a.z}, gyr[3] = {g.x, g.y, g.z};
+      w.Data(2, UlogCombinedPayload(a.timestamp_sample_us, acc, gyr));
+    } else {
+      w.Data(1, UlogImuPayload(g));
+      w.Data(0, UlogImuPayload(a));
+    }
     std::snprintf(buf, sizeof(buf), "%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g\n",
                   static_cast<double>(a.timestamp_sample_us) * 1e-6,
                   static_cast<double>(a.temperature), static_cast<double>(a.x),
@@ -484,6 +493,24 @@ TEST(UlogIngest, SameAsCsv) {
     a->device_ids = {0, 0};
   }
   EXPECT_EQ(FormatPlateaus(u), FormatPlateaus(c));
+}
+
+// Without sensor_accel and sensor_gyro, sensor_combined gives the rows
+// (no temperature: one plateau over the whole log, as an imu_tk pair).
+TEST(UlogIngest, SensorCombinedFallback) {
+  TempDir dir;
+  const TwinLogs logs = WriteTwinLogs(dir, 0, /*combined=*/true);
+  IngestStageSummary s;
+  const PlateausArtifact a = Ingest(IngestOptions{}, {logs.ulog}, "", &s);
+  IngestStageSummary sc;
+  const PlateausArtifact c = Ingest(IngestOptions{}, {logs.csv}, "", &sc);
+  EXPECT_EQ(a.summary.rows_read, c.summary.rows_read);
+  EXPECT_EQ(a.plateaus.size(), 1u);
+  EXPECT_EQ(a.device_ids[0], 0u);
+  bool noted = false;
+  for (const std::string& n : a.summary.notes)
+    noted |= n.find("sensor_combined") != std::string::npos;
+  EXPECT_TRUE(noted);
 }
 
 TEST(UlogIngest, ChoosesTheInstance) {
