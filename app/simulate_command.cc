@@ -43,6 +43,7 @@ struct SimulateArgs {
   // Effects outside the calibration model (SimulateOptions), as given.
   std::vector<double> lever_arm_m, g_sensitivity_dps_per_g, accel_quadratic, gyro_quadratic;
   std::vector<int> mislabel;
+  std::string format = "csv";
 };
 
 // A 3-vector from 1 value (all axes) or 3 values.
@@ -191,12 +192,20 @@ void AddSimulateCommand(CLI::App& app) {
                   "the label AS_POSE (default: off)")
       ->delimiter(',');
   cmd->add_flag("--gzip", o.gzip, "write log.csv.gz instead of log.csv");
+  cmd->add_option("--format", args->format,
+                  "log format: csv (log.csv) or ulog (log.ulg, a PX4 ULog with sensor_accel and "
+                  "sensor_gyro; needs --si --no-pose-column --no-chamber-column)")
+      ->check(CLI::IsMember({"csv", "ulog"}))
+      ->capture_default_str();
+  cmd->add_option("--ulog-device-id", o.ulog_device_id, "ulog: the device_id of both sensors")
+      ->capture_default_str();
   cmd->add_option("--gzip-level", o.gzip_level, "zlib level 1 (fast) .. 9 (small)")
       ->check(CLI::Range(1, 9))
       ->capture_default_str();
 
   cmd->callback([args, cmd] {
     SimulateOptions options = args->options;
+    options.format = args->format == "ulog" ? LogFormat::kUlog : LogFormat::kCsv;
     options.chamber.setpoints_c = ParseSetpoints(args->plateaus);
     SetEffects(*args, &options);
     if (cmd->count("--start-c") > 0) options.chamber.start_c = args->start_c;

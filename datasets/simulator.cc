@@ -14,6 +14,7 @@
 #include "core/text_util.h"
 #include "datasets/log_writer.h"
 #include "datasets/random.h"
+#include "datasets/ulog_writer.h"
 
 namespace chambercal {
 namespace {
@@ -60,6 +61,12 @@ void CheckOptions(const SimulateOptions& o) {
   Require(o.temp_decimals <= 9, "temp_decimals", "must be <= 9");
   Require(o.chamber_decimals <= 9, "chamber_decimals", "must be <= 9");
   Require(!o.gzip || (o.gzip_level >= 1 && o.gzip_level <= 9), "gzip_level", "must be 1..9");
+  if (o.format == LogFormat::kUlog) {
+    Require(o.si_units, "format", "ulog needs SI outputs (--si): ULog holds m/s^2 and rad/s");
+    Require(!o.pose_column && !o.chamber_column && !o.gzip, "format",
+            "ulog has no pose nor chamber_c field and is not gzipped: add --no-pose-column "
+            "--no-chamber-column");
+  }
   Require(o.lever_arm_m.allFinite(), "lever_arm_m", "must be finite");
   Require(o.g_sensitivity.allFinite(), "g_sensitivity", "must be finite");
   Require(std::isfinite(o.accel_clip_counts) && o.accel_clip_counts >= 0, "accel_clip_counts",
@@ -450,20 +457,14 @@ std::string FormatLogPreamble(const SimulateOptions& options, const TruthArtifac
   return out;
 }
 
-SimulateSummary Simulate(const SimulateOptions& options, const std::string& out_dir) {
-  const auto wall_start = std::chrono::steady_clock::now();
-  CheckOptions(options);
-  if (out_dir.empty()) throw Error(ErrorKind::kUsage, "no output folder", "pass -o OUT_DIR");
-  MakeDirectories(out_dir);
-  const std::filesystem::path dir(out_dir);
-  const std::string log_name = options.gzip ? "log.csv.gz" : "log.csv";
-  const std::string log_path = (dir / log_name).string();
+namespace {
 
-  TruthArtifact truth = UnitTruth(options);
-  LogFileWriter writer(log_path, options.gzip ? options.gzip_level : -1);
-  writer.Write(FormatLogPreamble(options, truth));
+// The sweep as log v1 CSV (plain or gzip through `writer`).
+SimulateSummary SimulateCsv(const SimulateOptions& options, TruthArtifact* truth,
+                            LogFileWriter* writer) {
+  const bool si = TruthIsSi(*truth);
+  writer->Write(FormatLogPreamble(options, *truth));
 
-  const bool si = TruthIsSi(truth);
   const int temp_decimals = options.temp_decimals;
   const int chamber_decimals = options.chamber_decimals;
   const bool pose_column = options.pose_column;
@@ -493,12 +494,67 @@ SimulateSummary Simulate(const SimulateOptions& options, const std::string& out_
     }
     *p++ = '\n';
     if (static_cast<size_t>(p - begin) >= kChunk) {
-      writer.Write(std::string_view(begin, static_cast<size_t>(p - begin)));
+      writer->Write(std::string_view(begin, static_cast<size_t>(p - begin)));
       p = begin;
     }
   };
-  SimulateSummary summary = SimulateRows(options, &truth, sink);
-  writer.Write(std::string_view(begin, static_cast<size_t>(p - begin)));
+  SimulateSummary summary = SimulateRows(options, truth, sink);
+  writer->Write(std::string_view(begin, static_cast<size_t>(p - begin)));
+  return summary;
+}
+
+// The sweep as a PX4 ULog file (SimulateOptions::format), written as it is
+// generated in 1 MiB pieces.
+void SimulateUlog(const SimulateOptions& options, TruthArtifact* truth, LogFileWriter* writer,
+                  SimulateSummary* summary) {
+  UlogWriter w(0);
+  w.Info("char[19] sys_name", "chambercal simulate");
+  w.Format(kUlogSensorAccelFormat);
+  w.Format(kUlogSensorGyroFormat);
+  w.AddLogged(0, 0, "sensor_accel");
+  w.AddLogged(1, 0, "sensor_gyro");
+  auto sink = [&](const SimRow& r) {
+    UlogImuSample s[2];
+    for (int k = 0; k < 2; ++k) {
+      s[k].timestamp_sample_us = static_cast<uint64_t>(std::llround(r.t_s * 1e6));
+      s[k].timestamp_us = s[k].timestamp_sample_us + 200;
+      s[k].device_id = options.ulog_device_id;
+      s[k].temperature = static_cast<float>(r.temp_reading_c);
+      s[k].x = static_cast<float>(r.out[k][0]);
+      s[k].y = static_cast<float>(r.out[k][1]);
+      s[k].z = static_cast<float>(r.out[k][2]);
+    }
+    w.Data(1, UlogImuPayload(s[1]));
+    w.Data(0, UlogImuPayload(s[0]));
+    if (w.size() >= (1u << 20)) {
+      writer->Write(w.bytes());
+      w.mutable_bytes().clear();
+    }
+  };
+  *summary = SimulateRows(options, truth, sink);
+  writer->Write(w.bytes());
+}
+
+}  // namespace
+
+SimulateSummary Simulate(const SimulateOptions& options, const std::string& out_dir) {
+  const auto wall_start = std::chrono::steady_clock::now();
+  CheckOptions(options);
+  if (out_dir.empty()) throw Error(ErrorKind::kUsage, "no output folder", "pass -o OUT_DIR");
+  MakeDirectories(out_dir);
+  const std::filesystem::path dir(out_dir);
+  const bool ulog = options.format == LogFormat::kUlog;
+  const std::string log_name = ulog ? "log.ulg" : options.gzip ? "log.csv.gz" : "log.csv";
+  const std::string log_path = (dir / log_name).string();
+
+  TruthArtifact truth = UnitTruth(options);
+  LogFileWriter writer(log_path, options.gzip ? options.gzip_level : -1);
+  SimulateSummary summary;
+  if (ulog) {
+    SimulateUlog(options, &truth, &writer, &summary);
+  } else {
+    summary = SimulateCsv(options, &truth, &writer);
+  }
   writer.Commit();
 
   PosePlan plan_storage;
@@ -507,12 +563,15 @@ SimulateSummary Simulate(const SimulateOptions& options, const std::string& out_
   WriteFileAtomic(plan_path, FormatPosePlan(PlanOf(options, &plan_storage)));
   WriteTruth(truth, truth_path);
 
-  // A log of the other compression left from an earlier run would be a second,
-  // stale log of this unit in the folder.
-  const std::filesystem::path stale = dir / (options.gzip ? "log.csv" : "log.csv.gz");
-  std::error_code ec;
-  if (std::filesystem::remove(stale, ec)) {
-    summary.warnings.push_back("removed stale " + stale.string());
+  // A log of the other compression or format left from an earlier run would
+  // be a second, stale log of this unit in the folder.
+  for (const char* other : {"log.csv", "log.csv.gz", "log.ulg"}) {
+    if (log_name == other) continue;
+    const std::filesystem::path stale = dir / other;
+    std::error_code ec;
+    if (std::filesystem::remove(stale, ec)) {
+      summary.warnings.push_back("removed stale " + stale.string());
+    }
   }
 
   summary.files = {log_path, plan_path, truth_path};
@@ -560,10 +619,9 @@ std::vector<PoseStats> SimulatePoseStats(const TruthArtifact& truth, const PoseP
     std::array<Eigen::Matrix3d, 2> sum_sq;
     for (int k = 0; k < samples_per_pose; ++k) {
       for (int s = 0; s < 2; ++s) {
-        const Eigen::Vector3d v =
-            MeasureSample(lin.M[s], lin.b[s], sigma[s], s_true[s], Eigen::Vector3d::Zero(),
-                          stage.round_to_integer[s], stage.min_output[s], stage.max_output[s],
-                          &rng, &saturated);
+        const Eigen::Vector3d v = MeasureSample(
+            lin.M[s], lin.b[s], sigma[s], s_true[s], Eigen::Vector3d::Zero(),
+            stage.round_to_integer[s], stage.min_output[s], stage.max_output[s], &rng, &saturated);
         if (k == 0) {
           shift[s] = v;
           sum[s].setZero();

@@ -52,6 +52,9 @@
 
 namespace chambercal {
 
+// The log file's format (SimulateOptions::format). Text: "csv", "ulog".
+enum class LogFormat { kCsv, kUlog };
+
 struct SimulateOptions {
   // Seed of the unit's parameters and of all noise; same seed, same bytes.
   uint64_t seed = 1;
@@ -107,6 +110,13 @@ struct SimulateOptions {
 
   // Write log.csv.gz instead of log.csv (deterministic gzip: no name, mtime 0).
   bool gzip = false;
+  // kUlog: write the log as a PX4 ULog file, log.ulg, instead (datasets/
+  // ulog_writer.h): sensor_accel and sensor_gyro instance 0 with
+  // ulog_device_id, one timestamp_sample per row (t in whole microseconds),
+  // the outputs and temp_c as floats. ULog has no pose nor chamber field:
+  // needs si_units, pose_column and chamber_column false, no gzip.
+  LogFormat format = LogFormat::kCsv;
+  uint32_t ulog_device_id = 1;
   // zlib compression level 1 (fast) .. 9 (small).
   int gzip_level = 6;
 
@@ -131,8 +141,7 @@ struct SimulateOptions {
   // register's positive limit (output units), the output is
   //   u_a + q_a u_a^2 / FS_a + b_a + noise,
   // i.e. q_a is the error as a fraction of full scale at full-scale input.
-  std::array<Eigen::Vector3d, 2> quadratic_scale{Eigen::Vector3d::Zero(),
-                                                 Eigen::Vector3d::Zero()};
+  std::array<Eigen::Vector3d, 2> quadratic_scale{Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero()};
   // A mislabelled pose: in plateau `plateau` (index into the setpoints), the
   // hold of pose `pose` is written with the label `as_pose` (the truth and
   // the motion are those of `pose`). plateau < 0 = off.
