@@ -659,20 +659,27 @@ const std::optional<Error>& UlogReader::damage() const { return impl_->damage; }
 
 UlogScan ScanUlog(const std::string& path, const UlogReaderOptions& options) {
   UlogReader reader(path, options);
-  std::map<std::pair<int, int>, UlogInstance> found;
+  // Instance of each topic and multi_id (uint8 in the file), by index: a
+  // map lookup per sample would cost more than decoding it.
+  std::array<std::array<int, 256>, 3> index;
+  for (auto& row : index) row.fill(-1);
+  std::vector<UlogInstance> found;
   UlogSample s;
   while (reader.Next(&s)) {
-    UlogInstance& in = found[{static_cast<int>(s.topic), s.multi_id}];
-    if (in.samples++ == 0) {
-      in.topic = s.topic;
-      in.multi_id = s.multi_id;
-      in.device_id = s.device_id;
-      in.first_timestamp_us = s.timestamp_us;
+    int& i = index[static_cast<size_t>(s.topic)][static_cast<size_t>(s.multi_id)];
+    if (i < 0) {
+      i = static_cast<int>(found.size());
+      found.push_back({s.topic, s.multi_id, s.device_id, 0, s.timestamp_us, 0});
     }
+    UlogInstance& in = found[static_cast<size_t>(i)];
+    ++in.samples;
     in.last_timestamp_us = s.timestamp_us;
   }
+  std::sort(found.begin(), found.end(), [](const UlogInstance& a, const UlogInstance& b) {
+    return std::pair(a.topic, a.multi_id) < std::pair(b.topic, b.multi_id);
+  });
   UlogScan scan;
-  for (auto& [key, in] : found) scan.instances.push_back(in);
+  scan.instances = std::move(found);
   scan.info = reader.info();
   scan.dropouts = reader.dropouts();
   scan.dropout_ms = reader.dropout_ms();
