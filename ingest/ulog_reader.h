@@ -26,7 +26,8 @@
 // timestamp_sample [us]) and sensor_combined (accelerometer_m_s2,
 // gyro_rad), every instance (multi_id); other topics are checked for their
 // size and skipped. It reads the file in chunks of UlogReaderOptions::
-// chunk_bytes and never holds more: memory does not grow with the file.
+// chunk_bytes and holds at most one chunk (or one message, when larger):
+// memory does not grow with the file.
 //
 // A damaged file (an unknown message type, a message whose size does not
 // fit its type or format, data for a message id never added, a bad sync
@@ -154,9 +155,14 @@ UlogScan ScanUlog(const std::string& path, const UlogReaderOptions& options = {}
 // all six (sensor_combined, no temperature). With BadLines::kSkip the
 // damage ends the rows and is listed as one skipped line (reason
 // kDamaged) when UlogSelection::report_damage; with kFail it throws after
-// the rows before it were returned. Used by LogReader for a ULog file.
+// the rows before it were returned. A sample with a value that is not
+// finite is a bad row (kNonFinite): skipped, or an error. Used by
+// LogReader for a ULog file.
 class UlogRows {
  public:
+  // Reads up to the instance's first sample (kInput when the file has
+  // none) and fills `header`: the columns, metadata ulog_<key> of the info
+  // messages, accel_unit m/s^2 and gyro_unit rad/s.
   UlogRows(const std::string& path, const LogReaderOptions& options, LogHeader* header);
   ~UlogRows();
   const RowBatch* Next();

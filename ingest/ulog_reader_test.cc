@@ -561,6 +561,20 @@ TEST(UlogIngest, SimulatedSweepAsUlogAndCsv) {
   }
 }
 
+// A time that goes back is an error naming the message's byte offset.
+TEST(UlogIngest, TimeGoingBackNamesTheOffset) {
+  UlogWriter w = ImuLog(1, 30);
+  const size_t at = w.size();
+  w.Data(0, UlogImuPayload(Sample(0, 5, false)));
+  TempDir dir;
+  const std::string path = Write(dir, "back.ulg", w.bytes());
+  const std::string msg =
+      ExpectError([&] { Ingest(IngestOptions{}, {path}, "", nullptr); }, ErrorKind::kInput,
+                  {"time does not increase", "at byte offset " + std::to_string(at)});
+  EXPECT_EQ(msg.find("MISSING"), std::string::npos) << msg;
+  EXPECT_EQ(msg.find("NO ERROR"), std::string::npos) << msg;
+}
+
 TEST(UlogIngest, ChoosesTheInstance) {
   TempDir dir;
   const std::string path = Write(dir, "three.ulg", ImuLog(3, 20).bytes());
