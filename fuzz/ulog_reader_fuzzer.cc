@@ -13,6 +13,7 @@
 //   - stop_at_damage gives the same samples as the failing read before its
 //     error, and holds that error as its damage;
 //   - sample offsets increase and lie inside the file;
+//   - ScanUlog's instances count the stopping read's samples;
 //   - the rows (either mode) are the selected instance's samples, in order,
 //     with their times and values; with kSkip a damaged file ends in one
 //     skipped line, reason kDamaged, whose message is the damage's;
@@ -157,6 +158,24 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     }
   }
   if (IsUlogFile(path)) {
+    // The instance list counts the samples of the stopping read (or fails
+    // as it: a version or flags it does not read).
+    UlogScan scan;
+    try {
+      scan = ScanUlog(path, stop);
+    } catch (const Error& e) {
+      if (e.what() != c.error || !c.samples.empty()) fuzz::Fail("instance list fails otherwise");
+    }
+    long long total = 0;
+    for (const UlogInstance& in : scan.instances) {
+      long long n = 0;
+      for (const UlogSample& x : c.samples) n += x.topic == in.topic && x.multi_id == in.multi_id;
+      if (n != in.samples || n == 0) fuzz::Fail("instance list disagrees with the samples");
+      total += n;
+    }
+    if (total != static_cast<long long>(c.samples.size())) {
+      fuzz::Fail("instance list misses samples");
+    }
     UlogSelection select;
     select.topic = static_cast<UlogTopic>(mode % 3);
     select.multi_id = (mode >> 2) % 4;
