@@ -8,6 +8,7 @@ add_library(chambercal_ingest
   log_reader.cc
   parse_block.cc
   pose_checks.cc
+  ulog_reader.cc
   segmentation.cc
 )
 target_link_libraries(chambercal_ingest
@@ -34,11 +35,17 @@ chambercal_add_test(ingest_test
   SOURCES log_reader_test.cc large_buffer_test.cc allan_test.cc segmentation_test.cc ingest_test.cc profile_test.cc
   LIBS chambercal_ingest ZLIB::ZLIB)
 
+# ULog: the real log of ../shared/datasets/px4_ulog (skips without it) and
+# files the tests write with datasets/ulog_writer.h.
+chambercal_add_test(ulog_reader_test
+  SOURCES ulog_reader_test.cc
+  LIBS chambercal_ingest chambercal_datasets ZLIB::ZLIB)
+
 if(CHAMBERCAL_BUILD_BENCHMARKS)
   find_package(benchmark QUIET)
   if(benchmark_FOUND)
     add_executable(ingest_benchmark ingest_benchmark.cc)
-    target_link_libraries(ingest_benchmark PRIVATE chambercal_ingest ZLIB::ZLIB
-                                                   benchmark::benchmark)
+    target_link_libraries(ingest_benchmark PRIVATE chambercal_ingest chambercal_datasets
+                                                   ZLIB::ZLIB benchmark::benchmark)
   endif()
 endif()
