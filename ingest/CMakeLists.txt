@@ -8,8 +8,8 @@ add_library(chambercal_ingest
   log_reader.cc
   parse_block.cc
   pose_checks.cc
-  ulog_reader.cc
   segmentation.cc
+  ulog_reader.cc
 )
 target_link_libraries(chambercal_ingest
   PUBLIC chambercal_core
