@@ -200,6 +200,9 @@ void AddFitCommand(CLI::App& app) {
   cmd->add_flag("--check-derivatives", args->options.estimator.solver.check_derivatives,
                 "compare the analytic Jacobian with finite differences before each solve (the "
                 "summary counts mismatching entries)");
+  cmd->add_flag("--no-nonlinearity-check{false}", args->options.check_nonlinearity,
+                "known orientation: do not estimate the second-order scale term per axis (the "
+                "nonlinearity check; the delivered model is linear either way)");
   cmd->add_flag("--strict", args->strict,
                 "fail (exit 5, no output) when any plateau fit does not converge; by default such "
                 "fits are written with converged=false and their status");

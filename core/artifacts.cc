@@ -602,6 +602,50 @@ LeverArmFit ToLeverArm(const Json& j, const std::string& path) {
   return l;
 }
 
+void WriteNonlinearity(JsonWriter& w, const NonlinearityFit& n) {
+  w.BeginObject().Field("p_threshold", n.p_threshold);
+  w.Key("axes").BeginArray();
+  for (const AxisNonlinearity& a : n.axis) {
+    w.BeginObject()
+        .Field("quadratic", a.quadratic)
+        .Field("quadratic_std", a.quadratic_std)
+        .Field("range", a.range)
+        .Field("pct", a.pct)
+        .Field("pct_std", a.pct_std)
+        .Field("z", a.z)
+        .Field("p_value", a.p_value)
+        .Field("significant", a.significant)
+        .EndObject();
+  }
+  w.EndArray();
+  WriteMat(w.Key("covariance"), n.covariance);
+  w.EndObject();
+}
+
+NonlinearityFit ToNonlinearity(const Json& j, const std::string& path) {
+  NonlinearityFit n;
+  n.p_threshold = j.at("p_threshold").get<double>();
+  const Json& axes = j.at("axes");
+  if (!axes.is_array() || axes.size() != 3) {
+    ThrowInput({path, 0, 0}, "nonlinearity.axes must hold 3 axes",
+               "regenerate the fit with `chambercal fit`");
+  }
+  for (size_t i = 0; i < 3; ++i) {
+    const Json& aj = axes.at(i);
+    AxisNonlinearity& a = n.axis[i];
+    a.quadratic = aj.at("quadratic").get<double>();
+    a.quadratic_std = aj.at("quadratic_std").get<double>();
+    a.range = aj.at("range").get<double>();
+    a.pct = aj.at("pct").get<double>();
+    a.pct_std = aj.at("pct_std").get<double>();
+    a.z = aj.at("z").get<double>();
+    a.p_value = aj.at("p_value").get<double>();
+    a.significant = aj.at("significant").get<bool>();
+  }
+  n.covariance = ToFixedMat<3>(j.at("covariance"), path);
+  return n;
+}
+
 void WriteSensorFit(JsonWriter& w, const SensorFit& f) {
   const Eigen::VectorXd sd = f.covariance.diagonal().cwiseMax(0).cwiseSqrt();
   const Eigen::VectorXd crb_sd = f.crb.diagonal().cwiseMax(0).cwiseSqrt();
@@ -669,6 +713,7 @@ void WriteSensorFit(JsonWriter& w, const SensorFit& f) {
         .Field("rms_cv_expected", f.rms_cv_expected);
   }
   if (f.lever_arm.use != LeverArmUse::kNone) WriteLeverArm(w.Key("lever_arm"), f.lever_arm);
+  if (f.nonlinearity) WriteNonlinearity(w.Key("nonlinearity"), *f.nonlinearity);
   w.EndObject();
 }
 SensorFit ToSensorFit(const Json& j, const std::string& path) {
@@ -741,6 +786,7 @@ SensorFit ToSensorFit(const Json& j, const std::string& path) {
     f.rms_cv_expected = j.at("rms_cv_expected").get<double>();
   }
   if (j.contains("lever_arm")) f.lever_arm = ToLeverArm(j.at("lever_arm"), path);
+  if (j.contains("nonlinearity")) f.nonlinearity = ToNonlinearity(j.at("nonlinearity"), path);
   return f;
 }
 }  // namespace

@@ -185,6 +185,35 @@ struct LeverArmFit {
   int spinning_poses = 0;  // spinning poses of the plateau (all of them left out: kExcluded)
 };
 
+// The nonlinearity check of a known-orientation fit (fit/nonlinearity.h):
+// per output axis a, the second-order scale term c_a of
+//   y_a = (M s + b)_a + c_a (M s)_a^2
+// estimated at the linear fit's solution, over the range the training poses
+// cover. Nonlinearity: the largest deviation of c_a u^2 from its best
+// (minimax) straight line over an input range of width R, |c_a| R^2 / 8,
+// as a percentage of R, i.e. 100 c_a R / 8 (signed as c_a).
+struct AxisNonlinearity {
+  double quadratic = 0;      // c_a [1 / output unit]
+  double quadratic_std = 0;  // its 1 sigma
+  double range = 0;          // R: max - min of (M s)_a over the training poses [output units]
+  double pct = 0;            // 100 c_a R / 8 [% of R]
+  double pct_std = 0;
+  double z = 0;              // c_a / sigma
+  double p_value = 1;        // two-sided, P(|N(0, 1)| >= |z|)
+  bool significant = false;  // p_value < NonlinearityFit::p_threshold / 3
+};
+
+struct NonlinearityFit {
+  // False-alarm probability of the check per sensor fit (each axis is tested
+  // at a third of it).
+  double p_threshold = 0;
+  std::array<AxisNonlinearity, 3> axis;
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();  // of (c_x, c_y, c_z)
+  bool AnySignificant() const {
+    return axis[0].significant || axis[1].significant || axis[2].significant;
+  }
+};
+
 struct SensorFit {
   // "converged", "inconsistent" (converged, but failed the consistency gate)
   // or the reason the solver did not converge.
@@ -250,6 +279,8 @@ struct SensorFit {
   // When estimated, `covariance` and `crb` are the 12 parameters' marginal
   // ones (r a nuisance parameter) and dof counts r's 3 parameters.
   LeverArmFit lever_arm;
+  // Known orientation, written only when computed (fit/nonlinearity.h).
+  std::optional<NonlinearityFit> nonlinearity;
 };
 
 // The consistency gate's result of a fit as one line: chi2/dof, chi2, dof,

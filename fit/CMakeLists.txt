@@ -5,6 +5,7 @@ add_library(chambercal_fit
   ipopt_solver.cc
   least_squares.cc
   lever_arm.cc
+  nonlinearity.cc
   reference_free.cc
   reference_free_accel.cc
   reference_free_bound.cc
@@ -28,6 +29,7 @@ target_link_libraries(chambercal_fit_testing PUBLIC chambercal_fit chambercal_co
 chambercal_add_test(fit_test
   SOURCES consistency_test.cc least_squares_test.cc ipopt_options_file_test.cc static_fit_test.cc
           rotation_test.cc reference_free_test.cc fit_stage_test.cc
+          nonlinearity_test.cc
   LIBS chambercal_fit chambercal_fit_testing)
 
 if(CHAMBERCAL_BUILD_BENCHMARKS)

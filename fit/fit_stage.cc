@@ -52,6 +52,27 @@ void RecordLeverArm(const LeverArmFit& l, const Plateau& plateau, FitStageSummar
   }
 }
 
+// A significant second-order scale term in the summary: a warning naming
+// the axes, each in % of the range its poses cover, with sigma and z.
+void RecordNonlinearity(const SensorFit& fit, Sensor sensor, const Plateau& plateau,
+                        FitStageSummary* sum) {
+  if (!fit.nonlinearity || !fit.nonlinearity->AnySignificant()) return;
+  ++sum->nonlinear_fits;
+  std::string axes;
+  constexpr const char* kAxis[] = {"x", "y", "z"};
+  for (int i = 0; i < 3; ++i) {
+    const AxisNonlinearity& a = fit.nonlinearity->axis[i];
+    if (!a.significant) continue;
+    char buf[128];
+    std::snprintf(buf, sizeof(buf), "%s %.3g %% of range (sigma %.2g, z %.1f)", kAxis[i], a.pct,
+                  a.pct_std, a.z);
+    axes += (axes.empty() ? "" : ", ") + std::string(buf);
+  }
+  sum->warnings.push_back(PlateauText(plateau) + " " + SensorName(sensor) +
+                          ": significant nonlinearity (second-order scale term; the delivered "
+                          "model is linear): " + axes);
+}
+
 void Record(const SensorFit& fit, Sensor sensor, const Plateau& plateau, int derivative_errors,
             FitStageSummary* sum) {
   ++sum->fits;
@@ -69,6 +90,7 @@ void Record(const SensorFit& fit, Sensor sensor, const Plateau& plateau, int der
                             ": inconsistent fit, " + ConsistencyText(fit));
   }
   RecordLeverArm(fit.lever_arm, plateau, sum);
+  RecordNonlinearity(fit, sensor, plateau, sum);
   if (!fit.outliers.empty()) {
     sum->warnings.push_back(PlateauText(plateau) + " " + SensorName(sensor) + ": outlier poses " +
                             fit_internal::IdList(fit.outliers));
@@ -148,6 +170,7 @@ std::string FitStageSummary::BriefReport() const {
   if (lever_arm_excluded_poses > 0) {
     s << ", " << lever_arm_excluded_poses << " spinning accelerometer poses left out";
   }
+  if (nonlinear_fits > 0) s << ", significant nonlinearity in " << nonlinear_fits << " fits";
   for (const auto& n : notes) s << "\n  note: " << n;
   for (const auto& w : warnings) s << "\n  warning: " << w;
   return s.str();
@@ -291,6 +314,10 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
         }
         pf.sensor[si] = std::move(r.fit);
         CheckConsistency(options.consistency, est, r.poses, &pf.sensor[si]);
+        if (options.check_nonlinearity) {
+          pf.sensor[si].nonlinearity =
+              CheckNonlinearity(options.nonlinearity, est, r.poses, pf.sensor[si]);
+        }
         Record(pf.sensor[si], sensor, plateau, r.solver.derivative_check_errors, &sum);
       }
     }

@@ -18,6 +18,7 @@
 #include "core/artifacts.h"
 #include "core/profile.h"
 #include "fit/consistency.h"
+#include "fit/nonlinearity.h"
 #include "fit/reference_free.h"
 #include "fit/static_fit.h"
 
@@ -65,6 +66,11 @@ struct FitStageOptions {
   // Consistency gate of the known-orientation fits (p < 1e-6 by default; not
   // run in reference-free mode, whose gyroscope chi-square is not honest).
   ConsistencyOptions consistency;
+  // Known orientation: estimate each sensor's second-order scale term at the
+  // linear fit's solution and record it (SensorFit::nonlinearity,
+  // fit/nonlinearity.h); the delivered model stays linear.
+  bool check_nonlinearity = true;
+  NonlinearityOptions nonlinearity;
 };
 
 // The mode as fit.json and the summary write it: "known_orientation" or
@@ -82,6 +88,7 @@ struct FitStageSummary {
   int derivative_check_errors = 0;  // with StaticFitOptions::solver.check_derivatives
   int lever_arm_estimates = 0;       // accelerometer fits that estimated the lever arm
   int lever_arm_excluded_poses = 0;  // spinning accelerometer poses left out, all plateaus
+  int nonlinear_fits = 0;  // fits with a significant second-order scale term
   double seconds = 0;
   std::vector<std::string> notes;  // per plateau: what was estimated besides the 12 parameters
   std::vector<std::string> warnings;
