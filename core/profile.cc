@@ -100,7 +100,9 @@ SensorChannelProfile ParseChannel(const Json& o, const std::string& where,
   c.full_scale_si = Number(o, "full_scale_si", where, path, true, 0);
   if (c.full_scale_si <= 0) Bad(path, where + ".full_scale_si", "must be positive");
   c.noise_density_si = Number(o, "noise_density_si_per_sqrt_hz", where, path, false, 0);
-  if (c.noise_density_si < 0 || c.sensitivity_tolerance < 0 || c.zero_offset_si < 0) {
+  c.nonlinearity_pct = Number(o, "nonlinearity_pct", where, path, false, 0);
+  if (c.noise_density_si < 0 || c.sensitivity_tolerance < 0 || c.zero_offset_si < 0 ||
+      c.nonlinearity_pct < 0) {
     Bad(path, where, "has a negative tolerance or noise density");
   }
   return c;

@@ -41,6 +41,9 @@ struct SensorChannelProfile {
   double counts_min = -32768, counts_max = 32767;
   // White noise density [SI unit / sqrt(Hz)].
   double noise_density_si = 0;
+  // Datasheet nonlinearity [% of full scale]; 0 = not stated. The report's
+  // default nonlinearity limit (report/limits.h).
+  double nonlinearity_pct = 0;
 
   // The model parameters of an ideal part: k = sensitivity, b = zero_counts,
   // alpha = 0.

@@ -40,6 +40,7 @@ const std::vector<FieldKey>& FieldKeys() {
       {&SensorLimits::noise_density_max, "noise_density_max_ug_per_rthz",
        "noise_density_max_dps_per_rthz"},
       {&SensorLimits::bias_instability_max, "bias_instability_max_ug", "bias_instability_max_dph"},
+      {&SensorLimits::nonlinearity_max_pct, "nonlinearity_max_pct", "nonlinearity_max_pct"},
   };
   return keys;
 }
@@ -112,6 +113,10 @@ Limits DefaultLimitsForClass(const std::string& sensor_class) {
     throw Error(ErrorKind::kUsage, "unknown sensor class '" + sensor_class + "'",
                 "use one of: consumer, industrial, tactical");
   }
+  // Nonlinearity: a typical MEMS datasheet's +-0.5 % FS. For a quadratic
+  // part the nonlinearity over the range the poses cover is at most that over
+  // full scale (fit/nonlinearity.h), so a full-scale spec applies to it.
+  a.nonlinearity_max_pct = g.nonlinearity_max_pct = 0.5;
   l.source = "default for class " + sensor_class;
   return l;
 }
@@ -135,6 +140,7 @@ Limits DefaultLimits(const std::string& sensor_profile, const SensorProfile* pro
       sl.sensitivity_nominal = accel ? k[0] * kStandardGravity : k[0] / kRadToDeg;
       sl.sensitivity_tolerance_pct = ch.sensitivity_tolerance * 100;
     }
+    if (ch.nonlinearity_pct > 0) sl.nonlinearity_max_pct = ch.nonlinearity_pct;
     // Datasheet noise densities are typical values: allow 1.5x.
     if (ch.noise_density_si > 0) {
       sl.noise_density_max = 1.5 * (accel ? ch.noise_density_si / kStandardGravity * 1e6
@@ -335,6 +341,48 @@ void ConsistencyCheck(std::vector<Check>* out, const std::string& sensor,
   out->push_back(c);
 }
 
+// The worst axis of the plateau fits' nonlinearity checks: the largest
+// significant nonlinearity (else the largest one), failing when a significant
+// one is above the limit. No row when no plateau fit ran the check (older
+// fit.json, reference-free fits).
+void NonlinearityCheck(std::vector<Check>* out, const std::string& sensor, double limit_pct,
+                       const std::vector<PlateauQuantities>& plateaus) {
+  if (!Set(limit_pct)) return;
+  const AxisNonlinearity* worst = nullptr;
+  int worst_plateau = 0, worst_axis = 0, checked = 0, significant = 0, above = 0;
+  double p_threshold = 0;
+  for (const PlateauQuantities& p : plateaus) {
+    if (!p.nonlinearity) continue;
+    ++checked;
+    p_threshold = p.nonlinearity->p_threshold;
+    significant += p.nonlinearity->AnySignificant() ? 1 : 0;
+    for (int i = 0; i < 3; ++i) {
+      const AxisNonlinearity& a = p.nonlinearity->axis[i];
+      above += a.significant && std::fabs(a.pct) > limit_pct ? 1 : 0;
+      const bool better = worst == nullptr || (a.significant && !worst->significant) ||
+                          (a.significant == worst->significant &&
+                           std::fabs(a.pct) > std::fabs(worst->pct));
+      if (!better) continue;
+      worst = &a;
+      worst_plateau = p.plateau;
+      worst_axis = i;
+    }
+  }
+  if (worst == nullptr) return;
+  Check c;
+  c.sensor = sensor;
+  c.name = "nonlinearity (second-order scale, % of the range the poses cover)";
+  c.limit = "≤ " + Fmt(limit_pct) + " % when significant";
+  c.measured = Fmt(worst->pct) + " ± " + FormatCompact(worst->pct_std, 2) + " %";
+  c.detail = std::string("worst: ") + kAxis[worst_axis] + ", plateau " +
+             std::to_string(worst_plateau) + ", z " + FormatFixed(worst->z, 1) + "; " +
+             std::to_string(significant) + " of " + std::to_string(checked) +
+             " plateau fits significant (false alarm " + FormatCompact(p_threshold, 2) +
+             " per fit)";
+  c.status = above == 0 ? CheckStatus::kPass : CheckStatus::kFail;
+  out->push_back(c);
+}
+
 }  // namespace
 
 std::vector<Check> EvaluateLimits(const Limits& limits, const UnitQuantities& q) {
@@ -429,6 +477,7 @@ std::vector<Check> EvaluateLimits(const Limits& limits, const UnitQuantities& q)
                 sq.noise.empty() ? "" : "worst axis and plateau");
     ScalarCheck(&out, sn, "bias instability", sl.bias_instability_max, sq.instability_worst,
                 sq.instability_unit, sq.noise.empty() ? "" : "worst axis and plateau");
+    NonlinearityCheck(&out, sn, sl.nonlinearity_max_pct, sq.plateaus);
   }
   return out;
 }

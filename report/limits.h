@@ -19,14 +19,17 @@
 //       "residual_rms_max_mg": 10,               // after calibration, test poses, worst plateau
 //       "compensated_error_max_mg": 10,          // thermal model vs per-plateau fits at 1 g, worst
 //       plateau "noise_density_max_ug_per_rthz": 500,    // worst axis and plateau
-//       "bias_instability_max_ug": 100           // worst axis and plateau
+//       "bias_instability_max_ug": 100,          // worst axis and plateau
+//       "nonlinearity_max_pct": 0.5              // significant second-order scale term,
+//                                                // % of the range covered, worst axis/plateau
 //     },
 //     "gyro": {
 //       "bias_max_dps": 20, "bias_tempco_max_dps_per_c": 0.2,
 //       "sensitivity_nominal_lsb_per_dps": 131, "sensitivity_tolerance_pct": 3,
 //       "sensitivity_tempco_max_ppm_per_c": 400, "misalignment_max_mrad": 35,
 //       "residual_rms_max_dps": 0.5, "compensated_error_max_dps": 0.5,
-//       "noise_density_max_dps_per_rthz": 0.03, "bias_instability_max_dph": 50
+//       "noise_density_max_dps_per_rthz": 0.03, "bias_instability_max_dph": 50,
+//       "nonlinearity_max_pct": 0.5
 //     }
 //   }
 //
@@ -57,6 +60,9 @@ struct SensorLimits {
   double compensated_error_max = kNaN;       // [mg] / [°/s]
   double noise_density_max = kNaN;           // [µg/√Hz] / [(°/s)/√Hz]
   double bias_instability_max = kNaN;        // [µg] / [°/h]
+  // Nonlinearity in % of the input range the poses cover (fit/nonlinearity.h);
+  // a unit fails when it is significant and above this.
+  double nonlinearity_max_pct = kNaN;  // [%]
 };
 
 struct Limits {
@@ -81,7 +87,8 @@ Limits DefaultLimitsForClass(const std::string& sensor_class);
 // refined by the part's own profile when given: bias_max = the profile's
 // zero_offset_si, the nominal sensitivity and its tolerance from the profile
 // (when all three axes share one nominal), noise_density_max = 1.5 x the
-// profile's (typical) noise density.
+// profile's (typical) noise density, nonlinearity_max_pct = the profile's
+// nonlinearity_pct when stated (else the class default, 0.5 %).
 Limits DefaultLimits(const std::string& sensor_profile, const SensorProfile* profile = nullptr);
 
 // Reads a limits file (schema above). Throws chambercal::Error: kIo when it

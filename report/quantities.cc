@@ -207,6 +207,7 @@ UnitQuantities ComputeQuantities(const ThermalModel& model, const FitArtifact* f
           pq.inconsistent = f.status == kStatusInconsistent;
           pq.consistency = ConsistencyText(f);
         }
+        pq.nonlinearity = f.nonlinearity;
         if (!f.residual_unit.empty()) {
           pq.rms_unit = ResidualUnitLabel(f.residual_unit);
           pq.rms_train = f.rms_train;

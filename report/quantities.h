@@ -21,6 +21,7 @@
 
 #include <array>
 #include <limits>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -81,6 +82,8 @@ struct PlateauQuantities {
   double p_value = kNaN;
   bool inconsistent = false;
   std::string consistency;
+  // The fit's nonlinearity check (fit/nonlinearity.h), when it ran.
+  std::optional<NonlinearityFit> nonlinearity;
 };
 
 // Noise of one plateau (from its Allan deviation), datasheet units.

@@ -32,6 +32,14 @@ chambercal_add_test(consistency_gate_test
 target_include_directories(consistency_gate_test PRIVATE ${PROJECT_SOURCE_DIR})
 add_dependencies(consistency_gate_test chambercal)
 
+# The nonlinearity check through the command line: a quadratic unit is
+# significant in fit.json and on the datasheet, a linear one is not.
+chambercal_add_test(nonlinearity_test
+  SOURCES nonlinearity_test.cc
+  LIBS chambercal_core)
+target_include_directories(nonlinearity_test PRIVATE ${PROJECT_SOURCE_DIR})
+add_dependencies(nonlinearity_test chambercal)
+
 # The installed tree on its own (tests/install_test.sh): the binary finds its
 # profiles and PNG module without environment variables, and examples/consumer
 # builds against it (CMake package and pkg-config) and computes what the
