@@ -44,6 +44,29 @@ TEST(Artifacts, PlateausRoundTripIsByteIdentical) {
   EXPECT_EQ(back.plan.poses.size(), 27u);
 }
 
+// The optional nonlinearity object is written only when computed and reads
+// back to the same bytes.
+TEST(Artifacts, FitNonlinearityRoundTripIsByteIdentical) {
+  FitArtifact a;
+  a.unit_id = "unit-1";
+  a.gravity_mps2 = 9.81;
+  a.plateaus.resize(1);
+  const std::string without = FormatFit(a);
+  EXPECT_EQ(without.find("nonlinearity"), std::string::npos);
+  NonlinearityFit n;
+  n.p_threshold = 1e-6;
+  n.axis[2] = {1.5e-5, 3e-7, 512, 0.096, 0.0019, 50, 0, true};
+  n.covariance = Eigen::Matrix3d::Identity() * 9e-14;
+  a.plateaus[0].sensor[1].nonlinearity = n;
+  const std::string text = FormatFit(a);
+  const FitArtifact back = ParseFit(text, "f.json");
+  ASSERT_TRUE(back.plateaus[0].sensor[1].nonlinearity.has_value());
+  EXPECT_FALSE(back.plateaus[0].sensor[0].nonlinearity.has_value());
+  EXPECT_TRUE(back.plateaus[0].sensor[1].nonlinearity->axis[2].significant);
+  EXPECT_EQ(back.plateaus[0].sensor[1].nonlinearity->axis[2].range, 512);
+  EXPECT_EQ(FormatFit(back), text);
+}
+
 TEST(Artifacts, RefusesArtifactOfAnotherStage) {
   const std::string text = FormatPlateaus(SamplePlateaus());
   try {

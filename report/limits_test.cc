@@ -40,7 +40,10 @@ TEST(DefaultLimits, ProfileRefinesTheClassDefaults) {
   p.sensor[1].sensitivity = Eigen::Vector3d::Constant(131 * 180 / M_PI);
   p.sensor[1].sensitivity_tolerance = 0.03;
   p.sensor[1].zero_offset_si = 20 * M_PI / 180;
+  p.sensor[1].nonlinearity_pct = 0.2;
   const Limits l = DefaultLimits("mpu6050", &p);
+  EXPECT_EQ(l.sensor[0].nonlinearity_max_pct, 0.5);  // not stated: the class default
+  EXPECT_EQ(l.sensor[1].nonlinearity_max_pct, 0.2);
   EXPECT_NEAR(l.sensor[0].bias_max, 80, 0.01);
   EXPECT_NEAR(l.sensor[0].sensitivity_nominal, 16384, 1e-9);
   EXPECT_NEAR(l.sensor[0].sensitivity_tolerance_pct, 3, 1e-12);
@@ -178,6 +181,41 @@ TEST(EvaluateLimits, InconsistentPlateauFailsTheConsistencyCheck) {
   for (const Check& c : checks) {
     if (c.kind == CheckKind::kLimit) EXPECT_NE(c.status, CheckStatus::kFail) << c.name;
   }
+}
+
+// The nonlinearity row: absent without a check in the fit; PASS when
+// below the limit or not significant; FAIL only significant and above it.
+TEST(EvaluateLimits, NonlinearityFailsOnlyWhenSignificantAndAboveTheLimit) {
+  auto u = testing::MakeSyntheticUnit();
+  static constexpr char kName[] = "nonlinearity";
+  {
+    const UnitQuantities q = ComputeQuantities(u.model, &u.fit, &u.plateaus);
+    EXPECT_EQ(Find(EvaluateLimits(DefaultLimitsForClass("consumer"), q), "accel", kName), nullptr);
+  }
+  auto with = [&u](double pct, bool significant) {
+    NonlinearityFit n;
+    n.p_threshold = 1e-6;
+    n.axis[1].pct = pct;
+    n.axis[1].pct_std = 0.01;
+    n.axis[1].z = pct / 0.01;
+    n.axis[1].significant = significant;
+    for (PlateauFit& pf : u.fit.plateaus) pf.sensor[0].nonlinearity = NonlinearityFit{};
+    u.fit.plateaus[1].sensor[0].nonlinearity = n;
+    const UnitQuantities q = ComputeQuantities(u.model, &u.fit, &u.plateaus);
+    const auto checks = EvaluateLimits(DefaultLimitsForClass("consumer"), q);
+    EXPECT_EQ(Find(checks, "gyro", kName), nullptr);
+    const Check* c = Find(checks, "accel", kName);
+    return c ? *c : Check{};
+  };
+  EXPECT_EQ(with(0.2, true).status, CheckStatus::kPass);
+  EXPECT_EQ(with(-0.7, false).status, CheckStatus::kPass);
+  const Check fail = with(-0.7, true);
+  EXPECT_EQ(fail.status, CheckStatus::kFail);
+  EXPECT_EQ(fail.limit, "≤ 0.5 % when significant");
+  EXPECT_NE(fail.detail.find("worst: y, plateau " + std::to_string(u.fit.plateaus[1].plateau)),
+            std::string::npos)
+      << fail.detail;
+  EXPECT_NE(fail.measured.find("-0.7"), std::string::npos) << fail.measured;
 }
 
 TEST(EvaluateLimits, MissingQuantitiesAreNotEvaluatedAndDoNotFail) {
