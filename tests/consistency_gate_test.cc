@@ -32,20 +32,10 @@ using testing::TempDir;
 // `tmp`; returns fit.json.
 FitArtifact SimulateAndFit(const TempDir& tmp, const std::string& effect,
                            const std::string& fit_flags = "", int seed = 5) {
-  const std::string d = tmp.path().string();
-  const CommandResult sim =
-      RunChambercal("simulate --seed " + std::to_string(seed) +
-                    " --plateaus=25 --settle-c-per-min 0.005 --noise-interval-s 20 " + effect +
-                    " -o " + d + "/sim");
-  EXPECT_EQ(sim.exit_code, 0) << sim.err;
-  const CommandResult ingest = RunChambercal("ingest " + d + "/sim/log.csv --plan " + d +
-                                             "/sim/plan.csv -o " + d + "/plateaus.json");
-  EXPECT_EQ(ingest.exit_code, 0) << ingest.err;
   // The paper's split: the derivations below count its 14 training poses.
-  const CommandResult fit =
-      RunChambercal("fit " + d + "/plateaus.json --split even-odd " + fit_flags + " -o " + d +
-                    "/fit.json");
-  EXPECT_EQ(fit.exit_code, 0) << fit.err;
+  const CommandResult r = testing::OnePlateauSweep(tmp.path().string(), seed, effect,
+                                                   "--split even-odd " + fit_flags);
+  EXPECT_EQ(r.exit_code, 0) << r.err;
   return ReadFit(tmp.File("fit.json"));
 }
 

@@ -38,22 +38,13 @@ std::string RowWith(const std::string& html, const std::string& text) {
   return html.substr(begin, end - begin);
 }
 
-// simulate (with `effect`) -> ingest -> fit (with `fit_flags`) in `tmp`;
-// returns fit.json and sets *fit_err to the fit's summary.
+// The one-plateau sweep with `effect` (OnePlateauSweep) in `tmp`; returns
+// fit.json and sets *fit_err to the fit's summary.
 FitArtifact SimulateAndFit(const TempDir& tmp, const std::string& effect,
                            const std::string& fit_flags, std::string* fit_err) {
-  const std::string d = tmp.path().string();
-  const CommandResult sim = RunChambercal(
-      "simulate --seed 9 --plateaus=25 --settle-c-per-min 0.005 --noise-interval-s 20 " + effect +
-      " -o " + d + "/sim");
-  EXPECT_EQ(sim.exit_code, 0) << sim.err;
-  const CommandResult ingest = RunChambercal("ingest " + d + "/sim/log.csv --plan " + d +
-                                             "/sim/plan.csv -o " + d + "/plateaus.json");
-  EXPECT_EQ(ingest.exit_code, 0) << ingest.err;
-  const CommandResult fit =
-      RunChambercal("fit " + d + "/plateaus.json " + fit_flags + " -o " + d + "/fit.json");
-  EXPECT_EQ(fit.exit_code, 0) << fit.err;
-  *fit_err = fit.err;
+  const CommandResult r = testing::OnePlateauSweep(tmp.path().string(), 9, effect, fit_flags);
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  *fit_err = r.err;
   return ReadFit(tmp.File("fit.json"));
 }
 

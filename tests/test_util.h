@@ -46,6 +46,28 @@ inline CommandResult RunChambercal(const std::string& args) {
   return r;
 }
 
+// The one-plateau sweep of the CLI tests of fit's checks: simulate (25 degC,
+// default 27-pose plan, `simulate_flags`) -> ingest -> fit (`fit_flags`) in
+// `dir` (dir/sim/, dir/plateaus.json, dir/fit.json). Returns the first
+// stage that failed (exit code != 0), else the fit's result.
+inline CommandResult OnePlateauSweep(const std::string& dir, int seed,
+                                     const std::string& simulate_flags,
+                                     const std::string& fit_flags) {
+  const std::string steps[] = {
+      "simulate --seed " + std::to_string(seed) +
+          " --plateaus=25 --settle-c-per-min 0.005 --noise-interval-s 20 " + simulate_flags +
+          " -o " + dir + "/sim",
+      "ingest " + dir + "/sim/log.csv --plan " + dir + "/sim/plan.csv -o " + dir +
+          "/plateaus.json",
+      "fit " + dir + "/plateaus.json " + fit_flags + " -o " + dir + "/fit.json"};
+  CommandResult r;
+  for (const std::string& step : steps) {
+    r = RunChambercal(step);
+    if (r.exit_code != 0) return r;
+  }
+  return r;
+}
+
 inline bool SharedDataPresent() {
   return std::filesystem::exists(std::string(CHAMBERCAL_SHARED_DIR) + "/datasets");
 }
