@@ -1,15 +1,38 @@
 // `chambercal report`: per-unit HTML report, PNG plots and PDF datasheet.
+#include <filesystem>
 #include <memory>
 
 #include "app/commands.h"
 #include "core/artifacts.h"
+#include "core/error.h"
+#include "db/calibration_db.h"
 #include "report/report.h"
 
 namespace chambercal::app {
+namespace {
+
+// The unit's calibrations in the database at `path` (oldest first) as the
+// report's aging history.
+report::AgingHistory AgingOf(const std::string& path, const std::string& unit_id) {
+  if (!std::filesystem::exists(path)) {
+    throw Error(ErrorKind::kIo, "calibration database " + path + " does not exist",
+                "create it with `chambercal db add --db " + path + " ...`");
+  }
+  db::CalibrationDb database(path);
+  const std::vector<db::CalibrationRecord> records = database.List(unit_id, true);
+  report::AgingHistory out;
+  for (const db::CalibrationRecord& r : records) out.dates.push_back(r.date.substr(0, 10));
+  for (const db::FigureHistory& h : db::History(records)) {
+    out.series.push_back({h.name, h.values, h.std_devs});
+  }
+  return out;
+}
+
+}  // namespace
 
 void AddReportCommand(CLI::App& app) {
   struct Args {
-    std::string plateaus, fit, model, out;
+    std::string plateaus, fit, model, out, db;
     report::ReportOptions options;
     bool no_pdf = false;
   };
@@ -46,6 +69,10 @@ void AddReportCommand(CLI::App& app) {
   cmd->add_flag("--embed-images", args->options.embed_images,
                 "embed the PNGs in index.html (one self-contained file)");
   cmd->add_flag("--no-pdf", args->no_pdf, "do not write datasheet.pdf");
+  cmd->add_option("--db", args->db,
+                  "calibration database (`chambercal db`): when it holds two or more "
+                  "calibrations of the unit, the datasheet draws how its parameters moved "
+                  "(aging)");
   cmd->callback([args] {
     report::ReportOptions options = args->options;
     options.write_pdf = !args->no_pdf;
@@ -55,6 +82,7 @@ void AddReportCommand(CLI::App& app) {
     const PlateausArtifact plateaus = ReadPlateaus(args->plateaus);
     const FitArtifact fit = ReadFit(args->fit);
     const ThermalModel model = ReadModel(args->model);
+    if (!args->db.empty()) options.aging = AgingOf(args->db, plateaus.unit_id);
     const report::ReportSummary summary =
         report::WriteReport(options, plateaus, fit, model, args->out);
     PrintSummary(summary.BriefReport());

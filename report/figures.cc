@@ -518,6 +518,53 @@ bool AllanFigure(const UnitQuantities& q, NamedFigure* out, double width_pt) {
   return true;
 }
 
+NamedFigure AgingFigure(const AgingHistory& history, double width_pt) {
+  NamedFigure nf;
+  nf.width_pt = width_pt;
+  nf.height_pt = width_pt * 0.42;
+  nf.file = "aging.png";
+  nf.caption =
+      "Aging: each sensitivity and bias at T_ref in the unit's calibrations (the calibration "
+      "database), as its change since the first calibration over the 1σ of that change; "
+      "beyond ±3σ the parameter has moved.";
+  nf.figure = Figure(1, 2);
+  nf.figure.SetTitle("Parameters across calibrations");
+  nf.figure.SetSharedLegend(true);
+  std::vector<double> x(history.dates.size());
+  for (size_t c = 0; c < x.size(); ++c) x[c] = static_cast<double>(c);
+  for (Sensor sensor : kSensors) {
+    Axes& ax = nf.figure.At(0, static_cast<int>(sensor));
+    ax.SetTitle(SensorTitle(sensor));
+    if (sensor == Sensor::kAccel) ax.SetYLabel("change since first / 1σ");
+    ax.SetXLabel("calibration");
+    ax.SetXTicks(x, history.dates);
+    ax.SetXLimits(-0.5, static_cast<double>(x.size()) - 0.5);
+    int n = 0;
+    for (int i = kKx; i <= kBz; ++i) {
+      const std::string name = std::string(SensorName(sensor)) + "." + ParamNames()[i];
+      const auto it = std::find_if(history.series.begin(), history.series.end(),
+                                   [&](const AgingSeries& a) { return a.name == name; });
+      if (it == history.series.end() || it->values.size() != x.size()) continue;
+      std::vector<double> z(x.size(), NAN);
+      for (size_t c = 0; c < x.size(); ++c) {
+        const double sd = std::hypot(it->std_devs[c], it->std_devs[0]);
+        if (sd > 0) z[c] = (it->values[c] - it->values[0]) / sd;
+      }
+      z[0] = 0;
+      Style st = PaletteStyle(n++);
+      ax.Line(x, z, st, ParamNames()[i]);
+    }
+    Style limit;
+    limit.color = FailColor();
+    limit.marker = MarkerShape::kNone;
+    limit.dash = DashPattern::kDashDot;
+    limit.line_width_pt = 1.0;
+    ax.HLine(3, limit, "±3σ");
+    ax.HLine(-3, limit);
+  }
+  return nf;
+}
+
 std::vector<NamedFigure> UnitFigures(const PlateausArtifact& plateaus, const FitArtifact& fit,
                                      const ThermalModel& model, const UnitQuantities& q,
                                      const QuantityOptions& qopt, const Limits& limits,

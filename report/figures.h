@@ -9,6 +9,7 @@
 #include "report/limits.h"
 #include "report/plot.h"
 #include "report/quantities.h"
+#include "report/report.h"
 
 namespace chambercal::report {
 
@@ -46,6 +47,11 @@ NamedFigure CompensationFigure(const UnitQuantities& q, const Limits& limits, do
 bool AllanFigure(const UnitQuantities& q, NamedFigure* out, double width_pt);
 
 // All figures of a unit report, in report order.
+// (f) Aging: per sensor, each sensitivity and bias at T_ref across the
+// unit's calibrations, as the change since the first calibration over the
+// 1 sigma of that change (z), with the +-3 sigma lines.
+NamedFigure AgingFigure(const AgingHistory& history, double width_pt);
+
 std::vector<NamedFigure> UnitFigures(const PlateausArtifact& plateaus, const FitArtifact& fit,
                                      const ThermalModel& model, const UnitQuantities& q,
                                      const QuantityOptions& qopt, const Limits& limits,

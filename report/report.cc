@@ -556,6 +556,7 @@ ReportSummary WriteReport(const ReportOptions& options, const PlateausArtifact& 
 
   const double width_pt = options.plot_width_in * 72;
   doc.figures = UnitFigures(plateaus, fit, model, q, qopt, limits, width_pt);
+  if (options.aging.dates.size() >= 2) doc.figures.push_back(AgingFigure(options.aging, width_pt));
   const std::string tref = Temp(model.t_ref_c);
 
   doc.blocks.push_back(Heading("Summary"));

@@ -18,6 +18,19 @@
 
 namespace chambercal::report {
 
+// Earlier calibrations of the unit (the calibration database, `db`), for the
+// datasheet's aging figure: one date per calibration, oldest first, and per
+// parameter at T_ref ("accel.k_x", ...) its value and 1 sigma in each
+// (NaN where a calibration lacks it).
+struct AgingSeries {
+  std::string name;
+  std::vector<double> values, std_devs;
+};
+struct AgingHistory {
+  std::vector<std::string> dates;
+  std::vector<AgingSeries> series;
+};
+
 struct ReportOptions {
   // Width of every plot [in]; each figure's height follows from its layout.
   double plot_width_in = 8.0;
@@ -49,6 +62,9 @@ struct ReportOptions {
   int threads = 0;
   // Input file names, shown in the report (the command line sets them).
   std::string plateaus_path, fit_path, model_path;
+  // The unit's calibration history; drawn (aging figure) when it holds at
+  // least two calibrations.
+  AgingHistory aging;
 };
 
 struct ReportSummary {

@@ -177,6 +177,26 @@ TEST(WriteReport, LeftOutPoseRowsOnlyWhenPosesWereLeftOut) {
             std::string::npos);
 }
 
+// The aging figure appears only with two or more calibrations in the
+// history, and draws the parameter that moved beyond the 3 sigma lines.
+TEST(WriteReport, AgingFigureOnlyWithEarlierCalibrations) {
+  TempDir tmp;
+  const auto u = testing::MakeSyntheticUnit();
+  ReportOptions o = TestOptions();
+  o.write_pdf = false;
+  o.aging.dates = {"2026-01-10"};
+  o.aging.series = {{"accel.k_x", {256.0}, {0.01}}};
+  WriteReport(o, u.plateaus, u.fit, u.model, tmp.File("a"));
+  EXPECT_FALSE(std::filesystem::exists(tmp.File("a/aging.png")));
+  o.aging.dates = {"2026-01-10", "2026-06-10", "2026-12-10"};
+  o.aging.series = {{"accel.k_x", {256.0, 256.01, 256.2}, {0.01, 0.01, 0.01}},
+                    {"gyro.b_z", {3.0, 3.1, 2.9}, {0.2, 0.2, 0.2}}};
+  WriteReport(o, u.plateaus, u.fit, u.model, tmp.File("b"));
+  EXPECT_TRUE(std::filesystem::exists(tmp.File("b/aging.png")));
+  EXPECT_NE(ReadFile(tmp.File("b/index.html")).find("Aging: each sensitivity and bias"),
+            std::string::npos);
+}
+
 // A leave-one-plateau-out RMS that was not computed (0, e.g. a joint model
 // whose orders were chosen on the pose data) shows as a dash, never "0".
 TEST(WriteReport, UncomputedLeaveOneOutRmsIsADash) {

@@ -46,6 +46,13 @@ chambercal_add_test(nonlinearity_test
 target_include_directories(nonlinearity_test PRIVATE ${PROJECT_SOURCE_DIR})
 add_dependencies(nonlinearity_test chambercal)
 
+# The datasheet's aging figure from the calibration database (db add, report --db).
+chambercal_add_test(aging_report_test
+  SOURCES aging_report_test.cc
+  LIBS chambercal_core)
+target_include_directories(aging_report_test PRIVATE ${PROJECT_SOURCE_DIR})
+add_dependencies(aging_report_test chambercal)
+
 # The installed tree on its own (tests/install_test.sh): the binary finds its
 # profiles and PNG module without environment variables, and examples/consumer
 # builds against it (CMake package and pkg-config) and computes what the
