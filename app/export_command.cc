@@ -36,6 +36,20 @@ void RunKalibr(const ExportArgs& a) {
   PrintSummary("kalibr: plateau " + std::to_string(noise.plateau) + "\n  -> " + a.output);
 }
 
+// The device ids ingest read from the log (a PX4 ULog's device_id) where
+// --px4-accel-id / --px4-gyro-id are not given.
+void UseDeviceIds(const PlateausArtifact& plateaus, const ThermalModel& model,
+                  const std::string& path, ExportOptions* o) {
+  if (plateaus.unit_id != model.unit_id) {
+    throw Error(ErrorKind::kUsage,
+                path + " is unit '" + plateaus.unit_id + "', the model unit '" + model.unit_id + "'",
+                "pass the plateaus.json the model was made from");
+  }
+  for (int s = 0; s < 2; ++s) {
+    if (o->px4_device_id[s] == 0) o->px4_device_id[s] = plateaus.device_ids[s];
+  }
+}
+
 void Run(const ExportArgs& a) {
   if (a.format == "kalibr") return RunKalibr(a);
   ExportOptions o = a.options;
@@ -45,6 +59,7 @@ void Run(const ExportArgs& a) {
   }
   o.cal_temp_c = a.cal_temp_c;
   const ThermalModel model = ReadModel(a.model);
+  if (!a.plateaus.empty()) UseDeviceIds(ReadPlateaus(a.plateaus), model, a.plateaus, &o);
   ExportSummary summary;
   WriteExport(model, o, a.output, &summary);
   PrintSummary(summary.BriefReport() + "\n  -> " + a.output);
@@ -65,7 +80,9 @@ void AddExportCommand(CLI::App& app) {
   cmd->add_option("--format", args->format, "px4, ardupilot, header, json or kalibr (imu.yaml)")
       ->required()
       ->check(CLI::IsMember({"px4", "ardupilot", "header", "json", "kalibr"}));
-  cmd->add_option("--plateaus", args->plateaus, "kalibr: plateaus.json with the Allan analysis");
+  cmd->add_option("--plateaus", args->plateaus,
+                  "plateaus.json of the model: kalibr: its Allan analysis; px4: the device ids "
+                  "ingest read from the log (TC_A<n>_ID / TC_G<n>_ID, unless --px4-*-id)");
   cmd->add_option("--temp-c", args->kalibr.temp_c,
                   "kalibr: use the plateau nearest to this temperature [degC]")
       ->capture_default_str();

@@ -53,6 +53,13 @@ chambercal_add_test(aging_report_test
 target_include_directories(aging_report_test PRIVATE ${PROJECT_SOURCE_DIR})
 add_dependencies(aging_report_test chambercal)
 
+# A PX4 ULog sweep through ingest, fit, thermal and the PX4 export (device ids).
+chambercal_add_test(ulog_pipeline_test
+  SOURCES ulog_pipeline_test.cc
+  LIBS chambercal_core)
+target_include_directories(ulog_pipeline_test PRIVATE ${PROJECT_SOURCE_DIR})
+add_dependencies(ulog_pipeline_test chambercal)
+
 # The installed tree on its own (tests/install_test.sh): the binary finds its
 # profiles and PNG module without environment variables, and examples/consumer
 # builds against it (CMake package and pkg-config) and computes what the
