@@ -155,6 +155,22 @@ py::dict SummaryDict(const IngestSummary& s) {
     listed.append(r);
   }
   d["bad_rows_listed"] = listed;
+  py::list excluded;
+  for (const ExcludedPose& e : s.excluded_poses) {
+    py::dict x;
+    x["reason"] = PoseExclusionName(e.reason);
+    x["plateau"] = e.plateau;
+    x["pose"] = e.pose;
+    x["n_samples"] = e.n_samples;
+    x["t_start_s"] = e.t_start_s;
+    x["t_end_s"] = e.t_end_s;
+    x["best_match"] = e.best_match;
+    py::list clipped;
+    for (const ClippedAxis& c : e.clipped) clipped.append(py::make_tuple(c.axis, c.value));
+    x["clipped"] = clipped;
+    excluded.append(x);
+  }
+  d["excluded_poses"] = excluded;
   return d;
 }
 
@@ -229,6 +245,26 @@ py::dict SensorFitDict(const SensorFit& f) {
   worst["t2"] = Column<double>(w.size(), [&](size_t i) { return w[i].t2; });
   worst["p_value"] = Column<double>(w.size(), [&](size_t i) { return w[i].p_value; });
   d["worst_poses"] = worst;
+  d["reason"] = f.reason;  // why the sensor is not_determined, else empty
+  const LeverArmFit& l = f.lever_arm;
+  py::dict lever;
+  lever["use"] = LeverArmUseName(l.use);
+  lever["spinning_poses"] = l.spinning_poses;
+  lever["r_m"] = py::cast(Eigen::VectorXd(l.r_m));
+  lever["covariance"] = py::cast(Eigen::MatrixXd(l.covariance));
+  d["lever_arm"] = lever;
+  if (f.nonlinearity) {
+    py::dict n;
+    n["p_threshold"] = f.nonlinearity->p_threshold;
+    const auto& a = f.nonlinearity->axis;
+    n["pct"] = Column<double>(3, [&](size_t i) { return a[i].pct; });
+    n["pct_std"] = Column<double>(3, [&](size_t i) { return a[i].pct_std; });
+    n["z"] = Column<double>(3, [&](size_t i) { return a[i].z; });
+    n["significant"] = Column<bool>(3, [&](size_t i) { return a[i].significant; });
+    d["nonlinearity"] = n;
+  } else {
+    d["nonlinearity"] = py::none();
+  }
   return d;
 }
 
@@ -317,6 +353,7 @@ py::dict PlateausDict(const PlateausArtifact& a) {
   trace["chamber_c"] = Array(a.trace_chamber_c);  // empty without a chamber_c column
   d["trace"] = trace;
   d["summary"] = SummaryDict(a.summary);
+  d["device_ids"] = py::make_tuple(a.device_ids[0], a.device_ids[1]);  // 0: unknown
   return d;
 }
 
@@ -365,6 +402,17 @@ py::dict ModelDict(const ThermalModel& m) {
   d["coeff_covariance"] = coeff_cov;
   d["hysteresis"] = HysteresisDict(m.hysteresis);
   d["joint"] = JointDict(m.joint);
+  if (m.lever_arm) {
+    py::dict l;
+    l["r_m"] = py::cast(Eigen::VectorXd(m.lever_arm->r_m));
+    l["covariance"] = py::cast(Eigen::MatrixXd(m.lever_arm->covariance));
+    l["plateaus"] = m.lever_arm->plateaus;
+    l["chi2"] = m.lever_arm->chi2;
+    l["dof"] = m.lever_arm->dof;
+    d["lever_arm"] = l;
+  } else {
+    d["lever_arm"] = py::none();
+  }
   return d;
 }
 

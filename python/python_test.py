@@ -132,12 +132,20 @@ class PythonModuleTest(unittest.TestCase):
                 self.assertEqual(fit["status"], jfit["status"])
                 self.assertEqual(fit["params"], jfit["params"])
                 np.testing.assert_array_equal(fit["covariance"], np.array(jfit["covariance"]))
+                lever = jfit.get("lever_arm", {"use": "none"})
+                self.assertEqual(fit["lever_arm"]["use"], lever["use"])
+                if lever["use"] == "estimated":
+                    np.testing.assert_array_equal(fit["lever_arm"]["r_m"], np.array(lever["r_m"]))
+                self.assertEqual(fit["nonlinearity"] is None, "nonlinearity" not in jfit)
 
     def test_model_equals_the_json(self):
         got = chambercal.read_model(self.path("model.json"))
         with open(self.path("model.json")) as f:
             j = json.load(f)
         self.assertEqual(got["method"], j["method"])
+        self.assertEqual(got["lever_arm"] is None, "lever_arm" not in j)
+        if got["lever_arm"] is not None:
+            np.testing.assert_array_equal(got["lever_arm"]["r_m"], np.array(j["lever_arm"]["r_m"]))
         self.assertEqual([got["t_min_c"], got["t_max_c"]], j["valid_temp_c"])
         for sensor in ("accel", "gyro"):
             for name in chambercal.PARAM_NAMES:
