@@ -1,3 +1,4 @@
+#include <algorithm>
 #include <map>
 #include <memory>
 
@@ -105,7 +106,11 @@ void Run(const FitArgs& a) {
                 "determined");
   }
   WriteFit(fit, a.output);
-  PrintSummary(summary.BriefReport() + " (" + profile_note + ") -> " + a.output);
+  // The profile and the output on the summary's first line, before its
+  // notes and warnings.
+  std::string text = summary.BriefReport();
+  text.insert(std::min(text.find('\n'), text.size()), " (" + profile_note + ") -> " + a.output);
+  PrintSummary(text);
 }
 
 }  // namespace
