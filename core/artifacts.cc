@@ -908,9 +908,9 @@ SensorFit ToSensorFit(const Json& j, const std::string& path) {
 }
 }  // namespace
 
-// Written straight to text: building fit.json as a document and dumping it
-// took 2.6 times the instructions (23.9 M against 9.3 M on a 5-plateau sweep,
-// a quarter of the fit stage's).
+// Written straight to text (JsonWriter): fit.json is the largest artifact,
+// and building it as a document first would cost more than the rest of its
+// formatting.
 std::string FormatFit(const FitArtifact& a) {
   JsonWriter w;
   w.BeginObject()

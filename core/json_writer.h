@@ -2,8 +2,8 @@
 // dump(1, ' ', false, error_handler_t::replace) gives for the document they
 // would make (one space of indent per level, members in the order written,
 // doubles as nlohmann's shortest round-trip form, invalid UTF-8 in strings
-// written as U+FFFD), without building the document: fit.json, of several
-// hundred KB, took 2.6 times the instructions to build as a document and dump.
+// written as U+FFFD), without building the document first (fit.json runs to
+// several hundred KB).
 //
 //   JsonWriter w;
 //   w.BeginObject().Field("format", "chambercal/fit/1").Key("plateaus").BeginArray();

@@ -38,8 +38,7 @@ inline void Load(V4* v, const double* p) { std::memcpy(v, p, sizeof *v); }
 // Four cluster sizes at a time, sharing the loads of S_k: each size's sums
 // are a chain of additions, each waiting for the one before, and one size
 // alone ran at the latency of an addition. Every size's four sums take their
-// terms in the same order as alone, so the result is the same (2^16 points,
-// six axes: 2.19 -> 1.80 ms).
+// terms in the same order as alone, so the result is the same.
 //
 // A copy for AVX2 CPUs (the four sums in the lanes of one register, in the
 // same order: without FMA no operation is contracted, so both copies give the
@@ -116,8 +115,8 @@ void PrefixSums(const T* y, size_t n, size_t stride, double* s) {
 
 // Room for the n + 1 prefix sums of n samples: this thread's buffer, which
 // grows as needed and is kept. Ingest computes a curve for every visit of a
-// plateau, and a fresh mapping for each (2 MiB, to fault in, clear and unmap
-// again) stalled its row loop for about 0.3 ms a curve.
+// plateau, and a fresh 2 MiB mapping for each (to fault in, clear and unmap
+// again) would stall its row loop.
 double* PrefixSumStore(size_t n) {
   thread_local LargeBuffer store;
   const size_t bytes = (n + 1) * sizeof(double);

@@ -289,8 +289,8 @@ struct AllanBuffer {
   }
   // `two_threads`: the gyroscope's curve on a thread of its own, beside the
   // accelerometer's (the same curves). For the curves computed after the
-  // last row, which no parse thread overlaps: a run of the full 2^16 points
-  // took about 4 ms for both sensors, a twentieth of ingesting 100 MB.
+  // last row, which no parse thread overlaps: there the two sensors' curves
+  // would otherwise run one after the other.
   NoiseStats Compute(const AllanOptions& options, bool two_threads = false) const {
     const double rate = static_cast<double>(n - 1) / (t1 - t0);  // samples per second
     NoiseStats ns;
