@@ -1104,6 +1104,15 @@ const char* LeverArmUseName(LeverArmUse use) {
   return kLeverArmUseNames[static_cast<size_t>(use)];
 }
 
+std::string LeverArmText(const Eigen::Vector3d& r_m, const Eigen::Matrix3d& covariance) {
+  const Eigen::Vector3d r = 1e3 * r_m;
+  const Eigen::Vector3d sd = 1e3 * covariance.diagonal().cwiseMax(0).cwiseSqrt();
+  char buf[160];
+  std::snprintf(buf, sizeof(buf), "lever arm r = (%.2f, %.2f, %.2f) mm, sigma (%.2f, %.2f, %.2f)",
+                r.x(), r.y(), r.z(), sd.x(), sd.y(), sd.z());
+  return buf;
+}
+
 const char* ModelMethodName(ModelMethod m) { return kModelMethodNames[static_cast<size_t>(m)]; }
 const char* ModelBranchName(ModelBranch b) { return kModelBranchNames[static_cast<size_t>(b)]; }
 const char* JointModeName(JointMode m) { return kJointModeNames[static_cast<size_t>(m)]; }

@@ -227,6 +227,9 @@ inline constexpr const char* kStatusNotDetermined = "not_determined";
 // spinning poses left out of the fit; kIgnored, r taken as zero.
 enum class LeverArmUse { kNone, kEstimated, kExcluded, kIgnored };
 const char* LeverArmUseName(LeverArmUse use);
+// "lever arm r = (30.04, 20.20, 9.96) mm, sigma (0.22, 0.22, 0.29)": r and
+// its 1 sigma per component, for summaries.
+std::string LeverArmText(const Eigen::Vector3d& r_m, const Eigen::Matrix3d& covariance);
 
 struct LeverArmFit {
   LeverArmUse use = LeverArmUse::kNone;

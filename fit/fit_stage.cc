@@ -38,12 +38,7 @@ std::string PlateauText(const Plateau& p) {
 void RecordLeverArm(const LeverArmFit& l, const Plateau& plateau, FitStageSummary* sum) {
   if (l.use == LeverArmUse::kEstimated) {
     ++sum->lever_arm_estimates;
-    const Eigen::Vector3d r = 1e3 * l.r_m;
-    const Eigen::Vector3d sd = 1e3 * l.covariance.diagonal().cwiseMax(0).cwiseSqrt();
-    char buf[160];
-    std::snprintf(buf, sizeof(buf), "lever arm r = (%.2f, %.2f, %.2f) mm, sigma (%.2f, %.2f, %.2f)",
-                  r.x(), r.y(), r.z(), sd.x(), sd.y(), sd.z());
-    sum->notes.push_back(PlateauText(plateau) + " accel: " + buf);
+    sum->notes.push_back(PlateauText(plateau) + " accel: " + LeverArmText(l.r_m, l.covariance));
   } else if (l.use == LeverArmUse::kExcluded) {
     sum->lever_arm_excluded_poses += l.spinning_poses;
     sum->warnings.push_back(PlateauText(plateau) + " accel: " + std::to_string(l.spinning_poses) +
@@ -118,14 +113,14 @@ SensorFit NotDetermined(const Error& e) {
 
 }  // namespace
 
+constexpr double kRadPerDeg = 3.14159265358979323846 / 180.0;
+
 Eigen::Vector3d TrueInput(Sensor sensor, const Pose& pose, double gravity_mps2) {
-  constexpr double kRadPerDeg = 3.14159265358979323846 / 180.0;
   return sensor == Sensor::kAccel ? Eigen::Vector3d(gravity_mps2 * pose.up)
                                   : Eigen::Vector3d(kRadPerDeg * pose.rate_dps);
 }
 
 Eigen::Matrix3d LeverArmJacobianOf(const Pose& pose) {
-  constexpr double kRadPerDeg = 3.14159265358979323846 / 180.0;
   return LeverArmJacobian(kRadPerDeg * pose.rate_dps);
 }
 

@@ -238,15 +238,10 @@ std::string ThermalSummary::BriefReport() const {
     for (int i = 0; i < kNumParams; ++i) s << " " << order[static_cast<int>(sensor)][i];
   }
   if (lever_arm) {
-    char buf[200];
-    const Eigen::Vector3d r = 1e3 * lever_arm->r_m;
-    const Eigen::Vector3d sd = 1e3 * lever_arm->covariance.diagonal().cwiseMax(0).cwiseSqrt();
-    std::snprintf(buf, sizeof(buf),
-                  "; lever arm r = (%.2f, %.2f, %.2f) mm, sigma (%.2f, %.2f, %.2f), from %d "
-                  "plateaus",
-                  r.x(), r.y(), r.z(), sd.x(), sd.y(), sd.z(), lever_arm->plateaus);
-    s << buf;
+    s << "; " << LeverArmText(lever_arm->r_m, lever_arm->covariance) << ", from "
+      << lever_arm->plateaus << " plateaus";
     if (lever_arm->dof > 0) {
+      char buf[80];
       std::snprintf(buf, sizeof(buf), " (scatter chi2 %.3g on %d dof)", lever_arm->chi2,
                     lever_arm->dof);
       s << buf;
