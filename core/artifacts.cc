@@ -229,6 +229,16 @@ std::array<std::string, 2> ToUnits(const Json& j) {
   return {j.at("accel").get<std::string>(), j.at("gyro").get<std::string>()};
 }
 
+PlateauDirection ToDirection(const Json& j) {
+  PlateauDirection d;
+  if (!ParsePlateauDirection(j.get<std::string>(), &d)) {
+    throw Json::other_error::create(
+        501, "\"direction\" must be \"first\", \"heating\" or \"cooling\", not " + j.dump(),
+        nullptr);
+  }
+  return d;
+}
+
 // ---- the same, written straight to a JsonWriter (the text Dump gives for
 // the documents above). The two large artifacts, plateaus.json and fit.json,
 // are written this way; the model and the truth as documents.
@@ -426,6 +436,42 @@ void ReadExcludedPoses(const Json& s, const std::string& path, IngestSummary* ou
 }  // namespace
 
 // ---------------------------------------------------------------- plateaus
+const char* PlateauDirectionName(PlateauDirection direction) {
+  switch (direction) {
+    case PlateauDirection::kFirst:
+      return "first";
+    case PlateauDirection::kHeating:
+      return "heating";
+    case PlateauDirection::kCooling:
+      return "cooling";
+  }
+  return "";
+}
+
+bool ParsePlateauDirection(std::string_view text, PlateauDirection* direction) {
+  for (PlateauDirection d :
+       {PlateauDirection::kFirst, PlateauDirection::kHeating, PlateauDirection::kCooling}) {
+    if (text == PlateauDirectionName(d)) {
+      *direction = d;
+      return true;
+    }
+  }
+  return false;
+}
+
+std::vector<PlateauDirection> PlateauDirections(const std::vector<double>& temps_c) {
+  std::vector<PlateauDirection> d;
+  for (size_t i = 0; i < temps_c.size(); ++i) {
+    if (i == 0) {
+      d.push_back(PlateauDirection::kFirst);
+    } else {
+      d.push_back(temps_c[i] >= temps_c[i - 1] ? PlateauDirection::kHeating
+                                               : PlateauDirection::kCooling);
+    }
+  }
+  return d;
+}
+
 const char* PoseExclusionName(PoseExclusion reason) {
   return reason == PoseExclusion::kClipped ? "clipped" : "pose_label";
 }
@@ -520,7 +566,7 @@ std::string FormatPlateaus(const PlateausArtifact& a) {
         .Field("temp_max_c", p.temp_max_c)
         .Field("t_start_s", p.t_start_s)
         .Field("t_end_s", p.t_end_s)
-        .Field("direction", p.direction);
+        .Field("direction", PlateauDirectionName(p.direction));
     w.Key("poses").BeginArray();
     for (const PoseStats& st : p.poses) {
       w.BeginObject()
@@ -609,7 +655,7 @@ PlateausArtifact ParsePlateaus(const std::string& text, const std::string& path)
       p.temp_max_c = pj.at("temp_max_c").get<double>();
       p.t_start_s = pj.at("t_start_s").get<double>();
       p.t_end_s = pj.at("t_end_s").get<double>();
-      p.direction = pj.at("direction").get<std::string>();
+      p.direction = ToDirection(pj.at("direction"));
       for (const Json& sj : pj.at("poses")) {
         PoseStats st;
         st.pose = GetInt<int>(sj.at("pose"), "pose");
@@ -925,7 +971,7 @@ std::string FormatFit(const FitArtifact& a) {
     w.BeginObject()
         .Field("plateau", p.plateau)
         .Field("temp_c", p.temp_c)
-        .Field("direction", p.direction);
+        .Field("direction", PlateauDirectionName(p.direction));
     WriteSensorFit(w.Key("accel"), p.sensor[0]);
     WriteSensorFit(w.Key("gyro"), p.sensor[1]);
     w.EndObject();
@@ -946,7 +992,7 @@ FitArtifact ParseFit(const std::string& text, const std::string& path) {
       PlateauFit p;
       p.plateau = GetInt<int>(pj.at("plateau"), "plateau");
       p.temp_c = pj.at("temp_c").get<double>();
-      p.direction = pj.at("direction").get<std::string>();
+      p.direction = ToDirection(pj.at("direction"));
       p.sensor[0] = ToSensorFit(pj.at("accel"), path);
       p.sensor[1] = ToSensorFit(pj.at("gyro"), path);
       a.plateaus.push_back(std::move(p));

@@ -11,6 +11,7 @@
 #include <map>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "core/pose_plan.h"
@@ -52,6 +53,16 @@ struct NoiseStats {
 // intervals of a plateau (reference-free mode, no pose column): every sample
 // from the last sample of poses[from] to the first sample of poses[to], so
 // that integrating it spans the whole rotation between the two poses.
+// A plateau's place in the sweep: the first, or not colder (heating) or
+// colder (cooling) than the one before. Text in the artifacts: "first",
+// "heating", "cooling".
+enum class PlateauDirection { kFirst, kHeating, kCooling };
+const char* PlateauDirectionName(PlateauDirection direction);
+// Parses the artifact text; returns false for anything else.
+bool ParsePlateauDirection(std::string_view text, PlateauDirection* direction);
+// The direction of each plateau from its temperature and the previous one's.
+std::vector<PlateauDirection> PlateauDirections(const std::vector<double>& temps_c);
+
 struct MotionSegment {
   int from = -1, to = -1;  // indices into Plateau::poses
   std::vector<double> t_s;
@@ -63,7 +74,7 @@ struct Plateau {
   double temp_c = 0;                  // mean sensor temperature over its poses
   double temp_min_c = 0, temp_max_c = 0;
   double t_start_s = 0, t_end_s = 0;
-  std::string direction;              // "first", "heating" or "cooling"
+  PlateauDirection direction = PlateauDirection::kFirst;
   std::vector<PoseStats> poses;
   std::optional<NoiseStats> noise;
   // Appended fields (written only when not at their default, so artifacts
@@ -346,7 +357,7 @@ std::string ConsistencyText(const SensorFit& fit);
 struct PlateauFit {
   int plateau = 0;
   double temp_c = 0;
-  std::string direction;
+  PlateauDirection direction = PlateauDirection::kFirst;
   std::array<SensorFit, 2> sensor;
 };
 

@@ -21,7 +21,7 @@ PlateausArtifact SamplePlateaus() {
   Plateau p;
   p.index = 0;
   p.temp_c = 25.1;
-  p.direction = "first";
+  p.direction = PlateauDirection::kFirst;
   PoseStats s;
   s.pose = 3;
   s.n_samples = 400;
@@ -42,6 +42,28 @@ TEST(Artifacts, PlateausRoundTripIsByteIdentical) {
   EXPECT_EQ(back.plateaus[0].poses[0].mean[0], Eigen::Vector3d(1, 2, 3));
   EXPECT_EQ(back.summary.rejected.at("saturated"), 2);
   EXPECT_EQ(back.plan.poses.size(), 27u);
+}
+
+// The plateau direction is an enum inside and one of three words in the
+// artifact; any other word is refused with the field named.
+TEST(Artifacts, PlateauDirectionTextRoundTrips) {
+  PlateausArtifact a = SamplePlateaus();
+  a.plateaus[0].direction = PlateauDirection::kCooling;
+  const std::string text = FormatPlateaus(a);
+  EXPECT_NE(text.find("\"direction\": \"cooling\""), std::string::npos);
+  EXPECT_EQ(ParsePlateaus(text, "p.json").plateaus[0].direction, PlateauDirection::kCooling);
+  std::string bad = text;
+  bad.replace(bad.find("\"cooling\""), 9, "\"warming\"");
+  try {
+    ParsePlateaus(bad, "p.json");
+    ADD_FAILURE() << "an unknown direction was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("direction"), std::string::npos) << e.what();
+  }
+  EXPECT_EQ(
+      PlateauDirections({20, 30, 30, 10}),
+      (std::vector<PlateauDirection>{PlateauDirection::kFirst, PlateauDirection::kHeating,
+                                     PlateauDirection::kHeating, PlateauDirection::kCooling}));
 }
 
 // Excluded poses are written only when there are any (the bytes of an

@@ -669,11 +669,12 @@ PlateausArtifact SimulatePlateaus(TruthArtifact* truth, const PosePlan& plan,
   truth->plateaus.clear();
   double t0 = 0;
   long long rows = 0;
+  const std::vector<PlateauDirection> directions = PlateauDirections(temps_c);
   for (size_t i = 0; i < temps_c.size(); ++i) {
     Plateau p;
     p.index = static_cast<int>(i);
     p.temp_c = p.temp_min_c = p.temp_max_c = temps_c[i];
-    p.direction = i == 0 ? "first" : (temps_c[i] >= temps_c[i - 1] ? "heating" : "cooling");
+    p.direction = directions[i];
     p.poses = SimulatePoseStats(*truth, plan, temps_c[i], samples_per_pose, SimMixSeed(seed, i));
     for (PoseStats& st : p.poses) {
       st.t_start_s += t0;

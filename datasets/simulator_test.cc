@@ -373,9 +373,9 @@ TEST(SimulatePlateaus, BuildsAPlateausArtifactWithTruth) {
   const PlateausArtifact a = SimulatePlateaus(&truth, plan, {-20, 25, 70, 30}, 200, 1, "u1");
   ASSERT_EQ(a.plateaus.size(), 4u);
   ASSERT_EQ(truth.plateaus.size(), 4u);
-  EXPECT_EQ(a.plateaus[0].direction, "first");
-  EXPECT_EQ(a.plateaus[2].direction, "heating");
-  EXPECT_EQ(a.plateaus[3].direction, "cooling");
+  EXPECT_EQ(a.plateaus[0].direction, PlateauDirection::kFirst);
+  EXPECT_EQ(a.plateaus[2].direction, PlateauDirection::kHeating);
+  EXPECT_EQ(a.plateaus[3].direction, PlateauDirection::kCooling);
   for (const Plateau& p : a.plateaus) EXPECT_EQ(p.poses.size(), plan.poses.size());
   EXPECT_LT(a.plateaus[0].t_end_s, a.plateaus[1].t_start_s);
   EXPECT_NE(a.plateaus[1].poses[0].mean[0], a.plateaus[3].poses[0].mean[0]);

@@ -308,7 +308,7 @@ AssembledPlateaus AssemblePlateaus(const IngestOptions& o, const std::vector<std
   for (const Plateau& p : out.plateaus) temps.push_back(p.temp_c);
   const std::vector<PlateauDirection> dirs = PlateauDirections(temps);
   for (size_t i = 0; i < out.plateaus.size(); ++i) {
-    out.plateaus[i].direction = PlateauDirectionName(dirs[i]);
+    out.plateaus[i].direction = dirs[i];
   }
 
   // ---- motion

@@ -93,7 +93,8 @@ TEST(Ingest, KnownPosesOnASyntheticSweep) {
   EXPECT_EQ(a.units[0], "counts");
   EXPECT_EQ(a.gravity_mps2, kStandardGravity);
   ASSERT_EQ(a.plateaus.size(), 3u);
-  const std::vector<std::string> dirs = {"first", "heating", "cooling"};
+  const std::vector<PlateauDirection> dirs = {PlateauDirection::kFirst, PlateauDirection::kHeating,
+                                              PlateauDirection::kCooling};
   const PosePlan plan = DefaultPosePlan(30);
   const double n = so.hold_s * so.rate_hz;
   const double tail = 5e-5 / 270 / 2;
@@ -623,7 +624,8 @@ TEST(Ingest, ContinuousRampModeBinsPoses) {
   EXPECT_EQ(summary.segmentation, Segmentation::kRampBins);
   ASSERT_EQ(a.plateaus.size(), 4u);  // [20,25) [25,30) [30,35) [35,40)
   for (size_t i = 0; i < a.plateaus.size(); ++i) {
-    EXPECT_EQ(a.plateaus[i].direction, i == 0 ? "first" : "heating");
+    EXPECT_EQ(a.plateaus[i].direction,
+              i == 0 ? PlateauDirection::kFirst : PlateauDirection::kHeating);
     EXPECT_GE(a.plateaus[i].temp_min_c, 20 + 5.0 * static_cast<double>(i) - 1e-9);
     EXPECT_LT(a.plateaus[i].temp_max_c, 25 + 5.0 * static_cast<double>(i) + 0.2);
     EXPECT_EQ(a.plateaus[i].poses.size(), 10u);

@@ -283,31 +283,6 @@ std::vector<int> GroupRampRuns(const std::vector<RunSpan>& runs, const Temperatu
   return index;
 }
 
-const char* PlateauDirectionName(PlateauDirection direction) {
-  switch (direction) {
-    case PlateauDirection::kFirst:
-      return "first";
-    case PlateauDirection::kHeating:
-      return "heating";
-    case PlateauDirection::kCooling:
-      return "cooling";
-  }
-  return "";
-}
-
-std::vector<PlateauDirection> PlateauDirections(const std::vector<double>& temps_c) {
-  std::vector<PlateauDirection> d;
-  for (size_t i = 0; i < temps_c.size(); ++i) {
-    if (i == 0) {
-      d.push_back(PlateauDirection::kFirst);
-    } else {
-      d.push_back(temps_c[i] >= temps_c[i - 1] ? PlateauDirection::kHeating
-                                               : PlateauDirection::kCooling);
-    }
-  }
-  return d;
-}
-
 // ------------------------------------------------------------ static intervals
 MovingVariance::MovingVariance(size_t window) : window_(std::max<size_t>(window, 2)) {
   ring_.resize(window_);

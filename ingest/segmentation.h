@@ -145,15 +145,6 @@ struct RunSpan {
 std::vector<int> GroupRampRuns(const std::vector<RunSpan>& runs, const TemperatureTrace& trace,
                                const PlateauOptions& options, std::vector<PlateauSpan>* plateaus);
 
-// A plateau's place in the sweep: the first, or not colder (heating) or
-// colder (cooling) than the one before. Text (Plateau::direction):
-// "first", "heating", "cooling".
-enum class PlateauDirection { kFirst, kHeating, kCooling };
-const char* PlateauDirectionName(PlateauDirection direction);
-
-// The direction of each plateau from its temperature and the previous one's.
-std::vector<PlateauDirection> PlateauDirections(const std::vector<double>& temps_c);
-
 // ------------------------------------------------------------ static intervals
 struct StaticDetectorOptions {
   // Length of the centred moving-variance window [s].

@@ -9,6 +9,8 @@
 #include <random>
 #include <vector>
 
+#include "core/artifacts.h"
+
 namespace chambercal::ingest {
 namespace {
 

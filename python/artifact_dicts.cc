@@ -117,7 +117,7 @@ py::dict PlateauDict(const Plateau& p) {
   d["temp_max_c"] = p.temp_max_c;
   d["t_start_s"] = p.t_start_s;
   d["t_end_s"] = p.t_end_s;
-  d["direction"] = p.direction;
+  d["direction"] = PlateauDirectionName(p.direction);
   d["temp_known"] = p.temp_known;
   d["poses"] = PosesDict(p.poses);
   d["noise"] = p.noise ? py::object(NoiseDict(*p.noise)) : py::none();
@@ -368,7 +368,7 @@ py::dict FitDict(const FitArtifact& a) {
     py::dict x;
     x["plateau"] = p.plateau;
     x["temp_c"] = p.temp_c;
-    x["direction"] = p.direction;
+    x["direction"] = PlateauDirectionName(p.direction);
     for (Sensor s : kSensors) x[SensorName(s)] = SensorFitDict(p.sensor[static_cast<int>(s)]);
     plateaus.append(x);
   }

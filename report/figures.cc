@@ -26,13 +26,13 @@ Color BandColor() { return {0.45, 0.45, 0.45, 0.28}; }
 
 // Style of a per-plateau fit by sweep direction: distinct colour, marker and
 // fill so that heating and cooling separate in grey print too.
-Style DirectionStyle(const std::string& direction) {
+Style DirectionStyle(PlateauDirection direction) {
   Style s;
   s.marker_size_pt = 5;
-  if (direction == "heating") {
+  if (direction == PlateauDirection::kHeating) {
     s.color = PaletteColor(1);
     s.marker = MarkerShape::kCircle;
-  } else if (direction == "cooling") {
+  } else if (direction == PlateauDirection::kCooling) {
     s.color = PaletteColor(0);
     s.marker = MarkerShape::kSquare;
     s.filled = false;
@@ -260,7 +260,8 @@ NamedFigure ParameterFigure(Sensor sensor, ParamGroup group, const FitArtifact& 
     }
 
     // Per-plateau fits by direction.
-    std::map<std::string, std::array<std::vector<double>, 3>> by_dir;  // x, y, err
+    // x, y, err; in the enum's order: first, heating, cooling.
+    std::map<PlateauDirection, std::array<std::vector<double>, 3>> by_dir;
     std::vector<double> bx, by;
     for (const PlateauFit& p : fit.plateaus) {
       const SensorFit& f = p.sensor[si];
@@ -277,16 +278,9 @@ NamedFigure ParameterFigure(Sensor sensor, ParamGroup group, const FitArtifact& 
       d[1].push_back(v);
       d[2].push_back(sd);
     }
-    // Fixed order: first, heating, cooling, then anything else.
-    std::vector<std::string> order = {"first", "heating", "cooling"};
     for (const auto& [dir, d] : by_dir) {
-      if (std::find(order.begin(), order.end(), dir) == order.end()) order.push_back(dir);
-    }
-    for (const std::string& dir : order) {
-      auto it = by_dir.find(dir);
-      if (it == by_dir.end()) continue;
-      ax.ErrorBars(it->second[0], it->second[1], it->second[2], DirectionStyle(dir),
-                   "fit ±1σ, " + dir);
+      ax.ErrorBars(d[0], d[1], d[2], DirectionStyle(dir),
+                   std::string("fit ±1σ, ") + PlateauDirectionName(dir));
     }
     if (!bx.empty()) ax.Markers(bx, by, NotConvergedStyle(), "fit did not converge", false, true);
   }

@@ -57,7 +57,7 @@ struct QuantityOptions {
 struct PlateauQuantities {
   int plateau = 0;
   double temp_c = 0;
-  std::string direction;
+  PlateauDirection direction = PlateauDirection::kFirst;
   std::string status;
   bool converged = false;
   int iterations = 0;

@@ -223,9 +223,9 @@ Table ConditionsTable(const ReportOptions& o, const PlateausArtifact& p, const F
   for (const Plateau& pl : p.plateaus) {
     tmin = std::min(tmin, pl.temp_c);
     tmax = std::max(tmax, pl.temp_c);
-    heating += pl.direction == "heating";
-    cooling += pl.direction == "cooling";
-    first += pl.direction == "first";
+    heating += pl.direction == PlateauDirection::kHeating;
+    cooling += pl.direction == PlateauDirection::kCooling;
+    first += pl.direction == PlateauDirection::kFirst;
     pose_runs += static_cast<int>(pl.poses.size());
   }
   double trmin = INFINITY, trmax = -INFINITY;
@@ -385,8 +385,9 @@ Table PlateauTable(const UnitQuantities& q) {
       return p.converged ? C(FormatCompact(p.rms_test, 3) + " " + p.rms_unit)
                          : C("–", CellClass::kMuted);
     };
-    t.rows.push_back({C(std::to_string(a[i].plateau)), C(Temp(a[i].temp_c)), C(a[i].direction),
-                      status(a[i]), C(std::to_string(a[i].iterations)), rms(a[i]), status(g[i]),
+    t.rows.push_back({C(std::to_string(a[i].plateau)), C(Temp(a[i].temp_c)),
+                      C(PlateauDirectionName(a[i].direction)), status(a[i]),
+                      C(std::to_string(a[i].iterations)), rms(a[i]), status(g[i]),
                       C(std::to_string(g[i].iterations)), rms(g[i])});
   }
   return t;

@@ -938,7 +938,7 @@ PlateausArtifact SmallPlateaus() {
   a.gravity_mps2 = 9.8;
   a.plan = DefaultPosePlan(100);
   Plateau p;
-  p.direction = "first";
+  p.direction = PlateauDirection::kFirst;
   PoseStats s;
   s.pose = 0;
   s.n_samples = 10;
@@ -954,7 +954,7 @@ FitArtifact SmallFit() {
   a.unit_id = "u";
   a.gravity_mps2 = 9.8;
   PlateauFit p;
-  p.direction = "first";
+  p.direction = PlateauDirection::kFirst;
   p.sensor[0].status = p.sensor[1].status = "converged";
   PoseResidual r;
   r.pose = 0;

@@ -352,17 +352,17 @@ double LeaveOneOutRms(const std::vector<double>& dt, const std::vector<double>& 
 
 std::vector<std::optional<ModelBranch>> PlateauBranches(const FitArtifact& fit,
                                                         bool first_joins_next_branch) {
-  // fit.json's direction of a plateau: "first", "heating" or "cooling".
-  const auto branch_of = [](const std::string& d) -> std::optional<ModelBranch> {
-    if (d == "heating") return ModelBranch::kHeating;
-    if (d == "cooling") return ModelBranch::kCooling;
+  const auto branch_of = [](PlateauDirection d) -> std::optional<ModelBranch> {
+    if (d == PlateauDirection::kHeating) return ModelBranch::kHeating;
+    if (d == PlateauDirection::kCooling) return ModelBranch::kCooling;
     return std::nullopt;
   };
   std::vector<std::optional<ModelBranch>> out;
   for (size_t i = 0; i < fit.plateaus.size(); ++i) {
-    const std::string& d = fit.plateaus[i].direction;
+    const PlateauDirection d = fit.plateaus[i].direction;
     std::optional<ModelBranch> b = branch_of(d);
-    if (!b && d == "first" && first_joins_next_branch && i + 1 < fit.plateaus.size()) {
+    if (!b && d == PlateauDirection::kFirst && first_joins_next_branch &&
+        i + 1 < fit.plateaus.size()) {
       b = branch_of(fit.plateaus[i + 1].direction);
     }
     out.push_back(b);

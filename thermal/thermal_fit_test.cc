@@ -225,7 +225,7 @@ namespace {
 // optionally k_x / b_x correlated with coefficient rho).
 FitArtifact SyntheticFit(int n, double sd, double rho, uint64_t seed,
                          const std::function<double(int, double)>& value,
-                         const std::vector<std::string>& directions = {}) {
+                         const std::vector<PlateauDirection>& directions = {}) {
   std::mt19937_64 rng(seed);
   std::normal_distribution<double> normal;
   ParamMatrix cov = ParamMatrix::Identity() * sd * sd;
@@ -236,7 +236,9 @@ FitArtifact SyntheticFit(int n, double sd, double rho, uint64_t seed,
     PlateauFit p;
     p.plateau = i;
     p.temp_c = directions.empty() ? -40 + 125.0 * i / (n - 1) : 0;
-    p.direction = directions.empty() ? (i == 0 ? "first" : "heating") : directions[i];
+    p.direction = directions.empty()
+                      ? (i == 0 ? PlateauDirection::kFirst : PlateauDirection::kHeating)
+                      : directions[i];
     for (int s = 0; s < 2; ++s) {
       ParamVector z;
       for (int j = 0; j < kNumParams; ++j) z[j] = normal(rng);
@@ -367,12 +369,9 @@ TEST(ThermalFit, CoefficientCovarianceCarriesCrossParameterCorrelation) {
 // Heating to 85 then cooling to -27: the cooling branch has b_x 6 sigma-of-
 // the-difference higher. Expected: b_x significant, the hysteresis z-scores of
 // the other parameters standard normal.
-std::vector<std::string> HeatCool(std::vector<double>* temps) {
+std::vector<PlateauDirection> HeatCool(std::vector<double>* temps) {
   *temps = {-40, -15, 10, 35, 60, 85, 72, 47, 22, -3, -27};
-  std::vector<std::string> d = {"first"};
-  for (size_t i = 1; i < temps->size(); ++i)
-    d.push_back((*temps)[i] > (*temps)[i - 1] ? "heating" : "cooling");
-  return d;
+  return PlateauDirections(*temps);
 }
 
 FitArtifact HysteresisFit(double offset, uint64_t seed) {
@@ -390,7 +389,7 @@ FitArtifact HysteresisFit(double offset, uint64_t seed) {
       for (int j = 0; j < kNumParams; ++j) {
         p.sensor[s].params[j] = 1 + 1e-3 * (temps[i] - 25) + 0.01 * normal(rng);
       }
-      if (s == 0 && dirs[i] == "cooling") p.sensor[s].params[kBx] += offset;
+      if (s == 0 && dirs[i] == PlateauDirection::kCooling) p.sensor[s].params[kBx] += offset;
     }
   }
   return fit;

@@ -57,7 +57,7 @@ SyntheticPlateau SimulateReferenceFree(const SensorParams& accel, const SensorPa
   SyntheticPlateau out;
   out.data.gravity_mps2 = o.gravity_mps2;
   out.plateau.index = 0;
-  out.plateau.direction = "first";
+  out.plateau.direction = PlateauDirection::kFirst;
   out.plateau.temp_known = false;
   long long sample = 0;
   Eigen::Vector3d last_gyro = Eigen::Vector3d::Zero();

@@ -130,7 +130,9 @@ SyntheticUnit MakeSyntheticUnit(const SyntheticOptions& o) {
     advance(sp, soak_s);
     Plateau p;
     p.index = static_cast<int>(k);
-    p.direction = k == 0 ? "first" : (sp > o.setpoints_c[k - 1] ? "heating" : "cooling");
+    p.direction = k == 0 ? PlateauDirection::kFirst
+                         : (sp > o.setpoints_c[k - 1] ? PlateauDirection::kHeating
+                                                      : PlateauDirection::kCooling);
     p.t_start_s = t;
     double tmin = 1e9, tmax = -1e9, tsum = 0;
     for (const Pose& pose : plan.poses) {
