@@ -200,7 +200,7 @@ ReferenceFreeData ReferenceFreeDataOf(const FitStageOptions& options, const Plat
   for (size_t k = 0; k < plateau.poses.size(); ++k) {
     const PoseStats& ps = plateau.poses[k];
     StaticObservation s;
-    s.id = ps.pose >= 0 ? ps.pose : static_cast<int>(k);
+    s.id = FitPoseId(ps, k);
     s.train = !IsTest(options, s.id);
     s.n_samples = ps.n_samples;
     s.mean = ps.mean;

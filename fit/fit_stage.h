@@ -77,6 +77,12 @@ struct FitStageOptions {
 // "reference_free".
 const char* FitModeName(FitStageOptions::Mode mode);
 
+// The id fit.json gives the pose at `index` of a plateau: its plan id, or
+// the index itself for a static interval no plan pose was matched to (-1).
+inline int FitPoseId(const PoseStats& pose, size_t index) {
+  return pose.pose >= 0 ? pose.pose : static_cast<int>(index);
+}
+
 struct FitStageSummary {
   FitStageOptions::Mode mode = FitStageOptions::Mode::kKnownOrientation;
   int plateaus = 0;

@@ -19,10 +19,14 @@ TEST(UlogPipeline, DeviceIdsReachThePx4Parameters) {
   const std::string d = tmp.path().string();
   const std::string steps[] = {
       "simulate --format ulog --si --no-pose-column --no-chamber-column --ulog-device-id "
-      "3670050 --plateaus=10,40 -o " + d + "/sim",
+      "3670050 --plateaus=10,40 -o " +
+          d + "/sim",
       "ingest " + d + "/sim/log.ulg -o " + d + "/plateaus.json",
       "fit " + d + "/plateaus.json --mode reference-free -o " + d + "/fit.json",
-      "thermal " + d + "/fit.json -o " + d + "/model.json",
+      // --joint: the reference-free refinement pairs the log's unlabelled
+      // static intervals (pose -1) with the fit's residuals by index.
+      "thermal " + d + "/fit.json --plateaus " + d + "/plateaus.json --joint -o " + d +
+          "/model.json",
       "export " + d + "/model.json --format px4 --plateaus " + d + "/plateaus.json -o " + d +
           "/tc.params"};
   for (const std::string& step : steps) {

@@ -40,22 +40,6 @@ using thermal_internal::RefitAttitudes;
 using thermal_internal::SelectJointOrders;
 using thermal_internal::SensorProblem;
 
-// Orthonormal basis of the plane orthogonal to the unit vector u: the
-// attitude parametrisation of a reference-free pose. fit_internal::TangentBasis
-// spans the same plane with another basis; the estimate is mathematically
-// the same, but Ipopt stops at another point within its tolerance (model
-// coefficients move by up to 1e-7 relative, chi2 by 5e-10), so the joint
-// refinement keeps this one until both are one function with the basis as a
-// parameter.
-Eigen::Matrix<double, 3, 2> TangentBasis(const Eigen::Vector3d& u) {
-  Eigen::Vector3d a = std::abs(u.x()) < 0.9 ? Eigen::Vector3d::UnitX() : Eigen::Vector3d::UnitY();
-  Eigen::Vector3d e1 = (a - a.dot(u) * u).normalized();
-  Eigen::Vector3d e2 = u.cross(e1);
-  Eigen::Matrix<double, 3, 2> e;
-  e << e1, e2;
-  return e;
-}
-
 std::string PlateauName(const Plateau& p) { return "plateau " + std::to_string(p.index); }
 
 // Columns `cols` of a sparse matrix, in that order.
@@ -426,7 +410,7 @@ class SensorRefinement {
                     "check the pose segmentation of ingest");
       }
       o->s = c.normalized();
-      o->tangent = TangentBasis(o->s);
+      o->tangent = fit_internal::TangentBasis(o->s);
     } else if (inputs_.reference_free) {
       // Gyroscope, reference-free: the platform frame is the
       // accelerometer's gauge frame, in which a plan's rates are not
@@ -454,32 +438,42 @@ class SensorRefinement {
   // The poses of plateau p the refinement uses: with `training`, those the
   // plateau fit `pf` trained on; never the spinning accelerometer poses the
   // fit left out (lever arm). A sensor the plateau's poses did not determine
-  // on their own (not_determined) has no split: all its poses enter.
+  // on their own (not_determined) has no split: all its poses enter. The
+  // fit's pose residuals follow the plateau's poses in order (a reference-
+  // free gyroscope fit lists its motion residuals first).
   std::vector<const PoseStats*> PosesOf(const Plateau& p, const PlateauFit* pf,
                                         bool training) const {
     const SensorFit* f = pf ? &pf->sensor[si_] : nullptr;
     const bool skip_spinning = f && f->lever_arm.use == LeverArmUse::kExcluded;
     std::vector<const PoseStats*> fitted;
-    for (const PoseStats& ps : p.poses) {
-      if (!(skip_spinning && Spinning(ps))) fitted.push_back(&ps);
+    std::vector<int> ids;
+    for (size_t k = 0; k < p.poses.size(); ++k) {
+      if (skip_spinning && Spinning(p.poses[k])) continue;
+      fitted.push_back(&p.poses[k]);
+      ids.push_back(FitPoseId(p.poses[k], k));
     }
     if (!training || (f && f->status == kStatusNotDetermined)) return fitted;
-    if (!f || f->residuals.size() != fitted.size()) {
+    std::vector<const PoseResidual*> res;
+    if (f) {
+      for (const PoseResidual& r : f->residuals) {
+        if (r.kind == "pose") res.push_back(&r);
+      }
+    }
+    if (res.size() != fitted.size()) {
       throw Error(ErrorKind::kInput,
                   PlateauName(p) + " of plateaus.json has no matching plateau fit in fit.json",
                   "pass the fit.json made from this plateaus.json, or use all poses");
     }
     std::vector<const PoseStats*> out;
     for (size_t k = 0; k < fitted.size(); ++k) {
-      const PoseResidual& res = f->residuals[k];
-      if (res.pose != fitted[k]->pose) {
+      if (res[k]->pose != ids[k]) {
         throw Error(ErrorKind::kInput,
                     PlateauName(p) + ": pose " + std::to_string(k) + " is id " +
-                        std::to_string(fitted[k]->pose) + " in plateaus.json but " +
-                        std::to_string(res.pose) + " in fit.json",
+                        std::to_string(ids[k]) + " in plateaus.json but " +
+                        std::to_string(res[k]->pose) + " in fit.json",
                     "pass the fit.json made from this plateaus.json");
       }
-      if (res.train) out.push_back(fitted[k]);
+      if (res[k]->train) out.push_back(fitted[k]);
     }
     return out;
   }
