@@ -13,6 +13,8 @@
 #               under PREFIX (default /usr/local; README: Install)
 #   make test-slurm  the cluster recipe of examples/README.md on a one-node Slurm started on
 #               this machine (scripts/slurm_test.sh; root; not part of make test)
+#   make bench-xsens  wall time of the reference-free calibration of the Xsens log in
+#               ../shared (ingest + fit, median of 9 runs; bench/xsens_timing.sh)
 #   make fuzz   build the libFuzzer targets (clang, preset `fuzz`, build-fuzz/) and run each
 #               for FUZZ_SECONDS (fuzz/run.sh; findings in build-fuzz/fuzz-artifacts/)
 # Both install missing Debian packages first (scripts/install-deps.sh).
@@ -24,7 +26,7 @@ BIN := $(BUILD)/app/chambercal
 SAMPLE := datasets/sample
 DEMO := out/demo
 
-.PHONY: all deps configure build build-bin demo install test test-seeds test-asan test-slurm fuzz bench bench-quick bench-ingest clean
+.PHONY: all deps configure build build-bin demo install test test-seeds test-asan test-slurm fuzz bench bench-quick bench-ingest bench-xsens clean
 .DELETE_ON_ERROR:
 
 all: build
@@ -101,6 +103,10 @@ bench-quick: build
 bench-ingest: build
 	scripts/install-deps.sh --bench
 	ingest/bench/bench_ingest.sh --bin $(BIN) $(BENCH_INGEST_FLAGS)
+
+# Wall time of ingest + reference-free fit of the Xsens log (../shared).
+bench-xsens: build-bin
+	bench/xsens_timing.sh --bin $(BIN)
 
 clean:
 	rm -rf $(BUILD) out
