@@ -302,6 +302,11 @@ void AddSegmentationOptions(CLI::App* cmd, IngestArgs& a) {
       ->capture_default_str();
   cmd->add_option("--ramp-origin-c", o.plateau.ramp_origin_c, "ramp bins start here [deg C]")
       ->capture_default_str();
+  cmd->add_flag("--ramp-split-runs", o.plateau.ramp_split_runs,
+                "continuous-ramp mode: a settled run that crosses a bin edge (by a quarter bin) "
+                "is cut there, so that a log held still through the whole ramp (a PX4 or "
+                "ArduPilot thermal-calibration log) gives one plateau per bin; for `fit --mode "
+                "offsets`");
   cmd->add_option("--detect-static", a.detect_static,
                   "static-interval detector: auto (when no pose column), on, off")
       ->check(CLI::IsMember({"auto", "on", "off"}))

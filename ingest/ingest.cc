@@ -794,6 +794,9 @@ class Processor {
         rests_feed_.Interrupt();
       }
     }
+    if (has_temp && !glitch && key >= 0 && cur_.active && key == cur_.key) {
+      SplitAtRampBinEdge(key, pose, row.t, temp);
+    }
     // (Nothing changes for a row outside runs after one outside runs.)
     if (cur_.active ? key != cur_.key : key >= 0) {
       const bool leaving = cur_.active && cur_.key >= 0;
@@ -926,7 +929,28 @@ class Processor {
     cur_.active = false;
   }
 
+  // PlateauOptions::ramp_split_runs: ends the open run and starts one of the
+  // same key when temp_c lies beyond the run's ramp bin by more than a
+  // quarter of its width (the bin of the run's first row with a
+  // temperature). The settling time still counts from the first run.
+  void SplitAtRampBinEdge(int key, int pose, double t, double temp_c) {
+    const PlateauOptions& p = o_.plateau;
+    if (!p.ramp_split_runs || !(p.ramp_bin_c > 0)) return;
+    const double w = p.ramp_bin_c;
+    if (std::isnan(run_bin_lo_)) {
+      run_bin_lo_ = p.ramp_origin_c + std::floor((temp_c - p.ramp_origin_c) / w) * w;
+      return;
+    }
+    if (temp_c >= run_bin_lo_ - 0.25 * w && temp_c <= run_bin_lo_ + 1.25 * w) return;
+    const double t_first_row = cur_.t_first_row;
+    CloseRun();
+    OpenRun(key, pose, t);
+    cur_.t_first_row = t_first_row;
+    run_bin_lo_ = p.ramp_origin_c + std::floor((temp_c - p.ramp_origin_c) / w) * w;
+  }
+
   void OpenRun(int key, int pose, double t) {
+    run_bin_lo_ = std::numeric_limits<double>::quiet_NaN();
     cur_ = RunAcc{};
     cur_.active = true;
     cur_.key = key;
@@ -1031,6 +1055,9 @@ class Processor {
   RunExtremes extremes_;  // of the open run (IngestOptions::detect_clipping)
   VisitTracker run_visits_;
   std::vector<RunRecord> runs_;
+  // Lower edge of the open run's ramp bin [deg C] (ramp_split_runs), NaN
+  // before its first row with a temperature.
+  double run_bin_lo_ = std::numeric_limits<double>::quiet_NaN();
   bool last_closed_stored_ = false;
   RestFeed rests_feed_;
   // Detector.

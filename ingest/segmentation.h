@@ -117,6 +117,12 @@ struct PlateauOptions {
   // ramp direction form one plateau.
   double ramp_bin_c = 0;
   double ramp_origin_c = 0;
+  // Ramp mode: a settled run also ends where its temperature leaves its bin
+  // by more than a quarter of the bin width (so that temperature noise at
+  // an edge does not flip it), and a new run of the same pose starts there.
+  // A log held still in one orientation through the whole ramp (PX4's and
+  // ArduPilot's thermal-calibration logs) is one run otherwise.
+  bool ramp_split_runs = false;
 };
 
 struct PlateauSpan {
