@@ -1041,7 +1041,10 @@ HysteresisReport ToHysteresis(const Json& j) {
   return h;
 }
 
-constexpr std::array<const char*, 3> kModelMethodNames = {"two_stage", "joint", "constant"};
+constexpr std::array<const char*, 4> kModelMethodNames = {"two_stage", "joint", "constant",
+                                                          "offsets"};
+constexpr std::array<const char*, 4> kParamScopeNames = {"calibrated", "drift", "base_model",
+                                                         "nominal"};
 constexpr std::array<const char*, 3> kModelBranchNames = {"pooled", "heating", "cooling"};
 constexpr std::array<const char*, 2> kJointModeNames = {"known_orientation", "reference_free"};
 constexpr std::array<const char*, 6> kJointOrderRuleNames = {
@@ -1114,6 +1117,7 @@ std::string LeverArmText(const Eigen::Vector3d& r_m, const Eigen::Matrix3d& cova
 }
 
 const char* ModelMethodName(ModelMethod m) { return kModelMethodNames[static_cast<size_t>(m)]; }
+const char* ParamScopeName(ParamScope s) { return kParamScopeNames[static_cast<size_t>(s)]; }
 const char* ModelBranchName(ModelBranch b) { return kModelBranchNames[static_cast<size_t>(b)]; }
 const char* JointModeName(JointMode m) { return kJointModeNames[static_cast<size_t>(m)]; }
 const char* JointOrderRuleName(JointOrderRule r) {
@@ -1160,6 +1164,17 @@ std::string FormatModel(const ThermalModel& a) {
                          .Add("chi2", l.chi2)
                          .Add("dof", l.dof)
                          .Build();
+  }
+  if (a.scope) {
+    Json sj = Json::object();
+    for (Sensor s : kSensors) {
+      Json pj = Json::object();
+      for (int i = 0; i < kNumParams; ++i) {
+        pj[ParamNames()[i]] = ParamScopeName((*a.scope)[static_cast<int>(s)][i]);
+      }
+      sj[SensorName(s)] = std::move(pj);
+    }
+    j["scope"] = std::move(sj);
   }
   CheckFinite(j, "model");
   return Dump(j);
@@ -1229,6 +1244,17 @@ ThermalModel ParseModel(const std::string& text, const std::string& path) {
       l.chi2 = lj.at("chi2").get<double>();
       l.dof = GetInt<int>(lj.at("dof"), "dof");
       a.lever_arm = l;
+    }
+    if (j.contains("scope")) {
+      std::array<std::array<ParamScope, kNumParams>, 2> scope{};
+      for (Sensor s : kSensors) {
+        const Json& sj = j.at("scope").at(SensorName(s));
+        for (int i = 0; i < kNumParams; ++i) {
+          scope[static_cast<int>(s)][i] = FromName<ParamScope>(
+              sj.at(ParamNames()[i]).get<std::string>(), kParamScopeNames, "scope", path);
+        }
+      }
+      a.scope = scope;
     }
     return a;
   });

@@ -400,8 +400,10 @@ struct HysteresisReport {
 // How a temperature model was made (model.json "method"): per-plateau fits
 // regressed on temperature (thermal/thermal_fit.h), refined over all poses
 // at once (thermal/joint_fit.h), or a constant (temperature-independent)
-// model of a single plateau or a narrow sweep.
-enum class ModelMethod { kTwoStage, kJoint, kConstant };
+// model of a single plateau or a narrow sweep, or the offsets-only model of a
+// still ramp log (fit --mode offsets: only the offsets were estimated, see
+// ThermalModel::scope).
+enum class ModelMethod { kTwoStage, kJoint, kConstant, kOffsets };
 // Plateaus a model is fitted to (model.json "branch"): all, or one branch.
 enum class ModelBranch { kPooled, kHeating, kCooling };
 // The joint refinement's pose inputs (model.json joint.mode).
@@ -416,7 +418,17 @@ enum class JointOrderRule {
   kJointAicAverage,
   kScoreGrowth
 };
-// Their names in model.json ("two_stage", "heating", "reference_free",
+// Where an offsets-only model's parameter comes from (model.json "scope"):
+//   kCalibrated  estimated from this log (gyroscope offsets: absolute);
+//   kDrift       only its change with temperature estimated; its level
+//                (its mean over the log) is the reference's (accelerometer
+//                offsets, fit/offsets_fit.h);
+//   kBaseModel   copied from an earlier full calibration's model;
+//   kNominal     the sensor profile's nominal value: not calibrated.
+// Text: "calibrated", "drift", "base_model", "nominal".
+enum class ParamScope { kCalibrated, kDrift, kBaseModel, kNominal };
+const char* ParamScopeName(ParamScope s);
+// Their names in model.json ("two_stage", "offsets", "heating", "reference_free",
 // "joint_aic_average", ...; "" for kUnrecorded).
 const char* ModelMethodName(ModelMethod m);
 const char* ModelBranchName(ModelBranch b);
@@ -482,6 +494,9 @@ struct ThermalModel {
   std::optional<HysteresisReport> hysteresis;
   std::optional<JointReport> joint;
   std::optional<SweepLeverArm> lever_arm;
+  // Offsets-only models (method kOffsets): per sensor and parameter (eq. 5
+  // order), what was calibrated. Absent: every parameter calibrated.
+  std::optional<std::array<std::array<ParamScope, kNumParams>, 2>> scope;
 
   // Index of coefficient `power` of parameter `param` in coeff_covariance.
   int CoeffIndex(Sensor sensor, int param, int power) const;

@@ -413,6 +413,19 @@ py::dict ModelDict(const ThermalModel& m) {
   } else {
     d["lever_arm"] = py::none();
   }
+  // Offsets-only models: {"accel": {"k_x": "nominal", ...}, ...}; None otherwise.
+  if (m.scope) {
+    py::dict scope;
+    for (Sensor s : kSensors) {
+      py::dict per_param;
+      for (int i = 0; i < kNumParams; ++i)
+        per_param[ParamNames()[i]] = ParamScopeName((*m.scope)[static_cast<int>(s)][i]);
+      scope[SensorName(s)] = per_param;
+    }
+    d["scope"] = scope;
+  } else {
+    d["scope"] = py::none();
+  }
   return d;
 }
 

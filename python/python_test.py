@@ -146,6 +146,7 @@ class PythonModuleTest(unittest.TestCase):
         self.assertEqual(got["lever_arm"] is None, "lever_arm" not in j)
         if got["lever_arm"] is not None:
             np.testing.assert_array_equal(got["lever_arm"]["r_m"], np.array(j["lever_arm"]["r_m"]))
+        self.assertEqual(got["scope"], j.get("scope"))
         self.assertEqual([got["t_min_c"], got["t_max_c"]], j["valid_temp_c"])
         for sensor in ("accel", "gyro"):
             for name in chambercal.PARAM_NAMES:
