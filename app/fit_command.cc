@@ -1,6 +1,7 @@
 #include <algorithm>
 #include <map>
 #include <memory>
+#include <optional>
 
 #include "app/commands.h"
 #include "core/artifacts.h"
@@ -8,6 +9,7 @@
 #include "core/gravity.h"
 #include "core/profile.h"
 #include "fit/fit_stage.h"
+#include "fit/offsets_fit.h"
 #include "fit/robust_loss.h"
 #include "ingest/ingest.h"
 
@@ -32,8 +34,38 @@ struct FitArgs {
   double latitude_deg = 1000;
   double height_m = 0;
   bool strict = false;
+  std::string base_model;  // --mode offsets
   FitStageOptions options;
 };
+
+// --mode offsets (fit/offsets_fit.h): the reference is the base model, else
+// the profile's nominal parameters.
+void RunOffsets(const FitArgs& a, const PlateausArtifact& plateaus, const FitStageOptions& options,
+                const std::string& profile_note) {
+  OffsetsFitOptions o;
+  o.nominal = options.nominal;
+  // Without a profile a log in SI-like units has the unit's nominal scale.
+  for (Sensor s : kSensors) {
+    const int si = static_cast<int>(s);
+    const double g = options.gravity_mps2 > 0 ? options.gravity_mps2 : plateaus.gravity_mps2;
+    const double k = ingest::SiToUnit(plateaus.units[si], s == Sensor::kAccel, g);
+    if (!o.nominal[si] && k > 0) {
+      SensorParams p;
+      p.k = Eigen::Vector3d::Constant(k);
+      o.nominal[si] = p;
+    }
+  }
+  o.gravity_mps2 = options.gravity_mps2;
+  std::optional<ThermalModel> base;
+  if (!a.base_model.empty()) base = ReadModel(a.base_model);
+  o.base = base ? &*base : nullptr;
+  OffsetsFitSummary summary;
+  const FitArtifact fit = FitOffsets(o, plateaus, &summary);
+  WriteFit(fit, a.output);
+  std::string text = summary.BriefReport();
+  text.insert(std::min(text.find('\n'), text.size()), " (" + profile_note + ") -> " + a.output);
+  PrintSummary(text);
+}
 
 void Run(const FitArgs& a) {
   FitStageOptions options = a.options;
@@ -41,8 +73,11 @@ void Run(const FitArgs& a) {
     options.mode = FitStageOptions::Mode::kKnownOrientation;
   } else if (a.mode == "reference-free") {
     options.mode = FitStageOptions::Mode::kReferenceFree;
-  } else {
-    throw Error(ErrorKind::kUsage, "--mode must be known or reference-free");
+  } else if (a.mode != "offsets") {
+    throw Error(ErrorKind::kUsage, "--mode must be known, reference-free or offsets");
+  }
+  if (!a.base_model.empty() && a.mode != "offsets") {
+    throw Error(ErrorKind::kUsage, "--base-model needs --mode offsets");
   }
   if (a.split == "even-odd") {
     options.split = FitStageOptions::Split::kEvenOdd;
@@ -96,6 +131,10 @@ void Run(const FitArgs& a) {
     if (a.crb_noise == "pooled") options.noise_sample_cov = {};
     profile_note = "profile " + profile.name;
   }
+  if (a.mode == "offsets") {
+    RunOffsets(a, plateaus, options, profile_note);
+    return;
+  }
   FitStageSummary summary;
   const FitArtifact fit = FitPlateaus(options, plateaus, &summary);
   if (a.strict && summary.not_converged + summary.not_determined > 0) {
@@ -126,9 +165,18 @@ void AddFitCommand(CLI::App& app) {
                   "known: poses with known up vector and rate (pose plan, paper eq. 6); "
                   "reference-free: static intervals of unknown orientation and the motion "
                   "between them (gravity norm for the accelerometer, gyroscope integration "
-                  "between static poses; Tedaldi et al. 2014)")
-      ->check(CLI::IsMember({"known", "reference-free"}))
+                  "between static poses; Tedaldi et al. 2014); offsets: a log held still in "
+                  "one orientation through a temperature ramp (PX4's or ArduPilot's thermal "
+                  "calibration; ingest --ramp-bin-c W --ramp-split-runs): per bin the gyroscope "
+                  "offset (absolute, the rate being zero) and the accelerometer offset's drift, "
+                  "scales and misalignments held at --base-model's or the profile's nominal "
+                  "(not calibrated)")
+      ->check(CLI::IsMember({"known", "reference-free", "offsets"}))
       ->capture_default_str();
+  cmd->add_option("--base-model", args->base_model,
+                  "--mode offsets: model.json of an earlier full calibration of the unit, whose "
+                  "scales and misalignments (at each bin's temperature) the offsets are fitted "
+                  "against; pass it to thermal --base-model too");
   cmd->add_option("--split", args->split,
                   "train/test split of the pose ids: all (train on every pose; the test error is "
                   "cross-validated, leave one pose out), even-odd (train even ids, test odd "

@@ -1,11 +1,13 @@
 // `chambercal thermal fit.json -o model.json [--plateaus plateaus.json --joint]`:
 // the temperature model (thermal/thermal_fit.h, thermal/joint_fit.h).
 #include <memory>
+#include <optional>
 
 #include "app/commands.h"
 #include "core/artifacts.h"
 #include "core/error.h"
 #include "thermal/joint_fit.h"
+#include "thermal/offsets_model.h"
 #include "thermal/thermal_fit.h"
 
 namespace chambercal::app {
@@ -28,7 +30,26 @@ struct ThermalArgs {
   std::string joint_selection = "eb";
   double gravity_mps2 = 0;
   bool accept_inconsistent = false;
+  // Offsets-only fits: the base model the fit held k and alpha at.
+  std::string base_model;
 };
+
+// The offsets-only model of a `fit --mode offsets` fit.json
+// (thermal/offsets_model.h); appends its notes to the report.
+void CompleteOffsets(const ThermalArgs& a, const FitArtifact& fit, ThermalModel* model,
+                     std::string* report) {
+  if (a.joint) {
+    throw Error(ErrorKind::kUsage, "--joint needs poses of known or varied orientation",
+                "drop --joint for an offsets-only fit");
+  }
+  std::optional<ThermalModel> base;
+  if (!a.base_model.empty()) base = ReadModel(a.base_model);
+  std::vector<std::string> warnings;
+  CompleteOffsetsModel(fit, base ? &*base : nullptr, model, &warnings);
+  *report += base ? "\n  offsets only: k and alpha from the base model " + a.base_model
+                  : std::string("\n  offsets only: k and alpha nominal, not calibrated");
+  for (const std::string& w : warnings) *report += "\n  warning: " + w;
+}
 
 // Refuses a fit.json with a plateau fit that failed the consistency gate
 // (fit/consistency.h): its parameters come from a model the data contradict.
@@ -68,6 +89,12 @@ void Run(const ThermalArgs& a) {
   ThermalSummary summary;
   ThermalModel model = FitThermalModel(options, fit, &summary);
   std::string report = a.verbose ? summary.FullReport() : summary.BriefReport();
+  if (IsOffsetsFit(fit)) {
+    CompleteOffsets(a, fit, &model, &report);
+  } else if (!a.base_model.empty()) {
+    throw Error(ErrorKind::kUsage, "--base-model is for a `fit --mode offsets` fit.json",
+                "drop --base-model");
+  }
   if (a.joint) {
     const PlateausArtifact plateaus = ReadPlateaus(a.plateaus);
     JointOptions jo;
@@ -169,6 +196,9 @@ void AddThermalCommand(CLI::App& app) {
   cmd->add_flag("--accept-inconsistent", args->accept_inconsistent,
                 "use plateau fits that failed fit's consistency gate (status \"inconsistent\": "
                 "chi-square far above the noise) instead of refusing them");
+  cmd->add_option("--base-model", args->base_model,
+                  "offsets-only fit (fit --mode offsets with --base-model): the same model.json, "
+                  "whose scale and misalignment polynomials the model carries");
   cmd->add_flag("-v,--verbose", args->verbose,
                 "print the order and leave-one-plateau-out error of every parameter");
   cmd->callback([args] { Run(*args); });

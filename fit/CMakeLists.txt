@@ -6,6 +6,7 @@ add_library(chambercal_fit
   least_squares.cc
   lever_arm.cc
   nonlinearity.cc
+  offsets_fit.cc
   reference_free.cc
   reference_free_accel.cc
   reference_free_bound.cc

@@ -272,7 +272,8 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
                         " has no motion segments: the reference-free gyroscope fit integrates the "
                         "gyroscope between static intervals",
                     "run ingest with static-interval detection (--detect-static) so that it keeps "
-                    "the motion between static intervals, or use --mode known");
+                    "the motion between static intervals, or use --mode known (--mode offsets "
+                    "for a log held still through a temperature ramp)");
       }
       ReferenceFreeResult r;
       try {
@@ -344,7 +345,8 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
     throw Error(ErrorKind::kNumerical,
                 "no sensor of any plateau is determined by its poses: " +
                     out.plateaus.front().sensor[0].reason,
-                "see the plan's poses and the fit mode");
+                "see the plan's poses and the fit mode (a log held still in one orientation "
+                "through a temperature ramp: --mode offsets)");
   }
   sum.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return out;

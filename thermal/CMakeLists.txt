@@ -20,6 +20,7 @@ add_library(chambercal_thermal
   kalibr_export.cc
   joint_fit.cc
   joint_problem.cc
+  offsets_model.cc
   order_selection.cc
   shrinkage.cc
   thermal_fit.cc
