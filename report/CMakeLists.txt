@@ -20,6 +20,7 @@ add_library(chambercal_report
   fleet.cc
   html_page.cc
   limits.cc
+  model_scope.cc
   outlier_threshold.cc
   plot.cc
   png_writer.cc

@@ -16,6 +16,7 @@
 #include "report/figures.h"
 #include "report/html_page.h"
 #include "report/limits.h"
+#include "report/model_scope.h"
 #include "report/quantities.h"
 #include "report/staging_dir.h"
 #include "report/text.h"
@@ -493,7 +494,9 @@ ReportSummary WriteReport(const ReportOptions& options, const PlateausArtifact& 
   }
   const UnitQuantities q = ComputeQuantities(model, &fit, &plateaus, qopt);
   for (const auto& w : q.warnings) warnings.push_back(w);
-  const std::vector<Check> checks = EvaluateLimits(limits, q);
+  std::vector<Check> checks = EvaluateLimits(limits, q);
+  ApplyModelScope(model, &checks);
+  for (const std::string& line : ModelScopeLines(model)) warnings.push_back(line);
   summary.pass = Passed(checks);
   for (const Check& c : checks) {
     if (c.status == CheckStatus::kPass) ++summary.checks_passed;
