@@ -59,6 +59,11 @@ chambercal_add_test(ulog_pipeline_test
   LIBS chambercal_core)
 target_include_directories(ulog_pipeline_test PRIVATE ${PROJECT_SOURCE_DIR})
 add_dependencies(ulog_pipeline_test chambercal)
+chambercal_add_test(offsets_ramp_test
+  SOURCES offsets_ramp_test.cc
+  LIBS chambercal_core)
+target_include_directories(offsets_ramp_test PRIVATE ${PROJECT_SOURCE_DIR})
+add_dependencies(offsets_ramp_test chambercal)
 
 # The installed tree on its own (tests/install_test.sh): the binary finds its
 # profiles and PNG module without environment variables, and examples/consumer
