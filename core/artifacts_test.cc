@@ -100,6 +100,38 @@ TEST(Artifacts, FitNonlinearityRoundTripIsByteIdentical) {
   EXPECT_EQ(FormatFit(back), text);
 }
 
+// An offsets-only model's scope round-trips; a model without one has no
+// "scope" key (older models keep their bytes); an unknown scope name is an
+// input error.
+TEST(Artifacts, ModelScopeRoundTripIsByteIdentical) {
+  ThermalModel m;
+  m.unit_id = "unit-1";
+  for (auto& sensor : m.params) {
+    for (ParamPolynomial& p : sensor) {
+      p.coeffs = {1.0};
+      p.covariance = Eigen::MatrixXd::Zero(1, 1);
+    }
+  }
+  EXPECT_EQ(FormatModel(m).find("scope"), std::string::npos);
+  m.method = ModelMethod::kOffsets;
+  std::array<std::array<ParamScope, kNumParams>, 2> scope{};
+  for (auto& s : scope) s.fill(ParamScope::kNominal);
+  scope[0][kBz] = ParamScope::kDrift;
+  scope[1][kBx] = ParamScope::kCalibrated;
+  scope[1][kKy] = ParamScope::kBaseModel;
+  m.scope = scope;
+  const std::string text = FormatModel(m);
+  EXPECT_NE(text.find("\"method\": \"offsets\""), std::string::npos) << text;
+  const ThermalModel back = ParseModel(text, "m.json");
+  ASSERT_TRUE(back.scope.has_value());
+  EXPECT_EQ(*back.scope, scope);
+  EXPECT_EQ(back.method, ModelMethod::kOffsets);
+  EXPECT_EQ(FormatModel(back), text);
+  std::string bad = text;
+  bad.replace(bad.find("\"base_model\""), 12, "\"calibratd\"");
+  EXPECT_THROW(ParseModel(bad, "m.json"), Error);
+}
+
 TEST(Artifacts, RefusesArtifactOfAnotherStage) {
   const std::string text = FormatPlateaus(SamplePlateaus());
   try {

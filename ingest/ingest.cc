@@ -794,7 +794,8 @@ class Processor {
         rests_feed_.Interrupt();
       }
     }
-    if (has_temp && !glitch && key >= 0 && cur_.active && key == cur_.key) {
+    if (o_.plateau.ramp_split_runs && has_temp && !glitch && key >= 0 && cur_.active &&
+        key == cur_.key) {
       SplitAtRampBinEdge(key, pose, row.t, temp);
     }
     // (Nothing changes for a row outside runs after one outside runs.)
@@ -935,8 +936,7 @@ class Processor {
   // temperature). The settling time still counts from the first run.
   void SplitAtRampBinEdge(int key, int pose, double t, double temp_c) {
     const PlateauOptions& p = o_.plateau;
-    if (!p.ramp_split_runs || !(p.ramp_bin_c > 0)) return;
-    const double w = p.ramp_bin_c;
+    const double w = p.ramp_bin_c;  // > 0 (CheckOptions)
     if (std::isnan(run_bin_lo_)) {
       run_bin_lo_ = p.ramp_origin_c + std::floor((temp_c - p.ramp_origin_c) / w) * w;
       return;

@@ -43,6 +43,10 @@ void CheckOptions(const IngestOptions& o, const std::vector<std::string>& logs) 
     throw Error(ErrorKind::kUsage, "a clip detection option is out of range",
                 "--clip-min-s >= 0 (and at least 1 sample)");
   }
+  if (o.plateau.ramp_split_runs && !(o.plateau.ramp_bin_c > 0)) {
+    throw Error(ErrorKind::kUsage, "--ramp-split-runs needs the continuous-ramp mode",
+                "pass --ramp-bin-c W (the bin width, deg C)");
+  }
 }
 
 // ---- PX4 ULog input (IngestOptions::ulog_instance)

@@ -8,6 +8,7 @@
 #include <Eigen/Cholesky>
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <string>
 #include <vector>
 
@@ -267,8 +268,34 @@ TEST(OffsetsRampRefusal, OneRunWithoutSplitting) {
   RunStep("ingest " + d + "/sim/log.csv --ramp-bin-c 2 -o " + d + "/plateaus.json");
   RunStep("fit " + d + "/plateaus.json --mode offsets -o " + d + "/fit.json");
   const CommandResult r = RunChambercal("thermal " + d + "/fit.json -o " + d + "/model.json");
-  EXPECT_NE(r.exit_code, 0);
+  EXPECT_EQ(r.exit_code, 3);
   EXPECT_NE(r.err.find("1 usable plateau"), std::string::npos) << r.err;
+}
+
+// Options that do not fit together: usage errors (exit 2), nothing written.
+TEST(OffsetsRampUsage, MismatchedOptions) {
+  TempDir tmp;
+  const std::string d = tmp.path().string();
+  SimulateAndIngest(d, "csv", 3);
+  RunStep("fit " + d + "/plateaus.json --mode offsets -o " + d + "/fit.json");
+  const TruthArtifact truth = ReadTruth(d + "/sim/truth.json");
+  WriteModel(TruthModel(truth, "base-unit", -20, 60), d + "/base.json");
+  const struct {
+    std::string args, message;
+  } cases[] = {
+      {"ingest " + d + "/sim/log.csv --ramp-split-runs -o " + d + "/out.json",
+       "--ramp-split-runs needs the continuous-ramp mode"},
+      {"fit " + d + "/plateaus.json --base-model " + d + "/base.json -o " + d + "/out.json",
+       "--base-model needs --mode offsets"},
+      {"thermal " + d + "/fit.json --base-model " + d + "/base.json -o " + d + "/out.json",
+       "fitted against nominal scales"},
+  };
+  for (const auto& c : cases) {
+    const CommandResult r = RunChambercal(c.args);
+    EXPECT_EQ(r.exit_code, 2) << c.args << "\n" << r.err;
+    EXPECT_NE(r.err.find(c.message), std::string::npos) << r.err;
+    EXPECT_FALSE(std::filesystem::exists(d + "/out.json")) << c.args;
+  }
 }
 
 }  // namespace
