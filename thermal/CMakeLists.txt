@@ -35,6 +35,7 @@ chambercal_add_test(thermal_test
   SOURCES thermal_fit_test.cc joint_fit_test.cc export_test.cc apply_test.cc
   LIBS chambercal_thermal chambercal_datasets nlohmann_json::nlohmann_json)
 chambercal_add_test(kalibr_export_test SOURCES kalibr_export_test.cc LIBS chambercal_thermal)
+chambercal_add_test(offsets_model_test SOURCES offsets_model_test.cc LIBS chambercal_thermal)
 
 if(CHAMBERCAL_BUILD_BENCHMARKS)
   # The Monte-Carlo accuracy study behind the stage's accuracy figures.
