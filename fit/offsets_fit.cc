@@ -212,6 +212,11 @@ FitArtifact FitOffsets(const OffsetsFitOptions& o, const PlateausArtifact& plate
   sum.gyro_unit = plateaus.units[1];
   const Eigen::Matrix3d m_gyro = ReferenceAt(o, Sensor::kGyro, t_bar).M();
   for (int a = 0; a < 3; ++a) sum.earth_rate_bound[a] = m_gyro.row(a).norm() * kEarthRateRadps;
+  if (sum.plateaus == 1) {
+    sum.notes.push_back(
+        "one temperature bin: a temperature model needs several; ingest the ramp with "
+        "--ramp-bin-c W --ramp-split-runs");
+  }
   if (!o.base) {
     sum.notes.push_back(
         "no base model: the accelerometer's offset drift includes its scale's drift times the "

@@ -266,7 +266,10 @@ TEST(OffsetsRampRefusal, OneRunWithoutSplitting) {
   WritePlan(d + "/plan.csv");
   RunStep(std::string(kSimulate) + " --plan " + d + "/plan.csv -o " + d + "/sim");
   RunStep("ingest " + d + "/sim/log.csv --ramp-bin-c 2 -o " + d + "/plateaus.json");
-  RunStep("fit " + d + "/plateaus.json --mode offsets -o " + d + "/fit.json");
+  const CommandResult f =
+      RunChambercal("fit " + d + "/plateaus.json --mode offsets -o " + d + "/fit.json");
+  ASSERT_EQ(f.exit_code, 0) << f.err;
+  EXPECT_NE(f.err.find("--ramp-split-runs"), std::string::npos) << f.err;
   const CommandResult r = RunChambercal("thermal " + d + "/fit.json -o " + d + "/model.json");
   EXPECT_EQ(r.exit_code, 3);
   EXPECT_NE(r.err.find("1 usable plateau"), std::string::npos) << r.err;
