@@ -138,8 +138,8 @@ std::string OffsetsFitSummary::BriefReport() const {
   std::string s = "fit (offsets): " + std::to_string(plateaus) + " temperature bins, " +
                   std::to_string(pose_runs) + " pose runs, " + range + "; k and alpha held at " +
                   reference + "; gyro offsets absolute (Earth's rate leaves at most " + earth +
-                  " " + gyro_unit + " in them), accel offsets: drift only, level from the "
-                  "reference";
+                  " " + gyro_unit +
+                  " in them), accel offsets: drift only, level from the reference";
   for (const std::string& n : notes) s += "\n  note: " + n;
   return s;
 }
@@ -198,8 +198,8 @@ FitArtifact FitOffsets(const OffsetsFitOptions& o, const PlateausArtifact& plate
     pf.direction = p.direction;
     const SensorParams ra = ReferenceAt(o, Sensor::kAccel, p.temp_c);
     const SensorParams rg = ReferenceAt(o, Sensor::kGyro, p.temp_c);
-    pf.sensor[0] = HeldFit(ra, means[i].mean[0] - ra.M() * f + c, means[i].cov_of_mean[0], gauge,
-                           "mg");
+    pf.sensor[0] =
+        HeldFit(ra, means[i].mean[0] - ra.M() * f + c, means[i].cov_of_mean[0], gauge, "mg");
     pf.sensor[1] = HeldFit(rg, means[i].mean[1], means[i].cov_of_mean[1], gauge, "deg/s");
     out.plateaus.push_back(std::move(pf));
     sum.pose_runs += static_cast<int>(p.poses.size());

@@ -45,14 +45,12 @@ std::vector<std::string> ModelScopeLines(const ThermalModel& model) {
     const ParamScope b = GroupScope(model, s, kBx, 3);
     // A still gyroscope reads Earth's rate (7.292e-5 rad/s = 0.0042 deg/s,
     // projected by an unknown heading) as offset.
-    const std::string earth =
-        s == Sensor::kGyro && b == ParamScope::kCalibrated
-            ? " (absolute; Earth's rate, up to 0.0042 °/s, stays in them)"
-            : "";
+    const std::string earth = s == Sensor::kGyro && b == ParamScope::kCalibrated
+                                  ? " (absolute; Earth's rate, up to 0.0042 °/s, stays in them)"
+                                  : "";
     out.push_back(std::string(SensorName(s)) + " (offsets-only ramp model): offsets " +
-                  ScopeText(b) + earth + "; scales " +
-                  ScopeText(GroupScope(model, s, kKx, 3)) + "; misalignments " +
-                  ScopeText(GroupScope(model, s, kAlphaXY, 6)));
+                  ScopeText(b) + earth + "; scales " + ScopeText(GroupScope(model, s, kKx, 3)) +
+                  "; misalignments " + ScopeText(GroupScope(model, s, kAlphaXY, 6)));
   }
   return out;
 }

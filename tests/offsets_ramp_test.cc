@@ -49,7 +49,7 @@ void WritePlan(const std::string& path) {
 std::string SimulateAndIngest(const std::string& dir, const std::string& format, int seed) {
   WritePlan(dir + "/plan.csv");
   RunStep(std::string(kSimulate) + " --format " + format + " --seed " + std::to_string(seed) +
-      " --plan " + dir + "/plan.csv -o " + dir + "/sim");
+          " --plan " + dir + "/plan.csv -o " + dir + "/sim");
   const std::string log = dir + "/sim/" + (format == "ulog" ? "log.ulg" : "log.csv");
   RunStep("ingest " + log + kIngestRamp + " -o " + dir + "/plateaus.json");
   return log;
@@ -143,12 +143,11 @@ void ExpectOffsetsNearTruth(const std::string& dir, bool accel_relative) {
         const double dt = m.t_min_c + (m.t_max_c - m.t_min_c) * q / 4.0 - m.t_ref_c;
         const double got = relative ? p.Evaluate(dt) - p.Evaluate(dt0) : p.Evaluate(dt);
         const double want = relative ? cubic(dt) - cubic(dt0) : cubic(dt);
-        const double bound =
-            Bound(p, c, fit, plateaus, s, a, m.t_ref_c, dt, dt0, relative, kZ);
+        const double bound = Bound(p, c, fit, plateaus, s, a, m.t_ref_c, dt, dt0, relative, kZ);
         // (+ 1e-12: at dt0 both sides are differences of equal numbers.)
         EXPECT_LE(std::abs(got - want), bound + 1e-12)
-            << SensorName(static_cast<Sensor>(s)) << " b" << a << " at "
-            << dt + m.t_ref_c << " degC: model " << got << ", truth " << want;
+            << SensorName(static_cast<Sensor>(s)) << " b" << a << " at " << dt + m.t_ref_c
+            << " degC: model " << got << ", truth " << want;
       }
     }
   }

@@ -162,8 +162,8 @@ TEST(OffsetsModel, MismatchedBaseIsAUsageError) {
 TEST(OffsetsModel, AnotherOrientationIsRefused) {
   const ThermalModel base = LinearBase();
   PlateausArtifact p = StillPlateaus(base);
-  p.plateaus[3].poses[0].mean[0] = base.Evaluate(Sensor::kAccel, 30).Predict(
-      kG * Eigen::Vector3d::UnitX());
+  p.plateaus[3].poses[0].mean[0] =
+      base.Evaluate(Sensor::kAccel, 30).Predict(kG * Eigen::Vector3d::UnitX());
   OffsetsFitOptions fo;
   fo.base = &base;
   EXPECT_THROW(FitOffsets(fo, p, nullptr), Error);
