@@ -573,6 +573,7 @@ std::string FormatPlateaus(const PlateausArtifact& a) {
         .Field("gyro", static_cast<long long>(a.device_ids[1]))
         .EndObject();
   }
+  if (a.imu_instance >= 0) w.Field("imu_instance", static_cast<long long>(a.imu_instance));
   w.EndObject();
   return Finished(w, "plateaus");
 }
@@ -665,6 +666,11 @@ PlateausArtifact ParsePlateaus(const std::string& text, const std::string& path)
         }
         a.device_ids[s] = static_cast<uint32_t>(id);
       }
+    }
+    if (j.contains("imu_instance")) {
+      const long long i = GetInt<long long>(j.at("imu_instance"), "imu_instance");
+      if (i < 0 || i > 255) ThrowInput({path, 0, 0}, "imu_instance is out of range 0..255");
+      a.imu_instance = static_cast<int>(i);
     }
     return a;
   });

@@ -163,6 +163,9 @@ struct PlateausArtifact {
   // Appended (written only when one is non-zero): the device ids of the
   // accelerometer and the gyroscope (a PX4 ULog's device_id), 0 = unknown.
   std::array<uint32_t, 2> device_ids{0, 0};
+  // Appended (written only when >= 0): the log's IMU instance (an ArduPilot
+  // DataFlash IMU message's I, which INS_TCAL<I + 1> calibrates), -1 = unknown.
+  int imu_instance = -1;
 };
 
 // The data lines that were not rows as one line: "3 not read (not_a_number

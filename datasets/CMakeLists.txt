@@ -2,6 +2,7 @@
 # with ground truth (see simulator.h and README.md).
 add_library(chambercal_datasets
   chamber.cc
+  dataflash_writer.cc
   fixture_motion.cc
   log_writer.cc
   random.cc

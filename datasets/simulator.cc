@@ -12,6 +12,7 @@
 #include "core/atomic_file.h"
 #include "core/error.h"
 #include "core/text_util.h"
+#include "datasets/dataflash_writer.h"
 #include "datasets/log_writer.h"
 #include "datasets/random.h"
 #include "datasets/ulog_writer.h"
@@ -61,12 +62,16 @@ void CheckOptions(const SimulateOptions& o) {
   Require(o.temp_decimals <= 9, "temp_decimals", "must be <= 9");
   Require(o.chamber_decimals <= 9, "chamber_decimals", "must be <= 9");
   Require(!o.gzip || (o.gzip_level >= 1 && o.gzip_level <= 9), "gzip_level", "must be 1..9");
-  if (o.format == LogFormat::kUlog) {
-    Require(o.si_units, "format", "ulog needs SI outputs (--si): ULog holds m/s^2 and rad/s");
+  if (o.format != LogFormat::kCsv) {
+    const std::string name = o.format == LogFormat::kUlog ? "ulog" : "dataflash";
+    Require(o.si_units, "format", name + " needs SI outputs (--si): the log holds m/s^2 and rad/s");
     Require(!o.pose_column && !o.chamber_column && !o.gzip, "format",
-            "ulog has no pose nor chamber_c field and is not gzipped: add --no-pose-column "
-            "--no-chamber-column");
+            name +
+                " has no pose nor chamber_c field and is not gzipped: add --no-pose-column "
+                "--no-chamber-column");
   }
+  Require(o.dataflash_instance >= 0 && o.dataflash_instance <= 2, "dataflash_instance",
+          "must be 0..2");
   Require(o.lever_arm_m.allFinite(), "lever_arm_m", "must be finite");
   Require(o.g_sensitivity.allFinite(), "g_sensitivity", "must be finite");
   Require(std::isfinite(o.accel_clip_counts) && o.accel_clip_counts >= 0, "accel_clip_counts",
@@ -535,6 +540,37 @@ void SimulateUlog(const SimulateOptions& options, TruthArtifact* truth, LogFileW
   writer->Write(w.bytes());
 }
 
+// The sweep as an ArduPilot DataFlash log (SimulateOptions::format), written
+// as it is generated in 1 MiB pieces.
+void SimulateDataflash(const SimulateOptions& options, TruthArtifact* truth, LogFileWriter* writer,
+                       SimulateSummary* summary) {
+  DataflashWriter w;
+  w.Format(kDataflashParmId, "PARM", kDataflashParmFormat, kDataflashParmLabels);
+  w.Format(kDataflashImuId, "IMU", kDataflashImuFormat, kDataflashImuLabels);
+  const auto id = static_cast<float>(options.ulog_device_id);
+  const int n = options.dataflash_instance;
+  const std::string number = n == 0 ? "" : std::to_string(n + 1);  // INS_ACC_ID, INS_ACC2_ID, ...
+  w.Message(kDataflashParmId, DataflashParmFields(0, "INS_ACC" + number + "_ID", id));
+  w.Message(kDataflashParmId, DataflashParmFields(0, "INS_GYR" + number + "_ID", id));
+  auto sink = [&](const SimRow& r) {
+    DataflashImuSample s;
+    s.instance = static_cast<uint8_t>(n);
+    s.time_us = static_cast<uint64_t>(std::llround(r.t_s * 1e6));
+    s.temp_c = static_cast<float>(r.temp_reading_c);
+    for (int i = 0; i < 3; ++i) {
+      s.accel[i] = static_cast<float>(r.out[0][i]);
+      s.gyro[i] = static_cast<float>(r.out[1][i]);
+    }
+    w.Message(kDataflashImuId, DataflashImuFields(s));
+    if (w.size() >= (1u << 20)) {
+      writer->Write(w.bytes());
+      w.mutable_bytes().clear();
+    }
+  };
+  *summary = SimulateRows(options, truth, sink);
+  writer->Write(w.bytes());
+}
+
 }  // namespace
 
 SimulateSummary Simulate(const SimulateOptions& options, const std::string& out_dir) {
@@ -543,15 +579,19 @@ SimulateSummary Simulate(const SimulateOptions& options, const std::string& out_
   if (out_dir.empty()) throw Error(ErrorKind::kUsage, "no output folder", "pass -o OUT_DIR");
   MakeDirectories(out_dir);
   const std::filesystem::path dir(out_dir);
-  const bool ulog = options.format == LogFormat::kUlog;
-  const std::string log_name = ulog ? "log.ulg" : options.gzip ? "log.csv.gz" : "log.csv";
+  const std::string log_name = options.format == LogFormat::kUlog        ? "log.ulg"
+                               : options.format == LogFormat::kDataflash ? "log.bin"
+                               : options.gzip                            ? "log.csv.gz"
+                                                                         : "log.csv";
   const std::string log_path = (dir / log_name).string();
 
   TruthArtifact truth = UnitTruth(options);
   LogFileWriter writer(log_path, options.gzip ? options.gzip_level : -1);
   SimulateSummary summary;
-  if (ulog) {
+  if (options.format == LogFormat::kUlog) {
     SimulateUlog(options, &truth, &writer, &summary);
+  } else if (options.format == LogFormat::kDataflash) {
+    SimulateDataflash(options, &truth, &writer, &summary);
   } else {
     summary = SimulateCsv(options, &truth, &writer);
   }
@@ -565,7 +605,7 @@ SimulateSummary Simulate(const SimulateOptions& options, const std::string& out_
 
   // A log of the other compression or format left from an earlier run would
   // be a second, stale log of this unit in the folder.
-  for (const char* other : {"log.csv", "log.csv.gz", "log.ulg"}) {
+  for (const char* other : {"log.csv", "log.csv.gz", "log.ulg", "log.bin"}) {
     if (log_name == other) continue;
     const std::filesystem::path stale = dir / other;
     std::error_code ec;

@@ -52,8 +52,9 @@
 
 namespace chambercal {
 
-// The log file's format (SimulateOptions::format). Text: "csv", "ulog".
-enum class LogFormat { kCsv, kUlog };
+// The log file's format (SimulateOptions::format). Text: "csv", "ulog",
+// "dataflash".
+enum class LogFormat { kCsv, kUlog, kDataflash };
 
 struct SimulateOptions {
   // Seed of the unit's parameters and of all noise; same seed, same bytes.
@@ -115,8 +116,15 @@ struct SimulateOptions {
   // ulog_device_id, one timestamp_sample per row (t in whole microseconds),
   // the outputs and temp_c as floats. ULog has no pose nor chamber field:
   // needs si_units, pose_column and chamber_column false, no gzip.
+  // kDataflash: an ArduPilot DataFlash log, log.bin (datasets/
+  // dataflash_writer.h): IMU messages of instance 0 (TimeUS in whole
+  // microseconds, outputs and T as floats) and the parameters INS_ACC_ID and
+  // INS_GYR_ID = ulog_device_id (INS_ACC<n + 1>_ID ... for instance n > 0);
+  // the same needs as kUlog.
   LogFormat format = LogFormat::kCsv;
   uint32_t ulog_device_id = 1;
+  // kDataflash: the IMU instance (I) of the messages, 0..2.
+  int dataflash_instance = 0;
   // zlib compression level 1 (fast) .. 9 (small).
   int gzip_level = 6;
 

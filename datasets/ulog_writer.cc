@@ -5,47 +5,37 @@
 #include <fstream>
 
 #include "core/error.h"
+#include "datasets/put_le.h"
 
 namespace chambercal {
-namespace {
-
-template <typename T>
-void Put(std::string* out, T v) {
-  char b[sizeof(T)];
-  std::memcpy(b, &v, sizeof(T));  // little-endian, as ULog
-  out->append(b, sizeof(T));
-}
-
-}  // namespace
-
 std::string UlogImuPayload(const UlogImuSample& s) {
   std::string d;
-  Put<uint64_t>(&d, s.timestamp_us);
-  Put<uint64_t>(&d, s.timestamp_sample_us);
-  Put<uint32_t>(&d, s.device_id);
-  for (float v : {s.x, s.y, s.z, s.temperature}) Put<float>(&d, v);
-  Put<uint32_t>(&d, 0);  // error_count
-  d.append(3, '\0');     // clip_counter
-  Put<uint8_t>(&d, 1);   // samples
-  return d;              // 44 bytes: the trailing _padding0[4] is not written
+  PutLe<uint64_t>(&d, s.timestamp_us);
+  PutLe<uint64_t>(&d, s.timestamp_sample_us);
+  PutLe<uint32_t>(&d, s.device_id);
+  for (float v : {s.x, s.y, s.z, s.temperature}) PutLe<float>(&d, v);
+  PutLe<uint32_t>(&d, 0);  // error_count
+  d.append(3, '\0');       // clip_counter
+  PutLe<uint8_t>(&d, 1);   // samples
+  return d;                // 44 bytes: the trailing _padding0[4] is not written
 }
 
 std::string UlogCombinedPayload(uint64_t timestamp_us, const float accel[3], const float gyro[3]) {
   std::string d;
-  Put<uint64_t>(&d, timestamp_us);
-  for (int i = 0; i < 3; ++i) Put<float>(&d, gyro[i]);
-  Put<uint32_t>(&d, 4000);  // gyro_integral_dt
-  Put<int32_t>(&d, 0);      // accelerometer_timestamp_relative
-  for (int i = 0; i < 3; ++i) Put<float>(&d, accel[i]);
-  Put<uint32_t>(&d, 4000);  // accelerometer_integral_dt
-  d.append(4, '\0');        // clipping flags, calibration counts
+  PutLe<uint64_t>(&d, timestamp_us);
+  for (int i = 0; i < 3; ++i) PutLe<float>(&d, gyro[i]);
+  PutLe<uint32_t>(&d, 4000);  // gyro_integral_dt
+  PutLe<int32_t>(&d, 0);      // accelerometer_timestamp_relative
+  for (int i = 0; i < 3; ++i) PutLe<float>(&d, accel[i]);
+  PutLe<uint32_t>(&d, 4000);  // accelerometer_integral_dt
+  d.append(4, '\0');          // clipping flags, calibration counts
   return d;
 }
 
 UlogWriter::UlogWriter(uint64_t start_us, bool flag_bits) {
   bytes_.assign("ULog\x01\x12\x35", 7);
-  Put<uint8_t>(&bytes_, 1);
-  Put<uint64_t>(&bytes_, start_us);
+  PutLe<uint8_t>(&bytes_, 1);
+  PutLe<uint64_t>(&bytes_, start_us);
   if (flag_bits) {
     flag_bits_at_ = static_cast<long long>(bytes_.size()) + 3;
     Message('B', std::string(40, '\0'));
@@ -53,7 +43,7 @@ UlogWriter::UlogWriter(uint64_t start_us, bool flag_bits) {
 }
 
 void UlogWriter::Message(char type, std::string_view payload) {
-  Put<uint16_t>(&bytes_, static_cast<uint16_t>(payload.size()));
+  PutLe<uint16_t>(&bytes_, static_cast<uint16_t>(payload.size()));
   bytes_.push_back(type);
   bytes_.append(payload);
 }
@@ -74,28 +64,28 @@ void UlogWriter::Parameter(std::string_view key, std::string_view value) {
 
 void UlogWriter::AddLogged(uint16_t msg_id, uint8_t multi_id, std::string_view name) {
   std::string p;
-  Put<uint8_t>(&p, multi_id);
-  Put<uint16_t>(&p, msg_id);
+  PutLe<uint8_t>(&p, multi_id);
+  PutLe<uint16_t>(&p, msg_id);
   p.append(name);
   Message('A', p);
 }
 
 void UlogWriter::Remove(uint16_t msg_id) {
   std::string p;
-  Put<uint16_t>(&p, msg_id);
+  PutLe<uint16_t>(&p, msg_id);
   Message('R', p);
 }
 
 void UlogWriter::Data(uint16_t msg_id, std::string_view fields) {
   std::string p;
-  Put<uint16_t>(&p, msg_id);
+  PutLe<uint16_t>(&p, msg_id);
   p.append(fields);
   Message('D', p);
 }
 
 void UlogWriter::Dropout(uint16_t duration_ms) {
   std::string p;
-  Put<uint16_t>(&p, duration_ms);
+  PutLe<uint16_t>(&p, duration_ms);
   Message('O', p);
 }
 
@@ -103,8 +93,8 @@ void UlogWriter::Sync() { Message('S', std::string("\x2F\x73\x13\x20\x25\x0C\xBB
 
 void UlogWriter::Logged(uint8_t level, uint64_t timestamp_us, std::string_view text) {
   std::string p;
-  Put<uint8_t>(&p, level);
-  Put<uint64_t>(&p, timestamp_us);
+  PutLe<uint8_t>(&p, level);
+  PutLe<uint64_t>(&p, timestamp_us);
   p.append(text);
   Message('L', p);
 }

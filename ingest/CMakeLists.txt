@@ -2,6 +2,8 @@ add_library(chambercal_ingest
   allan.cc
   assemble_plateaus.cc
   bad_rows.cc
+  binary_log.cc
+  dataflash_reader.cc
   large_buffer.cc
   ingest.cc
   ingest_inputs.cc
@@ -39,6 +41,11 @@ chambercal_add_test(ingest_test
 # files the tests write with datasets/ulog_writer.h.
 chambercal_add_test(ulog_reader_test
   SOURCES ulog_reader_test.cc
+  LIBS chambercal_ingest chambercal_datasets ZLIB::ZLIB)
+
+# DataFlash: files the tests write with datasets/dataflash_writer.h.
+chambercal_add_test(dataflash_reader_test
+  SOURCES dataflash_reader_test.cc
   LIBS chambercal_ingest chambercal_datasets ZLIB::ZLIB)
 
 if(CHAMBERCAL_BUILD_BENCHMARKS)

@@ -1310,6 +1310,7 @@ PlateausArtifact BuildArtifact(const IngestOptions& o, const std::vector<std::st
   a.units = in.r.units;
   a.gravity_mps2 = in.r.gravity;
   a.device_ids = in.device_ids;
+  a.imu_instance = in.imu_instance;
   if (in.plan) a.plan = *in.plan;
   res.trace.Decimate(o.trace_points, &a.trace_t_s, &a.trace_temp_c, &a.trace_chamber_c);
   a.summary.files = logs;

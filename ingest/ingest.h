@@ -72,6 +72,12 @@ struct IngestOptions {
   // ulog_instance >= 0: that instance; -1: the one with ulog_device_id when
   // that is > 0, else the only one (an input error listing the instances
   // with their device ids and sample counts when there are several).
+  // ---- ArduPilot DataFlash input: a single log whose first message is an
+  // FMT (its extension does not matter). The IMU instance (the IMU
+  // message's I) is chosen by ulog_instance and ulog_device_id as above
+  // (device id: its INS_ACC*_ID parameter); accelerometer, gyroscope and T
+  // come in one message. Units m/s^2 and rad/s; the device ids (INS_ACC*_ID,
+  // INS_GYR*_ID) go into the artifact.
   int ulog_instance = -1;
   long long ulog_device_id = 0;
 

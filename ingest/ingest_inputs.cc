@@ -8,6 +8,7 @@
 #include "core/error.h"
 #include "core/gravity.h"
 #include "core/text_util.h"
+#include "ingest/dataflash_reader.h"
 #include "ingest/ingest_internal.h"
 #include "ingest/ulog_reader.h"
 
@@ -57,16 +58,26 @@ std::string InstanceList(const std::vector<UlogInstance>& list) {
   return out;
 }
 
-// The sensor_accel instance chosen by the options.
-const UlogInstance& ChooseAccel(const IngestOptions& o, const std::string& path,
-                                const std::vector<const UlogInstance*>& accel,
-                                const std::vector<UlogInstance>& all) {
+// One IMU instance of a binary log: its number and device id.
+struct Candidate {
+  int instance = 0;
+  long long device_id = 0;
+};
+
+// The index in `candidates` of the instance the options choose
+// (IngestOptions::ulog_instance, ulog_device_id), else an input error
+// naming what the file has (`listed`). `file` and `noun` word it: "ULog
+// file", "sensor_accel".
+size_t ChooseInstance(const IngestOptions& o, const std::string& path,
+                      const std::vector<Candidate>& candidates, const std::string& file,
+                      const std::string& noun, const std::string& listed) {
   const std::string hint = "choose one with --instance N or --device-id ID, or --instance all";
-  for (const UlogInstance* a : accel) {
-    if (o.ulog_instance >= 0 ? a->multi_id == o.ulog_instance
-        : o.ulog_device_id > 0 ? a->device_id == o.ulog_device_id
-                               : accel.size() == 1) {
-      return *a;
+  for (size_t k = 0; k < candidates.size(); ++k) {
+    const Candidate& c = candidates[k];
+    if (o.ulog_instance >= 0   ? c.instance == o.ulog_instance
+        : o.ulog_device_id > 0 ? c.device_id == o.ulog_device_id
+                               : candidates.size() == 1) {
+      return k;
     }
   }
   const std::string asked = o.ulog_instance >= 0 ? "instance " + std::to_string(o.ulog_instance)
@@ -74,10 +85,20 @@ const UlogInstance& ChooseAccel(const IngestOptions& o, const std::string& path,
                                 ? "device id " + std::to_string(o.ulog_device_id)
                                 : std::string();
   ThrowInput({path, 0, 0},
-             (asked.empty() ? "ULog file has " + std::to_string(accel.size()) + " IMU instances"
-                            : "ULog file has no sensor_accel " + asked) +
-                 ": " + InstanceList(all),
+             (asked.empty() ? file + " has " + std::to_string(candidates.size()) + " IMU instances"
+                            : file + " has no " + noun + " " + asked) +
+                 ": " + listed,
              hint);
+}
+
+// The sensor_accel instance chosen by the options.
+const UlogInstance& ChooseAccel(const IngestOptions& o, const std::string& path,
+                                const std::vector<const UlogInstance*>& accel,
+                                const std::vector<UlogInstance>& all) {
+  std::vector<Candidate> candidates;
+  for (const UlogInstance* a : accel) candidates.push_back({a->multi_id, a->device_id});
+  return *accel[ChooseInstance(o, path, candidates, "ULog file", "sensor_accel",
+                               InstanceList(all))];
 }
 
 // The mappings of a ULog file: sensor_accel and sensor_gyro of one
@@ -144,6 +165,50 @@ void ResolveUlog(const IngestOptions& o, const std::vector<std::string>& logs, R
     in->notes.push_back("ULog: " + std::to_string(scan.cut_messages) +
                         " messages cut short before appended data, left out");
   }
+}
+
+// ---- ArduPilot DataFlash input (IngestOptions::ulog_instance, ulog_device_id)
+std::string InstanceList(const std::vector<DataflashInstance>& list) {
+  std::string out;
+  for (const DataflashInstance& in : list) {
+    out += std::string(out.empty() ? "" : "; ") + "IMU instance " + std::to_string(in.instance) +
+           " (" + (in.accel_id ? "device id " + std::to_string(in.accel_id) + ", " : "") +
+           std::to_string(in.samples) + " samples)";
+  }
+  return out;
+}
+
+// The mapping of a DataFlash file: one IMU instance, accelerometer and
+// gyroscope in each message; the device ids from its INS_ACC*_ID /
+// INS_GYR*_ID parameters.
+void ResolveDataflash(const IngestOptions& o, const std::vector<std::string>& logs,
+                      ResolvedInputs* in) {
+  if (logs.size() != 1 || o.layout != Layout::kChambercal) {
+    throw Error(ErrorKind::kUsage, "a DataFlash log is read alone, in the default layout",
+                "pass one .bin file (its instances are chosen with --instance)");
+  }
+  DataflashReaderOptions d;
+  d.stop_at_damage = o.bad_rows == BadLines::kSkip;
+  const DataflashScan scan = ScanDataflash(logs[0], d);
+  if (scan.instances.empty()) {
+    if (scan.damage) throw *scan.damage;
+    ThrowInput({logs[0], 0, 0}, "DataFlash log has no IMU messages",
+               "log the IMU messages (ArduPilot: LOG_BITMASK with IMU)");
+  }
+  std::vector<Candidate> candidates;
+  for (const DataflashInstance& i : scan.instances) candidates.push_back({i.instance, i.accel_id});
+  const DataflashInstance& chosen = scan.instances[ChooseInstance(
+      o, logs[0], candidates, "DataFlash log", "IMU", InstanceList(scan.instances))];
+  ColumnMapping m;
+  m.dataflash_imu = chosen.instance;
+  in->mappings = {m};
+  in->device_ids = {chosen.accel_id, chosen.gyro_id};
+  in->imu_instance = chosen.instance;
+  in->notes.push_back("DataFlash: IMU instance " + std::to_string(chosen.instance) +
+                      (chosen.accel_id || chosen.gyro_id
+                           ? " (device ids " + std::to_string(chosen.accel_id) + ", " +
+                                 std::to_string(chosen.gyro_id) + ")"
+                           : std::string(" (no INS_ACC*_ID / INS_GYR*_ID parameters)")));
 }
 
 // The rate of the first 2000 time steps' median step [Hz], 0 without two
@@ -421,6 +486,8 @@ ResolvedInputs ResolveInputs(const IngestOptions& o, const std::vector<std::stri
   if (!plan_path.empty()) in.plan = ReadPosePlan(plan_path);
   if (IsUlogFile(logs[0])) {
     ResolveUlog(o, logs, &in);
+  } else if (IsDataflashFile(logs[0])) {
+    ResolveDataflash(o, logs, &in);
   } else if (in.imu_tk) {
     in.mappings = {ColumnMapping::ImuTk(Field::kAx), ColumnMapping::ImuTk(Field::kGx)};
   } else {

@@ -73,7 +73,8 @@ struct ResolvedInputs {
   // file's accelerometer and gyroscope topics (both streams from logs[0]).
   bool imu_tk = false;
   bool ulog = false;
-  std::array<uint32_t, 2> device_ids{0, 0};  // ULog: accelerometer, gyroscope
+  std::array<uint32_t, 2> device_ids{0, 0};  // ULog, DataFlash: accelerometer, gyroscope
+  int imu_instance = -1;                     // DataFlash: the IMU instance read
   std::optional<PosePlan> plan;
   std::vector<ColumnMapping> mappings;  // one per log
   LogHeader first;

@@ -26,6 +26,7 @@
 #include <utility>
 
 #include "core/text_util.h"
+#include "ingest/dataflash_reader.h"
 #include "ingest/large_buffer.h"
 #include "ingest/parse_block.h"
 #include "ingest/ulog_reader.h"
@@ -965,7 +966,11 @@ LogReader::LogReader(const std::string& path, const LogReaderOptions& options)
     throw Error(ErrorKind::kUsage, "block size below 4096 bytes", "use a larger block size");
   }
   if (IsUlogFile(path)) {
-    ulog_ = std::make_unique<UlogRows>(path, options, &header_);
+    binary_ = std::make_unique<UlogRows>(path, options, &header_);
+    return;
+  }
+  if (IsDataflashFile(path)) {
+    binary_ = std::make_unique<DataflashRows>(path, options, &header_);
     return;
   }
   TextBuffer text;
@@ -1018,11 +1023,11 @@ LogReader::LogReader(const std::string& path, const LogReaderOptions& options)
 LogReader::~LogReader() = default;
 
 long long LogReader::BytesConsumed() const {
-  return ulog_ ? ulog_->BytesConsumed() : impl_->source->Consumed();
+  return binary_ ? binary_->BytesConsumed() : impl_->source->Consumed();
 }
 
 SourceLocation LogReader::Where(const RowBatch& batch, const LogRow& row, Field field) const {
-  if (ulog_) return {header_.path, 0, 0};
+  if (binary_) return {header_.path, 0, 0};
   const Impl& im = *impl_;
   std::string_view line = batch.text.substr(row.offset);
   const size_t nl = line.find('\n');
@@ -1040,7 +1045,7 @@ void LogReader::ThrowAt(const RowBatch& batch, const LogRow& row, Field field,
 }
 
 std::string LogReader::ByteOffsetText(const LogRow& row) const {
-  return ulog_ ? " at byte offset " + std::to_string(ulog_->OffsetOf(row)) : std::string();
+  return binary_ ? " at byte offset " + std::to_string(binary_->OffsetOf(row)) : std::string();
 }
 
 void LogReader::ThrowError(Error e) const { throw DamageOr(std::move(e)); }
@@ -1081,7 +1086,7 @@ void LogReader::TimeFromRate(double rate, RowBatch* batch) const {
 }
 
 const RowBatch* LogReader::Next() {
-  if (ulog_) return ulog_->Next();
+  if (binary_) return binary_->Next();
   Impl& im = *impl_;
   if (im.pending) std::rethrow_exception(im.pending);
   if (im.current) im.Recycle(std::move(im.current));

@@ -90,6 +90,8 @@ struct ColumnMapping {
   double time_scale = 1;
   // A ULog file: which topic instance (the other fields do not apply).
   UlogSelection ulog;
+  // A DataFlash file: which IMU instance (the IMU message's I field).
+  int dataflash_imu = 0;
 
   // chambercal log v1: the defaults.
   static ColumnMapping ChambercalV1() { return {}; }
@@ -108,7 +110,8 @@ bool ParseBadLines(const std::string& name, BadLines* mode);
 // "too_few_fields", "too_many_fields", "not_a_number" (junk or empty),
 // "non_finite" (NaN, Inf, or out of the double range), "bad_pose_id" (not an
 // integer >= -1), "binary_data" (a control byte), "cut_short_last_line",
-// "damaged_binary_log" (a ULog file damaged or truncated: the rows end there).
+// "damaged_binary_log" (a ULog or DataFlash file damaged or truncated: the
+// rows end there).
 // Lines longer than max_line_bytes are never skipped: a file without line
 // breaks is not a log with a few bad lines.
 enum class BadLineReason : uint8_t {
@@ -259,7 +262,7 @@ struct LogHeader {
   bool Has(Field f) const { return column_of[static_cast<int>(f)] >= 0; }
 };
 
-class UlogRows;
+class BinaryRows;
 
 class LogReader {
  public:
@@ -267,7 +270,9 @@ class LogReader {
   // cannot be read, kInput for an empty file, a missing header or required
   // column, or a file that is not text. A PX4 ULog file (detected by its
   // magic bytes) gives the rows of the topic instance mapping.ulog selects
-  // (ingest/ulog_reader.h); its errors name byte offsets, not lines.
+  // (ingest/ulog_reader.h), an ArduPilot DataFlash file (detected by its
+  // first message) those of the IMU instance mapping.dataflash_imu
+  // (ingest/dataflash_reader.h); their errors name byte offsets, not lines.
   LogReader(const std::string& path, const LogReaderOptions& options);
   ~LogReader();
   LogReader(const LogReader&) = delete;
@@ -301,14 +306,15 @@ class LogReader {
   // `e`, an error in the log's text, or for a gzip log whose stream is
   // damaged after it, that damage (see ThrowAt). Stops the parse threads.
   Error DamageOr(Error e) const;
-  // " at byte offset N" of a ULog file's row (the message), else empty.
+  // " at byte offset N" of a ULog or DataFlash file's row (the message),
+  // else empty.
   std::string ByteOffsetText(const LogRow& row) const;
   // Sets the rows' t from their sample index (a log without a time column).
   void TimeFromRate(double rate, RowBatch* batch) const;
 
   LogHeader header_;
   std::unique_ptr<Impl> impl_;
-  std::unique_ptr<UlogRows> ulog_;  // a ULog file: its rows instead of impl_'s
+  std::unique_ptr<BinaryRows> binary_;  // a ULog or DataFlash file: its rows instead of impl_'s
   long long rows_returned_ = 0;    // rows of the batches returned so far
   long long samples_skipped_ = 0;  // their skipped lines
 };

@@ -1,18 +1,14 @@
 // UlogReader, ScanUlog and UlogRows (ulog_reader.h).
 #include "ingest/ulog_reader.h"
 
-#include <fcntl.h>
-#include <sys/stat.h>
-#include <unistd.h>
-
 #include <algorithm>
-#include <cerrno>
 #include <cmath>
 #include <cstring>
 #include <limits>
 #include <utility>
 
 #include "core/text_util.h"
+#include "ingest/binary_log.h"
 
 namespace chambercal::ingest {
 namespace {
@@ -25,97 +21,6 @@ constexpr size_t kMinChunk = 4096;
 constexpr int kMaxNesting = 32;
 // A format larger than this cannot be logged (nor nested in one that is).
 constexpr long long kMaxFormatBytes = 1 << 20;
-// Rows per UlogRows batch.
-constexpr size_t kBatchRows = 4096;
-
-// ---------------------------------------------------------------- bytes
-template <typename T>
-T Load(const char* p) {
-  T v;
-  std::memcpy(&v, p, sizeof(T));  // ULog is little-endian, as every target here
-  return v;
-}
-
-// The file read in chunks: Ensure(n) makes n bytes at the cursor available.
-class ChunkedFile {
- public:
-  ChunkedFile(const std::string& path, size_t chunk)
-      : path_(path), buf_(new char[chunk]), capacity_(chunk) {
-    fd_ = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
-    if (fd_ < 0) {
-      throw Error(ErrorKind::kIo, "cannot open " + path + ": " + std::strerror(errno),
-                  "check the path and its permissions");
-    }
-    struct stat st {};
-    if (::fstat(fd_, &st) == 0) size_ = static_cast<long long>(st.st_size);
-  }
-  ~ChunkedFile() { ::close(fd_); }
-  ChunkedFile(const ChunkedFile&) = delete;
-  ChunkedFile& operator=(const ChunkedFile&) = delete;
-
-  long long size() const { return size_; }
-  long long offset() const { return buf_offset_ + static_cast<long long>(begin_); }
-  long long consumed() const { return buf_offset_ + static_cast<long long>(end_); }
-  const char* data() const { return buf_.get() + begin_; }
-  size_t available() const { return end_ - begin_; }
-  void Skip(size_t n) { begin_ += n; }
-
-  // False when the file ends before n bytes. The buffer grows to n when
-  // smaller (n is at most one message, 64 KiB).
-  bool Ensure(size_t n) {
-    if (end_ - begin_ >= n) return true;
-    if (n > capacity_) {
-      std::unique_ptr<char[]> grown(new char[n]);
-      std::memcpy(grown.get(), buf_.get() + begin_, end_ - begin_);
-      buf_ = std::move(grown);
-      capacity_ = n;
-    } else {
-      std::memmove(buf_.get(), buf_.get() + begin_, end_ - begin_);
-    }
-    buf_offset_ += static_cast<long long>(begin_);
-    end_ -= begin_;
-    begin_ = 0;
-    while (end_ < n) {
-      const ssize_t got = ::read(fd_, buf_.get() + end_, capacity_ - end_);
-      if (got < 0 && errno == EINTR) continue;
-      if (got < 0) {
-        throw Error(ErrorKind::kIo, "cannot read " + path_ + ": " + std::strerror(errno),
-                    "check the file and the disk");
-      }
-      if (got == 0) return false;
-      end_ += static_cast<size_t>(got);
-    }
-    return true;
-  }
-
-  // Moves the cursor to `offset` (>= the current one).
-  void Seek(long long offset) {
-    if (offset <= consumed()) {
-      begin_ = static_cast<size_t>(offset - buf_offset_);
-      return;
-    }
-    if (::lseek(fd_, offset, SEEK_SET) < 0) {
-      throw Error(ErrorKind::kIo, "cannot seek in " + path_ + ": " + std::strerror(errno));
-    }
-    buf_offset_ = offset;
-    begin_ = end_ = 0;
-  }
-
- private:
-  std::string path_;
-  int fd_ = -1;
-  long long size_ = 0;
-  std::unique_ptr<char[]> buf_;  // not cleared: only the bytes read are touched
-  size_t capacity_ = 0;
-  long long buf_offset_ = 0;  // file offset of buf_[0]
-  size_t begin_ = 0, end_ = 0;
-};
-
-// A name from the file in a message: at most 64 bytes (the message is put
-// on one line by Damaged).
-std::string Shown(std::string_view name) {
-  return name.size() <= 64 ? std::string(name) : std::string(name.substr(0, 64)) + "...";
-}
 
 // ---------------------------------------------------------------- formats
 enum class Scalar : uint8_t {
@@ -172,27 +77,27 @@ struct FieldSlot {
 double Decode(const char* p, Scalar s) {
   switch (s) {
     case Scalar::kInt8:
-      return Load<int8_t>(p);
+      return LoadLe<int8_t>(p);
     case Scalar::kUint8:
     case Scalar::kBool:
     case Scalar::kChar:
-      return Load<uint8_t>(p);
+      return LoadLe<uint8_t>(p);
     case Scalar::kInt16:
-      return Load<int16_t>(p);
+      return LoadLe<int16_t>(p);
     case Scalar::kUint16:
-      return Load<uint16_t>(p);
+      return LoadLe<uint16_t>(p);
     case Scalar::kInt32:
-      return Load<int32_t>(p);
+      return LoadLe<int32_t>(p);
     case Scalar::kUint32:
-      return Load<uint32_t>(p);
+      return LoadLe<uint32_t>(p);
     case Scalar::kInt64:
-      return static_cast<double>(Load<int64_t>(p));
+      return static_cast<double>(LoadLe<int64_t>(p));
     case Scalar::kUint64:
-      return static_cast<double>(Load<uint64_t>(p));
+      return static_cast<double>(LoadLe<uint64_t>(p));
     case Scalar::kFloat:
-      return Load<float>(p);
+      return LoadLe<float>(p);
     case Scalar::kDouble:
-      return Load<double>(p);
+      return LoadLe<double>(p);
     case Scalar::kNested:
       return 0;
   }
@@ -203,9 +108,9 @@ uint64_t DecodeU64(const char* p, Scalar s) {
   switch (s) {
     case Scalar::kUint64:
     case Scalar::kInt64:
-      return Load<uint64_t>(p);
+      return LoadLe<uint64_t>(p);
     case Scalar::kUint32:
-      return Load<uint32_t>(p);
+      return LoadLe<uint32_t>(p);
     default:
       return static_cast<uint64_t>(std::max(0.0, Decode(p, s)));
   }
@@ -232,12 +137,7 @@ bool HasUlogMagic(std::string_view head) {
 }
 
 bool IsUlogFile(const std::string& path) {
-  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
-  if (fd < 0) return false;
-  char head[sizeof(kMagic)];
-  const ssize_t got = ::read(fd, head, sizeof(head));
-  ::close(fd);
-  return got == static_cast<ssize_t>(sizeof(head)) && HasUlogMagic({head, sizeof(head)});
+  return FileStartsWith(path, {reinterpret_cast<const char*>(kMagic), sizeof(kMagic)});
 }
 
 const char* UlogTopicName(UlogTopic topic) {
@@ -321,7 +221,7 @@ void UlogReader::Impl::ReadFlagBits(const char* p, size_t n, long long at) {
   if ((incompat0 & 1u) == 0) return;
   std::vector<long long> ends;
   for (int i = 0; i < 3; ++i) {
-    const uint64_t off = Load<uint64_t>(p + 16 + 8 * i);
+    const uint64_t off = LoadLe<uint64_t>(p + 16 + 8 * i);
     if (off == 0) continue;
     const long long prev = ends.empty() ? at : ends.back();
     if (off <= static_cast<uint64_t>(prev) || off > static_cast<uint64_t>(file.size())) {
@@ -348,7 +248,7 @@ void UlogReader::Impl::AddFormat(const char* p, size_t n, long long at) {
     if (item.empty()) continue;
     const size_t space = item.rfind(' ');
     if (space == 0 || space == std::string_view::npos || space + 1 == item.size()) {
-      Damaged(at, "format field '" + Shown(item) + "' is not 'type name'");
+      Damaged(at, "format field '" + ShownName(item) + "' is not 'type name'");
     }
     FormatField field;
     field.name = std::string(item.substr(space + 1));
@@ -358,7 +258,7 @@ void UlogReader::Impl::AddFormat(const char* p, size_t n, long long at) {
       const std::string_view digits =
           type.size() >= br + 2 ? type.substr(br + 1, type.size() - br - 2) : std::string_view{};
       if (type.back() != ']' || !ParseInt(digits, &count) || count < 0 || count > 0xffff) {
-        Damaged(at, "format field '" + Shown(item) + "' has a bad array length");
+        Damaged(at, "format field '" + ShownName(item) + "' has a bad array length");
       }
       field.count = static_cast<int>(count);
       field.array = true;
@@ -373,10 +273,11 @@ void UlogReader::Impl::AddFormat(const char* p, size_t n, long long at) {
 // The sizes of format `name` and its nested formats.
 void UlogReader::Impl::Resolve(const std::string& name, long long at, int depth) {
   auto it = formats.find(name);
-  if (it == formats.end()) Damaged(at, "no format for message '" + Shown(name) + "'");
+  if (it == formats.end()) Damaged(at, "no format for message '" + ShownName(name) + "'");
   Format& f = it->second;
   if (f.resolved) return;
-  if (f.resolving || depth > kMaxNesting) Damaged(at, "format '" + Shown(name) + "' nests itself");
+  if (f.resolving || depth > kMaxNesting)
+    Damaged(at, "format '" + ShownName(name) + "' nests itself");
   f.resolving = true;
   long long bytes = 0, last = 0;
   for (const FormatField& field : f.fields) {
@@ -390,7 +291,8 @@ void UlogReader::Impl::Resolve(const std::string& name, long long at, int depth)
     }
     last = one * field.count;
     bytes += last;
-    if (bytes > kMaxFormatBytes) Damaged(at, "format '" + Shown(name) + "' is larger than any message");
+    if (bytes > kMaxFormatBytes)
+      Damaged(at, "format '" + ShownName(name) + "' is larger than any message");
   }
   f.resolving = false;
   f.resolved = true;
@@ -412,11 +314,11 @@ void UlogReader::Impl::AddInfo(const char* p, size_t n, long long at) {
   if (type.rfind("char[", 0) == 0) {
     info[name] = std::string(value.substr(0, value.find('\0')));
   } else if (type == "int32_t" && value.size() == 4) {
-    info[name] = std::to_string(Load<int32_t>(value.data()));
+    info[name] = std::to_string(LoadLe<int32_t>(value.data()));
   } else if (type == "uint32_t" && value.size() == 4) {
-    info[name] = std::to_string(Load<uint32_t>(value.data()));
+    info[name] = std::to_string(LoadLe<uint32_t>(value.data()));
   } else if (type == "uint64_t" && value.size() == 8) {
-    info[name] = std::to_string(Load<uint64_t>(value.data()));
+    info[name] = std::to_string(LoadLe<uint64_t>(value.data()));
   }
 }
 
@@ -455,7 +357,7 @@ void UlogReader::Impl::Subscribe(const char* p, size_t n, long long at) {
   Subscription s;
   s.active = true;
   s.multi_id = static_cast<unsigned char>(p[0]);
-  const uint16_t id = Load<uint16_t>(p + 1);
+  const uint16_t id = LoadLe<uint16_t>(p + 1);
   s.name.assign(p + 3, n - 3);
   s.name.resize(std::strlen(s.name.c_str()));
   Resolve(s.name, at, 0);
@@ -503,15 +405,15 @@ void UlogReader::Impl::Subscribe(const char* p, size_t n, long long at) {
 // 'D': uint16 msg_id, the fields. True when it was an IMU sample.
 bool UlogReader::Impl::Data(const char* p, size_t n, long long at, UlogSample* out) {
   if (n < 2) Damaged(at, "data message of " + std::to_string(n) + " bytes");
-  const uint16_t id = Load<uint16_t>(p);
+  const uint16_t id = LoadLe<uint16_t>(p);
   if (id >= sub_of.size() || sub_of[id] < 0 || !subs[static_cast<size_t>(sub_of[id])].active) {
     Damaged(at, "data for message id " + std::to_string(id) + ", never added or removed");
   }
   const Subscription& s = subs[static_cast<size_t>(sub_of[id])];
   const long long bytes = static_cast<long long>(n) - 2;
   if (bytes < s.min_bytes || bytes > s.max_bytes) {
-    Damaged(at, "data message of " + std::to_string(bytes) + " bytes for '" + Shown(s.name) + "' (" +
-                    std::to_string(s.min_bytes) + " expected)");
+    Damaged(at, "data message of " + std::to_string(bytes) + " bytes for '" + ShownName(s.name) +
+                    "' (" + std::to_string(s.min_bytes) + " expected)");
   }
   if (!s.imu) return false;
   if (options.only && (s.topic != options.only->topic || s.multi_id != options.only->multi_id)) {
@@ -573,14 +475,14 @@ bool UlogReader::Impl::Dispatch(char type, const char* p, size_t n, long long at
       return false;
     case 'R':
       if (n < 2) Damaged(at, "remove message of " + std::to_string(n) + " bytes");
-      if (const uint16_t id = Load<uint16_t>(p); id < sub_of.size() && sub_of[id] >= 0) {
+      if (const uint16_t id = LoadLe<uint16_t>(p); id < sub_of.size() && sub_of[id] >= 0) {
         subs[static_cast<size_t>(sub_of[id])].active = false;
       }
       return false;
     case 'O':
       if (n < 2) Damaged(at, "dropout message of " + std::to_string(n) + " bytes");
       ++dropouts;
-      dropout_ms += Load<uint16_t>(p);
+      dropout_ms += LoadLe<uint16_t>(p);
       return false;
     case 'S':
       if (n < 8 || std::memcmp(p, kSyncMagic, 8) != 0) Damaged(at, "bad sync message");
@@ -605,7 +507,7 @@ bool UlogReader::Impl::NextMessage(UlogSample* sample) {
     const bool last_part = part + 1 == part_ends.size();
     const long long left = part_end - at;
     const bool have_header = left >= static_cast<long long>(kMsgHeader) && file.Ensure(kMsgHeader);
-    const size_t n = have_header ? Load<uint16_t>(file.data()) : 0;
+    const size_t n = have_header ? LoadLe<uint16_t>(file.data()) : 0;
     if (!have_header || static_cast<long long>(kMsgHeader + n) > left ||
         !file.Ensure(kMsgHeader + n)) {
       if (left <= 0 && last_part) return false;
@@ -635,15 +537,8 @@ UlogReader::~UlogReader() = default;
 
 bool UlogReader::Next(UlogSample* sample) {
   Impl& im = *impl_;
-  if (im.ended) return false;
-  try {
-    if (im.NextMessage(sample)) return true;
-  } catch (const Error& e) {
-    if (!im.options.stop_at_damage || e.kind() != ErrorKind::kInput) throw;
-    im.damage = e;
-  }
-  im.ended = true;
-  return false;
+  return NextOrDamage([&] { return im.NextMessage(sample); }, im.options.stop_at_damage, &im.ended,
+                      &im.damage);
 }
 
 const std::string& UlogReader::path() const { return impl_->path; }
@@ -703,13 +598,16 @@ UlogReaderOptions RowReaderOptions(const LogReaderOptions& o) {
 }  // namespace
 
 UlogRows::UlogRows(const std::string& path, const LogReaderOptions& options, LogHeader* header)
-    : reader_(path, RowReaderOptions(options)),
-      select_(options.mapping.ulog),
-      skip_(options.bad_lines == BadLines::kSkip) {
+    : BinaryRows(path, UlogTopicName(options.mapping.ulog.topic),
+                 options.bad_lines == BadLines::kSkip, options.mapping.ulog.report_damage),
+      reader_(path, RowReaderOptions(options)),
+      select_(options.mapping.ulog) {
   UlogSample s;
+  bool has_temp = false;
   while (reader_.Next(&s)) {
     if (s.topic == select_.topic && s.multi_id == select_.multi_id) {
-      held_ = s;
+      held_ = ToSample(s);
+      has_temp = s.has_temp;
       break;
     }
   }
@@ -720,86 +618,44 @@ UlogRows::UlogRows(const std::string& path, const LogReaderOptions& options, Log
     ThrowInput({path, 0, 0}, "ULog file has no " + what + " samples",
                "choose an instance the file has (ingest lists them)");
   }
-  header->path = path;
-  header->gzip = false;
-  header->file_bytes = reader_.file_bytes();
+  std::vector<std::pair<Field, std::string>> columns = {{Field::kT, "timestamp_sample"}};
+  if (has_temp) columns.emplace_back(Field::kTempC, "temperature");
+  for (int i = 0; i < 3; ++i) {
+    const std::string axis(1, "xyz"[i]);
+    if (select_.topic != UlogTopic::kGyro)
+      columns.emplace_back(FieldAt(static_cast<int>(Field::kAx) + i), axis);
+  }
+  for (int i = 0; i < 3; ++i) {
+    const std::string axis(1, "xyz"[i]);
+    if (select_.topic != UlogTopic::kAccel)
+      columns.emplace_back(FieldAt(static_cast<int>(Field::kGx) + i), axis);
+  }
+  SetHeader(path, reader_.file_bytes(), columns, header);
   for (const auto& [k, v] : reader_.info()) header->metadata["ulog_" + k] = v;
   // PX4 logs SI units (overridden by the --*-unit options as for any log).
   header->metadata["accel_unit"] = "m/s^2";
   header->metadata["gyro_unit"] = "rad/s";
-  header->column_of.fill(-1);
-  const auto add = [&](Field f, const std::string& name) {
-    header->column_of[static_cast<int>(f)] = static_cast<int>(header->columns.size());
-    header->columns.push_back(name);
-  };
-  add(Field::kT, "timestamp_sample");
-  if (held_->has_temp) add(Field::kTempC, "temperature");
-  if (select_.topic != UlogTopic::kGyro) {
-    add(Field::kAx, "x");
-    add(Field::kAy, "y");
-    add(Field::kAz, "z");
-  }
-  if (select_.topic != UlogTopic::kAccel) {
-    add(Field::kGx, "x");
-    add(Field::kGy, "y");
-    add(Field::kGz, "z");
-  }
 }
 
 UlogRows::~UlogRows() = default;
 
 long long UlogRows::BytesConsumed() const { return reader_.BytesConsumed(); }
 
-long long UlogRows::OffsetOf(const LogRow& row) const { return base_ + row.offset; }
-
-const RowBatch* UlogRows::Next() {
-  if (pending_) throw *pending_;
-  if (finished_) return nullptr;
-  batch_.rows.clear();
-  batch_.skipped.clear();
-  batch_.first_line = 0;
-  batch_.text = {};
-  ++batch_.seq;
-  base_ = -1;
+bool UlogRows::NextSample(Sample* out) {
   UlogSample s;
-  bool end = false;
-  while (batch_.rows.size() + batch_.skipped.size() < kBatchRows) {
-    if (held_) {
-      s = *std::exchange(held_, std::nullopt);
-    } else if (!reader_.Next(&s)) {
-      end = true;
-      break;
-    }
+  while (reader_.Next(&s)) {
     if (s.topic != select_.topic || s.multi_id != select_.multi_id) continue;
-    if (base_ < 0) base_ = s.offset;
-    if (s.offset - base_ > std::numeric_limits<uint32_t>::max()) {
-      held_ = s;
-      break;
-    }
-    AddRow(s);
+    *out = ToSample(s);
+    return true;
   }
-  if (end) {
-    finished_ = true;
-    if (const std::optional<Error>& d = reader_.damage()) {
-      if (!skip_) {
-        pending_ = *d;
-        if (batch_.rows.empty()) throw *d;
-      } else if (select_.report_damage) {
-        SkippedLine line;
-        line.rows_before = static_cast<uint32_t>(batch_.rows.size());
-        line.reason = BadLineReason::kDamaged;
-        line.message = d->message();
-        batch_.skipped.push_back(std::move(line));
-      }
-    }
-  }
-  if (batch_.rows.empty() && batch_.skipped.empty()) return nullptr;
-  return &batch_;
+  return false;
 }
 
-// One sample as a row; a value that is not finite is a bad row.
-void UlogRows::AddRow(const UlogSample& s) {
-  LogRow row;
+// t = sample_us * 1e-6 [s]; the topic's axes in v.
+BinaryRows::Sample UlogRows::ToSample(const UlogSample& s) {
+  Sample out;
+  LogRow& row = out.row;
+  out.offset = s.offset;
   row.t = static_cast<double>(s.sample_us) * 1e-6;
   row.temp_c = s.temp_c;
   if (s.topic == UlogTopic::kAccel) {
@@ -812,26 +668,7 @@ void UlogRows::AddRow(const UlogSample& s) {
       row.v[3 + i] = s.gyro[i];
     }
   }
-  bool finite = std::isfinite(row.temp_c);
-  for (double v : row.v) finite = finite && std::isfinite(v);
-  const std::string where = " at byte offset " + std::to_string(s.offset);
-  if (!finite) {
-    const std::string message = std::string(UlogTopicName(s.topic)) +
-                                " sample with a value that is not a finite number" + where;
-    if (!skip_) {
-      ThrowInput({reader_.path(), 0, 0}, message,
-                 "the sensor reported NaN or Inf; keep the other samples with --bad-rows skip");
-    }
-    SkippedLine line;
-    line.rows_before = static_cast<uint32_t>(batch_.rows.size());
-    line.reason = BadLineReason::kNonFinite;
-    line.message = message;
-    batch_.skipped.push_back(std::move(line));
-    return;
-  }
-  row.line_in_block = static_cast<uint32_t>(batch_.rows.size() + batch_.skipped.size());
-  row.offset = static_cast<uint32_t>(s.offset - base_);
-  batch_.rows.emplace_back(row);
+  return out;
 }
 
 }  // namespace chambercal::ingest

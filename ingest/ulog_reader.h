@@ -47,6 +47,7 @@
 #include <vector>
 
 #include "core/error.h"
+#include "ingest/binary_log.h"
 #include "ingest/log_reader.h"
 
 namespace chambercal::ingest {
@@ -152,35 +153,25 @@ UlogScan ScanUlog(const std::string& path, const UlogReaderOptions& options = {}
 // The rows of one topic instance (UlogSelection) as LogReader batches: t =
 // time_us * 1e-6 [s] (timestamp_sample when the format has it, else
 // timestamp), temp_c, and ax..az (sensor_accel), gx..gz (sensor_gyro) or
-// all six (sensor_combined, no temperature). With BadLines::kSkip the
-// damage ends the rows and is listed as one skipped line (reason
-// kDamaged) when UlogSelection::report_damage; with kFail it throws after
-// the rows before it were returned. A sample with a value that is not
-// finite is a bad row (kNonFinite): skipped, or an error. Used by
-// LogReader for a ULog file.
-class UlogRows {
+// all six (sensor_combined, no temperature); damage and values that are
+// not finite as BinaryRows says (the damage listed when
+// UlogSelection::report_damage). Used by LogReader for a ULog file.
+class UlogRows : public BinaryRows {
  public:
   // Reads up to the instance's first sample (kInput when the file has
   // none) and fills `header`: the columns, metadata ulog_<key> of the info
   // messages, accel_unit m/s^2 and gyro_unit rad/s.
   UlogRows(const std::string& path, const LogReaderOptions& options, LogHeader* header);
-  ~UlogRows();
-  const RowBatch* Next();
-  long long BytesConsumed() const;
-  // Byte offset in the file of `row` of the current batch.
-  long long OffsetOf(const LogRow& row) const;
+  ~UlogRows() override;
+  long long BytesConsumed() const override;
 
  private:
-  void AddRow(const UlogSample& s);
+  bool NextSample(Sample* s) override;
+  const std::optional<Error>& Damage() const override { return reader_.damage(); }
+  static Sample ToSample(const UlogSample& s);
 
   UlogReader reader_;
   UlogSelection select_;
-  bool skip_ = false;
-  bool finished_ = false;
-  long long base_ = 0;  // file offset that the current batch's row offsets count from
-  RowBatch batch_;
-  std::optional<UlogSample> held_;  // read past the last batch's end
-  std::optional<Error> pending_;    // damage to throw after the rows before it
 };
 
 }  // namespace chambercal::ingest

@@ -17,6 +17,7 @@
 
 #include "datasets/simulator.h"
 #include "datasets/ulog_writer.h"
+#include "ingest/binary_log_test_util.h"
 #include "ingest/ingest.h"
 #include "ingest/test_util.h"
 
@@ -515,11 +516,8 @@ TEST(UlogIngest, SensorCombinedFallback) {
 }
 
 // `chambercal simulate --format ulog` and the same sweep as CSV (SI, no pose
-// column) give the same plateaus to float precision. The ULog holds each
-// output as a float: |x_float - x| <= 2^-24 |x|, so a pose mean moves by at
-// most 2^-24 mean|x| <= 2^-24 (|mean| + sd) (Cauchy-Schwarz), whatever the
-// noise; the segmentation sees the same samples to that precision and must
-// find the same runs.
+// column) give the same plateaus to float precision (ExpectSamePlateausToFloat
+// says why).
 TEST(UlogIngest, SimulatedSweepAsUlogAndCsv) {
   TempDir dir;
   SimulateOptions so;
@@ -537,28 +535,7 @@ TEST(UlogIngest, SimulatedSweepAsUlogAndCsv) {
   const PlateausArtifact c = Ingest(IngestOptions{}, {csv_dir + "/log.csv"}, plan, nullptr);
   const PlateausArtifact u = Ingest(IngestOptions{}, {ulog_dir + "/log.ulg"}, plan, nullptr);
   EXPECT_EQ(u.device_ids[0], 3670050u);
-  EXPECT_EQ(u.summary.rows_read, c.summary.rows_read);
-  EXPECT_EQ(u.summary.rows_used, c.summary.rows_used);
-  ASSERT_EQ(u.plateaus.size(), c.plateaus.size());
-  constexpr double kFloat = 0x1p-24;
-  for (size_t p = 0; p < u.plateaus.size(); ++p) {
-    ASSERT_EQ(u.plateaus[p].poses.size(), c.plateaus[p].poses.size());
-    for (size_t k = 0; k < u.plateaus[p].poses.size(); ++k) {
-      const PoseStats& a = u.plateaus[p].poses[k];
-      const PoseStats& b = c.plateaus[p].poses[k];
-      ASSERT_EQ(a.pose, b.pose);
-      ASSERT_EQ(a.n_samples, b.n_samples);
-      // t in whole microseconds in the ULog, shortest decimal in the CSV.
-      EXPECT_NEAR(a.t_start_s, b.t_start_s, 1e-9);
-      EXPECT_NEAR(a.temp_c, b.temp_c, kFloat * (std::abs(b.temp_c) + 1));
-      for (int s = 0; s < 2; ++s) {
-        for (int i = 0; i < 3; ++i) {
-          const double sd = std::sqrt(b.cov[s](i, i));
-          EXPECT_NEAR(a.mean[s][i], b.mean[s][i], kFloat * (std::abs(b.mean[s][i]) + sd) + 1e-15);
-        }
-      }
-    }
-  }
+  testing::ExpectSamePlateausToFloat(u, c);
 }
 
 // A time that goes back is an error naming the message's byte offset.
