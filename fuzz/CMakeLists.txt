@@ -44,6 +44,8 @@ if(_ingest_type STREQUAL "INTERFACE_LIBRARY")
 else()
   chambercal_add_fuzzer(log_reader_fuzzer SOURCES log_reader_fuzzer.cc LIBS chambercal_ingest)
   chambercal_add_fuzzer(ulog_reader_fuzzer SOURCES ulog_reader_fuzzer.cc LIBS chambercal_ingest)
+  chambercal_add_fuzzer(dataflash_reader_fuzzer SOURCES dataflash_reader_fuzzer.cc
+                        LIBS chambercal_ingest)
   chambercal_add_fuzzer(ingest_fuzzer SOURCES ingest_fuzzer.cc LIBS chambercal_ingest
                         DEFINITIONS CHAMBERCAL_PROFILES_DIR="${PROJECT_SOURCE_DIR}/datasets/profiles")
 endif()
