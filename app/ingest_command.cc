@@ -3,6 +3,7 @@
 #include <filesystem>
 #include <memory>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "app/commands.h"
@@ -10,6 +11,7 @@
 #include "core/error.h"
 #include "core/profile.h"
 #include "core/text_util.h"
+#include "ingest/dataflash_reader.h"
 #include "ingest/ingest.h"
 #include "ingest/ulog_reader.h"
 
@@ -87,8 +89,9 @@ std::string Suffixed(const std::string& path, const std::string& suffix) {
   return path.substr(0, dot) + "_" + suffix + path.substr(dot);
 }
 
-// --instance: N, or all (one run per sensor_accel instance of a ULog file,
-// unit id and output suffixed with its device id).
+// --instance: N, or all (one run per sensor_accel instance of a ULog file or
+// IMU instance of a DataFlash log, unit id and output suffixed with its
+// device id).
 std::vector<Run1> Runs(const IngestArgs& a, const std::vector<std::string>& logs) {
   Run1 one{a.options, a.output, {}, {}};
   if (a.instance.empty()) return {one};
@@ -101,25 +104,43 @@ std::vector<Run1> Runs(const IngestArgs& a, const std::vector<std::string>& logs
     one.options.ulog_instance = static_cast<int>(n);
     return {one};
   }
-  if (logs.size() != 1 || !ingest::IsUlogFile(logs[0])) {
-    throw Error(ErrorKind::kUsage, "--instance all needs one PX4 ULog file");
+  const bool dataflash = logs.size() == 1 && ingest::IsDataflashFile(logs[0]);
+  if (logs.size() != 1 || (!dataflash && !ingest::IsUlogFile(logs[0]))) {
+    throw Error(ErrorKind::kUsage, "--instance all needs one PX4 ULog or ArduPilot DataFlash file");
   }
-  ingest::UlogReaderOptions uo;
-  uo.stop_at_damage = a.options.bad_rows == ingest::BadLines::kSkip;
+  const bool skip = a.options.bad_rows == ingest::BadLines::kSkip;
+  // (instance, its suffix: the device id, else "imu<instance>")
+  std::vector<std::pair<int, std::string>> instances;
+  if (dataflash) {
+    ingest::DataflashReaderOptions d;
+    d.stop_at_damage = skip;
+    for (const ingest::DataflashInstance& in : ingest::ScanDataflash(logs[0], d).instances) {
+      instances.emplace_back(in.instance, in.accel_id ? std::to_string(in.accel_id)
+                                                      : "imu" + std::to_string(in.instance));
+    }
+  } else {
+    ingest::UlogReaderOptions uo;
+    uo.stop_at_damage = skip;
+    for (const ingest::UlogInstance& in : ingest::ScanUlog(logs[0], uo).instances) {
+      if (in.topic == ingest::UlogTopic::kAccel) {
+        instances.emplace_back(in.multi_id, std::to_string(in.device_id));
+      }
+    }
+  }
   std::vector<Run1> runs;
-  for (const ingest::UlogInstance& in : ingest::ScanUlog(logs[0], uo).instances) {
-    if (in.topic != ingest::UlogTopic::kAccel) continue;
+  for (const auto& [instance, id] : instances) {
     Run1 r = one;
-    const std::string id = std::to_string(in.device_id);
-    r.options.ulog_instance = in.multi_id;
+    r.options.ulog_instance = instance;
     r.options.unit_id = (a.options.unit_id.empty() ? std::filesystem::path(logs[0]).stem().string()
                                                   : a.options.unit_id) + "_" + id;
     r.output = Suffixed(a.output, id);
     runs.push_back(std::move(r));
   }
   if (runs.empty()) {
-    throw Error(ErrorKind::kInput, "--instance all: the ULog file has no sensor_accel instance", "",
-                SourceLocation{logs[0], 0, 0});
+    throw Error(ErrorKind::kInput,
+                dataflash ? "--instance all: the DataFlash log has no IMU messages"
+                          : "--instance all: the ULog file has no sensor_accel instance",
+                "", SourceLocation{logs[0], 0, 0});
   }
   return runs;
 }
@@ -192,11 +213,13 @@ void AddInputOptions(CLI::App* cmd, IngestArgs& a) {
   cmd->add_option("--gyro", a.gyro_file, "imu_tk layout: gyroscope file (t x y z)");
   cmd->add_option("--instance", a.instance,
                   "PX4 ULog (detected by its magic bytes): the IMU instance N (sensor_accel "
-                  "multi_id and its sensor_gyro), or all: one artifact per instance, unit id and "
+                  "multi_id and its sensor_gyro); ArduPilot DataFlash (detected by its first "
+                  "message): the IMU message's I; or all: one artifact per instance, unit id and "
                   "output file suffixed with its device id (-o plateaus.json -> "
                   "plateaus_<device id>.json); default the only one");
   cmd->add_option("--device-id", o.ulog_device_id,
-                  "PX4 ULog: the IMU instance with this sensor_accel device_id");
+                  "PX4 ULog: the IMU instance with this sensor_accel device_id; DataFlash: with "
+                  "this INS_ACC*_ID");
   cmd->add_option("--merge-tolerance-s", o.merge_tolerance_s,
                   "imu_tk and ULog: max timestamp difference of merged rows [s]")
       ->capture_default_str();
@@ -340,7 +363,8 @@ void AddIngestCommand(CLI::App& app) {
       "Read chamber logs, find temperature plateaus and settled poses, write plateaus.json");
   cmd->footer(
       "Logs: chambercal log v1 CSV (plain or gzip), several files of one sweep in time order,\n"
-      "or one PX4 ULog file (.ulg, detected by its magic bytes; see --instance).\n"
+      "or one PX4 ULog file (.ulg, detected by its magic bytes; see --instance),\n"
+      "or one ArduPilot DataFlash log (.bin, detected by its first message; see --instance).\n"
       "Without a pose column, static intervals are detected (reference-free).\n"
       "Sensor profiles are looked up in --profiles-dir, default $CHAMBERCAL_PROFILES_DIR,\n"
       "<exe>/../share/chambercal/profiles, or the source tree's datasets/profiles.");

@@ -193,11 +193,17 @@ void AddSimulateCommand(CLI::App& app) {
       ->delimiter(',');
   cmd->add_flag("--gzip", o.gzip, "write log.csv.gz instead of log.csv");
   cmd->add_option("--format", args->format,
-                  "log format: csv (log.csv) or ulog (log.ulg, a PX4 ULog with sensor_accel and "
-                  "sensor_gyro; needs --si --no-pose-column --no-chamber-column)")
-      ->check(CLI::IsMember({"csv", "ulog"}))
+                  "log format: csv (log.csv), ulog (log.ulg, a PX4 ULog with sensor_accel and "
+                  "sensor_gyro) or dataflash (log.bin, an ArduPilot DataFlash log with IMU "
+                  "messages); ulog and dataflash need --si --no-pose-column --no-chamber-column")
+      ->check(CLI::IsMember({"csv", "ulog", "dataflash"}))
       ->capture_default_str();
-  cmd->add_option("--ulog-device-id", o.ulog_device_id, "ulog: the device_id of both sensors")
+  cmd->add_option("--ulog-device-id", o.ulog_device_id,
+                  "ulog: the device_id of both sensors; dataflash: INS_ACC_ID and INS_GYR_ID")
+      ->capture_default_str();
+  cmd->add_option("--dataflash-instance", o.dataflash_instance,
+                  "dataflash: the IMU instance (I) of the messages, 0..2")
+      ->check(CLI::Range(0, 2))
       ->capture_default_str();
   cmd->add_option("--gzip-level", o.gzip_level, "zlib level 1 (fast) .. 9 (small)")
       ->check(CLI::Range(1, 9))
@@ -205,7 +211,9 @@ void AddSimulateCommand(CLI::App& app) {
 
   cmd->callback([args, cmd] {
     SimulateOptions options = args->options;
-    options.format = args->format == "ulog" ? LogFormat::kUlog : LogFormat::kCsv;
+    options.format = args->format == "ulog"        ? LogFormat::kUlog
+                     : args->format == "dataflash" ? LogFormat::kDataflash
+                                                   : LogFormat::kCsv;
     options.chamber.setpoints_c = ParseSetpoints(args->plateaus);
     SetEffects(*args, &options);
     if (cmd->count("--start-c") > 0) options.chamber.start_c = args->start_c;

@@ -53,7 +53,8 @@ chambercal_add_test(aging_report_test
 target_include_directories(aging_report_test PRIVATE ${PROJECT_SOURCE_DIR})
 add_dependencies(aging_report_test chambercal)
 
-# A PX4 ULog sweep through ingest, fit, thermal and the PX4 export (device ids).
+# PX4 ULog and DataFlash sweeps through ingest, fit, thermal and the PX4 /
+# ArduPilot exports (device ids, instances).
 chambercal_add_test(ulog_pipeline_test
   SOURCES ulog_pipeline_test.cc
   LIBS chambercal_core)

@@ -79,6 +79,10 @@ struct ExportOptions {
   std::array<long long, 2> px4_device_id{0, 0};
   // ArduPilot: IMU instance (INS_TCAL<n>), 1..3.
   int ardupilot_instance = 1;
+  // ArduPilot: the IMU's device ids as its log has them (INS_ACC<n>_ID,
+  // INS_GYR<n>_ID; 0 = unknown). INS_TCAL has no id parameter, so they are
+  // named in a comment line of the file.
+  std::array<long long, 2> ardupilot_device_id{0, 0};
   // Temperature [degC] at which the firmware's static calibration is assumed
   // exact for the residual errors (ArduPilot's INS_*_CALTEMP). NaN: the
   // model's t_ref_c. PX4 always uses TREF (its scale is taken there).
@@ -129,5 +133,14 @@ std::string FormatExport(const ThermalModel& model, const ExportOptions& options
 // FormatExport written atomically to `path`.
 void WriteExport(const ThermalModel& model, const ExportOptions& options, const std::string& path,
                  ExportSummary* summary);
+
+// Several units in one PX4 parameter file: models[n] as TC_A<n>_* and
+// TC_G<n>_* (n = 0..2; options[n] with its device ids, its px4_instance set
+// to n), each parameter once, summaries[n] as FormatExport's. One model
+// gives FormatExport's text with px4_instance 0. Throws as FormatExport,
+// and kUsage for no or more than three models.
+std::string FormatPx4Instances(const std::vector<ThermalModel>& models,
+                               const std::vector<ExportOptions>& options,
+                               std::vector<ExportSummary>* summaries);
 
 }  // namespace chambercal
