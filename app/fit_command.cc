@@ -23,6 +23,7 @@ struct FitArgs {
   std::string weighting = "pooled";
   std::string robust = "none";
   std::string lever_arm = "auto";
+  bool no_g_sensitivity = false;
   std::string profile;
   std::string profiles_dir;
   bool no_profile = false;
@@ -68,6 +69,7 @@ void Run(const FitArgs& a) {
       {"exclude", StaticFitOptions::LeverArm::kExclude},
       {"ignore", StaticFitOptions::LeverArm::kIgnore}};
   options.estimator.lever_arm = lever_arms.at(a.lever_arm);
+  if (a.no_g_sensitivity) options.estimator.g_sensitivity = StaticFitOptions::GSensitivity::kOff;
   if (a.gravity > 0) options.gravity_mps2 = a.gravity;
   if (a.latitude_deg < 1000) options.gravity_mps2 = NormalGravity(a.latitude_deg, a.height_m);
 
@@ -154,6 +156,11 @@ void AddFitCommand(CLI::App& app) {
                   "the paper's model), auto (estimate when the spins determine r, else exclude)")
       ->check(CLI::IsMember({"auto", "estimate", "exclude", "ignore"}))
       ->capture_default_str();
+  cmd->add_flag("--no-g-sensitivity", args->no_g_sensitivity,
+                "known orientation: take the gyroscope's g-sensitivity K_g (offset per m/s^2 of "
+                "specific force) as zero, the paper's 12-parameter model; by default K_g is "
+                "estimated when the static poses' up vectors span 3-D (reference-free mode "
+                "never estimates it)");
   cmd->add_option("--robust-scale", args->options.estimator.robust.scale_sigma,
                   "robust loss scale [standard deviations of a pose residual]")
       ->capture_default_str();

@@ -1,8 +1,9 @@
 #include "core/artifacts.h"
 
+#include <algorithm>
 #include <cmath>
-#include <cstdio>
 #include <cstdint>
+#include <cstdio>
 #include <limits>
 #include <nlohmann/json.hpp>
 
@@ -717,6 +718,29 @@ LeverArmFit ToLeverArm(const Json& j, const std::string& path) {
   return l;
 }
 
+// K_g's entries by name, their 1 sigma and covariance (row-major order).
+void WriteGSensitivity(JsonWriter& w, const GSensitivityFit& g) {
+  w.BeginObject();
+  for (int i = 0; i < kNumGSensitivity; ++i) w.Field(GSensitivityNames()[i], g.k_g(i / 3, i % 3));
+  w.Key("std").BeginObject();
+  for (int i = 0; i < kNumGSensitivity; ++i) {
+    w.Field(GSensitivityNames()[i], std::sqrt(std::max(0.0, g.covariance(i, i))));
+  }
+  w.EndObject();
+  WriteMat(w.Key("covariance"), g.covariance);
+  w.EndObject();
+}
+
+GSensitivityFit ToGSensitivity(const Json& j, const std::string& path) {
+  GSensitivityFit g;
+  g.use = GSensitivityUse::kEstimated;
+  for (int i = 0; i < kNumGSensitivity; ++i) {
+    g.k_g(i / 3, i % 3) = j.at(GSensitivityNames()[i]).get<double>();
+  }
+  g.covariance = ToFixedMat<kNumGSensitivity>(j.at("covariance"), path);
+  return g;
+}
+
 void WriteNonlinearity(JsonWriter& w, const NonlinearityFit& n) {
   w.BeginObject().Field("p_threshold", n.p_threshold);
   w.Key("axes").BeginArray();
@@ -828,6 +852,9 @@ void WriteSensorFit(JsonWriter& w, const SensorFit& f) {
         .Field("rms_cv_expected", f.rms_cv_expected);
   }
   if (f.lever_arm.use != LeverArmUse::kNone) WriteLeverArm(w.Key("lever_arm"), f.lever_arm);
+  if (f.g_sensitivity.use == GSensitivityUse::kEstimated) {
+    WriteGSensitivity(w.Key("g_sensitivity"), f.g_sensitivity);
+  }
   if (!f.reason.empty()) w.Field("reason", f.reason);
   if (f.nonlinearity) WriteNonlinearity(w.Key("nonlinearity"), *f.nonlinearity);
   w.EndObject();
@@ -902,6 +929,7 @@ SensorFit ToSensorFit(const Json& j, const std::string& path) {
     f.rms_cv_expected = j.at("rms_cv_expected").get<double>();
   }
   if (j.contains("lever_arm")) f.lever_arm = ToLeverArm(j.at("lever_arm"), path);
+  if (j.contains("g_sensitivity")) f.g_sensitivity = ToGSensitivity(j.at("g_sensitivity"), path);
   if (j.contains("reason")) f.reason = j.at("reason").get<std::string>();
   if (j.contains("nonlinearity")) f.nonlinearity = ToNonlinearity(j.at("nonlinearity"), path);
   return f;
@@ -1113,11 +1141,97 @@ std::string LeverArmText(const Eigen::Vector3d& r_m, const Eigen::Matrix3d& cova
   return buf;
 }
 
+const std::array<const char*, kNumGSensitivity>& GSensitivityNames() {
+  static constexpr std::array<const char*, kNumGSensitivity> kNames = {
+      "g_xx", "g_xy", "g_xz", "g_yx", "g_yy", "g_yz", "g_zx", "g_zy", "g_zz"};
+  return kNames;
+}
+
+namespace {
+// (deg/s)/g per (rad/s)/(m/s^2).
+constexpr double kDpsPerGPerSi = 57.295779513082320876798 * 9.80665;
+}  // namespace
+
+Eigen::Matrix3d GSensitivityDpsPerG(const Eigen::Matrix3d& k_g, const SensorParams& gyro) {
+  return kDpsPerGPerSi * gyro.M().inverse() * k_g;
+}
+
+GSensitivityMatrix GSensitivityCovDpsPerG(const GSensitivityMatrix& covariance,
+                                          const SensorParams& gyro) {
+  const Eigen::Matrix3d a = kDpsPerGPerSi * gyro.M().inverse();
+  GSensitivityMatrix j = GSensitivityMatrix::Zero();  // kron(a, I3): row-major vec(a X)
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) j.block<3, 3>(3 * r, 3 * c) = a(r, c) * Eigen::Matrix3d::Identity();
+  }
+  return j * covariance * j.transpose();
+}
+
+int LargestGSensitivityEntry(const Eigen::Matrix3d& g) {
+  int worst = 0;
+  for (int i = 1; i < kNumGSensitivity; ++i) {
+    if (std::abs(g(i / 3, i % 3)) > std::abs(g(worst / 3, worst % 3))) worst = i;
+  }
+  return worst;
+}
+
+std::string GSensitivityText(const Eigen::Matrix3d& k_g, const GSensitivityMatrix& covariance,
+                             const SensorParams& gyro) {
+  const Eigen::Matrix3d g = GSensitivityDpsPerG(k_g, gyro);
+  const GSensitivityMatrix cov = GSensitivityCovDpsPerG(covariance, gyro);
+  const int worst = LargestGSensitivityEntry(g);
+  char buf[200];
+  std::snprintf(buf, sizeof(buf),
+                "g-sensitivity max |K_g| %.3g deg/s/g (%s, sigma %.2g), diagonal (%.3g, %.3g, "
+                "%.3g)",
+                std::abs(g(worst / 3, worst % 3)), GSensitivityNames()[worst],
+                std::sqrt(std::max(0.0, cov(worst, worst))), g(0, 0), g(1, 1), g(2, 2));
+  return buf;
+}
+
 const char* ModelMethodName(ModelMethod m) { return kModelMethodNames[static_cast<size_t>(m)]; }
 const char* ModelBranchName(ModelBranch b) { return kModelBranchNames[static_cast<size_t>(b)]; }
 const char* JointModeName(JointMode m) { return kJointModeNames[static_cast<size_t>(m)]; }
 const char* JointOrderRuleName(JointOrderRule r) {
   return kJointOrderRuleNames[static_cast<size_t>(r)];
+}
+
+namespace {
+Json PolynomialJson(const ParamPolynomial& p) {
+  return Members()
+      .Add("order", p.order)
+      .Add("coeffs", p.coeffs)
+      .Add("covariance", Mat(p.covariance))
+      .Add("loo_rms", p.loo_rms)
+      .Add("chi2", p.chi2)
+      .Add("dof", p.dof)
+      .Build();
+}
+
+// One polynomial of model.json (`name` for the error message).
+ParamPolynomial ToPolynomial(const Json& pj, const std::string& path, const std::string& name) {
+  ParamPolynomial p;
+  p.order = GetInt<int>(pj.at("order"), "order");
+  p.coeffs = pj.at("coeffs").get<std::vector<double>>();
+  p.covariance = ToMat(pj.at("covariance"));
+  p.loo_rms = pj.at("loo_rms").get<double>();
+  p.chi2 = pj.at("chi2").get<double>();
+  p.dof = GetInt<int>(pj.at("dof"), "dof");
+  if (p.order < 0 || static_cast<int>(p.coeffs.size()) != p.order + 1 ||
+      p.covariance.rows() != p.order + 1 || p.covariance.cols() != p.order + 1) {
+    ThrowInput({path, 0, 0}, "parameter " + name + ": order, coefficients and covariance disagree",
+               "regenerate the model with `chambercal thermal`");
+  }
+  return p;
+}
+}  // namespace
+
+Eigen::Matrix3d ThermalModel::GSensitivityAt(double temp_c) const {
+  Eigen::Matrix3d k_g = Eigen::Matrix3d::Zero();
+  if (!g_sensitivity) return k_g;
+  for (int i = 0; i < kNumGSensitivity; ++i) {
+    k_g(i / 3, i % 3) = (*g_sensitivity)[i].Evaluate(temp_c - t_ref_c);
+  }
+  return k_g;
 }
 
 std::string FormatModel(const ThermalModel& a) {
@@ -1132,14 +1246,7 @@ std::string FormatModel(const ThermalModel& a) {
     Json sj = Json::object();
     for (int i = 0; i < kNumParams; ++i) {
       const ParamPolynomial& p = a.params[static_cast<int>(s)][i];
-      sj[ParamNames()[i]] = Members()
-                                .Add("order", p.order)
-                                .Add("coeffs", p.coeffs)
-                                .Add("covariance", Mat(p.covariance))
-                                .Add("loo_rms", p.loo_rms)
-                                .Add("chi2", p.chi2)
-                                .Add("dof", p.dof)
-                                .Build();
+      sj[ParamNames()[i]] = PolynomialJson(p);
     }
     j[SensorName(s)] = std::move(sj);
   }
@@ -1161,6 +1268,14 @@ std::string FormatModel(const ThermalModel& a) {
                          .Add("dof", l.dof)
                          .Build();
   }
+  if (a.g_sensitivity) {
+    Json gj = Json::object();
+    for (int i = 0; i < kNumGSensitivity; ++i) {
+      const ParamPolynomial& p = (*a.g_sensitivity)[i];
+      gj[GSensitivityNames()[i]] = PolynomialJson(p);
+    }
+    j["g_sensitivity"] = std::move(gj);
+  }
   CheckFinite(j, "model");
   return Dump(j);
 }
@@ -1178,22 +1293,8 @@ ThermalModel ParseModel(const std::string& text, const std::string& path) {
     for (Sensor s : kSensors) {
       const Json& sj = j.at(SensorName(s));
       for (int i = 0; i < kNumParams; ++i) {
-        const Json& pj = sj.at(ParamNames()[i]);
-        ParamPolynomial p;
-        p.order = GetInt<int>(pj.at("order"), "order");
-        p.coeffs = pj.at("coeffs").get<std::vector<double>>();
-        p.covariance = ToMat(pj.at("covariance"));
-        p.loo_rms = pj.at("loo_rms").get<double>();
-        p.chi2 = pj.at("chi2").get<double>();
-        p.dof = GetInt<int>(pj.at("dof"), "dof");
-        if (p.order < 0 || static_cast<int>(p.coeffs.size()) != p.order + 1 ||
-            p.covariance.rows() != p.order + 1 || p.covariance.cols() != p.order + 1) {
-          ThrowInput({path, 0, 0},
-                     std::string("parameter ") + SensorName(s) + "." + ParamNames()[i] +
-                         ": order, coefficients and covariance disagree",
-                     "regenerate the model with `chambercal thermal`");
-        }
-        a.params[static_cast<int>(s)][i] = std::move(p);
+        a.params[static_cast<int>(s)][i] = ToPolynomial(
+            sj.at(ParamNames()[i]), path, std::string(SensorName(s)) + "." + ParamNames()[i]);
       }
     }
     // Appended fields (absent in older model artifacts).
@@ -1229,6 +1330,14 @@ ThermalModel ParseModel(const std::string& text, const std::string& path) {
       l.chi2 = lj.at("chi2").get<double>();
       l.dof = GetInt<int>(lj.at("dof"), "dof");
       a.lever_arm = l;
+    }
+    if (j.contains("g_sensitivity")) {
+      std::array<ParamPolynomial, kNumGSensitivity> g;
+      for (int i = 0; i < kNumGSensitivity; ++i) {
+        const std::string name = GSensitivityNames()[i];
+        g[i] = ToPolynomial(j.at("g_sensitivity").at(name), path, "g_sensitivity." + name);
+      }
+      a.g_sensitivity = std::move(g);
     }
     return a;
   });

@@ -238,6 +238,38 @@ struct LeverArmFit {
   int spinning_poses = 0;  // spinning poses of the plateau (all of them left out: kExcluded)
 };
 
+// What a known-orientation gyroscope fit did with the g-sensitivity K_g of
+// omega_meas = K inv(T) omega + K_g f + b (f the specific force at the pose,
+// platform frame; fit/g_sensitivity.h): kNone, not applicable (the
+// accelerometer, reference-free mode); kEstimated, fitted with the 12
+// parameters; kNotDetermined, the static training poses' specific forces do
+// not span 3-D (K_g taken as 0); kOff, the paper's 12-parameter model was
+// asked for (K_g taken as 0).
+enum class GSensitivityUse { kNone, kEstimated, kNotDetermined, kOff };
+inline constexpr int kNumGSensitivity = 9;
+using GSensitivityMatrix = Eigen::Matrix<double, kNumGSensitivity, kNumGSensitivity>;
+// g_xx g_xy g_xz g_yx g_yy g_yz g_zx g_zy g_zz: the entries of K_g row by
+// row (row = gyro axis, column = specific-force axis).
+const std::array<const char*, kNumGSensitivity>& GSensitivityNames();
+// K_g referred to the gyro's input in deg/s per g (9.80665 m/s^2):
+// c inv(M) K_g with M = K inv(T) of `gyro` (the rate error it causes), and
+// its row-major covariance (K_g's propagated through kron(c inv(M), I)).
+Eigen::Matrix3d GSensitivityDpsPerG(const Eigen::Matrix3d& k_g, const SensorParams& gyro);
+GSensitivityMatrix GSensitivityCovDpsPerG(const GSensitivityMatrix& covariance,
+                                          const SensorParams& gyro);
+// Row-major index (0..8) of the entry of `g` largest in magnitude.
+int LargestGSensitivityEntry(const Eigen::Matrix3d& g);
+// "g-sensitivity max |K_g| 0.101 deg/s/g (g_zz, sigma 0.002), diagonal
+// (0.100, 0.099, 0.101)": input-referred, for summaries.
+std::string GSensitivityText(const Eigen::Matrix3d& k_g, const GSensitivityMatrix& covariance,
+                             const SensorParams& gyro);
+
+struct GSensitivityFit {
+  GSensitivityUse use = GSensitivityUse::kNone;
+  Eigen::Matrix3d k_g = Eigen::Matrix3d::Zero();               // output units per m/s^2, kEstimated
+  GSensitivityMatrix covariance = GSensitivityMatrix::Zero();  // of the row-major entries
+};
+
 // The nonlinearity check of a known-orientation fit (fit/nonlinearity.h):
 // per output axis a, the second-order scale term c_a of
 //   y_a = (M s + b)_a + c_a (M s)_a^2
@@ -334,6 +366,10 @@ struct SensorFit {
   // When estimated, `covariance` and `crb` are the 12 parameters' marginal
   // ones (r a nuisance parameter) and dof counts r's 3 parameters.
   LeverArmFit lever_arm;
+  // Known-orientation gyroscope (written only when estimated). When
+  // estimated, `covariance` and `crb` are the 12 parameters' marginal ones
+  // (K_g a nuisance parameter) and dof counts K_g's 9 parameters.
+  GSensitivityFit g_sensitivity;
   // Known orientation, written only when computed (fit/nonlinearity.h).
   std::optional<NonlinearityFit> nonlinearity;
 };
@@ -482,6 +518,13 @@ struct ThermalModel {
   std::optional<HysteresisReport> hysteresis;
   std::optional<JointReport> joint;
   std::optional<SweepLeverArm> lever_arm;
+  // The gyroscope's g-sensitivity K_g (output units per m/s^2): one
+  // polynomial per entry, g_xx g_xy ... g_zz (GSensitivityNames), each with
+  // its coefficient covariance; absent when the plateau fits did not
+  // estimate it (then K_g = 0).
+  std::optional<std::array<ParamPolynomial, kNumGSensitivity>> g_sensitivity;
+  // K_g at temp_c (zero without g_sensitivity).
+  Eigen::Matrix3d GSensitivityAt(double temp_c) const;
 
   // Index of coefficient `power` of parameter `param` in coeff_covariance.
   int CoeffIndex(Sensor sensor, int param, int power) const;

@@ -2,6 +2,7 @@ add_library(chambercal_fit
   consistency.cc
   fit_stage.cc
   fit_util.cc
+  g_sensitivity.cc
   ipopt_solver.cc
   least_squares.cc
   lever_arm.cc
@@ -29,7 +30,7 @@ target_link_libraries(chambercal_fit_testing PUBLIC chambercal_fit chambercal_co
 chambercal_add_test(fit_test
   SOURCES consistency_test.cc least_squares_test.cc ipopt_options_file_test.cc static_fit_test.cc
           rotation_test.cc reference_free_test.cc fit_stage_test.cc
-          nonlinearity_test.cc
+          nonlinearity_test.cc g_sensitivity_test.cc
   LIBS chambercal_fit chambercal_fit_testing)
 
 if(CHAMBERCAL_BUILD_BENCHMARKS)

@@ -43,27 +43,28 @@ struct WhitenedPose {
 
 std::vector<WhitenedPose> Whiten(const StaticFitOptions& options,
                                  const std::vector<PoseObservation>& poses,
-                                 const ParamVector& params, bool with_lever_arm) {
+                                 const ParamVector& params, bool with_lever_arm,
+                                 bool with_g_sensitivity) {
   const SensorParams est = SensorParams::FromVector(params);
   const std::vector<Eigen::Matrix3d> mean_cov = MeanCovariances(options, poses);
   std::vector<WhitenedPose> out(poses.size());
   for (size_t i = 0; i < poses.size(); ++i) {
     const Eigen::Matrix3d w = Whitener(mean_cov[i]);
     out[i].e = w * (poses[i].mean - est.Predict(poses[i].s_true_si));
-    out[i].a = w * PoseJacobian(est, poses[i], with_lever_arm);
+    out[i].a = w * PoseJacobian(est, poses[i], with_lever_arm, with_g_sensitivity);
   }
   return out;
 }
 
 }  // namespace
 
-
 std::vector<PoseDiscrepancy> PoseDiscrepancies(const StaticFitOptions& options,
                                                const std::vector<PoseObservation>& poses,
-                                               const ParamVector& params,
-                                               bool with_lever_arm) {
-  const std::vector<WhitenedPose> w = Whiten(options, poses, params, with_lever_arm);
-  const int n = kNumParams + (with_lever_arm ? 3 : 0);
+                                               const ParamVector& params, bool with_lever_arm,
+                                               bool with_g_sensitivity) {
+  const std::vector<WhitenedPose> w =
+      Whiten(options, poses, params, with_lever_arm, with_g_sensitivity);
+  const int n = FittedParamCount(with_lever_arm, with_g_sensitivity);
   Eigen::MatrixXd fisher = Eigen::MatrixXd::Zero(n, n);
   for (size_t i = 0; i < poses.size(); ++i) {
     if (poses[i].train) fisher += w[i].a.transpose() * w[i].a;
@@ -91,13 +92,15 @@ void CheckConsistency(const ConsistencyOptions& options, const StaticFitOptions&
   // inconsistent.
   double chi2 = 0;
   const bool with_lever = fit->lever_arm.use == LeverArmUse::kEstimated;
-  const std::vector<WhitenedPose> w = Whiten(estimator, poses, fit->params, with_lever);
+  const bool with_gs = fit->g_sensitivity.use == GSensitivityUse::kEstimated;
+  const std::vector<WhitenedPose> w = Whiten(estimator, poses, fit->params, with_lever, with_gs);
   for (size_t i = 0; i < poses.size(); ++i) {
     if (poses[i].train) chi2 += w[i].e.squaredNorm();
   }
   fit->chi2 = chi2;
   fit->p_value = ChiSquareUpperTail(chi2, fit->dof);
-  std::vector<PoseDiscrepancy> d = PoseDiscrepancies(estimator, poses, fit->params, with_lever);
+  std::vector<PoseDiscrepancy> d =
+      PoseDiscrepancies(estimator, poses, fit->params, with_lever, with_gs);
   std::stable_sort(d.begin(), d.end(), [](const PoseDiscrepancy& x, const PoseDiscrepancy& y) {
     return x.t2 > y.t2;
   });

@@ -5,9 +5,10 @@
 // the wrong answer with a chi-square far above its degrees of freedom. With a
 // correct model and honest noise, chi2 = sum_i ||W_i (y_i - f_i(theta))||^2
 // over the training poses is chi-square distributed with dof = 3 n - 12 (15
-// with a lever arm), so its upper-tail probability p = Q(dof/2, chi2/2) is uniform on [0, 1] and
-// the gate "p < p_threshold" trips on a correct fit with probability
-// p_threshold (1e-6 by default) per sensor and plateau.
+// with a lever arm, 21 with the gyro's g-sensitivity), so its upper-tail
+// probability p = Q(dof/2, chi2/2) is uniform on [0, 1] and the gate
+// "p < p_threshold" trips on a correct fit with probability p_threshold
+// (1e-6 by default) per sensor and plateau.
 //
 // The gate is applied in known-orientation mode only, where the pose means'
 // covariance is measured (pooled sample covariance over thousands of
@@ -49,12 +50,13 @@ struct ConsistencyOptions {
 // model t2_i ~ chi-square(3). W_i is FitStaticSensor's whitener with
 // `options` (pooled or per-pose covariance of the mean, variance floor), with
 // unit weights (no robust loss); `params` is the fit's estimate; with
-// `with_lever_arm` theta includes the lever arm (PoseJacobian) and `poses`
-// are the poses as fitted (StaticFitResult::poses).
+// `with_lever_arm` (`with_g_sensitivity`) theta includes the lever arm (K_g,
+// PoseJacobian) and `poses` are the poses as fitted (StaticFitResult::poses).
 std::vector<PoseDiscrepancy> PoseDiscrepancies(const StaticFitOptions& options,
                                                const std::vector<PoseObservation>& poses,
                                                const ParamVector& params,
-                                               bool with_lever_arm = false);
+                                               bool with_lever_arm = false,
+                                               bool with_g_sensitivity = false);
 
 // Runs the gate on one known-orientation sensor fit: sets fit->chi2 (the
 // training poses' chi-square with unit weights: fit->cost without the robust

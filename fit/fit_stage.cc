@@ -47,6 +47,22 @@ void RecordLeverArm(const LeverArmFit& l, const Plateau& plateau, FitStageSummar
   }
 }
 
+// The gyroscope's g-sensitivity in the summary: each estimate (input-
+// referred, deg/s/g) as a note, and a note when the poses do not determine it.
+void RecordGSensitivity(const SensorFit& fit, const Plateau& plateau, FitStageSummary* sum) {
+  const GSensitivityFit& g = fit.g_sensitivity;
+  if (g.use == GSensitivityUse::kEstimated) {
+    ++sum->g_sensitivity_estimates;
+    sum->notes.push_back(
+        PlateauText(plateau) +
+        " gyro: " + GSensitivityText(g.k_g, g.covariance, SensorParams::FromVector(fit.params)));
+  } else if (g.use == GSensitivityUse::kNotDetermined) {
+    sum->notes.push_back(PlateauText(plateau) +
+                         " gyro: g-sensitivity not estimated (K_g = 0): the static training poses' "
+                         "up vectors do not span 3-D (at least 4 not in one plane are needed)");
+  }
+}
+
 // A significant second-order scale term in the summary: a warning naming
 // the axes, each in % of the range its poses cover, with sigma and z.
 void RecordNonlinearity(const SensorFit& fit, Sensor sensor, const Plateau& plateau,
@@ -89,6 +105,7 @@ void Record(const SensorFit& fit, Sensor sensor, const Plateau& plateau, int der
                             ": inconsistent fit, " + ConsistencyText(fit));
   }
   RecordLeverArm(fit.lever_arm, plateau, sum);
+  RecordGSensitivity(fit, plateau, sum);
   RecordNonlinearity(fit, sensor, plateau, sum);
   if (!fit.outliers.empty()) {
     sum->warnings.push_back(PlateauText(plateau) + " " + SensorName(sensor) + ": outlier poses " +
@@ -179,6 +196,9 @@ std::string FitStageSummary::BriefReport() const {
   if (lever_arm_estimates > 0) s << ", lever arm estimated in " << lever_arm_estimates << " plateaus";
   if (lever_arm_excluded_poses > 0) {
     s << ", " << lever_arm_excluded_poses << " spinning accelerometer poses left out";
+  }
+  if (g_sensitivity_estimates > 0) {
+    s << ", gyro g-sensitivity estimated in " << g_sensitivity_estimates << " plateaus";
   }
   if (nonlinear_fits > 0) s << ", significant nonlinearity in " << nonlinear_fits << " fits";
   for (const auto& n : notes) s << "\n  note: " << n;
@@ -294,6 +314,9 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
         Record(pf.sensor[si], sensor, plateau, r.solver[si].derivative_check_errors, &sum);
       }
     } else {
+      // The accelerometer's lever arm (when it estimated one) puts the
+      // centripetal term into the specific force the gyroscope sees.
+      Eigen::Vector3d lever_arm_m = Eigen::Vector3d::Zero();
       for (Sensor sensor : kSensors) {
         const int si = static_cast<int>(sensor);
         std::vector<PoseObservation> obs;
@@ -310,6 +333,10 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
           o.pose = ps.pose;
           o.s_true_si = TrueInput(sensor, in.plan.poses[idx], g);
           if (sensor == Sensor::kAccel) o.lever = LeverArmJacobianOf(in.plan.poses[idx]);
+          if (sensor == Sensor::kGyro) {
+            o.force_si = TrueInput(Sensor::kAccel, in.plan.poses[idx], g) +
+                         LeverArmJacobianOf(in.plan.poses[idx]) * lever_arm_m;
+          }
           o.mean = ps.mean[si];
           o.sample_cov = ps.cov[si];
           o.n_samples = ps.n_samples;
@@ -329,6 +356,9 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
           continue;
         }
         pf.sensor[si] = std::move(r.fit);
+        if (pf.sensor[si].lever_arm.use == LeverArmUse::kEstimated) {
+          lever_arm_m = pf.sensor[si].lever_arm.r_m;
+        }
         CheckConsistency(options.consistency, est, r.poses, &pf.sensor[si]);
         if (options.check_nonlinearity) {
           pf.sensor[si].nonlinearity =

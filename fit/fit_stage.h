@@ -91,6 +91,7 @@ struct FitStageSummary {
   int derivative_check_errors = 0;  // with StaticFitOptions::solver.check_derivatives
   int lever_arm_estimates = 0;       // accelerometer fits that estimated the lever arm
   int lever_arm_excluded_poses = 0;  // spinning accelerometer poses left out, all plateaus
+  int g_sensitivity_estimates = 0;   // gyroscope fits that estimated K_g
   int nonlinear_fits = 0;  // fits with a significant second-order scale term
   double seconds = 0;
   std::vector<std::string> notes;  // per plateau: what was estimated besides the 12 parameters

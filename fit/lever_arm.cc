@@ -13,14 +13,20 @@ Eigen::Matrix3d LeverArmJacobian(const Eigen::Vector3d& w) {
 }
 
 Eigen::Matrix<double, 3, Eigen::Dynamic> PoseJacobian(const SensorParams& params,
-                                                      const PoseObservation& o,
-                                                      bool with_lever_arm) {
+                                                      const PoseObservation& o, bool with_lever_arm,
+                                                      bool with_g_sensitivity) {
   ParamJacobian j;
   params.Predict(o.s_true_si, &j);
-  Eigen::Matrix<double, 3, Eigen::Dynamic> out(3, kNumParams + (with_lever_arm ? 3 : 0));
+  Eigen::Matrix<double, 3, Eigen::Dynamic> out(
+      3, FittedParamCount(with_lever_arm, with_g_sensitivity));
   out.leftCols<kNumParams>() = j;
-  if (with_lever_arm) out.rightCols<3>() = params.M() * o.lever;
+  if (with_lever_arm) out.middleCols<3>(kNumParams) = params.M() * o.lever;
+  if (with_g_sensitivity) out.rightCols<kNumGSensitivity>() = GSensitivityJacobian(o.force_si);
   return out;
+}
+
+int FittedParamCount(bool with_lever_arm, bool with_g_sensitivity) {
+  return kNumParams + (with_lever_arm ? 3 : 0) + (with_g_sensitivity ? kNumGSensitivity : 0);
 }
 
 namespace fit_internal {

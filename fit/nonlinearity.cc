@@ -29,7 +29,8 @@ Blocks Accumulate(const StaticFitOptions& estimator, const std::vector<PoseObser
                   const SensorFit& fit) {
   using fit_internal::Floored;
   const bool with_lever = fit.lever_arm.use == LeverArmUse::kEstimated;
-  const int n = kNumParams + (with_lever ? 3 : 0);
+  const bool with_gs = fit.g_sensitivity.use == GSensitivityUse::kEstimated;
+  const int n = FittedParamCount(with_lever, with_gs);
   std::vector<Eigen::Matrix3d> covs;
   std::vector<long long> ns;
   for (const PoseObservation& p : poses) {
@@ -48,7 +49,7 @@ Blocks Accumulate(const StaticFitOptions& estimator, const std::vector<PoseObser
     const Eigen::Matrix3d w = fit_internal::Whitener(
         fit_internal::MeanCovariance(estimator, pooled, p.sample_cov, p.n_samples));
     const Eigen::Vector3d u = est.M() * p.s_true_si;
-    const Mat3X a = w * PoseJacobian(est, p, with_lever);
+    const Mat3X a = w * PoseJacobian(est, p, with_lever, with_gs);
     const Eigen::Matrix3d b = w * u.cwiseAbs2().asDiagonal();
     const Eigen::Vector3d e = w * (p.mean - est.Predict(p.s_true_si));
     k.h += a.transpose() * a;

@@ -10,7 +10,7 @@
 // input; this is also the form the simulator's --*-quadratic-scale uses) and
 // estimates c = (c_x, c_y, c_z) at the linear fit's solution theta: with
 // whitened residuals e_i = W_i (y_i - f_i(theta)), A_i = W_i df_i/dtheta (12
-// columns, 15 with an estimated lever arm: PoseJacobian) and B_i = W_i
+// columns, 15 with an estimated lever arm, 21 with K_g: PoseJacobian) and B_i = W_i
 // diag(u_i^2) over the training poses, the linearised augmented least
 // squares gives
 //

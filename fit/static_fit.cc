@@ -8,6 +8,7 @@
 
 #include "core/error.h"
 #include "fit/fit_util.h"
+#include "fit/g_sensitivity.h"
 #include "fit/lever_arm.h"
 
 namespace chambercal {
@@ -253,13 +254,16 @@ class LeaveOneOut {
 
 // Per-pose residuals, their RMS and outliers at the estimate (the
 // covariance set), and the leave-one-out errors.
-// `cov` is the covariance of all fitted parameters (12, or 15 with the lever
-// arm: PoseJacobian's columns).
+// `cov` is the covariance of all fitted parameters (PoseJacobian's columns:
+// 12, with the lever arm's 3 and K_g's 9 when fit->lever_arm and
+// fit->g_sensitivity are estimated). The uncalibrated model `raw` sees the
+// measured means (K_g f added back).
 void StaticResiduals(const StaticFitOptions& options, const std::vector<PoseObservation>& poses,
                      const StaticProblem& sp, const Eigen::Matrix3d& pooled,
                      const SensorParams& est, const SensorParams& raw, double to_phys,
                      const Eigen::MatrixXd& cov, SensorFit* fit) {
-  const bool with_lever = cov.rows() > kNumParams;
+  const bool with_lever = fit->lever_arm.use == LeverArmUse::kEstimated;
+  const bool with_gs = fit->g_sensitivity.use == GSensitivityUse::kEstimated;
   std::vector<double> train_rho;
   for (size_t i = 0; i < sp.train.size(); ++i) {
     train_rho.push_back(sp.Residual(est, i).norm() / std::sqrt(3.0));
@@ -276,10 +280,10 @@ void StaticResiduals(const StaticFitOptions& options, const std::vector<PoseObse
     r.kind = "pose";
     r.unit = fit->residual_unit;
     r.residual_si = est.Correct(p.mean) - p.s_true_si;
-    r.raw_residual_si = raw.Correct(p.mean) - p.s_true_si;
+    r.raw_residual_si = raw.Correct(p.mean + fit->g_sensitivity.k_g * p.force_si) - p.s_true_si;
     r.residual = to_phys * r.residual_si;
     r.raw_residual = to_phys * r.raw_residual_si;
-    const Eigen::Matrix<double, 3, Eigen::Dynamic> j = PoseJacobian(est, p, with_lever);
+    const Eigen::Matrix<double, 3, Eigen::Dynamic> j = PoseJacobian(est, p, with_lever, with_gs);
     const Eigen::Vector3d pred = est.Predict(p.s_true_si);
     const Eigen::Matrix3d g = j * cov * j.transpose();
     Eigen::Matrix3d c = PoseMeanCovariance(options, pooled, p);
@@ -303,13 +307,15 @@ void StaticResiduals(const StaticFitOptions& options, const std::vector<PoseObse
 }  // namespace
 
 ParamMatrix CramerRaoBound(const SensorParams& params, const std::vector<PoseObservation>& poses,
-                           const Eigen::Matrix3d& sample_cov, bool with_lever_arm) {
+                           const Eigen::Matrix3d& sample_cov, bool with_lever_arm,
+                           bool with_g_sensitivity) {
   const Eigen::Matrix3d info = sample_cov.inverse();
-  const int n = kNumParams + (with_lever_arm ? 3 : 0);
+  const int n = FittedParamCount(with_lever_arm, with_g_sensitivity);
   Eigen::MatrixXd fisher = Eigen::MatrixXd::Zero(n, n);
   for (const auto& p : poses) {
     if (!p.train) continue;
-    const Eigen::Matrix<double, 3, Eigen::Dynamic> j = PoseJacobian(params, p, with_lever_arm);
+    const Eigen::Matrix<double, 3, Eigen::Dynamic> j =
+        PoseJacobian(params, p, with_lever_arm, with_g_sensitivity);
     fisher += static_cast<double>(p.n_samples) * j.transpose() * info * j;
   }
   const Eigen::MatrixXd cov = fisher.ldlt().solve(Eigen::MatrixXd::Identity(n, n));
@@ -347,6 +353,18 @@ LeverArmFit FitLeverArm(LeverArmUse use, Sensor sensor, const std::vector<PoseOb
   return lever;
 }
 
+// K_g (when estimated) jointly with (M, b) and the lever arm's specific
+// force; each pose mean then has K_g f taken off.
+GSensitivityFit FitGSensitivity(GSensitivityUse use, const StaticProblem& sp,
+                                std::vector<PoseObservation>* poses) {
+  GSensitivityFit g;
+  g.use = use;
+  if (use != GSensitivityUse::kEstimated) return g;
+  g.k_g = EstimateGSensitivity(sp.train, sp.whiten);
+  for (PoseObservation& p : *poses) p.mean -= g.k_g * p.force_si;
+  return g;
+}
+
 }  // namespace
 
 StaticFitResult FitStaticSensor(const StaticFitOptions& options, Sensor sensor,
@@ -365,7 +383,10 @@ StaticFitResult FitStaticSensor(const StaticFitOptions& options, Sensor sensor,
   sp.weight.assign(sp.train.size(), 1.0);
   LeverArmFit lever = FitLeverArm(use, sensor, input, &sp, &poses);
   const bool with_lever = use == LeverArmUse::kEstimated;
-  const int n = kNumParams + (with_lever ? 3 : 0);
+  GSensitivityFit gsens =
+      FitGSensitivity(ChooseGSensitivity(options.g_sensitivity, poses), sp, &poses);
+  const bool with_gs = gsens.use == GSensitivityUse::kEstimated;
+  const int n = FittedParamCount(with_lever, with_gs);
 
   std::vector<double> x(kNumParams);
   const int passes = SolveStatic(options, sensor, nominal, &sp, &x, &result.solver);
@@ -376,7 +397,7 @@ StaticFitResult FitStaticSensor(const StaticFitOptions& options, Sensor sensor,
   double cost = 0;
   for (size_t i = 0; i < sp.train.size(); ++i) {
     const Eigen::Matrix<double, 3, Eigen::Dynamic> wj =
-        sp.whiten[i] * PoseJacobian(est, *sp.train[i], with_lever);
+        sp.whiten[i] * PoseJacobian(est, *sp.train[i], with_lever, with_gs);
     fisher += sp.weight[i] * wj.transpose() * wj;
     cost += sp.Residual(est, i).squaredNorm() * sp.weight[i];
   }
@@ -397,9 +418,12 @@ StaticFitResult FitStaticSensor(const StaticFitOptions& options, Sensor sensor,
   fit.cost = cost;
   fit.params = est.ToVector();
   fit.covariance = cov.topLeftCorner<kNumParams, kNumParams>();
-  if (with_lever) lever.covariance = cov.bottomRightCorner<3, 3>();
+  if (with_lever) lever.covariance = cov.block<3, 3>(kNumParams, kNumParams);
+  if (with_gs) gsens.covariance = cov.bottomRightCorner<kNumGSensitivity, kNumGSensitivity>();
   fit.lever_arm = lever;
-  fit.crb = CramerRaoBound(est, poses, crb_sample_cov ? *crb_sample_cov : pooled, with_lever);
+  fit.g_sensitivity = gsens;
+  fit.crb =
+      CramerRaoBound(est, poses, crb_sample_cov ? *crb_sample_cov : pooled, with_lever, with_gs);
   fit.crb_noise = CrbNoiseSource(crb_sample_cov.has_value());
   FinishUncertainty(&fit);
   result.chi2 = fit.cost;

@@ -41,6 +41,10 @@ struct PoseObservation {
   // poses and for the gyroscope.
   Eigen::Matrix3d lever = Eigen::Matrix3d::Zero();
   bool Spinning() const { return !lever.isZero(0.0); }
+  // Gyroscope: the specific force at the pose [m/s^2], platform frame, that
+  // its g-sensitivity K_g responds to (fit/g_sensitivity.h). Zero for the
+  // accelerometer.
+  Eigen::Vector3d force_si = Eigen::Vector3d::Zero();
 };
 
 // [w]x^2 = w w^T - |w|^2 I: the centripetal specific force w x (w x r) of a
@@ -83,24 +87,37 @@ struct StaticFitOptions {
   // training spins determine r, else excludes.
   enum class LeverArm { kAuto, kEstimate, kExclude, kIgnore };
   LeverArm lever_arm = LeverArm::kAuto;
+  // The gyroscope's g-sensitivity K_g (omega_meas = K inv(T) omega + K_g f
+  // + b, PoseObservation::force_si): kAuto (default) estimates it (9 more
+  // parameters, unit robust weights) when the static training poses
+  // determine it (their up vectors not all in one plane), else takes K_g =
+  // 0; kOff takes K_g = 0 (the paper's 12-parameter model).
+  enum class GSensitivity { kAuto, kOff };
+  GSensitivity g_sensitivity = GSensitivity::kAuto;
 };
 
 struct StaticFitResult {
   SensorFit fit;  // artifact view (params, covariance, residuals, status, lever arm)
   SolverSummary solver;
   double chi2 = 0;  // weighted residual sum over training poses
-  int dof = 0;      // 3 * training poses - 12 (- 3 with an estimated lever arm)
-  // The poses as fitted: without the excluded spinning poses, and with the
-  // estimated lever arm's specific force added to s_true_si.
+  int dof = 0;      // 3 * training poses - 12 (- 3 with a lever arm, - 9 with K_g)
+  // The poses as fitted: without the excluded spinning poses, with the
+  // estimated lever arm's specific force added to s_true_si and the
+  // estimated K_g f taken off the means.
   std::vector<PoseObservation> poses;
 };
 
 // Jacobian of pose `o`'s predicted output at `params` with respect to the
 // 12 parameters and, when `with_lever_arm`, the lever arm r (3 more
-// columns, M o.lever).
+// columns, M o.lever), then, when `with_g_sensitivity`, K_g's row-major
+// entries (9 more, GSensitivityJacobian(o.force_si)).
 Eigen::Matrix<double, 3, Eigen::Dynamic> PoseJacobian(const SensorParams& params,
-                                                      const PoseObservation& o,
-                                                      bool with_lever_arm);
+                                                      const PoseObservation& o, bool with_lever_arm,
+                                                      bool with_g_sensitivity = false);
+// PoseJacobian's number of columns.
+int FittedParamCount(bool with_lever_arm, bool with_g_sensitivity);
+// d(K_g f)/d(g_xx, g_xy, ..., g_zz): row a holds f^T in columns 3a..3a+2.
+Eigen::Matrix<double, 3, kNumGSensitivity> GSensitivityJacobian(const Eigen::Vector3d& f_mps2);
 
 // Fits one sensor. `nominal` (from the sensor profile) bounds k and gives the
 // "before calibration" residuals; without it the bounds on k are off and the
@@ -125,9 +142,10 @@ StaticFitResult FitStaticSensor(const StaticFitOptions& options, Sensor sensor,
 // Inverse Fisher information of the 12 parameters at `params` for the given
 // poses (training poses only) and per-sample noise covariance, i.e. the
 // Cramer-Rao bound of any unbiased estimator on that pose set; with
-// `with_lever_arm`, the 12 parameters' block of the bound with r a nuisance
-// parameter.
+// `with_lever_arm` (`with_g_sensitivity`), the 12 parameters' block of the
+// bound with r (K_g) a nuisance parameter.
 ParamMatrix CramerRaoBound(const SensorParams& params, const std::vector<PoseObservation>& poses,
-                           const Eigen::Matrix3d& sample_cov, bool with_lever_arm = false);
+                           const Eigen::Matrix3d& sample_cov, bool with_lever_arm = false,
+                           bool with_g_sensitivity = false);
 
 }  // namespace chambercal

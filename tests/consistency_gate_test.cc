@@ -138,13 +138,48 @@ TEST(ConsistencyGate, LeverArmEstimatedIsConsistent) {
 // times its up vector, against a pose-mean noise of 0.3 / 20 = 0.015 deg/s
 // (6.7 sigma). The 8 static training poses share the input zero rate, so
 // |P delta|^2 >= 6.7^2 sum_i |up_i - mean up|^2 = 44 x 5.43 = 241:
-// chi2 < 80 needs z < -(15.5 - 8.9) = -6.6 (probability 2e-11).
+// chi2 < 80 needs z < -(15.5 - 8.9) = -6.6 (probability 2e-11). With K_g
+// left out of the model (the paper's 12 parameters):
 TEST(ConsistencyGate, GSensitivityTripsTheGyroscope) {
   TempDir tmp;
-  const FitArtifact fit = SimulateAndFit(tmp, "--g-sensitivity-dps-per-g 0.1");
+  const FitArtifact fit =
+      SimulateAndFit(tmp, "--g-sensitivity-dps-per-g 0.1", "", "--no-g-sensitivity");
+  // fit.json carries g_sensitivity only when estimated.
+  EXPECT_NE(Of(fit, Sensor::kGyro).g_sensitivity.use, GSensitivityUse::kEstimated);
   EXPECT_EQ(Of(fit, Sensor::kGyro).status, kStatusInconsistent);
   EXPECT_LT(Of(fit, Sensor::kGyro).p_value, 1e-6);
   ExpectRefusedAndFailed(tmp);
+}
+
+// The same sweep with K_g estimated (the default: the 8 static training
+// poses' up vectors span 3-D): the gyroscope is consistent (false failure
+// 1e-6, chi2 on 3 x 14 - 21 = 21 dof), and each of K_g's 9 entries and the
+// 12 parameters is within 4.6 of its sigmas of the truth (the estimate is
+// unbiased and Gaussian to first order: false failure 21 x 4.2e-6 = 8.8e-5;
+// with the gate's, < 1e-4). The simulator applies K_g at the gyroscope's
+// input, so the truth in output units is K inv(T) K_g,in.
+TEST(ConsistencyGate, GSensitivityEstimatedIsConsistent) {
+  TempDir tmp;
+  const FitArtifact fit = SimulateAndFit(tmp, "--g-sensitivity-dps-per-g 0.1");
+  const SensorFit& gyro = Of(fit, Sensor::kGyro);
+  ASSERT_EQ(gyro.g_sensitivity.use, GSensitivityUse::kEstimated);
+  EXPECT_EQ(gyro.status, "converged") << ConsistencyText(gyro);
+  EXPECT_GE(gyro.p_value, 1e-6);
+  EXPECT_EQ(gyro.dof, 21);
+  const TruthArtifact truth = ReadTruth(tmp.File("sim/truth.json"));
+  const SensorParams want = truth.Evaluate(Sensor::kGyro, fit.plateaus[0].temp_c);
+  constexpr double kRadPerSPerDegPerSPerG = 3.14159265358979323846 / 180.0 / 9.80665;
+  const Eigen::Matrix3d k_g = want.M() * (0.1 * kRadPerSPerDegPerSPerG);
+  for (int i = 0; i < kNumGSensitivity; ++i) {
+    EXPECT_LT(std::abs(gyro.g_sensitivity.k_g(i / 3, i % 3) - k_g(i / 3, i % 3)),
+              4.6 * std::sqrt(gyro.g_sensitivity.covariance(i, i)))
+        << GSensitivityNames()[i];
+  }
+  const ParamVector theta = want.ToVector();
+  for (int i = 0; i < kNumParams; ++i) {
+    EXPECT_LT(std::abs(gyro.params[i] - theta[i]), 4.6 * std::sqrt(gyro.covariance(i, i)))
+        << ParamNames()[i];
+  }
 }
 
 // Clipping at 28750 counts (the ITG-3200's 2000 deg/s, inside its 16-bit

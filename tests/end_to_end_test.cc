@@ -96,8 +96,11 @@ TEST(EndToEnd, RecoversEveryParameterAtEveryPlateau) {
       for (const PoseStats& ps : plateaus.plateaus[p].poses) {
         PoseObservation o;
         o.pose = ps.pose;
-        o.s_true_si = TrueInput(sensor, plateaus.plan.poses[plateaus.plan.Find(ps.pose)],
-                                truth.gravity_mps2);
+        const Pose& pose = plateaus.plan.poses[plateaus.plan.Find(ps.pose)];
+        o.s_true_si = TrueInput(sensor, pose, truth.gravity_mps2);
+        if (sensor == Sensor::kGyro) {
+          o.force_si = TrueInput(Sensor::kAccel, pose, truth.gravity_mps2);
+        }
         o.n_samples = ps.n_samples;
         // The training flag as the fit used it (its per-pose residuals).
         o.train = false;
@@ -109,8 +112,11 @@ TEST(EndToEnd, RecoversEveryParameterAtEveryPlateau) {
       const Eigen::Vector3d sigma = truth.noise_density[s] * std::sqrt(truth.rate_hz);
       const Eigen::Matrix3d sample_cov =
           Eigen::Matrix3d((sigma.cwiseAbs2().array() + 1.0 / 12.0).matrix().asDiagonal());
+      // With K_g estimated (the gyroscope, by default) it is a nuisance
+      // parameter of the bound.
       const ParamMatrix crb =
-          CramerRaoBound(SensorParams::FromVector(tp.params[s]), obs, sample_cov);
+          CramerRaoBound(SensorParams::FromVector(tp.params[s]), obs, sample_cov, false,
+                         sf.g_sensitivity.use == GSensitivityUse::kEstimated);
       const double dt = tp.temp_c - truth.t_ref_c;
       for (int i = 0; i < kNumParams; ++i) {
         const auto& c = truth.coeffs[s][i];
