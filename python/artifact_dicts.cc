@@ -253,6 +253,16 @@ py::dict SensorFitDict(const SensorFit& f) {
   lever["r_m"] = py::cast(Eigen::VectorXd(l.r_m));
   lever["covariance"] = py::cast(Eigen::MatrixXd(l.covariance));
   d["lever_arm"] = lever;
+  // K_g (output units per m/s^2, row = gyro axis) and the covariance of its
+  // row-major entries, when estimated; else None.
+  if (f.g_sensitivity.use == GSensitivityUse::kEstimated) {
+    py::dict g;
+    g["k_g"] = py::cast(Eigen::MatrixXd(f.g_sensitivity.k_g));
+    g["covariance"] = py::cast(Eigen::MatrixXd(f.g_sensitivity.covariance));
+    d["g_sensitivity"] = g;
+  } else {
+    d["g_sensitivity"] = py::none();
+  }
   if (f.nonlinearity) {
     py::dict n;
     n["p_threshold"] = f.nonlinearity->p_threshold;
@@ -412,6 +422,15 @@ py::dict ModelDict(const ThermalModel& m) {
     d["lever_arm"] = l;
   } else {
     d["lever_arm"] = py::none();
+  }
+  if (m.g_sensitivity) {
+    py::dict g;
+    for (int i = 0; i < kNumGSensitivity; ++i) {
+      g[GSensitivityNames()[i]] = PolynomialDict((*m.g_sensitivity)[i]);
+    }
+    d["g_sensitivity"] = g;
+  } else {
+    d["g_sensitivity"] = py::none();
   }
   return d;
 }

@@ -17,6 +17,7 @@ add_library(chambercal_thermal
   cholmod_solve.cc
   evaluation.cc
   export.cc
+  g_sensitivity_model.cc
   kalibr_export.cc
   joint_fit.cc
   joint_problem.cc
@@ -31,7 +32,7 @@ target_link_libraries(chambercal_thermal PUBLIC chambercal_core chambercal_compe
 # Tests simulate sweeps with cubic truth (datasets/), fit them (fit/) and
 # check the models against the truth; the CLI tests run the built binary.
 chambercal_add_test(thermal_test
-  SOURCES thermal_fit_test.cc joint_fit_test.cc export_test.cc apply_test.cc
+  SOURCES thermal_fit_test.cc joint_fit_test.cc export_test.cc apply_test.cc g_sensitivity_test.cc
   LIBS chambercal_thermal chambercal_datasets nlohmann_json::nlohmann_json)
 chambercal_add_test(kalibr_export_test SOURCES kalibr_export_test.cc LIBS chambercal_thermal)
 

@@ -59,7 +59,8 @@ bool CompensatedLogWriter::Add(double t_s, double temp_c, const Eigen::Vector3d&
                                const Eigen::Vector3d& gyro_raw, int pose, double chamber_c) {
   bool clamped = false;
   const Eigen::Vector3d a = comp_.Apply(Sensor::kAccel, accel_raw, temp_c, &clamped);
-  const Eigen::Vector3d g = comp_.Apply(Sensor::kGyro, gyro_raw, temp_c);
+  // The gyroscope's g-sensitivity sees the compensated specific force.
+  const Eigen::Vector3d g = comp_.ApplyGyro(gyro_raw, a, temp_c);
   ++summary_.rows;
   if (clamped) ++summary_.clamped_rows;
   summary_.temp_min_c = std::min(summary_.temp_min_c, temp_c);

@@ -2,7 +2,9 @@
 // caller reads the log row by row (app/apply_command.cc uses ingest's
 // streaming LogReader) and hands every sample to CompensatedLogWriter, which
 // writes a chambercal log v1 with the sensor columns calibrated by
-// Compensator::Apply (SI units: m/s^2, rad/s, platform frame) and a
+// Compensator::Apply (SI units: m/s^2, rad/s, platform frame; the gyroscope
+// by ApplyGyro, its g-sensitivity fed the sample's compensated
+// accelerometer output) and a
 // `clamped` column (1 where temp_c was outside the model's range and the
 // model was evaluated at the nearest end of it). The output is written
 // atomically: nothing appears at the target until Commit().

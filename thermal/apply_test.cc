@@ -101,6 +101,47 @@ TEST(CompensatedLogWriter, WritesSiValuesAndFlagsClampedRows) {
   EXPECT_EQ(rows[1][9], "1");
 }
 
+// A model with a g-sensitivity: K_g = 0.5 counts per m/s^2 on the diagonal
+// plus 0.1 * (T - 25) on g_xy. The compensated gyro is T inv(K) (y - b -
+// K_g f), f the compensated accelerometer output of the same sample: with
+// the accel raw (31, 5, -21) at 25 degC, f = (1, 0, -1) m/s^2, so the gyro
+// raw (5.5, 5, 4.5) is all offset and g-sensitivity and compensates to 0.
+TEST(CompensatedLogWriter, TakesTheGSensitivityOffTheGyro) {
+  ThermalModel m = LinearModel();
+  std::array<ParamPolynomial, kNumGSensitivity> g;
+  for (int i = 0; i < kNumGSensitivity; ++i) {
+    g[i].order = 1;
+    g[i].coeffs = {i % 4 == 0 ? 0.5 : 0.0, i == 1 ? 0.1 : 0.0};
+    g[i].covariance = Eigen::Matrix2d::Zero();
+  }
+  m.g_sensitivity = g;
+  const Compensator c(m);
+  const Eigen::Vector3d accel_raw(31, 5, -21), gyro_raw(5.5, 5, 4.5);
+  const Eigen::Vector3d f = c.Apply(Sensor::kAccel, accel_raw, 25);
+  EXPECT_LT((f - Eigen::Vector3d(1, 0, -1)).norm(), 1e-15);
+  EXPECT_LT(c.ApplyGyro(gyro_raw, f, 25).norm(), 1e-15);
+  // Without K_g the same raw reads (0.5, 0, -0.5) / 26 rad/s.
+  EXPECT_NEAR(c.Apply(Sensor::kGyro, gyro_raw, 25)[0], 0.5 / 26, 1e-15);
+  // At 35 degC g_xy = 1: f = (0, 1, 0) adds K_g f = (1, 0.5, 0) counts.
+  const Eigen::Vector3d f_y(0, 1, 0);
+  const SensorParams p35 = m.Evaluate(Sensor::kGyro, 35);
+  EXPECT_LT((c.ApplyGyro(p35.b + Eigen::Vector3d(1, 0.5, 0), f_y, 35)).norm(), 1e-14);
+  const TempDir tmp;
+  const std::string out = (tmp.path() / "c.csv").string();
+  CompensatedLogWriter w(m, out, {{"format", "chambercal-log/1"}, {"unit", "u1"}}, "log.csv", false,
+                         false);
+  w.Add(0.0, 25.0, accel_raw, gyro_raw);
+  w.Commit();
+  std::string header;
+  const auto rows = DataRows(ReadFile(out), &header);
+  ASSERT_EQ(rows.size(), 1u);
+  for (int k = 5; k < 8; ++k) {
+    double v;
+    ASSERT_TRUE(ParseDouble(rows[0][k], &v));
+    EXPECT_EQ(v, 0.0) << header;
+  }
+}
+
 // The model's text and the metadata go into comment lines: a line break in
 // them must not put a line of its own (here a header) into the log.
 TEST(CompensatedLogWriter, TextWithLineBreaksStaysInItsCommentLine) {

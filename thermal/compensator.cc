@@ -14,6 +14,15 @@ Eigen::Vector3d Compensator::Apply(Sensor sensor, const Eigen::Vector3d& raw, do
   return model_.Evaluate(sensor, t).Correct(raw);
 }
 
+Eigen::Vector3d Compensator::ApplyGyro(const Eigen::Vector3d& raw,
+                                       const Eigen::Vector3d& specific_force_si, double temp_c,
+                                       bool* clamped) const {
+  const double t = std::clamp(temp_c, model_.t_min_c, model_.t_max_c);
+  if (clamped) *clamped = t != temp_c;
+  return model_.Evaluate(Sensor::kGyro, t)
+      .Correct(raw - model_.GSensitivityAt(t) * specific_force_si);
+}
+
 Eigen::Matrix3d Compensator::ApplyCovariance(Sensor sensor, const Eigen::Vector3d& raw,
                                              double temp_c) const {
   const double t = std::clamp(temp_c, model_.t_min_c, model_.t_max_c);

@@ -16,8 +16,18 @@ class Compensator {
   // raw output `raw` (the log's units) at sensor temperature temp_c.
   // Outside the model's validity range the temperature is clamped to it and
   // *clamped (if non-null) is set: the model is never extrapolated silently.
+  // For the gyroscope this is the 12-parameter correction: with a model
+  // that has a g-sensitivity use ApplyGyro.
   Eigen::Vector3d Apply(Sensor sensor, const Eigen::Vector3d& raw, double temp_c,
                         bool* clamped = nullptr) const;
+
+  // The gyroscope's calibrated rate [rad/s, platform frame] with the model's
+  // g-sensitivity: omega = T inv(K) (raw - b - K_g f), f the specific force
+  // of the same sample, i.e. the compensated accelerometer output
+  // Apply(kAccel, accel_raw, temp_c) [m/s^2, platform frame]. Equals
+  // Apply(kGyro, raw, temp_c) when the model has no K_g. Clamps as Apply.
+  Eigen::Vector3d ApplyGyro(const Eigen::Vector3d& raw, const Eigen::Vector3d& specific_force_si,
+                            double temp_c, bool* clamped = nullptr) const;
 
   // Covariance [SI units^2] of Apply()'s result that the model's coefficient
   // uncertainty causes (the propagated confidence band; the raw sample's own
@@ -25,6 +35,7 @@ class Compensator {
   // (ThermalModel::coeff_covariance, or its per-parameter blocks when the
   // model has none) and J = d(calibrated)/d(coefficients) =
   // -inv(K inv(T)) d(prediction)/d(theta) d(theta)/d(coefficients) (eq. 3).
+  // K_g's uncertainty is not included.
   Eigen::Matrix3d ApplyCovariance(Sensor sensor, const Eigen::Vector3d& raw, double temp_c) const;
 
   const ThermalModel& model() const { return model_; }

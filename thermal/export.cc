@@ -135,6 +135,30 @@ struct FirmwareOffset {
   }
 };
 
+// The specific forces [m/s^2] the residual's gyroscope inputs are also seen
+// at: +-g along each axis when the model has a g-sensitivity, else none.
+std::vector<Eigen::Vector3d> ResidualForces(const ThermalModel& model, Sensor sensor,
+                                            double gravity_mps2) {
+  std::vector<Eigen::Vector3d> out;
+  if (sensor != Sensor::kGyro || !model.g_sensitivity) return out;
+  for (int a = 0; a < 3; ++a) {
+    out.push_back(gravity_mps2 * Eigen::Vector3d::Unit(a));
+    out.push_back(-gravity_mps2 * Eigen::Vector3d::Unit(a));
+  }
+  return out;
+}
+
+// Every (input, force) pair; with no forces, each input with f = 0.
+std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>> InputPairs(
+    const std::vector<Eigen::Vector3d>& inputs, const std::vector<Eigen::Vector3d>& forces) {
+  std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>> out;
+  for (const Eigen::Vector3d& s : inputs) {
+    if (forces.empty()) out.emplace_back(s, Eigen::Vector3d::Zero());
+    for (const Eigen::Vector3d& f : forces) out.emplace_back(s, f);
+  }
+  return out;
+}
+
 ExportResidual Residual(const ThermalModel& model, Sensor sensor, const ExportOptions& o,
                         double s_drv, const FirmwareOffset& off, double cal_temp_c,
                         const Eigen::Vector3d* firmware_scale_si) {
@@ -151,6 +175,9 @@ ExportResidual Residual(const ThermalModel& model, Sensor sensor, const ExportOp
   // SI) taken at the calibration temperature, no misalignment.
   const Eigen::Vector3d scale =
       firmware_scale_si ? *firmware_scale_si : Eigen::Vector3d(s_drv * cal.k.cwiseInverse());
+  // The gyroscope's g-sensitivity, which neither firmware carries: every
+  // input is also seen at the 6 face-up orientations (f = g up).
+  const std::vector<Eigen::Vector3d> forces = ResidualForces(model, sensor, o.gravity_mps2);
   ExportResidual r;
   double worst = -1;
   for (double t : Grid(model, o.step_c)) {
@@ -158,8 +185,13 @@ ExportResidual Residual(const ThermalModel& model, Sensor sensor, const ExportOp
     const Eigen::Matrix3d m_inv = p.M().inverse();
     const Eigen::Vector3d removed = s_drv * off.At(t);  // counts (model units)
     r.offset_si = r.offset_si.cwiseMax((m_inv * (p.b - removed)).cwiseAbs());
-    for (const Eigen::Vector3d& s : inputs) {
-      const Eigen::Vector3d y = p.Predict(s);
+    const Eigen::Matrix3d k_g = model.GSensitivityAt(t);
+    for (const Eigen::Vector3d& f : forces) {
+      r.offset_si = r.offset_si.cwiseMax((m_inv * (p.b - removed + k_g * f)).cwiseAbs());
+    }
+    for (const auto& [s, f] : InputPairs(inputs, forces)) {
+      const Eigen::Vector3d y =
+          forces.empty() ? p.Predict(s) : Eigen::Vector3d(p.Predict(s) + k_g * f);
       const Eigen::Vector3d drift = m_cal_inv * (y - removed) - s;
       const Eigen::Vector3d fw = ((y - removed) / s_drv).cwiseProduct(scale) - s;
       r.drift_si = r.drift_si.cwiseMax(drift.cwiseAbs());
@@ -295,6 +327,55 @@ std::string FormatArduPilot(const ThermalModel& model, const ExportOptions& o, E
   return out.str();
 }
 
+// The C header's g-sensitivity table and the function that takes K_g f off
+// a raw gyro output (empty without a g-sensitivity).
+std::string HeaderGSensitivity(const ThermalModel& model, const std::string& p,
+                               const std::string& P) {
+  if (!model.g_sensitivity) return "";
+  int width = 1;
+  for (const ParamPolynomial& g : *model.g_sensitivity) {
+    width = std::max(width, static_cast<int>(g.coeffs.size()));
+  }
+  std::ostringstream out;
+  out << "/* Gyroscope g-sensitivity K_g [gyro output units per m/s^2]: the raw gyro output\n"
+      << " * carries K_g f, f the specific force [m/s^2, platform frame]. [entry][power], entries\n"
+      << " * g_xx g_xy g_xz g_yx g_yy g_yz g_zx g_zy g_zz (row = gyro axis). */\n"
+      << "#define " << P << "_G_NUM_COEFFS " << width << "\n"
+      << "static const double " << p << "_g_sensitivity_coeffs[9][" << P << "_G_NUM_COEFFS] = {\n";
+  for (int i = 0; i < kNumGSensitivity; ++i) {
+    const auto& c = (*model.g_sensitivity)[i].coeffs;
+    out << "    {";
+    for (int k = 0; k < width; ++k) {
+      out << (k ? ", " : "")
+          << CDouble(k < static_cast<int>(c.size()) ? c[static_cast<size_t>(k)] : 0.0);
+    }
+    out << "}, /* " << GSensitivityNames()[i] << " */\n";
+  }
+  out << "};\n\n"
+      << "/* Raw gyro output `raw` with K_g(t) f taken off, into `out`: pass `out` to\n"
+      << " * " << p << "_correct(" << P
+      << "_GYRO, ...). f: the specific force of the same sample,\n"
+      << " * i.e. the output of " << p << "_correct(" << P << "_ACCEL, ...) [m/s^2]. temp_c is\n"
+      << " * clamped as in " << p << "_correct. */\n"
+      << "static inline void " << p
+      << "_remove_g_sensitivity(const double raw[3], const double f[3], double temp_c,\n"
+      << "                                             double out[3]) {\n"
+      << "  double t = temp_c, g[9], dt;\n"
+      << "  int i, k;\n"
+      << "  if (t < " << P << "_T_MIN_C) t = " << P << "_T_MIN_C;\n"
+      << "  if (t > " << P << "_T_MAX_C) t = " << P << "_T_MAX_C;\n"
+      << "  dt = t - " << P << "_T_REF_C;\n"
+      << "  for (i = 0; i < 9; ++i) {\n"
+      << "    g[i] = 0.0;\n"
+      << "    for (k = " << P << "_G_NUM_COEFFS - 1; k >= 0; --k) g[i] = g[i] * dt + " << p
+      << "_g_sensitivity_coeffs[i][k];\n"
+      << "  }\n"
+      << "  for (i = 0; i < 3; ++i) out[i] = raw[i] - (g[3 * i] * f[0] + g[3 * i + 1] * f[1] + "
+         "g[3 * i + 2] * f[2]);\n"
+      << "}\n\n";
+  return out.str();
+}
+
 std::string FormatHeader(const ThermalModel& model, const ExportOptions& o) {
   if (!IsCIdentifier(o.c_prefix)) {
     throw Error(ErrorKind::kUsage, "'" + o.c_prefix + "' is not a C identifier",
@@ -376,7 +457,7 @@ std::string FormatHeader(const ThermalModel& model, const ExportOptions& o) {
       << "  out[2] = -q[6] * u0 + q[8] * u1 + u2;\n"
       << "  return clamped;\n"
       << "}\n\n"
-      << "#endif /* " << P << "_THERMAL_MODEL_H_ */\n";
+      << HeaderGSensitivity(model, p, P) << "#endif /* " << P << "_THERMAL_MODEL_H_ */\n";
   return out.str();
 }
 
@@ -403,7 +484,21 @@ std::string FormatJsonExport(const ThermalModel& model) {
       for (size_t k = 0; k < c.size(); ++k) out << (k ? ", " : "") << FormatDouble(c[k]);
       out << "]" << (i + 1 < kNumParams ? "," : "") << "\n";
     }
-    out << " }" << (s == Sensor::kAccel ? "," : "") << "\n";
+    out << " }" << (s == Sensor::kAccel || model.g_sensitivity ? "," : "") << "\n";
+  }
+  if (model.g_sensitivity) {
+    out << " \"g_sensitivity_equation\": \"gyro: out = T(alpha) * (raw - b - K_g f) / k, K_g = "
+           "[[g_xx, g_xy, g_xz], [g_yx, g_yy, g_yz], [g_zx, g_zy, g_zz]] in gyro output units "
+           "per m/s^2, f the accel's out of the same sample [m/s^2]; each entry a polynomial "
+           "like the parameters\",\n"
+        << " \"g_sensitivity\": {\n";
+    for (int i = 0; i < kNumGSensitivity; ++i) {
+      const auto& c = (*model.g_sensitivity)[i].coeffs;
+      out << "  " << JsonString(GSensitivityNames()[i]) << ": [";
+      for (size_t k = 0; k < c.size(); ++k) out << (k ? ", " : "") << FormatDouble(c[k]);
+      out << "]" << (i + 1 < kNumGSensitivity ? "," : "") << "\n";
+    }
+    out << " }\n";
   }
   out << "}\n";
   return out.str();
@@ -542,6 +637,12 @@ std::string FormatExport(const ThermalModel& model, const ExportOptions& options
       }
     }
   };
+  if (model.g_sensitivity &&
+      (options.format == ExportFormat::kPx4 || options.format == ExportFormat::kArduPilot)) {
+    sum.warnings.push_back(
+        "the format cannot carry the gyroscope's g-sensitivity K_g: the gyro errors above "
+        "include it (each rate also at +-g on each axis)");
+  }
   switch (options.format) {
     case ExportFormat::kPx4: {
       sum.has_residual = true;

@@ -92,7 +92,9 @@ struct ExportOptions {
   std::string c_prefix = "chambercal";
 };
 
-// Max over the range and inputs of |export - full| per axis, SI units.
+// Max over the range and inputs of |export - full| per axis, SI units. With
+// a gyroscope g-sensitivity (which the firmware formats cannot carry) every
+// gyro input is also taken at +-g on each axis, so all three include K_g f.
 struct ExportResidual {
   Eigen::Vector3d offset_si = Eigen::Vector3d::Zero();
   Eigen::Vector3d drift_si = Eigen::Vector3d::Zero();

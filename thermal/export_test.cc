@@ -121,7 +121,12 @@ TEST(Export, Px4ReproducesTheOffsetCorrection) {
   }
   EXPECT_TRUE(summary.has_residual);
   // A cubic offset polynomial is carried exactly (float rounding only:
-  // 1e-7 relative of offsets of at most ~0.5 m/s^2 / ~0.1 rad/s).
+  // 1e-7 relative of offsets of at most ~0.5 m/s^2 / ~0.1 rad/s). The
+  // gyro's g-sensitivity, which the format cannot carry and the residual
+  // includes (GSensitivityExport), is left out for this.
+  ThermalModel without_kg = m;
+  without_kg.g_sensitivity.reset();
+  FormatExport(without_kg, o, &summary);
   EXPECT_LT(summary.residual[0].offset_si.maxCoeff(), 1e-6);
   EXPECT_LT(summary.residual[1].offset_si.maxCoeff(), 1e-6);
 }

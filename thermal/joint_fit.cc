@@ -441,6 +441,14 @@ class SensorRefinement {
       if (sensor_ == Sensor::kAccel && start_.lever_arm) {
         o->s += LeverArmJacobianOf(pose) * start_.lever_arm->r_m;
       }
+      // The gyroscope's g-sensitivity is held at the start model's
+      // (ThermalModel::g_sensitivity, regressed from the plateau fits): K_g
+      // is determined by the static poses alone, the same data either way.
+      if (sensor_ == Sensor::kGyro && start_.g_sensitivity) {
+        Eigen::Vector3d f = TrueInput(Sensor::kAccel, pose, g);
+        if (start_.lever_arm) f += LeverArmJacobianOf(pose) * start_.lever_arm->r_m;
+        o->y -= start_.GSensitivityAt(ps.temp_c) * f;
+      }
     } else {
       throw Error(ErrorKind::kInput,
                   PlateauName(p) + " has pose id " + std::to_string(ps.pose) +

@@ -20,6 +20,12 @@
 // scale per family and power chosen by marginal likelihood; or joint AIC
 // with Akaike-weighted averaging, or score-test growth).
 //
+// The gyroscope's g-sensitivity K_g (when the model has one) is held at the
+// two-stage regression's value, not refined: K_g f is taken off each gyro
+// pose mean. The static poses alone determine K_g, and its two-stage
+// regression is already the GLS fit of those poses' plateau estimates;
+// refining it would add 9 polynomials to the problem for little gain.
+//
 // Reference-free mode (no known orientation): the accelerometer's true input
 // of pose i is g * u_i with u_i an unknown unit vector, carried as 2 nuisance
 // parameters per pose in a local tangent-plane parametrisation

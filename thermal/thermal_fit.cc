@@ -12,6 +12,7 @@
 
 #include "core/error.h"
 #include "core/statistics.h"
+#include "thermal/g_sensitivity_model.h"
 #include "thermal/order_selection.h"
 
 namespace chambercal {
@@ -246,6 +247,9 @@ std::string ThermalSummary::BriefReport() const {
                     lever_arm->dof);
       s << buf;
     }
+  }
+  if (g_sensitivity_plateaus > 0) {
+    s << "; gyro g-sensitivity from " << g_sensitivity_plateaus << " plateaus";
   }
   if (hysteresis_params >= 0) {
     s << "; hysteresis (" << heating_plateaus << " heating / " << cooling_plateaus
@@ -501,6 +505,15 @@ ThermalModel FitThermalModel(const ThermalOptions& options, const FitArtifact& f
   AddHysteresis(options, b, &model, &sum);
   model.lever_arm = CombineLeverArms(*model_plateaus);
   sum.lever_arm = model.lever_arm;
+  if (const auto g = RegressGSensitivity(regress_options, *model_plateaus)) {
+    model.g_sensitivity = g->polys;
+    sum.g_sensitivity_plateaus = g->plateaus;
+    if (g->plateaus < sum.plateaus_used) {
+      sum.warnings.push_back(
+          "the gyroscope g-sensitivity is regressed on the " + std::to_string(g->plateaus) +
+          " of " + std::to_string(sum.plateaus_used) + " plateaus whose fits estimated it");
+    }
+  }
   if (model.lever_arm && model.lever_arm->dof > 0 &&
       ChiSquareUpperTail(model.lever_arm->chi2, model.lever_arm->dof) < 1e-6) {
     sum.warnings.push_back("the plateaus' lever-arm estimates disagree (chi2 " +

@@ -117,6 +117,9 @@ struct ThermalSummary {
   // The sweep's lever arm (ThermalModel::lever_arm), when plateau fits
   // estimated one.
   std::optional<SweepLeverArm> lever_arm;
+  // Plateau fits whose g-sensitivity ThermalModel::g_sensitivity regresses
+  // (0: none estimated it).
+  int g_sensitivity_plateaus = 0;
   std::vector<std::string> warnings;
   std::string BriefReport() const;
   // BriefReport plus a table of orders and leave-one-out errors per
