@@ -15,12 +15,19 @@
 //               [--joint on|off] [--si] [--plateaus A,B,...] [--check]
 //               [--static-max-rate-dps X] [--variance-floor V]
 //               [--lever-arm-m X,Y,Z] [--fit-lever-arm auto|estimate|exclude|ignore]
+//               [--g-sensitivity-dps-per-g X] [--no-fit-g-sensitivity]
 //
 // --lever-arm-m puts the simulated IMU at r [m] from the rate table's axis;
 // --fit-lever-arm is the fit's --lever-arm. The tables then also give the
 // RMS error over the Cramer-Rao bound's sigma per parameter and the lever
 // arm's RMS(error / reported sigma) per component. The bound uses the
 // pooled noise of each plateau's poses (the simulated unit's own noise).
+//
+// --g-sensitivity-dps-per-g gives the simulated gyroscope a diagonal
+// g-sensitivity of X (deg/s)/g (input-referred, as `simulate`);
+// --no-fit-g-sensitivity is the fit's --no-g-sensitivity. The gyro table
+// then also gives K_g's RMS(error / reported sigma) per entry, against the
+// output-referred truth K inv(T) K_g,in.
 //
 // --check exits 1 when any parameter's reported / empirical is outside
 // [0.8, 1.25] (the +-20 % of an honest sigma). With N trials of P plateaus,
@@ -36,6 +43,7 @@
 #include <string>
 #include <vector>
 
+#include "core/gravity.h"
 #include "core/profile.h"
 #include "datasets/random.h"
 #include "datasets/simulator.h"
@@ -61,6 +69,8 @@ struct Args {
   double variance_floor = -1;
   Eigen::Vector3d lever_arm_m = Eigen::Vector3d::Zero();
   StaticFitOptions::LeverArm fit_lever_arm = StaticFitOptions::LeverArm::kAuto;
+  double g_sensitivity_dps_per_g = 0;
+  bool fit_g_sensitivity = true;
 };
 
 // Per-parameter sums over trials and plateaus.
@@ -71,12 +81,17 @@ struct Sums {
   // Lever arm (accelerometer fits that estimated it): sum of (error / sigma)^2.
   Eigen::Vector3d lever_z2 = Eigen::Vector3d::Zero();
   int lever_fits = 0;
+  // K_g (gyroscope fits that estimated it): sum of (error / sigma)^2.
+  Eigen::Matrix<double, kNumGSensitivity, 1> g_z2 =
+      Eigen::Matrix<double, kNumGSensitivity, 1>::Zero();
+  int g_fits = 0;
   long long residuals = 0, outliers = 0;
   int fits = 0, inconsistent = 0;  // the consistency gate
 };
 
+// `k_g`: the true g-sensitivity in output units (gyroscope).
 void Accumulate(const SensorFit& fit, const SensorParams& want, const Eigen::Vector3d& lever_m,
-                Sums* s) {
+                const Eigen::Matrix3d& k_g, Sums* s) {
   const ParamVector err = fit.params - want.ToVector();
   for (int i = 0; i < kNumParams; ++i) {
     const double var = fit.covariance(i, i);
@@ -91,6 +106,13 @@ void Accumulate(const SensorFit& fit, const SensorParams& want, const Eigen::Vec
     const Eigen::Vector3d e = fit.lever_arm.r_m - lever_m;
     s->lever_z2 += e.cwiseAbs2().cwiseQuotient(fit.lever_arm.covariance.diagonal());
     ++s->lever_fits;
+  }
+  if (fit.g_sensitivity.use == GSensitivityUse::kEstimated) {
+    for (int i = 0; i < kNumGSensitivity; ++i) {
+      const double e = fit.g_sensitivity.k_g(i / 3, i % 3) - k_g(i / 3, i % 3);
+      s->g_z2[i] += e * e / fit.g_sensitivity.covariance(i, i);
+    }
+    ++s->g_fits;
   }
   ++s->fits;
   s->inconsistent += fit.status == kStatusInconsistent ? 1 : 0;
@@ -122,8 +144,9 @@ void RunTrial(const Args& a, const SimulateOptions& base, const FitStageOptions&
       const Eigen::Matrix3d gauge = AccelGaugeFromPlatform(want[0]);
       for (auto& w : want) w = InFrame(w, gauge);
     }
+    const Eigen::Matrix3d k_g = want[1].M() * so.g_sensitivity;  // output-referred
     for (int si = 0; si < 2; ++si) {
-      Accumulate(fit.plateaus[p].sensor[si], want[si], a.lever_arm_m, &(*sums)[si]);
+      Accumulate(fit.plateaus[p].sensor[si], want[si], a.lever_arm_m, k_g, &(*sums)[si]);
     }
   }
 }
@@ -133,16 +156,23 @@ double PrintSensor(Sensor s, const Sums& st, double outlier_threshold) {
   std::printf("\n#### %s\n\n", SensorName(s));
   std::printf(
       "| parameter | fits | RMS(error / reported sigma) | reported / empirical | RMS error / "
-      "CRB sigma |\n");
-  std::printf("|---|---|---|---|---|\n");
+      "CRB sigma | RMS reported sigma |\n");
+  std::printf("|---|---|---|---|---|---|\n");
   double worst = 0;
   for (int i = 0; i < kNumParams; ++i) {
     if (st.n[i] == 0) continue;
     const double rms_z = std::sqrt(st.z2[i] / st.n[i]);
     const double ratio = std::sqrt(st.var[i] / st.err2[i]);
     worst = std::max(worst, std::abs(std::log(ratio)));
-    std::printf("| %s | %.0f | %.3f | %.3f | %.3f |\n", ParamNames()[i], st.n[i], rms_z, ratio,
-                std::sqrt(st.err2[i] / st.crb[i]));
+    std::printf("| %s | %.0f | %.3f | %.3f | %.3f | %.4g |\n", ParamNames()[i], st.n[i], rms_z,
+                ratio, std::sqrt(st.err2[i] / st.crb[i]), std::sqrt(st.var[i] / st.n[i]));
+  }
+  if (st.g_fits > 0) {
+    std::printf("\ng-sensitivity: %d fits estimated it; RMS(error / reported sigma)", st.g_fits);
+    for (int i = 0; i < kNumGSensitivity; ++i) {
+      std::printf(" %s %.3f", GSensitivityNames()[i], std::sqrt(st.g_z2[i] / st.g_fits));
+    }
+    std::printf("\n");
   }
   if (st.lever_fits > 0) {
     const Eigen::Vector3d z = (st.lever_z2 / st.lever_fits).cwiseSqrt();
@@ -198,6 +228,10 @@ bool ParseArgs(int argc, char** argv, Args* a) {
                          : v == "exclude" ? L::kExclude
                          : v == "estimate" ? L::kEstimate
                                            : L::kAuto;
+    } else if (arg == "--g-sensitivity-dps-per-g" && has_value) {
+      a->g_sensitivity_dps_per_g = std::atof(argv[++i]);
+    } else if (arg == "--no-fit-g-sensitivity") {
+      a->fit_g_sensitivity = false;
     } else if (arg == "--check") {
       a->check = true;
     } else {
@@ -218,7 +252,8 @@ int main(int argc, char** argv) {
                  "usage: sweep_study [--trials N] [--seed S] [--mode known|reference-free] "
                  "[--joint on|off] [--si] [--plateaus A,B,...] [--check] "
                  "[--static-max-rate-dps X] [--variance-floor V] [--lever-arm-m X,Y,Z] "
-                 "[--fit-lever-arm auto|estimate|exclude|ignore]\n");
+                 "[--fit-lever-arm auto|estimate|exclude|ignore] "
+                 "[--g-sensitivity-dps-per-g X] [--no-fit-g-sensitivity]\n");
     return 2;
   }
   SimulateOptions so;
@@ -227,6 +262,9 @@ int main(int argc, char** argv) {
   so.pose_column = !a.reference_free;
   so.chamber.setpoints_c = a.plateaus;
   so.lever_arm_m = a.lever_arm_m;
+  constexpr double kRadPerSPerDegPerSPerG = 3.14159265358979323846 / 180 / kStandardGravity;
+  so.g_sensitivity =
+      Eigen::Matrix3d::Identity() * (a.g_sensitivity_dps_per_g * kRadPerSPerDegPerSPerG);
   so.truth = UnitTruth(so);
 
   FitStageOptions fo;
@@ -235,6 +273,7 @@ int main(int argc, char** argv) {
   fo.split = FitStageOptions::Split::kAll;
   fo.reference_free.joint = a.joint;
   fo.estimator.lever_arm = a.fit_lever_arm;
+  if (!a.fit_g_sensitivity) fo.estimator.g_sensitivity = StaticFitOptions::GSensitivity::kOff;
   const SensorProfile profile = LoadProfile("adxl345_itg3200", DefaultProfilesDir());
   const std::array<double, 2> unit_per_si =
       a.si ? std::array<double, 2>{1.0, 1.0} : std::array<double, 2>{0.0, 0.0};
