@@ -383,6 +383,24 @@ void NonlinearityCheck(std::vector<Check>* out, const std::string& sensor, doubl
   out->push_back(c);
 }
 
+// The gyroscope's g-sensitivity at T_ref (no row without one). No sensor
+// profile states a limit for it, so the row is informational (n/a).
+void GSensitivityCheck(std::vector<Check>* out, const std::string& sensor,
+                       const SensorQuantities& q) {
+  if (!Set(q.g_sensitivity_max.value)) return;
+  Check c;
+  c.sensor = sensor;
+  c.name = "g-sensitivity at T_ref (largest |K_g| entry, input-referred)";
+  c.limit = "none (the profile states none)";
+  c.measured = Fmt(q.g_sensitivity_max.value) + " ± " +
+               FormatCompact(q.g_sensitivity_max.sigma, 2) + " (°/s)/g";
+  c.detail = "entry " + q.g_sensitivity_entry +
+             "; estimated with the gyroscope, compensated by "
+             "apply, the C header and the JSON export (not by PX4 / ArduPilot)";
+  c.status = CheckStatus::kNotEvaluated;
+  out->push_back(c);
+}
+
 }  // namespace
 
 std::vector<Check> EvaluateLimits(const Limits& limits, const UnitQuantities& q) {
@@ -478,6 +496,7 @@ std::vector<Check> EvaluateLimits(const Limits& limits, const UnitQuantities& q)
     ScalarCheck(&out, sn, "bias instability", sl.bias_instability_max, sq.instability_worst,
                 sq.instability_unit, sq.noise.empty() ? "" : "worst axis and plateau");
     NonlinearityCheck(&out, sn, sl.nonlinearity_max_pct, sq.plateaus);
+    GSensitivityCheck(&out, sn, sq);
   }
   return out;
 }

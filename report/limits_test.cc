@@ -218,6 +218,37 @@ TEST(EvaluateLimits, NonlinearityFailsOnlyWhenSignificantAndAboveTheLimit) {
   EXPECT_NE(fail.measured.find("-0.7"), std::string::npos) << fail.measured;
 }
 
+// The g-sensitivity row: absent without K_g in the model; with it, the
+// largest entry at T_ref referred to the input in (deg/s)/g, informational
+// (no profile states a limit), so the unit still passes.
+TEST(EvaluateLimits, GSensitivityRowIsInformational) {
+  auto u = testing::MakeSyntheticUnit();
+  static constexpr char kName[] = "g-sensitivity";
+  {
+    const UnitQuantities q = ComputeQuantities(u.model, &u.fit, &u.plateaus);
+    EXPECT_EQ(Find(EvaluateLimits(DefaultLimitsForClass("consumer"), q), "gyro", kName), nullptr);
+  }
+  const double to_si = 3.14159265358979323846 / 180 / kStandardGravity;
+  const Eigen::Matrix3d k_in = Eigen::Vector3d(0.1, -0.1, 0.12).asDiagonal() * to_si;
+  const Eigen::Matrix3d k_out = u.model.Evaluate(Sensor::kGyro, u.model.t_ref_c).M() * k_in;
+  std::array<ParamPolynomial, kNumGSensitivity> g;
+  for (int i = 0; i < kNumGSensitivity; ++i) {
+    g[i].coeffs = {k_out(i / 3, i % 3)};
+    g[i].covariance = Eigen::MatrixXd::Constant(1, 1, 1e-6);
+  }
+  u.model.g_sensitivity = g;
+  const UnitQuantities q = ComputeQuantities(u.model, &u.fit, &u.plateaus);
+  EXPECT_NEAR(q.sensor[1].g_sensitivity_max.value, 0.12, 1e-9);
+  EXPECT_EQ(q.sensor[1].g_sensitivity_entry, "g_zz");
+  const auto checks = EvaluateLimits(DefaultLimitsForClass("consumer"), q);
+  const Check* c = Find(checks, "gyro", kName);
+  ASSERT_NE(c, nullptr);
+  EXPECT_EQ(c->status, CheckStatus::kNotEvaluated);
+  EXPECT_NE(c->measured.find("0.12 ±"), std::string::npos) << c->measured;
+  EXPECT_NE(c->detail.find("g_zz"), std::string::npos) << c->detail;
+  EXPECT_TRUE(Passed(checks));
+}
+
 TEST(EvaluateLimits, MissingQuantitiesAreNotEvaluatedAndDoNotFail) {
   testing::SyntheticOptions o;
   o.with_noise = false;

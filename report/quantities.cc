@@ -109,6 +109,21 @@ double OutputToAllanUnit(Sensor s, double v, double k) {
   return s == Sensor::kAccel ? si / kStandardGravity * 1e6 : si * kRadToDeg * 3600;
 }
 
+// SensorQuantities::g_sensitivity_max of the gyroscope.
+void SetGSensitivity(const ThermalModel& model, SensorQuantities* q) {
+  if (!model.g_sensitivity) return;
+  const SensorParams gyro = model.Evaluate(Sensor::kGyro, model.t_ref_c);
+  GSensitivityMatrix cov = GSensitivityMatrix::Zero();
+  for (int i = 0; i < kNumGSensitivity; ++i) {
+    cov(i, i) = std::pow(CoeffSigma((*model.g_sensitivity)[i], 0), 2);
+  }
+  const Eigen::Matrix3d g = GSensitivityDpsPerG(model.GSensitivityAt(model.t_ref_c), gyro);
+  const GSensitivityMatrix g_cov = GSensitivityCovDpsPerG(cov, gyro);
+  const int worst = LargestGSensitivityEntry(g);
+  q->g_sensitivity_max = {g(worst / 3, worst % 3), std::sqrt(g_cov(worst, worst))};
+  q->g_sensitivity_entry = GSensitivityNames()[worst];
+}
+
 }  // namespace
 
 double SiToDisplay(Sensor sensor, double v_si) {
@@ -145,6 +160,7 @@ UnitQuantities ComputeQuantities(const ThermalModel& model, const FitArtifact* f
     q.reference_input = s == Sensor::kAccel ? kStandardGravity : rate_dps;
     const auto& poly = model.params[si];
     for (int i = 0; i < kNumParams; ++i) q.order[i] = poly[i].order;
+    if (s == Sensor::kGyro) SetGSensitivity(model, &q);
 
     // ---- model at T_ref and slopes
     for (int a = 0; a < 3; ++a) {

@@ -123,6 +123,12 @@ struct SensorQuantities {
   std::array<double, kNumParams> loo_rms{};
 
   double reference_input = 0;  // 1 g in m/s² (accel) or the reference rate [°/s] (gyro)
+  // Gyroscope with a g-sensitivity model (ThermalModel::g_sensitivity): the
+  // largest |entry| of K_g at T_ref referred to the input [(°/s)/g], signed,
+  // with 1σ from the entries' c0 variances, and its name (g_xx ...); NaN
+  // without one.
+  ValueSigma g_sensitivity_max;
+  std::string g_sensitivity_entry;
 
   std::vector<PlateauQuantities> plateaus;  // in FitArtifact order (empty without a fit)
   int plateaus_converged = 0;
