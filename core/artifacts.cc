@@ -1,5 +1,6 @@
 #include "core/artifacts.h"
 
+#include <Eigen/LU>
 #include <algorithm>
 #include <cmath>
 #include <cstdint>

@@ -363,6 +363,7 @@ TEST(JointFit, ModelsDriftWithinAPlateau) {
   for (int seed = 0; seed < seeds; ++seed) {
     Case c = MakeCase(300 + seed, 10, 200, 3.0);
     FitStageOptions paper;
+    paper.split = FitStageOptions::Split::kEvenOdd;  // as testing::FitSweep
     paper.estimator.g_sensitivity = StaticFitOptions::GSensitivity::kOff;
     c.fit = FitPlateaus(paper, c.sweep.plateaus, nullptr);
     c.two_stage = FitThermalModel(ThermalOptions{}, c.fit, nullptr);
