@@ -137,6 +137,11 @@ class PythonModuleTest(unittest.TestCase):
                 if lever["use"] == "estimated":
                     np.testing.assert_array_equal(fit["lever_arm"]["r_m"], np.array(lever["r_m"]))
                 self.assertEqual(fit["nonlinearity"] is None, "nonlinearity" not in jfit)
+                self.assertEqual(fit["g_sensitivity"] is None, "g_sensitivity" not in jfit)
+                if fit["g_sensitivity"] is not None:
+                    names = ("g_xx", "g_xy", "g_xz", "g_yx", "g_yy", "g_yz", "g_zx", "g_zy", "g_zz")
+                    k_g = np.array([jfit["g_sensitivity"][n] for n in names]).reshape(3, 3)
+                    np.testing.assert_array_equal(fit["g_sensitivity"]["k_g"], k_g)
 
     def test_model_equals_the_json(self):
         got = chambercal.read_model(self.path("model.json"))
@@ -146,6 +151,11 @@ class PythonModuleTest(unittest.TestCase):
         self.assertEqual(got["lever_arm"] is None, "lever_arm" not in j)
         if got["lever_arm"] is not None:
             np.testing.assert_array_equal(got["lever_arm"]["r_m"], np.array(j["lever_arm"]["r_m"]))
+        self.assertEqual(got["g_sensitivity"] is None, "g_sensitivity" not in j)
+        if got["g_sensitivity"] is not None:
+            for name, poly in j["g_sensitivity"].items():
+                np.testing.assert_array_equal(got["g_sensitivity"][name]["coeffs"],
+                                              np.array(poly["coeffs"]))
         self.assertEqual([got["t_min_c"], got["t_max_c"]], j["valid_temp_c"])
         for sensor in ("accel", "gyro"):
             for name in chambercal.PARAM_NAMES:

@@ -22,9 +22,12 @@
 //
 // The gyroscope's g-sensitivity K_g (when the model has one) is held at the
 // two-stage regression's value, not refined: K_g f is taken off each gyro
-// pose mean. The static poses alone determine K_g, and its two-stage
-// regression is already the GLS fit of those poses' plateau estimates;
-// refining it would add 9 polynomials to the problem for little gain.
+// pose mean. The static poses alone determine K_g, and the two-stage
+// regression of their plateau estimates keeps the joint problem's layout
+// (refining K_g would add 9 polynomials to it). The price: a bias that
+// drifts through a tumble reads partly as K_g in the plateau fits, and the
+// held K_g then biases the joint gyroscope model
+// (JointFit.ModelsDriftWithinAPlateau fits such sweeps without K_g).
 //
 // Reference-free mode (no known orientation): the accelerometer's true input
 // of pose i is g * u_i with u_i an unknown unit vector, carried as 2 nuisance
