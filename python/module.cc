@@ -73,13 +73,31 @@ class Model {
 
   const ThermalModel& model() const { return comp_.model(); }
 
-  // Compensator::Apply of every row: (N, 3), SI units, platform frame.
-  py::array_t<double> Apply(const InArray& raw, const InArray& temp_c,
-                            const std::string& sensor) const {
+  // Compensator::Apply of every row: (N, 3), SI units, platform frame; the
+  // gyroscope of a model with a g-sensitivity by Compensator::ApplyGyro,
+  // which needs the rows' specific force (N, 3) [m/s^2].
+  py::array_t<double> Apply(const InArray& raw, const InArray& temp_c, const std::string& sensor,
+                            const py::object& specific_force) const {
     const Sensor s = ToSensor(sensor);
+    if (s == Sensor::kAccel || !model().g_sensitivity) {
+      return MapRows(raw, temp_c, {3}, [&](const Eigen::Vector3d& r, double t, double* o) {
+        Eigen::Map<Eigen::Vector3d> row(o);
+        row = comp_.Apply(s, r, t);
+      });
+    }
+    const py::ssize_t n = SampleCount(raw, temp_c);
+    const InArray f = specific_force.is_none() ? InArray() : InArray::ensure(specific_force);
+    if (!f || f.ndim() != 2 || f.shape(1) != 3 || f.shape(0) != n) {
+      throw py::value_error(
+          "the model has a gyroscope g-sensitivity: pass specific_force, an (N, 3) array with "
+          "the accelerometer's apply() output of the same samples [m/s^2]");
+    }
+    const double* fd = f.data();
+    py::ssize_t i = 0;  // MapRows visits the rows in order
     return MapRows(raw, temp_c, {3}, [&](const Eigen::Vector3d& r, double t, double* o) {
       Eigen::Map<Eigen::Vector3d> row(o);
-      row = comp_.Apply(s, r, t);
+      row = comp_.ApplyGyro(r, Eigen::Vector3d(fd[3 * i], fd[3 * i + 1], fd[3 * i + 2]), t);
+      ++i;
     });
   }
 
@@ -194,10 +212,13 @@ PYBIND11_MODULE(chambercal, m) {
           "to_dict", [](const Model& x) { return python::ModelDict(x.model()); },
           "the model as read_model returns it")
       .def("apply", &Model::Apply, py::arg("raw"), py::arg("temp_c"), py::arg("sensor"),
+           py::arg("specific_force") = py::none(),
            "Calibrated values (N, 3) in the platform frame, SI units (m/s^2 or rad/s), of raw\n"
            "outputs raw (N, 3, the log's units) at sensor temperatures temp_c (N,) [degC];\n"
            "sensor 'accel' or 'gyro'. Temperatures outside [t_min_c, t_max_c] are clamped to\n"
-           "it (see clamped()), as in `chambercal apply`.")
+           "it (see clamped()), as in `chambercal apply`. For the gyroscope of a model with a\n"
+           "g-sensitivity, specific_force (N, 3) [m/s^2] is required: the accelerometer's\n"
+           "apply() output of the same samples, whose K_g f is taken off the gyro.")
       .def("apply_covariance", &Model::ApplyCovariance, py::arg("raw"), py::arg("temp_c"),
            py::arg("sensor"),
            "Covariance (N, 3, 3) [SI units^2] of apply()'s result that the model's coefficient\n"

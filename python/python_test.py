@@ -76,9 +76,11 @@ class PythonModuleTest(unittest.TestCase):
 
     def test_apply_equals_the_command_line(self):
         temp = self.log["temp_c"]
+        accel = self.model.apply(self.raw("accel")[0], temp, "accel")
         for sensor in ("accel", "gyro"):
             raw, cols = self.raw(sensor)
-            got = self.model.apply(raw, temp, sensor)
+            # The gyro's g-sensitivity sees the compensated accelerometer.
+            got = self.model.apply(raw, temp, sensor, accel if sensor == "gyro" else None)
             expected = np.column_stack([self.compensated[c] for c in cols])
             self.assertEqual(got.shape, (len(temp), 3))
             mismatches = int(np.count_nonzero(got != expected))
@@ -96,7 +98,12 @@ class PythonModuleTest(unittest.TestCase):
             self.model.apply(raw, self.log["temp_c"][:-1], "accel")
         with self.assertRaises(ValueError):
             self.model.apply(raw, self.log["temp_c"], "magnetometer")
-        self.assertEqual(self.model.apply(np.zeros((0, 3)), np.zeros(0), "gyro").shape, (0, 3))
+        self.assertEqual(
+            self.model.apply(np.zeros((0, 3)), np.zeros(0), "gyro", np.zeros((0, 3))).shape, (0, 3))
+        # The fixture's model has a g-sensitivity: the gyro needs the specific force.
+        self.assertIsNotNone(self.model.to_dict()["g_sensitivity"])
+        with self.assertRaises(ValueError):
+            self.model.apply(raw[:2], self.log["temp_c"][:2], "gyro")
         self.assertEqual(self.model.apply_covariance(raw[:2], self.log["temp_c"][:2], "gyro").shape,
                          (2, 3, 3))
         # Integer counts are converted, not refused.
