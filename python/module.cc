@@ -73,24 +73,24 @@ class Model {
 
   const ThermalModel& model() const { return comp_.model(); }
 
-  // Compensator::Apply of every row: (N, 3), SI units, platform frame; the
-  // gyroscope of a model with a g-sensitivity by Compensator::ApplyGyro,
-  // which needs the rows' specific force (N, 3) [m/s^2].
+  // Compensator::Apply of every row: (N, 3), SI units, platform frame; with
+  // the rows' specific force (N, 3) [m/s^2], the gyroscope by
+  // Compensator::ApplyGyro (the model's g-sensitivity taken off).
   py::array_t<double> Apply(const InArray& raw, const InArray& temp_c, const std::string& sensor,
                             const py::object& specific_force) const {
     const Sensor s = ToSensor(sensor);
-    if (s == Sensor::kAccel || !model().g_sensitivity) {
+    if (s == Sensor::kAccel || specific_force.is_none()) {
       return MapRows(raw, temp_c, {3}, [&](const Eigen::Vector3d& r, double t, double* o) {
         Eigen::Map<Eigen::Vector3d> row(o);
         row = comp_.Apply(s, r, t);
       });
     }
     const py::ssize_t n = SampleCount(raw, temp_c);
-    const InArray f = specific_force.is_none() ? InArray() : InArray::ensure(specific_force);
+    const InArray f = InArray::ensure(specific_force);
     if (!f || f.ndim() != 2 || f.shape(1) != 3 || f.shape(0) != n) {
       throw py::value_error(
-          "the model has a gyroscope g-sensitivity: pass specific_force, an (N, 3) array with "
-          "the accelerometer's apply() output of the same samples [m/s^2]");
+          "specific_force must be an (N, 3) array, the accelerometer's apply() output of the "
+          "same samples [m/s^2], one row per row of raw");
     }
     const double* fd = f.data();
     py::ssize_t i = 0;  // MapRows visits the rows in order
@@ -216,9 +216,10 @@ PYBIND11_MODULE(chambercal, m) {
            "Calibrated values (N, 3) in the platform frame, SI units (m/s^2 or rad/s), of raw\n"
            "outputs raw (N, 3, the log's units) at sensor temperatures temp_c (N,) [degC];\n"
            "sensor 'accel' or 'gyro'. Temperatures outside [t_min_c, t_max_c] are clamped to\n"
-           "it (see clamped()), as in `chambercal apply`. For the gyroscope of a model with a\n"
-           "g-sensitivity, specific_force (N, 3) [m/s^2] is required: the accelerometer's\n"
-           "apply() output of the same samples, whose K_g f is taken off the gyro.")
+           "it (see clamped()). For the gyroscope, specific_force (N, 3) [m/s^2], the\n"
+           "accelerometer's apply() output of the same samples, takes the model's\n"
+           "g-sensitivity K_g f off the gyro as `chambercal apply` does; without it the\n"
+           "gyroscope gets the 12-parameter correction (Compensator::Apply).")
       .def("apply_covariance", &Model::ApplyCovariance, py::arg("raw"), py::arg("temp_c"),
            py::arg("sensor"),
            "Covariance (N, 3, 3) [SI units^2] of apply()'s result that the model's coefficient\n"

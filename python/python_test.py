@@ -100,10 +100,14 @@ class PythonModuleTest(unittest.TestCase):
             self.model.apply(raw, self.log["temp_c"], "magnetometer")
         self.assertEqual(
             self.model.apply(np.zeros((0, 3)), np.zeros(0), "gyro", np.zeros((0, 3))).shape, (0, 3))
-        # The fixture's model has a g-sensitivity: the gyro needs the specific force.
-        self.assertIsNotNone(self.model.to_dict()["g_sensitivity"])
         with self.assertRaises(ValueError):
-            self.model.apply(raw[:2], self.log["temp_c"][:2], "gyro")
+            self.model.apply(raw[:2], self.log["temp_c"][:2], "gyro", np.zeros((1, 3)))
+        # The fixture's model has a g-sensitivity, which specific_force applies.
+        self.assertIsNotNone(self.model.to_dict()["g_sensitivity"])
+        f = np.array([[0.0, 0.0, 9.8], [9.8, 0.0, 0.0]])
+        t2 = self.log["temp_c"][:2]
+        self.assertTrue(np.any(self.model.apply(raw[:2], t2, "gyro", f) !=
+                               self.model.apply(raw[:2], t2, "gyro")))
         self.assertEqual(self.model.apply_covariance(raw[:2], self.log["temp_c"][:2], "gyro").shape,
                          (2, 3, 3))
         # Integer counts are converted, not refused.
