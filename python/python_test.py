@@ -76,9 +76,11 @@ class PythonModuleTest(unittest.TestCase):
 
     def test_apply_equals_the_command_line(self):
         temp = self.log["temp_c"]
+        accel = self.model.apply(self.raw("accel")[0], temp, "accel")
         for sensor in ("accel", "gyro"):
             raw, cols = self.raw(sensor)
-            got = self.model.apply(raw, temp, sensor)
+            # The gyro's g-sensitivity sees the compensated accelerometer.
+            got = self.model.apply(raw, temp, sensor, accel if sensor == "gyro" else None)
             expected = np.column_stack([self.compensated[c] for c in cols])
             self.assertEqual(got.shape, (len(temp), 3))
             mismatches = int(np.count_nonzero(got != expected))
@@ -96,7 +98,16 @@ class PythonModuleTest(unittest.TestCase):
             self.model.apply(raw, self.log["temp_c"][:-1], "accel")
         with self.assertRaises(ValueError):
             self.model.apply(raw, self.log["temp_c"], "magnetometer")
-        self.assertEqual(self.model.apply(np.zeros((0, 3)), np.zeros(0), "gyro").shape, (0, 3))
+        self.assertEqual(
+            self.model.apply(np.zeros((0, 3)), np.zeros(0), "gyro", np.zeros((0, 3))).shape, (0, 3))
+        with self.assertRaises(ValueError):
+            self.model.apply(raw[:2], self.log["temp_c"][:2], "gyro", np.zeros((1, 3)))
+        # The fixture's model has a g-sensitivity, which specific_force applies.
+        self.assertIsNotNone(self.model.to_dict()["g_sensitivity"])
+        f = np.array([[0.0, 0.0, 9.8], [9.8, 0.0, 0.0]])
+        t2 = self.log["temp_c"][:2]
+        self.assertTrue(np.any(self.model.apply(raw[:2], t2, "gyro", f) !=
+                               self.model.apply(raw[:2], t2, "gyro")))
         self.assertEqual(self.model.apply_covariance(raw[:2], self.log["temp_c"][:2], "gyro").shape,
                          (2, 3, 3))
         # Integer counts are converted, not refused.
@@ -137,6 +148,11 @@ class PythonModuleTest(unittest.TestCase):
                 if lever["use"] == "estimated":
                     np.testing.assert_array_equal(fit["lever_arm"]["r_m"], np.array(lever["r_m"]))
                 self.assertEqual(fit["nonlinearity"] is None, "nonlinearity" not in jfit)
+                self.assertEqual(fit["g_sensitivity"] is None, "g_sensitivity" not in jfit)
+                if fit["g_sensitivity"] is not None:
+                    names = ("g_xx", "g_xy", "g_xz", "g_yx", "g_yy", "g_yz", "g_zx", "g_zy", "g_zz")
+                    k_g = np.array([jfit["g_sensitivity"][n] for n in names]).reshape(3, 3)
+                    np.testing.assert_array_equal(fit["g_sensitivity"]["k_g"], k_g)
 
     def test_model_equals_the_json(self):
         got = chambercal.read_model(self.path("model.json"))
@@ -147,6 +163,11 @@ class PythonModuleTest(unittest.TestCase):
         if got["lever_arm"] is not None:
             np.testing.assert_array_equal(got["lever_arm"]["r_m"], np.array(j["lever_arm"]["r_m"]))
         self.assertEqual(got["scope"], j.get("scope"))
+        self.assertEqual(got["g_sensitivity"] is None, "g_sensitivity" not in j)
+        if got["g_sensitivity"] is not None:
+            for name, poly in j["g_sensitivity"].items():
+                np.testing.assert_array_equal(got["g_sensitivity"][name]["coeffs"],
+                                              np.array(poly["coeffs"]))
         self.assertEqual([got["t_min_c"], got["t_max_c"]], j["valid_temp_c"])
         for sensor in ("accel", "gyro"):
             for name in chambercal.PARAM_NAMES:
