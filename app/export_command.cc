@@ -51,6 +51,7 @@ void UseDeviceIds(const PlateausArtifact& plateaus, const ThermalModel& model,
 }
 
 void Run(const ExportArgs& a) {
+  RequireDeterminedSensors(ReadModel(a.model), a.model, "export");
   if (a.format == "kalibr") return RunKalibr(a);
   ExportOptions o = a.options;
   if (!ParseExportFormat(a.format, &o.format)) {
@@ -74,7 +75,7 @@ void AddExportCommand(CLI::App& app) {
       "Write the temperature model for firmware: PX4 (TC_A*/TC_G* parameter file), ArduPilot\n"
       "  (INS_TCAL* parameters), a C header with the full model, or JSON. For PX4 and ArduPilot\n"
       "  the error the format leaves (cubic offsets only, no scale/misalignment drift) is\n"
-      "  printed in mg and deg/s.");
+      "  printed in mg and deg/s. A model with a sensor not determined is refused (exit 3).");
   cmd->add_option("model", args->model, "model.json written by `chambercal thermal`")->required();
   cmd->add_option("-o,--output", args->output, "file to write")->required();
   cmd->add_option("--format", args->format, "px4, ardupilot, header, json or kalibr (imu.yaml)")

@@ -82,6 +82,7 @@ void AddReportCommand(CLI::App& app) {
     const PlateausArtifact plateaus = ReadPlateaus(args->plateaus);
     const FitArtifact fit = ReadFit(args->fit);
     const ThermalModel model = ReadModel(args->model);
+    RequireDeterminedSensors(model, args->model, "the datasheet");
     if (!args->db.empty()) options.aging = AgingOf(args->db, plateaus.unit_id);
     const report::ReportSummary summary =
         report::WriteReport(options, plateaus, fit, model, args->out);

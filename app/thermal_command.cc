@@ -28,7 +28,27 @@ struct ThermalArgs {
   std::string joint_selection = "eb";
   double gravity_mps2 = 0;
   bool accept_inconsistent = false;
+  bool strict = false;
 };
+
+// --strict: a sensor not determined fails the stage (exit 5, no output);
+// --joint needs both sensors.
+void CheckDeterminedSensors(const ThermalArgs& a, const ThermalModel& model) {
+  for (Sensor s : kSensors) {
+    if (model.Determined(s)) continue;
+    const std::string what = std::string(SensorName(s)) + " is " +
+                             model.not_determined_reason[static_cast<int>(s)];
+    if (a.strict) {
+      throw Error(ErrorKind::kNumerical, what,
+                  "drop --strict to write the other sensor's model with this one marked "
+                  "not_determined");
+    }
+    if (a.joint) {
+      throw Error(ErrorKind::kUsage, "--joint refines both sensors, but the " + what,
+                  "drop --joint to write the two-stage model of the other sensor");
+    }
+  }
+}
 
 // Refuses a fit.json with a plateau fit that failed the consistency gate
 // (fit/consistency.h): its parameters come from a model the data contradict.
@@ -67,6 +87,7 @@ void Run(const ThermalArgs& a) {
   if (!a.accept_inconsistent) CheckConsistentFits(fit, a.fit);
   ThermalSummary summary;
   ThermalModel model = FitThermalModel(options, fit, &summary);
+  CheckDeterminedSensors(a, model);
   std::string report = a.verbose ? summary.FullReport() : summary.BriefReport();
   if (a.joint) {
     const PlateausArtifact plateaus = ReadPlateaus(a.plateaus);
@@ -103,7 +124,10 @@ void AddThermalCommand(CLI::App& app) {
       "    hysteresis report when the sweep heats and cools;\n"
       "  --joint: then refined by one least-squares problem over the poses of all plateaus\n"
       "    (parameters evaluated at each pose's temperature), e.g.\n"
-      "    chambercal thermal fit.json --plateaus plateaus.json --joint -o model.json");
+      "    chambercal thermal fit.json --plateaus plateaus.json --joint -o model.json\n"
+      "  A sensor whose fits are not_determined at every plateau is written as\n"
+      "  {\"status\": \"not_determined\", \"reason\": ...} and the other sensor is modelled\n"
+      "  (exit 0; exit 5 when no sensor is determined, or with --strict).");
   cmd->add_option("fit", args->fit, "fit.json written by `chambercal fit`")->required();
   cmd->add_option("-o,--output", args->output, "model.json to write")->required();
   cmd->add_option("--t-ref-c", args->options.t_ref_c,
@@ -169,6 +193,9 @@ void AddThermalCommand(CLI::App& app) {
   cmd->add_flag("--accept-inconsistent", args->accept_inconsistent,
                 "use plateau fits that failed fit's consistency gate (status \"inconsistent\": "
                 "chi-square far above the noise) instead of refusing them");
+  cmd->add_flag("--strict", args->strict,
+                "fail (exit 5, no output) when a sensor is not determined at any plateau; by "
+                "default the other sensor is modelled and this one marked not_determined");
   cmd->add_flag("-v,--verbose", args->verbose,
                 "print the order and leave-one-plateau-out error of every parameter");
   cmd->callback([args] { Run(*args); });

@@ -1098,7 +1098,33 @@ JointReport ToJoint(const Json& j, const std::string& path) {
   return r;
 }
 
+// A sensor's {"status": "not_determined", "reason": ...} in model.json.
+void ReadNotDetermined(const Json& sj, const std::string& sensor, const std::string& path,
+                       std::string* reason) {
+  if (sj.at("status").get<std::string>() != kStatusNotDetermined) {
+    ThrowInput({path, 0, 0},
+               sensor + ".status is '" + sj.at("status").get<std::string>() +
+                   "'; a model sensor is either parameters or \"" + kStatusNotDetermined + "\"",
+               "regenerate the model with `chambercal thermal`");
+  }
+  *reason = sj.at("reason").get<std::string>();
+  if (reason->empty()) *reason = "not determined";
+}
+
 }  // namespace
+
+void RequireDeterminedSensors(const ThermalModel& model, const std::string& path,
+                              const std::string& what) {
+  for (Sensor s : kSensors) {
+    if (model.Determined(s)) continue;
+    ThrowInput({path, 0, 0},
+               std::string("the model's ") + SensorName(s) + " is not determined (" +
+                   model.not_determined_reason[static_cast<int>(s)] + "), and " + what +
+                   " needs both sensors' calibration",
+               "calibrate the sensor with a sweep whose poses determine it (see the fit "
+               "summary), or use `chambercal apply`, which passes its raw values through");
+  }
+}
 
 const char* LeverArmUseName(LeverArmUse use) {
   return kLeverArmUseNames[static_cast<size_t>(use)];
@@ -1130,6 +1156,11 @@ std::string FormatModel(const ThermalModel& a) {
   j["order_criterion"] = a.criterion;
   for (Sensor s : kSensors) {
     Json sj = Json::object();
+    if (!a.Determined(s)) {
+      j[SensorName(s)] = Json{{"status", kStatusNotDetermined},
+                              {"reason", a.not_determined_reason[static_cast<int>(s)]}};
+      continue;
+    }
     for (int i = 0; i < kNumParams; ++i) {
       const ParamPolynomial& p = a.params[static_cast<int>(s)][i];
       sj[ParamNames()[i]] = Members()
@@ -1177,6 +1208,10 @@ ThermalModel ParseModel(const std::string& text, const std::string& path) {
     a.criterion = j.at("order_criterion").get<std::string>();
     for (Sensor s : kSensors) {
       const Json& sj = j.at(SensorName(s));
+      if (sj.contains("status")) {
+        ReadNotDetermined(sj, SensorName(s), path, &a.not_determined_reason[static_cast<int>(s)]);
+        continue;
+      }
       for (int i = 0; i < kNumParams; ++i) {
         const Json& pj = sj.at(ParamNames()[i]);
         ParamPolynomial p;

@@ -482,11 +482,25 @@ struct ThermalModel {
   std::optional<HysteresisReport> hysteresis;
   std::optional<JointReport> joint;
   std::optional<SweepLeverArm> lever_arm;
+  // Per sensor: why the sweep does not determine it (its fits were
+  // not_determined at every plateau), empty when it is modelled. A sensor
+  // not determined has no polynomials (params empty, NumCoeffs 0); model.json
+  // writes {"status": "not_determined", "reason": ...} in place of its
+  // parameters (only then, so other models keep their bytes).
+  std::array<std::string, 2> not_determined_reason;
+  bool Determined(Sensor sensor) const {
+    return not_determined_reason[static_cast<int>(sensor)].empty();
+  }
 
   // Index of coefficient `power` of parameter `param` in coeff_covariance.
   int CoeffIndex(Sensor sensor, int param, int power) const;
   int NumCoeffs(Sensor sensor) const;
 };
+
+// Throws kInput naming `path` when a sensor of `model` is not determined:
+// `what` (e.g. "export --format px4") needs both sensors' calibration.
+void RequireDeterminedSensors(const ThermalModel& model, const std::string& path,
+                              const std::string& what);
 
 // ---------------------------------------------------------------- truth
 // Written by `simulate`: the exact model the synthetic data came from.

@@ -71,3 +71,12 @@ if(NOT CHAMBERCAL_SANITIZE)
             ${CMAKE_INSTALL_LIBDIR} $<TARGET_FILE:chambercal_consumer_example>)
   set_tests_properties(install_test PROPERTIES TIMEOUT 300)
 endif()
+
+# One sensor not determined by the sweep (static faces only: no gyroscope):
+# fit and thermal model the other, apply passes it through, export and report
+# refuse the model.
+chambercal_add_test(sensor_not_determined_test
+  SOURCES sensor_not_determined_test.cc
+  LIBS chambercal_core)
+target_include_directories(sensor_not_determined_test PRIVATE ${PROJECT_SOURCE_DIR})
+add_dependencies(sensor_not_determined_test chambercal)

@@ -41,7 +41,20 @@ CompensatedLogWriter::CompensatedLogWriter(const ThermalModel& model, const std:
     if (k == "format" || k == "accel_unit" || k == "gyro_unit") continue;
     pre += "# " + OneLine(k) + ": " + OneLine(v) + "\n";
   }
-  pre += "# accel_unit: m/s^2\n# gyro_unit: rad/s\n";
+  // A sensor the model does not determine keeps its raw values and units,
+  // marked uncalibrated.
+  constexpr const char* kSiUnit[] = {"m/s^2", "rad/s"};
+  for (Sensor s : kSensors) {
+    const int si = static_cast<int>(s);
+    pre += "# " + std::string(SensorName(s)) + "_unit: " +
+           (model.Determined(s) ? kSiUnit[si] : OneLine(model.units[si])) + "\n";
+  }
+  for (Sensor s : kSensors) {
+    if (model.Determined(s)) continue;
+    pre += "# uncalibrated: " + std::string(SensorName(s)) +
+           " (raw values passed through; the model does not determine it: " +
+           OneLine(model.not_determined_reason[static_cast<int>(s)]) + ")\n";
+  }
   // The model's text on the comment's line: a line break in it would put a
   // line of its own (a header, rows) into the log.
   pre += "# compensated: chambercal apply with the " + std::string(ModelMethodName(model.method)) +
@@ -58,8 +71,13 @@ CompensatedLogWriter::CompensatedLogWriter(const ThermalModel& model, const std:
 bool CompensatedLogWriter::Add(double t_s, double temp_c, const Eigen::Vector3d& accel_raw,
                                const Eigen::Vector3d& gyro_raw, int pose, double chamber_c) {
   bool clamped = false;
-  const Eigen::Vector3d a = comp_.Apply(Sensor::kAccel, accel_raw, temp_c, &clamped);
-  const Eigen::Vector3d g = comp_.Apply(Sensor::kGyro, gyro_raw, temp_c);
+  const ThermalModel& m = comp_.model();
+  const Eigen::Vector3d a = m.Determined(Sensor::kAccel)
+                                ? comp_.Apply(Sensor::kAccel, accel_raw, temp_c, &clamped)
+                                : accel_raw;
+  const Eigen::Vector3d g = m.Determined(Sensor::kGyro)
+                                ? comp_.Apply(Sensor::kGyro, gyro_raw, temp_c, &clamped)
+                                : gyro_raw;
   ++summary_.rows;
   if (clamped) ++summary_.clamped_rows;
   summary_.temp_min_c = std::min(summary_.temp_min_c, temp_c);

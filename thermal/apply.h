@@ -4,7 +4,9 @@
 // writes a chambercal log v1 with the sensor columns calibrated by
 // Compensator::Apply (SI units: m/s^2, rad/s, platform frame) and a
 // `clamped` column (1 where temp_c was outside the model's range and the
-// model was evaluated at the nearest end of it). The output is written
+// model was evaluated at the nearest end of it). A sensor the model does not
+// determine (ThermalModel::Determined) keeps its raw values and unit, and
+// an "# uncalibrated: <sensor> (...)" line says so. The output is written
 // atomically: nothing appears at the target until Commit().
 #pragma once
 

@@ -2,13 +2,25 @@
 
 #include <Eigen/LU>
 #include <algorithm>
+#include <string>
+
+#include "core/error.h"
 
 namespace chambercal {
 
 Compensator::Compensator(ThermalModel model) : model_(std::move(model)) {}
 
+void Compensator::RequireDetermined(Sensor sensor) const {
+  if (model_.Determined(sensor)) return;
+  throw Error(ErrorKind::kUsage,
+              std::string("the model's ") + SensorName(sensor) + " is not determined (" +
+                  model_.not_determined_reason[static_cast<int>(sensor)] + "): it has no calibration",
+              "check ThermalModel::Determined before compensating the sensor");
+}
+
 Eigen::Vector3d Compensator::Apply(Sensor sensor, const Eigen::Vector3d& raw, double temp_c,
                                    bool* clamped) const {
+  RequireDetermined(sensor);
   const double t = std::clamp(temp_c, model_.t_min_c, model_.t_max_c);
   if (clamped) *clamped = t != temp_c;
   return model_.Evaluate(sensor, t).Correct(raw);
@@ -16,6 +28,7 @@ Eigen::Vector3d Compensator::Apply(Sensor sensor, const Eigen::Vector3d& raw, do
 
 Eigen::Matrix3d Compensator::ApplyCovariance(Sensor sensor, const Eigen::Vector3d& raw,
                                              double temp_c) const {
+  RequireDetermined(sensor);
   const double t = std::clamp(temp_c, model_.t_min_c, model_.t_max_c);
   const Eigen::MatrixXd j = CalibratedJacobian(model_, sensor, raw, t);
   return j * CoefficientCovariance(model_, sensor) * j.transpose();

@@ -30,6 +30,10 @@ class Compensator {
   const ThermalModel& model() const { return model_; }
 
  private:
+  // Apply and ApplyCovariance throw kUsage for a sensor the model does not
+  // determine (ThermalModel::Determined).
+  void RequireDetermined(Sensor sensor) const;
+
   ThermalModel model_;
 };
 

@@ -96,6 +96,7 @@ void Regress(const ThermalOptions& options, const std::vector<const PlateauFit*>
   const int max_order = std::max(0, std::min(options.max_order, n - 2));
   for (Sensor sensor : kSensors) {
     const int si = static_cast<int>(sensor);
+    if (!model->Determined(sensor)) continue;  // no polynomials (ThermalModel::Determined)
     std::array<Eigen::MatrixXd, kNumParams> gain;
     std::array<double, kNumParams> inflation;
     for (int i = 0; i < kNumParams; ++i) {
@@ -205,6 +206,7 @@ HysteresisReport Hysteresis(const ThermalOptions& options,
   temps = MergeTemperatures(temps, 0.5);
   for (Sensor sensor : kSensors) {
     const int si = static_cast<int>(sensor);
+    if (!pooled.Determined(sensor)) continue;
     for (int i = 0; i < kNumParams; ++i) {
       ParamHysteresis& ph = report.params[si][i];
       for (double t : temps) {
@@ -234,6 +236,10 @@ std::string ThermalSummary::BriefReport() const {
     for (int p : plateaus_skipped) s << " " << p;
   }
   for (Sensor sensor : kSensors) {
+    if (!not_determined_reason[static_cast<int>(sensor)].empty()) {
+      s << "; " << SensorName(sensor) << " not determined";
+      continue;
+    }
     s << "; " << SensorName(sensor) << " orders";
     for (int i = 0; i < kNumParams; ++i) s << " " << order[static_cast<int>(sensor)][i];
   }
@@ -391,16 +397,44 @@ struct BranchPlateaus {
   std::vector<const PlateauFit*> used, heating, cooling;
 };
 
+// Per sensor: why no plateau of `fit` determines it (its fit is
+// not_determined at every plateau: the first plateau's reason), empty when
+// one does. Throws kNumerical when neither sensor is determined anywhere.
+std::array<std::string, 2> UndeterminedSensors(const FitArtifact& fit) {
+  std::array<std::string, 2> reason;
+  for (Sensor s : kSensors) {
+    const int si = static_cast<int>(s);
+    const bool none = !fit.plateaus.empty() &&
+                      std::all_of(fit.plateaus.begin(), fit.plateaus.end(), [&](const PlateauFit& p) {
+                        return p.sensor[si].status == kStatusNotDetermined;
+                      });
+    if (none) {
+      reason[si] = "not determined at any plateau; plateau " +
+                   std::to_string(fit.plateaus.front().plateau) + ": " +
+                   fit.plateaus.front().sensor[si].reason;
+    }
+  }
+  if (!reason[0].empty() && !reason[1].empty()) {
+    throw Error(ErrorKind::kNumerical,
+                "no sensor is determined by the plateaus' poses: accel " + reason[0],
+                "see the fit summary: add poses that determine a sensor");
+  }
+  return reason;
+}
+
 // Sorts the plateaus into branches, skipping (or refusing) unconverged ones,
-// and picks those of the written model (ThermalOptions::branch).
+// and picks those of the written model (ThermalOptions::branch). A sensor
+// not determined at any plateau (`undetermined`) does not count: the
+// plateaus where the other sensor converged are used.
 BranchPlateaus SortPlateaus(const ThermalOptions& options, const FitArtifact& fit,
-                            ThermalSummary* sum) {
+                            const std::array<std::string, 2>& undetermined, ThermalSummary* sum) {
   const std::vector<std::optional<ModelBranch>> branches =
       PlateauBranches(fit, options.first_joins_next_branch);
   BranchPlateaus b;
   for (size_t k = 0; k < fit.plateaus.size(); ++k) {
     const PlateauFit& p = fit.plateaus[k];
-    const bool ok = p.sensor[0].converged && p.sensor[1].converged;
+    const bool ok = (!undetermined[0].empty() || p.sensor[0].converged) &&
+                    (!undetermined[1].empty() || p.sensor[1].converged);
     if (!ok) {
       if (!options.skip_unconverged) {
         throw Error(ErrorKind::kNumerical,
@@ -445,7 +479,14 @@ ThermalModel FitThermalModel(const ThermalOptions& options, const FitArtifact& f
   ThermalSummary& sum = summary ? *summary : local;
   sum = ThermalSummary{};
   ValidateOptions(options);
-  const BranchPlateaus b = SortPlateaus(options, fit, &sum);
+  const std::array<std::string, 2> undetermined = UndeterminedSensors(fit);
+  sum.not_determined_reason = undetermined;
+  for (Sensor s : kSensors) {
+    if (undetermined[static_cast<int>(s)].empty()) continue;
+    sum.warnings.push_back(std::string(SensorName(s)) + " " + undetermined[static_cast<int>(s)] +
+                           "; model.json marks it not_determined");
+  }
+  const BranchPlateaus b = SortPlateaus(options, fit, undetermined, &sum);
   const std::vector<const PlateauFit*>* model_plateaus = &b.used;
   if (options.branch == ThermalOptions::Branch::kHeating) model_plateaus = &b.heating;
   if (options.branch == ThermalOptions::Branch::kCooling) model_plateaus = &b.cooling;
@@ -471,6 +512,7 @@ ThermalModel FitThermalModel(const ThermalOptions& options, const FitArtifact& f
   model.criterion = CriterionName(options.criterion);
   model.method = ModelMethod::kTwoStage;
   model.branch = sum.branch;
+  model.not_determined_reason = undetermined;
   const double span = model.t_max_c - model.t_min_c;
   ThermalOptions regress_options = options;
   if (model_plateaus->size() < 2 || span < options.min_span_c) {

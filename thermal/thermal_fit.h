@@ -117,6 +117,9 @@ struct ThermalSummary {
   // The sweep's lever arm (ThermalModel::lever_arm), when plateau fits
   // estimated one.
   std::optional<SweepLeverArm> lever_arm;
+  // Per sensor: why it is not determined at any plateau (ThermalModel::
+  // not_determined_reason), empty when modelled.
+  std::array<std::string, 2> not_determined_reason;
   std::vector<std::string> warnings;
   std::string BriefReport() const;
   // BriefReport plus a table of orders and leave-one-out errors per
@@ -139,6 +142,10 @@ ParamPolynomial FitPolynomial(const std::vector<double>& dt, const std::vector<d
 double LeaveOneOutRms(const std::vector<double>& dt, const std::vector<double>& y,
                       const std::vector<double>& sd, int order, double* weighted);
 
+// A sensor whose fits are not_determined at every plateau is marked so in
+// the model (ThermalModel::not_determined_reason) and the other sensor is
+// modelled from the plateaus where it converged; throws kNumerical when no
+// sensor is determined.
 ThermalModel FitThermalModel(const ThermalOptions& options, const FitArtifact& fit,
                              ThermalSummary* summary);
 
