@@ -307,6 +307,28 @@ void WritePlan(JsonWriter& w, const PosePlan& plan) {
   }
   w.EndArray();
 }
+// The plan's known-angle rotations (written only when there are some).
+void WritePlanRotations(JsonWriter& w, const PosePlan& plan) {
+  w.BeginArray();
+  for (const PlanRotation& r : plan.rotations) {
+    w.BeginObject().Field("from", r.from).Field("to", r.to);
+    WriteVec(w.Key("axis"), r.axis);
+    w.Field("angle_deg", r.angle_deg).EndObject();
+  }
+  w.EndArray();
+}
+void ToPlanRotations(const Json& a, const std::string& path, PosePlan* plan) {
+  for (const Json& j : a) {
+    PlanRotation r;
+    r.from = GetInt<int>(j.at("from"), "from");
+    r.to = GetInt<int>(j.at("to"), "to");
+    r.axis = ToFixedVec<3>(j.at("axis"), path);
+    r.angle_deg = j.at("angle_deg").get<double>();
+    CheckPlanRotation(*plan, r, path, 0);
+    plan->rotations.push_back(r);
+  }
+}
+
 void WriteAllan(JsonWriter& w, const AllanCurve& c) {
   w.BeginObject();
   WriteVec(w.Key("tau_s"), c.tau_s);
@@ -511,6 +533,7 @@ std::string FormatPlateaus(const PlateausArtifact& a) {
   WriteExcludedPoses(w, a.summary);
   w.EndObject();
   WritePlan(w.Key("pose_plan"), a.plan);
+  if (!a.plan.rotations.empty()) WritePlanRotations(w.Key("pose_plan_rotations"), a.plan);
   w.Key("plateaus").BeginArray();
   for (const Plateau& p : a.plateaus) {
     w.BeginObject()
@@ -601,6 +624,9 @@ PlateausArtifact ParsePlateaus(const std::string& text, const std::string& path)
     ReadBadRows(s, &a.summary);
     ReadExcludedPoses(s, path, &a.summary);
     a.plan = ToPlan(j.at("pose_plan"), path);
+    if (j.contains("pose_plan_rotations")) {
+      ToPlanRotations(j.at("pose_plan_rotations"), path, &a.plan);
+    }
     for (const Json& pj : j.at("plateaus")) {
       Plateau p;
       p.index = GetInt<int>(pj.at("index"), "index");

@@ -17,12 +17,84 @@ int PosePlan::Find(int id) const {
   return -1;
 }
 
+namespace {
+
+// A `rotation,<from>,<to>,<axis_x>,<axis_y>,<axis_z>,<angle_deg>` row
+// (fields: its 7 fields, lead: the blanks before it).
+PlanRotation ParseRotationRow(const std::vector<std::string_view>& fields, const std::string& path,
+                              long long line_no, int lead) {
+  static const char* kNames[] = {"from_pose", "to_pose", "axis_x", "axis_y", "axis_z",
+                                 "angle_deg"};
+  double v[6];
+  int col = 1 + lead + static_cast<int>(fields[0].size()) + 1;
+  for (int i = 0; i < 6; ++i) {
+    if (!ParseDouble(fields[i + 1], &v[i])) {
+      ThrowInput({path, line_no, col},
+                 std::string("rotation field '") + kNames[i] + "' is not a finite number: '" +
+                     std::string(Trim(fields[i + 1])) + "'",
+                 "write rotation,<from_pose>,<to_pose>,<axis_x>,<axis_y>,<axis_z>,<angle_deg>");
+    }
+    col += static_cast<int>(fields[i + 1].size()) + 1;
+  }
+  for (int i = 0; i < 2; ++i) {
+    if (v[i] != std::floor(v[i]) || v[i] < 0 || v[i] > 1e9) {
+      ThrowInput({path, line_no, 1 + lead}, std::string(kNames[i]) + " must be a pose id",
+                 "name the static poses before and after the turn");
+    }
+  }
+  PlanRotation r;
+  r.from = static_cast<int>(v[0]);
+  r.to = static_cast<int>(v[1]);
+  r.axis = Eigen::Vector3d(v[2], v[3], v[4]);
+  r.angle_deg = v[5];
+  return r;
+}
+
+}  // namespace
+
+void CheckPlanRotation(const PosePlan& plan, const PlanRotation& r, const std::string& path,
+                       long long line) {
+  const std::string what = "rotation " + std::to_string(r.from) + " -> " + std::to_string(r.to);
+  for (int id : {r.from, r.to}) {
+    const int k = plan.Find(id);
+    if (k < 0 || !plan.poses[static_cast<size_t>(k)].IsStatic()) {
+      ThrowInput({path, line, 0},
+                 what + ": pose " + std::to_string(id) +
+                     (k < 0 ? " is not in the plan" : " is not static"),
+                 "a known-angle rotation turns between two static poses of the plan");
+    }
+  }
+  if (std::abs(r.axis.norm() - 1.0) > 1e-3) {
+    ThrowInput({path, line, 0}, what + ": axis has norm " + FormatDouble(r.axis.norm()) +
+                                    ", expected 1",
+               "give a unit axis (platform frame)");
+  }
+  if (!(std::abs(r.angle_deg) > 0) || std::abs(r.angle_deg) > 36000) {
+    ThrowInput({path, line, 0}, what + ": angle " + FormatDouble(r.angle_deg) + " deg",
+               "give the turn's angle in degrees (non-zero, at most 100 turns)");
+  }
+  // A vector fixed in the world (up) seen as u0 before a body turn R =
+  // Exp(angle axis) is R^T u0 after it.
+  const Eigen::Vector3d u0 = plan.poses[static_cast<size_t>(plan.Find(r.from))].up;
+  const Eigen::Vector3d u1 = plan.poses[static_cast<size_t>(plan.Find(r.to))].up;
+  const double a = r.angle_deg * 3.14159265358979323846 / 180.0;
+  const Eigen::Vector3d want = Eigen::AngleAxisd(-a, r.axis.normalized()) * u0;
+  if ((want - u1).norm() > 0.01) {
+    ThrowInput({path, line, 0},
+               what + ": turning pose " + std::to_string(r.from) + "'s up vector by " +
+                   FormatDouble(r.angle_deg) + " deg about the axis does not give pose " +
+                   std::to_string(r.to) + "'s",
+               "check the poses, the axis (platform frame) and the angle's sign (right hand)");
+  }
+}
+
 PosePlan ParsePosePlan(const std::string& text_in, const std::string& path) {
   static const char* kColumns[] = {"pose",       "up_x",       "up_y",      "up_z",
                                    "rate_x_dps", "rate_y_dps", "rate_z_dps"};
   std::string_view text = StripBom(text_in);
   PosePlan plan;
   std::set<int> ids;
+  std::vector<long long> rotation_lines;
   long long line_no = 0;
   bool have_header = false;
   size_t pos = 0;
@@ -61,6 +133,11 @@ PosePlan ParsePosePlan(const std::string& text_in, const std::string& path) {
                  "row has " + std::to_string(fields.size()) + " fields, expected 7",
                  "fix or remove the row");
     }
+    if (Trim(fields[0]) == "rotation") {
+      plan.rotations.push_back(ParseRotationRow(fields, path, line_no, lead));
+      rotation_lines.push_back(line_no);
+      continue;
+    }
     double v[7];
     int col = 1 + lead;
     for (int i = 0; i < 7; ++i) {
@@ -95,6 +172,10 @@ PosePlan ParsePosePlan(const std::string& text_in, const std::string& path) {
   }
   if (!have_header) ThrowInput({path, 0, 0}, "pose plan is empty", "write the header and one row per pose");
   if (plan.poses.empty()) ThrowInput({path, line_no, 0}, "pose plan has no poses", "add one row per pose");
+  for (size_t i = 0; i < plan.rotations.size(); ++i) {
+    CheckPlanRotation(plan, plan.rotations[i], path, rotation_lines[i]);
+    plan.rotations[i].axis.normalize();
+  }
   return plan;
 }
 
@@ -107,6 +188,11 @@ std::string FormatPosePlan(const PosePlan& plan) {
     for (int i = 0; i < 3; ++i) out += "," + FormatDouble(p.up[i]);
     for (int i = 0; i < 3; ++i) out += "," + FormatDouble(p.rate_dps[i]);
     out += "\n";
+  }
+  for (const PlanRotation& r : plan.rotations) {
+    out += "rotation," + std::to_string(r.from) + "," + std::to_string(r.to);
+    for (int i = 0; i < 3; ++i) out += "," + FormatDouble(r.axis[i]);
+    out += "," + FormatDouble(r.angle_deg) + "\n";
   }
   return out;
 }

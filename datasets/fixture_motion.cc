@@ -113,9 +113,33 @@ std::vector<FixtureSegment> BuildTumble(const PosePlan& plan, const FixtureOptio
     up = target;
   };
 
+  // A known-angle rotation of the plan (PosePlan::rotations) from the pose
+  // before: the turn by angle about its axis, as fast as a move of that angle.
+  auto turn_by = [&](const PlanRotation& r) {
+    const double angle = std::abs(r.angle_deg) * kDeg;
+    FixtureSegment s;
+    s.kind = FixtureSegment::kRotate;
+    s.samples = Samples(
+        std::max(options.min_move_s, kSmoothStepPeak * angle / (options.move_rate_dps * kDeg)),
+        rate_hz);
+    s.up0 = up;
+    s.phi = r.angle_deg * kDeg * r.axis;
+    out.push_back(s);
+    up = RotateVector(-s.phi, up);
+  };
+  const Pose* before = nullptr;
   for (const Pose& p : plan.poses) {
     if (rate != 0) spin_to(0);
-    move_to(p.up);
+    const PlanRotation* turn = nullptr;
+    for (const PlanRotation& r : plan.rotations) {
+      if (before && r.from == before->id && r.to == p.id) turn = &r;
+    }
+    if (turn) {
+      turn_by(*turn);
+    } else {
+      move_to(p.up);
+    }
+    before = &p;
     const double target_rate = RateAboutUp(p);
     if (target_rate != 0) spin_to(target_rate);
     hold(options.settle_s, -1);

@@ -14,6 +14,10 @@
 // acceleration at both ends). Rate-table poses spin up about the up axis with
 // the same smooth step on the rate, hold it, and spin down again; since they
 // spin about up, gravity stays fixed in the platform frame while spinning.
+// A known-angle rotation of the plan (PosePlan::rotations) between two
+// consecutive poses is that turn (phi = angle axis, any angle) instead of the
+// shortest move, with the same smooth step: a hand turn that starts and ends
+// at rest.
 //
 // Every segment lasts a whole number of samples, so pose runs have exact,
 // predictable lengths.

@@ -3,6 +3,7 @@ add_library(chambercal_fit
   fit_stage.cc
   fit_util.cc
   ipopt_solver.cc
+  known_rotation.cc
   least_squares.cc
   lever_arm.cc
   nonlinearity.cc

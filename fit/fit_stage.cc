@@ -9,6 +9,7 @@
 #include "core/error.h"
 #include "core/gravity.h"
 #include "fit/fit_util.h"
+#include "fit/known_rotation.h"
 
 namespace chambercal {
 namespace {
@@ -315,6 +316,12 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
           o.n_samples = ps.n_samples;
           o.train = !IsTest(options, ps.pose);
           obs.push_back(o);
+        }
+        if (sensor == Sensor::kGyro) {
+          // Known-angle turns of the plan (fit/known_rotation.h).
+          const size_t turns = AppendKnownRotations(in.plan, plateau, &obs);
+          const size_t first = obs.size() - turns;
+          for (size_t k = first; k < obs.size(); ++k) obs[k].train = !IsTest(options, obs[k].pose);
         }
         StaticFitOptions est = options.estimator;
         if (options.bias_bound_si[si] > 0) est.bias_bound_si = options.bias_bound_si[si];

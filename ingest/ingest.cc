@@ -631,6 +631,9 @@ class Processor {
   Processor(const IngestOptions& o, const std::optional<PosePlan>& plan, const Resolved& r)
       : o_(o), plan_(plan), r_(r), trace_(o.trace_bin_s, o.trace_max_bins), buf_(AllanCap(o)) {
     gap_limit_ = o.max_gap_periods / r.rate_hz;
+    // A plan with known-angle rotations keeps the motion between pose runs
+    // (its turns) as static detection does.
+    rotation_motion_ = plan_ && !plan_->rotations.empty() && o.keep_motion;
     if (plan_) {
       for (const Pose& p : plan_->poses) {
         if (p.id < 0 || p.id > 1000000) continue;
@@ -688,7 +691,8 @@ class Processor {
       RowsAroundSkipped(batch, origin);
       return;
     }
-    if (pass_ == 1 && !detector_ && rests_feed_.enabled() && r_.has_pose && r_.has_temp) {
+    if (pass_ == 1 && !detector_ && !rotation_motion_ && rests_feed_.enabled() && r_.has_pose &&
+        r_.has_temp) {
       for (const LogRow& row : batch.rows) Row<true>(row, origin);
     } else {
       for (const LogRow& row : batch.rows) Row<false>(row, origin);
@@ -728,6 +732,7 @@ class Processor {
     const bool counting = kCommon || pass_ == CountingPass();
     const bool has_pose = kCommon || r_.has_pose, has_temp = kCommon || r_.has_temp;
     const bool detector = !kCommon && detector_.has_value();
+    const bool motion = detector || (!kCommon && rotation_motion_);
     const bool rests = kCommon || rests_feed_.enabled();
     const bool pass1 = kCommon || pass_ == 1;
     if (counting) ++rows_read_;
@@ -798,15 +803,15 @@ class Processor {
     if (cur_.active ? key != cur_.key : key >= 0) {
       const bool leaving = cur_.active && cur_.key >= 0;
       CloseRun();
-      if (detector && leaving && key < 0) StartMotion();
+      if (motion && leaving && key < 0) StartMotion();
       if (key >= 0) OpenRun(key, pose, row.t);
     }
     if (key < 0) {
       ++rejected_[kMoving];
-      if (detector && motion_active_) AddMotion(row, saturated);
+      if (motion && motion_active_) AddMotion(row, saturated);
       return;
     }
-    if (detector && motion_active_) FinishMotion(row, saturated);
+    if (motion && motion_active_) FinishMotion(row, saturated);
     if (glitch) {
       ++rejected_[kTempGlitch];
       return;
@@ -1009,6 +1014,7 @@ class Processor {
   const std::optional<PosePlan>& plan_;
   const Resolved& r_;
   std::vector<uint8_t> plan_kind_;  // per pose id: 0 absent, 1 moving pose, 2 static
+  bool rotation_motion_ = false;    // keep motion segments in pose-column mode
   int pass_ = 1;
   double gap_limit_ = 0;
   bool have_prev_ = false, new_file_ = true;

@@ -80,3 +80,11 @@ chambercal_add_test(sensor_not_determined_test
   LIBS chambercal_core)
 target_include_directories(sensor_not_determined_test PRIVATE ${PROJECT_SOURCE_DIR})
 add_dependencies(sensor_not_determined_test chambercal)
+
+# A turntable-free (Ferraris) session: plan rotation rows, ingest keeps the
+# turns, fit takes the gyroscope's scale and misalignment from them.
+chambercal_add_test(ferraris_test
+  SOURCES ferraris_test.cc
+  LIBS chambercal_core)
+target_include_directories(ferraris_test PRIVATE ${PROJECT_SOURCE_DIR})
+add_dependencies(ferraris_test chambercal)
