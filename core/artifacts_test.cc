@@ -180,5 +180,50 @@ TEST(PosePlan, ErrorColumnsCountLeadingBlanks) {
   EXPECT_EQ(error_of(header + "  0,0,0,1,0,0,0\n"), "no error");
 }
 
+// Known-angle rotation rows: read, written back in the same form, carried by
+// plateaus.json; a bad row names its line (and column for a bad number).
+TEST(PosePlan, RotationRows) {
+  const std::string text =
+      "pose,up_x,up_y,up_z,rate_x_dps,rate_y_dps,rate_z_dps\n"
+      "0,0,0,1,0,0,0\n"
+      "rotation,0,1,1,0,0,360\n"
+      "1,0,0,1,0,0,0\n"
+      "2,0,1,0,0,0,0\n"
+      "rotation,1,2,1,0,0,90\n";
+  const PosePlan plan = ParsePosePlan(text, "plan.csv");
+  ASSERT_EQ(plan.rotations.size(), 2u);
+  EXPECT_EQ(plan.rotations[1].from, 1);
+  EXPECT_EQ(plan.rotations[1].to, 2);
+  EXPECT_EQ(plan.rotations[1].angle_deg, 90);
+  EXPECT_EQ(plan.rotations[0].axis, Eigen::Vector3d::UnitX());
+  const std::string formatted = FormatPosePlan(plan);
+  EXPECT_EQ(FormatPosePlan(ParsePosePlan(formatted, "p.csv")), formatted);
+  PlateausArtifact a;
+  a.plan = plan;
+  const PlateausArtifact b = ParsePlateaus(FormatPlateaus(a), "plateaus.json");
+  EXPECT_EQ(FormatPosePlan(b.plan), formatted);
+  // Without rotations plateaus.json has no rotation key (older bytes).
+  a.plan.rotations.clear();
+  EXPECT_EQ(FormatPlateaus(a).find("pose_plan_rotations"), std::string::npos);
+
+  const auto error_of = [&](const std::string& row) {
+    try {
+      ParsePosePlan(text + row, "plan.csv");
+    } catch (const Error& e) {
+      return std::string(e.what());
+    }
+    return std::string("no error");
+  };
+  EXPECT_NE(error_of("rotation,0,1,1,0,x,360\n").find("plan.csv:7:18: "), std::string::npos)
+      << error_of("rotation,0,1,1,0,x,360\n");
+  EXPECT_NE(error_of("rotation,0,9,1,0,0,360\n").find("pose 9 is not in the plan"),
+            std::string::npos);
+  EXPECT_NE(error_of("rotation,0,1,1,1,0,360\n").find("axis has norm"), std::string::npos);
+  // A body turn of +90 deg about x brings +y up where +z was (up_to =
+  // Exp(-angle axis) up_from); -90 deg brings -y up.
+  EXPECT_NE(error_of("rotation,0,2,1,0,0,-90\n").find("does not give pose 2"), std::string::npos);
+  EXPECT_EQ(error_of("rotation,0,2,1,0,0,90\n"), "no error");
+}
+
 }  // namespace
 }  // namespace chambercal
