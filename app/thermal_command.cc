@@ -91,6 +91,13 @@ void Run(const ThermalArgs& a) {
   std::string report = a.verbose ? summary.FullReport() : summary.BriefReport();
   if (a.joint) {
     const PlateausArtifact plateaus = ReadPlateaus(a.plateaus);
+    if (!plateaus.plan.rotations.empty()) {
+      // The joint problem evaluates plan poses; a turn is not one.
+      throw Error(ErrorKind::kUsage,
+                  "--joint does not use the plan's known-angle rotations, which determine the "
+                  "gyroscope of " + a.plateaus,
+                  "drop --joint to write the two-stage model");
+    }
     JointOptions jo;
     const bool reference_free = a.joint_mode == "reference_free" ||
                                 (a.joint_mode == "auto" && fit.mode == "reference_free");
@@ -170,7 +177,8 @@ void AddThermalCommand(CLI::App& app) {
   cmd->add_option("--plateaus", args->plateaus,
                   "plateaus.json (pose data) for the joint refinement");
   cmd->add_flag("--joint", args->joint,
-                "refine the two-stage model jointly over all poses (needs --plateaus)");
+                "refine the two-stage model jointly over all poses (needs --plateaus; not for "
+                "plans with known-angle rotation rows)");
   cmd->add_option("--joint-mode", args->joint_mode,
                   "auto (fit.json's mode), known_orientation, or reference_free (per-pose "
                   "gravity directions as unknowns, gauge alpha_xy = alpha_xz = alpha_yx = 0)")

@@ -110,6 +110,28 @@ TEST(Ferraris, SessionWithTemperature) {
   ExpectWithinBound(dir, m);
 }
 
+// Three plateaus: the two-stage thermal model of the session; the joint
+// refinement, which evaluates plan poses only, refuses the plan's turns.
+TEST(Ferraris, ThreePlateausTwoStage) {
+  testing::TempDir tmp;
+  const std::string d = tmp.path().string();
+  for (const std::string& step :
+       {"simulate --seed 24 --plateaus=-10,25,60 --move-rate-dps 360 --plan " + PlanPath() +
+            " -o " + d + "/sim",
+        "ingest " + d + "/sim/log.csv --plan " + d + "/sim/plan.csv -o " + d + "/plateaus.json",
+        "fit " + d + "/plateaus.json -o " + d + "/fit.json",
+        "thermal " + d + "/fit.json -o " + d + "/model.json"}) {
+    const CommandResult r = RunChambercal(step);
+    ASSERT_EQ(r.exit_code, 0) << step << "\n" << r.err;
+  }
+  const ThermalModel m = ReadModel(d + "/model.json");
+  EXPECT_EQ(m.method, ModelMethod::kTwoStage);
+  EXPECT_TRUE(m.Determined(Sensor::kGyro));
+  testing::ExpectError(RunChambercal("thermal " + d + "/fit.json --plateaus " + d +
+                                     "/plateaus.json --joint -o " + d + "/joint.json"),
+                       2, "usage", "--joint does not use the plan's known-angle rotations");
+}
+
 TEST(Ferraris, SessionWithoutTemperature) {
   testing::TempDir tmp;
   const std::string dir = tmp.path().string();
