@@ -65,6 +65,7 @@ db::Verdict UnitVerdict(const DbArgs& a, const ThermalModel& model, const FitArt
 void Add(const DbArgs& a) {
   const std::string bytes = ReadFile(a.model);
   const ThermalModel model = ParseModel(bytes, a.model);
+  RequireDeterminedSensors(model, a.model, "the calibration record");
   std::optional<FitArtifact> fit;
   if (!a.fit.empty()) fit = ReadFit(a.fit);
   std::optional<PlateausArtifact> plateaus;

@@ -70,6 +70,7 @@ void AddFleetCommand(CLI::App& app) {
       report::FleetUnit u;
       u.model_path = path;
       u.model = ReadModel(path);
+      RequireDeterminedSensors(u.model, path, "the fleet summary");
       index[u.model.unit_id] = units.size();
       units.push_back(std::move(u));
     }

@@ -317,12 +317,10 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
           o.train = !IsTest(options, ps.pose);
           obs.push_back(o);
         }
-        if (sensor == Sensor::kGyro) {
-          // Known-angle turns of the plan (fit/known_rotation.h).
-          const size_t turns = AppendKnownRotations(in.plan, plateau, &obs);
-          const size_t first = obs.size() - turns;
-          for (size_t k = first; k < obs.size(); ++k) obs[k].train = !IsTest(options, obs[k].pose);
-        }
+        // Known-angle turns of the plan (fit/known_rotation.h), after the poses.
+        const size_t first_turn = obs.size();
+        if (sensor == Sensor::kGyro) AppendKnownRotations(in.plan, plateau, &obs);
+        for (size_t k = first_turn; k < obs.size(); ++k) obs[k].train = !IsTest(options, obs[k].pose);
         StaticFitOptions est = options.estimator;
         if (options.bias_bound_si[si] > 0) est.bias_bound_si = options.bias_bound_si[si];
         est.variance_floor = VarianceFloor(options, si, in.units[si]);
@@ -336,6 +334,9 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
           continue;
         }
         pf.sensor[si] = std::move(r.fit);
+        for (size_t k = first_turn; k < pf.sensor[si].residuals.size(); ++k) {
+          pf.sensor[si].residuals[k].kind = "rotation";
+        }
         CheckConsistency(options.consistency, est, r.poses, &pf.sensor[si]);
         if (options.check_nonlinearity) {
           pf.sensor[si].nonlinearity =

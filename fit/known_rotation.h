@@ -23,6 +23,10 @@
 // with the frame and integrates to zero over 360 degrees), so it carries
 // only the scale along the axis; the known axis carries the rest.
 //
+// fit.json lists each turn's residual with kind "rotation" (its mean
+// calibrated rate minus angle axis / duration, deg/s) and pose = the turn's
+// `to` pose.
+//
 // Noise: white output noise of per-sample covariance S gives ybar the
 // covariance S sum_i w_i^2 (w_i the trapezoid weight of sample i, summing to
 // 1); the observation states it as the plateau's pooled static covariance

@@ -3,8 +3,8 @@
 // not the gyroscope at every plateau. fit writes the gyroscope
 // not_determined; thermal models the accelerometer and marks the gyroscope
 // not_determined in model.json (exit 0; exit 5 with --strict); apply passes
-// the gyroscope's raw values through, marked uncalibrated; export and report
-// refuse the model with a clear error (exit 3).
+// the gyroscope's raw values through, marked uncalibrated; export, report,
+// fleet and db add refuse the model with a clear error (exit 3).
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -157,6 +157,12 @@ TEST(SensorNotDetermined, ExportAndReportRefuseTheModel) {
         "input", "the model's gyro is not determined", d + "/model.json");
     testing::ExpectNoOutput(out);
   }
+  testing::ExpectError(RunChambercal("fleet " + d + "/model.json -o " + tmp.File("fleet")), 3,
+                       "input", "the fleet summary needs both sensors' calibration");
+  testing::ExpectError(
+      RunChambercal("db add " + d + "/model.json --db " + tmp.File("cal.db")), 3, "input",
+      "the calibration record needs both sensors' calibration");
+  EXPECT_FALSE(std::filesystem::exists(tmp.File("cal.db")));
   const std::string report = tmp.File("report");
   testing::ExpectError(RunChambercal("report --plateaus " + d + "/plateaus.json --fit " + d +
                                      "/fit.json --model " + d + "/model.json -o " + report),
