@@ -36,8 +36,8 @@ struct ThermalArgs {
 void CheckDeterminedSensors(const ThermalArgs& a, const ThermalModel& model) {
   for (Sensor s : kSensors) {
     if (model.Determined(s)) continue;
-    const std::string what = std::string(SensorName(s)) + " is " +
-                             model.not_determined_reason[static_cast<int>(s)];
+    const std::string what =
+        std::string(SensorName(s)) + " is " + model.not_determined_reason[static_cast<int>(s)];
     if (a.strict) {
       throw Error(ErrorKind::kNumerical, what,
                   "drop --strict to write the other sensor's model with this one marked "
@@ -95,7 +95,8 @@ void Run(const ThermalArgs& a) {
       // The joint problem evaluates plan poses; a turn is not one.
       throw Error(ErrorKind::kUsage,
                   "--joint does not use the plan's known-angle rotations, which determine the "
-                  "gyroscope of " + a.plateaus,
+                  "gyroscope of " +
+                      a.plateaus,
                   "drop --joint to write the two-stage model");
     }
     JointOptions jo;

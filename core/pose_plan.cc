@@ -23,8 +23,7 @@ namespace {
 // (fields: its 7 fields, lead: the blanks before it).
 PlanRotation ParseRotationRow(const std::vector<std::string_view>& fields, const std::string& path,
                               long long line_no, int lead) {
-  static const char* kNames[] = {"from_pose", "to_pose", "axis_x", "axis_y", "axis_z",
-                                 "angle_deg"};
+  static const char* kNames[] = {"from_pose", "to_pose", "axis_x", "axis_y", "axis_z", "angle_deg"};
   double v[6];
   int col = 1 + lead + static_cast<int>(fields[0].size()) + 1;
   for (int i = 0; i < 6; ++i) {
@@ -65,8 +64,8 @@ void CheckPlanRotation(const PosePlan& plan, const PlanRotation& r, const std::s
     }
   }
   if (std::abs(r.axis.norm() - 1.0) > 1e-3) {
-    ThrowInput({path, line, 0}, what + ": axis has norm " + FormatDouble(r.axis.norm()) +
-                                    ", expected 1",
+    ThrowInput({path, line, 0},
+               what + ": axis has norm " + FormatDouble(r.axis.norm()) + ", expected 1",
                "give a unit axis (platform frame)");
   }
   if (!(std::abs(r.angle_deg) > 0) || std::abs(r.angle_deg) > 36000) {

@@ -31,9 +31,9 @@ struct Pose {
 
 // A known-angle rotation row of the plan.
 struct PlanRotation {
-  int from = 0, to = 0;                               // static pose ids
-  Eigen::Vector3d axis = Eigen::Vector3d::UnitZ();    // unit, platform frame
-  double angle_deg = 0;                               // right-hand sense about axis
+  int from = 0, to = 0;                             // static pose ids
+  Eigen::Vector3d axis = Eigen::Vector3d::UnitZ();  // unit, platform frame
+  double angle_deg = 0;                             // right-hand sense about axis
 };
 
 struct PosePlan {

@@ -320,7 +320,9 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
         // Known-angle turns of the plan (fit/known_rotation.h), after the poses.
         const size_t first_turn = obs.size();
         if (sensor == Sensor::kGyro) AppendKnownRotations(in.plan, plateau, &obs);
-        for (size_t k = first_turn; k < obs.size(); ++k) obs[k].train = !IsTest(options, obs[k].pose);
+        for (size_t k = first_turn; k < obs.size(); ++k) {
+          obs[k].train = !IsTest(options, obs[k].pose);
+        }
         StaticFitOptions est = options.estimator;
         if (options.bias_bound_si[si] > 0) est.bias_bound_si = options.bias_bound_si[si];
         est.variance_floor = VarianceFloor(options, si, in.units[si]);

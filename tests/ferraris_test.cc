@@ -29,7 +29,9 @@ using testing::RunChambercal;
 
 constexpr double kZ = 4.75;
 
-std::string PlanPath() { return std::string(CHAMBERCAL_SOURCE_DIR) + "/datasets/plans/ferraris.csv"; }
+std::string PlanPath() {
+  return std::string(CHAMBERCAL_SOURCE_DIR) + "/datasets/plans/ferraris.csv";
+}
 
 // The log without its temp_c column (a logger without a temperature).
 void DropTemperature(const std::string& in, const std::string& out) {
@@ -171,10 +173,9 @@ TEST(Ferraris, PlanRotationMustAgreeWithTheUpVectors) {
   std::string plan = testing::Slurp(PlanPath());
   plan += "rotation,4,5,1,0,0,90\n";  // -z turned 90 deg about x is +y, not +x
   testing::WriteText(tmp.File("plan.csv"), plan);
-  testing::ExpectError(
-      RunChambercal("simulate --plateaus=25 --plan " + tmp.File("plan.csv") + " -o " +
-                    tmp.File("sim")),
-      3, "input", "rotation 4 -> 5", tmp.File("plan.csv"));
+  testing::ExpectError(RunChambercal("simulate --plateaus=25 --plan " + tmp.File("plan.csv") +
+                                     " -o " + tmp.File("sim")),
+                       3, "input", "rotation 4 -> 5", tmp.File("plan.csv"));
 }
 
 }  // namespace

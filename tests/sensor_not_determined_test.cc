@@ -55,10 +55,10 @@ const std::string& Fixture() {
     const std::string d = testing::SharedFixture(
         "static-plan",
         {"simulate --seed 11 --plateaus=15,35 --settle-c-per-min 0.005 --noise-interval-s 20 "
-         "--plan " + plan_dir + "/plan.csv -o {dir}/sim",
+         "--plan " +
+             plan_dir + "/plan.csv -o {dir}/sim",
          "ingest {dir}/sim/log.csv --plan {dir}/sim/plan.csv -o {dir}/plateaus.json",
-         "fit {dir}/plateaus.json -o {dir}/fit.json",
-         "thermal {dir}/fit.json -o {dir}/model.json"},
+         "fit {dir}/plateaus.json -o {dir}/fit.json", "thermal {dir}/fit.json -o {dir}/model.json"},
         &error);
     EXPECT_FALSE(d.empty()) << error;
     return d;
@@ -78,7 +78,8 @@ TEST(SensorNotDetermined, ThermalModelsTheOtherSensor) {
   const ThermalModel m = ReadModel(d + "/model.json");
   EXPECT_TRUE(m.Determined(Sensor::kAccel));
   EXPECT_FALSE(m.Determined(Sensor::kGyro));
-  EXPECT_NE(m.not_determined_reason[1].find("k_x"), std::string::npos) << m.not_determined_reason[1];
+  EXPECT_NE(m.not_determined_reason[1].find("k_x"), std::string::npos)
+      << m.not_determined_reason[1];
   EXPECT_EQ(m.method, ModelMethod::kTwoStage);
   EXPECT_EQ(m.NumCoeffs(Sensor::kGyro), 0);
   // The accelerometer is calibrated: its sensitivity is the ADXL345's
@@ -117,7 +118,8 @@ TEST(SensorNotDetermined, ApplyPassesTheUndeterminedSensorThrough) {
   ASSERT_FALSE(d.empty());
   testing::TempDir tmp;
   const std::string out = tmp.File("comp.csv");
-  const CommandResult r = RunChambercal("apply " + d + "/model.json " + d + "/sim/log.csv -o " + out);
+  const CommandResult r =
+      RunChambercal("apply " + d + "/model.json " + d + "/sim/log.csv -o " + out);
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const std::vector<std::string> lines = testing::SplitLines(testing::Slurp(out));
   const std::vector<std::string> raw = testing::SplitLines(testing::Slurp(d + "/sim/log.csv"));
@@ -153,15 +155,14 @@ TEST(SensorNotDetermined, ExportAndReportRefuseTheModel) {
   for (const std::string format : {"px4", "ardupilot", "header", "json"}) {
     const std::string out = tmp.File("export." + format);
     testing::ExpectError(
-        RunChambercal("export " + d + "/model.json --format " + format + " -o " + out), 3,
-        "input", "the model's gyro is not determined", d + "/model.json");
+        RunChambercal("export " + d + "/model.json --format " + format + " -o " + out), 3, "input",
+        "the model's gyro is not determined", d + "/model.json");
     testing::ExpectNoOutput(out);
   }
   testing::ExpectError(RunChambercal("fleet " + d + "/model.json -o " + tmp.File("fleet")), 3,
                        "input", "the fleet summary needs both sensors' calibration");
-  testing::ExpectError(
-      RunChambercal("db add " + d + "/model.json --db " + tmp.File("cal.db")), 3, "input",
-      "the calibration record needs both sensors' calibration");
+  testing::ExpectError(RunChambercal("db add " + d + "/model.json --db " + tmp.File("cal.db")), 3,
+                       "input", "the calibration record needs both sensors' calibration");
   EXPECT_FALSE(std::filesystem::exists(tmp.File("cal.db")));
   const std::string report = tmp.File("report");
   testing::ExpectError(RunChambercal("report --plateaus " + d + "/plateaus.json --fit " + d +

@@ -46,8 +46,8 @@ CompensatedLogWriter::CompensatedLogWriter(const ThermalModel& model, const std:
   constexpr const char* kSiUnit[] = {"m/s^2", "rad/s"};
   for (Sensor s : kSensors) {
     const int si = static_cast<int>(s);
-    pre += "# " + std::string(SensorName(s)) + "_unit: " +
-           (model.Determined(s) ? kSiUnit[si] : OneLine(model.units[si])) + "\n";
+    pre += "# " + std::string(SensorName(s)) +
+           "_unit: " + (model.Determined(s) ? kSiUnit[si] : OneLine(model.units[si])) + "\n";
   }
   for (Sensor s : kSensors) {
     if (model.Determined(s)) continue;

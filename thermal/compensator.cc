@@ -14,7 +14,8 @@ void Compensator::RequireDetermined(Sensor sensor) const {
   if (model_.Determined(sensor)) return;
   throw Error(ErrorKind::kUsage,
               std::string("the model's ") + SensorName(sensor) + " is not determined (" +
-                  model_.not_determined_reason[static_cast<int>(sensor)] + "): it has no calibration",
+                  model_.not_determined_reason[static_cast<int>(sensor)] +
+                  "): it has no calibration",
               "check ThermalModel::Determined before compensating the sensor");
 }
 

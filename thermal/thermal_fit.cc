@@ -404,10 +404,11 @@ std::array<std::string, 2> UndeterminedSensors(const FitArtifact& fit) {
   std::array<std::string, 2> reason;
   for (Sensor s : kSensors) {
     const int si = static_cast<int>(s);
-    const bool none = !fit.plateaus.empty() &&
-                      std::all_of(fit.plateaus.begin(), fit.plateaus.end(), [&](const PlateauFit& p) {
-                        return p.sensor[si].status == kStatusNotDetermined;
-                      });
+    const bool none =
+        !fit.plateaus.empty() &&
+        std::all_of(fit.plateaus.begin(), fit.plateaus.end(), [&](const PlateauFit& p) {
+          return p.sensor[si].status == kStatusNotDetermined;
+        });
     if (none) {
       reason[si] = "not determined at any plateau; plateau " +
                    std::to_string(fit.plateaus.front().plateau) + ": " +
