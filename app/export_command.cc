@@ -96,6 +96,7 @@ void RunPx4Instances(const ExportArgs& a, const ExportOptions& o) {
 }
 
 void Run(const ExportArgs& a) {
+  for (const std::string& m : a.models) RequireDeterminedSensors(ReadModel(m), m, "export");
   if (a.format == "kalibr") return RunKalibr(a);
   ExportOptions o = a.options;
   if (!ParseExportFormat(a.format, &o.format)) {
@@ -128,7 +129,7 @@ void AddExportCommand(CLI::App& app) {
       "Write the temperature model for firmware: PX4 (TC_A*/TC_G* parameter file), ArduPilot\n"
       "  (INS_TCAL* parameters), a C header with the full model, or JSON. For PX4 and ArduPilot\n"
       "  the error the format leaves (cubic offsets only, no scale/misalignment drift) is\n"
-      "  printed in mg and deg/s.");
+      "  printed in mg and deg/s. A model with a sensor not determined is refused (exit 3).");
   cmd->add_option("model", args->models,
                   "model.json written by `chambercal thermal`; px4: up to three, written as "
                   "TC_A0..2 / TC_G0..2 into one file in their order")

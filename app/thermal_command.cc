@@ -32,6 +32,7 @@ struct ThermalArgs {
   bool accept_inconsistent = false;
   // Offsets-only fits: the base model the fit held k and alpha at.
   std::string base_model;
+  bool strict = false;
 };
 
 // The offsets-only model of a `fit --mode offsets` fit.json
@@ -49,6 +50,25 @@ void CompleteOffsets(const ThermalArgs& a, const FitArtifact& fit, ThermalModel*
   *report += base ? "\n  offsets only: k and alpha from the base model " + a.base_model
                   : std::string("\n  offsets only: k and alpha nominal, not calibrated");
   for (const std::string& w : warnings) *report += "\n  warning: " + w;
+}
+
+// --strict: a sensor not determined fails the stage (exit 5, no output);
+// --joint needs both sensors.
+void CheckDeterminedSensors(const ThermalArgs& a, const ThermalModel& model) {
+  for (Sensor s : kSensors) {
+    if (model.Determined(s)) continue;
+    const std::string what =
+        std::string(SensorName(s)) + " is " + model.not_determined_reason[static_cast<int>(s)];
+    if (a.strict) {
+      throw Error(ErrorKind::kNumerical, what,
+                  "drop --strict to write the other sensor's model with this one marked "
+                  "not_determined");
+    }
+    if (a.joint) {
+      throw Error(ErrorKind::kUsage, "--joint refines both sensors, but the " + what,
+                  "drop --joint to write the two-stage model of the other sensor");
+    }
+  }
 }
 
 // Refuses a fit.json with a plateau fit that failed the consistency gate
@@ -88,6 +108,7 @@ void Run(const ThermalArgs& a) {
   if (!a.accept_inconsistent) CheckConsistentFits(fit, a.fit);
   ThermalSummary summary;
   ThermalModel model = FitThermalModel(options, fit, &summary);
+  CheckDeterminedSensors(a, model);
   std::string report = a.verbose ? summary.FullReport() : summary.BriefReport();
   if (IsOffsetsFit(fit)) {
     CompleteOffsets(a, fit, &model, &report);
@@ -97,6 +118,14 @@ void Run(const ThermalArgs& a) {
   }
   if (a.joint) {
     const PlateausArtifact plateaus = ReadPlateaus(a.plateaus);
+    if (!plateaus.plan.rotations.empty()) {
+      // The joint problem evaluates plan poses; a turn is not one.
+      throw Error(ErrorKind::kUsage,
+                  "--joint does not use the plan's known-angle rotations, which determine the "
+                  "gyroscope of " +
+                      a.plateaus,
+                  "drop --joint to write the two-stage model");
+    }
     JointOptions jo;
     const bool reference_free = a.joint_mode == "reference_free" ||
                                 (a.joint_mode == "auto" && fit.mode == "reference_free");
@@ -130,7 +159,10 @@ void AddThermalCommand(CLI::App& app) {
       "    hysteresis report when the sweep heats and cools;\n"
       "  --joint: then refined by one least-squares problem over the poses of all plateaus\n"
       "    (parameters evaluated at each pose's temperature), e.g.\n"
-      "    chambercal thermal fit.json --plateaus plateaus.json --joint -o model.json");
+      "    chambercal thermal fit.json --plateaus plateaus.json --joint -o model.json\n"
+      "  A sensor whose fits are not_determined at every plateau is written as\n"
+      "  {\"status\": \"not_determined\", \"reason\": ...} and the other sensor is modelled\n"
+      "  (exit 0; exit 5 when no sensor is determined, or with --strict).");
   cmd->add_option("fit", args->fit, "fit.json written by `chambercal fit`")->required();
   cmd->add_option("-o,--output", args->output, "model.json to write")->required();
   cmd->add_option("--t-ref-c", args->options.t_ref_c,
@@ -173,7 +205,8 @@ void AddThermalCommand(CLI::App& app) {
   cmd->add_option("--plateaus", args->plateaus,
                   "plateaus.json (pose data) for the joint refinement");
   cmd->add_flag("--joint", args->joint,
-                "refine the two-stage model jointly over all poses (needs --plateaus)");
+                "refine the two-stage model jointly over all poses (needs --plateaus; not for "
+                "plans with known-angle rotation rows)");
   cmd->add_option("--joint-mode", args->joint_mode,
                   "auto (fit.json's mode), known_orientation, or reference_free (per-pose "
                   "gravity directions as unknowns, gauge alpha_xy = alpha_xz = alpha_yx = 0)")
@@ -199,6 +232,9 @@ void AddThermalCommand(CLI::App& app) {
   cmd->add_option("--base-model", args->base_model,
                   "offsets-only fit (fit --mode offsets with --base-model): the same model.json, "
                   "whose scale and misalignment polynomials the model carries");
+  cmd->add_flag("--strict", args->strict,
+                "fail (exit 5, no output) when a sensor is not determined at any plateau; by "
+                "default the other sensor is modelled and this one marked not_determined");
   cmd->add_flag("-v,--verbose", args->verbose,
                 "print the order and leave-one-plateau-out error of every parameter");
   cmd->callback([args] { Run(*args); });

@@ -319,6 +319,28 @@ void WritePlan(JsonWriter& w, const PosePlan& plan) {
   }
   w.EndArray();
 }
+// The plan's known-angle rotations (written only when there are some).
+void WritePlanRotations(JsonWriter& w, const PosePlan& plan) {
+  w.BeginArray();
+  for (const PlanRotation& r : plan.rotations) {
+    w.BeginObject().Field("from", r.from).Field("to", r.to);
+    WriteVec(w.Key("axis"), r.axis);
+    w.Field("angle_deg", r.angle_deg).EndObject();
+  }
+  w.EndArray();
+}
+void ToPlanRotations(const Json& a, const std::string& path, PosePlan* plan) {
+  for (const Json& j : a) {
+    PlanRotation r;
+    r.from = GetInt<int>(j.at("from"), "from");
+    r.to = GetInt<int>(j.at("to"), "to");
+    r.axis = ToFixedVec<3>(j.at("axis"), path);
+    r.angle_deg = j.at("angle_deg").get<double>();
+    CheckPlanRotation(*plan, r, path, 0);
+    plan->rotations.push_back(r);
+  }
+}
+
 void WriteAllan(JsonWriter& w, const AllanCurve& c) {
   w.BeginObject();
   WriteVec(w.Key("tau_s"), c.tau_s);
@@ -559,6 +581,7 @@ std::string FormatPlateaus(const PlateausArtifact& a) {
   WriteExcludedPoses(w, a.summary);
   w.EndObject();
   WritePlan(w.Key("pose_plan"), a.plan);
+  if (!a.plan.rotations.empty()) WritePlanRotations(w.Key("pose_plan_rotations"), a.plan);
   w.Key("plateaus").BeginArray();
   for (const Plateau& p : a.plateaus) {
     w.BeginObject()
@@ -650,6 +673,9 @@ PlateausArtifact ParsePlateaus(const std::string& text, const std::string& path)
     ReadBadRows(s, &a.summary);
     ReadExcludedPoses(s, path, &a.summary);
     a.plan = ToPlan(j.at("pose_plan"), path);
+    if (j.contains("pose_plan_rotations")) {
+      ToPlanRotations(j.at("pose_plan_rotations"), path, &a.plan);
+    }
     for (const Json& pj : j.at("plateaus")) {
       Plateau p;
       p.index = GetInt<int>(pj.at("index"), "index");
@@ -1182,7 +1208,33 @@ JointReport ToJoint(const Json& j, const std::string& path) {
   return r;
 }
 
+// A sensor's {"status": "not_determined", "reason": ...} in model.json.
+void ReadNotDetermined(const Json& sj, const std::string& sensor, const std::string& path,
+                       std::string* reason) {
+  if (sj.at("status").get<std::string>() != kStatusNotDetermined) {
+    ThrowInput({path, 0, 0},
+               sensor + ".status is '" + sj.at("status").get<std::string>() +
+                   "'; a model sensor is either parameters or \"" + kStatusNotDetermined + "\"",
+               "regenerate the model with `chambercal thermal`");
+  }
+  *reason = sj.at("reason").get<std::string>();
+  if (reason->empty()) *reason = "not determined";
+}
+
 }  // namespace
+
+void RequireDeterminedSensors(const ThermalModel& model, const std::string& path,
+                              const std::string& what) {
+  for (Sensor s : kSensors) {
+    if (model.Determined(s)) continue;
+    ThrowInput({path, 0, 0},
+               std::string("the model's ") + SensorName(s) + " is not determined (" +
+                   model.not_determined_reason[static_cast<int>(s)] + "), and " + what +
+                   " needs both sensors' calibration",
+               "calibrate the sensor with a sweep whose poses determine it (see the fit "
+               "summary), or use `chambercal apply`, which passes its raw values through");
+  }
+}
 
 const char* LeverArmUseName(LeverArmUse use) {
   return kLeverArmUseNames[static_cast<size_t>(use)];
@@ -1301,6 +1353,11 @@ std::string FormatModel(const ThermalModel& a) {
   j["order_criterion"] = a.criterion;
   for (Sensor s : kSensors) {
     Json sj = Json::object();
+    if (!a.Determined(s)) {
+      j[SensorName(s)] = Json{{"status", kStatusNotDetermined},
+                              {"reason", a.not_determined_reason[static_cast<int>(s)]}};
+      continue;
+    }
     for (int i = 0; i < kNumParams; ++i) {
       const ParamPolynomial& p = a.params[static_cast<int>(s)][i];
       sj[ParamNames()[i]] = PolynomialJson(p);
@@ -1360,6 +1417,10 @@ ThermalModel ParseModel(const std::string& text, const std::string& path) {
     a.criterion = j.at("order_criterion").get<std::string>();
     for (Sensor s : kSensors) {
       const Json& sj = j.at(SensorName(s));
+      if (sj.contains("status")) {
+        ReadNotDetermined(sj, SensorName(s), path, &a.not_determined_reason[static_cast<int>(s)]);
+        continue;
+      }
       for (int i = 0; i < kNumParams; ++i) {
         a.params[static_cast<int>(s)][i] = ToPolynomial(
             sj.at(ParamNames()[i]), path, std::string(SensorName(s)) + "." + ParamNames()[i]);

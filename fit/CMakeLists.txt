@@ -4,6 +4,7 @@ add_library(chambercal_fit
   fit_util.cc
   g_sensitivity.cc
   ipopt_solver.cc
+  known_rotation.cc
   least_squares.cc
   lever_arm.cc
   nonlinearity.cc

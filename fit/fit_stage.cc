@@ -9,6 +9,7 @@
 #include "core/error.h"
 #include "core/gravity.h"
 #include "fit/fit_util.h"
+#include "fit/known_rotation.h"
 
 namespace chambercal {
 namespace {
@@ -344,6 +345,12 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
           o.train = !IsTest(options, ps.pose);
           obs.push_back(o);
         }
+        // Known-angle turns of the plan (fit/known_rotation.h), after the poses.
+        const size_t first_turn = obs.size();
+        if (sensor == Sensor::kGyro) AppendKnownRotations(in.plan, plateau, &obs);
+        for (size_t k = first_turn; k < obs.size(); ++k) {
+          obs[k].train = !IsTest(options, obs[k].pose);
+        }
         StaticFitOptions est = options.estimator;
         if (options.bias_bound_si[si] > 0) est.bias_bound_si = options.bias_bound_si[si];
         est.variance_floor = VarianceFloor(options, si, in.units[si]);
@@ -359,6 +366,9 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
         pf.sensor[si] = std::move(r.fit);
         if (pf.sensor[si].lever_arm.use == LeverArmUse::kEstimated) {
           lever_arm_m = pf.sensor[si].lever_arm.r_m;
+        }
+        for (size_t k = first_turn; k < pf.sensor[si].residuals.size(); ++k) {
+          pf.sensor[si].residuals[k].kind = "rotation";
         }
         CheckConsistency(options.consistency, est, r.poses, &pf.sensor[si]);
         if (options.check_nonlinearity) {

@@ -41,7 +41,20 @@ CompensatedLogWriter::CompensatedLogWriter(const ThermalModel& model, const std:
     if (k == "format" || k == "accel_unit" || k == "gyro_unit") continue;
     pre += "# " + OneLine(k) + ": " + OneLine(v) + "\n";
   }
-  pre += "# accel_unit: m/s^2\n# gyro_unit: rad/s\n";
+  // A sensor the model does not determine keeps its raw values and units,
+  // marked uncalibrated.
+  constexpr const char* kSiUnit[] = {"m/s^2", "rad/s"};
+  for (Sensor s : kSensors) {
+    const int si = static_cast<int>(s);
+    pre += "# " + std::string(SensorName(s)) +
+           "_unit: " + (model.Determined(s) ? kSiUnit[si] : OneLine(model.units[si])) + "\n";
+  }
+  for (Sensor s : kSensors) {
+    if (model.Determined(s)) continue;
+    pre += "# uncalibrated: " + std::string(SensorName(s)) +
+           " (raw values passed through; the model does not determine it: " +
+           OneLine(model.not_determined_reason[static_cast<int>(s)]) + ")\n";
+  }
   // The model's text on the comment's line: a line break in it would put a
   // line of its own (a header, rows) into the log.
   pre += "# compensated: chambercal apply with the " + std::string(ModelMethodName(model.method)) +
@@ -58,9 +71,17 @@ CompensatedLogWriter::CompensatedLogWriter(const ThermalModel& model, const std:
 bool CompensatedLogWriter::Add(double t_s, double temp_c, const Eigen::Vector3d& accel_raw,
                                const Eigen::Vector3d& gyro_raw, int pose, double chamber_c) {
   bool clamped = false;
-  const Eigen::Vector3d a = comp_.Apply(Sensor::kAccel, accel_raw, temp_c, &clamped);
-  // The gyroscope's g-sensitivity sees the compensated specific force.
-  const Eigen::Vector3d g = comp_.ApplyGyro(gyro_raw, a, temp_c);
+  const ThermalModel& m = comp_.model();
+  const bool accel_determined = m.Determined(Sensor::kAccel);
+  const Eigen::Vector3d a =
+      accel_determined ? comp_.Apply(Sensor::kAccel, accel_raw, temp_c, &clamped) : accel_raw;
+  // The gyroscope's g-sensitivity sees the compensated specific force; with
+  // the accelerometer not determined there is none, and K_g f stays in.
+  Eigen::Vector3d g = gyro_raw;
+  if (m.Determined(Sensor::kGyro)) {
+    g = accel_determined ? comp_.ApplyGyro(gyro_raw, a, temp_c)
+                         : comp_.Apply(Sensor::kGyro, gyro_raw, temp_c, &clamped);
+  }
   ++summary_.rows;
   if (clamped) ++summary_.clamped_rows;
   summary_.temp_min_c = std::min(summary_.temp_min_c, temp_c);
