@@ -77,11 +77,10 @@ bool CompensatedLogWriter::Add(double t_s, double temp_c, const Eigen::Vector3d&
       accel_determined ? comp_.Apply(Sensor::kAccel, accel_raw, temp_c, &clamped) : accel_raw;
   // The gyroscope's g-sensitivity sees the compensated specific force; with
   // the accelerometer not determined there is none, and K_g f stays in.
-  Eigen::Vector3d g = gyro_raw;
-  if (m.Determined(Sensor::kGyro)) {
-    g = accel_determined ? comp_.ApplyGyro(gyro_raw, a, temp_c)
-                         : comp_.Apply(Sensor::kGyro, gyro_raw, temp_c, &clamped);
-  }
+  const Eigen::Vector3d g =
+      !m.Determined(Sensor::kGyro) ? gyro_raw
+      : accel_determined           ? comp_.ApplyGyro(gyro_raw, a, temp_c)
+                                   : comp_.Apply(Sensor::kGyro, gyro_raw, temp_c, &clamped);
   ++summary_.rows;
   if (clamped) ++summary_.clamped_rows;
   summary_.temp_min_c = std::min(summary_.temp_min_c, temp_c);
