@@ -328,6 +328,7 @@ class SensorRefinement {
     const Eigen::MatrixXd cov_c = Covariance();
     ss_.covariance_seconds = Seconds(tc);
     WritePolynomials(cov_c, out);
+    WriteGSensitivity(cov_c, out);
     WriteReport(rep);
   }
 
@@ -441,13 +442,11 @@ class SensorRefinement {
       if (sensor_ == Sensor::kAccel && start_.lever_arm) {
         o->s += LeverArmJacobianOf(pose) * start_.lever_arm->r_m;
       }
-      // The gyroscope's g-sensitivity is held at the start model's
-      // (ThermalModel::g_sensitivity, regressed from the plateau fits): K_g
-      // is determined by the static poses alone, the same data either way.
+      // The gyroscope's g-sensitivity K_g (ThermalModel::g_sensitivity) is
+      // refined with the rest: its input is the pose's specific force.
       if (sensor_ == Sensor::kGyro && start_.g_sensitivity) {
-        Eigen::Vector3d f = TrueInput(Sensor::kAccel, pose, g);
-        if (start_.lever_arm) f += LeverArmJacobianOf(pose) * start_.lever_arm->r_m;
-        o->y -= start_.GSensitivityAt(ps.temp_c) * f;
+        o->f = TrueInput(Sensor::kAccel, pose, g);
+        if (start_.lever_arm) o->f += LeverArmJacobianOf(pose) * start_.lever_arm->r_m;
       }
     } else {
       throw Error(ErrorKind::kInput,
@@ -509,6 +508,16 @@ class SensorRefinement {
                            std::pow(prob_.span, k));
       }
     }
+    // K_g (known orientation): the start's orders, no selection.
+    if (sensor_ == Sensor::kGyro && start_.g_sensitivity && !inputs_.reference_free) {
+      for (int e = 0; e < kNumGSensitivity; ++e) {
+        const ParamPolynomial& p = (*start_.g_sensitivity)[static_cast<size_t>(e)];
+        prob_.g_ncoef[e] = static_cast<int>(p.coeffs.size());
+        for (int k = 0; k < prob_.g_ncoef[e]; ++k) {
+          gcoef_[e].push_back(p.coeffs[static_cast<size_t>(k)] * std::pow(prob_.span, k));
+        }
+      }
+    }
     start_n_ = n_;
     max_coeffs_ = options_.max_order + 1;
     max_coeffs_ = std::min(max_coeffs_, static_cast<int>(inputs_.plateaus.size()) - 1);
@@ -521,7 +530,7 @@ class SensorRefinement {
   bool Solve(const std::array<int, kNumParams>& counts, bool throw_if_undetermined) {
     prob_.SetLayout(counts);
     if (att_.empty()) att_.assign(static_cast<size_t>(prob_.num_nuisance), 0.0);
-    x_ = prob_.Pack(coef_, att_);
+    x_ = prob_.Pack(coef_, att_, gcoef_);
     const LeastSquaresProblem ls = prob_.Problem();
     if (ls.num_residuals <= ls.num_params) {
       if (!throw_if_undetermined) return false;
@@ -542,7 +551,7 @@ class SensorRefinement {
       throw Error(ErrorKind::kNumerical, Name() + ": joint refinement failed: " + sol.BriefReport(),
                   "use the two-stage model (without --joint), or check the plateaus");
     }
-    prob_.Unpack(x_, &coef_, &att_);
+    prob_.Unpack(x_, &coef_, &att_, &gcoef_);
     return true;
   }
 
@@ -580,9 +589,9 @@ class SensorRefinement {
         // The averaged coefficients are kept; attitudes (reference-free)
         // re-fitted to them by Gauss-Newton, pose by pose.
         prob_.SetLayout(n_);
-        x_ = prob_.Pack(coef_, att_);
+        x_ = prob_.Pack(coef_, att_, gcoef_);
         RefitAttitudes(prob_, &x_);
-        prob_.Unpack(x_, &coef_, &att_);
+        prob_.Unpack(x_, &coef_, &att_, &gcoef_);
         break;
       }
       Solve(n_, true);
@@ -636,7 +645,7 @@ class SensorRefinement {
           eb ? Shrink(h, c, full_n)
              : SelectJointOrders(0.5 * (h + h.transpose()), c, prob_.col, full_n, n_,
                                  options_.grow_threshold, options_.average_models,
-                                 options_.average_radius);
+                                 options_.average_radius, prob_.g_first);
       ss_.selection_steps = sel.steps;
       ss_.averaged_models = sel.models;
       ss_.selected_weight = sel.selected_weight;
@@ -647,6 +656,11 @@ class SensorRefinement {
         coef_[j].assign(static_cast<size_t>(chosen[j]), 0.0);
         for (int k = 0; k < chosen[j]; ++k) {
           coef_[j][static_cast<size_t>(k)] = sel.c[prob_.col[j] + k];
+        }
+      }
+      for (int e = 0; e < kNumGSensitivity; ++e) {
+        for (int k = 0; k < prob_.g_ncoef[e]; ++k) {
+          gcoef_[e][static_cast<size_t>(k)] = sel.c[prob_.g_col[e] + k];
         }
       }
       if (options_.average_models || eb) averaged_cov_ = sel.cov;
@@ -710,7 +724,7 @@ class SensorRefinement {
     ext.SetLayout(grown);
     Eigen::VectorXd r;
     Eigen::SparseMatrix<double> jac_ext;
-    if (!ext.Linearize(ext.Pack(coef_, att_), &r, &jac_ext)) return false;
+    if (!ext.Linearize(ext.Pack(coef_, att_, gcoef_), &r, &jac_ext)) return false;
     std::vector<int> keep_cols, cand_cols;
     for (int c = 0; c < ext.NumParams(); ++c) {
       bool is_cand = false;
@@ -760,6 +774,10 @@ class SensorRefinement {
       for (int k = 0; k < prob_.ncoef[j]; ++k)
         unscale_[prob_.col[j] + k] = std::pow(prob_.span, -k);
     }
+    for (int e = 0; e < kNumGSensitivity; ++e) {
+      for (int k = 0; k < prob_.g_ncoef[e]; ++k)
+        unscale_[prob_.g_col[e] + k] = std::pow(prob_.span, -k);
+    }
     Eigen::MatrixXd cov_c = scale_ * unscale_.asDiagonal() * cov_x * unscale_.asDiagonal();
     if (options_.inflate_by_chi2) AddBetweenPlateauExcess(&cov_c);
     return cov_c;
@@ -789,6 +807,14 @@ class SensorRefinement {
             excess * start_cov.block(start_.CoeffIndex(sensor_, i, 0),
                                      start_.CoeffIndex(sensor_, j, 0), n_[i], n_[j]);
       }
+    }
+    // K_g's (its orders are the start's): each entry's own block.
+    for (int e = 0; e < kNumGSensitivity; ++e) {
+      if (prob_.g_ncoef[e] == 0) continue;
+      const ParamPolynomial& sp = (*start_.g_sensitivity)[static_cast<size_t>(e)];
+      const double excess = sp.dof > 0 && sp.chi2 > sp.dof ? 1.0 - sp.dof / sp.chi2 : 0.0;
+      const int c0 = prob_.g_col[e], n = prob_.g_ncoef[e];
+      cov_c->block(c0, c0, n, n) += excess * sp.covariance;
     }
   }
 
@@ -845,6 +871,21 @@ class SensorRefinement {
     out->coeff_covariance[si_] = full;
   }
 
+  // The refined K_g polynomials (when refined) into out->g_sensitivity,
+  // each with its own covariance block (the cross-covariances with the
+  // other coefficients are not stored, as the two-stage model's).
+  void WriteGSensitivity(const Eigen::MatrixXd& cov_c, ThermalModel* out) const {
+    for (int e = 0; e < kNumGSensitivity; ++e) {
+      const int n = prob_.g_ncoef[e], c0 = prob_.g_col[e];
+      if (n == 0) continue;
+      ParamPolynomial& p = (*out->g_sensitivity)[static_cast<size_t>(e)];
+      for (int k = 0; k < n; ++k) {
+        p.coeffs[static_cast<size_t>(k)] = gcoef_[e][static_cast<size_t>(k)] * unscale_[c0 + k];
+      }
+      p.covariance = cov_c.block(c0, c0, n, n);
+    }
+  }
+
   void WriteReport(JointSensorReport* rep) const {
     rep->status = ss_.status;
     rep->converged = true;
@@ -874,6 +915,7 @@ class SensorRefinement {
   std::array<bool, kNumParams> held_{};
   std::array<int, kNumParams> n_{}, start_n_{};  // coefficients per parameter: current, start's
   std::array<std::vector<double>, kNumParams> coef_;  // span-scaled coefficients
+  thermal_internal::GCoeffs gcoef_;                   // ... of K_g (when refined)
   std::vector<double> att_, x_;                       // attitudes; all unknowns
   int max_coeffs_ = 0;
   SolverOptions solver_;

@@ -11,8 +11,9 @@
 //
 //   min_c  sum_poses || W_i (y_i - K(dT_i) inv(T(dT_i)) s_i - b(dT_i)) ||^2     (eq. 3, 6)
 //
-// with W_i^T W_i = inv(Cov(y_i)) (the pose mean's covariance: sample
-// covariance / n, as the fit stage weights it), started from the two-stage
+// (the gyroscope's prediction adds K_g(dT_i) f_i, below), with
+// W_i^T W_i = inv(Cov(y_i)) (the pose mean's covariance: sample covariance
+// / n, as the fit stage weights it), started from the two-stage
 // coefficients, by Ipopt (fit/least_squares.h: exact sparse Jacobian,
 // Gauss-Newton sparse Hessian). The polynomial orders are chosen on this
 // joint problem (JointOptions::selection; by default empirical-Bayes
@@ -20,14 +21,16 @@
 // scale per family and power chosen by marginal likelihood; or joint AIC
 // with Akaike-weighted averaging, or score-test growth).
 //
-// The gyroscope's g-sensitivity K_g (when the model has one) is held at the
-// two-stage regression's value, not refined: K_g f is taken off each gyro
-// pose mean. The static poses alone determine K_g, and the two-stage
-// regression of their plateau estimates keeps the joint problem's layout
-// (refining K_g would add 9 polynomials to it). The price: a bias that
-// drifts through a tumble reads partly as K_g in the plateau fits, and the
-// held K_g then biases the joint gyroscope model
-// (JointFit.ModelsDriftWithinAPlateau fits such sweeps without K_g).
+// The gyroscope's g-sensitivity K_g (when the model has one) enters the
+// gyro prediction additively, y_i = K inv(T) omega_i + b + K_g(dT_i) f_i
+// (f_i the pose's specific force), and is refined with the rest in
+// known-orientation mode: its entries' polynomial coefficients are unknowns
+// like b's, at the two-stage regression's orders (no order selection, no
+// shrinkage; they enter every model the joint AIC compares), and model.json's
+// g_sensitivity carries the refined coefficients and their covariance. Each
+// pose at its own temperature separates a bias drifting through a tumble
+// from K_g, which the plateau fits (one temperature per plateau) cannot.
+// Reference-free, K_g is the start's and not applied to the static poses.
 //
 // Reference-free mode (no known orientation): the accelerometer's true input
 // of pose i is g * u_i with u_i an unknown unit vector, carried as 2 nuisance

@@ -352,21 +352,14 @@ TEST(JointFit, CompensatedErrorIsWithinTheNoiseBand) {
 // plateau's mean temperature) is biased several times beyond its band; the
 // joint model (each pose at its own temperature) is not. Observed with 50
 // seeds: two-stage error 2-4x the joint's. 8 seeds: bound 0.5x.
-// The plateau fits leave the gyro's g-sensitivity out: a bias drifting
-// through the tumble reads partly as orientation dependence (K_g) in each
-// plateau fit, and the joint refinement holds K_g at its two-stage value
-// (joint_fit.h), so with K_g estimated the joint gyro error is 2.9x its band
-// here (0.0023 vs 0.0008 rad/s).
+// The gyro's g-sensitivity is estimated: the drift reads partly as K_g in
+// each plateau fit, and the joint refinement, which refines K_g with the
+// bias, must not inherit that error.
 TEST(JointFit, ModelsDriftWithinAPlateau) {
   const int seeds = 8;
   std::array<CurveAccumulator, 2> two, joint;
   for (int seed = 0; seed < seeds; ++seed) {
-    Case c = MakeCase(300 + seed, 10, 200, 3.0);
-    FitStageOptions paper;
-    paper.split = FitStageOptions::Split::kEvenOdd;  // as testing::FitSweep
-    paper.estimator.g_sensitivity = StaticFitOptions::GSensitivity::kOff;
-    c.fit = FitPlateaus(paper, c.sweep.plateaus, nullptr);
-    c.two_stage = FitThermalModel(ThermalOptions{}, c.fit, nullptr);
+    const Case c = MakeCase(300 + seed, 10, 200, 3.0);
     const ThermalModel j =
         RefineThermalModel(JointOptions{}, c.sweep.plateaus, &c.fit, c.two_stage, nullptr);
     for (Sensor s : kSensors) {

@@ -36,6 +36,11 @@ void SensorProblem::SetLayout(const std::array<int, kNumParams>& n) {
     col[j] = n[j] > 0 ? num_coeffs : -1;
     num_coeffs += n[j];
   }
+  g_first = num_coeffs;
+  for (int e = 0; e < kNumGSensitivity; ++e) {
+    g_col[e] = g_ncoef[e] > 0 ? num_coeffs : -1;
+    num_coeffs += g_ncoef[e];
+  }
   for (int a = 0; a < 3; ++a) {
     row_params[a].clear();
     for (int j = 0; j < kNumParams; ++j) {
@@ -51,11 +56,17 @@ void SensorProblem::SetLayout(const std::array<int, kNumParams>& n) {
 }
 
 std::vector<double> SensorProblem::Pack(const std::array<std::vector<double>, kNumParams>& c,
-                                        const std::vector<double>& att) const {
+                                        const std::vector<double>& att,
+                                        const GCoeffs& g) const {
   std::vector<double> x(static_cast<size_t>(NumParams()), 0.0);
   for (int j = 0; j < kNumParams; ++j) {
     for (int k = 0; k < ncoef[j] && k < static_cast<int>(c[j].size()); ++k) {
       x[static_cast<size_t>(col[j] + k)] = c[j][static_cast<size_t>(k)];
+    }
+  }
+  for (int e = 0; e < kNumGSensitivity; ++e) {
+    for (int k = 0; k < g_ncoef[e] && k < static_cast<int>(g[e].size()); ++k) {
+      x[static_cast<size_t>(g_col[e] + k)] = g[e][static_cast<size_t>(k)];
     }
   }
   std::copy(att.begin(), att.end(), x.begin() + num_coeffs);
@@ -64,9 +75,13 @@ std::vector<double> SensorProblem::Pack(const std::array<std::vector<double>, kN
 
 void SensorProblem::Unpack(const std::vector<double>& x,
                            std::array<std::vector<double>, kNumParams>* c,
-                           std::vector<double>* att) const {
+                           std::vector<double>* att, GCoeffs* g) const {
   for (int j = 0; j < kNumParams; ++j) {
     (*c)[j].assign(x.begin() + std::max(col[j], 0), x.begin() + std::max(col[j], 0) + ncoef[j]);
+  }
+  for (int e = 0; e < kNumGSensitivity && g; ++e) {
+    (*g)[e].assign(x.begin() + std::max(g_col[e], 0),
+                   x.begin() + std::max(g_col[e], 0) + g_ncoef[e]);
   }
   att->assign(x.begin() + num_coeffs, x.end());
 }
@@ -110,6 +125,17 @@ ParamVector SensorProblem::Theta(const double* x, double dt) const {
   return theta;
 }
 
+Eigen::Matrix3d SensorProblem::GSensitivity(const double* x, double dt) const {
+  Eigen::Matrix3d k_g = Eigen::Matrix3d::Zero();
+  const double u = dt / span;
+  for (int e = 0; e < kNumGSensitivity; ++e) {
+    double v = 0;
+    for (int k = g_ncoef[e]; k-- > 0;) v = v * u + x[g_col[e] + k];
+    k_g(e / 3, e % 3) = v;
+  }
+  return k_g;
+}
+
 void SensorProblem::Pattern(std::vector<int>* rows, std::vector<int>* cols) const {
   for (size_t i = 0; i < obs.size(); ++i) {
     for (int a = 0; a < 3; ++a) {
@@ -118,6 +144,13 @@ void SensorProblem::Pattern(std::vector<int>* rows, std::vector<int>* cols) cons
         for (int k = 0; k < ncoef[j]; ++k) {
           rows->push_back(r);
           cols->push_back(col[j] + k);
+        }
+      }
+      // K_g entry (b, c) enters raw row b (whitened rows >= b).
+      for (int e = 0; e < 3 * (a + 1); ++e) {
+        for (int k = 0; k < g_ncoef[e]; ++k) {
+          rows->push_back(r);
+          cols->push_back(g_col[e] + k);
         }
       }
       if (obs[i].attitude) {
@@ -140,7 +173,8 @@ bool SensorProblem::Evaluate(const double* x, double* r, double* jac) const {
     if (o.attitude) s = gravity * Direction(o, x + o.attitude_col, jac ? &j_dir : nullptr);
     ParamJacobian j_theta;
     Eigen::Matrix3d j_true;
-    const Eigen::Vector3d pred = p.Predict(s, jac ? &j_theta : nullptr, jac ? &j_true : nullptr);
+    const Eigen::Vector3d pred = p.Predict(s, jac ? &j_theta : nullptr, jac ? &j_true : nullptr) +
+                                 GSensitivity(x, o.dt) * o.f;
     Eigen::Map<Eigen::Vector3d>(r + 3 * i) = o.w * (o.y - pred);
     if (!jac) continue;
     const Eigen::Matrix<double, 3, kNumParams> wj = -o.w * j_theta;
@@ -151,6 +185,11 @@ bool SensorProblem::Evaluate(const double* x, double* r, double* jac) const {
       for (int j : row_params[a]) {
         double pw = 1;
         for (int k = 0; k < ncoef[j]; ++k, pw *= u) *jv++ = wj(a, j) * pw;
+      }
+      for (int e = 0; e < 3 * (a + 1); ++e) {
+        double pw = 1;
+        const double d = -o.w(a, e / 3) * o.f[e % 3];
+        for (int k = 0; k < g_ncoef[e]; ++k, pw *= u) *jv++ = d * pw;
       }
       if (o.attitude) {
         *jv++ = wa(a, 0);

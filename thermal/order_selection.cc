@@ -46,13 +46,16 @@ Eigen::VectorXd JacobiScale(const Eigen::MatrixXd& h) {
   return d;
 }
 
-// The sub-models of the largest model on its linearisation.
+// The sub-models of the largest model on its linearisation; the columns
+// from always_from on (-1: none) are in every one.
 class SubsetModels {
  public:
-  SubsetModels(const Eigen::MatrixXd& h, const Eigen::VectorXd& c, const Counts& col, double price)
+  SubsetModels(const Eigen::MatrixXd& h, const Eigen::VectorXd& c, const Counts& col, double price,
+               int always_from)
       : col_(col),
         price_(price),
         m_(h.rows()),
+        always_(always_from < 0 ? m_ : always_from),
         d_(JacobiScale(h)),
         hs_(d_.asDiagonal() * h * d_.asDiagonal()),
         g_(hs_ * c.cwiseQuotient(d_)) {}
@@ -66,6 +69,7 @@ class SubsetModels {
     for (int j = 0; j < kNumParams; ++j) {
       for (int k = 0; k < counts[j] && col_[j] >= 0; ++k) idx.push_back(col_[j] + k);
     }
+    for (Eigen::Index a = always_; a < m_; ++a) idx.push_back(a);
     const Eigen::Index ns = static_cast<Eigen::Index>(idx.size());
     Eigen::MatrixXd hss(ns, ns);
     Eigen::VectorXd gs(ns);
@@ -99,7 +103,7 @@ class SubsetModels {
 
   // Free coefficients of a model.
   double Size(const Counts& counts) const {
-    double total = 0;
+    double total = static_cast<double>(m_ - always_);
     for (int j = 0; j < kNumParams; ++j) total += col_[j] >= 0 ? counts[j] : 0;
     return total;
   }
@@ -109,7 +113,7 @@ class SubsetModels {
  private:
   Counts col_;
   double price_;
-  Eigen::Index m_;
+  Eigen::Index m_, always_;
   Eigen::VectorXd d_;
   Eigen::MatrixXd hs_;
   Eigen::VectorXd g_;
@@ -196,8 +200,8 @@ JointSelection SelectJointOrders(const Eigen::MatrixXd& h, const Eigen::VectorXd
                                  const std::array<int, kNumParams>& col,
                                  const std::array<int, kNumParams>& full_n,
                                  std::array<int, kNumParams> n, double price, bool average,
-                                 int radius) {
-  const SubsetModels models(h, c, col, price);
+                                 int radius, int always_from) {
+  const SubsetModels models(h, c, col, price, always_from);
   for (int j = 0; j < kNumParams; ++j) {
     if (col[j] >= 0) n[j] = std::clamp(n[j], 1, full_n[j]);
   }

@@ -44,11 +44,12 @@ struct JointSelection {
 // most, until no move lowers it. With `average`, the estimate is averaged
 // over the selected model and every model that differs from it in the
 // counts of up to `radius` (1 or 2) parameters, with Akaike weights
-// exp(-AIC/2).
+// exp(-AIC/2). The columns from `always_from` on (-1: none; the joint
+// refinement's K_g coefficients) are in every model.
 JointSelection SelectJointOrders(const Eigen::MatrixXd& h, const Eigen::VectorXd& c,
                                  const std::array<int, kNumParams>& col,
                                  const std::array<int, kNumParams>& full_n,
                                  std::array<int, kNumParams> n, double price, bool average,
-                                 int radius);
+                                 int radius, int always_from = -1);
 
 }  // namespace chambercal::thermal_internal
