@@ -181,20 +181,24 @@ TEST(ConsistencyGate, GSensitivityEstimatedIsConsistent) {
         << ParamNames()[i];
   }
   // thermal carries K_g into model.json: a constant model of one plateau is
-  // that plateau's K_g with its sigma (the same events as above).
+  // that plateau's K_g with its sigma (the same events as above), and so is
+  // the joint refinement's, which refines K_g (one plateau: the plateau
+  // fit's problem on the same training poses).
   const std::string d = tmp.path().string();
-  const CommandResult thermal =
-      RunChambercal("thermal " + d + "/fit.json --constant -o " + d + "/model.json");
-  ASSERT_EQ(thermal.exit_code, 0) << thermal.err;
-  EXPECT_NE(thermal.err.find("gyro g-sensitivity from 1 plateaus"), std::string::npos)
-      << thermal.err;
-  const ThermalModel model = ReadModel(tmp.File("model.json"));
-  ASSERT_TRUE(model.g_sensitivity.has_value());
-  const Eigen::Matrix3d modelled = model.GSensitivityAt(fit.plateaus[0].temp_c);
-  for (int i = 0; i < kNumGSensitivity; ++i) {
-    EXPECT_LT(std::abs(modelled(i / 3, i % 3) - k_g(i / 3, i % 3)),
-              4.6 * (*model.g_sensitivity)[i].StdDev(0))
-        << GSensitivityNames()[i];
+  for (const std::string& flags : {std::string(), " --joint --plateaus " + d + "/plateaus.json"}) {
+    const CommandResult thermal =
+        RunChambercal("thermal " + d + "/fit.json --constant" + flags + " -o " + d + "/model.json");
+    ASSERT_EQ(thermal.exit_code, 0) << thermal.err;
+    EXPECT_NE(thermal.err.find("gyro g-sensitivity from 1 plateaus"), std::string::npos)
+        << thermal.err;
+    const ThermalModel model = ReadModel(tmp.File("model.json"));
+    ASSERT_TRUE(model.g_sensitivity.has_value());
+    const Eigen::Matrix3d modelled = model.GSensitivityAt(fit.plateaus[0].temp_c);
+    for (int i = 0; i < kNumGSensitivity; ++i) {
+      EXPECT_LT(std::abs(modelled(i / 3, i % 3) - k_g(i / 3, i % 3)),
+                4.6 * (*model.g_sensitivity)[i].StdDev(0))
+          << GSensitivityNames()[i] << flags;
+    }
   }
 }
 
