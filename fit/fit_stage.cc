@@ -347,7 +347,7 @@ FitArtifact FitPlateaus(const FitStageOptions& options, const PlateausArtifact& 
         }
         // Known-angle turns of the plan (fit/known_rotation.h), after the poses.
         const size_t first_turn = obs.size();
-        if (sensor == Sensor::kGyro) AppendKnownRotations(in.plan, plateau, &obs);
+        if (sensor == Sensor::kGyro) AppendKnownRotations(in.plan, plateau, g, &obs);
         for (size_t k = first_turn; k < obs.size(); ++k) {
           obs[k].train = !IsTest(options, obs[k].pose);
         }

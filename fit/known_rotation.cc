@@ -1,5 +1,6 @@
 #include "fit/known_rotation.h"
 
+#include <Eigen/Geometry>
 #include <cmath>
 
 #include "fit/fit_util.h"
@@ -23,9 +24,32 @@ const PlanRotation* RotationOf(const PosePlan& plan, const Plateau& plateau,
   return nullptr;
 }
 
+// The specific force a turn's pose stands for [m/s^2, platform frame]: the
+// up vector u0 of the pose before the turn, seen after a body turn by phi
+// about the axis as Exp(-phi axis) u0 (as the plan check states it), times
+// g, averaged with the trapezoid weights `w` of the samples. The angle at
+// each sample comes from the raw output: (y - b0) with b0 the pose before's
+// mean is K inv(T) a phi'(t) during a fixed-axis turn, so its projection on
+// the turn's total sum_j (y_mid_j - b0) dt_j is phi'(t) / theta whatever K
+// and T are.
+Eigen::Vector3d TurnSpecificForce(const PlanRotation& r, const Eigen::Vector3d& u0,
+                                  const Eigen::Vector3d& b0, const RateIntervals& iv,
+                                  const std::vector<double>& w, double gravity_mps2) {
+  Eigen::Vector3d total = Eigen::Vector3d::Zero();
+  for (size_t j = 0; j < iv.dt_s.size(); ++j) total += (iv.y_mid[j] - b0) * iv.dt_s[j];
+  const double theta = kRadPerDeg * r.angle_deg;
+  Eigen::Vector3d f = w[0] * u0;
+  double phi = 0;
+  for (size_t j = 0; j < iv.dt_s.size(); ++j) {
+    phi += theta * (iv.y_mid[j] - b0).dot(total) / total.squaredNorm() * iv.dt_s[j];
+    f += w[j + 1] * (Eigen::AngleAxisd(-phi, r.axis) * u0);
+  }
+  return gravity_mps2 * f;
+}
+
 }  // namespace
 
-size_t AppendKnownRotations(const PosePlan& plan, const Plateau& plateau,
+size_t AppendKnownRotations(const PosePlan& plan, const Plateau& plateau, double gravity_mps2,
                             std::vector<PoseObservation>* obs) {
   if (plan.rotations.empty()) return 0;
   std::vector<Eigen::Matrix3d> covs;
@@ -58,6 +82,9 @@ size_t AppendKnownRotations(const PosePlan& plan, const Plateau& plateau,
     o.mean = sum / iv.duration_s;
     o.sample_cov = static_sample_cov;
     o.n_samples = static_cast<long long>(std::floor(1.0 / w2));
+    const Eigen::Vector3d u0 = plan.poses[static_cast<size_t>(plan.Find(r->from))].up;
+    o.force_si = TurnSpecificForce(*r, u0, plateau.poses[static_cast<size_t>(seg.from)].mean[1], iv,
+                                   w, gravity_mps2);
     obs->push_back(o);
   }
   return obs->size() - before;

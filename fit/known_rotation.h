@@ -23,6 +23,11 @@
 // with the frame and integrates to zero over 360 degrees), so it carries
 // only the scale along the axis; the known axis carries the rest.
 //
+// The turn's specific force (for the gyroscope's g-sensitivity, fit/
+// g_sensitivity.h) is g times the up vector turning with the fixture,
+// averaged with the same trapezoid weights; the angle at each sample comes
+// from the raw output's share of the turn's total.
+//
 // fit.json lists each turn's residual with kind "rotation" (its mean
 // calibrated rate minus angle axis / duration, deg/s) and pose = the turn's
 // `to` pose.
@@ -46,9 +51,10 @@ namespace chambercal {
 // consecutive poses whose plan ids are a rotation's from and to
 // (PosePlan::rotations), in segment order, each with pose = the rotation's
 // `to` id, train = true and sample_cov = the pooled sample covariance of
-// the observations already in `obs`. Returns how many it appended (none
+// the observations already in `obs`, and force_si the turn's mean specific
+// force at local gravity `gravity_mps2`. Returns how many it appended (none
 // when the plan has no rotations).
-size_t AppendKnownRotations(const PosePlan& plan, const Plateau& plateau,
+size_t AppendKnownRotations(const PosePlan& plan, const Plateau& plateau, double gravity_mps2,
                             std::vector<PoseObservation>* obs);
 
 }  // namespace chambercal

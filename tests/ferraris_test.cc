@@ -56,10 +56,11 @@ void DropTemperature(const std::string& in, const std::string& out) {
 
 // simulate -> ingest -> fit -> thermal in `dir`; checks every stage ran and
 // returns the model.
-ThermalModel RunSession(const std::string& dir, int seed, bool with_temperature) {
+ThermalModel RunSession(const std::string& dir, int seed, bool with_temperature,
+                        const std::string& sim_args = "") {
   const std::string sim = "simulate --seed " + std::to_string(seed) +
                           " --plateaus=25 --settle-c-per-min 0.005 --move-rate-dps 360 --plan " +
-                          PlanPath() + " -o " + dir + "/sim";
+                          PlanPath() + " " + sim_args + " -o " + dir + "/sim";
   EXPECT_EQ(RunChambercal(sim).exit_code, 0);
   std::string log = dir + "/sim/log.csv";
   if (!with_temperature) {
@@ -109,6 +110,20 @@ TEST(Ferraris, SessionWithTemperature) {
   const std::string dir = tmp.path().string();
   const ThermalModel m = RunSession(dir, 21, true);
   EXPECT_EQ(m.method, ModelMethod::kConstant);
+  ExpectWithinBound(dir, m);
+}
+
+// A gyroscope with g-sensitivity (0.1 (deg/s)/g on the diagonal): the static
+// faces determine K_g, and each turn's mean specific force (gravity turning
+// with the fixture, weighted like the turn's raw output) enters its pose, so
+// that K_g f does not read as scale. The 12 parameters of each sensor are
+// checked as above (the truth file has the input-referred K_g, not the
+// 12-parameter model's, so K_g itself is checked by the g-sensitivity tests).
+TEST(Ferraris, SessionWithGSensitivity) {
+  testing::TempDir tmp;
+  const std::string dir = tmp.path().string();
+  const ThermalModel m = RunSession(dir, 22, true, "--g-sensitivity-dps-per-g 0.1");
+  ASSERT_TRUE(m.g_sensitivity.has_value());
   ExpectWithinBound(dir, m);
 }
 
