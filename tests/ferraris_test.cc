@@ -19,6 +19,7 @@
 
 #include "core/artifacts.h"
 #include "tests/hardening_util.h"
+#include "tests/stat_util.h"
 #include "tests/test_util.h"
 
 namespace chambercal {
@@ -58,7 +59,7 @@ void DropTemperature(const std::string& in, const std::string& out) {
 // returns the model.
 ThermalModel RunSession(const std::string& dir, int seed, bool with_temperature,
                         const std::string& sim_args = "") {
-  const std::string sim = "simulate --seed " + std::to_string(seed) +
+  const std::string sim = "simulate --seed " + std::to_string(testing::TestSeed(seed)) +
                           " --plateaus=25 --settle-c-per-min 0.005 --move-rate-dps 360 --plan " +
                           PlanPath() + " " + sim_args + " -o " + dir + "/sim";
   EXPECT_EQ(RunChambercal(sim).exit_code, 0);

@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "core/artifacts.h"
+#include "tests/stat_util.h"
 #include "tests/test_util.h"
 
 namespace chambercal {
@@ -48,7 +49,8 @@ void WritePlan(const std::string& path) {
 // dir/plateaus.json; returns the log's path.
 std::string SimulateAndIngest(const std::string& dir, const std::string& format, int seed) {
   WritePlan(dir + "/plan.csv");
-  RunStep(std::string(kSimulate) + " --format " + format + " --seed " + std::to_string(seed) +
+  RunStep(std::string(kSimulate) + " --format " + format + " --seed " +
+          std::to_string(testing::TestSeed(seed)) +
           " --plan " + dir + "/plan.csv -o " + dir + "/sim");
   const std::string log = dir + "/sim/" + (format == "ulog" ? "log.ulg" : "log.csv");
   RunStep("ingest " + log + kIngestRamp + " -o " + dir + "/plateaus.json");

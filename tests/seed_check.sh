@@ -10,6 +10,7 @@
 # entries of the table below by "binary:test". Every seed is printed with
 # its failures, so that CHAMBERCAL_TEST_SEED=<seed> reproduces one.
 set -u
+set -f  # the gtest filters below contain *
 build=${1:-build}
 seeds=${2:-50}
 select=${3:-.}
@@ -28,7 +29,16 @@ ingest/ingest_test:Ingest.KnownPosesOnASyntheticSweep
 ingest/ingest_test:Ingest.NoisyTemperatureDoesNotCutTheSoak
 ingest/ingest_test:Ingest.LongRestIsAveragedIntoBoundedAllanBuffer
 tests/end_to_end_test:EndToEnd.RecoversEveryParameterAtEveryPlateau
-tests/end_to_end_test:EndToEnd.ReportedStdMatchesSpreadOverSeeds'
+tests/end_to_end_test:EndToEnd.ReportedStdMatchesSpreadOverSeeds
+fit/fit_test:StaticFit.LeverArmStdMatchesMonteCarloSpread
+fit/fit_test:GSensitivity.StdMatchesMonteCarloSpread
+fit/fit_test:Nonlinearity.QuadraticAccelerometerIsRecoveredAndSignificant
+fit/fit_test:Nonlinearity.LinearSensorSigmaMatchesMonteCarloSpreadAndIsNotSignificant
+tests/ferraris_test:Ferraris.SessionWithTemperature
+tests/ferraris_test:Ferraris.SessionWithGSensitivity
+tests/ferraris_test:Ferraris.SessionWithoutTemperature
+tests/offsets_ramp_test:Formats/OffsetsRamp.NominalScalesGiveAbsoluteGyroOffsets/*
+tests/offsets_ramp_test:Formats/OffsetsRamp.BaseModelScalesCarriedAndOffsetsMatchTruth/*'
 
 status=0
 for entry in $(printf '%s\n' "$tests" | grep -E "$select"); do
